@@ -1,0 +1,27 @@
+# The README's commands. Every target installs first (idempotent, a few seconds when done).
+VENV ?= .venv
+PY := $(VENV)/bin/python
+export PYTHONHASHSEED := 0
+
+.PHONY: install quickstart test test-all bench clean
+
+install:
+	VENV=$(VENV) bash scripts/install.sh
+
+## Main job on the embedded default objects (pybullet_data random_urdfs).
+quickstart: install
+	$(PY) datagen/generate.py stage=objects objects=random_urdfs objects.limit=20
+	$(PY) -m graspnet2.vis.object_grasps_cli --db-dir outputs/quickstart/objects --out outputs/quickstart/object_grasps.rrd
+
+## Default test run (slow tests excluded; see pyproject markers).
+test: install
+	$(PY) -m pytest -q
+
+test-all: install
+	$(PY) -m pytest -q -m ""
+
+bench: install
+	$(PY) bench/single_object.py
+
+clean:
+	rm -rf outputs/quickstart .pytest_cache

@@ -1,0 +1,164 @@
+"""Benchmark of single-object grasp planning (issue 2, paper IV.A) on one core.
+
+Writes outputs/bench/single_object.json: seconds per object (median over random_urdfs objects
+and YCB objects when ../shared/ycb exists), candidates and Ferrari-Canny evaluations per second,
+the split between sweep / contacts / quality, and the Ferrari-Canny speed ratio against a
+straightforward per-facet QP implementation measured in the same run.
+
+    python bench/single_object.py [--urdfs 10] [--ycb 5]
+"""
+
+from __future__ import annotations
+
+import os
+
+# one core: pin BLAS / OpenMP threads before numpy loads
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from graspnet2.geometry import GripperSpec  # noqa: E402
+from graspnet2.objects import load_valid_objects, make_object_set  # noqa: E402
+from graspnet2.planning import PlannerConfig, close_jaws, plan_object  # noqa: E402
+from graspnet2.quality import ferrari_canny, ferrari_canny_per_facet_qp  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+YCB = REPO.parent / "shared" / "ycb"
+
+
+def bench_objects(objects, gripper, config, seed=0):
+    rows = []
+    for obj in objects:
+        t0 = time.perf_counter()
+        db = plan_object(obj, gripper, config, np.random.default_rng(seed))
+        wall = time.perf_counter() - t0
+        t = db.meta["timings_s"]
+        rows.append(
+            {
+                "name": obj.name,
+                "seconds": wall,
+                "sampling_s": t["sampling"],
+                "sweep_s": t["sweep"],
+                "contacts_s": t["contacts"],
+                "quality_s": t["quality"],
+                "candidates": t["num_candidates"],
+                "quality_evaluations": t["num_quality_evaluations"],
+                "counts": db.meta["counts"],
+            }
+        )
+        print(f"  {obj.name:>24s}: {wall:6.2f} s  {db.meta['counts']}")
+    return rows, db
+
+
+def summarise(rows):
+    if not rows:
+        return None
+    secs = np.array([r["seconds"] for r in rows])
+    total = {k: float(sum(r[k] for r in rows)) for k in ("sampling_s", "sweep_s", "contacts_s", "quality_s")}
+    all_s = float(secs.sum())
+    return {
+        "objects": len(rows),
+        "median_s_per_object": float(np.median(secs)),
+        "max_s_per_object": float(secs.max()),
+        "candidates_per_s": float(sum(r["candidates"] for r in rows) / all_s),
+        "ferrari_canny_evaluations_per_s": float(sum(r["quality_evaluations"] for r in rows) / total["quality_s"]),
+        "split_fraction": {k[:-2]: v / all_s for k, v in total.items()},
+        "per_object": rows,
+    }
+
+
+def bench_ferrari_canny(objects, gripper, config, count=40, repeats=3):
+    """ms per grasp: vectorised qhull facets vs one QP per facet, on real contacts."""
+    pts, nrm, centers, scales = [], [], [], []
+    rng = np.random.default_rng(0)
+    for obj in objects:
+        db = plan_object(obj, gripper, PlannerConfig(num_points=30, num_rotations=12), rng)
+        if db.num_major == 0:
+            continue
+        c = close_jaws(obj.mesh, db.major_grasps(), gripper, config.contacts)
+        pts.append(c.points[c.valid])
+        nrm.append(c.normals[c.valid])
+        centers.append(np.repeat(obj.center_of_mass[None], c.valid.sum(), 0))
+        scales.append(np.full(c.valid.sum(), db.meta["torque_scale"]))
+    P, N = np.concatenate(pts)[:count], np.concatenate(nrm)[:count]
+    C, S = np.concatenate(centers)[:count], np.concatenate(scales)[:count]
+
+    def per_grasp(fn):
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            values = np.array([fn(P[k : k + 1], N[k : k + 1], C[k], torque_scale=S[k])[0] for k in range(len(P))])
+            times.append((time.perf_counter() - t0) / len(P))
+        return 1000 * float(np.median(times)), values
+
+    fast_ms, fast_q = per_grasp(ferrari_canny)
+    qp_ms, qp_q = per_grasp(ferrari_canny_per_facet_qp)
+    return {
+        "grasps": int(len(P)),
+        "force_closure_fraction": float(np.mean(fast_q > 0)),
+        "ferrari_canny_ms_per_grasp": fast_ms,
+        "per_facet_qp_ms_per_grasp": qp_ms,
+        "speed_ratio_qp_over_fast": qp_ms / fast_ms,
+        "max_abs_difference": float(np.max(np.abs(fast_q - qp_q))),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--urdfs", type=int, default=10)
+    parser.add_argument("--ycb", type=int, default=5)
+    parser.add_argument("--out", type=Path, default=REPO / "outputs" / "bench" / "single_object.json")
+    args = parser.parse_args()
+    gripper = GripperSpec()
+    config = PlannerConfig()
+    urdf_set = make_object_set("random_urdfs", limit=args.urdfs + 2)
+    urdfs, rejected = load_valid_objects(urdf_set, urdf_set.names())
+    urdfs = urdfs[: args.urdfs]
+    print(f"random_urdfs ({len(urdfs)} objects, {len(rejected)} rejected):")
+    urdf_rows, _ = bench_objects(urdfs, gripper, config)
+    ycb_rows, ycb = [], []
+    if (YCB / "meshes").is_dir() and args.ycb > 0:
+        ycb_set = make_object_set("mesh_folder", root=str(YCB))
+        names = ycb_set.names()
+        picks = [names[i] for i in np.linspace(0, len(names) - 1, args.ycb).astype(int)]
+        ycb, _ = load_valid_objects(ycb_set, picks)
+        print(f"YCB ({len(ycb)} objects):")
+        ycb_rows, _ = bench_objects(ycb, gripper, config)
+    print("Ferrari-Canny: qhull facets vs per-facet QP ...")
+    fc = bench_ferrari_canny((ycb or urdfs)[:3], gripper, config)
+    urdf_summary, ycb_summary = summarise(urdf_rows), summarise(ycb_rows)
+    result = {
+        "benchmark": "single_object_planning",
+        "machine": {"cpu_count": os.cpu_count(), "python": platform.python_version(), "threads": 1},
+        "config": config.to_dict(),
+        "gripper": gripper.to_dict(),
+        "target_s_per_object": 10.0,
+        "random_urdfs": urdf_summary,
+        "ycb": ycb_summary,
+        "ferrari_canny": fc,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=1))
+    for label, s in (("random_urdfs", urdf_summary), ("ycb", ycb_summary)):
+        if s:
+            print(
+                f"{label}: median {s['median_s_per_object']:.2f} s/object (max {s['max_s_per_object']:.2f}), "
+                f"{s['candidates_per_s']:.0f} candidates/s, {s['ferrari_canny_evaluations_per_s']:.0f} FC evals/s, "
+                f"split {json.dumps({k: round(v, 3) for k, v in s['split_fraction'].items()})}"
+            )
+    print(
+        f"Ferrari-Canny {fc['ferrari_canny_ms_per_grasp']:.2f} ms/grasp vs per-facet QP "
+        f"{fc['per_facet_qp_ms_per_grasp']:.1f} ms/grasp: x{fc['speed_ratio_qp_over_fast']:.0f}"
+    )
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,25 @@
+# Single-object grasp planning constants, paper IV.A defaults. Lengths in metres.
+num_points: 300            # N sampled surface points
+num_rotations: 36          # N_r rotations of r about n over half a turn (gripper symmetry)
+d_min_m: 0.020             # D_min
+supplementary_step_m: 0.001
+density_kg_m3: 500.0       # 0.5 g/cm^3
+torque_scale: null         # null: 1 / (largest distance from the centre of mass to a vertex)
+negative_rule: no_force_closure   # or no_valid_rotation (the paper's literal rule)
+sweep:
+  cell_size_m: 0.001
+  margin_m: 0.001
+  sample_spacing_m: 0.0015
+  max_samples: 200000
+  clearance_m: 0.0005       # stop this far before the first touch
+contacts:
+  rays_along_length: 3
+  rays_along_width: 3
+  pad_contacts: false
+  pad_tolerance_m: 0.0005
+quality:
+  mu: 0.2
+  num_cone_edges: 8
+  soft_finger_radius: 0.005
+  score_mode: no_torsion
+  normalize: true

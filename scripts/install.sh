@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# One install step for every entry point (make test / make quickstart / CI).
+#  1. the system library open3d's wheel needs (libusb-1.0), installed via apt when we can;
+#  2. a virtualenv (VENV, default .venv);
+#  3. torch: kept as it is when importable (a user's own CUDA build), else the CPU wheel 2.13.0;
+#  4. the package with its dev extras, with the installed torch pinned by a constraint so no
+#     dependency can swap in a multi-GB CUDA build.
+set -euo pipefail
+VENV=${VENV:-.venv}
+PYTHON=${PYTHON:-python3}
+TORCH_VERSION=${TORCH_VERSION:-2.13.0}
+
+have_libusb() { ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; }
+if ! have_libusb; then
+  echo "[install] open3d needs the system library libusb-1.0; installing Debian package libusb-1.0-0"
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    (apt-get install -y -qq libusb-1.0-0 >/dev/null 2>&1 || { apt-get update -qq >/dev/null 2>&1 && apt-get install -y -qq libusb-1.0-0 >/dev/null; }) || true
+  elif command -v sudo >/dev/null && command -v apt-get >/dev/null; then
+    sudo apt-get install -y -qq libusb-1.0-0 >/dev/null || true
+  fi
+  if ! have_libusb; then
+    echo "[install] ERROR: libusb-1.0.so.0 is missing and could not be installed automatically." >&2
+    echo "[install] Install it yourself: Debian/Ubuntu 'sudo apt-get install libusb-1.0-0'," >&2
+    echo "[install] Fedora 'sudo dnf install libusb1', macOS 'brew install libusb', then re-run." >&2
+    exit 1
+  fi
+fi
+
+if [ ! -x "$VENV/bin/python" ]; then
+  if "$PYTHON" -c "import torch" >/dev/null 2>&1; then
+    echo "[install] $PYTHON already has torch: creating $VENV with --system-site-packages to keep it"
+    "$PYTHON" -m venv --system-site-packages "$VENV"
+  else
+    "$PYTHON" -m venv "$VENV"
+  fi
+fi
+PIP=("$VENV/bin/python" -m pip --disable-pip-version-check -q)
+
+if "$VENV/bin/python" -c "import torch" >/dev/null 2>&1; then
+  echo "[install] keeping installed torch $("$VENV/bin/python" -c 'import torch; print(torch.__version__)')"
+else
+  echo "[install] installing torch==$TORCH_VERSION (CPU wheel)"
+  "${PIP[@]}" install "torch==$TORCH_VERSION"
+fi
+constraints="$VENV/torch-constraint.txt"
+"$VENV/bin/python" -c 'import torch; print(f"torch=={torch.__version__}")' > "$constraints"
+"${PIP[@]}" install -c "$constraints" -e ".[dev]" 2>&1 | grep -v -E "^WARNING: Location|is ignored" || true
+"$VENV/bin/python" -c "import graspnet2, torch, open3d, pybullet, fcl, trimesh, rerun; print('[install] ok: torch', torch.__version__)" 2>&1 | grep -v -E "^pybullet build time"

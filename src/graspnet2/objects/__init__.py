@@ -1,0 +1,48 @@
+"""Object meshes for grasp planning and simulation: loading, repair, validation and object sets."""
+
+from graspnet2.objects.errors import InvalidMeshError, ObjectSetError
+from graspnet2.objects.mesh import (
+    MAX_LONGEST_SIDE_M,
+    MIN_LONGEST_SIDE_M,
+    ObjectMesh,
+    convex_pieces,
+    fraction_wider_than_opening,
+    prepare_mesh,
+    repair_mesh,
+    validate_mesh,
+    weld_convex_pieces,
+    wider_than_opening,
+)
+from graspnet2.objects.sets import (
+    OBJECT_SET_KINDS,
+    MeshFolderConfig,
+    MeshFolderObjectSet,
+    ObjectSet,
+    RandomUrdfsConfig,
+    RandomUrdfsObjectSet,
+    load_valid_objects,
+    make_object_set,
+)
+
+__all__ = [
+    "MAX_LONGEST_SIDE_M",
+    "MIN_LONGEST_SIDE_M",
+    "OBJECT_SET_KINDS",
+    "InvalidMeshError",
+    "MeshFolderConfig",
+    "MeshFolderObjectSet",
+    "ObjectMesh",
+    "ObjectSet",
+    "ObjectSetError",
+    "RandomUrdfsConfig",
+    "RandomUrdfsObjectSet",
+    "convex_pieces",
+    "fraction_wider_than_opening",
+    "load_valid_objects",
+    "make_object_set",
+    "prepare_mesh",
+    "repair_mesh",
+    "validate_mesh",
+    "weld_convex_pieces",
+    "wider_than_opening",
+]

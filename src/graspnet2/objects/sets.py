@@ -1,0 +1,373 @@
+"""Object sets: named collections of objects that load lazily (each worker loads its own), and the
+factory the pipelines use to build one from the ``objects`` config group."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Protocol, runtime_checkable
+
+from graspnet2.objects.errors import InvalidMeshError, ObjectSetError
+from graspnet2.objects.io import (
+    MESH_SUFFIXES,
+    load_pieces,
+    load_surface,
+    parse_urdf_meshes,
+    place,
+)
+from graspnet2.objects.mesh import (
+    ObjectMesh,
+    check_finite,
+    convex_pieces,
+    prepare_mesh,
+    union_bodies,
+    weld_convex_pieces,
+)
+
+log = logging.getLogger(__name__)
+
+
+@runtime_checkable
+class ObjectSet(Protocol):
+    """What every object set provides. Implementations hold only configuration and file listings,
+    so they pickle cheaply into process-pool workers."""
+
+    def names(self) -> list[str]:
+        """Object names in a deterministic order."""
+        ...
+
+    def load(self, name: str) -> ObjectMesh:
+        """Read, repair and validate one object.
+
+        Raises:
+            InvalidMeshError: the object is unusable (the reason says why).
+            FileNotFoundError: its files are missing.
+        """
+        ...
+
+
+# --------------------------------------------------------------------------------------------
+# pybullet_data random_urdfs
+
+
+@dataclass(frozen=True)
+class RandomUrdfsConfig:
+    """Which of pybullet_data's 1000 random_urdfs objects to use.
+
+    Attributes:
+        limit: keep at most this many (after ``start``); None keeps all.
+        start: skip this many from the start of the (sorted or given) list.
+        ids: explicit object numbers (e.g. (0, 17, 168)), in this order; None means all found.
+        data_root: the folder holding NNN/NNN.urdf; None uses pybullet_data's random_urdfs.
+        weld_gap_m: gaps between touching convex pieces up to about this size are closed when the
+            pieces are merged into one surface (the surface grows by at most this), metres.
+    """
+
+    limit: int | None = None
+    start: int = 0
+    ids: tuple[int, ...] | None = None
+    data_root: str | None = None
+    weld_gap_m: float = 5e-5
+
+    def __post_init__(self) -> None:
+        if self.limit is not None and int(self.limit) < 0:
+            raise ObjectSetError(f"random_urdfs limit must be >= 0 or None, got {self.limit}")
+        if int(self.start) < 0:
+            raise ObjectSetError(f"random_urdfs start must be >= 0, got {self.start}")
+        if self.ids is not None:
+            # Accept any sequence (a Hydra list arrives as a list) and keep an immutable tuple.
+            ids = tuple(int(i) for i in self.ids)
+            if any(i < 0 for i in ids):
+                raise ObjectSetError(f"random_urdfs ids must be >= 0, got {ids}")
+            object.__setattr__(self, "ids", ids)
+        if not 0.0 <= float(self.weld_gap_m) <= 1e-3:
+            raise ObjectSetError(
+                f"random_urdfs weld_gap_m must be in [0, 1 mm], got {self.weld_gap_m} m "
+                "(larger values change the shape, not just close decomposition gaps)"
+            )
+
+
+def default_random_urdfs_root() -> Path:
+    """pybullet_data's random_urdfs folder (pybullet_data is imported only for its path)."""
+    import pybullet_data
+
+    return Path(pybullet_data.getDataPath()) / "random_urdfs"
+
+
+class RandomUrdfsObjectSet:
+    """pybullet_data's random_urdfs: blobs made of convex pieces, scaled by the URDF (0.015).
+
+    The planning surface is the welded union of the visual mesh's convex pieces (one surface, no
+    faces inside the solid); the collision pieces are the collision mesh's convex pieces.
+    Object names are the folder names ("000" ... "999").
+    """
+
+    def __init__(self, config: RandomUrdfsConfig | None = None) -> None:
+        self.config = config or RandomUrdfsConfig()
+        root = self.config.data_root
+        self.root = Path(root).expanduser() if root is not None else default_random_urdfs_root()
+        self._names: list[str] | None = None
+
+    def __repr__(self) -> str:
+        return f"RandomUrdfsObjectSet(root={str(self.root)!r}, config={self.config!r})"
+
+    def names(self) -> list[str]:
+        """Object names ("000", ...), sorted by number or in ``ids`` order, then start/limit.
+
+        Raises:
+            FileNotFoundError: the root folder, or a requested id, does not exist.
+        """
+        if self._names is None:
+            self._names = self._list_names()
+        return list(self._names)
+
+    def load(self, name: str) -> ObjectMesh:
+        urdf = self.root / name / f"{name}.urdf"
+        if not urdf.is_file():
+            raise FileNotFoundError(f"random_urdfs object {name!r}: {urdf} does not exist")
+        refs = parse_urdf_meshes(urdf, name)
+        visual = _placed_pieces(refs.visual, name)
+        # Convex pieces of the visual mesh: the input of the weld and, usually, the collision shape.
+        hulls = convex_pieces(visual)
+        if not hulls:
+            raise InvalidMeshError(name, f"{refs.visual[0].path} has no piece with volume")
+        try:
+            surface = weld_convex_pieces(hulls, self.config.weld_gap_m)
+        except ValueError as err:
+            reason = f"merging {len(hulls)} convex pieces failed: {err}"
+            raise InvalidMeshError(name, reason) from err
+        surface = prepare_mesh(surface, name)
+        same = len(refs.collision) == len(refs.visual) and all(
+            c.same_as(v) for c, v in zip(refs.collision, refs.visual, strict=True)
+        )
+        collision = hulls if same else convex_pieces(_placed_pieces(refs.collision, name))
+        return ObjectMesh(name=name, mesh=surface, collision_pieces=tuple(collision), source=urdf)
+
+    def _list_names(self) -> list[str]:
+        if not self.root.is_dir():
+            raise FileNotFoundError(
+                f"random_urdfs folder {self.root} does not exist (set objects.data_root to the "
+                "folder holding NNN/NNN.urdf)"
+            )
+        found = {
+            int(d.name): d.name
+            for d in self.root.iterdir()
+            if d.is_dir() and d.name.isdigit() and (d / f"{d.name}.urdf").is_file()
+        }
+        if self.config.ids is None:
+            names = [found[i] for i in sorted(found)]
+        else:
+            missing = [i for i in self.config.ids if i not in found]
+            if missing:
+                raise FileNotFoundError(
+                    f"random_urdfs ids {missing} have no NNN/NNN.urdf under {self.root} "
+                    f"({len(found)} objects there)"
+                )
+            names = [found[i] for i in self.config.ids]
+        return _window(names, self.config.start, self.config.limit)
+
+
+def _placed_pieces(refs: Sequence, name: str) -> list:
+    pieces = []
+    for ref in refs:
+        raw = load_pieces(ref.path, name)
+        for piece in raw:
+            check_finite(piece.vertices, name, ref.path.name)
+        pieces.extend(place(p, ref) for p in raw)
+    return pieces
+
+
+# --------------------------------------------------------------------------------------------
+# a folder of meshes (YCB or your own)
+
+
+@dataclass(frozen=True)
+class MeshFolderConfig:
+    """A folder of meshes laid out as ``meshes/NAME.obj`` (+ optional ``collision/NAME.obj``).
+
+    Attributes:
+        root: the folder (absolute, or relative to the working directory).
+        limit: keep at most this many (sorted by name); None keeps all.
+        scale: multiplies every vertex; 0.001 for meshes in millimetres.
+        union_bodies: unite overlapping bodies of a planning mesh made of concatenated pieces
+            (removes faces inside the solid; disjoint bodies are kept as they are).
+    """
+
+    root: str
+    limit: int | None = None
+    scale: float = 1.0
+    union_bodies: bool = True
+
+    def __post_init__(self) -> None:
+        if self.limit is not None and int(self.limit) < 0:
+            raise ObjectSetError(f"mesh_folder limit must be >= 0 or None, got {self.limit}")
+        if not float(self.scale) > 0:
+            raise ObjectSetError(f"mesh_folder scale must be > 0, got {self.scale}")
+
+
+class MeshFolderObjectSet:
+    """Objects from a folder of mesh files (e.g. a YCB copy).
+
+    Layout::
+
+        ROOT/meshes/NAME.obj      one watertight surface per object, in metres (after ``scale``)
+        ROOT/collision/NAME.obj   optional convex decomposition, one ``o`` group per convex piece
+
+    Other formats (.stl, .ply, .off, .glb) work for both; a collision file that is not an OBJ is
+    split into face-connected bodies. Each collision piece is replaced by its convex hull (what
+    PyBullet does for dynamic mesh shapes). Object names are the file stems.
+    """
+
+    def __init__(self, config: MeshFolderConfig) -> None:
+        self.config = config
+        self.root = Path(config.root).expanduser()
+        self._files: dict[str, Path] | None = None
+
+    def __repr__(self) -> str:
+        return f"MeshFolderObjectSet(root={str(self.root)!r}, config={self.config!r})"
+
+    def names(self) -> list[str]:
+        """File stems under ``meshes/``, sorted, then ``limit``.
+
+        Raises:
+            FileNotFoundError: the root or its ``meshes/`` folder does not exist.
+            ObjectSetError: two mesh files share a name.
+        """
+        return list(self._listing())
+
+    def load(self, name: str) -> ObjectMesh:
+        files = self._listing()
+        if name not in files:
+            raise FileNotFoundError(f"mesh folder {self.root} has no object {name!r}")
+        path = files[name]
+        scale = float(self.config.scale)
+        surface = load_surface(path, name)
+        check_finite(surface.vertices, name, path.name)
+        if scale != 1.0:
+            surface.apply_scale(scale)
+        surface = prepare_mesh(surface, name)
+        if self.config.union_bodies and surface.body_count > 1:
+            try:
+                united = union_bodies(surface)
+            except ValueError as err:
+                raise InvalidMeshError(
+                    name, f"uniting {surface.body_count} bodies failed: {err}"
+                ) from err
+            surface = prepare_mesh(united, name)
+        collision: list = []
+        collision_path = _find_mesh(self.root / "collision", name)
+        if collision_path is not None:
+            pieces = load_pieces(collision_path, name)
+            for piece in pieces:
+                check_finite(piece.vertices, name, collision_path.name)
+                if scale != 1.0:
+                    piece.apply_scale(scale)
+            collision = convex_pieces(pieces)
+        return ObjectMesh(name=name, mesh=surface, collision_pieces=tuple(collision), source=path)
+
+    def _listing(self) -> dict[str, Path]:
+        if self._files is None:
+            meshes = self.root / "meshes"
+            if not self.root.is_dir():
+                raise FileNotFoundError(f"mesh folder {self.root} does not exist")
+            if not meshes.is_dir():
+                raise FileNotFoundError(
+                    f"mesh folder {self.root} has no meshes/ subfolder (expected "
+                    f"{meshes}/NAME.obj, optional {self.root / 'collision'}/NAME.obj)"
+                )
+            files: dict[str, Path] = {}
+            for path in sorted(meshes.iterdir()):
+                if not (path.is_file() and path.suffix.lower() in MESH_SUFFIXES):
+                    continue
+                if path.stem in files:
+                    raise ObjectSetError(
+                        f"two meshes named {path.stem!r} in {meshes}: {files[path.stem].name}, "
+                        f"{path.name}"
+                    )
+                files[path.stem] = path
+            names = _window(sorted(files), 0, self.config.limit)
+            self._files = {n: files[n] for n in names}
+        return self._files
+
+
+def _find_mesh(folder: Path, name: str) -> Path | None:
+    for suffix in MESH_SUFFIXES:
+        for candidate in (folder / f"{name}{suffix}", folder / f"{name}{suffix.upper()}"):
+            if candidate.is_file():
+                return candidate
+    return None
+
+
+def _window(names: list[str], start: int, limit: int | None) -> list[str]:
+    start = int(start)
+    return names[start:] if limit is None else names[start : start + int(limit)]
+
+
+# --------------------------------------------------------------------------------------------
+# factory and batch loading
+
+#: kind -> (config class, object-set class); the ``objects`` config group's ``kind`` field.
+OBJECT_SET_KINDS: dict[str, tuple[type, type]] = {
+    "random_urdfs": (RandomUrdfsConfig, RandomUrdfsObjectSet),
+    "mesh_folder": (MeshFolderConfig, MeshFolderObjectSet),
+}
+
+
+def make_object_set(kind: str, **kwargs) -> ObjectSet:
+    """Build an object set from plain values (the ``objects`` config group minus ``kind``).
+
+    Args:
+        kind: one of :data:`OBJECT_SET_KINDS` ("random_urdfs", "mesh_folder").
+        **kwargs: fields of that kind's config dataclass.
+
+    Raises:
+        ObjectSetError: unknown kind, unknown field, or an invalid value.
+    """
+    if kind not in OBJECT_SET_KINDS:
+        raise ObjectSetError(
+            f"unknown object set kind {kind!r}; valid kinds: {', '.join(OBJECT_SET_KINDS)}"
+        )
+    config_cls, set_cls = OBJECT_SET_KINDS[kind]
+    accepted = [f.name for f in fields(config_cls)]
+    unknown = sorted(set(kwargs) - set(accepted))
+    if unknown:
+        raise ObjectSetError(
+            f"object set kind {kind!r} has no field(s) {unknown}; accepted: {', '.join(accepted)}"
+        )
+    try:
+        config = config_cls(**kwargs)
+    except TypeError as err:  # a required field is missing
+        raise ObjectSetError(f"object set kind {kind!r}: {err}") from err
+    return set_cls(config)
+
+
+def load_valid_objects(
+    object_set: ObjectSet, names: Iterable[str] | None = None
+) -> tuple[list[ObjectMesh], list[tuple[str, str]]]:
+    """Load objects, skipping the unusable ones: one bad object never stops a run.
+
+    Args:
+        object_set: where the objects come from.
+        names: which to load, in this order; None loads ``object_set.names()``.
+
+    Returns:
+        (valid objects in order, [(name, reason), ...] for the rejected ones). Each rejection is
+        logged as a warning, and a summary line at info level.
+    """
+    names = object_set.names() if names is None else list(names)
+    valid: list[ObjectMesh] = []
+    rejects: list[tuple[str, str]] = []
+    for name in names:
+        try:
+            valid.append(object_set.load(name))
+        except InvalidMeshError as err:
+            rejects.append((name, err.reason))
+        except OSError as err:  # missing or unreadable files
+            rejects.append((name, f"{type(err).__name__}: {err}"))
+        else:
+            continue
+        log.warning("rejecting object %s: %s", name, rejects[-1][1])
+    log.info("loaded %d of %d objects (%d rejected)", len(valid), len(names), len(rejects))
+    return valid, rejects

@@ -1,0 +1,1 @@
+"""Entry-point logic: run(cfg) for datagen / train / evaluate / predict; the only place that reads DictConfig."""

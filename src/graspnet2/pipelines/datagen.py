@@ -1,0 +1,198 @@
+"""Data generation pipeline: ``stage=objects`` plans a grasp database per object (paper IV.A).
+
+Objects run in parallel over local cores with a process pool; across machines, split the
+object list with ``shard.index/shard.count`` and a Hydra multirun launcher (joblib locally,
+submitit on SLURM). Every database is written atomically and finished objects are skipped on
+a re-run, so an interrupted run resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+import zlib
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig
+from tqdm import tqdm
+
+from graspnet2.exceptions import GraspDatabaseError
+from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.objects import InvalidMeshError, make_object_set
+from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
+from graspnet2.planning.database import GraspDatabase, database_path
+from graspnet2.planning.single_object import PlannerConfig, plan_object
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ObjectJob:
+    """Everything a worker process needs to plan one object (picklable)."""
+
+    name: str
+    objects_kind: str
+    objects_kwargs: dict[str, Any]
+    gripper: GripperSpec
+    planner: PlannerConfig
+    seed: int
+    out_dir: str
+
+
+def object_rng(seed: int, name: str) -> np.random.Generator:
+    """The generator of one object: independent of worker count, shard split and order."""
+    return np.random.default_rng([seed, zlib.crc32(name.encode())])
+
+
+def plan_one(job: ObjectJob) -> dict[str, Any]:
+    """Plan and save one object; never raises (the status says what happened)."""
+    t0 = time.perf_counter()
+    try:
+        object_set = make_object_set(job.objects_kind, **job.objects_kwargs)
+        obj = object_set.load(job.name)
+        db = plan_object(obj, job.gripper, job.planner, object_rng(job.seed, job.name))
+        db.extra["mesh_vertices"] = np.asarray(obj.mesh.vertices, dtype=np.float32)
+        db.extra["mesh_faces"] = np.asarray(obj.mesh.faces, dtype=np.int32)
+        db.save(database_path(job.out_dir, job.name))
+        wider = bool(np.min(obj.obb_extents_m) > job.gripper.max_opening_m)
+        return {
+            "name": job.name,
+            "status": "ok",
+            "seconds": time.perf_counter() - t0,
+            "counts": db.meta["counts"],
+            "timings_s": db.meta["timings_s"],
+            "wider_than_opening": wider,
+        }
+    except InvalidMeshError as exc:
+        return {"name": job.name, "status": "rejected", "reason": exc.reason}
+    except Exception as exc:  # one bad object never stops a run
+        log.exception("planning %s failed", job.name)
+        return {"name": job.name, "status": "failed", "reason": f"{type(exc).__name__}: {exc}"}
+
+
+def _is_finished(path: Path) -> bool:
+    if not path.is_file():
+        return False
+    try:
+        GraspDatabase.load(path)
+    except GraspDatabaseError as exc:
+        log.warning("re-planning %s: %s", path.name, exc)
+        return False
+    return True
+
+
+def _worker_count(requested: int, jobs: int) -> int:
+    available = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    count = available if requested <= 0 else requested
+    return max(1, min(count or 1, jobs))
+
+
+def run_objects(cfg: DictConfig) -> dict[str, float]:
+    """Plan every object of ``cfg.objects`` (this shard), returning summary metrics."""
+    gripper = to_dataclass(GripperSpec, cfg.gripper, "gripper")
+    planner = to_dataclass(PlannerConfig, cfg.planner, "planner")
+    objects_cfg = dict(to_container(cfg.objects))
+    kind = objects_cfg.pop("kind")
+    object_set = make_object_set(kind, **objects_cfg)
+    shard_index, shard_count = int(cfg.shard.index), int(cfg.shard.count)
+    if not 0 <= shard_index < shard_count:
+        raise ConfigError(f"shard.index={shard_index} must be in [0, shard.count={shard_count})")
+    names = object_set.names()[shard_index::shard_count]
+    out_dir = Path(cfg.objects_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    todo = [n for n in names if cfg.overwrite or not _is_finished(database_path(out_dir, n))]
+    skipped = len(names) - len(todo)
+    if skipped:
+        log.info("resuming: %d of %d objects already planned in %s", skipped, len(names), out_dir)
+    jobs = [
+        ObjectJob(n, kind, objects_cfg, gripper, planner, int(cfg.seed), str(out_dir)) for n in todo
+    ]
+    results: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+    workers = _worker_count(int(cfg.num_workers), len(jobs)) if jobs else 1
+    log.info("planning %d objects with %d worker(s) -> %s", len(jobs), workers, out_dir)
+    progress = tqdm(total=len(jobs), desc="objects", unit="obj", dynamic_ncols=True)
+    if workers == 1:
+        for job in jobs:
+            results.append(plan_one(job))
+            progress.update()
+    else:
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            futures = [pool.submit(plan_one, job) for job in jobs]
+            for future in as_completed(futures):
+                results.append(future.result())
+                progress.update()
+    progress.close()
+    wall = time.perf_counter() - t0
+    return _summarise(results, names, skipped, wall, out_dir, cfg)
+
+
+def _summarise(
+    results: list[dict[str, Any]],
+    names: list[str],
+    skipped: int,
+    wall_s: float,
+    out_dir: Path,
+    cfg: DictConfig,
+) -> dict[str, float]:
+    ok = [r for r in results if r["status"] == "ok"]
+    bad = [r for r in results if r["status"] != "ok"]
+    for r in bad:
+        log.warning("%s %s: %s", r["status"], r["name"], r["reason"])
+    seconds = [r["seconds"] for r in ok]
+    summary = {
+        "objects": len(names),
+        "planned": len(ok),
+        "skipped_already_done": skipped,
+        "rejected": sum(r["status"] == "rejected" for r in bad),
+        "failed": sum(r["status"] == "failed" for r in bad),
+        "wall_s": wall_s,
+        "median_s_per_object": float(np.median(seconds)) if seconds else float("nan"),
+        "major_grasps": int(sum(r["counts"]["major"] for r in ok)),
+        "negative_points": int(sum(r["counts"]["negative"] for r in ok)),
+        "fraction_wider_than_opening": (
+            float(np.mean([r["wider_than_opening"] for r in ok])) if ok else float("nan")
+        ),
+    }
+    report = {"summary": summary, "objects": sorted(results, key=lambda r: r["name"])}
+    shard = f"{int(cfg.shard.index)}of{int(cfg.shard.count)}"
+    report_path = out_dir / f"_report_shard{shard}.json"
+    tmp = report_path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(report, indent=1))
+    os.replace(tmp, report_path)
+    log.info(
+        "planned %d, skipped %d, rejected %d, failed %d in %.1f s (median %.2f s/object); "
+        "%.0f%% wider than the %.0f mm opening on every axis; report: %s",
+        summary["planned"],
+        skipped,
+        summary["rejected"],
+        summary["failed"],
+        wall_s,
+        summary["median_s_per_object"],
+        100 * summary["fraction_wider_than_opening"] if ok else float("nan"),
+        1000 * float(cfg.gripper.max_opening_m),
+        report_path,
+    )
+    if int(cfg.rrd_objects) > 0 and ok:
+        from graspnet2.vis.rerun_objects import save_object_databases_rrd
+
+        chosen = sorted(r["name"] for r in ok)[: int(cfg.rrd_objects)]
+        dbs = [GraspDatabase.load(database_path(out_dir, n)) for n in chosen]
+        rrd = save_object_databases_rrd(dbs, out_dir.parent / "object_grasps.rrd")
+        log.info("grasps of %d objects: rerun %s", len(dbs), rrd)
+    return {k: float(v) for k, v in summary.items()}
+
+
+def run(cfg: DictConfig) -> dict[str, float]:
+    """Dispatch on ``cfg.stage``."""
+    stages = {"objects": run_objects}
+    if cfg.stage not in stages:
+        raise ConfigError(f"unknown stage {cfg.stage!r}; valid stages: {sorted(stages)}")
+    return stages[cfg.stage](cfg)

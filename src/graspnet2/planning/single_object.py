@@ -1,0 +1,269 @@
+"""Single-object grasp planning (paper IV.A).
+
+For one object: sample N surface points with normals; rotate the gripper N_r times about
+each normal; sweep it in along -n to the deepest collision-free approach distance; keep the
+rotations deeper than D_min; close the jaws there (ray casting) and score them with
+Ferrari-Canny; the best rotation of a point is its major grasp, and its supplementary grasps
+are the same (p, n, r) closed every 1 mm from D_min to the major depth. Points with no
+usable rotation become negative points (see ``PlannerConfig.negative_rule``).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+import trimesh
+
+from graspnet2.geometry.grasp import GraspBatch
+from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.planning.contacts import ContactConfig, close_jaws
+from graspnet2.planning.database import GraspDatabase
+from graspnet2.planning.sweep import ApproachSweep, SweepConfig, opening_vectors
+from graspnet2.quality import GraspQualityConfig, reference_quality, score_grasps
+
+if TYPE_CHECKING:  # only a type: planning works on any object exposing the ObjectMesh fields
+    from graspnet2.objects import ObjectMesh
+
+log = logging.getLogger(__name__)
+
+NegativeRule = Literal["no_force_closure", "no_valid_rotation"]
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Constants of single-object planning, with the paper's defaults (IV.A).
+
+    Attributes:
+        num_points: N surface points sampled per object (300).
+        num_rotations: N_r rotations of r about n, over half a turn (36: 5 degree steps).
+        d_min_m: D_min, the shallowest acceptable approach distance (20 mm).
+        supplementary_step_m: depth step of supplementary grasps (1 mm).
+        density_kg_m3: object density for the mass (0.5 g/cm^3).
+        torque_scale: Ferrari-Canny torque scale; None uses 1 / (largest distance from the
+            centre of mass to a mesh vertex), so torques are unit-free and comparable to
+            forces.
+        negative_rule: "no_force_closure" (default): a point is negative when no rotation
+            is valid or none has Q_c > 0, so a positive label always means a force-closure
+            grasp; "no_valid_rotation": the paper's literal rule (only an empty g^r makes a
+            negative point; majors with Q_c = 0 are kept).
+    """
+
+    num_points: int = 300
+    num_rotations: int = 36
+    d_min_m: float = 0.020
+    supplementary_step_m: float = 0.001
+    density_kg_m3: float = 500.0
+    torque_scale: float | None = None
+    negative_rule: NegativeRule = "no_force_closure"
+    sweep: SweepConfig = field(default_factory=SweepConfig)
+    contacts: ContactConfig = field(default_factory=ContactConfig)
+    quality: GraspQualityConfig = field(default_factory=GraspQualityConfig)
+
+    def __post_init__(self) -> None:
+        if self.num_points < 1 or self.num_rotations < 1:
+            raise ValueError("num_points and num_rotations must be >= 1")
+        if not 0 < self.d_min_m < 0.5:
+            raise ValueError(f"d_min_m={self.d_min_m} must be in (0, 0.5) metres")
+        if self.supplementary_step_m <= 0:
+            raise ValueError("supplementary_step_m must be > 0")
+        if self.negative_rule not in ("no_force_closure", "no_valid_rotation"):
+            raise ValueError(f"unknown negative_rule {self.negative_rule!r}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class PlanningTimings:
+    """Seconds spent per phase of one object's planning."""
+
+    sampling: float = 0.0
+    sweep: float = 0.0
+    contacts: float = 0.0
+    quality: float = 0.0
+    total: float = 0.0
+    num_candidates: int = 0
+    num_quality_evaluations: int = 0
+
+
+def sweep_samples(mesh: trimesh.Trimesh, config: SweepConfig, rng: np.random.Generator) -> np.ndarray:
+    """Dense surface samples (plus all vertices) used by the collision sweep, (P, 3) metres."""
+    count = int(min(config.max_samples, np.ceil(1.5 * mesh.area / config.sample_spacing_m**2)))
+    samples, _ = trimesh.sample.sample_surface(mesh, count, seed=int(rng.integers(2**31)))
+    return np.concatenate([np.asarray(samples), np.asarray(mesh.vertices)], axis=0)
+
+
+def _evaluate(
+    mesh: trimesh.Trimesh,
+    grasps: GraspBatch,
+    gripper: GripperSpec,
+    config: PlannerConfig,
+    center: np.ndarray,
+    torque_scale: float,
+    q_ref: float | None,
+    timings: PlanningTimings,
+) -> dict[str, np.ndarray]:
+    t0 = time.perf_counter()
+    contacts = close_jaws(mesh, grasps, gripper, config.contacts)
+    t1 = time.perf_counter()
+    K = len(grasps)
+    q_fc = np.zeros(K)
+    q_c = np.zeros(K)
+    score = np.zeros(K)
+    ok = np.flatnonzero(contacts.valid)
+    if len(ok):
+        quality = score_grasps(
+            contacts.points[ok], contacts.normals[ok], center, torque_scale, config.quality, q_ref
+        )
+        q_fc[ok] = quality.q_fc
+        q_c[ok] = quality.q_c
+        score[ok] = quality.score
+    t2 = time.perf_counter()
+    timings.contacts += t1 - t0
+    timings.quality += t2 - t1
+    timings.num_quality_evaluations += len(ok)
+    return {"valid": contacts.valid, "width": contacts.width, "q_fc": q_fc, "q_c": q_c, "score": score}
+
+
+def plan_object(
+    obj: ObjectMesh,
+    gripper: GripperSpec,
+    config: PlannerConfig,
+    rng: np.random.Generator,
+) -> GraspDatabase:
+    """Plan the grasp database of one object (paper IV.A).
+
+    Args:
+        obj: a validated, watertight object (metres).
+        gripper: the gripper.
+        config: planner constants.
+        rng: the only source of randomness (surface sampling).
+
+    Returns:
+        The object's GraspDatabase, with counts and per-phase timings in ``meta``.
+    """
+    timings = PlanningTimings()
+    t_start = time.perf_counter()
+    mesh = obj.mesh
+    center = np.asarray(obj.center_of_mass, dtype=np.float64)
+    torque_scale = (
+        config.torque_scale
+        if config.torque_scale is not None
+        else 1.0 / float(obj.max_vertex_distance_from_com_m)
+    )
+    ref_width = float(min(np.min(obj.obb_extents_m), gripper.max_opening_m))
+    q_ref = reference_quality(center, torque_scale, ref_width, config.quality)
+
+    points, face_index = trimesh.sample.sample_surface(
+        mesh, config.num_points, seed=int(rng.integers(2**31))
+    )
+    points = np.asarray(points, dtype=np.float64)
+    normals = np.asarray(mesh.face_normals[face_index], dtype=np.float64)
+    dense = sweep_samples(mesh, config.sweep, rng)
+    timings.sampling = time.perf_counter() - t_start
+
+    # --- collision sweep: d_deepest for every (point, rotation)
+    t0 = time.perf_counter()
+    sweep = ApproachSweep(gripper, config.num_rotations, config.sweep)
+    N, R = config.num_points, config.num_rotations
+    d_deepest = np.empty((N, R))
+    openings = np.empty((N, R, 3))
+    for i in range(N):
+        d_deepest[i] = sweep.deepest(dense, points[i], normals[i])
+        openings[i] = opening_vectors(normals[i], sweep.angles)
+    timings.sweep = time.perf_counter() - t0
+    rotation_valid = d_deepest > config.d_min_m
+
+    # --- close and score every valid rotation
+    pi, ri = np.nonzero(rotation_valid)
+    timings.num_candidates = len(pi)
+    candidates = GraspBatch(points[pi], normals[pi], openings[pi, ri], d_deepest[pi, ri])
+    result = _evaluate(mesh, candidates, gripper, config, center, torque_scale, q_ref, timings)
+
+    # --- major grasp per point: best score (ties: larger Q_c, then the shallower rotation index)
+    score_grid = np.full((N, R), -1.0)
+    qc_grid = np.full((N, R), -1.0)
+    score_grid[pi, ri] = np.where(result["valid"], result["score"], -0.5)
+    qc_grid[pi, ri] = np.where(result["valid"], result["q_c"], -0.5)
+    best = np.lexsort((-qc_grid, -score_grid), axis=1)[:, 0] if R > 1 else np.zeros(N, dtype=int)
+    best_valid = rotation_valid[np.arange(N), best] & (score_grid[np.arange(N), best] > -0.75)
+    # an invalid jaw closure is no grasp at all
+    best_valid &= qc_grid[np.arange(N), best] > -0.25
+    if config.negative_rule == "no_force_closure":
+        is_major = best_valid & (qc_grid[np.arange(N), best] > 0.0)
+    else:
+        is_major = best_valid
+    candidate_row = -np.ones((N, R), dtype=np.int64)
+    candidate_row[pi, ri] = np.arange(len(pi))
+    major_idx = np.flatnonzero(is_major)
+    rows = candidate_row[major_idx, best[major_idx]]
+    major = candidates[rows] if len(rows) else GraspBatch(
+        np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
+    )
+
+    # --- supplementary grasps every step from D_min up to (excluding) the major depth
+    step = config.supplementary_step_m
+    counts = np.maximum(0, np.ceil((major.depth - config.d_min_m) / step - 1e-9).astype(int))
+    owner = np.repeat(np.arange(len(major)), counts)
+    local = np.concatenate([np.arange(c) for c in counts]) if len(counts) else np.zeros(0, int)
+    supp_depth = config.d_min_m + step * local
+    supp = GraspBatch(
+        major.points[owner], major.approach[owner], major.opening[owner], supp_depth
+    )
+    supp_result = _evaluate(mesh, supp, gripper, config, center, torque_scale, q_ref, timings)
+    keep = supp_result["valid"] & (supp_result["q_c"] > 0.0)
+    # sort: by owner, then descending score (then descending Q_c)
+    order = np.lexsort((-supp_result["q_c"], -supp_result["score"], owner))
+    order = order[keep[order]]
+    supp_owner = owner[order]
+    offsets = np.concatenate([[0], np.cumsum(np.bincount(supp_owner, minlength=len(major)))])
+
+    negative = np.flatnonzero(~is_major)
+    timings.total = time.perf_counter() - t_start
+    major_res = {k: v[rows] for k, v in result.items()}
+    meta = {
+        "object_source": str(obj.source),
+        "center_of_mass": center.tolist(),
+        "mass_kg": float(obj.mass_kg(config.density_kg_m3)),
+        "volume_m3": float(obj.volume_m3),
+        "torque_scale": float(torque_scale),
+        "q_ref": None if q_ref is None else float(q_ref),
+        "q_ref_width_m": ref_width,
+        "gripper": gripper.to_dict(),
+        "planner": config.to_dict(),
+        "counts": {
+            "points": N,
+            "rotations": R,
+            "valid_rotations": int(rotation_valid.sum()),
+            "major": int(len(major)),
+            "supplementary": int(len(order)),
+            "negative": int(len(negative)),
+        },
+        "timings_s": asdict(timings),
+    }
+    log.debug("%s: %s", obj.name, meta["counts"])
+    return GraspDatabase(
+        object_name=obj.name,
+        meta=meta,
+        major_points=major.points,
+        major_approach=major.approach,
+        major_opening=major.opening,
+        major_depth=major.depth,
+        major_width=major_res["width"],
+        major_q_fc=major_res["q_fc"],
+        major_q_c=major_res["q_c"],
+        major_score=major_res["score"],
+        major_sample_index=major_idx.astype(np.int64),
+        supp_offsets=offsets.astype(np.int64),
+        supp_depth=supp.depth[order],
+        supp_width=supp_result["width"][order],
+        supp_q_fc=supp_result["q_fc"][order],
+        supp_q_c=supp_result["q_c"][order],
+        supp_score=supp_result["score"][order],
+        neg_points=points[negative],
+        neg_normals=normals[negative],
+    )

@@ -1,0 +1,199 @@
+"""Grasp-quality labels: Q_fc, Q_b (eq. 1), Q_c (eq. 2) and the normalised training score."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from graspnet2.quality.errors import GraspQualityError
+from graspnet2.quality.ferrari_canny import ferrari_canny, ferrari_canny_no_torsion
+
+SCORE_MODES = ("raw", "no_torsion")
+
+
+@dataclass(frozen=True)
+class GraspQualityConfig:
+    """How grasps are scored.
+
+    Attributes:
+        mu: Coulomb friction coefficient (paper: 0.2).
+        num_cone_edges: edges of each polyhedral friction cone.
+        soft_finger_radius: soft-contact radius in metres for Q_fc (0: hard contacts, which
+            makes every two-contact Q_fc 0).
+        score_mode: what ranks force-closure grasps: "raw" uses Q_fc itself, "no_torsion"
+            the hard-contact epsilon without the jaw-axis torsion
+            (``ferrari_canny_no_torsion``).
+        normalize: divide the score by the object's ``reference_quality`` and clip to [0, 1].
+    """
+
+    mu: float = 0.2
+    num_cone_edges: int = 8
+    soft_finger_radius: float = 0.005
+    score_mode: str = "no_torsion"
+    normalize: bool = True
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.mu) or self.mu <= 0:
+            raise GraspQualityError(f"mu must be > 0, got {self.mu}")
+        if int(self.num_cone_edges) != self.num_cone_edges or self.num_cone_edges < 3:
+            raise GraspQualityError(
+                f"num_cone_edges must be an integer >= 3, got {self.num_cone_edges}"
+            )
+        if not np.isfinite(self.soft_finger_radius) or self.soft_finger_radius < 0:
+            raise GraspQualityError(
+                f"soft_finger_radius must be >= 0 metres, got {self.soft_finger_radius}"
+            )
+        if self.score_mode not in SCORE_MODES:
+            raise GraspQualityError(
+                f"unknown score_mode {self.score_mode!r}; expected one of {SCORE_MODES}"
+            )
+
+
+@dataclass(frozen=True)
+class GraspQuality:
+    """Quality of K grasps; every field is a (K,) float array.
+
+    Attributes:
+        q_fc: Ferrari-Canny epsilon with soft fingers (paper eq. 3), >= 0.
+        q_b: 1.0 where q_fc > 0 (force closure), else 0.0 (eq. 1).
+        q_c: q_b * q_fc (eq. 2).
+        score: the training label, q_b * (score_mode's value), divided by q_ref and clipped to
+            [0, 1] when the config normalises.
+    """
+
+    q_fc: np.ndarray
+    q_b: np.ndarray
+    q_c: np.ndarray
+    score: np.ndarray
+
+
+def _mode_value(
+    points: np.ndarray,
+    normals: np.ndarray,
+    center: np.ndarray,
+    torque_scale: float,
+    config: GraspQualityConfig,
+) -> np.ndarray:
+    if config.score_mode == "raw":
+        return ferrari_canny(
+            points,
+            normals,
+            center,
+            config.mu,
+            config.num_cone_edges,
+            torque_scale,
+            config.soft_finger_radius,
+        )
+    return ferrari_canny_no_torsion(
+        points, normals, center, config.mu, config.num_cone_edges, torque_scale
+    )
+
+
+def pinch_contacts(
+    center: np.ndarray, width: float, axis: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ideal antipodal pinch: contacts at center +- width/2 axis, normals +-axis.
+
+    Args:
+        center: (3,) centre of mass, metres.
+        width: contact separation, metres.
+        axis: (3,) closing direction (any length).
+
+    Returns:
+        points (1, 2, 3) and outward normals (1, 2, 3).
+    """
+    axis = np.asarray(axis, dtype=np.float64)
+    axis = axis / np.linalg.norm(axis)
+    center = np.asarray(center, dtype=np.float64)
+    points = np.stack([center + 0.5 * width * axis, center - 0.5 * width * axis])[None]
+    normals = np.stack([axis, -axis])[None]
+    return points, normals
+
+
+def reference_quality(
+    center: np.ndarray, torque_scale: float, width: float, config: GraspQualityConfig
+) -> float:
+    """Score-mode value of the ideal pinch through the centre of mass, for normalising labels.
+
+    Two contacts at ``center +- width/2 * axis`` with exactly opposed normals; the value does
+    not depend on the axis (the cone phases are chosen covariantly, see
+    ``wrenches.tangent_frames``).
+
+    Args:
+        center: (3,) centre of mass, metres.
+        torque_scale: 1/metres, the same value the object's grasps are scored with.
+        width: contact separation in metres (e.g. a typical grasp width on the object).
+        config: the scoring configuration.
+
+    Returns:
+        The reference value (> 0 for any valid input).
+
+    Raises:
+        GraspQualityError: for a non-positive or non-finite width.
+    """
+    if not np.isfinite(width) or width <= 0:
+        raise GraspQualityError(f"width must be > 0 metres, got {width}")
+    points, normals = pinch_contacts(center, width, np.array([1.0, 0.0, 0.0]))
+    return float(_mode_value(points, normals, np.asarray(center), torque_scale, config)[0])
+
+
+def score_grasps(
+    points: np.ndarray,
+    normals: np.ndarray,
+    center: np.ndarray,
+    torque_scale: float,
+    config: GraspQualityConfig,
+    q_ref: float | None = None,
+) -> GraspQuality:
+    """Score K grasps of one object.
+
+    Args:
+        points: (K, C, 3) contact points, metres.
+        normals: (K, C, 3) outward unit surface normals.
+        center: (3,) centre of mass, metres.
+        torque_scale: 1/metres; the planner passes 1 / (largest distance from the centre of
+            mass to a mesh vertex).
+        config: scoring configuration.
+        q_ref: the object's ``reference_quality``; required when ``config.normalize``,
+            ignored otherwise.
+
+    Returns:
+        GraspQuality with (K,) arrays. The score-mode value is computed only where q_b = 1.
+
+    Raises:
+        GraspQualityError: on malformed inputs, or a missing / non-positive q_ref when
+            normalising.
+    """
+    if config.normalize and (q_ref is None or not np.isfinite(q_ref) or q_ref <= 0):
+        raise GraspQualityError(
+            f"config.normalize needs q_ref > 0 (see reference_quality), got {q_ref}"
+        )
+    q_fc = ferrari_canny(
+        points,
+        normals,
+        center,
+        config.mu,
+        config.num_cone_edges,
+        torque_scale,
+        config.soft_finger_radius,
+    )
+    q_b = (q_fc > 0).astype(np.float64)
+    q_c = q_b * q_fc
+    if config.score_mode == "raw":
+        value = q_c
+    else:
+        value = np.zeros_like(q_fc)
+        closed = np.flatnonzero(q_b)
+        if closed.size:
+            value[closed] = _mode_value(
+                np.asarray(points)[closed],
+                np.asarray(normals)[closed],
+                center,
+                torque_scale,
+                config,
+            )
+    score = q_b * value
+    if config.normalize:
+        score = np.clip(score / q_ref, 0.0, 1.0)
+    return GraspQuality(q_fc=q_fc, q_b=q_b, q_c=q_c, score=score)

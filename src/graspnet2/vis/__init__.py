@@ -1,0 +1,1 @@
+"""Visualisation: gripper outlines (pure numpy) and rerun logging of objects, grasps, scenes."""
