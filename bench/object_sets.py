@@ -44,7 +44,7 @@ PROBE_M = 1e-4  # step along the normal; larger than the micrometre gaps between
 log = logging.getLogger("bench.object_sets")
 
 
-def load_all(object_set, names, weld_gap_m=None):
+def load_all(object_set, names):
     """Load each object, timing it; returns (objects, rows, rejects)."""
     objects, rows, rejects = [], [], []
     for name in tqdm(names, desc=type(object_set).__name__, unit="obj"):
@@ -56,14 +56,20 @@ def load_all(object_set, names, weld_gap_m=None):
             rejects.append({"name": name, "reason": reason})
             continue
         load_s = time.perf_counter() - t0
-        weld_s = None
-        if weld_gap_m is not None:
+        weld_s = growth = overlap = None
+        if hasattr(object_set, "weld_pieces"):  # random_urdfs: time the weld union alone
             t0 = time.perf_counter()
-            weld_convex_pieces(obj.collision_pieces, weld_gap_m)
+            object_set.weld_pieces(obj.collision_pieces)
             weld_s = time.perf_counter() - t0
+            # Against the plain union: the solid the pieces describe (a few of them overlap).
+            plain = weld_convex_pieces(obj.collision_pieces, 0.0)
+            growth = obj.volume_m3 / plain.volume - 1.0
+            overlap = 1.0 - plain.volume / sum(p.volume for p in obj.collision_pieces)
         t0 = time.perf_counter()
         row = describe(obj)
         row.update(load_s=load_s, weld_union_s=weld_s, properties_s=time.perf_counter() - t0)
+        row["weld_volume_growth"] = growth
+        row["piece_overlap_fraction"] = overlap
         objects.append(obj)
         rows.append(row)
     return objects, rows, rejects
@@ -93,6 +99,7 @@ def summarise(objects, rows, rejects):
     obb = np.array([r["obb_extents_m"] for r in rows])
     load = [r["load_s"] for r in rows]
     weld = [r["weld_union_s"] for r in rows if r["weld_union_s"] is not None]
+    growth = [r["weld_volume_growth"] for r in rows if r["weld_volume_growth"] is not None]
     fit = {}
     for opening in OPENINGS_M:
         key = f"{opening * 1e3:.0f}mm"
@@ -112,6 +119,11 @@ def summarise(objects, rows, rejects):
             {"median": float(np.median(weld)), **quantiles(weld, (90, 99, 100))} if weld else None
         ),
         "properties_s_median": float(np.median([r["properties_s"] for r in rows])),
+        "weld_volume_growth": quantiles(growth, (50, 95, 99, 100)) if growth else None,
+        "objects_with_pieces_overlapping_over_1e-4_of_volume": [
+            r["name"] for r in rows if (r["piece_overlap_fraction"] or 0.0) > 1e-4
+        ],
+        "thinner_than_2mm": [r["name"] for r in rows if r["obb_extents_m"][0] < 0.002],
         "fraction_wider_than_opening_on_every_axis": fit,
         "obb_shortest_side_m": quantiles(shortest),
         "obb_middle_side_m": quantiles(obb[:, 1]),
@@ -146,7 +158,7 @@ def internal_face_check(objects, count, weld_gap_m, samples=2000):
     raw_f, plain_f, welded_f, plain_bodies = [], [], [], []
     for k, obj in enumerate(tqdm(picks, desc="internal faces", unit="obj")):
         raw = trimesh.util.concatenate(list(obj.collision_pieces))
-        plain = weld_convex_pieces(obj.collision_pieces, 0.0)
+        plain = weld_convex_pieces(obj.collision_pieces, 0.0)  # plain manifold union
         raw_f.append(inside_fraction(raw, obj.mesh, samples, k))
         plain_f.append(inside_fraction(plain, obj.mesh, samples, k))
         welded_f.append(inside_fraction(obj.mesh, obj.mesh, samples, k))
@@ -155,7 +167,7 @@ def internal_face_check(objects, count, weld_gap_m, samples=2000):
         "objects": len(picks),
         "samples_per_object": samples,
         "probe_m": PROBE_M,
-        "weld_gap_m": weld_gap_m,
+        "weld_gap_m_max": weld_gap_m,
         "raw_pieces_inside_fraction": quantiles(raw_f, (5, 50, 95)) | {"mean": np.mean(raw_f)},
         "plain_union_inside_fraction": quantiles(plain_f, (5, 50, 95)) | {"mean": np.mean(plain_f)},
         "plain_union_single_body_fraction": float(np.mean(np.array(plain_bodies) == 1)),
@@ -185,7 +197,7 @@ def main() -> None:
     urdfs = make_object_set("random_urdfs", limit=args.limit)
     gap = urdfs.config.weld_gap_m
     t0 = time.perf_counter()
-    objects, rows, rejects = load_all(urdfs, urdfs.names(), weld_gap_m=gap)
+    objects, rows, rejects = load_all(urdfs, urdfs.names())
     summary = summarise(objects, rows, rejects)
     summary["wall_s"] = time.perf_counter() - t0
     summary["internal_faces"] = internal_face_check(

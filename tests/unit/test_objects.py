@@ -171,7 +171,7 @@ def test_random_urdf_object_loads(object_000):
     assert all(p.is_convex and p.is_volume for p in obj.collision_pieces)
     assert np.all(np.diff(obj.obb_extents_m) >= 0)
     assert obj.min_width_m <= obj.obb_extents_m[0] + 1e-12
-    # The weld grows the surface by at most 0.05 mm: the volume stays within 2 % of the pieces'.
+    # The weld grows the surface by 0.01 mm here: the volume stays within 2 % of the pieces'.
     pieces_volume = sum(p.volume for p in obj.collision_pieces)
     assert obj.volume_m3 == pytest.approx(pieces_volume, rel=0.02)
 
@@ -223,6 +223,34 @@ def test_random_urdfs_bad_configs(tmp_path):
         RandomUrdfsObjectSet(RandomUrdfsConfig(ids=(1, 1000, 1001))).names()
     with pytest.raises(FileNotFoundError, match="nowhere"):
         RandomUrdfsObjectSet(RandomUrdfsConfig(data_root=str(tmp_path / "nowhere"))).names()
+
+
+URDF = """<robot name="blob"><link name="l">
+  <visual><origin rpy="0 0 1.5707963267948966" xyz="0.1 0 0"/>
+    <geometry><mesh filename="{name}.obj" scale="0.01 0.01 0.01"/></geometry></visual>
+  <collision><origin rpy="0 0 1.5707963267948966" xyz="0.1 0 0"/>
+    <geometry><mesh filename="{name}.obj" scale="0.01 0.01 0.01"/></geometry></collision>
+</link></robot>"""
+
+
+def test_urdf_scale_and_origin_are_applied(tmp_path):
+    # Two touching 2 x 3 x 4 cm halves (in centimetres, scale 0.01), turned 90 deg about z.
+    halves = [_box((1.0, 3.0, 4.0), (-0.5, 0, 0)), _box((1.0, 3.0, 4.0), (0.5, 0, 0))]
+    _write_obj_groups(tmp_path / "007" / "007.obj", halves)
+    (tmp_path / "007" / "007.urdf").write_text(URDF.format(name="007"))
+    (tmp_path / "008").mkdir()
+    (tmp_path / "008" / "008.urdf").write_text(
+        '<robot name="b"><link name="l"><visual><geometry><box size="1 1 1"/></geometry>'
+        "</visual></link></robot>"
+    )
+    folder = RandomUrdfsObjectSet(RandomUrdfsConfig(data_root=str(tmp_path)))
+    assert folder.names() == ["007", "008"]
+    obj = folder.load("007")
+    np.testing.assert_allclose(obj.extents_m, [0.03, 0.02, 0.04], atol=1e-4)  # +- the weld
+    np.testing.assert_allclose(obj.center_of_mass, [0.1, 0, 0], atol=1e-9)
+    assert obj.body_count == 1 and len(obj.collision_pieces) == 2
+    with pytest.raises(InvalidMeshError, match="not a mesh"):
+        folder.load("008")
 
 
 def test_object_set_pickles_for_worker_processes():

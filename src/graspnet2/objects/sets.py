@@ -9,9 +9,12 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
+import trimesh
+
 from graspnet2.objects.errors import InvalidMeshError, ObjectSetError
 from graspnet2.objects.io import (
     MESH_SUFFIXES,
+    MeshRef,
     load_pieces,
     load_surface,
     parse_urdf_meshes,
@@ -62,7 +65,8 @@ class RandomUrdfsConfig:
         ids: explicit object numbers (e.g. (0, 17, 168)), in this order; None means all found.
         data_root: the folder holding NNN/NNN.urdf; None uses pybullet_data's random_urdfs.
         weld_gap_m: gaps between touching convex pieces up to about this size are closed when the
-            pieces are merged into one surface (the surface grows by at most this), metres.
+            pieces are merged into one surface, metres. The weld tries weld_gap_m / 5 first and
+            uses weld_gap_m only where that joins more pieces; the surface grows by the gap used.
     """
 
     limit: int | None = None
@@ -124,6 +128,12 @@ class RandomUrdfsObjectSet:
         return list(self._names)
 
     def load(self, name: str) -> ObjectMesh:
+        """Read NAME/NAME.urdf and its meshes; weld, repair and validate the surface.
+
+        Raises:
+            InvalidMeshError: the object is unusable (the reason says why).
+            FileNotFoundError: the URDF does not exist.
+        """
         urdf = self.root / name / f"{name}.urdf"
         if not urdf.is_file():
             raise FileNotFoundError(f"random_urdfs object {name!r}: {urdf} does not exist")
@@ -134,8 +144,8 @@ class RandomUrdfsObjectSet:
         if not hulls:
             raise InvalidMeshError(name, f"{refs.visual[0].path} has no piece with volume")
         try:
-            surface = weld_convex_pieces(hulls, self.config.weld_gap_m)
-        except ValueError as err:
+            surface = self.weld_pieces(hulls)
+        except (ValueError, RuntimeError) as err:  # the boolean engine's failures
             reason = f"merging {len(hulls)} convex pieces failed: {err}"
             raise InvalidMeshError(name, reason) from err
         surface = prepare_mesh(surface, name)
@@ -144,6 +154,24 @@ class RandomUrdfsObjectSet:
         )
         collision = hulls if same else convex_pieces(_placed_pieces(refs.collision, name))
         return ObjectMesh(name=name, mesh=surface, collision_pieces=tuple(collision), source=urdf)
+
+    def weld_pieces(self, pieces: Sequence[trimesh.Trimesh]) -> trimesh.Trimesh:
+        """Merge an object's convex pieces into one surface, as :meth:`load` does.
+
+        A small gap (weld_gap_m / 5) first, since the surface grows by the gap used, which matters
+        for the mass of thin-walled blobs; the full gap only where it joins bodies the small one
+        leaves apart.
+
+        Raises:
+            ValueError: no pieces, or the boolean engine failed.
+        """
+        gap = float(self.config.weld_gap_m)
+        surface = weld_convex_pieces(pieces, gap / 5)
+        if surface.body_count > 1 and gap > 0:
+            wider = weld_convex_pieces(pieces, gap)
+            if wider.body_count < surface.body_count:
+                surface = wider
+        return surface
 
     def _list_names(self) -> list[str]:
         if not self.root.is_dir():
@@ -169,7 +197,7 @@ class RandomUrdfsObjectSet:
         return _window(names, self.config.start, self.config.limit)
 
 
-def _placed_pieces(refs: Sequence, name: str) -> list:
+def _placed_pieces(refs: Sequence[MeshRef], name: str) -> list[trimesh.Trimesh]:
     pieces = []
     for ref in refs:
         raw = load_pieces(ref.path, name)
@@ -251,7 +279,7 @@ class MeshFolderObjectSet:
         if self.config.union_bodies and surface.body_count > 1:
             try:
                 united = union_bodies(surface)
-            except ValueError as err:
+            except (ValueError, RuntimeError) as err:  # the boolean engine's failures
                 raise InvalidMeshError(
                     name, f"uniting {surface.body_count} bodies failed: {err}"
                 ) from err

@@ -1,0 +1,65 @@
+"""Static matplotlib figures (PNG) for reports: an object's grasps like the paper's Fig. 2."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection  # noqa: E402
+
+from graspnet2.geometry.gripper import GripperSpec  # noqa: E402
+from graspnet2.planning.database import GraspDatabase  # noqa: E402
+from graspnet2.vis.gripper_lines import grasp_outlines, red_to_green  # noqa: E402
+
+
+def _draw_object(ax, db: GraspDatabase, max_grasps: int) -> None:
+    gripper = GripperSpec.from_dict(db.meta["gripper"])
+    if "mesh_vertices" in db.extra:
+        v, f = db.extra["mesh_vertices"], db.extra["mesh_faces"]
+        ax.add_collection3d(
+            Poly3DCollection(v[f], facecolor=(0.75, 0.75, 0.8, 0.25), edgecolor="none")
+        )
+        lo, hi = v.min(axis=0), v.max(axis=0)
+    else:
+        lo, hi = db.major_points.min(axis=0), db.major_points.max(axis=0)
+    if db.num_major:
+        order = np.argsort(db.major_score)[::-1][:max_grasps]
+        grasps = db.major_grasps()[order]
+        strips = grasp_outlines(grasps.poses(), gripper, db.major_width[order])
+        colours = np.repeat(red_to_green(db.major_score[order]) / 255.0, 2, axis=0)
+        ax.add_collection3d(Line3DCollection(strips, colors=colours, linewidths=0.7))
+    if db.num_negative:
+        p, n = db.neg_points, db.neg_normals
+        ax.scatter(*p.T, s=2, c="red", depthshade=False)
+        ax.add_collection3d(
+            Line3DCollection(np.stack([p, p + 0.006 * n], axis=1), colors="red", linewidths=0.4)
+        )
+    centre, half = 0.5 * (lo + hi), 0.5 * np.max(hi - lo) + 0.03
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1, 1, 1), zoom=1.5)
+    ax.set_axis_off()
+    ax.set_title(f"{db.object_name}: {db.num_major} grasps, {db.num_negative} negative", fontsize=8)
+
+
+def plot_object_grasps(
+    databases: list[GraspDatabase], out_path: str | Path, max_grasps: int = 40, columns: int = 4
+) -> Path:
+    """Grid of objects with their major grasps (red to green by score) and negative normals."""
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    rows = int(np.ceil(len(databases) / columns))
+    fig = plt.figure(figsize=(3.2 * columns, 3.2 * rows), dpi=110)
+    for k, db in enumerate(databases):
+        ax = fig.add_subplot(rows, columns, k + 1, projection="3d")
+        ax.view_init(elev=30, azim=45)
+        _draw_object(ax, db, max_grasps)
+    fig.tight_layout()
+    fig.savefig(out_path)
+    plt.close(fig)
+    return out_path

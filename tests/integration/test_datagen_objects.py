@@ -1,0 +1,109 @@
+"""The datagen Hydra app end to end: stage=objects plans, resumes, rejects bad meshes, shards."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from hydra import compose, initialize_config_dir
+
+from graspnet2.pipelines.config import ConfigError
+from graspnet2.pipelines.datagen import run
+from graspnet2.pipelines.paths import CONFIG_DIR
+from graspnet2.planning import GraspDatabase
+
+FAST = ["planner.num_points=40", "planner.num_rotations=8", "rrd_objects=2", "num_workers=1"]
+
+
+def _cfg(tmp_path: Path, *overrides: str):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose(
+            config_name="datagen",
+            overrides=[f"paths.output_dir={tmp_path}", *FAST, *overrides],
+        )
+
+
+@pytest.fixture
+def mesh_folder(tmp_path: Path) -> Path:
+    root = tmp_path / "meshes_root"
+    (root / "meshes").mkdir(parents=True)
+    trimesh.creation.box(extents=(0.03, 0.05, 0.08)).export(root / "meshes" / "box.obj")
+    trimesh.creation.cylinder(radius=0.02, height=0.09).export(root / "meshes" / "can.obj")
+    trimesh.creation.box(extents=(40.0, 50.0, 80.0)).export(root / "meshes" / "millimetres.obj")
+    return root
+
+
+def test_plans_rejects_and_resumes(tmp_path: Path, mesh_folder: Path) -> None:
+    cfg = _cfg(tmp_path, "objects=mesh_folder", f"objects.root={mesh_folder}")
+    metrics = run(cfg)
+    assert metrics["planned"] == 2 and metrics["rejected"] == 1
+    out = tmp_path / "quickstart" / "objects"
+    report = json.loads((out / "_report_shard0of1.json").read_text())
+    reasons = {o["name"]: o.get("reason", "") for o in report["objects"]}
+    assert "millimetres" in reasons["millimetres"]
+    db = GraspDatabase.load(out / "can.grasps.npz")
+    assert db.num_major > 0 and db.meta["planner"]["num_points"] == 40
+    assert (tmp_path / "quickstart" / "object_grasps.rrd").stat().st_size > 1000
+    mtime = (out / "box.grasps.npz").stat().st_mtime_ns
+    again = run(cfg)  # resume: nothing to do for the two finished objects
+    assert again["skipped_already_done"] == 2 and again["planned"] == 0
+    assert (out / "box.grasps.npz").stat().st_mtime_ns == mtime
+
+
+def test_interrupted_write_is_replanned(tmp_path: Path, mesh_folder: Path) -> None:
+    cfg = _cfg(tmp_path, "objects=mesh_folder", f"objects.root={mesh_folder}")
+    run(cfg)
+    out = tmp_path / "quickstart" / "objects"
+    (out / "box.grasps.npz").write_bytes(b"truncated")
+    metrics = run(cfg)
+    assert metrics["planned"] == 1 and metrics["skipped_already_done"] == 1
+    GraspDatabase.load(out / "box.grasps.npz")
+
+
+def test_shards_partition_the_objects_and_are_deterministic(tmp_path: Path, mesh_folder: Path) -> None:
+    base = ["objects=mesh_folder", f"objects.root={mesh_folder}", "shard.count=2"]
+    run(_cfg(tmp_path / "a", *base, "shard.index=0"))
+    run(_cfg(tmp_path / "a", *base, "shard.index=1"))
+    run(_cfg(tmp_path / "b", *base[:2]))
+    a = sorted(p.name for p in (tmp_path / "a" / "quickstart" / "objects").glob("*.npz"))
+    b = sorted(p.name for p in (tmp_path / "b" / "quickstart" / "objects").glob("*.npz"))
+    assert a == b == ["box.grasps.npz", "can.grasps.npz"]
+    for name in a:
+        da = GraspDatabase.load(tmp_path / "a" / "quickstart" / "objects" / name)
+        db = GraspDatabase.load(tmp_path / "b" / "quickstart" / "objects" / name)
+        assert np.array_equal(da.major_points, db.major_points)
+
+
+def test_random_urdfs_default_and_bad_keys(tmp_path: Path) -> None:
+    metrics = run(_cfg(tmp_path, "objects.limit=2"))
+    assert metrics["planned"] == 2
+    with pytest.raises(ConfigError, match="unknown key"):
+        run(_cfg(tmp_path, "+planner.num_point=3"))
+    with pytest.raises(ConfigError, match="shard.index"):
+        run(_cfg(tmp_path, "shard.index=3"))
+
+
+def test_cli_multirun_with_joblib_launcher(tmp_path: Path, mesh_folder: Path, repo_root: Path) -> None:
+    """`-m hydra/launcher=joblib_local` runs two shards as two processes."""
+    cmd = [
+        sys.executable,
+        str(repo_root / "datagen" / "generate.py"),
+        "-m",
+        "hydra/launcher=joblib_local",
+        "hydra.launcher.n_jobs=2",
+        f"paths.output_dir={tmp_path}",
+        "objects=mesh_folder",
+        f"objects.root={mesh_folder}",
+        "shard.count=2",
+        "shard.index=0,1",
+        *FAST,
+    ]
+    subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=300)
+    names = sorted(p.name for p in (tmp_path / "quickstart" / "objects").glob("*.npz"))
+    assert names == ["box.grasps.npz", "can.grasps.npz"]
+    assert len(list((tmp_path / "quickstart" / "objects").glob("_report_shard*of2.json"))) == 2

@@ -1,0 +1,39 @@
+"""Module boundaries of shared/STYLE.md, checked by importing each package in a fresh interpreter."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+FORBIDDEN = {
+    "graspnet2.geometry": {"torch", "pybullet", "lightning", "hydra", "rerun", "trimesh", "fcl"},
+    "graspnet2.quality": {"torch", "pybullet", "lightning", "hydra", "rerun", "trimesh", "fcl"},
+    "graspnet2.objects": {"torch", "pybullet", "lightning", "hydra", "rerun"},
+    "graspnet2.planning": {"torch", "pybullet", "lightning", "hydra", "rerun"},
+}
+
+
+@pytest.mark.parametrize("module", sorted(FORBIDDEN))
+def test_module_does_not_import(module: str) -> None:
+    code = (
+        "import importlib, json, sys; importlib.import_module(%r); "
+        "print(json.dumps(sorted({m.split('.')[0] for m in sys.modules})))" % module
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    loaded = set(json.loads(out.stdout.strip().splitlines()[-1]))
+    assert not (FORBIDDEN[module] & loaded), f"{module} imports {FORBIDDEN[module] & loaded}"
+
+
+def test_only_pipelines_instantiate_configs(repo_root) -> None:
+    """Library code never calls hydra.utils.instantiate or receives a DictConfig."""
+    offenders = []
+    for path in (repo_root / "src" / "graspnet2").rglob("*.py"):
+        if "pipelines" in path.parts:
+            continue
+        text = path.read_text()
+        if "instantiate(" in text or "DictConfig" in text or "import hydra" in text:
+            offenders.append(str(path.relative_to(repo_root)))
+    assert not offenders
