@@ -6,6 +6,10 @@ grasp), contacts and normals by exact line/ellipsoid intersection. Most rotation
 friction cone (prefilter hits); the normals are generally not coplanar with the contact line,
 unlike a box's.
 
+A second, near-antipodal set (chords within a few degrees of a principal axis, mostly in force
+closure) times the qhull path itself, the Dex-Net-style per-facet QP and qhull's default
+options on the same grasps.
+
 Run: .venv/bin/python bench/ferrari_canny.py [--points 300] [--repeats 5]
 """
 
@@ -73,7 +77,16 @@ def planner_mix(
     return _chords(origin, r.reshape(-1, 3))
 
 
+def near_antipodal(num: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Chords near a random principal axis through points near the centre: (num, 2, 3) each."""
+    origin = rng.uniform(-0.2, 0.2, size=(num, 3)) * SEMI_AXES
+    direction = np.eye(3)[rng.integers(0, 3, size=num)] + rng.normal(scale=0.04, size=(num, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    return _chords(origin, direction)
+
+
 def median_ms_per_grasp(fn, num: int, repeats: int) -> float:
+    """Median over repeats of (wall time of fn()) / num, in milliseconds."""
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
@@ -85,120 +98,134 @@ def median_ms_per_grasp(fn, num: int, repeats: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--points", type=int, default=300, help="surface points (x 18 rotations)")
-    parser.add_argument("--qp-grasps", type=int, default=200, help="subset for the slow QP")
+    parser.add_argument("--antipodal", type=int, default=400, help="near-antipodal grasps")
+    parser.add_argument("--qp-grasps", type=int, default=200, help="of those, for the slow QP")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-
     rng = np.random.default_rng(args.seed)
-    points, normals = planner_mix(args.points, 18, rng)
     center = np.zeros(3)
     torque_scale = 1.0 / float(SEMI_AXES.max())
     kw = dict(mu=MU, num_cone_edges=EDGES, torque_scale=torque_scale)
-    n_in = -normals
-    hits = two_contact_prefilter(points, n_in, MU, torsion=True)
-    hits_hard = two_contact_prefilter(points, n_in, MU, torsion=False)
-    passed = ~hits
-
-    q = ferrari_canny(points, normals, center, **kw, soft_finger_radius=SOFT_R)
-    q_nt = ferrari_canny_no_torsion(points, normals, center, **kw)
-    sub = slice(0, min(args.qp_grasps, len(points)))
-    q_qp = ferrari_canny_per_facet_qp(points[sub], normals[sub], center, **kw)
-    closed = q[sub] > 0
-    w_all = grasp_wrenches(points, n_in, center, MU, EDGES, torque_scale, SOFT_R)
-
-    def qhull_default_options() -> None:
-        for w in w_all:
-            hull_epsilon(w, fast=False)
-
     r = args.repeats
-    k, k_pass, k_qp = len(points), int(passed.sum()), min(args.qp_grasps, len(points))
-    pass_pts, pass_nrm = points[passed], normals[passed]
-    hit_pts, hit_nrm = points[hits], normals[hits]
-    timing = {
-        "ferrari_canny_mix": median_ms_per_grasp(
-            lambda: ferrari_canny(points, normals, center, **kw), k, r
+
+    # Realistic mix: most grasps are prefilter hits.
+    pts, nrm = planner_mix(args.points, 18, rng)
+    hits = two_contact_prefilter(pts, -nrm, MU, torsion=True)
+    hits_hard = two_contact_prefilter(pts, -nrm, MU, torsion=False)
+    q = ferrari_canny(pts, nrm, center, **kw, soft_finger_radius=SOFT_R)
+    q_nt = ferrari_canny_no_torsion(pts, nrm, center, **kw)
+    fc = q > 0
+    k = len(pts)
+    mix_ms = {
+        "ferrari_canny": median_ms_per_grasp(lambda: ferrari_canny(pts, nrm, center, **kw), k, r),
+        "ferrari_canny_prefilter_hits_only": median_ms_per_grasp(
+            lambda: ferrari_canny(pts[hits], nrm[hits], center, **kw), int(hits.sum()), r
         ),
         "ferrari_canny_prefilter_passed_only": median_ms_per_grasp(
-            lambda: ferrari_canny(pass_pts, pass_nrm, center, **kw), k_pass, r
+            lambda: ferrari_canny(pts[~hits], nrm[~hits], center, **kw), int((~hits).sum()), r
         ),
-        "ferrari_canny_prefilter_hits_only": median_ms_per_grasp(
-            lambda: ferrari_canny(hit_pts, hit_nrm, center, **kw), k - k_pass, r
+        "ferrari_canny_no_torsion": median_ms_per_grasp(
+            lambda: ferrari_canny_no_torsion(pts, nrm, center, **kw), k, r
         ),
-        "ferrari_canny_mix_prefilter_off": median_ms_per_grasp(
-            lambda: ferrari_canny(points, normals, center, **kw, prefilter=False), k, r
+    }
+    outside = fc & hits_hard
+    mix = {
+        "grasps": k,
+        "prefilter_hit_fraction_soft": float(hits.mean()),
+        "prefilter_hit_fraction_hard": float(hits_hard.mean()),
+        "force_closure_fraction_soft": float(fc.mean()),
+        "no_torsion_positive_fraction": float((q_nt > 0).mean()),
+        "soft_closures_with_line_outside_circular_cone": int(outside.sum()),
+        "soft_closures_total": int(fc.sum()),
+        "q_fc_median_of_soft_closures": float(np.median(q[fc])) if fc.any() else 0.0,
+        "q_fc_median_of_line_outside_closures": float(np.median(q[outside]))
+        if outside.any()
+        else 0.0,
+    }
+
+    # The hull path: near-antipodal grasps, all methods on the same grasps.
+    pts, nrm = near_antipodal(args.antipodal, rng)
+    k = len(pts)
+    sub = slice(0, min(args.qp_grasps, k))
+    k_qp = min(args.qp_grasps, k)
+    q = ferrari_canny(pts, nrm, center, **kw)
+    q_nt = ferrari_canny_no_torsion(pts, nrm, center, **kw)
+    q_qp = ferrari_canny_per_facet_qp(pts[sub], nrm[sub], center, **kw)
+    closed = q[sub] > 0
+    wrenches = grasp_wrenches(pts, -nrm, center, MU, EDGES, torque_scale, SOFT_R)
+
+    def qhull_default_options() -> None:
+        for w in wrenches:
+            hull_epsilon(w, fast=False)
+
+    hull_ms = {
+        "ferrari_canny": median_ms_per_grasp(lambda: ferrari_canny(pts, nrm, center, **kw), k, r),
+        "ferrari_canny_prefilter_off": median_ms_per_grasp(
+            lambda: ferrari_canny(pts, nrm, center, **kw, prefilter=False), k, r
         ),
-        "qhull_default_options_all_grasps_no_wrench_build": median_ms_per_grasp(
-            qhull_default_options, k, r
+        "qhull_default_options_hull_only": median_ms_per_grasp(qhull_default_options, k, r),
+        "ferrari_canny_no_torsion": median_ms_per_grasp(
+            lambda: ferrari_canny_no_torsion(pts, nrm, center, **kw), k, r
         ),
-        "ferrari_canny_no_torsion_mix": median_ms_per_grasp(
-            lambda: ferrari_canny_no_torsion(points, normals, center, **kw), k, r
+        "ferrari_canny_qp_subset": median_ms_per_grasp(
+            lambda: ferrari_canny(pts[sub], nrm[sub], center, **kw), k_qp, r
         ),
-        "ferrari_canny_no_torsion_prefilter_passed_only": median_ms_per_grasp(
-            lambda: ferrari_canny_no_torsion(points[~hits_hard], normals[~hits_hard], center, **kw),
-            int((~hits_hard).sum()),
-            r,
-        ),
-        "ferrari_canny_subset_for_qp": median_ms_per_grasp(
-            lambda: ferrari_canny(points[sub], normals[sub], center, **kw), k_qp, r
-        ),
-        "ferrari_canny_subset_for_qp_prefilter_off": median_ms_per_grasp(
-            lambda: ferrari_canny(points[sub], normals[sub], center, **kw, prefilter=False),
-            k_qp,
-            r,
-        ),
-        "ferrari_canny_per_facet_qp_subset": median_ms_per_grasp(
-            lambda: ferrari_canny_per_facet_qp(points[sub], normals[sub], center, **kw),
+        "ferrari_canny_per_facet_qp_qp_subset": median_ms_per_grasp(
+            lambda: ferrari_canny_per_facet_qp(pts[sub], nrm[sub], center, **kw),
             k_qp,
             max(1, r // 2),
         ),
     }
-    qp_ms = timing["ferrari_canny_per_facet_qp_subset"]
-    timing["speed_ratio_per_facet_qp_over_ferrari_canny"] = (
-        qp_ms / timing["ferrari_canny_subset_for_qp"]
+    qp_ms = hull_ms["ferrari_canny_per_facet_qp_qp_subset"]
+    hull_ms["ferrari_canny_prefilter_off_qp_subset"] = median_ms_per_grasp(
+        lambda: ferrari_canny(pts[sub], nrm[sub], center, **kw, prefilter=False), k_qp, r
     )
-    timing["speed_ratio_per_facet_qp_over_ferrari_canny_prefilter_off"] = (
-        qp_ms / timing["ferrari_canny_subset_for_qp_prefilter_off"]
+    hull_ms["speed_ratio_per_facet_qp_over_ferrari_canny"] = (
+        qp_ms / hull_ms["ferrari_canny_qp_subset"]
+    )
+    hull_ms["speed_ratio_per_facet_qp_over_ferrari_canny_prefilter_off"] = (
+        qp_ms / hull_ms["ferrari_canny_prefilter_off_qp_subset"]
     )
     rel = np.abs(q_qp[closed] - q[sub][closed]) / q[sub][closed]
-    fc = q > 0
+    fast = np.array([hull_epsilon(w) for w in wrenches])
+    default = np.array([hull_epsilon(w, fast=False) for w in wrenches])
+    both = default > 0
+    hull_set = {
+        "grasps": k,
+        "prefilter_hit_fraction_soft": float(
+            two_contact_prefilter(pts, -nrm, MU, torsion=True).mean()
+        ),
+        "force_closure_fraction_soft": float((q > 0).mean()),
+        "no_torsion_positive_fraction": float((q_nt > 0).mean()),
+        "qp_grasps": k_qp,
+        "qp_same_verdicts": bool(np.array_equal(q_qp > 0, closed)),
+        "qp_max_relative_difference": float(rel.max()) if rel.size else 0.0,
+        "fast_vs_default_qhull_options_same_verdicts": bool(np.array_equal(fast > 0, both)),
+        "fast_vs_default_qhull_options_max_relative_difference": float(
+            np.max(np.abs(fast[both] - default[both]) / default[both])
+        )
+        if both.any()
+        else 0.0,
+    }
+
     result = {
         "setup": {
-            "grasps": k,
-            "qp_grasps": k_qp,
-            "repeats": r,
-            "object": "ellipsoid semi-axes (m) " + str(SEMI_AXES.tolist()),
-            "mix": "paper planner geometry, 18 closing rotations per surface point",
+            "object": "ellipsoid, semi-axes in metres " + str(SEMI_AXES.tolist()),
             "mu": MU,
             "num_cone_edges": EDGES,
             "soft_finger_radius_m": SOFT_R,
             "torque_scale_per_m": torque_scale,
+            "repeats": r,
+            "timer": "time.perf_counter, median over repeats of batch time / grasps",
             "python": platform.python_version(),
             "numpy": np.__version__,
             "scipy": scipy.__version__,
             "machine": platform.machine(),
         },
-        "ms_per_grasp_median": timing,
-        "mix": {
-            "prefilter_hit_fraction_soft": float(hits.mean()),
-            "prefilter_hit_fraction_hard": float(hits_hard.mean()),
-            "force_closure_fraction_soft": float(fc.mean()),
-            "no_torsion_positive_fraction": float((q_nt > 0).mean()),
-            "soft_closure_with_line_outside_circular_cone": int(np.sum(fc & hits_hard)),
-            "soft_closure_with_line_outside_fraction_of_closures": float(
-                np.sum(fc & hits_hard) / max(int(fc.sum()), 1)
-            ),
-            "q_fc_soft_median_of_closures": float(np.median(q[fc])) if fc.any() else 0.0,
-            "q_fc_soft_median_of_outside_line_closures": float(np.median(q[fc & hits_hard]))
-            if np.any(fc & hits_hard)
-            else 0.0,
-        },
-        "agreement_ferrari_canny_vs_per_facet_qp": {
-            "grasps": k_qp,
-            "same_verdicts": bool(np.array_equal(q_qp > 0, closed)),
-            "max_relative_difference": float(rel.max()) if rel.size else 0.0,
-        },
+        "planner_mix": {"ms_per_grasp_median": mix_ms, **mix},
+        "near_antipodal": {"ms_per_grasp_median": hull_ms, **hull_set},
     }
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(result, indent=2) + "\n")

@@ -23,3 +23,4 @@ quality:
   soft_finger_radius: 0.005
   score_mode: no_torsion
   normalize: true
+  require_antipodal: true   # Q_b also needs the hard contacts in force closure (docs/quality.md)

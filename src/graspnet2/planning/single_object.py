@@ -155,7 +155,9 @@ def plan_object(
         if config.torque_scale is not None
         else 1.0 / float(obj.max_vertex_distance_from_com_m)
     )
-    ref_width = float(min(np.min(obj.obb_extents_m), gripper.max_opening_m))
+    # Normalise by a pinch as wide as the gripper opens: measured on boxes, a reference at the
+    # object's own width makes half the grasps clip at 1 and erases their ranking.
+    ref_width = float(gripper.max_opening_m)
     q_ref = reference_quality(center, torque_scale, ref_width, config.quality)
 
     points, face_index = trimesh.sample.sample_surface(

@@ -25,7 +25,16 @@ from graspnet2.quality.wrenches import (
 SPAN_RTOL = 1e-8
 
 
-def _prepare(points, normals, center, mu, num_cone_edges, torque_scale, soft_finger_radius):
+def _prepare(
+    points: np.ndarray,
+    normals: np.ndarray,
+    center: np.ndarray,
+    mu: float,
+    num_cone_edges: int,
+    torque_scale: float,
+    soft_finger_radius: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Validated points, unit INWARD normals and centre."""
     points, normals, center = validate_contacts(points, normals, center)
     validate_cone(mu, num_cone_edges, torque_scale)
     if not np.isfinite(soft_finger_radius) or soft_finger_radius < 0:
@@ -100,8 +109,9 @@ def ferrari_canny(
         torque_scale: 1/metres, multiplies torques (the planner passes 1 / the largest
             distance from the centre of mass to a mesh vertex).
         soft_finger_radius: soft-contact patch radius r in metres; 0 for hard contacts.
-        prefilter: for C == 2, skip qhull for grasps that fail Nguyen's cone test (exact:
-            those have Q = 0 anyway). Only benchmarks turn it off.
+        prefilter: for C == 2, skip qhull where ``two_contact_prefilter`` proves Q = 0
+            (exact, so results do not change; with soft fingers that test is not Nguyen's,
+            see there). Tests and benchmarks turn it off.
 
     Returns:
         (K,) Q_fc >= 0, in the units of the (force, torque_scale * torque) wrenches.
@@ -177,8 +187,8 @@ def ferrari_canny_no_torsion(
         mu: friction coefficient, > 0.
         num_cone_edges: edges per cone, >= 3.
         torque_scale: 1/metres, multiplies torques.
-        prefilter: for C == 2, skip grasps whose contact line leaves a friction cone (their
-            subspace epsilon is 0 as well).
+        prefilter: for C == 2, skip grasps that fail Nguyen's test (the contact line leaves
+            a friction cone): exact, their subspace epsilon is 0 as well.
 
     Returns:
         (K,) epsilon >= 0 in the spanned subspace.

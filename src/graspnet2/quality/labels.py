@@ -25,6 +25,13 @@ class GraspQualityConfig:
             the hard-contact epsilon without the jaw-axis torsion
             (``ferrari_canny_no_torsion``).
         normalize: divide the score by the object's ``reference_quality`` and clip to [0, 1].
+        require_antipodal: Q_b (eq. 1) also requires force closure of the hard contacts
+            (``ferrari_canny_no_torsion`` > 0; for two contacts Nguyen's test: the contact
+            line inside both friction cones). Dex-Net's soft-finger torsion wrenches are free
+            torques, not tied to the squeezing force, so without this some grasps whose
+            contact line leaves a friction cone get a tiny positive Q_fc (measured: 8 of 13
+            soft closures on an ellipsoid, median Q 3.9e-6 against 4.5e-4 for a good pinch);
+            those slip on a real gripper and must not be labelled graspable.
     """
 
     mu: float = 0.2
@@ -32,6 +39,7 @@ class GraspQualityConfig:
     soft_finger_radius: float = 0.005
     score_mode: str = "no_torsion"
     normalize: bool = True
+    require_antipodal: bool = True
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.mu) or self.mu <= 0:
@@ -56,7 +64,8 @@ class GraspQuality:
 
     Attributes:
         q_fc: Ferrari-Canny epsilon with soft fingers (paper eq. 3), >= 0.
-        q_b: 1.0 where q_fc > 0 (force closure), else 0.0 (eq. 1).
+        q_b: 1.0 where q_fc > 0 (force closure, eq. 1) and, with ``require_antipodal``,
+            the hard contacts are in force closure too; else 0.0.
         q_c: q_b * q_fc (eq. 2).
         score: the training label, q_b * (score_mode's value), divided by q_ref and clipped to
             [0, 1] when the config normalises.
@@ -179,20 +188,22 @@ def score_grasps(
         config.soft_finger_radius,
     )
     q_b = (q_fc > 0).astype(np.float64)
+    needs_hard = config.score_mode == "no_torsion" or config.require_antipodal
+    hard = np.zeros_like(q_fc)
+    closed = np.flatnonzero(q_b)
+    if needs_hard and closed.size:
+        hard[closed] = ferrari_canny_no_torsion(
+            np.asarray(points)[closed],
+            np.asarray(normals)[closed],
+            center,
+            config.mu,
+            config.num_cone_edges,
+            torque_scale,
+        )
+    if config.require_antipodal:
+        q_b = q_b * (hard > 0)
     q_c = q_b * q_fc
-    if config.score_mode == "raw":
-        value = q_c
-    else:
-        value = np.zeros_like(q_fc)
-        closed = np.flatnonzero(q_b)
-        if closed.size:
-            value[closed] = _mode_value(
-                np.asarray(points)[closed],
-                np.asarray(normals)[closed],
-                center,
-                torque_scale,
-                config,
-            )
+    value = q_c if config.score_mode == "raw" else hard
     score = q_b * value
     if config.normalize:
         score = np.clip(score / q_ref, 0.0, 1.0)
