@@ -74,33 +74,31 @@ def summarise(rows):
     }
 
 
-def bench_ferrari_canny(objects, gripper, config, count=40, repeats=3):
-    """ms per grasp: vectorised qhull facets vs one QP per facet, on real contacts."""
-    pts, nrm, centers, scales = [], [], [], []
+def bench_ferrari_canny(objects, gripper, config, count=60, repeats=5):
+    """ms per grasp on real jaw contacts of one object: the vectorised qhull-facet
+    ferrari_canny (one batched call, as the planner uses it) against one QP per hull facet."""
     rng = np.random.default_rng(0)
     for obj in objects:
-        db = plan_object(obj, gripper, PlannerConfig(num_points=30, num_rotations=12), rng)
-        if db.num_major == 0:
-            continue
-        c = close_jaws(obj.mesh, db.major_grasps(), gripper, config.contacts)
-        pts.append(c.points[c.valid])
-        nrm.append(c.normals[c.valid])
-        centers.append(np.repeat(obj.center_of_mass[None], c.valid.sum(), 0))
-        scales.append(np.full(c.valid.sum(), db.meta["torque_scale"]))
-    P, N = np.concatenate(pts)[:count], np.concatenate(nrm)[:count]
-    C, S = np.concatenate(centers)[:count], np.concatenate(scales)[:count]
+        db = plan_object(obj, gripper, PlannerConfig(num_points=60, num_rotations=12), rng)
+        if db.num_major >= 10:
+            break
+    grasps = db.major_grasps()
+    c = close_jaws(obj.mesh, grasps, gripper, config.contacts)
+    P, N = c.points[c.valid][:count], c.normals[c.valid][:count]
+    center, scale = obj.center_of_mass, db.meta["torque_scale"]
 
-    def per_grasp(fn):
+    def timed(fn):
         times = []
         for _ in range(repeats):
             t0 = time.perf_counter()
-            values = np.array([fn(P[k : k + 1], N[k : k + 1], C[k], torque_scale=S[k])[0] for k in range(len(P))])
+            values = fn(P, N, center, torque_scale=scale)
             times.append((time.perf_counter() - t0) / len(P))
         return 1000 * float(np.median(times)), values
 
-    fast_ms, fast_q = per_grasp(ferrari_canny)
-    qp_ms, qp_q = per_grasp(ferrari_canny_per_facet_qp)
+    fast_ms, fast_q = timed(ferrari_canny)
+    qp_ms, qp_q = timed(ferrari_canny_per_facet_qp)
     return {
+        "object": obj.name,
         "grasps": int(len(P)),
         "force_closure_fraction": float(np.mean(fast_q > 0)),
         "ferrari_canny_ms_per_grasp": fast_ms,

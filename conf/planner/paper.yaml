@@ -13,8 +13,9 @@ sweep:
   max_samples: 200000
   clearance_m: 0.0005       # stop this far before the first touch
 contacts:
-  rays_along_length: 3
+  rays_along_length: 8      # coarse pad rays along the finger
   rays_along_width: 3
+  refine_rays: 15           # fine pass around the first touch (curved surfaces)
   pad_contacts: false
   pad_tolerance_m: 0.0005
 quality:

@@ -99,7 +99,7 @@ def test_close_jaws_on_box_gives_face_contacts() -> None:
     assert xs == pytest.approx([-0.02, 0.02])
     assert np.allclose(np.abs(contacts.normals[0, :, 0]), 1.0)
     pad = close_jaws(mesh, g, spec, ContactConfig(pad_contacts=True))
-    assert pad.points.shape == (1, 18, 3)
+    assert pad.points.shape == (1, 2 * ContactConfig().max_rays_per_pad, 3)
     # every pad ray touches the flat face at once, so the patch spans the finger's width
     assert np.ptp(pad.points[0, :, 1]) > 0.5 * spec.finger_width_m
 
@@ -109,3 +109,22 @@ def test_close_jaws_rejects_nothing_between_the_fingers() -> None:
     mesh = _box()
     g = GraspBatch.create([[0, 0, 0.5]], [[0, 0, 1.0]], [[1.0, 0, 0]], 0.03)
     assert not close_jaws(mesh, g, spec, ContactConfig()).valid[0]
+
+
+def test_curved_surface_is_touched_at_its_widest_point() -> None:
+    """A 9 mm radius marker lying along y, grasped from the top across x: the fine ray pass
+    puts both contacts at the equator (normals horizontal), not at the nearest coarse row."""
+    spec = GripperSpec()
+    marker = trimesh.creation.cylinder(radius=0.009, height=0.12, sections=256)
+    marker.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    # depth chosen so that no coarse ray row passes through the equator
+    g = GraspBatch.create([[0, 0, 0.009]], [[0, 0, 1.0]], [[1.0, 0, 0]], 0.037)
+    coarse_only = close_jaws(marker, g, spec, ContactConfig(refine_rays=0))
+    refined = close_jaws(marker, g, spec, ContactConfig())
+    assert refined.valid[0]
+    tilt = np.degrees(np.arcsin(np.abs(refined.normals[0, :, 2])))
+    assert np.all(tilt < 3.0)
+    assert np.allclose(refined.points[0, :, 2], 0.0, atol=0.0006)
+    assert refined.width[0] == pytest.approx(0.018, abs=2e-4)
+    coarse_tilt = np.degrees(np.arcsin(np.abs(coarse_only.normals[0, :, 2])))
+    assert np.all(coarse_tilt > 5.0)

@@ -1,11 +1,14 @@
 """Jaw closing by ray casting: where the finger pads first touch the mesh.
 
-Each finger pad is sampled by a small grid of rays (along the finger length and width) cast
-from the open finger's inner face towards the other finger along +-r. The pad's contact is
-the centroid of the rays that hit first, within ``pad_tolerance_m`` (the patch the closing pad
-touches first; a single ray on a curved surface, the centre of the face-to-face patch on a flat
-one). With ``pad_contacts`` on, every ray of that patch is a contact of its own, which models
-the pad as a patch rather than a point (an option for the score label).
+Each finger pad is sampled by a grid of rays (along the finger length and width) cast from
+the open finger's inner face towards the other finger along +-r. Rays that hit within
+``pad_tolerance_m`` of the first hit form the patch the closing pad touches first, and the
+pad's contact is that patch's centroid (a face-to-face touch is a patch; picking one of the
+tied rays would tilt the contact line at random). On curved surfaces a single ray row
+touches first; the contact is then refined by a second, finer row of rays around it, so a
+cylinder is touched at its equator rather than at the nearest coarse row (which would tilt
+the contact normal by several degrees and skew Ferrari-Canny). With ``pad_contacts`` on,
+every ray of the patch is a contact of its own (an option for the score label).
 """
 
 from __future__ import annotations
@@ -18,30 +21,37 @@ import trimesh
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
 
+_CHUNK_GRASPS = 4096  # bounds the ray arrays' memory
+
 
 @dataclass(frozen=True)
 class ContactConfig:
     """How finger pads are sampled.
 
     Attributes:
-        rays_along_length: rays along the finger length (approach axis).
+        rays_along_length: coarse rays along the finger length (approach axis).
         rays_along_width: rays across the finger width.
+        refine_rays: rays of the fine row pass spanning +-1 coarse row around the first
+            touch along the finger length (0 disables the refinement).
         pad_contacts: keep every ray of the first-touch patch as its own contact.
         pad_tolerance_m: rays hitting within this distance of the first hit form the patch.
     """
 
-    rays_along_length: int = 3
+    rays_along_length: int = 8
     rays_along_width: int = 3
+    refine_rays: int = 15
     pad_contacts: bool = False
     pad_tolerance_m: float = 0.0005
 
     def __post_init__(self) -> None:
         if self.rays_along_length < 1 or self.rays_along_width < 1:
             raise ValueError("ContactConfig needs at least one ray along each pad axis")
+        if self.refine_rays < 0:
+            raise ValueError("ContactConfig.refine_rays must be >= 0")
 
     @property
-    def rays_per_pad(self) -> int:
-        return self.rays_along_length * self.rays_along_width
+    def max_rays_per_pad(self) -> int:
+        return self.rays_along_width * max(self.rays_along_length, self.refine_rays)
 
 
 @dataclass(frozen=True)
@@ -50,7 +60,7 @@ class JawContacts:
 
     Attributes:
         points: (K, C, 3) contact points, metres; C = 2 (one per finger) or, with pad
-            contacts, 2 x rays per pad (unused slots repeat the pad's first contact, which
+            contacts, 2 x ``max_rays_per_pad`` (unused slots repeat the pad's contact, which
             does not change a convex hull).
         normals: (K, C, 3) outward unit surface normals at the contacts.
         width: (K,) distance between the pads once closed, metres.
@@ -63,13 +73,128 @@ class JawContacts:
     valid: np.ndarray
 
 
-def _pad_offsets(gripper: GripperSpec, config: ContactConfig) -> np.ndarray:
-    """(P, 2) (y, z) grasp-frame offsets of the pad rays."""
-    L, w = gripper.finger_length_m, gripper.finger_width_m
-    z = -L * (np.arange(config.rays_along_length) + 0.5) / config.rays_along_length
-    y = w * ((np.arange(config.rays_along_width) + 0.5) / config.rays_along_width - 0.5)
-    yy, zz = np.meshgrid(y, z, indexing="ij")
-    return np.stack([yy.ravel(), zz.ravel()], axis=1)
+@dataclass(frozen=True)
+class _Hits:
+    """Ray hits of a (K, 2, P) ray grid: distances travelled (inf: no hit), points, normals."""
+
+    dist: np.ndarray
+    point: np.ndarray
+    normal: np.ndarray
+    exiting: np.ndarray  # the ray started inside the solid
+
+    def patch(self, tolerance: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per pad: first-hit distance (K, 2), touching mask (K, 2, P), centroid, normal."""
+        first = self.dist.min(axis=2)
+        touching = np.isfinite(self.dist) & (self.dist <= first[..., None] + tolerance)
+        count = np.maximum(touching.sum(axis=2), 1)[..., None]
+        centroid = (self.point * touching[..., None]).sum(axis=2) / count
+        normal = (self.normal * touching[..., None]).sum(axis=2)
+        normal /= np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-12)
+        return first, touching, centroid, normal
+
+
+def _cast(
+    mesh: trimesh.Trimesh, T: np.ndarray, offsets_yz: np.ndarray, opening: float
+) -> _Hits:
+    """Cast the pad rays of K grasps.
+
+    Args:
+        mesh: the object surface.
+        T: (K, 4, 4) grasp poses.
+        offsets_yz: (K, 2, P, 2) grasp-frame (y, z) ray offsets per pad.
+        opening: distance between the open inner finger faces.
+    """
+    K, _, P, _ = offsets_yz.shape
+    x, y, z, o = T[:, None, None, :3, 0], T[:, None, None, :3, 1], T[:, None, None, :3, 2], T[:, None, None, :3, 3]
+    side = np.array([1.0, -1.0])[None, :, None, None]  # finger 0 at +w/2 casting along -x
+    origins = o + offsets_yz[..., 0:1] * y + offsets_yz[..., 1:2] * z + 0.5 * opening * side * x
+    directions = np.broadcast_to(-side * x, origins.shape)
+    flat_o = origins.reshape(-1, 3)
+    flat_d = np.ascontiguousarray(directions.reshape(-1, 3))
+    n = len(flat_o)
+    dist = np.full(n, np.inf)
+    point = np.zeros((n, 3))
+    normal = np.zeros((n, 3))
+    exiting = np.zeros(n, dtype=bool)
+    if n:
+        tri, ray, loc = mesh.ray.intersects_id(
+            flat_o, flat_d, multiple_hits=False, return_locations=True
+        )
+        travel = np.einsum("ij,ij->i", loc - flat_o[ray], flat_d[ray])
+        keep = travel <= opening + 1e-9
+        tri, ray, loc, travel = tri[keep], ray[keep], loc[keep], travel[keep]
+        dist[ray] = travel
+        point[ray] = loc
+        normal[ray] = mesh.face_normals[tri]
+        exiting[ray] = np.einsum("ij,ij->i", normal[ray], flat_d[ray]) >= 0.0
+    return _Hits(
+        dist.reshape(K, 2, P),
+        point.reshape(K, 2, P, 3),
+        normal.reshape(K, 2, P, 3),
+        exiting.reshape(K, 2, P),
+    )
+
+
+def _grid(ys: np.ndarray, zs: np.ndarray) -> np.ndarray:
+    """(..., len(ys) * Z, 2) offsets from ys (W,) and per-pad zs (..., Z)."""
+    W, Z = len(ys), zs.shape[-1]
+    yy = np.broadcast_to(ys[:, None], zs.shape[:-1] + (W, Z))
+    zz = np.broadcast_to(zs[..., None, :], zs.shape[:-1] + (W, Z))
+    return np.stack([yy, zz], axis=-1).reshape(zs.shape[:-1] + (W * Z, 2))
+
+
+def _close_chunk(
+    mesh: trimesh.Trimesh, T: np.ndarray, gripper: GripperSpec, config: ContactConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    K = len(T)
+    L, fw, w = gripper.finger_length_m, gripper.finger_width_m, gripper.max_opening_m
+    n_len, n_wid = config.rays_along_length, config.rays_along_width
+    spacing = L / n_len
+    z_coarse = -spacing * (np.arange(n_len) + 0.5)
+    ys = fw * ((np.arange(n_wid) + 0.5) / n_wid - 0.5)
+    coarse = _cast(mesh, T, np.broadcast_to(_grid(ys, z_coarse), (K, 2, n_wid * n_len, 2)), w)
+    first, touching, centroid, normal = coarse.patch(config.pad_tolerance_m)
+    rays_point, rays_normal, rays_touch = coarse.point, coarse.normal, touching
+    exiting = coarse.exiting.any(axis=(1, 2))
+
+    if config.refine_rays > 0 and n_len > 1:
+        # the first-touch coarse row of each pad, and a fine row pass around it
+        row = np.argmin(coarse.dist.reshape(K, 2, n_wid, n_len).min(axis=2), axis=2)
+        z_first = z_coarse[row]  # (K, 2)
+        fine_z = z_first[..., None] + np.linspace(-spacing, spacing, config.refine_rays)
+        fine_z = np.clip(fine_z, -L, 0.0)
+        fine = _cast(mesh, T, _grid(ys, fine_z), w)
+        f_first, f_touching, f_centroid, f_normal = fine.patch(config.pad_tolerance_m)
+        # use the fine pass only where it touches clearly earlier (a curved surface); on a
+        # flat patch the coarse rays tie and their centroid is the unbiased patch centre
+        better = f_first < first - config.pad_tolerance_m
+        first = np.where(better, f_first, first)
+        centroid = np.where(better[..., None], f_centroid, centroid)
+        normal = np.where(better[..., None], f_normal, normal)
+        exiting |= fine.exiting.any(axis=(1, 2))
+        if config.pad_contacts:
+            pad_size = max(rays_point.shape[2], fine.point.shape[2])
+
+            def padded(a: np.ndarray) -> np.ndarray:
+                fill = [(0, 0)] * a.ndim
+                fill[2] = (0, pad_size - a.shape[2])
+                return np.pad(a, fill)
+
+            rays_point = np.where(better[..., None, None], padded(fine.point), padded(rays_point))
+            rays_normal = np.where(better[..., None, None], padded(fine.normal), padded(rays_normal))
+            rays_touch = np.where(better[..., None], padded(f_touching), padded(rays_touch))
+
+    width = w - first.sum(axis=1)
+    # A ray that starts inside the solid means the pad overlaps the object: no valid closing.
+    valid = np.all(np.isfinite(first), axis=1) & ~exiting & (width > 0)
+    if config.pad_contacts:
+        points = np.where(rays_touch[..., None], rays_point, centroid[:, :, None, :])
+        normals = np.where(rays_touch[..., None], rays_normal, normal[:, :, None, :])
+        points = points.reshape(K, -1, 3)
+        normals = normals.reshape(K, -1, 3)
+    else:
+        points, normals = centroid, normal
+    return points, normals, width, valid
 
 
 def close_jaws(
@@ -88,64 +213,20 @@ def close_jaws(
         marked invalid (their contact arrays hold zeros).
     """
     K = len(grasps)
-    offsets = _pad_offsets(gripper, config)
-    P = len(offsets)
-    w = gripper.max_opening_m
+    C = 2 * config.max_rays_per_pad if config.pad_contacts else 2
+    points, normals = np.zeros((K, C, 3)), np.zeros((K, C, 3))
+    width, valid = np.zeros(K), np.zeros(K, dtype=bool)
     T = grasps.poses()
-    x, y, z, o = T[:, :3, 0], T[:, :3, 1], T[:, :3, 2], T[:, :3, 3]
-    # origins (K, 2, P, 3): finger 0 at +w/2 casting along -x, finger 1 at -w/2 along +x.
-    side = np.array([1.0, -1.0])
-    base = o[:, None, None, :] + offsets[None, None, :, 0:1] * y[:, None, None, :]
-    base = base + offsets[None, None, :, 1:2] * z[:, None, None, :]
-    origins = base + (0.5 * w * side)[None, :, None, None] * x[:, None, None, :]
-    directions = np.broadcast_to((-side)[None, :, None, None] * x[:, None, None, :], origins.shape)
-    flat_o = origins.reshape(-1, 3)
-    flat_d = np.ascontiguousarray(directions.reshape(-1, 3))
-
-    dist = np.full(len(flat_o), np.inf)
-    hit_point = np.zeros((len(flat_o), 3))
-    hit_normal = np.zeros((len(flat_o), 3))
-    entering = np.ones(len(flat_o), dtype=bool)
-    if K:
-        tri, ray, loc = mesh.ray.intersects_id(
-            flat_o, flat_d, multiple_hits=False, return_locations=True
-        )
-        travel = np.einsum("ij,ij->i", loc - flat_o[ray], flat_d[ray])
-        within = travel <= w + 1e-9
-        tri, ray, loc, travel = tri[within], ray[within], loc[within], travel[within]
-        dist[ray] = travel
-        hit_point[ray] = loc
-        hit_normal[ray] = mesh.face_normals[tri]
-        entering[ray] = np.einsum("ij,ij->i", hit_normal[ray], flat_d[ray]) < 0.0
-
-    dist = dist.reshape(K, 2, P)
-    hit_point = hit_point.reshape(K, 2, P, 3)
-    hit_normal = hit_normal.reshape(K, 2, P, 3)
-    entering = entering.reshape(K, 2, P)
-    first = np.argmin(dist, axis=2)  # (K, 2)
-    first_dist = np.take_along_axis(dist, first[..., None], axis=2)[..., 0]
-    first_entering = np.take_along_axis(entering, first[..., None], axis=2)[..., 0]
-    width = w - first_dist.sum(axis=1)
-    valid = np.all(np.isfinite(first_dist), axis=1) & np.all(first_entering, axis=1) & (width > 0)
-    # A ray that starts inside the solid (exit hit) means the pad overlaps the object: reject.
-    valid &= ~np.any(np.isfinite(dist) & ~entering, axis=(1, 2))
-
-    # Rays touching within the tolerance of the first touch form the contact patch (a flat pad
-    # on a flat face touches everywhere at once). Its centroid is the pad's contact point: picking
-    # one of the tied rays instead would tilt the contact line at random and break antipodality.
-    touching = np.isfinite(dist) & (dist <= first_dist[..., None] + config.pad_tolerance_m)
-    count = np.maximum(touching.sum(axis=2), 1)[..., None]
-    patch_point = (hit_point * touching[..., None]).sum(axis=2) / count
-    patch_normal = (hit_normal * touching[..., None]).sum(axis=2)
-    patch_normal /= np.maximum(np.linalg.norm(patch_normal, axis=-1, keepdims=True), 1e-12)
-    if config.pad_contacts:
-        points = np.where(touching[..., None], hit_point, patch_point[:, :, None, :])
-        normals = np.where(touching[..., None], hit_normal, patch_normal[:, :, None, :])
-        points = points.reshape(K, 2 * P, 3)
-        normals = normals.reshape(K, 2 * P, 3)
-    else:
-        points, normals = patch_point, patch_normal
-    points = np.where(valid[:, None, None], points, 0.0)
-    normals = np.where(valid[:, None, None], normals, 0.0)
-    width = np.where(valid, width, 0.0)
+    for lo in range(0, K, _CHUNK_GRASPS):
+        hi = min(K, lo + _CHUNK_GRASPS)
+        p, n, wd, v = _close_chunk(mesh, T[lo:hi], gripper, config)
+        points[lo:hi, : p.shape[1]] = p
+        normals[lo:hi, : n.shape[1]] = n
+        if p.shape[1] < C:  # repeat the first contact in unused slots
+            points[lo:hi, p.shape[1] :] = p[:, :1]
+            normals[lo:hi, n.shape[1] :] = n[:, :1]
+        width[lo:hi], valid[lo:hi] = wd, v
+    points[~valid] = 0.0
+    normals[~valid] = 0.0
+    width[~valid] = 0.0
     return JawContacts(points=points, normals=normals, width=width, valid=valid)
