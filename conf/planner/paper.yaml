@@ -17,7 +17,7 @@ contacts:
   rays_along_width: 3
   refine_rays: 15           # fine pass around the first touch (curved surfaces)
   pad_contacts: false
-  pad_tolerance_m: 0.0005
+  pad_tolerance_m: 0.0001   # rays within this of the first hit form the touch patch
 quality:
   mu: 0.2
   num_cone_edges: 8

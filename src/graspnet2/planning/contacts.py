@@ -41,7 +41,7 @@ class ContactConfig:
     rays_along_width: int = 3
     refine_rays: int = 15
     pad_contacts: bool = False
-    pad_tolerance_m: float = 0.0005
+    pad_tolerance_m: float = 0.0001
 
     def __post_init__(self) -> None:
         if self.rays_along_length < 1 or self.rays_along_width < 1:
