@@ -118,7 +118,7 @@ def test_curved_surface_is_touched_at_its_widest_point() -> None:
     marker = trimesh.creation.cylinder(radius=0.009, height=0.12, sections=256)
     marker.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
     # depth chosen so that no coarse ray row passes through the equator
-    g = GraspBatch.create([[0, 0, 0.009]], [[0, 0, 1.0]], [[1.0, 0, 0]], 0.037)
+    g = GraspBatch.create([[0, 0, 0.009]], [[0, 0, 1.0]], [[1.0, 0, 0]], 0.0385)
     coarse_only = close_jaws(marker, g, spec, ContactConfig(refine_rays=0))
     refined = close_jaws(marker, g, spec, ContactConfig())
     assert refined.valid[0]
