@@ -11,7 +11,7 @@ install:
 ## Main job on the embedded default objects (pybullet_data random_urdfs).
 quickstart: install
 	$(PY) datagen/generate.py stage=objects objects=random_urdfs objects.limit=20
-	$(PY) -m graspnet2.vis.object_grasps_cli --db-dir outputs/quickstart/objects --out outputs/quickstart/object_grasps.rrd
+	@echo "grasp databases: outputs/quickstart/objects/; view: rerun outputs/quickstart/object_grasps.rrd; figure: outputs/quickstart/object_grasps.png"
 
 ## Default test run (slow tests excluded; see pyproject markers).
 test: install

@@ -43,6 +43,8 @@ def bench_objects(objects, gripper, config, seed=0):
         rows.append(
             {
                 "name": obj.name,
+                "major_score": db.major_score.tolist(),
+                "major_q_fc": db.major_q_fc.tolist(),
                 "seconds": wall,
                 "sampling_s": t["sampling"],
                 "sweep_s": t["sweep"],
@@ -61,14 +63,38 @@ def summarise(rows):
     if not rows:
         return None
     secs = np.array([r["seconds"] for r in rows])
-    total = {k: float(sum(r[k] for r in rows)) for k in ("sampling_s", "sweep_s", "contacts_s", "quality_s")}
+    total = {
+        k: float(sum(r[k] for r in rows))
+        for k in ("sampling_s", "sweep_s", "contacts_s", "quality_s")
+    }
     all_s = float(secs.sum())
+    score = np.concatenate([r.pop("major_score") for r in rows])
+    q_fc = np.concatenate([r.pop("major_q_fc") for r in rows])
+
+    def spread(v):
+        v = np.asarray(v)
+        if len(v) == 0:
+            return None
+        return {
+            "n": int(len(v)),
+            "p10_p50_p90": np.percentile(v, [10, 50, 90]).round(6).tolist(),
+            "coefficient_of_variation": float(v.std() / max(v.mean(), 1e-300)),
+        }
+
+    labels = {
+        "score": spread(score),
+        "score_fraction_at_1": float(np.mean(score >= 1.0)) if len(score) else None,
+        "q_fc_raw": spread(q_fc),
+    }
     return {
+        "labels": labels,
         "objects": len(rows),
         "median_s_per_object": float(np.median(secs)),
         "max_s_per_object": float(secs.max()),
         "candidates_per_s": float(sum(r["candidates"] for r in rows) / all_s),
-        "ferrari_canny_evaluations_per_s": float(sum(r["quality_evaluations"] for r in rows) / total["quality_s"]),
+        "ferrari_canny_evaluations_per_s": float(
+            sum(r["quality_evaluations"] for r in rows) / total["quality_s"]
+        ),
         "split_fraction": {k[:-2]: v / all_s for k, v in total.items()},
         "per_object": rows,
     }
@@ -112,7 +138,9 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--urdfs", type=int, default=10)
     parser.add_argument("--ycb", type=int, default=5)
-    parser.add_argument("--out", type=Path, default=REPO / "outputs" / "bench" / "single_object.json")
+    parser.add_argument(
+        "--out", type=Path, default=REPO / "outputs" / "bench" / "single_object.json"
+    )
     args = parser.parse_args()
     gripper = GripperSpec()
     config = PlannerConfig()
@@ -130,7 +158,7 @@ def main() -> None:
         print(f"YCB ({len(ycb)} objects):")
         ycb_rows, _ = bench_objects(ycb, gripper, config)
     print("Ferrari-Canny: qhull facets vs per-facet QP ...")
-    fc = bench_ferrari_canny((ycb or urdfs)[:3], gripper, config)
+    fc = bench_ferrari_canny(ycb + urdfs, gripper, config)
     urdf_summary, ycb_summary = summarise(urdf_rows), summarise(ycb_rows)
     result = {
         "benchmark": "single_object_planning",
@@ -146,10 +174,12 @@ def main() -> None:
     args.out.write_text(json.dumps(result, indent=1))
     for label, s in (("random_urdfs", urdf_summary), ("ycb", ycb_summary)):
         if s:
+            split = json.dumps({k: round(v, 3) for k, v in s["split_fraction"].items()})
             print(
-                f"{label}: median {s['median_s_per_object']:.2f} s/object (max {s['max_s_per_object']:.2f}), "
-                f"{s['candidates_per_s']:.0f} candidates/s, {s['ferrari_canny_evaluations_per_s']:.0f} FC evals/s, "
-                f"split {json.dumps({k: round(v, 3) for k, v in s['split_fraction'].items()})}"
+                f"{label}: median {s['median_s_per_object']:.2f} s/object "
+                f"(max {s['max_s_per_object']:.2f}), {s['candidates_per_s']:.0f} candidates/s, "
+                f"{s['ferrari_canny_evaluations_per_s']:.0f} FC evals/s, split {split}; "
+                f"labels: {json.dumps(s['labels'])}"
             )
     print(
         f"Ferrari-Canny {fc['ferrari_canny_ms_per_grasp']:.2f} ms/grasp vs per-facet QP "

@@ -1,6 +1,6 @@
 """Data generation entry point (Hydra app). See datagen/README.md for large runs.
 
-    python datagen/generate.py stage=objects objects=random_urdfs objects.limit=20
+python datagen/generate.py stage=objects objects=random_urdfs objects.limit=20
 """
 
 from __future__ import annotations

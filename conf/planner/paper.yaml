@@ -13,11 +13,10 @@ sweep:
   max_samples: 200000
   clearance_m: 0.0005       # stop this far before the first touch
 contacts:
-  rays_along_length: 8      # coarse pad rays along the finger
+  rays_along_length: 24     # pad rays along the finger (~2 mm apart)
   rays_along_width: 3
-  refine_rays: 15           # fine pass around the first touch (curved surfaces)
   pad_contacts: false
-  pad_tolerance_m: 0.0001   # rays within this of the first hit form the touch patch
+  pad_tolerance_m: 0.0005   # pad compliance: rays within this of the first hit form the touch patch
 quality:
   mu: 0.2
   num_cone_edges: 8

@@ -1,4 +1,4 @@
-"""Project exceptions: every user-facing error is one of these, with a message that says what to fix."""
+"""Project exceptions: every user-facing error is one of these, saying what to fix."""
 
 
 class Graspnet2Error(Exception):

@@ -65,7 +65,9 @@ def test_interrupted_write_is_replanned(tmp_path: Path, mesh_folder: Path) -> No
     GraspDatabase.load(out / "box.grasps.npz")
 
 
-def test_shards_partition_the_objects_and_are_deterministic(tmp_path: Path, mesh_folder: Path) -> None:
+def test_shards_partition_the_objects_and_are_deterministic(
+    tmp_path: Path, mesh_folder: Path
+) -> None:
     base = ["objects=mesh_folder", f"objects.root={mesh_folder}", "shard.count=2"]
     run(_cfg(tmp_path / "a", *base, "shard.index=0"))
     run(_cfg(tmp_path / "a", *base, "shard.index=1"))
@@ -88,7 +90,9 @@ def test_random_urdfs_default_and_bad_keys(tmp_path: Path) -> None:
         run(_cfg(tmp_path, "shard.index=3"))
 
 
-def test_cli_multirun_with_joblib_launcher(tmp_path: Path, mesh_folder: Path, repo_root: Path) -> None:
+def test_cli_multirun_with_joblib_launcher(
+    tmp_path: Path, mesh_folder: Path, repo_root: Path
+) -> None:
     """`-m hydra/launcher=joblib_local` runs two shards as two processes."""
     cmd = [
         sys.executable,

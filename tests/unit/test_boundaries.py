@@ -1,4 +1,4 @@
-"""Module boundaries of shared/STYLE.md, checked by importing each package in a fresh interpreter."""
+"""Module boundaries of shared/STYLE.md, checked by importing each package afresh."""
 
 from __future__ import annotations
 
@@ -19,8 +19,8 @@ FORBIDDEN = {
 @pytest.mark.parametrize("module", sorted(FORBIDDEN))
 def test_module_does_not_import(module: str) -> None:
     code = (
-        "import importlib, json, sys; importlib.import_module(%r); "
-        "print(json.dumps(sorted({m.split('.')[0] for m in sys.modules})))" % module
+        f"import importlib, json, sys; importlib.import_module({module!r}); "
+        "print(json.dumps(sorted({m.split('.')[0] for m in sys.modules})))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     loaded = set(json.loads(out.stdout.strip().splitlines()[-1]))

@@ -6,14 +6,21 @@ import numpy as np
 import pytest
 
 from graspnet2.exceptions import GraspFrameError
-from graspnet2.geometry import GraspBatch, canonical_opening, opening_angle_rad, orthogonalize_opening
+from graspnet2.geometry import (
+    GraspBatch,
+    canonical_opening,
+    opening_angle_rad,
+    orthogonalize_opening,
+)
 from tests.conftest import random_rotation
 
 
 def _random_grasps(rng: np.random.Generator, k: int = 64) -> GraspBatch:
     n = rng.normal(size=(k, 3))
     n /= np.linalg.norm(n, axis=1, keepdims=True)
-    return GraspBatch.create(rng.normal(size=(k, 3)) * 0.1, n, rng.normal(size=(k, 3)), rng.uniform(0, 0.04, k))
+    return GraspBatch.create(
+        rng.normal(size=(k, 3)) * 0.1, n, rng.normal(size=(k, 3)), rng.uniform(0, 0.04, k)
+    )
 
 
 def test_create_orthogonalises_and_normalises(rng: np.random.Generator) -> None:

@@ -1,4 +1,4 @@
-"""GripperSpec: validation, box layout, fcl/trimesh models and the URDF come from one set of numbers."""
+"""GripperSpec: validation, box layout; fcl, trimesh and URDF models from one set of numbers."""
 
 from __future__ import annotations
 
@@ -19,7 +19,9 @@ from graspnet2.planning.gripper_models import (
 CONF = Path(__file__).resolve().parents[2] / "conf" / "gripper"
 
 
-@pytest.mark.parametrize("name, opening", [("paper", 0.06), ("franka_panda", 0.08), ("robotiq_2f85", 0.085)])
+@pytest.mark.parametrize(
+    "name, opening", [("paper", 0.06), ("franka_panda", 0.08), ("robotiq_2f85", 0.085)]
+)
 def test_yaml_specs_load(name: str, opening: float) -> None:
     spec = GripperSpec.from_yaml(CONF / f"{name}.yaml")
     assert spec.max_opening_m == pytest.approx(opening)

@@ -145,9 +145,15 @@ def test_non_antipodal_soft_closure_is_not_labelled_graspable() -> None:
     points = np.array([[[0.0, 0.0, 0.0], [0.04, 0.0, 0.0]]])
     normals = np.array([[[-np.cos(tilt), np.sin(tilt), 0.0], [np.cos(tilt), 0.0, np.sin(tilt)]]])
     center, torque_scale = np.array([0.02, 0.0, 0.0]), 20.0
-    strict = score_grasps(points, normals, center, torque_scale, GraspQualityConfig(normalize=False))
+    strict = score_grasps(
+        points, normals, center, torque_scale, GraspQualityConfig(normalize=False)
+    )
     literal = score_grasps(
-        points, normals, center, torque_scale, GraspQualityConfig(normalize=False, require_antipodal=False)
+        points,
+        normals,
+        center,
+        torque_scale,
+        GraspQualityConfig(normalize=False, require_antipodal=False),
     )
     assert strict.q_fc[0] > 0 and literal.q_fc[0] == strict.q_fc[0]
     assert strict.q_b[0] == 0.0 and strict.q_c[0] == 0.0 and strict.score[0] == 0.0

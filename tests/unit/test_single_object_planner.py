@@ -65,7 +65,9 @@ def test_supplementary_grasps_are_sorted_and_within_depth_range(slab_db: GraspDa
         assert np.allclose(steps, np.round(steps), atol=1e-6)
 
 
-def test_major_quality_is_reproducible_from_its_grasp(slab: ObjectMesh, slab_db: GraspDatabase) -> None:
+def test_major_quality_is_reproducible_from_its_grasp(
+    slab: ObjectMesh, slab_db: GraspDatabase
+) -> None:
     """Re-closing a stored major grasp gives the stored width and Q_c (nothing lost in storage)."""
     db = slab_db
     grasps = db.major_grasps()[:5]
@@ -99,7 +101,9 @@ def test_cube_grasps_follow_the_geometry() -> None:
 
     assert np.all(in_face_offset(db.major_points, db.major_approach) < 0.0085)
     assert np.all(in_face_offset(db.neg_points, db.neg_normals) > 0.006)
-    offset = np.linalg.norm(np.cross(db.major_points - cube.center_of_mass, db.major_opening), axis=1)
+    offset = np.linalg.norm(
+        np.cross(db.major_points - cube.center_of_mass, db.major_opening), axis=1
+    )
     near = db.major_score[offset < np.median(offset)].mean()
     far = db.major_score[offset >= np.median(offset)].mean()
     assert near > far

@@ -112,14 +112,15 @@ def test_close_jaws_rejects_nothing_between_the_fingers() -> None:
 
 
 def test_curved_surface_is_touched_at_its_widest_point() -> None:
-    """A 9 mm radius marker lying along y, grasped from the top across x: the fine ray pass
-    puts both contacts at the equator (normals horizontal), not at the nearest coarse row."""
+    """A 9 mm radius marker lying along y, grasped from the top across x: the dense ray rows
+    within the pad compliance put both contacts at the equator (normals horizontal); with
+    coarse rows (5.6 mm apart) the nearest row tilts the normals."""
     spec = GripperSpec()
     marker = trimesh.creation.cylinder(radius=0.009, height=0.12, sections=256)
     marker.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
     # depth chosen so that no coarse ray row passes through the equator
     g = GraspBatch.create([[0, 0, 0.009]], [[0, 0, 1.0]], [[1.0, 0, 0]], 0.0385)
-    coarse_only = close_jaws(marker, g, spec, ContactConfig(refine_rays=0))
+    coarse_only = close_jaws(marker, g, spec, ContactConfig(rays_along_length=8))
     refined = close_jaws(marker, g, spec, ContactConfig())
     assert refined.valid[0]
     tilt = np.degrees(np.arcsin(np.abs(refined.normals[0, :, 2])))

@@ -1,1 +1,1 @@
-"""Entry-point logic: run(cfg) for datagen / train / evaluate / predict; the only place that reads DictConfig."""
+"""Entry-point logic: run(cfg) per entry point; the only code that reads DictConfig."""

@@ -185,8 +185,11 @@ def _summarise(
 
         chosen = sorted(r["name"] for r in ok)[: int(cfg.rrd_objects)]
         dbs = [GraspDatabase.load(database_path(out_dir, n)) for n in chosen]
+        from graspnet2.vis.plots import plot_object_grasps
+
         rrd = save_object_databases_rrd(dbs, out_dir.parent / "object_grasps.rrd")
-        log.info("grasps of %d objects: rerun %s", len(dbs), rrd)
+        png = plot_object_grasps(dbs[:8], out_dir.parent / "object_grasps.png")
+        log.info("grasps of %d objects: rerun %s (figure: %s)", len(dbs), rrd, png)
     return {k: float(v) for k, v in summary.items()}
 
 

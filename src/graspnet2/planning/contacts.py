@@ -2,12 +2,13 @@
 
 Each finger pad is sampled by a grid of rays (along the finger length and width) cast from
 the open finger's inner face towards the other finger along +-r. Rays that hit within
-``pad_tolerance_m`` of the first hit form the patch the closing pad touches first, and the
-pad's contact is that patch's centroid (a face-to-face touch is a patch; picking one of the
-tied rays would tilt the contact line at random). On curved surfaces a single ray row
-touches first; the contact is then refined by a second, finer row of rays around it, so a
-cylinder is touched at its equator rather than at the nearest coarse row (which would tilt
-the contact normal by several degrees and skew Ferrari-Canny). With ``pad_contacts`` on,
+``pad_tolerance_m`` (the pad's compliance) of the first hit form the patch the closing pad
+touches first, and the pad's contact is that patch's centroid, moved back to the first-touch
+depth (a face-to-face touch is a patch; picking one of the
+tied rays would tilt the contact line at random). Rows are ~2 mm apart, so on a curved
+surface the rows within the compliance straddle the first touch and the centroid lands on
+the widest point (a cylinder at its equator: a single nearest row would tilt the contact
+normal by several degrees and skew Ferrari-Canny). With ``pad_contacts`` on,
 every ray of the patch is a contact of its own (an option for the score label).
 """
 
@@ -29,29 +30,29 @@ class ContactConfig:
     """How finger pads are sampled.
 
     Attributes:
-        rays_along_length: coarse rays along the finger length (approach axis).
+        rays_along_length: rays along the finger length (approach axis); ~2 mm apart by
+            default, so that the rows within the compliance of a curved surface's first touch
+            straddle it symmetrically and their centroid sits on the widest point.
         rays_along_width: rays across the finger width.
-        refine_rays: rays of the fine row pass spanning +-1 coarse row around the first
-            touch along the finger length (0 disables the refinement).
         pad_contacts: keep every ray of the first-touch patch as its own contact.
-        pad_tolerance_m: rays hitting within this distance of the first hit form the patch.
+        pad_tolerance_m: rays hitting within this distance of the first hit form the patch:
+            the pad's compliance. Rigid pads (0) on a face a few degrees off parallel touch
+            at opposite pad corners, a diagonal contact line that fails force closure where
+            a real pad settles flat; 0.5 mm of compliance models that.
     """
 
-    rays_along_length: int = 8
+    rays_along_length: int = 24
     rays_along_width: int = 3
-    refine_rays: int = 15
     pad_contacts: bool = False
-    pad_tolerance_m: float = 0.0001
+    pad_tolerance_m: float = 0.0005
 
     def __post_init__(self) -> None:
         if self.rays_along_length < 1 or self.rays_along_width < 1:
             raise ValueError("ContactConfig needs at least one ray along each pad axis")
-        if self.refine_rays < 0:
-            raise ValueError("ContactConfig.refine_rays must be >= 0")
 
     @property
     def max_rays_per_pad(self) -> int:
-        return self.rays_along_width * max(self.rays_along_length, self.refine_rays)
+        return self.rays_along_width * self.rays_along_length
 
 
 @dataclass(frozen=True)
@@ -81,6 +82,7 @@ class _Hits:
     point: np.ndarray
     normal: np.ndarray
     exiting: np.ndarray  # the ray started inside the solid
+    direction: np.ndarray  # (K, 2, 3) closing direction of each pad
 
     def patch(self, tolerance: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Per pad: first-hit distance (K, 2), touching mask (K, 2, P), centroid, normal."""
@@ -88,14 +90,17 @@ class _Hits:
         touching = np.isfinite(self.dist) & (self.dist <= first[..., None] + tolerance)
         count = np.maximum(touching.sum(axis=2), 1)[..., None]
         centroid = (self.point * touching[..., None]).sum(axis=2) / count
+        # Move the centroid back along the closing direction to the first-touch depth: on a
+        # curved patch the mean hit lies slightly inside the solid, which would shrink the width.
+        mean_travel = np.where(touching, self.dist, 0.0).sum(axis=2) / count[..., 0]
+        shift = np.where(np.isfinite(first), mean_travel - first, 0.0)  # pads touching nothing
+        centroid -= shift[..., None] * self.direction
         normal = (self.normal * touching[..., None]).sum(axis=2)
         normal /= np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-12)
         return first, touching, centroid, normal
 
 
-def _cast(
-    mesh: trimesh.Trimesh, T: np.ndarray, offsets_yz: np.ndarray, opening: float
-) -> _Hits:
+def _cast(mesh: trimesh.Trimesh, T: np.ndarray, offsets_yz: np.ndarray, opening: float) -> _Hits:
     """Cast the pad rays of K grasps.
 
     Args:
@@ -105,7 +110,12 @@ def _cast(
         opening: distance between the open inner finger faces.
     """
     K, _, P, _ = offsets_yz.shape
-    x, y, z, o = T[:, None, None, :3, 0], T[:, None, None, :3, 1], T[:, None, None, :3, 2], T[:, None, None, :3, 3]
+    x, y, z, o = (
+        T[:, None, None, :3, 0],
+        T[:, None, None, :3, 1],
+        T[:, None, None, :3, 2],
+        T[:, None, None, :3, 3],
+    )
     side = np.array([1.0, -1.0])[None, :, None, None]  # finger 0 at +w/2 casting along -x
     origins = o + offsets_yz[..., 0:1] * y + offsets_yz[..., 1:2] * z + 0.5 * opening * side * x
     directions = np.broadcast_to(-side * x, origins.shape)
@@ -132,6 +142,7 @@ def _cast(
         point.reshape(K, 2, P, 3),
         normal.reshape(K, 2, P, 3),
         exiting.reshape(K, 2, P),
+        directions[:, :, 0],
     )
 
 
@@ -149,52 +160,19 @@ def _close_chunk(
     K = len(T)
     L, fw, w = gripper.finger_length_m, gripper.finger_width_m, gripper.max_opening_m
     n_len, n_wid = config.rays_along_length, config.rays_along_width
-    spacing = L / n_len
-    z_coarse = -spacing * (np.arange(n_len) + 0.5)
+    zs = -L * (np.arange(n_len) + 0.5) / n_len
     ys = fw * ((np.arange(n_wid) + 0.5) / n_wid - 0.5)
-    coarse = _cast(mesh, T, np.broadcast_to(_grid(ys, z_coarse), (K, 2, n_wid * n_len, 2)), w)
-    first, touching, centroid, normal = coarse.patch(config.pad_tolerance_m)
-    rays_point, rays_normal, rays_touch = coarse.point, coarse.normal, touching
-    exiting = coarse.exiting.any(axis=(1, 2))
-
-    if config.refine_rays > 0 and n_len > 1:
-        # the first-touch coarse row of each pad, and a fine row pass around it
-        row = np.argmin(coarse.dist.reshape(K, 2, n_wid, n_len).min(axis=2), axis=2)
-        z_first = z_coarse[row]  # (K, 2)
-        fine_z = z_first[..., None] + np.linspace(-spacing, spacing, config.refine_rays)
-        fine_z = np.clip(fine_z, -L, 0.0)
-        fine = _cast(mesh, T, _grid(ys, fine_z), w)
-        f_first, f_touching, f_centroid, f_normal = fine.patch(config.pad_tolerance_m)
-        # use the fine pass only where it touches clearly earlier (a curved surface); on a
-        # flat patch the coarse rays tie and their centroid is the unbiased patch centre
-        better = f_first < first - config.pad_tolerance_m
-        first = np.where(better, f_first, first)
-        centroid = np.where(better[..., None], f_centroid, centroid)
-        normal = np.where(better[..., None], f_normal, normal)
-        exiting |= fine.exiting.any(axis=(1, 2))
-        if config.pad_contacts:
-            pad_size = max(rays_point.shape[2], fine.point.shape[2])
-
-            def padded(a: np.ndarray) -> np.ndarray:
-                fill = [(0, 0)] * a.ndim
-                fill[2] = (0, pad_size - a.shape[2])
-                return np.pad(a, fill)
-
-            rays_point = np.where(better[..., None, None], padded(fine.point), padded(rays_point))
-            rays_normal = np.where(better[..., None, None], padded(fine.normal), padded(rays_normal))
-            rays_touch = np.where(better[..., None], padded(f_touching), padded(rays_touch))
-
+    hits = _cast(mesh, T, np.broadcast_to(_grid(ys, zs), (K, 2, n_wid * n_len, 2)), w)
+    first, touching, centroid, normal = hits.patch(config.pad_tolerance_m)
     width = w - first.sum(axis=1)
     # A ray that starts inside the solid means the pad overlaps the object: no valid closing.
+    exiting = hits.exiting.any(axis=(1, 2))
     valid = np.all(np.isfinite(first), axis=1) & ~exiting & (width > 0)
     if config.pad_contacts:
-        points = np.where(rays_touch[..., None], rays_point, centroid[:, :, None, :])
-        normals = np.where(rays_touch[..., None], rays_normal, normal[:, :, None, :])
-        points = points.reshape(K, -1, 3)
-        normals = normals.reshape(K, -1, 3)
-    else:
-        points, normals = centroid, normal
-    return points, normals, width, valid
+        points = np.where(touching[..., None], hits.point, centroid[:, :, None, :])
+        normals = np.where(touching[..., None], hits.normal, normal[:, :, None, :])
+        return points.reshape(K, -1, 3), normals.reshape(K, -1, 3), width, valid
+    return centroid, normal, width, valid
 
 
 def close_jaws(

@@ -103,7 +103,9 @@ class GraspDatabase:
 
     def major_grasps(self) -> GraspBatch:
         """The major grasps as a GraspBatch (object frame)."""
-        return GraspBatch(self.major_points, self.major_approach, self.major_opening, self.major_depth)
+        return GraspBatch(
+            self.major_points, self.major_approach, self.major_opening, self.major_depth
+        )
 
     def supplementary(self, major_index: int) -> tuple[GraspBatch, np.ndarray]:
         """Supplementary grasps of one major grasp, best first, and their Q_c (S_g,)."""
@@ -178,7 +180,9 @@ class GraspDatabase:
                 arrays = {key: data[key] for key in _ARRAY_KEYS}
                 extra = {k[6:]: data[k] for k in data.files if k.startswith("extra_")}
         except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as exc:
-            raise GraspDatabaseError(f"grasp database {path} is corrupt or truncated: {exc}") from exc
+            raise GraspDatabaseError(
+                f"grasp database {path} is corrupt or truncated: {exc}"
+            ) from exc
         if meta.get("format") != FORMAT_NAME:
             raise GraspDatabaseError(f"{path} is not a graspnet2 grasp database")
         if meta.get("version") != FORMAT_VERSION:

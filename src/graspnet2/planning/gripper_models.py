@@ -50,6 +50,8 @@ def mesh_collision_object(mesh: trimesh.Trimesh) -> fcl.CollisionObject:
     """A python-fcl BVH collision object of a triangle mesh (identity pose)."""
     bvh = fcl.BVHModel()
     bvh.beginModel(len(mesh.vertices), len(mesh.faces))
-    bvh.addSubModel(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int32))
+    bvh.addSubModel(
+        np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int32)
+    )
     bvh.endModel()
     return fcl.CollisionObject(bvh, fcl.Transform())

@@ -90,7 +90,9 @@ class PlanningTimings:
     num_quality_evaluations: int = 0
 
 
-def sweep_samples(mesh: trimesh.Trimesh, config: SweepConfig, rng: np.random.Generator) -> np.ndarray:
+def sweep_samples(
+    mesh: trimesh.Trimesh, config: SweepConfig, rng: np.random.Generator
+) -> np.ndarray:
     """Dense surface samples (plus all vertices) used by the collision sweep, (P, 3) metres."""
     count = int(min(config.max_samples, np.ceil(1.5 * mesh.area / config.sample_spacing_m**2)))
     samples, _ = trimesh.sample.sample_surface(mesh, count, seed=int(rng.integers(2**31)))
@@ -126,7 +128,13 @@ def _evaluate(
     timings.contacts += t1 - t0
     timings.quality += t2 - t1
     timings.num_quality_evaluations += len(ok)
-    return {"valid": contacts.valid, "width": contacts.width, "q_fc": q_fc, "q_c": q_c, "score": score}
+    return {
+        "valid": contacts.valid,
+        "width": contacts.width,
+        "q_fc": q_fc,
+        "q_c": q_c,
+        "score": score,
+    }
 
 
 def plan_object(
@@ -203,8 +211,10 @@ def plan_object(
     candidate_row[pi, ri] = np.arange(len(pi))
     major_idx = np.flatnonzero(is_major)
     rows = candidate_row[major_idx, best[major_idx]]
-    major = candidates[rows] if len(rows) else GraspBatch(
-        np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
+    major = (
+        candidates[rows]
+        if len(rows)
+        else GraspBatch(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
     )
 
     # --- supplementary grasps every step from D_min up to (excluding) the major depth
@@ -213,9 +223,7 @@ def plan_object(
     owner = np.repeat(np.arange(len(major)), counts)
     local = np.concatenate([np.arange(c) for c in counts]) if len(counts) else np.zeros(0, int)
     supp_depth = config.d_min_m + step * local
-    supp = GraspBatch(
-        major.points[owner], major.approach[owner], major.opening[owner], supp_depth
-    )
+    supp = GraspBatch(major.points[owner], major.approach[owner], major.opening[owner], supp_depth)
     supp_result = _evaluate(mesh, supp, gripper, config, center, torque_scale, q_ref, timings)
     keep = supp_result["valid"] & (supp_result["q_c"] > 0.0)
     # sort: by owner, then descending score (then descending Q_c)

@@ -57,7 +57,9 @@ def log_object_database(
             rr.Points3D(db.neg_points, colors=NEGATIVE_RGB, radii=0.0012),
         )
         lines = np.stack([db.neg_points, db.neg_points + normal_length_m * db.neg_normals], axis=1)
-        rec.log(f"{entity}/negative_normals", rr.LineStrips3D(lines, colors=NEGATIVE_RGB, radii=0.0003))
+        rec.log(
+            f"{entity}/negative_normals", rr.LineStrips3D(lines, colors=NEGATIVE_RGB, radii=0.0003)
+        )
     if db.num_major:
         counts = np.diff(db.supp_offsets)
         g = int(np.argmax(counts)) if focus_major is None else int(focus_major)
@@ -67,12 +69,14 @@ def log_object_database(
             strips = grasp_outlines(supp.poses(), gripper, db.supp_width[lo:hi])
             colours = np.repeat(red_to_green(db.supp_score[lo:hi]), 2, axis=0)
             rec.log(
-                f"{entity}/supplementary_of_{g}", rr.LineStrips3D(strips, colors=colours, radii=0.0003)
+                f"{entity}/supplementary", rr.LineStrips3D(strips, colors=colours, radii=0.0003)
             )
         major = grasp_outlines(db.major_grasps()[g].poses(), gripper, db.major_width[g : g + 1])
         rec.log(
-            f"{entity}/supplementary_of_{g}/major",
-            rr.LineStrips3D(major, colors=SUPPLEMENTARY_FOCUS_RGB, radii=0.0008),
+            f"{entity}/supplementary/major",
+            rr.LineStrips3D(
+                major, colors=SUPPLEMENTARY_FOCUS_RGB, radii=0.0008, labels=[f"major {g}", ""]
+            ),
         )
 
 

@@ -1,0 +1,63 @@
+"""rerun .rrd and PNG of an object's grasp database: written, loadable, expected entities."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from graspnet2.geometry import GripperSpec
+from graspnet2.objects import ObjectMesh
+from graspnet2.planning import PlannerConfig, plan_object
+from graspnet2.vis.object_grasps_cli import main as cli_main
+from graspnet2.vis.plots import plot_object_grasps
+from graspnet2.vis.rerun_objects import save_object_databases_rrd
+
+
+@pytest.fixture(scope="module")
+def db():
+    obj = ObjectMesh("box", trimesh.creation.box(extents=(0.03, 0.05, 0.08)))
+    database = plan_object(
+        obj, GripperSpec(), PlannerConfig(num_points=40, num_rotations=8), np.random.default_rng(0)
+    )
+    database.extra["mesh_vertices"] = obj.mesh.vertices.astype(np.float32)
+    database.extra["mesh_faces"] = obj.mesh.faces.astype(np.int32)
+    return database
+
+
+def _rerun_binary() -> str | None:
+    return shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
+
+
+def test_rrd_has_mesh_grasps_negatives_and_supplementary(tmp_path: Path, db) -> None:
+    path = save_object_databases_rrd([db], tmp_path / "objects.rrd")
+    assert path.stat().st_size > 1000
+    binary = _rerun_binary()
+    if binary is None:
+        pytest.skip("rerun CLI not found")
+    subprocess.run([binary, "rrd", "verify", str(path)], check=True, capture_output=True)
+    listing = subprocess.run(
+        [binary, "rrd", "print", str(path)], check=True, capture_output=True, text=True
+    ).stdout
+    for entity in (
+        "/object/mesh",
+        "/object/major_grasps",
+        "/object/negative_points",
+        "/object/supplementary",
+    ):
+        assert f"- {entity} -" in listing
+
+
+def test_png_and_cli(tmp_path: Path, db) -> None:
+    png = plot_object_grasps([db, db], tmp_path / "grasps.png")
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    db.save(tmp_path / "dbs" / "box.grasps.npz")
+    assert cli_main(["--db-dir", str(tmp_path / "dbs"), "--out", str(tmp_path / "cli.rrd")]) == 0
+    assert (tmp_path / "cli.rrd").stat().st_size > 1000
+    with pytest.raises(SystemExit):
+        cli_main(["--db-dir", str(tmp_path / "empty"), "--out", str(tmp_path / "x.rrd")])
