@@ -1,0 +1,280 @@
+"""Multi-object grasp planning (paper Algorithm 1, steps 4-15).
+
+Every object's major grasps are moved to its resting pose and checked for collision with the
+scene: the ground and every other object. A colliding major grasp falls back to its
+supplementary grasps in descending score; the first collision-free one replaces it. When none
+is free, the grasp point and normal become a scene negative (p~_neg, n~_neg). The object's own
+single-object negatives (p_neg, n_neg) are carried over.
+
+What is checked: the gripper fully open at the grasp pose, with its fingers and palm extended
+``approach_clearance_m`` back along the approach direction, which is the volume the gripper
+sweeps over the last part of its approach (something sitting on top of the object blocks the
+grasp even if the final pose is free). The grasp's own object is not checked: single-object
+planning already swept the gripper in along -n free of it. Ground contact is exact and
+vectorised (a box meets the half-space z < 0 iff a corner does); other objects go through a
+numpy AABB overlap test, then python-fcl (one plain ``fcl.collide`` per box and object, the
+fastest form measured in FACTS.md).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import fcl
+import numpy as np
+import trimesh
+
+from graspnet2.geometry.grasp import GraspBatch
+from graspnet2.geometry.gripper import Box, GripperSpec
+from graspnet2.planning.database import GraspDatabase
+from graspnet2.planning.gripper_models import mesh_collision_object
+
+
+@dataclass(frozen=True)
+class SceneGraspConfig:
+    """Collision checking of object grasps in a scene.
+
+    Attributes:
+        approach_clearance_m: how far behind the grasp pose the approach volume extends.
+        ground_clearance_m: grasp boxes below this height count as touching the ground.
+        use_prefilter: AABB and ground tests in numpy before fcl (off: one fcl call per box
+            and obstacle, the plain baseline of bench/scenes.py).
+    """
+
+    approach_clearance_m: float = 0.10
+    ground_clearance_m: float = 0.0
+    use_prefilter: bool = True
+
+    def __post_init__(self) -> None:
+        if self.approach_clearance_m < 0:
+            raise ValueError("approach_clearance_m must be >= 0")
+
+
+@dataclass(frozen=True)
+class SceneObject:
+    """An object resting in a scene: its grasp database, mesh and world pose."""
+
+    name: str
+    db: GraspDatabase
+    mesh: trimesh.Trimesh
+    T_world_obj: np.ndarray
+
+
+@dataclass
+class SceneGraspTimings:
+    prefilter_s: float = 0.0
+    fcl_s: float = 0.0
+    fcl_calls: int = 0
+    checked_grasps: int = 0
+
+
+@dataclass(frozen=True)
+class SceneGrasps:
+    """Output of Algorithm 1 steps 4-15, in the world frame (metres).
+
+    Attributes:
+        pos_object: (P,) object index of each positive grasp g_pos.
+        pos_grasps: the positive grasps (their points are p_pos).
+        pos_width, pos_q_c, pos_score: (P,) closed width, Q_c and score label.
+        pos_supplementary: (P,) whether the grasp is a supplementary fall-back g*.
+        scene_neg_object, scene_neg_points, scene_neg_normals: p~_neg (blocked majors).
+        neg_object, neg_points, neg_normals: the carried single-object negatives p_neg.
+        timings: where the time went.
+    """
+
+    pos_object: np.ndarray
+    pos_grasps: GraspBatch
+    pos_width: np.ndarray
+    pos_q_c: np.ndarray
+    pos_score: np.ndarray
+    pos_supplementary: np.ndarray
+    scene_neg_object: np.ndarray
+    scene_neg_points: np.ndarray
+    scene_neg_normals: np.ndarray
+    neg_object: np.ndarray
+    neg_points: np.ndarray
+    neg_normals: np.ndarray
+    timings: SceneGraspTimings = field(default_factory=SceneGraspTimings)
+
+    @property
+    def num_pos(self) -> int:
+        return len(self.pos_object)
+
+
+def swept_gripper_boxes(gripper: GripperSpec, clearance_m: float) -> list[Box]:
+    """The open gripper with fingers and palm extended ``clearance_m`` back along -z."""
+    boxes = []
+    for box in gripper.boxes():
+        extents = box.extents_m.copy()
+        extents[2] += clearance_m
+        T = box.T_grasp_box.copy()
+        T[2, 3] -= 0.5 * clearance_m
+        boxes.append(Box(box.name, extents, T))
+    return boxes
+
+
+_CORNERS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * 0.5
+
+
+class SceneCollisionChecker:
+    """Collision of posed grippers with the ground and the scene's objects."""
+
+    def __init__(
+        self,
+        objects: list[SceneObject],
+        gripper: GripperSpec,
+        config: SceneGraspConfig,
+    ) -> None:
+        self.config = config
+        self.boxes = swept_gripper_boxes(gripper, config.approach_clearance_m)
+        self._box_objects = [fcl.CollisionObject(fcl.Box(*b.extents_m)) for b in self.boxes]
+        # (B, 3, 8) box corners in the grasp frame
+        self._box_corners = np.stack(
+            [b.T_grasp_box[:3, :3] @ (_CORNERS * b.extents_m).T + b.T_grasp_box[:3, 3:4] for b in self.boxes]
+        )
+        self._obstacles = []
+        self._aabbs = []
+        for obj in objects:
+            co = mesh_collision_object(obj.mesh)
+            R, t = obj.T_world_obj[:3, :3], obj.T_world_obj[:3, 3]
+            co.setTransform(fcl.Transform(R, t))
+            self._obstacles.append(co)
+            world = obj.mesh.vertices @ R.T + t
+            self._aabbs.append(np.stack([world.min(axis=0), world.max(axis=0)]))
+        self._aabbs = np.array(self._aabbs).reshape(-1, 2, 3)
+        # the ground as a thick slab below z = 0 (only used without the prefilter)
+        self._ground = fcl.CollisionObject(
+            fcl.Box(10.0, 10.0, 1.0), fcl.Transform(np.eye(3), np.array([0.0, 0.0, -0.5]))
+        )
+        self.timings = SceneGraspTimings()
+
+    def collides(self, T_world_grasp: np.ndarray, own_index: int) -> np.ndarray:
+        """(K,) whether each posed gripper hits the ground or an object other than its own.
+
+        Args:
+            T_world_grasp: (K, 4, 4) grasp poses in the world frame.
+            own_index: index of the object the grasps belong to (not checked).
+        """
+        K = len(T_world_grasp)
+        hit = np.zeros(K, dtype=bool)
+        if K == 0:
+            return hit
+        self.timings.checked_grasps += K
+        others = [j for j in range(len(self._obstacles)) if j != own_index]
+        candidates: list[np.ndarray] = []
+        if self.config.use_prefilter:
+            t0 = time.perf_counter()
+            R, t = T_world_grasp[:, :3, :3], T_world_grasp[:, :3, 3]
+            corners = np.einsum("kij,bjc->kbci", R, self._box_corners) + t[:, None, None, :]
+            hit |= corners[..., 2].min(axis=(1, 2)) < self.config.ground_clearance_m
+            lo = corners.min(axis=2)  # (K, B, 3)
+            hi = corners.max(axis=2)
+            for j in others:
+                a = self._aabbs[j]
+                overlap = np.all((lo <= a[1]) & (hi >= a[0]), axis=2)  # (K, B)
+                candidates.append(overlap)
+            self.timings.prefilter_s += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        request = fcl.CollisionRequest()
+        # (obstacle, candidate mask or None); without the prefilter the ground goes through fcl
+        obstacles = [(self._obstacles[j], candidates[n] if self.config.use_prefilter else None) for n, j in enumerate(others)]
+        if not self.config.use_prefilter:
+            obstacles.append((self._ground, None))
+        for k in range(K):
+            if hit[k]:
+                continue
+            for b, (box, co) in enumerate(zip(self.boxes, self._box_objects, strict=True)):
+                todo = [obs for obs, mask in obstacles if mask is None or mask[k, b]]
+                if not todo:
+                    continue
+                Tb = T_world_grasp[k] @ box.T_grasp_box
+                co.setTransform(fcl.Transform(Tb[:3, :3], Tb[:3, 3]))
+                for obstacle in todo:
+                    self.timings.fcl_calls += 1
+                    if fcl.collide(co, obstacle, request, fcl.CollisionResult()) > 0:
+                        hit[k] = True
+                        break
+                if hit[k]:
+                    break
+        self.timings.fcl_s += time.perf_counter() - t0
+        return hit
+
+
+def label_scene_grasps(
+    objects: list[SceneObject], gripper: GripperSpec, config: SceneGraspConfig
+) -> SceneGrasps:
+    """Algorithm 1 steps 4-15 for a scene of resting objects."""
+    checker = SceneCollisionChecker(objects, gripper, config)
+    pos_obj, pos_p, pos_n, pos_r, pos_d, pos_w, pos_qc, pos_s, pos_sup = ([] for _ in range(9))
+    sneg_obj, sneg_p, sneg_n, neg_obj, neg_p, neg_n = ([] for _ in range(6))
+    for i, obj in enumerate(objects):
+        db = obj.db
+        T = obj.T_world_obj
+        majors = db.major_grasps().transformed(T)
+        blocked = checker.collides(majors.poses(), i)
+        free = np.flatnonzero(~blocked)
+        pos_obj.append(np.full(len(free), i))
+        pos_p.append(majors.points[free])
+        pos_n.append(majors.approach[free])
+        pos_r.append(majors.opening[free])
+        pos_d.append(majors.depth[free])
+        pos_w.append(db.major_width[free])
+        pos_qc.append(db.major_q_c[free])
+        pos_s.append(db.major_score[free])
+        pos_sup.append(np.zeros(len(free), dtype=bool))
+        for g in np.flatnonzero(blocked):
+            lo, hi = int(db.supp_offsets[g]), int(db.supp_offsets[g + 1])
+            chosen = -1
+            if hi > lo:
+                supp = GraspBatch(
+                    np.repeat(majors.points[g : g + 1], hi - lo, axis=0),
+                    np.repeat(majors.approach[g : g + 1], hi - lo, axis=0),
+                    np.repeat(majors.opening[g : g + 1], hi - lo, axis=0),
+                    db.supp_depth[lo:hi],
+                )
+                # supplementary grasps are stored best first: take the first free one
+                supp_hit = checker.collides(supp.poses(), i)
+                free_supp = np.flatnonzero(~supp_hit)
+                chosen = int(free_supp[0]) if len(free_supp) else -1
+            if chosen < 0:
+                sneg_obj.append(i)
+                sneg_p.append(majors.points[g])
+                sneg_n.append(majors.approach[g])
+                continue
+            s = lo + chosen
+            pos_obj.append(np.array([i]))
+            pos_p.append(majors.points[g : g + 1])
+            pos_n.append(majors.approach[g : g + 1])
+            pos_r.append(majors.opening[g : g + 1])
+            pos_d.append(db.supp_depth[s : s + 1])
+            pos_w.append(db.supp_width[s : s + 1])
+            pos_qc.append(db.supp_q_c[s : s + 1])
+            pos_s.append(db.supp_score[s : s + 1])
+            pos_sup.append(np.ones(1, dtype=bool))
+        R, t = T[:3, :3], T[:3, 3]
+        neg_obj.append(np.full(db.num_negative, i))
+        neg_p.append(db.neg_points @ R.T + t)
+        neg_n.append(db.neg_normals @ R.T)
+
+    def cat(parts, shape=(0,), dtype=np.float64):
+        parts = [np.asarray(p) for p in parts if len(p)]
+        return np.concatenate(parts).astype(dtype) if parts else np.zeros(shape, dtype)
+
+    return SceneGrasps(
+        pos_object=cat(pos_obj, dtype=np.int64),
+        pos_grasps=GraspBatch(
+            cat(pos_p, (0, 3)), cat(pos_n, (0, 3)), cat(pos_r, (0, 3)), cat(pos_d)
+        ),
+        pos_width=cat(pos_w),
+        pos_q_c=cat(pos_qc),
+        pos_score=cat(pos_s),
+        pos_supplementary=cat(pos_sup, dtype=bool),
+        scene_neg_object=np.asarray(sneg_obj, dtype=np.int64),
+        scene_neg_points=np.asarray(sneg_p, dtype=np.float64).reshape(-1, 3),
+        scene_neg_normals=np.asarray(sneg_n, dtype=np.float64).reshape(-1, 3),
+        neg_object=cat(neg_obj, dtype=np.int64),
+        neg_points=cat(neg_p, (0, 3)),
+        neg_normals=cat(neg_n, (0, 3)),
+        timings=checker.timings,
+    )

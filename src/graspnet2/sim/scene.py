@@ -1,0 +1,505 @@
+"""Dropping objects into an invisible tote and letting them settle (paper IV.B, Algorithm 1 step 3).
+
+World frame: z up, the ground plane is z = 0 and the tote's 200 x 200 mm footprint is centred on
+the origin (o_w of the paper). The tote is four static wall boxes that are removed once the pile
+has settled, as in the paper, where the tote only limits the scene to 200 x 200 mm and is not part
+of the scene that is labelled or rendered.
+
+Each simulation uses its own pybullet client in DIRECT mode (never the global client), so scenes
+can be dropped in parallel processes and a fixed ``rng`` seed gives the same scene.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pybullet
+import trimesh
+from pybullet_utils.bullet_client import BulletClient
+from scipy.spatial.transform import Rotation
+
+from graspnet2.objects import ObjectMesh
+from graspnet2.sim.errors import SimConfigError
+
+log = logging.getLogger(__name__)
+
+_GRAVITY = 9.81
+#: Principal moments below this (kg m^2) are raised to it: Bullet misbehaves on zero inertia.
+_MIN_INERTIA = 1e-12
+
+
+@dataclass(frozen=True)
+class DropConfig:
+    """How a scene is dropped into the tote and when it counts as settled (SI units).
+
+    Attributes:
+        min_objects: fewest objects per scene (the paper draws m uniformly in [1, 8]).
+        max_objects: most objects per scene.
+        tote_size_m: inner side of the square tote footprint, metres (paper: 200 mm).
+        wall_height_m: height of the invisible tote walls, metres. 0.30 m keeps about 99 % of
+            the objects of 8-object drops in the footprint; 8 cm keeps about 74 % (docs/simulation.md).
+        wall_thickness_m: thickness of the wall boxes, metres.
+        density_kg_m3: uniform density of every object (paper: 0.5 g/cm^3).
+        drop_height_range_m: (min, max) gap between the lowest point of a newly released object
+            and the top of the pile below it (the ground when empty), metres.
+        lateral_friction: Coulomb friction coefficient of objects, ground and walls.
+        spinning_friction: torsional friction coefficient (metres, pybullet's unit).
+        rolling_friction: rolling friction coefficient (metres); a little helps round blobs stop.
+        restitution: coefficient of restitution of every body.
+        timestep_s: physics step, seconds.
+        solver_iterations: constraint solver iterations per step.
+        release_max_steps: at most this many steps between the release of two objects (the next
+            one is released earlier when everything is at rest).
+        settle_max_steps: cap on the steps of each settling phase (with walls, without walls).
+        settle_velocity_threshold: at rest when every body's linear speed is below this, m/s ...
+        settle_angular_threshold: ... and its angular speed below this, rad/s ...
+        settle_checks: ... at this many consecutive checks ...
+        settle_check_every: ... made every this many steps.
+        footprint_tolerance_m: an object whose centre of mass is farther than tote/2 + this from
+            the tote centre along x or y is removed from the scene.
+        min_com_z_m: an object whose centre of mass ends below this height fell through the
+            ground and is removed, metres.
+    """
+
+    min_objects: int = 1
+    max_objects: int = 8
+    tote_size_m: float = 0.2
+    wall_height_m: float = 0.30
+    wall_thickness_m: float = 0.02
+    density_kg_m3: float = 500.0
+    drop_height_range_m: tuple[float, float] = (0.05, 0.25)
+    lateral_friction: float = 0.5
+    spinning_friction: float = 0.001
+    rolling_friction: float = 0.0002
+    restitution: float = 0.0
+    timestep_s: float = 1.0 / 240.0
+    solver_iterations: int = 50
+    release_max_steps: int = 240
+    settle_max_steps: int = 2400
+    settle_velocity_threshold: float = 0.005
+    settle_angular_threshold: float = 0.05
+    settle_checks: int = 3
+    settle_check_every: int = 10
+    footprint_tolerance_m: float = 0.01
+    min_com_z_m: float = -0.01
+
+    def __post_init__(self) -> None:
+        try:
+            lo, hi = (float(x) for x in self.drop_height_range_m)
+        except (TypeError, ValueError) as err:
+            raise SimConfigError(
+                f"drop_height_range_m must be a (min, max) pair, got {self.drop_height_range_m!r}"
+            ) from err
+        object.__setattr__(self, "drop_height_range_m", (lo, hi))
+        if not 0.0 <= lo <= hi or not math.isfinite(hi):
+            raise SimConfigError(
+                f"drop_height_range_m must satisfy 0 <= min <= max < inf, got {(lo, hi)}"
+            )
+        ints = ("min_objects", "max_objects", "solver_iterations", "release_max_steps",
+                "settle_max_steps", "settle_checks", "settle_check_every")
+        for name in ints:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not float(value).is_integer():
+                raise SimConfigError(f"{name} must be an integer, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        if not 1 <= self.min_objects <= self.max_objects:
+            raise SimConfigError(
+                f"need 1 <= min_objects <= max_objects, got {self.min_objects}, {self.max_objects}"
+            )
+        for name in ("solver_iterations", "settle_checks", "settle_check_every"):
+            if getattr(self, name) < 1:
+                raise SimConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("release_max_steps", "settle_max_steps"):
+            if getattr(self, name) < 0:
+                raise SimConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
+        positive = ("tote_size_m", "wall_height_m", "wall_thickness_m", "density_kg_m3",
+                    "timestep_s", "settle_velocity_threshold", "settle_angular_threshold")
+        non_negative = ("lateral_friction", "spinning_friction", "rolling_friction",
+                        "restitution", "footprint_tolerance_m")
+        for name in positive + non_negative + ("min_com_z_m",):
+            value = float(getattr(self, name))
+            if not math.isfinite(value):
+                raise SimConfigError(f"{name} must be finite, got {value}")
+            object.__setattr__(self, name, value)
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise SimConfigError(f"{name} must be > 0, got {getattr(self, name)}")
+        for name in non_negative:
+            if getattr(self, name) < 0:
+                raise SimConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.timestep_s > 0.05:
+            raise SimConfigError(f"timestep_s {self.timestep_s} s is too coarse (use <= 0.05 s)")
+
+    def sample_object_count(self, rng: np.random.Generator) -> int:
+        """m uniform in [min_objects, max_objects] (paper: m in {1, ..., 8})."""
+        return int(rng.integers(self.min_objects, self.max_objects + 1))
+
+
+@dataclass(frozen=True)
+class DropStats:
+    """What a drop cost and how it ended.
+
+    Attributes:
+        steps: physics steps simulated in all.
+        sim_seconds: ``steps * timestep``, seconds of simulated time.
+        wall_seconds: wall-clock time of the whole drop, seconds.
+        settled: whether the last settling phase reached rest before its step cap.
+        escaped_with_walls: objects outside the footprint while the walls were still up (they
+            bounced over the walls).
+        lost_without_walls: objects that left the footprint after the walls were removed.
+    """
+
+    steps: int = 0
+    sim_seconds: float = 0.0
+    wall_seconds: float = 0.0
+    settled: bool = True
+    escaped_with_walls: int = 0
+    lost_without_walls: int = 0
+
+
+@dataclass(frozen=True, eq=False)
+class DroppedScene:
+    """The objects at rest after a drop, in the world frame (metres).
+
+    Attributes:
+        object_names: names of the kept objects, in input order.
+        indices: (m,) int64 positions of the kept objects in the input sequence.
+        T_world_obj: (m, 4, 4) resting poses of the OBJECT frame (the frame of ``ObjectMesh.mesh``),
+            so ``obj.mesh.copy().apply_transform(T_world_obj[k])`` is where object k rests.
+        removed: (name, reason) of every object dropped from the scene.
+        stats: the drop's cost and outcome.
+    """
+
+    object_names: tuple[str, ...]
+    indices: np.ndarray
+    T_world_obj: np.ndarray
+    removed: tuple[tuple[str, str], ...] = ()
+    stats: DropStats = field(default_factory=DropStats)
+
+    def __len__(self) -> int:
+        return len(self.object_names)
+
+    @property
+    def empty(self) -> bool:
+        """True when no object is left: the caller should skip the scene (see ``skip_reason``)."""
+        return len(self.object_names) == 0
+
+    @property
+    def skip_reason(self) -> str | None:
+        """Why the scene is unusable (None when it has objects)."""
+        if not self.empty:
+            return None
+        details = "; ".join(f"{name}: {reason}" for name, reason in self.removed)
+        return f"all {len(self.removed)} objects were removed ({details})"
+
+    def placed_meshes(
+        self, objects: Sequence[ObjectMesh]
+    ) -> list[tuple[trimesh.Trimesh, np.ndarray]]:
+        """(mesh in its object frame, T_world_obj) of each kept object, for rendering/labelling.
+
+        Args:
+            objects: the same sequence that was passed to :func:`drop_scene`.
+        """
+        return [(objects[int(i)].mesh, T) for i, T in zip(self.indices, self.T_world_obj)]
+
+
+def drop_scene(
+    objects: Sequence[ObjectMesh],
+    config: DropConfig,
+    rng: np.random.Generator,
+    *,
+    T_world_obj_init: np.ndarray | None = None,
+) -> DroppedScene:
+    """Drop ``objects`` into the tote one after another, let them settle, remove the walls.
+
+    Each object gets a uniformly random orientation and is released with its lowest point
+    ``drop_height_range_m`` above the top of the pile (the ground at first), at a random position
+    whose footprint lies inside the tote walls; the next object is released when everything is at
+    rest (or after ``release_max_steps``). Once all are in, the scene settles, the walls are
+    removed and it settles again. Objects whose centre of mass is then outside the tote footprint
+    (or below the ground) are removed from the simulation and the rest settles once more.
+
+    Dynamic bodies use the convex collision pieces as one compound shape (the convex hull of
+    ``mesh`` when there are none), mass = volume x density and the inertia tensor of ``mesh``.
+
+    Args:
+        objects: the objects of this scene (the caller draws how many and which).
+        config: drop settings.
+        rng: the only source of randomness; a fixed seed gives the same scene.
+        T_world_obj_init: optional (m, 4, 4) start poses of the object frames; all objects are
+            then placed at once at these poses (walls up) instead of being dropped at random.
+
+    Returns:
+        The kept objects and their resting poses; ``empty`` when nothing is left.
+
+    Raises:
+        SimConfigError: no objects, more than ``config.max_objects``, or malformed start poses.
+    """
+    if len(objects) == 0:
+        raise SimConfigError("drop_scene needs at least one object")
+    if len(objects) > config.max_objects:
+        raise SimConfigError(
+            f"{len(objects)} objects exceed max_objects={config.max_objects} of the drop config"
+        )
+    if T_world_obj_init is not None:
+        T_world_obj_init = np.asarray(T_world_obj_init, dtype=np.float64)
+        if T_world_obj_init.shape != (len(objects), 4, 4):
+            raise SimConfigError(
+                f"T_world_obj_init must have shape ({len(objects)}, 4, 4), "
+                f"got {T_world_obj_init.shape}"
+            )
+    t_start = time.perf_counter()
+    with _TotePhysics(config) as sim:
+        if T_world_obj_init is None:
+            for obj in objects:
+                sim.add(obj, _release_pose(obj, config, rng, sim.pile_top()))
+                sim.settle(config.release_max_steps)
+        else:
+            for obj, T in zip(objects, T_world_obj_init):
+                sim.add(obj, T)
+        sim.settle(config.settle_max_steps)
+        escaped = set(sim.outside_footprint())
+        sim.remove_walls()
+        settled = sim.settle(config.settle_max_steps)
+        removed: dict[int, str] = {}
+        for _ in range(3):  # removing an object can let a neighbour roll out
+            new = {i: r for i, r in sim.outside_footprint().items() if i not in removed}
+            if not new:
+                break
+            for i, reason in new.items():
+                when = "bounced over the walls" if i in escaped else "left after the walls went"
+                removed[i] = f"{reason} ({when})"
+                sim.remove(i)
+            settled = sim.settle(config.settle_max_steps)
+        kept = [i for i in range(len(objects)) if i not in removed]
+        poses = np.stack([sim.T_world_obj(i) for i in kept]) if kept else np.zeros((0, 4, 4))
+        steps = sim.steps
+    if not settled:
+        log.warning("drop did not come to rest within %d steps", config.settle_max_steps)
+    stats = DropStats(
+        steps=steps,
+        sim_seconds=steps * config.timestep_s,
+        wall_seconds=time.perf_counter() - t_start,
+        settled=settled,
+        escaped_with_walls=len(escaped),
+        lost_without_walls=len(set(removed) - escaped),
+    )
+    scene = DroppedScene(
+        object_names=tuple(objects[i].name for i in kept),
+        indices=np.asarray(kept, dtype=np.int64),
+        T_world_obj=poses,
+        removed=tuple((objects[i].name, removed[i]) for i in sorted(removed)),
+        stats=stats,
+    )
+    if scene.empty:
+        log.info("dropped scene is empty: %s", scene.skip_reason)
+    return scene
+
+
+def random_rotation(rng: np.random.Generator) -> np.ndarray:
+    """A uniformly distributed rotation matrix (3, 3) drawn from ``rng``."""
+    q = rng.normal(size=4)
+    return Rotation.from_quat(q / np.linalg.norm(q)).as_matrix()
+
+
+def principal_frame(obj: ObjectMesh, density_kg_m3: float) -> tuple[np.ndarray, np.ndarray]:
+    """The body frame pybullet simulates: origin at the centre of mass, axes along the principal
+    axes of inertia.
+
+    Returns:
+        T_obj_body: (4, 4) pose of the body frame in the object frame.
+        moments: (3,) principal moments of inertia, kg m^2 (floored at 1e-12).
+    """
+    inertia = obj.inertia_kg_m2(density_kg_m3)
+    moments, axes = np.linalg.eigh(0.5 * (inertia + inertia.T))
+    if np.linalg.det(axes) < 0:
+        axes[:, 2] *= -1.0
+    T = np.eye(4)
+    T[:3, :3] = axes
+    T[:3, 3] = obj.center_of_mass
+    return T, np.maximum(moments, _MIN_INERTIA)
+
+
+def _release_pose(
+    obj: ObjectMesh, config: DropConfig, rng: np.random.Generator, pile_top_z: float
+) -> np.ndarray:
+    """A random object-frame pose whose footprint lies inside the walls, above the pile."""
+    R = random_rotation(rng)
+    hull = np.asarray(obj.mesh.convex_hull.vertices) @ R.T  # rotated, about the object origin
+    lo, hi = hull.min(axis=0), hull.max(axis=0)
+    half = 0.5 * config.tote_size_m
+    t = np.empty(3)
+    for axis in (0, 1):
+        a, b = -half - lo[axis], half - hi[axis]
+        t[axis] = rng.uniform(a, b) if a < b else 0.5 * (a + b)
+    t[2] = pile_top_z + rng.uniform(*config.drop_height_range_m) - lo[2]
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    return T
+
+
+class _TotePhysics:
+    """One pybullet DIRECT client with the ground, the tote walls and the dropped objects."""
+
+    def __init__(self, config: DropConfig) -> None:
+        self.config = config
+        self.steps = 0
+        self._tmp = tempfile.TemporaryDirectory(prefix="graspnet2_drop_")
+        self.client = BulletClient(connection_mode=pybullet.DIRECT)
+        c = self.client
+        c.setGravity(0.0, 0.0, -_GRAVITY)
+        c.setPhysicsEngineParameter(
+            fixedTimeStep=config.timestep_s, numSolverIterations=config.solver_iterations
+        )
+        ground = c.createMultiBody(0.0, c.createCollisionShape(pybullet.GEOM_PLANE))
+        self._set_contact(ground)
+        self.walls = [self._wall(i) for i in range(4)]
+        self.bodies: dict[int, int] = {}  # object index -> body id
+        self.T_body_obj: dict[int, np.ndarray] = {}
+
+    def __enter__(self) -> _TotePhysics:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        try:
+            self.client.disconnect()
+        finally:
+            self._tmp.cleanup()
+
+    def _set_contact(self, body: int) -> None:
+        cfg = self.config
+        self.client.changeDynamics(
+            body,
+            -1,
+            lateralFriction=cfg.lateral_friction,
+            spinningFriction=cfg.spinning_friction,
+            rollingFriction=cfg.rolling_friction,
+            restitution=cfg.restitution,
+        )
+
+    def _wall(self, side: int) -> int:
+        cfg = self.config
+        half, th, h = 0.5 * cfg.tote_size_m, cfg.wall_thickness_m, cfg.wall_height_m
+        length = cfg.tote_size_m + 2 * th  # walls along x overlap the corners
+        along_x = side < 2
+        extents = (length, th, h) if along_x else (th, cfg.tote_size_m, h)
+        offset = (half + 0.5 * th) * (1 if side % 2 == 0 else -1)
+        position = (0.0, offset, 0.5 * h) if along_x else (offset, 0.0, 0.5 * h)
+        shape = self.client.createCollisionShape(
+            pybullet.GEOM_BOX, halfExtents=[0.5 * e for e in extents]
+        )
+        body = self.client.createMultiBody(0.0, shape, basePosition=position)
+        self._set_contact(body)
+        return body
+
+    def add(self, obj: ObjectMesh, T_world_obj: np.ndarray) -> None:
+        index = len(self.T_body_obj)
+        T_obj_body, moments = principal_frame(obj, self.config.density_kg_m3)
+        T_body_obj = np.linalg.inv(T_obj_body)
+        pieces = obj.collision_pieces or (obj.mesh.convex_hull,)
+        files = []
+        for k, piece in enumerate(pieces):
+            path = Path(self._tmp.name) / f"obj{index:02d}_piece{k:03d}.obj"
+            _write_obj(path, np.asarray(piece.vertices) @ T_body_obj[:3, :3].T + T_body_obj[:3, 3],
+                       np.asarray(piece.faces))
+            files.append(str(path))
+        c = self.client
+        shape = c.createCollisionShapeArray(
+            shapeTypes=[pybullet.GEOM_MESH] * len(files),
+            fileNames=files,
+            meshScales=[[1.0, 1.0, 1.0]] * len(files),
+        )
+        if shape < 0:
+            raise RuntimeError(f"pybullet could not build the collision shape of {obj.name!r}")
+        T_world_body = np.asarray(T_world_obj, dtype=np.float64) @ T_obj_body
+        body = c.createMultiBody(
+            baseMass=obj.mass_kg(self.config.density_kg_m3),
+            baseCollisionShapeIndex=shape,
+            basePosition=T_world_body[:3, 3].tolist(),
+            baseOrientation=Rotation.from_matrix(T_world_body[:3, :3]).as_quat().tolist(),
+        )
+        c.changeDynamics(body, -1, localInertiaDiagonal=moments.tolist())
+        self._set_contact(body)
+        self.bodies[index] = body
+        self.T_body_obj[index] = T_body_obj
+
+    def remove(self, index: int) -> None:
+        self.client.removeBody(self.bodies.pop(index))
+
+    def remove_walls(self) -> None:
+        for body in self.walls:
+            self.client.removeBody(body)
+        self.walls = []
+
+    def T_world_obj(self, index: int) -> np.ndarray:
+        position, quat = self.client.getBasePositionAndOrientation(self.bodies[index])
+        T_world_body = np.eye(4)
+        T_world_body[:3, :3] = Rotation.from_quat(quat).as_matrix()
+        T_world_body[:3, 3] = position
+        return T_world_body @ self.T_body_obj[index]
+
+    def pile_top(self) -> float:
+        """Highest point of the objects already dropped (0, the ground, when there are none)."""
+        tops = [self.client.getAABB(b)[1][2] for b in self.bodies.values()]
+        return max([0.0, *tops])
+
+    def at_rest(self) -> bool:
+        cfg = self.config
+        for body in self.bodies.values():
+            linear, angular = self.client.getBaseVelocity(body)
+            if np.linalg.norm(linear) > cfg.settle_velocity_threshold:
+                return False
+            if np.linalg.norm(angular) > cfg.settle_angular_threshold:
+                return False
+        return True
+
+    def settle(self, max_steps: int) -> bool:
+        """Step until everything is at rest (``settle_checks`` checks in a row) or ``max_steps``.
+
+        Returns:
+            Whether rest was reached.
+        """
+        cfg = self.config
+        calm, done = 0, 0
+        while done < max_steps:
+            n = min(cfg.settle_check_every, max_steps - done)
+            for _ in range(n):
+                self.client.stepSimulation()
+            done += n
+            calm = calm + 1 if self.at_rest() else 0
+            if calm >= cfg.settle_checks:
+                break
+        self.steps += done
+        return calm >= cfg.settle_checks
+
+    def outside_footprint(self) -> dict[int, str]:
+        """Objects whose centre of mass left the tote footprint or fell below the ground."""
+        cfg = self.config
+        limit = 0.5 * cfg.tote_size_m + cfg.footprint_tolerance_m
+        out = {}
+        for index, body in self.bodies.items():
+            x, y, z = self.client.getBasePositionAndOrientation(body)[0]
+            if z < cfg.min_com_z_m:
+                out[index] = f"fell below the ground: centre of mass at z = {z:.3f} m"
+            elif abs(x) > limit or abs(y) > limit:
+                out[index] = (
+                    f"outside the tote footprint: centre of mass at (x, y) = ({x:.3f}, {y:.3f}) m, "
+                    f"beyond +-{limit:.3f} m"
+                )
+        return out
+
+
+def _write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
+    lines = [f"v {x:.9f} {y:.9f} {z:.9f}" for x, y, z in vertices]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces]
+    path.write_text("\n".join(lines) + "\n")
