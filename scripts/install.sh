@@ -10,7 +10,9 @@ VENV=${VENV:-.venv}
 PYTHON=${PYTHON:-python3}
 TORCH_VERSION=${TORCH_VERSION:-2.13.0}
 
-have_libusb() { ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; }
+# read the whole cache first: `ldconfig -p | grep -q` under pipefail fails by SIGPIPE when grep
+# exits at its first match
+have_libusb() { local cache; cache=$(ldconfig -p 2>/dev/null || true); [[ $cache == *libusb-1.0.so.0* ]]; }
 if ! have_libusb; then
   echo "[install] open3d needs the system library libusb-1.0; installing Debian package libusb-1.0-0"
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
@@ -40,7 +42,7 @@ if "$VENV/bin/python" -c "import torch" >/dev/null 2>&1; then
   echo "[install] keeping installed torch $("$VENV/bin/python" -c 'import torch; print(torch.__version__)')"
 else
   echo "[install] installing torch==$TORCH_VERSION (CPU wheel)"
-  "${PIP[@]}" install "torch==$TORCH_VERSION"
+  "${PIP[@]}" install "torch==$TORCH_VERSION" 2>&1 | grep -v -E "^WARNING: Location|is ignored" || true
 fi
 constraints="$VENV/torch-constraint.txt"
 "$VENV/bin/python" -c 'import torch; print(f"torch=={torch.__version__}")' > "$constraints"

@@ -263,6 +263,7 @@ class SceneSample:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
                 raise self._fail(f"{name} must be an integer >= 0, got {value!r}")
+            object.__setattr__(self, name, int(value))
         if self.split not in SPLITS:
             raise self._fail(f"split must be one of {SPLITS}, got {self.split!r}")
 

@@ -53,6 +53,8 @@ class DropConfig:
         spinning_friction: torsional friction coefficient (metres, pybullet's unit).
         rolling_friction: rolling friction coefficient (metres); a little helps round blobs stop.
         restitution: coefficient of restitution of every body.
+        collision_margin_m: Bullet's collision margin of the object shapes, metres; resting
+            objects float about this far above what they rest on (pybullet's default is 1 mm).
         timestep_s: physics step, seconds.
         solver_iterations: constraint solver iterations per step.
         release_max_steps: at most this many steps between the release of two objects (the next
@@ -79,6 +81,7 @@ class DropConfig:
     spinning_friction: float = 0.001
     rolling_friction: float = 0.0002
     restitution: float = 0.0
+    collision_margin_m: float = 0.0005
     timestep_s: float = 1.0 / 240.0
     solver_iterations: int = 50
     release_max_steps: int = 240
@@ -122,7 +125,7 @@ class DropConfig:
         positive = ("tote_size_m", "wall_height_m", "wall_thickness_m", "density_kg_m3",
                     "timestep_s", "settle_velocity_threshold", "settle_angular_threshold")
         non_negative = ("lateral_friction", "spinning_friction", "rolling_friction",
-                        "restitution", "footprint_tolerance_m")
+                        "restitution", "collision_margin_m", "footprint_tolerance_m")
         for name in positive + non_negative + ("min_com_z_m",):
             value = float(getattr(self, name))
             if not math.isfinite(value):
@@ -363,6 +366,7 @@ class _TotePhysics:
         self.walls = [self._wall(i) for i in range(4)]
         self.bodies: dict[int, int] = {}  # object index -> body id
         self.T_body_obj: dict[int, np.ndarray] = {}
+        self.hulls: dict[int, np.ndarray] = {}  # object index -> convex hull vertices, object frame
 
     def __enter__(self) -> _TotePhysics:
         return self
@@ -407,18 +411,13 @@ class _TotePhysics:
         T_obj_body, moments = principal_frame(obj, self.config.density_kg_m3)
         T_body_obj = np.linalg.inv(T_obj_body)
         pieces = obj.collision_pieces or (obj.mesh.convex_hull,)
-        files = []
-        for k, piece in enumerate(pieces):
-            path = Path(self._tmp.name) / f"obj{index:02d}_piece{k:03d}.obj"
-            _write_obj(path, np.asarray(piece.vertices) @ T_body_obj[:3, :3].T + T_body_obj[:3, 3],
-                       np.asarray(piece.faces))
-            files.append(str(path))
+        # One OBJ with one group per convex piece: pybullet makes it a compound of convex hulls
+        # with every piece (createCollisionShapeArray silently keeps only the first 16).
+        path = Path(self._tmp.name) / f"object{index:02d}.obj"
+        _write_obj(path, [_transform(T_body_obj, p.vertices) for p in pieces],
+                   [np.asarray(p.faces) for p in pieces])
         c = self.client
-        shape = c.createCollisionShapeArray(
-            shapeTypes=[pybullet.GEOM_MESH] * len(files),
-            fileNames=files,
-            meshScales=[[1.0, 1.0, 1.0]] * len(files),
-        )
+        shape = c.createCollisionShape(pybullet.GEOM_MESH, fileName=str(path))
         if shape < 0:
             raise RuntimeError(f"pybullet could not build the collision shape of {obj.name!r}")
         T_world_body = np.asarray(T_world_obj, dtype=np.float64) @ T_obj_body
@@ -428,10 +427,16 @@ class _TotePhysics:
             basePosition=T_world_body[:3, 3].tolist(),
             baseOrientation=Rotation.from_matrix(T_world_body[:3, :3]).as_quat().tolist(),
         )
-        c.changeDynamics(body, -1, localInertiaDiagonal=moments.tolist())
+        c.changeDynamics(
+            body,
+            -1,
+            localInertiaDiagonal=moments.tolist(),
+            collisionMargin=self.config.collision_margin_m,
+        )
         self._set_contact(body)
         self.bodies[index] = body
         self.T_body_obj[index] = T_body_obj
+        self.hulls[index] = np.asarray(obj.mesh.convex_hull.vertices)
 
     def remove(self, index: int) -> None:
         self.client.removeBody(self.bodies.pop(index))
@@ -450,7 +455,9 @@ class _TotePhysics:
 
     def pile_top(self) -> float:
         """Highest point of the objects already dropped (0, the ground, when there are none)."""
-        tops = [self.client.getAABB(b)[1][2] for b in self.bodies.values()]
+        # From the hull vertices: pybullet's AABB of a compound is loose (a box around a box).
+        tops = [_transform(self.T_world_obj(i), h)[:, 2].max() for i, h in self.hulls.items()
+                if i in self.bodies]
         return max([0.0, *tops])
 
     def at_rest(self) -> bool:
@@ -499,7 +506,16 @@ class _TotePhysics:
         return out
 
 
-def _write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
-    lines = [f"v {x:.9f} {y:.9f} {z:.9f}" for x, y, z in vertices]
-    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces]
+def _transform(T: np.ndarray, points: np.ndarray) -> np.ndarray:
+    return np.asarray(points, dtype=np.float64) @ T[:3, :3].T + T[:3, 3]
+
+
+def _write_obj(path: Path, vertices: Sequence[np.ndarray], faces: Sequence[np.ndarray]) -> None:
+    """Write convex pieces as the groups ("o" lines) of one Wavefront OBJ file."""
+    lines, offset = [], 1
+    for k, (v, f) in enumerate(zip(vertices, faces, strict=True)):
+        lines.append(f"o piece{k}")
+        lines += [f"v {x:.9f} {y:.9f} {z:.9f}" for x, y, z in v]
+        lines += [f"f {a + offset} {b + offset} {c + offset}" for a, b, c in f]
+        offset += len(v)
     path.write_text("\n".join(lines) + "\n")

@@ -13,7 +13,7 @@ from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection  # noq
 
 from graspnet2.geometry.gripper import GripperSpec  # noqa: E402
 from graspnet2.planning.database import GraspDatabase  # noqa: E402
-from graspnet2.vis.gripper_lines import grasp_outlines, red_to_green  # noqa: E402
+from graspnet2.vis.gripper_lines import grasp_outlines, score_colours  # noqa: E402
 
 
 def _draw_object(ax, db: GraspDatabase, max_grasps: int) -> None:
@@ -30,7 +30,7 @@ def _draw_object(ax, db: GraspDatabase, max_grasps: int) -> None:
         order = np.argsort(db.major_score)[::-1][:max_grasps]
         grasps = db.major_grasps()[order]
         strips = grasp_outlines(grasps.poses(), gripper, db.major_width[order])
-        colours = np.repeat(red_to_green(db.major_score[order]) / 255.0, 2, axis=0)
+        colours = np.repeat(score_colours(db.major_score)[order] / 255.0, 2, axis=0)
         ax.add_collection3d(Line3DCollection(strips, colors=colours, linewidths=0.7))
     if db.num_negative:
         p, n = db.neg_points, db.neg_normals

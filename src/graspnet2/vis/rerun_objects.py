@@ -9,7 +9,7 @@ import rerun as rr
 
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.planning.database import GraspDatabase
-from graspnet2.vis.gripper_lines import grasp_outlines, red_to_green
+from graspnet2.vis.gripper_lines import grasp_outlines, score_colours
 
 NEGATIVE_RGB = (230, 30, 30)
 SUPPLEMENTARY_FOCUS_RGB = (40, 90, 255)
@@ -45,11 +45,11 @@ def log_object_database(
         )
     if db.num_major:
         strips = grasp_outlines(db.major_grasps().poses(), gripper, db.major_width)
-        colours = np.repeat(red_to_green(db.major_score), 2, axis=0)
+        colours = np.repeat(score_colours(db.major_score), 2, axis=0)
         rec.log(f"{entity}/major_grasps", rr.LineStrips3D(strips, colors=colours, radii=0.0004))
         rec.log(
             f"{entity}/grasp_points",
-            rr.Points3D(db.major_points, colors=red_to_green(db.major_score), radii=0.0012),
+            rr.Points3D(db.major_points, colors=score_colours(db.major_score), radii=0.0012),
         )
     if db.num_negative:
         rec.log(
@@ -67,7 +67,7 @@ def log_object_database(
         lo, hi = db.supp_offsets[g], db.supp_offsets[g + 1]
         if len(supp):
             strips = grasp_outlines(supp.poses(), gripper, db.supp_width[lo:hi])
-            colours = np.repeat(red_to_green(db.supp_score[lo:hi]), 2, axis=0)
+            colours = np.repeat(score_colours(db.supp_score[lo:hi]), 2, axis=0)
             rec.log(
                 f"{entity}/supplementary", rr.LineStrips3D(strips, colors=colours, radii=0.0003)
             )
