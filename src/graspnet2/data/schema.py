@@ -49,7 +49,8 @@ MASK_NAMES = ("m_normal", "m_rotation", "m_category", "m_score")
 SPLITS = ("train", "val", "test")
 
 # Sample keys become tar member names ``{key}.{field}``: no dots, slashes or spaces.
-_SCENE_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]*$")
+# At most 64 characters keeps every member name within the 100 bytes of a ustar tar header.
+_SCENE_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
 _UNIT_TOL = 1e-3
 
 
@@ -117,7 +118,7 @@ class SceneSample:
     :meth:`from_arrays` to cast. Arrays are shared, not copied: do not change them in place.
 
     Attributes:
-        scene_id: scene name, e.g. ``"s00000123"`` (letters, digits, ``_`` and ``-``).
+        scene_id: scene name, e.g. ``"s00000123"``: 1 to 64 letters, digits, ``_`` and ``-``.
         view_index: camera shot index within the scene, >= 0.
         seed: the seed the scene was generated from, >= 0.
         split: ``"train"``, ``"val"`` or ``"test"``; a whole scene belongs to one split.
@@ -256,8 +257,8 @@ class SceneSample:
     def _check_ids(self) -> None:
         if not isinstance(self.scene_id, str) or not _SCENE_ID_RE.match(self.scene_id):
             raise self._fail(
-                f"scene_id must be a non-empty string of letters, digits, '_' and '-' "
-                f"(it becomes a tar member name), got {self.scene_id!r}"
+                "scene_id must be 1 to 64 letters, digits, '_' and '-' (it becomes a tar "
+                f"member name), got {self.scene_id!r}"
             )
         for name in ("view_index", "seed"):
             value = getattr(self, name)

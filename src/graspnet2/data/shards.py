@@ -186,8 +186,9 @@ def write_shard(path: str | Path, samples: Iterable[SceneSample]) -> ShardInfo:
         ShardInfo of the written file.
 
     Raises:
-        ShardError: for a non-SceneSample item, a duplicate key, a sample of another split or
-            a key too long for a tar name. Nothing is left at ``path`` or in a temporary file.
+        ShardError: for a non-SceneSample item, a duplicate key or a sample of another split.
+            Nothing is left at ``path`` or in a temporary file; an error raised by ``samples``
+            itself propagates the same way.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -234,10 +235,8 @@ def write_shard(path: str | Path, samples: Iterable[SceneSample]) -> ShardInfo:
             os.fsync(handle.fileno())
         os.replace(tmp, path)
         _fsync_dir(path.parent)
-    except BaseException as exc:
+    except BaseException:
         tmp.unlink(missing_ok=True)
-        if isinstance(exc, ValueError) and not isinstance(exc, ShardError) and "name" in str(exc):
-            raise ShardError(f"shard {path}: {exc} (shorten scene_id)", str(path)) from exc
         raise
     return ShardInfo(path, len(keys), path.stat().st_size, tuple(sorted(scene_ids)))
 
@@ -319,6 +318,7 @@ class _ShardReader:
             return
         group_key: str | None = None
         group: dict[str, bytes] = {}
+        group_bad = False
         trailer: dict[str, Any] | None = None
         first = True
         with tar:
@@ -338,33 +338,32 @@ class _ShardReader:
                     continue
                 if member.name == TRAILER_MEMBER:
                     trailer = _parse_json(data)
+                    trailer = trailer if isinstance(trailer, dict) else {}
                     break
                 key, dot, field = member.name.partition(".")
                 if not dot or "/" in member.name:
                     _report(self.error(f"unexpected member {member.name!r}"), self.on_error, "it")
                     continue
                 if key != group_key:
-                    if group_key is not None:
+                    if group_key is not None and not group_bad:
                         sample = self._finish(group_key, group)
                         if sample is not None:
                             yield sample
-                    group_key, group = key, {}
+                    group_key, group, group_bad = key, {}, False
                     if key in self.keys:
+                        group_bad = True
                         _report(self.error(f"sample {key} occurs twice"), self.on_error, "it")
                     self.keys.append(key)
-                if field in group:
+                if field in group and not group_bad:
+                    group_bad = True
                     _report(self.error(f"sample {key}: member {field} twice"), self.on_error, "it")
                 group[field] = data
-        if group_key is not None:
-            if trailer is None:
-                # the last group may be cut short: only keep it when it checks out in full
-                sample = self._finish(group_key, group, quiet=True)
-                if sample is not None:
-                    yield sample
-            else:
-                sample = self._finish(group_key, group)
-                if sample is not None:
-                    yield sample
+        if group_key is not None and not group_bad:
+            # without an end record the last sample may be cut short: it is kept only when it
+            # checks out in full, and the truncation is reported below either way
+            sample = self._finish(group_key, group, quiet=trailer is None)
+            if sample is not None:
+                yield sample
         self._check_trailer(trailer)
 
     def _header_ok(self, name: str, data: bytes) -> bool:
@@ -636,15 +635,14 @@ def load_manifest(root: str | Path, *, write: bool = False) -> DatasetManifest:
     if path.is_file():
         try:
             manifest = DatasetManifest.from_json(root, json.loads(path.read_text(encoding="utf-8")))
+        except (ValueError, OSError) as exc:
+            log.warning("%s is unreadable (%s): rescanning", path, exc)
+        else:
             listed = {s.path.name: s.bytes for v in manifest.shards.values() for s in v}
             if listed == on_disk:
                 check_scene_splits(manifest)
                 return manifest
             log.info("%s is stale (shards added, removed or rewritten): rescanning", path)
-        except (ValueError, OSError) as exc:
-            if isinstance(exc, DatasetError) and "two splits" in str(exc):
-                raise
-            log.warning("%s is unreadable (%s): rescanning", path, exc)
     manifest = build_manifest(root)
     if write:
         write_manifest(manifest)

@@ -1,0 +1,219 @@
+"""The paper's preprocessing (V): centre, scale by M, jitter, resample; and its inverse.
+
+The network sees ``points = (points_world - centroid) / scale``: the cloud centred at its mean
+(over all N points, before resampling) and divided by ``scale = M = 0.33``, so
+
+    points_world = points * scale + centroid        (to_world)
+    points       = (points_world - centroid) / scale (from_world)
+
+with ``centroid`` in metres (world frame) and ``scale`` in metres per unit. Inference applies
+:func:`normalize_cloud` to a real cloud and :func:`to_world` to the predicted grasp points.
+Normal and rotation labels are unit vectors: translation and uniform scaling leave them as they
+are, so they are carried over unchanged. Gaussian jitter of ``jitter_std_m`` metres (1 mm; that
+is 0.001 / 0.33 after scaling) is added only in training, after resampling, so that duplicated
+points become distinct. numpy only.
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from graspnet2.data.errors import DataConfigError, SampleError
+from graspnet2.data.schema import SceneSample
+
+
+@dataclass(frozen=True)
+class PreprocessConfig:
+    """Preprocessing of paper V.
+
+    Attributes:
+        num_points: points per sample after resampling (paper: 8192).
+        scale_m: the scale factor M in metres (paper: 0.33).
+        jitter_std_m: standard deviation of the training jitter in metres (paper: 1 mm).
+        center: subtract the cloud's mean (paper: yes).
+    """
+
+    num_points: int = 8192
+    scale_m: float = 0.33
+    jitter_std_m: float = 0.001
+    center: bool = True
+
+    def __post_init__(self) -> None:
+        if isinstance(self.num_points, bool) or not isinstance(self.num_points, int):
+            raise DataConfigError(f"num_points must be an integer, got {self.num_points!r}")
+        if self.num_points < 1:
+            raise DataConfigError(f"num_points must be >= 1, got {self.num_points}")
+        if not np.isfinite(self.scale_m) or self.scale_m <= 0:
+            raise DataConfigError(f"scale_m must be a positive length in metres, got {self.scale_m}")
+        if not np.isfinite(self.jitter_std_m) or self.jitter_std_m < 0:
+            raise DataConfigError(f"jitter_std_m must be >= 0 metres, got {self.jitter_std_m}")
+
+
+@dataclass(frozen=True, eq=False)
+class ProcessedSample:
+    """One sample as the network sees it; rows of every array are aligned.
+
+    Attributes:
+        scene_id, view_index: the source sample.
+        points: (P, 3) float32, normalised (centred, divided by ``scale``, jittered in training).
+        labels: (P, 8) float32, rows of the source labels.
+        masks: (P, 4) float32.
+        source: (P,) int8 PointSource values.
+        segment: (P,) int16 object index, -1 on the ground.
+        index: (P,) int64 row of each point in the source sample (duplicates when N < P).
+        centroid_world: (3,) float64, metres: the subtracted mean.
+        scale: metres per unit (M).
+    """
+
+    scene_id: str
+    view_index: int
+    points: np.ndarray
+    labels: np.ndarray
+    masks: np.ndarray
+    source: np.ndarray
+    segment: np.ndarray
+    index: np.ndarray
+    centroid_world: np.ndarray
+    scale: float
+
+    @property
+    def key(self) -> str:
+        return f"{self.scene_id}_{self.view_index:02d}"
+
+
+def normalize_cloud(
+    points_world: np.ndarray, *, scale_m: float, center: bool = True
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Centre a cloud at its mean and divide by ``scale_m``.
+
+    Args:
+        points_world: (N, 3) metres, N >= 1, finite.
+        scale_m: M, metres per unit.
+        center: subtract the mean (else the centroid is 0).
+
+    Returns:
+        points (N, 3) float64, centroid_world (3,) float64 metres, scale (= scale_m).
+
+    Raises:
+        SampleError: for an empty cloud or NaN/infinite coordinates.
+    """
+    pts = np.asarray(points_world, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise SampleError(f"a point cloud must have shape (N, 3), got {pts.shape}")
+    if pts.shape[0] == 0:
+        raise SampleError("the point cloud is empty (N = 0): nothing to normalise")
+    if not np.all(np.isfinite(pts)):
+        bad = int(np.count_nonzero(~np.all(np.isfinite(pts), axis=1)))
+        raise SampleError(f"the point cloud has {bad} points with NaN or infinite coordinates")
+    centroid = pts.mean(axis=0) if center else np.zeros(3)
+    return (pts - centroid) / scale_m, centroid, float(scale_m)
+
+
+def to_world(points: Any, centroid_world: Any, scale: Any) -> Any:
+    """Undo the normalisation: ``points * scale + centroid_world``.
+
+    Works on numpy arrays and torch tensors alike, single or batched.
+
+    Args:
+        points: (..., P, 3) normalised points.
+        centroid_world: (..., 3) metres.
+        scale: scalar or (...,) metres per unit.
+
+    Returns:
+        (..., P, 3) world-frame points in metres.
+    """
+    centroid, scale = _broadcastable(centroid_world, scale)
+    return points * scale + centroid
+
+
+def from_world(points_world: Any, centroid_world: Any, scale: Any) -> Any:
+    """The normalisation with a given transform: ``(points_world - centroid_world) / scale``.
+
+    Shapes as :func:`to_world`; its exact inverse.
+    """
+    centroid, scale = _broadcastable(centroid_world, scale)
+    return (points_world - centroid) / scale
+
+
+def _broadcastable(centroid_world: Any, scale: Any) -> tuple[Any, Any]:
+    if not hasattr(centroid_world, "ndim"):
+        centroid_world = np.asarray(centroid_world, dtype=np.float64)
+    if np.ndim(scale) > 0:
+        scale = scale[..., None, None]
+    return centroid_world[..., None, :], scale
+
+
+def resample_indices(num_available: int, num_points: int, rng: np.random.Generator) -> np.ndarray:
+    """Rows to take so that a cloud of ``num_available`` points has ``num_points``.
+
+    Without replacement when ``num_available >= num_points`` (a random subset); otherwise every
+    point once plus ``num_points - num_available`` drawn with replacement, so no point (the few
+    grasp points included) is lost. Returned in random order.
+
+    Returns:
+        (num_points,) int64.
+
+    Raises:
+        SampleError: when ``num_available`` is 0.
+    """
+    if num_available <= 0:
+        raise SampleError("cannot resample an empty point cloud (N = 0)")
+    if num_available >= num_points:
+        return rng.choice(num_available, size=num_points, replace=False).astype(np.int64)
+    extra = rng.integers(0, num_available, size=num_points - num_available)
+    index = np.concatenate([np.arange(num_available), extra]).astype(np.int64)
+    return rng.permutation(index)
+
+
+def preprocess(
+    sample: SceneSample, config: PreprocessConfig, rng: np.random.Generator, train: bool
+) -> ProcessedSample:
+    """Centre, scale, resample and (``train`` only) jitter one sample (paper V).
+
+    Args:
+        sample: the stored sample.
+        config: preprocessing values.
+        rng: source of the resampling and the jitter; seed it per sample for reproducibility
+            (:func:`sample_rng`).
+        train: add the jitter.
+
+    Returns:
+        ProcessedSample with ``config.num_points`` aligned rows.
+
+    Raises:
+        SampleError: for an empty cloud or non-finite points.
+    """
+    normalized, centroid, scale = normalize_cloud(
+        sample.points_world, scale_m=config.scale_m, center=config.center
+    )
+    index = resample_indices(normalized.shape[0], config.num_points, rng)
+    points = normalized[index]
+    if train and config.jitter_std_m > 0:
+        points = points + rng.normal(0.0, config.jitter_std_m / scale, size=points.shape)
+    return ProcessedSample(
+        scene_id=sample.scene_id,
+        view_index=sample.view_index,
+        points=points.astype(np.float32),
+        labels=sample.labels[index],
+        masks=sample.masks[index],
+        source=sample.point_source[index],
+        segment=sample.segment_id[index],
+        index=index,
+        centroid_world=centroid,
+        scale=scale,
+    )
+
+
+def sample_rng(seed: int, key: str, epoch: int = 0) -> np.random.Generator:
+    """A generator for one sample in one epoch, independent of worker count and order.
+
+    Args:
+        seed: the base seed.
+        key: the sample key (``SceneSample.key``).
+        epoch: the training epoch; pass 0 for evaluation so every epoch sees the same points.
+    """
+    return np.random.default_rng(np.random.SeedSequence([seed, epoch, zlib.crc32(key.encode())]))

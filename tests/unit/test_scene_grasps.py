@@ -1,0 +1,106 @@
+"""Algorithm 1 steps 4-15: scene collision filtering of object grasps with supplementary fall-backs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from graspnet2.geometry import GraspBatch, GripperSpec
+from graspnet2.objects import ObjectMesh
+from graspnet2.planning import PlannerConfig, plan_object
+from graspnet2.planning.gripper_models import GripperCollisionModel, mesh_collision_object
+from graspnet2.planning.scene_grasps import (
+    SceneGraspConfig,
+    SceneObject,
+    label_scene_grasps,
+    swept_gripper_boxes,
+)
+
+CONFIG = PlannerConfig(num_points=120, num_rotations=12)
+
+
+def _on_ground(obj: ObjectMesh, xy=(0.0, 0.0)) -> np.ndarray:
+    T = np.eye(4)
+    T[:2, 3] = xy
+    T[2, 3] = -obj.mesh.bounds[0, 2]
+    return T
+
+
+@pytest.fixture(scope="module")
+def box() -> tuple[ObjectMesh, object]:
+    obj = ObjectMesh("box", trimesh.creation.box(extents=(0.04, 0.04, 0.06)))
+    return obj, plan_object(obj, GripperSpec(), CONFIG, np.random.default_rng(0))
+
+
+def test_single_object_on_the_ground(box) -> None:
+    obj, db = box
+    scene = [SceneObject("box", db, obj.mesh, _on_ground(obj))]
+    out = label_scene_grasps(scene, GripperSpec(), SceneGraspConfig())
+    assert out.num_pos + len(out.scene_neg_points) == db.num_major
+    assert len(out.neg_points) == db.num_negative
+    # approaching from below (outward normal pointing down) always hits the ground
+    assert np.all(out.pos_grasps.approach[:, 2] > -0.9)
+    from_below = np.sum(db.major_approach[:, 2] < -0.9)
+    assert from_below > 0 and len(out.scene_neg_points) >= from_below
+    # no positive gripper (with its approach volume) reaches below the ground
+    boxes = swept_gripper_boxes(GripperSpec(), SceneGraspConfig().approach_clearance_m)
+    for T in out.pos_grasps.poses():
+        for b in boxes:
+            corners = trimesh.bounds.corners(b.bounds_grasp())
+            assert np.min((T[:3, :3] @ corners.T).T[:, 2] + T[2, 3]) >= -1e-9
+
+
+def test_neighbour_blocks_grasps_and_supplementary_grasps_rescue_some(box) -> None:
+    """A 30 mm tall neighbour 10 mm beside the 60 mm box: deep top grasps of the box put a
+    finger into it; shallower supplementary grasps (fingertips above 30 mm) clear it."""
+    obj, db = box
+    low = ObjectMesh("low", trimesh.creation.box(extents=(0.04, 0.04, 0.03)))
+    low_db = plan_object(low, GripperSpec(), CONFIG, np.random.default_rng(1))
+    scene = [
+        SceneObject("a", db, obj.mesh, _on_ground(obj, (0.0, 0.0))),
+        SceneObject("b", low_db, low.mesh, _on_ground(low, (0.05, 0.0))),
+    ]
+    out = label_scene_grasps(scene, GripperSpec(), SceneGraspConfig())
+    alone = label_scene_grasps(scene[:1], GripperSpec(), SceneGraspConfig())
+    a_pos = np.sum(out.pos_object == 0)
+    assert a_pos < alone.num_pos  # the neighbour blocks some of object a's grasps
+    rescued = out.pos_supplementary & (out.pos_object == 0)
+    assert np.any(rescued)  # shallower fall-backs fit over the neighbour
+    assert np.all(out.pos_grasps.depth[rescued] < 0.06 - 0.03)
+    # every positive is collision-free against the other object, checked independently
+    model = GripperCollisionModel(GripperSpec())
+    others = [mesh_collision_object(s.mesh.copy().apply_transform(s.T_world_obj)) for s in scene]
+    for k in range(out.num_pos):
+        T = out.pos_grasps[k].poses()[0]
+        other = others[1 - out.pos_object[k]]
+        assert not model.collides(T, other)
+
+
+def test_prefilter_matches_plain_fcl(box) -> None:
+    obj, db = box
+    scene = [
+        SceneObject("a", db, obj.mesh, _on_ground(obj, (0.0, 0.0))),
+        SceneObject("b", db, obj.mesh, _on_ground(obj, (0.045, 0.02))),
+    ]
+    fast = label_scene_grasps(scene, GripperSpec(), SceneGraspConfig(use_prefilter=True))
+    plain = label_scene_grasps(scene, GripperSpec(), SceneGraspConfig(use_prefilter=False))
+    assert np.array_equal(fast.pos_object, plain.pos_object)
+    assert np.allclose(fast.pos_grasps.depth, plain.pos_grasps.depth)
+    assert np.allclose(fast.scene_neg_points, plain.scene_neg_points)
+    assert fast.timings.fcl_calls < plain.timings.fcl_calls
+
+
+def test_object_on_top_blocks_the_approach(box) -> None:
+    """A box resting on top of another blocks top grasps of the lower one via the approach
+    volume even where the final gripper pose would be free."""
+    obj, db = box
+    T_top = _on_ground(obj)
+    T_top[2, 3] += 0.06 + 0.03  # 30 mm above the lower box's top face
+    scene = [SceneObject("low", db, obj.mesh, _on_ground(obj)), SceneObject("top", db, obj.mesh, T_top)]
+    short = label_scene_grasps(scene, GripperSpec(), SceneGraspConfig(approach_clearance_m=0.0))
+    swept = label_scene_grasps(scene, GripperSpec(), SceneGraspConfig(approach_clearance_m=0.1))
+    top_down = lambda out: np.sum((out.pos_object == 0) & (out.pos_grasps.approach[:, 2] > 0.9))  # noqa: E731
+    assert top_down(swept) == 0
+    assert top_down(short) > top_down(swept)
+    assert isinstance(swept.pos_grasps, GraspBatch)
