@@ -23,8 +23,10 @@ from __future__ import annotations
 import logging
 import math
 import pkgutil
+import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pybullet
@@ -33,6 +35,7 @@ from pybullet_utils.bullet_client import BulletClient
 from scipy.spatial.transform import Rotation
 
 from graspnet2.geometry.camera import CameraError, CameraIntrinsics, pixel_rays_cam
+from graspnet2.sim._obj import write_obj
 from graspnet2.sim.errors import RenderError, SimConfigError
 
 log = logging.getLogger(__name__)
@@ -239,6 +242,7 @@ class PybulletRenderer(SceneRenderer):
 
     def __init__(self, scene: SceneMeshes, config: RenderConfig) -> None:
         super().__init__(scene, config)
+        self._tmp = tempfile.TemporaryDirectory(prefix="graspnet2_render_")
         self.client = BulletClient(connection_mode=pybullet.DIRECT)
         self._plugin = None
         try:
@@ -259,23 +263,24 @@ class PybulletRenderer(SceneRenderer):
             raise
 
     def _build(self, scene: SceneMeshes) -> dict[int, int]:
+        # Meshes go through OBJ files: the EGL plugin crashes on in-memory vertices.
         c = self.client
+        folder = Path(self._tmp.name)
         g = self.config.ground_half_size_m
         quad = np.array([[-g, -g, 0.0], [g, -g, 0.0], [g, g, 0.0], [-g, g, 0.0]])
+        write_obj(folder / "ground.obj", [quad], [np.array([[0, 1, 2], [0, 2, 3]])])
         ground = c.createMultiBody(
             baseMass=0.0,
             baseVisualShapeIndex=c.createVisualShape(
-                pybullet.GEOM_MESH, vertices=quad.tolist(), indices=[0, 1, 2, 0, 2, 3]
+                pybullet.GEOM_MESH, fileName=str(folder / "ground.obj")
             ),
         )
         mapping = {ground: GROUND_ID}
         for k, (mesh, T) in enumerate(scene):
             T = np.asarray(T, dtype=np.float64)
-            visual = c.createVisualShape(
-                pybullet.GEOM_MESH,
-                vertices=np.asarray(mesh.vertices, dtype=np.float64).tolist(),
-                indices=np.asarray(mesh.faces, dtype=np.int64).ravel().tolist(),
-            )
+            path = folder / f"object{k:03d}.obj"
+            write_obj(path, [mesh.vertices], [mesh.faces])
+            visual = c.createVisualShape(pybullet.GEOM_MESH, fileName=str(path))
             if visual < 0:
                 raise RenderError(f"pybullet could not make a visual shape of scene object {k}")
             body = c.createMultiBody(
@@ -316,6 +321,7 @@ class PybulletRenderer(SceneRenderer):
             client.disconnect()
         finally:
             self.client = None
+            self._tmp.cleanup()
 
 
 def opengl_view_matrix(T_world_cam: np.ndarray) -> list[float]:

@@ -26,6 +26,7 @@ from pybullet_utils.bullet_client import BulletClient
 from scipy.spatial.transform import Rotation
 
 from graspnet2.objects import ObjectMesh
+from graspnet2.sim._obj import write_obj
 from graspnet2.sim.errors import SimConfigError
 
 log = logging.getLogger(__name__)
@@ -414,7 +415,7 @@ class _TotePhysics:
         # One OBJ with one group per convex piece: pybullet makes it a compound of convex hulls
         # with every piece (createCollisionShapeArray silently keeps only the first 16).
         path = Path(self._tmp.name) / f"object{index:02d}.obj"
-        _write_obj(path, [_transform(T_body_obj, p.vertices) for p in pieces],
+        write_obj(path, [_transform(T_body_obj, p.vertices) for p in pieces],
                    [np.asarray(p.faces) for p in pieces])
         c = self.client
         shape = c.createCollisionShape(pybullet.GEOM_MESH, fileName=str(path))
@@ -508,14 +509,3 @@ class _TotePhysics:
 
 def _transform(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.asarray(points, dtype=np.float64) @ T[:3, :3].T + T[:3, 3]
-
-
-def _write_obj(path: Path, vertices: Sequence[np.ndarray], faces: Sequence[np.ndarray]) -> None:
-    """Write convex pieces as the groups ("o" lines) of one Wavefront OBJ file."""
-    lines, offset = [], 1
-    for k, (v, f) in enumerate(zip(vertices, faces, strict=True)):
-        lines.append(f"o piece{k}")
-        lines += [f"v {x:.9f} {y:.9f} {z:.9f}" for x, y, z in v]
-        lines += [f"f {a + offset} {b + offset} {c + offset}" for a, b, c in f]
-        offset += len(v)
-    path.write_text("\n".join(lines) + "\n")
