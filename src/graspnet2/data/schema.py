@@ -23,7 +23,7 @@ from __future__ import annotations
 import json
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any
 
@@ -109,7 +109,7 @@ def empty_grasps() -> dict[str, np.ndarray]:
     return {k: np.zeros((0, *shape), dtype=dt) for k, (dt, shape) in GRASP_FIELDS.items()}
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class SceneSample:
     """One camera view of one scene: the training cloud y_t, labels l_t, masks m_t (paper IV.B).
 
@@ -144,8 +144,8 @@ class SceneSample:
     masks: np.ndarray
     point_source: np.ndarray
     segment_id: np.ndarray
-    meta: dict[str, Any] = field(repr=False)
-    grasps: dict[str, np.ndarray] = field(repr=False)
+    meta: dict[str, Any]
+    grasps: dict[str, np.ndarray]
 
     def __post_init__(self) -> None:
         self._check_ids()
@@ -232,6 +232,13 @@ class SceneSample:
     @property
     def object_names(self) -> list[str]:
         return list(self.meta["object_names"])
+
+    def __repr__(self) -> str:
+        return (
+            f"SceneSample(key={self.key!r}, split={self.split!r}, seed={self.seed}, "
+            f"num_points={self.num_points}, num_objects={len(self.meta['object_names'])}, "
+            f"num_grasps={self.num_grasps})"
+        )
 
     def __eq__(self, other: object) -> bool:
         """Exact equality of every field, including array dtypes."""

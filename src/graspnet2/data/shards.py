@@ -280,7 +280,10 @@ def iter_shard(path: str | Path, *, on_error: OnError = "raise") -> Iterator[Sce
     """
     if on_error not in ("raise", "warn"):
         raise ValueError(f"on_error must be 'raise' or 'warn', got {on_error!r}")
-    path = Path(path)
+    return _iter_shard(Path(path), on_error)
+
+
+def _iter_shard(path: Path, on_error: OnError) -> Iterator[SceneSample]:
     try:
         handle = open(path, "rb")
     except OSError as exc:
@@ -299,6 +302,7 @@ class _ShardReader:
         parsed = parse_shard_name(path.name)
         self.split = parsed[0] if parsed else None
         self.keys: list[str] = []  # every sample group seen, good or bad, in order
+        self.key_set: set[str] = set()
         self.yielded = 0
 
     def error(self, message: str) -> ShardError:
@@ -306,7 +310,7 @@ class _ShardReader:
 
     def damaged(self, message: str) -> ShardError:
         return self.error(
-            f"{message} after {len(self.keys)} samples; the file is truncated or corrupt: "
+            f"{message} after {self.yielded} good samples; the file is truncated or corrupt: "
             "regenerate it"
         )
 
@@ -350,10 +354,11 @@ class _ShardReader:
                         if sample is not None:
                             yield sample
                     group_key, group, group_bad = key, {}, False
-                    if key in self.keys:
+                    if key in self.key_set:
                         group_bad = True
                         _report(self.error(f"sample {key} occurs twice"), self.on_error, "it")
                     self.keys.append(key)
+                    self.key_set.add(key)
                 if field in group and not group_bad:
                     group_bad = True
                     _report(self.error(f"sample {key}: member {field} twice"), self.on_error, "it")
@@ -442,9 +447,13 @@ def decode_sample(key: str, members: dict[str, bytes]) -> SceneSample:
     except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
         raise ValueError(f"grasps.npz is not a valid .npz archive ({exc})") from exc
     record = _parse_json(members["meta.json"])
-    if not isinstance(record, dict) or not {"scene_id", "view_index", "seed", "split", "meta"} <= set(
-        record
-    ):
+    if not isinstance(record, dict) or not {
+        "scene_id",
+        "view_index",
+        "seed",
+        "split",
+        "meta",
+    } <= set(record):
         raise ValueError("meta.json lacks scene_id/view_index/seed/split/meta")
     sample = SceneSample(
         scene_id=record["scene_id"],
@@ -542,7 +551,9 @@ class DatasetManifest:
     def from_json(cls, root: str | Path, data: dict[str, Any]) -> DatasetManifest:
         root = Path(root)
         if data.get("format") != MANIFEST_FORMAT or data.get("version") != MANIFEST_VERSION:
-            raise DatasetError(f"{root / MANIFEST_NAME} is not a version {MANIFEST_VERSION} manifest")
+            raise DatasetError(
+                f"{root / MANIFEST_NAME} is not a version {MANIFEST_VERSION} manifest"
+            )
         try:
             shards = {
                 split: tuple(
@@ -561,8 +572,12 @@ class DatasetManifest:
         return cls(root, shards)
 
 
-def build_manifest(root: str | Path) -> DatasetManifest:
+def build_manifest(root: str | Path, *, on_error: OnError = "raise") -> DatasetManifest:
     """Scan every shard under ``root`` (end records only) into a manifest.
+
+    Args:
+        root: the dataset directory.
+        on_error: ``"raise"``, or ``"warn"`` to log an unreadable shard and leave it out.
 
     Raises:
         DatasetError: when ``root`` is missing, a scene has views in two splits, or a sample
@@ -573,7 +588,11 @@ def build_manifest(root: str | Path) -> DatasetManifest:
     shards: dict[str, list[ShardInfo]] = {split: [] for split in SPLITS}
     owner: dict[str, Path] = {}
     for path in list_shards(root):
-        info, keys = _scan(path)
+        try:
+            info, keys = _scan(path)
+        except ShardError as exc:
+            _report(exc, on_error, "it")
+            continue
         for key in keys:
             if key in owner:
                 raise DatasetError(f"sample {key} is in both {owner[key]} and {path}")
@@ -619,12 +638,14 @@ def write_manifest(manifest: DatasetManifest) -> Path:
     return path
 
 
-def load_manifest(root: str | Path, *, write: bool = False) -> DatasetManifest:
+def load_manifest(
+    root: str | Path, *, write: bool = False, on_error: OnError = "raise"
+) -> DatasetManifest:
     """The manifest of ``root``: ``dataset.json`` when it matches the shards on disk, else a scan.
 
     ``dataset.json`` is trusted only if it lists exactly the shard files present, with their
     sizes; otherwise (missing, stale or unreadable) the shards are scanned again and, with
-    ``write=True``, the new manifest is written.
+    ``write=True``, the new manifest is written. ``on_error`` as :func:`build_manifest`.
 
     Raises:
         DatasetError, ShardError: as :func:`build_manifest`.
@@ -643,7 +664,7 @@ def load_manifest(root: str | Path, *, write: bool = False) -> DatasetManifest:
                 check_scene_splits(manifest)
                 return manifest
             log.info("%s is stale (shards added, removed or rewritten): rescanning", path)
-    manifest = build_manifest(root)
+    manifest = build_manifest(root, on_error=on_error)
     if write:
         write_manifest(manifest)
     return manifest

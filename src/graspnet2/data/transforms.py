@@ -48,7 +48,9 @@ class PreprocessConfig:
         if self.num_points < 1:
             raise DataConfigError(f"num_points must be >= 1, got {self.num_points}")
         if not np.isfinite(self.scale_m) or self.scale_m <= 0:
-            raise DataConfigError(f"scale_m must be a positive length in metres, got {self.scale_m}")
+            raise DataConfigError(
+                f"scale_m must be a positive length in metres, got {self.scale_m}"
+            )
         if not np.isfinite(self.jitter_std_m) or self.jitter_std_m < 0:
             raise DataConfigError(f"jitter_std_m must be >= 0 metres, got {self.jitter_std_m}")
 

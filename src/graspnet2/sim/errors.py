@@ -6,7 +6,7 @@ from graspnet2.exceptions import Graspnet2Error
 
 
 class SimConfigError(Graspnet2Error, ValueError):
-    """A simulation, rendering or observation setting is impossible (negative, reversed, unknown)."""
+    """A simulation, rendering or observation setting is impossible (negative, reversed, ...)."""
 
 
 class RenderError(Graspnet2Error, RuntimeError):

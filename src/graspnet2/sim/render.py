@@ -71,7 +71,8 @@ class RenderConfig:
     def __post_init__(self) -> None:
         if self.backend not in RENDER_BACKENDS:
             raise SimConfigError(
-                f"unknown render backend {self.backend!r}; choose one of {', '.join(RENDER_BACKENDS)}"
+                f"unknown render backend {self.backend!r}; "
+                f"choose one of {', '.join(RENDER_BACKENDS)}"
             )
         for name in ("max_depth_m", "near_m", "ground_half_size_m"):
             value = float(getattr(self, name))
@@ -185,7 +186,11 @@ def world_meshes(scene: SceneMeshes) -> tuple[np.ndarray, np.ndarray, np.ndarray
 
 
 class EmbreeRenderer(SceneRenderer):
-    """Ray casting with trimesh's embreex backend; the ground is the exact plane z = 0."""
+    """Ray casting with Embree (through embreex, trimesh's backend); the ground is z = 0 exactly.
+
+    Embree finds the first triangle along each pixel ray in float32; the depth is then the
+    float64 intersection of the ray with that triangle's plane.
+    """
 
     def __init__(self, scene: SceneMeshes, config: RenderConfig) -> None:
         super().__init__(scene, config)
@@ -194,41 +199,58 @@ class EmbreeRenderer(SceneRenderer):
                 "the embree render backend needs the embreex package (pip install embreex); "
                 "or set the render backend to 'tiny'"
             )
-        from trimesh.ray.ray_pyembree import RayMeshIntersector
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
 
         vertices, faces, owner = world_meshes(scene)
         self._owner = owner
-        self._intersector = None
+        self._embree = None
         if len(faces):
-            mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
-            self._intersector = RayMeshIntersector(mesh)
+            # Coordinates relative to the scene's centre keep float32 precision where it is needed.
+            self._center = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
+            self._embree = rtcore_scene.EmbreeScene()
+            TriangleMesh(
+                scene=self._embree,
+                vertices=(vertices - self._center).astype(np.float32),
+                indices=faces.astype(np.int32),
+            )
             tri = vertices[faces]
             # Unnormalised plane normal and offset of every face, for the float64 hit distance.
             self._normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
             self._offset = np.einsum("ij,ij->i", self._normal, tri[:, 0])
-        self._rays: dict[CameraIntrinsics, np.ndarray] = {}
+        self._rays: dict[CameraIntrinsics, tuple[np.ndarray, np.ndarray]] = {}
+
+    def _pixel_rays(self, intrinsics: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray]:
+        """(rays with camera z = 1 (float64), the same rays normalised (float32)), cached."""
+        rays = self._rays.get(intrinsics)
+        if rays is None:
+            rays_cam = pixel_rays_cam(intrinsics)
+            unit = rays_cam / np.linalg.norm(rays_cam, axis=1, keepdims=True)
+            rays = self._rays.setdefault(intrinsics, (rays_cam, unit.astype(np.float32)))
+        return rays
 
     def _render(self, T_world_cam: np.ndarray, intrinsics: CameraIntrinsics):
-        rays_cam = self._rays.get(intrinsics)
-        if rays_cam is None:
-            rays_cam = self._rays.setdefault(intrinsics, pixel_rays_cam(intrinsics))
-        eye = T_world_cam[:3, 3]
-        # Camera-frame z of each ray is 1, so the ray parameter t is the depth.
-        dirs = rays_cam @ T_world_cam[:3, :3].T
-        n = len(dirs)
+        rays_cam, unit_cam = self._pixel_rays(intrinsics)
+        R, eye = T_world_cam[:3, :3], T_world_cam[:3, 3]
+        n = len(rays_cam)
         depth = np.full(n, np.inf)
         segment = np.full(n, NOTHING_ID, dtype=np.int64)
+        # Camera-frame z of rays_cam is 1, so a ray parameter along it is the depth.
+        dir_z = rays_cam @ R[2]
         if eye[2] > 0:  # the ground z = 0, seen from above only
-            down = dirs[:, 2] < 0
-            depth[down] = -eye[2] / dirs[down, 2]
+            down = dir_z < 0
+            depth[down] = -eye[2] / dir_z[down]
             segment[down] = GROUND_ID
-        if self._intersector is not None:
-            tri = self._intersector.intersects_first(np.broadcast_to(eye, dirs.shape), dirs)
+        if self._embree is not None:
+            origins = np.empty((n, 3), dtype=np.float32)
+            origins[:] = eye - self._center
+            tri = self._embree.run(origins, unit_cam @ R.T.astype(np.float32))
             hit = np.flatnonzero(tri >= 0)
             f = tri[hit]
+            dirs = rays_cam[hit] @ R.T
             with np.errstate(divide="ignore", invalid="ignore"):
                 t = (self._offset[f] - self._normal[f] @ eye) / np.einsum(
-                    "ij,ij->i", self._normal[f], dirs[hit]
+                    "ij,ij->i", self._normal[f], dirs
                 )
             closer = np.isfinite(t) & (t > 0) & (t < depth[hit])
             depth[hit[closer]] = t[closer]

@@ -34,6 +34,8 @@ log = logging.getLogger(__name__)
 _GRAVITY = 9.81
 #: Principal moments below this (kg m^2) are raised to it: Bullet misbehaves on zero inertia.
 _MIN_INERTIA = 1e-12
+#: Rounds of "remove the objects outside the footprint, settle again".
+_REMOVAL_ROUNDS = 4
 
 
 @dataclass(frozen=True)
@@ -44,8 +46,9 @@ class DropConfig:
         min_objects: fewest objects per scene (the paper draws m uniformly in [1, 8]).
         max_objects: most objects per scene.
         tote_size_m: inner side of the square tote footprint, metres (paper: 200 mm).
-        wall_height_m: height of the invisible tote walls, metres. 0.30 m keeps about 99 % of
-            the objects of 8-object drops in the footprint; 8 cm keeps about 74 % (docs/simulation.md).
+        wall_height_m: height of the invisible tote walls, metres. In 40 drops of 8 objects no
+            object bounced over walls of 0.12 m or more; 2.2 % did over 8 cm, 13 % over 4 cm
+            (docs/simulation.md).
         wall_thickness_m: thickness of the wall boxes, metres.
         density_kg_m3: uniform density of every object (paper: 0.5 g/cm^3).
         drop_height_range_m: (min, max) gap between the lowest point of a newly released object
@@ -74,7 +77,7 @@ class DropConfig:
     min_objects: int = 1
     max_objects: int = 8
     tote_size_m: float = 0.2
-    wall_height_m: float = 0.30
+    wall_height_m: float = 0.16
     wall_thickness_m: float = 0.02
     density_kg_m3: float = 500.0
     drop_height_range_m: tuple[float, float] = (0.05, 0.25)
@@ -106,8 +109,15 @@ class DropConfig:
             raise SimConfigError(
                 f"drop_height_range_m must satisfy 0 <= min <= max < inf, got {(lo, hi)}"
             )
-        ints = ("min_objects", "max_objects", "solver_iterations", "release_max_steps",
-                "settle_max_steps", "settle_checks", "settle_check_every")
+        ints = (
+            "min_objects",
+            "max_objects",
+            "solver_iterations",
+            "release_max_steps",
+            "settle_max_steps",
+            "settle_checks",
+            "settle_check_every",
+        )
         for name in ints:
             value = getattr(self, name)
             if isinstance(value, bool) or not float(value).is_integer():
@@ -123,10 +133,23 @@ class DropConfig:
         for name in ("release_max_steps", "settle_max_steps"):
             if getattr(self, name) < 0:
                 raise SimConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
-        positive = ("tote_size_m", "wall_height_m", "wall_thickness_m", "density_kg_m3",
-                    "timestep_s", "settle_velocity_threshold", "settle_angular_threshold")
-        non_negative = ("lateral_friction", "spinning_friction", "rolling_friction",
-                        "restitution", "collision_margin_m", "footprint_tolerance_m")
+        positive = (
+            "tote_size_m",
+            "wall_height_m",
+            "wall_thickness_m",
+            "density_kg_m3",
+            "timestep_s",
+            "settle_velocity_threshold",
+            "settle_angular_threshold",
+        )
+        non_negative = (
+            "lateral_friction",
+            "spinning_friction",
+            "rolling_friction",
+            "restitution",
+            "collision_margin_m",
+            "footprint_tolerance_m",
+        )
         for name in positive + non_negative + ("min_com_z_m",):
             value = float(getattr(self, name))
             if not math.isfinite(value):
@@ -211,7 +234,9 @@ class DroppedScene:
         Args:
             objects: the same sequence that was passed to :func:`drop_scene`.
         """
-        return [(objects[int(i)].mesh, T) for i, T in zip(self.indices, self.T_world_obj)]
+        return [
+            (objects[int(i)].mesh, T) for i, T in zip(self.indices, self.T_world_obj, strict=True)
+        ]
 
 
 def drop_scene(
@@ -266,14 +291,14 @@ def drop_scene(
                 sim.add(obj, _release_pose(obj, config, rng, sim.pile_top()))
                 sim.settle(config.release_max_steps)
         else:
-            for obj, T in zip(objects, T_world_obj_init):
+            for obj, T in zip(objects, T_world_obj_init, strict=True):
                 sim.add(obj, T)
         sim.settle(config.settle_max_steps)
         escaped = set(sim.outside_footprint())
         sim.remove_walls()
         settled = sim.settle(config.settle_max_steps)
         removed: dict[int, str] = {}
-        for _ in range(3):  # removing an object can let a neighbour roll out
+        for round_ in range(_REMOVAL_ROUNDS):  # a removal can let a neighbour roll out
             new = {i: r for i, r in sim.outside_footprint().items() if i not in removed}
             if not new:
                 break
@@ -281,7 +306,9 @@ def drop_scene(
                 when = "bounced over the walls" if i in escaped else "left after the walls went"
                 removed[i] = f"{reason} ({when})"
                 sim.remove(i)
-            settled = sim.settle(config.settle_max_steps)
+            # the last round removes without settling again: the rest may not be at rest
+            last = round_ == _REMOVAL_ROUNDS - 1
+            settled = False if last else sim.settle(config.settle_max_steps)
         kept = [i for i in range(len(objects)) if i not in removed]
         poses = np.stack([sim.T_world_obj(i) for i in kept]) if kept else np.zeros((0, 4, 4))
         steps = sim.steps
@@ -415,8 +442,11 @@ class _TotePhysics:
         # One OBJ with one group per convex piece: pybullet makes it a compound of convex hulls
         # with every piece (createCollisionShapeArray silently keeps only the first 16).
         path = Path(self._tmp.name) / f"object{index:02d}.obj"
-        write_obj(path, [_transform(T_body_obj, p.vertices) for p in pieces],
-                   [np.asarray(p.faces) for p in pieces])
+        write_obj(
+            path,
+            [_transform(T_body_obj, p.vertices) for p in pieces],
+            [np.asarray(p.faces) for p in pieces],
+        )
         c = self.client
         shape = c.createCollisionShape(pybullet.GEOM_MESH, fileName=str(path))
         if shape < 0:
@@ -457,8 +487,11 @@ class _TotePhysics:
     def pile_top(self) -> float:
         """Highest point of the objects already dropped (0, the ground, when there are none)."""
         # From the hull vertices: pybullet's AABB of a compound is loose (a box around a box).
-        tops = [_transform(self.T_world_obj(i), h)[:, 2].max() for i, h in self.hulls.items()
-                if i in self.bodies]
+        tops = [
+            _transform(self.T_world_obj(i), h)[:, 2].max()
+            for i, h in self.hulls.items()
+            if i in self.bodies
+        ]
         return max([0.0, *tops])
 
     def at_rest(self) -> bool:

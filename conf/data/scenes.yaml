@@ -1,0 +1,33 @@
+# Scene dataset DataModule (graspnet2.data.datamodule, docs/data.md): streams the tar shards
+# `{split}-NNNNNN.tar` of `root` (written by the scene stage of datagen/generate.py) through the
+# paper's preprocessing (section V). Only pipelines/ instantiate this; the library receives the
+# typed SceneDataConfig / PreprocessConfig.
+_target_: graspnet2.data.datamodule.SceneDataModule
+config:
+  _target_: graspnet2.data.datamodule.SceneDataConfig
+  # dataset directory holding train-/val-/test-NNNNNN.tar and dataset.json
+  root: ${paths.output_dir}/scenes/dataset
+  # samples per batch on EACH rank (the effective batch is batch_size x devices)
+  batch_size: 8
+  # DataLoader worker processes per rank; shards are dealt out per rank, then per worker, so
+  # use at least ranks x workers shards per split (a multiple of it reads every sample)
+  num_workers: 2
+  # training samples held per worker for shuffling (about 0.6 MB each at 8192 points);
+  # shards are shuffled too. Validation and test are never shuffled.
+  shuffle_buffer: 100
+  # seeds the shard order (seed + epoch), the sample buffer, resampling and jitter
+  seed: 0
+  # "raise" on a corrupt or truncated shard, or "warn" to log it and skip the bad part
+  on_error: raise
+  # pin batches in page-locked memory when CUDA is available
+  pin_memory: true
+  preprocess:
+    _target_: graspnet2.data.transforms.PreprocessConfig
+    # points per sample after resampling (paper: 8192)
+    num_points: 8192
+    # M, metres per unit: points = (points_world - mean) / M (paper: 0.33)
+    scale_m: 0.33
+    # training-only Gaussian jitter, metres before scaling (paper: 1 mm)
+    jitter_std_m: 0.001
+    # subtract the cloud's mean before scaling (paper: yes)
+    center: true

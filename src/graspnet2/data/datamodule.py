@@ -1,0 +1,446 @@
+"""The streaming LightningDataModule over scene shards: split by rank and worker, shuffle, batch.
+
+Each split's shards (``{split}-NNNNNN.tar``) are streamed with a webdataset pipeline inside an
+IterableDataset. Shards are dealt out like webdataset's ``split_by_node`` then
+``split_by_worker`` (``shards[rank::world_size][worker::num_workers]``), with the rank and world
+size fixed when the DataLoader is made (from the Trainer), so every sample is read exactly once
+per epoch across ranks x workers. Training shuffles the shard order (the same on every rank:
+seeded by ``seed + epoch``) and then the samples through a buffer (seeded by seed, epoch, rank
+and worker); validation and test read in order. Resampling and jitter are seeded per sample
+(seed, epoch, key) so they do not depend on the number of workers.
+
+Under DDP every rank must produce the same number of batches or the collective operations hang.
+When the shards do not divide evenly (in count or in samples), each worker slot is cut to the
+smallest sample count that slot has on any rank, and the number of dropped samples is logged.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import logging
+import random
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+import webdataset as wds
+from torch.utils.data import DataLoader, IterableDataset, get_worker_info
+
+from graspnet2.data.errors import DataConfigError, DatasetError
+from graspnet2.data.schema import SPLITS, SceneSample
+from graspnet2.data.shards import DatasetManifest, ShardInfo, iter_shard, load_manifest
+from graspnet2.data.transforms import PreprocessConfig, ProcessedSample, preprocess, sample_rng
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SceneDataConfig:
+    """Configuration of :class:`SceneDataModule` (conf/data/scenes.yaml).
+
+    Attributes:
+        root: the dataset directory holding the shards.
+        batch_size: samples per batch on each rank.
+        num_workers: DataLoader worker processes per rank (0 = load in the main process).
+        shuffle_buffer: samples held for shuffling in each training worker (<= 1: no sample
+            shuffling; shards are still shuffled).
+        preprocess: paper V preprocessing.
+        seed: base seed of shard order, sample shuffling, resampling and jitter (>= 0).
+        on_error: ``"raise"`` on a bad shard or sample, or ``"warn"`` to log and skip it (under
+            DDP a skipped sample leaves its rank one sample short).
+        pin_memory: pin batches when CUDA is available.
+    """
+
+    root: Path
+    batch_size: int = 8
+    num_workers: int = 2
+    shuffle_buffer: int = 100
+    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
+    seed: int = 0
+    on_error: str = "raise"
+    pin_memory: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "root", Path(self.root))
+        for name, low in (
+            ("batch_size", 1),
+            ("num_workers", 0),
+            ("shuffle_buffer", 0),
+            ("seed", 0),
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise DataConfigError(f"{name} must be an integer >= {low}, got {value!r}")
+        if not isinstance(self.preprocess, PreprocessConfig):
+            raise DataConfigError(
+                f"preprocess must be a PreprocessConfig, got {type(self.preprocess).__name__}"
+            )
+        if self.on_error not in ("raise", "warn"):
+            raise DataConfigError(f"on_error must be 'raise' or 'warn', got {self.on_error!r}")
+
+
+# ---------------------------------------------------------------------------------- the batch
+@dataclass(frozen=True)
+class SceneBatch:
+    """A collated batch (B samples of P points), what the LightningModule receives.
+
+    Attributes:
+        points: (B, P, 3) float32 normalised points.
+        labels: (B, P, 8) float32 (schema LABEL_* columns).
+        masks: (B, P, 4) float32 (schema MASK_* columns).
+        source: (B, P) int64 PointSource values.
+        segment: (B, P) int64 object index, -1 on the ground.
+        centroid: (B, 3) float32 metres; ``points * scale + centroid`` is the world frame.
+        scale: (B,) float32 metres per unit.
+        scene_id: B scene ids.
+        view_index: B view indices.
+    """
+
+    points: torch.Tensor
+    labels: torch.Tensor
+    masks: torch.Tensor
+    source: torch.Tensor
+    segment: torch.Tensor
+    centroid: torch.Tensor
+    scale: torch.Tensor
+    scene_id: list[str]
+    view_index: list[int]
+
+    _TENSORS = ("points", "labels", "masks", "source", "segment", "centroid", "scale")
+
+    @property
+    def batch_size(self) -> int:
+        return int(self.points.shape[0])
+
+    def __len__(self) -> int:
+        return self.batch_size
+
+    def _map(self, fn: Callable[[torch.Tensor], torch.Tensor]) -> SceneBatch:
+        tensors = {name: fn(getattr(self, name)) for name in self._TENSORS}
+        return SceneBatch(scene_id=list(self.scene_id), view_index=list(self.view_index), **tensors)
+
+    def to(self, device: torch.device | str, non_blocking: bool = False) -> SceneBatch:
+        """A copy on ``device`` (Lightning calls this to move batches)."""
+        return self._map(lambda t: t.to(device, non_blocking=non_blocking))
+
+    def pin_memory(self) -> SceneBatch:
+        """A copy in pinned memory (the DataLoader calls this with ``pin_memory=True``)."""
+        return self._map(lambda t: t.pin_memory())
+
+
+def collate_scenes(samples: Sequence[ProcessedSample]) -> SceneBatch:
+    """Stack processed samples of equal point count into a SceneBatch."""
+    if not samples:
+        raise DatasetError("cannot collate an empty batch")
+
+    def stack(name: str, dtype: torch.dtype) -> torch.Tensor:
+        return torch.from_numpy(np.stack([getattr(s, name) for s in samples])).to(dtype)
+
+    return SceneBatch(
+        points=stack("points", torch.float32),
+        labels=stack("labels", torch.float32),
+        masks=stack("masks", torch.float32),
+        source=stack("source", torch.int64),
+        segment=stack("segment", torch.int64),
+        centroid=stack("centroid_world", torch.float32),
+        scale=torch.tensor([s.scale for s in samples], dtype=torch.float32),
+        scene_id=[s.scene_id for s in samples],
+        view_index=[s.view_index for s in samples],
+    )
+
+
+# ------------------------------------------------------------------------------ the stream
+def assign_shards(
+    shards: Sequence[ShardInfo], rank: int, world_size: int, worker: int, num_workers: int
+) -> list[ShardInfo]:
+    """The shards of one (rank, worker) slot: ``shards[rank::world_size][worker::num_workers]``.
+
+    Over all ranks and workers the slots partition ``shards``.
+    """
+    return list(shards[rank::world_size][worker::num_workers])
+
+
+def equalized_counts(shards: Sequence[ShardInfo], world_size: int, num_workers: int) -> list[int]:
+    """Samples each worker index may yield so that every rank yields as many as the others.
+
+    Returns:
+        ``cap[worker]`` = the smallest sample count of that worker slot over all ranks.
+    """
+    return [
+        min(
+            sum(s.num_samples for s in assign_shards(shards, r, world_size, w, num_workers))
+            for r in range(world_size)
+        )
+        for w in range(num_workers)
+    ]
+
+
+class SceneStream(IterableDataset):
+    """One split of a scene dataset as a stream of ProcessedSamples, for one DDP rank.
+
+    Args:
+        shards: the split's shards (with sample counts, e.g. from the manifest).
+        train: shuffle shards and samples, and jitter.
+        preprocess: paper V preprocessing.
+        seed: base seed (>= 0).
+        shuffle_buffer: sample shuffle buffer per worker (training only).
+        on_error: ``"raise"`` or ``"warn"`` (see :func:`iter_shard`).
+        rank, world_size: this process's place in DDP.
+        equalize: cut worker slots so that all ranks yield equally many samples (default: when
+            ``world_size > 1``).
+    """
+
+    def __init__(
+        self,
+        shards: Sequence[ShardInfo],
+        *,
+        train: bool,
+        preprocess: PreprocessConfig,
+        seed: int = 0,
+        shuffle_buffer: int = 100,
+        on_error: str = "raise",
+        rank: int = 0,
+        world_size: int = 1,
+        equalize: bool | None = None,
+    ) -> None:
+        super().__init__()
+        if not shards:
+            raise DatasetError("a SceneStream needs at least one shard")
+        if not 0 <= rank < world_size:
+            raise DataConfigError(f"rank {rank} is not in 0..{world_size - 1}")
+        if len(shards) < world_size:
+            raise DatasetError(
+                f"{len(shards)} shards cannot feed {world_size} ranks (every rank needs at "
+                "least one): write more, smaller shards or use fewer devices"
+            )
+        self.shards = tuple(shards)
+        self.train = train
+        self.preprocess = preprocess
+        self.seed = seed
+        self.shuffle_buffer = shuffle_buffer
+        self.on_error = on_error
+        self.rank = rank
+        self.world_size = world_size
+        self.equalize = world_size > 1 if equalize is None else equalize
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        """Choose the epoch of the next pass (training shuffles and jitters by it)."""
+        self.epoch = int(epoch)
+
+    def shard_order(self) -> list[ShardInfo]:
+        """This epoch's shard order: shuffled by (seed, epoch) in training; equal on all ranks."""
+        order = list(self.shards)
+        if self.train:
+            perm = np.random.default_rng([self.seed, self.epoch]).permutation(len(order))
+            order = [order[i] for i in perm]
+        return order
+
+    def __iter__(self) -> Iterator[ProcessedSample]:
+        info = get_worker_info()
+        worker, num_workers = (info.id, info.num_workers) if info is not None else (0, 1)
+        epoch = self.epoch if self.train else 0
+        order = self.shard_order()
+        mine = assign_shards(order, self.rank, self.world_size, worker, num_workers)
+        cap = None
+        if self.equalize:
+            caps = equalized_counts(order, self.world_size, num_workers)
+            cap = caps[worker]
+            dropped = sum(s.num_samples for s in order) - self.world_size * sum(caps)
+            if dropped and self.rank == 0 and worker == 0:
+                log.warning(
+                    "%d of %d samples are left out this epoch so that all %d ranks get equally "
+                    "many: make the shard count a multiple of ranks x workers (%d) with equal "
+                    "sample counts to use them all",
+                    dropped,
+                    sum(s.num_samples for s in order),
+                    self.world_size,
+                    self.world_size * num_workers,
+                )
+        stages: list[Any] = [
+            functools.partial(iter, [str(s.path) for s in mine]),  # a bare list would be spliced
+            functools.partial(_read_shards, on_error=self.on_error),
+        ]
+        if cap is not None:
+            stages.append(functools.partial(_islice, stop=cap))
+        stages.append(
+            wds.map(
+                functools.partial(
+                    _process, config=self.preprocess, seed=self.seed, epoch=epoch, train=self.train
+                )
+            )
+        )
+        if self.train and self.shuffle_buffer > 1:
+            state = np.random.SeedSequence([self.seed, epoch, self.rank, worker]).generate_state(1)
+            rng = random.Random(int(state[0]))
+            stages.append(wds.shuffle(self.shuffle_buffer, self.shuffle_buffer, rng=rng))
+        return iter(wds.DataPipeline(*stages))
+
+
+def _read_shards(paths: Iterator[str], on_error: str) -> Iterator[SceneSample]:
+    for path in paths:
+        yield from iter_shard(path, on_error=on_error)  # type: ignore[arg-type]
+
+
+def _islice(src: Iterator[Any], stop: int) -> Iterator[Any]:
+    return itertools.islice(src, stop)
+
+
+def _process(
+    sample: SceneSample, *, config: PreprocessConfig, seed: int, epoch: int, train: bool
+) -> ProcessedSample:
+    return preprocess(sample, config, sample_rng(seed, sample.key, epoch), train=train)
+
+
+class _EpochDataLoader(DataLoader):
+    """A DataLoader that tells its SceneStream the epoch each time a pass starts.
+
+    The epoch is the Trainer's current epoch when ``trainer_epoch`` gives one; without a Trainer
+    the passes over this loader count 0, 1, 2, ... (:meth:`set_epoch` chooses the next one).
+    Worker processes get a fresh copy of the dataset at every pass (no persistent workers), so
+    setting the epoch on the main-process copy just before the pass reaches them.
+    """
+
+    def __init__(
+        self, dataset: SceneStream, trainer_epoch: Callable[[], int | None], **kwargs: Any
+    ) -> None:
+        super().__init__(dataset, **kwargs)
+        self.trainer_epoch = trainer_epoch
+        self._next_epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        """Without a Trainer: the epoch of the next pass (later passes count up from it)."""
+        self._next_epoch = int(epoch)
+
+    def __iter__(self):  # type: ignore[override]
+        epoch = self.trainer_epoch()
+        if epoch is None:
+            epoch, self._next_epoch = self._next_epoch, self._next_epoch + 1
+        self.dataset.set_epoch(epoch)  # type: ignore[attr-defined]
+        return super().__iter__()
+
+
+# ------------------------------------------------------------------------------ the module
+class SceneDataModule(L.LightningDataModule):
+    """Train / val / test DataLoaders over a scene dataset directory.
+
+    The split of a shard is its file name (``train-000000.tar``); the generator assigns whole
+    scenes to splits, and :meth:`setup` refuses a dataset that has views of one scene in two.
+
+    Args:
+        config: the data configuration.
+    """
+
+    def __init__(self, config: SceneDataConfig) -> None:
+        super().__init__()
+        self.config = config
+        self._manifest: DatasetManifest | None = None
+
+    # Lightning calls prepare_data on one process per node, then setup everywhere.
+    def prepare_data(self) -> None:
+        """Refresh ``dataset.json`` when it is missing or stale (the shards are scanned)."""
+        load_manifest(self.config.root, write=True, on_error=self.config.on_error)  # type: ignore[arg-type]
+
+    def setup(self, stage: str | None = None) -> None:
+        """Read the manifest (or scan the shards); checks the root and the split by scene."""
+        self._manifest = load_manifest(self.config.root, on_error=self.config.on_error)  # type: ignore[arg-type]
+        m = self._manifest
+        log.info(
+            "scene dataset %s: %s",
+            self.config.root,
+            ", ".join(
+                f"{s} {m.num_samples(s)} samples / {len(m.shards[s])} shards" for s in SPLITS
+            ),
+        )
+
+    @property
+    def manifest(self) -> DatasetManifest:
+        if self._manifest is None:
+            self.setup()
+        assert self._manifest is not None
+        return self._manifest
+
+    def num_samples(self, split: str) -> int:
+        return self.manifest.num_samples(split)
+
+    def _trainer_epoch(self) -> int | None:
+        return int(self.trainer.current_epoch) if self.trainer is not None else None
+
+    def _rank_world(self) -> tuple[int, int]:
+        if self.trainer is not None:
+            return int(self.trainer.global_rank), int(self.trainer.world_size)
+        if torch.distributed.is_available() and torch.distributed.is_initialized():
+            return torch.distributed.get_rank(), torch.distributed.get_world_size()
+        return 0, 1
+
+    def dataset(
+        self, split: str, *, rank: int | None = None, world_size: int | None = None
+    ) -> SceneStream:
+        """The stream of ``split`` for one rank (default: this process's rank in the Trainer).
+
+        Raises:
+            DatasetError: for an unknown split or one without shards.
+        """
+        if split not in SPLITS:
+            raise DatasetError(f"split must be one of {SPLITS}, got {split!r}")
+        shards = self.manifest.shards[split]
+        if not shards:
+            counts = ", ".join(f"{s}: {len(self.manifest.shards[s])}" for s in SPLITS)
+            raise DatasetError(
+                f"{self.config.root} has no {split} shards ({split}-NNNNNN.tar); shards per "
+                f"split: {counts}"
+            )
+        if rank is None or world_size is None:
+            rank, world_size = self._rank_world()
+        workers = max(self.config.num_workers, 1)
+        if len(shards) % (world_size * workers):
+            log.info(
+                "%s: %d shards over %d ranks x %d workers do not divide evenly; some workers "
+                "read more shards than others",
+                split,
+                len(shards),
+                world_size,
+                workers,
+            )
+        cfg = self.config
+        return SceneStream(
+            shards,
+            train=split == "train",
+            preprocess=cfg.preprocess,
+            seed=cfg.seed,
+            shuffle_buffer=cfg.shuffle_buffer,
+            on_error=cfg.on_error,
+            rank=rank,
+            world_size=world_size,
+        )
+
+    def dataloader(
+        self, split: str, *, rank: int | None = None, world_size: int | None = None
+    ) -> DataLoader:
+        """A DataLoader of SceneBatches over ``split`` (rank/world_size as :meth:`dataset`)."""
+        cfg = self.config
+        kwargs: dict[str, Any] = dict(
+            batch_size=cfg.batch_size,
+            num_workers=cfg.num_workers,
+            collate_fn=collate_scenes,
+            pin_memory=cfg.pin_memory and torch.cuda.is_available(),
+            persistent_workers=False,  # fresh dataset copies carry each epoch's seed
+        )
+        stream = self.dataset(split, rank=rank, world_size=world_size)
+        if split == "train":
+            return _EpochDataLoader(stream, trainer_epoch=self._trainer_epoch, **kwargs)
+        return DataLoader(stream, **kwargs)
+
+    def train_dataloader(self) -> DataLoader:
+        return self.dataloader("train")
+
+    def val_dataloader(self) -> DataLoader:
+        return self.dataloader("val")
+
+    def test_dataloader(self) -> DataLoader:
+        return self.dataloader("test")
