@@ -5,9 +5,12 @@ defaults:
   - gripper: paper
   - objects: random_urdfs
   - planner: paper
+  - scene: default
+  - camera: default
   - _self_
 
-# which stage to run: "objects" = single-object grasp planning (paper IV.A)
+# which stage to run: "objects" = single-object grasp planning (paper IV.A),
+# "scenes" = multi-object scene samples (Algorithm 1; needs the objects stage's databases)
 stage: objects
 # base seed; each object's generator is seeded from (seed, object name), so a run is
 # reproducible whatever the worker count or shard split
@@ -26,6 +29,14 @@ overwrite: false
 rrd_objects: 10
 
 objects_dir: ${paths.output_dir}/${run_name}/objects
+
+# stage=scenes: scenes to generate (each gives camera.cameras_per_scene samples), grouped into
+# shards of `scenes_per_shard` scenes; a shard is the unit of parallel work and of resuming
+num_scenes: 20
+scenes_per_shard: 10
+dataset_dir: ${paths.output_dir}/${run_name}/dataset
+# write an .rrd of the first `rrd_samples` samples of the run (0 = none)
+rrd_samples: 5
 
 hydra:
   run:

@@ -195,7 +195,9 @@ def _summarise(
 
 def run(cfg: DictConfig) -> dict[str, float]:
     """Dispatch on ``cfg.stage``."""
-    stages = {"objects": run_objects}
+    from graspnet2.pipelines.scenes import run_scenes
+
+    stages = {"objects": run_objects, "scenes": run_scenes}
     if cfg.stage not in stages:
         raise ConfigError(f"unknown stage {cfg.stage!r}; valid stages: {sorted(stages)}")
     return stages[cfg.stage](cfg)

@@ -1,0 +1,12 @@
+# Multi-object scenes (paper IV.B, Algorithm 1). Lengths in metres.
+drop:                          # graspnet2.sim.DropConfig
+  min_objects: 1               # m is drawn uniformly in [min_objects, max_objects] (paper: 1..8)
+  max_objects: 8
+  tote_size_m: 0.2             # the invisible 200 x 200 mm tote
+  wall_height_m: 0.16          # measured: objects rarely bounce out (docs/simulation.md)
+grasps:                        # graspnet2.planning.scene_grasps.SceneGraspConfig
+  approach_clearance_m: 0.10   # the gripper's approach volume behind the grasp pose
+  ground_clearance_m: 0.0
+  use_prefilter: true
+label_radius_m: 0.001          # R: kd-tree radius for adding grasp points (paper: 1 mm)
+split_fractions: [0.8, 0.1, 0.1]   # train / val / test share of SCENES (paper: 80 % / 20 % test)

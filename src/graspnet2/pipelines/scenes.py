@@ -1,0 +1,223 @@
+"""Data generation pipeline, ``stage=scenes``: scene samples of paper Algorithm 1 into shards.
+
+Scenes are grouped into shards of ``scenes_per_shard``; shard k holds scenes
+[k S, (k + 1) S) and writes ``{split}-{k:06d}.tar`` for each split its scenes fall in, then a
+``_done/shard-{k:06d}.json`` marker. A shard with a marker is skipped on a re-run (resume);
+tar files are written atomically, so an interrupted shard is simply generated again. Shards
+run in a local process pool; ``shard.index/shard.count`` split them across Hydra multirun
+jobs (joblib locally, submitit on SLURM).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig
+from tqdm import tqdm
+
+from graspnet2.data.shards import build_manifest, shard_path, write_manifest, write_shard
+from graspnet2.geometry.camera import CameraIntrinsics
+from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.objects import make_object_set
+from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
+from graspnet2.planning.scene_grasps import SceneGraspConfig
+from graspnet2.scenes import CameraPoseConfig, SceneGenerator, SceneGeneratorConfig
+from graspnet2.sim import DropConfig, ObserveConfig
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ShardJob:
+    """One shard of scenes for a worker process (picklable)."""
+
+    index: int
+    scenes: tuple[int, ...]
+    objects_kind: str
+    objects_kwargs: dict[str, Any]
+    objects_dir: str
+    dataset_dir: str
+    gripper: GripperSpec
+    generator: SceneGeneratorConfig
+    seed: int
+
+
+_GENERATORS: dict[tuple, SceneGenerator] = {}
+
+
+def _generator(job: ShardJob) -> SceneGenerator:
+    key = (job.objects_kind, json.dumps(job.objects_kwargs, sort_keys=True), job.objects_dir)
+    if key not in _GENERATORS:  # reuse loaded objects across the shards of one worker
+        object_set = make_object_set(job.objects_kind, **job.objects_kwargs)
+        _GENERATORS[key] = SceneGenerator(object_set, job.objects_dir, job.gripper, job.generator)
+    gen = _GENERATORS[key]
+    gen.config = job.generator
+    return gen
+
+
+def marker_path(dataset_dir: str | Path, index: int) -> Path:
+    return Path(dataset_dir) / "_done" / f"shard-{index:06d}.json"
+
+
+def run_shard(job: ShardJob) -> dict[str, Any]:
+    """Generate, write and mark one shard; returns its statistics."""
+    t0 = time.perf_counter()
+    gen = _generator(job)
+    by_split: dict[str, list] = {}
+    scenes: list[dict[str, Any]] = []
+    for i in job.scenes:
+        result = gen.generate(i, job.seed)
+        by_split.setdefault(result.split, []).extend(result.samples)
+        scenes.append(
+            {
+                "scene_id": result.scene_id,
+                "split": result.split,
+                "samples": len(result.samples),
+                "skipped": result.skipped,
+                "timings_s": result.timings_s,
+                "counts": result.counts,
+            }
+        )
+    t_write = time.perf_counter()
+    written = []
+    for split, samples in sorted(by_split.items()):
+        if samples:
+            info = write_shard(shard_path(job.dataset_dir, split, job.index), samples)
+            written.append({"path": str(info.path), "samples": info.num_samples, "bytes": info.bytes})
+    stats = {
+        "shard": job.index,
+        "scenes": scenes,
+        "written": written,
+        "write_s": time.perf_counter() - t_write,
+        "wall_s": time.perf_counter() - t0,
+    }
+    marker = marker_path(job.dataset_dir, job.index)
+    marker.parent.mkdir(parents=True, exist_ok=True)
+    tmp = marker.with_suffix(f".json.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(stats, indent=1))
+    os.replace(tmp, marker)
+    return stats
+
+
+def generator_config(cfg: DictConfig) -> SceneGeneratorConfig:
+    """The typed scene-generator config from the ``scene`` and ``camera`` groups."""
+    scene, camera = cfg.scene, cfg.camera
+    return SceneGeneratorConfig(
+        drop=to_dataclass(DropConfig, scene.drop, "scene.drop"),
+        grasps=to_dataclass(SceneGraspConfig, scene.grasps, "scene.grasps"),
+        observe=_observe_config(camera.observe),
+        intrinsics=to_dataclass(CameraIntrinsics, camera.intrinsics, "camera.intrinsics"),
+        camera=to_dataclass(CameraPoseConfig, camera.pose, "camera.pose"),
+        cameras_per_scene=int(camera.cameras_per_scene),
+        label_radius_m=float(scene.label_radius_m),
+        split_fractions=tuple(float(f) for f in scene.split_fractions),
+    )
+
+
+def _observe_config(node: DictConfig) -> ObserveConfig:
+    return to_dataclass(ObserveConfig, node, "camera.observe")
+
+
+def run_scenes(cfg: DictConfig) -> dict[str, float]:
+    """Generate ``num_scenes`` scenes (this job's shards), returning summary metrics."""
+    gripper = to_dataclass(GripperSpec, cfg.gripper, "gripper")
+    gen_cfg = generator_config(cfg)
+    objects_cfg = dict(to_container(cfg.objects))
+    kind = objects_cfg.pop("kind")
+    num_scenes, per_shard = int(cfg.num_scenes), int(cfg.scenes_per_shard)
+    if num_scenes < 1 or per_shard < 1:
+        raise ConfigError("num_scenes and scenes_per_shard must be >= 1")
+    shard_index, shard_count = int(cfg.shard.index), int(cfg.shard.count)
+    if not 0 <= shard_index < shard_count:
+        raise ConfigError(f"shard.index={shard_index} must be in [0, shard.count={shard_count})")
+    dataset_dir = Path(cfg.dataset_dir)
+    dataset_dir.mkdir(parents=True, exist_ok=True)
+    all_shards = range((num_scenes + per_shard - 1) // per_shard)
+    mine = list(all_shards)[shard_index::shard_count]
+    todo = [k for k in mine if cfg.overwrite or not marker_path(dataset_dir, k).is_file()]
+    if len(todo) < len(mine):
+        log.info("resuming: %d of %d shards already done in %s", len(mine) - len(todo), len(mine), dataset_dir)
+    jobs = [
+        ShardJob(
+            k,
+            tuple(range(k * per_shard, min(num_scenes, (k + 1) * per_shard))),
+            kind,
+            objects_cfg,
+            str(cfg.objects_dir),
+            str(dataset_dir),
+            gripper,
+            gen_cfg,
+            int(cfg.seed),
+        )
+        for k in todo
+    ]
+    available = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    workers = max(1, min(int(cfg.num_workers) or available or 1, len(jobs) or 1))
+    log.info("generating %d shards (%d scenes) with %d worker(s) -> %s", len(jobs), sum(len(j.scenes) for j in jobs), workers, dataset_dir)
+    results: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+    progress = tqdm(total=len(jobs), desc="scene shards", unit="shard", dynamic_ncols=True)
+    if workers == 1:
+        for job in jobs:
+            results.append(run_shard(job))
+            progress.update()
+    else:
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            for future in as_completed([pool.submit(run_shard, job) for job in jobs]):
+                results.append(future.result())
+                progress.update()
+    progress.close()
+    wall = time.perf_counter() - t0
+    manifest = write_manifest(build_manifest(dataset_dir))
+    scenes = [s for r in results for s in r["scenes"]]
+    samples = sum(s["samples"] for s in scenes)
+    summary = {
+        "shards_done": float(len(results)),
+        "scenes": float(len(scenes)),
+        "scenes_skipped": float(sum(s["skipped"] is not None for s in scenes)),
+        "samples": float(samples),
+        "wall_s": wall,
+        "samples_per_min": 60.0 * samples / wall if wall > 0 else 0.0,
+    }
+    log.info(
+        "%d samples from %d scenes (%d skipped) in %.1f s: %.1f samples/min with %d worker(s); manifest %s",
+        samples, len(scenes), summary["scenes_skipped"], wall, summary["samples_per_min"], workers, manifest,
+    )
+    if int(cfg.rrd_samples) > 0 and samples:
+        _write_rrd(dataset_dir, gripper, int(cfg.rrd_samples))
+    return summary
+
+
+def _write_rrd(dataset_dir: Path, gripper: GripperSpec, count: int) -> None:
+    from graspnet2.data.shards import iter_shard, list_shards
+    from graspnet2.vis.rerun_scenes import save_scene_samples_rrd
+
+    samples = []
+    for path in list_shards(dataset_dir):
+        for sample in iter_shard(path):
+            samples.append(sample)
+            if len(samples) >= count:
+                break
+        if len(samples) >= count:
+            break
+    out = save_scene_samples_rrd(samples, gripper, dataset_dir.parent / "scenes.rrd")
+    log.info("first %d samples: rerun %s", len(samples), out)
+
+
+def summary_timings(results: list[dict[str, Any]]) -> dict[str, float]:
+    """Median per-scene seconds of each phase over shard results."""
+    phases: dict[str, list[float]] = {}
+    for r in results:
+        for s in r["scenes"]:
+            for k, v in s["timings_s"].items():
+                phases.setdefault(k, []).append(v)
+    return {k: float(np.median(v)) for k, v in phases.items()}

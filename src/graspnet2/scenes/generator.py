@@ -1,0 +1,229 @@
+"""One scene of paper Algorithm 1: choose and drop objects, label grasps, render N_cam views.
+
+Steps 2-3: m objects (uniform in [min, max]) chosen at random among those with a grasp database,
+dropped into the invisible tote (``graspnet2.sim.drop_scene``). Steps 4-15: their grasps
+filtered against the scene (``planning.scene_grasps``). Step 16: N_cam random cameras whose
+optical axis passes through the tote centre (``geometry.camera.sample_camera_pose``), rendered
+and cropped (``sim.observe``). Step 17: per-point labels and masks (``planning.point_labels``).
+Each view becomes a ``data.SceneSample``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from graspnet2.data.schema import SPLITS, SceneSample
+from graspnet2.geometry.camera import CameraIntrinsics, sample_camera_pose
+from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.objects import ObjectMesh, ObjectSet
+from graspnet2.planning.database import GraspDatabase, database_path
+from graspnet2.planning.point_labels import label_view
+from graspnet2.planning.scene_grasps import SceneGraspConfig, SceneObject, label_scene_grasps
+from graspnet2.sim import DropConfig, ObserveConfig, drop_scene, make_renderer, observe
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class CameraPoseConfig:
+    """Random camera poses looking at the tote centre (paper step 16), metres and degrees."""
+
+    target_world: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    distance_range_m: tuple[float, float] = (0.5, 0.8)
+    elevation_range_deg: tuple[float, float] = (40.0, 90.0)
+    azimuth_range_deg: tuple[float, float] = (0.0, 360.0)
+
+
+@dataclass(frozen=True)
+class SceneGeneratorConfig:
+    """Everything that shapes a scene sample.
+
+    Attributes:
+        drop: object count, tote and physics.
+        grasps: scene collision checking of grasps.
+        observe: crop, renderer and depth noise.
+        intrinsics: the camera (640 x 480 by default).
+        camera: random camera poses.
+        cameras_per_scene: N_cam (paper: 5).
+        label_radius_m: R of the kd-tree labelling (paper: 1 mm).
+        split_fractions: (train, val, test) share of SCENES (never views).
+    """
+
+    drop: DropConfig = field(default_factory=DropConfig)
+    grasps: SceneGraspConfig = field(default_factory=SceneGraspConfig)
+    observe: ObserveConfig = field(default_factory=ObserveConfig)
+    intrinsics: CameraIntrinsics = field(default_factory=CameraIntrinsics)
+    camera: CameraPoseConfig = field(default_factory=CameraPoseConfig)
+    cameras_per_scene: int = 5
+    label_radius_m: float = 0.001
+    split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
+
+    def __post_init__(self) -> None:
+        if self.cameras_per_scene < 1:
+            raise ValueError("cameras_per_scene must be >= 1")
+        fractions = np.asarray(self.split_fractions, dtype=float)
+        if fractions.shape != (3,) or np.any(fractions < 0) or not np.isclose(fractions.sum(), 1):
+            raise ValueError(f"split_fractions must be 3 non-negative values summing to 1, got {self.split_fractions}")
+
+
+def scene_split(seed: int, scene_index: int, fractions: tuple[float, float, float]) -> str:
+    """The split of a scene: a deterministic function of (seed, index), so all views agree."""
+    u = np.random.default_rng([seed, scene_index, 0x5EED]).random()
+    edges = np.cumsum(fractions)
+    return SPLITS[int(np.searchsorted(edges, u, side="right").clip(0, 2))]
+
+
+@dataclass
+class SceneResult:
+    """The samples of one scene (empty when skipped) and where the time went."""
+
+    scene_id: str
+    split: str
+    samples: list[SceneSample]
+    skipped: str | None = None
+    num_objects: int = 0
+    timings_s: dict[str, float] = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)
+
+
+class SceneGenerator:
+    """Generates scenes from an object set whose grasp databases live in ``db_dir``.
+
+    Objects and databases are cached per generator (one per worker process).
+    """
+
+    def __init__(
+        self,
+        object_set: ObjectSet,
+        db_dir: str | Path,
+        gripper: GripperSpec,
+        config: SceneGeneratorConfig,
+    ) -> None:
+        self.object_set = object_set
+        self.db_dir = Path(db_dir)
+        self.gripper = gripper
+        self.config = config
+        self.names = [n for n in object_set.names() if database_path(self.db_dir, n).is_file()]
+        if not self.names:
+            raise FileNotFoundError(
+                f"no grasp databases in {self.db_dir}: run `datagen/generate.py stage=objects` "
+                "with the same objects and run_name first"
+            )
+        self._objects: dict[str, ObjectMesh] = {}
+        self._dbs: dict[str, GraspDatabase] = {}
+
+    def _load(self, name: str) -> tuple[ObjectMesh, GraspDatabase]:
+        if name not in self._objects:
+            self._objects[name] = self.object_set.load(name)
+            self._dbs[name] = GraspDatabase.load(database_path(self.db_dir, name))
+        return self._objects[name], self._dbs[name]
+
+    def generate(self, scene_index: int, seed: int) -> SceneResult:
+        """Generate the N_cam samples of scene ``scene_index`` (deterministic in (seed, index))."""
+        cfg = self.config
+        rng = np.random.default_rng([seed, scene_index])
+        scene_id = f"s{scene_index:08d}"
+        split = scene_split(seed, scene_index, cfg.split_fractions)
+        timings = {"drop": 0.0, "collision": 0.0, "render": 0.0, "labelling": 0.0}
+        t0 = time.perf_counter()
+        m = min(cfg.drop.sample_object_count(rng), len(self.names))
+        chosen = [self.names[i] for i in rng.choice(len(self.names), size=m, replace=False)]
+        loaded = [self._load(n) for n in chosen]
+        objects = [o for o, _ in loaded]
+        dropped = drop_scene(objects, cfg.drop, rng)
+        timings["drop"] = time.perf_counter() - t0
+        if dropped.empty:
+            log.info("scene %s skipped: %s", scene_id, dropped.skip_reason)
+            return SceneResult(scene_id, split, [], skipped=dropped.skip_reason, timings_s=timings)
+
+        t0 = time.perf_counter()
+        kept = [int(i) for i in dropped.indices]
+        scene_objects = [
+            SceneObject(chosen[i], loaded[i][1], objects[i].mesh, T)
+            for i, T in zip(kept, dropped.T_world_obj, strict=True)
+        ]
+        grasps = label_scene_grasps(scene_objects, self.gripper, cfg.grasps)
+        timings["collision"] = time.perf_counter() - t0
+        world_grasps = {
+            "object_index": grasps.pos_object.astype(np.int32),
+            "points": grasps.pos_grasps.points,
+            "approach": grasps.pos_grasps.approach,
+            "opening": grasps.pos_grasps.opening,
+            "depth": grasps.pos_grasps.depth,
+            "width": grasps.pos_width,
+            "q_c": grasps.pos_q_c,
+            "score": grasps.pos_score,
+            "supplementary": grasps.pos_supplementary.astype(np.int8),
+        }
+        names = [chosen[i] for i in kept]
+        base_meta = {
+            "object_names": names,
+            "T_world_obj": dropped.T_world_obj.tolist(),
+            "removed_objects": [list(r) for r in dropped.removed],
+            "scene_index": int(scene_index),
+            "object_sources": [str(objects[i].source) for i in kept],
+        }
+        samples: list[SceneSample] = []
+        counts = {"p_pos": 0, "p_neg_scene": 0, "p_neg": 0, "points": 0, "empty_views": 0}
+        with make_renderer(dropped.placed_meshes(objects), cfg.observe.render) as renderer:
+            for view in range(cfg.cameras_per_scene):
+                t1 = time.perf_counter()
+                c = cfg.camera
+                T_world_cam = sample_camera_pose(
+                    rng, np.asarray(c.target_world), c.distance_range_m,
+                    c.elevation_range_deg, c.azimuth_range_deg,
+                )
+                obs = observe(renderer, T_world_cam, cfg.intrinsics, cfg.observe, rng)
+                t2 = time.perf_counter()
+                timings["render"] += t2 - t1
+                if len(obs) == 0:
+                    counts["empty_views"] += 1
+                    continue
+                cloud = label_view(obs.points_world, obs.segment, grasps, cfg.label_radius_m)
+                intr = cfg.intrinsics
+                meta = dict(base_meta)
+                meta.update(
+                    T_world_cam=T_world_cam.tolist(),
+                    intrinsics={
+                        "width": intr.width, "height": intr.height,
+                        "fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy,
+                    },
+                )
+                samples.append(
+                    SceneSample.from_arrays(
+                        scene_id=scene_id,
+                        view_index=view,
+                        seed=int(seed),
+                        split=split,
+                        points_world=cloud.points_world,
+                        labels=cloud.labels,
+                        masks=cloud.masks,
+                        point_source=cloud.source,
+                        segment_id=cloud.segment,
+                        meta=meta,
+                        grasps=world_grasps,
+                    )
+                )
+                counts["points"] += len(cloud.points_world)
+                for key, value in (("p_pos", 2), ("p_neg_scene", 3), ("p_neg", 4)):
+                    counts[key] += int(np.sum(cloud.source == value))
+                timings["labelling"] += time.perf_counter() - t2
+        counts.update(
+            objects=len(kept),
+            grasps_free=grasps.num_pos,
+            grasps_supplementary=int(grasps.pos_supplementary.sum()),
+            scene_negatives=len(grasps.scene_neg_points),
+            fcl_calls=grasps.timings.fcl_calls,
+        )
+        return SceneResult(scene_id, split, samples, None, len(kept), timings, counts)
+
+
+def object_seed(seed: int, name: str) -> int:
+    """A stable per-name integer (used for per-object streams)."""
+    return int(zlib.crc32(f"{seed}:{name}".encode()))
