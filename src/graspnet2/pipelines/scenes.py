@@ -209,8 +209,11 @@ def _write_rrd(dataset_dir: Path, gripper: GripperSpec, count: int) -> None:
                 break
         if len(samples) >= count:
             break
+    from graspnet2.vis.plots import plot_scene_samples
+
     out = save_scene_samples_rrd(samples, gripper, dataset_dir.parent / "scenes.rrd")
-    log.info("first %d samples: rerun %s", len(samples), out)
+    png = plot_scene_samples(samples[:2], dataset_dir.parent / "scenes.png")
+    log.info("first %d samples: rerun %s (figure: %s)", len(samples), out, png)
 
 
 def summary_timings(results: list[dict[str, Any]]) -> dict[str, float]:

@@ -90,6 +90,8 @@ class SceneResult:
     num_objects: int = 0
     timings_s: dict[str, float] = field(default_factory=dict)
     counts: dict[str, int] = field(default_factory=dict)
+    # the resting objects with their databases (for evaluation and benchmarks; not stored)
+    scene_objects: list[SceneObject] = field(default_factory=list, repr=False)
 
 
 class SceneGenerator:
@@ -221,7 +223,7 @@ class SceneGenerator:
             scene_negatives=len(grasps.scene_neg_points),
             fcl_calls=grasps.timings.fcl_calls,
         )
-        return SceneResult(scene_id, split, samples, None, len(kept), timings, counts)
+        return SceneResult(scene_id, split, samples, None, len(kept), timings, counts, scene_objects)
 
 
 def object_seed(seed: int, name: str) -> int:

@@ -63,3 +63,35 @@ def plot_object_grasps(
     fig.savefig(out_path)
     plt.close(fig)
     return out_path
+
+
+# Paper Fig. 3(b) colours: observed points yellow, p_pos blue, p~_neg green, p_neg red.
+_SOURCE_STYLE = {
+    0: ("ground", (0.55, 0.55, 0.55), 0.3),
+    1: ("object", (0.92, 0.80, 0.30), 0.3),
+    2: ("p_pos", (0.15, 0.35, 1.0), 5.0),
+    3: ("p~_neg (blocked in scene)", (0.15, 0.75, 0.25), 5.0),
+    4: ("p_neg", (0.90, 0.10, 0.10), 5.0),
+}
+
+
+def plot_scene_samples(samples: list, out_path: str | Path) -> Path:
+    """Top and side views of labelled scene clouds, coloured by point source (paper Fig. 3)."""
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    fig, axes = plt.subplots(len(samples), 2, figsize=(10, 4.6 * len(samples)), dpi=100, squeeze=False)
+    for row, sample in zip(axes, samples, strict=True):
+        pts, src = np.asarray(sample.points_world), np.asarray(sample.point_source)
+        for ax, (i, j), title in zip(row, [(0, 1), (0, 2)], ["top (x-y)", "side (x-z)"], strict=True):
+            for value, (name, colour, size) in _SOURCE_STYLE.items():
+                sel = src == value
+                label = f"{name} ({int(sel.sum())})"
+                ax.scatter(pts[sel, i], pts[sel, j], s=size, color=colour, label=label, linewidths=0)
+            ax.set_aspect("equal")
+            ax.set_title(f"{sample.scene_id} view {sample.view_index}: {title}", fontsize=9)
+            ax.tick_params(labelsize=7)
+        row[0].legend(fontsize=7, markerscale=3, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(out_path)
+    plt.close(fig)
+    return out_path

@@ -1,0 +1,116 @@
+"""stage=scenes end to end: shards per split, resume, determinism, and the DataModule reading them."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from hydra import compose, initialize_config_dir
+
+from graspnet2.data.datamodule import SceneDataConfig, SceneDataModule
+from graspnet2.data.schema import PointSource
+from graspnet2.data.shards import iter_shard, list_shards
+from graspnet2.data.transforms import PreprocessConfig
+from graspnet2.pipelines.datagen import run
+from graspnet2.pipelines.paths import CONFIG_DIR
+
+FAST = [
+    "planner.num_points=60",
+    "planner.num_rotations=12",
+    "num_workers=1",
+    "rrd_objects=0",
+    "camera.cameras_per_scene=2",
+    "camera.intrinsics.width=320",
+    "camera.intrinsics.height=240",
+    "camera.intrinsics.fx=307.5",
+    "camera.intrinsics.fy=307.5",
+    "camera.intrinsics.cx=159.5",
+    "camera.intrinsics.cy=119.5",
+    "scene.drop.max_objects=3",
+]
+
+
+def _cfg(out: Path, root: Path, *overrides: str):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose(
+            config_name="datagen",
+            overrides=[f"paths.output_dir={out}", "objects=mesh_folder", f"objects.root={root}", *FAST, *overrides],
+        )
+
+
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory) -> tuple[Path, Path]:
+    root = tmp_path_factory.mktemp("meshes")
+    (root / "meshes").mkdir()
+    trimesh.creation.box(extents=(0.03, 0.05, 0.08)).export(root / "meshes" / "box.obj")
+    trimesh.creation.cylinder(radius=0.02, height=0.09).export(root / "meshes" / "can.obj")
+    trimesh.creation.box(extents=(0.025, 0.04, 0.04)).export(root / "meshes" / "cube.obj")
+    out = tmp_path_factory.mktemp("out")
+    run(_cfg(out, root, "stage=objects"))
+    return out, root
+
+
+def test_scenes_write_split_shards_and_resume(planned) -> None:
+    out, root = planned
+    cfg = _cfg(out, root, "stage=scenes", "num_scenes=6", "scenes_per_shard=2", "rrd_samples=2")
+    metrics = run(cfg)
+    assert metrics["scenes"] == 6 and metrics["samples"] > 0
+    dataset = out / "quickstart" / "dataset"
+    shards = list_shards(dataset)
+    assert shards and all(p.name.split("-")[0] in ("train", "val", "test") for p in shards)
+    manifest = json.loads((dataset / "dataset.json").read_text())
+    assert manifest  # written atomically next to the shards
+    scene_split: dict[str, str] = {}
+    for path in shards:
+        for sample in iter_shard(path):
+            assert scene_split.setdefault(sample.scene_id, sample.split) == sample.split
+            assert sample.split == path.name.split("-")[0]
+            src = sample.point_source
+            assert np.any(src == PointSource.GROUND) and np.any(src == PointSource.OBSERVED)
+            # every added grasp point is the point of a collision-free world grasp
+            pos = sample.points_world[src == PointSource.POSITIVE]
+            if len(pos):
+                d = np.linalg.norm(pos[:, None] - sample.grasps["points"][None], axis=2).min(axis=1)
+                assert np.all(d < 1e-6)
+            assert abs(sample.points_world[:, 0]).max() <= 0.1 + 1e-6
+    assert (out / "quickstart" / "scenes.rrd").stat().st_size > 1000
+    assert (out / "quickstart" / "scenes.png").read_bytes()[:4] == b"\x89PNG"
+    before = {p.name: p.stat().st_mtime_ns for p in shards}
+    again = run(cfg)
+    assert again["shards_done"] == 0  # resume: every shard has its marker
+    assert {p.name: p.stat().st_mtime_ns for p in list_shards(dataset)} == before
+
+
+def test_scenes_are_deterministic(planned, tmp_path: Path) -> None:
+    out, root = planned
+    a = _cfg(out, root, "stage=scenes", "num_scenes=2", "scenes_per_shard=2", "rrd_samples=0", f"dataset_dir={tmp_path / 'a'}")
+    b = _cfg(out, root, "stage=scenes", "num_scenes=2", "scenes_per_shard=2", "rrd_samples=0", f"dataset_dir={tmp_path / 'b'}")
+    run(a)
+    run(b)
+    sa = [s for p in list_shards(tmp_path / "a") for s in iter_shard(p)]
+    sb = [s for p in list_shards(tmp_path / "b") for s in iter_shard(p)]
+    assert len(sa) == len(sb) > 0
+    for x, y in zip(sa, sb, strict=True):
+        assert x.key == y.key
+        assert np.allclose(x.points_world, y.points_world, atol=1e-6)
+        assert np.array_equal(x.point_source, y.point_source)
+
+
+def test_datamodule_streams_generated_scenes(planned, tmp_path: Path) -> None:
+    out, root = planned
+    dataset = tmp_path / "ds"
+    run(_cfg(out, root, "stage=scenes", "num_scenes=6", "scenes_per_shard=1", "rrd_samples=0", f"dataset_dir={dataset}", "scene.split_fractions=[0.5,0.25,0.25]"))
+    splits = {p.name.split("-")[0] for p in list_shards(dataset)}
+    assert "train" in splits
+    dm = SceneDataModule(
+        SceneDataConfig(root=str(dataset), batch_size=2, num_workers=0, preprocess=PreprocessConfig(num_points=1024))
+    )
+    dm.setup("fit")
+    batch = next(iter(dm.train_dataloader()))
+    assert tuple(batch.points.shape) == (2, 1024, 3)
+    assert tuple(batch.labels.shape) == (2, 1024, 8) and tuple(batch.masks.shape) == (2, 1024, 4)
+    # centred and scaled by M = 0.33: a 200 mm tote spans well under one unit
+    assert float(batch.points.abs().max()) < 1.0
