@@ -11,7 +11,9 @@ install:
 ## Main job on the embedded default objects (pybullet_data random_urdfs).
 quickstart: install
 	$(PY) datagen/generate.py stage=objects objects=random_urdfs objects.limit=20
-	@echo "grasp databases: outputs/quickstart/objects/; view: rerun outputs/quickstart/object_grasps.rrd; figure: outputs/quickstart/object_grasps.png"
+	$(PY) datagen/generate.py stage=scenes objects=random_urdfs objects.limit=20 num_scenes=40
+	@echo "grasp databases: outputs/quickstart/objects/ (rerun outputs/quickstart/object_grasps.rrd)"
+	@echo "scene dataset:   outputs/quickstart/dataset/ (rerun outputs/quickstart/scenes.rrd, outputs/quickstart/scenes.png)"
 
 ## Default test run (slow tests excluded; see pyproject markers).
 test: install

@@ -111,3 +111,16 @@ def test_cli_multirun_with_joblib_launcher(
     names = sorted(p.name for p in (tmp_path / "quickstart" / "objects").glob("*.npz"))
     assert names == ["box.grasps.npz", "can.grasps.npz"]
     assert len(list((tmp_path / "quickstart" / "objects").glob("_report_shard*of2.json"))) == 2
+
+
+@pytest.mark.parametrize("launcher", ["joblib_local", "slurm"])
+def test_launcher_configs_compose(launcher: str) -> None:
+    """The shipped launcher configs resolve (submitit's SLURM launcher without submitting)."""
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose(
+            config_name="datagen",
+            overrides=[f"hydra/launcher={launcher}"],
+            return_hydra_config=True,
+        )
+    target = cfg.hydra.launcher._target_
+    assert ("Joblib" in target) if launcher == "joblib_local" else ("Slurm" in target)

@@ -114,3 +114,15 @@ def test_datamodule_streams_generated_scenes(planned, tmp_path: Path) -> None:
     assert tuple(batch.labels.shape) == (2, 1024, 8) and tuple(batch.masks.shape) == (2, 1024, 4)
     # centred and scaled by M = 0.33: a 200 mm tote spans well under one unit
     assert float(batch.points.abs().max()) < 1.0
+
+
+def test_resume_refuses_other_settings(planned, tmp_path: Path) -> None:
+    from graspnet2.pipelines.config import ConfigError
+
+    out, root = planned
+    base = ["stage=scenes", "num_scenes=2", "rrd_samples=0", f"dataset_dir={tmp_path / 'd'}"]
+    run(_cfg(out, root, *base, "scenes_per_shard=2"))
+    with pytest.raises(ConfigError, match="scenes_per_shard"):
+        run(_cfg(out, root, *base, "scenes_per_shard=1"))
+    grown = run(_cfg(out, root, *base[:1], "num_scenes=4", *base[2:], "scenes_per_shard=2"))
+    assert grown["shards_done"] == 1  # only the new shard

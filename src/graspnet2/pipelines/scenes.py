@@ -10,6 +10,7 @@ jobs (joblib locally, submitit on SLURM).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -127,6 +128,24 @@ def _observe_config(node: DictConfig) -> ObserveConfig:
     return to_dataclass(ObserveConfig, node, "camera.observe")
 
 
+def _check_fingerprint(dataset_dir: Path, fingerprint: dict[str, Any], overwrite: bool) -> None:
+    """Refuse to resume into a dataset made with other settings (its shards would mix)."""
+    path = dataset_dir / "_done" / "settings.json"
+    text = json.dumps(fingerprint, sort_keys=True, default=str)
+    if path.is_file() and not overwrite:
+        previous = json.loads(path.read_text())
+        if json.dumps(previous, sort_keys=True, default=str) != text:
+            changed = sorted(k for k in fingerprint if previous.get(k) != json.loads(text).get(k))
+            raise ConfigError(
+                f"{dataset_dir} was generated with other settings (changed: {changed}); resume "
+                "needs the same ones: choose another dataset_dir / run_name, or overwrite=true"
+            )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".json.tmp-{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
 def run_scenes(cfg: DictConfig) -> dict[str, float]:
     """Generate ``num_scenes`` scenes (this job's shards), returning summary metrics."""
     gripper = to_dataclass(GripperSpec, cfg.gripper, "gripper")
@@ -141,6 +160,20 @@ def run_scenes(cfg: DictConfig) -> dict[str, float]:
         raise ConfigError(f"shard.index={shard_index} must be in [0, shard.count={shard_count})")
     dataset_dir = Path(cfg.dataset_dir)
     dataset_dir.mkdir(parents=True, exist_ok=True)
+    # everything that decides which scene lands in which shard, and what it contains
+    # (num_scenes may grow: a longer run extends the dataset)
+    _check_fingerprint(
+        dataset_dir,
+        {
+            "seed": int(cfg.seed),
+            "scenes_per_shard": per_shard,
+            "objects": to_container(cfg.objects),
+            "objects_dir": str(cfg.objects_dir),
+            "gripper": to_container(cfg.gripper),
+            "generator": dataclasses.asdict(gen_cfg),
+        },
+        bool(cfg.overwrite),
+    )
     all_shards = range((num_scenes + per_shard - 1) // per_shard)
     mine = list(all_shards)[shard_index::shard_count]
     todo = [k for k in mine if cfg.overwrite or not marker_path(dataset_dir, k).is_file()]
