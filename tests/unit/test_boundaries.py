@@ -13,6 +13,7 @@ FORBIDDEN = {
     "graspnet2.quality": {"torch", "pybullet", "lightning", "hydra", "rerun", "trimesh", "fcl"},
     "graspnet2.objects": {"torch", "pybullet", "lightning", "hydra", "rerun"},
     "graspnet2.planning": {"torch", "pybullet", "lightning", "hydra", "rerun"},
+    "graspnet2.geometry.camera": {"torch", "pybullet", "lightning", "hydra", "rerun", "trimesh"},
 }
 
 
@@ -37,3 +38,21 @@ def test_only_pipelines_instantiate_configs(repo_root) -> None:
         if "instantiate(" in text or "DictConfig" in text or "import hydra" in text:
             offenders.append(str(path.relative_to(repo_root)))
     assert not offenders
+
+
+def test_only_sim_imports_pybullet(repo_root) -> None:
+    offenders = []
+    for path in (repo_root / "src" / "graspnet2").rglob("*.py"):
+        if "sim" in path.relative_to(repo_root / "src" / "graspnet2").parts[:1]:
+            continue
+        for line in path.read_text().splitlines():
+            stripped = line.strip()
+            if stripped.startswith(("import pybullet", "from pybullet")) and "pybullet_data" not in stripped:
+                offenders.append(f"{path.relative_to(repo_root)}: {stripped}")
+    assert not offenders
+
+
+def test_data_never_imports_pybullet() -> None:
+    code = "import graspnet2.data, sys; print('pybullet' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "False"
