@@ -5,10 +5,11 @@ torch only: nothing here imports lightning, hydra, pybullet or rerun.
 
 from __future__ import annotations
 
-from graspnet2.losses.errors import LossConfigError
+from graspnet2.losses.errors import LossConfigError, LossInputError
 from graspnet2.losses.multi_mask import (
     CATEGORY_LOSSES,
     NORMALIZATIONS,
+    TERMS,
     GraspPrediction,
     LossConfig,
     LossWeights,
@@ -24,9 +25,11 @@ from graspnet2.losses.multi_mask import (
 __all__ = [
     "CATEGORY_LOSSES",
     "NORMALIZATIONS",
+    "TERMS",
     "GraspPrediction",
     "LossConfig",
     "LossConfigError",
+    "LossInputError",
     "LossWeights",
     "MultiMaskLoss",
     "MultiMaskLossFn",

@@ -1,0 +1,381 @@
+"""The multi-mask loss of paper V, eqs. 5-9: per-point terms, masked, normalised, weighted.
+
+Every term is evaluated at every point and multiplied by its mask (``masks`` columns of
+:mod:`graspnet2.data.schema`), so a point whose mask is 0 receives exactly zero gradient from
+that term. The per-point values are finite everywhere (clamped logarithms, safe normalisation),
+so a masked-out point with a degenerate prediction or an all-zero label cannot turn the loss
+into NaN. Terms are computed in float32 whatever the input precision.
+
+Normalisation (``LossConfig.normalization``):
+
+* ``"points"`` (paper): each term is ``(1/M) sum_i term_i m_i`` with M = N, the number of input
+  points of a sample, averaged over the batch, i.e. ``sum(term * m) / (B * N)``.
+* ``"mask"`` (Contact-GraspNet style): ``sum(term * m) / max(sum(m), mask_floor)`` over the
+  whole batch, the mean over supervised points.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from typing import Any, Protocol, runtime_checkable
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from graspnet2.data.schema import (
+    LABEL_CATEGORY,
+    LABEL_DIM,
+    LABEL_NORMAL,
+    LABEL_ROTATION,
+    LABEL_SCORE,
+    MASK_CATEGORY,
+    MASK_DIM,
+    MASK_NORMAL,
+    MASK_ROTATION,
+    MASK_SCORE,
+)
+from graspnet2.losses.errors import LossConfigError, LossInputError
+
+CATEGORY_LOSSES = ("squared_ll", "bce")
+"""``"squared_ll"``: eq. 6 as printed, the squared log-likelihood; ``"bce"``: binary
+cross-entropy from the logits (docs/training.md compares them)."""
+
+NORMALIZATIONS = ("points", "mask")
+
+TERMS = ("score", "category", "normal", "rotation")
+
+_UNIT_EPS = 1e-8  # floor of a vector norm before dividing by it
+
+
+# ------------------------------------------------------------------------------ configuration
+@dataclass(frozen=True)
+class LossWeights:
+    """Weights of the four terms in the total (eq. 9 uses 1 for each).
+
+    Attributes:
+        score, category, normal, rotation: finite, >= 0.
+    """
+
+    score: float = 1.0
+    category: float = 1.0
+    normal: float = 1.0
+    rotation: float = 1.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise LossConfigError(f"weights.{f.name} must be a number, got {value!r}")
+            if not math.isfinite(value) or value < 0:
+                raise LossConfigError(f"weights.{f.name} must be finite and >= 0, got {value}")
+            object.__setattr__(self, f.name, float(value))
+
+    @classmethod
+    def from_sequence(cls, values: Sequence[float]) -> LossWeights:
+        """Weights from ``(score, category, normal, rotation)``.
+
+        Raises:
+            LossConfigError: unless there are exactly four numbers.
+        """
+        values = tuple(values)
+        if len(values) != len(TERMS):
+            raise LossConfigError(
+                f"weights must be 4 numbers (score, category, normal, rotation), got {values!r}"
+            )
+        return cls(*values)
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, float]) -> LossWeights:
+        """Weights from a mapping with some of the keys score, category, normal, rotation.
+
+        Raises:
+            LossConfigError: for another key.
+        """
+        unknown = sorted(set(values) - set(TERMS))
+        if unknown:
+            raise LossConfigError(f"unknown loss weight(s) {unknown}; the terms are {TERMS}")
+        return cls(**{k: values[k] for k in values})
+
+    def as_tuple(self) -> tuple[float, float, float, float]:
+        return (self.score, self.category, self.normal, self.rotation)
+
+
+@dataclass(frozen=True)
+class LossConfig:
+    """How the multi-mask loss is computed (conf/lit/default.yaml, docs/training.md).
+
+    Attributes:
+        category_loss: ``"bce"`` (default: binary cross-entropy from the logits) or
+            ``"squared_ll"`` (eq. 6 as printed: ``(L ln P + (1 - L) ln(1 - P))^2`` with P clamped
+            to ``[eps, 1 - eps]``).
+        normalization: ``"points"`` (paper: divide by the number of points M) or ``"mask"``
+            (divide by the mask sum, at least ``mask_floor``).
+        weights: term weights in the total; a :class:`LossWeights`, four numbers
+            ``(score, category, normal, rotation)`` or a mapping of those names.
+        mask_floor: the smallest divisor of ``"mask"`` normalisation (> 0), so that a batch
+            without supervised points gives 0, not NaN.
+        eps: the clamp of P in ``"squared_ll"``, in (0, 0.5).
+
+    Raises:
+        LossConfigError: for an unknown option or a value out of range.
+    """
+
+    category_loss: str = "bce"
+    normalization: str = "points"
+    weights: LossWeights = field(default_factory=LossWeights)
+    mask_floor: float = 1.0
+    eps: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if self.category_loss not in CATEGORY_LOSSES:
+            raise LossConfigError(
+                f"category_loss must be one of {CATEGORY_LOSSES}, got {self.category_loss!r}"
+            )
+        if self.normalization not in NORMALIZATIONS:
+            raise LossConfigError(
+                f"normalization must be one of {NORMALIZATIONS}, got {self.normalization!r}"
+            )
+        weights = self.weights
+        if isinstance(weights, Mapping):
+            weights = LossWeights.from_mapping(weights)
+        elif isinstance(weights, Sequence) and not isinstance(weights, str):
+            weights = LossWeights.from_sequence(weights)
+        elif not isinstance(weights, LossWeights):
+            raise LossConfigError(
+                f"weights must be LossWeights, 4 numbers or a mapping, got {weights!r}"
+            )
+        object.__setattr__(self, "weights", weights)
+        for name, low, high in (("mask_floor", 0.0, math.inf), ("eps", 0.0, 0.5)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise LossConfigError(f"{name} must be a number, got {value!r}")
+            if not (low < value < high):
+                raise LossConfigError(f"{name} must lie in ({low}, {high}), got {value}")
+            object.__setattr__(self, name, float(value))
+
+
+# ---------------------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class MultiMaskLoss:
+    """The loss of one batch: scalar tensors.
+
+    Attributes:
+        total: ``sum_k weight_k * term_k`` (eq. 9), the value to minimise.
+        score, category, normal, rotation: the unweighted terms (eqs. 5-8), normalised.
+    """
+
+    total: Tensor
+    score: Tensor
+    category: Tensor
+    normal: Tensor
+    rotation: Tensor
+
+    def as_dict(self) -> dict[str, Tensor]:
+        """``{"total": ..., "score": ..., ...}``, e.g. for logging."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@runtime_checkable
+class GraspPrediction(Protocol):
+    """What the loss reads from a network output (``graspnet2.nn.GraspNetOutput`` is one).
+
+    Attributes:
+        score: (B, N) predicted score in [0, 1].
+        category_logits: (B, N, 2) logits of [no grasp, grasp].
+        normal: (B, N, 3) predicted approach vector (unit; normalised again here).
+        rotation: (B, N, 3) predicted opening vector, not projected.
+    """
+
+    score: Tensor
+    category_logits: Tensor
+    normal: Tensor
+    rotation: Tensor
+
+
+# ------------------------------------------------------------------------- per-point terms
+def score_term(score: Tensor, label: Tensor) -> Tensor:
+    """Eq. 5 per point: ``(P_score - L_score)^2``.
+
+    Args:
+        score: (B, N) predictions in [0, 1].
+        label: (B, N) labels in [0, 1].
+
+    Returns:
+        (B, N) unmasked values.
+    """
+    return (score - label).square()
+
+
+def category_term(
+    logits: Tensor, label: Tensor, *, kind: str = "bce", eps: float = 1e-6
+) -> Tensor:
+    """Eq. 6 per point, as printed (``"squared_ll"``) or as binary cross-entropy (``"bce"``).
+
+    ``P = softmax(logits)[..., 1]``. Both variants take the log-probabilities from
+    ``log_softmax`` (``ln(1 - P)`` is ``log_softmax[..., 0]`` exactly), so they are stable for
+    large logits. ``"squared_ll"`` clamps P to ``[eps, 1 - eps]``: the term of a perfect
+    prediction is ``ln(1 - eps)^2`` (1e-12 for the default eps), and a prediction beyond the
+    clamp gets no gradient.
+
+    Args:
+        logits: (B, N, 2).
+        label: (B, N) Q_b in {0, 1}.
+        kind: one of :data:`CATEGORY_LOSSES`.
+        eps: clamp of P for ``"squared_ll"``.
+
+    Returns:
+        (B, N) unmasked values, >= 0.
+    """
+    log_p = F.log_softmax(logits, dim=-1)
+    log_no, log_yes = log_p[..., 0], log_p[..., 1]
+    if kind == "bce":
+        return -(label * log_yes + (1.0 - label) * log_no)
+    if kind == "squared_ll":
+        low, high = math.log(eps), math.log1p(-eps)
+        ll = label * log_yes.clamp(low, high) + (1.0 - label) * log_no.clamp(low, high)
+        return ll.square()
+    raise LossConfigError(f"category loss must be one of {CATEGORY_LOSSES}, got {kind!r}")
+
+
+def normal_term(normal: Tensor, label_normal: Tensor) -> Tensor:
+    """Eq. 7 per point: ``1 - L_n . P_n / |P_n|`` (cosine distance, in [0, 2]).
+
+    Args:
+        normal: (B, N, 3) predictions (any non-zero length).
+        label_normal: (B, N, 3) unit labels.
+
+    Returns:
+        (B, N) unmasked values.
+    """
+    return 1.0 - (label_normal * _unit(normal)).sum(-1)
+
+
+def rotation_term(rotation: Tensor, label_rotation: Tensor, label_normal: Tensor) -> Tensor:
+    """Eq. 8 per point: ``1 - (L_r . P_proj / |P_proj|)^2``, the same for r and -r.
+
+    ``P_proj = P_r - (P_r . L_n) L_n`` is the prediction projected onto the plane orthogonal to
+    the LABEL normal, so the component of P_r along L_n does not matter. A prediction parallel to
+    L_n has ``P_proj = 0`` and gives 1 (with finite gradients).
+
+    Args:
+        rotation: (B, N, 3) predicted opening vectors (any length).
+        label_rotation: (B, N, 3) unit labels, orthogonal to ``label_normal``.
+        label_normal: (B, N, 3) unit labels.
+
+    Returns:
+        (B, N) unmasked values in [0, 1].
+    """
+    projected = rotation - (rotation * label_normal).sum(-1, keepdim=True) * label_normal
+    cos = (label_rotation * _unit(projected)).sum(-1)
+    return 1.0 - cos.square()
+
+
+# ------------------------------------------------------------------------------ the total
+def multi_mask_loss(
+    prediction: GraspPrediction,
+    labels: Tensor,
+    masks: Tensor,
+    config: LossConfig | None = None,
+) -> MultiMaskLoss:
+    """The multi-mask loss of one batch (eqs. 5-9).
+
+    Args:
+        prediction: the network output (:class:`GraspPrediction`): score (B, N),
+            category_logits (B, N, 2), normal (B, N, 3), rotation (B, N, 3).
+        labels: (B, N, 8) ``[n, r, Q_b, score]`` (schema LABEL_* columns).
+        masks: (B, N, 4) ``[m_normal, m_rotation, m_category, m_score]`` in {0, 1}.
+        config: options (default :class:`LossConfig`).
+
+    Returns:
+        The weighted total and the four unweighted terms.
+
+    Raises:
+        LossInputError: when the shapes do not match.
+    """
+    config = config if config is not None else LossConfig()
+    _check_shapes(prediction, labels, masks)
+    labels = labels.float()
+    masks = masks.float()
+    per_point = {
+        "score": score_term(prediction.score.float(), labels[..., LABEL_SCORE]),
+        "category": category_term(
+            prediction.category_logits.float(),
+            labels[..., LABEL_CATEGORY],
+            kind=config.category_loss,
+            eps=config.eps,
+        ),
+        "normal": normal_term(prediction.normal.float(), labels[..., LABEL_NORMAL]),
+        "rotation": rotation_term(
+            prediction.rotation.float(), labels[..., LABEL_ROTATION], labels[..., LABEL_NORMAL]
+        ),
+    }
+    mask_of = {
+        "score": masks[..., MASK_SCORE],
+        "category": masks[..., MASK_CATEGORY],
+        "normal": masks[..., MASK_NORMAL],
+        "rotation": masks[..., MASK_ROTATION],
+    }
+    terms = {
+        name: _reduce(per_point[name], mask_of[name], config.normalization, config.mask_floor)
+        for name in TERMS
+    }
+    weights = config.weights
+    total = sum(getattr(weights, name) * terms[name] for name in TERMS)
+    return MultiMaskLoss(total=total, **terms)  # type: ignore[arg-type]
+
+
+class MultiMaskLossFn(nn.Module):
+    """:func:`multi_mask_loss` with its configuration, as a (parameter-free) module.
+
+    Args:
+        config: options (default :class:`LossConfig`).
+    """
+
+    def __init__(self, config: LossConfig | None = None) -> None:
+        super().__init__()
+        self.config = config if config is not None else LossConfig()
+
+    def forward(
+        self, prediction: GraspPrediction, labels: Tensor, masks: Tensor
+    ) -> MultiMaskLoss:
+        return multi_mask_loss(prediction, labels, masks, self.config)
+
+    def extra_repr(self) -> str:
+        c = self.config
+        return (
+            f"category_loss={c.category_loss!r}, normalization={c.normalization!r}, "
+            f"weights={c.weights.as_tuple()}"
+        )
+
+
+# ----------------------------------------------------------------------------------- helpers
+def _unit(v: Tensor) -> Tensor:
+    """``v / max(|v|, eps)`` along the last axis: finite values and gradients at v = 0."""
+    return F.normalize(v, dim=-1, eps=_UNIT_EPS)
+
+
+def _reduce(values: Tensor, mask: Tensor, normalization: str, floor: float) -> Tensor:
+    masked = (values * mask).sum()
+    if normalization == "points":
+        return masked / values.numel()  # mean over the batch of (1/M) sum_i
+    return masked / mask.sum().clamp_min(floor)
+
+
+def _check_shapes(prediction: Any, labels: Tensor, masks: Tensor) -> None:
+    if labels.ndim != 3 or labels.shape[-1] != LABEL_DIM:
+        raise LossInputError(f"labels must be (B, N, {LABEL_DIM}), got {tuple(labels.shape)}")
+    b, n = labels.shape[:2]
+    expected = {
+        "masks": (masks, (b, n, MASK_DIM)),
+        "score": (prediction.score, (b, n)),
+        "category_logits": (prediction.category_logits, (b, n, 2)),
+        "normal": (prediction.normal, (b, n, 3)),
+        "rotation": (prediction.rotation, (b, n, 3)),
+    }
+    for name, (tensor, shape) in expected.items():
+        if tuple(tensor.shape) != shape:
+            raise LossInputError(f"{name} must be {shape} for labels (B, N) = ({b}, {n}), got "
+                                 f"{tuple(tensor.shape)}")
