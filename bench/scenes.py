@@ -28,7 +28,6 @@ from graspnet2.objects import load_valid_objects, make_object_set  # noqa: E402
 from graspnet2.planning import PlannerConfig, database_path, plan_object  # noqa: E402
 from graspnet2.planning.scene_grasps import SceneGraspConfig, label_scene_grasps  # noqa: E402
 from graspnet2.scenes import SceneGenerator, SceneGeneratorConfig  # noqa: E402
-from graspnet2.sim import DropConfig  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -57,13 +56,21 @@ def main() -> None:
     rows = []
     scene_index = 0
     for m in range(1, 9):
-        gen.config = dataclasses.replace(base, drop=dataclasses.replace(base.drop, min_objects=m, max_objects=m))
+        gen.config = dataclasses.replace(
+            base, drop=dataclasses.replace(base.drop, min_objects=m, max_objects=m)
+        )
         for _ in range(args.scenes_per_m):
             t0 = time.perf_counter()
             result = gen.generate(scene_index, seed=123)
             wall = time.perf_counter() - t0
             scene_index += 1
-            row = {"m": m, "samples": len(result.samples), "wall_s": wall, **result.timings_s, "counts": result.counts}
+            row = {
+                "m": m,
+                "samples": len(result.samples),
+                "wall_s": wall,
+                **result.timings_s,
+                "counts": result.counts,
+            }
             if result.scene_objects:
                 t1 = time.perf_counter()
                 baseline = label_scene_grasps(result.scene_objects, gripper, plain)
@@ -71,10 +78,14 @@ def main() -> None:
                 row["plain_fcl_calls"] = baseline.timings.fcl_calls
                 row["same_result"] = bool(baseline.num_pos == result.counts["grasps_free"])
             rows.append(row)
-            print(f"m={m} {result.scene_id}: {len(result.samples)} samples in {wall:.2f} s "
-                  f"(drop {result.timings_s['drop']:.2f}, collision {result.timings_s['collision']:.3f}"
-                  f" vs plain {row.get('collision_plain_s', float('nan')):.3f}, render {result.timings_s['render']:.2f},"
-                  f" labelling {result.timings_s['labelling']:.2f})")
+            print(
+                f"m={m} {result.scene_id}: {len(result.samples)} samples in {wall:.2f} s "
+                f"(drop {result.timings_s['drop']:.2f}, "
+                f"collision {result.timings_s['collision']:.3f}"
+                f" vs plain {row.get('collision_plain_s', float('nan')):.3f}, "
+                f"render {result.timings_s['render']:.2f},"
+                f" labelling {result.timings_s['labelling']:.2f})"
+            )
     per_m = {}
     for m in range(1, 9):
         r = [x for x in rows if x["m"] == m]
@@ -82,8 +93,13 @@ def main() -> None:
         per_m[m] = {
             "samples_per_min_per_core": 60.0 * samples / wall,
             "median_scene_s": float(np.median([x["wall_s"] for x in r])),
-            **{f"median_{k}_s": float(np.median([x[k] for x in r])) for k in ("drop", "collision", "render", "labelling")},
-            "median_collision_plain_s": float(np.median([x.get("collision_plain_s", np.nan) for x in r])),
+            **{
+                f"median_{k}_s": float(np.median([x[k] for x in r]))
+                for k in ("drop", "collision", "render", "labelling")
+            },
+            "median_collision_plain_s": float(
+                np.median([x.get("collision_plain_s", np.nan) for x in r])
+            ),
         }
     samples, wall = sum(x["samples"] for x in rows), sum(x["wall_s"] for x in rows)
     coll = np.array([x["collision"] for x in rows if "collision_plain_s" in x])
@@ -95,8 +111,13 @@ def main() -> None:
         "target_samples_per_min_per_core": 30.0,
         "samples_per_min_per_core_all_m": 60.0 * samples / wall,
         "per_m": per_m,
-        "phase_fraction": {k: float(sum(x[k] for x in rows) / wall) for k in ("drop", "collision", "render", "labelling")},
-        "collision_speedup_vs_plain_fcl_median": float(np.median(coll_plain / np.maximum(coll, 1e-9))),
+        "phase_fraction": {
+            k: float(sum(x[k] for x in rows) / wall)
+            for k in ("drop", "collision", "render", "labelling")
+        },
+        "collision_speedup_vs_plain_fcl_median": float(
+            np.median(coll_plain / np.maximum(coll, 1e-9))
+        ),
         "collision_results_identical": all(x.get("same_result", True) for x in rows),
         "hours_for_20k_samples_on_2_cores": 20000 / (2 * 60.0 * samples / wall) / 60.0,
         "rows": rows,

@@ -1,4 +1,4 @@
-"""stage=scenes end to end: shards per split, resume, determinism, and the DataModule reading them."""
+"""stage=scenes end to end: shards per split, resume, determinism, DataModule reading them."""
 
 from __future__ import annotations
 
@@ -37,7 +37,13 @@ def _cfg(out: Path, root: Path, *overrides: str):
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         return compose(
             config_name="datagen",
-            overrides=[f"paths.output_dir={out}", "objects=mesh_folder", f"objects.root={root}", *FAST, *overrides],
+            overrides=[
+                f"paths.output_dir={out}",
+                "objects=mesh_folder",
+                f"objects.root={root}",
+                *FAST,
+                *overrides,
+            ],
         )
 
 
@@ -86,8 +92,24 @@ def test_scenes_write_split_shards_and_resume(planned) -> None:
 
 def test_scenes_are_deterministic(planned, tmp_path: Path) -> None:
     out, root = planned
-    a = _cfg(out, root, "stage=scenes", "num_scenes=2", "scenes_per_shard=2", "rrd_samples=0", f"dataset_dir={tmp_path / 'a'}")
-    b = _cfg(out, root, "stage=scenes", "num_scenes=2", "scenes_per_shard=2", "rrd_samples=0", f"dataset_dir={tmp_path / 'b'}")
+    a = _cfg(
+        out,
+        root,
+        "stage=scenes",
+        "num_scenes=2",
+        "scenes_per_shard=2",
+        "rrd_samples=0",
+        f"dataset_dir={tmp_path / 'a'}",
+    )
+    b = _cfg(
+        out,
+        root,
+        "stage=scenes",
+        "num_scenes=2",
+        "scenes_per_shard=2",
+        "rrd_samples=0",
+        f"dataset_dir={tmp_path / 'b'}",
+    )
     run(a)
     run(b)
     sa = [s for p in list_shards(tmp_path / "a") for s in iter_shard(p)]
@@ -102,11 +124,27 @@ def test_scenes_are_deterministic(planned, tmp_path: Path) -> None:
 def test_datamodule_streams_generated_scenes(planned, tmp_path: Path) -> None:
     out, root = planned
     dataset = tmp_path / "ds"
-    run(_cfg(out, root, "stage=scenes", "num_scenes=6", "scenes_per_shard=1", "rrd_samples=0", f"dataset_dir={dataset}", "scene.split_fractions=[0.5,0.25,0.25]"))
+    run(
+        _cfg(
+            out,
+            root,
+            "stage=scenes",
+            "num_scenes=6",
+            "scenes_per_shard=1",
+            "rrd_samples=0",
+            f"dataset_dir={dataset}",
+            "scene.split_fractions=[0.5,0.25,0.25]",
+        )
+    )
     splits = {p.name.split("-")[0] for p in list_shards(dataset)}
     assert "train" in splits
     dm = SceneDataModule(
-        SceneDataConfig(root=str(dataset), batch_size=2, num_workers=0, preprocess=PreprocessConfig(num_points=1024))
+        SceneDataConfig(
+            root=str(dataset),
+            batch_size=2,
+            num_workers=0,
+            preprocess=PreprocessConfig(num_points=1024),
+        )
     )
     dm.setup("fit")
     batch = next(iter(dm.train_dataloader()))

@@ -47,7 +47,10 @@ def test_only_sim_imports_pybullet(repo_root) -> None:
             continue
         for line in path.read_text().splitlines():
             stripped = line.strip()
-            if stripped.startswith(("import pybullet", "from pybullet")) and "pybullet_data" not in stripped:
+            if (
+                stripped.startswith(("import pybullet", "from pybullet"))
+                and "pybullet_data" not in stripped
+            ):
                 offenders.append(f"{path.relative_to(repo_root)}: {stripped}")
     assert not offenders
 

@@ -37,7 +37,9 @@ def _grasps() -> SceneGrasps:
 
 
 def test_labels_and_masks_follow_the_paper() -> None:
-    observed = np.array([[0.0, 0.0, 0.0], [0.0, 0.0005, 0.05], [0.0105, 0, 0.05], [0, 0.0102, 0.05]])
+    observed = np.array(
+        [[0.0, 0.0, 0.0], [0.0, 0.0005, 0.05], [0.0105, 0, 0.05], [0, 0.0102, 0.05]]
+    )
     segment = np.array([-1, 0, 0, 0])
     out = label_view(observed, segment, _grasps(), radius_m=0.001)
     src = out.source

@@ -1,4 +1,4 @@
-"""Algorithm 1 steps 4-15: scene collision filtering of object grasps with supplementary fall-backs."""
+"""Algorithm 1 steps 4-15: scene collision filtering of grasps, supplementary fall-backs."""
 
 from __future__ import annotations
 
@@ -97,7 +97,10 @@ def test_object_on_top_blocks_the_approach(box) -> None:
     obj, db = box
     T_top = _on_ground(obj)
     T_top[2, 3] += 0.06 + 0.03  # 30 mm above the lower box's top face
-    scene = [SceneObject("low", db, obj.mesh, _on_ground(obj)), SceneObject("top", db, obj.mesh, T_top)]
+    scene = [
+        SceneObject("low", db, obj.mesh, _on_ground(obj)),
+        SceneObject("top", db, obj.mesh, T_top),
+    ]
     short = label_scene_grasps(scene, GripperSpec(), SceneGraspConfig(approach_clearance_m=0.0))
     swept = label_scene_grasps(scene, GripperSpec(), SceneGraspConfig(approach_clearance_m=0.1))
     top_down = lambda out: np.sum((out.pos_object == 0) & (out.pos_grasps.approach[:, 2] > 0.9))  # noqa: E731

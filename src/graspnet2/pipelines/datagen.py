@@ -8,25 +8,22 @@ a re-run, so an interrupted run resumes where it stopped.
 
 from __future__ import annotations
 
-import json
 import logging
-import os
 import time
 import zlib
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from omegaconf import DictConfig
-from tqdm import tqdm
 
+from graspnet2.atomic import atomic_write_json
 from graspnet2.exceptions import GraspDatabaseError
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects import InvalidMeshError, make_object_set
 from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
+from graspnet2.pipelines.parallel import run_jobs, worker_count
 from graspnet2.planning.database import GraspDatabase, database_path
 from graspnet2.planning.single_object import PlannerConfig, plan_object
 
@@ -88,12 +85,6 @@ def _is_finished(path: Path) -> bool:
     return True
 
 
-def _worker_count(requested: int, jobs: int) -> int:
-    available = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    count = available if requested <= 0 else requested
-    return max(1, min(count or 1, jobs))
-
-
 def run_objects(cfg: DictConfig) -> dict[str, float]:
     """Plan every object of ``cfg.objects`` (this shard), returning summary metrics."""
     gripper = to_dataclass(GripperSpec, cfg.gripper, "gripper")
@@ -114,22 +105,10 @@ def run_objects(cfg: DictConfig) -> dict[str, float]:
     jobs = [
         ObjectJob(n, kind, objects_cfg, gripper, planner, int(cfg.seed), str(out_dir)) for n in todo
     ]
-    results: list[dict[str, Any]] = []
     t0 = time.perf_counter()
-    workers = _worker_count(int(cfg.num_workers), len(jobs)) if jobs else 1
+    workers = worker_count(int(cfg.num_workers), len(jobs))
     log.info("planning %d objects with %d worker(s) -> %s", len(jobs), workers, out_dir)
-    progress = tqdm(total=len(jobs), desc="objects", unit="obj", dynamic_ncols=True)
-    if workers == 1:
-        for job in jobs:
-            results.append(plan_one(job))
-            progress.update()
-    else:
-        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-            futures = [pool.submit(plan_one, job) for job in jobs]
-            for future in as_completed(futures):
-                results.append(future.result())
-                progress.update()
-    progress.close()
+    results = run_jobs(plan_one, jobs, workers, "objects", "obj")
     wall = time.perf_counter() - t0
     return _summarise(results, names, skipped, wall, out_dir, cfg)
 
@@ -164,9 +143,7 @@ def _summarise(
     report = {"summary": summary, "objects": sorted(results, key=lambda r: r["name"])}
     shard = f"{int(cfg.shard.index)}of{int(cfg.shard.count)}"
     report_path = out_dir / f"_report_shard{shard}.json"
-    tmp = report_path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(report, indent=1))
-    os.replace(tmp, report_path)
+    atomic_write_json(report_path, report, indent=1)
     log.info(
         "planned %d, skipped %d, rejected %d, failed %d in %.1f s (median %.2f s/object); "
         "%.0f%% wider than the %.0f mm opening on every axis; report: %s",

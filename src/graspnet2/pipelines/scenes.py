@@ -13,23 +13,21 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
-import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from omegaconf import DictConfig
-from tqdm import tqdm
 
+from graspnet2.atomic import atomic_write_json
 from graspnet2.data.shards import build_manifest, shard_path, write_manifest, write_shard
 from graspnet2.geometry.camera import CameraIntrinsics
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects import make_object_set
 from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
+from graspnet2.pipelines.parallel import run_jobs, worker_count
 from graspnet2.planning.scene_grasps import SceneGraspConfig
 from graspnet2.scenes import CameraPoseConfig, SceneGenerator, SceneGeneratorConfig
 from graspnet2.sim import DropConfig, ObserveConfig
@@ -93,7 +91,9 @@ def run_shard(job: ShardJob) -> dict[str, Any]:
     for split, samples in sorted(by_split.items()):
         if samples:
             info = write_shard(shard_path(job.dataset_dir, split, job.index), samples)
-            written.append({"path": str(info.path), "samples": info.num_samples, "bytes": info.bytes})
+            written.append(
+                {"path": str(info.path), "samples": info.num_samples, "bytes": info.bytes}
+            )
     stats = {
         "shard": job.index,
         "scenes": scenes,
@@ -101,11 +101,7 @@ def run_shard(job: ShardJob) -> dict[str, Any]:
         "write_s": time.perf_counter() - t_write,
         "wall_s": time.perf_counter() - t0,
     }
-    marker = marker_path(job.dataset_dir, job.index)
-    marker.parent.mkdir(parents=True, exist_ok=True)
-    tmp = marker.with_suffix(f".json.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(stats, indent=1))
-    os.replace(tmp, marker)
+    atomic_write_json(marker_path(job.dataset_dir, job.index), stats, indent=1)
     return stats
 
 
@@ -140,10 +136,7 @@ def _check_fingerprint(dataset_dir: Path, fingerprint: dict[str, Any], overwrite
                 f"{dataset_dir} was generated with other settings (changed: {changed}); resume "
                 "needs the same ones: choose another dataset_dir / run_name, or overwrite=true"
             )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".json.tmp-{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    atomic_write_json(path, fingerprint, sort_keys=True, default=str)
 
 
 def run_scenes(cfg: DictConfig) -> dict[str, float]:
@@ -178,7 +171,12 @@ def run_scenes(cfg: DictConfig) -> dict[str, float]:
     mine = list(all_shards)[shard_index::shard_count]
     todo = [k for k in mine if cfg.overwrite or not marker_path(dataset_dir, k).is_file()]
     if len(todo) < len(mine):
-        log.info("resuming: %d of %d shards already done in %s", len(mine) - len(todo), len(mine), dataset_dir)
+        log.info(
+            "resuming: %d of %d shards already done in %s",
+            len(mine) - len(todo),
+            len(mine),
+            dataset_dir,
+        )
     jobs = [
         ShardJob(
             k,
@@ -193,22 +191,16 @@ def run_scenes(cfg: DictConfig) -> dict[str, float]:
         )
         for k in todo
     ]
-    available = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    workers = max(1, min(int(cfg.num_workers) or available or 1, len(jobs) or 1))
-    log.info("generating %d shards (%d scenes) with %d worker(s) -> %s", len(jobs), sum(len(j.scenes) for j in jobs), workers, dataset_dir)
-    results: list[dict[str, Any]] = []
+    workers = worker_count(int(cfg.num_workers), len(jobs))
+    log.info(
+        "generating %d shards (%d scenes) with %d worker(s) -> %s",
+        len(jobs),
+        sum(len(j.scenes) for j in jobs),
+        workers,
+        dataset_dir,
+    )
     t0 = time.perf_counter()
-    progress = tqdm(total=len(jobs), desc="scene shards", unit="shard", dynamic_ncols=True)
-    if workers == 1:
-        for job in jobs:
-            results.append(run_shard(job))
-            progress.update()
-    else:
-        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-            for future in as_completed([pool.submit(run_shard, job) for job in jobs]):
-                results.append(future.result())
-                progress.update()
-    progress.close()
+    results = run_jobs(run_shard, jobs, workers, "scene shards", "shard")
     wall = time.perf_counter() - t0
     manifest = write_manifest(build_manifest(dataset_dir))
     scenes = [s for r in results for s in r["scenes"]]
@@ -222,8 +214,15 @@ def run_scenes(cfg: DictConfig) -> dict[str, float]:
         "samples_per_min": 60.0 * samples / wall if wall > 0 else 0.0,
     }
     log.info(
-        "%d samples from %d scenes (%d skipped) in %.1f s: %.1f samples/min with %d worker(s); manifest %s",
-        samples, len(scenes), summary["scenes_skipped"], wall, summary["samples_per_min"], workers, manifest,
+        "%d samples from %d scenes (%d skipped) in %.1f s: %.1f samples/min with %d "
+        "worker(s); manifest %s",
+        samples,
+        len(scenes),
+        summary["scenes_skipped"],
+        wall,
+        summary["samples_per_min"],
+        workers,
+        manifest,
     )
     if int(cfg.rrd_samples) > 0 and samples:
         _write_rrd(dataset_dir, gripper, int(cfg.rrd_samples))

@@ -31,8 +31,6 @@ reader never sees half a database and an interrupted run leaves no corrupt file 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from graspnet2.atomic import atomic_open
 from graspnet2.exceptions import GraspDatabaseError
 from graspnet2.geometry.grasp import GraspBatch
 
@@ -155,17 +154,8 @@ class GraspDatabase:
         meta.update(format=FORMAT_NAME, version=FORMAT_VERSION, object_name=self.object_name)
         arrays = {key: np.asarray(getattr(self, key)) for key in _ARRAY_KEYS}
         arrays.update({f"extra_{k}": np.asarray(v) for k, v in self.extra.items()})
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as handle:
-                np.savez_compressed(handle, meta=np.array(json.dumps(meta)), **arrays)
-                handle.flush()
-                os.fsync(handle.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        with atomic_open(path, "wb") as handle:
+            np.savez_compressed(handle, meta=np.array(json.dumps(meta)), **arrays)
         return path
 
     @classmethod

@@ -94,7 +94,12 @@ def label_view(
     segments.append(grasps.pos_object[seen])
 
     for pts, nrm, obj, src in (
-        (grasps.scene_neg_points, grasps.scene_neg_normals, grasps.scene_neg_object, SOURCE_SCENE_NEG),
+        (
+            grasps.scene_neg_points,
+            grasps.scene_neg_normals,
+            grasps.scene_neg_object,
+            SOURCE_SCENE_NEG,
+        ),
         (grasps.neg_points, grasps.neg_normals, grasps.neg_object, SOURCE_NEG),
     ):
         vis = np.flatnonzero(_visible(tree, pts, radius_m))

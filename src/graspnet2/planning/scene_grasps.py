@@ -131,7 +131,10 @@ class SceneCollisionChecker:
         self._box_objects = [fcl.CollisionObject(fcl.Box(*b.extents_m)) for b in self.boxes]
         # (B, 3, 8) box corners in the grasp frame
         self._box_corners = np.stack(
-            [b.T_grasp_box[:3, :3] @ (_CORNERS * b.extents_m).T + b.T_grasp_box[:3, 3:4] for b in self.boxes]
+            [
+                b.T_grasp_box[:3, :3] @ (_CORNERS * b.extents_m).T + b.T_grasp_box[:3, 3:4]
+                for b in self.boxes
+            ]
         )
         self._obstacles = []
         self._aabbs = []
@@ -178,7 +181,10 @@ class SceneCollisionChecker:
         t0 = time.perf_counter()
         request = fcl.CollisionRequest()
         # (obstacle, candidate mask or None); without the prefilter the ground goes through fcl
-        obstacles = [(self._obstacles[j], candidates[n] if self.config.use_prefilter else None) for n, j in enumerate(others)]
+        obstacles = [
+            (self._obstacles[j], candidates[n] if self.config.use_prefilter else None)
+            for n, j in enumerate(others)
+        ]
         if not self.config.use_prefilter:
             obstacles.append((self._ground, None))
         for k in range(K):

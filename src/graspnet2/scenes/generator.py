@@ -69,7 +69,10 @@ class SceneGeneratorConfig:
             raise ValueError("cameras_per_scene must be >= 1")
         fractions = np.asarray(self.split_fractions, dtype=float)
         if fractions.shape != (3,) or np.any(fractions < 0) or not np.isclose(fractions.sum(), 1):
-            raise ValueError(f"split_fractions must be 3 non-negative values summing to 1, got {self.split_fractions}")
+            raise ValueError(
+                "split_fractions must be 3 non-negative values summing to 1, "
+                f"got {self.split_fractions}"
+            )
 
 
 def scene_split(seed: int, scene_index: int, fractions: tuple[float, float, float]) -> str:
@@ -178,8 +181,11 @@ class SceneGenerator:
                 t1 = time.perf_counter()
                 c = cfg.camera
                 T_world_cam = sample_camera_pose(
-                    rng, np.asarray(c.target_world), c.distance_range_m,
-                    c.elevation_range_deg, c.azimuth_range_deg,
+                    rng,
+                    np.asarray(c.target_world),
+                    c.distance_range_m,
+                    c.elevation_range_deg,
+                    c.azimuth_range_deg,
                 )
                 obs = observe(renderer, T_world_cam, cfg.intrinsics, cfg.observe, rng)
                 t2 = time.perf_counter()
@@ -193,8 +199,12 @@ class SceneGenerator:
                 meta.update(
                     T_world_cam=T_world_cam.tolist(),
                     intrinsics={
-                        "width": intr.width, "height": intr.height,
-                        "fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy,
+                        "width": intr.width,
+                        "height": intr.height,
+                        "fx": intr.fx,
+                        "fy": intr.fy,
+                        "cx": intr.cx,
+                        "cy": intr.cy,
                     },
                 )
                 samples.append(
@@ -223,7 +233,9 @@ class SceneGenerator:
             scene_negatives=len(grasps.scene_neg_points),
             fcl_calls=grasps.timings.fcl_calls,
         )
-        return SceneResult(scene_id, split, samples, None, len(kept), timings, counts, scene_objects)
+        return SceneResult(
+            scene_id, split, samples, None, len(kept), timings, counts, scene_objects
+        )
 
 
 def object_seed(seed: int, name: str) -> int:

@@ -79,14 +79,20 @@ def plot_scene_samples(samples: list, out_path: str | Path) -> Path:
     """Top and side views of labelled scene clouds, coloured by point source (paper Fig. 3)."""
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    fig, axes = plt.subplots(len(samples), 2, figsize=(10, 4.6 * len(samples)), dpi=100, squeeze=False)
+    fig, axes = plt.subplots(
+        len(samples), 2, figsize=(10, 4.6 * len(samples)), dpi=100, squeeze=False
+    )
     for row, sample in zip(axes, samples, strict=True):
         pts, src = np.asarray(sample.points_world), np.asarray(sample.point_source)
-        for ax, (i, j), title in zip(row, [(0, 1), (0, 2)], ["top (x-y)", "side (x-z)"], strict=True):
+        for ax, (i, j), title in zip(
+            row, [(0, 1), (0, 2)], ["top (x-y)", "side (x-z)"], strict=True
+        ):
             for value, (name, colour, size) in _SOURCE_STYLE.items():
                 sel = src == value
                 label = f"{name} ({int(sel.sum())})"
-                ax.scatter(pts[sel, i], pts[sel, j], s=size, color=colour, label=label, linewidths=0)
+                ax.scatter(
+                    pts[sel, i], pts[sel, j], s=size, color=colour, label=label, linewidths=0
+                )
             ax.set_aspect("equal")
             ax.set_title(f"{sample.scene_id} view {sample.view_index}: {title}", fontsize=9)
             ax.tick_params(labelsize=7)

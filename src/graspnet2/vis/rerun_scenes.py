@@ -86,9 +86,7 @@ def log_scene_sample(
     )
 
 
-def save_scene_samples_rrd(
-    samples: Sequence, gripper: GripperSpec, out_path: str | Path
-) -> Path:
+def save_scene_samples_rrd(samples: Sequence, gripper: GripperSpec, out_path: str | Path) -> Path:
     """An .rrd with one timeline step per sample (``sample`` sequence)."""
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
