@@ -31,3 +31,5 @@ config:
     jitter_std_m: 0.001
     # subtract the cloud's mean before scaling (paper: yes)
     center: true
+    # keep every grasp-labelled point when subsampling (paper: uniform resampling; see docs/data.md)
+    keep_labelled: false

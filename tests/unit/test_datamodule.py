@@ -496,3 +496,18 @@ def test_counter_of_samples_per_key_is_one(dataset: Path) -> None:
     dm = _module(dataset, num_workers=3)
     counts = Counter(_keys(dm.train_dataloader()))
     assert set(counts.values()) == {1} and len(counts) == 32
+
+
+def test_keep_labelled_resampling_keeps_every_grasp_point() -> None:
+    import numpy as np
+
+    from graspnet2.data.transforms import resample_indices
+
+    rng = np.random.default_rng(0)
+    keep = np.zeros(10_000, dtype=bool)
+    keep[[3, 500, 9999]] = True
+    index = resample_indices(10_000, 1024, rng, keep)
+    assert len(index) == len(set(index.tolist())) == 1024
+    assert {3, 500, 9999} <= set(index.tolist())
+    many = np.ones(10_000, dtype=bool)
+    assert len(set(resample_indices(10_000, 1024, rng, many).tolist())) == 1024

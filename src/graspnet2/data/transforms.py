@@ -35,12 +35,17 @@ class PreprocessConfig:
         scale_m: the scale factor M in metres (paper: 0.33).
         jitter_std_m: standard deviation of the training jitter in metres (paper: 1 mm).
         center: subtract the cloud's mean (paper: yes).
+        keep_labelled: when subsampling, keep every grasp-labelled point (p_pos, p~_neg,
+            p_neg) and draw only the rest at random. Off by default (the paper resamples
+            uniformly); on random_urdfs scenes a view has ~40k points and only a handful of
+            positives, so uniform subsampling to 8192 throws most of them away.
     """
 
     num_points: int = 8192
     scale_m: float = 0.33
     jitter_std_m: float = 0.001
     center: bool = True
+    keep_labelled: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.num_points, bool) or not isinstance(self.num_points, int):
@@ -149,12 +154,20 @@ def _broadcastable(centroid_world: Any, scale: Any) -> tuple[Any, Any]:
     return centroid_world[..., None, :], scale
 
 
-def resample_indices(num_available: int, num_points: int, rng: np.random.Generator) -> np.ndarray:
+def resample_indices(
+    num_available: int,
+    num_points: int,
+    rng: np.random.Generator,
+    keep: np.ndarray | None = None,
+) -> np.ndarray:
     """Rows to take so that a cloud of ``num_available`` points has ``num_points``.
 
     Without replacement when ``num_available >= num_points`` (a random subset); otherwise every
     point once plus ``num_points - num_available`` drawn with replacement, so no point (the few
     grasp points included) is lost. Returned in random order.
+
+    With ``keep`` (a boolean mask of rows that must survive a subsampling), those rows are
+    taken first (a random subset of them if they alone exceed ``num_points``).
 
     Returns:
         (num_points,) int64.
@@ -164,6 +177,13 @@ def resample_indices(num_available: int, num_points: int, rng: np.random.Generat
     """
     if num_available <= 0:
         raise SampleError("cannot resample an empty point cloud (N = 0)")
+    if keep is not None and num_available > num_points and np.any(keep):
+        kept = np.flatnonzero(keep)
+        if len(kept) >= num_points:
+            return rng.choice(kept, size=num_points, replace=False).astype(np.int64)
+        rest = np.flatnonzero(~keep)
+        fill = rng.choice(rest, size=num_points - len(kept), replace=False)
+        return rng.permutation(np.concatenate([kept, fill])).astype(np.int64)
     if num_available >= num_points:
         return rng.choice(num_available, size=num_points, replace=False).astype(np.int64)
     extra = rng.integers(0, num_available, size=num_points - num_available)
@@ -192,7 +212,8 @@ def preprocess(
     normalized, centroid, scale = normalize_cloud(
         sample.points_world, scale_m=config.scale_m, center=config.center
     )
-    index = resample_indices(normalized.shape[0], config.num_points, rng)
+    keep = sample.point_source >= 2 if config.keep_labelled else None  # grasp-labelled points
+    index = resample_indices(normalized.shape[0], config.num_points, rng, keep)
     points = normalized[index]
     if train and config.jitter_std_m > 0:
         points = points + rng.normal(0.0, config.jitter_std_m / scale, size=points.shape)

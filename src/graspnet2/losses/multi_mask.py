@@ -21,7 +21,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any, Protocol, runtime_checkable
 
-import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
@@ -209,9 +208,7 @@ def score_term(score: Tensor, label: Tensor) -> Tensor:
     return (score - label).square()
 
 
-def category_term(
-    logits: Tensor, label: Tensor, *, kind: str = "bce", eps: float = 1e-6
-) -> Tensor:
+def category_term(logits: Tensor, label: Tensor, *, kind: str = "bce", eps: float = 1e-6) -> Tensor:
     """Eq. 6 per point, as printed (``"squared_ll"``) or as binary cross-entropy (``"bce"``).
 
     ``P = softmax(logits)[..., 1]``. Both variants take the log-probabilities from
@@ -338,9 +335,7 @@ class MultiMaskLossFn(nn.Module):
         super().__init__()
         self.config = config if config is not None else LossConfig()
 
-    def forward(
-        self, prediction: GraspPrediction, labels: Tensor, masks: Tensor
-    ) -> MultiMaskLoss:
+    def forward(self, prediction: GraspPrediction, labels: Tensor, masks: Tensor) -> MultiMaskLoss:
         return multi_mask_loss(prediction, labels, masks, self.config)
 
     def extra_repr(self) -> str:
@@ -377,5 +372,6 @@ def _check_shapes(prediction: Any, labels: Tensor, masks: Tensor) -> None:
     }
     for name, (tensor, shape) in expected.items():
         if tuple(tensor.shape) != shape:
-            raise LossInputError(f"{name} must be {shape} for labels (B, N) = ({b}, {n}), got "
-                                 f"{tuple(tensor.shape)}")
+            raise LossInputError(
+                f"{name} must be {shape} for labels (B, N) = ({b}, {n}), got {tuple(tensor.shape)}"
+            )

@@ -69,14 +69,17 @@ def resolve_ckpt(cfg: DictConfig) -> str | None:
 
 def build_module(cfg: DictConfig):
     """The network and the LightningModule from the model / lit groups."""
-    from graspnet2.lit import GraspLitModule, LossConfig, OptimizerConfig
+    from graspnet2.lit import GraspLitModule, LossConfig, OptimizerConfig, SchedulerConfig
     from graspnet2.nn import GraspNet, GraspNetConfig
 
     net = GraspNet(GraspNetConfig.from_dict(to_container(cfg.model)))
     lit_cfg = dict(to_container(cfg.lit))
     loss = to_dataclass(LossConfig, lit_cfg.pop("loss", {}), "lit.loss")
     optimizer = to_dataclass(OptimizerConfig, lit_cfg.pop("optimizer", {}), "lit.optimizer")
-    return GraspLitModule(net=net, loss=loss, optimizer=optimizer, **lit_cfg)
+    scheduler = lit_cfg.pop("scheduler", None)
+    if scheduler is not None:
+        scheduler = to_dataclass(SchedulerConfig, scheduler, "lit.scheduler")
+    return GraspLitModule(net=net, loss=loss, optimizer=optimizer, scheduler=scheduler, **lit_cfg)
 
 
 def run(cfg: DictConfig) -> dict[str, float]:

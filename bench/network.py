@@ -1,0 +1,300 @@
+"""Benchmark of the paper's PointNet++ network on the CPU (issue 4).
+
+Writes outputs/bench/network.json: forward latency at batch 1 and 8192 points in
+``torch.inference_mode`` for the fast op path and the pure-torch reference, measured in the same
+run and interleaved (so that load from other processes hits both alike); a per-stage and per-op
+breakdown of both; the pre-projection ablation; training samples per second at batch 8
+(forward + backward + SGD step on a dummy loss); parameter count and checkpoint size.
+
+    python bench/network.py [--runs 20] [--threads 2] [--train-steps 5]
+
+The input is a synthetic scene (spheres on a ground plane, graspnet2.data.synthetic) put through
+the paper's preprocessing (centre, scale by M = 0.33, 8192 points), so that neighbourhoods have a
+realistic density.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import os
+import platform
+import resource
+import time
+import types
+from collections import defaultdict
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from graspnet2.data.synthetic import random_scene_sample
+from graspnet2.data.transforms import PreprocessConfig, preprocess
+from graspnet2.nn import GraspNet, GraspNetConfig, count_parameters
+from graspnet2.nn import modules as nn_modules
+from graspnet2.nn import pointnet2_ops as ops
+
+REPO = Path(__file__).resolve().parents[1]
+OPS = (
+    "farthest_point_sample",
+    "ball_query",
+    "three_nn",
+    "interpolation_weights",
+    "group_points",
+    "gather_points",
+    "three_interpolate",
+)
+
+
+def scene_batch(batch: int, seed: int) -> torch.Tensor:
+    clouds = []
+    for b in range(batch):
+        rng = np.random.default_rng(seed + b)
+        sample = random_scene_sample(rng, num_points=8192, num_objects=5)
+        clouds.append(preprocess(sample, PreprocessConfig(), rng, train=True).points)
+    return torch.from_numpy(np.stack(clouds))
+
+
+def stats_ms(times_s: list[float]) -> dict[str, float]:
+    t = np.asarray(times_s) * 1e3
+    return {
+        "median_ms": float(np.median(t)),
+        "p10_ms": float(np.percentile(t, 10)),
+        "p90_ms": float(np.percentile(t, 90)),
+        "min_ms": float(t.min()),
+        "runs": len(t),
+    }
+
+
+@contextmanager
+def preprojection(enabled: bool):
+    """Switch the first-layer pre-projection of SA/FP stages off for the ablation."""
+    sa, fp = nn_modules.SetAbstraction._preproject, nn_modules.FeaturePropagation._preproject
+    if not enabled:
+        nn_modules.SetAbstraction._preproject = lambda self, n: False
+        nn_modules.FeaturePropagation._preproject = lambda self: False
+    try:
+        yield
+    finally:
+        nn_modules.SetAbstraction._preproject, nn_modules.FeaturePropagation._preproject = sa, fp
+
+
+class StageTimer:
+    """Wall time per backbone stage / head (forward hooks) and per op (wrapped functions)."""
+
+    def __init__(self, net: GraspNet) -> None:
+        self.totals: dict[str, float] = defaultdict(float)
+        self._start: dict[str, float] = {}
+        self._handles = []
+        stages = {f"sa{i + 1}": m for i, m in enumerate(net.backbone.sa)}
+        stages |= {f"fp{i + 1}": m for i, m in enumerate(net.backbone.fp)}
+        stages["head"] = net.head
+        for name, module in stages.items():
+            self._handles.append(module.register_forward_pre_hook(self._pre(name)))
+            self._handles.append(module.register_forward_hook(self._post(name)))
+        # Replace the ops module seen by graspnet2.nn.modules (not the module itself), so that
+        # ops calling ops (gather_points -> group_points) are not counted twice.
+        wrapped = {name: self._wrap(name, getattr(ops, name)) for name in OPS}
+        self._modules_ops = nn_modules.ops
+        nn_modules.ops = types.SimpleNamespace(
+            **{k: getattr(ops, k) for k in dir(ops) if not k.startswith("__")} | wrapped
+        )
+
+    def _pre(self, name):
+        def hook(module, inputs):
+            self._start[name] = time.perf_counter()
+
+        return hook
+
+    def _post(self, name):
+        def hook(module, inputs, output):
+            self.totals["stage/" + name] += time.perf_counter() - self._start[name]
+
+        return hook
+
+    def _wrap(self, name, fn):
+        def timed(*args, **kwargs):
+            t0 = time.perf_counter()
+            out = fn(*args, **kwargs)
+            self.totals["op/" + name] += time.perf_counter() - t0
+            return out
+
+        return timed
+
+    def close(self) -> None:
+        for h in self._handles:
+            h.remove()
+        nn_modules.ops = self._modules_ops
+
+
+def breakdown(net: GraspNet, x: torch.Tensor, impl: str, runs: int) -> dict[str, float]:
+    timer = StageTimer(net)
+    try:
+        with ops.use_impl(impl), torch.inference_mode():
+            net(x)
+            timer.totals.clear()
+            t0 = time.perf_counter()
+            for _ in range(runs):
+                net(x)
+            total = time.perf_counter() - t0
+    finally:
+        timer.close()
+    out = {k: v / runs * 1e3 for k, v in sorted(timer.totals.items())}
+    out["total_with_hooks"] = total / runs * 1e3
+    stages = sum(v for k, v in out.items() if k.startswith("stage/"))
+    out["outside_stages"] = out["total_with_hooks"] - stages
+    return out
+
+
+def latency(net: GraspNet, x: torch.Tensor, runs: int, variants: dict) -> dict[str, dict]:
+    """Interleaved timing of several variants (name -> context manager factory)."""
+    times: dict[str, list[float]] = {name: [] for name in variants}
+    with torch.inference_mode():
+        for make in variants.values():  # warm-up
+            for _ in range(3):
+                with make():
+                    net(x)
+        for _ in range(runs):
+            for name, make in variants.items():
+                with make():
+                    t0 = time.perf_counter()
+                    net(x)
+                    times[name].append(time.perf_counter() - t0)
+    return {name: stats_ms(t) for name, t in times.items()}
+
+
+def train_rate(config: GraspNetConfig, batch: int, steps: int, seed: int) -> dict[str, float]:
+    torch.manual_seed(seed)
+    net = GraspNet(config).train()
+    opt = torch.optim.SGD(net.parameters(), lr=1e-4, momentum=0.9, weight_decay=2**-5)
+    x = scene_batch(batch, seed)
+
+    def step() -> None:
+        out = net(x)
+        loss = (
+            out.score.square().mean()
+            + out.category_logits.square().mean()
+            + (1 - out.normal[..., 2]).mean()
+            + (1 - out.rotation_projected[..., 0] ** 2).mean()
+        )
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+
+    step()  # warm-up
+    times = []
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        step()
+        times.append(time.perf_counter() - t0)
+    med = float(np.median(times))
+    return {
+        "batch": batch,
+        "steps": steps,
+        "step_median_s": med,
+        "step_min_s": float(np.min(times)),
+        "samples_per_s": batch / med,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--runs", type=int, default=20)
+    parser.add_argument("--reference-runs", type=int, default=None, help="default: --runs")
+    parser.add_argument("--breakdown-runs", type=int, default=10)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--train-batch", type=int, default=8)
+    parser.add_argument("--train-steps", type=int, default=5)
+    parser.add_argument("--config", type=Path, default=REPO / "conf" / "model" / "paper.yaml")
+    parser.add_argument("--out", type=Path, default=REPO / "outputs" / "bench" / "network.json")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    load_before = os.getloadavg()
+
+    config = GraspNetConfig.from_yaml(args.config)
+    torch.manual_seed(0)
+    net = GraspNet(config).eval()
+    buf = io.BytesIO()
+    torch.save(net.state_dict(), buf)
+    x = scene_batch(1, seed=0)
+
+    fast_only = latency(
+        net,
+        x,
+        args.runs,
+        {
+            "fast": lambda: ops.use_impl("fast"),
+            "fast_no_preprojection": lambda: _both(ops.use_impl("fast"), preprojection(False)),
+        },
+    )
+    ref_runs = args.reference_runs or args.runs
+    paired = latency(
+        net,
+        x,
+        ref_runs,
+        {"fast": lambda: ops.use_impl("fast"), "torch_reference": lambda: ops.use_impl("torch")},
+    )
+    result = {
+        "machine": {
+            "cpus": os.cpu_count(),
+            "torch_threads": torch.get_num_threads(),
+            "torch": torch.__version__,
+            "python": platform.python_version(),
+            "processor": platform.processor() or platform.machine(),
+            "loadavg_before": load_before,
+        },
+        "config": str(args.config.relative_to(REPO))
+        if args.config.is_relative_to(REPO)
+        else str(args.config),
+        "parameters": count_parameters(net),
+        "checkpoint_mb": buf.tell() / 1e6,
+        "input": {"batch": 1, "points": int(x.shape[1]), "dtype": str(x.dtype)},
+        "inference": {
+            "fast": paired["fast"],
+            "torch_reference": paired["torch_reference"],
+            "speedup_vs_reference": paired["torch_reference"]["median_ms"]
+            / paired["fast"]["median_ms"],
+            "fast_no_preprojection": fast_only["fast_no_preprojection"],
+            "fast_same_run_as_no_preprojection": fast_only["fast"],
+        },
+        "breakdown_ms": {
+            "fast": breakdown(net, x, "fast", args.breakdown_runs),
+            "torch_reference": breakdown(net, x, "torch", max(2, args.breakdown_runs // 3)),
+        },
+    }
+    result["train"] = train_rate(config, args.train_batch, args.train_steps, seed=1)
+    result["machine"]["loadavg_after"] = os.getloadavg()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+
+    inf = result["inference"]
+    print(
+        f"params {result['parameters']:,}  checkpoint {result['checkpoint_mb']:.2f} MB\n"
+        f"forward b1 x 8192 (median of {args.runs}): fast {inf['fast']['median_ms']:.1f} ms, "
+        f"torch reference {inf['torch_reference']['median_ms']:.1f} ms "
+        f"(x{inf['speedup_vs_reference']:.1f}); without pre-projection "
+        f"{inf['fast_no_preprojection']['median_ms']:.1f} vs "
+        f"{inf['fast_same_run_as_no_preprojection']['median_ms']:.1f} ms"
+    )
+    for impl, rows in result["breakdown_ms"].items():
+        print(f"  {impl}: " + ", ".join(f"{k} {v:.1f}" for k, v in rows.items()))
+    tr = result["train"]
+    print(
+        f"train batch {tr['batch']}: {tr['samples_per_s']:.2f} samples/s "
+        f"({tr['step_median_s']:.2f} s/step, peak RSS {tr['peak_rss_mb']:.0f} MB)\n"
+        f"load average before {load_before}, after {result['machine']['loadavg_after']}\n"
+        f"-> {args.out}"
+    )
+
+
+@contextmanager
+def _both(a, b):
+    with a, b:
+        yield
+
+
+if __name__ == "__main__":
+    main()

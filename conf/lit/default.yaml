@@ -1,0 +1,42 @@
+# The LightningModule's loss and optimiser (graspnet2.lit.GraspLitModule, docs/training.md).
+# Plain values, no _target_: pipelines/train.py turns `loss` into graspnet2.losses.LossConfig and
+# `optimizer` into graspnet2.lit.OptimizerConfig (unknown keys are errors); the other keys are
+# GraspLitModule arguments.
+
+loss:
+  # "bce": binary cross-entropy from the logits (default: calibrated probabilities, same
+  # accuracy); "squared_ll": eq. 6 as printed, (L ln P + (1 - L) ln(1 - P))^2 (docs/training.md)
+  category_loss: bce
+  # "points": divide each term by M, the number of input points (paper); "mask": by the sum of
+  # the term's mask over the batch, at least mask_floor (Contact-GraspNet)
+  normalization: points
+  mask_floor: 1.0
+  # clamp of P in squared_ll: P in [eps, 1 - eps]
+  eps: 1.0e-6
+  # eq. 9 sums the four terms with weight 1
+  weights:
+    score: 1.0
+    category: 1.0
+    normal: 1.0
+    rotation: 1.0
+
+optimizer:
+  # "sgd" (paper), "adam" (L2 added to the gradient) or "adamw" (decoupled decay)
+  name: sgd
+  # paper V: fixed learning rate 1e-4, momentum 0.9
+  lr: 1.0e-4
+  momentum: 0.9
+  # the paper prints "2^-5"; read as 2e-5 (2^-5 = 0.03125 makes the decay term ~40x the loss
+  # gradient at initialisation: measurements in docs/training.md)
+  weight_decay: 2.0e-5
+  # Adam / AdamW only
+  betas: [0.9, 0.999]
+  # SGD only
+  nesterov: false
+
+# none: a fixed learning rate as in the paper. (A graspnet2.lit.SchedulerConfig mapping, e.g.
+# {name: cosine, interval: epoch}, needs pipelines/train.py to convert it like `optimizer`.)
+scheduler: null
+
+# category probability above which a point counts as a grasp point in the metrics
+category_threshold: 0.5

@@ -1,0 +1,416 @@
+"""Eq. 4's approach distance, the opening width and gripper collisions, against the observed cloud.
+
+All three are "which cloud points lie in this box of the grasp frame" questions, asked for many
+grasps at once (:meth:`CloudIndex.points_in_box`). The k-d tree of the cloud answers them
+without an all-pairs test: each box is covered by a grid of balls of about ``cell_m`` a side,
+every grasp's balls are queried in one ``sparse_distance_matrix`` call, and the candidate points
+are then tested exactly in each grasp's frame. The result is exact (the balls only pre-select);
+``cell_m`` trades the number of balls against the number of candidates. Eq. 4 and the width
+need only an extreme point per grasp, so they sweep their region in slabs (of d, or of |x|) from
+the extreme inwards and drop a grasp at its first non-empty slab: the points behind it are never
+collected. ``method="dense"`` tests every (grasp, point) pair instead: the reference in tests and
+the naive benchmark baseline.
+
+Approach distance (paper eq. 4). In the grasp frame at d = 0 (origin at the grasp point p,
+x = r, z = -n, ``geometry/gripper.py``), a cloud point's z is its depth below p along the
+approach. The open gripper, swept in along z, first touches a point of box b's footprint (its
+x-y extent) when ``d = z - z_lead(b)``, where ``z_lead`` is the box's leading face (0 for the
+fingers, -finger_length for the palm). So
+
+    d_deepest = min over boxes b, over points in b's footprint, of z - z_lead(b)
+    d         = min(d_deepest - clearance, d_max)                          (eq. 4)
+
+For the fingers this is the paper's "minimum distance between p and the points under the
+fingers along n"; the palm only matters for points more than finger_length - d_max above p.
+An empty footprint (fingers over a gap) gives d = d_max.
+
+Only obstacles that would stop the gripper between ``reach_above_m`` before p and d_max past it
+are looked for: a box's query region is z in [z_lead - reach_above, z_lead + d_max]. A
+continuous surface rising higher than that inside a footprint is still found (its lower part
+lies in the region), so d < 0 still flags the grasp as blocked; an isolated overhang more than
+``reach_above_m`` above p is not seen.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from graspnet2.geometry.grasp import GraspBatch
+from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.inference.errors import InferenceConfigError, InferenceError
+
+#: Slack of the box tests, metres: absorbs float rounding of points lying on a box face.
+BOX_TOLERANCE_M = 1e-9
+#: Frames per chunk of the dense reference (chunk x points x 3 float64 in memory).
+_DENSE_CHUNK = 64
+#: Most balls used to cover one query box (the cells grow beyond it).
+MAX_BALLS = 12
+
+
+@dataclass(frozen=True)
+class ApproachConfig:
+    """Eq. 4 and the geometric tests against the cloud (metres).
+
+    Attributes:
+        d_max_m: the cap d_max of eq. 4 (paper: 40 mm).
+        reach_above_m: how far before p (against the approach) obstacles are looked for; see the
+            module docstring.
+        clearance_m: the gripper stops this far before the first touch (0: eq. 4 as written).
+        margin_m: the finger and palm footprints are inflated by this much when looking for
+            points under them (0: the exact boxes).
+        cell_m: side of the ball grid that pre-selects candidate points, and thickness of the
+            sweep slabs (speed only: the results do not depend on it).
+    """
+
+    d_max_m: float = 0.040
+    reach_above_m: float = 0.040
+    clearance_m: float = 0.0
+    margin_m: float = 0.0
+    cell_m: float = 0.010
+
+    def __post_init__(self) -> None:
+        for name, lo in (
+            ("d_max_m", 0.0),
+            ("reach_above_m", 0.0),
+            ("clearance_m", 0.0),
+            ("margin_m", 0.0),
+        ):
+            value = float(getattr(self, name))
+            if not math.isfinite(value) or value < lo:
+                raise InferenceConfigError(f"ApproachConfig.{name} must be >= {lo} m, got {value}")
+            object.__setattr__(self, name, value)
+        if not math.isfinite(float(self.cell_m)) or self.cell_m <= 0:
+            raise InferenceConfigError(f"ApproachConfig.cell_m must be > 0 m, got {self.cell_m}")
+        if self.d_max_m == 0:
+            raise InferenceConfigError("ApproachConfig.d_max_m must be > 0 m")
+        if self.d_max_m > 0.5:
+            raise InferenceConfigError(
+                f"ApproachConfig.d_max_m={self.d_max_m} m is implausibly large: lengths are "
+                "metres (paper: 0.04)"
+            )
+
+
+class BoxHits(NamedTuple):
+    """Cloud points found inside a box of some frames.
+
+    Attributes:
+        frame: (P,) int64 index of the frame (grasp).
+        point: (P,) int64 row of the point in the cloud.
+        local: (P, 3) float64 the point in that frame, metres.
+
+    A (frame, point) pair may appear more than once (the pre-selecting balls overlap); min, max
+    and any over hits are unaffected.
+    """
+
+    frame: np.ndarray
+    point: np.ndarray
+    local: np.ndarray
+
+
+def _empty_hits() -> BoxHits:
+    return BoxHits(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3)))
+
+
+class CloudIndex:
+    """An observed cloud, ready for box queries in many frames at once.
+
+    Args:
+        points: (M, 3) cloud, metres (any frame; the query frames are expressed in it).
+        method: ``"kdtree"`` (ball-grid pre-selection on a k-d tree, the default) or
+            ``"dense"`` (test every point against every frame; the reference).
+
+    Raises:
+        InferenceError: on a malformed cloud or an unknown method.
+    """
+
+    def __init__(self, points: np.ndarray, method: str = "kdtree") -> None:
+        pts = np.ascontiguousarray(points, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 3:
+            raise InferenceError(f"the cloud must have shape (M, 3), got {pts.shape}")
+        if method not in ("kdtree", "dense"):
+            raise InferenceError(f"unknown CloudIndex method {method!r}; use 'kdtree' or 'dense'")
+        self.points = pts
+        self.method = method
+        self.tree = cKDTree(pts) if (method == "kdtree" and len(pts)) else None
+
+    def __len__(self) -> int:
+        return int(self.points.shape[0])
+
+    def points_in_box(
+        self,
+        T_cloud_frame: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        *,
+        cell_m: float = 0.01,
+        strict: bool = False,
+    ) -> BoxHits:
+        """The cloud points inside the axis-aligned box [lo, hi] of each frame.
+
+        Args:
+            T_cloud_frame: (K, 4, 4) poses of the frames in the cloud's frame.
+            lo: (3,) lower corner of the box in the frame, metres.
+            hi: (3,) upper corner.
+            cell_m: ball-grid cell of the k-d tree pre-selection.
+            strict: points must lie strictly inside (by more than BOX_TOLERANCE_M); otherwise
+                points on the faces (within BOX_TOLERANCE_M) count too.
+
+        Returns:
+            The hits; empty when K = 0, the cloud is empty or the box is empty (hi < lo).
+        """
+        T = np.asarray(T_cloud_frame, dtype=np.float64)
+        lo = np.asarray(lo, dtype=np.float64)
+        hi = np.asarray(hi, dtype=np.float64)
+        if len(T) == 0 or len(self) == 0 or np.any(hi < lo):
+            return _empty_hits()
+        if self.method == "dense":
+            frame, point, local = self._dense_candidates(T, lo, hi)
+        else:
+            frame, point, local = self._tree_candidates(T, lo, hi, cell_m)
+        if strict:
+            inside = np.all((local > lo + BOX_TOLERANCE_M) & (local < hi - BOX_TOLERANCE_M), axis=1)
+        else:
+            inside = np.all(
+                (local >= lo - BOX_TOLERANCE_M) & (local <= hi + BOX_TOLERANCE_M), axis=1
+            )
+        return BoxHits(frame[inside], point[inside], local[inside])
+
+    def _tree_candidates(
+        self, T: np.ndarray, lo: np.ndarray, hi: np.ndarray, cell_m: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        centres, radius = ball_cover(lo, hi, cell_m)
+        R, t = T[:, :3, :3], T[:, :3, 3]
+        balls = (centres @ R.transpose(0, 2, 1) + t[:, None, :]).reshape(-1, 3)
+        pairs = cKDTree(balls).sparse_distance_matrix(self.tree, radius, output_type="ndarray")
+        frame = pairs["i"].astype(np.int64) // len(centres)
+        point = pairs["j"].astype(np.int64)
+        rel = np.take(self.points, point, axis=0) - np.take(t, frame, axis=0)
+        local = (rel[:, None, :] @ np.take(R, frame, axis=0))[:, 0, :]
+        return frame, point, local
+
+    def _dense_candidates(
+        self, T: np.ndarray, lo: np.ndarray, hi: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        frames, points, locals_ = [], [], []
+        for start in range(0, len(T), _DENSE_CHUNK):
+            chunk = T[start : start + _DENSE_CHUNK]
+            R, t = chunk[:, :3, :3], chunk[:, :3, 3]
+            local = (self.points[None, :, :] - t[:, None, :]) @ R  # (k, M, 3): R^T (q - t)
+            near = np.all(
+                (local >= lo - 2 * BOX_TOLERANCE_M) & (local <= hi + 2 * BOX_TOLERANCE_M), axis=2
+            )
+            f, p = np.nonzero(near)
+            frames.append(f + start)
+            points.append(p)
+            locals_.append(local[f, p])
+        return np.concatenate(frames), np.concatenate(points), np.concatenate(locals_)
+
+
+def ball_cover(
+    lo: np.ndarray, hi: np.ndarray, cell_m: float, max_balls: int = MAX_BALLS
+) -> tuple[np.ndarray, float]:
+    """Centres (m, 3) and common radius of balls that together cover the box [lo, hi].
+
+    The box is split into equal sub-boxes of about ``cell_m`` a side (coarser when that would
+    need more than ``max_balls``); each ball circumscribes one sub-box.
+    """
+    extent = np.maximum(hi - lo, 0.0)
+    cell = float(cell_m)
+    while True:
+        counts = np.maximum(1, np.ceil(extent / cell - 1e-9).astype(np.int64))
+        if int(np.prod(counts)) <= max_balls:
+            break
+        cell *= 1.25
+    sub = extent / counts
+    axes = [lo[i] + sub[i] * (np.arange(counts[i]) + 0.5) for i in range(3)]
+    centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    return centres, 0.5 * float(np.linalg.norm(sub)) + 2.0 * BOX_TOLERANCE_M
+
+
+def _slab_edges(lo: float, hi: float, thickness: float) -> np.ndarray:
+    """Edges lo = e_0 < e_1 < ... = hi of slabs about ``thickness`` thick (one slab if hi <= lo)."""
+    count = max(1, int(math.ceil((hi - lo) / thickness - 1e-9)))
+    return np.linspace(lo, hi, count + 1)
+
+
+def grasp_frames(
+    points: np.ndarray, approach: np.ndarray, opening: np.ndarray, depth: np.ndarray | float = 0.0
+) -> np.ndarray:
+    """(K, 4, 4) grasp poses (geometry.grasp convention) of unit, orthogonal (n, r) at depth d."""
+    p = np.asarray(points, dtype=np.float64)
+    d = np.broadcast_to(np.asarray(depth, dtype=np.float64), (len(p),))
+    return GraspBatch(p, np.asarray(approach, np.float64), np.asarray(opening, np.float64), d).poses()
+
+
+def sweep_regions(
+    gripper: GripperSpec, config: ApproachConfig
+) -> list[tuple[str, np.ndarray, np.ndarray, float]]:
+    """The query boxes of eq. 4 in the grasp frame at d = 0: (name, lo, hi, z_lead) per box.
+
+    Each is the box's footprint (inflated by ``margin_m``) over z in
+    [z_lead - reach_above, z_lead + d_max + clearance]: points deeper than that cannot lower d
+    below d_max.
+    """
+    regions = []
+    m = config.margin_m
+    for box in gripper.boxes():
+        bounds = box.bounds_grasp()
+        z_lead = float(bounds[1, 2])
+        lo = np.array([bounds[0, 0] - m, bounds[0, 1] - m, z_lead - config.reach_above_m])
+        hi = np.array(
+            [bounds[1, 0] + m, bounds[1, 1] + m, z_lead + config.d_max_m + config.clearance_m]
+        )
+        regions.append((box.name, lo, hi, z_lead))
+    return regions
+
+
+def deepest_approach(
+    index: CloudIndex,
+    points: np.ndarray,
+    approach: np.ndarray,
+    opening: np.ndarray,
+    gripper: GripperSpec,
+    config: ApproachConfig,
+) -> np.ndarray:
+    """d_deepest of eq. 4 per grasp: how far past p the open gripper can go before it touches
+    the cloud (see the module docstring).
+
+    Args:
+        index: the observed cloud.
+        points: (K, 3) grasp points p, metres, in the cloud's frame.
+        approach: (K, 3) unit outward normals n.
+        opening: (K, 3) unit opening vectors r, orthogonal to n.
+        gripper: the gripper, swept fully open.
+        config: d_max, reach and footprint margin.
+
+    Returns:
+        (K,) metres; +inf where nothing lies in any footprint within reach (also past d_max:
+        such points are not looked for).
+    """
+    K = len(points)
+    deepest = np.full(K, np.inf)
+    if K == 0:
+        return deepest
+    T0 = grasp_frames(points, approach, opening, 0.0)
+    regions = sweep_regions(gripper, config)
+    bottom = -config.reach_above_m
+    top = config.d_max_m + config.clearance_m
+    # the dense reference tests every pair anyway: one slab
+    thickness = config.cell_m if index.method == "kdtree" else top - bottom
+    edges = _slab_edges(bottom, top, thickness)
+    active = np.arange(K)
+    for d0, d1 in zip(edges[:-1], edges[1:], strict=True):
+        if not len(active):
+            break
+        T = T0[active]
+        best = np.full(len(active), np.inf)
+        for _, lo, hi, z_lead in regions:
+            lo_s, hi_s = lo.copy(), hi.copy()
+            lo_s[2], hi_s[2] = d0 + z_lead, d1 + z_lead
+            hits = index.points_in_box(T, lo_s, hi_s, cell_m=config.cell_m)
+            if len(hits.frame):
+                np.minimum.at(best, hits.frame, hits.local[:, 2] - z_lead)
+        found = np.isfinite(best)
+        deepest[active[found]] = best[found]
+        active = active[~found]
+    return deepest
+
+
+def approach_distance(
+    index: CloudIndex,
+    points: np.ndarray,
+    approach: np.ndarray,
+    opening: np.ndarray,
+    gripper: GripperSpec,
+    config: ApproachConfig,
+) -> np.ndarray:
+    """The approach distance d of eq. 4: ``min(d_deepest - clearance, d_max)``.
+
+    Arguments as :func:`deepest_approach`. Returns (K,) metres; negative where the gripper
+    touches the cloud before its fingertips reach p.
+    """
+    deepest = deepest_approach(index, points, approach, opening, gripper, config)
+    return np.minimum(deepest - config.clearance_m, config.d_max_m)
+
+
+def opening_width(
+    index: CloudIndex, T_cloud_grasp: np.ndarray, gripper: GripperSpec, cell_m: float = 0.01
+) -> np.ndarray:
+    """The finger separation that just encloses the cloud between the fingers.
+
+    The points between the open fingers at the grasp pose (|x| < opening / 2, |y| within the
+    finger width, z between the fingertips and the palm) are measured along the opening axis
+    r from the grasp axis: the width is ``2 max |x|`` (the symmetric closing stroke stops
+    there), clipped to [0, max opening]; the maximum opening where no point lies between them.
+
+    Args:
+        index: the observed cloud.
+        T_cloud_grasp: (K, 4, 4) grasp poses at their approach distance.
+        gripper: the gripper.
+        cell_m: ball-grid cell of the pre-selection.
+
+    Returns:
+        (K,) metres.
+    """
+    w = gripper.max_opening_m
+    half_w, half_y, L = 0.5 * w, 0.5 * gripper.finger_width_m, gripper.finger_length_m
+    T = np.asarray(T_cloud_grasp, dtype=np.float64)
+    half = np.full(len(T), -1.0)
+    thickness = cell_m if index.method == "kdtree" else half_w
+    edges = _slab_edges(0.0, half_w, thickness)[::-1]  # from the fingers inwards
+    active = np.arange(len(T))
+    for x1, x0 in zip(edges[:-1], edges[1:], strict=True):
+        if not len(active):
+            break
+        best = np.full(len(active), -1.0)
+        for sign in (1.0, -1.0):
+            xs = sorted((sign * x0, sign * x1))
+            hits = index.points_in_box(
+                T[active], np.array([xs[0], -half_y, -L]), np.array([xs[1], half_y, 0.0]),
+                cell_m=cell_m,
+            )
+            if len(hits.frame):
+                np.maximum.at(best, hits.frame, np.abs(hits.local[:, 0]))
+        found = best >= 0
+        half[active[found]] = best[found]
+        active = active[~found]
+    return np.where(half < 0, w, np.clip(2.0 * half, 0.0, w))
+
+
+def collides(
+    index: CloudIndex,
+    T_cloud_grasp: np.ndarray,
+    gripper: GripperSpec,
+    margin_m: float = 0.0,
+    cell_m: float = 0.01,
+) -> np.ndarray:
+    """Whether any cloud point lies strictly inside a box of the open gripper at each pose.
+
+    Args:
+        index: the observed cloud.
+        T_cloud_grasp: (K, 4, 4) grasp poses.
+        gripper: the gripper (fully open).
+        margin_m: inflate every box by this much (>= 0, metres).
+        cell_m: ball-grid cell of the pre-selection.
+
+    Returns:
+        (K,) bool. Points on a box face (e.g. a fingertip resting on the surface at
+        d = d_deepest) do not count.
+    """
+    if margin_m < 0 or not math.isfinite(margin_m):
+        raise InferenceConfigError(f"collision margin must be >= 0 m, got {margin_m}")
+    T = np.asarray(T_cloud_grasp, dtype=np.float64)
+    hit = np.zeros(len(T), dtype=bool)
+    for box in gripper.boxes():
+        bounds = box.bounds_grasp()
+        active = np.flatnonzero(~hit)
+        hits = index.points_in_box(
+            T[active], bounds[0] - margin_m, bounds[1] + margin_m, cell_m=cell_m, strict=True
+        )
+        hit[active[hits.frame]] = True
+    return hit

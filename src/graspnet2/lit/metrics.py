@@ -1,0 +1,145 @@
+"""Masked evaluation metrics of grasp predictions: category, normal and rotation angles, score.
+
+Each metric counts only the points whose corresponding mask is 1 (masks columns of
+:mod:`graspnet2.data.schema`): category accuracy / precision / recall on ``m_category``, the
+normal angle on ``m_normal``, the rotation angle on ``m_rotation`` and the score error on
+``m_score``. The metrics are torchmetrics objects, so Lightning accumulates them over an epoch
+and synchronises them across processes.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+from torchmetrics import MeanMetric, Metric
+from torchmetrics.classification import BinaryAccuracy, BinaryPrecision, BinaryRecall
+
+from graspnet2.data.schema import (
+    LABEL_CATEGORY,
+    LABEL_NORMAL,
+    LABEL_ROTATION,
+    LABEL_SCORE,
+    MASK_CATEGORY,
+    MASK_NORMAL,
+    MASK_ROTATION,
+    MASK_SCORE,
+)
+
+_IGNORE = -1  # category target of points without m_category
+_DEG = 180.0 / math.pi
+
+
+def normal_angle_deg(normal: Tensor, label_normal: Tensor) -> Tensor:
+    """Angle between predicted and label approach vectors, degrees in [0, 180].
+
+    Args:
+        normal: (..., 3) predictions (normalised here).
+        label_normal: (..., 3) unit labels.
+
+    Returns:
+        (...) angles.
+    """
+    cos = (F.normalize(normal, dim=-1, eps=1e-8) * label_normal).sum(-1)
+    return torch.rad2deg(torch.acos(cos.clamp(-1.0, 1.0)))
+
+
+def rotation_angle_deg(rotation: Tensor, label_rotation: Tensor) -> Tensor:
+    """Angle between predicted and label opening vectors modulo r ~ -r, degrees in [0, 90].
+
+    Args:
+        rotation: (..., 3) predictions (normalised here).
+        label_rotation: (..., 3) unit labels.
+
+    Returns:
+        (...) angles.
+    """
+    cos = (F.normalize(rotation, dim=-1, eps=1e-8) * label_rotation).sum(-1).abs()
+    return torch.rad2deg(torch.acos(cos.clamp(0.0, 1.0)))
+
+
+class GraspMetrics(nn.Module):
+    """Masked metrics of a grasp network over an epoch (one instance per stage).
+
+    The rotation angle is measured on ``rotation_projected`` (the opening vector a grasp would
+    use: projected onto the plane of the PREDICTED normal), so it includes the effect of a
+    wrong normal.
+
+    Args:
+        threshold: category probability above which a point counts as a grasp point.
+
+    Attributes:
+        metrics: ``name -> torchmetrics.Metric``, the names of :meth:`compute`.
+    """
+
+    NAMES = (
+        "category_accuracy",
+        "category_precision",
+        "category_recall",
+        "normal_angle_deg",
+        "rotation_angle_deg",
+        "score_mae",
+    )
+
+    def __init__(self, threshold: float = 0.5) -> None:
+        super().__init__()
+        kw: dict[str, Any] = dict(threshold=threshold, ignore_index=_IGNORE)
+        self.metrics = nn.ModuleDict(
+            {
+                "category_accuracy": BinaryAccuracy(**kw),
+                "category_precision": BinaryPrecision(**kw),
+                "category_recall": BinaryRecall(**kw),
+                "normal_angle_deg": MeanMetric(),
+                "rotation_angle_deg": MeanMetric(),
+                "score_mae": MeanMetric(),
+            }
+        )
+
+    @torch.no_grad()
+    def update(self, output: Any, labels: Tensor, masks: Tensor) -> None:
+        """Add one batch.
+
+        Args:
+            output: the network output (``graspnet2.nn.GraspNetOutput``): ``score`` (B, N),
+                ``category_logits`` (B, N, 2), ``normal`` (B, N, 3), ``rotation_projected``
+                (B, N, 3).
+            labels: (B, N, 8) schema labels.
+            masks: (B, N, 4) schema masks.
+        """
+        m = self.metrics
+        prob = torch.softmax(output.category_logits.float(), dim=-1)[..., 1]
+        supervised = masks[..., MASK_CATEGORY] > 0.5
+        target = torch.where(
+            supervised,
+            labels[..., LABEL_CATEGORY].round().long(),
+            torch.full_like(supervised, _IGNORE, dtype=torch.long),
+        )
+        for name in ("category_accuracy", "category_precision", "category_recall"):
+            m[name].update(prob.reshape(-1), target.reshape(-1))
+        m["normal_angle_deg"].update(
+            normal_angle_deg(output.normal.float(), labels[..., LABEL_NORMAL]),
+            masks[..., MASK_NORMAL],
+        )
+        m["rotation_angle_deg"].update(
+            rotation_angle_deg(output.rotation_projected.float(), labels[..., LABEL_ROTATION]),
+            masks[..., MASK_ROTATION],
+        )
+        m["score_mae"].update(
+            (output.score.float() - labels[..., LABEL_SCORE]).abs(), masks[..., MASK_SCORE]
+        )
+
+    def compute(self) -> dict[str, Tensor]:
+        """The metrics over everything added since the last reset (NaN where no point counted
+        for an angle or the score)."""
+        return {name: metric.compute() for name, metric in self.metrics.items()}
+
+    def reset(self) -> None:
+        for metric in self.metrics.values():
+            metric.reset()
+
+    def items(self) -> list[tuple[str, Metric]]:
+        """``(name, metric)`` pairs, for logging the metric objects themselves."""
+        return list(self.metrics.items())  # type: ignore[arg-type]

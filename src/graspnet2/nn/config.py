@@ -1,0 +1,290 @@
+"""Typed, validated specifications of the network: SA/FP stage lists, the head, the whole net.
+
+The backbone is declared as data (STYLE.md rule 6), e.g. conf/model/paper.yaml::
+
+    backbone:
+      sa: [{npoint: 1024, radius: 0.1, nsample: 32, mlp: [32, 32, 64]}, ...]
+      fp: [{mlp: [256, 256]}, ...]
+    head: {hidden: 128, dropout: 0.5}
+
+:meth:`GraspNetConfig.from_dict` takes exactly that structure (plain dicts and lists, e.g. what
+``OmegaConf.to_container`` returns) and raises :class:`NetworkConfigError` naming the path of an
+unknown key or a bad value. Radii are in the network's scaled frame (metres / M, M = 0.33).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from graspnet2.nn.errors import NetworkConfigError
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _int_at_least(where: str, v: Any, lo: int) -> None:
+    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+        raise NetworkConfigError(f"{where} must be an integer >= {lo}, got {v!r}")
+
+
+def _positive_ints(where: str, values: Sequence[int], allow_empty: bool = False) -> tuple[int, ...]:
+    if isinstance(values, (str, bytes)) or not isinstance(values, Sequence):
+        raise NetworkConfigError(f"{where}: expected a list of integers, got {values!r}")
+    out = tuple(values)
+    if not out and not allow_empty:
+        raise NetworkConfigError(f"{where}: needs at least one layer width")
+    for v in out:
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise NetworkConfigError(f"{where}: layer widths must be integers >= 1, got {out}")
+    return out
+
+
+@dataclass(frozen=True)
+class SAStageSpec:
+    """One set abstraction level SA(K, r, [l_1..l_d]) (PointNet++).
+
+    Attributes:
+        npoint: K, the number of centroids (FPS); None groups all points into one region
+            (then ``radius`` and ``nsample`` must be None too).
+        radius: r, the ball radius in the scaled frame.
+        nsample: neighbours per ball (the k nearest within r, see pointnet2_ops.ball_query).
+        mlp: widths l_1..l_d of the shared MLP (1x1 conv + BatchNorm + ReLU each).
+    """
+
+    npoint: int | None
+    radius: float | None
+    nsample: int | None
+    mlp: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "mlp", _positive_ints("SAStageSpec.mlp", self.mlp))
+        if self.npoint is None:
+            if self.radius is not None or self.nsample is not None:
+                raise NetworkConfigError(
+                    "SAStageSpec: a group-all stage (npoint null) takes radius and nsample null, "
+                    f"got radius={self.radius}, nsample={self.nsample}"
+                )
+            return
+        _int_at_least("SAStageSpec.npoint", self.npoint, 1)
+        if not _is_number(self.radius) or not self.radius > 0:
+            raise NetworkConfigError(
+                f"SAStageSpec.radius must be a number > 0, got {self.radius!r}"
+            )
+        object.__setattr__(self, "radius", float(self.radius))
+        _int_at_least("SAStageSpec.nsample", self.nsample, 1)
+
+    @property
+    def group_all(self) -> bool:
+        """Whether this stage pools the whole cloud into one global feature."""
+        return self.npoint is None
+
+    @property
+    def out_channels(self) -> int:
+        return self.mlp[-1]
+
+
+@dataclass(frozen=True)
+class FPStageSpec:
+    """One feature propagation level FP(l_1..l_d): 3-NN interpolation, skip concat, shared MLP."""
+
+    mlp: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "mlp", _positive_ints("FPStageSpec.mlp", self.mlp))
+
+    @property
+    def out_channels(self) -> int:
+        return self.mlp[-1]
+
+
+@dataclass(frozen=True)
+class BackboneSpec:
+    """A PointNet++ segmentation backbone: SA levels down, then as many FP levels back up.
+
+    FP stage i (0-based) interpolates from level L - i to level L - i - 1, where level 0 is the
+    input cloud (L = len(sa)), so the last FP stage returns one feature per input point.
+
+    Attributes:
+        sa: the set abstraction stages, input side first.
+        fp: the feature propagation stages, coarsest first; ``len(fp) == len(sa)``.
+        in_channels: per-point input features besides xyz (0: coordinates only, the paper).
+    """
+
+    sa: tuple[SAStageSpec, ...]
+    fp: tuple[FPStageSpec, ...]
+    in_channels: int = 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "sa", tuple(self.sa))
+        object.__setattr__(self, "fp", tuple(self.fp))
+        if not self.sa:
+            raise NetworkConfigError("BackboneSpec.sa: needs at least one SA stage")
+        if len(self.fp) != len(self.sa):
+            raise NetworkConfigError(
+                f"BackboneSpec: {len(self.sa)} SA stages need as many FP stages to return "
+                f"per-point features, got {len(self.fp)}"
+            )
+        for s in self.sa + self.fp:
+            if not isinstance(s, (SAStageSpec, FPStageSpec)):
+                raise NetworkConfigError(f"BackboneSpec: stages must be stage specs, got {s!r}")
+        if any(not isinstance(s, SAStageSpec) for s in self.sa) or any(
+            not isinstance(s, FPStageSpec) for s in self.fp
+        ):
+            raise NetworkConfigError("BackboneSpec: sa holds SAStageSpec, fp holds FPStageSpec")
+        previous: int | None = None  # points of the previous level (a group-all level has 1)
+        for i, stage in enumerate(self.sa):
+            if stage.npoint is not None and previous is not None and stage.npoint > previous:
+                raise NetworkConfigError(
+                    f"BackboneSpec.sa[{i}]: npoint {stage.npoint} exceeds the previous level's "
+                    f"{previous} points"
+                )
+            previous = 1 if stage.group_all else stage.npoint
+        _int_at_least("BackboneSpec.in_channels", self.in_channels, 0)
+
+    @property
+    def out_channels(self) -> int:
+        return self.fp[-1].out_channels
+
+    def level_channels(self) -> tuple[int, ...]:
+        """Feature channels of levels 0..L (level 0: the input features)."""
+        return (self.in_channels,) + tuple(s.out_channels for s in self.sa)
+
+    def min_points(self) -> int:
+        """The fewest input points this backbone accepts (the first FPS needs npoint of them)."""
+        return self.sa[0].npoint or 1
+
+
+@dataclass(frozen=True)
+class HeadSpec:
+    """The two 1-D convolutions after the backbone (paper V).
+
+    Attributes:
+        hidden: width of the first convolution (Conv1d + BatchNorm + ReLU).
+        dropout: dropout probability after it (0 disables it).
+    """
+
+    hidden: int = 128
+    dropout: float = 0.5
+
+    def __post_init__(self) -> None:
+        _int_at_least("HeadSpec.hidden", self.hidden, 1)
+        if not _is_number(self.dropout) or not 0 <= self.dropout < 1:
+            raise NetworkConfigError(f"HeadSpec.dropout must be in [0, 1), got {self.dropout!r}")
+        object.__setattr__(self, "dropout", float(self.dropout))
+
+
+@dataclass(frozen=True)
+class GraspNetConfig:
+    """The whole network: a backbone and the grasp head."""
+
+    backbone: BackboneSpec
+    head: HeadSpec = HeadSpec()
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> GraspNetConfig:
+        """Build from ``{backbone: {sa: [...], fp: [...], in_channels?}, head?: {...}}``.
+
+        Raises:
+            NetworkConfigError: on an unknown or missing key (naming its path and the valid
+                keys) or an invalid value.
+        """
+        top = _mapping("model", values, required={"backbone"}, optional={"head"})
+        bb = _mapping(
+            "model.backbone", top["backbone"], required={"sa", "fp"}, optional={"in_channels"}
+        )
+        sa = tuple(
+            _build(
+                f"model.backbone.sa[{i}]",
+                SAStageSpec,
+                _mapping(
+                    f"model.backbone.sa[{i}]",
+                    s,
+                    required={"mlp"},
+                    optional={"npoint", "radius", "nsample"},
+                    defaults={"npoint": None, "radius": None, "nsample": None},
+                ),
+            )
+            for i, s in enumerate(_sequence("model.backbone.sa", bb["sa"]))
+        )
+        fp = tuple(
+            _build(
+                f"model.backbone.fp[{i}]",
+                FPStageSpec,
+                _mapping(f"model.backbone.fp[{i}]", s, required={"mlp"}),
+            )
+            for i, s in enumerate(_sequence("model.backbone.fp", bb["fp"]))
+        )
+        backbone = _build(
+            "model.backbone",
+            BackboneSpec,
+            {"sa": sa, "fp": fp, "in_channels": bb.get("in_channels", 0)},
+        )
+        head = _build(
+            "model.head",
+            HeadSpec,
+            _mapping("model.head", top.get("head") or {}, optional={"hidden", "dropout"}),
+        )
+        return cls(backbone=backbone, head=head)
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> GraspNetConfig:
+        """Read a conf/model/*.yaml file (plain YAML, no interpolation) with :meth:`from_dict`."""
+        import yaml
+
+        with open(path) as f:
+            values = yaml.safe_load(f)
+        try:
+            return cls.from_dict(values)
+        except NetworkConfigError as exc:
+            raise NetworkConfigError(f"{path}: {exc}") from exc
+
+    def to_dict(self) -> dict[str, Any]:
+        """The plain-dict form :meth:`from_dict` reads (lists, not tuples)."""
+
+        def plain(v: Any) -> Any:
+            if isinstance(v, (tuple, list)):
+                return [plain(x) for x in v]
+            if isinstance(v, dict):
+                return {k: plain(x) for k, x in v.items()}
+            return v
+
+        return plain(dataclasses.asdict(self))
+
+
+def _mapping(
+    where: str,
+    values: Any,
+    required: set[str] = frozenset(),  # type: ignore[assignment]
+    optional: set[str] = frozenset(),  # type: ignore[assignment]
+    defaults: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    if not isinstance(values, Mapping):
+        raise NetworkConfigError(f"{where}: expected a mapping, got {values!r}")
+    valid = set(required) | set(optional)
+    unknown = sorted(str(k) for k in set(values) - valid)
+    if unknown:
+        raise NetworkConfigError(f"{where}: unknown key(s) {unknown}; valid keys: {sorted(valid)}")
+    missing = sorted(set(required) - set(values))
+    if missing:
+        raise NetworkConfigError(f"{where}: missing key(s) {missing}")
+    out = dict(defaults or {})
+    out.update(values)
+    return out
+
+
+def _build(where: str, cls: type, kwargs: Mapping[str, Any]) -> Any:
+    try:
+        return cls(**kwargs)
+    except NetworkConfigError as exc:
+        raise NetworkConfigError(f"{where}: {exc}") from exc
+
+
+def _sequence(where: str, values: Any) -> Sequence[Any]:
+    if isinstance(values, (str, bytes, Mapping)) or not isinstance(values, Sequence):
+        raise NetworkConfigError(f"{where}: expected a list of stages, got {values!r}")
+    return values

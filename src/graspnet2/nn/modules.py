@@ -1,0 +1,259 @@
+"""PointNet++ building blocks on channels-last tensors: shared MLP, set abstraction, propagation.
+
+Every tensor is ``(B, N, C)`` (points along dim 1, channels last), so each shared MLP layer is a
+single GEMM over all points and neighbourhoods; a 1x1 ``Conv2d`` on ``(B, C, S, K)`` computes the
+same but measured several times slower on the CPU (docs/network.md).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from graspnet2.nn import pointnet2_ops as ops
+from graspnet2.nn.config import FPStageSpec, SAStageSpec
+
+
+class SharedMLP(nn.Module):
+    """A point-wise MLP: per layer ``Linear`` (no bias) + ``BatchNorm1d`` + ReLU.
+
+    ``Linear`` over the last dimension is a 1x1 convolution shared by every point; the bias is
+    left out because BatchNorm's shift replaces it. In eval mode each BatchNorm is folded into
+    its ``Linear`` (:func:`fold_batchnorm`) on the fly, so inference runs one ``addmm`` and an
+    in-place ReLU per layer; training uses the unfused layers (batch statistics).
+
+    Args:
+        in_channels: C_in.
+        widths: output widths l_1..l_d.
+    """
+
+    def __init__(self, in_channels: int, widths: Sequence[int]) -> None:
+        super().__init__()
+        channels = [in_channels, *widths]
+        self.linears = nn.ModuleList(
+            nn.Linear(c_in, c_out, bias=False)
+            for c_in, c_out in zip(channels, channels[1:], strict=False)
+        )
+        self.norms = nn.ModuleList(nn.BatchNorm1d(c) for c in widths)
+        self.in_channels = in_channels
+        self.out_channels = channels[-1]
+
+    def _folded(self, i: int) -> bool:
+        return not self.training and self.norms[i].track_running_stats
+
+    def layer_affine(self, i: int) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The affine map that layer ``i`` applies before its activation.
+
+        Returns:
+            ``(weight (C_out, C_in), bias (C_out,))`` with the BatchNorm folded in, in eval mode;
+            ``(weight, None)`` in training, where :meth:`activate` applies the BatchNorm.
+        """
+        if self._folded(i):
+            return fold_batchnorm(self.linears[i].weight, self.norms[i])
+        return self.linears[i].weight, None
+
+    def activate(self, i: int, z: torch.Tensor) -> torch.Tensor:
+        """Layer ``i``'s activation of its pre-activation ``z`` (M, C), see :meth:`layer_affine`."""
+        if self._folded(i):
+            return z.relu_()
+        return F.relu(self.norms[i](z), inplace=True)  # BN backward needs its input only
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(..., C_in) -> (..., C_out)."""
+        lead = x.shape[:-1]
+        x = x.reshape(-1, x.shape[-1])
+        for i in range(len(self.linears)):
+            x = self._layer(i, x)
+        return x.view(*lead, x.shape[-1])
+
+    def forward_preactivation(self, z: torch.Tensor) -> torch.Tensor:
+        """The MLP from the first layer's pre-activation ``z`` (..., l_1) (bias included).
+
+        For callers that compute the first affine map more cheaply themselves (see
+        :class:`SetAbstraction` and :class:`FeaturePropagation`).
+        """
+        lead = z.shape[:-1]
+        x = self.activate(0, z.reshape(-1, z.shape[-1]))
+        for i in range(1, len(self.linears)):
+            x = self._layer(i, x)
+        return x.view(*lead, x.shape[-1])
+
+    def _layer(self, i: int, x: torch.Tensor) -> torch.Tensor:
+        weight, bias = self.layer_affine(i)
+        z = torch.mm(x, weight.t()) if bias is None else torch.addmm(bias, x, weight.t())
+        return self.activate(i, z)
+
+
+def fold_batchnorm(weight: torch.Tensor, norm: nn.BatchNorm1d) -> tuple[torch.Tensor, torch.Tensor]:
+    """The weight and bias of ``norm(x @ weight.T)`` as one affine map (eval statistics).
+
+    Args:
+        weight: (C_out, C_in) weight of a bias-free linear layer.
+        norm: the BatchNorm of its C_out outputs, with running statistics.
+
+    Returns:
+        ``(weight', bias')`` with ``x @ weight'.T + bias' == norm.eval()(x @ weight.T)``.
+    """
+    scale = torch.rsqrt(norm.running_var + norm.eps)
+    shift = -norm.running_mean * scale
+    if norm.affine:
+        scale = scale * norm.weight
+        shift = shift * norm.weight + norm.bias
+    return weight * scale.unsqueeze(1), shift
+
+
+class SetAbstraction(nn.Module):
+    """A set abstraction level SA(K, r, [l_1..l_d]) (PointNet++, single scale grouping).
+
+    K centroids by farthest point sampling, the ``nsample`` nearest points within ``radius`` of
+    each (pointnet2_ops.ball_query), their coordinates relative to the centroid concatenated with
+    their features, a shared MLP and a max-pool over each ball. A group-all stage (``npoint``
+    None) pools the whole cloud into one feature at the origin, with absolute coordinates (as in
+    PointNet++'s ``sample_and_group_all``).
+
+    Args:
+        spec: the stage.
+        in_channels: feature channels of the input points (besides xyz).
+    """
+
+    def __init__(self, spec: SAStageSpec, in_channels: int) -> None:
+        super().__init__()
+        self.spec = spec
+        self.in_channels = in_channels
+        self.mlp = SharedMLP(3 + in_channels, spec.mlp)
+        self.out_channels = self.mlp.out_channels
+
+    def forward(
+        self, xyz: torch.Tensor, features: torch.Tensor | None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Abstract a level.
+
+        Args:
+            xyz: (B, N, 3) points, in the unit of the radius (the scaled frame).
+            features: (B, N, C_in) or None when C_in is 0.
+
+        Returns:
+            ``(new_xyz (B, K, 3), new_features (B, K, C_out))``; K is 1 for group-all.
+        """
+        spec = self.spec
+        if spec.group_all:
+            new_xyz = xyz.new_zeros(xyz.shape[0], 1, 3)
+            grouped = xyz.unsqueeze(1)  # (B, 1, N, 3)
+            if features is not None:
+                grouped = torch.cat([grouped, features.unsqueeze(1)], dim=-1)
+            return new_xyz, self.mlp(grouped).amax(dim=2)
+        assert spec.npoint is not None and spec.radius is not None and spec.nsample is not None
+        centroid_idx = ops.farthest_point_sample(xyz, spec.npoint)
+        new_xyz = ops.gather_points(xyz, centroid_idx)
+        neighbour_idx = ops.ball_query(xyz, new_xyz, spec.radius, spec.nsample)
+        if features is not None and self._preproject(xyz.shape[1]):
+            # The first layer is affine: W [x_j - c; f_j] + b = W [x_j; f_j] - (W_xyz c - b).
+            # Applying W to the N points before grouping instead of to the S*K grouped ones
+            # gives the same pre-activations with a K-times smaller GEMM and no grouped concat.
+            weight, bias = self.mlp.layer_affine(0)
+            projected = F.linear(torch.cat([xyz, features], dim=-1), weight)  # (B, N, l_1)
+            offset = F.linear(new_xyz, weight[:, :3], None if bias is None else -bias)
+            z = ops.group_points(projected, neighbour_idx) - offset.unsqueeze(2)
+            return new_xyz, self.mlp.forward_preactivation(z).amax(dim=2)
+        grouped = ops.group_points(xyz, neighbour_idx) - new_xyz.unsqueeze(2)
+        if features is not None:
+            grouped = torch.cat([grouped, ops.group_points(features, neighbour_idx)], dim=-1)
+        return new_xyz, self.mlp(grouped).amax(dim=2)
+
+    def _preproject(self, num_points: int) -> bool:
+        """Whether projecting before grouping is cheaper: fewer points than grouped rows and a
+        first layer no wider than its input."""
+        spec = self.spec
+        assert spec.npoint is not None and spec.nsample is not None
+        return num_points <= spec.npoint * spec.nsample and spec.mlp[0] <= self.mlp.in_channels
+
+
+class FeaturePropagation(nn.Module):
+    """A feature propagation level FP(l_1..l_d) (PointNet++).
+
+    Features of the coarse (known) level are interpolated at the fine (unknown) points from their
+    3 nearest known points with inverse squared distance weights, concatenated with the fine
+    level's own (skip) features, and passed through a shared MLP.
+
+    Args:
+        spec: the stage.
+        known_channels: feature channels of the coarse level.
+        skip_channels: feature channels of the fine level (0: none).
+    """
+
+    def __init__(self, spec: FPStageSpec, known_channels: int, skip_channels: int) -> None:
+        super().__init__()
+        self.spec = spec
+        self.known_channels = known_channels
+        self.skip_channels = skip_channels
+        self.mlp = SharedMLP(known_channels + skip_channels, spec.mlp)
+        self.out_channels = self.mlp.out_channels
+
+    def forward(
+        self,
+        unknown_xyz: torch.Tensor,
+        known_xyz: torch.Tensor,
+        skip_features: torch.Tensor | None,
+        known_features: torch.Tensor,
+    ) -> torch.Tensor:
+        """Propagate features to the fine level.
+
+        Args:
+            unknown_xyz: (B, N, 3) fine points.
+            known_xyz: (B, M, 3) coarse points.
+            skip_features: (B, N, C_skip) or None when C_skip is 0.
+            known_features: (B, M, C_known).
+
+        Returns:
+            (B, N, C_out).
+        """
+        num_known = known_xyz.shape[1]
+        if num_known == 1:  # a group-all level: the global feature everywhere
+            idx = weight = None
+        else:
+            idx = ops.three_nn(unknown_xyz, known_xyz)
+            weight = ops.interpolation_weights(unknown_xyz, known_xyz, idx)
+        if self._preproject():
+            return self.mlp.forward_preactivation(
+                self._preprojected(unknown_xyz, skip_features, known_features, idx, weight)
+            )
+        if idx is None:
+            interpolated = known_features.expand(-1, unknown_xyz.shape[1], -1)
+        else:
+            interpolated = ops.three_interpolate(known_features, idx, weight)
+        if skip_features is not None:
+            interpolated = torch.cat([interpolated, skip_features], dim=-1)
+        return self.mlp(interpolated)
+
+    def _preproject(self) -> bool:
+        """Whether to apply the first layer before interpolating: when it is no wider than the
+        known features (then the interpolation moves no more data and the GEMM shrinks)."""
+        return self.spec.mlp[0] <= self.known_channels
+
+    def _preprojected(
+        self,
+        unknown_xyz: torch.Tensor,
+        skip_features: torch.Tensor | None,
+        known_features: torch.Tensor,
+        idx: torch.Tensor | None,
+        weight: torch.Tensor | None,
+    ) -> torch.Tensor:
+        """The first layer's pre-activation, with its known-feature part applied before the
+        interpolation: ``W_k interp(f) + W_s s + b = interp(W_k f + b) + W_s s`` because the
+        interpolation is linear and its weights sum to 1. The GEMM then runs on the M coarse
+        points instead of the N fine ones."""
+        w, bias = self.mlp.layer_affine(0)
+        projected = F.linear(known_features, w[:, : self.known_channels], bias)  # (B, M, l_1)
+        if idx is None:
+            z = projected.expand(-1, unknown_xyz.shape[1], -1).contiguous()
+        else:
+            assert weight is not None
+            z = ops.three_interpolate(projected, idx, weight)
+        if skip_features is not None:
+            flat = z.view(-1, z.shape[-1])
+            skip = skip_features.reshape(-1, skip_features.shape[-1])
+            z = torch.addmm(flat, skip, w[:, self.known_channels :].t()).view_as(z)
+        return z
