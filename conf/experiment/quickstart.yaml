@@ -2,7 +2,8 @@
 # A first model on this CPU in about 15 minutes: the quickstart scenes (40 scenes x 5 views of
 # 20 embedded random_urdfs objects, generated on the fly when absent), the paper network.
 # Departures from the paper, for a short CPU run: Adam at 1e-3 instead of SGD at 1e-4, and
-# every grasp-labelled point kept when subsampling to 8192 (positives are rare here).
+# every grasp-labelled point kept when subsampling to 8192 and positives weighted 100x in the
+# category loss (positives are rare here).
 #   python train.py +experiment=quickstart
 run_name: quickstart
 data:
@@ -15,6 +16,9 @@ data:
       num_points: 8192
       keep_labelled: true
 lit:
+  loss:
+    # positives are ~1 in 400 category-masked points in these scenes (docs/training.md)
+    category_pos_weight: 100.0
   optimizer:
     name: adam
     lr: 1.0e-3

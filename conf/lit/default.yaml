@@ -13,6 +13,8 @@ loss:
   mask_floor: 1.0
   # clamp of P in squared_ll: P in [eps, 1 - eps]
   eps: 1.0e-6
+  # weight of positive points in the category term (paper: 1); raise it when positives are rare
+  category_pos_weight: 1.0
   # eq. 9 sums the four terms with weight 1
   weights:
     score: 1.0
@@ -26,8 +28,10 @@ optimizer:
   # paper V: fixed learning rate 1e-4, momentum 0.9
   lr: 1.0e-4
   momentum: 0.9
-  # the paper prints "2^-5"; read as 2e-5 (2^-5 = 0.03125 makes the decay term ~40x the loss
-  # gradient at initialisation: measurements in docs/training.md)
+  # the paper prints "2^-5"; read as 2e-5. 2^-5 = 0.03125 puts an L2 penalty of 80 on the paper
+  # network at initialisation (the loss is ~0.85) and, over a 100-epoch run, shrank a tiny
+  # GraspNet's weights 7x and raised its validation loss 5 %; 2e-5 matched no decay
+  # (measurements in docs/training.md)
   weight_decay: 2.0e-5
   # Adam / AdamW only
   betas: [0.9, 0.999]

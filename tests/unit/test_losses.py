@@ -424,3 +424,16 @@ def test_bce_is_calibrated_where_eq6_is_not():
         )
     assert results["bce"][0] > 0.95 and results["squared_ll"][0] > 0.95
     assert results["bce"][1] < 0.05 < 0.08 < results["squared_ll"][1]
+
+
+def test_category_pos_weight_scales_only_positive_points() -> None:
+    import torch
+
+    from graspnet2.losses.multi_mask import category_term
+
+    logits = torch.zeros(1, 4, 2)
+    label = torch.tensor([[1.0, 0.0, 1.0, 0.0]])
+    base = category_term(logits, label)
+    weighted = category_term(logits, label, pos_weight=5.0)
+    assert torch.allclose(weighted[label > 0], 5.0 * base[label > 0])
+    assert torch.allclose(weighted[label == 0], base[label == 0])

@@ -117,6 +117,10 @@ class LossConfig:
         mask_floor: the smallest divisor of ``"mask"`` normalisation (> 0), so that a batch
             without supervised points gives 0, not NaN.
         eps: the clamp of P in ``"squared_ll"``, in (0, 0.5).
+        category_pos_weight: weight of the positive (Q_b = 1) points in the category term
+            (1: the paper). Positives are rare in cluttered scenes (a few per thousand
+            category-masked points on random_urdfs), and with weight 1 a short run learns to
+            predict "no grasp" everywhere; a weight near the negative/positive ratio balances it.
 
     Raises:
         LossConfigError: for an unknown option or a value out of range.
@@ -127,8 +131,13 @@ class LossConfig:
     weights: LossWeights = field(default_factory=LossWeights)
     mask_floor: float = 1.0
     eps: float = 1e-6
+    category_pos_weight: float = 1.0
 
     def __post_init__(self) -> None:
+        if not math.isfinite(self.category_pos_weight) or self.category_pos_weight <= 0:
+            raise LossConfigError(
+                f"category_pos_weight must be > 0, got {self.category_pos_weight}"
+            )
         if self.category_loss not in CATEGORY_LOSSES:
             raise LossConfigError(
                 f"category_loss must be one of {CATEGORY_LOSSES}, got {self.category_loss!r}"
@@ -208,7 +217,9 @@ def score_term(score: Tensor, label: Tensor) -> Tensor:
     return (score - label).square()
 
 
-def category_term(logits: Tensor, label: Tensor, *, kind: str = "bce", eps: float = 1e-6) -> Tensor:
+def category_term(
+    logits: Tensor, label: Tensor, *, kind: str = "bce", eps: float = 1e-6, pos_weight: float = 1.0
+) -> Tensor:
     """Eq. 6 per point, as printed (``"squared_ll"``) or as binary cross-entropy (``"bce"``).
 
     ``P = softmax(logits)[..., 1]``. Both variants take the log-probabilities from
@@ -222,18 +233,20 @@ def category_term(logits: Tensor, label: Tensor, *, kind: str = "bce", eps: floa
         label: (B, N) Q_b in {0, 1}.
         kind: one of :data:`CATEGORY_LOSSES`.
         eps: clamp of P for ``"squared_ll"``.
+        pos_weight: multiplies the term at positive points (label 1).
 
     Returns:
         (B, N) unmasked values, >= 0.
     """
     log_p = F.log_softmax(logits, dim=-1)
     log_no, log_yes = log_p[..., 0], log_p[..., 1]
+    weight = 1.0 + (pos_weight - 1.0) * label
     if kind == "bce":
-        return -(label * log_yes + (1.0 - label) * log_no)
+        return -(label * log_yes + (1.0 - label) * log_no) * weight
     if kind == "squared_ll":
         low, high = math.log(eps), math.log1p(-eps)
         ll = label * log_yes.clamp(low, high) + (1.0 - label) * log_no.clamp(low, high)
-        return ll.square()
+        return ll.square() * weight
     raise LossConfigError(f"category loss must be one of {CATEGORY_LOSSES}, got {kind!r}")
 
 
@@ -303,6 +316,7 @@ def multi_mask_loss(
             labels[..., LABEL_CATEGORY],
             kind=config.category_loss,
             eps=config.eps,
+            pos_weight=config.category_pos_weight,
         ),
         "normal": normal_term(prediction.normal.float(), labels[..., LABEL_NORMAL]),
         "rotation": rotation_term(
