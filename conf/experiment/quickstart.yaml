@@ -17,7 +17,9 @@ data:
       keep_labelled: true
 lit:
   loss:
-    # positives are ~1 in 400 category-masked points in these scenes (docs/training.md)
+    # positives are ~1 in 400 category-masked points in these scenes (docs/training.md); divide
+    # each term by its mask sum, or the rare normal/rotation/score points barely count
+    normalization: mask
     category_pos_weight: 100.0
   optimizer:
     name: adam

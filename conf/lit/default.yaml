@@ -1,7 +1,7 @@
 # The LightningModule's loss and optimiser (graspnet2.lit.GraspLitModule, docs/training.md).
 # Plain values, no _target_: pipelines/train.py turns `loss` into graspnet2.losses.LossConfig and
-# `optimizer` into graspnet2.lit.OptimizerConfig (unknown keys are errors); the other keys are
-# GraspLitModule arguments.
+# `optimizer` / `scheduler` into graspnet2.lit.OptimizerConfig / SchedulerConfig (unknown keys
+# are errors); the other keys are GraspLitModule arguments.
 
 loss:
   # "bce": binary cross-entropy from the logits (default: calibrated probabilities, same
@@ -28,18 +28,19 @@ optimizer:
   # paper V: fixed learning rate 1e-4, momentum 0.9
   lr: 1.0e-4
   momentum: 0.9
-  # the paper prints "2^-5"; read as 2e-5. 2^-5 = 0.03125 puts an L2 penalty of 80 on the paper
-  # network at initialisation (the loss is ~0.85) and, over a 100-epoch run, shrank a tiny
-  # GraspNet's weights 7x and raised its validation loss 5 %; 2e-5 matched no decay
-  # (measurements in docs/training.md)
+  # the paper prints "2^-5"; read as 2e-5. 2^-5 = 0.03125 puts an L2 penalty of 80 on the
+  # paper network at initialisation (its loss is ~0.85); at the decay of a 100-epoch run it
+  # shrank a tiny GraspNet's weights 7x and raised its validation loss 5 %, while 2e-5 matched
+  # no decay (measurements in docs/training.md)
   weight_decay: 2.0e-5
   # Adam / AdamW only
   betas: [0.9, 0.999]
   # SGD only
   nesterov: false
 
-# none: a fixed learning rate as in the paper. (A graspnet2.lit.SchedulerConfig mapping, e.g.
-# {name: cosine, interval: epoch}, needs pipelines/train.py to convert it like `optimizer`.)
+# null: a fixed learning rate as in the paper; or a graspnet2.lit.SchedulerConfig mapping, e.g.
+# {name: cosine, interval: epoch} (t_max defaults to the whole run) or
+# {name: step, step_size: 30, gamma: 0.1}
 scheduler: null
 
 # category probability above which a point counts as a grasp point in the metrics

@@ -64,7 +64,9 @@ def test_fit_checkpoint_config_and_resume(dataset: Path, tmp_path: Path) -> None
     assert (run_dir / "checkpoints" / "last.ckpt").is_file()
     assert list((run_dir / "rerun").glob("val_epoch*.rrd"))
     assert "val/loss" in metrics and "test/loss" in metrics
-    first = torch.load(run_dir / "checkpoints" / "last.ckpt", weights_only=False)["global_step"]
+    checkpoint = torch.load(run_dir / "checkpoints" / "last.ckpt", weights_only=False)
+    first = checkpoint["global_step"]
+    assert checkpoint["hyper_parameters"]["net_config"]["backbone"]["sa"]  # rebuildable net
     last = run_dir / "checkpoints" / "last.ckpt"
     resumed = _train_cfg(
         dataset, tmp_path, "trainer.max_epochs=3", f"ckpt_path={last}", "test=false", run_dir="run2"

@@ -30,7 +30,7 @@ from graspnet2.data.transforms import PreprocessConfig, preprocess, sample_rng
 from graspnet2.lit import (
     GraspLitModule,
     GraspMetrics,
-    OptimConfigError,
+    LitConfigError,
     OptimizerConfig,
     SchedulerConfig,
     normal_angle_deg,
@@ -189,11 +189,11 @@ def test_one_batch_is_overfit_through_training_step():
     module = GraspLitModule(StandInNet(), optimizer=OptimizerConfig(name="adam", lr=3e-3))
     with torch.no_grad():
         before = float(module.model_step(batch)[1].total)
-    trainer = _trainer(max_steps=300, limit_val_batches=0)
-    trainer.fit(module, train_dataloaders=_loader(batch, 300))
+    trainer = _trainer(max_steps=150, limit_val_batches=0)
+    trainer.fit(module, train_dataloaders=_loader(batch, 150))
     with torch.no_grad():
         after = module.model_step(batch)[1]
-    assert trainer.global_step == 300
+    assert trainer.global_step == 150
     assert float(after.total) < 0.1 * before, (before, after)
     for key in LOSS_KEYS:  # every term logged on the step
         assert f"train/{key}" in trainer.callback_metrics
@@ -287,7 +287,7 @@ def test_module_takes_only_typed_configs():
         GraspLitModule(StandInNet(), loss={"category_loss": "bce"})  # type: ignore[arg-type]
     with pytest.raises(TypeError, match="optimizer"):
         GraspLitModule(StandInNet(), optimizer={"lr": 1e-3})  # type: ignore[arg-type]
-    with pytest.raises(OptimConfigError):
+    with pytest.raises(LitConfigError):
         GraspLitModule(StandInNet(), category_threshold=1.0)
 
 
@@ -409,7 +409,7 @@ def test_configure_optimizers_with_a_schedule():
     sched = module.configure_optimizers()["lr_scheduler"]
     assert isinstance(sched["scheduler"], torch.optim.lr_scheduler.StepLR)
     assert sched["interval"] == "step"
-    with pytest.raises(OptimConfigError, match="t_max"):  # no Trainer to give the run length
+    with pytest.raises(LitConfigError, match="t_max"):  # no Trainer to give the run length
         GraspLitModule(
             StandInNet(), scheduler=SchedulerConfig(name="cosine")
         ).configure_optimizers()
@@ -449,7 +449,7 @@ def test_cosine_schedule_spans_the_trainers_run():
     ],
 )
 def test_optimizer_config_rejects_bad_values(kwargs):
-    with pytest.raises(OptimConfigError):
+    with pytest.raises(LitConfigError):
         OptimizerConfig(**kwargs)
 
 
@@ -466,7 +466,7 @@ def test_optimizer_config_rejects_bad_values(kwargs):
     ],
 )
 def test_scheduler_config_rejects_bad_values(kwargs):
-    with pytest.raises(OptimConfigError):
+    with pytest.raises(LitConfigError):
         SchedulerConfig(**kwargs)
 
 

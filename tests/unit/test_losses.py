@@ -348,6 +348,9 @@ def test_loss_config_defaults_and_conversions():
         {"eps": 0.0},
         {"eps": 0.5},
         {"eps": "small"},
+        {"category_pos_weight": 0.0},
+        {"category_pos_weight": math.inf},
+        {"category_pos_weight": "100"},
     ],
 )
 def test_loss_config_rejects_bad_values(kwargs):

@@ -13,7 +13,7 @@ from graspnet2.lit.config import (
     OptimizerConfig,
     SchedulerConfig,
 )
-from graspnet2.lit.errors import OptimConfigError
+from graspnet2.lit.errors import LitConfigError
 from graspnet2.lit.metrics import GraspMetrics, normal_angle_deg, rotation_angle_deg
 from graspnet2.lit.module import GraspLitModule, plain_hparams
 from graspnet2.losses import LossConfig, LossWeights
@@ -26,7 +26,7 @@ __all__ = [
     "GraspMetrics",
     "LossConfig",
     "LossWeights",
-    "OptimConfigError",
+    "LitConfigError",
     "OptimizerConfig",
     "SchedulerConfig",
     "normal_angle_deg",

@@ -12,14 +12,15 @@ from dataclasses import dataclass
 
 import torch
 
-from graspnet2.lit.errors import OptimConfigError
+from graspnet2.lit.errors import LitConfigError
 
 OPTIMIZERS = ("sgd", "adam", "adamw")
 SCHEDULERS = ("none", "cosine", "step")
 INTERVALS = ("epoch", "step")
 
 PAPER_WEIGHT_DECAY = 2e-5
-"""The paper's "2^-5", read as 2e-5 (2^-5 = 0.03125 drowns the loss: docs/training.md)."""
+"""The paper's "2^-5", read as 2e-5: 2^-5 = 0.03125 starts the paper network with an L2 penalty
+~100x its loss and measurably hurt the score and category terms (docs/training.md)."""
 
 
 @dataclass(frozen=True)
@@ -36,7 +37,7 @@ class OptimizerConfig:
         nesterov: Nesterov momentum (SGD only; needs momentum > 0).
 
     Raises:
-        OptimConfigError: for an unknown name or a value out of range.
+        LitConfigError: for an unknown name or a value out of range.
     """
 
     name: str = "sgd"
@@ -48,21 +49,21 @@ class OptimizerConfig:
 
     def __post_init__(self) -> None:
         if self.name not in OPTIMIZERS:
-            raise OptimConfigError(f"optimizer name must be one of {OPTIMIZERS}, got {self.name!r}")
+            raise LitConfigError(f"optimizer name must be one of {OPTIMIZERS}, got {self.name!r}")
         _number(self, "lr", low=0.0, low_open=True)
         _number(self, "momentum", low=0.0, high=1.0)
         _number(self, "weight_decay", low=0.0)
         try:
             betas = tuple(float(b) for b in self.betas)
         except (TypeError, ValueError):
-            raise OptimConfigError(f"betas must be two numbers, got {self.betas!r}") from None
+            raise LitConfigError(f"betas must be two numbers, got {self.betas!r}") from None
         if len(betas) != 2 or not all(0.0 <= b < 1.0 for b in betas):
-            raise OptimConfigError(f"betas must be two numbers in [0, 1), got {self.betas!r}")
+            raise LitConfigError(f"betas must be two numbers in [0, 1), got {self.betas!r}")
         object.__setattr__(self, "betas", betas)
         if not isinstance(self.nesterov, bool):
-            raise OptimConfigError(f"nesterov must be true or false, got {self.nesterov!r}")
+            raise LitConfigError(f"nesterov must be true or false, got {self.nesterov!r}")
         if self.nesterov and (self.name != "sgd" or self.momentum == 0.0):
-            raise OptimConfigError("nesterov needs name='sgd' and momentum > 0")
+            raise LitConfigError("nesterov needs name='sgd' and momentum > 0")
 
     def build(self, params: Iterable[torch.nn.Parameter]) -> torch.optim.Optimizer:
         """The torch optimiser over ``params``."""
@@ -93,7 +94,7 @@ class SchedulerConfig:
         gamma: ``"step"`` factor in (0, 1].
 
     Raises:
-        OptimConfigError: for an unknown name or a value out of range.
+        LitConfigError: for an unknown name or a value out of range.
     """
 
     name: str = "none"
@@ -105,15 +106,15 @@ class SchedulerConfig:
 
     def __post_init__(self) -> None:
         if self.name not in SCHEDULERS:
-            raise OptimConfigError(f"scheduler name must be one of {SCHEDULERS}, got {self.name!r}")
+            raise LitConfigError(f"scheduler name must be one of {SCHEDULERS}, got {self.name!r}")
         if self.interval not in INTERVALS:
-            raise OptimConfigError(f"interval must be one of {INTERVALS}, got {self.interval!r}")
+            raise LitConfigError(f"interval must be one of {INTERVALS}, got {self.interval!r}")
         for name in ("t_max", "step_size"):
             value = getattr(self, name)
             if value is None and name == "t_max":
                 continue
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise OptimConfigError(f"{name} must be an integer >= 1, got {value!r}")
+                raise LitConfigError(f"{name} must be an integer >= 1, got {value!r}")
         _number(self, "min_lr", low=0.0)
         _number(self, "gamma", low=0.0, high=1.0, low_open=True, high_open=False)
 
@@ -127,7 +128,7 @@ class SchedulerConfig:
             run_length: the run in ``interval`` units, used when ``t_max`` is None.
 
         Raises:
-            OptimConfigError: for a cosine schedule without ``t_max`` or a run length.
+            LitConfigError: for a cosine schedule without ``t_max`` or a run length.
         """
         if self.name == "none":
             return None
@@ -137,7 +138,7 @@ class SchedulerConfig:
             )
         t_max = self.t_max if self.t_max is not None else run_length
         if t_max is None or t_max < 1:
-            raise OptimConfigError(
+            raise LitConfigError(
                 "a cosine schedule needs t_max, or a Trainer with max_epochs / max_steps set"
             )
         return torch.optim.lr_scheduler.CosineAnnealingLR(
@@ -157,10 +158,10 @@ def _number(
     """Check that ``obj.name`` is a finite number in the interval and store it as a float."""
     value = getattr(obj, name)
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise OptimConfigError(f"{name} must be a finite number, got {value!r}")
+        raise LitConfigError(f"{name} must be a finite number, got {value!r}")
     too_low = value <= low if low_open else value < low
     too_high = value >= high if high_open else value > high
     if too_low or too_high:
         left, right = "(" if low_open else "[", ")" if high_open else "]"
-        raise OptimConfigError(f"{name} must lie in {left}{low}, {high}{right}, got {value}")
+        raise LitConfigError(f"{name} must lie in {left}{low}, {high}{right}, got {value}")
     object.__setattr__(obj, name, float(value))

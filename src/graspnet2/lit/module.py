@@ -18,7 +18,7 @@ import torch
 from torch import Tensor, nn
 
 from graspnet2.lit.config import OptimizerConfig, SchedulerConfig
-from graspnet2.lit.errors import OptimConfigError
+from graspnet2.lit.errors import LitConfigError
 from graspnet2.lit.metrics import GraspMetrics
 from graspnet2.losses import LossConfig, LossWeights, MultiMaskLoss, MultiMaskLossFn
 
@@ -52,7 +52,7 @@ class GraspLitModule(L.LightningModule):
             point as a grasp point.
 
     Raises:
-        OptimConfigError: for a threshold outside (0, 1).
+        LitConfigError: for a threshold outside (0, 1).
     """
 
     def __init__(
@@ -62,6 +62,7 @@ class GraspLitModule(L.LightningModule):
         optimizer: OptimizerConfig | None = None,
         scheduler: SchedulerConfig | None = None,
         category_threshold: float = 0.5,
+        net_config: dict | None = None,
     ) -> None:
         super().__init__()
         loss = loss if loss is not None else LossConfig()
@@ -74,9 +75,7 @@ class GraspLitModule(L.LightningModule):
             if not isinstance(value, cls):
                 raise TypeError(f"{name} must be a {cls}, got {type(value).__name__}")
         if not 0.0 < float(category_threshold) < 1.0:
-            raise OptimConfigError(
-                f"category_threshold must lie in (0, 1), got {category_threshold}"
-            )
+            raise LitConfigError(f"category_threshold must lie in (0, 1), got {category_threshold}")
         # The resolved configs, not the arguments, so that a checkpoint keeps its settings when
         # the defaults change. The net is in the state dict: load_from_checkpoint(path, net=...).
         # Loggers get plain dicts (:meth:`setup`): Lightning's hparams writers refuse frozen
@@ -87,6 +86,9 @@ class GraspLitModule(L.LightningModule):
                 "optimizer": optimizer,
                 "scheduler": scheduler,
                 "category_threshold": float(category_threshold),
+                # plain dict of the network's structure (conf/model/*.yaml), so a checkpoint
+                # alone rebuilds its network (graspnet2.inference.GraspPredictor.from_checkpoint)
+                "net_config": net_config,
             },
             logger=False,
         )

@@ -121,6 +121,8 @@ class LossConfig:
             (1: the paper). Positives are rare in cluttered scenes (a few per thousand
             category-masked points on random_urdfs), and with weight 1 a short run learns to
             predict "no grasp" everywhere; a weight near the negative/positive ratio balances it.
+            A weight w multiplies the odds that BCE converges to by w, so ``category_prob`` is
+            then no longer calibrated (docs/training.md).
 
     Raises:
         LossConfigError: for an unknown option or a value out of range.
@@ -134,10 +136,6 @@ class LossConfig:
     category_pos_weight: float = 1.0
 
     def __post_init__(self) -> None:
-        if not math.isfinite(self.category_pos_weight) or self.category_pos_weight <= 0:
-            raise LossConfigError(
-                f"category_pos_weight must be > 0, got {self.category_pos_weight}"
-            )
         if self.category_loss not in CATEGORY_LOSSES:
             raise LossConfigError(
                 f"category_loss must be one of {CATEGORY_LOSSES}, got {self.category_loss!r}"
@@ -156,7 +154,11 @@ class LossConfig:
                 f"weights must be LossWeights, 4 numbers or a mapping, got {weights!r}"
             )
         object.__setattr__(self, "weights", weights)
-        for name, low, high in (("mask_floor", 0.0, math.inf), ("eps", 0.0, 0.5)):
+        for name, low, high in (
+            ("mask_floor", 0.0, math.inf),
+            ("eps", 0.0, 0.5),
+            ("category_pos_weight", 0.0, math.inf),
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise LossConfigError(f"{name} must be a number, got {value!r}")

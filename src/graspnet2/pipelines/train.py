@@ -72,14 +72,17 @@ def build_module(cfg: DictConfig):
     from graspnet2.lit import GraspLitModule, LossConfig, OptimizerConfig, SchedulerConfig
     from graspnet2.nn import GraspNet, GraspNetConfig
 
-    net = GraspNet(GraspNetConfig.from_dict(to_container(cfg.model)))
+    model_cfg = to_container(cfg.model)
+    net = GraspNet(GraspNetConfig.from_dict(model_cfg))
     lit_cfg = dict(to_container(cfg.lit))
     loss = to_dataclass(LossConfig, lit_cfg.pop("loss", {}), "lit.loss")
     optimizer = to_dataclass(OptimizerConfig, lit_cfg.pop("optimizer", {}), "lit.optimizer")
     scheduler = lit_cfg.pop("scheduler", None)
     if scheduler is not None:
         scheduler = to_dataclass(SchedulerConfig, scheduler, "lit.scheduler")
-    return GraspLitModule(net=net, loss=loss, optimizer=optimizer, scheduler=scheduler, **lit_cfg)
+    return GraspLitModule(
+        net=net, loss=loss, optimizer=optimizer, scheduler=scheduler, net_config=model_cfg, **lit_cfg
+    )
 
 
 def run(cfg: DictConfig) -> dict[str, float]:
