@@ -1,7 +1,7 @@
 """Eq. 4's approach distance, the opening width and gripper collisions, against the observed cloud.
 
 All three are "which cloud points lie in this box of the grasp frame" questions, asked for many
-grasps at once (:meth:`CloudIndex.points_in_box`). The k-d tree of the cloud answers them
+grasps at once (:meth:`CloudIndex.points_in_boxes`). The k-d tree of the cloud answers them
 without an all-pairs test: each box is covered by a grid of balls of about ``cell_m`` a side,
 every grasp's balls are queried in one ``sparse_distance_matrix`` call, and the candidate points
 are then tested exactly in each grasp's frame. The result is exact (the balls only pre-select);
@@ -48,8 +48,10 @@ from graspnet2.inference.errors import InferenceConfigError, InferenceError
 BOX_TOLERANCE_M = 1e-9
 #: Frames per chunk of the dense reference (chunk x points x 3 float64 in memory).
 _DENSE_CHUNK = 64
+#: The width ignores points this close to the fingertip plane (the surface the tips rest on).
+TIP_MARGIN_M = 0.002
 #: Most balls used to cover one query box (the cells grow beyond it).
-MAX_BALLS = 12
+MAX_BALLS = 64
 
 
 @dataclass(frozen=True)
@@ -68,10 +70,10 @@ class ApproachConfig:
     """
 
     d_max_m: float = 0.040
-    reach_above_m: float = 0.040
+    reach_above_m: float = 0.010
     clearance_m: float = 0.0
     margin_m: float = 0.0
-    cell_m: float = 0.010
+    cell_m: float = 0.020
 
     def __post_init__(self) -> None:
         for name, lo in (
@@ -135,11 +137,62 @@ class CloudIndex:
         if method not in ("kdtree", "dense"):
             raise InferenceError(f"unknown CloudIndex method {method!r}; use 'kdtree' or 'dense'")
         self.points = pts
+        self._axes = [np.ascontiguousarray(pts[:, i]) for i in range(3)]
         self.method = method
         self.tree = cKDTree(pts) if (method == "kdtree" and len(pts)) else None
 
     def __len__(self) -> int:
         return int(self.points.shape[0])
+
+    def points_in_boxes(
+        self,
+        T_cloud_frame: np.ndarray,
+        boxes: list[tuple[np.ndarray, np.ndarray]],
+        *,
+        cell_m: float = 0.02,
+        strict: bool = False,
+    ) -> list[BoxHits]:
+        """The cloud points inside each of several axis-aligned boxes of each frame.
+
+        All boxes are answered by one k-d tree query (their balls together), so asking for
+        several boxes at once is cheaper than one call per box.
+
+        Args:
+            T_cloud_frame: (K, 4, 4) poses of the frames in the cloud's frame.
+            boxes: (lo (3,), hi (3,)) corners of each box in the frame, metres; a box with
+                hi < lo on some axis is empty.
+            cell_m: ball-grid cell of the k-d tree pre-selection.
+            strict: points must lie strictly inside (by more than BOX_TOLERANCE_M); otherwise
+                points on the faces (within BOX_TOLERANCE_M) count too.
+
+        Returns:
+            One :class:`BoxHits` per box, in order.
+        """
+        T = np.asarray(T_cloud_frame, dtype=np.float64)
+        bounds = [(np.asarray(lo, np.float64), np.asarray(hi, np.float64)) for lo, hi in boxes]
+        live = [i for i, (lo, hi) in enumerate(bounds) if np.all(hi >= lo)]
+        out = [_empty_hits() for _ in bounds]
+        if len(T) == 0 or len(self) == 0 or not live:
+            return out
+        if self.method == "dense":
+            frame, point, local = self._dense_candidates(T, [bounds[i] for i in live])
+        else:
+            frame, point, local = self._tree_candidates(T, [bounds[i] for i in live], cell_m)
+        tol = -BOX_TOLERANCE_M if strict else BOX_TOLERANCE_M
+        for i in live:
+            lo, hi = bounds[i][0] - tol, bounds[i][1] + tol
+            if strict:
+                inside = (local[0] > lo[0]) & (local[0] < hi[0])
+                inside &= (local[1] > lo[1]) & (local[1] < hi[1])
+                inside &= (local[2] > lo[2]) & (local[2] < hi[2])
+            else:
+                inside = (local[0] >= lo[0]) & (local[0] <= hi[0])
+                inside &= (local[1] >= lo[1]) & (local[1] <= hi[1])
+                inside &= (local[2] >= lo[2]) & (local[2] <= hi[2])
+            out[i] = BoxHits(
+                frame[inside], point[inside], np.stack([axis[inside] for axis in local], axis=1)
+            )
+        return out
 
     def points_in_box(
         self,
@@ -147,68 +200,57 @@ class CloudIndex:
         lo: np.ndarray,
         hi: np.ndarray,
         *,
-        cell_m: float = 0.01,
+        cell_m: float = 0.02,
         strict: bool = False,
     ) -> BoxHits:
-        """The cloud points inside the axis-aligned box [lo, hi] of each frame.
-
-        Args:
-            T_cloud_frame: (K, 4, 4) poses of the frames in the cloud's frame.
-            lo: (3,) lower corner of the box in the frame, metres.
-            hi: (3,) upper corner.
-            cell_m: ball-grid cell of the k-d tree pre-selection.
-            strict: points must lie strictly inside (by more than BOX_TOLERANCE_M); otherwise
-                points on the faces (within BOX_TOLERANCE_M) count too.
-
-        Returns:
-            The hits; empty when K = 0, the cloud is empty or the box is empty (hi < lo).
-        """
-        T = np.asarray(T_cloud_frame, dtype=np.float64)
-        lo = np.asarray(lo, dtype=np.float64)
-        hi = np.asarray(hi, dtype=np.float64)
-        if len(T) == 0 or len(self) == 0 or np.any(hi < lo):
-            return _empty_hits()
-        if self.method == "dense":
-            frame, point, local = self._dense_candidates(T, lo, hi)
-        else:
-            frame, point, local = self._tree_candidates(T, lo, hi, cell_m)
-        if strict:
-            inside = np.all((local > lo + BOX_TOLERANCE_M) & (local < hi - BOX_TOLERANCE_M), axis=1)
-        else:
-            inside = np.all(
-                (local >= lo - BOX_TOLERANCE_M) & (local <= hi + BOX_TOLERANCE_M), axis=1
-            )
-        return BoxHits(frame[inside], point[inside], local[inside])
+        """:meth:`points_in_boxes` for one box [lo, hi]."""
+        return self.points_in_boxes(T_cloud_frame, [(lo, hi)], cell_m=cell_m, strict=strict)[0]
 
     def _tree_candidates(
-        self, T: np.ndarray, lo: np.ndarray, hi: np.ndarray, cell_m: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        centres, radius = ball_cover(lo, hi, cell_m)
+        self, T: np.ndarray, bounds: list[tuple[np.ndarray, np.ndarray]], cell_m: float
+    ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+        covers = [ball_cover(lo, hi, cell_m) for lo, hi in bounds]
+        centres = np.concatenate([c for c, _ in covers])
+        radius = max(r for _, r in covers)
         R, t = T[:, :3, :3], T[:, :3, 3]
         balls = (centres @ R.transpose(0, 2, 1) + t[:, None, :]).reshape(-1, 3)
-        pairs = cKDTree(balls).sparse_distance_matrix(self.tree, radius, output_type="ndarray")
+        tree = cKDTree(balls, balanced_tree=False, compact_nodes=False)  # built once, used once
+        pairs = tree.sparse_distance_matrix(self.tree, radius, output_type="ndarray")
         frame = pairs["i"].astype(np.int64) // len(centres)
         point = pairs["j"].astype(np.int64)
-        rel = np.take(self.points, point, axis=0) - np.take(t, frame, axis=0)
-        local = (rel[:, None, :] @ np.take(R, frame, axis=0))[:, 0, :]
-        return frame, point, local
+        rel = [np.take(self._axes[i], point) - np.take(t[:, i], frame) for i in range(3)]
+        rot = [[np.take(R[:, i, k], frame) for k in range(3)] for i in range(3)]
+        return frame, point, _rotate_back(rel, rot)
 
     def _dense_candidates(
-        self, T: np.ndarray, lo: np.ndarray, hi: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        self, T: np.ndarray, bounds: list[tuple[np.ndarray, np.ndarray]]
+    ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+        lo = np.min([b[0] for b in bounds], axis=0) - 2 * BOX_TOLERANCE_M
+        hi = np.max([b[1] for b in bounds], axis=0) + 2 * BOX_TOLERANCE_M
         frames, points, locals_ = [], [], []
         for start in range(0, len(T), _DENSE_CHUNK):
             chunk = T[start : start + _DENSE_CHUNK]
             R, t = chunk[:, :3, :3], chunk[:, :3, 3]
-            local = (self.points[None, :, :] - t[:, None, :]) @ R  # (k, M, 3): R^T (q - t)
-            near = np.all(
-                (local >= lo - 2 * BOX_TOLERANCE_M) & (local <= hi + 2 * BOX_TOLERANCE_M), axis=2
-            )
+            rel = [self._axes[i][None, :] - t[:, i, None] for i in range(3)]  # (k, M) each
+            rot = [[R[:, i, k, None] for k in range(3)] for i in range(3)]
+            local = _rotate_back(rel, rot)
+            near = (local[0] >= lo[0]) & (local[0] <= hi[0]) & (local[1] >= lo[1])
+            near &= (local[1] <= hi[1]) & (local[2] >= lo[2]) & (local[2] <= hi[2])
             f, p = np.nonzero(near)
             frames.append(f + start)
             points.append(p)
-            locals_.append(local[f, p])
-        return np.concatenate(frames), np.concatenate(points), np.concatenate(locals_)
+            locals_.append([axis[f, p] for axis in local])
+        return (
+            np.concatenate(frames),
+            np.concatenate(points),
+            [np.concatenate([loc[k] for loc in locals_]) for k in range(3)],
+        )
+
+
+def _rotate_back(rel: list[np.ndarray], rot: list[list[np.ndarray]]) -> list[np.ndarray]:
+    """``R^T rel`` per axis, written out elementwise so that the k-d tree and the dense path
+    compute bit-identical coordinates (rot[i][k] = R[i, k], any broadcastable shapes)."""
+    return [rel[0] * rot[0][k] + rel[1] * rot[1][k] + rel[2] * rot[2][k] for k in range(3)]
 
 
 def ball_cover(
@@ -244,7 +286,9 @@ def grasp_frames(
     """(K, 4, 4) grasp poses (geometry.grasp convention) of unit, orthogonal (n, r) at depth d."""
     p = np.asarray(points, dtype=np.float64)
     d = np.broadcast_to(np.asarray(depth, dtype=np.float64), (len(p),))
-    return GraspBatch(p, np.asarray(approach, np.float64), np.asarray(opening, np.float64), d).poses()
+    return GraspBatch(
+        p, np.asarray(approach, np.float64), np.asarray(opening, np.float64), d
+    ).poses()
 
 
 def sweep_regions(
@@ -307,12 +351,14 @@ def deepest_approach(
     for d0, d1 in zip(edges[:-1], edges[1:], strict=True):
         if not len(active):
             break
-        T = T0[active]
-        best = np.full(len(active), np.inf)
+        boxes = []
         for _, lo, hi, z_lead in regions:
             lo_s, hi_s = lo.copy(), hi.copy()
             lo_s[2], hi_s[2] = d0 + z_lead, d1 + z_lead
-            hits = index.points_in_box(T, lo_s, hi_s, cell_m=config.cell_m)
+            boxes.append((lo_s, hi_s))
+        best = np.full(len(active), np.inf)
+        all_hits = index.points_in_boxes(T0[active], boxes, cell_m=config.cell_m)
+        for hits, (_, _, _, z_lead) in zip(all_hits, regions, strict=True):
             if len(hits.frame):
                 np.minimum.at(best, hits.frame, hits.local[:, 2] - z_lead)
         found = np.isfinite(best)
@@ -339,20 +385,27 @@ def approach_distance(
 
 
 def opening_width(
-    index: CloudIndex, T_cloud_grasp: np.ndarray, gripper: GripperSpec, cell_m: float = 0.01
+    index: CloudIndex,
+    T_cloud_grasp: np.ndarray,
+    gripper: GripperSpec,
+    cell_m: float = 0.02,
+    tip_margin_m: float = TIP_MARGIN_M,
 ) -> np.ndarray:
     """The finger separation that just encloses the cloud between the fingers.
 
     The points between the open fingers at the grasp pose (|x| < opening / 2, |y| within the
-    finger width, z between the fingertips and the palm) are measured along the opening axis
-    r from the grasp axis: the width is ``2 max |x|`` (the symmetric closing stroke stops
-    there), clipped to [0, max opening]; the maximum opening where no point lies between them.
+    finger width, z from the palm to ``tip_margin_m`` short of the fingertips, so that the
+    surface the fingertips stand on does not count) are measured along the opening axis r from
+    the grasp axis: the width is ``2 max |x|`` (the symmetric closing stroke stops there),
+    clipped to [0, max opening]; the maximum opening where no point lies between them.
 
     Args:
         index: the observed cloud.
         T_cloud_grasp: (K, 4, 4) grasp poses at their approach distance.
         gripper: the gripper.
         cell_m: ball-grid cell of the pre-selection.
+        tip_margin_m: points closer than this to the fingertip plane are not between the
+            fingers.
 
     Returns:
         (K,) metres.
@@ -368,12 +421,11 @@ def opening_width(
         if not len(active):
             break
         best = np.full(len(active), -1.0)
-        for sign in (1.0, -1.0):
-            xs = sorted((sign * x0, sign * x1))
-            hits = index.points_in_box(
-                T[active], np.array([xs[0], -half_y, -L]), np.array([xs[1], half_y, 0.0]),
-                cell_m=cell_m,
-            )
+        boxes = [
+            (np.array([x0, -half_y, -L]), np.array([x1, half_y, -tip_margin_m])),
+            (np.array([-x1, -half_y, -L]), np.array([-x0, half_y, -tip_margin_m])),
+        ]
+        for hits in index.points_in_boxes(T[active], boxes, cell_m=cell_m):
             if len(hits.frame):
                 np.maximum.at(best, hits.frame, np.abs(hits.local[:, 0]))
         found = best >= 0
@@ -387,7 +439,7 @@ def collides(
     T_cloud_grasp: np.ndarray,
     gripper: GripperSpec,
     margin_m: float = 0.0,
-    cell_m: float = 0.01,
+    cell_m: float = 0.02,
 ) -> np.ndarray:
     """Whether any cloud point lies strictly inside a box of the open gripper at each pose.
 
@@ -406,11 +458,9 @@ def collides(
         raise InferenceConfigError(f"collision margin must be >= 0 m, got {margin_m}")
     T = np.asarray(T_cloud_grasp, dtype=np.float64)
     hit = np.zeros(len(T), dtype=bool)
-    for box in gripper.boxes():
-        bounds = box.bounds_grasp()
-        active = np.flatnonzero(~hit)
-        hits = index.points_in_box(
-            T[active], bounds[0] - margin_m, bounds[1] + margin_m, cell_m=cell_m, strict=True
-        )
-        hit[active[hits.frame]] = True
+    boxes = [
+        (b.bounds_grasp()[0] - margin_m, b.bounds_grasp()[1] + margin_m) for b in gripper.boxes()
+    ]
+    for hits in index.points_in_boxes(T, boxes, cell_m=cell_m, strict=True):
+        hit[hits.frame] = True
     return hit

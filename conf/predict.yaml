@@ -1,0 +1,89 @@
+# Grasp prediction (predict.py -> graspnet2.pipelines.predict.run), docs/inference.md:
+#   python predict.py checkpoint=PATH input=cloud.npy out=DIR
+#   python predict.py checkpoint=PATH input=depth.png intrinsics=camera.json out=DIR
+# Defaults: config groups first, then this file's own values (_self_). The gripper group is
+# unset: the training run's gripper (recorded with the checkpoint) or the paper's is used;
+# `gripper=franka_panda` picks another.
+defaults:
+  - paths: default
+  - gripper: null
+  - _self_
+
+# a Lightning checkpoint; its network config comes from hyper_parameters['net_config'] or a
+# config.yaml next to it / one folder up (what train.py writes), see docs/inference.md
+checkpoint: null
+# load with weights_only=False when weights_only loading refuses the file (only for files you trust)
+trust_checkpoint: false
+
+# the input: a cloud (.npy (N, 3) | .npz | .ply | .pcd | .xyz, metres, scene frame: ground
+# plane z = 0, z up) or a depth image (.png / .tif integer units, .npy float metres or integers)
+input: null
+# auto (by suffix; .npy by its shape) | cloud | depth
+input_type: auto
+
+# camera of a depth image: a JSON file {width, height, fx, fy, cx, cy} (or {width, height, K}),
+# or the values below (pixels); a depth image without either is an error
+intrinsics: null
+camera:
+  width: null
+  height: null
+  fx: null
+  fy: null
+  cx: null
+  cy: null
+
+# graspnet2.inference.DepthInputConfig: paper VI.B pre-processing of sensor data
+depth:
+  depth_scale_m: 0.001        # metres per unit of an integer image (uint16 millimetres)
+  min_depth_m: 0.05
+  max_depth_m: 3.0
+  voxel_size_m: 0.005         # RANSAC runs on a voxel-downsampled copy
+  plane_distance_m: 0.005     # RANSAC inlier distance of the ground plane
+  num_iterations: 1000
+  seed: 0
+  origin: optical_axis        # scene origin: optical axis meets the plane | centroid (of above-plane points)
+  crop_half_extent_m: 0.2     # keep |x|, |y| < 0.2 m (paper VI.B 3); null = no crop
+  below_plane_m: 0.005        # drop points more than this below the plane
+
+# graspnet2.inference.PredictorConfig (the preprocessing comes from the training run)
+predictor:
+  category_threshold: null    # null: the checkpoint's hyper_parameters['category_threshold'], else 0.5 (paper: 0.573, VI.A)
+  max_candidates: 1024        # eq. 4 on at most this many above-threshold points, best first
+  geometry_max_points: 16384  # eq. 4 / collisions / width on a seeded subset of the input
+  min_depth_m: null           # drop grasps with d below this (0.02 = D_min of IV.A; null keeps all)
+  collision_check: true       # drop grasps whose open gripper contains cloud points
+  collision_margin_m: 0.0
+  nms: true                   # drop near-duplicates (1 cm, 30 deg), keeping the best score
+  nms_distance_m: 0.01
+  nms_angle_deg: 30.0
+  max_grasps: null
+  seed: 0
+  device: cpu
+  approach:                   # eq. 4
+    d_max_m: 0.04
+    reach_above_m: 0.01
+    clearance_m: 0.0
+    margin_m: 0.0
+    cell_m: 0.02
+
+# torch intra-op threads for the network (null: torch's default). On a small shared machine
+# one thread is often faster than two (docs/inference.md, bench/inference.py)
+torch_threads: null
+
+# outputs: grasps.npz, grasps.json, exports, scene.json, predict.rrd (the cloud and the top
+# `rrd_max_grasps` grasps coloured red to green by score)
+out: ${hydra:runtime.output_dir}
+rrd_max_grasps: 50
+exports:
+  acronym: true               # grasps_acronym.npz: grasps/transforms at the Franka hand base
+  graspnet1b: true            # grasps_graspnet1b.npy: graspnetAPI GraspGroup array (K, 17)
+  acronym_hand_offset_m: 0.1034
+
+hydra:
+  run:
+    dir: ${paths.output_dir}/predict/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: ${paths.output_dir}/predict_multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

@@ -1,0 +1,428 @@
+"""Predicted grasps as a typed, sorted set: poses, the paper's (p, n, r, d), width, scores.
+
+Conventions (metres, unit vectors; see ``geometry/grasp.py``):
+
+* ``poses`` (K, 4, 4) ``T_frame_grasp``: origin at the fingertip midpoint ``p - d n``, x = r (the
+  opening axis), z = -n (the approach direction), y = z x x.
+* ``points`` p, ``approach`` n (the outward surface normal: the gripper travels along -n),
+  ``opening`` r (orthogonal to n; r and -r are the same grasp), ``depth`` d (eq. 4).
+* ``width``: finger separation the grasp needs (the maximum opening unless measured).
+* ``score`` (predicted quality, P_score) and ``category_prob`` (P_category), in [0, 1].
+
+Files: ``.npz`` (exact round trip) and ``.json`` (one record per grasp; floats are written with
+Python's shortest round-tripping repr, so float64 values survive too). Exports for other tools:
+
+* ACRONYM (``grasps/transforms`` (K, 4, 4), object/scene frame, gripper base at the origin): the
+  Franka hand frame has the same axes as ours (x opening, z approach) but its origin is the
+  hand base, :data:`FRANKA_HAND_TO_TCP_M` = 0.1034 m behind the point between the fingertips
+  along z (Franka's flange-free TCP offset; ACRONYM's gripper marker draws the fingertip ends at
+  z = 0.1122 m). So ``T_acronym = T_grasp @ Trans(0, 0, -offset)``.
+* GraspNet-1Billion (graspnetAPI ``GraspGroup`` array (K, 17)): ``[score, width, height, depth,
+  R (9, row-major), t (3), object_id]``. graspnetAPI's gripper frame has x = approach, y =
+  the closing axis, z = x x y, and its origin is the grasp point, the fingertips reaching
+  ``depth`` along +x (``plot_gripper_pro_max``: fingers span x in [-depth_base, depth]). In our
+  terms ``R = [-n, r, -n x r]`` (columns), ``t = p`` and ``depth = d``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from graspnet2.atomic import atomic_open, atomic_write_json
+from graspnet2.geometry.grasp import GraspBatch
+from graspnet2.inference.errors import GraspSetError
+
+GRASP_SET_FORMAT = "graspnet2.grasp_set"
+GRASP_SET_VERSION = 1
+#: Franka Panda: hand frame (ACRONYM's gripper origin) to the point between the fingertips, z, m.
+FRANKA_HAND_TO_TCP_M = 0.1034
+#: graspnetAPI's default grasp "height" (gripper thickness along its z), metres.
+GRASPNET1B_HEIGHT_M = 0.02
+#: Length of a graspnetAPI GraspGroup row.
+GRASPNET1B_ARRAY_LEN = 17
+
+_VECTORS = ("points", "approach", "opening")
+_SCALARS = ("depth", "width", "score", "category_prob")
+_FIELDS = ("poses", *_VECTORS, *_SCALARS)
+
+
+@dataclass(frozen=True, eq=False)
+class Grasp:
+    """One grasp of a :class:`GraspSet` (conventions in the module docstring).
+
+    Attributes:
+        pose: (4, 4) T_frame_grasp.
+        point: (3,) p, metres.
+        approach: (3,) n.
+        opening: (3,) r.
+        depth: d, metres.
+        width: finger separation, metres.
+        score: predicted quality.
+        category_prob: predicted probability of the "grasp" category.
+        frame: name of the frame of pose and vectors.
+    """
+
+    pose: np.ndarray
+    point: np.ndarray
+    approach: np.ndarray
+    opening: np.ndarray
+    depth: float
+    width: float
+    score: float
+    category_prob: float
+    frame: str = "scene"
+
+
+@dataclass(frozen=True, eq=False)
+class GraspSet:
+    """K grasps in one frame, normally sorted by decreasing score (:meth:`create` sorts).
+
+    Build with :meth:`create` from (p, n, r, d) or with the constructor from complete arrays
+    (validated, not re-sorted). Attributes as the module docstring; all float64.
+    """
+
+    poses: np.ndarray
+    points: np.ndarray
+    approach: np.ndarray
+    opening: np.ndarray
+    depth: np.ndarray
+    width: np.ndarray
+    score: np.ndarray
+    category_prob: np.ndarray
+    frame: str = "scene"
+
+    def __post_init__(self) -> None:
+        poses = np.asarray(self.poses, dtype=np.float64)
+        if poses.ndim != 3 or poses.shape[1:] != (4, 4):
+            raise GraspSetError(f"poses must have shape (K, 4, 4), got {poses.shape}")
+        K = poses.shape[0]
+        object.__setattr__(self, "poses", poses)
+        for name in _VECTORS:
+            v = np.asarray(getattr(self, name), dtype=np.float64)
+            if v.shape != (K, 3):
+                raise GraspSetError(f"{name} must have shape ({K}, 3), got {v.shape}")
+            object.__setattr__(self, name, v)
+        for name in _SCALARS:
+            v = np.asarray(getattr(self, name), dtype=np.float64)
+            if v.shape != (K,):
+                raise GraspSetError(f"{name} must have shape ({K},), got {v.shape}")
+            object.__setattr__(self, name, v)
+        for name in _FIELDS:
+            if not np.all(np.isfinite(getattr(self, name))):
+                raise GraspSetError(f"{name} contains NaN or infinite values")
+        if not isinstance(self.frame, str) or not self.frame:
+            raise GraspSetError(f"frame must be a non-empty string, got {self.frame!r}")
+
+    # ----------------------------------------------------------------- constructors
+    @classmethod
+    def create(
+        cls,
+        points: np.ndarray,
+        approach: np.ndarray,
+        opening: np.ndarray,
+        depth: np.ndarray | float,
+        width: np.ndarray | float,
+        score: np.ndarray,
+        category_prob: np.ndarray | None = None,
+        frame: str = "scene",
+    ) -> GraspSet:
+        """Grasps from (p, n, r, d): normalises n, orthogonalises r, computes the poses and
+        sorts by decreasing score (stable).
+
+        Raises:
+            GraspSetError: on inconsistent shapes or degenerate vectors.
+        """
+        try:
+            batch = GraspBatch.create(
+                np.asarray(points, np.float64).reshape(-1, 3),
+                np.asarray(approach, np.float64).reshape(-1, 3),
+                np.asarray(opening, np.float64).reshape(-1, 3),
+                depth,
+            )
+        except ValueError as exc:
+            raise GraspSetError(f"invalid grasps: {exc}") from exc
+        K = len(batch)
+        score = np.asarray(score, dtype=np.float64).reshape(-1)
+        prob = score if category_prob is None else np.asarray(category_prob, np.float64)
+        width = np.broadcast_to(np.asarray(width, dtype=np.float64), (K,))
+        if score.shape != (K,) or prob.reshape(-1).shape != (K,):
+            raise GraspSetError(f"score and category_prob must have shape ({K},)")
+        order = np.argsort(-score, kind="stable")
+        return cls(
+            poses=batch.poses()[order],
+            points=batch.points[order],
+            approach=batch.approach[order],
+            opening=batch.opening[order],
+            depth=batch.depth[order],
+            width=width[order],
+            score=score[order],
+            category_prob=prob.reshape(-1)[order],
+            frame=frame,
+        )
+
+    @classmethod
+    def empty(cls, frame: str = "scene") -> GraspSet:
+        """A set with no grasps."""
+        return cls(
+            np.zeros((0, 4, 4)),
+            *(np.zeros((0, 3)) for _ in _VECTORS),
+            *(np.zeros(0) for _ in _SCALARS),
+            frame=frame,
+        )
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, Any], frame: str = "scene") -> GraspSet:
+        """From a mapping holding every field (e.g. an .npz); unknown keys are ignored."""
+        missing = [k for k in _FIELDS if k not in arrays]
+        if missing:
+            raise GraspSetError(f"grasp arrays lack {missing}")
+        return cls(**{k: np.asarray(arrays[k]) for k in _FIELDS}, frame=frame)
+
+    # ----------------------------------------------------------------- access
+    def __len__(self) -> int:
+        return int(self.poses.shape[0])
+
+    def __getitem__(self, index: int | slice | np.ndarray) -> Grasp | GraspSet:
+        """An int gives one :class:`Grasp`; a slice, index or boolean array a :class:`GraspSet`."""
+        if isinstance(index, (int, np.integer)):
+            k = int(index)
+            if not -len(self) <= k < len(self):
+                raise GraspSetError(f"grasp index {k} out of range for {len(self)} grasps")
+            return Grasp(
+                pose=self.poses[k].copy(),
+                point=self.points[k].copy(),
+                approach=self.approach[k].copy(),
+                opening=self.opening[k].copy(),
+                depth=float(self.depth[k]),
+                width=float(self.width[k]),
+                score=float(self.score[k]),
+                category_prob=float(self.category_prob[k]),
+                frame=self.frame,
+            )
+        idx = np.arange(len(self))[index]
+        return GraspSet(**{k: getattr(self, k)[idx] for k in _FIELDS}, frame=self.frame)
+
+    def best(self) -> Grasp:
+        """The grasp with the largest predicted score (the one the paper executes).
+
+        Raises:
+            GraspSetError: when the set is empty.
+        """
+        if not len(self):
+            raise GraspSetError(
+                "no grasps were predicted: lower the category threshold, check that the cloud "
+                "shows graspable objects, or disable collision filtering"
+            )
+        return self[int(np.argmax(self.score))]  # type: ignore[return-value]
+
+    def top(self, k: int) -> GraspSet:
+        """The ``k`` highest-scoring grasps, by decreasing score."""
+        order = np.argsort(-self.score, kind="stable")[: max(int(k), 0)]
+        return self[order]  # type: ignore[return-value]
+
+    def grasp_batch(self) -> GraspBatch:
+        """The (p, n, r, d) of the grasps as a :class:`graspnet2.geometry.GraspBatch`."""
+        return GraspBatch(self.points, self.approach, self.opening, self.depth)
+
+    def transformed(self, T_new_frame: np.ndarray, frame: str) -> GraspSet:
+        """The same grasps in another frame, given the (4, 4) pose of this frame in it."""
+        T = np.asarray(T_new_frame, dtype=np.float64)
+        if T.shape != (4, 4):
+            raise GraspSetError(f"T_new_frame must have shape (4, 4), got {T.shape}")
+        R, t = T[:3, :3], T[:3, 3]
+        return GraspSet(
+            poses=T[None] @ self.poses,
+            points=self.points @ R.T + t,
+            approach=self.approach @ R.T,
+            opening=self.opening @ R.T,
+            depth=self.depth,
+            width=self.width,
+            score=self.score,
+            category_prob=self.category_prob,
+            frame=frame,
+        )
+
+    # ----------------------------------------------------------------- files
+    def save(self, path: str | Path) -> Path:
+        """Write ``.npz`` (exact) or ``.json``, chosen by the suffix; atomic.
+
+        Raises:
+            GraspSetError: for another suffix.
+        """
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.suffix == ".npz":
+            meta = json.dumps(self._meta())
+            with atomic_open(path, "wb") as f:
+                np.savez(f, meta=np.array(meta), **{k: getattr(self, k) for k in _FIELDS})
+        elif path.suffix == ".json":
+            atomic_write_json(path, self.to_json_dict(), indent=1)
+        else:
+            raise GraspSetError(f"cannot save grasps as {path.name!r}: use a .npz or .json path")
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> GraspSet:
+        """Read a file written by :meth:`save`.
+
+        Raises:
+            GraspSetError: when the file is missing, unreadable or not a grasp set.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise GraspSetError(f"grasp file {path} does not exist")
+        try:
+            if path.suffix == ".npz":
+                with np.load(path, allow_pickle=False) as data:
+                    meta = json.loads(str(data["meta"])) if "meta" in data else {}
+                    cls._check_meta(meta, path)
+                    return cls.from_arrays(dict(data), frame=meta.get("frame", "scene"))
+            if path.suffix == ".json":
+                return cls.from_json_dict(json.loads(path.read_text()), str(path))
+        except GraspSetError:
+            raise
+        except (OSError, ValueError, KeyError) as exc:
+            raise GraspSetError(f"cannot read grasps from {path}: {exc}") from exc
+        raise GraspSetError(f"unknown grasp file type {path.suffix!r}: expected .npz or .json")
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """The JSON form: metadata and one record per grasp."""
+        records = [
+            {
+                "pose": self.poses[k].tolist(),
+                "point": self.points[k].tolist(),
+                "approach": self.approach[k].tolist(),
+                "opening": self.opening[k].tolist(),
+                "depth": float(self.depth[k]),
+                "width": float(self.width[k]),
+                "score": float(self.score[k]),
+                "category_prob": float(self.category_prob[k]),
+            }
+            for k in range(len(self))
+        ]
+        return {**self._meta(), "grasps": records}
+
+    @classmethod
+    def from_json_dict(cls, data: dict[str, Any], where: str = "grasps") -> GraspSet:
+        """Inverse of :meth:`to_json_dict`."""
+        cls._check_meta(data, where)
+        records = data.get("grasps")
+        if not isinstance(records, list):
+            raise GraspSetError(f"{where}: no 'grasps' list")
+        if not records:
+            return cls.empty(data.get("frame", "scene"))
+        singular = {"poses": "pose", "points": "point"}
+        arrays = {k: np.array([rec[singular.get(k, k)] for rec in records]) for k in _FIELDS}
+        return cls.from_arrays(arrays, frame=data.get("frame", "scene"))
+
+    def _meta(self) -> dict[str, Any]:
+        return {
+            "format": GRASP_SET_FORMAT,
+            "version": GRASP_SET_VERSION,
+            "frame": self.frame,
+            "num_grasps": len(self),
+            "conventions": (
+                "metres; pose = T_frame_grasp with origin at the fingertips p - d n, x = r "
+                "(opening), z = -n (approach); sorted by decreasing score"
+            ),
+        }
+
+    @staticmethod
+    def _check_meta(meta: dict[str, Any], where: Any) -> None:
+        if meta.get("format") != GRASP_SET_FORMAT:
+            raise GraspSetError(
+                f"{where} is not a graspnet2 grasp set (format {meta.get('format')!r})"
+            )
+        if int(meta.get("version", -1)) > GRASP_SET_VERSION:
+            raise GraspSetError(
+                f"{where} has grasp-set version {meta.get('version')}; this graspnet2 reads up "
+                f"to {GRASP_SET_VERSION}: upgrade graspnet2"
+            )
+
+    # ----------------------------------------------------------------- exports
+    def acronym_transforms(self, hand_offset_m: float = FRANKA_HAND_TO_TCP_M) -> np.ndarray:
+        """(K, 4, 4) poses of an ACRONYM-style gripper base: ours moved ``hand_offset_m`` back
+        along the approach axis (z). See the module docstring."""
+        offset = np.eye(4)
+        offset[2, 3] = -float(hand_offset_m)
+        return self.poses @ offset
+
+    def save_acronym(self, path: str | Path, hand_offset_m: float = FRANKA_HAND_TO_TCP_M) -> Path:
+        """Write ACRONYM's grasp keys: ``grasps/transforms`` (K, 4, 4), ``grasps/qualities/
+        graspnet2/score`` and ``.../category_prob`` (K,), ``grasps/width`` (K,) and
+        ``gripper/hand_offset_m``. An ``.h5`` path is written with h5py (when installed) in
+        ACRONYM's group layout; any other path as an ``.npz`` whose keys are those paths."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        data = {
+            "grasps/transforms": self.acronym_transforms(hand_offset_m),
+            "grasps/qualities/graspnet2/score": self.score,
+            "grasps/qualities/graspnet2/category_prob": self.category_prob,
+            "grasps/width": self.width,
+            "gripper/hand_offset_m": np.float64(hand_offset_m),
+        }
+        if path.suffix in (".h5", ".hdf5"):
+            try:
+                import h5py
+            except ImportError as exc:
+                raise GraspSetError(
+                    f"writing {path.name} needs h5py (pip install h5py), or use an .npz path"
+                ) from exc
+            with h5py.File(path, "w") as f:
+                for key, value in data.items():
+                    f[key] = value
+            return path
+        with atomic_open(path, "wb") as f:
+            np.savez(f, **data)
+        return path
+
+    def graspnet1b_array(
+        self, height_m: float = GRASPNET1B_HEIGHT_M, object_id: int = -1
+    ) -> np.ndarray:
+        """(K, 17) float64 rows of a graspnetAPI ``GraspGroup`` (see the module docstring)."""
+        a = -self.approach
+        R = np.stack([a, self.opening, np.cross(a, self.opening)], axis=-1)  # columns
+        out = np.empty((len(self), GRASPNET1B_ARRAY_LEN))
+        out[:, 0] = self.score
+        out[:, 1] = self.width
+        out[:, 2] = height_m
+        out[:, 3] = self.depth
+        out[:, 4:13] = R.reshape(-1, 9)
+        out[:, 13:16] = self.points
+        out[:, 16] = object_id
+        return out
+
+    @classmethod
+    def from_graspnet1b_array(
+        cls, array: np.ndarray, category_prob: np.ndarray | None = None, frame: str = "scene"
+    ) -> GraspSet:
+        """Inverse of :meth:`graspnet1b_array` (the height and object id are dropped)."""
+        g = np.asarray(array, dtype=np.float64)
+        if g.ndim != 2 or g.shape[1] != GRASPNET1B_ARRAY_LEN:
+            raise GraspSetError(f"a GraspGroup array has shape (K, 17), got {g.shape}")
+        R = g[:, 4:13].reshape(-1, 3, 3)
+        return cls.create(
+            points=g[:, 13:16],
+            approach=-R[:, :, 0],
+            opening=R[:, :, 1],
+            depth=g[:, 3],
+            width=g[:, 1],
+            score=g[:, 0],
+            category_prob=category_prob,
+            frame=frame,
+        )
+
+    def save_graspnet1b(
+        self, path: str | Path, height_m: float = GRASPNET1B_HEIGHT_M, object_id: int = -1
+    ) -> Path:
+        """Write the GraspGroup array as ``.npy`` (``GraspGroup().from_npy(path)`` reads it)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_open(path, "wb") as f:
+            np.save(f, self.graspnet1b_array(height_m, object_id).astype(np.float32))
+        return path

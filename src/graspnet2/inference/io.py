@@ -1,0 +1,202 @@
+"""Reading prediction inputs: point clouds, depth images and camera intrinsics from files."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from graspnet2.geometry.camera import CameraError, CameraIntrinsics
+from graspnet2.inference.errors import InputFileError
+
+#: Suffixes read as point clouds (metres, scene frame).
+CLOUD_SUFFIXES = (".ply", ".pcd", ".xyz", ".txt", ".npz")
+#: Suffixes read as depth images.
+DEPTH_SUFFIXES = (".png", ".tif", ".tiff")
+#: Suffixes whose content decides: an (N, 3) array is a cloud, an (H, W) array a depth image.
+ARRAY_SUFFIXES = (".npy",)
+INPUT_KINDS = ("auto", "cloud", "depth")
+
+
+def _existing(path: str | Path, what: str) -> Path:
+    path = Path(path)
+    if not path.exists():
+        raise InputFileError(f"{what} file {path} does not exist")
+    if not path.is_file():
+        raise InputFileError(f"{what} path {path} is not a file")
+    return path
+
+
+def input_kind(path: str | Path, kind: str = "auto") -> str:
+    """``"cloud"`` or ``"depth"`` for an input file (``kind`` forces one).
+
+    Raises:
+        InputFileError: missing file, unknown suffix, or an ``.npy`` of another shape.
+    """
+    if kind not in INPUT_KINDS:
+        raise InputFileError(f"input_type must be one of {INPUT_KINDS}, got {kind!r}")
+    path = _existing(path, "input")
+    if kind != "auto":
+        return kind
+    suffix = path.suffix.lower()
+    if suffix in CLOUD_SUFFIXES:
+        return "cloud"
+    if suffix in DEPTH_SUFFIXES:
+        return "depth"
+    if suffix in ARRAY_SUFFIXES:
+        shape = _npy_shape(path)
+        if len(shape) == 2 and shape[1] == 3:
+            return "cloud"
+        if len(shape) == 2 or (len(shape) == 3 and shape[2] == 1):
+            return "depth"
+        raise InputFileError(
+            f"{path} holds an array of shape {shape}: expected (N, 3) points or an (H, W) "
+            "depth image"
+        )
+    known = sorted(CLOUD_SUFFIXES + DEPTH_SUFFIXES + ARRAY_SUFFIXES)
+    raise InputFileError(f"unknown input file type {suffix!r} of {path}; supported: {known}")
+
+
+def _npy_shape(path: Path) -> tuple[int, ...]:
+    try:
+        return tuple(np.load(path, mmap_mode="r", allow_pickle=False).shape)
+    except (OSError, ValueError) as exc:
+        raise InputFileError(f"cannot read {path} as a .npy array: {exc}") from exc
+
+
+def load_cloud(path: str | Path) -> np.ndarray:
+    """An (N, 3) float64 cloud from .npy / .npz (key ``points``, or the only array), .ply /
+    .pcd (open3d) or .xyz / .txt (whitespace columns x y z ...).
+
+    Raises:
+        InputFileError: missing, unreadable, empty, or not (N, 3).
+    """
+    path = _existing(path, "cloud")
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".npy":
+            points = np.load(path, allow_pickle=False)
+        elif suffix == ".npz":
+            with np.load(path, allow_pickle=False) as data:
+                keys = list(data.keys())
+                key = next((k for k in ("points", "points_scene", "xyz") if k in keys), None)
+                if key is None and len(keys) == 1:
+                    key = keys[0]
+                if key is None:
+                    raise InputFileError(
+                        f"{path} holds arrays {keys}: name the cloud 'points' (N, 3)"
+                    )
+                points = data[key]
+        elif suffix in (".ply", ".pcd"):
+            points = _read_open3d(path)
+        elif suffix in (".xyz", ".txt"):
+            points = np.loadtxt(path, ndmin=2)[:, :3]
+        else:
+            raise InputFileError(
+                f"unknown cloud file type {suffix!r} of {path}; supported: "
+                f"{sorted(CLOUD_SUFFIXES + ARRAY_SUFFIXES)}"
+            )
+    except InputFileError:
+        raise
+    except (OSError, ValueError, IndexError) as exc:
+        raise InputFileError(f"cannot read the cloud in {path}: {exc}") from exc
+    points = np.asarray(points)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise InputFileError(f"the cloud in {path} has shape {points.shape}, expected (N, 3)")
+    if len(points) == 0:
+        raise InputFileError(f"the cloud in {path} is empty")
+    if not np.issubdtype(points.dtype, np.floating):
+        raise InputFileError(f"the cloud in {path} has dtype {points.dtype}; expected float metres")
+    return points.astype(np.float64)
+
+
+def _read_open3d(path: Path) -> np.ndarray:
+    try:
+        import open3d as o3d
+    except ImportError as exc:
+        raise InputFileError(
+            f"reading {path.suffix} files needs open3d, which fails to import: {exc}"
+        ) from exc
+    cloud = o3d.io.read_point_cloud(str(path))
+    points = np.asarray(cloud.points)
+    if len(points) == 0:
+        raise InputFileError(f"{path} is unreadable or holds no points")
+    return points
+
+
+def load_depth(path: str | Path) -> np.ndarray:
+    """A depth image (H, W) as stored: a 16-bit PNG / TIFF (integer units, e.g. millimetres)
+    or an .npy (float metres or integers).
+
+    Raises:
+        InputFileError: missing, unreadable or not a single-channel image.
+    """
+    path = _existing(path, "depth image")
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".npy":
+            image = np.load(path, allow_pickle=False)
+        elif suffix in DEPTH_SUFFIXES:
+            from PIL import Image
+
+            with Image.open(path) as im:
+                image = np.array(im)
+        else:
+            raise InputFileError(
+                f"unknown depth image type {suffix!r} of {path}; supported: "
+                f"{sorted(DEPTH_SUFFIXES + ARRAY_SUFFIXES)}"
+            )
+    except InputFileError:
+        raise
+    except Exception as exc:  # PIL raises several unrelated types for a bad file
+        raise InputFileError(f"cannot read the depth image {path}: {exc}") from exc
+    if image.ndim == 3 and image.shape[2] == 1:
+        image = image[:, :, 0]
+    if image.ndim != 2:
+        raise InputFileError(
+            f"the depth image {path} has shape {image.shape}: expected one channel (H, W) "
+            "(a colour image is not a depth image)"
+        )
+    return image
+
+
+def intrinsics_from_dict(values: dict[str, Any], where: str = "intrinsics") -> CameraIntrinsics:
+    """CameraIntrinsics from ``{width, height, fx, fy, cx, cy}`` or ``{width, height, K}``
+    (a 3 x 3 camera matrix); an ``intrinsics`` sub-mapping is looked into.
+
+    Raises:
+        InputFileError: missing keys or invalid values.
+    """
+    if isinstance(values.get("intrinsics"), dict):
+        values = values["intrinsics"]
+    values = dict(values)
+    if "K" in values:
+        K = np.asarray(values.pop("K"), dtype=np.float64)
+        if K.shape != (3, 3):
+            raise InputFileError(f"{where}: K must be 3 x 3, got shape {K.shape}")
+        values.update(fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2])
+    required = ("width", "height", "fx", "fy", "cx", "cy")
+    missing = [k for k in required if values.get(k) is None]
+    if missing:
+        raise InputFileError(
+            f"{where}: missing {missing}; give width, height, fx, fy, cx, cy in pixels "
+            "(or width, height and a 3 x 3 K)"
+        )
+    try:
+        return CameraIntrinsics(**{k: values[k] for k in required})
+    except (CameraError, TypeError, ValueError) as exc:
+        raise InputFileError(f"{where}: {exc}") from exc
+
+
+def load_intrinsics(path: str | Path) -> CameraIntrinsics:
+    """CameraIntrinsics from a JSON file (see :func:`intrinsics_from_dict`)."""
+    path = _existing(path, "intrinsics")
+    try:
+        values = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise InputFileError(f"cannot read intrinsics {path} as JSON: {exc}") from exc
+    if not isinstance(values, dict):
+        raise InputFileError(f"intrinsics {path} must hold a JSON object")
+    return intrinsics_from_dict(values, str(path))

@@ -1,0 +1,500 @@
+"""GraspPredictor: a scene cloud in, a sorted GraspSet out (paper V and VI.B).
+
+``predict(points)`` runs, for a cloud in the scene frame (metres, z up, ground plane z = 0 under
+the workspace, as ``cloud_from_depth`` produces):
+
+1. validation: shape and dtype, emptiness, NaN/inf, millimetres, a cloud that is not in the
+   scene frame (:func:`check_scene_cloud`);
+2. the training preprocessing without jitter (``graspnet2.data.transforms``): centre at the
+   mean of all N points, divide by M = 0.33, resample to 8192 points with
+   ``resample_indices`` (a random subset, or every point plus random repeats), seeded by
+   ``PredictorConfig.seed`` so a cloud always gives the same grasps;
+3. the network, in ``torch.inference_mode``;
+4. selection: points whose category probability exceeds the threshold, by decreasing score
+   (one per input point when the resampling repeated points; at most ``max_candidates``),
+   r orthogonalised against n in float64;
+5. eq. 4's approach distance d against the observed cloud (``inference/approach.py``; the
+   input points, a seeded subset of at most ``geometry_max_points`` of them);
+6. optional minimum approach distance, collision filter and non-maximum suppression, the
+   measured width, ``max_grasps``.
+
+Grasp points are the input points the network saw (float64, scene frame); directions are
+unchanged by the centring and uniform scaling.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from graspnet2.data.transforms import PreprocessConfig, resample_indices
+from graspnet2.geometry.camera import CameraIntrinsics
+from graspnet2.geometry.grasp import orthogonalize_opening
+from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.inference.approach import (
+    ApproachConfig,
+    CloudIndex,
+    approach_distance,
+    collides,
+    grasp_frames,
+    opening_width,
+)
+from graspnet2.inference.errors import CloudError, InferenceConfigError, InferenceError
+from graspnet2.inference.grasp_set import GraspSet
+from graspnet2.inference.selection import non_maximum_suppression
+
+log = logging.getLogger(__name__)
+
+#: The category threshold of the paper's evaluation (VI.A), where precision reached 99 %.
+PAPER_CATEGORY_THRESHOLD = 0.573
+#: Points the unit / frame checks of check_scene_cloud look at (an even stride of the cloud).
+_CHECK_SAMPLE = 20000
+
+
+@dataclass(frozen=True)
+class PredictorConfig:
+    """How :class:`GraspPredictor` turns network outputs into grasps (metres, degrees).
+
+    Attributes:
+        preprocess: the training preprocessing (paper V; its jitter is never applied here).
+            ``from_checkpoint`` takes it from the training run when recorded.
+        category_threshold: keep points whose P_category exceeds this (0.5 until evaluation
+            calibrates it; the paper used :data:`PAPER_CATEGORY_THRESHOLD`).
+        approach: eq. 4 (d_max = 40 mm) and the footprint tests.
+        max_candidates: eq. 4 and the later steps run on at most this many above-threshold
+            points, the highest-scoring first (None: all of them).
+        geometry_max_points: eq. 4, collisions and the width use the input cloud, a seeded
+            random subset of this many points when it is larger (None: all points).
+        min_depth_m: drop grasps whose approach distance d is below this (e.g. 0.02, the D_min
+            that made a rotation valid in data generation, IV.A; 0 drops the blocked ones);
+            None keeps all, as the paper's inference does.
+        collision_check: drop grasps whose open gripper, at the predicted pose, has cloud
+            points strictly inside one of its boxes.
+        collision_margin_m: inflate the boxes by this much for that test.
+        nms: suppress near-duplicates (after the collision filter), keeping the best score.
+        nms_distance_m: duplicates have grasp points closer than this.
+        nms_angle_deg: and approach vectors, and opening vectors up to sign, closer than this.
+        max_grasps: return at most this many grasps (None: all).
+        seed: seeds the resampling and the geometry subset.
+        device: torch device of the network.
+        max_extent_m: a cloud larger than this along some axis looks like millimetres.
+        max_median_abs_z_m: a cloud whose median |z| exceeds this looks like millimetres.
+        max_median_height_m: a cloud whose median z exceeds this is not in the scene frame
+            (e.g. camera-frame depths); None disables the check.
+        workspace_radius_m: a centroid farther than this from the origin is not in the scene
+            frame.
+        geometry_method: ``"kdtree"`` or ``"dense"`` (the all-pairs reference).
+    """
+
+    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
+    category_threshold: float = 0.5
+    approach: ApproachConfig = field(default_factory=ApproachConfig)
+    max_candidates: int | None = 1024
+    geometry_max_points: int | None = 16384
+    min_depth_m: float | None = None
+    collision_check: bool = False
+    collision_margin_m: float = 0.0
+    nms: bool = False
+    nms_distance_m: float = 0.01
+    nms_angle_deg: float = 30.0
+    max_grasps: int | None = None
+    seed: int = 0
+    device: str = "cpu"
+    max_extent_m: float = 10.0
+    max_median_abs_z_m: float = 5.0
+    max_median_height_m: float | None = 0.5
+    workspace_radius_m: float = 1.0
+    geometry_method: str = "kdtree"
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.preprocess, PreprocessConfig):
+            raise InferenceConfigError("PredictorConfig.preprocess must be a PreprocessConfig")
+        if not isinstance(self.approach, ApproachConfig):
+            raise InferenceConfigError("PredictorConfig.approach must be an ApproachConfig")
+        if not (math.isfinite(self.category_threshold) and 0 <= self.category_threshold < 1):
+            raise InferenceConfigError(
+                f"category_threshold must be in [0, 1), got {self.category_threshold}"
+            )
+        for name in ("max_candidates", "geometry_max_points", "max_grasps"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or int(value) != value or value < 1):
+                raise InferenceConfigError(
+                    f"{name} must be a positive integer or None, got {value}"
+                )
+        if self.min_depth_m is not None and not math.isfinite(self.min_depth_m):
+            raise InferenceConfigError(
+                f"min_depth_m must be finite or None, got {self.min_depth_m}"
+            )
+        for name in ("collision_margin_m", "nms_distance_m"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise InferenceConfigError(f"{name} must be >= 0 m, got {getattr(self, name)}")
+        if not 0 <= self.nms_angle_deg <= 180:
+            raise InferenceConfigError(
+                f"nms_angle_deg must be in [0, 180], got {self.nms_angle_deg}"
+            )
+        for name in ("max_extent_m", "max_median_abs_z_m", "workspace_radius_m"):
+            if not getattr(self, name) > 0:
+                raise InferenceConfigError(f"{name} must be > 0 m, got {getattr(self, name)}")
+        if self.geometry_method not in ("kdtree", "dense"):
+            raise InferenceConfigError(
+                f"geometry_method must be 'kdtree' or 'dense', got {self.geometry_method!r}"
+            )
+
+
+@dataclass(frozen=True)
+class StageTimings:
+    """Wall-clock milliseconds of one :meth:`GraspPredictor.predict_timed` call.
+
+    Attributes:
+        preprocess_ms: validation, centring, scaling, resampling, tensor copy.
+        network_ms: the forward pass (and the copy of its outputs to numpy).
+        approach_ms: thresholding, the geometry index and eq. 4.
+        selection_ms: collision filter, NMS, width, the GraspSet.
+        total_ms: all of it.
+        num_candidates: above-threshold points that went through eq. 4.
+        num_grasps: grasps returned.
+    """
+
+    preprocess_ms: float
+    network_ms: float
+    approach_ms: float
+    selection_ms: float
+    total_ms: float
+    num_candidates: int
+    num_grasps: int
+
+    def as_dict(self) -> dict[str, float]:
+        return {k: float(v) for k, v in dataclasses.asdict(self).items()}
+
+
+@dataclass(frozen=True, eq=False)
+class PreparedCloud:
+    """A cloud as the network sees it (the training preprocessing without jitter).
+
+    Attributes:
+        points_net: (P, 3) float32 centred, scaled, resampled points.
+        index: (P,) int64 row of each in the input cloud.
+        centroid_m: (3,) the subtracted mean, metres.
+        scale_m: M, metres per unit.
+    """
+
+    points_net: np.ndarray
+    index: np.ndarray
+    centroid_m: np.ndarray
+    scale_m: float
+
+
+def check_scene_cloud(points: Any, config: PredictorConfig | None = None) -> np.ndarray:
+    """Validate a scene-frame cloud and return it as (N, 3) float64.
+
+    Raises:
+        CloudError: wrong shape or dtype, empty, NaN/inf, millimetres, or not in the scene
+            frame; the message says what to fix.
+    """
+    config = config or PredictorConfig()
+    if hasattr(points, "detach"):  # a torch tensor
+        points = points.detach().cpu().numpy()
+    arr = np.asarray(points)
+    if arr.dtype == object or not (
+        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
+    ):
+        raise CloudError(f"the cloud must be a float array of metres, got dtype {arr.dtype}")
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise CloudError(f"the cloud must have shape (N, 3) (x, y, z in metres), got {arr.shape}")
+    if np.issubdtype(arr.dtype, np.integer):
+        raise CloudError(
+            f"the cloud has integer dtype {arr.dtype}: integer coordinates are usually "
+            "millimetres or raw sensor units; pass float metres"
+        )
+    if arr.shape[0] == 0:
+        raise CloudError("the cloud is empty (N = 0): nothing to predict grasps on")
+    pts = np.asarray(arr, dtype=np.float64)
+    if not np.isfinite(pts).all():
+        bad = int((~np.all(np.isfinite(pts), axis=1)).sum())
+        raise CloudError(
+            f"{bad} of {len(pts)} points have NaN or infinite coordinates: "
+            "drop them first (e.g. points[np.isfinite(points).all(axis=1)])"
+        )
+    # the unit and frame heuristics look at an evenly strided sample (fast on 300k points)
+    sample = pts[:: max(1, len(pts) // _CHECK_SAMPLE)]
+    extent = float(np.max(sample.max(axis=0) - sample.min(axis=0)))
+    median_abs_z = float(np.median(np.abs(sample[:, 2])))
+    if extent > config.max_extent_m or median_abs_z > config.max_median_abs_z_m:
+        raise CloudError(
+            f"the cloud spans {extent:.3g} and its median |z| is {median_abs_z:.3g}: this looks "
+            "like millimetres; pass metres (divide by 1000)"
+        )
+    median_z = float(np.median(sample[:, 2]))
+    if config.max_median_height_m is not None and median_z > config.max_median_height_m:
+        raise CloudError(
+            f"the cloud's median height is {median_z:.3f} m above z = 0: it does not look like "
+            "a scene-frame cloud (ground plane z = 0 under the workspace, z up); transform it "
+            "first, e.g. with graspnet2.inference.cloud_from_depth for a depth image"
+        )
+    centroid = sample.mean(axis=0)
+    distance = float(np.linalg.norm(centroid))
+    if distance > config.workspace_radius_m:
+        raise CloudError(
+            f"the cloud's centroid {np.round(centroid, 3).tolist()} m is {distance:.2f} m from "
+            f"the scene origin (more than workspace_radius_m = {config.workspace_radius_m} m): "
+            "put the scene origin on the ground plane under the workspace, z up (as "
+            "cloud_from_depth does), or raise workspace_radius_m"
+        )
+    return pts
+
+
+class GraspPredictor:
+    """Points in, grasps out: the network plus the paper's pre- and post-processing.
+
+    Args:
+        net: a network whose ``forward(points (B, N, 3) float32, scaled frame)`` returns a
+            ``graspnet2.nn.GraspNetOutput`` (score, category_logits, normal, rotation,
+            rotation_projected; property category_prob). Put in eval mode and on
+            ``config.device``.
+        config: pre- and post-processing; defaults to :class:`PredictorConfig`.
+        gripper: the gripper of eq. 4, the width and the collision test (default: the paper's
+            60 mm gripper).
+    """
+
+    def __init__(
+        self,
+        net: nn.Module,
+        config: PredictorConfig | None = None,
+        gripper: GripperSpec | None = None,
+    ) -> None:
+        self.config = config or PredictorConfig()
+        self.gripper = gripper or GripperSpec()
+        self.device = torch.device(self.config.device)
+        self.net = net.to(self.device).eval()
+        backbone = getattr(getattr(net, "config", None), "backbone", None)
+        if backbone is not None and hasattr(backbone, "min_points"):
+            need = int(backbone.min_points())
+            if self.config.preprocess.num_points < need:
+                raise InferenceConfigError(
+                    f"preprocess.num_points={self.config.preprocess.num_points} is below the "
+                    f"{need} points the network's first SA stage samples"
+                )
+
+    # ----------------------------------------------------------------- construction
+    @classmethod
+    def from_checkpoint(
+        cls,
+        path: str | Path,
+        *,
+        gripper: GripperSpec | None = None,
+        config: PredictorConfig | None = None,
+        net_config: Any | None = None,
+        trusted: bool = False,
+        **overrides: Any,
+    ) -> GraspPredictor:
+        """A predictor for a trained checkpoint (formats: ``inference/checkpoint.py``).
+
+        Args:
+            path: the Lightning ``.ckpt`` file.
+            gripper: the gripper; default the training run's (when recorded) or the paper's.
+            config: the predictor config; by default :class:`PredictorConfig` with the
+                training run's preprocessing and the checkpoint's category threshold (when
+                recorded; else 0.5).
+            net_config: a GraspNetConfig (or dict) to use instead of the recorded one.
+            trusted: allow a full unpickle when weights_only loading refuses the file.
+            **overrides: PredictorConfig fields to replace, e.g. ``category_threshold=0.573``.
+
+        Raises:
+            CheckpointError: see :func:`graspnet2.inference.checkpoint.load_network`.
+            InferenceConfigError: an unknown or invalid override.
+        """
+        from graspnet2.inference.checkpoint import load_network
+
+        loaded = load_network(path, trusted=trusted, net_config=net_config)
+        if config is None:
+            config = PredictorConfig(
+                preprocess=loaded.preprocess or PreprocessConfig(),
+                category_threshold=(
+                    0.5 if loaded.category_threshold is None else loaded.category_threshold
+                ),
+            )
+        elif loaded.preprocess is not None and _differs(loaded.preprocess, config.preprocess):
+            log.warning(
+                "preprocessing %s differs from the training run's %s",
+                config.preprocess,
+                loaded.preprocess,
+            )
+        if overrides:
+            valid = {f.name for f in dataclasses.fields(PredictorConfig)}
+            unknown = sorted(set(overrides) - valid)
+            if unknown:
+                raise InferenceConfigError(
+                    f"unknown PredictorConfig field(s) {unknown}; valid: {sorted(valid)}"
+                )
+            config = dataclasses.replace(config, **overrides)
+        return cls(loaded.net, config, gripper or loaded.gripper or GripperSpec())
+
+    # ----------------------------------------------------------------- stages
+    def prepare(self, points_scene: np.ndarray) -> PreparedCloud:
+        """The training preprocessing without jitter (centre, scale, resample), seeded.
+
+        Bit-identical to ``data.transforms.preprocess(..., train=False)`` with
+        ``np.random.default_rng(seed)`` (tests/unit/test_inference.py checks it), but only the
+        resampled rows are scaled: ``normalize_cloud`` would scale all N points first.
+        """
+        pre = self.config.preprocess
+        pts = np.asarray(points_scene, dtype=np.float64)
+        centroid = pts.mean(axis=0) if pre.center else np.zeros(3)
+        index = resample_indices(len(pts), pre.num_points, np.random.default_rng(self.config.seed))
+        points_net = ((pts[index] - centroid) / pre.scale_m).astype(np.float32)
+        return PreparedCloud(points_net, index, centroid, float(pre.scale_m))
+
+    def run_network(self, points_net: np.ndarray) -> dict[str, np.ndarray]:
+        """Forward one prepared cloud (P, 3); per-point numpy outputs (P, ...), float64."""
+        x = torch.from_numpy(np.ascontiguousarray(points_net, dtype=np.float32))
+        x = x.unsqueeze(0).to(self.device)
+        with torch.inference_mode():
+            out = self.net(x)
+            try:
+                arrays = {
+                    "score": out.score,
+                    "category_prob": out.category_prob,
+                    "normal": out.normal,
+                    "rotation": out.rotation_projected,
+                }
+            except AttributeError as exc:
+                raise InferenceError(
+                    f"the network returned {type(out).__name__}, not a GraspNetOutput: {exc}"
+                ) from exc
+            result = {k: v[0].detach().to("cpu", torch.float64).numpy() for k, v in arrays.items()}
+        P = len(points_net)
+        for key, shape in (("score", (P,)), ("category_prob", (P,)), ("normal", (P, 3))):
+            if result[key].shape != shape:
+                raise InferenceError(
+                    f"network output {key} has shape {result[key].shape}, expected {shape}"
+                )
+        return result
+
+    def predict(self, points_scene: np.ndarray) -> GraspSet:
+        """Grasps for a scene-frame cloud (see the module docstring).
+
+        Args:
+            points_scene: (N, 3) float metres, scene frame (z up, ground z = 0), N >= 1.
+
+        Returns:
+            The grasps in the scene frame, sorted by decreasing score (maybe empty).
+
+        Raises:
+            CloudError: for an unusable cloud (see :func:`check_scene_cloud`).
+        """
+        return self.predict_timed(points_scene)[0]
+
+    def predict_timed(self, points_scene: np.ndarray) -> tuple[GraspSet, StageTimings]:
+        """:meth:`predict` and the time spent in each stage."""
+        cfg = self.config
+        t0 = time.perf_counter()
+        pts = check_scene_cloud(points_scene, cfg)
+        prepared = self.prepare(pts)
+        t1 = time.perf_counter()
+        out = self.run_network(prepared.points_net)
+        t2 = time.perf_counter()
+
+        chosen = np.flatnonzero(
+            (out["category_prob"] > cfg.category_threshold)
+            & np.isfinite(out["score"])
+            & np.all(np.isfinite(out["normal"]), axis=1)
+            & np.all(np.isfinite(out["rotation"]), axis=1)
+        )
+        chosen = chosen[np.argsort(-out["score"][chosen], kind="stable")]
+        # a cloud smaller than num_points is resampled with repeats: one grasp per input point
+        _, first = np.unique(prepared.index[chosen], return_index=True)
+        chosen = chosen[np.sort(first)]
+        n, r = out["normal"][chosen], out["rotation"][chosen]
+        n_norm = np.linalg.norm(n, axis=1)
+        # rotation_projected is zero where the prediction was parallel to the normal
+        valid = (n_norm > 0.5) & (np.linalg.norm(np.cross(n, r), axis=1) > 1e-3)
+        chosen = chosen[valid][: cfg.max_candidates]
+        n = n[valid][: cfg.max_candidates] / n_norm[valid][: cfg.max_candidates, None]
+        r = orthogonalize_opening(n, r[valid][: cfg.max_candidates]) if len(n) else n.copy()
+        p = pts[prepared.index[chosen]]
+        index = CloudIndex(self._geometry_cloud(pts), cfg.geometry_method)
+        d = approach_distance(index, p, n, r, self.gripper, cfg.approach)
+        t3 = time.perf_counter()
+
+        T = grasp_frames(p, n, r, d)
+        keep = np.arange(len(chosen))
+        if cfg.min_depth_m is not None:
+            keep = keep[d >= cfg.min_depth_m]
+        if cfg.collision_check and len(keep):
+            hit = collides(
+                index, T[keep], self.gripper, cfg.collision_margin_m, cfg.approach.cell_m
+            )
+            keep = keep[~hit]
+        if cfg.nms and len(keep):
+            kept = non_maximum_suppression(
+                p[keep],
+                n[keep],
+                r[keep],
+                out["score"][chosen[keep]],
+                cfg.nms_distance_m,
+                cfg.nms_angle_deg,
+            )
+            keep = keep[np.sort(kept)]  # back in score order
+        if cfg.max_grasps is not None:
+            keep = keep[: cfg.max_grasps]
+        width = opening_width(index, T[keep], self.gripper, cfg.approach.cell_m)
+        grasps = GraspSet(
+            poses=T[keep],
+            points=p[keep],
+            approach=n[keep],
+            opening=r[keep],
+            depth=d[keep],
+            width=width,
+            score=out["score"][chosen[keep]],
+            category_prob=out["category_prob"][chosen[keep]],
+            frame="scene",
+        )
+        t4 = time.perf_counter()
+        timings = StageTimings(
+            preprocess_ms=1e3 * (t1 - t0),
+            network_ms=1e3 * (t2 - t1),
+            approach_ms=1e3 * (t3 - t2),
+            selection_ms=1e3 * (t4 - t3),
+            total_ms=1e3 * (t4 - t0),
+            num_candidates=int(len(chosen)),
+            num_grasps=len(grasps),
+        )
+        return grasps, timings
+
+    def predict_depth(
+        self,
+        depth: np.ndarray,
+        intrinsics: CameraIntrinsics | None,
+        depth_config: Any | None = None,
+    ) -> tuple[GraspSet, Any]:
+        """Grasps from a depth image: :func:`cloud_from_depth`, then :meth:`predict`.
+
+        Returns:
+            (grasps in the scene frame, the SceneCloud with ``T_scene_cam``); use
+            ``grasps.transformed(scene.T_cam_scene, "camera")`` for the camera
+            frame.
+        """
+        from graspnet2.inference.depth_input import DepthInputConfig, cloud_from_depth
+
+        scene = cloud_from_depth(depth, intrinsics, depth_config or DepthInputConfig())
+        return self.predict(scene.points_scene), scene
+
+    def _geometry_cloud(self, pts: np.ndarray) -> np.ndarray:
+        limit = self.config.geometry_max_points
+        if limit is None or len(pts) <= limit:
+            return pts
+        rng = np.random.default_rng([self.config.seed, 1])
+        return pts[np.sort(rng.choice(len(pts), size=limit, replace=False))]
+
+
+def _differs(a: PreprocessConfig, b: PreprocessConfig) -> bool:
+    return (a.num_points, a.scale_m, a.center) != (b.num_points, b.scale_m, b.center)

@@ -1,0 +1,229 @@
+"""Prediction pipeline: ``run(cfg)`` loads a checkpoint and an input file, predicts, writes files.
+
+Inputs: a scene-frame cloud (.npy / .npz / .ply / .pcd / .xyz) or a depth image (.png / .tif /
+.npy) with camera intrinsics (paper VI.B pre-processing, ``inference/depth_input.py``).
+Outputs in ``cfg.out``: ``grasps.npz`` and ``grasps.json`` (scene frame, sorted by score), the
+ACRONYM and GraspNet-1Billion exports, ``scene.json`` (input, camera pose, timings) and
+``predict.rrd`` (the cloud and the top grasps coloured red to green by score). Returns the number
+of grasps, the best score and the stage timings.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig
+
+from graspnet2.atomic import atomic_write_json
+from graspnet2.data.transforms import PreprocessConfig
+from graspnet2.geometry.camera import CameraIntrinsics
+from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.inference.approach import ApproachConfig
+from graspnet2.inference.depth_input import DepthInputConfig, cloud_from_depth
+from graspnet2.inference.grasp_set import GraspSet
+from graspnet2.inference.io import (
+    input_kind,
+    intrinsics_from_dict,
+    load_cloud,
+    load_depth,
+    load_intrinsics,
+)
+from graspnet2.inference.predictor import GraspPredictor
+from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
+
+log = logging.getLogger(__name__)
+
+
+def predictor_overrides(node: Any) -> dict[str, Any]:
+    """PredictorConfig overrides from the ``predictor`` node (nested approach / preprocess)."""
+    values = dict(to_container(node) or {})
+    if values.get("category_threshold") is None:  # null: the checkpoint's, else 0.5
+        values.pop("category_threshold", None)
+    if "approach" in values:
+        values["approach"] = to_dataclass(ApproachConfig, values["approach"], "predictor.approach")
+    if "preprocess" in values:
+        values["preprocess"] = to_dataclass(
+            PreprocessConfig, values["preprocess"], "predictor.preprocess"
+        )
+    return values
+
+
+def camera_intrinsics(cfg: DictConfig) -> CameraIntrinsics | None:
+    """The depth camera: ``intrinsics`` (a JSON file) or the ``camera`` values; None if neither."""
+    if cfg.get("intrinsics"):
+        return load_intrinsics(cfg.intrinsics)
+    values = {k: v for k, v in (to_container(cfg.get("camera")) or {}).items() if v is not None}
+    if not values:
+        return None
+    return intrinsics_from_dict(values, "camera")
+
+
+def write_prediction_rrd(
+    path: Path,
+    points_scene: np.ndarray,
+    grasps: GraspSet,
+    gripper: GripperSpec,
+    max_grasps: int,
+    T_scene_cam: np.ndarray | None = None,
+    intrinsics: CameraIntrinsics | None = None,
+) -> Path:
+    """An .rrd of the cloud, the top ``max_grasps`` grasps (red to green by score, the best one
+    blue and thicker) and the camera when known."""
+    import rerun as rr
+
+    from graspnet2.vis.gripper_lines import grasp_outlines, score_colours
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rec = rr.RecordingStream("graspnet2_predict")
+    rec.save(path)
+    rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    # grey, lighter with height
+    z = points_scene[:, 2]
+    level = (90 + 130 * np.clip(z / max(float(z.max()), 1e-3), 0, 1)).astype(np.uint8)
+    rec.log(
+        "scene/cloud",
+        rr.Points3D(points_scene, colors=np.repeat(level[:, None], 3, axis=1), radii=0.0008),
+    )
+    top = grasps.top(max_grasps)
+    if len(top):
+        strips = grasp_outlines(top.poses, gripper, top.width)
+        colours = np.repeat(score_colours(top.score), 2, axis=0)
+        labels = [f"{s:.2f}" for s in np.repeat(top.score, 2)]
+        rec.log(
+            "scene/grasps", rr.LineStrips3D(strips, colors=colours, radii=0.0004, labels=labels)
+        )
+        best = grasps.best()
+        rec.log(
+            "scene/best_grasp",
+            rr.LineStrips3D(
+                grasp_outlines(best.pose[None], gripper, np.array([best.width])),
+                colors=(40, 90, 255),
+                radii=0.0009,
+                labels=[f"best {best.score:.3f}", ""],
+            ),
+        )
+        rec.log("scene/grasp_points", rr.Points3D(top.points, colors=colours[::2], radii=0.0015))
+    if T_scene_cam is not None:
+        rec.log(
+            "scene/camera",
+            rr.Transform3D(translation=T_scene_cam[:3, 3], mat3x3=T_scene_cam[:3, :3]),
+        )
+        if intrinsics is not None:
+            rec.log(
+                "scene/camera",
+                rr.Pinhole(
+                    image_from_camera=intrinsics.K,
+                    width=intrinsics.width,
+                    height=intrinsics.height,
+                    camera_xyz=rr.ViewCoordinates.RDF,
+                    image_plane_distance=0.05,
+                ),
+            )
+    rec.flush()
+    return path
+
+
+def run(cfg: DictConfig) -> dict[str, float]:
+    """Predict grasps for ``cfg.input`` with ``cfg.checkpoint`` and write them to ``cfg.out``.
+
+    Returns:
+        ``num_grasps``, ``best_score`` (0 when there is none), ``num_points`` (scene cloud)
+        and the stage timings in milliseconds.
+
+    Raises:
+        ConfigError: no checkpoint, input or output directory given.
+        graspnet2.inference errors: unreadable files, missing intrinsics, bad clouds.
+    """
+    for key in ("checkpoint", "input", "out"):
+        if not cfg.get(key):
+            raise ConfigError(
+                f"{key}= is required: python predict.py checkpoint=PATH.ckpt input=FILE out=DIR"
+            )
+    out = Path(cfg.out)
+    kind = input_kind(cfg.input, cfg.get("input_type", "auto"))
+    if cfg.get("torch_threads"):
+        import torch
+
+        torch.set_num_threads(int(cfg.torch_threads))
+    gripper = to_dataclass(GripperSpec, cfg.gripper, "gripper") if cfg.get("gripper") else None
+    predictor = GraspPredictor.from_checkpoint(
+        cfg.checkpoint,
+        gripper=gripper,
+        trusted=bool(cfg.get("trust_checkpoint", False)),
+        **predictor_overrides(cfg.get("predictor")),
+    )
+    scene: dict[str, Any] = {
+        "input": str(cfg.input),
+        "input_type": kind,
+        "checkpoint": str(cfg.checkpoint),
+        "gripper": predictor.gripper.to_dict(),
+        "predictor": _jsonable(dataclasses.asdict(predictor.config)),
+    }
+    T_scene_cam = intrinsics = None
+    if kind == "depth":
+        intrinsics = camera_intrinsics(cfg)
+        depth_config = to_dataclass(DepthInputConfig, cfg.get("depth"), "depth")
+        scene_cloud = cloud_from_depth(load_depth(cfg.input), intrinsics, depth_config)
+        points = scene_cloud.points_scene
+        T_scene_cam = scene_cloud.T_scene_cam
+        out.mkdir(parents=True, exist_ok=True)
+        np.save(out / "cloud_scene.npy", points)
+        scene.update(
+            T_scene_cam=T_scene_cam.tolist(),
+            plane_model_cam=scene_cloud.plane_model.tolist(),
+            num_plane_inliers=scene_cloud.num_plane_inliers,
+            intrinsics=dataclasses.asdict(intrinsics) if intrinsics else None,
+            depth=dataclasses.asdict(depth_config),
+        )
+    else:
+        points = load_cloud(cfg.input)
+    grasps, timings = predictor.predict_timed(points)
+
+    out.mkdir(parents=True, exist_ok=True)
+    grasps.save(out / "grasps.npz")
+    grasps.save(out / "grasps.json")
+    exports = cfg.get("exports") or {}
+    if exports.get("acronym", True):
+        grasps.save_acronym(
+            out / "grasps_acronym.npz", float(exports.get("acronym_hand_offset_m", 0.1034))
+        )
+    if exports.get("graspnet1b", True):
+        grasps.save_graspnet1b(out / "grasps_graspnet1b.npy")
+    write_prediction_rrd(
+        out / "predict.rrd",
+        points,
+        grasps,
+        predictor.gripper,
+        int(cfg.get("rrd_max_grasps", 50)),
+        T_scene_cam,
+        intrinsics,
+    )
+    metrics = {
+        "num_grasps": float(len(grasps)),
+        "best_score": float(grasps.best().score) if len(grasps) else 0.0,
+        "num_points": float(len(points)),
+        **{k: v for k, v in timings.as_dict().items() if k.endswith("_ms")},
+    }
+    scene.update(num_points=len(points), metrics=metrics)
+    atomic_write_json(out / "scene.json", scene, indent=1)
+    log.info(
+        "%d grasps (best score %.3f) from %d points in %.0f ms; written to %s",
+        len(grasps),
+        metrics["best_score"],
+        len(points),
+        timings.total_ms,
+        out,
+    )
+    return metrics
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    return value

@@ -1,0 +1,216 @@
+"""predict.py end to end with a tiny checkpoint: clouds and depth images in, grasp files out."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from graspnet2.inference import (
+    DepthInputError,
+    GraspSet,
+    InputFileError,
+)
+from graspnet2.pipelines.config import ConfigError
+from graspnet2.pipelines.paths import CONFIG_DIR
+from graspnet2.pipelines.predict import run
+
+REPO = Path(__file__).resolve().parents[2]
+TINY = REPO / "conf" / "model" / "tiny.yaml"
+# small and permissive: the random tiny network predicts low category probabilities
+FAST = ["predictor.category_threshold=0.0", "predictor.max_candidates=200", "rrd_max_grasps=10"]
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> Path:
+    """A Lightning-style checkpoint of the real tiny GraspNet, with a sidecar config.yaml."""
+    if not TINY.is_file():
+        pytest.skip("conf/model/tiny.yaml not found: cannot build a stand-in checkpoint")
+    import yaml
+
+    from graspnet2.nn import GraspNet, GraspNetConfig
+
+    torch.manual_seed(0)
+    net = GraspNet(GraspNetConfig.from_yaml(TINY))
+    run_dir = tmp_path_factory.mktemp("train_run")
+    (run_dir / "checkpoints").mkdir()
+    path = run_dir / "checkpoints" / "last.ckpt"
+    state = {f"net.{k}": v for k, v in net.state_dict().items()}
+    torch.save({"state_dict": state, "hyper_parameters": {"lr": 1e-3}}, path)
+    (run_dir / "config.yaml").write_text(
+        yaml.safe_dump(
+            {"model": net.config.to_dict(), "data": {"config": {"preprocess": {"num_points": 512}}}}
+        )
+    )
+    return path
+
+
+@pytest.fixture(scope="module")
+def cloud_file(tmp_path_factory) -> Path:
+    rng = np.random.default_rng(0)
+    ground = np.c_[rng.uniform(-0.1, 0.1, (2000, 2)), np.zeros(2000)]
+    top = np.c_[rng.uniform(-0.02, 0.02, (500, 2)), np.full(500, 0.03)]
+    path = tmp_path_factory.mktemp("inputs") / "cloud.npy"
+    np.save(path, np.concatenate([ground, top]))
+    return path
+
+
+@pytest.fixture(scope="module")
+def depth_files(tmp_path_factory) -> tuple[Path, Path]:
+    """A rendered uint16 millimetre PNG of a box on the ground and its intrinsics JSON."""
+    trimesh = pytest.importorskip("trimesh")
+    from PIL import Image
+
+    from graspnet2.geometry.camera import CameraIntrinsics, look_at
+    from graspnet2.sim.render import render_depth
+
+    intrinsics = CameraIntrinsics.from_fov(320, 240, 45.0)
+    T = np.eye(4)
+    T[:3, 3] = (0.0, 0.0, 0.025)
+    depth = render_depth(
+        [(trimesh.creation.box(extents=(0.04, 0.05, 0.05)), T)],
+        look_at([0.2, -0.2, 0.5], [0.0, 0.0, 0.0]),
+        intrinsics,
+    ).depth
+    folder = tmp_path_factory.mktemp("depth")
+    png = folder / "depth.png"
+    Image.fromarray(np.round(depth * 1000).astype(np.uint16)).save(png)
+    intr = folder / "intrinsics.json"
+    intr.write_text(
+        json.dumps({k: getattr(intrinsics, k) for k in ("width", "height", "fx", "fy", "cx", "cy")})
+    )
+    return png, intr
+
+
+def config(*overrides: str):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose(config_name="predict", overrides=list(overrides))
+
+
+def test_cloud_input_writes_every_output(checkpoint, cloud_file, tmp_path) -> None:
+    out = tmp_path / "out"
+    metrics = run(config(f"checkpoint={checkpoint}", f"input={cloud_file}", f"out={out}", *FAST))
+    for name in (
+        "grasps.npz",
+        "grasps.json",
+        "grasps_acronym.npz",
+        "grasps_graspnet1b.npy",
+        "scene.json",
+        "predict.rrd",
+    ):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    grasps = GraspSet.load(out / "grasps.npz")
+    assert metrics["num_grasps"] == len(grasps) > 0
+    assert metrics["best_score"] == pytest.approx(grasps.best().score)
+    np.testing.assert_array_equal(GraspSet.load(out / "grasps.json").poses, grasps.poses)
+    assert len(grasps) <= 200 and np.all(np.diff(grasps.score) <= 0)
+    scene = json.loads((out / "scene.json").read_text())
+    assert scene["predictor"]["preprocess"]["num_points"] == 512  # from the sidecar config
+    assert {"preprocess_ms", "network_ms", "approach_ms", "selection_ms", "total_ms"} <= set(
+        metrics
+    )
+
+
+def test_depth_input_with_an_intrinsics_file(checkpoint, depth_files, tmp_path) -> None:
+    png, intrinsics = depth_files
+    out = tmp_path / "out"
+    metrics = run(
+        config(
+            f"checkpoint={checkpoint}",
+            f"input={png}",
+            f"intrinsics={intrinsics}",
+            f"out={out}",
+            *FAST,
+        )
+    )
+    scene = json.loads((out / "scene.json").read_text())
+    assert scene["input_type"] == "depth" and np.array(scene["T_scene_cam"]).shape == (4, 4)
+    cloud = np.load(out / "cloud_scene.npy")
+    assert metrics["num_points"] == len(cloud) and cloud[:, 2].min() >= -0.005
+    # inline camera values instead of the file
+    camera = json.loads(intrinsics.read_text())
+    inline = [f"camera.{k}={v}" for k, v in camera.items()]
+    again = run(
+        config(f"checkpoint={checkpoint}", f"input={png}", f"out={tmp_path / 'b'}", *inline, *FAST)
+    )
+    assert again["num_points"] == metrics["num_points"]
+
+
+def test_clear_errors(checkpoint, cloud_file, depth_files, tmp_path) -> None:
+    png, _ = depth_files
+    base = [f"checkpoint={checkpoint}", f"out={tmp_path / 'o'}", *FAST]
+    with pytest.raises(InputFileError, match="does not exist"):
+        run(config(*base, f"input={tmp_path / 'missing.npy'}"))
+    unknown = tmp_path / "cloud.foo"
+    unknown.write_text("1 2 3")
+    with pytest.raises(InputFileError, match="unknown input file type"):
+        run(config(*base, f"input={unknown}"))
+    broken = tmp_path / "broken.png"
+    broken.write_bytes(b"not a png")
+    with pytest.raises(InputFileError, match="cannot read"):
+        run(config(*base, f"input={broken}"))
+    with pytest.raises(DepthInputError, match="intrinsics"):
+        run(config(*base, f"input={png}"))
+    with pytest.raises(ConfigError, match="checkpoint= is required"):
+        run(config(f"input={cloud_file}", f"out={tmp_path / 'o'}"))
+
+
+def test_the_hydra_app_runs(checkpoint, cloud_file, tmp_path) -> None:
+    out = tmp_path / "cli"
+    result = subprocess.run(
+        [
+            sys.executable,
+            str(REPO / "predict.py"),
+            f"checkpoint={checkpoint}",
+            f"input={cloud_file}",
+            f"out={out}",
+            f"paths.output_dir={tmp_path / 'runs'}",
+            *FAST,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert len(GraspSet.load(out / "grasps.npz")) > 0
+
+
+def test_a_checkpoint_written_by_train_py(cloud_file, tmp_path) -> None:
+    """The real format: Lightning's checkpoint (no network config inside) + run_dir/config.yaml."""
+    if not TINY.is_file():
+        pytest.skip("conf/model/tiny.yaml not found")
+    from graspnet2.data.synthetic import write_synthetic_dataset
+    from graspnet2.pipelines.train import run as train
+
+    root = tmp_path / "data"
+    write_synthetic_dataset(
+        root, scenes={"train": 2, "val": 1, "test": 1}, num_points=400, scenes_per_shard=1
+    )
+    overrides = [
+        f"data.config.root={root}",
+        f"paths.output_dir={tmp_path}",
+        f"run_dir={tmp_path / 'run'}",
+        "model=tiny",
+        "data.config.batch_size=2",
+        "data.config.num_workers=0",
+        "data.config.preprocess.num_points=256",
+        "callbacks.rerun_predictions.num_samples=1",
+        "generate_if_missing.enabled=false",
+        "trainer.max_epochs=1",
+        "test=false",
+    ]
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        train(compose(config_name="train", overrides=overrides))
+    ckpt = tmp_path / "run" / "checkpoints" / "last.ckpt"
+    metrics = run(
+        config(f"checkpoint={ckpt}", f"input={cloud_file}", f"out={tmp_path / 'o'}", *FAST)
+    )
+    scene = json.loads((tmp_path / "o" / "scene.json").read_text())
+    assert scene["predictor"]["preprocess"]["num_points"] == 256
+    assert metrics["num_grasps"] > 0
