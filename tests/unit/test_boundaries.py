@@ -13,6 +13,9 @@ FORBIDDEN = {
     "graspnet2.quality": {"torch", "pybullet", "lightning", "hydra", "rerun", "trimesh", "fcl"},
     "graspnet2.objects": {"torch", "pybullet", "lightning", "hydra", "rerun"},
     "graspnet2.planning": {"torch", "pybullet", "lightning", "hydra", "rerun"},
+    "graspnet2.nn": {"lightning", "hydra", "pybullet", "rerun"},
+    "graspnet2.losses": {"lightning", "hydra", "pybullet", "rerun"},
+    "graspnet2.data.schema": {"pybullet", "lightning", "hydra", "rerun"},
     "graspnet2.geometry.camera": {"torch", "pybullet", "lightning", "hydra", "rerun", "trimesh"},
 }
 
