@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 from dataclasses import dataclass
 
 import torch
@@ -40,6 +42,12 @@ class GraspNetOutput:
     def category_prob(self) -> torch.Tensor:
         """(B, N) probability of the "grasp" category, P_category (softmax channel 1)."""
         return torch.softmax(self.category_logits, dim=-1)[..., 1]
+
+    def to(self, *args, **kwargs) -> GraspNetOutput:
+        """The same output with every tensor moved/cast (lets Lightning move predictions)."""
+        return type(self)(
+            **{f.name: getattr(self, f.name).to(*args, **kwargs) for f in dataclasses.fields(self)}
+        )
 
     @property
     def num_points(self) -> int:
