@@ -33,24 +33,7 @@ from graspnet2.inference import (
     opening_width,
 )
 from graspnet2.inference.grasp_set import FRANKA_HAND_TO_TCP_M
-
-try:
-    from graspnet2.nn import GraspNetOutput
-except ImportError:  # the network package is being written in parallel
-    from dataclasses import dataclass
-
-    @dataclass(frozen=True, eq=False)
-    class GraspNetOutput:  # type: ignore[no-redef]
-        score: torch.Tensor
-        category_logits: torch.Tensor
-        normal: torch.Tensor
-        rotation: torch.Tensor
-        rotation_projected: torch.Tensor
-
-        @property
-        def category_prob(self) -> torch.Tensor:
-            return torch.softmax(self.category_logits, dim=-1)[..., 1]
-
+from graspnet2.nn import GraspNetOutput
 
 REPO = Path(__file__).resolve().parents[2]
 GRIPPER = GripperSpec()  # the paper's 60 mm gripper: fingers 8 x 20 x 45 mm

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import lightning as L
@@ -37,23 +36,7 @@ from graspnet2.lit import (
     rotation_angle_deg,
 )
 from graspnet2.losses import LossConfig, LossWeights
-
-try:
-    from graspnet2.nn import GraspNetOutput
-except ImportError:  # the network package is written separately; this is its interface
-
-    @dataclass(frozen=True)
-    class GraspNetOutput:  # type: ignore[no-redef]
-        score: torch.Tensor
-        category_logits: torch.Tensor
-        normal: torch.Tensor
-        rotation: torch.Tensor
-        rotation_projected: torch.Tensor
-
-        @property
-        def category_prob(self) -> torch.Tensor:
-            return torch.softmax(self.category_logits, dim=-1)[..., 1]
-
+from graspnet2.nn import GraspNetOutput
 
 LOSS_KEYS = ("loss", "loss_score", "loss_category", "loss_normal", "loss_rotation")
 METRIC_KEYS = GraspMetrics.NAMES

@@ -6,7 +6,6 @@ import json
 import math
 import subprocess
 import sys
-from dataclasses import dataclass
 
 import pytest
 import torch
@@ -35,23 +34,7 @@ from graspnet2.losses import (
     normal_term,
     rotation_term,
 )
-
-try:
-    from graspnet2.nn import GraspNetOutput
-except ImportError:  # the network package is written separately; this is its interface
-
-    @dataclass(frozen=True)
-    class GraspNetOutput:  # type: ignore[no-redef]
-        score: torch.Tensor
-        category_logits: torch.Tensor
-        normal: torch.Tensor
-        rotation: torch.Tensor
-        rotation_projected: torch.Tensor
-
-        @property
-        def category_prob(self) -> torch.Tensor:
-            return torch.softmax(self.category_logits, dim=-1)[..., 1]
-
+from graspnet2.nn import GraspNetOutput
 
 TERM_MASK = {
     "score": MASK_SCORE,
