@@ -32,7 +32,9 @@ def main() -> None:
         "preprocess": run_config["data"]["config"]["preprocess"],
         "gripper": run_config["gripper"],
         "category_threshold": float(hp["category_threshold"]),
-        "loss": dataclasses.asdict(hp["loss"]) if dataclasses.is_dataclass(hp["loss"]) else hp["loss"],
+        "loss": dataclasses.asdict(hp["loss"])
+        if dataclasses.is_dataclass(hp["loss"])
+        else hp["loss"],
     }
     for value in plain["preprocess"], run_config["gripper"]:
         value.pop("_target_", None)

@@ -36,13 +36,17 @@ def _compose(overrides: list[str]):
 def dataset(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("synthetic")
     # one scene per shard, so that 2 DDP ranks each get shards of every split
-    write_synthetic_dataset(root, scenes={"train": 4, "val": 2, "test": 2}, num_points=400, scenes_per_shard=1)
+    write_synthetic_dataset(
+        root, scenes={"train": 4, "val": 2, "test": 2}, num_points=400, scenes_per_shard=1
+    )
     return root
 
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
 def test_experiment_composes_and_instantiates(experiment: str, tmp_path: Path) -> None:
-    cfg = _compose([f"+experiment={experiment}", f"paths.output_dir={tmp_path}", f"run_dir={tmp_path}/run"])
+    cfg = _compose(
+        [f"+experiment={experiment}", f"paths.output_dir={tmp_path}", f"run_dir={tmp_path}/run"]
+    )
     datamodule = instantiate(cfg.data)
     module = build_module(cfg)
     trainer = instantiate(cfg.trainer, logger=False, enable_checkpointing=False, callbacks=[])
@@ -53,7 +57,11 @@ def test_experiment_composes_and_instantiates(experiment: str, tmp_path: Path) -
 
 def _train_cfg(dataset: Path, out: Path, *extra: str, run_dir: str = "run"):
     # run_dir is what @hydra.main sets to the Hydra run directory
-    overrides = [f"data.config.root={dataset}", f"paths.output_dir={out}", f"run_dir={out / run_dir}"]
+    overrides = [
+        f"data.config.root={dataset}",
+        f"paths.output_dir={out}",
+        f"run_dir={out / run_dir}",
+    ]
     return _compose([*overrides, *TINY, *extra])
 
 
@@ -72,7 +80,9 @@ def test_fit_checkpoint_config_and_resume(dataset: Path, tmp_path: Path) -> None
         dataset, tmp_path, "trainer.max_epochs=3", f"ckpt_path={last}", "test=false", run_dir="run2"
     )
     run(resumed)
-    second = torch.load(tmp_path / "run2" / "checkpoints" / "last.ckpt", weights_only=False)["global_step"]
+    second = torch.load(tmp_path / "run2" / "checkpoints" / "last.ckpt", weights_only=False)[
+        "global_step"
+    ]
     assert second > first  # training continued from the checkpoint, not from scratch
 
 
@@ -87,8 +97,15 @@ def _cli(args: list[str], repo_root: Path, timeout: int = 300) -> subprocess.Com
 
 def test_ddp_two_cpu_processes(dataset: Path, tmp_path: Path, repo_root: Path) -> None:
     out = _cli(
-        [f"data.config.root={dataset}", f"paths.output_dir={tmp_path}", *TINY,
-         "trainer=ddp", "trainer.devices=2", "trainer.max_epochs=1", "test=false"],
+        [
+            f"data.config.root={dataset}",
+            f"paths.output_dir={tmp_path}",
+            *TINY,
+            "trainer=ddp",
+            "trainer.devices=2",
+            "trainer.max_epochs=1",
+            "test=false",
+        ],
         repo_root,
     )
     assert out.returncode == 0, out.stderr[-3000:]
@@ -98,8 +115,16 @@ def test_ddp_two_cpu_processes(dataset: Path, tmp_path: Path, repo_root: Path) -
 
 def test_multirun_sweep(dataset: Path, tmp_path: Path, repo_root: Path) -> None:
     out = _cli(
-        ["-m", f"data.config.root={dataset}", f"paths.output_dir={tmp_path}", *TINY,
-         "trainer.max_steps=2", "trainer.max_epochs=1", "test=false", "lit.optimizer.lr=1e-3,1e-2"],
+        [
+            "-m",
+            f"data.config.root={dataset}",
+            f"paths.output_dir={tmp_path}",
+            *TINY,
+            "trainer.max_steps=2",
+            "trainer.max_epochs=1",
+            "test=false",
+            "lit.optimizer.lr=1e-3,1e-2",
+        ],
         repo_root,
     )
     assert out.returncode == 0, out.stderr[-3000:]

@@ -81,7 +81,12 @@ def build_module(cfg: DictConfig):
     if scheduler is not None:
         scheduler = to_dataclass(SchedulerConfig, scheduler, "lit.scheduler")
     return GraspLitModule(
-        net=net, loss=loss, optimizer=optimizer, scheduler=scheduler, net_config=model_cfg, **lit_cfg
+        net=net,
+        loss=loss,
+        optimizer=optimizer,
+        scheduler=scheduler,
+        net_config=model_cfg,
+        **lit_cfg,
     )
 
 
