@@ -18,6 +18,7 @@ import torch
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.vis.gripper_lines import grasp_outlines, red_to_green, score_colours
+from graspnet2.vis.recording import open_rrd
 
 
 class RerunPredictionCallback(L.Callback):
@@ -68,10 +69,7 @@ class RerunPredictionCallback(L.Callback):
 
 def write_prediction_rrd(path: Path, batch, pred, cfg: RerunPredictionCallback, epoch: int) -> Path:
     """Write the .rrd of the first ``cfg.num_samples`` samples of a batch."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    rec = rr.RecordingStream("graspnet2_validation")
-    rec.save(path)
-    rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    rec = open_rrd("graspnet2_validation", path)
     B = min(cfg.num_samples, batch.points.shape[0])
     for b in range(B):
         rec.set_time("sample", sequence=b)

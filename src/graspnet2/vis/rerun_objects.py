@@ -10,6 +10,7 @@ import rerun as rr
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.planning.database import GraspDatabase
 from graspnet2.vis.gripper_lines import grasp_outlines, score_colours
+from graspnet2.vis.recording import open_rrd
 
 NEGATIVE_RGB = (230, 30, 30)
 SUPPLEMENTARY_FOCUS_RGB = (40, 90, 255)
@@ -85,10 +86,7 @@ def save_object_databases_rrd(
 ) -> Path:
     """Write an .rrd with each object on its own timeline step (``object`` sequence)."""
     out_path = Path(out_path)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    rec = rr.RecordingStream("graspnet2_objects")
-    rec.save(out_path)
-    rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    rec = open_rrd("graspnet2_objects", out_path)
     for k, db in enumerate(databases):
         rec.set_time("object", sequence=k)
         rec.log("object", rr.Clear(recursive=True))

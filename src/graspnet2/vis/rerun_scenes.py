@@ -11,6 +11,7 @@ import rerun as rr
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.vis.gripper_lines import grasp_outlines, score_colours
+from graspnet2.vis.recording import open_rrd
 
 # Paper Fig. 3(b): observed points yellow-ish, p_neg red, p~_neg green, p_pos blue.
 SOURCE_COLOURS = {
@@ -89,10 +90,7 @@ def log_scene_sample(
 def save_scene_samples_rrd(samples: Sequence, gripper: GripperSpec, out_path: str | Path) -> Path:
     """An .rrd with one timeline step per sample (``sample`` sequence)."""
     out_path = Path(out_path)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    rec = rr.RecordingStream("graspnet2_scenes")
-    rec.save(out_path)
-    rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    rec = open_rrd("graspnet2_scenes", out_path)
     for k, sample in enumerate(samples):
         rec.set_time("sample", sequence=k)
         rec.log("scene", rr.Clear(recursive=True))
