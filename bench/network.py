@@ -6,7 +6,7 @@ run and interleaved (so that load from other processes hits both alike); a per-s
 breakdown of both; the pre-projection ablation; training samples per second at batch 8
 (forward + backward + SGD step on a dummy loss); parameter count and checkpoint size.
 
-    python bench/network.py [--runs 20] [--threads 2] [--train-steps 5]
+    python bench/network.py [--runs 20] [--threads 2,1] [--train-steps 5]
 
 The input is a synthetic scene (spheres on a ground plane, graspnet2.data.synthetic) put through
 the paper's preprocessing (centre, scale by M = 0.33, 8192 points), so that neighbourhoods have a
@@ -203,15 +203,20 @@ def train_rate(config: GraspNetConfig, batch: int, steps: int, seed: int) -> dic
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--runs", type=int, default=20)
-    parser.add_argument("--reference-runs", type=int, default=None, help="default: --runs")
     parser.add_argument("--breakdown-runs", type=int, default=10)
-    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument(
+        "--threads",
+        type=lambda v: [int(t) for t in v.split(",")],
+        default=[2, 1],
+        help="torch thread counts to time inference at, comma-separated; the first is used "
+        "for the breakdown and training",
+    )
     parser.add_argument("--train-batch", type=int, default=8)
     parser.add_argument("--train-steps", type=int, default=5)
     parser.add_argument("--config", type=Path, default=REPO / "conf" / "model" / "paper.yaml")
     parser.add_argument("--out", type=Path, default=REPO / "outputs" / "bench" / "network.json")
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
+    torch.set_num_threads(args.threads[0])
     load_before = os.getloadavg()
 
     config = GraspNetConfig.from_yaml(args.config)
@@ -221,45 +226,42 @@ def main() -> None:
     torch.save(net.state_dict(), buf)
     x = scene_batch(1, seed=0)
 
-    fast_only = latency(
-        net,
-        x,
-        args.runs,
-        {
-            "fast": lambda: ops.use_impl("fast"),
-            "fast_no_preprojection": lambda: _both(ops.use_impl("fast"), preprojection(False)),
-        },
-    )
-    ref_runs = args.reference_runs or args.runs
-    paired = latency(
-        net,
-        x,
-        ref_runs,
-        {"fast": lambda: ops.use_impl("fast"), "torch_reference": lambda: ops.use_impl("torch")},
-    )
+    ref_runs = args.runs
+    inference = {}
+    for threads in args.threads:
+        torch.set_num_threads(threads)
+        timed = latency(
+            net,
+            x,
+            ref_runs,
+            {
+                "fast": lambda: ops.use_impl("fast"),
+                "fast_no_preprojection": lambda: _both(ops.use_impl("fast"), preprojection(False)),
+                "torch_reference": lambda: ops.use_impl("torch"),
+            },
+        )
+        timed["speedup_vs_reference"] = (
+            timed["torch_reference"]["median_ms"] / timed["fast"]["median_ms"]
+        )
+        inference[f"threads_{threads}"] = timed
+    torch.set_num_threads(args.threads[0])
     result = {
         "machine": {
             "cpus": os.cpu_count(),
-            "torch_threads": torch.get_num_threads(),
             "torch": torch.__version__,
             "python": platform.python_version(),
             "processor": platform.processor() or platform.machine(),
             "loadavg_before": load_before,
+            # OpenMP threads spin while waiting by default; on a shared, loaded machine that
+            # made 2-thread runs up to 10x slower, and OMP_WAIT_POLICY=PASSIVE avoided it.
+            "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "(unset)"),
         },
-        "config": str(args.config.relative_to(REPO))
-        if args.config.is_relative_to(REPO)
-        else str(args.config),
+        "config": str(args.config),
         "parameters": count_parameters(net),
         "checkpoint_mb": buf.tell() / 1e6,
         "input": {"batch": 1, "points": int(x.shape[1]), "dtype": str(x.dtype)},
-        "inference": {
-            "fast": paired["fast"],
-            "torch_reference": paired["torch_reference"],
-            "speedup_vs_reference": paired["torch_reference"]["median_ms"]
-            / paired["fast"]["median_ms"],
-            "fast_no_preprojection": fast_only["fast_no_preprojection"],
-            "fast_same_run_as_no_preprojection": fast_only["fast"],
-        },
+        "inference": inference,
+        "breakdown_threads": args.threads[0],
         "breakdown_ms": {
             "fast": breakdown(net, x, "fast", args.breakdown_runs),
             "torch_reference": breakdown(net, x, "torch", max(2, args.breakdown_runs // 3)),
@@ -270,15 +272,15 @@ def main() -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
 
-    inf = result["inference"]
-    print(
-        f"params {result['parameters']:,}  checkpoint {result['checkpoint_mb']:.2f} MB\n"
-        f"forward b1 x 8192 (median of {args.runs}): fast {inf['fast']['median_ms']:.1f} ms, "
-        f"torch reference {inf['torch_reference']['median_ms']:.1f} ms "
-        f"(x{inf['speedup_vs_reference']:.1f}); without pre-projection "
-        f"{inf['fast_no_preprojection']['median_ms']:.1f} vs "
-        f"{inf['fast_same_run_as_no_preprojection']['median_ms']:.1f} ms"
-    )
+    print(f"params {result['parameters']:,}  checkpoint {result['checkpoint_mb']:.2f} MB")
+    for key, timed in inference.items():
+        print(
+            f"forward b1 x 8192, {key} (median of {ref_runs}): "
+            f"fast {timed['fast']['median_ms']:.1f} ms, "
+            f"torch reference {timed['torch_reference']['median_ms']:.1f} ms "
+            f"(x{timed['speedup_vs_reference']:.1f}), fast without pre-projection "
+            f"{timed['fast_no_preprojection']['median_ms']:.1f} ms"
+        )
     for impl, rows in result["breakdown_ms"].items():
         print(f"  {impl}: " + ", ".join(f"{k} {v:.1f}" for k, v in rows.items()))
     tr = result["train"]

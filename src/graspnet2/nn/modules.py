@@ -1,8 +1,8 @@
 """PointNet++ building blocks on channels-last tensors: shared MLP, set abstraction, propagation.
 
 Every tensor is ``(B, N, C)`` (points along dim 1, channels last), so each shared MLP layer is a
-single GEMM over all points and neighbourhoods; a 1x1 ``Conv2d`` on ``(B, C, S, K)`` computes the
-same but measured several times slower on the CPU (docs/network.md).
+single GEMM over all points and neighbourhoods; a 1x1 ``Conv2d`` on an NCHW ``(B, C, S, K)``
+tensor computes the same but measured 10x slower on the CPU (docs/network.md).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """PointNet++ point-cloud ops without CUDA compilation: a fast CPU path and a pure-torch reference.
 
-Four ops, every one on channels-last tensors (``(B, N, 3)`` coordinates, ``(B, N, C)``
+The ops, all on channels-last tensors (``(B, N, 3)`` coordinates, ``(B, N, C)``
 features, unlike Pointnet2_PyTorch's ``(B, C, N)``):
 
 * :func:`farthest_point_sample` picks ``npoint`` well spread centroid indices.
@@ -64,9 +64,14 @@ _IMPLS = ("auto", "fast", "torch")
 FPS_BUCKET_MIN_POINTS = 4096
 #: Height of fpsample's k-d line tree (bucket size 2**h); 5 was fastest for 8192 -> 1024.
 FPS_BUCKET_HEIGHT = 5
-#: ``workers`` of the cKDTree queries. One worker measured as fast as two at these sizes on 2
-#: cores, and leaves the other core to torch (docs/network.md).
-KDTREE_WORKERS = 1
+#: ``workers`` of the cKDTree queries that ask for at least :data:`KDTREE_PARALLEL_MIN_WORK`
+#: neighbours (queries x k); None: ``torch.get_num_threads()``, so that one setting governs the
+#: CPU threads (the queries do not overlap torch's own work). On the 2-core benchmark machine
+#: two workers were slightly faster for the two large queries of the paper stack (SA1's ball
+#: query, 1024 x 32; FP4's 3-NN, 8192 x 3), and parallel small queries cost 14 ms per forward
+#: in thread start-up (docs/network.md).
+KDTREE_WORKERS: int | None = None
+KDTREE_PARALLEL_MIN_WORK = 16384
 #: Floor of the squared distance in the interpolation weights (as in PointNet++'s TF code).
 INTERPOLATION_EPS = 1e-10
 
@@ -141,6 +146,12 @@ def _check_pair(query_name: str, query: torch.Tensor, ref_name: str, ref: torch.
         )
     if query.device != ref.device:
         raise OpsError(f"{query_name} is on {query.device} but {ref_name} on {ref.device}")
+
+
+def _workers(num_queries: int, k: int) -> int:
+    if num_queries * k < KDTREE_PARALLEL_MIN_WORK:
+        return 1
+    return KDTREE_WORKERS if KDTREE_WORKERS is not None else torch.get_num_threads()
 
 
 def _numpy(xyz: torch.Tensor) -> np.ndarray:
@@ -264,11 +275,13 @@ def _ball_query_fast(xyz: np.ndarray, centroids: np.ndarray, radius: float, k: i
     out = np.empty((batch, centroids.shape[1], k), dtype=np.int64)
     for b in range(batch):
         tree = cKDTree(xyz[b], balanced_tree=False, compact_nodes=False)
-        _, idx = tree.query(centroids[b], k=k, distance_upper_bound=radius, workers=KDTREE_WORKERS)
+        _, idx = tree.query(
+            centroids[b], k=k, distance_upper_bound=radius, workers=_workers(len(centroids[b]), k)
+        )
         idx = idx.reshape(-1, k)
         empty = idx[:, 0] == num_points
         if empty.any():  # no point within the radius: the nearest one everywhere
-            _, nearest = tree.query(centroids[b][empty], k=1, workers=KDTREE_WORKERS)
+            _, nearest = tree.query(centroids[b][empty], k=1)
             idx[empty] = np.asarray(nearest).reshape(-1, 1)
         out[b] = np.where(idx == num_points, idx[:, :1], idx)
     return out
@@ -304,7 +317,7 @@ def three_nn(
     out = np.empty((unknown.shape[0], unknown.shape[1], k), dtype=np.int64)
     for b in range(unknown.shape[0]):
         tree = cKDTree(known_np[b], balanced_tree=False, compact_nodes=False)
-        _, idx = tree.query(unknown_np[b], k=k, workers=KDTREE_WORKERS)
+        _, idx = tree.query(unknown_np[b], k=k, workers=_workers(len(unknown_np[b]), k))
         out[b] = idx.reshape(-1, k)
     return torch.from_numpy(out)
 
