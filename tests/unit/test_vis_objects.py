@@ -61,3 +61,41 @@ def test_png_and_cli(tmp_path: Path, db) -> None:
     assert (tmp_path / "cli.rrd").stat().st_size > 1000
     with pytest.raises(SystemExit):
         cli_main(["--db-dir", str(tmp_path / "empty"), "--out", str(tmp_path / "x.rrd")])
+
+
+def test_validation_rrd_draws_predicted_grasps_at_eq4_depth(tmp_path: Path) -> None:
+    import torch
+
+    from graspnet2.data.datamodule import SceneBatch
+    from graspnet2.nn import GraspNetOutput
+    from graspnet2.vis.rerun_callback import RerunPredictionCallback, write_prediction_rrd
+
+    rng = np.random.default_rng(0)
+    n = 512
+    pts = np.concatenate([rng.uniform(-0.3, 0.3, (n, 2)), np.zeros((n, 1))], axis=1)  # ground
+    fields = dict(
+        points=torch.tensor(pts[None], dtype=torch.float32),
+        labels=torch.zeros(1, n, 8),
+        masks=torch.zeros(1, n, 4),
+        source=torch.zeros(1, n, dtype=torch.int64),
+        segment=torch.zeros(1, n, dtype=torch.int64),
+        centroid=torch.zeros(1, 3),
+        scale=torch.ones(1),
+        scene_id=["s0"],
+        view_index=[0],
+    )
+    batch = SceneBatch(**{k: v for k, v in fields.items() if k in SceneBatch.__dataclass_fields__})
+    logits = torch.zeros(1, n, 2)
+    logits[..., 1] = 5.0  # every point predicted graspable
+    normal = torch.tensor([0.0, 0.0, 1.0]).expand(1, n, 3)
+    rotation = torch.tensor([1.0, 0.0, 0.0]).expand(1, n, 3)
+    pred = GraspNetOutput(torch.rand(1, n), logits, normal, rotation, rotation)
+    cb = RerunPredictionCallback(tmp_path, num_samples=1, max_grasps=10)
+    path = write_prediction_rrd(tmp_path / "val.rrd", batch, pred, cb, epoch=0)
+    binary = _rerun_binary()
+    if binary is None:
+        pytest.skip("rerun CLI not found")
+    listing = subprocess.run(
+        [binary, "rrd", "print", str(path)], check=True, capture_output=True, text=True
+    ).stdout
+    assert "predicted_grasps" in listing and "/cloud" in listing

@@ -2,8 +2,8 @@
 
 Each logged scene shows the input cloud (world frame) coloured by predicted category probability
 and the top predicted grasps (category probability above the threshold) coloured red to green by
-predicted score; labelled positives are shown for comparison. The approach distance is drawn
-at ``draw_depth_m`` (eq. 4 is the predictor's job, graspnet2.inference).
+predicted score, at the approach distance of eq. 4 computed from the cloud
+(``graspnet2.inference.approach``); labelled positives are shown for comparison.
 """
 
 from __future__ import annotations
@@ -15,8 +15,9 @@ import numpy as np
 import rerun as rr
 import torch
 
-from graspnet2.geometry.grasp import GraspBatch
+from graspnet2.geometry.grasp import GraspBatch, orthogonalize_opening
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.inference.approach import ApproachConfig, CloudIndex, approach_distance
 from graspnet2.vis.gripper_lines import grasp_outlines, red_to_green, score_colours
 from graspnet2.vis.recording import open_rrd
 
@@ -30,7 +31,7 @@ class RerunPredictionCallback(L.Callback):
         max_grasps: most grasps drawn per sample.
         every_n_epochs: log every this many epochs.
         category_threshold: points above it count as predicted grasps.
-        draw_depth_m: approach distance used to draw the grippers.
+        draw_depth_m: fallback approach distance where eq. 4 finds the gripper blocked.
         gripper: the gripper to draw (default: the paper's 60 mm gripper).
     """
 
@@ -95,7 +96,13 @@ def write_prediction_rrd(path: Path, batch, pred, cfg: RerunPredictionCallback, 
             r = pred.rotation_projected[b].detach().cpu().numpy()[chosen].astype(np.float64)
             ok = np.linalg.norm(np.cross(n, r), axis=1) > 1e-3
             if ok.any():
-                grasps = GraspBatch.create(pts[chosen][ok], n[ok], r[ok], cfg.draw_depth_m)
+                n_ok = n[ok] / np.linalg.norm(n[ok], axis=1, keepdims=True)
+                r_ok = orthogonalize_opening(n_ok, r[ok])
+                depth = approach_distance(
+                    CloudIndex(pts), pts[chosen][ok], n_ok, r_ok, cfg.gripper, ApproachConfig()
+                )
+                depth = np.where(depth > 0, depth, cfg.draw_depth_m)
+                grasps = GraspBatch.create(pts[chosen][ok], n_ok, r_ok, depth)
                 strips = grasp_outlines(grasps.poses(), cfg.gripper)
                 colours = np.repeat(score_colours(score[chosen][ok]), 2, axis=0)
                 rec.log(
