@@ -7,6 +7,9 @@ config:
   _target_: graspnet2.data.datamodule.SceneDataConfig
   # dataset directory holding train-/val-/test-NNNNNN.tar and dataset.json
   root: ${paths.output_dir}/scenes/dataset
+  # more dataset directories read together with root, each keeping its own train/val/test
+  # split (e.g. random_urdfs and YCB scenes in one run)
+  extra_roots: []
   # samples per batch on EACH rank (the effective batch is batch_size x devices)
   batch_size: 8
   # DataLoader worker processes per rank; shards are dealt out per rank, then per worker, so

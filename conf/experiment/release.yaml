@@ -1,13 +1,19 @@
 # @package _global_
 # The shipped checkpoint (models/): the paper network trained on this 2-core CPU for a bounded
-# time on YCB scenes (../shared/ycb, 27 objects: datagen/generate.py +experiment=ycb, 200
-# scenes x 5 views). Short-run departures from the paper as in quickstart.yaml: Adam 1e-3,
-# labelled points kept when subsampling, positives weighted 100x, mask-normalised terms.
+# time on random_urdfs scenes AND YCB scenes, each dataset keeping its own split by scene:
+#   python datagen/generate.py run_name=urdf stage=objects objects.limit=240
+#   python datagen/generate.py run_name=urdf stage=scenes num_scenes=200
+#   python datagen/generate.py +experiment=ycb stage=objects
+#   python datagen/generate.py +experiment=ycb stage=scenes num_scenes=200
 #   python train.py +experiment=release
+# Short-run departures from the paper as in quickstart.yaml: Adam 1e-3, labelled points kept
+# when subsampling, positives weighted 100x, mask-normalised terms (docs/model_card.md).
 run_name: release
 data:
   config:
-    root: ${paths.output_dir}/ycb/dataset
+    root: ${paths.output_dir}/urdf/dataset
+    extra_roots:
+      - ${paths.output_dir}/ycb/dataset
     batch_size: 4
     num_workers: 1
     shuffle_buffer: 50
@@ -23,8 +29,8 @@ lit:
     lr: 1.0e-3
     weight_decay: 0.0
 trainer:
-  max_epochs: 20
-  max_time: "00:00:25:00"
-  log_every_n_steps: 10
+  max_epochs: 100
+  max_time: "00:01:40:00"
+  log_every_n_steps: 20
 generate_if_missing:
   enabled: false

@@ -511,3 +511,21 @@ def test_keep_labelled_resampling_keeps_every_grasp_point() -> None:
     assert {3, 500, 9999} <= set(index.tolist())
     many = np.ones(10_000, dtype=bool)
     assert len(set(resample_indices(10_000, 1024, rng, many).tolist())) == 1024
+
+
+def test_extra_roots_read_two_datasets_with_colliding_scene_ids(
+    dataset: Path, tmp_path: Path
+) -> None:
+    # a second dataset numbers its scenes from s00000000 too (e.g. random_urdfs + YCB scenes)
+    other = tmp_path / "other"
+    write_synthetic_dataset(
+        other, scenes={"train": 4, "val": 2, "test": 2}, views_per_scene=2, scenes_per_shard=2,
+        num_points=256,
+    )  # fmt: skip
+    dm = _module(dataset, extra_roots=(other,), num_workers=0)
+    assert dm.roots == (dataset, other)
+    assert dm.num_samples("train") == 32 + 8 and dm.num_samples("val") == 8 + 4
+    assert len(_keys(dm.dataloader("train"))) == 40
+    assert len(_keys(dm.dataloader("test"))) == 4 + 4
+    with pytest.raises(DataConfigError, match="list of directories"):
+        SceneDataConfig(root=dataset, extra_roots=str(other))  # type: ignore[arg-type]

@@ -33,7 +33,13 @@ from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
 from graspnet2.data.errors import DataConfigError, DatasetError
 from graspnet2.data.schema import SPLITS, SceneSample
-from graspnet2.data.shards import DatasetManifest, ShardInfo, iter_shard, load_manifest
+from graspnet2.data.shards import (
+    DatasetManifest,
+    ShardInfo,
+    iter_shard,
+    load_manifest,
+    merge_manifests,
+)
 from graspnet2.data.transforms import PreprocessConfig, ProcessedSample, preprocess, sample_rng
 
 log = logging.getLogger(__name__)
@@ -45,6 +51,8 @@ class SceneDataConfig:
 
     Attributes:
         root: the dataset directory holding the shards.
+        extra_roots: more dataset directories read together with ``root`` (each keeps its own
+            split; e.g. random_urdfs and YCB scenes in one run).
         batch_size: samples per batch on each rank.
         num_workers: DataLoader worker processes per rank (0 = load in the main process).
         shuffle_buffer: samples held for shuffling in each training worker (<= 1: no sample
@@ -57,6 +65,7 @@ class SceneDataConfig:
     """
 
     root: Path
+    extra_roots: tuple[Path, ...] = ()
     batch_size: int = 8
     num_workers: int = 2
     shuffle_buffer: int = 100
@@ -67,6 +76,11 @@ class SceneDataConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "root", Path(self.root))
+        if isinstance(self.extra_roots, (str, Path)):
+            raise DataConfigError(
+                f"extra_roots must be a list of directories, got the single path {self.extra_roots!r}"
+            )
+        object.__setattr__(self, "extra_roots", tuple(Path(r) for r in self.extra_roots))
         for name, low in (
             ("batch_size", 1),
             ("num_workers", 0),
@@ -344,19 +358,27 @@ class SceneDataModule(L.LightningDataModule):
     # Lightning calls prepare_data on one process per node, then setup everywhere.
     def prepare_data(self) -> None:
         """Refresh ``dataset.json`` when it is missing or stale (the shards are scanned)."""
-        load_manifest(self.config.root, write=True, on_error=self.config.on_error)  # type: ignore[arg-type]
+        for root in self.roots:
+            load_manifest(root, write=True, on_error=self.config.on_error)  # type: ignore[arg-type]
 
     def setup(self, stage: str | None = None) -> None:
         """Read the manifest (or scan the shards); checks the root and the split by scene."""
-        self._manifest = load_manifest(self.config.root, on_error=self.config.on_error)  # type: ignore[arg-type]
+        self._manifest = merge_manifests(
+            [load_manifest(r, on_error=self.config.on_error) for r in self.roots]  # type: ignore[arg-type]
+        )
         m = self._manifest
         log.info(
             "scene dataset %s: %s",
-            self.config.root,
+            ", ".join(str(r) for r in self.roots),
             ", ".join(
                 f"{s} {m.num_samples(s)} samples / {len(m.shards[s])} shards" for s in SPLITS
             ),
         )
+
+    @property
+    def roots(self) -> tuple[Path, ...]:
+        """``root`` then ``extra_roots``."""
+        return (self.config.root, *self.config.extra_roots)
 
     @property
     def manifest(self) -> DatasetManifest:

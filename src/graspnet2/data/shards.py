@@ -620,6 +620,32 @@ def check_scene_splits(manifest: DatasetManifest) -> None:
         )
 
 
+def merge_manifests(manifests: list[DatasetManifest]) -> DatasetManifest:
+    """One manifest over several dataset directories (e.g. random_urdfs and YCB scenes).
+
+    Scene ids restart at ``s00000000`` in every dataset, so each id is qualified with its
+    dataset's position (``"1/s00000003"``) before the by-scene split check; the shards
+    themselves are untouched. The merged root is the first dataset's.
+
+    Raises:
+        DatasetError: for an empty list.
+    """
+    if not manifests:
+        raise DatasetError("merge_manifests needs at least one manifest")
+    if len(manifests) == 1:
+        return manifests[0]
+    shards: dict[str, tuple[ShardInfo, ...]] = {}
+    for split in SPLITS:
+        shards[split] = tuple(
+            ShardInfo(s.path, s.num_samples, s.bytes, tuple(f"{i}/{sid}" for sid in s.scene_ids))
+            for i, m in enumerate(manifests)
+            for s in m.shards.get(split, ())
+        )
+    merged = DatasetManifest(root=manifests[0].root, shards=shards)
+    check_scene_splits(merged)
+    return merged
+
+
 def write_manifest(manifest: DatasetManifest) -> Path:
     """Write ``ROOT/dataset.json`` atomically; returns its path."""
     path = manifest.root / MANIFEST_NAME
