@@ -1,0 +1,128 @@
+"""The one planner interface of every evaluation: an observation in, ranked grasps out.
+
+A planner is any callable ``planner(observation: PlannerInput) -> GraspSet`` (VGN's
+``grasp_plan_fn``): the network (:class:`NetworkPlanner`) and the sampling baselines plug into
+the same RAHP and clutter-removal loops. Conventions of the returned :class:`GraspSet`:
+
+* scene frame (z up, ground at z = 0, the tote centre at the origin: the training frame);
+* sorted best first (the grasp a robot would execute is ``grasps[0]``);
+* ``category_prob`` is the planner's confidence that a grasp succeeds, the value RAHP sweeps a
+  threshold over (the network's P_category; a baseline's classifier probability);
+* a planner returns all the grasps it would consider (the loops threshold and truncate).
+
+:func:`call_planner` runs one call and turns an exception into a logged, failed result, so a
+broken planner costs an attempt, never the evaluation run.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import traceback
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from graspnet2.geometry.camera import CameraIntrinsics
+from graspnet2.inference.grasp_set import GraspSet
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, eq=False)
+class PlannerInput:
+    """What a planner observes (one camera view of a scene).
+
+    Attributes:
+        points_scene: (N, 3) float64 cloud, metres, scene frame (z up, ground z = 0).
+        depth_m: (H, W) float depth image in metres (0 or NaN = no return), or None.
+        intrinsics: the camera of ``depth_m`` (None without a depth image).
+        T_scene_cam: (4, 4) camera pose in the scene frame, OpenCV axes, or None.
+        seed: seeds a sampling planner's generator for this call.
+    """
+
+    points_scene: np.ndarray
+    depth_m: np.ndarray | None = None
+    intrinsics: CameraIntrinsics | None = None
+    T_scene_cam: np.ndarray | None = None
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        pts = np.asarray(self.points_scene, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 3:
+            raise ValueError(f"points_scene must have shape (N, 3), got {pts.shape}")
+        object.__setattr__(self, "points_scene", pts)
+        if self.T_scene_cam is not None:
+            T = np.asarray(self.T_scene_cam, dtype=np.float64)
+            if T.shape != (4, 4):
+                raise ValueError(f"T_scene_cam must have shape (4, 4), got {T.shape}")
+            object.__setattr__(self, "T_scene_cam", T)
+        if self.depth_m is not None and self.intrinsics is None:
+            raise ValueError("a depth image needs its intrinsics")
+
+
+@runtime_checkable
+class GraspPlanner(Protocol):
+    """``planner(observation) -> GraspSet`` (conventions in the module docstring)."""
+
+    def __call__(self, observation: PlannerInput) -> GraspSet: ...
+
+
+@dataclass(frozen=True, eq=False)
+class PlannerResult:
+    """One planner call.
+
+    Attributes:
+        grasps: the ranked grasps (empty when the call failed).
+        seconds: wall-clock time of the call.
+        error: ``None``, or the exception the planner raised, as ``"Type: message"``.
+    """
+
+    grasps: GraspSet
+    seconds: float
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+
+def call_planner(planner: GraspPlanner, observation: PlannerInput) -> PlannerResult:
+    """Run ``planner`` once; an exception or a wrong return type becomes a logged failure."""
+    t0 = time.perf_counter()
+    try:
+        grasps = planner(observation)
+        if not isinstance(grasps, GraspSet):
+            raise TypeError(f"a planner must return a GraspSet, got {type(grasps).__name__}")
+    except Exception as exc:  # noqa: BLE001 (a planner bug must not end the evaluation)
+        seconds = time.perf_counter() - t0
+        log.warning(
+            "planner %s failed: %s\n%s", planner_name(planner), exc, traceback.format_exc()
+        )
+        return PlannerResult(GraspSet.empty(), seconds, f"{type(exc).__name__}: {exc}")
+    return PlannerResult(grasps, time.perf_counter() - t0)
+
+
+def planner_name(planner: object) -> str:
+    """``planner.name`` when it has one, else its type's name."""
+    name = getattr(planner, "name", None)
+    return name if isinstance(name, str) and name else type(planner).__name__
+
+
+class NetworkPlanner:
+    """The end-to-end network as a planner: :meth:`GraspPredictor.predict` on the cloud.
+
+    Args:
+        predictor: a :class:`graspnet2.inference.GraspPredictor`. For RAHP give it a low
+            ``category_threshold`` (e.g. 0.05) so the sweep sees the whole precision-recall
+            curve; for execution its calibrated threshold.
+        name: the name in reports.
+    """
+
+    def __init__(self, predictor, name: str = "graspnet2") -> None:  # noqa: ANN001
+        self.predictor = predictor
+        self.name = name
+
+    def __call__(self, observation: PlannerInput) -> GraspSet:
+        return self.predictor.predict(observation.points_scene)
