@@ -1,0 +1,537 @@
+"""Analytic checking of predicted grasps against the object models in their scene poses (VI.A).
+
+A grasp is checked the way the labels were made (``planning.scene_grasps`` and
+``planning.single_object``), so that a label grasp passes its own check:
+
+1. Collision: the fully open gripper at the pose, with its fingers and palm extended
+   ``collision.approach_clearance_m`` (0.10 m, as in labelling) back along the approach
+   direction, must touch neither the ground (z < ``ground_clearance_m``) nor ANY object. The
+   labels checked the grasp's own object with the approach sweep of single-object planning
+   and the others with this swept volume; a predicted grasp has no "own" object, so the swept
+   volume is checked against all of them (it is the volume the gripper passes through on its
+   way in, so an object on top of the target blocks the grasp). A colliding grasp is negative.
+2. Object between the fingers: the jaws are closed by ray casting
+   (:func:`graspnet2.planning.contacts.close_jaws`, the labels' contact model and
+   :class:`ContactConfig`) on every object whose bounding box meets the closing region. Each
+   pad touches the object it reaches first; when the two pads reach different objects the
+   grasp squeezes two objects and is negative; when no object closes validly it grasps air.
+3. Quality: Q_c of the contacts on that object (:func:`graspnet2.quality.score_grasps`, the
+   labels' :class:`GraspQualityConfig`: soft-finger Ferrari-Canny, eq. 3, times Q_b, which
+   with ``require_antipodal`` also needs hard-contact force closure). Positive iff Q_c > 0,
+   exactly the rule that made a single-object grasp a label (``negative_rule =
+   "no_force_closure"``).
+
+The centre of mass and torque scale come from the :class:`ObjectMesh` (the planner's defaults:
+uniform density, ``1 / max vertex distance``); ``score`` is normalised like the score label
+(the ideal pinch as wide as the gripper opens).
+
+Build a scene from a dataset sample with :class:`SceneBuilder` (object meshes looked up by
+``meta["object_names"]`` in an object set, placed by ``meta["T_world_obj"]``) and the
+labelling settings of a dataset directory with :func:`labelling_from_dataset`.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass, field
+from enum import IntEnum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from graspnet2.data.schema import SceneSample
+from graspnet2.eval.errors import EvaluationError
+from graspnet2.geometry.grasp import GraspBatch
+from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.inference.grasp_set import GraspSet
+from graspnet2.objects import ObjectMesh, ObjectSet, make_object_set
+from graspnet2.planning.contacts import ContactConfig, close_jaws
+from graspnet2.planning.database import GraspDatabase, database_path
+from graspnet2.planning.scene_grasps import SceneCollisionChecker, SceneGraspConfig, SceneObject
+from graspnet2.quality import GraspQualityConfig, reference_quality, score_grasps
+
+log = logging.getLogger(__name__)
+
+_NO_OBJECT = -1
+_CORNERS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * 0.5
+
+
+class Outcome(IntEnum):
+    """Why a checked grasp is positive or negative (``GraspCheck.outcome`` values)."""
+
+    POSITIVE = 0  # collision-free, one object between the fingers, Q_c > 0
+    COLLISION = 1  # the open gripper (with its approach volume) hits the ground or an object
+    NO_OBJECT = 2  # the jaws close on nothing (free air, or an invalid closure)
+    TWO_OBJECTS = 3  # the pads first touch two different objects
+    NO_FORCE_CLOSURE = 4  # one object, but Q_c = 0
+
+
+@dataclass(frozen=True)
+class GraspCheckConfig:
+    """How predicted grasps are checked; the defaults are the labelling defaults.
+
+    Attributes:
+        collision: the scene collision check of the labels (approach clearance 0.10 m).
+        contacts: jaw closing by ray casting (the planner's ``contacts``).
+        quality: Q_fc / Q_b / Q_c (the planner's ``quality``).
+        torque_scale: Ferrari-Canny torque scale, 1/m; None: the object's own
+            ``1 / max vertex distance from the centre of mass`` (the planner's default).
+        closing_margin_m: objects whose bounding box is within this distance of the closing
+            region (the box between the open fingers) are closed on.
+    """
+
+    collision: SceneGraspConfig = field(default_factory=SceneGraspConfig)
+    contacts: ContactConfig = field(default_factory=ContactConfig)
+    quality: GraspQualityConfig = field(default_factory=GraspQualityConfig)
+    torque_scale: float | None = None
+    closing_margin_m: float = 0.001
+
+    def __post_init__(self) -> None:
+        for name, cls in (
+            ("collision", SceneGraspConfig),
+            ("contacts", ContactConfig),
+            ("quality", GraspQualityConfig),
+        ):
+            if not isinstance(getattr(self, name), cls):
+                raise EvaluationError(
+                    f"GraspCheckConfig.{name} must be a {cls.__name__}, "
+                    f"got {type(getattr(self, name)).__name__}"
+                )
+        if self.torque_scale is not None and not (
+            np.isfinite(self.torque_scale) and self.torque_scale > 0
+        ):
+            raise EvaluationError(
+                f"torque_scale must be > 0 (1/m) or None, got {self.torque_scale}"
+            )
+        if not (np.isfinite(self.closing_margin_m) and 0 <= self.closing_margin_m < 0.1):
+            raise EvaluationError(
+                f"closing_margin_m must be in [0, 0.1) metres, got {self.closing_margin_m}"
+            )
+
+    @classmethod
+    def from_labelling(
+        cls, planner: dict[str, Any], grasps: dict[str, Any] | None = None
+    ) -> GraspCheckConfig:
+        """The config a dataset was labelled with.
+
+        Args:
+            planner: a grasp database's ``meta["planner"]`` (``PlannerConfig.to_dict()``):
+                its ``contacts``, ``quality`` and ``torque_scale`` are used.
+            grasps: the dataset's ``generator.grasps`` (``SceneGraspConfig`` fields); None
+                keeps the defaults.
+
+        Raises:
+            EvaluationError: when a section is missing or has unknown fields.
+        """
+        try:
+            return cls(
+                collision=SceneGraspConfig(**(grasps or {})),
+                contacts=ContactConfig(**planner["contacts"]),
+                quality=GraspQualityConfig(**planner["quality"]),
+                torque_scale=planner.get("torque_scale"),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise EvaluationError(f"cannot rebuild the labelling config: {exc}") from exc
+
+
+@dataclass(frozen=True, eq=False)
+class GraspCheck:
+    """The check of K grasps; every field is a (K,) array.
+
+    Attributes:
+        collides: the open gripper (with its approach volume) hits the ground or an object.
+        object_index: index of the object between the fingers (into the scene's objects),
+            -1 for none (collision, free air, two objects).
+        q_c: Q_c = Q_b * Q_fc on that object (0 where there is none).
+        score: the normalised score label of the grasp (the training target), in [0, 1].
+        width: finger separation once closed, metres (0 where there is no object).
+        outcome: :class:`Outcome` values (int8).
+    """
+
+    collides: np.ndarray
+    object_index: np.ndarray
+    q_c: np.ndarray
+    score: np.ndarray
+    width: np.ndarray
+    outcome: np.ndarray
+
+    @property
+    def positive(self) -> np.ndarray:
+        """(K,) collision-free, one object, Q_c > 0."""
+        return self.outcome == Outcome.POSITIVE
+
+    def __len__(self) -> int:
+        return int(self.collides.shape[0])
+
+    def counts(self) -> dict[str, int]:
+        """How many grasps ended in each :class:`Outcome` (lower-case names)."""
+        return {o.name.lower(): int(np.sum(self.outcome == o)) for o in Outcome}
+
+    @classmethod
+    def empty(cls) -> GraspCheck:
+        return cls(
+            np.zeros(0, bool),
+            np.zeros(0, np.int64),
+            np.zeros(0),
+            np.zeros(0),
+            np.zeros(0),
+            np.zeros(0, np.int8),
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class CheckScene:
+    """Objects in their scene poses (world frame: z up, ground z = 0, metres).
+
+    Attributes:
+        objects: the object models (object frame = mesh frame).
+        T_world_obj: (M, 4, 4) their poses.
+        scene_id: a name for logs.
+    """
+
+    objects: tuple[ObjectMesh, ...]
+    T_world_obj: np.ndarray
+    scene_id: str = "scene"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "objects", tuple(self.objects))
+        T = np.asarray(self.T_world_obj, dtype=np.float64).reshape(-1, 4, 4)
+        if len(T) != len(self.objects):
+            raise EvaluationError(
+                f"scene {self.scene_id}: {len(self.objects)} objects but {len(T)} poses"
+            )
+        object.__setattr__(self, "T_world_obj", T)
+
+    @property
+    def names(self) -> list[str]:
+        return [o.name for o in self.objects]
+
+
+class GraspChecker:
+    """Checks grasps in one scene (see the module docstring); reuse it for every view of it.
+
+    Args:
+        scene: the objects in their poses.
+        gripper: the gripper the labels were made with.
+        config: the labelling settings (:meth:`GraspCheckConfig.from_labelling`).
+    """
+
+    def __init__(
+        self, scene: CheckScene, gripper: GripperSpec, config: GraspCheckConfig | None = None
+    ) -> None:
+        self.scene = scene
+        self.gripper = gripper
+        self.config = config or GraspCheckConfig()
+        cfg = self.config
+        # SceneCollisionChecker only reads each object's mesh and pose (no grasp database)
+        self._collision = SceneCollisionChecker(
+            [
+                SceneObject(o.name, None, o.mesh, T)  # type: ignore[arg-type]
+                for o, T in zip(scene.objects, scene.T_world_obj, strict=True)
+            ],
+            gripper,
+            cfg.collision,
+        )
+        self._aabbs = np.array(
+            [
+                _world_aabb(o.mesh.vertices, T)
+                for o, T in zip(scene.objects, scene.T_world_obj, strict=True)
+            ]
+        ).reshape(-1, 2, 3)
+        w, L, fw = gripper.max_opening_m, gripper.finger_length_m, gripper.finger_width_m
+        # the region the pads sweep while closing, grasp frame: x across, y pad width, z length
+        self._closing_corners = (
+            _CORNERS * np.array([w, fw, L]) + np.array([0.0, 0.0, -0.5 * L])
+        ).T  # (3, 8)
+        self._per_object = []
+        for o in scene.objects:
+            center = np.asarray(o.center_of_mass, dtype=np.float64)
+            ts = cfg.torque_scale if cfg.torque_scale is not None else float(o.torque_scale)
+            q_ref = (
+                reference_quality(center, ts, gripper.max_opening_m, cfg.quality)
+                if cfg.quality.normalize
+                else None
+            )
+            self._per_object.append((center, ts, q_ref))
+
+    def check(self, grasps: GraspSet | GraspBatch | np.ndarray) -> GraspCheck:
+        """Check grasps given as a :class:`GraspSet`, a :class:`GraspBatch` or (K, 4, 4) poses
+        ``T_world_grasp`` (origin at the fingertips, x = opening, z = approach, metres)."""
+        T = _poses(grasps)
+        K = len(T)
+        if K == 0:
+            return GraspCheck.empty()
+        collides = self._collision.collides(T, -1)  # -1: no object is exempt
+        object_index = np.full(K, _NO_OBJECT, dtype=np.int64)
+        outcome = np.full(K, Outcome.NO_OBJECT, dtype=np.int8)
+        outcome[collides] = Outcome.COLLISION
+        q_c, score, width = np.zeros(K), np.zeros(K), np.zeros(K)
+        free = np.flatnonzero(~collides)
+        if len(free) and len(self.scene.objects):
+            self._close_and_score(T, free, object_index, outcome, q_c, score, width)
+        return GraspCheck(collides, object_index, q_c, score, width, outcome)
+
+    def _close_and_score(
+        self,
+        T: np.ndarray,
+        free: np.ndarray,
+        object_index: np.ndarray,
+        outcome: np.ndarray,
+        q_c: np.ndarray,
+        score: np.ndarray,
+        width: np.ndarray,
+    ) -> None:
+        cfg, M = self.config, len(self.scene.objects)
+        corners = (
+            np.einsum("kij,jc->kci", T[free, :3, :3], self._closing_corners) + T[free, None, :3, 3]
+        )  # (F, 8, 3)
+        lo = corners.min(axis=1) - cfg.closing_margin_m
+        hi = corners.max(axis=1) + cfg.closing_margin_m
+        F = len(free)
+        # per pad, the distance it travels before its first touch, per object (inf: no touch)
+        travel = np.full((F, M, 2), np.inf)
+        results: dict[int, tuple[np.ndarray, Any]] = {}
+        half = 0.5 * self.gripper.max_opening_m
+        for i, (obj, T_world_obj) in enumerate(
+            zip(self.scene.objects, self.scene.T_world_obj, strict=True)
+        ):
+            a = self._aabbs[i]
+            rows = np.flatnonzero(np.all((lo <= a[1]) & (hi >= a[0]), axis=1))
+            if not len(rows):
+                continue
+            T_obj_grasp = np.linalg.inv(T_world_obj)[None] @ T[free[rows]]
+            contacts = close_jaws(obj.mesh, _batch(T_obj_grasp), self.gripper, cfg.contacts)
+            ok = contacts.valid
+            if not np.any(ok):
+                continue
+            # contact x in the grasp frame: pad 0 starts at +w/2 moving -x, pad 1 at -w/2 (+x)
+            rel = contacts.points - T_obj_grasp[:, None, :3, 3]
+            x = np.einsum("kci,ki->kc", rel, T_obj_grasp[:, :3, 0])
+            C = x.shape[1] // 2
+            t0 = (half - x[:, :C]).min(axis=1)
+            t1 = (half + x[:, C:]).min(axis=1)
+            travel[rows[ok], i, 0] = t0[ok]
+            travel[rows[ok], i, 1] = t1[ok]
+            results[i] = (rows, contacts)
+        if not results:
+            return
+        touched = np.isfinite(travel[:, :, 0])
+        first0 = np.argmin(travel[:, :, 0], axis=1)
+        first1 = np.argmin(travel[:, :, 1], axis=1)
+        any_touch = touched.any(axis=1)
+        two = any_touch & (first0 != first1)
+        outcome[free[two]] = Outcome.TWO_OBJECTS
+        single = any_touch & (first0 == first1)
+        for i, (rows, contacts) in results.items():
+            mine = single[rows] & (first0[rows] == i) & contacts.valid
+            if not np.any(mine):
+                continue
+            center, ts, q_ref = self._per_object[i]
+            quality = score_grasps(
+                contacts.points[mine], contacts.normals[mine], center, ts, cfg.quality, q_ref
+            )
+            k = free[rows[mine]]
+            object_index[k] = i
+            q_c[k] = quality.q_c
+            score[k] = quality.score
+            width[k] = contacts.width[mine]
+            outcome[k] = np.where(quality.q_c > 0, Outcome.POSITIVE, Outcome.NO_FORCE_CLOSURE)
+
+
+def check_grasps(
+    scene: CheckScene,
+    grasps: GraspSet | GraspBatch | np.ndarray,
+    gripper: GripperSpec,
+    config: GraspCheckConfig | None = None,
+) -> GraspCheck:
+    """Check grasps (world frame) in a scene once; see :class:`GraspChecker` to reuse one."""
+    return GraspChecker(scene, gripper, config).check(grasps)
+
+
+# --------------------------------------------------------------------------------------------
+# scenes from dataset samples
+
+
+class SceneBuilder:
+    """Builds :class:`CheckScene` / :class:`GraspChecker` for dataset samples.
+
+    Object meshes are loaded once per name from ``object_set`` (the set the dataset was
+    generated from); the checker of the last scene is reused for its other views.
+
+    Args:
+        object_set: where ``meta["object_names"]`` are loaded from.
+        gripper: the dataset's gripper.
+        config: the labelling settings.
+    """
+
+    def __init__(
+        self,
+        object_set: ObjectSet,
+        gripper: GripperSpec,
+        config: GraspCheckConfig | None = None,
+    ) -> None:
+        self.object_set = object_set
+        self.gripper = gripper
+        self.config = config or GraspCheckConfig()
+        self._meshes: dict[str, ObjectMesh] = {}
+        self._last: tuple[tuple, GraspChecker] | None = None
+
+    def load(self, name: str) -> ObjectMesh:
+        """One object, cached.
+
+        Raises:
+            EvaluationError: the object set cannot provide it.
+        """
+        if name not in self._meshes:
+            try:
+                self._meshes[name] = self.object_set.load(name)
+            except (OSError, ValueError) as exc:
+                raise EvaluationError(
+                    f"object {name!r} of the dataset cannot be loaded from {self.object_set!r} "
+                    f"(is it the object set the dataset was generated with?): {exc}"
+                ) from exc
+        return self._meshes[name]
+
+    def scene(self, sample: SceneSample) -> CheckScene:
+        """The objects of ``sample`` in their world poses."""
+        names = sample.object_names
+        return CheckScene(
+            tuple(self.load(n) for n in names),
+            np.asarray(sample.meta["T_world_obj"], dtype=np.float64),
+            sample.scene_id,
+        )
+
+    def checker(self, sample: SceneSample) -> GraspChecker:
+        """The checker of ``sample``'s scene (reused while consecutive samples share it)."""
+        key = (
+            sample.scene_id,
+            tuple(sample.object_names),
+            np.asarray(sample.meta["T_world_obj"]).tobytes(),
+        )
+        if self._last is None or self._last[0] != key:
+            self._last = (key, GraspChecker(self.scene(sample), self.gripper, self.config))
+        return self._last[1]
+
+
+@dataclass(frozen=True, eq=False)
+class LabellingSetup:
+    """What :func:`labelling_from_dataset` recovers from a dataset directory.
+
+    Attributes:
+        object_set: the object set the scenes were made of.
+        gripper: the gripper the grasps were labelled for.
+        config: the labelling's collision, contact and quality settings.
+        settings: the raw ``_done/settings.json``.
+    """
+
+    object_set: ObjectSet
+    gripper: GripperSpec
+    config: GraspCheckConfig
+    settings: dict[str, Any]
+
+    def builder(self) -> SceneBuilder:
+        return SceneBuilder(self.object_set, self.gripper, self.config)
+
+
+def labelling_from_dataset(
+    dataset_dir: str | Path, base_dir: str | Path | None = None, **object_overrides: Any
+) -> LabellingSetup:
+    """Object set, gripper and check config of a dataset made by ``datagen stage=scenes``.
+
+    Reads ``DATASET/_done/settings.json`` (the objects config, gripper, ``generator.grasps``
+    and ``objects_dir``) and the ``planner`` settings of one grasp database in
+    ``objects_dir``. Relative paths there are relative to the directory datagen ran in: they
+    are resolved against ``base_dir`` when given, else the working directory, else the
+    nearest ancestor of ``dataset_dir`` where they exist.
+
+    Args:
+        dataset_dir: the dataset directory.
+        base_dir: where relative paths of the settings start.
+        **object_overrides: replace fields of the objects config (e.g. ``root=...``).
+
+    Raises:
+        EvaluationError: the settings or a grasp database cannot be found or read.
+    """
+    dataset_dir = Path(dataset_dir)
+    path = dataset_dir / "_done" / "settings.json"
+    try:
+        settings = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise EvaluationError(
+            f"{path} cannot be read ({exc}): evaluate a dataset made by "
+            "`datagen/generate.py stage=scenes`, or build SceneBuilder yourself"
+        ) from exc
+
+    def resolve(value: str) -> str:
+        p = Path(value).expanduser()
+        if p.is_absolute():
+            return str(p)
+        starts = [Path(base_dir)] if base_dir is not None else [Path.cwd()]
+        if base_dir is None:
+            starts += list(dataset_dir.resolve().parents)
+        for start in starts:
+            if (start / p).exists():
+                return str((start / p).resolve())
+        return str(starts[0] / p)
+
+    objects = dict(settings.get("objects", {}))
+    kind = objects.pop("kind", None)
+    if kind is None:
+        raise EvaluationError(f"{path} has no objects.kind")
+    for key in ("root", "data_root"):
+        if isinstance(objects.get(key), str):
+            objects[key] = resolve(objects[key])
+    objects.update(object_overrides)
+    object_set = make_object_set(kind, **objects)
+    gripper = GripperSpec.from_dict(settings["gripper"])
+    objects_dir = Path(resolve(str(settings.get("objects_dir", ""))))
+    planner = None
+    for name in object_set.names():
+        db_path = database_path(objects_dir, name)
+        if db_path.is_file():
+            planner = GraspDatabase.load(db_path).meta.get("planner")
+            break
+    if planner is None:
+        raise EvaluationError(
+            f"no grasp database of {object_set!r} in {objects_dir}: the labelling's contact "
+            "and quality settings are read from one"
+        )
+    grasps = settings.get("generator", {}).get("grasps")
+    config = GraspCheckConfig.from_labelling(planner, grasps)
+    return LabellingSetup(object_set, gripper, config, settings)
+
+
+# --------------------------------------------------------------------------------------------
+# helpers
+
+
+def _world_aabb(vertices: np.ndarray, T: np.ndarray) -> np.ndarray:
+    world = np.asarray(vertices) @ T[:3, :3].T + T[:3, 3]
+    return np.stack([world.min(axis=0), world.max(axis=0)])
+
+
+def _poses(grasps: GraspSet | GraspBatch | np.ndarray) -> np.ndarray:
+    if isinstance(grasps, GraspSet):
+        return grasps.poses
+    if isinstance(grasps, GraspBatch):
+        return grasps.poses()
+    T = np.asarray(grasps, dtype=np.float64)
+    if T.ndim == 2 and T.shape == (4, 4):
+        T = T[None]
+    if T.ndim != 3 or T.shape[1:] != (4, 4):
+        raise EvaluationError(f"T_world_grasp must have shape (K, 4, 4), got {T.shape}")
+    if not np.all(np.isfinite(T)):
+        raise EvaluationError("T_world_grasp contains NaN or infinite values")
+    return T
+
+
+def _batch(T_obj_grasp: np.ndarray) -> GraspBatch:
+    """Grasps whose :meth:`GraspBatch.poses` are ``T_obj_grasp`` (depth 0: p at the tips).
+
+    The y axis is rebuilt as z x x, as every pose of this package has it."""
+    z = T_obj_grasp[:, :3, 2]
+    return GraspBatch(
+        T_obj_grasp[:, :3, 3].copy(), -z, T_obj_grasp[:, :3, 0].copy(), np.zeros(len(z))
+    )
