@@ -1,0 +1,71 @@
+"""Planners from config: ``grasp_planner`` nodes (conf/grasp_planner/*.yaml) to callables.
+
+Evaluation runs rounds in worker processes, so a planner is described by a plain dict and
+built inside each worker (:func:`planner_factory` returns a picklable zero-argument callable).
+Kinds: ``network`` (the end-to-end model, :class:`graspnet2.eval.NetworkPlanner`); the
+sampling baselines register here too.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from graspnet2.eval.planner import GraspPlanner, NetworkPlanner
+from graspnet2.pipelines.config import ConfigError, to_container
+
+log = logging.getLogger(__name__)
+
+
+def _network(values: dict[str, Any]) -> GraspPlanner:
+    from graspnet2.inference.predictor import GraspPredictor
+    from graspnet2.pipelines.predict import predictor_overrides
+
+    checkpoint = values.pop("checkpoint", None)
+    if not checkpoint:
+        raise ConfigError("grasp_planner.checkpoint= is required for kind=network")
+    if not Path(checkpoint).is_file():
+        raise ConfigError(f"grasp_planner.checkpoint: no file {checkpoint}")
+    name = values.pop("name", "graspnet2")
+    trusted = bool(values.pop("trust_checkpoint", False))
+    predictor = GraspPredictor.from_checkpoint(
+        checkpoint, trusted=trusted, **predictor_overrides(values.pop("predictor", None))
+    )
+    if values:
+        raise ConfigError(
+            f"grasp_planner (kind=network): unknown key(s) {sorted(values)}; valid: checkpoint, "
+            "name, trust_checkpoint, predictor, torch_threads"
+        )
+    return NetworkPlanner(predictor, name=name)
+
+
+#: kind -> builder of a planner from the node's other values (which it consumes).
+PLANNER_KINDS: dict[str, Callable[[dict[str, Any]], GraspPlanner]] = {"network": _network}
+
+
+def build_planner(node: Any) -> GraspPlanner:
+    """A planner from a ``grasp_planner`` node or dict (``kind`` plus that kind's values).
+
+    Raises:
+        ConfigError: unknown kind or key, a missing checkpoint.
+    """
+    values = dict(to_container(node) or {})
+    kind = values.pop("kind", None)
+    if kind not in PLANNER_KINDS:
+        raise ConfigError(
+            f"grasp_planner.kind must be one of {sorted(PLANNER_KINDS)}, got {kind!r}"
+        )
+    threads = values.pop("torch_threads", None)
+    if threads:
+        import torch
+
+        torch.set_num_threads(int(threads))
+    return PLANNER_KINDS[kind](values)
+
+
+def planner_factory(node: Any) -> Callable[[], GraspPlanner]:
+    """A picklable zero-argument callable that builds the planner (in a worker process)."""
+    return functools.partial(build_planner, to_container(node))
