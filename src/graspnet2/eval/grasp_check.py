@@ -12,9 +12,12 @@ A grasp is checked the way the labels were made (``planning.scene_grasps`` and
    way in, so an object on top of the target blocks the grasp). A colliding grasp is negative.
 2. Object between the fingers: the jaws are closed by ray casting
    (:func:`graspnet2.planning.contacts.close_jaws`, the labels' contact model and
-   :class:`ContactConfig`) on every object whose bounding box meets the closing region. Each
-   pad touches the object it reaches first; when the two pads reach different objects the
-   grasp squeezes two objects and is negative; when no object closes validly it grasps air.
+   :class:`ContactConfig`) on every object whose bounding box meets the closing region,
+   each alone, as Algorithm 1 closed a label grasp on its own object; when several close, the
+   grasp is on the one nearest its grasp point p (given a GraspSet / GraspBatch; the largest
+   Q_c for bare poses) (``closing="first_touch"`` instead lets each pad touch the
+   object it reaches first and makes a grasp that squeezes two objects negative). When no
+   object closes validly the grasp holds nothing (free air) and is negative.
 3. Quality: Q_c of the contacts on that object (:func:`graspnet2.quality.score_grasps`, the
    labels' :class:`GraspQualityConfig`: soft-finger Ferrari-Canny, eq. 3, times Q_b, which
    with ``require_antipodal`` also needs hard-contact force closure). Positive iff Q_c > 0,
@@ -40,6 +43,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import trimesh
 
 from graspnet2.data.schema import SceneSample
 from graspnet2.eval.errors import EvaluationError
@@ -55,6 +59,7 @@ from graspnet2.quality import GraspQualityConfig, reference_quality, score_grasp
 log = logging.getLogger(__name__)
 
 _NO_OBJECT = -1
+CLOSING_MODES = ("per_object", "first_touch")
 _CORNERS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * 0.5
 
 
@@ -64,7 +69,7 @@ class Outcome(IntEnum):
     POSITIVE = 0  # collision-free, one object between the fingers, Q_c > 0
     COLLISION = 1  # the open gripper (with its approach volume) hits the ground or an object
     NO_OBJECT = 2  # the jaws close on nothing (free air, or an invalid closure)
-    TWO_OBJECTS = 3  # the pads first touch two different objects
+    TWO_OBJECTS = 3  # the pads first touch two different objects (closing="first_touch")
     NO_FORCE_CLOSURE = 4  # one object, but Q_c = 0
 
 
@@ -80,6 +85,14 @@ class GraspCheckConfig:
             ``1 / max vertex distance from the centre of mass`` (the planner's default).
         closing_margin_m: objects whose bounding box is within this distance of the closing
             region (the box between the open fingers) are closed on.
+        closing: which object a grasp closes on when several lie between the fingers.
+            "per_object" (the labels' rule): each is closed on alone, as Algorithm 1 closes a
+            grasp on its own object ignoring others that do not touch the open gripper, and
+            the grasp takes the one nearest its grasp point p (poses alone: the largest Q_c).
+            "first_touch" (physical): each pad
+            touches the object it reaches first; two different ones make the grasp negative
+            (``Outcome.TWO_OBJECTS``; about 2 % of the YCB test labels squeeze a second
+            object, so the labels themselves then fall short of precision 1).
     """
 
     collision: SceneGraspConfig = field(default_factory=SceneGraspConfig)
@@ -87,6 +100,7 @@ class GraspCheckConfig:
     quality: GraspQualityConfig = field(default_factory=GraspQualityConfig)
     torque_scale: float | None = None
     closing_margin_m: float = 0.001
+    closing: str = "per_object"
 
     def __post_init__(self) -> None:
         for name, cls in (
@@ -105,6 +119,8 @@ class GraspCheckConfig:
             raise EvaluationError(
                 f"torque_scale must be > 0 (1/m) or None, got {self.torque_scale}"
             )
+        if self.closing not in CLOSING_MODES:
+            raise EvaluationError(f"closing must be one of {CLOSING_MODES}, got {self.closing!r}")
         if not (np.isfinite(self.closing_margin_m) and 0 <= self.closing_margin_m < 0.1):
             raise EvaluationError(
                 f"closing_margin_m must be in [0, 0.1) metres, got {self.closing_margin_m}"
@@ -260,6 +276,7 @@ class GraspChecker:
         """Check grasps given as a :class:`GraspSet`, a :class:`GraspBatch` or (K, 4, 4) poses
         ``T_world_grasp`` (origin at the fingertips, x = opening, z = approach, metres)."""
         T = _poses(grasps)
+        points = grasps.points if isinstance(grasps, GraspSet | GraspBatch) else None
         K = len(T)
         if K == 0:
             return GraspCheck.empty()
@@ -270,7 +287,7 @@ class GraspChecker:
         q_c, score, width = np.zeros(K), np.zeros(K), np.zeros(K)
         free = np.flatnonzero(~collides)
         if len(free) and len(self.scene.objects):
-            self._close_and_score(T, free, object_index, outcome, q_c, score, width)
+            self._close_and_score(T, free, object_index, outcome, q_c, score, width, points)
         return GraspCheck(collides, object_index, q_c, score, width, outcome)
 
     def _close_and_score(
@@ -282,6 +299,7 @@ class GraspChecker:
         q_c: np.ndarray,
         score: np.ndarray,
         width: np.ndarray,
+        points: np.ndarray | None,
     ) -> None:
         cfg, M = self.config, len(self.scene.objects)
         corners = (
@@ -290,9 +308,12 @@ class GraspChecker:
         lo = corners.min(axis=1) - cfg.closing_margin_m
         hi = corners.max(axis=1) + cfg.closing_margin_m
         F = len(free)
-        # per pad, the distance it travels before its first touch, per object (inf: no touch)
+        # per (grasp, object): each pad's travel before its first touch (inf: no valid closing),
+        # and Q_c, score and width of closing on that object alone (as Algorithm 1 does)
         travel = np.full((F, M, 2), np.inf)
-        results: dict[int, tuple[np.ndarray, Any]] = {}
+        pair_qc = np.full((F, M), -1.0)
+        pair_score = np.zeros((F, M))
+        pair_width = np.zeros((F, M))
         half = 0.5 * self.gripper.max_opening_m
         for i, (obj, T_world_obj) in enumerate(
             zip(self.scene.objects, self.scene.T_world_obj, strict=True)
@@ -303,41 +324,54 @@ class GraspChecker:
                 continue
             T_obj_grasp = np.linalg.inv(T_world_obj)[None] @ T[free[rows]]
             contacts = close_jaws(obj.mesh, _batch(T_obj_grasp), self.gripper, cfg.contacts)
-            ok = contacts.valid
-            if not np.any(ok):
+            ok = np.flatnonzero(contacts.valid)
+            if not len(ok):
                 continue
             # contact x in the grasp frame: pad 0 starts at +w/2 moving -x, pad 1 at -w/2 (+x)
-            rel = contacts.points - T_obj_grasp[:, None, :3, 3]
-            x = np.einsum("kci,ki->kc", rel, T_obj_grasp[:, :3, 0])
+            rel = contacts.points[ok] - T_obj_grasp[ok, None, :3, 3]
+            x = np.einsum("kci,ki->kc", rel, T_obj_grasp[ok, :3, 0])
             C = x.shape[1] // 2
-            t0 = (half - x[:, :C]).min(axis=1)
-            t1 = (half + x[:, C:]).min(axis=1)
-            travel[rows[ok], i, 0] = t0[ok]
-            travel[rows[ok], i, 1] = t1[ok]
-            results[i] = (rows, contacts)
-        if not results:
-            return
-        touched = np.isfinite(travel[:, :, 0])
-        first0 = np.argmin(travel[:, :, 0], axis=1)
-        first1 = np.argmin(travel[:, :, 1], axis=1)
-        any_touch = touched.any(axis=1)
-        two = any_touch & (first0 != first1)
-        outcome[free[two]] = Outcome.TWO_OBJECTS
-        single = any_touch & (first0 == first1)
-        for i, (rows, contacts) in results.items():
-            mine = single[rows] & (first0[rows] == i) & contacts.valid
-            if not np.any(mine):
-                continue
+            travel[rows[ok], i, 0] = (half - x[:, :C]).min(axis=1)
+            travel[rows[ok], i, 1] = (half + x[:, C:]).min(axis=1)
             center, ts, q_ref = self._per_object[i]
             quality = score_grasps(
-                contacts.points[mine], contacts.normals[mine], center, ts, cfg.quality, q_ref
+                contacts.points[ok], contacts.normals[ok], center, ts, cfg.quality, q_ref
             )
-            k = free[rows[mine]]
-            object_index[k] = i
-            q_c[k] = quality.q_c
-            score[k] = quality.score
-            width[k] = contacts.width[mine]
-            outcome[k] = np.where(quality.q_c > 0, Outcome.POSITIVE, Outcome.NO_FORCE_CLOSURE)
+            pair_qc[rows[ok], i] = quality.q_c
+            pair_score[rows[ok], i] = quality.score
+            pair_width[rows[ok], i] = contacts.width[ok]
+        closes = pair_qc >= 0  # (F, M)
+        any_close = closes.any(axis=1)
+        if cfg.closing == "first_touch":
+            first0 = np.argmin(travel[:, :, 0], axis=1)
+            first1 = np.argmin(travel[:, :, 1], axis=1)
+            two = any_close & (first0 != first1)
+            outcome[free[two]] = Outcome.TWO_OBJECTS
+            chosen = np.where(any_close & ~two, first0, -1)
+        else:  # per_object: each object alone; several: the one nearest the grasp point
+            chosen = np.where(any_close, np.argmax(pair_qc, axis=1), -1)
+            several = np.flatnonzero(closes.sum(axis=1) > 1)
+            if len(several) and points is not None:
+                chosen[several] = self._nearest_object(points[free[several]], closes[several])
+        rows = np.flatnonzero(chosen >= 0)
+        i = chosen[rows]
+        k = free[rows]
+        object_index[k] = i
+        q_c[k] = pair_qc[rows, i]
+        score[k] = pair_score[rows, i]
+        width[k] = pair_width[rows, i]
+        outcome[k] = np.where(q_c[k] > 0, Outcome.POSITIVE, Outcome.NO_FORCE_CLOSURE)
+
+    def _nearest_object(self, points_world: np.ndarray, candidates: np.ndarray) -> np.ndarray:
+        """(R,) per row, the candidate object (R, M) whose surface is nearest the point."""
+        dist = np.full(candidates.shape, np.inf)
+        for i in np.flatnonzero(candidates.any(axis=0)):
+            rows = np.flatnonzero(candidates[:, i])
+            T = self.scene.T_world_obj[i]
+            local = (points_world[rows] - T[:3, 3]) @ T[:3, :3]
+            _, d, _ = trimesh.proximity.closest_point(self.scene.objects[i].mesh, local)
+            dist[rows, i] = d
+        return np.argmin(dist, axis=1)
 
 
 def check_grasps(
