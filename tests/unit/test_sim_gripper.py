@@ -89,8 +89,9 @@ def test_top_down_grasp_of_a_box_lifts_it(world):
     assert outcome.held_body == box_body
     assert outcome.approach_fraction == 1.0
     assert sim.T_world_obj(0)[2, 3] - z0 > 0.08  # lifted 10 cm, held
-    # held between the fingers: the gap is about the box width (solver penetration: a few mm)
-    assert BOX_M - 0.008 < outcome.finger_gap_m < BOX_M + 0.002
+    # held between the fingers, centred: the gap is the box width (solver penetration < 2 mm)
+    assert BOX_M - 0.002 < outcome.finger_gap_m < BOX_M + 0.001
+    assert np.linalg.norm(sim.T_world_obj(0)[:2, 3]) < 0.003
 
 
 def test_grasp_in_empty_air_holds_nothing(world):

@@ -711,9 +711,9 @@ class HighestPointPlanner:
     """A sampling-free sanity baseline: one top-down grasp at the highest object in the cloud.
 
     The cloud's points higher than ``ground_m`` are objects; the grasp's point p is the xy
-    centroid of the points within ``top_band_m`` of the highest one (and ``radius_m`` of it in
-    xy), its normal n = +z (the gripper comes straight down), its opening r the narrowest
-    horizontal direction of those points (a 2D PCA), and its depth d puts the fingertips
+    centroid (three mean-shift steps of radius ``radius_m``) of the points within ``top_band_m``
+    of the highest one, its normal n = +z (the gripper comes straight down), its opening r the
+    narrowest horizontal direction of those points (a 2D PCA), and its depth d puts the fingertips
     ``depth_m`` below the top (but not below ``ground_m``). A second grasp with r turned by 90
     degrees comes second. Not a serious planner: it checks the pipeline and the simulator.
     """
@@ -724,7 +724,7 @@ class HighestPointPlanner:
         self,
         depth_m: float = 0.025,
         ground_m: float = 0.005,
-        top_band_m: float = 0.01,
+        top_band_m: float = 0.005,
         radius_m: float = 0.03,
     ) -> None:
         self.depth_m = depth_m
@@ -738,11 +738,11 @@ class HighestPointPlanner:
         if len(pts) == 0:
             return GraspSet.empty()
         top = pts[np.argmax(pts[:, 2])]
-        near = pts[
-            (pts[:, 2] > top[2] - self.top_band_m)
-            & (np.linalg.norm(pts[:, :2] - top[:2], axis=1) < self.radius_m)
-        ]
-        xy = near[:, :2].mean(axis=0)
+        band = pts[pts[:, 2] > top[2] - self.top_band_m]
+        xy = top[:2]
+        for _ in range(3):  # mean shift: the highest point may be on an edge of the top face
+            near = band[np.linalg.norm(band[:, :2] - xy, axis=1) < self.radius_m]
+            xy = near[:, :2].mean(axis=0)
         r = np.array([1.0, 0.0])
         if len(near) >= 3:
             evals, evecs = np.linalg.eigh(np.cov((near[:, :2] - xy).T))

@@ -61,7 +61,9 @@ class SimGripperConfig:
         approach_speed_m_s: speed of the linear approach from the pre-grasp to the grasp pose.
         lift_m: the grasp is lifted this far along world +z.
         lift_speed_m_s: speed of the lift.
-        finger_speed_m_s: largest closing speed of each finger.
+        finger_speed_m_s: largest closing speed of each finger. Faster fingers hit an object
+            hard enough to sink into it (40 N at 0.1 m/s: 7 mm into a 40 mm box at 240 Hz,
+            which then squeezed it out sideways); at 0.04 m/s the gap on a 40 mm box is 39.8 mm.
         close_max_steps: at most this many steps of closing (the fingers stop earlier when they
             no longer move).
         hold_steps: steps at the top of the lift before the held object is checked.
@@ -82,8 +84,8 @@ class SimGripperConfig:
     approach_speed_m_s: float = 0.1
     lift_m: float = 0.1
     lift_speed_m_s: float = 0.1
-    finger_speed_m_s: float = 0.1
-    close_max_steps: int = 240
+    finger_speed_m_s: float = 0.04
+    close_max_steps: int = 300
     hold_steps: int = 24
     min_lift_fraction: float = 0.5
     contact_tolerance_m: float = 0.001

@@ -1,0 +1,280 @@
+"""Tests for the clutter world (sim.clutter) and the clutter-removal benchmark (eval.clutter)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from graspnet2.eval import EvaluationError, PlannerInput
+from graspnet2.eval.clutter import (
+    END_CLEARED,
+    END_CONSECUTIVE_FAILURES,
+    END_MAX_ATTEMPTS,
+    END_NO_GRASPS,
+    NO_GRASPS,
+    PROTOCOLS,
+    AttemptRecord,
+    ClutterProtocol,
+    HighestPointPlanner,
+    RoundRecord,
+    round_path,
+    run_clutter,
+    run_round,
+    summarize,
+)
+from graspnet2.geometry import GripperSpec
+from graspnet2.geometry.camera import CameraIntrinsics
+from graspnet2.inference.grasp_set import GraspSet
+from graspnet2.objects import MeshFolderConfig, MeshFolderObjectSet, ObjectMesh
+from graspnet2.sim import SimConfigError
+from graspnet2.sim.clutter import ClutterWorld, ClutterWorldConfig
+
+YCB = Path("/work/shared/ycb")
+#: A small camera keeps the embree renders of the tests cheap.
+SMALL_CAMERA = CameraIntrinsics.from_fov(160, 120)
+WORLD = ClutterWorldConfig(intrinsics=SMALL_CAMERA)
+
+
+def _pool() -> list[ObjectMesh]:
+    return [
+        ObjectMesh("box_a", trimesh.creation.box(extents=(0.04, 0.03, 0.05))),
+        ObjectMesh("box_b", trimesh.creation.box(extents=(0.035, 0.035, 0.035))),
+        ObjectMesh("cylinder", trimesh.creation.cylinder(radius=0.018, height=0.06)),
+    ]
+
+
+def _protocol(**changes) -> ClutterProtocol:
+    base = ClutterProtocol("test", 2, "pile", max_attempts=3, rounds=1, seeds=(0,))
+    return dataclasses.replace(base, **changes)
+
+
+def _air_grasp() -> GraspSet:
+    """One top-down grasp far outside the tote: always "nothing held"."""
+    return GraspSet.create(
+        points=[[0.5, 0.5, 0.1]], approach=[[0, 0, 1]], opening=[[1, 0, 0]], depth=0.02,
+        width=0.04, score=[1.0],
+    )  # fmt: skip
+
+
+class Scripted:
+    """Returns a fixed answer (or raises) and counts its calls."""
+
+    name = "scripted"
+
+    def __init__(self, answer) -> None:
+        self.answer = answer
+        self.calls = 0
+
+    def __call__(self, observation: PlannerInput) -> GraspSet:
+        self.calls += 1
+        assert observation.points_scene.shape[1] == 3
+        assert observation.T_scene_cam is not None and observation.depth_m is not None
+        if isinstance(self.answer, Exception):
+            raise self.answer
+        return self.answer
+
+
+# ------------------------------------------------------------------------------- the world
+def test_world_config_validation():
+    with pytest.raises(SimConfigError, match="unknown clutter scene"):
+        ClutterWorldConfig(scene="heap")
+    with pytest.raises(SimConfigError, match="min <= max"):
+        ClutterWorldConfig(camera_distance_range_m=(0.8, 0.5))
+
+
+def test_pile_world_is_deterministic_and_observed():
+    poses = []
+    for _ in range(2):
+        with ClutterWorld(_pool(), GripperSpec(), WORLD, np.random.default_rng(3)) as world:
+            assert world.remaining == [0, 1, 2] and world.num_placed == 3
+            poses.append(np.stack([world.T_world_obj(k) for k in world.remaining]))
+            obs = world.observe()
+            half = 0.5 * WORLD.drop.tote_size_m
+            assert np.all(np.abs(obs.points_world[:, :2]) <= half + 1e-6)
+            assert set(np.unique(obs.segment)) <= {-1, 0, 1, 2}
+            world.remove(1)
+            assert world.remaining == [0, 2]
+            obs = world.observe()
+            assert 1 not in set(np.unique(obs.segment))
+            with pytest.raises(SimConfigError, match="not in the world"):
+                world.remove(1)
+    np.testing.assert_allclose(poses[0], poses[1])
+    assert np.all(poses[0][:, 2, 3] > 0) and np.all(poses[0][:, 2, 3] < 0.12)
+
+
+def test_packed_world_stands_objects_upright_apart():
+    config = dataclasses.replace(WORLD, scene="packed")
+    with ClutterWorld(_pool(), GripperSpec(), config, np.random.default_rng(1)) as world:
+        assert world.num_placed + len(world.lost_during("setup")) == 3
+        assert world.num_placed >= 2
+        for k in world.remaining:
+            T = world.T_world_obj(k)
+            assert T[:3, 2] @ np.array([0.0, 0.0, 1.0]) > 0.99  # object z still up
+        bodies = [world.body(k) for k in world.remaining]
+        for i, a in enumerate(bodies):
+            for b in bodies[i + 1 :]:
+                points = world.client.getClosestPoints(a, b, distance=0.0)
+                assert all(p[8] > -1e-3 for p in points)
+
+
+def test_held_object_is_removed_by_execute_grasp():
+    """A single box grasped at its top centre: success, removed, the world is empty."""
+    box = [ObjectMesh("box", trimesh.creation.box(extents=(0.04, 0.04, 0.04)))]
+    config = dataclasses.replace(WORLD, scene="packed")
+    with ClutterWorld(box, GripperSpec(), config, np.random.default_rng(0)) as world:
+        T_world_obj = world.T_world_obj(0)
+        T = np.eye(4)
+        T[:3, :3] = T_world_obj[:3, :3] @ np.diag([1.0, -1.0, -1.0])  # opening along a face
+        T[:3, 3] = T_world_obj[:3, 3] + (0.0, 0.0, 0.0)  # centre: tips 2 cm below the top
+        outcome = world.execute_grasp(T)
+        assert outcome.success, outcome
+        assert outcome.held_object == 0
+        assert world.remaining == []
+
+
+@pytest.mark.skipif(not (YCB / "meshes").is_dir(), reason="no YCB copy at /work/shared/ycb")
+def test_ycb_packed_world_builds_and_renders():
+    object_set = MeshFolderObjectSet(MeshFolderConfig(root=str(YCB)))
+    names = [n for n in object_set.names() if n.startswith(("005_", "009_"))]
+    objects = [object_set.load(n) for n in names]
+    config = dataclasses.replace(WORLD, scene="packed")
+    with ClutterWorld(objects, GripperSpec(), config, np.random.default_rng(0)) as world:
+        assert world.num_placed >= 1
+        assert len(world.observe()) > 0
+
+
+# ------------------------------------------------------------------------------- protocols
+def test_presets_follow_the_paper_and_vgn():
+    paper, pile, packed = PROTOCOLS["paper"], PROTOCOLS["vgn_pile"], PROTOCOLS["vgn_packed"]
+    assert (paper.num_objects, paper.max_attempts, paper.rounds, paper.scene) == (6, 10, 20, "pile")
+    assert not paper.end_on_no_grasps
+    for p, scene in ((pile, "pile"), (packed, "packed")):
+        assert (p.num_objects, p.max_consecutive_failures, p.rounds, p.scene) == (5, 2, 100, scene)
+        assert p.end_on_no_grasps and p.max_attempts is None and len(p.seeds) > 1
+
+
+def test_protocol_validation():
+    with pytest.raises(EvaluationError, match="never end"):
+        ClutterProtocol("x", 3)
+    with pytest.raises(EvaluationError, match="scene"):
+        ClutterProtocol("x", 3, "heap", max_attempts=2)
+    with pytest.raises(EvaluationError, match="distinct"):
+        ClutterProtocol("x", 3, max_attempts=2, seeds=(1, 1))
+
+
+def test_failing_planner_uses_up_max_attempts():
+    planner = Scripted(_air_grasp())
+    record = run_round(planner, _pool(), _protocol(), 0, 0, world_config=WORLD)
+    assert record.end_reason == END_MAX_ATTEMPTS
+    assert planner.calls == 3 and record.num_attempts == 3 and record.successes == 0
+    assert all(a.reason == "nothing held" and a.executed for a in record.attempts)
+    assert record.removed == 0 and record.objects == 2
+
+
+def test_vgn_rules_end_after_two_consecutive_failures():
+    planner = Scripted(_air_grasp())
+    protocol = PROTOCOLS["vgn_pile"].replace(num_objects=2, rounds=1, seeds=(0,))
+    record = run_round(planner, _pool(), protocol, 0, 0, world_config=WORLD)
+    assert record.end_reason == END_CONSECUTIVE_FAILURES
+    assert planner.calls == 2 and record.num_attempts == 2
+
+
+def test_no_grasps_ends_a_vgn_round_but_costs_a_paper_attempt():
+    protocol = PROTOCOLS["vgn_packed"].replace(num_objects=1, rounds=1, seeds=(0,))
+    vgn = run_round(Scripted(GraspSet.empty()), _pool(), protocol, 0, 0, world_config=WORLD)
+    assert vgn.end_reason == END_NO_GRASPS
+    assert vgn.num_attempts == 0 and len(vgn.attempts) == 1
+    assert not vgn.attempts[0].counted
+    paper = run_round(Scripted(GraspSet.empty()), _pool(), _protocol(), 0, 0, world_config=WORLD)
+    assert paper.end_reason == END_MAX_ATTEMPTS and paper.num_attempts == 3
+    assert all(a.reason == NO_GRASPS and not a.executed for a in paper.attempts)
+
+
+def test_raising_planner_costs_attempts_and_the_round_completes(tmp_path):
+    planner = Scripted(RuntimeError("boom"))
+    summary = run_clutter(lambda: planner, _pool(), _protocol(), tmp_path, progress=False)
+    record = RoundRecord.load(round_path(tmp_path, 0, 0))
+    assert record.end_reason == END_MAX_ATTEMPTS and record.num_attempts == 3
+    assert all(a.reason.startswith("planner error: RuntimeError: boom") for a in record.attempts)
+    assert summary.attempts == 3 and summary.success_rate == 0.0
+
+
+def test_highest_point_planner_clears_a_single_box():
+    pool = [ObjectMesh("box", trimesh.creation.box(extents=(0.04, 0.04, 0.04)))]
+    protocol = _protocol(num_objects=1)
+    record = run_round(HighestPointPlanner(), pool, protocol, 0, 0, world_config=WORLD)
+    assert record.end_reason == END_CLEARED
+    assert record.removed == 1 and record.successes == 1
+    assert record.attempts[0].held_object == 0
+
+
+def test_resume_skips_finished_rounds(tmp_path):
+    calls = {"factory": 0}
+    planner = Scripted(_air_grasp())
+
+    def factory():
+        calls["factory"] += 1
+        return planner
+
+    protocol = _protocol(num_objects=1, max_attempts=1, rounds=2)
+    first = run_clutter(factory, _pool(), protocol, tmp_path, progress=False)
+    assert planner.calls == 2 and first.rounds == 2
+    assert round_path(tmp_path, 0, 1).is_file() and (tmp_path / "summary.json").is_file()
+    round_path(tmp_path, 0, 1).unlink()  # as if interrupted before round 1 was written
+    run_clutter(factory, _pool(), protocol, tmp_path, progress=False)
+    assert planner.calls == 3  # only round 1 ran again
+    again = run_clutter(factory, _pool(), protocol, tmp_path, progress=False)
+    assert planner.calls == 3 and calls["factory"] == 2  # nothing left: no planner built
+    assert again.to_dict() == json.loads((tmp_path / "summary.json").read_text())
+    with pytest.raises(EvaluationError, match="another out_dir"):
+        run_clutter(factory, _pool(), protocol.replace(max_attempts=5), tmp_path, progress=False)
+
+
+# ------------------------------------------------------------------------------- summary
+def _record(seed: int, objects: int, outcomes: list[bool], planner_s: float = 0.1) -> RoundRecord:
+    attempts = [AttemptRecord(planner_s, 1, True, ok, "success" if ok else "x") for ok in outcomes]
+    return RoundRecord(
+        protocol={"name": "t"}, planner="p", seed=seed, round=0, object_names=[], objects=objects,
+        removed=sum(outcomes), lost_setup=[], fell_out=[], attempts=attempts, end_reason="e",
+        wall_seconds=1.0, physics_steps=0,
+    )  # fmt: skip
+
+
+def test_summary_arithmetic():
+    records = [
+        _record(0, 4, [True, False, True, True]),  # 3/4 attempts, 3/4 removed
+        _record(0, 2, [False, False]),  # 0/2, 0/2
+        _record(1, 5, [True] * 5, planner_s=0.3),  # 5/5, 5/5
+    ]
+    s = summarize(records)
+    assert (s.rounds, s.attempts, s.successes, s.objects, s.removed) == (3, 11, 8, 11, 8)
+    assert s.success_rate == pytest.approx(8 / 11)
+    assert s.completion_rate == pytest.approx(8 / 11)
+    assert s.completion_rate_round_mean == pytest.approx((0.75 + 0.0 + 1.0) / 3)
+    assert s.per_seed[0]["success_rate"] == pytest.approx(3 / 6)
+    assert s.per_seed[1]["completion_rate"] == pytest.approx(1.0)
+    assert s.success_rate_mean == pytest.approx(0.75)
+    assert s.success_rate_std == pytest.approx(np.std([0.5, 1.0], ddof=1))
+    assert s.planner_seconds_mean == pytest.approx((6 * 0.1 + 5 * 0.3) / 11)
+    empty = summarize([_record(0, 3, [])])
+    assert np.isnan(empty.success_rate) and empty.to_dict()["success_rate"] is None
+
+
+@pytest.mark.slow
+def test_parallel_workers_match_in_process(tmp_path):
+    import functools
+
+    protocol = _protocol(num_objects=1, max_attempts=2, rounds=2)
+    factory = functools.partial(HighestPointPlanner)
+    serial = run_clutter(factory, _pool(), protocol, tmp_path / "a", progress=False)
+    parallel = run_clutter(factory, _pool(), protocol, tmp_path / "b", workers=2, progress=False)
+    for r in range(2):
+        a = RoundRecord.load(round_path(tmp_path / "a", 0, r))
+        b = RoundRecord.load(round_path(tmp_path / "b", 0, r))
+        assert [x.reason for x in a.attempts] == [x.reason for x in b.attempts]
+    assert serial.success_rate == parallel.success_rate
