@@ -225,7 +225,7 @@ class ClutterWorld:
                 phys.add(obj, T)
                 body = phys.bodies[index]
                 others = [phys.bodies[self._index[j]] for j in self._index]
-                if not any(c.getClosestPoints(body, other, distance=0.0) for other in others):
+                if not any(_penetrates(c, body, other) for other in others):
                     self._index[k] = index
                     phys.settle(cfg.release_max_steps)
                     break
@@ -345,3 +345,8 @@ class ClutterWorld:
     def client(self):  # noqa: ANN201 (a BulletClient)
         """The physics client (for tests and debugging)."""
         return self._phys.client
+
+
+def _penetrates(client, a: int, b: int) -> bool:
+    """Whether bodies ``a`` and ``b`` overlap (closest-point distance below zero)."""
+    return any(p[8] < 0.0 for p in client.getClosestPoints(a, b, distance=0.0))

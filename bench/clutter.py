@@ -1,0 +1,96 @@
+"""Benchmark of the simulated clutter-removal benchmark (issue 6) on one core.
+
+Writes outputs/bench/clutter.json: simulated grasp attempts per minute per core (scene building,
+rendering, planning, execution and settling all included), and the median time of a planner
+call, an execution and a round, with the sampling-free ``HighestPointPlanner`` as the planner,
+for the paper protocol (6-object piles) and VGN's packed protocol (5 objects).
+
+    python bench/clutter.py [--rounds 3] [--objects 20]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from graspnet2.eval.clutter import (  # noqa: E402
+    PROTOCOLS,
+    HighestPointPlanner,
+    RoundRecord,
+    load_object_pool,
+    round_path,
+    run_clutter,
+)
+from graspnet2.objects import make_object_set  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def bench_protocol(name: str, rounds: int, pool) -> dict:
+    protocol = PROTOCOLS[name].replace(rounds=rounds, seeds=(0,))
+    with tempfile.TemporaryDirectory() as out:
+        t0 = time.perf_counter()
+        summary = run_clutter(HighestPointPlanner, pool, protocol, out, workers=1, progress=False)
+        wall = time.perf_counter() - t0
+        records = [RoundRecord.load(round_path(out, 0, r)) for r in range(rounds)]
+    calls = [a for r in records for a in r.attempts]
+    executed = [a for a in calls if a.executed]
+    attempts = sum(r.num_attempts for r in records)
+    steps = sum(r.physics_steps for r in records)
+    planner_s = sum(a.planner_seconds for a in calls)
+    execute_s = sum(a.execute_seconds for a in executed)
+    round_s = sum(r.wall_seconds for r in records)
+    return {
+        "protocol": name,
+        "rounds": rounds,
+        "attempts": attempts,
+        "attempts_per_min_per_core": 60.0 * attempts / wall,
+        "median_planner_call_s": float(np.median([a.planner_seconds for a in calls])),
+        "median_execute_s": float(np.median([a.execute_seconds for a in executed])),
+        "median_round_s": float(np.median([r.wall_seconds for r in records])),
+        "physics_steps_per_s": steps / round_s,
+        "fraction": {
+            "planner": planner_s / round_s,
+            "execute_and_settle": execute_s / round_s,
+            "build_scene_and_render": 1.0 - (planner_s + execute_s) / round_s,
+        },
+        "success_rate": summary.success_rate,
+        "completion_rate": summary.completion_rate,
+        "end_reasons": summary.end_reasons,
+        "wall_s": wall,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--objects", type=int, default=20)
+    parser.add_argument("--out", type=Path, default=REPO / "outputs" / "bench" / "clutter.json")
+    args = parser.parse_args()
+    pool = load_object_pool(make_object_set("random_urdfs", limit=args.objects))
+    rows = [bench_protocol(name, args.rounds, pool) for name in ("paper", "vgn_packed")]
+    result = {
+        "benchmark": "clutter_removal",
+        "planner": HighestPointPlanner.name,
+        "object_set": f"random_urdfs[:{args.objects}]",
+        "camera": "640 x 480, embree",
+        "cores": 1,
+        "protocols": {row["protocol"]: row for row in rows},
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=1))
+    print(json.dumps(result, indent=1))
+
+
+if __name__ == "__main__":
+    main()
