@@ -779,11 +779,16 @@ def plot_pr_curves(
         c = result.curve
         if not len(c.thresholds) or not np.all(np.isfinite(c.recall)):
             continue
+        reached = (
+            f"RAHP {result.rahp:.3f}"
+            if result.threshold is not None
+            else f"{100 * result.config.target_precision:g} % never reached"
+        )
         (line,) = ax.step(
             c.recall,
             c.precision,
             where="post",
-            label=f"{label} (AP {result.average_precision:.3f})",
+            label=f"{label} (AP {result.average_precision:.3f}, {reached})",
         )
         target = result.config.target_precision
         if result.threshold is not None:
@@ -792,10 +797,10 @@ def plot_pr_curves(
                 [result.precision_at_rahp],
                 "o",
                 color=line.get_color(),
-                label=f"RAHP {result.rahp:.3f} @ t={result.threshold:.3f}",
+                label=f"{label}: RAHP at t = {result.threshold:.3f}",
             )
     if target is not None:
-        ax.axhline(target, color="grey", linestyle="--", linewidth=0.8)
+        ax.axhline(target, color="grey", linestyle="--", linewidth=0.8, label="target precision")
     ax.set_xlabel("recall of label grasps")
     ax.set_ylabel("precision (Q_c > 0, collision-free)")
     ax.set_xlim(0.0, 1.0)
