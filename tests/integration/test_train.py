@@ -15,7 +15,12 @@ from graspnet2.data.synthetic import write_synthetic_dataset
 from graspnet2.pipelines.paths import CONFIG_DIR
 from graspnet2.pipelines.train import build_module, run
 
-EXPERIMENTS = sorted(p.stem for p in (CONFIG_DIR / "experiment").glob("*.yaml") if p.stem != "ycb")
+# datagen (ycb) and evaluate (eval_*) experiments are composed by their own apps' tests
+EXPERIMENTS = sorted(
+    p.stem
+    for p in (CONFIG_DIR / "experiment").glob("*.yaml")
+    if p.stem != "ycb" and not p.stem.startswith("eval_")
+)
 TINY = [
     "model=tiny",
     "data.config.batch_size=2",

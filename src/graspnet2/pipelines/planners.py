@@ -2,8 +2,8 @@
 
 Evaluation runs rounds in worker processes, so a planner is described by a plain dict and
 built inside each worker (:func:`planner_factory` returns a picklable zero-argument callable).
-Kinds: ``network`` (the end-to-end model, :class:`graspnet2.eval.NetworkPlanner`); the
-sampling baselines register here too.
+Kinds: ``network`` (the end-to-end model, :class:`graspnet2.eval.NetworkPlanner`),
+``highest_point`` (a top-down sanity baseline), and the sampling baselines.
 """
 
 from __future__ import annotations
@@ -42,8 +42,25 @@ def _network(values: dict[str, Any]) -> GraspPlanner:
     return NetworkPlanner(predictor, name=name)
 
 
+def _highest_point(values: dict[str, Any]) -> GraspPlanner:
+    from graspnet2.eval.clutter import HighestPointPlanner
+
+    name = values.pop("name", None)
+    try:
+        planner = HighestPointPlanner(**values)
+    except TypeError as exc:
+        raise ConfigError(f"grasp_planner (kind=highest_point): {exc}") from exc
+    values.clear()
+    if name:
+        planner.name = name
+    return planner
+
+
 #: kind -> builder of a planner from the node's other values (which it consumes).
-PLANNER_KINDS: dict[str, Callable[[dict[str, Any]], GraspPlanner]] = {"network": _network}
+PLANNER_KINDS: dict[str, Callable[[dict[str, Any]], GraspPlanner]] = {
+    "network": _network,
+    "highest_point": _highest_point,
+}
 
 
 def build_planner(node: Any) -> GraspPlanner:

@@ -1,0 +1,24 @@
+"""Evaluation entry point (Hydra app): ``python evaluate.py [+experiment=eval_NAME]``.
+
+RAHP on labelled test scenes and simulated clutter removal for one planner; see
+conf/evaluate.yaml and docs/evaluation.md. Running the same command again resumes.
+"""
+
+from __future__ import annotations
+
+import hydra
+from omegaconf import DictConfig
+
+from graspnet2.pipelines.paths import CONFIG_DIR
+
+
+@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="evaluate")
+def main(cfg: DictConfig) -> float:
+    from graspnet2.pipelines.evaluate import run
+
+    metrics = run(cfg)
+    return float(metrics.get("rahp", metrics.get("clutter/known/success_rate", float("nan"))))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,333 @@
+"""Evaluation pipeline: ``run(cfg)`` measures one planner by RAHP and simulated clutter removal.
+
+* ``rahp`` (paper VI.A): every dataset of ``rahp.datasets`` is evaluated on its test split
+  against the object models it was generated from (recovered from its ``_done/settings.json``);
+  per-view records go to ``OUT/rahp/NAME.jsonl`` as they finish, so a rerun resumes. Writes
+  ``rahp.json``, ``pr_curves.png`` and ``calibration.json`` (the category threshold that
+  reaches the target precision on the pooled views; ``scripts/export_checkpoint.py
+  --calibration`` stores it in a release checkpoint, where the predictor picks it up).
+* ``clutter`` (paper VI.B, Table I; VGN/GIGA): rounds of the chosen protocol on the known and
+  the novel object sets, in parallel over cores, one JSON per round (resume), then
+  ``clutter.json``, ``clutter.png``.
+
+Both end in ``report.md`` (the tables) and ``report.json`` (everything), and return the flat
+metrics (``rahp``, ``clutter/known/success_rate``, ...) for Hydra sweeps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import logging
+import math
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig
+
+from graspnet2.atomic import atomic_write_json
+from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.objects.mesh import ObjectMesh
+from graspnet2.objects.sets import load_valid_objects, make_object_set
+from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
+from graspnet2.pipelines.parallel import worker_count
+from graspnet2.pipelines.planners import build_planner, planner_factory
+
+log = logging.getLogger(__name__)
+
+TASKS = ("rahp", "clutter")
+CLUTTER_SETS = ("known", "novel")
+
+
+# ------------------------------------------------------------------------------ object pools
+def min_extent_m(obj: ObjectMesh) -> float:
+    """Smallest side of the object's oriented bounding box, metres."""
+    return float(np.min(obj.mesh.bounding_box_oriented.primitive.extents))
+
+
+def load_clutter_objects(
+    specs: list[dict[str, Any]], max_min_extent_m: float | None = None
+) -> list[ObjectMesh]:
+    """The valid objects of every object set in ``specs`` (``objects`` nodes), optionally only
+    those whose smallest bounding-box side is below ``max_min_extent_m`` (the gripper can
+    close on them at all). Picklable with ``functools.partial`` (built in each worker).
+
+    Raises:
+        ConfigError: an object set is empty after validation and the filter.
+    """
+    pool: list[ObjectMesh] = []
+    for spec in specs:
+        values = dict(spec)
+        kind = values.pop("kind")
+        object_set = make_object_set(kind, **values)
+        objects, rejects = load_valid_objects(object_set)
+        kept = [o for o in objects if max_min_extent_m is None or min_extent_m(o) <= max_min_extent_m]
+        log.info(
+            "%s: %d objects (%d invalid, %d too wide for the gripper)",
+            object_set,
+            len(kept),
+            len(rejects),
+            len(objects) - len(kept),
+        )
+        pool += kept
+    if not pool:
+        raise ConfigError(f"no usable clutter object in {specs}")
+    return pool
+
+
+def _object_specs(node: Any, where: str) -> list[dict[str, Any]]:
+    values = to_container(node)
+    specs = [values] if isinstance(values, dict) else list(values or [])
+    out = []
+    for spec in specs:
+        if not isinstance(spec, dict) or "kind" not in spec:
+            raise ConfigError(f"{where}: each object set needs a kind, got {spec!r}")
+        root = spec.get("root")
+        if spec["kind"] == "mesh_folder" and (root is None or not Path(root).is_dir()):
+            log.warning("%s: skipping mesh folder %s (not found)", where, root)
+            continue
+        out.append(spec)
+    return out
+
+
+# ------------------------------------------------------------------------------------ RAHP
+def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], dict[str, float]]:
+    """RAHP per dataset and pooled; writes rahp.json, pr_curves.png, calibration.json."""
+    from graspnet2.eval.grasp_check import labelling_from_dataset
+    from graspnet2.eval.rahp import RahpConfig, RahpResult, evaluate_rahp, iter_split, plot_pr_curves
+
+    rcfg = cfg.rahp
+    config = to_dataclass(RahpConfig, rcfg.get("config"), "rahp.config")
+    results: dict[str, RahpResult] = {}
+    for entry in to_container(rcfg.datasets) or []:
+        root = Path(entry["root"] if isinstance(entry, dict) else entry)
+        name = root.parent.name if root.name == "dataset" else root.name
+        if not (root / "_done" / "settings.json").is_file():
+            log.warning("rahp: skipping %s (no generated dataset there)", root)
+            continue
+        overrides = dict((entry.get("objects") or {}) if isinstance(entry, dict) else {})
+        if overrides.pop("kind", None) is not None:
+            log.warning("rahp: %s: objects.kind comes from the dataset's settings; ignored", root)
+        try:
+            setup = labelling_from_dataset(root, **overrides)
+        except Exception as exc:  # noqa: BLE001 (one missing object set must not stop the rest)
+            log.warning("rahp: skipping %s: %s", root, exc)
+            continue
+        log.info("rahp: %s (%s), split %s", name, setup.object_set, rcfg.split)
+        results[name] = evaluate_rahp(
+            planner,
+            iter_split(root, rcfg.split),
+            setup.builder(),
+            config=config,
+            records_path=out / "rahp" / f"{name}.jsonl",
+            max_views=rcfg.get("max_views"),
+            name=getattr(planner, "name", None),
+        )
+    if not results:
+        raise ConfigError(
+            "rahp: none of rahp.datasets holds a generated dataset; generate one "
+            "(datagen/generate.py stage=scenes) or set tasks=[clutter]"
+        )
+    if len(results) > 1:
+        first = next(iter(results.values()))
+        pooled = RahpResult.from_records(
+            [r for res in results.values() for r in res.records], config, first.name
+        )
+        results = {"all": pooled, **results}
+    report = {name: res.to_json(views=False) for name, res in results.items()}
+    atomic_write_json(out / "rahp.json", report, indent=1)
+    plot_pr_curves(results, out / "pr_curves.png")
+    main = next(iter(results.values()))
+    atomic_write_json(
+        out / "calibration.json",
+        {
+            "category_threshold": main.threshold,
+            "target_precision": config.target_precision,
+            "rahp": _finite(main.rahp),
+            "views": main.num_views,
+            "datasets": [n for n in results if n != "all"],
+        },
+        indent=1,
+    )
+    metrics = {
+        f"rahp/{name}/{k}" if name != "all" or len(results) == 1 else f"rahp/{k}": v
+        for name, res in results.items()
+        for k, v in res.metrics().items()
+    }
+    metrics["rahp"] = main.rahp
+    return report, metrics
+
+
+# --------------------------------------------------------------------------------- clutter
+def run_clutter_sets(
+    cfg: DictConfig, gripper: GripperSpec, out: Path
+) -> tuple[dict[str, Any], dict[str, float]]:
+    """The clutter protocol on each object set of ``clutter.sets``; writes clutter.json/png."""
+    from graspnet2.eval.clutter import get_protocol, run_clutter
+    from graspnet2.sim.clutter import ClutterWorldConfig
+
+    ccfg = cfg.clutter
+    protocol = get_protocol(str(ccfg.protocol))
+    changes = {k: ccfg.get(k) for k in ("rounds", "seeds") if ccfg.get(k) is not None}
+    if "seeds" in changes:
+        changes["seeds"] = tuple(int(s) for s in changes["seeds"])
+    if changes:
+        protocol = protocol.replace(**changes)
+    fraction = ccfg.get("graspable_fraction")
+    max_extent = None if fraction is None else float(fraction) * gripper.max_opening_m
+    world = to_dataclass(ClutterWorldConfig, ccfg.get("world"), "clutter.world")
+    workers = worker_count(int(cfg.num_workers), protocol.rounds * len(protocol.seeds))
+    factory = planner_factory(cfg.grasp_planner)
+    summaries: dict[str, Any] = {}
+    metrics: dict[str, float] = {}
+    for set_name in ccfg.sets:
+        if set_name not in CLUTTER_SETS:
+            raise ConfigError(f"clutter.sets: {set_name!r} is not one of {CLUTTER_SETS}")
+        specs = _object_specs(ccfg.get(f"{set_name}_objects"), f"clutter.{set_name}_objects")
+        if not specs:
+            log.warning("clutter: no %s object set available; skipped", set_name)
+            continue
+        log.info("clutter: %s objects, protocol %s, %d workers", set_name, protocol.name, workers)
+        summary = run_clutter(
+            factory,
+            functools.partial(load_clutter_objects, specs, max_extent),
+            protocol,
+            out / "clutter" / protocol.name / set_name,
+            workers=workers,
+            gripper=gripper,
+            world_config=world,
+        )
+        summaries[set_name] = {"objects": specs, **_summary_dict(summary)}
+        metrics.update({f"clutter/{set_name}/{k.split('/', 1)[1]}": v for k, v in summary.metrics().items()})
+    if not summaries:
+        raise ConfigError("clutter: no object set to run (check clutter.sets and the object roots)")
+    report = {"protocol": dataclasses.asdict(protocol), "sets": summaries}
+    atomic_write_json(out / "clutter.json", report, indent=1, default=str)
+    plot_clutter(summaries, protocol.name, out / "clutter.png")
+    return report, metrics
+
+
+def _summary_dict(summary: Any) -> dict[str, Any]:
+    values = dataclasses.asdict(summary)
+    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in values.items()}
+
+
+def plot_clutter(summaries: dict[str, Any], protocol: str, path: Path) -> Path:
+    """Bars of success and completion rate per object set, with the spread over seeds."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(5.5, 3.8), dpi=120)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    names = list(summaries)
+    x = np.arange(len(names))
+    for offset, key, label in ((-0.18, "success_rate", "success"), (0.18, "completion_rate", "completion")):
+        values = [100 * (summaries[n].get(key) or 0.0) for n in names]
+        spread = [100 * (summaries[n].get(f"{key}_std") or 0.0) for n in names]
+        bars = ax.bar(x + offset, values, 0.34, yerr=spread, capsize=3, label=label)
+        ax.bar_label(bars, fmt="%.1f", fontsize=8)
+    ax.set_xticks(x, [f"{n}\n({summaries[n]['rounds']} rounds)" for n in names])
+    ax.set_ylim(0, 105)
+    ax.set_ylabel("%")
+    ax.set_title(f"Clutter removal, protocol {protocol}")
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    return path
+
+
+# ---------------------------------------------------------------------------------- report
+def _finite(value: Any) -> float | None:
+    return float(value) if isinstance(value, (int, float)) and math.isfinite(value) else None
+
+
+def _pct(value: Any) -> str:
+    v = _finite(value)
+    return "n/a" if v is None else f"{100 * v:.1f} %"
+
+
+def markdown_report(name: str, rahp: dict[str, Any] | None, clutter: dict[str, Any] | None) -> str:
+    """``report.md``: a RAHP table and a Table-I-like clutter table."""
+    lines = [f"# Evaluation of {name}", ""]
+    if rahp:
+        lines += [
+            "## Recall at high precision (paper VI.A)",
+            "",
+            "| test set | views | scenes | RAHP | threshold | AP | s / view |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for set_name, res in rahp.items():
+            m = res["metrics"]
+            thr = "never reached" if res["threshold"] is None else f"{res['threshold']:.3f}"
+            lines.append(
+                f"| {set_name} | {int(m['num_views'] or 0)} | {int(m['num_scenes'] or 0)} | "
+                f"{_pct(m['rahp'])} | {thr} | {_pct(m['average_precision'])} | "
+                f"{(m['seconds_per_view'] or float('nan')):.3f} |"
+            )
+        lines.append("")
+    if clutter:
+        p = clutter["protocol"]
+        lines += [
+            f"## Clutter removal, protocol {p['name']} (paper VI.B, Table I)",
+            "",
+            "| objects | rounds | attempts | SR | CR | SR std over seeds | CR std | planner s |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for set_name, s in clutter["sets"].items():
+            lines.append(
+                f"| {set_name} | {s['rounds']} | {s['attempts']} | {_pct(s['success_rate'])} | "
+                f"{_pct(s['completion_rate'])} | {_pct(s['success_rate_std'])} | "
+                f"{_pct(s['completion_rate_std'])} | {(s['planner_seconds_mean'] or float('nan')):.3f} |"
+            )
+        lines.append("")
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------- run
+def run(cfg: DictConfig) -> dict[str, float]:
+    """Evaluate ``cfg.grasp_planner`` on ``cfg.tasks``; results under ``cfg.out``.
+
+    Returns:
+        Flat metrics: ``rahp`` and ``rahp/...``, ``clutter/{known,novel}/success_rate`` etc.
+
+    Raises:
+        ConfigError: an unknown task, planner kind or key; nothing to evaluate.
+    """
+    tasks = list(cfg.tasks)
+    unknown = sorted(set(tasks) - set(TASKS))
+    if unknown or not tasks:
+        raise ConfigError(f"tasks must be a non-empty subset of {list(TASKS)}, got {tasks}")
+    out = Path(cfg.out)
+    if cfg.get("overwrite") and out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+    gripper = to_dataclass(GripperSpec, cfg.gripper, "gripper")
+    np.random.seed(int(cfg.seed))  # only for third-party code; ours takes explicit generators
+    metrics: dict[str, float] = {}
+    rahp_report = clutter_report = None
+    name = str(cfg.grasp_planner.get("name") or cfg.grasp_planner.kind)
+    if "rahp" in tasks:
+        threads = cfg.grasp_planner.get("torch_threads")
+        planner = build_planner(cfg.grasp_planner)
+        if threads:
+            log.info("rahp: planner with %s torch thread(s)", threads)
+        rahp_report, m = run_rahp(cfg, planner, out)
+        metrics.update(m)
+    if "clutter" in tasks:
+        clutter_report, m = run_clutter_sets(cfg, gripper, out)
+        metrics.update(m)
+    text = markdown_report(name, rahp_report, clutter_report)
+    (out / "report.md").write_text(text)
+    atomic_write_json(
+        out / "report.json",
+        {"planner": to_container(cfg.grasp_planner), "metrics": {k: _finite(v) for k, v in metrics.items()},
+         "rahp": rahp_report, "clutter": clutter_report},
+        indent=1,
+        default=str,
+    )  # fmt: skip
+    log.info("evaluation written to %s\n%s", out, text)
+    return metrics

@@ -1,0 +1,110 @@
+"""evaluate.py end to end: RAHP on a generated test split and clutter removal, resume, errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import trimesh
+from hydra import compose, initialize_config_dir
+
+from graspnet2.pipelines.config import ConfigError
+from graspnet2.pipelines.datagen import run as datagen
+from graspnet2.pipelines.evaluate import run
+from graspnet2.pipelines.paths import CONFIG_DIR
+
+FAST_DATAGEN = [
+    "planner.num_points=60",
+    "planner.num_rotations=12",
+    "num_workers=1",
+    "rrd_objects=0",
+    "rrd_samples=0",
+    "camera.cameras_per_scene=2",
+    "scene.drop.max_objects=3",
+]
+
+
+def _compose(name: str, overrides: list[str]):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose(config_name=name, overrides=overrides)
+
+
+@pytest.fixture(scope="module")
+def meshes(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("meshes")
+    (root / "meshes").mkdir()
+    trimesh.creation.box(extents=(0.03, 0.05, 0.08)).export(root / "meshes" / "box.obj")
+    trimesh.creation.cylinder(radius=0.02, height=0.09).export(root / "meshes" / "can.obj")
+    trimesh.creation.box(extents=(0.025, 0.04, 0.04)).export(root / "meshes" / "cube.obj")
+    return root
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory, meshes: Path) -> Path:
+    out = tmp_path_factory.mktemp("gen")
+    common = [f"paths.output_dir={out}", "objects=mesh_folder", f"objects.root={meshes}"]
+    datagen(_compose("datagen", [*common, *FAST_DATAGEN, "stage=objects"]))
+    # enough scenes that the seeded split puts some in test
+    datagen(_compose("datagen", [*common, *FAST_DATAGEN, "stage=scenes", "num_scenes=12"]))
+    return out / "quickstart" / "dataset"
+
+
+def _evaluate(out: Path, *overrides: str):
+    return _compose(
+        "evaluate",
+        [f"out={out}", "grasp_planner=highest_point", "num_workers=1", *overrides],
+    )
+
+
+def test_evaluate_composes_with_every_planner_and_experiment() -> None:
+    for planner in sorted(p.stem for p in (CONFIG_DIR / "grasp_planner").glob("*.yaml")):
+        cfg = _compose("evaluate", [f"grasp_planner={planner}"])
+        assert cfg.grasp_planner.kind
+    for exp in sorted(p.stem for p in (CONFIG_DIR / "experiment").glob("eval_*.yaml")):
+        cfg = _compose("evaluate", [f"+experiment={exp}"])
+        assert cfg.clutter.protocol
+
+
+def test_rahp_and_clutter_reports_and_resume(dataset: Path, meshes: Path, tmp_path: Path) -> None:
+    out = tmp_path / "eval"
+    overrides = [
+        f"rahp.datasets=[{dataset}]",
+        "rahp.max_views=4",
+        "clutter.rounds=2",
+        "clutter.seeds=[0]",
+        f"clutter.known_objects=[{{kind: mesh_folder, root: {meshes}}}]",
+        "objects=random_urdfs",
+        "objects.limit=12",
+    ]
+    metrics = run(_evaluate(out, *overrides))
+    for name in ("report.md", "report.json", "rahp.json", "pr_curves.png", "calibration.json",
+                 "clutter.json", "clutter.png"):  # fmt: skip
+        assert (out / name).is_file(), name
+    report = json.loads((out / "report.json").read_text())
+    assert report["rahp"]["quickstart"]["metrics"]["num_views"] == 4
+    assert 0.0 <= metrics["rahp"] <= 1.0
+    for s in ("known", "novel"):
+        summary = report["clutter"]["sets"][s]
+        assert summary["rounds"] == 2 and summary["attempts"] >= 1
+        assert 0 <= summary["removed"] <= summary["objects"]
+        assert metrics[f"clutter/{s}/success_rate"] == pytest.approx(
+            summary["successes"] / summary["attempts"]
+        )
+    assert "| known | 2 |" in (out / "report.md").read_text()
+    # the same command again resumes: nothing is re-run, the same numbers come back
+    rounds = sorted((out / "clutter").rglob("round*.json"))
+    stamps = [p.stat().st_mtime_ns for p in rounds]
+    again = run(_evaluate(out, *overrides))
+    assert [p.stat().st_mtime_ns for p in rounds] == stamps
+    assert again["clutter/known/success_rate"] == metrics["clutter/known/success_rate"]
+    assert again["rahp"] == metrics["rahp"]
+
+
+def test_bad_task_planner_and_missing_data(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="tasks"):
+        run(_evaluate(tmp_path / "a", "tasks=[nope]"))
+    with pytest.raises(ConfigError, match="kind"):
+        run(_evaluate(tmp_path / "b", "grasp_planner.kind=nope"))
+    with pytest.raises(ConfigError, match="none of rahp.datasets"):
+        run(_evaluate(tmp_path / "c", "tasks=[rahp]", f"rahp.datasets=[{tmp_path}/missing]"))
