@@ -62,7 +62,7 @@ predictor:
   approach:                   # eq. 4
     d_max_m: 0.04
     reach_above_m: 0.01
-    clearance_m: 0.0
+    clearance_m: 0.003         # stop 3 mm before the first touch (0 = eq. 4 as written; docs/evaluation.md)
     margin_m: 0.0
     cell_m: 0.02
 

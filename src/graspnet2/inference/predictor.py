@@ -69,7 +69,8 @@ class PredictorConfig:
             ``from_checkpoint`` takes it from the training run when recorded.
         category_threshold: keep points whose P_category exceeds this (0.5 until evaluation
             calibrates it; the paper used :data:`PAPER_CATEGORY_THRESHOLD`).
-        approach: eq. 4 (d_max = 40 mm) and the footprint tests.
+        approach: eq. 4 (d_max = 40 mm) and the footprint tests; by default the fingers stop
+            3 mm before the first touch (``clearance_m``).
         max_candidates: eq. 4 and the later steps run on at most this many above-threshold
             points, the highest-scoring first (None: all of them).
         geometry_max_points: eq. 4, collisions and the width use the input cloud, a seeded
@@ -97,7 +98,11 @@ class PredictorConfig:
 
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
     category_threshold: float = 0.5
-    approach: ApproachConfig = field(default_factory=ApproachConfig)
+    # eq. 4 stops the fingers exactly at the first observed point: a graze that the analytic
+    # check (and a real sensor's noise) counts as a collision. Stopping 3 mm short lifts the
+    # positives of label (p, n, r) with eq.-4 depth from 41-44 % to 74-76 % on the YCB and
+    # random_urdfs test views (docs/evaluation.md); clearance_m=0 restores eq. 4 as written.
+    approach: ApproachConfig = field(default_factory=lambda: ApproachConfig(clearance_m=0.003))
     max_candidates: int | None = 1024
     geometry_max_points: int | None = 16384
     min_depth_m: float | None = None
