@@ -68,7 +68,14 @@ def resolve_ckpt(cfg: DictConfig) -> str | None:
 
 
 def build_module(cfg: DictConfig):
-    """The network and the LightningModule from the model / lit groups."""
+    """The network and the LightningModule from the model / lit groups.
+
+    A ``lit`` node with a ``_target_`` (e.g. conf/lit/candidates.yaml, the sampling baselines)
+    is instantiated with ``net`` = the instantiated ``model`` node; otherwise the GraspNet
+    and GraspLitModule are built from plain values.
+    """
+    if "_target_" in cfg.lit:
+        return instantiate(cfg.lit, net=instantiate(cfg.model, _convert_="all"), _convert_="all")
     from graspnet2.lit import GraspLitModule, LossConfig, OptimizerConfig, SchedulerConfig
     from graspnet2.nn import GraspNet, GraspNetConfig
 

@@ -1,0 +1,9 @@
+# PointNetGPD's classifier, CPU-sized (graspnet2.nn.baselines.PointNetClassifier): shared MLP
+# 3 -> 64 -> 128 -> 256, max-pool, 256 -> 128 -> 1 (PointNetGPD's goes to 1024). Instantiated by
+# pipelines/train.py when the lit group has a _target_.
+_target_: graspnet2.nn.baselines.build_baseline_net
+kind: pointnetgpd
+config:
+  point_mlp: [64, 128, 256]
+  head: [128]
+  dropout: 0.3
