@@ -59,6 +59,9 @@ predictor:
   max_grasps: null
   seed: 0
   device: cpu
+  refine_normals: true        # snap n to the cloud's local plane normal (PCA, 4 mm) when within 60 deg; false = the paper's regressed n
+  normal_radius_m: 0.004
+  normal_max_angle_deg: 60.0
   approach:                   # eq. 4
     d_max_m: 0.04
     reach_above_m: 0.01

@@ -14,3 +14,8 @@ predictor:
   collision_check: true
   nms: true
   max_candidates: 1024
+  # a grasp whose fingers cannot descend 10 mm holds nothing (D_min of IV.A is 20 mm); the
+  # paper's inference keeps them (null)
+  min_depth_m: 0.01
+  # snap n to the cloud's local plane normal (inference/normals.py); false = the regressed n
+  refine_normals: true

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from scipy.spatial import cKDTree
 from torch import nn
 
 from graspnet2.data.transforms import PreprocessConfig, resample_indices
@@ -50,6 +51,7 @@ from graspnet2.inference.approach import (
 )
 from graspnet2.inference.errors import CloudError, InferenceConfigError, InferenceError
 from graspnet2.inference.grasp_set import GraspSet
+from graspnet2.inference.normals import refine_normals
 from graspnet2.inference.selection import non_maximum_suppression
 
 log = logging.getLogger(__name__)
@@ -94,6 +96,12 @@ class PredictorConfig:
         workspace_radius_m: a centroid farther than this from the origin is not in the scene
             frame.
         geometry_method: ``"kdtree"`` or ``"dense"`` (the all-pairs reference).
+        refine_normals: replace each predicted approach vector n by the cloud's local plane
+            normal (PCA within ``normal_radius_m``) when that fit is flat and within
+            ``normal_max_angle_deg`` of the prediction (``inference/normals.py``; a departure
+            from the paper, which uses the regressed n: set False for it).
+        normal_radius_m: neighbourhood radius of that fit.
+        normal_max_angle_deg: larger disagreements keep the network's n.
     """
 
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
@@ -119,6 +127,9 @@ class PredictorConfig:
     max_median_height_m: float | None = 0.5
     workspace_radius_m: float = 1.0
     geometry_method: str = "kdtree"
+    refine_normals: bool = True
+    normal_radius_m: float = 0.004
+    normal_max_angle_deg: float = 60.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.preprocess, PreprocessConfig):
@@ -149,6 +160,10 @@ class PredictorConfig:
         for name in ("max_extent_m", "max_median_abs_z_m", "workspace_radius_m"):
             if not getattr(self, name) > 0:
                 raise InferenceConfigError(f"{name} must be > 0 m, got {getattr(self, name)}")
+        if not (math.isfinite(self.normal_radius_m) and 0 < self.normal_radius_m < 0.1):
+            raise InferenceConfigError(
+                f"normal_radius_m must be in (0, 0.1) m, got {self.normal_radius_m}"
+            )
         if self.geometry_method not in ("kdtree", "dense"):
             raise InferenceConfigError(
                 f"geometry_method must be 'kdtree' or 'dense', got {self.geometry_method!r}"
@@ -427,6 +442,15 @@ class GraspPredictor:
         r = orthogonalize_opening(n, r[valid][: cfg.max_candidates]) if len(n) else n.copy()
         p = pts[prepared.index[chosen]]
         index = CloudIndex(self._geometry_cloud(pts), cfg.geometry_method)
+        if cfg.refine_normals and len(p):
+            tree = index.tree if index.tree is not None else cKDTree(index.points)
+            n_fit, _ = refine_normals(
+                tree, index.points, p, n, cfg.normal_radius_m, cfg.normal_max_angle_deg
+            )
+            # keep the network's n where the fitted one is (nearly) parallel to r
+            ok = np.linalg.norm(np.cross(n_fit, r), axis=1) > 1e-3
+            n = np.where(ok[:, None], n_fit, n)
+            r = orthogonalize_opening(n, r)
         d = approach_distance(index, p, n, r, self.gripper, cfg.approach)
         t3 = time.perf_counter()
 
