@@ -394,7 +394,7 @@ class CandidateDataModule(L.LightningDataModule):
 
     def prepare_data(self) -> None:
         for split, views in self.config.max_views.items():
-            if views > 0 and self._has_split(split):
+            if split not in self.data and views > 0 and self._has_split(split):
                 load_candidates(self.config, split)
 
     def _has_split(self, split: str) -> bool:

@@ -467,8 +467,8 @@ class AntipodalConfig:
         edge_slope: an edge pixel's height gradient |dz/dxy| exceeds this (1.0: 45 degrees).
         min_height_m: edge pixels must lie this far above the ground (the object side).
         smoothing_px: Gaussian sigma applied to the depth map before the gradient, pixels.
-        num_partners: nearest edge pixels tried as the second contact of each first one.
-        max_edge_pixels: at most this many first contacts (a seeded subset).
+        max_edge_pixels: at most this many first contacts (a seeded subset); every edge pixel
+            within the opening of one is tried as its second contact.
         depth_offset_range_m: the fingertips go U(range) below the highest point between the
             contacts, capped by eq. 4.
         line_samples: points sampled between the contacts to find that highest point.
@@ -486,8 +486,7 @@ class AntipodalConfig:
     edge_slope: float = 1.0
     min_height_m: float = 0.005
     smoothing_px: float = 0.7
-    num_partners: int = 48
-    max_edge_pixels: int = 4000
+    max_edge_pixels: int = 2000
     depth_offset_range_m: tuple[float, float] = (0.01, 0.04)
     line_samples: int = 12
     collision_check: bool = True
@@ -498,7 +497,7 @@ class AntipodalConfig:
 
     def __post_init__(self) -> None:
         cls = "AntipodalConfig"
-        for name in ("num_samples", "num_partners", "max_edge_pixels", "line_samples"):
+        for name in ("num_samples", "max_edge_pixels", "line_samples"):
             if int(getattr(self, name)) < 1:
                 raise BaselineError(f"{cls}.{name} must be >= 1, got {getattr(self, name)}")
             object.__setattr__(self, name, int(getattr(self, name)))
@@ -582,13 +581,19 @@ def antipodal_pairs(
     if len(first) > config.max_edge_pixels:
         first = np.sort(rng.choice(first, config.max_edge_pixels, replace=False))
     max_w = gripper.max_opening_m - 2.0 * config.width_margin_m
-    k = min(config.num_partners + 1, len(xy))
-    dist, nb = cKDTree(xy).query(xy[first], k=k, distance_upper_bound=max_w)
-    dist, nb = dist.reshape(len(first), k), nb.reshape(len(first), k)
-    i = np.repeat(first, k)
-    j, dist = nb.reshape(-1), dist.reshape(-1)
-    ok = np.isfinite(dist) & (dist >= max(config.min_width_m, 1e-9)) & (j > i)
-    i, j = i[ok], j[ok]
+    # every edge pixel within the opening is a partner (nearest neighbours would all lie on the
+    # same edge as the first contact)
+    lists = cKDTree(xy).query_ball_point(xy[first], max_w, return_sorted=False)
+    lengths = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
+    if lengths.sum() == 0:
+        return empty
+    i = np.repeat(first, lengths)
+    j = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])
+    # each unordered pair once when every pixel was a first contact
+    keep = (j > i) if len(first) == len(xy) else (j != i)
+    dist = np.linalg.norm(xy[j] - xy[i], axis=1)
+    keep &= dist >= max(config.min_width_m, 1e-9)
+    i, j = i[keep], j[keep]
     v = (xy[j] - xy[i]) / np.linalg.norm(xy[j] - xy[i], axis=1, keepdims=True)
     cos = config.cone_cos
     anti = (np.sum(nrm[i] * -v, axis=1) >= cos) & (np.sum(nrm[j] * v, axis=1) >= cos)
