@@ -31,11 +31,11 @@ from pathlib import Path
 import numpy as np
 import pybullet
 import trimesh
-from pybullet_utils.bullet_client import BulletClient
 from scipy.spatial.transform import Rotation
 
 from graspnet2.geometry.camera import CameraError, CameraIntrinsics, pixel_rays_cam
 from graspnet2.sim._obj import write_obj
+from graspnet2.sim.client import direct_client
 from graspnet2.sim.errors import RenderError, SimConfigError
 
 log = logging.getLogger(__name__)
@@ -265,7 +265,7 @@ class PybulletRenderer(SceneRenderer):
     def __init__(self, scene: SceneMeshes, config: RenderConfig) -> None:
         super().__init__(scene, config)
         self._tmp = tempfile.TemporaryDirectory(prefix="graspnet2_render_")
-        self.client = BulletClient(connection_mode=pybullet.DIRECT)
+        self.client = direct_client()
         self._plugin = None
         try:
             if config.backend == "egl":

@@ -22,11 +22,11 @@ from pathlib import Path
 import numpy as np
 import pybullet
 import trimesh
-from pybullet_utils.bullet_client import BulletClient
 from scipy.spatial.transform import Rotation
 
 from graspnet2.objects import ObjectMesh
 from graspnet2.sim._obj import write_obj
+from graspnet2.sim.client import direct_client
 from graspnet2.sim.errors import SimConfigError
 
 log = logging.getLogger(__name__)
@@ -383,7 +383,7 @@ class _TotePhysics:
         self.config = config
         self.steps = 0
         self._tmp = tempfile.TemporaryDirectory(prefix="graspnet2_drop_")
-        self.client = BulletClient(connection_mode=pybullet.DIRECT)
+        self.client = direct_client()
         c = self.client
         c.setGravity(0.0, 0.0, -_GRAVITY)
         c.setPhysicsEngineParameter(
