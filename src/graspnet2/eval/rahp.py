@@ -47,6 +47,7 @@ from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
+from tqdm import tqdm
 
 from graspnet2.data.schema import PointSource, SceneSample
 from graspnet2.eval.errors import EvaluationError
@@ -606,6 +607,7 @@ def evaluate_rahp(
     records_path: str | Path | None = None,
     max_views: int | None = None,
     name: str | None = None,
+    total: int | None = None,
 ) -> RahpResult:
     """RAHP of ``planner`` over test views.
 
@@ -619,12 +621,13 @@ def evaluate_rahp(
             config.
         gripper: the dataset's gripper (required with an object set).
         config: matching and sweep settings.
-        progress: log one line per view at INFO level.
+        progress: show a tqdm bar (per-view lines are logged at DEBUG level).
         check_config: the labelling settings (default: the labelling defaults).
         records_path: a JSONL file of per-view records, appended as views finish; an
             existing one is resumed: its views are not run again.
         max_views: stop after this many views (resumed ones included).
         name: the planner's name in reports (default: ``planner.name`` or its type).
+        total: how many views ``samples`` holds, for the progress bar.
 
     Raises:
         EvaluationError: on an inconsistent set-up or a records file of other settings.
@@ -656,6 +659,13 @@ def evaluate_rahp(
             writer.flush()
     records: list[ViewRecord] = []
     t_start = time.perf_counter()
+    bar = tqdm(
+        total=total if max_views is None or total is None else min(total, max_views),
+        desc=f"RAHP {name}",
+        unit="view",
+        disable=not progress,
+        dynamic_ncols=True,
+    )
     try:
         for sample in samples:
             if max_views is not None and len(records) >= max_views:
@@ -663,14 +673,21 @@ def evaluate_rahp(
             key = (sample.scene_id, sample.view_index)
             if key in done:
                 records.append(done[key])
+                bar.update()
                 continue
             record = evaluate_view(planner, sample, builder, config)
             records.append(record)
             if writer is not None:
                 writer.write(json.dumps(record.to_json()) + "\n")
                 writer.flush()
-            if progress:
-                log.info(
+            bar.update()
+            bar.set_postfix(
+                positive=int(sum(int(r.positive.sum()) for r in records)),
+                found=int(sum(int(np.isfinite(r.label_confidence).sum()) for r in records)),
+                refresh=False,
+            )
+            if log.isEnabledFor(logging.DEBUG):
+                log.debug(
                     "RAHP %s view %d %s: %d grasps (%d positive), %d/%d labels found, "
                     "planner %.3f s, check %.2f s, %.0f s so far",
                     name,
@@ -685,6 +702,7 @@ def evaluate_rahp(
                     time.perf_counter() - t_start,
                 )
     finally:
+        bar.close()
         if writer is not None:
             writer.close()
     result = RahpResult.from_records(records, config, name)

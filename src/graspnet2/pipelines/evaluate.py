@@ -28,6 +28,7 @@ import numpy as np
 from omegaconf import DictConfig
 
 from graspnet2.atomic import atomic_write_json
+from graspnet2.data.shards import load_manifest
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects.mesh import ObjectMesh
 from graspnet2.objects.sets import load_valid_objects, make_object_set
@@ -63,7 +64,9 @@ def load_clutter_objects(
         kind = values.pop("kind")
         object_set = make_object_set(kind, **values)
         objects, rejects = load_valid_objects(object_set)
-        kept = [o for o in objects if max_min_extent_m is None or min_extent_m(o) <= max_min_extent_m]
+        kept = [
+            o for o in objects if max_min_extent_m is None or min_extent_m(o) <= max_min_extent_m
+        ]
         log.info(
             "%s: %d objects (%d invalid, %d too wide for the gripper)",
             object_set,
@@ -96,7 +99,13 @@ def _object_specs(node: Any, where: str) -> list[dict[str, Any]]:
 def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], dict[str, float]]:
     """RAHP per dataset and pooled; writes rahp.json, pr_curves.png, calibration.json."""
     from graspnet2.eval.grasp_check import labelling_from_dataset
-    from graspnet2.eval.rahp import RahpConfig, RahpResult, evaluate_rahp, iter_split, plot_pr_curves
+    from graspnet2.eval.rahp import (
+        RahpConfig,
+        RahpResult,
+        evaluate_rahp,
+        iter_split,
+        plot_pr_curves,
+    )
 
     rcfg = cfg.rahp
     config = to_dataclass(RahpConfig, rcfg.get("config"), "rahp.config")
@@ -124,6 +133,7 @@ def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], 
             records_path=out / "rahp" / f"{name}.jsonl",
             max_views=rcfg.get("max_views"),
             name=getattr(planner, "name", None),
+            total=load_manifest(root).num_samples(rcfg.split),
         )
     if not results:
         raise ConfigError(
@@ -200,7 +210,9 @@ def run_clutter_sets(
             world_config=world,
         )
         summaries[set_name] = {"objects": specs, **_summary_dict(summary)}
-        metrics.update({f"clutter/{set_name}/{k.split('/', 1)[1]}": v for k, v in summary.metrics().items()})
+        metrics.update(
+            {f"clutter/{set_name}/{k.split('/', 1)[1]}": v for k, v in summary.metrics().items()}
+        )
     if not summaries:
         raise ConfigError("clutter: no object set to run (check clutter.sets and the object roots)")
     report = {"protocol": dataclasses.asdict(protocol), "sets": summaries}
@@ -224,7 +236,10 @@ def plot_clutter(summaries: dict[str, Any], protocol: str, path: Path) -> Path:
     ax = fig.add_subplot(1, 1, 1)
     names = list(summaries)
     x = np.arange(len(names))
-    for offset, key, label in ((-0.18, "success_rate", "success"), (0.18, "completion_rate", "completion")):
+    for offset, key, label in (
+        (-0.18, "success_rate", "success"),
+        (0.18, "completion_rate", "completion"),
+    ):
         values = [100 * (summaries[n].get(key) or 0.0) for n in names]
         spread = [100 * (summaries[n].get(f"{key}_std") or 0.0) for n in names]
         bars = ax.bar(x + offset, values, 0.34, yerr=spread, capsize=3, label=label)
@@ -281,7 +296,8 @@ def markdown_report(name: str, rahp: dict[str, Any] | None, clutter: dict[str, A
             lines.append(
                 f"| {set_name} | {s['rounds']} | {s['attempts']} | {_pct(s['success_rate'])} | "
                 f"{_pct(s['completion_rate'])} | {_pct(s['success_rate_std'])} | "
-                f"{_pct(s['completion_rate_std'])} | {(s['planner_seconds_mean'] or float('nan')):.3f} |"
+                f"{_pct(s['completion_rate_std'])} | "
+                f"{(s['planner_seconds_mean'] or float('nan')):.3f} |"
             )
         lines.append("")
     return "\n".join(lines)
@@ -324,10 +340,14 @@ def run(cfg: DictConfig) -> dict[str, float]:
     (out / "report.md").write_text(text)
     atomic_write_json(
         out / "report.json",
-        {"planner": to_container(cfg.grasp_planner), "metrics": {k: _finite(v) for k, v in metrics.items()},
-         "rahp": rahp_report, "clutter": clutter_report},
+        {
+            "planner": to_container(cfg.grasp_planner),
+            "metrics": {k: _finite(v) for k, v in metrics.items()},
+            "rahp": rahp_report,
+            "clutter": clutter_report,
+        },
         indent=1,
         default=str,
-    )  # fmt: skip
+    )
     log.info("evaluation written to %s\n%s", out, text)
     return metrics
