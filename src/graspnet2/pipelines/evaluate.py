@@ -147,6 +147,10 @@ def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], 
         )
         results = {"all": pooled, **results}
     report = {name: res.to_json(views=False) for name, res in results.items()}
+    if "all" in report:  # scene ids restart in every dataset: count them per dataset
+        report["all"]["metrics"]["num_scenes"] = float(
+            sum(res.num_scenes for n, res in results.items() if n != "all")
+        )
     atomic_write_json(out / "rahp.json", report, indent=1)
     plot_pr_curves(results, out / "pr_curves.png")
     main = next(iter(results.values()))
