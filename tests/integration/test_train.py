@@ -55,8 +55,12 @@ def test_experiment_composes_and_instantiates(experiment: str, tmp_path: Path) -
     datamodule = instantiate(cfg.data)
     module = build_module(cfg)
     trainer = instantiate(cfg.trainer, logger=False, enable_checkpointing=False, callbacks=[])
-    assert datamodule.config.preprocess.num_points == 8192
-    assert sum(p.numel() for p in module.net.parameters()) > 100_000
+    num_params = sum(p.numel() for p in module.net.parameters())
+    if experiment.startswith("baseline_"):  # candidate classifiers of issue 7 (CPU-small)
+        assert type(module).__name__ == "CandidateLitModule" and num_params > 10_000
+    else:
+        assert datamodule.config.preprocess.num_points == 8192
+        assert num_params > 100_000
     assert trainer.max_epochs >= 1
 
 

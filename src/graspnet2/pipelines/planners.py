@@ -56,10 +56,37 @@ def _highest_point(values: dict[str, Any]) -> GraspPlanner:
     return planner
 
 
+def _baseline(kind: str) -> Callable[[dict[str, Any]], GraspPlanner]:
+    def build(values: dict[str, Any]) -> GraspPlanner:
+        from graspnet2.eval.baselines.planners import load_baseline, planner_from_checkpoint
+
+        checkpoint = values.pop("checkpoint", None)
+        if not checkpoint or not Path(checkpoint).is_file():
+            raise ConfigError(
+                f"grasp_planner.checkpoint: no {kind} checkpoint at {checkpoint}; train one with "
+                f"`python train.py +experiment=baseline_{kind}` (docs/baselines.md)"
+            )
+        _, spec = load_baseline(checkpoint)
+        if spec["net_kind"] != kind:
+            raise ConfigError(
+                f"grasp_planner.checkpoint {checkpoint} is a {spec['net_kind']} model, not {kind}"
+            )
+        try:
+            return planner_from_checkpoint(checkpoint, **values)
+        except TypeError as exc:
+            raise ConfigError(f"grasp_planner (kind={kind}): {exc}") from exc
+        finally:
+            values.clear()
+
+    return build
+
+
 #: kind -> builder of a planner from the node's other values (which it consumes).
 PLANNER_KINDS: dict[str, Callable[[dict[str, Any]], GraspPlanner]] = {
     "network": _network,
     "highest_point": _highest_point,
+    "pointnetgpd": _baseline("pointnetgpd"),
+    "gqcnn": _baseline("gqcnn"),
 }
 
 

@@ -1,0 +1,9 @@
+# The pointnetgpd baseline (graspnet2.eval.baselines.planners, docs/baselines.md): sampled candidates
+# scored by a classifier trained with `python train.py +experiment=baseline_pointnetgpd`.
+kind: pointnetgpd
+# the name carries the sample count, so a sweep over num_samples writes one directory each
+name: pointnetgpd_n${.num_samples}
+checkpoint: ${paths.output_dir}/baselines/pointnetgpd.ckpt
+# candidates sampled per call (paper Fig. 6 sweeps this every 500)
+num_samples: 500
+torch_threads: 1
