@@ -1,0 +1,140 @@
+"""Comparison figures and tables across evaluation runs (paper Fig. 6 and Table I).
+
+Each ``evaluate.py`` run leaves ``report.json`` in its output directory; these functions read
+them back, so a Hydra sweep over planners and sample counts (``-m grasp_planner=gqcnn,
+pointnetgpd grasp_planner.num_samples=500,1000``) becomes one figure.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """The numbers of one evaluation run that the comparison needs.
+
+    Attributes:
+        path: its ``report.json``.
+        kind: the planner kind (network, pointnetgpd, gqcnn, ...).
+        name: the planner's name.
+        num_samples: candidates sampled per call (None for the network).
+        rahp: pooled RAHP (None when the run had no RAHP).
+        average_precision: pooled AP.
+        seconds_per_view: median planner seconds per view.
+        clutter: set name -> {"success_rate", "completion_rate", "rounds", ...}.
+    """
+
+    path: Path
+    kind: str
+    name: str
+    num_samples: int | None
+    rahp: float | None
+    average_precision: float | None
+    seconds_per_view: float | None
+    clutter: dict[str, dict[str, Any]]
+
+
+def load_run(path: str | Path) -> RunSummary:
+    """A :class:`RunSummary` from a run directory or its ``report.json``."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "report.json"
+    report = json.loads(path.read_text())
+    planner = report.get("planner") or {}
+    rahp = report.get("rahp") or {}
+    pooled = next(iter(rahp.values()))["metrics"] if rahp else {}
+    clutter = (report.get("clutter") or {}).get("sets", {})
+    samples = planner.get("num_samples")
+    return RunSummary(
+        path=path,
+        kind=str(planner.get("kind", "?")),
+        name=str(planner.get("name", "?")),
+        num_samples=None if samples is None else int(samples),
+        rahp=pooled.get("rahp"),
+        average_precision=pooled.get("average_precision"),
+        seconds_per_view=pooled.get("seconds_per_view"),
+        clutter=clutter,
+    )
+
+
+def find_runs(*roots: str | Path) -> list[RunSummary]:
+    """Every ``report.json`` under ``roots`` (recursively)."""
+    runs = []
+    for root in roots:
+        for path in sorted(Path(root).rglob("report.json")):
+            try:
+                runs.append(load_run(path))
+            except (OSError, ValueError, KeyError, StopIteration) as exc:
+                log.warning("skipping %s: %s", path, exc)
+    return runs
+
+
+def plot_sampling_curves(runs: list[RunSummary], path: str | Path) -> Path:
+    """Paper Fig. 6: (a) RAHP and (b) time per view against the number of sampled candidates,
+    one line per sampling planner; planners without sampling (the network) are flat lines."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10.0, 4.0), dpi=120)
+    FigureCanvasAgg(fig)
+    ax_r, ax_t = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    sampled = sorted({r.num_samples for r in runs if r.num_samples is not None})
+    span = (min(sampled), max(sampled)) if sampled else (0, 1)
+    for kind in sorted({r.kind for r in runs}):
+        group = [r for r in runs if r.kind == kind and r.rahp is not None]
+        if not group:
+            continue
+        if all(r.num_samples is None for r in group):
+            r = group[0]
+            ax_r.hlines(100 * r.rahp, *span, label=r.name, linestyles="--")
+            ax_t.hlines(1e3 * (r.seconds_per_view or np.nan), *span, label=r.name, linestyles="--")
+            continue
+        group = sorted((r for r in group if r.num_samples is not None), key=lambda r: r.num_samples)
+        x = [r.num_samples for r in group]
+        ax_r.plot(x, [100 * r.rahp for r in group], "o-", label=kind)
+        ax_t.plot(x, [1e3 * (r.seconds_per_view or np.nan) for r in group], "o-", label=kind)
+    ax_r.set_xlabel("sampled candidates per view")
+    ax_r.set_ylabel("RAHP (%)")
+    ax_r.set_title("(a) recall at 99 % precision")
+    ax_t.set_xlabel("sampled candidates per view")
+    ax_t.set_ylabel("ms per view")
+    ax_t.set_title("(b) time per view")
+    for ax in (ax_r, ax_t):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    return path
+
+
+def _pct(value: Any) -> str:
+    return "n/a" if value is None or not np.isfinite(value) else f"{100 * value:.1f} %"
+
+
+def comparison_table(runs: list[RunSummary]) -> str:
+    """A markdown table like paper Table I (SR / CR, known and novel) plus RAHP and time."""
+    lines = [
+        "| planner | RAHP | AP | ms / view | known SR | known CR | novel SR | novel CR | rounds |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in runs:
+        known, novel = r.clutter.get("known", {}), r.clutter.get("novel", {})
+        ms = "n/a" if r.seconds_per_view is None else f"{1e3 * r.seconds_per_view:.0f}"
+        rounds = "/".join(str(s.get("rounds", "-")) for s in (known, novel) if s) or "-"
+        lines.append(
+            f"| {r.name} | {_pct(r.rahp)} | {_pct(r.average_precision)} | {ms} | "
+            f"{_pct(known.get('success_rate'))} | {_pct(known.get('completion_rate'))} | "
+            f"{_pct(novel.get('success_rate'))} | {_pct(novel.get('completion_rate'))} | {rounds} |"
+        )
+    return "\n".join(lines)
