@@ -26,7 +26,7 @@ def test_runs_are_collected_into_a_table_and_fig6(tmp_path: Path) -> None:
     sets = {"known": {"success_rate": 0.5, "completion_rate": 0.75, "rounds": 20}}
     _report(tmp_path / "net", "network", "graspnet2", 0.3, 0.1, clutter=sets)
     for n, r in ((500, 0.1), (1000, 0.2)):
-        _report(tmp_path / f"gq{n}", "gqcnn", f"gqcnn_n{n}", r, n / 1000)
+        _report(tmp_path / f"gq{n}", "gqcnn", f"gqcnn_n{n}", r, n / 1000, samples=n)
     (tmp_path / "broken").mkdir()
     (tmp_path / "broken" / "report.json").write_text("{not json")
     runs = find_runs(tmp_path)
