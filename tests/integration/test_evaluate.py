@@ -99,6 +99,9 @@ def test_rahp_and_clutter_reports_and_resume(dataset: Path, meshes: Path, tmp_pa
     assert [p.stat().st_mtime_ns for p in rounds] == stamps
     assert again["clutter/known/success_rate"] == metrics["clutter/known/success_rate"]
     assert again["rahp"] == metrics["rahp"]
+    # another planner configuration never resumes into those results
+    with pytest.raises(ConfigError, match="another planner configuration"):
+        run(_evaluate(out, *overrides, "grasp_planner.depth_m=0.02"))
 
 
 def test_bad_task_planner_and_missing_data(tmp_path: Path) -> None:

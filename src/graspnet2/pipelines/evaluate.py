@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import logging
 import math
 import shutil
@@ -40,6 +41,8 @@ log = logging.getLogger(__name__)
 
 TASKS = ("rahp", "clutter")
 CLUTTER_SETS = ("known", "novel")
+#: precision targets reported next to RAHP's (recall at 90 % and 50 % precision)
+EXTRA_PRECISION_TARGETS = (0.9, 0.5)
 
 
 # ------------------------------------------------------------------------------ object pools
@@ -147,6 +150,12 @@ def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], 
         )
         results = {"all": pooled, **results}
     report = {name: res.to_json(views=False) for name, res in results.items()}
+    # 99 % precision is rarely reached by short CPU-trained planners: lower targets too, so
+    # that such planners can still be told apart (the same pooled curve)
+    for name, res in results.items():
+        for target in EXTRA_PRECISION_TARGETS:
+            recall, _, _ = res.curve.recall_at_precision(target)
+            report[name]["metrics"][f"recall_at_p{round(100 * target)}"] = _finite(recall)
     if "all" in report:  # scene ids restart in every dataset: count them per dataset
         report["all"]["metrics"]["num_scenes"] = float(
             sum(res.num_scenes for n, res in results.items() if n != "all")
@@ -276,15 +285,16 @@ def markdown_report(name: str, rahp: dict[str, Any] | None, clutter: dict[str, A
         lines += [
             "## Recall at high precision (paper VI.A)",
             "",
-            "| test set | views | scenes | RAHP | threshold | AP | s / view |",
-            "|---|---|---|---|---|---|---|",
+            "| test set | views | scenes | RAHP | threshold | R@90 % | R@50 % | AP | s / view |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         for set_name, res in rahp.items():
             m = res["metrics"]
             thr = "never reached" if res["threshold"] is None else f"{res['threshold']:.3f}"
             lines.append(
                 f"| {set_name} | {int(m['num_views'] or 0)} | {int(m['num_scenes'] or 0)} | "
-                f"{_pct(m['rahp'])} | {thr} | {_pct(m['average_precision'])} | "
+                f"{_pct(m['rahp'])} | {thr} | {_pct(m.get('recall_at_p90'))} | "
+                f"{_pct(m.get('recall_at_p50'))} | {_pct(m['average_precision'])} | "
                 f"{(m['seconds_per_view'] or float('nan')):.3f} |"
             )
         lines.append("")
@@ -308,6 +318,29 @@ def markdown_report(name: str, rahp: dict[str, Any] | None, clutter: dict[str, A
 
 
 # ------------------------------------------------------------------------------------- run
+def _check_planner_fingerprint(out: Path, cfg: DictConfig) -> None:
+    """Refuse to resume into a directory of another planner or gripper (the per-view and
+    per-round records check their own settings, not the planner's)."""
+    fingerprint = {
+        "grasp_planner": to_container(cfg.grasp_planner),
+        "gripper": to_container(cfg.gripper),
+    }
+    path = out / "planner.json"
+    if path.is_file():
+        previous = json.loads(path.read_text())
+        if previous != json.loads(json.dumps(fingerprint, default=str)):
+            changed = sorted(
+                k
+                for k in set(previous.get("grasp_planner", {})) | set(fingerprint["grasp_planner"])
+                if previous.get("grasp_planner", {}).get(k) != fingerprint["grasp_planner"].get(k)
+            )
+            raise ConfigError(
+                f"{out} holds results of another planner configuration (changed: "
+                f"{changed or ['gripper']}); pass overwrite=true, or another out= / run_name="
+            )
+    atomic_write_json(path, fingerprint, indent=1, default=str)
+
+
 def run(cfg: DictConfig) -> dict[str, float]:
     """Evaluate ``cfg.grasp_planner`` on ``cfg.tasks``; results under ``cfg.out``.
 
@@ -326,6 +359,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
     gripper = to_dataclass(GripperSpec, cfg.gripper, "gripper")
+    _check_planner_fingerprint(out, cfg)
     np.random.seed(int(cfg.seed))  # only for third-party code; ours takes explicit generators
     metrics: dict[str, float] = {}
     rahp_report = clutter_report = None
