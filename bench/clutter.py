@@ -2,10 +2,11 @@
 
 Writes outputs/bench/clutter.json: simulated grasp attempts per minute per core (scene building,
 rendering, planning, execution and settling all included), and the median time of a planner
-call, an execution and a round, with the sampling-free ``HighestPointPlanner`` as the planner,
-for the paper protocol (6-object piles) and VGN's packed protocol (5 objects).
+call, an execution and a round, for the paper protocol (6-object piles) and VGN's packed
+protocol (5 objects), with the sampling-free ``HighestPointPlanner`` (the simulator's own cost)
+and the shipped network (``--planners highest_point network``) measured in the same run.
 
-    python bench/clutter.py [--rounds 3] [--objects 20]
+    python bench/clutter.py [--rounds 3] [--objects 20] [--planners highest_point network]
 """
 
 from __future__ import annotations
@@ -25,22 +26,40 @@ import numpy as np  # noqa: E402
 
 from graspnet2.eval.clutter import (  # noqa: E402
     PROTOCOLS,
-    HighestPointPlanner,
     RoundRecord,
     load_object_pool,
     round_path,
     run_clutter,
 )
 from graspnet2.objects import make_object_set  # noqa: E402
+from graspnet2.pipelines.planners import planner_factory  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
 
-def bench_protocol(name: str, rounds: int, pool) -> dict:
+#: planner nodes as in conf/grasp_planner/ (built by graspnet2.pipelines.planners)
+PLANNERS = {
+    "highest_point": {"kind": "highest_point"},
+    "network": {
+        "kind": "network",
+        "checkpoint": str(REPO / "models" / "graspnet2_ycb_cpu.ckpt"),
+        "torch_threads": 1,
+        "predictor": {
+            "category_threshold": 0.05,
+            "collision_check": True,
+            "nms": True,
+            "min_depth_m": 0.01,
+        },
+    },
+}
+
+
+def bench_protocol(name: str, rounds: int, pool, planner: str = "highest_point") -> dict:
     protocol = PROTOCOLS[name].replace(rounds=rounds, seeds=(0,))
+    factory = planner_factory(PLANNERS[planner])
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
-        summary = run_clutter(HighestPointPlanner, pool, protocol, out, workers=1, progress=False)
+        summary = run_clutter(factory, pool, protocol, out, workers=1, progress=False)
         wall = time.perf_counter() - t0
         records = [RoundRecord.load(round_path(out, 0, r)) for r in range(rounds)]
     calls = [a for r in records for a in r.attempts]
@@ -52,6 +71,7 @@ def bench_protocol(name: str, rounds: int, pool) -> dict:
     round_s = sum(r.wall_seconds for r in records)
     return {
         "protocol": name,
+        "planner": planner,
         "rounds": rounds,
         "attempts": attempts,
         "attempts_per_min_per_core": 60.0 * attempts / wall,
@@ -75,17 +95,21 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--objects", type=int, default=20)
+    parser.add_argument("--planners", nargs="+", default=["highest_point", "network"])
     parser.add_argument("--out", type=Path, default=REPO / "outputs" / "bench" / "clutter.json")
     args = parser.parse_args()
     pool = load_object_pool(make_object_set("random_urdfs", limit=args.objects))
-    rows = [bench_protocol(name, args.rounds, pool) for name in ("paper", "vgn_packed")]
+    rows = [
+        bench_protocol(name, args.rounds, pool, planner)
+        for planner in args.planners
+        for name in ("paper", "vgn_packed")
+    ]
     result = {
         "benchmark": "clutter_removal",
-        "planner": HighestPointPlanner.name,
         "object_set": f"random_urdfs[:{args.objects}]",
         "camera": "640 x 480, embree",
         "cores": 1,
-        "protocols": {row["protocol"]: row for row in rows},
+        "runs": {f"{row['planner']}/{row['protocol']}": row for row in rows},
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1))
