@@ -23,6 +23,13 @@ def main() -> None:
     parser.add_argument("checkpoint", type=Path)
     parser.add_argument("out", type=Path)
     parser.add_argument("--metrics", type=Path, help="optional JSON of validation metrics to embed")
+    parser.add_argument(
+        "--calibration",
+        type=Path,
+        help="calibration.json of an evaluate.py run: its category_threshold (RAHP at 99 %% "
+        "precision) becomes the release's default threshold",
+    )
+    parser.add_argument("--category-threshold", type=float, help="set the default threshold")
     args = parser.parse_args()
     ckpt = torch.load(args.checkpoint, map_location="cpu", weights_only=False)
     run_config = yaml.safe_load((args.checkpoint.parent.parent / "config.yaml").read_text())
@@ -36,6 +43,16 @@ def main() -> None:
         if dataclasses.is_dataclass(hp["loss"])
         else hp["loss"],
     }
+    calibration = json.loads(args.calibration.read_text()) if args.calibration else None
+    if calibration and calibration.get("category_threshold") is not None:
+        plain["category_threshold"] = float(calibration["category_threshold"])
+    elif calibration:
+        print(
+            f"{args.calibration}: the target precision was never reached; keeping threshold "
+            f"{plain['category_threshold']}"
+        )
+    if args.category_threshold is not None:
+        plain["category_threshold"] = float(args.category_threshold)
     for value in plain["preprocess"], run_config["gripper"]:
         value.pop("_target_", None)
     release = {
@@ -48,6 +65,7 @@ def main() -> None:
             "data_root": run_config["data"]["config"]["root"],
             "optimizer": run_config["lit"]["optimizer"],
             "metrics": json.loads(args.metrics.read_text()) if args.metrics else None,
+            "calibration": calibration,
         },
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
