@@ -226,7 +226,33 @@ def _gripper(value: GripperSpec | dict | None) -> GripperSpec:
     return value if isinstance(value, GripperSpec) else GripperSpec.from_dict(dict(value))
 
 
-class PointNetGPDPlanner:
+class _SamplingPlanner:
+    """What both sampling planners share: the gripper, the sampler with its candidate count,
+    the classifier's input settings, the network batch and the report name."""
+
+    def __init__(
+        self,
+        gripper: GripperSpec | dict | None,
+        sampler: Any,
+        features: Any,
+        num_samples: int | None,
+        batch_size: int,
+        name: str,
+    ) -> None:
+        self.gripper = _gripper(gripper)
+        if num_samples is not None:
+            sampler = dataclasses.replace(sampler, num_samples=int(num_samples))
+        self.sampler = sampler
+        self.features = features
+        self.batch_size = int(batch_size)
+        self.name = name
+
+    @property
+    def num_samples(self) -> int:
+        return self.sampler.num_samples
+
+
+class PointNetGPDPlanner(_SamplingPlanner):
     """GPG sampling + PointNet scoring (module docstring).
 
     Args:
@@ -249,19 +275,15 @@ class PointNetGPDPlanner:
         batch_size: int = 512,
         name: str = "pointnetgpd",
     ) -> None:
+        super().__init__(
+            gripper,
+            sampler or GPGConfig(),
+            features or PointCloudFeatureConfig(),
+            num_samples,
+            batch_size,
+            name,
+        )
         self.classifier = classifier.eval()
-        self.gripper = _gripper(gripper)
-        sampler = sampler or GPGConfig()
-        if num_samples is not None:
-            sampler = dataclasses.replace(sampler, num_samples=int(num_samples))
-        self.sampler = sampler
-        self.features = features or PointCloudFeatureConfig()
-        self.batch_size = int(batch_size)
-        self.name = name
-
-    @property
-    def num_samples(self) -> int:
-        return self.sampler.num_samples
 
     def __call__(self, observation: PlannerInput) -> GraspSet:
         rng = np.random.default_rng(observation.seed)
@@ -293,7 +315,7 @@ class PointNetGPDPlanner:
         )
 
 
-class GQCNNPlanner:
+class GQCNNPlanner(_SamplingPlanner):
     """Antipodal sampling + GQ-CNN scoring + cross-entropy refinement (module docstring).
 
     Args:
@@ -318,20 +340,16 @@ class GQCNNPlanner:
         batch_size: int = 512,
         name: str = "gqcnn",
     ) -> None:
+        super().__init__(
+            gripper,
+            sampler or AntipodalConfig(),
+            features or DepthCropConfig(),
+            num_samples,
+            batch_size,
+            name,
+        )
         self.cnn = cnn.eval()
-        self.gripper = _gripper(gripper)
-        sampler = sampler or AntipodalConfig()
-        if num_samples is not None:
-            sampler = dataclasses.replace(sampler, num_samples=int(num_samples))
-        self.sampler = sampler
-        self.features = features or DepthCropConfig()
         self.cem = cem or CEMConfig()
-        self.batch_size = int(batch_size)
-        self.name = name
-
-    @property
-    def num_samples(self) -> int:
-        return self.sampler.num_samples
 
     def __call__(self, observation: PlannerInput) -> GraspSet:
         rng = np.random.default_rng(observation.seed)
