@@ -12,7 +12,7 @@ install:
 quickstart: install
 	$(PY) datagen/generate.py stage=objects objects=random_urdfs objects.limit=20
 	$(PY) datagen/generate.py stage=scenes objects=random_urdfs objects.limit=20 num_scenes=40
-	$(PY) predict.py checkpoint=models/graspnet2_ycb_cpu.ckpt input=examples/ycb_scene_cloud.npy out=outputs/quickstart/prediction
+	$(PY) predict.py checkpoint=models/graspnet2_cpu.ckpt input=examples/ycb_scene_cloud.npy out=outputs/quickstart/prediction
 	@echo "grasp databases: outputs/quickstart/objects/ (rerun outputs/quickstart/object_grasps.rrd)"
 	@echo "scene dataset:   outputs/quickstart/dataset/ (rerun outputs/quickstart/scenes.rrd, outputs/quickstart/scenes.png)"
 	@echo "prediction:      outputs/quickstart/prediction/ (grasps.npz/json; rerun the .rrd there)"

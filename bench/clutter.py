@@ -42,7 +42,7 @@ PLANNERS = {
     "highest_point": {"kind": "highest_point"},
     "network": {
         "kind": "network",
-        "checkpoint": str(REPO / "models" / "graspnet2_ycb_cpu.ckpt"),
+        "checkpoint": str(REPO / "models" / "graspnet2_cpu.ckpt"),
         "torch_threads": 1,
         "predictor": {
             "category_threshold": 0.05,

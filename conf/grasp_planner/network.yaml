@@ -2,7 +2,7 @@
 kind: network
 name: graspnet2
 # the shipped CPU model; any train.py checkpoint works (its config travels with it)
-checkpoint: ${paths.root_dir}/models/graspnet2_ycb_cpu.ckpt
+checkpoint: ${paths.root_dir}/models/graspnet2_cpu.ckpt
 trust_checkpoint: false
 # torch intra-op threads per planner (one per worker process: rounds run in parallel)
 torch_threads: 1

@@ -10,7 +10,7 @@ from graspnet2.inference import GraspPredictor
 
 
 def test_shipped_checkpoint_predicts(repo_root) -> None:
-    ckpt = repo_root / "models" / "graspnet2_ycb_cpu.ckpt"
+    ckpt = repo_root / "models" / "graspnet2_cpu.ckpt"
     if not ckpt.is_file():
         pytest.skip("no shipped checkpoint")
     torch.load(ckpt, weights_only=True)  # plain values only: safe to load
