@@ -39,13 +39,13 @@ import dataclasses
 import json
 import logging
 import os
-import platform
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 import trimesh
+from _machine import machine_info  # bench/_machine.py
 
 from graspnet2.geometry.camera import CameraIntrinsics, camera_pose_on_sphere
 from graspnet2.inference import DepthInputConfig, GraspPredictor, PredictorConfig, cloud_from_depth
@@ -192,14 +192,7 @@ def main() -> None:
         results[str(size)] = row
 
     result = {
-        "machine": {
-            "cpus": os.cpu_count(),
-            "torch": torch.__version__,
-            "python": platform.python_version(),
-            "processor": platform.processor() or platform.machine(),
-            "loadavg_before": load_before,
-            "loadavg_after": os.getloadavg(),
-        },
+        "machine": machine_info(load_before),
         "network": {
             "config": str(
                 args.model.relative_to(REPO) if args.model.is_relative_to(REPO) else args.model

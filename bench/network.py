@@ -19,7 +19,6 @@ import argparse
 import io
 import json
 import os
-import platform
 import resource
 import time
 import types
@@ -29,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from _machine import machine_info  # bench/_machine.py
 
 from graspnet2.data.synthetic import random_scene_sample
 from graspnet2.data.transforms import PreprocessConfig, preprocess
@@ -247,11 +247,7 @@ def main() -> None:
     torch.set_num_threads(args.threads[0])
     result = {
         "machine": {
-            "cpus": os.cpu_count(),
-            "torch": torch.__version__,
-            "python": platform.python_version(),
-            "processor": platform.processor() or platform.machine(),
-            "loadavg_before": load_before,
+            **machine_info(load_before),
             # OpenMP threads spin while waiting by default; on a shared, loaded machine that
             # made 2-thread runs up to 10x slower, and OMP_WAIT_POLICY=PASSIVE avoided it.
             "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "(unset)"),
