@@ -34,5 +34,6 @@ config:
     jitter_std_m: 0.001
     # subtract the cloud's mean before scaling (paper: yes)
     center: true
-    # keep every grasp-labelled point when subsampling (paper: uniform resampling; see docs/data.md)
-    keep_labelled: false
+    # training subsampling keeps category positives first, then the other grasp-labelled points,
+    # then the rest (validation/test stay uniform); false: the paper's uniform resampling
+    keep_labelled: true

@@ -5,3 +5,6 @@ kind: mesh_folder
 root: ???
 limit: null
 scale: 1.0
+# real sizes are kept; give {max_opening_m: ${gripper.max_opening_m}, min_fraction: 0.3,
+# max_fraction: 0.9, seed: 0} to rescale each object to fit the gripper instead
+size_fit: null

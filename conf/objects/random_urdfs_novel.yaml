@@ -5,3 +5,9 @@ kind: random_urdfs
 start: 500
 limit: 200
 ids: null
+# rescaled like the training objects (conf/objects/random_urdfs.yaml)
+size_fit:
+  max_opening_m: ${gripper.max_opening_m}
+  min_fraction: 0.3
+  max_fraction: 0.9
+  seed: 0

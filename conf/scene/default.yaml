@@ -10,3 +10,16 @@ grasps:                        # graspnet2.planning.scene_grasps.SceneGraspConfi
   use_prefilter: true
 label_radius_m: 0.001          # R: kd-tree radius for adding grasp points (paper: 1 mm)
 split_fractions: [0.8, 0.1, 0.1]   # train / val / test share of SCENES (paper: 80 % / 20 % test)
+# Label transfer (graspnet2.planning.label_transfer, docs/data.md): each observed object point
+# takes the grasp of the nearest planned positive of the same object within radius_factor x
+# the planner's sample spacing when the normals agree, re-anchored at the point and kept only
+# if it passes the labels' analytic check. enabled: false gives the paper's labels.
+transfer:
+  enabled: true
+  radius_factor: 0.5
+  min_radius_m: 0.0015
+  max_radius_m: 0.004
+  max_normal_angle_deg: 20.0
+  check: true
+  max_checks_per_view: 3000
+  surface_samples: 20000

@@ -529,3 +529,56 @@ def test_extra_roots_read_two_datasets_with_colliding_scene_ids(
     assert len(_keys(dm.dataloader("test"))) == 4 + 4
     with pytest.raises(DataConfigError, match="list of directories"):
         SceneDataConfig(root=dataset, extra_roots=str(other))  # type: ignore[arg-type]
+
+
+def test_labelled_first_subsampling_keeps_positives_then_other_labels() -> None:
+    import numpy as np
+
+    from graspnet2.data.transforms import resample_indices, supervision_tiers
+
+    n = 5000
+    labels, masks = np.zeros((n, 8), np.float32), np.zeros((n, 4), np.float32)
+    masks[:2000, 2] = 1.0  # ground: category only (tier 0)
+    positives = np.arange(2000, 2300)  # category positive, fully masked (tier 2)
+    labels[positives, 6] = 1.0
+    masks[positives] = 1.0
+    negatives = np.arange(2300, 3300)  # grasp-labelled negatives (tier 1)
+    masks[negatives] = [1.0, 0.0, 1.0, 1.0]
+    tiers = supervision_tiers(labels, masks)
+    assert set(tiers[positives]) == {2} and set(tiers[negatives]) == {1}
+    assert set(tiers[:2000]) == {0} and set(tiers[3300:]) == {0}
+    rng = np.random.default_rng(0)
+    # room for every positive and some negatives: all positives, 700 of the 1000 negatives
+    index = resample_indices(n, 1000, rng, tiers)
+    assert set(positives) <= set(index.tolist())
+    assert np.sum(tiers[index] == 1) == 700 and np.sum(tiers[index] == 0) == 0
+    # room for everything labelled: the rest is filled from tier 0
+    index = resample_indices(n, 2000, rng, tiers)
+    assert np.sum(tiers[index] == 2) == 300 and np.sum(tiers[index] == 1) == 1000
+    # fewer slots than positives: a random subset of them only
+    index = resample_indices(n, 100, rng, tiers)
+    assert set(tiers[index]) == {2} and len(set(index.tolist())) == 100
+
+
+def test_keep_labelled_applies_to_training_only() -> None:
+    import numpy as np
+
+    from graspnet2.data.synthetic import random_scene_sample
+    from graspnet2.data.transforms import PreprocessConfig, preprocess, supervision_tiers
+
+    sample = random_scene_sample(np.random.default_rng(0), num_points=4000)
+    cfg = PreprocessConfig(num_points=512)
+    assert cfg.keep_labelled  # the training default
+    pos = int(np.sum(supervision_tiers(sample.labels, sample.masks) == 2))
+    assert 0 < pos < 512
+    train = preprocess(sample, cfg, np.random.default_rng(1), train=True)
+    assert int(np.sum(supervision_tiers(train.labels, train.masks) == 2)) == pos
+    # validation / test: uniform, as the paper (and the predictor) resample
+    val = preprocess(sample, cfg, np.random.default_rng(1), train=False)
+    uniform = preprocess(
+        sample,
+        PreprocessConfig(num_points=512, keep_labelled=False),
+        np.random.default_rng(1),
+        True,
+    )
+    assert np.array_equal(val.index, uniform.index)

@@ -35,17 +35,20 @@ class PreprocessConfig:
         scale_m: the scale factor M in metres (paper: 0.33).
         jitter_std_m: standard deviation of the training jitter in metres (paper: 1 mm).
         center: subtract the cloud's mean (paper: yes).
-        keep_labelled: when subsampling, keep every grasp-labelled point (p_pos, p~_neg,
-            p_neg) and draw only the rest at random. Off by default (the paper resamples
-            uniformly); on random_urdfs scenes a view has ~40k points and only a handful of
-            positives, so uniform subsampling to 8192 throws most of them away.
+        keep_labelled: when subsampling a TRAINING sample, keep the category-positive points
+            first (Q_b = 1 where the category is supervised), then the other grasp-labelled
+            points (normal, rotation or score supervised), then draw the rest at random; a tier
+            that overflows is drawn at random. On (the default for training) because uniform
+            subsampling of a ~30k-point view to 8192 throws away about 3 in 4 of the rare
+            supervised points; false gives the paper's uniform resampling. Validation and test
+            samples are always resampled uniformly, so their metrics see the true class mix.
     """
 
     num_points: int = 8192
     scale_m: float = 0.33
     jitter_std_m: float = 0.001
     center: bool = True
-    keep_labelled: bool = False
+    keep_labelled: bool = True
 
     def __post_init__(self) -> None:
         if isinstance(self.num_points, bool) or not isinstance(self.num_points, int):
@@ -166,8 +169,9 @@ def resample_indices(
     point once plus ``num_points - num_available`` drawn with replacement, so no point (the few
     grasp points included) is lost. Returned in random order.
 
-    With ``keep`` (a boolean mask of rows that must survive a subsampling), those rows are
-    taken first (a random subset of them if they alone exceed ``num_points``).
+    With ``keep`` (rows that must survive a subsampling: a boolean mask, or integer priority
+    tiers where higher survives first), rows are taken tier by tier from the highest, and the
+    tier that does not fit entirely is drawn at random.
 
     Returns:
         (num_points,) int64.
@@ -178,17 +182,34 @@ def resample_indices(
     if num_available <= 0:
         raise SampleError("cannot resample an empty point cloud (N = 0)")
     if keep is not None and num_available > num_points and np.any(keep):
-        kept = np.flatnonzero(keep)
-        if len(kept) >= num_points:
-            return rng.choice(kept, size=num_points, replace=False).astype(np.int64)
-        rest = np.flatnonzero(~keep)
-        fill = rng.choice(rest, size=num_points - len(kept), replace=False)
-        return rng.permutation(np.concatenate([kept, fill])).astype(np.int64)
+        tiers = np.asarray(keep).astype(np.int64).reshape(-1)
+        chosen: list[np.ndarray] = []
+        room = num_points
+        for tier in sorted(np.unique(tiers).tolist(), reverse=True):
+            rows = np.flatnonzero(tiers == tier)
+            if len(rows) > room:
+                rows = rng.choice(rows, size=room, replace=False)
+            chosen.append(rows)
+            room -= len(rows)
+            if room == 0:
+                break
+        return rng.permutation(np.concatenate(chosen)).astype(np.int64)
     if num_available >= num_points:
         return rng.choice(num_available, size=num_points, replace=False).astype(np.int64)
     extra = rng.integers(0, num_available, size=num_points - num_available)
     index = np.concatenate([np.arange(num_available), extra]).astype(np.int64)
     return rng.permutation(index)
+
+
+def supervision_tiers(labels: np.ndarray, masks: np.ndarray) -> np.ndarray:
+    """(N,) int8 subsampling priority: 2 category-positive, 1 other grasp-labelled, 0 rest.
+
+    "Grasp-labelled" means a normal, rotation or score mask (the category mask alone is the
+    ground's and says nothing about grasps).
+    """
+    positive = (masks[:, 2] > 0) & (labels[:, 6] > 0.5)
+    labelled = np.any(masks[:, [0, 1, 3]] > 0, axis=1)
+    return np.where(positive, 2, np.where(labelled, 1, 0)).astype(np.int8)
 
 
 def preprocess(
@@ -212,7 +233,9 @@ def preprocess(
     normalized, centroid, scale = normalize_cloud(
         sample.points_world, scale_m=config.scale_m, center=config.center
     )
-    keep = sample.point_source >= 2 if config.keep_labelled else None  # grasp-labelled points
+    keep = (
+        supervision_tiers(sample.labels, sample.masks) if train and config.keep_labelled else None
+    )
     index = resample_indices(normalized.shape[0], config.num_points, rng, keep)
     points = normalized[index]
     if train and config.jitter_std_m > 0:

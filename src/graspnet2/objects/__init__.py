@@ -23,6 +23,7 @@ from graspnet2.objects.sets import (
     load_valid_objects,
     make_object_set,
 )
+from graspnet2.objects.size_fit import SizeFitConfig, fit_to_gripper
 
 __all__ = [
     "MAX_LONGEST_SIDE_M",
@@ -36,7 +37,9 @@ __all__ = [
     "ObjectSetError",
     "RandomUrdfsConfig",
     "RandomUrdfsObjectSet",
+    "SizeFitConfig",
     "convex_pieces",
+    "fit_to_gripper",
     "fraction_wider_than_opening",
     "load_valid_objects",
     "make_object_set",

@@ -45,12 +45,15 @@ class ObjectMesh:
         collision_pieces: convex pieces for PyBullet dynamic bodies, in the same frame; may be empty
             (the simulator then has to decompose or hull ``mesh`` itself).
         source: the file the object was read from.
+        scale: the factor applied at load time on top of the file's (and URDF's) own scale to
+            fit the gripper (:mod:`graspnet2.objects.size_fit`); 1.0 when sizes are kept.
     """
 
     name: str
     mesh: trimesh.Trimesh
     collision_pieces: tuple[trimesh.Trimesh, ...] = ()
     source: Path = Path()
+    scale: float = 1.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "collision_pieces", tuple(self.collision_pieces))

@@ -26,8 +26,10 @@ from graspnet2.objects.mesh import (
     convex_pieces,
     prepare_mesh,
     union_bodies,
+    validate_mesh,
     weld_convex_pieces,
 )
+from graspnet2.objects.size_fit import SizeFitConfig, fit_to_gripper
 
 log = logging.getLogger(__name__)
 
@@ -67,6 +69,9 @@ class RandomUrdfsConfig:
         weld_gap_m: gaps between touching convex pieces up to about this size are closed when the
             pieces are merged into one surface, metres. The weld tries weld_gap_m / 5 first and
             uses weld_gap_m only where that joins more pieces; the surface grows by the gap used.
+        size_fit: rescale each object to a seeded smallest width relative to the gripper's
+            opening (:class:`SizeFitConfig`; the configs' default, since these shapes have no
+            true size); None keeps the URDF's 0.015 scale.
     """
 
     limit: int | None = None
@@ -74,8 +79,10 @@ class RandomUrdfsConfig:
     ids: tuple[int, ...] | None = None
     data_root: str | None = None
     weld_gap_m: float = 5e-5
+    size_fit: SizeFitConfig | None = None
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "size_fit", SizeFitConfig.coerce(self.size_fit))
         if self.limit is not None and int(self.limit) < 0:
             raise ObjectSetError(f"random_urdfs limit must be >= 0 or None, got {self.limit}")
         if int(self.start) < 0:
@@ -153,7 +160,8 @@ class RandomUrdfsObjectSet:
             c.same_as(v) for c, v in zip(refs.collision, refs.visual, strict=True)
         )
         collision = hulls if same else convex_pieces(_placed_pieces(refs.collision, name))
-        return ObjectMesh(name=name, mesh=surface, collision_pieces=tuple(collision), source=urdf)
+        obj = ObjectMesh(name=name, mesh=surface, collision_pieces=tuple(collision), source=urdf)
+        return _fit(obj, self.config.size_fit)
 
     def weld_pieces(self, pieces: Sequence[trimesh.Trimesh]) -> trimesh.Trimesh:
         """Merge an object's convex pieces into one surface, as :meth:`load` does.
@@ -221,14 +229,18 @@ class MeshFolderConfig:
         scale: multiplies every vertex; 0.001 for meshes in millimetres.
         union_bodies: unite overlapping bodies of a planning mesh made of concatenated pieces
             (removes faces inside the solid; disjoint bodies are kept as they are).
+        size_fit: rescale each object to fit the gripper (:class:`SizeFitConfig`); None (the
+            default) keeps real sizes such as YCB's.
     """
 
     root: str
     limit: int | None = None
     scale: float = 1.0
     union_bodies: bool = True
+    size_fit: SizeFitConfig | None = None
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "size_fit", SizeFitConfig.coerce(self.size_fit))
         if self.limit is not None and int(self.limit) < 0:
             raise ObjectSetError(f"mesh_folder limit must be >= 0 or None, got {self.limit}")
         if not float(self.scale) > 0:
@@ -293,7 +305,8 @@ class MeshFolderObjectSet:
                 if scale != 1.0:
                     piece.apply_scale(scale)
             collision = convex_pieces(pieces)
-        return ObjectMesh(name=name, mesh=surface, collision_pieces=tuple(collision), source=path)
+        obj = ObjectMesh(name=name, mesh=surface, collision_pieces=tuple(collision), source=path)
+        return _fit(obj, self.config.size_fit)
 
     def _listing(self) -> dict[str, Path]:
         if self._files is None:
@@ -318,6 +331,15 @@ class MeshFolderObjectSet:
             names = _window(sorted(files), 0, self.config.limit)
             self._files = {n: files[n] for n in names}
         return self._files
+
+
+def _fit(obj: ObjectMesh, size_fit: SizeFitConfig | None) -> ObjectMesh:
+    if size_fit is None:
+        return obj
+    fitted = fit_to_gripper(obj, size_fit)
+    # the scaled surface must still pass the checks (a longest side within [5 mm, 1 m])
+    validate_mesh(fitted.mesh, obj.name)
+    return fitted
 
 
 def _find_mesh(folder: Path, name: str) -> Path | None:

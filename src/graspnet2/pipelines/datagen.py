@@ -66,6 +66,8 @@ def plan_one(job: ObjectJob) -> dict[str, Any]:
             "counts": db.meta["counts"],
             "timings_s": db.meta["timings_s"],
             "wider_than_opening": wider,
+            "scale": float(obj.scale),
+            "min_width_m": float(obj.min_width_m),
         }
     except InvalidMeshError as exc:
         return {"name": job.name, "status": "rejected", "reason": exc.reason}
@@ -135,6 +137,13 @@ def _summarise(
         "wall_s": wall_s,
         "median_s_per_object": float(np.median(seconds)) if seconds else float("nan"),
         "major_grasps": int(sum(r["counts"]["major"] for r in ok)),
+        # the share of objects the gripper can grasp at all, and how densely
+        "fraction_with_major": (
+            float(np.mean([r["counts"]["major"] > 0 for r in ok])) if ok else float("nan")
+        ),
+        "median_majors_per_object": (
+            float(np.median([r["counts"]["major"] for r in ok])) if ok else float("nan")
+        ),
         "negative_points": int(sum(r["counts"]["negative"] for r in ok)),
         "fraction_wider_than_opening": (
             float(np.mean([r["wider_than_opening"] for r in ok])) if ok else float("nan")
@@ -146,7 +155,8 @@ def _summarise(
     atomic_write_json(report_path, report, indent=1)
     log.info(
         "planned %d, skipped %d, rejected %d, failed %d in %.1f s (median %.2f s/object); "
-        "%.0f%% wider than the %.0f mm opening on every axis; report: %s",
+        "%.0f%% wider than the %.0f mm opening on every axis; %.0f%% with a major grasp, "
+        "median %.0f majors per object; report: %s",
         summary["planned"],
         skipped,
         summary["rejected"],
@@ -155,6 +165,8 @@ def _summarise(
         summary["median_s_per_object"],
         100 * summary["fraction_wider_than_opening"] if ok else float("nan"),
         1000 * float(cfg.gripper.max_opening_m),
+        100 * summary["fraction_with_major"],
+        summary["median_majors_per_object"],
         report_path,
     )
     if int(cfg.rrd_objects) > 0 and ok:

@@ -28,6 +28,7 @@ from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects import make_object_set
 from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
 from graspnet2.pipelines.parallel import run_jobs, worker_count
+from graspnet2.planning.label_transfer import LabelTransferConfig
 from graspnet2.planning.scene_grasps import SceneGraspConfig
 from graspnet2.scenes import CameraPoseConfig, SceneGenerator, SceneGeneratorConfig
 from graspnet2.sim import DropConfig, ObserveConfig
@@ -84,6 +85,7 @@ def run_shard(job: ShardJob) -> dict[str, Any]:
                 "skipped": result.skipped,
                 "timings_s": result.timings_s,
                 "counts": result.counts,
+                "views": result.views,
             }
         )
     t_write = time.perf_counter()
@@ -117,6 +119,7 @@ def generator_config(cfg: DictConfig) -> SceneGeneratorConfig:
         cameras_per_scene=int(camera.cameras_per_scene),
         label_radius_m=float(scene.label_radius_m),
         split_fractions=tuple(float(f) for f in scene.split_fractions),
+        transfer=to_dataclass(LabelTransferConfig, scene.transfer, "scene.transfer"),
     )
 
 
@@ -203,6 +206,9 @@ def run_scenes(cfg: DictConfig) -> dict[str, float]:
     results = run_jobs(run_shard, jobs, workers, "scene shards", "shard")
     wall = time.perf_counter() - t0
     manifest = write_manifest(build_manifest(dataset_dir))
+    stats = dataset_summary(dataset_dir)
+    _store_summary(manifest, stats)
+    log.info("dataset summary: %s", format_summary(stats))
     scenes = [s for r in results for s in r["scenes"]]
     samples = sum(s["samples"] for s in scenes)
     summary = {
@@ -212,6 +218,8 @@ def run_scenes(cfg: DictConfig) -> dict[str, float]:
         "samples": float(samples),
         "wall_s": wall,
         "samples_per_min": 60.0 * samples / wall if wall > 0 else 0.0,
+        "positives_per_view_median": stats["positives_per_view"]["median"],
+        "fraction_views_without_positive": stats["fraction_views_without_positive"],
     }
     log.info(
         "%d samples from %d scenes (%d skipped) in %.1f s: %.1f samples/min with %d "
@@ -227,6 +235,73 @@ def run_scenes(cfg: DictConfig) -> dict[str, float]:
     if int(cfg.rrd_samples) > 0 and samples:
         _write_rrd(dataset_dir, gripper, int(cfg.rrd_samples))
     return summary
+
+
+def _percentiles(values: list[int]) -> dict[str, float]:
+    if not values:
+        return {"median": float("nan"), "p10": float("nan"), "p90": float("nan")}
+    v = np.asarray(values, dtype=float)
+    return {
+        "median": float(np.median(v)),
+        "p10": float(np.percentile(v, 10)),
+        "p90": float(np.percentile(v, 90)),
+    }
+
+
+def dataset_summary(dataset_dir: str | Path) -> dict[str, Any]:
+    """Label statistics over every finished shard of a dataset (its ``_done`` markers).
+
+    Per view: category positives (inserted grasp points + transferred observed points) and
+    grasp-labelled negatives (median, p10, p90), the views without a positive; per scene
+    object: how many have no collision-free grasp in their scene.
+    """
+    views: list[dict[str, int]] = []
+    objects = no_grasp = scenes = skipped = 0
+    for path in sorted((Path(dataset_dir) / "_done").glob("shard-*.json")):
+        for scene in json.loads(path.read_text()).get("scenes", []):
+            scenes += 1
+            if scene.get("skipped") is not None:
+                skipped += 1
+                continue
+            views.extend(scene.get("views", []))
+            counts = scene.get("counts", {})
+            objects += int(counts.get("objects", 0))
+            no_grasp += int(counts.get("objects_without_grasp", 0))
+    positives = [v["positives"] for v in views]
+    return {
+        "scenes": scenes,
+        "scenes_skipped": skipped,
+        "views": len(views),
+        "positives_per_view": _percentiles(positives),
+        "transferred_per_view": _percentiles([v.get("transferred", 0) for v in views]),
+        "negatives_per_view": _percentiles([v["negatives"] for v in views]),
+        "views_without_positive": int(sum(p == 0 for p in positives)),
+        "fraction_views_without_positive": (
+            float(np.mean([p == 0 for p in positives])) if positives else float("nan")
+        ),
+        "scene_objects": objects,
+        "scene_objects_without_grasp": no_grasp,
+    }
+
+
+def format_summary(stats: dict[str, Any]) -> str:
+    """One line for the log."""
+    pos, neg = stats["positives_per_view"], stats["negatives_per_view"]
+    return (
+        f"{stats['views']} views of {stats['scenes']} scenes; positives per view median "
+        f"{pos['median']:.0f} (p10 {pos['p10']:.0f}, p90 {pos['p90']:.0f}), negatives median "
+        f"{neg['median']:.0f} (p10 {neg['p10']:.0f}, p90 {neg['p90']:.0f}); "
+        f"{stats['views_without_positive']} views without a positive; "
+        f"{stats['scene_objects_without_grasp']} of {stats['scene_objects']} scene objects "
+        "without a grasp"
+    )
+
+
+def _store_summary(manifest_path: Path, stats: dict[str, Any]) -> None:
+    """Add the summary to ``dataset.json`` (readers of the manifest ignore the key)."""
+    data = json.loads(Path(manifest_path).read_text())
+    data["summary"] = stats
+    atomic_write_json(manifest_path, data, indent=1)
 
 
 def _write_rrd(dataset_dir: Path, gripper: GripperSpec, count: int) -> None:

@@ -5,7 +5,9 @@ category is trained there) and [0, 0, 0, 0] on objects. Every grasp point that t
 (its nearest observed point within R = 1 mm, a kd-tree query) is added to the cloud:
 p_pos with label [n, r, 1, score] and mask [1, 1, 1, 1]; p~_neg and p_neg with label
 [n, 0, 0, 0] and mask [1, 0, 1, 1]. The score label takes the place of the paper's Q_c
-(docs/quality.md).
+(docs/quality.md). Optionally, observed object points that took a planned positive's grasp by
+label transfer (:mod:`graspnet2.planning.label_transfer`) get [n', r', 1, score] and mask
+[1, 1, 1, 1]; their ``source`` stays "observed object point" (they are camera points).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from graspnet2.planning.label_transfer import TransferredLabels
 from graspnet2.planning.scene_grasps import SceneGrasps
 
 # point_source values (kept in sync with graspnet2.data.schema)
@@ -55,6 +58,7 @@ def label_view(
     segment: np.ndarray,
     grasps: SceneGrasps,
     radius_m: float = 0.001,
+    transferred: TransferredLabels | None = None,
 ) -> LabelledCloud:
     """Build y_t, l_t, m_t for one observed cloud (Algorithm 1 step 17).
 
@@ -63,6 +67,7 @@ def label_view(
         segment: (N,) -1 for ground points, else the object index.
         grasps: the scene's grasp labels (steps 4-15), world frame.
         radius_m: R, the kd-tree query radius (paper: 1 mm).
+        transferred: observed rows that become positives by label transfer (None: none).
 
     Returns:
         The labelled cloud: the observed points first, then the visible grasp points.
@@ -76,6 +81,15 @@ def label_view(
     labels = [np.zeros((N, 8))]
     masks = [np.zeros((N, 4))]
     masks[0][ground, 2] = 1.0
+    if transferred is not None and len(transferred.index):
+        rows = transferred.index
+        if np.any(ground[rows]):
+            raise ValueError("label transfer must not label ground points")
+        labels[0][rows, 0:3] = transferred.approach
+        labels[0][rows, 3:6] = transferred.opening
+        labels[0][rows, 6] = 1.0
+        labels[0][rows, 7] = transferred.score
+        masks[0][rows] = 1.0
     sources = [np.where(ground, SOURCE_GROUND, SOURCE_OBJECT)]
     segments = [segment]
     points = [points_world]

@@ -208,10 +208,16 @@ class SceneCollisionChecker:
 
 
 def label_scene_grasps(
-    objects: list[SceneObject], gripper: GripperSpec, config: SceneGraspConfig
+    objects: list[SceneObject],
+    gripper: GripperSpec,
+    config: SceneGraspConfig,
+    checker: SceneCollisionChecker | None = None,
 ) -> SceneGrasps:
-    """Algorithm 1 steps 4-15 for a scene of resting objects."""
-    checker = SceneCollisionChecker(objects, gripper, config)
+    """Algorithm 1 steps 4-15 for a scene of resting objects.
+
+    ``checker`` may be passed in to reuse its collision objects (built for ``objects``).
+    """
+    checker = checker or SceneCollisionChecker(objects, gripper, config)
     pos_obj, pos_p, pos_n, pos_r, pos_d, pos_w, pos_qc, pos_s, pos_sup = ([] for _ in range(9))
     sneg_obj, sneg_p, sneg_n, neg_obj, neg_p, neg_n = ([] for _ in range(6))
     for i, obj in enumerate(objects):

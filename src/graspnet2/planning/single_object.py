@@ -237,6 +237,9 @@ def plan_object(
     major_res = {k: v[rows] for k, v in result.items()}
     meta = {
         "object_source": str(obj.source),
+        # the load-time rescaling to fit the gripper (1.0: the set's own size) and the result
+        "object_scale": float(obj.scale),
+        "min_width_m": float(obj.min_width_m),
         "center_of_mass": center.tolist(),
         "mass_kg": float(obj.mass_kg(config.density_kg_m3)),
         "volume_m3": float(obj.volume_m3),

@@ -10,6 +10,7 @@ Each view becomes a ``data.SceneSample``.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 import zlib
@@ -23,8 +24,19 @@ from graspnet2.geometry.camera import CameraIntrinsics, sample_camera_pose
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects import ObjectMesh, ObjectSet
 from graspnet2.planning.database import GraspDatabase, database_path
+from graspnet2.planning.label_transfer import (
+    LabelTransferConfig,
+    TransferObject,
+    transfer_labels,
+    transfer_object,
+)
 from graspnet2.planning.point_labels import label_view
-from graspnet2.planning.scene_grasps import SceneGraspConfig, SceneObject, label_scene_grasps
+from graspnet2.planning.scene_grasps import (
+    SceneCollisionChecker,
+    SceneGraspConfig,
+    SceneObject,
+    label_scene_grasps,
+)
 from graspnet2.sim import DropConfig, ObserveConfig, drop_scene, make_renderer, observe
 
 log = logging.getLogger(__name__)
@@ -53,6 +65,8 @@ class SceneGeneratorConfig:
         cameras_per_scene: N_cam (paper: 5).
         label_radius_m: R of the kd-tree labelling (paper: 1 mm).
         split_fractions: (train, val, test) share of SCENES (never views).
+        transfer: label transfer to observed points (off here, i.e. the paper's labels;
+            the scene configs turn it on).
     """
 
     drop: DropConfig = field(default_factory=DropConfig)
@@ -63,6 +77,9 @@ class SceneGeneratorConfig:
     cameras_per_scene: int = 5
     label_radius_m: float = 0.001
     split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
+    transfer: LabelTransferConfig = field(
+        default_factory=lambda: LabelTransferConfig(enabled=False)
+    )
 
     def __post_init__(self) -> None:
         if self.cameras_per_scene < 1:
@@ -93,6 +110,8 @@ class SceneResult:
     num_objects: int = 0
     timings_s: dict[str, float] = field(default_factory=dict)
     counts: dict[str, int] = field(default_factory=dict)
+    # per stored view: category positives (inserted + transferred), negatives, points
+    views: list[dict[str, int]] = field(default_factory=list)
     # the resting objects with their databases (for evaluation and benchmarks; not stored)
     scene_objects: list[SceneObject] = field(default_factory=list, repr=False)
 
@@ -122,6 +141,7 @@ class SceneGenerator:
             )
         self._objects: dict[str, ObjectMesh] = {}
         self._dbs: dict[str, GraspDatabase] = {}
+        self._transfer: dict[str, TransferObject] = {}
 
     def _load(self, name: str) -> tuple[ObjectMesh, GraspDatabase]:
         if name not in self._objects:
@@ -153,8 +173,13 @@ class SceneGenerator:
             SceneObject(chosen[i], loaded[i][1], objects[i].mesh, T)
             for i, T in zip(kept, dropped.T_world_obj, strict=True)
         ]
-        grasps = label_scene_grasps(scene_objects, self.gripper, cfg.grasps)
+        checker = SceneCollisionChecker(scene_objects, self.gripper, cfg.grasps)
+        grasps = label_scene_grasps(scene_objects, self.gripper, cfg.grasps, checker)
         timings["collision"] = time.perf_counter() - t0
+        timings["transfer"] = 0.0
+        transfer_objects = (
+            [self._transfer_object(o) for o in scene_objects] if cfg.transfer.enabled else []
+        )
         world_grasps = {
             "object_index": grasps.pos_object.astype(np.int32),
             "points": grasps.pos_grasps.points,
@@ -175,7 +200,17 @@ class SceneGenerator:
             "object_sources": [str(objects[i].source) for i in kept],
         }
         samples: list[SceneSample] = []
-        counts = {"p_pos": 0, "p_neg_scene": 0, "p_neg": 0, "points": 0, "empty_views": 0}
+        views: list[dict[str, int]] = []
+        counts = {
+            "p_pos": 0,
+            "p_neg_scene": 0,
+            "p_neg": 0,
+            "points": 0,
+            "empty_views": 0,
+            "transfer_candidates": 0,
+            "transfer_checked": 0,
+            "transferred": 0,
+        }
         with make_renderer(dropped.placed_meshes(objects), cfg.observe.render) as renderer:
             for view in range(cfg.cameras_per_scene):
                 t1 = time.perf_counter()
@@ -193,7 +228,26 @@ class SceneGenerator:
                 if len(obs) == 0:
                     counts["empty_views"] += 1
                     continue
-                cloud = label_view(obs.points_world, obs.segment, grasps, cfg.label_radius_m)
+                transferred = None
+                if cfg.transfer.enabled:
+                    t3 = time.perf_counter()
+                    transferred = transfer_labels(
+                        obs.points_world,
+                        obs.segment,
+                        grasps,
+                        transfer_objects,
+                        checker,
+                        self.gripper,
+                        cfg.transfer,
+                        rng,
+                    )
+                    timings["transfer"] += time.perf_counter() - t3
+                    counts["transfer_candidates"] += transferred.candidates
+                    counts["transfer_checked"] += transferred.checked
+                    counts["transferred"] += len(transferred.index)
+                cloud = label_view(
+                    obs.points_world, obs.segment, grasps, cfg.label_radius_m, transferred
+                )
                 intr = cfg.intrinsics
                 meta = dict(base_meta)
                 meta.update(
@@ -223,6 +277,15 @@ class SceneGenerator:
                     )
                 )
                 counts["points"] += len(cloud.points_world)
+                category = cloud.masks[:, 2] > 0
+                views.append(
+                    {
+                        "positives": int(np.sum(category & (cloud.labels[:, 6] > 0.5))),
+                        "transferred": 0 if transferred is None else len(transferred.index),
+                        "negatives": int(np.sum(np.isin(cloud.source, (3, 4)))),
+                        "points": len(cloud.points_world),
+                    }
+                )
                 for key, value in (("p_pos", 2), ("p_neg_scene", 3), ("p_neg", 4)):
                     counts[key] += int(np.sum(cloud.source == value))
                 timings["labelling"] += time.perf_counter() - t2
@@ -232,10 +295,23 @@ class SceneGenerator:
             grasps_supplementary=int(grasps.pos_supplementary.sum()),
             scene_negatives=len(grasps.scene_neg_points),
             fcl_calls=grasps.timings.fcl_calls,
+            objects_without_grasp=int(
+                np.sum(np.bincount(grasps.pos_object, minlength=len(kept)) == 0)
+            ),
         )
         return SceneResult(
-            scene_id, split, samples, None, len(kept), timings, counts, scene_objects
+            scene_id, split, samples, None, len(kept), timings, counts, views, scene_objects
         )
+
+    def _transfer_object(self, obj: SceneObject) -> TransferObject:
+        """The object's transfer data in its resting pose (normal samples cached per name)."""
+        if obj.name not in self._transfer:
+            rng = np.random.default_rng(object_seed(0, obj.name))
+            self._transfer[obj.name] = transfer_object(
+                obj.mesh, np.eye(4), obj.db.meta, self.config.transfer, rng
+            )
+        cached = self._transfer[obj.name]
+        return dataclasses.replace(cached, T_world_obj=np.asarray(obj.T_world_obj, float))
 
 
 def object_seed(seed: int, name: str) -> int:

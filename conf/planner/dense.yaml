@@ -1,0 +1,10 @@
+# The label planner of the default datasets and experiments: the paper's constants
+# (conf/planner/paper.yaml) with more surface points and a shallower D_min, chosen by
+# measurement (docs/data.md: positives per view, planning time; docs/evaluation.md: the label
+# oracle's clutter completion). planner=paper gives the paper's values.
+defaults:
+  - paper
+  - _self_
+
+num_points: 600   # paper: 300
+d_min_m: 0.010    # paper: 20 mm; low objects lying flat get no grasp at 20 mm in a pile

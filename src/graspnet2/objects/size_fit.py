@@ -1,0 +1,101 @@
+"""Rescaling objects at load time so that they fit the gripper.
+
+The procedural random_urdfs shapes have no true size (their URDFs scale every mesh by an
+arbitrary 0.015): at that scale 41 % of them are wider than the paper gripper's 60 mm opening
+on every axis, so they get no grasp at all. A :class:`SizeFitConfig` draws, per object, a
+target smallest width inside a range relative to the gripper's maximum opening and scales the
+whole object (planning surface and collision pieces, about the object-frame origin) to it.
+
+The draw is seeded by ``(seed, object name)``: the same object gets the same size in every
+process, run and stage (planning, scenes, evaluation), whatever the order of loading.
+"""
+
+from __future__ import annotations
+
+import zlib
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from graspnet2.objects.errors import ObjectSetError
+from graspnet2.objects.mesh import ObjectMesh
+
+
+@dataclass(frozen=True)
+class SizeFitConfig:
+    """Per-object rescaling to a smallest width inside a fraction range of the opening.
+
+    Attributes:
+        max_opening_m: the gripper's maximum opening, metres (the configs interpolate
+            ``${gripper.max_opening_m}``).
+        min_fraction: lower end of the smallest-width draw, as a fraction of the opening.
+        max_fraction: upper end of the draw (below 1: every object fits between the jaws).
+        seed: seeds the per-object draws (together with the object name).
+    """
+
+    max_opening_m: float
+    min_fraction: float = 0.3
+    max_fraction: float = 0.9
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        opening = float(self.max_opening_m)
+        if not (np.isfinite(opening) and 0.005 <= opening <= 0.5):
+            raise ObjectSetError(
+                f"size_fit.max_opening_m must be a gripper opening in metres (5 mm to 0.5 m), "
+                f"got {self.max_opening_m}"
+            )
+        lo, hi = float(self.min_fraction), float(self.max_fraction)
+        if not (0.0 < lo <= hi <= 1.5):
+            raise ObjectSetError(
+                "size_fit needs 0 < min_fraction <= max_fraction <= 1.5 (fractions of the "
+                f"opening), got min_fraction={self.min_fraction}, max_fraction={self.max_fraction}"
+            )
+
+    @classmethod
+    def coerce(cls, value: SizeFitConfig | Mapping[str, Any] | None) -> SizeFitConfig | None:
+        """A config from a mapping (Hydra nodes arrive as dicts), or None to keep sizes.
+
+        Raises:
+            ObjectSetError: unknown fields or invalid values.
+        """
+        if value is None or isinstance(value, SizeFitConfig):
+            return value
+        if not isinstance(value, Mapping):
+            raise ObjectSetError(
+                f"size_fit must be a mapping or null, got {type(value).__name__}: {value!r}"
+            )
+        accepted = {"max_opening_m", "min_fraction", "max_fraction", "seed"}
+        unknown = sorted(set(value) - accepted)
+        if unknown:
+            raise ObjectSetError(
+                f"size_fit has no field(s) {unknown}; accepted: {', '.join(sorted(accepted))}"
+            )
+        if "max_opening_m" not in value:
+            raise ObjectSetError("size_fit needs max_opening_m (the gripper's opening, metres)")
+        return cls(**dict(value))
+
+    def target_min_width_m(self, name: str) -> float:
+        """The smallest width object ``name`` is scaled to, metres (deterministic)."""
+        rng = np.random.default_rng([int(self.seed), zlib.crc32(name.encode())])
+        fraction = rng.uniform(float(self.min_fraction), float(self.max_fraction))
+        return float(fraction * float(self.max_opening_m))
+
+
+def fit_to_gripper(obj: ObjectMesh, config: SizeFitConfig) -> ObjectMesh:
+    """``obj`` scaled about its frame's origin so its smallest width is the seeded target.
+
+    The returned object records the factor applied (``scale``, relative to the object set's own
+    size) so that planning databases and reports carry it.
+    """
+    factor = config.target_min_width_m(obj.name) / obj.min_width_m
+    mesh = obj.mesh.copy()
+    mesh.apply_scale(factor)
+    pieces = []
+    for piece in obj.collision_pieces:
+        scaled = piece.copy()
+        scaled.apply_scale(factor)
+        pieces.append(scaled)
+    return replace(obj, mesh=mesh, collision_pieces=tuple(pieces), scale=obj.scale * factor)

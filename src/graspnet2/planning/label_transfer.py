@@ -1,0 +1,309 @@
+"""Label transfer: observed object points take the labels of nearby planned grasp points.
+
+Algorithm 1 labels only the planned grasp points it inserts into the cloud (R decides which
+are visible), so a view carries as many positives as visible planned points: a few dozen out
+of ~30k, and the network is supervised almost nowhere on the points it sees at inference.
+Here each observed point q of object k takes the grasp of the nearest collision-free positive
+g = (p, n, r, d) of the same object when
+
+* |q - p| is within ``radius_factor`` x the planner's sample spacing sqrt(area / N) (clipped
+  to [min_radius_m, max_radius_m]), and
+* the object's surface normal at q is within ``max_normal_angle_deg`` of n.
+
+The grasp is re-anchored at q: approach n' = the surface normal at q (assumption 4 of the
+paper), opening r projected orthogonal to n', the same depth d. Moving a grasp by millimetres
+changes its contacts (measured: 84 % of moved grasps still pass within 1.5 mm, 48 % at 3-5 mm),
+so with ``check`` every re-anchored grasp goes through the analytic check of the labels: the
+open gripper with its approach volume against the ground and every object (own object
+included), jaws closed on the object by ray casting, Q_c > 0 under the planner's contact and
+quality settings. Passing points become positives with the re-computed score; failing ones stay
+unlabelled (not negative: a failed transfer says nothing about q itself).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from graspnet2.geometry.grasp import GraspBatch
+from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.planning.contacts import ContactConfig, close_jaws
+from graspnet2.planning.scene_grasps import SceneCollisionChecker, SceneGrasps
+from graspnet2.quality import GraspQualityConfig, score_grasps
+
+
+@dataclass(frozen=True)
+class LabelTransferConfig:
+    """How planned positives are transferred to observed points.
+
+    Attributes:
+        enabled: transfer at all (off: the paper's labels, inserted grasp points only).
+        radius_factor: transfer radius as a fraction of the planner's mean sample spacing
+            sqrt(surface area / N).
+        min_radius_m, max_radius_m: clip of that radius, metres.
+        max_normal_angle_deg: largest angle between the surface normal at q and the grasp's
+            approach n.
+        check: run the analytic check on each re-anchored grasp and keep only those that pass
+            (off: every candidate becomes a positive, unchecked).
+        max_checks_per_view: at most this many candidates are checked per view (a random
+            subset when there are more; bounds the labelling time); None checks all.
+        surface_samples: surface samples per object used to look up normals at observed points.
+    """
+
+    enabled: bool = True
+    radius_factor: float = 0.5
+    min_radius_m: float = 0.0015
+    max_radius_m: float = 0.004
+    max_normal_angle_deg: float = 20.0
+    check: bool = True
+    max_checks_per_view: int | None = 3000
+    surface_samples: int = 20000
+
+    def __post_init__(self) -> None:
+        if not self.radius_factor > 0:
+            raise ValueError(f"radius_factor must be > 0, got {self.radius_factor}")
+        if not 0 < self.min_radius_m <= self.max_radius_m <= 0.02:
+            raise ValueError(
+                "need 0 < min_radius_m <= max_radius_m <= 0.02 m, got "
+                f"{self.min_radius_m}, {self.max_radius_m}"
+            )
+        if not 0 < self.max_normal_angle_deg <= 90:
+            raise ValueError(
+                f"max_normal_angle_deg must be in (0, 90], got {self.max_normal_angle_deg}"
+            )
+        if self.max_checks_per_view is not None and self.max_checks_per_view < 1:
+            raise ValueError("max_checks_per_view must be >= 1 or None")
+        if self.surface_samples < 100:
+            raise ValueError("surface_samples must be >= 100")
+
+
+@dataclass(frozen=True, eq=False)
+class TransferObject:
+    """What the transfer needs of one scene object (object frame unless named otherwise).
+
+    Attributes:
+        mesh: the planning surface.
+        T_world_obj: (4, 4) resting pose.
+        spacing_m: the planner's mean sample spacing sqrt(area / N) on it.
+        center_of_mass, torque_scale, q_ref: the planner's Ferrari-Canny settings for it.
+        contacts, quality: the planner's contact and quality settings.
+        sample_points, sample_normals: dense surface samples for normal look-up.
+    """
+
+    mesh: trimesh.Trimesh
+    T_world_obj: np.ndarray
+    spacing_m: float
+    center_of_mass: np.ndarray
+    torque_scale: float
+    q_ref: float | None
+    contacts: ContactConfig
+    quality: GraspQualityConfig
+    sample_points: np.ndarray
+    sample_normals: np.ndarray
+    _tree: cKDTree = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_tree", cKDTree(self.sample_points))
+
+    def radius_m(self, config: LabelTransferConfig) -> float:
+        """The transfer radius on this object, metres."""
+        radius = config.radius_factor * self.spacing_m
+        return float(np.clip(radius, config.min_radius_m, config.max_radius_m))
+
+    def normals_world(self, points_world: np.ndarray) -> np.ndarray:
+        """(K, 3) outward surface normals at points on this object's surface (world frame)."""
+        R, t = self.T_world_obj[:3, :3], self.T_world_obj[:3, 3]
+        _, idx = self._tree.query((points_world - t) @ R, k=1)
+        return self.sample_normals[idx] @ R.T
+
+
+@dataclass(frozen=True, eq=False)
+class TransferredLabels:
+    """Observed points that became positives, and counts of how many were tried.
+
+    Attributes:
+        index: (K,) rows into the observed cloud.
+        approach, opening: (K, 3) the re-anchored n' and r'.
+        score: (K,) the re-computed score label.
+        candidates: points within the radius with agreeing normals.
+        checked: how many of them were checked (all unless capped).
+    """
+
+    index: np.ndarray
+    approach: np.ndarray
+    opening: np.ndarray
+    score: np.ndarray
+    candidates: int = 0
+    checked: int = 0
+
+    @classmethod
+    def empty(cls, candidates: int = 0, checked: int = 0) -> TransferredLabels:
+        z3 = np.zeros((0, 3))
+        return cls(np.zeros(0, np.int64), z3, z3.copy(), np.zeros(0), candidates, checked)
+
+
+def transfer_object(
+    mesh: trimesh.Trimesh,
+    T_world_obj: np.ndarray,
+    planner_meta: dict,
+    config: LabelTransferConfig,
+    rng: np.random.Generator,
+) -> TransferObject:
+    """Build the transfer data of one object from its grasp database's ``meta``.
+
+    Args:
+        mesh: the planning surface (object frame).
+        T_world_obj: its resting pose.
+        planner_meta: ``GraspDatabase.meta`` (planner settings, centre of mass, torque scale).
+        config: the transfer settings.
+        rng: draws the normal look-up samples.
+    """
+    planner = planner_meta["planner"]
+    spacing = float(np.sqrt(mesh.area / max(int(planner["num_points"]), 1)))
+    points, faces = trimesh.sample.sample_surface(
+        mesh, config.surface_samples, seed=int(rng.integers(2**31))
+    )
+    q_ref = planner_meta.get("q_ref")
+    return TransferObject(
+        mesh=mesh,
+        T_world_obj=np.asarray(T_world_obj, dtype=np.float64),
+        spacing_m=spacing,
+        center_of_mass=np.asarray(planner_meta["center_of_mass"], dtype=np.float64),
+        torque_scale=float(planner_meta["torque_scale"]),
+        q_ref=None if q_ref is None else float(q_ref),
+        contacts=ContactConfig(**planner["contacts"]),
+        quality=GraspQualityConfig(**planner["quality"]),
+        sample_points=np.asarray(points, dtype=np.float64),
+        sample_normals=np.asarray(mesh.face_normals[faces], dtype=np.float64),
+    )
+
+
+def transfer_labels(
+    points_world: np.ndarray,
+    segment: np.ndarray,
+    grasps: SceneGrasps,
+    objects: list[TransferObject],
+    collision: SceneCollisionChecker,
+    gripper: GripperSpec,
+    config: LabelTransferConfig,
+    rng: np.random.Generator,
+    exclude: np.ndarray | None = None,
+) -> TransferredLabels:
+    """Transfer the scene's positives to the observed points of one view.
+
+    Args:
+        points_world: (N, 3) observed points, metres.
+        segment: (N,) object index per point, -1 on the ground.
+        grasps: the scene's collision-free positives (Algorithm 1 steps 4-15).
+        objects: per scene object (same order as ``grasps.pos_object`` indexes).
+        collision: the scene's collision checker (ground + every object).
+        gripper: the labels' gripper.
+        config: the transfer settings.
+        rng: picks the checked subset when candidates exceed ``max_checks_per_view``.
+        exclude: (N,) rows never to label (None: none).
+
+    Returns:
+        The observed rows that became positives, with their labels.
+    """
+    points_world = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
+    segment = np.asarray(segment).reshape(-1)
+    if not config.enabled or grasps.num_pos == 0 or len(points_world) == 0:
+        return TransferredLabels.empty()
+    cos_max = np.cos(np.deg2rad(config.max_normal_angle_deg))
+    rows_all, src_all, n_all = [], [], []
+    pos = grasps.pos_grasps
+    for k, obj in enumerate(objects):
+        rows = np.flatnonzero(segment == k)
+        if exclude is not None:
+            rows = rows[~exclude[rows]]
+        mine = np.flatnonzero(grasps.pos_object == k)
+        if not len(rows) or not len(mine):
+            continue
+        dist, nearest = cKDTree(pos.points[mine]).query(
+            points_world[rows], k=1, distance_upper_bound=obj.radius_m(config)
+        )
+        near = np.isfinite(dist)
+        rows, src = rows[near], mine[nearest[near]]
+        if not len(rows):
+            continue
+        normals = obj.normals_world(points_world[rows])
+        agree = np.einsum("ki,ki->k", normals, pos.approach[src]) >= cos_max
+        rows_all.append(rows[agree])
+        src_all.append(src[agree])
+        n_all.append(normals[agree])
+    if not rows_all or not sum(len(r) for r in rows_all):
+        return TransferredLabels.empty()
+    rows, src, normals = np.concatenate(rows_all), np.concatenate(src_all), np.concatenate(n_all)
+    candidates = len(rows)
+    cap = config.max_checks_per_view
+    if config.check and cap is not None and candidates > cap:
+        pick = np.sort(rng.choice(candidates, size=cap, replace=False))
+        rows, src, normals = rows[pick], src[pick], normals[pick]
+    batch = GraspBatch.create(points_world[rows], normals, pos.opening[src], pos.depth[src])
+    if not config.check:
+        return TransferredLabels(
+            rows.astype(np.int64),
+            batch.approach,
+            batch.opening,
+            grasps.pos_score[src].astype(np.float64),
+            candidates,
+            0,
+        )
+    passed, score = check_reanchored(batch, grasps.pos_object[src], objects, collision, gripper)
+    return TransferredLabels(
+        rows[passed].astype(np.int64),
+        batch.approach[passed],
+        batch.opening[passed],
+        score[passed],
+        candidates,
+        len(rows),
+    )
+
+
+def check_reanchored(
+    batch: GraspBatch,
+    object_index: np.ndarray,
+    objects: list[TransferObject],
+    collision: SceneCollisionChecker,
+    gripper: GripperSpec,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The labels' analytic check of world-frame grasps, each closed on its own object.
+
+    Returns:
+        (passed (K,) bool, score (K,) normalised score label, 0 where not passed).
+    """
+    K = len(batch)
+    passed, score = np.zeros(K, dtype=bool), np.zeros(K)
+    if K == 0:
+        return passed, score
+    T_world = batch.poses()
+    free = ~collision.collides(T_world, -1)  # -1: the own object is checked too
+    for k in np.unique(object_index[free]):
+        obj = objects[int(k)]
+        sel = np.flatnonzero(free & (object_index == k))
+        R, t = obj.T_world_obj[:3, :3], obj.T_world_obj[:3, 3]
+        local = GraspBatch(
+            (batch.points[sel] - t) @ R,
+            batch.approach[sel] @ R,
+            batch.opening[sel] @ R,
+            batch.depth[sel],
+        )
+        contacts = close_jaws(obj.mesh, local, gripper, obj.contacts)
+        ok = np.flatnonzero(contacts.valid)
+        if not len(ok):
+            continue
+        quality = score_grasps(
+            contacts.points[ok],
+            contacts.normals[ok],
+            obj.center_of_mass,
+            obj.torque_scale,
+            obj.quality,
+            obj.q_ref,
+        )
+        good = quality.q_c > 0
+        passed[sel[ok[good]]] = True
+        score[sel[ok[good]]] = quality.score[good]
+    return passed, score
