@@ -1,11 +1,14 @@
-"""Benchmark of scene sample generation (issue 3, paper Algorithm 1) on one core.
+"""Benchmark of scene sample generation (paper Algorithm 1) on one core, with the project's
+defaults (conf/datagen.yaml: the label planner, objects rescaled to fit the gripper, label
+transfer with its analytic check).
 
 Writes outputs/bench/scenes.json: labelled samples per minute per core for m = 1..8 objects
-with 5 cameras, split into drop, collision checks, rendering and labelling; and the scene
+with 5 cameras, split into drop, collision checks, rendering, label transfer and labelling,
+with the category positives per view; and the scene
 collision checks against a plain implementation (one python-fcl call per gripper box and
 obstacle, ground included, no numpy prefilter) on the same scenes in the same run.
 
-    python bench/scenes.py [--scenes-per-m 3] [--objects 20]
+    python bench/scenes.py [--scenes-per-m 3] [--objects 20] [--override scene=paper ...]
 """
 
 from __future__ import annotations
@@ -22,21 +25,21 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+from _defaults import datagen_defaults  # noqa: E402
 
-from graspnet2.geometry import GripperSpec  # noqa: E402
 from graspnet2.objects import load_valid_objects, make_object_set  # noqa: E402
-from graspnet2.planning import PlannerConfig, database_path, plan_object  # noqa: E402
+from graspnet2.planning import database_path, plan_object  # noqa: E402
 from graspnet2.planning.scene_grasps import SceneGraspConfig, label_scene_grasps  # noqa: E402
-from graspnet2.scenes import SceneGenerator, SceneGeneratorConfig  # noqa: E402
+from graspnet2.scenes import SceneGenerator  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
 
-def ensure_databases(object_set, names, db_dir: Path, gripper) -> None:
+def ensure_databases(object_set, names, db_dir: Path, gripper, planner) -> None:
     missing = [n for n in names if not database_path(db_dir, n).is_file()]
     objs, _ = load_valid_objects(object_set, missing)
     for obj in objs:
-        db = plan_object(obj, gripper, PlannerConfig(), np.random.default_rng(0))
+        db = plan_object(obj, gripper, planner, np.random.default_rng(0))
         db.save(database_path(db_dir, obj.name))
 
 
@@ -44,14 +47,20 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--scenes-per-m", type=int, default=3)
     parser.add_argument("--objects", type=int, default=20)
-    parser.add_argument("--db-dir", type=Path, default=REPO / "outputs" / "bench" / "objects")
+    parser.add_argument("--db-dir", type=Path, default=None)
     parser.add_argument("--out", type=Path, default=REPO / "outputs" / "bench" / "scenes.json")
+    parser.add_argument("--override", action="append", default=[], help="datagen override")
     args = parser.parse_args()
-    gripper = GripperSpec()
-    object_set = make_object_set("random_urdfs", limit=args.objects)
-    ensure_databases(object_set, object_set.names(), args.db_dir, gripper)
-    base = SceneGeneratorConfig()
-    gen = SceneGenerator(object_set, args.db_dir, gripper, base)
+    defaults = datagen_defaults(*args.override)
+    gripper = defaults.gripper
+    kwargs = {**defaults.objects_kwargs, "limit": args.objects}
+    object_set = make_object_set(defaults.objects_kind, **kwargs)
+    # databases depend on the planner and the object sizes: one folder per configuration
+    tag = "_".join(o.replace("=", "-") for o in args.override) or "defaults"
+    db_dir = args.db_dir or REPO / "outputs" / "bench" / f"objects_{tag}"
+    ensure_databases(object_set, object_set.names(), db_dir, gripper, defaults.planner)
+    base = defaults.generator
+    gen = SceneGenerator(object_set, db_dir, gripper, base)
     plain = SceneGraspConfig(use_prefilter=False)
     rows = []
     scene_index = 0
@@ -70,6 +79,7 @@ def main() -> None:
                 "wall_s": wall,
                 **result.timings_s,
                 "counts": result.counts,
+                "positives_per_view": [v["positives"] for v in result.views],
             }
             if result.scene_objects:
                 t1 = time.perf_counter()
@@ -84,7 +94,9 @@ def main() -> None:
                 f"collision {result.timings_s['collision']:.3f}"
                 f" vs plain {row.get('collision_plain_s', float('nan')):.3f}, "
                 f"render {result.timings_s['render']:.2f},"
-                f" labelling {result.timings_s['labelling']:.2f})"
+                f" labelling {result.timings_s['labelling']:.2f}"
+                f" of which transfer {result.timings_s.get('transfer', 0.0):.2f}),"
+                f" positives per view {[v['positives'] for v in result.views]}"
             )
     per_m = {}
     for m in range(1, 9):
@@ -95,7 +107,7 @@ def main() -> None:
             "median_scene_s": float(np.median([x["wall_s"] for x in r])),
             **{
                 f"median_{k}_s": float(np.median([x[k] for x in r]))
-                for k in ("drop", "collision", "render", "labelling")
+                for k in ("drop", "collision", "render", "labelling", "transfer")
             },
             "median_collision_plain_s": float(
                 np.median([x.get("collision_plain_s", np.nan) for x in r])
@@ -106,6 +118,15 @@ def main() -> None:
     coll_plain = np.array([x["collision_plain_s"] for x in rows if "collision_plain_s" in x])
     result = {
         "benchmark": "scene_samples",
+        "overrides": list(args.override),
+        "planner": defaults.planner.to_dict(),
+        "transfer": dataclasses.asdict(base.transfer),
+        "positives_per_view_median": float(
+            np.median([p for x in rows for p in x["positives_per_view"]] or [np.nan])
+        ),
+        "views_without_positive_fraction": float(
+            np.mean([p == 0 for x in rows for p in x["positives_per_view"]] or [np.nan])
+        ),
         "cameras_per_scene": base.cameras_per_scene,
         "render_backend": base.observe.render.backend,
         "target_samples_per_min_per_core": 30.0,
@@ -113,7 +134,7 @@ def main() -> None:
         "per_m": per_m,
         "phase_fraction": {
             k: float(sum(x[k] for x in rows) / wall)
-            for k in ("drop", "collision", "render", "labelling")
+            for k in ("drop", "collision", "render", "labelling", "transfer")
         },
         "collision_speedup_vs_plain_fcl_median": float(
             np.median(coll_plain / np.maximum(coll, 1e-9))

@@ -23,8 +23,8 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+from _defaults import datagen_defaults  # noqa: E402
 
-from graspnet2.geometry import GripperSpec  # noqa: E402
 from graspnet2.objects import load_valid_objects, make_object_set  # noqa: E402
 from graspnet2.planning import PlannerConfig, close_jaws, plan_object  # noqa: E402
 from graspnet2.quality import ferrari_canny, ferrari_canny_per_facet_qp  # noqa: E402
@@ -141,10 +141,16 @@ def main() -> None:
     parser.add_argument(
         "--out", type=Path, default=REPO / "outputs" / "bench" / "single_object.json"
     )
+    parser.add_argument(
+        "--override", action="append", default=[], help="datagen override, e.g. planner=paper"
+    )
     args = parser.parse_args()
-    gripper = GripperSpec()
-    config = PlannerConfig()
-    urdf_set = make_object_set("random_urdfs", limit=args.urdfs + 2)
+    # the project's label planner and object set (rescaled to fit the gripper) by default
+    defaults = datagen_defaults(*args.override)
+    gripper = defaults.gripper
+    config = defaults.planner
+    urdf_kwargs = {**defaults.objects_kwargs, "limit": args.urdfs + 2}
+    urdf_set = make_object_set(defaults.objects_kind, **urdf_kwargs)
     urdfs, rejected = load_valid_objects(urdf_set, urdf_set.names())
     urdfs = urdfs[: args.urdfs]
     print(f"random_urdfs ({len(urdfs)} objects, {len(rejected)} rejected):")
@@ -163,6 +169,8 @@ def main() -> None:
     result = {
         "benchmark": "single_object_planning",
         "machine": {"cpu_count": os.cpu_count(), "python": platform.python_version(), "threads": 1},
+        "overrides": list(args.override),
+        "objects": {"kind": defaults.objects_kind, **urdf_kwargs},
         "config": config.to_dict(),
         "gripper": gripper.to_dict(),
         "target_s_per_object": 10.0,

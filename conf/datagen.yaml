@@ -4,8 +4,8 @@ defaults:
   - paths: default
   - gripper: paper
   - objects: random_urdfs
-  - planner: paper
-  - scene: default
+  - planner: dense     # the labels' planner (planner=paper: the paper's IV.A constants)
+  - scene: default     # with label transfer (scene=paper: the paper's labels only)
   - camera: default
   - _self_
 

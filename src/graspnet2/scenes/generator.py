@@ -155,7 +155,7 @@ class SceneGenerator:
         rng = np.random.default_rng([seed, scene_index])
         scene_id = f"s{scene_index:08d}"
         split = scene_split(seed, scene_index, cfg.split_fractions)
-        timings = {"drop": 0.0, "collision": 0.0, "render": 0.0, "labelling": 0.0}
+        timings = {"drop": 0.0, "collision": 0.0, "render": 0.0, "labelling": 0.0, "transfer": 0.0}
         t0 = time.perf_counter()
         m = min(cfg.drop.sample_object_count(rng), len(self.names))
         chosen = [self.names[i] for i in rng.choice(len(self.names), size=m, replace=False)]
@@ -176,7 +176,6 @@ class SceneGenerator:
         checker = SceneCollisionChecker(scene_objects, self.gripper, cfg.grasps)
         grasps = label_scene_grasps(scene_objects, self.gripper, cfg.grasps, checker)
         timings["collision"] = time.perf_counter() - t0
-        timings["transfer"] = 0.0
         transfer_objects = (
             [self._transfer_object(o) for o in scene_objects] if cfg.transfer.enabled else []
         )

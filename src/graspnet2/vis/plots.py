@@ -72,7 +72,17 @@ _SOURCE_STYLE = {
     2: ("p_pos", (0.15, 0.35, 1.0), 5.0),
     3: ("p~_neg (blocked in scene)", (0.15, 0.75, 0.25), 5.0),
     4: ("p_neg", (0.90, 0.10, 0.10), 5.0),
+    5: ("observed positive (label transfer)", (0.45, 0.10, 0.85), 1.2),
 }
+
+
+def display_source(sample) -> np.ndarray:
+    """(N,) point source for display: observed object points that carry a positive label
+    (label transfer) get their own class 5."""
+    src = np.asarray(sample.point_source).astype(np.int64)
+    labels, masks = np.asarray(sample.labels), np.asarray(sample.masks)
+    transferred = (src == 1) & (masks[:, 2] > 0) & (labels[:, 6] > 0.5)
+    return np.where(transferred, 5, src)
 
 
 def plot_scene_samples(samples: list, out_path: str | Path) -> Path:
@@ -83,7 +93,7 @@ def plot_scene_samples(samples: list, out_path: str | Path) -> Path:
         len(samples), 2, figsize=(10, 4.6 * len(samples)), dpi=100, squeeze=False
     )
     for row, sample in zip(axes, samples, strict=True):
-        pts, src = np.asarray(sample.points_world), np.asarray(sample.point_source)
+        pts, src = np.asarray(sample.points_world), display_source(sample)
         for ax, (i, j), title in zip(
             row, [(0, 1), (0, 2)], ["top (x-y)", "side (x-z)"], strict=True
         ):

@@ -11,6 +11,7 @@ import rerun as rr
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.vis.gripper_lines import grasp_outlines, score_colours
+from graspnet2.vis.plots import display_source
 from graspnet2.vis.recording import open_rrd
 
 # Paper Fig. 3(b): observed points yellow-ish, p_neg red, p~_neg green, p_pos blue.
@@ -20,8 +21,16 @@ SOURCE_COLOURS = {
     2: (40, 90, 255),  # p_pos
     3: (40, 200, 60),  # p~_neg (blocked in the scene)
     4: (230, 30, 30),  # p_neg (no grasp even alone)
+    5: (130, 30, 220),  # observed object points labelled positive by label transfer
 }
-SOURCE_NAMES = {0: "ground", 1: "object", 2: "p_pos", 3: "p_neg_scene", 4: "p_neg"}
+SOURCE_NAMES = {
+    0: "ground",
+    1: "object",
+    2: "p_pos",
+    3: "p_neg_scene",
+    4: "p_neg",
+    5: "p_pos_transferred",
+}
 
 
 def log_scene_sample(
@@ -40,12 +49,12 @@ def log_scene_sample(
         entity: entity path prefix.
         max_grasps: draw at most this many grasps (best score first).
     """
-    source = np.asarray(sample.point_source)
+    source = display_source(sample)
     points = np.asarray(sample.points_world)
     for value, name in SOURCE_NAMES.items():
         sel = source == value
         if np.any(sel):
-            radius = 0.0008 if value < 2 else 0.0025
+            radius = 0.0008 if value < 2 else (0.0012 if value == 5 else 0.0025)
             rec.log(
                 f"{entity}/points/{name}",
                 rr.Points3D(points[sel], colors=SOURCE_COLOURS[value], radii=radius),
