@@ -69,14 +69,17 @@ def main() -> None:
             base, drop=dataclasses.replace(base.drop, min_objects=m, max_objects=m)
         )
         for _ in range(args.scenes_per_m):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             result = gen.generate(scene_index, seed=123)
             wall = time.perf_counter() - t0
+            # CPU seconds of this process: what one core costs, whatever else the machine runs
+            cpu = time.process_time() - c0
             scene_index += 1
             row = {
                 "m": m,
                 "samples": len(result.samples),
                 "wall_s": wall,
+                "cpu_s": cpu,
                 **result.timings_s,
                 "counts": result.counts,
                 "positives_per_view": [v["positives"] for v in result.views],
@@ -114,6 +117,7 @@ def main() -> None:
             ),
         }
     samples, wall = sum(x["samples"] for x in rows), sum(x["wall_s"] for x in rows)
+    cpu = sum(x["cpu_s"] for x in rows)
     coll = np.array([x["collision"] for x in rows if "collision_plain_s" in x])
     coll_plain = np.array([x["collision_plain_s"] for x in rows if "collision_plain_s" in x])
     result = {
@@ -131,6 +135,8 @@ def main() -> None:
         "render_backend": base.observe.render.backend,
         "target_samples_per_min_per_core": 30.0,
         "samples_per_min_per_core_all_m": 60.0 * samples / wall,
+        "samples_per_min_per_cpu_core_all_m": 60.0 * samples / cpu,
+        "loadavg_after": os.getloadavg(),
         "per_m": per_m,
         "phase_fraction": {
             k: float(sum(x[k] for x in rows) / wall)

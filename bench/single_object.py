@@ -36,9 +36,10 @@ YCB = REPO.parent / "shared" / "ycb"
 def bench_objects(objects, gripper, config, seed=0):
     rows = []
     for obj in objects:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         db = plan_object(obj, gripper, config, np.random.default_rng(seed))
         wall = time.perf_counter() - t0
+        cpu = time.process_time() - c0  # one core's cost, whatever else the machine runs
         t = db.meta["timings_s"]
         rows.append(
             {
@@ -46,6 +47,7 @@ def bench_objects(objects, gripper, config, seed=0):
                 "major_score": db.major_score.tolist(),
                 "major_q_fc": db.major_q_fc.tolist(),
                 "seconds": wall,
+                "cpu_seconds": cpu,
                 "sampling_s": t["sampling"],
                 "sweep_s": t["sweep"],
                 "contacts_s": t["contacts"],
@@ -55,7 +57,7 @@ def bench_objects(objects, gripper, config, seed=0):
                 "counts": db.meta["counts"],
             }
         )
-        print(f"  {obj.name:>24s}: {wall:6.2f} s  {db.meta['counts']}")
+        print(f"  {obj.name:>24s}: {wall:6.2f} s ({cpu:.2f} s CPU)  {db.meta['counts']}")
     return rows, db
 
 
@@ -91,6 +93,8 @@ def summarise(rows):
         "objects": len(rows),
         "median_s_per_object": float(np.median(secs)),
         "max_s_per_object": float(secs.max()),
+        "median_cpu_s_per_object": float(np.median([r["cpu_seconds"] for r in rows])),
+        "max_cpu_s_per_object": float(max(r["cpu_seconds"] for r in rows)),
         "candidates_per_s": float(sum(r["candidates"] for r in rows) / all_s),
         "ferrari_canny_evaluations_per_s": float(
             sum(r["quality_evaluations"] for r in rows) / total["quality_s"]
@@ -174,6 +178,7 @@ def main() -> None:
         "config": config.to_dict(),
         "gripper": gripper.to_dict(),
         "target_s_per_object": 10.0,
+        "loadavg_after": os.getloadavg(),
         "random_urdfs": urdf_summary,
         "ycb": ycb_summary,
         "ferrari_canny": fc,
@@ -185,7 +190,8 @@ def main() -> None:
             split = json.dumps({k: round(v, 3) for k, v in s["split_fraction"].items()})
             print(
                 f"{label}: median {s['median_s_per_object']:.2f} s/object "
-                f"(max {s['max_s_per_object']:.2f}), {s['candidates_per_s']:.0f} candidates/s, "
+                f"(max {s['max_s_per_object']:.2f}; CPU median {s['median_cpu_s_per_object']:.2f},"
+                f" max {s['max_cpu_s_per_object']:.2f}), {s['candidates_per_s']:.0f} candidates/s, "
                 f"{s['ferrari_canny_evaluations_per_s']:.0f} FC evals/s, split {split}; "
                 f"labels: {json.dumps(s['labels'])}"
             )

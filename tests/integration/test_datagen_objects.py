@@ -53,6 +53,11 @@ def test_plans_rejects_and_resumes(tmp_path: Path, mesh_folder: Path) -> None:
     again = run(cfg)  # resume: nothing to do for the two finished objects
     assert again["skipped_already_done"] == 2 and again["planned"] == 0
     assert (out / "box.grasps.npz").stat().st_mtime_ns == mtime
+    # the resumed run's report still describes every object of the shard
+    resumed = json.loads((out / "_report_shard0of1.json").read_text())
+    assert sorted(o["name"] for o in resumed["objects"]) == sorted(reasons)
+    assert resumed["summary"]["median_majors_per_object"] > 0
+    assert resumed["summary"]["fraction_with_major"] == 1.0
 
 
 def test_interrupted_write_is_replanned(tmp_path: Path, mesh_folder: Path) -> None:

@@ -8,6 +8,7 @@ a re-run, so an interrupted run resumes where it stopped.
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 import zlib
@@ -115,6 +116,20 @@ def run_objects(cfg: DictConfig) -> dict[str, float]:
     return _summarise(results, names, skipped, wall, out_dir, cfg)
 
 
+def _with_previous_rows(
+    results: list[dict[str, Any]], names: list[str], report_path: Path
+) -> list[dict[str, Any]]:
+    """This run's rows plus the previous report's rows of this shard's other objects."""
+    try:
+        previous = json.loads(report_path.read_text()).get("objects", [])
+    except (OSError, ValueError):
+        return results
+    done = {r["name"] for r in results}
+    wanted = set(names)
+    kept = [r for r in previous if r.get("name") in wanted and r.get("name") not in done]
+    return results + kept
+
+
 def _summarise(
     results: list[dict[str, Any]],
     names: list[str],
@@ -123,14 +138,20 @@ def _summarise(
     out_dir: Path,
     cfg: DictConfig,
 ) -> dict[str, float]:
-    ok = [r for r in results if r["status"] == "ok"]
+    shard = f"{int(cfg.shard.index)}of{int(cfg.shard.count)}"
+    report_path = out_dir / f"_report_shard{shard}.json"
+    # a resumed run keeps the report rows of the objects planned before (else the report and
+    # its summary would describe only this run's objects)
+    now_ok = [r for r in results if r["status"] == "ok"]
     bad = [r for r in results if r["status"] != "ok"]
     for r in bad:
         log.warning("%s %s: %s", r["status"], r["name"], r["reason"])
-    seconds = [r["seconds"] for r in ok]
+    seconds = [r["seconds"] for r in now_ok]
+    results = _with_previous_rows(results, names, report_path)
+    ok = [r for r in results if r["status"] == "ok"]  # this run's and earlier runs' objects
     summary = {
         "objects": len(names),
-        "planned": len(ok),
+        "planned": len(now_ok),
         "skipped_already_done": skipped,
         "rejected": sum(r["status"] == "rejected" for r in bad),
         "failed": sum(r["status"] == "failed" for r in bad),
@@ -150,8 +171,6 @@ def _summarise(
         ),
     }
     report = {"summary": summary, "objects": sorted(results, key=lambda r: r["name"])}
-    shard = f"{int(cfg.shard.index)}of{int(cfg.shard.count)}"
-    report_path = out_dir / f"_report_shard{shard}.json"
     atomic_write_json(report_path, report, indent=1)
     log.info(
         "planned %d, skipped %d, rejected %d, failed %d in %.1f s (median %.2f s/object); "
