@@ -267,7 +267,10 @@ def test_max_candidates_max_grasps_and_nms(scene_cloud) -> None:
     np.testing.assert_array_equal(capped.score, base.score[:20])
     few = GraspPredictor(StandInNet(), small_config(category_threshold=0.1, max_grasps=5))
     assert len(few.predict(scene_cloud)) == 5
-    nms = GraspPredictor(StandInNet(), small_config(category_threshold=0.1, nms=True))
+    # the network's openings kept (no refinement), so all grasps share n and r
+    nms = GraspPredictor(
+        StandInNet(), small_config(category_threshold=0.1, nms=True, refine_rotation=False)
+    )
     thinned = nms.predict(scene_cloud)
     assert 0 < len(thinned) < len(base)
     assert thinned.best().score == base.best().score

@@ -52,6 +52,7 @@ from graspnet2.inference.approach import (
 from graspnet2.inference.errors import CloudError, InferenceConfigError, InferenceError
 from graspnet2.inference.grasp_set import GraspSet
 from graspnet2.inference.normals import refine_normals
+from graspnet2.inference.rotation import RefineCloud, RotationRefineConfig, refine_openings
 from graspnet2.inference.selection import non_maximum_suppression
 
 log = logging.getLogger(__name__)
@@ -102,6 +103,11 @@ class PredictorConfig:
             from the paper, which uses the regressed n: set False for it).
         normal_radius_m: neighbourhood radius of that fit.
         normal_max_angle_deg: larger disagreements keep the network's n.
+        refine_rotation: rotate each r about n to the rotation, within a window around the
+            network's, whose closing region in the observed cloud scores best (fingers that
+            descend beside the object, pads on surfaces facing them; ``inference/rotation.py``;
+            a departure from the paper, which uses the regressed r: set False for it).
+        rotation: that local search (window, step, score weights).
     """
 
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
@@ -130,12 +136,18 @@ class PredictorConfig:
     refine_normals: bool = True
     normal_radius_m: float = 0.004
     normal_max_angle_deg: float = 60.0
+    refine_rotation: bool = True
+    rotation: RotationRefineConfig = field(default_factory=RotationRefineConfig)
 
     def __post_init__(self) -> None:
         if not isinstance(self.preprocess, PreprocessConfig):
             raise InferenceConfigError("PredictorConfig.preprocess must be a PreprocessConfig")
         if not isinstance(self.approach, ApproachConfig):
             raise InferenceConfigError("PredictorConfig.approach must be an ApproachConfig")
+        if not isinstance(self.rotation, RotationRefineConfig):
+            raise InferenceConfigError(
+                "PredictorConfig.rotation must be a RotationRefineConfig"
+            )
         if not (math.isfinite(self.category_threshold) and 0 <= self.category_threshold < 1):
             raise InferenceConfigError(
                 f"category_threshold must be in [0, 1), got {self.category_threshold}"
@@ -182,6 +194,7 @@ class StageTimings:
         total_ms: all of it.
         num_candidates: above-threshold points that went through eq. 4.
         num_grasps: grasps returned.
+        rotation_ms: the part of ``approach_ms`` spent refining r (0 when off).
     """
 
     preprocess_ms: float
@@ -191,6 +204,7 @@ class StageTimings:
     total_ms: float
     num_candidates: int
     num_grasps: int
+    rotation_ms: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         return {k: float(v) for k, v in dataclasses.asdict(self).items()}
@@ -451,6 +465,21 @@ class GraspPredictor:
             ok = np.linalg.norm(np.cross(n_fit, r), axis=1) > 1e-3
             n = np.where(ok[:, None], n_fit, n)
             r = orthogonalize_opening(n, r)
+        t_rot = time.perf_counter()
+        if cfg.refine_rotation and len(p):
+            refine_cloud = RefineCloud(index.points, cfg.rotation, cfg.seed, index.tree)
+            r = refine_openings(
+                refine_cloud,
+                p,
+                n,
+                r,
+                self.gripper,
+                cfg.rotation,
+                d_max_m=cfg.approach.d_max_m,
+                reach_above_m=cfg.approach.reach_above_m,
+                clearance_m=cfg.approach.clearance_m,
+            ).opening
+        rotation_ms = 1e3 * (time.perf_counter() - t_rot)
         d = approach_distance(index, p, n, r, self.gripper, cfg.approach)
         t3 = time.perf_counter()
 
@@ -496,6 +525,7 @@ class GraspPredictor:
             total_ms=1e3 * (t4 - t0),
             num_candidates=int(len(chosen)),
             num_grasps=len(grasps),
+            rotation_ms=rotation_ms,
         )
         return grasps, timings
 

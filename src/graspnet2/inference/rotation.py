@@ -1,0 +1,296 @@
+"""Inference-time refinement of the opening vector r: a local search about n in the observed cloud.
+
+The network regresses r with a large error (about 30 deg on validation, docs/inference.md) while
+the cloud around a grasp point shows which closing directions give a grasp: the fingers must
+descend beside the object, not land on it, and the pads should meet surfaces whose normals lie
+along the closing direction. :func:`refine_openings` tries, for every candidate (p, n, r), the
+rotations of r about n within ``window_deg`` of the network's r (r and -r are one grasp, so
++-90 deg would be every rotation) and keeps the best by this score of the observed cloud:
+
+* ``d(theta)``: eq. 4's approach distance for the two fingers at that rotation (the points in
+  their footprints between ``reach_above_m`` before p and d_max past it, less the clearance);
+  the palm is left to eq. 4 and the collision filter, which run afterwards on the chosen r;
+* the closing region at that depth: the points between the open fingers (|x| < opening / 2,
+  |y| < finger width / 2, from the palm to 2 mm short of the fingertips), as
+  ``inference/approach.py``'s width;
+* the contact patch on each side: the region points within ``contact_band_m`` of the outermost
+  one (the first the closing pad touches), and its antipodality: the mean |n_q . x| of the
+  cloud's PCA normals there (1: the surface faces the pad; a side that the camera does not see
+  shows the top edge, about 0, for every rotation alike);
+
+    score(theta) = mean(a_+, a_-) + depth_weight * d / d_max - prior_weight * |theta| / window
+
+for rotations whose fingers descend at least ``min_depth_m`` with points on both sides of the
+grasp axis; a candidate where no rotation qualifies keeps the network's r. Everything is
+vectorised over (rotation, candidate-neighbour pairs) with one k-d tree query: the neighbours
+of each candidate within the cylinder the fingers sweep are found once, their in-plane
+coordinates (u, v) and normals rotated for all angles at once.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.inference.approach import TIP_MARGIN_M
+from graspnet2.inference.errors import InferenceConfigError
+from graspnet2.inference.normals import pca_normals
+
+
+@dataclass(frozen=True)
+class RotationRefineConfig:
+    """The local search of r about n (metres, degrees).
+
+    Attributes:
+        window_deg: rotations of the network's r within +-window (90: every rotation).
+        step_deg: spacing of the tried rotations (0 is always tried).
+        max_points: the score uses a seeded random subset of at most this many points of the
+            geometry cloud (speed; None: all).
+        normal_radius_m: radius of the PCA normals of those points (fitted on the full geometry
+            cloud).
+        contact_band_m: the contact patch on a side: region points within this of its outermost
+            point along the closing axis.
+        min_depth_m: a rotation qualifies when the fingers descend at least this far past p.
+        depth_weight: weight of d / d_max in the score.
+        prior_weight: penalty of a rotation by the full window (keeps the network's r on ties).
+        min_gain: replace the network's r only when the best score beats its own by this much.
+    """
+
+    window_deg: float = 45.0
+    step_deg: float = 7.5
+    max_points: int | None = 4096
+    normal_radius_m: float = 0.005
+    contact_band_m: float = 0.003
+    min_depth_m: float = 0.01
+    depth_weight: float = 0.5
+    prior_weight: float = 0.05
+    min_gain: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.window_deg) and 0 <= self.window_deg <= 90):
+            raise InferenceConfigError(
+                f"RotationRefineConfig.window_deg must be in [0, 90], got {self.window_deg}"
+            )
+        if not (math.isfinite(self.step_deg) and 0 < self.step_deg <= 90):
+            raise InferenceConfigError(
+                f"RotationRefineConfig.step_deg must be in (0, 90], got {self.step_deg}"
+            )
+        if self.max_points is not None and (
+            isinstance(self.max_points, bool) or int(self.max_points) != self.max_points
+            or self.max_points < 16
+        ):
+            raise InferenceConfigError(
+                f"RotationRefineConfig.max_points must be an integer >= 16 or None, got "
+                f"{self.max_points}"
+            )
+        if not (math.isfinite(self.normal_radius_m) and 0 < self.normal_radius_m < 0.1):
+            raise InferenceConfigError(
+                f"RotationRefineConfig.normal_radius_m must be in (0, 0.1) m, got "
+                f"{self.normal_radius_m}"
+            )
+        for name in ("contact_band_m", "min_depth_m", "depth_weight", "prior_weight", "min_gain"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise InferenceConfigError(
+                    f"RotationRefineConfig.{name} must be finite and >= 0, got {value}"
+                )
+
+    def angles_rad(self) -> np.ndarray:
+        """The tried rotations, radians, 0 first: 0, +-step, +-2 step, ... within the window."""
+        count = int(math.floor(self.window_deg / self.step_deg + 1e-9))
+        steps = np.arange(1, count + 1) * self.step_deg
+        if self.window_deg >= 90 and count and math.isclose(steps[-1], 90.0):
+            steps = steps[:-1]  # +90 and -90 are one grasp; keep -90 only
+            degrees = np.concatenate([[0.0], np.stack([steps, -steps], 1).ravel(), [-90.0]])
+        else:
+            degrees = np.concatenate([[0.0], np.stack([steps, -steps], 1).ravel()])
+        return np.radians(degrees)
+
+
+class RefinedOpenings(NamedTuple):
+    """The result of :func:`refine_openings`.
+
+    Attributes:
+        opening: (K, 3) unit opening vectors, orthogonal to n.
+        angle_rad: (K,) the chosen rotation of the network's r about the approach axis.
+        score: (K,) the chosen rotation's score (-inf where none qualified).
+        qualified: (K,) bool: some rotation qualified (else r is unchanged).
+    """
+
+    opening: np.ndarray
+    angle_rad: np.ndarray
+    score: np.ndarray
+    qualified: np.ndarray
+
+
+class RefineCloud:
+    """The cloud the refinement scores against: a subset with PCA normals and a k-d tree.
+
+    Args:
+        points: (M, 3) geometry cloud, metres.
+        config: the refinement settings (subset size, normal radius).
+        seed: seeds the subset.
+        tree: a k-d tree of ``points`` when one exists already (the normals are fitted on it).
+    """
+
+    def __init__(
+        self,
+        points: np.ndarray,
+        config: RotationRefineConfig,
+        seed: int = 0,
+        tree: cKDTree | None = None,
+    ) -> None:
+        pts = np.ascontiguousarray(points, dtype=np.float64)
+        limit = config.max_points
+        if limit is not None and len(pts) > limit:
+            rng = np.random.default_rng([int(seed), 2])
+            sub = pts[np.sort(rng.choice(len(pts), size=int(limit), replace=False))]
+        else:
+            sub = pts
+        self.points = sub
+        if len(sub):
+            full_tree = tree if tree is not None else cKDTree(pts)
+            normals, valid = pca_normals(full_tree, pts, sub, config.normal_radius_m)
+            self.normals = np.where(valid[:, None], normals, 0.0)  # an edge: no contact vote
+            self.tree = cKDTree(sub)
+        else:
+            self.normals = np.zeros((0, 3))
+            self.tree = None
+
+
+def refine_openings(
+    cloud: RefineCloud,
+    points: np.ndarray,
+    approach: np.ndarray,
+    opening: np.ndarray,
+    gripper: GripperSpec,
+    config: RotationRefineConfig,
+    *,
+    d_max_m: float = 0.04,
+    reach_above_m: float = 0.01,
+    clearance_m: float = 0.0,
+) -> RefinedOpenings:
+    """Rotate each r about its n to the best-scored rotation within the window (module doc).
+
+    Args:
+        cloud: the observed cloud with normals.
+        points: (K, 3) grasp points p, metres.
+        approach: (K, 3) unit outward normals n.
+        opening: (K, 3) unit opening vectors r, orthogonal to n (the network's).
+        gripper: the gripper.
+        config: the search and the score.
+        d_max_m, reach_above_m, clearance_m: eq. 4's settings (``ApproachConfig``).
+
+    Returns:
+        :class:`RefinedOpenings`; r unchanged where no rotation qualified.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    n = np.asarray(approach, dtype=np.float64)
+    r = np.asarray(opening, dtype=np.float64)
+    K = len(p)
+    keep = RefinedOpenings(r.copy(), np.zeros(K), np.full(K, -np.inf), np.zeros(K, dtype=bool))
+    angles = config.angles_rad()
+    if K == 0 or cloud.tree is None or config.window_deg == 0:
+        return keep
+    y = -np.cross(n, r)  # the grasp frame's y = z x x with z = -n, x = r
+
+    half_w = 0.5 * gripper.max_opening_m
+    outer = half_w + gripper.finger_thickness_m
+    half_y = 0.5 * gripper.finger_width_m
+    L = gripper.finger_length_m
+    h_lo, h_hi = -reach_above_m, d_max_m + clearance_m
+    radius_xy = math.hypot(outer, half_y)
+    # one ball per candidate around the swept cylinder (rho <= radius_xy, h in [h_lo, h_hi])
+    h_mid, h_half = 0.5 * (h_lo + h_hi), 0.5 * (h_hi - h_lo)
+    centres = p - h_mid * n
+    pairs = cKDTree(centres).sparse_distance_matrix(
+        cloud.tree, math.hypot(radius_xy, h_half), output_type="ndarray"
+    )
+    ci = pairs["i"].astype(np.int64)
+    qi = pairs["j"].astype(np.int64)
+    rel = cloud.points[qi] - p[ci]
+    h = -np.einsum("ij,ij->i", rel, n[ci])
+    u = np.einsum("ij,ij->i", rel, r[ci])
+    v = np.einsum("ij,ij->i", rel, y[ci])
+    inside = (h >= h_lo) & (h <= h_hi) & (u * u + v * v <= radius_xy * radius_xy)
+    order = np.argsort(ci[inside], kind="stable")
+    ci, qi, h, u, v = (a[inside][order] for a in (ci, qi, h, u, v))
+    if not len(ci):
+        return keep
+    nq = cloud.normals[qi]
+    nu = np.einsum("ij,ij->i", nq, r[ci])
+    nv = np.einsum("ij,ij->i", nq, y[ci])
+    cand, group = np.unique(ci, return_inverse=True)  # candidates with neighbours
+    C = len(cand)
+
+    band = config.contact_band_m
+    window = max(np.radians(config.window_deg), 1e-9)
+    score = np.full((len(angles), C), -np.inf)
+    for a, theta in enumerate(angles):
+        c, s = math.cos(theta), math.sin(theta)
+        # only the pairs within the fingers' strip |y| <= finger width / 2 matter at theta
+        strip = np.flatnonzero(np.abs(v * c - u * s) <= half_y)
+        g = group[strip]
+        starts = np.searchsorted(g, np.arange(C))
+        present = np.bincount(g, minlength=C) > 0
+        x = u[strip] * c + v[strip] * s
+        hs = h[strip]
+        ax = np.abs(x)
+        finger = (ax >= half_w) & (ax <= outer)
+        d_finger = _group_reduce(np.minimum, np.where(finger, hs, np.inf), starts, present, np.inf)
+        depth = np.minimum(d_finger - clearance_m, d_max_m)
+        d_pair = depth[g]
+        region = (ax < half_w) & (hs >= d_pair - L) & (hs <= d_pair - TIP_MARGIN_M)
+        x_hi = _group_reduce(np.maximum, np.where(region, x, -np.inf), starts, present, -np.inf)
+        x_lo = _group_reduce(np.minimum, np.where(region, x, np.inf), starts, present, np.inf)
+        n_x = np.abs(nu[strip] * c + nv[strip] * s)
+        side_pos = region & (x >= x_hi[g] - band)
+        side_neg = region & (x <= x_lo[g] + band)
+        a_pos = _group_mean(n_x, side_pos, g, C)
+        a_neg = _group_mean(n_x, side_neg, g, C)
+        qualified = (depth >= config.min_depth_m) & (x_hi > 0) & (x_lo < 0)
+        value = (
+            0.5 * (a_pos + a_neg)
+            + config.depth_weight * depth / d_max_m
+            - config.prior_weight * abs(theta) / window
+        )
+        score[a] = np.where(qualified, value, -np.inf)
+    best = np.argmax(score, axis=0)  # (C,)
+    best_score = score[best, np.arange(C)]
+    own = score[0]  # angle 0 (the network's r) comes first
+    better = np.isfinite(best_score) & ~(best_score <= own + config.min_gain)
+    chosen = np.where(better, best, 0)
+    theta = angles[chosen]
+
+    out_r, out_theta = keep.opening, keep.angle_rad
+    cr, sr = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    out_r[cand] = cr * r[cand] + sr * y[cand]
+    out_r[cand] /= np.linalg.norm(out_r[cand], axis=1, keepdims=True)
+    out_theta[cand] = theta
+    out_score = keep.score
+    out_score[cand] = score[chosen, np.arange(C)]
+    out_qualified = keep.qualified
+    out_qualified[cand] = np.isfinite(best_score)
+    return RefinedOpenings(out_r, out_theta, out_score, out_qualified)
+
+
+def _group_reduce(
+    ufunc: np.ufunc, values: np.ndarray, starts: np.ndarray, present: np.ndarray, empty: float
+) -> np.ndarray:
+    """``ufunc.reduceat`` over groups sorted by index (starts (C,)), ``empty`` for empty groups."""
+    if not len(values):
+        return np.full(len(starts), empty)
+    out = ufunc.reduceat(values, np.minimum(starts, len(values) - 1))
+    return np.where(present, out, empty)
+
+
+def _group_mean(values: np.ndarray, mask: np.ndarray, group: np.ndarray, C: int) -> np.ndarray:
+    """Per-group mean of ``values`` where ``mask`` -> (C,); 0 for an empty group."""
+    total = np.bincount(group, weights=np.where(mask, values, 0.0), minlength=C)
+    count = np.bincount(group, weights=mask.astype(np.float64), minlength=C)
+    return total / np.maximum(count, 1.0)
