@@ -9,6 +9,7 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig
 
+from graspnet2.pipelines import predictor_node  # noqa: F401 (the predictor config group)
 from graspnet2.pipelines.paths import CONFIG_DIR
 
 

@@ -40,17 +40,37 @@ log = logging.getLogger("bench.rotation_refinement")
 _OBSERVED = (int(PointSource.GROUND), int(PointSource.OBSERVED))
 
 
-def settings() -> dict[str, dict]:
+def settings(sweep: bool = False) -> dict[str, dict]:
     """name -> PredictorConfig overrides of each measured setting."""
     base = RotationRefineConfig()
-    return {
+    out = {
         "network r": {"refine_rotation": False},
-        "refined +-45 deg / 7.5": {"refine_rotation": True, "rotation": base},
-        "refined +-90 deg / 7.5": {
+        "refined +-45 deg": {
+            "refine_rotation": True,
+            "rotation": dataclasses.replace(base, window_deg=45.0),
+        },
+        "refined +-90 deg": {
             "refine_rotation": True,
             "rotation": dataclasses.replace(base, window_deg=90.0),
         },
     }
+    if sweep:
+        variants = {
+            "4096 points": {"max_points": 4096},
+            "1024 points": {"max_points": 1024},
+            "prior 0": {"prior_weight": 0.0},
+            "prior 0.2": {"prior_weight": 0.2},
+            "depth weight 0.2": {"depth_weight": 0.2},
+            "depth weight 1": {"depth_weight": 1.0},
+            "band 5 mm": {"contact_band_m": 0.005},
+            "step 7.5": {"step_deg": 7.5},
+        }
+        for name, change in variants.items():
+            out[f"refined +-90 deg, {name}"] = {
+                "refine_rotation": True,
+                "rotation": dataclasses.replace(base, window_deg=90.0, **change),
+            }
+    return out
 
 
 def angle_mod_sign(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -64,8 +84,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--dataset", action="append", required=True)
     parser.add_argument("--views", type=int, default=20, help="views per dataset")
+    parser.add_argument("--every", type=int, default=1, help="take every k-th view (1 per scene: 5)")
     parser.add_argument("--checkpoint", default=str(REPO / "models" / "graspnet2_cpu.ckpt"))
     parser.add_argument("--threshold", type=float, default=0.05)
+    parser.add_argument("--sweep", action="store_true", help="also the refinement's variants")
     parser.add_argument("--out", default=str(REPO / "outputs" / "bench" / "rotation.json"))
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO)
@@ -81,7 +103,7 @@ def main() -> None:
             min_depth_m=None,
             **overrides,
         )
-        for name, overrides in settings().items()
+        for name, overrides in settings(args.sweep).items()
     }
     # one forward pass per view: the settings differ only after the network
     first = next(iter(predictors.values()))
@@ -104,7 +126,9 @@ def main() -> None:
     candidates: list[int] = []
     views = 0
     for dataset in args.dataset:
-        for sample in iter_split(dataset, "test", args.views):
+        for k, sample in enumerate(iter_split(dataset, "test", args.views * args.every)):
+            if k % args.every:
+                continue
             observed = np.isin(sample.point_source, _OBSERVED)
             rows = np.flatnonzero(observed)
             cloud = sample.points_world[rows].astype(np.float64)

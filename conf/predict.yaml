@@ -7,6 +7,7 @@
 defaults:
   - paths: default
   - gripper: null
+  - predictor: default   # PredictorConfig's own defaults (see below)
   - _self_
 
 # a Lightning checkpoint; its network config comes from hyper_parameters['net_config'] or a
@@ -45,29 +46,13 @@ depth:
   crop_half_extent_m: 0.2     # keep |x|, |y| < 0.2 m (paper VI.B 3); null = no crop
   below_plane_m: 0.005        # drop points more than this below the plane
 
-# graspnet2.inference.PredictorConfig (the preprocessing comes from the training run)
-predictor:
-  category_threshold: null    # null: the checkpoint's hyper_parameters['category_threshold'], else 0.5 (paper: 0.573, VI.A)
-  max_candidates: 1024        # eq. 4 on at most this many above-threshold points, best first
-  geometry_max_points: 16384  # eq. 4 / collisions / width on a seeded subset of the input
-  min_depth_m: null           # drop grasps with d below this (0.02 = D_min of IV.A; null keeps all)
-  collision_check: true       # drop grasps whose open gripper contains cloud points
-  collision_margin_m: 0.0
-  nms: true                   # drop near-duplicates (1 cm, 30 deg), keeping the best score
-  nms_distance_m: 0.01
-  nms_angle_deg: 30.0
-  max_grasps: null
-  seed: 0
-  device: cpu
-  refine_normals: true        # snap n to the cloud's local plane normal (PCA, 4 mm) when within 60 deg; false = the paper's regressed n
-  normal_radius_m: 0.004
-  normal_max_angle_deg: 60.0
-  approach:                   # eq. 4
-    d_max_m: 0.04
-    reach_above_m: 0.01
-    clearance_m: 0.003         # stop 3 mm before the first touch (0 = eq. 4 as written; docs/evaluation.md)
-    margin_m: 0.0
-    cell_m: 0.02
+# `predictor`: graspnet2.inference.PredictorConfig, composed from the class itself (group
+# `predictor`, pipelines/predictor_node.py) so that the CLI, the Python API and the evaluation
+# planner share one set of defaults: `predictor=default` (the best measured: collision filter,
+# 10 mm minimum depth, NMS, cloud normals, rotation refinement; docs/inference.md) or
+# `predictor=paper` (the paper's post-processing). Any field overrides, e.g.
+# predictor.category_threshold=0.573 (null: the checkpoint's, else 0.5) predictor.nms=false
+# predictor.rotation.window_deg=45; `python predict.py --cfg job` prints them all.
 
 # torch intra-op threads for the network (null: torch's default). On a small shared machine
 # one thread is often faster than two (docs/inference.md, bench/inference.py)

@@ -7,6 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+# the `predictor` config group (conf/predict.yaml, conf/grasp_planner/network.yaml compose it)
+import graspnet2.pipelines.predictor_node  # noqa: F401
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 YCB_ROOT = REPO_ROOT.parent / "shared" / "ycb"
 

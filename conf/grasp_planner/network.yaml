@@ -1,4 +1,12 @@
 # The end-to-end network (graspnet2.eval.NetworkPlanner around GraspPredictor, docs/inference.md)
+# `predictor`: PredictorConfig's own defaults (group `predictor`, pipelines/predictor_node.py),
+# the same as GraspPredictor.from_checkpoint(path) and predict.py: what evaluation measures is
+# what the API gives. `predictor@grasp_planner.predictor=paper` evaluates the paper's
+# post-processing; grasp_planner.predictor.FIELD=VALUE changes one field.
+defaults:
+  - /predictor@predictor: default
+  - _self_
+
 kind: network
 name: graspnet2
 # the shipped CPU model; any train.py checkpoint works (its config travels with it)
@@ -6,16 +14,9 @@ checkpoint: ${paths.root_dir}/models/graspnet2_cpu.ckpt
 trust_checkpoint: false
 # torch intra-op threads per planner (one per worker process: rounds run in parallel)
 torch_threads: 1
-# graspnet2.inference.PredictorConfig overrides (conf/predict.yaml documents each field).
-# RAHP sweeps the category threshold itself, so evaluation lowers it to see the whole curve;
-# clutter removal executes the best-scored grasp above it.
+# The only departure from the defaults: clutter removal executes the best-scored grasp above
+# the category threshold, and RAHP sweeps the threshold itself, so evaluation lowers it from
+# the checkpoint's (0.5) to see the whole precision-recall curve (the shipped model's clutter
+# numbers in the README were measured with it).
 predictor:
   category_threshold: 0.05
-  collision_check: true
-  nms: true
-  max_candidates: 1024
-  # a grasp whose fingers cannot descend 10 mm holds nothing (D_min of IV.A is 20 mm); the
-  # paper's inference keeps them (null)
-  min_depth_m: 0.01
-  # snap n to the cloud's local plane normal (inference/normals.py); false = the regressed n
-  refine_normals: true

@@ -98,7 +98,10 @@ class StandInNet(nn.Module):
 
 
 def small_config(**kw) -> PredictorConfig:
-    return PredictorConfig(preprocess=PreprocessConfig(num_points=512), **kw)
+    """512 network points and no filtering (every above-threshold point becomes a grasp), so
+    that the tests see the pipeline stage by stage; the filters are tested one by one."""
+    unfiltered = {"min_depth_m": None, "collision_check": False, "nms": False}
+    return PredictorConfig(preprocess=PreprocessConfig(num_points=512), **{**unfiltered, **kw})
 
 
 # --------------------------------------------------------------------------- eq. 4

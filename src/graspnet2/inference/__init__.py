@@ -22,16 +22,19 @@ from graspnet2.inference.errors import (
 from graspnet2.inference.grasp_set import FRANKA_HAND_TO_TCP_M, Grasp, GraspSet
 from graspnet2.inference.predictor import (
     PAPER_CATEGORY_THRESHOLD,
+    PREDICTOR_PRESETS,
     GraspPredictor,
     PredictorConfig,
     StageTimings,
     check_scene_cloud,
 )
+from graspnet2.inference.rotation import RotationRefineConfig, refine_openings
 from graspnet2.inference.selection import non_maximum_suppression
 
 __all__ = [
     "FRANKA_HAND_TO_TCP_M",
     "PAPER_CATEGORY_THRESHOLD",
+    "PREDICTOR_PRESETS",
     "ApproachConfig",
     "CheckpointError",
     "CloudError",
@@ -46,6 +49,7 @@ __all__ = [
     "InferenceError",
     "InputFileError",
     "PredictorConfig",
+    "RotationRefineConfig",
     "SceneCloud",
     "StageTimings",
     "approach_distance",
@@ -56,4 +60,5 @@ __all__ = [
     "grasp_frames",
     "non_maximum_suppression",
     "opening_width",
+    "refine_openings",
 ]

@@ -119,10 +119,13 @@ class PredictorConfig:
     approach: ApproachConfig = field(default_factory=lambda: ApproachConfig(clearance_m=0.003))
     max_candidates: int | None = 1024
     geometry_max_points: int | None = 16384
-    min_depth_m: float | None = None
-    collision_check: bool = False
+    # the defaults are the best measured post-processing (docs/inference.md, "Defaults"): a
+    # grasp whose fingers cannot descend 10 mm holds nothing (D_min of IV.A is 20 mm), blocked
+    # and colliding grasps fail, duplicates crowd the list. paper() is the paper's.
+    min_depth_m: float | None = 0.01
+    collision_check: bool = True
     collision_margin_m: float = 0.0
-    nms: bool = False
+    nms: bool = True
     nms_distance_m: float = 0.01
     nms_angle_deg: float = 30.0
     max_grasps: int | None = None
@@ -180,6 +183,50 @@ class PredictorConfig:
             raise InferenceConfigError(
                 f"geometry_method must be 'kdtree' or 'dense', got {self.geometry_method!r}"
             )
+
+
+    @classmethod
+    def paper(cls, **changes: Any) -> PredictorConfig:
+        """The paper's post-processing (V, VI.A): the regressed n and r, eq. 4 as written
+        (no clearance), no depth, collision or duplicate filtering, P_category > 0.573.
+
+        Args:
+            **changes: fields to replace (e.g. ``preprocess``).
+        """
+        values: dict[str, Any] = {
+            "category_threshold": PAPER_CATEGORY_THRESHOLD,
+            "approach": ApproachConfig(),
+            "min_depth_m": None,
+            "collision_check": False,
+            "nms": False,
+            "refine_normals": False,
+            "refine_rotation": False,
+        }
+        return cls(**{**values, **changes})
+
+    @classmethod
+    def preset(cls, name: str, **changes: Any) -> PredictorConfig:
+        """A named preset (:data:`PREDICTOR_PRESETS`): ``"default"`` (the best measured
+        settings, this class's own defaults) or ``"paper"`` (:meth:`paper`).
+
+        Raises:
+            InferenceConfigError: an unknown name or field.
+        """
+        if name not in PREDICTOR_PRESETS:
+            raise InferenceConfigError(
+                f"unknown predictor preset {name!r}; valid: {sorted(PREDICTOR_PRESETS)}"
+            )
+        valid = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(changes) - valid)
+        if unknown:
+            raise InferenceConfigError(
+                f"unknown PredictorConfig field(s) {unknown}; valid: {sorted(valid)}"
+            )
+        return cls(**changes) if name == "default" else cls.paper(**changes)
+
+
+#: The named presets of :meth:`PredictorConfig.preset` (the CLI's ``predictor=NAME``).
+PREDICTOR_PRESETS = ("default", "paper")
 
 
 @dataclass(frozen=True)
@@ -328,16 +375,22 @@ class GraspPredictor:
         config: PredictorConfig | None = None,
         net_config: Any | None = None,
         trusted: bool = False,
+        preset: str = "default",
         **overrides: Any,
     ) -> GraspPredictor:
         """A predictor for a trained checkpoint (formats: ``inference/checkpoint.py``).
 
+        The defaults are the best measured settings (:class:`PredictorConfig`'s own), the
+        same ones ``predict.py`` and the evaluation planner use.
+
         Args:
             path: the Lightning ``.ckpt`` file.
             gripper: the gripper; default the training run's (when recorded) or the paper's.
-            config: the predictor config; by default :class:`PredictorConfig` with the
-                training run's preprocessing and the checkpoint's category threshold (when
-                recorded; else 0.5).
+            config: the predictor config; by default ``PredictorConfig.preset(preset)`` with
+                the training run's preprocessing and, for ``"default"``, the checkpoint's
+                category threshold (when recorded; else 0.5).
+            preset: ``"default"`` or ``"paper"`` (the paper's post-processing, threshold
+                0.573), when ``config`` is not given.
             net_config: a GraspNetConfig (or dict) to use instead of the recorded one.
             trusted: allow a full unpickle when weights_only loading refuses the file.
             **overrides: PredictorConfig fields to replace, e.g. ``category_threshold=0.573``.
@@ -350,12 +403,13 @@ class GraspPredictor:
 
         loaded = load_network(path, trusted=trusted, net_config=net_config)
         if config is None:
-            config = PredictorConfig(
-                preprocess=loaded.preprocess or PreprocessConfig(),
-                category_threshold=(
-                    0.5 if loaded.category_threshold is None else loaded.category_threshold
-                ),
+            config = PredictorConfig.preset(
+                preset, preprocess=loaded.preprocess or PreprocessConfig()
             )
+            if preset == "default" and loaded.category_threshold is not None:
+                config = dataclasses.replace(
+                    config, category_threshold=loaded.category_threshold
+                )
         elif loaded.preprocess is not None and _differs(loaded.preprocess, config.preprocess):
             log.warning(
                 "preprocessing %s differs from the training run's %s",

@@ -59,17 +59,20 @@ class RotationRefineConfig:
         depth_weight: weight of d / d_max in the score.
         prior_weight: penalty of a rotation by the full window (keeps the network's r on ties).
         min_gain: replace the network's r only when the best score beats its own by this much.
+        fine_search: after the rotations ``step_deg`` apart, try half a step either side of
+            the best one.
     """
 
-    window_deg: float = 45.0
-    step_deg: float = 7.5
-    max_points: int | None = 4096
+    window_deg: float = 90.0
+    step_deg: float = 15.0
+    max_points: int | None = 2048
     normal_radius_m: float = 0.005
     contact_band_m: float = 0.003
     min_depth_m: float = 0.01
     depth_weight: float = 0.5
-    prior_weight: float = 0.05
+    prior_weight: float = 0.2
     min_gain: float = 0.0
+    fine_search: bool = True
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.window_deg) and 0 <= self.window_deg <= 90):
@@ -161,6 +164,11 @@ class RefineCloud:
         else:
             self.normals = np.zeros((0, 3))
             self.tree = None
+        # per-axis float32 copies for the pair arithmetic
+        self.points32 = [np.ascontiguousarray(sub[:, i], dtype=np.float32) for i in range(3)]
+        self.normals32 = [
+            np.ascontiguousarray(self.normals[:, i], dtype=np.float32) for i in range(3)
+        ]
 
 
 def refine_openings(
@@ -194,15 +202,12 @@ def refine_openings(
     r = np.asarray(opening, dtype=np.float64)
     K = len(p)
     keep = RefinedOpenings(r.copy(), np.zeros(K), np.full(K, -np.inf), np.zeros(K, dtype=bool))
-    angles = config.angles_rad()
     if K == 0 or cloud.tree is None or config.window_deg == 0:
         return keep
     y = -np.cross(n, r)  # the grasp frame's y = z x x with z = -n, x = r
 
-    half_w = 0.5 * gripper.max_opening_m
-    outer = half_w + gripper.finger_thickness_m
+    outer = 0.5 * gripper.max_opening_m + gripper.finger_thickness_m
     half_y = 0.5 * gripper.finger_width_m
-    L = gripper.finger_length_m
     h_lo, h_hi = -reach_above_m, d_max_m + clearance_m
     radius_xy = math.hypot(outer, half_y)
     # one ball per candidate around the swept cylinder (rho <= radius_xy, h in [h_lo, h_hi])
@@ -211,61 +216,60 @@ def refine_openings(
     pairs = cKDTree(centres).sparse_distance_matrix(
         cloud.tree, math.hypot(radius_xy, h_half), output_type="ndarray"
     )
-    ci = pairs["i"].astype(np.int64)
-    qi = pairs["j"].astype(np.int64)
-    rel = cloud.points[qi] - p[ci]
-    h = -np.einsum("ij,ij->i", rel, n[ci])
-    u = np.einsum("ij,ij->i", rel, r[ci])
-    v = np.einsum("ij,ij->i", rel, y[ci])
-    inside = (h >= h_lo) & (h <= h_hi) & (u * u + v * v <= radius_xy * radius_xy)
-    order = np.argsort(ci[inside], kind="stable")
-    ci, qi, h, u, v = (a[inside][order] for a in (ci, qi, h, u, v))
+    ci, qi = pairs["i"], pairs["j"]
+    # per-axis float32 arithmetic: a tenth of a micrometre at these offsets, half the traffic
+    q32 = cloud.points32
+    p32, n32, r32, y32 = (a.astype(np.float32) for a in (p, n, r, y))
+    rel = [q32[i][qi] - p32[:, i][ci] for i in range(3)]
+    h = -(rel[0] * n32[:, 0][ci] + rel[1] * n32[:, 1][ci] + rel[2] * n32[:, 2][ci])
+    near = np.flatnonzero((h >= h_lo) & (h <= h_hi))
+    ci, qi, h = ci[near], qi[near], h[near]
+    rel = [a[near] for a in rel]
+    u = rel[0] * r32[:, 0][ci] + rel[1] * r32[:, 1][ci] + rel[2] * r32[:, 2][ci]
+    v = rel[0] * y32[:, 0][ci] + rel[1] * y32[:, 1][ci] + rel[2] * y32[:, 2][ci]
+    inside = np.flatnonzero(u * u + v * v <= radius_xy * radius_xy)
+    # a stable radix sort by candidate (small integer keys)
+    key = ci[inside].astype(np.int16 if K < 2**15 else np.int32)
+    order = inside[np.argsort(key, kind="stable")]
+    ci, qi, h, u, v = (a[order] for a in (ci, qi, h, u, v))
     if not len(ci):
         return keep
-    nq = cloud.normals[qi]
-    nu = np.einsum("ij,ij->i", nq, r[ci])
-    nv = np.einsum("ij,ij->i", nq, y[ci])
-    cand, group = np.unique(ci, return_inverse=True)  # candidates with neighbours
+    nq = cloud.normals32
+    nu = nq[0][qi] * r32[:, 0][ci] + nq[1][qi] * r32[:, 1][ci] + nq[2][qi] * r32[:, 2][ci]
+    nv = nq[0][qi] * y32[:, 0][ci] + nq[1][qi] * y32[:, 1][ci] + nq[2][qi] * y32[:, 2][ci]
+    # candidates with neighbours; ci is sorted, so each one's pairs are contiguous
+    first = np.flatnonzero(np.diff(ci, prepend=-1))
+    cand = ci[first]
     C = len(cand)
+    group = np.repeat(np.arange(C), np.diff(np.append(first, len(ci))))
 
-    band = config.contact_band_m
     window = max(np.radians(config.window_deg), 1e-9)
-    score = np.full((len(angles), C), -np.inf)
-    for a, theta in enumerate(angles):
-        c, s = math.cos(theta), math.sin(theta)
-        # only the pairs within the fingers' strip |y| <= finger width / 2 matter at theta
-        strip = np.flatnonzero(np.abs(v * c - u * s) <= half_y)
-        g = group[strip]
-        starts = np.searchsorted(g, np.arange(C))
-        present = np.bincount(g, minlength=C) > 0
-        x = u[strip] * c + v[strip] * s
-        hs = h[strip]
-        ax = np.abs(x)
-        finger = (ax >= half_w) & (ax <= outer)
-        d_finger = _group_reduce(np.minimum, np.where(finger, hs, np.inf), starts, present, np.inf)
-        depth = np.minimum(d_finger - clearance_m, d_max_m)
-        d_pair = depth[g]
-        region = (ax < half_w) & (hs >= d_pair - L) & (hs <= d_pair - TIP_MARGIN_M)
-        x_hi = _group_reduce(np.maximum, np.where(region, x, -np.inf), starts, present, -np.inf)
-        x_lo = _group_reduce(np.minimum, np.where(region, x, np.inf), starts, present, np.inf)
-        n_x = np.abs(nu[strip] * c + nv[strip] * s)
-        side_pos = region & (x >= x_hi[g] - band)
-        side_neg = region & (x <= x_lo[g] + band)
-        a_pos = _group_mean(n_x, side_pos, g, C)
-        a_neg = _group_mean(n_x, side_neg, g, C)
-        qualified = (depth >= config.min_depth_m) & (x_hi > 0) & (x_lo < 0)
-        value = (
-            0.5 * (a_pos + a_neg)
-            + config.depth_weight * depth / d_max_m
-            - config.prior_weight * abs(theta) / window
-        )
-        score[a] = np.where(qualified, value, -np.inf)
-    best = np.argmax(score, axis=0)  # (C,)
+
+    def score_at(theta: np.ndarray) -> np.ndarray:
+        """(C,) scores of rotating each candidate's r by theta (C,) radians about n."""
+        c = np.cos(theta).astype(np.float32)[group]
+        s = np.sin(theta).astype(np.float32)[group]
+        value = _score(u, v, h, nu, nv, c, s, group, C, gripper, config, d_max_m, clearance_m)
+        wrapped = np.abs((theta + 0.5 * np.pi) % np.pi - 0.5 * np.pi)
+        return value - config.prior_weight * np.minimum(wrapped / window, 1.0)
+
+    coarse = config.angles_rad()
+    score = np.stack([score_at(np.full(C, t)) for t in coarse])  # (A, C), angle 0 first
+    best = np.argmax(score, axis=0)
+    theta = coarse[best]
     best_score = score[best, np.arange(C)]
-    own = score[0]  # angle 0 (the network's r) comes first
+    if config.fine_search and len(coarse) > 1:
+        for offset in (-0.5, 0.5):  # half a step either side of the best coarse rotation
+            trial = theta + offset * np.radians(config.step_deg)
+            wrapped = np.abs((trial + 0.5 * np.pi) % np.pi - 0.5 * np.pi)
+            inside = wrapped <= np.radians(config.window_deg) + 1e-9
+            value = np.where(inside, score_at(trial), -np.inf)
+            gain = value > best_score
+            theta = np.where(gain, trial, theta)
+            best_score = np.where(gain, value, best_score)
+    own = score[0]  # the network's r
     better = np.isfinite(best_score) & ~(best_score <= own + config.min_gain)
-    chosen = np.where(better, best, 0)
-    theta = angles[chosen]
+    theta = np.where(better, theta, 0.0)
 
     out_r, out_theta = keep.opening, keep.angle_rad
     cr, sr = np.cos(theta)[:, None], np.sin(theta)[:, None]
@@ -273,10 +277,60 @@ def refine_openings(
     out_r[cand] /= np.linalg.norm(out_r[cand], axis=1, keepdims=True)
     out_theta[cand] = theta
     out_score = keep.score
-    out_score[cand] = score[chosen, np.arange(C)]
+    out_score[cand] = np.where(better, best_score, own)
     out_qualified = keep.qualified
     out_qualified[cand] = np.isfinite(best_score)
     return RefinedOpenings(out_r, out_theta, out_score, out_qualified)
+
+
+def _score(
+    u: np.ndarray,
+    v: np.ndarray,
+    h: np.ndarray,
+    nu: np.ndarray,
+    nv: np.ndarray,
+    c: np.ndarray,
+    s: np.ndarray,
+    group: np.ndarray,
+    C: int,
+    gripper: GripperSpec,
+    config: RotationRefineConfig,
+    d_max_m: float,
+    clearance_m: float,
+) -> np.ndarray:
+    """The module docstring's score without the prior, per candidate (C,); -inf unqualified.
+
+    Pairs (P,) sorted by ``group``: in-plane coordinates (u, v) along (r, y), depth h below p
+    along the approach, normal components (nu, nv); c, s (P,) the cosine and sine of each
+    pair's candidate's rotation.
+    """
+    half_w = 0.5 * gripper.max_opening_m
+    outer = half_w + gripper.finger_thickness_m
+    half_y = 0.5 * gripper.finger_width_m
+    L = gripper.finger_length_m
+    # only the pairs within the fingers' strip |y| <= finger width / 2 matter
+    strip = np.flatnonzero(np.abs(v * c - u * s) <= half_y)
+    g = group[strip]
+    starts = np.searchsorted(g, np.arange(C))
+    present = np.bincount(g, minlength=C) > 0
+    cs, ss = c[strip], s[strip]
+    x = u[strip] * cs + v[strip] * ss
+    hs = h[strip]
+    ax = np.abs(x)
+    finger = (ax >= half_w) & (ax <= outer)
+    d_finger = _group_reduce(np.minimum, np.where(finger, hs, np.inf), starts, present, np.inf)
+    depth = np.minimum(d_finger - clearance_m, d_max_m)
+    d_pair = depth[g].astype(np.float32)
+    region = (ax < half_w) & (hs >= d_pair - L) & (hs <= d_pair - TIP_MARGIN_M)
+    x_hi = _group_reduce(np.maximum, np.where(region, x, -np.inf), starts, present, -np.inf)
+    x_lo = _group_reduce(np.minimum, np.where(region, x, np.inf), starts, present, np.inf)
+    n_x = np.abs(nu[strip] * cs + nv[strip] * ss)
+    band = config.contact_band_m
+    a_pos = _group_mean(n_x, region & (x >= x_hi[g] - band), g, C)
+    a_neg = _group_mean(n_x, region & (x <= x_lo[g] + band), g, C)
+    qualified = (depth >= config.min_depth_m) & (x_hi > 0) & (x_lo < 0)
+    value = 0.5 * (a_pos + a_neg) + config.depth_weight * depth / d_max_m
+    return np.where(qualified, value, -np.inf)
 
 
 def _group_reduce(

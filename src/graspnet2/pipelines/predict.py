@@ -33,18 +33,26 @@ from graspnet2.inference.io import (
     load_intrinsics,
 )
 from graspnet2.inference.predictor import GraspPredictor
+from graspnet2.inference.rotation import RotationRefineConfig
+from graspnet2.pipelines import predictor_node  # noqa: F401 (registers the predictor group)
 from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
 
 log = logging.getLogger(__name__)
 
 
 def predictor_overrides(node: Any) -> dict[str, Any]:
-    """PredictorConfig overrides from the ``predictor`` node (nested approach / preprocess)."""
+    """``from_checkpoint`` keyword arguments from the ``predictor`` node: its ``preset`` and
+    PredictorConfig fields (nested approach / rotation / preprocess); conf group ``predictor``
+    (``pipelines/predictor_node.py``)."""
     values = dict(to_container(node) or {})
     if values.get("category_threshold") is None:  # null: the checkpoint's, else 0.5
         values.pop("category_threshold", None)
     if "approach" in values:
         values["approach"] = to_dataclass(ApproachConfig, values["approach"], "predictor.approach")
+    if "rotation" in values:
+        values["rotation"] = to_dataclass(
+            RotationRefineConfig, values["rotation"], "predictor.rotation"
+        )
     if "preprocess" in values:
         values["preprocess"] = to_dataclass(
             PreprocessConfig, values["preprocess"], "predictor.preprocess"
