@@ -42,7 +42,10 @@ depth:
   plane_distance_m: 0.005     # RANSAC inlier distance of the ground plane
   num_iterations: 1000
   seed: 0
-  origin: optical_axis        # scene origin: optical axis meets the plane | centroid (of above-plane points)
+  origin: above_plane         # scene origin: centre of what stands on the plane | optical_axis (meets the plane) | centroid
+  object_min_height_m: 0.01   # above_plane: points 1 cm ...
+  object_max_height_m: 0.5    # ... to 0.5 m above the plane
+  min_object_points: 30       # fewer: the optical-axis origin
   crop_half_extent_m: 0.2     # keep |x|, |y| < 0.2 m (paper VI.B 3); null = no crop
   below_plane_m: 0.005        # drop points more than this below the plane
 
@@ -62,6 +65,9 @@ torch_threads: null
 # `rrd_max_grasps` grasps coloured red to green by score)
 out: ${hydra:runtime.output_dir}
 rrd_max_grasps: 50
+# predict.png: top and side views of the cloud with the `png_max_grasps` best grasps drawn
+# (0: no PNG)
+png_max_grasps: 10
 exports:
   acronym: true               # grasps_acronym.npz: grasps/transforms at the Franka hand base
   graspnet1b: true            # grasps_graspnet1b.npy: graspnetAPI GraspGroup array (K, 17)

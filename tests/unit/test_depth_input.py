@@ -49,7 +49,7 @@ def expected_T_world_scene(T_world_cam: np.ndarray, origin=(0.0, 0.0, 0.0)) -> n
 
 def test_ground_plane_and_scene_frame_are_recovered(view) -> None:
     image, T_world_cam = view
-    scene = cloud_from_depth(image.depth, INTRINSICS)
+    scene = cloud_from_depth(image.depth, INTRINSICS, DepthInputConfig(origin="optical_axis"))
     # the ground z_world = 0 in the camera frame: row 2 of R_world_cam, offset = camera height
     plane = np.append(T_world_cam[2, :3], T_world_cam[2, 3])
     np.testing.assert_allclose(scene.plane_model, plane, atol=2e-5)
@@ -142,11 +142,45 @@ def test_a_horizontal_optical_axis_needs_the_centroid_origin() -> None:
     T_world_box[:3, 3] = (0.5, 0.0, 0.025)
     T_world_cam = look_at([0.0, 0.0, 0.3], [1.0, 0.0, 0.3])  # along the ground
     depth = render_depth([(box, T_world_box)], T_world_cam, INTRINSICS).depth
-    config = DepthInputConfig(crop_half_extent_m=None)
+    config = DepthInputConfig(origin="optical_axis", crop_half_extent_m=None)
     with pytest.raises(DepthInputError, match="origin='centroid'"):
         cloud_from_depth(depth, INTRINSICS, config)
     scene = cloud_from_depth(depth, INTRINSICS, DepthInputConfig(origin="centroid"))
     assert len(scene.points_scene) > 0
+    # the box is out of view: the default finds nothing on the plane to centre on either
+    with pytest.raises(DepthInputError, match="nothing stands on the plane"):
+        cloud_from_depth(depth, INTRINSICS)
+
+
+def test_the_default_origin_centres_an_object_off_the_optical_axis() -> None:
+    # a tall box (a mustard bottle's size) 0.19 m from where the optical axis meets the ground:
+    # the optical-axis crop cuts it, the default centres the crop on it
+    from graspnet2.sim.render import render_depth
+
+    extents, centre = (0.06, 0.09, 0.19), np.array([0.16, 0.10, 0.095])
+    box = trimesh.creation.box(extents=extents)
+    T_world_box = np.eye(4)
+    T_world_box[:3, 3] = centre
+    T_world_cam = look_at([0.45, -0.45, 0.6], [0.0, 0.0, 0.0])
+    intrinsics = CameraIntrinsics.from_fov(640, 480, 60.0)
+    image = render_depth([(box, T_world_box)], T_world_cam, intrinsics)
+    box_pixels = int((image.segment == 0).sum())
+
+    def kept(scene) -> float:
+        segment = image.segment.reshape(-1)[scene.pixel_index]
+        return float((segment == 0).sum()) / box_pixels
+
+    axis = cloud_from_depth(image.depth, intrinsics, DepthInputConfig(origin="optical_axis"))
+    default = cloud_from_depth(image.depth, intrinsics)
+    assert kept(axis) < 0.9
+    assert kept(default) == 1.0
+    T_world_scene = T_world_cam @ np.linalg.inv(default.T_scene_cam)
+    assert T_world_scene[2, 3] == pytest.approx(0.0, abs=1e-4)  # on the ground
+    # the visible faces' footprint: within 2 cm of the box centre
+    assert np.linalg.norm(T_world_scene[:2, 3] - centre[:2]) < 0.02
+    # the training crop (|x|, |y| < 0.1 m) keeps the whole object too
+    small = cloud_from_depth(image.depth, intrinsics, DepthInputConfig(crop_half_extent_m=0.1))
+    assert kept(small) == 1.0
 
 
 def test_fit_plane_is_exact_on_a_plane(rng) -> None:

@@ -8,11 +8,14 @@
    voxel-downsampled copy, then refit it by least squares to every full-resolution point within
    the threshold;
 3. build the scene frame (``T_scene_cam``): z = the plane normal, pointing to the camera's side;
-   x = the camera's image-right axis projected onto the plane (y = z x x); origin = where the
-   optical axis (the ray through the principal point) meets the plane, or, with
-   ``origin="centroid"``, the projection onto the plane of the centroid of the points above
-   it. The simulated training cameras look at the tote centre on the ground, so the optical-axis
-   origin puts the workspace centre at the origin as in training, up to a rotation about z;
+   x = the camera's image-right axis projected onto the plane (y = z x x); origin (by default,
+   ``origin="above_plane"``) = the centre of what stands on the plane: the middle of the
+   5-95 % range, along x and y, of the points 1 cm to 0.5 m above it, so that the objects sit
+   in the middle of the crop as the tote does in training (a camera is rarely aimed exactly
+   at them). ``"optical_axis"``: where the optical axis (the ray through the principal point)
+   meets the plane, the centre of the training cameras' view; ``"centroid"``: the projection
+   of the mean of all the points above the plane. With too few points above the plane the
+   default falls back to the optical axis;
 4. crop to |x|, |y| < 0.2 m (paper VI.B 3) and drop points more than a few mm below the plane.
 
 open3d is imported only when a plane is searched for.
@@ -28,7 +31,7 @@ import numpy as np
 from graspnet2.geometry.camera import CameraIntrinsics, deproject
 from graspnet2.inference.errors import DepthInputError, InferenceConfigError
 
-ORIGINS = ("optical_axis", "centroid")
+ORIGINS = ("above_plane", "optical_axis", "centroid")
 
 
 @dataclass(frozen=True)
@@ -48,7 +51,11 @@ class DepthInputConfig:
         seed: seed of open3d's RANSAC sampler.
         min_plane_fraction: the plane must hold at least this fraction of the downsampled points.
         min_plane_points: and at least this many of them.
-        origin: ``"optical_axis"`` or ``"centroid"`` (see the module docstring).
+        origin: ``"above_plane"``, ``"optical_axis"`` or ``"centroid"`` (module docstring).
+        object_min_height_m: ``"above_plane"`` centres on points at least this high above the
+            plane (clear of its noise) ...
+        object_max_height_m: ... and at most this high (not the walls and furniture behind).
+        min_object_points: fewer such points: the optical-axis origin instead.
         crop_half_extent_m: keep |x|, |y| < this in the scene frame (paper: 0.2); None: no crop.
         below_plane_m: drop points more than this below the plane.
     """
@@ -64,7 +71,10 @@ class DepthInputConfig:
     seed: int = 0
     min_plane_fraction: float = 0.05
     min_plane_points: int = 100
-    origin: str = "optical_axis"
+    origin: str = "above_plane"
+    object_min_height_m: float = 0.01
+    object_max_height_m: float = 0.5
+    min_object_points: int = 30
     crop_half_extent_m: float | None = 0.2
     below_plane_m: float = 0.005
 
@@ -85,6 +95,10 @@ class DepthInputConfig:
             )
         if not 0 <= self.min_plane_fraction <= 1:
             raise InferenceConfigError("DepthInputConfig.min_plane_fraction must be in [0, 1]")
+        if not 0 <= self.object_min_height_m < self.object_max_height_m:
+            raise InferenceConfigError(
+                "DepthInputConfig: need 0 <= object_min_height_m < object_max_height_m"
+            )
         if self.origin not in ORIGINS:
             raise InferenceConfigError(
                 f"DepthInputConfig.origin must be one of {ORIGINS}, got {self.origin!r}"
@@ -253,15 +267,34 @@ def scene_frame(plane: np.ndarray, points_cam: np.ndarray, config: DepthInputCon
         x_axis = np.array([0.0, 1.0, 0.0]) - normal[1] * normal
     x_axis /= np.linalg.norm(x_axis)
     y_axis = np.cross(normal, x_axis)
-    if config.origin == "optical_axis":
+    origin = None
+    if config.origin == "above_plane":
+        height = signed_distance(points_cam, plane)
+        objects = points_cam[
+            (height >= config.object_min_height_m) & (height <= config.object_max_height_m)
+        ]
+        if len(objects) >= config.min_object_points:
+            # the middle of the objects' 5-95 % extent in the plane, on the plane
+            a = objects @ x_axis
+            b = objects @ y_axis
+            a_lo, a_hi = np.percentile(a, [5.0, 95.0])
+            b_lo, b_hi = np.percentile(b, [5.0, 95.0])
+            foot = -offset * normal  # the plane point nearest the camera
+            origin = (
+                foot
+                + (0.5 * (a_lo + a_hi) - foot @ x_axis) * x_axis
+                + (0.5 * (b_lo + b_hi) - foot @ y_axis) * y_axis
+            )
+    if config.origin == "optical_axis" or (config.origin == "above_plane" and origin is None):
         along = float(normal[2])  # n . (0, 0, 1)
         if along > -1e-3:
             raise DepthInputError(
                 "the optical axis does not meet the ground plane in front of the camera (it "
-                "looks along or away from the plane): use origin='centroid'"
+                "looks along or away from the plane) and nothing stands on the plane: use "
+                "origin='centroid'"
             )
         origin = np.array([0.0, 0.0, -offset / along])
-    else:
+    elif config.origin == "centroid":
         above = points_cam[signed_distance(points_cam, plane) > config.plane_distance_m]
         centre = (above if len(above) else points_cam).mean(axis=0)
         origin = centre - (centre @ normal + offset) * normal

@@ -4,7 +4,8 @@ Inputs: a scene-frame cloud (.npy / .npz / .ply / .pcd / .xyz) or a depth image 
 .npy) with camera intrinsics (paper VI.B pre-processing, ``inference/depth_input.py``).
 Outputs in ``cfg.out``: ``grasps.npz`` and ``grasps.json`` (scene frame, sorted by score), the
 ACRONYM and GraspNet-1Billion exports, ``scene.json`` (input, camera pose, timings) and
-``predict.rrd`` (the cloud and the top grasps coloured red to green by score). Returns the number
+``predict.rrd`` (the cloud and the top grasps coloured red to green by score) and
+``predict.png`` (top and side views with the best grasps drawn). Returns the number
 of grasps, the best score and the stage timings.
 """
 
@@ -210,6 +211,12 @@ def run(cfg: DictConfig) -> dict[str, float]:
         T_scene_cam,
         intrinsics,
     )
+    if cfg.get("png_max_grasps", 10):
+        from graspnet2.inference.figure import write_prediction_png
+
+        write_prediction_png(
+            out / "predict.png", points, grasps, predictor.gripper, int(cfg.png_max_grasps)
+        )
     metrics = {
         "num_grasps": float(len(grasps)),
         "best_score": float(grasps.best().score) if len(grasps) else 0.0,

@@ -1,0 +1,120 @@
+"""One set of predictor defaults: the Python API, predict.py and the evaluation planner agree.
+
+Issue 14 (4): the same cloud gave 1024 grasps through the API and 81 through the CLI, because
+each repeated different values. Now PredictorConfig's own defaults are composed into the
+`predictor` config group (pipelines/predictor_node.py); these tests hold them together on the
+shipped checkpoint and the example YCB cloud.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+
+from graspnet2.inference import (
+    PAPER_CATEGORY_THRESHOLD,
+    DepthInputConfig,
+    GraspPredictor,
+    GraspSet,
+    PredictorConfig,
+)
+from graspnet2.pipelines.config import to_container
+from graspnet2.pipelines.paths import CONFIG_DIR
+from graspnet2.pipelines.planners import build_planner
+from graspnet2.pipelines.predict import run
+
+REPO = Path(__file__).resolve().parents[2]
+CHECKPOINT = REPO / "models" / "graspnet2_cpu.ckpt"
+CLOUD = REPO / "examples" / "ycb_scene_cloud.npy"
+
+pytestmark = pytest.mark.skipif(
+    not (CHECKPOINT.is_file() and CLOUD.is_file()), reason="shipped checkpoint or example missing"
+)
+
+
+def compose_config(name: str, *overrides: str):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose(config_name=name, overrides=list(overrides))
+
+
+@pytest.fixture(scope="module")
+def api() -> GraspPredictor:
+    import torch
+
+    torch.set_num_threads(1)
+    return GraspPredictor.from_checkpoint(CHECKPOINT)
+
+
+def test_the_api_defaults_are_the_class_defaults(api) -> None:
+    # only the training run's preprocessing and the checkpoint's threshold come from the file
+    expected = dataclasses.replace(
+        PredictorConfig(),
+        preprocess=api.config.preprocess,
+        category_threshold=api.config.category_threshold,
+    )
+    assert api.config == expected
+    assert api.config.collision_check and api.config.nms and api.config.refine_rotation
+    assert api.config.min_depth_m == 0.01
+
+
+def test_cli_and_evaluation_planner_get_the_api_settings_and_grasps(api, tmp_path) -> None:
+    cloud = np.load(CLOUD)
+    grasps = api.predict(cloud)
+    assert len(grasps) > 0
+    # predict.py with no predictor overrides
+    out = tmp_path / "cli"
+    run(compose_config("predict", f"checkpoint={CHECKPOINT}", f"input={CLOUD}", f"out={out}"))
+    cli = GraspSet.load(out / "grasps.npz")
+    assert len(cli) == len(grasps)
+    np.testing.assert_array_equal(cli.poses, grasps.poses)
+    np.testing.assert_array_equal(cli.score, grasps.score)
+    # the evaluation planner: the same settings but the (documented) lowered threshold ...
+    cfg = compose_config("evaluate")
+    planner = build_planner(cfg.grasp_planner)
+    assert planner.predictor.config == dataclasses.replace(api.config, category_threshold=0.05)
+    # ... and with the threshold left to the checkpoint, the same grasps
+    node = to_container(cfg.grasp_planner)
+    node["predictor"]["category_threshold"] = None
+    same = build_planner(node).predictor.predict(cloud)
+    np.testing.assert_array_equal(same.poses, grasps.poses)
+
+
+def test_the_paper_preset(api) -> None:
+    paper = GraspPredictor.from_checkpoint(CHECKPOINT, preset="paper")
+    assert paper.config == PredictorConfig.paper(preprocess=api.config.preprocess)
+    c = paper.config
+    assert c.category_threshold == PAPER_CATEGORY_THRESHOLD
+    assert not (c.refine_normals or c.refine_rotation or c.collision_check or c.nms)
+    assert c.min_depth_m is None and c.approach.clearance_m == 0.0
+    # the CLI's predictor=paper gives the same config
+    cfg = compose_config("predict", f"checkpoint={CHECKPOINT}", "predictor=paper")
+    from graspnet2.pipelines.predict import predictor_overrides
+
+    cli = GraspPredictor.from_checkpoint(CHECKPOINT, **predictor_overrides(cfg.predictor))
+    assert cli.config == paper.config
+
+
+def test_the_predict_config_repeats_no_depth_defaults() -> None:
+    cfg = compose_config("predict")
+    defaults = dataclasses.asdict(DepthInputConfig())
+    for key, value in to_container(cfg.depth).items():
+        assert defaults[key] == value, key
+
+
+def test_predict_writes_a_png_of_top_and_side_views(tmp_path) -> None:
+    from PIL import Image
+
+    out = tmp_path / "png"
+    run(
+        compose_config(
+            "predict", f"checkpoint={CHECKPOINT}", f"input={CLOUD}", f"out={out}", "torch_threads=1"
+        )
+    )
+    png = out / "predict.png"
+    assert png.is_file() and (out / "predict.rrd").is_file()
+    with Image.open(png) as image:
+        assert image.format == "PNG" and image.width > 2 * image.height * 0.9
