@@ -70,8 +70,13 @@ def test_scenes_write_split_shards_and_resume(planned) -> None:
     manifest = json.loads((dataset / "dataset.json").read_text())
     assert manifest  # written atomically next to the shards
     scene_split: dict[str, str] = {}
+    positives_per_view, transferred_per_view = [], []
     for path in shards:
         for sample in iter_shard(path):
+            category = sample.masks[:, 2] > 0
+            positive = category & (sample.labels[:, 6] > 0.5)
+            positives_per_view.append(int(positive.sum()))
+            transferred_per_view.append(int(np.sum(positive & (sample.point_source == 1))))
             assert scene_split.setdefault(sample.scene_id, sample.split) == sample.split
             assert sample.split == path.name.split("-")[0]
             src = sample.point_source
@@ -84,6 +89,23 @@ def test_scenes_write_split_shards_and_resume(planned) -> None:
             assert abs(sample.points_world[:, 0]).max() <= 0.1 + 1e-6
     assert (out / "quickstart" / "scenes.rrd").stat().st_size > 1000
     assert (out / "quickstart" / "scenes.png").read_bytes()[:4] == b"\x89PNG"
+    # the dataset summary in dataset.json agrees with the stored samples
+    summary = manifest["summary"]
+    assert summary["views"] == len(positives_per_view) == metrics["samples"]
+    assert summary["positives_per_view"]["median"] == pytest.approx(
+        float(np.median(positives_per_view))
+    )
+    assert summary["positives_per_view"]["p90"] == pytest.approx(
+        float(np.percentile(positives_per_view, 90))
+    )
+    assert summary["views_without_positive"] == sum(p == 0 for p in positives_per_view)
+    assert summary["transferred_per_view"]["median"] == pytest.approx(
+        float(np.median(transferred_per_view))
+    )
+    # label transfer is on by default: observed points carry most of the positives
+    assert sum(transferred_per_view) > sum(positives_per_view) / 2
+    assert 0 <= summary["scene_objects_without_grasp"] <= summary["scene_objects"]
+    assert metrics["positives_per_view_median"] == summary["positives_per_view"]["median"]
     before = {p.name: p.stat().st_mtime_ns for p in shards}
     again = run(cfg)
     assert again["shards_done"] == 0  # resume: every shard has its marker
