@@ -72,7 +72,7 @@ _SOURCE_STYLE = {
     2: ("p_pos", (0.15, 0.35, 1.0), 5.0),
     3: ("p~_neg (blocked in scene)", (0.15, 0.75, 0.25), 5.0),
     4: ("p_neg", (0.90, 0.10, 0.10), 5.0),
-    5: ("observed positive (label transfer)", (0.45, 0.10, 0.85), 1.2),
+    5: ("observed positive (label transfer)", (0.45, 0.10, 0.85), 2.5),
 }
 
 
