@@ -2,8 +2,8 @@
 # A first model on this CPU in about 15 minutes: the quickstart scenes (40 scenes x 5 views of
 # 20 embedded random_urdfs objects, generated on the fly when absent), the paper network.
 # Departures from the paper, for a short CPU run: Adam at 1e-3 instead of SGD at 1e-4, and
-# every grasp-labelled point kept when subsampling to 8192 and positives weighted 100x in the
-# category loss (positives are rare here).
+# mask-normalised loss terms (the datasets' defaults now label every observed point near a
+# checked grasp, docs/data.md).
 #   python train.py +experiment=quickstart
 run_name: quickstart
 data:
@@ -17,10 +17,13 @@ data:
       keep_labelled: true
 lit:
   loss:
-    # positives are ~1 in 400 category-masked points in these scenes (docs/training.md); divide
-    # each term by its mask sum, or the rare normal/rotation/score points barely count
+    # divide each term by its mask sum, or the normal/rotation/score points (a few % of the
+    # cloud) barely count against M = 8192
     normalization: mask
-    category_pos_weight: 100.0
+    # with label transfer and labelled-first subsampling about 10 % of the category-masked
+    # points of a training sample are positive (2.8 % of a uniformly resampled view), so the
+    # plain BCE weight of 1 keeps P_category calibrated (the old 100x compensated ~0.25 %)
+    category_pos_weight: 1.0
   optimizer:
     name: adam
     lr: 1.0e-3

@@ -6,8 +6,8 @@
 #   python datagen/generate.py +experiment=ycb stage=objects
 #   python datagen/generate.py +experiment=ycb stage=scenes num_scenes=200
 #   python train.py +experiment=release
-# Short-run departures from the paper as in quickstart.yaml: Adam 1e-3, labelled points kept
-# when subsampling, positives weighted 100x, mask-normalised terms (docs/model_card.md).
+# Short-run departures from the paper as in quickstart.yaml: Adam 1e-3, mask-normalised terms;
+# the data are the label-transfer datasets of docs/data.md (docs/model_card.md).
 run_name: release
 data:
   config:
@@ -22,8 +22,11 @@ data:
       keep_labelled: true
 lit:
   loss:
+    # divide each term by its mask sum (normal/rotation/score points are a few % of the cloud)
     normalization: mask
-    category_pos_weight: 100.0
+    # ~10 % of the category-masked training points are positive with label transfer and
+    # labelled-first subsampling: the plain BCE weight keeps P_category calibrated
+    category_pos_weight: 1.0
   optimizer:
     name: adam
     lr: 1.0e-3
