@@ -8,3 +8,6 @@ defaults:
 
 num_points: 600   # paper: 300
 d_min_m: 0.010    # paper: 20 mm; low objects lying flat get no grasp at 20 mm in a pile
+# fall-back depths every 2 mm (paper: 1 mm): D_min = 10 mm doubles the depth range, and on thin
+# objects (a marker: 541 majors x up to 30 depths) the 1 mm steps alone cost 10+ s per object
+supplementary_step_m: 0.002
