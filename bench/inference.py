@@ -5,13 +5,16 @@ p10 / p90 of the total) over ``--runs`` calls of ``GraspPredictor.predict_timed`
 
 * ``preprocess_ms``: validation, centring, scaling, resampling to 8192 points;
 * ``network_ms``: the forward pass;
-* ``approach_ms``: thresholding, the geometry k-d tree and eq. 4;
+* ``approach_ms``: thresholding, the geometry k-d tree, the normal and opening-vector
+  refinements and eq. 4 (``rotation_ms``: the opening-vector refinement alone);
 * ``selection_ms``: collision filter, NMS, width and the GraspSet;
 
 for two pipelines measured in the same run on the same clouds:
 
 * ``fast``: the defaults (graspnet2.nn fast CPU ops, the k-d tree box queries of
   inference/approach.py);
+* ``fast_no_rotation_refinement``: the defaults without the opening-vector refinement
+  (``refine_rotation=False``), to show its cost;
 * ``fast_geometry8192`` (inputs above 8192 points): the same with eq. 4, the collision test and
   the width on 8192 of the input points (``geometry_max_points=8192``) instead of 16384;
 * ``baseline``: the plain pure-torch pipeline: ``pointnet2_ops.use_impl("torch")`` (loop FPS,
@@ -55,7 +58,7 @@ from graspnet2.sim.render import make_renderer
 
 REPO = Path(__file__).resolve().parents[1]
 OUT = REPO / "outputs" / "bench" / "inference.json"
-STAGES = ("preprocess_ms", "network_ms", "approach_ms", "selection_ms", "total_ms")
+STAGES = ("preprocess_ms", "network_ms", "approach_ms", "rotation_ms", "selection_ms", "total_ms")
 log = logging.getLogger("bench.inference")
 
 
@@ -167,6 +170,12 @@ def main() -> None:
         )
         first = args.threads[0]
         pipelines = {f"fast_threads{t}": (fast, "auto", t) for t in args.threads}
+        # the default minus the opening-vector refinement (inference/rotation.py), its cost
+        unrefined = GraspPredictor(
+            net,
+            PredictorConfig(category_threshold=threshold, refine_rotation=False, **selection),
+        )
+        pipelines[f"fast_no_rotation_refinement_threads{first}"] = (unrefined, "auto", first)
         if size > 8192:  # eq. 4 etc. on as many points as the network sees
             coarse = GraspPredictor(
                 net,
@@ -215,13 +224,13 @@ def main() -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"\ndepth 640x480 -> scene cloud: {depth_ms:.1f} ms")
-    header = "points   pipeline                      " + "  ".join(f"{s[:-3]:>10}" for s in STAGES)
+    header = "points   pipeline                                " + "  ".join(f"{s[:-3]:>10}" for s in STAGES)
     print(header)
     for size, row in results.items():
         for name, values in row.items():
             if isinstance(values, dict) and "runs" in values:
                 cells = "  ".join(f"{values[s]:10.1f}" for s in STAGES)
-                print(f"{size:>7}  {name:<28}  {cells}")
+                print(f"{size:>7}  {name:<38}  {cells}")
     print(f"written {args.out}")
 
 
