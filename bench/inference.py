@@ -224,7 +224,7 @@ def main() -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"\ndepth 640x480 -> scene cloud: {depth_ms:.1f} ms")
-    header = "points   pipeline                                " + "  ".join(f"{s[:-3]:>10}" for s in STAGES)
+    header = f"points   {'pipeline':<38}  " + "  ".join(f"{s[:-3]:>10}" for s in STAGES)
     print(header)
     for size, row in results.items():
         for name, values in row.items():

@@ -13,8 +13,9 @@ label transfer), the angle between the predicted r and the label r is measured m
 Every setting runs on the same views, the same candidates and the same points (the refinement
 changes r only). Also reports the median time the refinement adds per call.
 
-    python bench/rotation_refinement.py --dataset outputs/rot10/dataset --views 20 \
-        [--checkpoint models/graspnet2_cpu.ckpt] [--threshold 0.05] [--out outputs/bench/rotation.json]
+    python bench/rotation_refinement.py --dataset outputs/rottest/dataset --views 16 --every 5 \
+        [--checkpoint models/graspnet2_cpu.ckpt] [--threshold 0.05] [--sweep] \
+        [--out outputs/bench/rotation.json]
 """
 
 from __future__ import annotations
@@ -44,15 +45,12 @@ def settings(sweep: bool = False) -> dict[str, dict]:
     """name -> PredictorConfig overrides of each measured setting."""
     base = RotationRefineConfig()
     out = {
-        "network r": {"refine_rotation": False},
-        "refined +-45 deg": {
+        "network r (paper)": {"refine_rotation": False},
+        "refined, +-45 deg": {
             "refine_rotation": True,
             "rotation": dataclasses.replace(base, window_deg=45.0),
         },
-        "refined +-90 deg": {
-            "refine_rotation": True,
-            "rotation": dataclasses.replace(base, window_deg=90.0),
-        },
+        "refined, +-90 deg (default)": {"refine_rotation": True, "rotation": base},
     }
     if sweep:
         variants = {
@@ -84,7 +82,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--dataset", action="append", required=True)
     parser.add_argument("--views", type=int, default=20, help="views per dataset")
-    parser.add_argument("--every", type=int, default=1, help="take every k-th view (1 per scene: 5)")
+    parser.add_argument(
+        "--every", type=int, default=1, help="take every k-th view (1 per scene: 5)"
+    )
     parser.add_argument("--checkpoint", default=str(REPO / "models" / "graspnet2_cpu.ckpt"))
     parser.add_argument("--threshold", type=float, default=0.05)
     parser.add_argument("--sweep", action="store_true", help="also the refinement's variants")

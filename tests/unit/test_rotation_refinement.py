@@ -143,3 +143,28 @@ def test_empty_inputs_and_angles() -> None:
 def test_bad_config_is_refused(field, value) -> None:
     with pytest.raises(InferenceConfigError, match=field):
         RotationRefineConfig(**{field: value})
+
+
+def test_the_predictor_refines_r_only() -> None:
+    # a 30 x 100 mm box with walls; the stand-in network's r points along the box (0.3 rad off
+    # y): the refinement turns the top-centre grasps to close across the box
+    from graspnet2.inference import GraspPredictor
+    from tests.unit.test_inference import StandInNet, small_config
+
+    rng = np.random.default_rng(0)
+    cloud = box_cloud(0.015, 0.05, 0.04, walls=True)
+    cloud = cloud[rng.choice(len(cloud), 4000, replace=False)]
+    net_r = (0.3, 1.0, 0.0)
+    off = GraspPredictor(
+        StandInNet(net_r), small_config(category_threshold=0.1, refine_rotation=False)
+    )
+    on = GraspPredictor(StandInNet(net_r), small_config(category_threshold=0.1))
+    (a, ta), (b, tb) = off.predict_timed(cloud), on.predict_timed(cloud)
+    assert ta.rotation_ms == 0.0 < tb.rotation_ms
+    np.testing.assert_array_equal(a.points, b.points)
+    np.testing.assert_array_equal(a.approach, b.approach)
+    np.testing.assert_allclose(np.einsum("ij,ij->i", b.opening, b.approach), 0.0, atol=1e-12)
+    top = np.flatnonzero((np.abs(b.points[:, 2] - 0.04) < 1e-9) & (np.abs(b.points[:, 1]) < 0.02))
+    assert len(top) > 0
+    across = np.abs(b.opening[top, 0])  # |cos| to the box's short axis x
+    assert np.median(across) > np.cos(np.radians(15.0)) > np.median(np.abs(a.opening[top, 0]))

@@ -64,8 +64,12 @@ def write_prediction_png(
         # the side view draws far points first so that nearer ones (smaller y) cover them
         order = np.argsort(-pts[:, 1]) if b == 2 else np.argsort(pts[:, 2])
         ax.scatter(
-            pts[order, a], pts[order, b], s=0.6, c=np.repeat(shade[order, None], 3, 1),
-            linewidths=0, rasterized=True,
+            pts[order, a],
+            pts[order, b],
+            s=0.6,
+            c=np.repeat(shade[order, None], 3, 1),
+            linewidths=0,
+            rasterized=True,
         )
         for i in range(len(top) - 1, -1, -1):  # the best drawn last, on top
             best = i == 0

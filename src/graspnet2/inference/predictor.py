@@ -148,9 +148,7 @@ class PredictorConfig:
         if not isinstance(self.approach, ApproachConfig):
             raise InferenceConfigError("PredictorConfig.approach must be an ApproachConfig")
         if not isinstance(self.rotation, RotationRefineConfig):
-            raise InferenceConfigError(
-                "PredictorConfig.rotation must be a RotationRefineConfig"
-            )
+            raise InferenceConfigError("PredictorConfig.rotation must be a RotationRefineConfig")
         if not (math.isfinite(self.category_threshold) and 0 <= self.category_threshold < 1):
             raise InferenceConfigError(
                 f"category_threshold must be in [0, 1), got {self.category_threshold}"
@@ -183,7 +181,6 @@ class PredictorConfig:
             raise InferenceConfigError(
                 f"geometry_method must be 'kdtree' or 'dense', got {self.geometry_method!r}"
             )
-
 
     @classmethod
     def paper(cls, **changes: Any) -> PredictorConfig:
@@ -407,9 +404,7 @@ class GraspPredictor:
                 preset, preprocess=loaded.preprocess or PreprocessConfig()
             )
             if preset == "default" and loaded.category_threshold is not None:
-                config = dataclasses.replace(
-                    config, category_threshold=loaded.category_threshold
-                )
+                config = dataclasses.replace(config, category_threshold=loaded.category_threshold)
         elif loaded.preprocess is not None and _differs(loaded.preprocess, config.preprocess):
             log.warning(
                 "preprocessing %s differs from the training run's %s",
@@ -519,8 +514,9 @@ class GraspPredictor:
             ok = np.linalg.norm(np.cross(n_fit, r), axis=1) > 1e-3
             n = np.where(ok[:, None], n_fit, n)
             r = orthogonalize_opening(n, r)
-        t_rot = time.perf_counter()
+        rotation_ms = 0.0
         if cfg.refine_rotation and len(p):
+            t_rot = time.perf_counter()
             refine_cloud = RefineCloud(index.points, cfg.rotation, cfg.seed, index.tree)
             r = refine_openings(
                 refine_cloud,
@@ -533,7 +529,7 @@ class GraspPredictor:
                 reach_above_m=cfg.approach.reach_above_m,
                 clearance_m=cfg.approach.clearance_m,
             ).opening
-        rotation_ms = 1e3 * (time.perf_counter() - t_rot)
+            rotation_ms = 1e3 * (time.perf_counter() - t_rot)
         d = approach_distance(index, p, n, r, self.gripper, cfg.approach)
         t3 = time.perf_counter()
 

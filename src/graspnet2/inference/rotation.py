@@ -84,7 +84,8 @@ class RotationRefineConfig:
                 f"RotationRefineConfig.step_deg must be in (0, 90], got {self.step_deg}"
             )
         if self.max_points is not None and (
-            isinstance(self.max_points, bool) or int(self.max_points) != self.max_points
+            isinstance(self.max_points, bool)
+            or int(self.max_points) != self.max_points
             or self.max_points < 16
         ):
             raise InferenceConfigError(

@@ -33,9 +33,9 @@ from graspnet2.data.shards import load_manifest
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects.mesh import ObjectMesh
 from graspnet2.objects.sets import load_valid_objects, make_object_set
+from graspnet2.pipelines import predictor_node  # noqa: F401 (the predictor config group)
 from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
 from graspnet2.pipelines.parallel import worker_count
-from graspnet2.pipelines import predictor_node  # noqa: F401 (the predictor config group)
 from graspnet2.pipelines.planners import build_planner, planner_factory
 
 log = logging.getLogger(__name__)

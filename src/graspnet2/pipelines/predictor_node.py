@@ -1,4 +1,4 @@
-"""The ``predictor`` config group, made from ``PredictorConfig`` itself: its defaults live in one place.
+"""The ``predictor`` config group, made from ``PredictorConfig`` itself: one place for defaults.
 
 ``conf/predict.yaml`` (``predictor: default`` in its defaults list) and
 ``conf/grasp_planner/network.yaml`` (``/predictor@predictor: default``) compose this group, so
