@@ -246,16 +246,19 @@ def refine_openings(
 
     window = max(np.radians(config.window_deg), 1e-9)
 
-    def score_at(theta: np.ndarray) -> np.ndarray:
-        """(C,) scores of rotating each candidate's r by theta (C,) radians about n."""
-        c = np.cos(theta).astype(np.float32)[group]
-        s = np.sin(theta).astype(np.float32)[group]
+    def score_at(theta: np.ndarray | float) -> np.ndarray:
+        """(C,) scores of rotating each candidate's r by theta (scalar or (C,)) radians."""
+        if np.ndim(theta):
+            c = np.cos(theta).astype(np.float32)[group]
+            s = np.sin(theta).astype(np.float32)[group]
+        else:  # one rotation for all: scalars, no per-pair gathers
+            c, s = np.float32(math.cos(theta)), np.float32(math.sin(theta))
         value = _score(u, v, h, nu, nv, c, s, group, C, gripper, config, d_max_m, clearance_m)
         wrapped = np.abs((theta + 0.5 * np.pi) % np.pi - 0.5 * np.pi)
         return value - config.prior_weight * np.minimum(wrapped / window, 1.0)
 
     coarse = config.angles_rad()
-    score = np.stack([score_at(np.full(C, t)) for t in coarse])  # (A, C), angle 0 first
+    score = np.stack([score_at(float(t)) for t in coarse])  # (A, C), angle 0 first
     best = np.argmax(score, axis=0)
     theta = coarse[best]
     best_score = score[best, np.arange(C)]
@@ -314,7 +317,7 @@ def _score(
     g = group[strip]
     starts = np.searchsorted(g, np.arange(C))
     present = np.bincount(g, minlength=C) > 0
-    cs, ss = c[strip], s[strip]
+    cs, ss = (c[strip], s[strip]) if np.ndim(c) else (c, s)
     x = u[strip] * cs + v[strip] * ss
     hs = h[strip]
     ax = np.abs(x)
@@ -346,6 +349,8 @@ def _group_reduce(
 
 def _group_mean(values: np.ndarray, mask: np.ndarray, group: np.ndarray, C: int) -> np.ndarray:
     """Per-group mean of ``values`` where ``mask`` -> (C,); 0 for an empty group."""
-    total = np.bincount(group, weights=np.where(mask, values, 0.0), minlength=C)
-    count = np.bincount(group, weights=mask.astype(np.float64), minlength=C)
-    return total / np.maximum(count, 1.0)
+    idx = np.flatnonzero(mask)
+    g = group[idx]
+    total = np.bincount(g, weights=values[idx], minlength=C)
+    count = np.bincount(g, minlength=C)
+    return total / np.maximum(count, 1)
