@@ -55,18 +55,20 @@ def settings(sweep: bool = False) -> dict[str, dict]:
     if sweep:
         variants = {
             "4096 points": {"max_points": 4096},
+            "1536 points": {"max_points": 1536},
             "1024 points": {"max_points": 1024},
-            "prior 0": {"prior_weight": 0.0},
-            "prior 0.2": {"prior_weight": 0.2},
+            "prior 0.05": {"prior_weight": 0.05},
+            "prior 0.5": {"prior_weight": 0.5},
             "depth weight 0.2": {"depth_weight": 0.2},
-            "depth weight 1": {"depth_weight": 1.0},
             "band 5 mm": {"contact_band_m": 0.005},
             "step 7.5": {"step_deg": 7.5},
+            "step 22.5": {"step_deg": 22.5},
+            "no fine search": {"fine_search": False},
         }
         for name, change in variants.items():
             out[f"refined +-90 deg, {name}"] = {
                 "refine_rotation": True,
-                "rotation": dataclasses.replace(base, window_deg=90.0, **change),
+                "rotation": dataclasses.replace(base, **change),
             }
     return out
 

@@ -52,10 +52,11 @@ depth:
 # `predictor`: graspnet2.inference.PredictorConfig, composed from the class itself (group
 # `predictor`, pipelines/predictor_node.py) so that the CLI, the Python API and the evaluation
 # planner share one set of defaults: `predictor=default` (the best measured: collision filter,
-# 10 mm minimum depth, NMS, cloud normals, rotation refinement; docs/inference.md) or
+# 10 mm minimum depth, NMS, cloud normals; docs/inference.md) or
 # `predictor=paper` (the paper's post-processing). Any field overrides, e.g.
 # predictor.category_threshold=0.573 (null: the checkpoint's, else 0.5) predictor.nms=false
-# predictor.rotation.window_deg=45; `python predict.py --cfg job` prints them all.
+# predictor.refine_rotation=true (the opening-vector refinement); `python predict.py --cfg job`
+# prints them all.
 
 # torch intra-op threads for the network (null: torch's default). On a small shared machine
 # one thread is often faster than two (docs/inference.md, bench/inference.py)

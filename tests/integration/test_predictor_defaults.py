@@ -57,7 +57,7 @@ def test_the_api_defaults_are_the_class_defaults(api) -> None:
         category_threshold=api.config.category_threshold,
     )
     assert api.config == expected
-    assert api.config.collision_check and api.config.nms and api.config.refine_rotation
+    assert api.config.collision_check and api.config.nms and api.config.refine_normals
     assert api.config.min_depth_m == 0.01
 
 

@@ -158,7 +158,9 @@ def test_the_predictor_refines_r_only() -> None:
     off = GraspPredictor(
         StandInNet(net_r), small_config(category_threshold=0.1, refine_rotation=False)
     )
-    on = GraspPredictor(StandInNet(net_r), small_config(category_threshold=0.1))
+    on = GraspPredictor(
+        StandInNet(net_r), small_config(category_threshold=0.1, refine_rotation=True)
+    )
     (a, ta), (b, tb) = off.predict_timed(cloud), on.predict_timed(cloud)
     assert ta.rotation_ms == 0.0 < tb.rotation_ms
     np.testing.assert_array_equal(a.points, b.points)

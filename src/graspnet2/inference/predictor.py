@@ -105,8 +105,9 @@ class PredictorConfig:
         normal_max_angle_deg: larger disagreements keep the network's n.
         refine_rotation: rotate each r about n to the rotation, within a window around the
             network's, whose closing region in the observed cloud scores best (fingers that
-            descend beside the object, pads on surfaces facing them; ``inference/rotation.py``;
-            a departure from the paper, which uses the regressed r: set False for it).
+            descend beside the object, pads on surfaces facing them; ``inference/rotation.py``).
+            Off by default: with the shipped model it cuts the opening-vector error from 24 to
+            14 deg but did not raise clutter-removal success (docs/inference.md).
         rotation: that local search (window, step, score weights).
     """
 
@@ -139,7 +140,8 @@ class PredictorConfig:
     refine_normals: bool = True
     normal_radius_m: float = 0.004
     normal_max_angle_deg: float = 60.0
-    refine_rotation: bool = True
+    # measured: a better r (24 -> 14 deg) but no more clutter successes; an option for now
+    refine_rotation: bool = False
     rotation: RotationRefineConfig = field(default_factory=RotationRefineConfig)
 
     def __post_init__(self) -> None:
