@@ -13,7 +13,9 @@ defaults:
 
 run_name: train
 seed: 0
-# resume: a checkpoint path, or "last" for <run_dir>/checkpoints/last.ckpt
+# resume: "last" continues the newest run of this run_name IN ITS OWN FOLDER from its
+# checkpoints/last.ckpt (written at the end of every epoch); a checkpoint path starts a new run
+# folder from that checkpoint
 ckpt_path: null
 # run the test split after fitting (when test shards exist)
 test: true
@@ -21,16 +23,20 @@ test: true
 optimized_metric: val/loss
 
 # When the dataset directory has no shards: generate it first with the data-generation app
-# (stage=objects then stage=scenes on the embedded objects), with these overrides.
+# (stage=objects then stage=scenes on the embedded objects), with these overrides. Only the
+# directory `dataset_dir` is ever generated: a data.config.root anywhere else that holds no
+# shards (a typo, a moved dataset) is an error naming it, not a new dataset at that path.
 generate_if_missing:
   enabled: true
+  dataset_dir: ${paths.output_dir}/scenes/dataset
   run_name: ${run_name}
   overrides: [objects.limit=20, num_scenes=40]
 
 run_dir: ${hydra:runtime.output_dir}
 hydra:
   run:
-    dir: ${paths.output_dir}/${run_name}/runs/${now:%Y-%m-%d_%H-%M-%S}
+    # a new folder per run, except that ckpt_path=last reuses the folder of the run it resumes
+    dir: ${training_run_dir:${paths.output_dir}/${run_name}/runs,${ckpt_path},${now:%Y-%m-%d_%H-%M-%S}}
   sweep:
     dir: ${paths.output_dir}/${run_name}/multiruns/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}

@@ -26,4 +26,5 @@ trainer:
   max_epochs: 100
 generate_if_missing:
   run_name: paper
+  dataset_dir: ${paths.output_dir}/paper/dataset
   overrides: [objects.limit=null, num_scenes=4000, "scene.split_fractions=[0.75,0.05,0.2]"]

@@ -33,4 +33,5 @@ trainer:
   log_every_n_steps: 5
 generate_if_missing:
   run_name: quickstart
+  dataset_dir: ${paths.output_dir}/quickstart/dataset
   overrides: [objects.limit=20, num_scenes=40]

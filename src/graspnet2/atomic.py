@@ -41,3 +41,10 @@ def atomic_write_json(path: str | Path, data: Any, **dump_kwargs: Any) -> Path:
     with atomic_open(path, "w") as handle:
         json.dump(data, handle, **dump_kwargs)
     return Path(path)
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` (UTF-8) atomically."""
+    with atomic_open(path, "w") as handle:
+        handle.write(text)
+    return Path(path)

@@ -34,9 +34,8 @@ import math
 import pickle
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +50,7 @@ from graspnet2.inference.grasp_set import GraspSet
 from graspnet2.objects import ObjectMesh, ObjectSet, load_valid_objects
 from graspnet2.pipelines.parallel import worker_count
 from graspnet2.sim.clutter import SCENE_KINDS, ClutterWorld, ClutterWorldConfig
+from graspnet2.workers import process_pool
 
 log = logging.getLogger(__name__)
 
@@ -674,9 +674,8 @@ def run_clutter(
                     _WORKER.clear()
             else:
                 _check_picklable(setup)
-                with ProcessPoolExecutor(
-                    n, mp_context=get_context("spawn"), initializer=_init_worker, initargs=(setup,)
-                ) as pool:
+                # workers end with the run (SIGTERM, Ctrl-C, kill -9 of this process)
+                with process_pool(n, initializer=_init_worker, initargs=(setup,)) as pool:
                     futures = {pool.submit(_play, job): job for job in todo}
                     for future in as_completed(futures):
                         done[futures[future]] = RoundRecord.from_dict(future.result())

@@ -33,6 +33,7 @@ import logging
 import pathlib
 import pickle
 import re
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -111,6 +112,7 @@ def load_checkpoint_file(path: str | Path, trusted: bool = False) -> Any:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist")
+    _check_torch_file(path)
     allowed = list(_SAFE_BASE)
     while True:
         try:
@@ -124,6 +126,13 @@ def load_checkpoint_file(path: str | Path, trusted: bool = False) -> Any:
                 continue
             if trusted:
                 break
+            if match is None and "Unsupported global" not in str(exc):
+                # not an object weights_only refuses: the pickle itself is damaged, and a full
+                # unpickle would not help (so trust_checkpoint is not suggested)
+                reason = str(exc).strip().splitlines()[-1]
+                raise CheckpointError(
+                    f"cannot read checkpoint {path}: it is damaged or not a checkpoint ({reason})"
+                ) from exc
             lines = [ln.strip() for ln in str(exc).splitlines() if "Unsupported global" in ln]
             reason = lines[0] if lines else str(exc).strip().splitlines()[-1]
             raise CheckpointError(
@@ -137,6 +146,57 @@ def load_checkpoint_file(path: str | Path, trusted: bool = False) -> Any:
         return torch.load(path, map_location="cpu", weights_only=False)
     except Exception as exc:
         raise CheckpointError(f"cannot read checkpoint {path}: {exc}") from exc
+
+
+def _check_torch_file(path: Path) -> None:
+    """Refuse a file that is not in a format ``torch.save`` writes, saying what it looks like.
+
+    ``torch.save`` writes a zip archive holding ``<name>/data.pkl`` (the legacy format: a raw
+    pickle, first byte 0x80). Anything else would reach the unpickler and fail with a message
+    about pickling, or with advice to load it unsafely.
+
+    Raises:
+        CheckpointError: an empty file, another zip archive, a cut-off zip, text, HTML, a
+            Git LFS pointer or other bytes.
+    """
+    with open(path, "rb") as handle:
+        head = handle.read(64)
+    if not head:
+        raise CheckpointError(
+            f"checkpoint {path} is empty (0 bytes): a copy or download cut short?"
+        )
+    if zipfile.is_zipfile(path):
+        try:
+            with zipfile.ZipFile(path) as archive:
+                names = archive.namelist()
+        except (zipfile.BadZipFile, OSError) as exc:
+            raise CheckpointError(f"checkpoint {path} is a damaged zip archive: {exc}") from exc
+        if not any(n == "data.pkl" or n.endswith("/data.pkl") for n in names):
+            raise CheckpointError(
+                f"{path} is a zip archive but not a PyTorch checkpoint (no data.pkl; it holds "
+                f"{names[:5]}{' ...' if len(names) > 5 else ''}: an .npz or another export?)"
+            )
+        return
+    if head[:1] == b"\x80":  # a pickle: the legacy torch.save format
+        return
+    if head.startswith(b"PK"):
+        raise CheckpointError(
+            f"checkpoint {path} is a zip archive whose end is missing: the file was cut short "
+            "(an interrupted copy or download?)"
+        )
+    text = head.lstrip().lower()
+    if text.startswith(b"version https://git-lfs"):
+        what = "a Git LFS pointer, not the file itself (run `git lfs pull`)"
+    elif text.startswith((b"<!doctype", b"<html")):
+        what = "an HTML page (a download link that returned a web page?)"
+    elif text.startswith(b"\x93numpy"):
+        what = "a NumPy .npy array"
+    else:
+        what = f"not a PyTorch checkpoint (it starts with {head[:16]!r})"
+    raise CheckpointError(
+        f"{path} is {what}; expected a .ckpt written by torch.save or Lightning (train.py "
+        "writes them under outputs/<run_name>/runs/<time>/checkpoints/)"
+    )
 
 
 def _plain(value: Any) -> Any:

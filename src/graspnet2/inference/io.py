@@ -49,7 +49,10 @@ def input_kind(path: str | Path, kind: str = "auto") -> str:
         shape = _npy_shape(path)
         if len(shape) == 2 and shape[1] == 3:
             return "cloud"
-        if len(shape) == 2 or (len(shape) == 3 and shape[2] == 1):
+        looks_like_cloud = len(shape) == 2 and min(shape) <= MAX_CLOUD_COLUMNS
+        if looks_like_cloud:  # (N, 4), (N, 2), (3, N): a cloud of the wrong layout
+            raise InputFileError(f"{path} holds an array of shape {shape}: {_cloud_hint(shape)}")
+        if (len(shape) == 2 or (len(shape) == 3 and shape[2] == 1)) and min(shape[:2]) > 1:
             return "depth"
         raise InputFileError(
             f"{path} holds an array of shape {shape}: expected (N, 3) points or an (H, W) "
@@ -57,6 +60,25 @@ def input_kind(path: str | Path, kind: str = "auto") -> str:
         )
     known = sorted(CLOUD_SUFFIXES + DEPTH_SUFFIXES + ARRAY_SUFFIXES)
     raise InputFileError(f"unknown input file type {suffix!r} of {path}; supported: {known}")
+
+
+#: An .npy with a side this short is a point array, not a depth image (no camera is 8 pixels
+#: wide), so its shape is reported as a cloud's, not taken for an image without intrinsics.
+MAX_CLOUD_COLUMNS = 8
+
+
+def _cloud_hint(shape: tuple[int, ...]) -> str:
+    """What to do with a point array that is not (N, 3)."""
+    if len(shape) == 2 and shape[0] == 3 and shape[1] != 3:
+        return "a cloud must be (N, 3) rows of x, y, z metres; this looks transposed: save points.T"
+    if len(shape) == 2 and shape[1] > 3:
+        return (
+            f"a cloud must be (N, 3) x, y, z metres; this has {shape[1]} columns (colours, "
+            "intensity or normals after x, y, z?): save points[:, :3]"
+        )
+    if len(shape) == 2 and shape[1] < 3:
+        return f"a cloud must be (N, 3) x, y, z metres; this has only {shape[1]} column(s)"
+    return "a cloud must be (N, 3) x, y, z metres"
 
 
 def _npy_shape(path: Path) -> tuple[int, ...]:
@@ -104,7 +126,9 @@ def load_cloud(path: str | Path) -> np.ndarray:
         raise InputFileError(f"cannot read the cloud in {path}: {exc}") from exc
     points = np.asarray(points)
     if points.ndim != 2 or points.shape[1] != 3:
-        raise InputFileError(f"the cloud in {path} has shape {points.shape}, expected (N, 3)")
+        raise InputFileError(
+            f"the cloud in {path} has shape {points.shape}: {_cloud_hint(points.shape)}"
+        )
     if len(points) == 0:
         raise InputFileError(f"the cloud in {path} is empty")
     if not np.issubdtype(points.dtype, np.floating):

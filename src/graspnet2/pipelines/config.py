@@ -1,14 +1,30 @@
-"""Turning Hydra config nodes into the library's typed dataclasses, with clear errors."""
+"""Checking composed configs and turning their nodes into typed dataclasses, with clear errors.
+
+:func:`validate_config` runs first in every pipeline's ``run(cfg)``, before any work: a key
+that no config file defines (``+num_scene=5``), a value of the wrong type
+(``trainer.max_epochs=abc``) or a keyword that an instantiated class does not take is a
+:class:`ConfigError` naming the key, instead of being ignored or ending in a traceback from
+deep inside a library.
+"""
 
 from __future__ import annotations
 
+import collections.abc
 import dataclasses
+import difflib
+import enum
+import inspect
+import logging
+import os
+import types
 import typing
 from typing import Any, TypeVar
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from graspnet2.exceptions import Graspnet2Error
+
+log = logging.getLogger(__name__)
 
 T = TypeVar("T")
 
@@ -39,14 +55,19 @@ def to_dataclass(cls: type[T], node: Any, where: str = "") -> T:
     unknown = sorted(set(values) - set(fields))
     if unknown:
         raise ConfigError(
-            f"{where or cls.__name__}: unknown key(s) {unknown}; valid keys: {sorted(fields)}"
+            f"{where or cls.__name__}: unknown key(s) {unknown}{_suggest(unknown, fields)}; "
+            f"valid keys: {sorted(fields)}"
         )
     kwargs: dict[str, Any] = {}
     for name, value in values.items():
         hint = hints.get(name)
+        key = f"{where}.{name}" if where else name
         if dataclasses.is_dataclass(hint) and isinstance(value, dict):
-            kwargs[name] = to_dataclass(hint, value, f"{where}.{name}" if where else name)
-        elif isinstance(value, list):
+            kwargs[name] = to_dataclass(hint, value, key)
+            continue
+        if hint is not None and not value_matches(value, hint, fields[name].default):
+            raise ConfigError(f"{key}={value!r}: expected {describe_type(hint)}")
+        if isinstance(value, list):
             kwargs[name] = tuple(value)
         else:
             kwargs[name] = value
@@ -54,3 +75,287 @@ def to_dataclass(cls: type[T], node: Any, where: str = "") -> T:
         return cls(**kwargs)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{where or cls.__name__}: {exc}") from exc
+
+
+# ------------------------------------------------------------------------------ validation
+#: Keys of an instantiated node that Hydra consumes itself.
+_HYDRA_KEYS = frozenset({"_target_", "_partial_", "_convert_", "_recursive_", "_args_"})
+
+
+def validate_config(cfg: DictConfig) -> None:
+    """Check a composed config before a pipeline uses it.
+
+    * every key added on the command line with ``+key=value`` / ``++key=value`` must be one
+      that some config file defines, or sit in a node that takes free keys: an instantiated
+      node (``_target_``: its class checks its keywords, below) or an empty mapping meant
+      for additions (``clutter.world``, ``rahp.config``). Needs the Hydra app's overrides;
+      a config from the compose API skips this part;
+    * every instantiated node (``_target_``) is checked against its class's signature:
+      unknown keywords, and values whose type contradicts the annotation.
+
+    Raises:
+        ConfigError: naming the key, the value and what was expected.
+    """
+    check_added_keys(cfg)
+    check_instantiated_nodes(cfg)
+
+
+def check_added_keys(cfg: DictConfig, overrides: list[str] | None = None) -> None:
+    """Refuse ``+key=value`` overrides of keys no config file defines (see validate_config).
+
+    Args:
+        cfg: the composed config.
+        overrides: the command-line overrides; by default the running Hydra app's (nothing is
+            checked outside one).
+    """
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    if overrides is None:
+        if not HydraConfig.initialized():
+            return
+        hydra_cfg = HydraConfig.get()
+        overrides = list(hydra_cfg.overrides.task)
+        groups = set(hydra_cfg.runtime.choices)
+        config_name = hydra_cfg.job.config_name
+    else:
+        groups, config_name = set(), None
+    parsed = OverridesParser.create().parse_overrides(overrides)
+    added = [
+        o
+        for o in parsed
+        if (o.is_add() or o.is_force_add())
+        and o.package is None
+        and "/" not in o.key_or_group
+        and o.key_or_group not in groups
+        and not o.key_or_group.startswith("hydra.")
+        and o.key_or_group != "hydra"
+    ]
+    if not added:
+        return
+    reference = _reference_config(config_name, [o.input_line for o in parsed if o not in added])
+    if reference is None:
+        return
+    for override in added:
+        _check_added_key(cfg, reference, override.key_or_group, override.input_line)
+
+
+def _reference_config(config_name: str | None, overrides: list[str]) -> DictConfig | None:
+    """The config composed without the key additions (what the config files define)."""
+    if config_name is None:
+        return None
+    from hydra import compose
+
+    try:
+        return compose(config_name=config_name, overrides=overrides)
+    except Exception as exc:  # noqa: BLE001 (outside a Hydra app's context: skip the check)
+        log.debug("cannot compose %s to check added keys: %s", config_name, exc)
+        return None
+
+
+def _check_added_key(cfg: DictConfig, reference: DictConfig, key: str, line: str) -> None:
+    parts = key.split(".")
+    for depth in range(len(parts)):
+        prefix = ".".join(parts[: depth + 1])
+        if OmegaConf.select(reference, prefix, default=_MISSING) is not _MISSING:
+            continue
+        parent_key = ".".join(parts[:depth])
+        parent = OmegaConf.select(reference, parent_key) if parent_key else reference
+        added = OmegaConf.select(cfg, prefix, default=None)
+        if isinstance(added, DictConfig) and "_target_" in added:
+            return  # a new instantiated object (a callback, a logger): its class checks it
+        if isinstance(parent, DictConfig) and ("_target_" in parent or len(parent) == 0):
+            return  # keywords of an instantiated node, or a mapping meant for additions
+        valid = sorted(str(k) for k in parent) if isinstance(parent, DictConfig) else []
+        where = f"in {parent_key}" if parent_key else "at the top level"
+        raise ConfigError(
+            f"{line}: unknown key {prefix!r}{_suggest([parts[depth]], valid)}; no config "
+            f"defines it {where}, so nothing would read it. Valid keys {where}: {valid}"
+        )
+
+
+_MISSING = object()
+
+
+def check_instantiated_nodes(cfg: DictConfig) -> None:
+    """Check every ``_target_`` node of ``cfg`` (except ``hydra``) against its class."""
+
+    def walk(node: Any, path: str) -> None:
+        if isinstance(node, DictConfig):
+            if "_target_" in node:
+                check_call_node(node, path)
+            for key in node:
+                if path or key != "hydra":
+                    walk(node._get_node(key), f"{path}.{key}" if path else str(key))
+        elif isinstance(node, ListConfig):
+            for i in range(len(node)):
+                walk(node._get_node(i), f"{path}[{i}]")
+
+    walk(cfg, "")
+
+
+def check_call_node(node: DictConfig, path: str) -> None:
+    """Check one ``_target_`` node: the target imports, takes every key, and each value fits
+    the annotation of its parameter."""
+    from hydra.utils import get_object
+
+    target = node.get("_target_")
+    try:
+        obj = get_object(str(target))
+    except Exception as exc:  # noqa: BLE001 (ImportError, AttributeError, ValueError)
+        raise ConfigError(f"{path}._target_={target!r} cannot be imported: {exc}") from exc
+    values = {}
+    for key in node:
+        if key in _HYDRA_KEYS:
+            continue
+        try:
+            values[str(key)] = OmegaConf.to_container(node, resolve=True)[key]  # type: ignore[index]
+        except Exception:  # noqa: BLE001 (an interpolation only the app can resolve)
+            continue
+    check_values(obj, values, path, str(target))
+
+
+def check_values(target: Any, values: dict[str, Any], where: str, name: str | None = None) -> None:
+    """Check keyword arguments ``values`` for ``target`` (a class, dataclass or function):
+    each must be a parameter (unless it takes ``**kwargs``) and fit its annotation. Nested
+    instantiated nodes (dicts with ``_target_``) are left to their own check.
+
+    Raises:
+        ConfigError: naming ``where.key``.
+    """
+    try:
+        signature = inspect.signature(target)
+    except (TypeError, ValueError):
+        return
+    params = signature.parameters
+    takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+    hints = _type_hints(target)
+    name = name or f"{getattr(target, '__module__', '')}.{getattr(target, '__qualname__', target)}"
+    for key, value in values.items():
+        full = f"{where}.{key}" if where else key
+        param = params.get(key)
+        if param is None or param.kind in (
+            inspect.Parameter.VAR_POSITIONAL,
+            inspect.Parameter.VAR_KEYWORD,
+        ):
+            if takes_any:
+                continue
+            valid = [k for k, p in params.items() if p.kind is not inspect.Parameter.VAR_POSITIONAL]
+            raise ConfigError(
+                f"{full}: unknown key{_suggest([key], valid)}; {name} takes {sorted(valid)}"
+            )
+        if isinstance(value, dict) and "_target_" in value:
+            continue
+        hint = hints.get(key)
+        if hint is not None and not value_matches(value, hint, param.default):
+            raise ConfigError(f"{full}={value!r}: expected {describe_type(hint)} ({name})")
+
+
+def _type_hints(target: Any) -> dict[str, Any]:
+    func = target.__init__ if isinstance(target, type) else target
+    for candidate in ((target,) if dataclasses.is_dataclass(target) else ()) + (func,):
+        try:
+            return typing.get_type_hints(candidate)
+        except Exception:  # noqa: BLE001 (unresolvable forward references: nothing to check)
+            continue
+    return {}
+
+
+def value_matches(value: Any, hint: Any, default: Any = inspect.Parameter.empty) -> bool:
+    """Whether a config value (plain Python: str, int, float, bool, None, list, dict) fits the
+    annotation ``hint``. Types a config cannot express (callables, tensors, other classes)
+    always fit; None fits a parameter whose default is None."""
+    if value is None and default is None:
+        return True
+    if hint is Any or hint is inspect.Parameter.empty or isinstance(hint, (str, typing.TypeVar)):
+        return True
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin is typing.Union or origin is types.UnionType:
+        return any(value_matches(value, a) for a in args)
+    if origin is typing.Literal:
+        return value in args
+    if hint is type(None):
+        return value is None
+    if hint is bool:
+        return isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if hint is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if hint is str:
+        return isinstance(value, str)
+    base = origin or hint
+    if not isinstance(base, type):
+        return True
+    if issubclass(base, (str, bytes)):
+        return isinstance(value, str)
+    if issubclass(base, collections.abc.Mapping):
+        return isinstance(value, dict)
+    if issubclass(base, (list, tuple, set, frozenset, collections.abc.Sequence)):
+        return isinstance(value, (list, tuple))
+    if issubclass(base, os.PathLike):
+        return isinstance(value, (str, os.PathLike))
+    if issubclass(base, enum.Enum):
+        return isinstance(value, base) or value in {m.value for m in base} | set(base.__members__)
+    if dataclasses.is_dataclass(base):
+        return isinstance(value, (dict, base))
+    if base in (int, float, bool):
+        return value_matches(value, base)
+    return True
+
+
+_TYPE_WORDS = {"float": "a number", "int": "an integer", "bool": "true or false", "str": "a string"}
+
+
+def describe_type(hint: Any) -> str:
+    """``int``, ``int | None``, ``one of ['a', 'b']``: an annotation in a user's words."""
+    origin = typing.get_origin(hint)
+    if origin is typing.Literal:
+        return f"one of {list(typing.get_args(hint))}"
+    if origin is typing.Union or origin is types.UnionType:
+        return " or ".join(describe_type(a) for a in typing.get_args(hint))
+    if hint is type(None):
+        return "null"
+    if isinstance(hint, type) and not typing.get_args(hint):
+        return {
+            "float": "a number",
+            "int": "an integer",
+            "bool": "true or false",
+            "str": "a string",
+        }.get(hint.__name__, hint.__name__)
+    return str(hint).replace("typing.", "")
+
+
+def check_device(device: Any, where: str) -> None:
+    """Refuse a torch device this machine does not have (``cuda`` on a CPU-only torch).
+
+    Raises:
+        ConfigError: naming ``where``, the device and what is available.
+    """
+    import torch
+
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as exc:
+        raise ConfigError(
+            f"{where}={device!r} is not a torch device ({exc}); use cpu or cuda"
+        ) from exc
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            build = "a CPU-only build" if torch.version.cuda is None else "no CUDA device visible"
+            raise ConfigError(
+                f"{where}={device}: this torch {torch.__version__} has no CUDA ({build}); "
+                f"use {where}=cpu"
+            )
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise ConfigError(
+                f"{where}={device}: only {torch.cuda.device_count()} CUDA device(s) visible"
+            )
+    elif dev.type == "mps" and not torch.backends.mps.is_available():
+        raise ConfigError(f"{where}={device}: MPS is not available here; use {where}=cpu")
+
+
+def _suggest(keys: list[str], valid: Any) -> str:
+    close = [m for k in keys for m in difflib.get_close_matches(k, [str(v) for v in valid], n=1)]
+    return f" (did you mean {', '.join(close)}?)" if close else ""

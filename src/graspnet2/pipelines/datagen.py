@@ -23,7 +23,7 @@ from graspnet2.atomic import atomic_write_json
 from graspnet2.exceptions import GraspDatabaseError
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects import InvalidMeshError, make_object_set
-from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
+from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass, validate_config
 from graspnet2.pipelines.parallel import run_jobs, worker_count
 from graspnet2.planning.database import GraspDatabase, database_path
 from graspnet2.planning.single_object import PlannerConfig, plan_object
@@ -205,6 +205,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
     """Dispatch on ``cfg.stage``."""
     from graspnet2.pipelines.scenes import run_scenes
 
+    validate_config(cfg)
     stages = {"objects": run_objects, "scenes": run_scenes}
     if cfg.stage not in stages:
         raise ConfigError(f"unknown stage {cfg.stage!r}; valid stages: {sorted(stages)}")

@@ -33,7 +33,7 @@ from graspnet2.data.shards import load_manifest
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects.mesh import ObjectMesh
 from graspnet2.objects.sets import load_valid_objects, make_object_set
-from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
+from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass, validate_config
 from graspnet2.pipelines.parallel import worker_count
 from graspnet2.pipelines.planners import build_planner, planner_factory
 
@@ -350,6 +350,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
     Raises:
         ConfigError: an unknown task, planner kind or key; nothing to evaluate.
     """
+    validate_config(cfg)
     tasks = list(cfg.tasks)
     unknown = sorted(set(tasks) - set(TASKS))
     if unknown or not tasks:

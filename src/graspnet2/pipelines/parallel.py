@@ -1,18 +1,21 @@
 """Local parallelism for pipelines: a process pool over independent jobs, with a progress bar.
 
 Across machines, pipelines split their jobs by ``shard.index/shard.count`` and a Hydra launcher
-runs the shards; this module only spreads one job list over this machine's cores.
+runs the shards; this module only spreads one job list over this machine's cores. The workers
+end with the run: on SIGTERM / SIGHUP / Ctrl-C and when the parent is killed
+(:mod:`graspnet2.workers`).
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
+from concurrent.futures import as_completed
 from typing import TypeVar
 
 from tqdm import tqdm
+
+from graspnet2.workers import process_pool, stop_on_signals
 
 J = TypeVar("J")
 R = TypeVar("R")
@@ -37,11 +40,12 @@ def run_jobs(
     results: list[R] = []
     with tqdm(total=len(jobs), desc=desc, unit=unit, dynamic_ncols=True) as progress:
         if workers <= 1:
-            for job in jobs:
-                results.append(fn(job))
-                progress.update()
+            with stop_on_signals():  # SIGTERM unwinds like Ctrl-C: temporary files are removed
+                for job in jobs:
+                    results.append(fn(job))
+                    progress.update()
         else:
-            with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            with process_pool(workers) as pool:
                 for future in as_completed([pool.submit(fn, job) for job in jobs]):
                     results.append(future.result())
                     progress.update()

@@ -8,6 +8,25 @@ from pathlib import Path
 CONFIG_DIR = Path(__file__).resolve().parents[3] / "conf"
 #: The repository root (models/, examples/): ``${paths.root_dir}`` in configs.
 ROOT_DIR = CONFIG_DIR.parent
+#: Where a training run keeps the checkpoint that ``ckpt_path=last`` resumes from.
+LAST_CHECKPOINT = Path("checkpoints") / "last.ckpt"
+
+
+def newest_last_checkpoint(runs_dir: str | Path) -> Path | None:
+    """The most recently written ``<run>/checkpoints/last.ckpt`` under ``runs_dir``, or None."""
+    found = [p for p in Path(runs_dir).glob(f"*/{LAST_CHECKPOINT.as_posix()}") if p.is_file()]
+    return max(found, key=lambda p: p.stat().st_mtime) if found else None
+
+
+def training_run_dir(runs_dir: str, ckpt_path: str | None, stamp: str) -> str:
+    """The folder of a training run: ``runs_dir/stamp``, or with ``ckpt_path=last`` the folder
+    of the run it resumes, so that its checkpoints, top-k history, metrics and log continue in
+    one place (``${training_run_dir:...}`` in conf/train.yaml's hydra.run.dir)."""
+    if ckpt_path == "last":
+        last = newest_last_checkpoint(runs_dir)
+        if last is not None:
+            return str(last.parents[len(LAST_CHECKPOINT.parts) - 1])
+    return str(Path(runs_dir) / stamp)
 
 
 def _register_resolvers() -> None:
@@ -15,6 +34,7 @@ def _register_resolvers() -> None:
 
     # `${repo_root:}` lets configs name shipped files (models/*.ckpt) wherever one launches from
     OmegaConf.register_new_resolver("repo_root", lambda: str(ROOT_DIR), replace=True)
+    OmegaConf.register_new_resolver("training_run_dir", training_run_dir, replace=True)
 
 
 _register_resolvers()

@@ -32,7 +32,9 @@ def _network(values: dict[str, Any]) -> GraspPlanner:
     name = values.pop("name", "graspnet2")
     trusted = bool(values.pop("trust_checkpoint", False))
     predictor = GraspPredictor.from_checkpoint(
-        checkpoint, trusted=trusted, **predictor_overrides(values.pop("predictor", None))
+        checkpoint,
+        trusted=trusted,
+        **predictor_overrides(values.pop("predictor", None), "grasp_planner.predictor"),
     )
     if values:
         raise ConfigError(

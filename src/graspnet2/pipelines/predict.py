@@ -33,22 +33,43 @@ from graspnet2.inference.io import (
     load_intrinsics,
 )
 from graspnet2.inference.predictor import GraspPredictor
-from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
+from graspnet2.pipelines.config import (
+    ConfigError,
+    check_device,
+    check_values,
+    to_container,
+    to_dataclass,
+    validate_config,
+)
 
 log = logging.getLogger(__name__)
 
 
-def predictor_overrides(node: Any) -> dict[str, Any]:
-    """PredictorConfig overrides from the ``predictor`` node (nested approach / preprocess)."""
+def predictor_overrides(node: Any, where: str = "predictor") -> dict[str, Any]:
+    """PredictorConfig overrides from the ``predictor`` node (nested approach / preprocess).
+
+    Raises:
+        ConfigError: an unknown key, a value of the wrong type or a device this machine does
+            not have, named as ``where.key``.
+    """
+    from graspnet2.inference.predictor import PredictorConfig
+
     values = dict(to_container(node) or {})
     if values.get("category_threshold") is None:  # null: the checkpoint's, else 0.5
         values.pop("category_threshold", None)
+    check_values(
+        PredictorConfig,
+        {k: v for k, v in values.items() if k not in ("approach", "preprocess")},
+        where,
+    )
     if "approach" in values:
-        values["approach"] = to_dataclass(ApproachConfig, values["approach"], "predictor.approach")
+        values["approach"] = to_dataclass(ApproachConfig, values["approach"], f"{where}.approach")
     if "preprocess" in values:
         values["preprocess"] = to_dataclass(
-            PreprocessConfig, values["preprocess"], "predictor.preprocess"
+            PreprocessConfig, values["preprocess"], f"{where}.preprocess"
         )
+    if values.get("device") is not None:
+        check_device(values["device"], f"{where}.device")
     return values
 
 
@@ -138,6 +159,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
         ConfigError: no checkpoint, input or output directory given.
         graspnet2.inference errors: unreadable files, missing intrinsics, bad clouds.
     """
+    validate_config(cfg)
     for key in ("checkpoint", "input", "out"):
         if not cfg.get(key):
             raise ConfigError(

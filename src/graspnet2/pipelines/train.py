@@ -7,6 +7,7 @@ resolved config next to the checkpoints. When the dataset is missing and
 
 from __future__ import annotations
 
+import difflib
 import logging
 import subprocess
 import sys
@@ -17,23 +18,54 @@ import lightning as L
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from graspnet2.atomic import atomic_write_text
 from graspnet2.data.shards import list_shards
-from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
-from graspnet2.pipelines.paths import CONFIG_DIR
+from graspnet2.pipelines.config import (
+    ConfigError,
+    check_values,
+    to_container,
+    to_dataclass,
+    validate_config,
+)
+from graspnet2.pipelines.paths import CONFIG_DIR, LAST_CHECKPOINT, newest_last_checkpoint
+from graspnet2.workers import stop_on_signals
 
 log = logging.getLogger(__name__)
 
 
 def ensure_dataset(cfg: DictConfig) -> Path:
-    """The dataset root; generated with the data-generation app when empty and allowed."""
+    """The dataset root; generated with the data-generation app when empty and allowed.
+
+    Generation only ever fills ``generate_if_missing.dataset_dir``: a ``data.config.root``
+    elsewhere without shards is a mistyped or moved dataset, and an error names it (with the
+    datasets whose names are close), rather than a new dataset silently made at that path.
+
+    Raises:
+        ConfigError: no shards in ``data.config.root`` (or an extra root) and generation is off
+            or not meant for that directory.
+    """
     root = Path(cfg.data.config.root)
-    if list_shards(root) if root.is_dir() else []:
+    for extra in cfg.data.config.get("extra_roots") or []:
+        if not _has_shards(Path(extra)):
+            raise ConfigError(
+                f"data.config.extra_roots: no scene shards in {extra}"
+                f"{_did_you_mean(Path(extra), cfg)} (extra roots are never generated)"
+            )
+    if _has_shards(root):
         return root
     gen = cfg.generate_if_missing
-    if not gen.enabled:
+    target = gen.get("dataset_dir")
+    if not gen.enabled or target is None or Path(target).resolve() != root.resolve():
+        why = (
+            "generate_if_missing.enabled=false"
+            if not gen.enabled
+            else f"generate_if_missing only generates generate_if_missing.dataset_dir={target}"
+        )
         raise ConfigError(
-            f"no scene shards in {root}: generate them with `python datagen/generate.py "
-            "stage=scenes ...` or set generate_if_missing.enabled=true"
+            f"data.config.root: no scene shards in {root}{_did_you_mean(root, cfg)}. "
+            f"Generate them with `python datagen/generate.py stage=scenes dataset_dir={root} "
+            f"...`, or point data.config.root at an existing dataset ({why}; to generate this "
+            f"one on the fly set generate_if_missing.dataset_dir={root})"
         )
     script = CONFIG_DIR.parent / "datagen" / "generate.py"
     common = [
@@ -47,23 +79,64 @@ def ensure_dataset(cfg: DictConfig) -> Path:
         if stage == "objects":
             cmd = [c for c in cmd if not c.startswith(("num_scenes=", "dataset_dir="))]
         log.info("dataset missing: %s", " ".join(cmd[1:]))
-        subprocess.run(cmd, check=True)
+        # a SIGTERM to training stops the generator too (subprocess.run kills its child on
+        # the exception; the generator's own workers die with it)
+        with stop_on_signals():
+            subprocess.run(cmd, check=True)
     return root
 
 
+def _has_shards(root: Path) -> bool:
+    return root.is_dir() and bool(list_shards(root))
+
+
+def _did_you_mean(root: Path, cfg: DictConfig) -> str:
+    """`` (did you mean ...?)`` listing existing datasets whose paths are close to ``root``."""
+    candidates: set[Path] = set()
+    output_dir = Path(cfg.paths.output_dir)
+    if output_dir.is_dir():
+        candidates.update(p.parent for p in output_dir.glob("*/dataset/dataset.json"))
+        candidates.update(p.parent for p in output_dir.glob("*/dataset.json"))
+    for folder in (root.parent, root.parent.parent):
+        if folder.is_dir():
+            candidates.update(p for p in folder.iterdir() if p.is_dir() and _has_shards(p))
+    names = {str(p): p for p in candidates if p != root}
+    close = difflib.get_close_matches(str(root), list(names), n=3, cutoff=0.6)
+    return f" (did you mean {' or '.join(close)}?)" if close else ""
+
+
 def resolve_ckpt(cfg: DictConfig) -> str | None:
-    """``ckpt_path``: None, a path, or "last" (the newest last.ckpt of this run_name)."""
+    """``ckpt_path``: None, a path, or "last" (the newest last.ckpt of this run_name).
+
+    Raises:
+        ConfigError: the path does not exist, or ``last`` finds no checkpoint (saying whether
+            there is no such run or its runs never finished an epoch).
+    """
     if cfg.ckpt_path in (None, "", "null"):
         return None
     if cfg.ckpt_path == "last":
         runs = Path(cfg.paths.output_dir) / cfg.run_name / "runs"
-        found = sorted(runs.glob("*/checkpoints/last.ckpt"), key=lambda p: p.stat().st_mtime)
-        if not found:
-            raise ConfigError(f"ckpt_path=last but no last.ckpt under {runs}")
-        return str(found[-1])
+        found = newest_last_checkpoint(runs)
+        if found is not None:
+            return str(found)
+        if runs.is_dir() and any(runs.iterdir()):
+            raise ConfigError(
+                f"ckpt_path=last: the runs in {runs} have not saved a checkpoint yet (each run "
+                "writes checkpoints/last.ckpt at the end of every epoch; one stopped during its "
+                "first epoch has none): run without ckpt_path to start afresh"
+            )
+        others = sorted(
+            p.parents[3].name
+            for p in Path(cfg.paths.output_dir).glob(f"*/runs/*/{LAST_CHECKPOINT.as_posix()}")
+        )
+        raise ConfigError(
+            f"ckpt_path=last: no training run named run_name={cfg.run_name} in "
+            f"{cfg.paths.output_dir} ({runs} does not exist); run names with a checkpoint: "
+            f"{sorted(set(others)) or 'none'}"
+        )
     path = Path(cfg.ckpt_path)
     if not path.is_file():
-        raise ConfigError(f"ckpt_path {path} does not exist")
+        raise ConfigError(f"ckpt_path: {path} does not exist")
     return str(path)
 
 
@@ -87,6 +160,7 @@ def build_module(cfg: DictConfig):
     scheduler = lit_cfg.pop("scheduler", None)
     if scheduler is not None:
         scheduler = to_dataclass(SchedulerConfig, scheduler, "lit.scheduler")
+    check_values(GraspLitModule, lit_cfg, "lit")
     return GraspLitModule(
         net=net,
         loss=loss,
@@ -98,7 +172,19 @@ def build_module(cfg: DictConfig):
 
 
 def run(cfg: DictConfig) -> dict[str, float]:
+    """Fit (and test) the model of ``cfg``; returns the trainer's final metrics.
+
+    With ``ckpt_path=last`` the run continues in the folder of the run it resumes (its
+    checkpoints, top-k history, CSV metrics and .rrd files), whatever ``run_dir`` says.
+    """
+    validate_config(cfg)
     L.seed_everything(int(cfg.seed), workers=True)
+    ckpt_path = resolve_ckpt(cfg)
+    if ckpt_path is not None and cfg.ckpt_path == "last":
+        resumed = Path(ckpt_path).parents[len(LAST_CHECKPOINT.parts) - 1]
+        if resumed.resolve() != Path(cfg.run_dir).resolve():
+            cfg.run_dir = str(resumed)
+        log.info("ckpt_path=last: continuing %s from %s", resumed, ckpt_path)
     ensure_dataset(cfg)
     datamodule = instantiate(cfg.data)
     module = build_module(cfg)
@@ -107,17 +193,13 @@ def run(cfg: DictConfig) -> dict[str, float]:
     trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
     run_dir = Path(cfg.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
-    trainer.fit(module, datamodule=datamodule, ckpt_path=resolve_ckpt(cfg))
+    atomic_write_text(run_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
+    trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
     metrics: dict[str, Any] = {k: float(v) for k, v in trainer.callback_metrics.items()}
     if cfg.test and list_shards(Path(cfg.data.config.root), "test"):
-        tested = trainer.test(
-            module,
-            datamodule=datamodule,
-            ckpt_path="best"
-            if trainer.checkpoint_callback and trainer.checkpoint_callback.best_model_path
-            else None,
-        )
+        # the best by val/loss (the first ModelCheckpoint; last.ckpt is the second)
+        best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
+        tested = trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
         for row in tested:
             metrics.update({k: float(v) for k, v in row.items()})
     log.info(

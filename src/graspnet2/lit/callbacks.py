@@ -1,0 +1,67 @@
+"""Lightning callbacks that make a resumed training the same as an uninterrupted one."""
+
+from __future__ import annotations
+
+import random
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+
+
+class RngStateCheckpoint(L.Callback):
+    """Keep the global random states (torch, CUDA, numpy, Python) in every checkpoint.
+
+    Lightning restores the weights, optimiser, schedulers, loops and callbacks from a
+    checkpoint, but not the global generators: a resumed run would draw other dropout masks
+    and DataLoader worker seeds than the run it continues. Every checkpoint of this project is
+    written at the end of a training epoch (after validation), so the states saved here are
+    those the next epoch starts from; restoring them on resume makes ``kill -9`` + rerun end
+    with the same weights as a run that was never interrupted.
+
+    The states are stored as tensors and plain Python values only, so the checkpoint still
+    loads with ``torch.load(weights_only=True)``.
+    """
+
+    def state_dict(self) -> dict[str, Any]:
+        kind, keys, pos, has_gauss, cached = np.random.get_state()
+        state: dict[str, Any] = {
+            "torch": torch.get_rng_state(),
+            "numpy": {
+                "kind": str(kind),
+                "keys": torch.from_numpy(np.asarray(keys, dtype=np.int64)),
+                "pos": int(pos),
+                "has_gauss": int(has_gauss),
+                "cached_gaussian": float(cached),
+            },
+            "python": _python_state(),
+        }
+        if torch.cuda.is_available() and torch.cuda.is_initialized():
+            state["cuda"] = torch.cuda.get_rng_state_all()
+        return state
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        if not state_dict:  # a checkpoint written before this callback existed
+            return
+        torch.set_rng_state(state_dict["torch"])
+        np_state = state_dict["numpy"]
+        np.random.set_state(
+            (
+                np_state["kind"],
+                np_state["keys"].numpy().astype(np.uint32),
+                np_state["pos"],
+                np_state["has_gauss"],
+                np_state["cached_gaussian"],
+            )
+        )
+        version, internal, gauss = state_dict["python"]
+        random.setstate((version, tuple(internal), gauss))
+        cuda = state_dict.get("cuda")
+        if cuda is not None and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(cuda)
+
+
+def _python_state() -> tuple[int, list[int], float | None]:
+    version, internal, gauss = random.getstate()
+    return version, list(internal), gauss
