@@ -186,3 +186,63 @@ def test_resume_refuses_other_settings(planned, tmp_path: Path) -> None:
         run(_cfg(out, root, *base, "scenes_per_shard=1"))
     grown = run(_cfg(out, root, *base[:1], "num_scenes=4", *base[2:], "scenes_per_shard=2"))
     assert grown["shards_done"] == 1  # only the new shard
+
+
+def _scene_ids(dataset: Path) -> list[str]:
+    return sorted(
+        sid
+        for split in json.loads((dataset / "dataset.json").read_text())["splits"].values()
+        for shard in split
+        for sid in shard["scene_ids"]
+    )
+
+
+def test_growing_num_scenes_completes_the_partial_last_shard(planned, tmp_path: Path) -> None:
+    out, root = planned
+    base = ["stage=scenes", "scenes_per_shard=2", "rrd_samples=0", f"dataset_dir={tmp_path}"]
+    run(_cfg(out, root, *base, "num_scenes=3"))  # shard 1 holds scene 2 only
+    assert _scene_ids(tmp_path) == ["s00000000", "s00000001", "s00000002"]
+    grown = run(_cfg(out, root, *base, "num_scenes=4"))
+    assert grown["shards_done"] == 1  # shard 1 again, now with scenes 2 and 3
+    assert _scene_ids(tmp_path) == [f"s{i:08d}" for i in range(4)]
+    marker = json.loads((tmp_path / "_done" / "shard-000001.json").read_text())
+    assert marker["scene_indices"] == [2, 3]
+
+
+def test_lowering_num_scenes_without_overwrite_is_refused(planned, tmp_path: Path) -> None:
+    from graspnet2.pipelines.config import ConfigError
+
+    out, root = planned
+    base = ["stage=scenes", "scenes_per_shard=1", "rrd_samples=0", f"dataset_dir={tmp_path}"]
+    run(_cfg(out, root, *base, "num_scenes=2"))
+    with pytest.raises(ConfigError, match="beyond num_scenes=1.*overwrite=true"):
+        run(_cfg(out, root, *base, "num_scenes=1"))
+
+
+def test_overwrite_removes_the_shards_it_replaces(planned, tmp_path: Path) -> None:
+    out, root = planned
+    base = ["stage=scenes", "scenes_per_shard=1", "rrd_samples=0", f"dataset_dir={tmp_path}"]
+    run(_cfg(out, root, *base, "num_scenes=3"))
+    assert len(list((tmp_path / "_done").glob("shard-*.json"))) == 3
+    # other settings (one camera per scene) and fewer scenes: nothing of the old run may stay
+    run(_cfg(out, root, *base, "num_scenes=1", "camera.cameras_per_scene=1", "overwrite=true"))
+    assert [p.name for p in (tmp_path / "_done").glob("shard-*.json")] == ["shard-000000.json"]
+    assert {p.name.split("-")[1] for p in list_shards(tmp_path)} == {"000000.tar"}
+    assert _scene_ids(tmp_path) == ["s00000000"]
+    samples = [s for p in list_shards(tmp_path) for s in iter_shard(p)]
+    assert len(samples) <= 1 and all(s.view_index == 0 for s in samples)
+    settings = json.loads((tmp_path / "_done" / "settings.json").read_text())
+    assert settings["generator"]["cameras_per_scene"] == 1
+
+
+def test_a_shard_whose_files_are_gone_is_generated_again(planned, tmp_path: Path) -> None:
+    out, root = planned
+    cfg = _cfg(
+        out, root, "stage=scenes", "num_scenes=1", "rrd_samples=0", f"dataset_dir={tmp_path}"
+    )
+    run(cfg)
+    before = {p.name: p.read_bytes() for p in list_shards(tmp_path)}
+    for path in list_shards(tmp_path):
+        path.unlink()
+    assert run(cfg)["shards_done"] == 1  # the marker alone does not count as done
+    assert {p.name: p.read_bytes() for p in list_shards(tmp_path)} == before

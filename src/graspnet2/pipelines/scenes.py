@@ -22,7 +22,15 @@ import numpy as np
 from omegaconf import DictConfig
 
 from graspnet2.atomic import atomic_write_json
-from graspnet2.data.shards import build_manifest, shard_path, write_manifest, write_shard
+from graspnet2.data.schema import SPLITS
+from graspnet2.data.shards import (
+    build_manifest,
+    list_shards,
+    parse_shard_name,
+    shard_path,
+    write_manifest,
+    write_shard,
+)
 from graspnet2.geometry.camera import CameraIntrinsics
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects import make_object_set
@@ -68,6 +76,74 @@ def marker_path(dataset_dir: str | Path, index: int) -> Path:
     return Path(dataset_dir) / "_done" / f"shard-{index:06d}.json"
 
 
+def shard_is_done(dataset_dir: str | Path, index: int, scenes: tuple[int, ...]) -> bool:
+    """Whether shard ``index`` is finished and holds exactly ``scenes``.
+
+    A marker of fewer scenes is the partial last shard of a shorter run: the shard is made
+    again with the new scenes (growing ``num_scenes``). A marker whose shard files are gone or
+    rewritten, or that cannot be read, does not count either.
+
+    Raises:
+        ConfigError: the shard holds scenes beyond ``scenes`` (``num_scenes`` was lowered),
+            which would stay in the dataset.
+    """
+    path = marker_path(dataset_dir, index)
+    if not path.is_file():
+        return False
+    try:
+        marker = json.loads(path.read_text())
+        held = _held_scenes(marker)
+        written = [(Path(w["path"]).name, int(w["bytes"])) for w in marker["written"]]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        log.warning("shard %d: unreadable marker %s (%s): generating it again", index, path, exc)
+        return False
+    if len(held) > len(scenes):
+        raise ConfigError(
+            f"{dataset_dir} holds {len(held)} scenes in shard {index} but num_scenes now gives "
+            f"it {len(scenes)}: lowering num_scenes would leave the extra scenes in the dataset; "
+            "use overwrite=true to regenerate it, or another dataset_dir"
+        )
+    if held != list(scenes):
+        log.info("shard %d held scenes %s, now %s: generating it again", index, held, list(scenes))
+        return False
+    for name, size in written:
+        file = Path(dataset_dir) / name
+        if not file.is_file() or file.stat().st_size != size:
+            log.warning("shard %d: %s is missing or changed: generating it again", index, file)
+            return False
+    return True
+
+
+def _held_scenes(marker: dict[str, Any]) -> list[int]:
+    if "scene_indices" in marker:
+        return [int(i) for i in marker["scene_indices"]]
+    # markers written before scene_indices: the scene ids are "s{index:08d}"
+    return [int(str(scene["scene_id"]).lstrip("s")) for scene in marker["scenes"]]
+
+
+def remove_shards(dataset_dir: str | Path, indices: list[int]) -> list[Path]:
+    """Delete the tar files (every split) and markers of shards ``indices``; returns them."""
+    removed = []
+    for index in indices:
+        for path in [
+            *(shard_path(dataset_dir, s, index) for s in SPLITS),
+            marker_path(dataset_dir, index),
+        ]:
+            if path.is_file():
+                path.unlink()
+                removed.append(path)
+    return removed
+
+
+def _existing_shard_indices(dataset_dir: Path) -> set[int]:
+    found = {int(p.stem.split("-")[1]) for p in (dataset_dir / "_done").glob("shard-*.json")}
+    for path in list_shards(dataset_dir):
+        parsed = parse_shard_name(path.name)
+        if parsed:
+            found.add(parsed[1])
+    return found
+
+
 def run_shard(job: ShardJob) -> dict[str, Any]:
     """Generate, write and mark one shard; returns its statistics."""
     t0 = time.perf_counter()
@@ -96,8 +172,12 @@ def run_shard(job: ShardJob) -> dict[str, Any]:
             written.append(
                 {"path": str(info.path), "samples": info.num_samples, "bytes": info.bytes}
             )
+    for split in SPLITS:  # a regenerated shard may hold no scene of a split it held before
+        if split not in {w for w, samples in by_split.items() if samples}:
+            shard_path(job.dataset_dir, split, job.index).unlink(missing_ok=True)
     stats = {
         "shard": job.index,
+        "scene_indices": list(job.scenes),
         "scenes": scenes,
         "written": written,
         "write_s": time.perf_counter() - t_write,
@@ -172,7 +252,21 @@ def run_scenes(cfg: DictConfig) -> dict[str, float]:
     )
     all_shards = range((num_scenes + per_shard - 1) // per_shard)
     mine = list(all_shards)[shard_index::shard_count]
-    todo = [k for k in mine if cfg.overwrite or not marker_path(dataset_dir, k).is_file()]
+    beyond = sorted(k for k in _existing_shard_indices(dataset_dir) if k >= len(all_shards))
+    if cfg.overwrite:
+        # what this run replaces goes first, so no old shard stays beside the new ones (each
+        # job of a multirun removes its own shards; job 0 those beyond the new num_scenes)
+        removed = remove_shards(dataset_dir, mine + (beyond if shard_index == 0 else []))
+        if removed:
+            log.info("overwrite: removed %d old shard files from %s", len(removed), dataset_dir)
+    elif beyond:
+        raise ConfigError(
+            f"{dataset_dir} holds shards {beyond} beyond num_scenes={num_scenes} "
+            f"({len(all_shards)} shards of {per_shard} scenes): lowering num_scenes would leave "
+            "them in the dataset; use overwrite=true to regenerate it, or another dataset_dir"
+        )
+    scenes_of = {k: tuple(range(k * per_shard, min(num_scenes, (k + 1) * per_shard))) for k in mine}
+    todo = [k for k in mine if cfg.overwrite or not shard_is_done(dataset_dir, k, scenes_of[k])]
     if len(todo) < len(mine):
         log.info(
             "resuming: %d of %d shards already done in %s",
@@ -183,7 +277,7 @@ def run_scenes(cfg: DictConfig) -> dict[str, float]:
     jobs = [
         ShardJob(
             k,
-            tuple(range(k * per_shard, min(num_scenes, (k + 1) * per_shard))),
+            scenes_of[k],
             kind,
             objects_cfg,
             str(cfg.objects_dir),
