@@ -95,6 +95,108 @@ def test_fit_checkpoint_config_and_resume(dataset: Path, tmp_path: Path) -> None
     assert second > first  # training continued from the checkpoint, not from scratch
 
 
+def _net_state(path: Path) -> dict[str, torch.Tensor]:
+    return torch.load(path, weights_only=True)["state_dict"]
+
+
+FAST_FIT = ["test=false", "callbacks.rerun_predictions=null", "model.head.dropout=0.5"]
+
+
+def test_last_checkpoint_is_written_at_every_epoch(dataset: Path, tmp_path: Path) -> None:
+    # ModelCheckpoint's own save_last writes only when a top-k checkpoint is saved: with a
+    # monitor that never improves after epoch 0, last.ckpt stayed at epoch 0
+    run(
+        _train_cfg(
+            dataset,
+            tmp_path,
+            "trainer.max_epochs=3",
+            "callbacks.model_checkpoint.monitor=epoch",
+            "callbacks.model_checkpoint.save_top_k=1",
+            *FAST_FIT,
+        )
+    )
+    last = torch.load(tmp_path / "run" / "checkpoints" / "last.ckpt", weights_only=True)
+    assert last["epoch"] == 2  # the final epoch (0-based), whatever the monitored value did
+    assert last["global_step"] > 0
+    assert len(list((tmp_path / "run" / "checkpoints").glob("epoch*.ckpt"))) == 1
+
+
+def test_resume_last_continues_the_run_in_its_folder_exactly(dataset: Path, tmp_path: Path) -> None:
+    # uninterrupted: 4 epochs
+    whole = tmp_path / "whole"
+    run(_train_cfg(dataset, whole, "trainer.max_epochs=4", *FAST_FIT))
+    # interrupted after 2 epochs, then `ckpt_path=last` (a new Hydra folder "second" is given)
+    parts = tmp_path / "parts"
+    run(_train_cfg(dataset, parts, "trainer.max_epochs=2", *FAST_FIT, run_dir="runs/first"))
+    first_step = torch.load(parts / "runs/first/checkpoints/last.ckpt", weights_only=True)[
+        "global_step"
+    ]
+    cfg = _train_cfg(
+        dataset,
+        parts,
+        "trainer.max_epochs=4",
+        "ckpt_path=last",
+        "run_name=.",
+        *FAST_FIT,
+        run_dir="runs/second",
+    )
+    run(cfg)
+    assert not (parts / "runs/second").exists()  # it went on in the run it resumed
+    last = parts / "runs/first/checkpoints/last.ckpt"
+    resumed = torch.load(last, weights_only=True)
+    reference = torch.load(whole / "run/checkpoints/last.ckpt", weights_only=True)
+    assert resumed["epoch"] == reference["epoch"] == 3
+    assert resumed["global_step"] == reference["global_step"] == 2 * first_step
+    # the top-k history carried over: the best checkpoints of both parts are known to it
+    state = next(v for k, v in resumed["callbacks"].items() if "val/loss" in k)
+    assert len(state["best_k_models"]) == 2
+    assert all(Path(p).parent == last.parent for p in state["best_k_models"])
+    # and training was the same as without the interruption (dropout included)
+    for key, value in reference["state_dict"].items():
+        assert torch.equal(value, resumed["state_dict"][key]), key
+
+
+def test_ckpt_path_last_without_a_checkpoint_says_why(dataset: Path, tmp_path: Path) -> None:
+    from graspnet2.pipelines.config import ConfigError
+
+    with pytest.raises(ConfigError, match="no training run named run_name=nothing"):
+        run(_train_cfg(dataset, tmp_path, "ckpt_path=last", "run_name=nothing"))
+    (tmp_path / "nothing" / "runs" / "killed_early").mkdir(parents=True)
+    with pytest.raises(ConfigError, match="not saved a checkpoint yet"):
+        run(_train_cfg(dataset, tmp_path, "ckpt_path=last", "run_name=nothing"))
+
+
+def test_a_mistyped_dataset_root_is_an_error_not_a_new_dataset(
+    dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from graspnet2.pipelines import train as train_pipeline
+    from graspnet2.pipelines.config import ConfigError
+
+    calls = []
+    monkeypatch.setattr(train_pipeline.subprocess, "run", lambda *a, **k: calls.append(a))
+    typo = dataset.parent / (dataset.name + "x")
+    overrides = [o for o in TINY if not o.startswith("generate_if_missing")]
+    cfg = _compose(
+        [f"data.config.root={typo}", f"paths.output_dir={tmp_path}", f"run_dir={tmp_path}/r"]
+        + overrides
+    )
+    assert cfg.generate_if_missing.enabled  # on by default, yet only for its own directory
+    with pytest.raises(ConfigError, match=f"no scene shards in {typo}.*did you mean {dataset}"):
+        run(cfg)
+    assert not calls and not typo.exists()
+
+
+def test_wrong_value_types_and_unknown_keys_are_named(dataset: Path, tmp_path: Path) -> None:
+    from graspnet2.pipelines.config import ConfigError
+
+    with pytest.raises(ConfigError, match="trainer.max_epochs='abc': expected an integer"):
+        run(_train_cfg(dataset, tmp_path, "trainer.max_epochs=abc"))
+    with pytest.raises(ConfigError, match="data.config.batch_size='two'"):
+        run(_train_cfg(dataset, tmp_path, "data.config.batch_size=two"))
+    with pytest.raises(ConfigError, match="trainer.limit_train_batch: unknown key.*did you mean"):
+        run(_train_cfg(dataset, tmp_path, "+trainer.limit_train_batch=2"))
+
+
 def _cli(args: list[str], repo_root: Path, timeout: int = 300) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, str(repo_root / "train.py"), *args],

@@ -391,7 +391,13 @@ class SceneDataModule(L.LightningDataModule):
         return self.manifest.num_samples(split)
 
     def _trainer_epoch(self) -> int | None:
-        return int(self.trainer.current_epoch) if self.trainer is not None else None
+        if self.trainer is None:
+            return None
+        # the epoch about to be trained. Resuming from a checkpoint written at an epoch's end,
+        # Lightning creates the first train iterator before it advances current_epoch (still
+        # the finished epoch then); the processed-epoch count is right at that point and equals
+        # current_epoch at every other pass
+        return int(self.trainer.fit_loop.epoch_progress.current.processed)
 
     def _rank_world(self) -> tuple[int, int]:
         if self.trainer is not None:
