@@ -70,6 +70,27 @@ def test_interrupted_write_is_replanned(tmp_path: Path, mesh_folder: Path) -> No
     GraspDatabase.load(out / "box.grasps.npz")
 
 
+def test_resume_with_other_settings_is_refused_and_overwrite_replaces(
+    tmp_path: Path, mesh_folder: Path
+) -> None:
+    base = ["objects=mesh_folder", f"objects.root={mesh_folder}", "rrd_objects=0"]
+    run(_cfg(tmp_path, *base))
+    out = tmp_path / "quickstart" / "objects"
+    # other planner settings would leave databases of both settings side by side
+    with pytest.raises(ConfigError, match=r"other settings \(changed: \['planner'\]\)"):
+        run(_cfg(tmp_path, *base, "planner.num_points=30"))
+    # a larger or smaller selection is not another setting
+    assert run(_cfg(tmp_path, *base, "objects.limit=1"))["skipped_already_done"] == 1
+    # overwrite with other settings and fewer objects: nothing of the old run stays
+    metrics = run(
+        _cfg(tmp_path, *base, "planner.num_points=30", "objects.limit=1", "overwrite=true")
+    )
+    assert metrics["planned"] == 1
+    remaining = sorted(p.name for p in out.glob("*.grasps.npz"))
+    assert remaining == ["box.grasps.npz"]
+    assert GraspDatabase.load(out / "box.grasps.npz").meta["planner"]["num_points"] == 30
+
+
 def test_shards_partition_the_objects_and_are_deterministic(
     tmp_path: Path, mesh_folder: Path
 ) -> None:

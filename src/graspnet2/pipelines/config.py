@@ -359,3 +359,34 @@ def check_device(device: Any, where: str) -> None:
 def _suggest(keys: list[str], valid: Any) -> str:
     close = [m for k in keys for m in difflib.get_close_matches(k, [str(v) for v in valid], n=1)]
     return f" (did you mean {', '.join(close)}?)" if close else ""
+
+
+def check_resume_settings(path: Any, fingerprint: dict[str, Any], overwrite: bool) -> None:
+    """Refuse to resume into outputs made with other settings; record the settings at ``path``.
+
+    A folder of resumable outputs (grasp databases, shards) keeps the settings that made them
+    in a JSON file. Resuming with other settings would mix outputs of both without a word, so
+    it is a ConfigError naming the changed keys, unless ``overwrite`` (whose caller removes or
+    replaces what the old settings made).
+    """
+    import json
+    from pathlib import Path
+
+    from graspnet2.atomic import atomic_write_json
+
+    path = Path(path)
+    current = json.loads(json.dumps(fingerprint, sort_keys=True, default=str))
+    if path.is_file() and not overwrite:
+        try:
+            previous = json.loads(path.read_text())
+        except (OSError, ValueError):
+            previous = None  # a damaged record: the outputs' own checks still apply
+        if isinstance(previous, dict) and previous != current:
+            changed = sorted(
+                k for k in set(current) | set(previous) if previous.get(k) != current.get(k)
+            )
+            raise ConfigError(
+                f"{path.parent} was made with other settings (changed: {changed}); resuming "
+                "needs the same ones: choose another output folder / run_name, or overwrite=true"
+            )
+    atomic_write_json(path, current, indent=1, sort_keys=True)

@@ -23,8 +23,15 @@ from graspnet2.atomic import atomic_write_json
 from graspnet2.exceptions import GraspDatabaseError
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects import InvalidMeshError, make_object_set
-from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass, validate_config
+from graspnet2.pipelines.config import (
+    ConfigError,
+    check_resume_settings,
+    to_container,
+    to_dataclass,
+    validate_config,
+)
 from graspnet2.pipelines.parallel import run_jobs, worker_count
+from graspnet2.planning.database import SUFFIX as DB_SUFFIX
 from graspnet2.planning.database import GraspDatabase, database_path
 from graspnet2.planning.single_object import PlannerConfig, plan_object
 
@@ -88,6 +95,16 @@ def _is_finished(path: Path) -> bool:
     return True
 
 
+#: Keys of an ``objects`` node that choose objects rather than change them.
+OBJECT_SELECTION_KEYS = ("limit", "start", "ids")
+#: The settings a grasp-database folder was made with (resume refuses other ones).
+SETTINGS_NAME = "_settings.json"
+
+
+def _planned_names(out_dir: Path) -> list[str]:
+    return [p.name[: -len(DB_SUFFIX)] for p in out_dir.glob(f"*{DB_SUFFIX}")]
+
+
 def run_objects(cfg: DictConfig) -> dict[str, float]:
     """Plan every object of ``cfg.objects`` (this shard), returning summary metrics."""
     gripper = to_dataclass(GripperSpec, cfg.gripper, "gripper")
@@ -98,9 +115,30 @@ def run_objects(cfg: DictConfig) -> dict[str, float]:
     shard_index, shard_count = int(cfg.shard.index), int(cfg.shard.count)
     if not 0 <= shard_index < shard_count:
         raise ConfigError(f"shard.index={shard_index} must be in [0, shard.count={shard_count})")
-    names = object_set.names()[shard_index::shard_count]
+    all_names = object_set.names()
+    names = all_names[shard_index::shard_count]
     out_dir = Path(cfg.objects_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    # what decides a database's content (not which objects are chosen: limit may grow)
+    selection = {k: v for k, v in objects_cfg.items() if k not in OBJECT_SELECTION_KEYS}
+    check_resume_settings(
+        out_dir / SETTINGS_NAME,
+        {
+            "seed": int(cfg.seed),
+            "objects": {"kind": kind, **selection},
+            "gripper": to_container(cfg.gripper),
+            "planner": to_container(cfg.planner),
+        },
+        bool(cfg.overwrite),
+    )
+    if cfg.overwrite and shard_index == 0:  # the databases of objects no longer chosen go too
+        stale = sorted(set(_planned_names(out_dir)) - set(all_names))
+        for name in stale:
+            database_path(out_dir, name).unlink(missing_ok=True)
+        if stale:
+            log.info(
+                "overwrite: removed %d databases of other objects from %s", len(stale), out_dir
+            )
     todo = [n for n in names if cfg.overwrite or not _is_finished(database_path(out_dir, n))]
     skipped = len(names) - len(todo)
     if skipped:
