@@ -337,6 +337,27 @@ def test_records_resume_and_refuse_other_settings(dataset, tmp_path) -> None:
         evaluate_rahp(_Oracle(samples), samples, builder, RahpConfig())
 
 
+def test_records_cut_by_a_kill_resume_exactly(dataset, tmp_path) -> None:
+    samples, builder, _ = dataset
+    path = tmp_path / "rahp.jsonl"
+    whole = evaluate_rahp(_Oracle(samples, junk=2), samples, builder, records_path=path)
+    # kill -9 while writing the last record: the line has no newline
+    data = path.read_bytes()
+    path.write_bytes(data[: data.rstrip(b"\n").rfind(b"\n") + 30])
+    first = _Oracle(samples, junk=2)
+    resumed = evaluate_rahp(first, samples, builder, records_path=path)
+    assert first.calls == 1 and resumed.rahp == whole.rahp
+    # the re-run view's record is whole, not glued to the cut line: nothing to do next time
+    second = _Oracle(samples, junk=2)
+    evaluate_rahp(second, samples, builder, records_path=path)
+    assert second.calls == 0
+    # killed while writing the header: the file starts over
+    path.write_bytes(path.read_bytes()[:10])
+    third = _Oracle(samples, junk=2)
+    assert evaluate_rahp(third, samples, builder, records_path=path).num_views == 3
+    assert third.calls == 3
+
+
 def test_a_failing_planner_costs_its_views_only(dataset) -> None:
     samples, builder, _ = dataset
 

@@ -648,6 +648,7 @@ def evaluate_rahp(
     writer = None
     if records_path is not None:
         records_path = Path(records_path)
+        _drop_partial_last_line(records_path)
         done = _read_records(records_path, config, name)
         if done:
             log.info("resuming RAHP of %s: %d views in %s", name, len(done), records_path)
@@ -729,6 +730,20 @@ def _header(config: RahpConfig, name: str) -> dict[str, Any]:
         "planner": name,
         "config": config.record_fingerprint(),
     }
+
+
+def _drop_partial_last_line(path: Path) -> None:
+    """Cut a last line that a killed run left without its newline: the next record appended
+    would be glued to it and lost too (that view, or the header, is written again)."""
+    if not path.is_file():
+        return
+    data = path.read_bytes()
+    if not data or data.endswith(b"\n"):
+        return
+    keep = data.rfind(b"\n") + 1
+    log.warning("%s: dropping a line cut off by an interrupted run; that view runs again", path)
+    with open(path, "r+b") as handle:
+        handle.truncate(keep)
 
 
 def _read_records(path: Path, config: RahpConfig, name: str) -> dict[tuple[str, int], ViewRecord]:
