@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -13,6 +14,7 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from graspnet2.inference import (
+    CheckpointError,
     DepthInputError,
     GraspSet,
     InputFileError,
@@ -159,6 +161,70 @@ def test_clear_errors(checkpoint, cloud_file, depth_files, tmp_path) -> None:
         run(config(*base, f"input={png}"))
     with pytest.raises(ConfigError, match="checkpoint= is required"):
         run(config(f"input={cloud_file}", f"out={tmp_path / 'o'}"))
+
+
+@pytest.mark.parametrize(
+    "shape, words",
+    [
+        ((500, 4), "4 columns.*points\\[:, :3\\]"),
+        ((500, 2), "only 2 column"),
+        ((3, 500), "transposed"),
+        ((500, 6), "6 columns"),
+    ],
+)
+def test_a_cloud_of_the_wrong_shape_is_named_not_taken_for_a_depth_image(
+    checkpoint, tmp_path, shape, words
+) -> None:
+    path = tmp_path / "cloud.npy"
+    np.save(path, np.random.default_rng(0).uniform(0, 0.1, shape))
+    with pytest.raises(InputFileError, match=f"shape {re.escape(str(shape))}.*{words}"):
+        run(config(f"checkpoint={checkpoint}", f"input={path}", f"out={tmp_path / 'o'}", *FAST))
+
+
+def test_settings_of_the_wrong_type_or_device_name_the_key(
+    checkpoint, cloud_file, tmp_path
+) -> None:
+    base = [f"checkpoint={checkpoint}", f"input={cloud_file}", f"out={tmp_path / 'o'}", *FAST]
+    with pytest.raises(ConfigError, match="predictor.max_candidates='abc': expected an integer"):
+        run(config(*base, "predictor.max_candidates=abc"))
+    with pytest.raises(ConfigError, match="predictor.collision_check='maybe': expected true"):
+        run(config(*base, "predictor.collision_check=maybe"))
+    with pytest.raises(ConfigError, match="predictor.approach.d_max_m='far'"):
+        run(config(*base, "predictor.approach.d_max_m=far"))
+    with pytest.raises(ConfigError, match="predictor.nms_dist: unknown key.*nms_distance_m"):
+        run(config(*base, "+predictor.nms_dist=0.1"))
+    with pytest.raises(ConfigError, match="predictor.device='gpu0' is not a torch device"):
+        run(config(*base, "predictor.device=gpu0"))
+    if not torch.cuda.is_available():
+        with pytest.raises(ConfigError, match="predictor.device=cuda: .* has no CUDA"):
+            run(config(*base, "predictor.device=cuda"))
+
+
+def test_a_file_that_is_not_a_checkpoint_is_named_without_unsafe_advice(
+    cloud_file, checkpoint, tmp_path
+) -> None:
+    real = checkpoint.read_bytes()
+    cases = {
+        "text.ckpt": (b"hello, I am not a checkpoint\n", "not a PyTorch checkpoint"),
+        "empty.ckpt": (b"", "is empty"),
+        "cut.ckpt": (real[: len(real) // 2], "cut short"),
+        "page.ckpt": (b"<!DOCTYPE html><html>404</html>", "HTML page"),
+        "lfs.ckpt": (
+            b"version https://git-lfs.github.com/spec/v1\noid sha256:ab\n",
+            "git lfs pull",
+        ),
+    }
+    arrays = tmp_path / "arrays.ckpt"
+    with open(arrays, "wb") as handle:
+        np.savez(handle, points=np.zeros((3, 3)))
+    for name, (data, _) in cases.items():
+        (tmp_path / name).write_bytes(data)
+    for path, words in [(tmp_path / n, w) for n, (_, w) in cases.items()] + [
+        (arrays, "zip archive but not a PyTorch checkpoint")
+    ]:
+        with pytest.raises(CheckpointError, match=words) as info:
+            run(config(f"checkpoint={path}", f"input={cloud_file}", f"out={tmp_path / 'o'}"))
+        assert "trust" not in str(info.value), path.name
 
 
 def test_the_hydra_app_runs(checkpoint, cloud_file, tmp_path) -> None:
