@@ -100,13 +100,21 @@ def validate_config(cfg: DictConfig) -> None:
     check_instantiated_nodes(cfg)
 
 
-def check_added_keys(cfg: DictConfig, overrides: list[str] | None = None) -> None:
+def check_added_keys(
+    cfg: DictConfig,
+    overrides: list[str] | None = None,
+    config_name: str | None = None,
+    groups: set[str] | None = None,
+) -> None:
     """Refuse ``+key=value`` overrides of keys no config file defines (see validate_config).
 
     Args:
         cfg: the composed config.
         overrides: the command-line overrides; by default the running Hydra app's (nothing is
-            checked outside one).
+            checked outside one, or without ``config_name``).
+        config_name: the primary config they were composed with (default: the app's).
+        groups: config group names (``+experiment=NAME`` adds a group, not a key); by default
+            the app's, else the folders of conf/.
     """
     from hydra.core.hydra_config import HydraConfig
     from hydra.core.override_parser.overrides_parser import OverridesParser
@@ -118,8 +126,10 @@ def check_added_keys(cfg: DictConfig, overrides: list[str] | None = None) -> Non
         overrides = list(hydra_cfg.overrides.task)
         groups = set(hydra_cfg.runtime.choices)
         config_name = hydra_cfg.job.config_name
-    else:
-        groups, config_name = set(), None
+    if groups is None:
+        from graspnet2.pipelines.paths import CONFIG_DIR
+
+        groups = {p.name for p in CONFIG_DIR.iterdir() if p.is_dir()}
     parsed = OverridesParser.create().parse_overrides(overrides)
     added = [
         o
@@ -209,9 +219,12 @@ def check_call_node(node: DictConfig, path: str) -> None:
         if key in _HYDRA_KEYS:
             continue
         try:
-            values[str(key)] = OmegaConf.to_container(node, resolve=True)[key]  # type: ignore[index]
+            value = node[key]
+            if OmegaConf.is_config(value):
+                value = OmegaConf.to_container(value, resolve=True)
         except Exception:  # noqa: BLE001 (an interpolation only the app can resolve)
             continue
+        values[str(key)] = value
     check_values(obj, values, path, str(target))
 
 
@@ -302,7 +315,11 @@ def value_matches(value: Any, hint: Any, default: Any = inspect.Parameter.empty)
         return isinstance(value, (dict, base))
     if base in (int, float, bool):
         return value_matches(value, base)
-    return True
+    if isinstance(value, (bool, int, float, str)):
+        # a config scalar is never an instance of another class (Accelerator, Profiler, ...);
+        # numbers.Number and the like still take numbers
+        return isinstance(value, base)
+    return True  # a list or mapping the target may convert itself
 
 
 _TYPE_WORDS = {"float": "a number", "int": "an integer", "bool": "true or false", "str": "a string"}

@@ -1,0 +1,149 @@
+"""validate_config: keys no config defines, values of the wrong type, keywords a class lacks."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from graspnet2.pipelines.config import (
+    ConfigError,
+    check_added_keys,
+    check_instantiated_nodes,
+    check_values,
+    to_dataclass,
+    value_matches,
+)
+from graspnet2.pipelines.paths import CONFIG_DIR
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _added(config_name: str, overrides: list[str]) -> None:
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose(config_name=config_name, overrides=overrides)
+        check_added_keys(cfg, overrides, config_name)
+
+
+@pytest.mark.parametrize(
+    "config_name, override, words",
+    [
+        ("datagen", "+num_scene=5", "unknown key 'num_scene' .*did you mean num_scenes"),
+        ("datagen", "++num_scene=5", "unknown key 'num_scene'"),
+        ("datagen", "+shard.idx=1", "unknown key 'shard.idx'.*Valid keys in shard"),
+        ("train", "+epochs=3", "unknown key 'epochs'"),
+        ("predict", "+exports.acronym_offset=0.1", "unknown key 'exports.acronym_offset'"),
+        ("evaluate", "+clutter.round=3", "did you mean rounds"),
+    ],
+)
+def test_an_added_key_no_config_defines_is_refused(config_name, override, words) -> None:
+    with pytest.raises(ConfigError, match=words):
+        _added(config_name, [override])
+
+
+@pytest.mark.parametrize(
+    "config_name, overrides",
+    [
+        ("train", ["+experiment=quickstart"]),  # a config group
+        ("train", ["+trainer.limit_train_batches=5"]),  # a keyword of an instantiated class
+        ("train", ["+callbacks.stop={_target_: lightning.pytorch.callbacks.EarlyStopping}"]),
+        ("evaluate", ["+clutter.world.gripper.finger_force_n=20"]),  # a node meant for additions
+        ("evaluate", ["+rahp.config.target_precision=0.9"]),
+        ("datagen", ["+hydra.job.env_set.X=1"]),
+    ],
+)
+def test_legitimate_additions_pass(config_name, overrides) -> None:
+    _added(config_name, overrides)
+
+
+def test_the_datagen_app_refuses_an_unknown_added_key(tmp_path) -> None:
+    out = subprocess.run(
+        [
+            sys.executable,
+            str(REPO / "datagen" / "generate.py"),
+            "+num_scene=5",
+            f"paths.output_dir={tmp_path}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode != 0
+    assert "unknown key 'num_scene' (did you mean num_scenes?)" in out.stderr
+    assert not (tmp_path / "quickstart" / "objects").exists()  # refused before any work
+
+
+def _instantiated(overrides: list[str]) -> None:
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        check_instantiated_nodes(compose(config_name="train", overrides=overrides))
+
+
+@pytest.mark.parametrize(
+    "override, words",
+    [
+        ("trainer.max_epochs=abc", "trainer.max_epochs='abc': expected an integer or null"),
+        ("trainer.accelerator=5", "trainer.accelerator=5: expected a string"),
+        ("data.config.num_workers=1.5", "data.config.num_workers=1.5: expected an integer"),
+        ("data.config.preprocess.center=sometimes", "center='sometimes': expected true or false"),
+        ("callbacks.model_checkpoint.save_top_k=two", "save_top_k='two': expected an integer"),
+        ("+trainer.max_epoch=3", "trainer.max_epoch: unknown key .*did you mean max_epochs"),
+        ("callbacks.lr_monitor._target_=no.such.Class", "cannot be imported"),
+    ],
+)
+def test_instantiated_nodes_are_checked_against_their_class(override, words) -> None:
+    with pytest.raises(ConfigError, match=words):
+        _instantiated([override])
+
+
+def test_every_shipped_training_config_passes() -> None:
+    for experiment in sorted(p.stem for p in (CONFIG_DIR / "experiment").glob("*.yaml")):
+        if experiment == "ycb" or experiment.startswith("eval_"):
+            continue
+        _instantiated([f"+experiment={experiment}", "run_dir=/tmp/run"])
+
+
+@dataclass(frozen=True)
+class _Settings:
+    count: int = 1
+    scale: float = 1.0
+    name: str = "a"
+    flag: bool = False
+    limit: int | None = None
+    mode: Literal["fast", "slow"] = "fast"
+    sizes: tuple[float, ...] = (1.0,)
+
+
+@pytest.mark.parametrize(
+    "values, words",
+    [
+        ({"count": "abc"}, "s.count='abc': expected an integer"),
+        ({"count": 1.5}, "s.count=1.5: expected an integer"),
+        ({"count": True}, "s.count=True: expected an integer"),
+        ({"scale": "x"}, "s.scale='x': expected a number"),
+        ({"flag": "yes"}, "s.flag='yes': expected true or false"),
+        ({"limit": "none"}, "s.limit='none': expected an integer or null"),
+        ({"mode": "medium"}, "s.mode='medium': expected one of \\['fast', 'slow'\\]"),
+        ({"sizes": 3}, "s.sizes=3"),
+        ({"colour": 1}, "unknown key\\(s\\) \\['colour'\\]"),
+    ],
+)
+def test_dataclass_values_are_typed(values, words) -> None:
+    with pytest.raises(ConfigError, match=words):
+        to_dataclass(_Settings, values, "s")
+    with pytest.raises(ConfigError):
+        check_values(_Settings, values, "s")
+
+
+def test_values_that_fit() -> None:
+    made = to_dataclass(
+        _Settings, {"count": 2, "scale": 3, "limit": None, "mode": "slow", "sizes": [1, 2]}, "s"
+    )
+    assert made.scale == 3 and made.sizes == (1, 2)
+    assert value_matches(None, int, default=None)
+    assert value_matches("/a/path", Path)
+    assert not value_matches(None, int)
