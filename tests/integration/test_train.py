@@ -240,3 +240,51 @@ def test_multirun_sweep(dataset: Path, tmp_path: Path, repo_root: Path) -> None:
     )
     assert out.returncode == 0, out.stderr[-3000:]
     assert len(list(tmp_path.glob("train/multiruns/*/*/checkpoints/last.ckpt"))) == 2
+
+
+@pytest.mark.slow
+def test_kill_9_and_ckpt_path_last_lose_nothing(
+    dataset: Path, tmp_path: Path, repo_root: Path
+) -> None:
+    """The issue's reproduction through train.py: kill -9 after the first checkpoint, then
+    the same command with ckpt_path=last ends with last.ckpt at the final step, in one run
+    folder, with the weights of a run that was never interrupted."""
+    import os
+    import signal
+    import time
+
+    from graspnet2.inference.checkpoint import load_checkpoint_file
+
+    args = [
+        f"data.config.root={dataset}",
+        *TINY,
+        "model.head.dropout=0.5",
+        "trainer.max_epochs=12",
+        "test=false",
+        "callbacks.rerun_predictions=null",
+    ]
+    whole = _cli([*args, f"paths.output_dir={tmp_path / 'whole'}"], repo_root, timeout=900)
+    assert whole.returncode == 0, whole.stderr[-3000:]
+    reference = load_checkpoint_file(
+        next((tmp_path / "whole").glob("train/runs/*/checkpoints/last.ckpt"))
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    out = tmp_path / "killed"
+    cmd = [sys.executable, str(repo_root / "train.py"), *args, f"paths.output_dir={out}"]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 600
+    while not list(out.glob("train/runs/*/checkpoints/last.ckpt")):
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.2)
+    time.sleep(1.0)  # into the next epoch
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    resumed = _cli([*args, f"paths.output_dir={out}", "ckpt_path=last"], repo_root, timeout=900)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    runs = list((out / "train" / "runs").iterdir())
+    assert len(runs) == 1  # the resumed run went on in its own folder
+    last = load_checkpoint_file(runs[0] / "checkpoints" / "last.ckpt")
+    assert last["epoch"] == reference["epoch"] == 11
+    assert last["global_step"] == reference["global_step"]
+    for key, value in reference["state_dict"].items():
+        assert torch.equal(value, last["state_dict"][key]), key
