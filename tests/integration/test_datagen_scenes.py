@@ -246,3 +246,48 @@ def test_a_shard_whose_files_are_gone_is_generated_again(planned, tmp_path: Path
         path.unlink()
     assert run(cfg)["shards_done"] == 1  # the marker alone does not count as done
     assert {p.name: p.read_bytes() for p in list_shards(tmp_path)} == before
+
+
+@pytest.mark.slow
+def test_kill_9_of_scene_generation_then_rerun_is_byte_identical(planned, tmp_path: Path) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out, root = planned
+    repo = Path(__file__).resolve().parents[2]
+    args = [
+        sys.executable,
+        str(repo / "datagen" / "generate.py"),
+        f"paths.output_dir={out}",
+        "objects=mesh_folder",
+        f"objects.root={root}",
+        *[a for a in FAST if not a.startswith("num_workers")],
+        "num_workers=2",
+        "stage=scenes",
+        "num_scenes=6",
+        "scenes_per_shard=1",
+        "rrd_samples=0",
+    ]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    whole, killed = tmp_path / "whole", tmp_path / "killed"
+    subprocess.run([*args, f"dataset_dir={whole}"], env=env, check=True, capture_output=True)
+    proc = subprocess.Popen(
+        [*args, f"dataset_dir={killed}"],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 600
+    while not list((killed / "_done").glob("shard-*.json")):
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.1)
+    os.kill(proc.pid, signal.SIGKILL)  # mid-run: the workers die with it
+    proc.wait()
+    assert len(list((killed / "_done").glob("shard-*.json"))) < 6
+    subprocess.run([*args, f"dataset_dir={killed}"], env=env, check=True, capture_output=True)
+    assert {p.name: p.read_bytes() for p in list_shards(killed)} == {
+        p.name: p.read_bytes() for p in list_shards(whole)
+    }
