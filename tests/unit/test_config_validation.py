@@ -13,8 +13,8 @@ from hydra import compose, initialize_config_dir
 
 from graspnet2.pipelines.config import (
     ConfigError,
-    check_added_keys,
     check_instantiated_nodes,
+    check_overrides,
     check_values,
     to_dataclass,
     value_matches,
@@ -27,7 +27,7 @@ REPO = Path(__file__).resolve().parents[2]
 def _added(config_name: str, overrides: list[str]) -> None:
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose(config_name=config_name, overrides=overrides)
-        check_added_keys(cfg, overrides, config_name)
+        check_overrides(cfg, overrides, config_name)
 
 
 @pytest.mark.parametrize(
@@ -61,12 +61,50 @@ def test_legitimate_additions_pass(config_name, overrides) -> None:
     _added(config_name, overrides)
 
 
-def test_the_datagen_app_refuses_an_unknown_added_key(tmp_path) -> None:
+@pytest.mark.parametrize(
+    "config_name, override, words",
+    [
+        ("datagen", "num_scenes=abc", "num_scenes='abc': expected an integer \\(default: 20\\)"),
+        ("datagen", "overwrite=maybe", "overwrite='maybe': expected true or false"),
+        ("datagen", "seed=1.5", "seed=1.5: expected an integer"),
+        ("datagen", "shard.index=first", "shard.index='first': expected an integer"),
+        ("datagen", "scene.split_fractions=0.5", "scene.split_fractions=0.5: expected a list"),
+        ("train", "seed=abc", "seed='abc'"),
+        ("evaluate", "num_workers=all", "num_workers='all': expected an integer"),
+        ("evaluate", "tasks=rahp", "tasks='rahp': expected a list"),
+        ("predict", "rrd_max_grasps=many", "rrd_max_grasps='many'"),
+    ],
+)
+def test_a_value_of_the_wrong_kind_names_its_key(config_name, override, words) -> None:
+    with pytest.raises(ConfigError, match=words):
+        _added(config_name, [override])
+
+
+@pytest.mark.parametrize(
+    "config_name, overrides",
+    [
+        ("datagen", ["run_name=2024", "objects.limit=5", "scene.split_fractions=[0.5,0.25,0.25]"]),
+        ("train", ["trainer.max_epochs=5", "lit.optimizer.lr=1", "ckpt_path=last", "model=tiny"]),
+        ("evaluate", ["tasks=[rahp]", "clutter.rounds=3", "grasp_planner=gqcnn"]),
+    ],
+)
+def test_values_of_the_right_kind_pass(config_name, overrides) -> None:
+    _added(config_name, overrides)
+
+
+@pytest.mark.parametrize(
+    "override, words",
+    [
+        ("+num_scene=5", "unknown key 'num_scene' (did you mean num_scenes?)"),
+        ("planner.num_points=many", "planner.num_points='many': expected an integer"),
+    ],
+)
+def test_the_datagen_app_names_the_bad_key_before_any_work(tmp_path, override, words) -> None:
     out = subprocess.run(
         [
             sys.executable,
             str(REPO / "datagen" / "generate.py"),
-            "+num_scene=5",
+            override,
             f"paths.output_dir={tmp_path}",
         ],
         capture_output=True,
@@ -74,7 +112,7 @@ def test_the_datagen_app_refuses_an_unknown_added_key(tmp_path) -> None:
         timeout=120,
     )
     assert out.returncode != 0
-    assert "unknown key 'num_scene' (did you mean num_scenes?)" in out.stderr
+    assert words in out.stderr
     assert not (tmp_path / "quickstart" / "objects").exists()  # refused before any work
 
 

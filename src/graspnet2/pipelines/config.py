@@ -88,33 +88,40 @@ def validate_config(cfg: DictConfig) -> None:
     * every key added on the command line with ``+key=value`` / ``++key=value`` must be one
       that some config file defines, or sit in a node that takes free keys: an instantiated
       node (``_target_``: its class checks its keywords, below) or an empty mapping meant
-      for additions (``clutter.world``, ``rahp.config``). Needs the Hydra app's overrides;
-      a config from the compose API skips this part;
+      for additions (``clutter.world``, ``rahp.config``);
+    * every value set on the command line must be of the kind of the value the config files
+      give that key (an integer for ``num_scenes: 20``, true/false for ``overwrite: false``);
     * every instantiated node (``_target_``) is checked against its class's signature:
       unknown keywords, and values whose type contradicts the annotation.
+
+    The first two need the Hydra app's overrides: a config from the compose API skips them
+    (:func:`check_overrides` takes them explicitly).
 
     Raises:
         ConfigError: naming the key, the value and what was expected.
     """
-    check_added_keys(cfg)
+    check_overrides(cfg)
     check_instantiated_nodes(cfg)
 
 
-def check_added_keys(
+def check_overrides(
     cfg: DictConfig,
     overrides: list[str] | None = None,
     config_name: str | None = None,
     groups: set[str] | None = None,
 ) -> None:
-    """Refuse ``+key=value`` overrides of keys no config file defines (see validate_config).
+    """Check command-line overrides against what the config files define (validate_config).
+
+    The reference is the config composed with the config-group choices only
+    (``model=tiny``, ``+experiment=quickstart``): a key it lacks was added by hand, and the
+    value it holds for a key says what kind of value that key takes.
 
     Args:
         cfg: the composed config.
         overrides: the command-line overrides; by default the running Hydra app's (nothing is
             checked outside one, or without ``config_name``).
         config_name: the primary config they were composed with (default: the app's).
-        groups: config group names (``+experiment=NAME`` adds a group, not a key); by default
-            the app's, else the folders of conf/.
+        groups: config group names; by default the app's, else the folders of conf/.
     """
     from hydra.core.hydra_config import HydraConfig
     from hydra.core.override_parser.overrides_parser import OverridesParser
@@ -131,23 +138,54 @@ def check_added_keys(
 
         groups = {p.name for p in CONFIG_DIR.iterdir() if p.is_dir()}
     parsed = OverridesParser.create().parse_overrides(overrides)
-    added = [
+
+    def is_group(o: Any) -> bool:
+        return "/" in o.key_or_group or o.key_or_group in groups
+
+    keys = [
         o
         for o in parsed
-        if (o.is_add() or o.is_force_add())
-        and o.package is None
-        and "/" not in o.key_or_group
-        and o.key_or_group not in groups
-        and not o.key_or_group.startswith("hydra.")
+        if o.package is None
+        and not is_group(o)
+        and not o.is_delete()
         and o.key_or_group != "hydra"
+        and not o.key_or_group.startswith("hydra.")
     ]
-    if not added:
+    if not keys:
         return
-    reference = _reference_config(config_name, [o.input_line for o in parsed if o not in added])
+    reference = _reference_config(config_name, [o.input_line for o in parsed if is_group(o)])
     if reference is None:
         return
-    for override in added:
-        _check_added_key(cfg, reference, override.key_or_group, override.input_line)
+    for override in keys:
+        if override.is_add() or override.is_force_add():
+            _check_added_key(cfg, reference, override.key_or_group, override.input_line)
+        if not override.is_add():
+            _check_value_kind(cfg, reference, override.key_or_group)
+
+
+def _check_value_kind(cfg: DictConfig, reference: DictConfig, key: str) -> None:
+    try:
+        default = OmegaConf.select(reference, key, default=_MISSING)
+        value = OmegaConf.select(cfg, key, default=_MISSING)
+    except Exception:  # noqa: BLE001 (an interpolation only the app resolves)
+        return
+    if default is _MISSING or value is _MISSING or default is None or value is None:
+        return  # a new key (checked above) or a null: nothing says what it takes
+    if OmegaConf.is_config(default) or OmegaConf.is_config(value):
+        kinds = (OmegaConf.is_list(default), OmegaConf.is_dict(default))
+        if kinds != (OmegaConf.is_list(value), OmegaConf.is_dict(value)):
+            what = "a list" if kinds[0] else "a mapping" if kinds[1] else "a single value"
+            raise ConfigError(f"{key}={_show(value)}: expected {what} (default: {_show(default)})")
+        return
+    if isinstance(default, str):
+        return  # names and paths: numbers are fine (run_name=2024)
+    hint = type(default)
+    if not value_matches(value, hint):
+        raise ConfigError(f"{key}={value!r}: expected {describe_type(hint)} (default: {default!r})")
+
+
+def _show(value: Any) -> str:
+    return repr(OmegaConf.to_container(value) if OmegaConf.is_config(value) else value)
 
 
 def _reference_config(config_name: str | None, overrides: list[str]) -> DictConfig | None:
