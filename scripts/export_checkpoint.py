@@ -17,6 +17,10 @@ from pathlib import Path
 import torch
 import yaml
 
+from graspnet2.atomic import atomic_open
+from graspnet2.exceptions import Graspnet2Error
+from graspnet2.inference.checkpoint import load_checkpoint_file
+
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
@@ -31,9 +35,36 @@ def main() -> None:
     )
     parser.add_argument("--category-threshold", type=float, help="set the default threshold")
     args = parser.parse_args()
-    ckpt = torch.load(args.checkpoint, map_location="cpu", weights_only=False)
-    run_config = yaml.safe_load((args.checkpoint.parent.parent / "config.yaml").read_text())
-    hp = ckpt["hyper_parameters"]
+    try:
+        export(args)
+    except (Graspnet2Error, OSError, ValueError, KeyError) as exc:
+        raise SystemExit(f"export_checkpoint: {exc}") from None
+
+
+def _read_json(path: Path | None, what: str) -> dict | None:
+    if path is None:
+        return None
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{what} {path} is not readable JSON: {exc}") from exc
+
+
+def export(args: argparse.Namespace) -> None:
+    # the weights_only loader names a file that is not a checkpoint (and never runs its code)
+    ckpt = load_checkpoint_file(args.checkpoint)
+    config_path = args.checkpoint.parent.parent / "config.yaml"
+    if not config_path.is_file():
+        raise ValueError(
+            f"{config_path} not found: export a checkpoint of a train.py run "
+            "(RUN_DIR/checkpoints/NAME.ckpt next to RUN_DIR/config.yaml)"
+        )
+    run_config = yaml.safe_load(config_path.read_text())
+    hp = ckpt.get("hyper_parameters") if isinstance(ckpt, dict) else None
+    if not isinstance(hp, dict) or "net_config" not in hp:
+        raise ValueError(
+            f"{args.checkpoint} has no hyper_parameters['net_config']: not a train.py run"
+        )
     plain = {
         "net_config": hp["net_config"],
         "preprocess": run_config["data"]["config"]["preprocess"],
@@ -43,7 +74,7 @@ def main() -> None:
         if dataclasses.is_dataclass(hp["loss"])
         else hp["loss"],
     }
-    calibration = json.loads(args.calibration.read_text()) if args.calibration else None
+    calibration = _read_json(args.calibration, "--calibration")
     if calibration and calibration.get("category_threshold") is not None:
         plain["category_threshold"] = float(calibration["category_threshold"])
     elif calibration:
@@ -64,12 +95,13 @@ def main() -> None:
             "global_step": int(ckpt.get("global_step", -1)),
             "data_root": run_config["data"]["config"]["root"],
             "optimizer": run_config["lit"]["optimizer"],
-            "metrics": json.loads(args.metrics.read_text()) if args.metrics else None,
+            "metrics": _read_json(args.metrics, "--metrics"),
             "calibration": calibration,
         },
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    torch.save(release, args.out)
+    # atomically: an interrupted export never leaves a half-written file over models/NAME.ckpt
+    with atomic_open(args.out, "wb") as handle:
+        torch.save(release, handle)
     torch.load(args.out, weights_only=True)  # the release must load safely
     print(f"wrote {args.out} ({args.out.stat().st_size / 1e6:.1f} MB)")
 

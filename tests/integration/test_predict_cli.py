@@ -280,3 +280,15 @@ def test_a_checkpoint_written_by_train_py(cloud_file, tmp_path) -> None:
     scene = json.loads((tmp_path / "o" / "scene.json").read_text())
     assert scene["predictor"]["preprocess"]["num_points"] == 256
     assert metrics["num_grasps"] > 0
+    # the release export reads it with the safe loader (RNG states and hparams included)
+    release = tmp_path / "release.ckpt"
+    export = [sys.executable, str(REPO / "scripts" / "export_checkpoint.py")]
+    done = subprocess.run([*export, str(ckpt), str(release)], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    torch.load(release, weights_only=True)
+    junk = tmp_path / "run" / "checkpoints" / "junk.ckpt"
+    junk.write_text("not a checkpoint")
+    bad = subprocess.run([*export, str(junk), str(release)], capture_output=True, text=True)
+    assert bad.returncode != 0 and "Traceback" not in bad.stderr
+    assert "is not a PyTorch checkpoint" in bad.stderr
+    torch.load(release, weights_only=True)  # the earlier release is untouched
