@@ -111,3 +111,12 @@ def test_bad_task_planner_and_missing_data(tmp_path: Path) -> None:
         run(_evaluate(tmp_path / "b", "grasp_planner.kind=nope"))
     with pytest.raises(ConfigError, match="none of rahp.datasets"):
         run(_evaluate(tmp_path / "c", "tasks=[rahp]", f"rahp.datasets=[{tmp_path}/missing]"))
+
+
+def test_a_mistyped_split_or_view_count_is_named(dataset: Path, tmp_path: Path) -> None:
+    # a split that does not exist would evaluate zero views without a word
+    base = ["tasks=[rahp]", "grasp_planner=highest_point", f"rahp.datasets=[{dataset}]"]
+    with pytest.raises(ConfigError, match="rahp.split='tset': must be one of"):
+        run(_evaluate(tmp_path / "a", *base, "rahp.split=tset"))
+    with pytest.raises(ConfigError, match="rahp.max_views='all'"):
+        run(_evaluate(tmp_path / "b", *base, "rahp.max_views=all"))

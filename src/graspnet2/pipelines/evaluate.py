@@ -29,6 +29,7 @@ import numpy as np
 from omegaconf import DictConfig
 
 from graspnet2.atomic import atomic_write_json
+from graspnet2.data.schema import SPLITS
 from graspnet2.data.shards import load_manifest
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects.mesh import ObjectMesh
@@ -112,6 +113,11 @@ def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], 
 
     rcfg = cfg.rahp
     config = to_dataclass(RahpConfig, rcfg.get("config"), "rahp.config")
+    if rcfg.split not in SPLITS:
+        raise ConfigError(f"rahp.split={rcfg.split!r}: must be one of {list(SPLITS)}")
+    max_views = rcfg.get("max_views")
+    if max_views is not None and (isinstance(max_views, bool) or not isinstance(max_views, int)):
+        raise ConfigError(f"rahp.max_views={max_views!r}: expected an integer or null (all views)")
     results: dict[str, RahpResult] = {}
     for entry in to_container(rcfg.datasets) or []:
         root = Path(entry["root"] if isinstance(entry, dict) else entry)
@@ -134,7 +140,7 @@ def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], 
             setup.builder(),
             config=config,
             records_path=out / "rahp" / f"{name}.jsonl",
-            max_views=rcfg.get("max_views"),
+            max_views=max_views,
             name=getattr(planner, "name", None),
             total=load_manifest(root).num_samples(rcfg.split),
         )
