@@ -181,6 +181,32 @@ def test_a_cloud_of_the_wrong_shape_is_named_not_taken_for_a_depth_image(
         run(config(f"checkpoint={checkpoint}", f"input={path}", f"out={tmp_path / 'o'}", *FAST))
 
 
+@pytest.mark.parametrize(
+    "content, words",
+    [
+        ("{not json", "cannot read intrinsics .* as JSON"),
+        ("[1, 2, 3]", "must hold a JSON object"),
+        ('{"width": 320, "height": 240, "fx": 300}', "missing \\['fy', 'cx', 'cy'\\]"),
+        ('{"width": 320, "height": 240, "K": [[1, 0], [0, 1]]}', "K must be 3 x 3"),
+        ('{"width": 320, "height": 240, "fx": -300, "fy": 300, "cx": 160, "cy": 120}', "fx"),
+    ],
+)
+def test_broken_intrinsics_files_are_named(checkpoint, depth_files, tmp_path, content, words):
+    png, _ = depth_files
+    intrinsics = tmp_path / "intrinsics.json"
+    intrinsics.write_text(content)
+    with pytest.raises(InputFileError, match=words):
+        run(
+            config(
+                f"checkpoint={checkpoint}",
+                f"input={png}",
+                f"intrinsics={intrinsics}",
+                f"out={tmp_path / 'o'}",
+                *FAST,
+            )
+        )
+
+
 def test_settings_of_the_wrong_type_or_device_name_the_key(
     checkpoint, cloud_file, tmp_path
 ) -> None:

@@ -184,6 +184,12 @@ def test_a_mistyped_dataset_root_is_an_error_not_a_new_dataset(
     with pytest.raises(ConfigError, match=f"no scene shards in {typo}.*did you mean {dataset}"):
         run(cfg)
     assert not calls and not typo.exists()
+    extra = _compose(
+        [f"data.config.root={dataset}", f"data.config.extra_roots=[{typo}]"]
+        + [f"paths.output_dir={tmp_path}", f"run_dir={tmp_path}/r", *overrides]
+    )
+    with pytest.raises(ConfigError, match="extra_roots: no scene shards.*did you mean"):
+        run(extra)
 
 
 def test_wrong_value_types_and_unknown_keys_are_named(dataset: Path, tmp_path: Path) -> None:
