@@ -291,3 +291,10 @@ def test_kill_9_of_scene_generation_then_rerun_is_byte_identical(planned, tmp_pa
     assert {p.name: p.read_bytes() for p in list_shards(killed)} == {
         p.name: p.read_bytes() for p in list_shards(whole)
     }
+
+
+def test_scenes_before_their_objects_say_which_command_to_run(planned, tmp_path: Path) -> None:
+    out, root = planned
+    cfg = _cfg(out, root, "stage=scenes", "num_scenes=1", "run_name=unplanned", "rrd_samples=0")
+    with pytest.raises(FileNotFoundError, match="no grasp databases .* stage=objects"):
+        run(cfg)

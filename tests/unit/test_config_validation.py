@@ -97,6 +97,7 @@ def test_values_of_the_right_kind_pass(config_name, overrides) -> None:
     [
         ("+num_scene=5", "unknown key 'num_scene' (did you mean num_scenes?)"),
         ("planner.num_points=many", "planner.num_points='many': expected an integer"),
+        ("num_scene=5", "Could not override 'num_scene'"),  # Hydra's own check, without +
     ],
 )
 def test_the_datagen_app_names_the_bad_key_before_any_work(tmp_path, override, words) -> None:
