@@ -40,5 +40,7 @@ hydra:
   sweep:
     dir: ${paths.output_dir}/${run_name}/multiruns/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}
+  # a resume keeps the first run's .hydra/ files and adds its own under .hydra/resumed-<time>
+  output_subdir: ${hydra_output_subdir:${ckpt_path},${now:%Y-%m-%d_%H-%M-%S}}
   job:
     chdir: false

@@ -29,12 +29,19 @@ def training_run_dir(runs_dir: str, ckpt_path: str | None, stamp: str) -> str:
     return str(Path(runs_dir) / stamp)
 
 
+def hydra_output_subdir(ckpt_path: str | None, stamp: str) -> str:
+    """``.hydra`` of a new run; ``.hydra/resumed-<stamp>`` for each ``ckpt_path=last`` resume,
+    so that the first run's composed config and overrides are kept beside the resumes'."""
+    return f".hydra/resumed-{stamp}" if ckpt_path == "last" else ".hydra"
+
+
 def _register_resolvers() -> None:
     from omegaconf import OmegaConf
 
     # `${repo_root:}` lets configs name shipped files (models/*.ckpt) wherever one launches from
     OmegaConf.register_new_resolver("repo_root", lambda: str(ROOT_DIR), replace=True)
     OmegaConf.register_new_resolver("training_run_dir", training_run_dir, replace=True)
+    OmegaConf.register_new_resolver("hydra_output_subdir", hydra_output_subdir, replace=True)
 
 
 _register_resolvers()

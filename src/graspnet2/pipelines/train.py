@@ -140,6 +140,13 @@ def resolve_ckpt(cfg: DictConfig) -> str | None:
     return str(path)
 
 
+def _in_multirun() -> bool:
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
 def build_module(cfg: DictConfig):
     """The network and the LightningModule from the model / lit groups.
 
@@ -182,7 +189,10 @@ def run(cfg: DictConfig) -> dict[str, float]:
     ckpt_path = resolve_ckpt(cfg)
     if ckpt_path is not None and cfg.ckpt_path == "last":
         resumed = Path(ckpt_path).parents[len(LAST_CHECKPOINT.parts) - 1]
-        if resumed.resolve() != Path(cfg.run_dir).resolve():
+        if _in_multirun():
+            # the jobs of a sweep would all write into that one folder: each keeps its own
+            log.warning("ckpt_path=last in a multirun: %s starts from %s", cfg.run_dir, ckpt_path)
+        elif resumed.resolve() != Path(cfg.run_dir).resolve():
             cfg.run_dir = str(resumed)
         log.info("ckpt_path=last: continuing %s from %s", resumed, ckpt_path)
     ensure_dataset(cfg)
