@@ -164,6 +164,12 @@ def test_ckpt_path_last_without_a_checkpoint_says_why(dataset: Path, tmp_path: P
     (tmp_path / "nothing" / "runs" / "killed_early").mkdir(parents=True)
     with pytest.raises(ConfigError, match="not saved a checkpoint yet"):
         run(_train_cfg(dataset, tmp_path, "ckpt_path=last", "run_name=nothing"))
+    from graspnet2.inference import CheckpointError
+
+    notes = tmp_path / "notes.ckpt"
+    notes.write_text("epoch 3 looked good")
+    with pytest.raises(CheckpointError, match="is not a PyTorch checkpoint"):
+        run(_train_cfg(dataset, tmp_path, f"ckpt_path={notes}"))
 
 
 def test_a_mistyped_dataset_root_is_an_error_not_a_new_dataset(

@@ -112,7 +112,7 @@ def load_checkpoint_file(path: str | Path, trusted: bool = False) -> Any:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist")
-    _check_torch_file(path)
+    check_checkpoint_format(path)
     allowed = list(_SAFE_BASE)
     while True:
         try:
@@ -148,7 +148,7 @@ def load_checkpoint_file(path: str | Path, trusted: bool = False) -> Any:
         raise CheckpointError(f"cannot read checkpoint {path}: {exc}") from exc
 
 
-def _check_torch_file(path: Path) -> None:
+def check_checkpoint_format(path: Path) -> None:
     """Refuse a file that is not in a format ``torch.save`` writes, saying what it looks like.
 
     ``torch.save`` writes a zip archive holding ``<name>/data.pkl`` (the legacy format: a raw

@@ -137,6 +137,9 @@ def resolve_ckpt(cfg: DictConfig) -> str | None:
     path = Path(cfg.ckpt_path)
     if not path.is_file():
         raise ConfigError(f"ckpt_path: {path} does not exist")
+    from graspnet2.inference.checkpoint import check_checkpoint_format
+
+    check_checkpoint_format(path)  # a text file or an .npz is named, not unpickled
     return str(path)
 
 
