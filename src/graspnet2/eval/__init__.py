@@ -6,6 +6,8 @@ from graspnet2.eval.planner import (
     NetworkPlanner,
     PlannerInput,
     PlannerResult,
+    SceneState,
     call_planner,
+    needs_scene_state,
     planner_name,
 )

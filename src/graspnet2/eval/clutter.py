@@ -45,7 +45,14 @@ from tqdm import tqdm
 
 from graspnet2.atomic import atomic_write_json
 from graspnet2.eval.errors import EvaluationError
-from graspnet2.eval.planner import GraspPlanner, PlannerInput, call_planner, planner_name
+from graspnet2.eval.planner import (
+    GraspPlanner,
+    PlannerInput,
+    SceneState,
+    call_planner,
+    needs_scene_state,
+    planner_name,
+)
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.inference.grasp_set import GraspSet
 from graspnet2.objects import ObjectMesh, ObjectSet, load_valid_objects
@@ -324,6 +331,7 @@ def run_round(
     rng = np.random.default_rng([int(seed), int(round_index)])
     objects = draw_objects(pool, protocol.num_objects, rng)
     name = planner_name(planner)
+    privileged = needs_scene_state(planner)  # an oracle: it also gets the true scene
     attempts: list[AttemptRecord] = []
     with ClutterWorld(objects, gripper, config, rng) as world:
         consecutive = 0
@@ -346,6 +354,7 @@ def run_round(
                 intrinsics=obs.intrinsics,
                 T_scene_cam=obs.T_world_cam,
                 seed=int(rng.integers(2**31)),
+                scene_state=scene_state(world) if privileged else None,
             )
             result = call_planner(planner, request)
             grasps, error = result.grasps, result.error
@@ -381,6 +390,16 @@ def run_round(
             physics_steps=world.physics_steps,
         )
     return record
+
+
+def scene_state(world: ClutterWorld) -> SceneState:
+    """The PRIVILEGED true state of ``world`` (remaining objects, current poses) for oracles."""
+    remaining = world.remaining
+    return SceneState(
+        objects=tuple(world.objects[k] for k in remaining),
+        T_scene_obj=np.stack([world.T_world_obj(k) for k in remaining]).reshape(-1, 4, 4),
+        indices=tuple(remaining),
+    )
 
 
 def _execute(world: ClutterWorld, grasps: GraspSet, planner_seconds: float) -> AttemptRecord:

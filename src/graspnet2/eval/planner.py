@@ -10,6 +10,12 @@ the same RAHP and clutter-removal loops. Conventions of the returned :class:`Gra
   threshold over (the network's P_category; a baseline's classifier probability);
 * a planner returns all the grasps it would consider (the loops threshold and truncate).
 
+**Privileged state (oracles only).** A planner whose ``needs_scene_state`` attribute is True
+(:func:`needs_scene_state`) also receives :attr:`PlannerInput.scene_state`: the simulator's
+true objects and current poses. Only the clutter-removal loop provides it; no real robot has
+it, so a planner that reads it measures a ceiling (the label oracle,
+:mod:`graspnet2.eval.oracle`), never a perception planner.
+
 :func:`call_planner` runs one call and turns an exception into a logged, failed result, so a
 broken planner costs an attempt, never the evaluation run.
 """
@@ -26,8 +32,45 @@ import numpy as np
 
 from graspnet2.geometry.camera import CameraIntrinsics
 from graspnet2.inference.grasp_set import GraspSet
+from graspnet2.objects import ObjectMesh
 
 log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, eq=False)
+class SceneState:
+    """PRIVILEGED ground truth of a simulated scene, for oracle planners only.
+
+    Attributes:
+        objects: the objects still in the scene, as the simulator loaded them (meshes in their
+            object frames, metres); objects already removed are not listed.
+        T_scene_obj: (K, 4, 4) their current poses in the scene frame.
+        indices: (K,) their indices in the round's object list.
+    """
+
+    objects: tuple[ObjectMesh, ...]
+    T_scene_obj: np.ndarray
+    indices: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        objects = tuple(self.objects)
+        T = np.asarray(self.T_scene_obj, dtype=np.float64).reshape(-1, 4, 4)
+        if len(T) != len(objects):
+            raise ValueError(f"{len(objects)} objects but {len(T)} poses")
+        indices = tuple(int(i) for i in self.indices) or tuple(range(len(objects)))
+        if len(indices) != len(objects):
+            raise ValueError(f"{len(objects)} objects but {len(indices)} indices")
+        object.__setattr__(self, "objects", objects)
+        object.__setattr__(self, "T_scene_obj", T)
+        object.__setattr__(self, "indices", indices)
+
+    def __len__(self) -> int:
+        return len(self.objects)
+
+
+def needs_scene_state(planner: object) -> bool:
+    """Whether ``planner`` asks for the privileged :class:`SceneState` (an oracle)."""
+    return getattr(planner, "needs_scene_state", False) is True
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,6 +83,8 @@ class PlannerInput:
         intrinsics: the camera of ``depth_m`` (None without a depth image).
         T_scene_cam: (4, 4) camera pose in the scene frame, OpenCV axes, or None.
         seed: seeds a sampling planner's generator for this call.
+        scene_state: PRIVILEGED: the true scene, set only for planners with
+            ``needs_scene_state = True`` (oracles) by loops that simulate; None otherwise.
     """
 
     points_scene: np.ndarray
@@ -47,6 +92,7 @@ class PlannerInput:
     intrinsics: CameraIntrinsics | None = None
     T_scene_cam: np.ndarray | None = None
     seed: int = 0
+    scene_state: SceneState | None = None
 
     def __post_init__(self) -> None:
         pts = np.asarray(self.points_scene, dtype=np.float64)

@@ -30,6 +30,7 @@ from omegaconf import DictConfig
 
 from graspnet2.atomic import atomic_write_json
 from graspnet2.data.shards import load_manifest
+from graspnet2.eval.planner import needs_scene_state
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects.mesh import ObjectMesh
 from graspnet2.objects.sets import load_valid_objects, make_object_set
@@ -369,8 +370,15 @@ def run(cfg: DictConfig) -> dict[str, float]:
         planner = build_planner(cfg.grasp_planner)
         if threads:
             log.info("rahp: planner with %s torch thread(s)", threads)
-        rahp_report, m = run_rahp(cfg, planner, out)
-        metrics.update(m)
+        if needs_scene_state(planner):
+            log.warning(
+                "rahp: skipped for %s: it is a privileged oracle planner (it reads the true "
+                "scene), which RAHP does not provide; its measure is clutter removal",
+                name,
+            )
+        else:
+            rahp_report, m = run_rahp(cfg, planner, out)
+            metrics.update(m)
     if "clutter" in tasks:
         clutter_report, m = run_clutter_sets(cfg, gripper, out)
         metrics.update(m)

@@ -3,7 +3,9 @@
 Evaluation runs rounds in worker processes, so a planner is described by a plain dict and
 built inside each worker (:func:`planner_factory` returns a picklable zero-argument callable).
 Kinds: ``network`` (the end-to-end model, :class:`graspnet2.eval.NetworkPlanner`),
-``highest_point`` (a top-down sanity baseline), and the sampling baselines.
+``highest_point`` (a top-down sanity baseline), the sampling baselines, and ``label_oracle``
+(PRIVILEGED: Algorithm 1's label grasps on the simulator's true scene, the ceiling of learning
+from the labels; :mod:`graspnet2.eval.oracle`).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from graspnet2.eval.planner import GraspPlanner, NetworkPlanner
-from graspnet2.pipelines.config import ConfigError, to_container
+from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
 
 log = logging.getLogger(__name__)
 
@@ -81,12 +83,41 @@ def _baseline(kind: str) -> Callable[[dict[str, Any]], GraspPlanner]:
     return build
 
 
+def _label_oracle(values: dict[str, Any]) -> GraspPlanner:
+    from graspnet2.eval.oracle import LabelOraclePlanner
+    from graspnet2.geometry.gripper import GripperSpec
+    from graspnet2.planning.scene_grasps import SceneGraspConfig
+    from graspnet2.planning.single_object import PlannerConfig
+
+    where = "grasp_planner (kind=label_oracle)"
+    for key in ("gripper", "label_planner"):
+        if not isinstance(values.get(key), dict):
+            raise ConfigError(f"{where}: {key} must be a mapping, got {values.get(key)!r}")
+    gripper = to_dataclass(GripperSpec, values.pop("gripper"), "grasp_planner.gripper")
+    config = to_dataclass(PlannerConfig, values.pop("label_planner"), "grasp_planner.label_planner")
+    scene = to_dataclass(
+        SceneGraspConfig, values.pop("scene_grasps", None) or {}, "grasp_planner.scene_grasps"
+    )
+    cache_dir = values.pop("cache_dir", None)
+    seed = int(values.pop("seed", 0))
+    name = str(values.pop("name", "label_oracle"))
+    if values:
+        raise ConfigError(
+            f"{where}: unknown key(s) {sorted(values)}; valid: name, gripper, label_planner, "
+            "scene_grasps, cache_dir, seed"
+        )
+    planner = LabelOraclePlanner(gripper, config, scene, cache_dir, seed=seed, name=name)
+    log.info("%r", planner)
+    return planner
+
+
 #: kind -> builder of a planner from the node's other values (which it consumes).
 PLANNER_KINDS: dict[str, Callable[[dict[str, Any]], GraspPlanner]] = {
     "network": _network,
     "highest_point": _highest_point,
     "pointnetgpd": _baseline("pointnetgpd"),
     "gqcnn": _baseline("gqcnn"),
+    "label_oracle": _label_oracle,
 }
 
 

@@ -1,0 +1,28 @@
+# The label oracle (graspnet2.eval.oracle.LabelOraclePlanner, docs/evaluation.md). PRIVILEGED:
+# at every attempt it reads the simulator's true scene (object meshes and current poses) and
+# returns Algorithm 1's collision-free label grasps (majors, else their best free supplementary
+# grasp) best score first: the ceiling of learning from the labels. Clutter removal only (RAHP
+# is skipped: the labels would be graded against themselves).
+#   python evaluate.py grasp_planner=label_oracle tasks=[clutter]
+#   python evaluate.py grasp_planner=label_oracle grasp_planner.label_planner.d_min_m=0.02
+defaults:
+  # single-object planning constants of the oracle's grasp databases: the project's label
+  # planner (conf/planner/); change them here, not in conf/planner/
+  - /planner@label_planner: paper
+  - _self_
+
+kind: label_oracle
+# the name carries D_min and N, so each setting writes its own result directory
+name: label_oracle_dmin${.label_planner.d_min_m}_n${.label_planner.num_points}
+# the evaluation's gripper: labels are planned for the gripper that executes them
+gripper: ${gripper}
+# Algorithm 1's scene check (graspnet2.planning.scene_grasps.SceneGraspConfig), as conf/scene/
+scene_grasps:
+  approach_clearance_m: 0.10   # the approach volume behind the grasp pose
+  ground_clearance_m: 0.0
+  use_prefilter: true
+# databases are planned on demand and cached here (keyed by gripper, planner config and
+# seed, and by each mesh's fingerprint), so reruns and other settings reuse them
+cache_dir: ${paths.output_dir}/${run_name}/label_oracle_databases
+# base seed of planning (datagen's per-object generators)
+seed: ${seed}

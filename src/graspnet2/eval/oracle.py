@@ -1,0 +1,215 @@
+"""The label oracle: Algorithm 1's collision-free label grasps on the TRUE current scene.
+
+A PRIVILEGED planner (``needs_scene_state = True``, :mod:`graspnet2.eval.planner`): at each
+attempt the clutter loop hands it the simulator's objects (meshes as loaded) and their current
+poses; it moves each object's single-object grasp database (paper IV.A) into its pose and runs
+Algorithm 1 steps 4-15 (:func:`graspnet2.planning.scene_grasps.label_scene_grasps`): a major
+grasp whose open gripper and approach volume are free of the ground and the other objects is
+kept, a blocked one falls back to its best free supplementary grasp. The kept grasps come back
+best score first, ``category_prob`` 1, ``score`` = the label score.
+
+What it measures: executing the labels themselves, so its clutter removal is the ceiling of a
+network that learned the labels perfectly. Objects without a collision-free label grasp (thin
+objects lying flat under a large D_min) stay in the tote however good the network is.
+
+Databases are planned on demand with the oracle's planner config (the project's label-planner
+defaults unless overridden) and cached atomically under ``cache_dir/<config key>/`` with the
+mesh's fingerprint in the file name, so a rerun, another worker or another D_min setting with
+the same planner config reuses them, and a rescaled object is never mistaken for the original.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import time
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+from graspnet2.atomic import atomic_write_json
+from graspnet2.eval.errors import EvaluationError
+from graspnet2.eval.planner import PlannerInput
+from graspnet2.exceptions import GraspDatabaseError
+from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.inference.grasp_set import GraspSet
+from graspnet2.objects import ObjectMesh
+from graspnet2.planning.database import GraspDatabase, database_path
+from graspnet2.planning.scene_grasps import SceneGraspConfig, SceneObject, label_scene_grasps
+from graspnet2.planning.single_object import PlannerConfig, plan_object
+
+log = logging.getLogger(__name__)
+
+
+def mesh_fingerprint(obj: ObjectMesh) -> str:
+    """12 hex digits of a hash of the object's mesh (vertices and faces, exact bits)."""
+    h = hashlib.sha1()
+    h.update(np.ascontiguousarray(obj.mesh.vertices, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(obj.mesh.faces, dtype=np.int64).tobytes())
+    return h.hexdigest()[:12]
+
+
+def config_key(gripper: GripperSpec, planner: PlannerConfig, seed: int) -> str:
+    """12 hex digits naming a database directory: gripper, planner config and seed."""
+    text = json.dumps(
+        {"gripper": gripper.to_dict(), "planner": planner.to_dict(), "seed": int(seed)},
+        sort_keys=True,
+        default=str,
+    )
+    return hashlib.sha1(text.encode()).hexdigest()[:12]
+
+
+def _object_rng(seed: int, name: str) -> np.random.Generator:
+    # the stream of graspnet2.pipelines.datagen.object_rng (library code does not import pipelines)
+    return np.random.default_rng([int(seed), zlib.crc32(name.encode())])
+
+
+class LabelOraclePlanner:
+    """The label oracle (module docstring): privileged, clutter removal only.
+
+    Args:
+        gripper: the gripper (the evaluation's, so the labels fit the simulated gripper).
+        planner_config: single-object planning constants of the databases (D_min, N, ...).
+        scene_config: Algorithm 1's scene collision check (approach volume, ground clearance).
+        cache_dir: where databases are cached (None: in memory only).
+        seed: base seed of planning; object ``name`` is planned with the generator that
+            ``datagen`` uses for it (``pipelines.datagen.object_rng``), so the databases equal
+            datagen's for the same object, gripper, config and seed.
+        name: the name in reports.
+    """
+
+    #: The clutter loop passes the true scene (:class:`graspnet2.eval.planner.SceneState`).
+    needs_scene_state = True
+
+    def __init__(
+        self,
+        gripper: GripperSpec,
+        planner_config: PlannerConfig,
+        scene_config: SceneGraspConfig | None = None,
+        cache_dir: str | Path | None = None,
+        seed: int = 0,
+        name: str = "label_oracle",
+    ) -> None:
+        self.gripper = gripper
+        self.planner_config = planner_config
+        self.scene_config = scene_config or SceneGraspConfig()
+        self.seed = int(seed)
+        self.name = name
+        self.key = config_key(gripper, planner_config, self.seed)
+        self.cache_dir = None if cache_dir is None else Path(cache_dir) / self.key
+        self._memory: dict[tuple[str, str], GraspDatabase] = {}
+        self.planning_seconds = 0.0
+        self.planned = 0
+        self.loaded = 0
+
+    def __repr__(self) -> str:
+        return (
+            f"LabelOraclePlanner(name={self.name!r}, d_min_m={self.planner_config.d_min_m}, "
+            f"num_points={self.planner_config.num_points}, cache={self.cache_dir})"
+        )
+
+    # ------------------------------------------------------------------ databases
+    def database_file(self, obj: ObjectMesh) -> Path | None:
+        """Where the cached database of ``obj`` lives (None without a cache)."""
+        if self.cache_dir is None:
+            return None
+        return database_path(self.cache_dir, f"{obj.name}-{mesh_fingerprint(obj)}")
+
+    def database(self, obj: ObjectMesh) -> GraspDatabase:
+        """The grasp database of ``obj``: from memory, the cache, or planned now (and cached)."""
+        fingerprint = mesh_fingerprint(obj)
+        key = (obj.name, fingerprint)
+        if key in self._memory:
+            return self._memory[key]
+        path = self.database_file(obj)
+        db = None
+        if path is not None and path.is_file():
+            try:
+                db = GraspDatabase.load(path)
+                self.loaded += 1
+            except GraspDatabaseError as exc:
+                log.warning("label oracle: re-planning %s: %s", obj.name, exc)
+        if db is None:
+            t0 = time.perf_counter()
+            db = plan_object(obj, self.gripper, self.planner_config, _object_rng(self.seed, obj.name))
+            seconds = time.perf_counter() - t0
+            self.planning_seconds += seconds
+            self.planned += 1
+            db.meta["mesh_fingerprint"] = fingerprint
+            log.info(
+                "label oracle: planned %s in %.1f s (%d majors, %d supplementary)",
+                obj.name,
+                seconds,
+                db.num_major,
+                int(db.supp_offsets[-1]) if len(db.supp_offsets) else 0,
+            )
+            if path is not None:
+                self._write_config()
+                db.save(path)
+        self._memory[key] = db
+        return db
+
+    def _write_config(self) -> None:
+        assert self.cache_dir is not None
+        path = self.cache_dir / "config.json"
+        if not path.is_file():
+            atomic_write_json(
+                path,
+                {
+                    "gripper": self.gripper.to_dict(),
+                    "planner": self.planner_config.to_dict(),
+                    "seed": self.seed,
+                },
+                indent=1,
+                default=str,
+            )
+
+    # ------------------------------------------------------------------ planning
+    def __call__(self, observation: PlannerInput) -> GraspSet:
+        state = observation.scene_state
+        if state is None:
+            raise EvaluationError(
+                "the label oracle needs the privileged scene state (PlannerInput.scene_state), "
+                "which only simulated clutter removal provides"
+            )
+        if len(state) == 0:
+            return GraspSet.empty()
+        scene = [
+            SceneObject(obj.name, self.database(obj), obj.mesh, T)
+            for obj, T in zip(state.objects, state.T_scene_obj, strict=True)
+        ]
+        labels = label_scene_grasps(scene, self.gripper, self.scene_config)
+        if log.isEnabledFor(logging.DEBUG):
+            free = np.bincount(labels.pos_object, minlength=len(scene))
+            log.debug(
+                "label oracle: %d free label grasps; per object %s",
+                labels.num_pos,
+                {o.name: int(n) for o, n in zip(scene, free, strict=True)},
+            )
+        if labels.num_pos == 0:
+            return GraspSet.empty()
+        g = labels.pos_grasps
+        return GraspSet.create(
+            points=g.points,
+            approach=g.approach,
+            opening=g.opening,
+            depth=g.depth,
+            width=labels.pos_width,
+            score=labels.pos_score,
+            category_prob=np.ones(labels.num_pos),
+        )
+
+    def free_grasps_per_object(self, observation: PlannerInput) -> dict[int, int]:
+        """Round object index -> number of collision-free label grasps (for diagnostics)."""
+        state = observation.scene_state
+        if state is None or len(state) == 0:
+            return {}
+        scene = [
+            SceneObject(obj.name, self.database(obj), obj.mesh, T)
+            for obj, T in zip(state.objects, state.T_scene_obj, strict=True)
+        ]
+        labels = label_scene_grasps(scene, self.gripper, self.scene_config)
+        counts = np.bincount(labels.pos_object, minlength=len(scene))
+        return {int(i): int(n) for i, n in zip(state.indices, counts, strict=True)}
