@@ -1,0 +1,65 @@
+"""evaluate.py with grasp_planner=label_oracle: composes, skips RAHP, clutter with cached labels."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import trimesh
+from hydra import compose, initialize_config_dir
+
+from graspnet2.eval import needs_scene_state
+from graspnet2.eval.oracle import LabelOraclePlanner
+from graspnet2.pipelines.evaluate import run
+from graspnet2.pipelines.paths import CONFIG_DIR
+from graspnet2.pipelines.planners import build_planner
+
+
+def _compose(overrides: list[str]):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose(config_name="evaluate", overrides=overrides)
+
+
+def test_label_oracle_config_composes_and_builds(tmp_path: Path) -> None:
+    cfg = _compose(
+        [
+            "grasp_planner=label_oracle",
+            f"paths.output_dir={tmp_path}",
+            "grasp_planner.label_planner.d_min_m=0.01",
+            "gripper=robotiq_2f85",
+        ]
+    )
+    planner = build_planner(cfg.grasp_planner)
+    assert isinstance(planner, LabelOraclePlanner) and needs_scene_state(planner)
+    assert planner.planner_config.d_min_m == 0.01
+    assert planner.gripper.name == cfg.gripper.name  # the evaluation's gripper
+    assert "dmin0.01" in planner.name and Path(cfg.out).name == planner.name
+    assert planner.cache_dir.is_relative_to(tmp_path / "evaluate")
+
+
+def test_evaluate_label_oracle_clutter(tmp_path: Path) -> None:
+    meshes = tmp_path / "meshes"
+    (meshes / "meshes").mkdir(parents=True)
+    trimesh.creation.box(extents=(0.03, 0.05, 0.07)).export(meshes / "meshes" / "box.obj")
+    trimesh.creation.cylinder(radius=0.02, height=0.08).export(meshes / "meshes" / "can.obj")
+    cfg = _compose(
+        [
+            "grasp_planner=label_oracle",
+            f"paths.output_dir={tmp_path}",
+            "grasp_planner.label_planner.num_points=60",
+            "grasp_planner.label_planner.num_rotations=12",
+            "objects=mesh_folder",
+            f"objects.root={meshes}",
+            "clutter.sets=[novel]",
+            "clutter.rounds=1",
+            "num_workers=1",
+        ]
+    )
+    metrics = run(cfg)  # default tasks [rahp, clutter]: RAHP is skipped for an oracle
+    assert "rahp" not in metrics
+    assert metrics["clutter/novel/completion_rate"] > 0.5
+    out = Path(cfg.out)
+    report = json.loads((out / "report.json").read_text())
+    assert report["rahp"] is None and report["clutter"]["sets"]["novel"]["rounds"] == 1
+    cache = sorted((tmp_path / "evaluate" / "label_oracle_databases").glob("*/*.grasps.npz"))
+    assert sorted(p.name.split("-")[0] for p in cache) == ["box", "can"]

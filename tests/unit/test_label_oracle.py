@@ -1,0 +1,160 @@
+"""The label oracle (eval.oracle): privileged scene state, Algorithm 1 on the true scene, cache."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from graspnet2.eval import EvaluationError, PlannerInput, SceneState, needs_scene_state
+from graspnet2.eval.clutter import ClutterProtocol, draw_objects, run_round, scene_state
+from graspnet2.eval.oracle import LabelOraclePlanner, mesh_fingerprint
+from graspnet2.geometry import GripperSpec
+from graspnet2.geometry.camera import CameraIntrinsics
+from graspnet2.inference.grasp_set import GraspSet
+from graspnet2.objects import ObjectMesh
+from graspnet2.planning import PlannerConfig
+from graspnet2.planning.scene_grasps import (
+    SceneCollisionChecker,
+    SceneGraspConfig,
+    SceneObject,
+    label_scene_grasps,
+)
+from graspnet2.sim.clutter import ClutterWorld, ClutterWorldConfig
+
+CONFIG = PlannerConfig(num_points=120, num_rotations=12)
+GRIPPER = GripperSpec()
+NO_POINTS = np.zeros((0, 3))
+
+
+def _on_ground(obj: ObjectMesh, xy=(0.0, 0.0)) -> np.ndarray:
+    T = np.eye(4)
+    T[:2, 3] = xy
+    T[2, 3] = -obj.mesh.bounds[0, 2]
+    return T
+
+
+@pytest.fixture(scope="module")
+def scene() -> tuple[list[ObjectMesh], np.ndarray]:
+    """A 60 mm box with a 30 mm neighbour 10 mm beside it: some of the box's labels collide."""
+    tall = ObjectMesh("tall", trimesh.creation.box(extents=(0.04, 0.04, 0.06)))
+    low = ObjectMesh("low", trimesh.creation.box(extents=(0.04, 0.04, 0.03)))
+    poses = np.stack([_on_ground(tall), _on_ground(low, (0.05, 0.0))])
+    return [tall, low], poses
+
+
+@pytest.fixture(scope="module")
+def oracle(tmp_path_factory) -> LabelOraclePlanner:
+    return LabelOraclePlanner(GRIPPER, CONFIG, cache_dir=tmp_path_factory.mktemp("dbs"))
+
+
+def _observe(objects, poses, indices=()) -> PlannerInput:
+    return PlannerInput(NO_POINTS, scene_state=SceneState(tuple(objects), poses, indices))
+
+
+def test_oracle_is_privileged_and_refuses_a_plain_observation(oracle) -> None:
+    assert needs_scene_state(oracle)
+    assert not needs_scene_state(object())
+    with pytest.raises(EvaluationError, match="scene state"):
+        oracle(PlannerInput(NO_POINTS))
+    assert len(oracle(_observe((), np.zeros((0, 4, 4))))) == 0
+
+
+def test_oracle_returns_only_collision_free_label_grasps_best_first(oracle, scene) -> None:
+    objects, poses = scene
+    grasps = oracle(_observe(objects, poses))
+    assert isinstance(grasps, GraspSet) and grasps.frame == "scene" and len(grasps) > 0
+    assert np.all(np.diff(grasps.score) <= 0)
+    assert np.all(grasps.category_prob == 1.0)
+    # the same grasps as Algorithm 1 on that scene
+    scene_objects = [
+        SceneObject(o.name, oracle.database(o), o.mesh, T) for o, T in zip(objects, poses)
+    ]
+    labels = label_scene_grasps(scene_objects, GRIPPER, SceneGraspConfig())
+    assert len(grasps) == labels.num_pos
+    np.testing.assert_allclose(np.sort(grasps.score), np.sort(labels.pos_score))
+    # the neighbour blocks some grasps of each object: fewer than the databases hold
+    majors = sum(oracle.database(o).num_major for o in objects)
+    assert len(grasps) < majors
+    # an independent check: none collides with the ground or the other object; each grasp's
+    # own object is the one whose surface its grasp point lies on
+    checker = SceneCollisionChecker(scene_objects, GRIPPER, SceneGraspConfig())
+    for i, (obj, T) in enumerate(zip(objects, poses)):
+        world = obj.mesh.copy().apply_transform(T)
+        _, distance, _ = trimesh.proximity.closest_point(world, grasps.points)
+        own = distance < 1e-6
+        assert not checker.collides(grasps.poses[own], i).any()
+
+
+def test_removed_objects_are_excluded(oracle, scene) -> None:
+    objects, poses = scene
+    both = oracle(_observe(objects, poses))
+    alone = oracle(_observe(objects[:1], poses[:1]))
+    tall = objects[0].mesh.copy().apply_transform(poses[0])
+    _, distance, _ = trimesh.proximity.closest_point(tall, alone.points)
+    assert np.all(distance < 1e-6)  # only grasps on the remaining object
+    on_tall = np.sum(trimesh.proximity.closest_point(tall, both.points)[1] < 1e-6)
+    assert len(alone) > on_tall  # without the neighbour more of its grasps are free
+
+
+def test_clutter_loop_passes_the_true_scene_only_to_privileged_planners() -> None:
+    pool = [
+        ObjectMesh("a", trimesh.creation.box(extents=(0.04, 0.03, 0.05))),
+        ObjectMesh("b", trimesh.creation.box(extents=(0.035, 0.035, 0.035))),
+    ]
+
+    class Recorder:
+        name = "recorder"
+
+        def __init__(self, privileged: bool) -> None:
+            self.needs_scene_state = privileged
+            self.states = []
+
+        def __call__(self, observation: PlannerInput) -> GraspSet:
+            self.states.append(observation.scene_state)
+            return GraspSet.empty()
+
+    world = ClutterWorldConfig(intrinsics=CameraIntrinsics.from_fov(160, 120))
+    protocol = ClutterProtocol("test", 2, "pile", max_attempts=2, rounds=1, seeds=(0,))
+    plain, oracle = Recorder(False), Recorder(True)
+    run_round(plain, pool, protocol, 0, 0, GRIPPER, world)
+    run_round(oracle, pool, protocol, 0, 0, GRIPPER, world)
+    assert plain.states == [None, None]
+    state = oracle.states[0]
+    assert sorted(o.name for o in state.objects) == ["a", "b"] and state.indices == (0, 1)
+    assert state.T_scene_obj.shape == (2, 4, 4)
+    rng = np.random.default_rng([0, 0])  # the round's: it draws the objects, then builds
+    objects = draw_objects(pool, 2, rng)
+    with ClutterWorld(objects, GRIPPER, world, rng) as w:
+        np.testing.assert_allclose(scene_state(w).T_scene_obj, state.T_scene_obj)
+        w.remove(0)
+        after = scene_state(w)
+        assert after.indices == (1,) and after.objects == (objects[1],)
+        np.testing.assert_allclose(after.T_scene_obj[0], w.T_world_obj(1))
+
+
+def test_databases_are_cached_and_reused(tmp_path, scene) -> None:
+    obj = scene[0][0]
+    first = LabelOraclePlanner(GRIPPER, CONFIG, cache_dir=tmp_path)
+    db = first.database(obj)
+    assert (first.planned, first.loaded) == (1, 0)
+    assert first.database(obj) is db  # memory
+    path = first.database_file(obj)
+    assert path.is_file() and mesh_fingerprint(obj) in path.name
+    assert (path.parent / "config.json").is_file()
+    again = LabelOraclePlanner(GRIPPER, CONFIG, cache_dir=tmp_path)
+    db2 = again.database(obj)
+    assert (again.planned, again.loaded) == (0, 1)
+    np.testing.assert_array_equal(db2.major_points, db.major_points)
+    np.testing.assert_array_equal(db2.supp_score, db.supp_score)
+    # another D_min is another directory; a rescaled mesh is another file
+    other = LabelOraclePlanner(GRIPPER, PlannerConfig(num_points=60, num_rotations=12,
+                                                      d_min_m=0.01), cache_dir=tmp_path)
+    assert other.cache_dir != first.cache_dir
+    scaled = ObjectMesh(obj.name, obj.mesh.copy().apply_scale(0.9))
+    assert first.database_file(scaled) != path
+    # a corrupt file is re-planned, not fatal
+    path.write_bytes(b"not a database")
+    third = LabelOraclePlanner(GRIPPER, CONFIG, cache_dir=tmp_path)
+    np.testing.assert_array_equal(third.database(obj).major_points, db.major_points)
+    assert third.planned == 1
