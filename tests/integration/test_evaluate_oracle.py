@@ -63,3 +63,36 @@ def test_evaluate_label_oracle_clutter(tmp_path: Path) -> None:
     assert report["rahp"] is None and report["clutter"]["sets"]["novel"]["rounds"] == 1
     cache = sorted((tmp_path / "evaluate" / "label_oracle_databases").glob("*/*.grasps.npz"))
     assert sorted(p.name.split("-")[0] for p in cache) == ["box", "can"]
+
+
+def test_other_planners_reports_show_the_oracle_as_ceiling(tmp_path: Path) -> None:
+    from graspnet2.atomic import atomic_write_json
+    from graspnet2.pipelines.config import to_container
+    from graspnet2.pipelines.evaluate import markdown_report, oracle_references
+
+    cfg = _compose(["grasp_planner=highest_point", f"paths.output_dir={tmp_path}"])
+    out = Path(cfg.out)
+    summary = {
+        "rounds": 20, "attempts": 100, "success_rate": 0.9, "completion_rate": 0.88,
+        "success_rate_std": 0.0, "completion_rate_std": 0.0, "planner_seconds_mean": 0.2,
+    }  # fmt: skip
+    for name, kind, protocol in (
+        ("label_oracle_x", "label_oracle", "paper"),
+        ("label_oracle_vgn", "label_oracle", "vgn_pile"),
+        ("other", "highest_point", "paper"),
+    ):
+        atomic_write_json(
+            out.parent / name / "planner.json",
+            {"grasp_planner": {"kind": kind, "name": name}, "gripper": to_container(cfg.gripper)},
+        )
+        atomic_write_json(
+            out.parent / name / "clutter.json",
+            {"protocol": {"name": protocol}, "sets": {"novel": summary}},
+        )
+    refs = oracle_references(out, cfg)
+    assert list(refs) == ["label_oracle_x"]  # same protocol and gripper, oracles only
+    mine = {"protocol": {"name": "paper"}, "sets": {"novel": {**summary, "success_rate": 0.5}}}
+    text = markdown_report("highest_point", None, mine, refs)
+    assert "label_oracle_x (label oracle, privileged ceiling) | 20 | 100 | 90.0 %" in text
+    assert "grasp_planner=label_oracle" in markdown_report("highest_point", None, mine, {})
+    assert "label oracle" not in markdown_report("label_oracle_x", None, mine, None)

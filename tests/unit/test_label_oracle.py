@@ -68,7 +68,8 @@ def test_oracle_returns_only_collision_free_label_grasps_best_first(oracle, scen
     assert np.all(grasps.category_prob == 1.0)
     # the same grasps as Algorithm 1 on that scene
     scene_objects = [
-        SceneObject(o.name, oracle.database(o), o.mesh, T) for o, T in zip(objects, poses)
+        SceneObject(o.name, oracle.database(o), o.mesh, T)
+        for o, T in zip(objects, poses, strict=True)
     ]
     labels = label_scene_grasps(scene_objects, GRIPPER, SceneGraspConfig())
     assert len(grasps) == labels.num_pos
@@ -79,7 +80,7 @@ def test_oracle_returns_only_collision_free_label_grasps_best_first(oracle, scen
     # an independent check: none collides with the ground or the other object; each grasp's
     # own object is the one whose surface its grasp point lies on
     checker = SceneCollisionChecker(scene_objects, GRIPPER, SceneGraspConfig())
-    for i, (obj, T) in enumerate(zip(objects, poses)):
+    for i, (obj, T) in enumerate(zip(objects, poses, strict=True)):
         world = obj.mesh.copy().apply_transform(T)
         _, distance, _ = trimesh.proximity.closest_point(world, grasps.points)
         own = distance < 1e-6
@@ -148,8 +149,9 @@ def test_databases_are_cached_and_reused(tmp_path, scene) -> None:
     np.testing.assert_array_equal(db2.major_points, db.major_points)
     np.testing.assert_array_equal(db2.supp_score, db.supp_score)
     # another D_min is another directory; a rescaled mesh is another file
-    other = LabelOraclePlanner(GRIPPER, PlannerConfig(num_points=60, num_rotations=12,
-                                                      d_min_m=0.01), cache_dir=tmp_path)
+    other = LabelOraclePlanner(
+        GRIPPER, PlannerConfig(num_points=60, num_rotations=12, d_min_m=0.01), cache_dir=tmp_path
+    )
     assert other.cache_dir != first.cache_dir
     scaled = ObjectMesh(obj.name, obj.mesh.copy().apply_scale(0.9))
     assert first.database_file(scaled) != path

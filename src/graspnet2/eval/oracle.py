@@ -133,7 +133,9 @@ class LabelOraclePlanner:
                 log.warning("label oracle: re-planning %s: %s", obj.name, exc)
         if db is None:
             t0 = time.perf_counter()
-            db = plan_object(obj, self.gripper, self.planner_config, _object_rng(self.seed, obj.name))
+            db = plan_object(
+                obj, self.gripper, self.planner_config, _object_rng(self.seed, obj.name)
+            )
             seconds = time.perf_counter() - t0
             self.planning_seconds += seconds
             self.planned += 1

@@ -143,9 +143,7 @@ def call_planner(planner: GraspPlanner, observation: PlannerInput) -> PlannerRes
             raise TypeError(f"a planner must return a GraspSet, got {type(grasps).__name__}")
     except Exception as exc:  # noqa: BLE001 (a planner bug must not end the evaluation)
         seconds = time.perf_counter() - t0
-        log.warning(
-            "planner %s failed: %s\n%s", planner_name(planner), exc, traceback.format_exc()
-        )
+        log.warning("planner %s failed: %s\n%s", planner_name(planner), exc, traceback.format_exc())
         return PlannerResult(GraspSet.empty(), seconds, f"{type(exc).__name__}: {exc}")
     return PlannerResult(grasps, time.perf_counter() - t0)
 

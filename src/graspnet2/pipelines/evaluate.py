@@ -279,8 +279,46 @@ def _pct(value: Any) -> str:
     return "n/a" if v is None else f"{100 * v:.1f} %"
 
 
-def markdown_report(name: str, rahp: dict[str, Any] | None, clutter: dict[str, Any] | None) -> str:
-    """``report.md``: a RAHP table and a Table-I-like clutter table."""
+def oracle_references(out: Path, cfg: DictConfig) -> dict[str, dict[str, Any]]:
+    """Clutter reports of label-oracle runs next to ``out`` (same run, protocol and gripper).
+
+    The oracle (``grasp_planner=label_oracle``) executes the labels on the true scene: its
+    rates are the ceiling of a planner that learned the labels, shown next to every other
+    planner's clutter table. Returns planner name -> its ``clutter.json``.
+    """
+    refs: dict[str, dict[str, Any]] = {}
+    if not out.parent.is_dir():
+        return refs
+    gripper = json.loads(json.dumps(to_container(cfg.gripper), default=str))
+    for other in sorted(out.parent.iterdir()):
+        if other == out or not (other / "clutter.json").is_file():
+            continue
+        try:
+            planner = json.loads((other / "planner.json").read_text())
+            clutter = json.loads((other / "clutter.json").read_text())
+        except (OSError, ValueError):
+            continue
+        if planner.get("grasp_planner", {}).get("kind") != "label_oracle":
+            continue
+        if planner.get("gripper") != gripper:
+            continue
+        if clutter.get("protocol", {}).get("name") != str(cfg.clutter.protocol):
+            continue
+        refs[str(planner["grasp_planner"].get("name") or other.name)] = clutter
+    return refs
+
+
+def markdown_report(
+    name: str,
+    rahp: dict[str, Any] | None,
+    clutter: dict[str, Any] | None,
+    references: dict[str, dict[str, Any]] | None = None,
+) -> str:
+    """``report.md``: a RAHP table and a Table-I-like clutter table.
+
+    ``references`` (:func:`oracle_references`) adds the label oracle's rows as the ceiling; an
+    empty dict adds a line saying how to get them; None (the oracle's own report) neither.
+    """
     lines = [f"# Evaluation of {name}", ""]
     if rahp:
         lines += [
@@ -314,6 +352,23 @@ def markdown_report(name: str, rahp: dict[str, Any] | None, clutter: dict[str, A
                 f"{_pct(s['completion_rate_std'])} | "
                 f"{(s['planner_seconds_mean'] or float('nan')):.3f} |"
             )
+        for ref_name, ref in (references or {}).items():
+            for set_name, s in ref["sets"].items():
+                if set_name in clutter["sets"]:
+                    lines.append(
+                        f"| {set_name}: {ref_name} (label oracle, privileged ceiling) | "
+                        f"{s['rounds']} | {s['attempts']} | {_pct(s['success_rate'])} | "
+                        f"{_pct(s['completion_rate'])} | {_pct(s['success_rate_std'])} | "
+                        f"{_pct(s['completion_rate_std'])} | "
+                        f"{(s['planner_seconds_mean'] or float('nan')):.3f} |"
+                    )
+        if references is not None and not references and clutter["sets"]:
+            lines += [
+                "",
+                "The ceiling of learning from the labels: `python evaluate.py "
+                "grasp_planner=label_oracle tasks=[clutter]` with the same run_name adds the "
+                "label oracle's rows here.",
+            ]
         lines.append("")
     return "\n".join(lines)
 
@@ -382,7 +437,9 @@ def run(cfg: DictConfig) -> dict[str, float]:
     if "clutter" in tasks:
         clutter_report, m = run_clutter_sets(cfg, gripper, out)
         metrics.update(m)
-    text = markdown_report(name, rahp_report, clutter_report)
+    oracle = cfg.grasp_planner.get("kind") == "label_oracle"
+    references = None if oracle or clutter_report is None else oracle_references(out, cfg)
+    text = markdown_report(name, rahp_report, clutter_report, references)
     (out / "report.md").write_text(text)
     atomic_write_json(
         out / "report.json",
@@ -391,6 +448,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
             "metrics": {k: _finite(v) for k, v in metrics.items()},
             "rahp": rahp_report,
             "clutter": clutter_report,
+            "label_oracle": references or None,
         },
         indent=1,
         default=str,
