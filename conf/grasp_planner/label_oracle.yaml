@@ -5,10 +5,12 @@
 # is skipped: the labels would be graded against themselves).
 #   python evaluate.py grasp_planner=label_oracle tasks=[clutter]
 #   python evaluate.py grasp_planner=label_oracle grasp_planner.label_planner.d_min_m=0.02
+#   python evaluate.py grasp_planner=label_oracle planner@grasp_planner.label_planner=paper
 defaults:
   # single-object planning constants of the oracle's grasp databases: the project's label
-  # planner (conf/planner/); change them here, not in conf/planner/
-  - /planner@label_planner: paper
+  # planner (conf/planner/dense.yaml, the datagen default); planner@grasp_planner.label_planner=paper
+  # gives the paper's IV.A constants
+  - /planner@label_planner: dense
   - _self_
 
 kind: label_oracle
