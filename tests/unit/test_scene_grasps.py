@@ -107,3 +107,27 @@ def test_object_on_top_blocks_the_approach(box) -> None:
     assert top_down(swept) == 0
     assert top_down(short) > top_down(swept)
     assert isinstance(swept.pos_grasps, GraspBatch)
+
+
+def test_margin_keeps_grasps_away_from_neighbours_and_ground(box) -> None:
+    """A margin grows the checked gripper: it can only remove grasps, and the kept ones stay
+    that far from the ground."""
+    obj, db = box
+    low = ObjectMesh("low", trimesh.creation.box(extents=(0.04, 0.04, 0.03)))
+    low_db = plan_object(low, GripperSpec(), CONFIG, np.random.default_rng(1))
+    scene = [
+        SceneObject("box", db, obj.mesh, _on_ground(obj)),
+        SceneObject("low", low_db, low.mesh, _on_ground(low, (0.045, 0.0))),
+    ]
+    plain = label_scene_grasps(scene, GripperSpec(), SceneGraspConfig())
+    margin = label_scene_grasps(scene, GripperSpec(), SceneGraspConfig(margin_m=0.003))
+    assert 0 < margin.num_pos < plain.num_pos
+    free = {tuple(np.round(p, 9)) for p in plain.pos_grasps.points}
+    assert all(tuple(np.round(p, 9)) in free for p in margin.pos_grasps.points)
+    boxes = swept_gripper_boxes(GripperSpec(), SceneGraspConfig().approach_clearance_m)
+    for T in margin.pos_grasps.poses():
+        for b in boxes:
+            corners = trimesh.bounds.corners(b.bounds_grasp())
+            assert np.min((T[:3, :3] @ corners.T).T[:, 2] + T[2, 3]) >= 0.003 - 1e-9
+    with pytest.raises(ValueError, match="margin_m"):
+        SceneGraspConfig(margin_m=-0.001)

@@ -40,15 +40,21 @@ class SceneGraspConfig:
         ground_clearance_m: grasp boxes below this height count as touching the ground.
         use_prefilter: AABB and ground tests in numpy before fcl (off: one fcl call per box
             and obstacle, the plain baseline of bench/scenes.py).
+        margin_m: the gripper boxes grow by this much on every side, a safety gap to the
+            ground and the other objects (0: grazing counts as free; the simulator counts
+            surfaces within 1 mm as touching, docs/evaluation.md "label oracle").
     """
 
     approach_clearance_m: float = 0.10
     ground_clearance_m: float = 0.0
     use_prefilter: bool = True
+    margin_m: float = 0.0
 
     def __post_init__(self) -> None:
         if self.approach_clearance_m < 0:
             raise ValueError("approach_clearance_m must be >= 0")
+        if not 0 <= self.margin_m < 0.05:
+            raise ValueError(f"margin_m={self.margin_m} must be in [0, 0.05) metres")
 
 
 @dataclass(frozen=True)
@@ -102,11 +108,14 @@ class SceneGrasps:
         return len(self.pos_object)
 
 
-def swept_gripper_boxes(gripper: GripperSpec, clearance_m: float) -> list[Box]:
-    """The open gripper with fingers and palm extended ``clearance_m`` back along -z."""
+def swept_gripper_boxes(
+    gripper: GripperSpec, clearance_m: float, margin_m: float = 0.0
+) -> list[Box]:
+    """The open gripper with fingers and palm extended ``clearance_m`` back along -z and grown
+    by ``margin_m`` on every side."""
     boxes = []
     for box in gripper.boxes():
-        extents = box.extents_m.copy()
+        extents = box.extents_m + 2.0 * margin_m
         extents[2] += clearance_m
         T = box.T_grasp_box.copy()
         T[2, 3] -= 0.5 * clearance_m
@@ -127,7 +136,7 @@ class SceneCollisionChecker:
         config: SceneGraspConfig,
     ) -> None:
         self.config = config
-        self.boxes = swept_gripper_boxes(gripper, config.approach_clearance_m)
+        self.boxes = swept_gripper_boxes(gripper, config.approach_clearance_m, config.margin_m)
         self._box_objects = [fcl.CollisionObject(fcl.Box(*b.extents_m)) for b in self.boxes]
         # (B, 3, 8) box corners in the grasp frame
         self._box_corners = np.stack(
