@@ -8,8 +8,8 @@
 #   python evaluate.py grasp_planner=label_oracle planner@grasp_planner.label_planner=paper
 defaults:
   # single-object planning constants of the oracle's grasp databases: the project's label
-  # planner (conf/planner/dense.yaml, the datagen default); planner@grasp_planner.label_planner=paper
-  # gives the paper's IV.A constants
+  # planner (conf/planner/dense.yaml, the datagen default);
+  # planner@grasp_planner.label_planner=paper gives the paper's IV.A constants
   - /planner@label_planner: dense
   - _self_
 
@@ -31,3 +31,7 @@ scene_grasps:
 cache_dir: ${paths.output_dir}/${run_name}/label_oracle_databases
 # base seed of planning (datagen's per-object generators)
 seed: ${seed}
+# a grasp point ranked first whose object is still there at the next call failed: do not offer
+# it again in that round (false: a label that fails without moving anything repeats until the
+# round's attempts run out)
+skip_failed: true

@@ -160,3 +160,23 @@ def test_databases_are_cached_and_reused(tmp_path, scene) -> None:
     third = LabelOraclePlanner(GRIPPER, CONFIG, cache_dir=tmp_path)
     np.testing.assert_array_equal(third.database(obj).major_points, db.major_points)
     assert third.planned == 1
+
+
+def test_a_failed_grasp_point_is_not_offered_again_in_the_round(oracle, scene) -> None:
+    objects, poses = scene
+    state = SceneState(tuple(objects), poses, (0, 1), episode=(0, 0))
+    first = oracle(PlannerInput(NO_POINTS, scene_state=state))
+    # same round, both objects still there: the first grasp failed, its point is dropped
+    second = oracle(PlannerInput(NO_POINTS, scene_state=state))
+    assert len(second) < len(first)
+    same_point = np.all(np.isclose(first.points, first.points[0], atol=1e-6), axis=1)
+    assert not np.any(np.all(np.isclose(second.points, first.points[0], atol=1e-6), axis=1))
+    np.testing.assert_allclose(second.poses, first.poses[~same_point])  # the rest, in order
+    # a new round forgets
+    fresh = SceneState(tuple(objects), poses, (0, 1), episode=(0, 1))
+    np.testing.assert_array_equal(oracle(PlannerInput(NO_POINTS, scene_state=fresh)).poses,
+                                  first.poses)  # fmt: skip
+    # without an episode (or with skip_failed off) nothing is remembered
+    plain = SceneState(tuple(objects), poses, (0, 1))
+    for _ in range(2):
+        assert len(oracle(PlannerInput(NO_POINTS, scene_state=plain))) == len(first)

@@ -14,6 +14,8 @@ Protocols (:data:`PROTOCOLS`):
   recorded but is not an attempt), 100 rounds for each of 5 seeds.
 
 A planner that raises always costs a failed attempt (its round goes on under the rules above).
+A planner with ``needs_scene_state = True`` (an oracle) also gets the simulator's true scene,
+:func:`scene_state` (PRIVILEGED, ``eval.planner.SceneState``).
 
 Metrics (:func:`summarize`): success rate = successful grasps / attempts; completion
 (declutter) rate = objects removed by grasps / objects in the rounds (after the scene settled:
@@ -354,7 +356,7 @@ def run_round(
                 intrinsics=obs.intrinsics,
                 T_scene_cam=obs.T_world_cam,
                 seed=int(rng.integers(2**31)),
-                scene_state=scene_state(world) if privileged else None,
+                scene_state=scene_state(world, (seed, round_index)) if privileged else None,
             )
             result = call_planner(planner, request)
             grasps, error = result.grasps, result.error
@@ -392,13 +394,15 @@ def run_round(
     return record
 
 
-def scene_state(world: ClutterWorld) -> SceneState:
-    """The PRIVILEGED true state of ``world`` (remaining objects, current poses) for oracles."""
+def scene_state(world: ClutterWorld, episode: tuple[int, ...] | None = None) -> SceneState:
+    """The PRIVILEGED true state of ``world`` (remaining objects, current poses) for oracles;
+    ``episode`` names the round (``(seed, round)``)."""
     remaining = world.remaining
     return SceneState(
         objects=tuple(world.objects[k] for k in remaining),
         T_scene_obj=np.stack([world.T_world_obj(k) for k in remaining]).reshape(-1, 4, 4),
         indices=tuple(remaining),
+        episode=None if episode is None else tuple(int(e) for e in episode),
     )
 
 

@@ -12,6 +12,13 @@ What it measures: executing the labels themselves, so its clutter removal is the
 network that learned the labels perfectly. Objects without a collision-free label grasp (thin
 objects lying flat under a large D_min) stay in the tote however good the network is.
 
+No retrying a failed label (``skip_failed``): a planner never sees outcomes, but a success
+removes the held object, so when the object of the grasp it ranked first last time is still
+there at the next call of the same round (``SceneState.episode``), that grasp failed. Its grasp
+point (major and supplementary grasps share it) is not offered again in that round; otherwise
+one label that fails without disturbing the scene would be executed until the round's attempts
+run out, and completion would measure that, not whether the labels exist.
+
 Databases are planned on demand with the oracle's planner config (the project's label-planner
 defaults unless overridden) and cached atomically under ``cache_dir/<config key>/`` with the
 mesh's fingerprint in the file name, so a rerun, another worker or another D_min setting with
@@ -78,6 +85,8 @@ class LabelOraclePlanner:
             ``datagen`` uses for it (``pipelines.datagen.object_rng``), so the databases equal
             datagen's for the same object, gripper, config and seed.
         name: the name in reports.
+        skip_failed: do not offer a grasp point again in a round once its grasp was ranked
+            first and its object is still there at the next call (module docstring).
     """
 
     #: The clutter loop passes the true scene (:class:`graspnet2.eval.planner.SceneState`).
@@ -91,6 +100,7 @@ class LabelOraclePlanner:
         cache_dir: str | Path | None = None,
         seed: int = 0,
         name: str = "label_oracle",
+        skip_failed: bool = True,
     ) -> None:
         self.gripper = gripper
         self.planner_config = planner_config
@@ -100,9 +110,14 @@ class LabelOraclePlanner:
         self.key = config_key(gripper, planner_config, self.seed)
         self.cache_dir = None if cache_dir is None else Path(cache_dir) / self.key
         self._memory: dict[tuple[str, str], GraspDatabase] = {}
+        self.skip_failed = bool(skip_failed)
         self.planning_seconds = 0.0
         self.planned = 0
         self.loaded = 0
+        # memory of the current round: (object index, grasp point in the object frame, 0.1 mm)
+        self._episode: tuple[int, ...] | None = None
+        self._last: tuple[int, tuple[int, int, int]] | None = None
+        self._failed: set[tuple[int, tuple[int, int, int]]] = set()
 
     def __repr__(self) -> str:
         return (
@@ -190,18 +205,53 @@ class LabelOraclePlanner:
                 labels.num_pos,
                 {o.name: int(n) for o, n in zip(scene, free, strict=True)},
             )
-        if labels.num_pos == 0:
-            return GraspSet.empty()
         g = labels.pos_grasps
-        return GraspSet.create(
-            points=g.points,
-            approach=g.approach,
-            opening=g.opening,
-            depth=g.depth,
-            width=labels.pos_width,
-            score=labels.pos_score,
-            category_prob=np.ones(labels.num_pos),
+        keep = np.ones(labels.num_pos, dtype=bool)
+        keys = []
+        if self.skip_failed:
+            keys = self._point_keys(state, labels.pos_object, g.points)
+            self._remember_failure(state)
+            keep = np.array([k not in self._failed for k in keys], dtype=bool)
+            if not keep.all():
+                log.debug("label oracle: %d grasps at failed points skipped", int((~keep).sum()))
+        if not keep.any():
+            self._last = None
+            return GraspSet.empty()
+        grasps = GraspSet.create(
+            points=g.points[keep],
+            approach=g.approach[keep],
+            opening=g.opening[keep],
+            depth=g.depth[keep],
+            width=labels.pos_width[keep],
+            score=labels.pos_score[keep],
+            category_prob=np.ones(int(keep.sum())),
         )
+        if self.skip_failed:
+            kept = [k for k, ok in zip(keys, keep, strict=True) if ok]
+            # GraspSet.create sorts stably by decreasing score: its first is this one
+            self._last = kept[int(np.argsort(-labels.pos_score[keep], kind="stable")[0])]
+        return grasps
+
+    @staticmethod
+    def _point_keys(
+        state, pos_object: np.ndarray, points: np.ndarray
+    ) -> list[tuple[int, tuple[int, int, int]]]:
+        """(object index, grasp point in the object frame in 0.1 mm steps) of each grasp."""
+        keys = []
+        for i, p in zip(pos_object, points, strict=True):
+            T = state.T_scene_obj[i]
+            p_obj = T[:3, :3].T @ (p - T[:3, 3])
+            keys.append((state.indices[i], tuple(int(v) for v in np.round(p_obj * 1e4))))
+        return keys
+
+    def _remember_failure(self, state) -> None:
+        """A new round forgets; the last first-ranked grasp failed if its object is still here."""
+        if state.episode is None or state.episode != self._episode:
+            self._episode = state.episode
+            self._failed.clear()
+        elif self._last is not None and self._last[0] in state.indices:
+            self._failed.add(self._last)
+        self._last = None
 
     def free_grasps_per_object(self, observation: PlannerInput) -> dict[int, int]:
         """Round object index -> number of collision-free label grasps (for diagnostics)."""

@@ -46,11 +46,14 @@ class SceneState:
             object frames, metres); objects already removed are not listed.
         T_scene_obj: (K, 4, 4) their current poses in the scene frame.
         indices: (K,) their indices in the round's object list.
+        episode: identifies the round (e.g. ``(seed, round)``), so a planner with memory
+            knows when a new scene starts; None when unknown.
     """
 
     objects: tuple[ObjectMesh, ...]
     T_scene_obj: np.ndarray
     indices: tuple[int, ...] = ()
+    episode: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
         objects = tuple(self.objects)

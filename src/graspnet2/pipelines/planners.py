@@ -101,12 +101,15 @@ def _label_oracle(values: dict[str, Any]) -> GraspPlanner:
     cache_dir = values.pop("cache_dir", None)
     seed = int(values.pop("seed", 0))
     name = str(values.pop("name", "label_oracle"))
+    skip_failed = bool(values.pop("skip_failed", True))
     if values:
         raise ConfigError(
             f"{where}: unknown key(s) {sorted(values)}; valid: name, gripper, label_planner, "
-            "scene_grasps, cache_dir, seed"
+            "scene_grasps, cache_dir, seed, skip_failed"
         )
-    planner = LabelOraclePlanner(gripper, config, scene, cache_dir, seed=seed, name=name)
+    planner = LabelOraclePlanner(
+        gripper, config, scene, cache_dir, seed=seed, name=name, skip_failed=skip_failed
+    )
     log.info("%r", planner)
     return planner
 
