@@ -14,6 +14,8 @@ Protocols (:data:`PROTOCOLS`):
   recorded but is not an attempt), 100 rounds for each of 5 seeds.
 
 A planner that raises always costs a failed attempt (its round goes on under the rules above).
+A planner with ``needs_scene_state = True`` (an oracle) also gets the simulator's true scene,
+:func:`scene_state` (PRIVILEGED, ``eval.planner.SceneState``).
 
 Metrics (:func:`summarize`): success rate = successful grasps / attempts; completion
 (declutter) rate = objects removed by grasps / objects in the rounds (after the scene settled:
@@ -44,7 +46,14 @@ from tqdm import tqdm
 
 from graspnet2.atomic import atomic_write_json
 from graspnet2.eval.errors import EvaluationError
-from graspnet2.eval.planner import GraspPlanner, PlannerInput, call_planner, planner_name
+from graspnet2.eval.planner import (
+    GraspPlanner,
+    PlannerInput,
+    SceneState,
+    call_planner,
+    needs_scene_state,
+    planner_name,
+)
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.inference.grasp_set import GraspSet
 from graspnet2.objects import ObjectMesh, ObjectSet, load_valid_objects
@@ -324,6 +333,7 @@ def run_round(
     rng = np.random.default_rng([int(seed), int(round_index)])
     objects = draw_objects(pool, protocol.num_objects, rng)
     name = planner_name(planner)
+    privileged = needs_scene_state(planner)  # an oracle: it also gets the true scene
     attempts: list[AttemptRecord] = []
     with ClutterWorld(objects, gripper, config, rng) as world:
         consecutive = 0
@@ -346,6 +356,7 @@ def run_round(
                 intrinsics=obs.intrinsics,
                 T_scene_cam=obs.T_world_cam,
                 seed=int(rng.integers(2**31)),
+                scene_state=scene_state(world, (seed, round_index)) if privileged else None,
             )
             result = call_planner(planner, request)
             grasps, error = result.grasps, result.error
@@ -381,6 +392,18 @@ def run_round(
             physics_steps=world.physics_steps,
         )
     return record
+
+
+def scene_state(world: ClutterWorld, episode: tuple[int, ...] | None = None) -> SceneState:
+    """The PRIVILEGED true state of ``world`` (remaining objects, current poses) for oracles;
+    ``episode`` names the round (``(seed, round)``)."""
+    remaining = world.remaining
+    return SceneState(
+        objects=tuple(world.objects[k] for k in remaining),
+        T_scene_obj=np.stack([world.T_world_obj(k) for k in remaining]).reshape(-1, 4, 4),
+        indices=tuple(remaining),
+        episode=None if episode is None else tuple(int(e) for e in episode),
+    )
 
 
 def _execute(world: ClutterWorld, grasps: GraspSet, planner_seconds: float) -> AttemptRecord:
