@@ -8,6 +8,7 @@ from torch import nn
 from graspnet2.nn.config import BackboneSpec
 from graspnet2.nn.errors import NetworkError
 from graspnet2.nn.modules import FeaturePropagation, SetAbstraction
+from graspnet2.nn.neighbourhoods import Neighbourhoods
 
 
 class PointNet2Backbone(nn.Module):
@@ -36,18 +37,27 @@ class PointNet2Backbone(nn.Module):
         self.fp = nn.ModuleList(fp)
         self.out_channels = spec.out_channels
 
-    def forward(self, xyz: torch.Tensor, features: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self,
+        xyz: torch.Tensor,
+        features: torch.Tensor | None = None,
+        neighbourhoods: Neighbourhoods | None = None,
+    ) -> torch.Tensor:
         """Per-point features.
 
         Args:
             xyz: (B, N, 3) points in the scaled frame, N >= the first stage's npoint.
             features: (B, N, in_channels) extra input features, or None when in_channels is 0.
+            neighbourhoods: every stage's indices computed beforehand for these points
+                (:class:`graspnet2.nn.neighbourhoods.NeighbourhoodPlan`), or None to compute
+                them here.
 
         Returns:
             (B, N, out_channels).
 
         Raises:
-            NetworkError: on a wrong shape or too few points.
+            NetworkError: on a wrong shape or too few points, or neighbourhoods that do not
+                match the stages or the batch.
         """
         if xyz.dim() != 3 or xyz.shape[-1] != 3:
             raise NetworkError(f"points must have shape (B, N, 3), got {tuple(xyz.shape)}")
@@ -63,15 +73,39 @@ class PointNet2Backbone(nn.Module):
                 f"in_channels={self.spec.in_channels}, got "
                 f"{None if features is None else tuple(features.shape)}"
             )
+        n_sa, n_fp = len(self.sa), len(self.fp)
+        if neighbourhoods is None:
+            centroids, groups, neighbours = [None] * n_sa, [None] * n_sa, [None] * n_fp
+        else:
+            centroids, groups, neighbours = self._check(neighbourhoods, xyz)
         levels_xyz = [xyz]
         levels_features = [features]
-        for stage in self.sa:
-            xyz, features = stage(xyz, features)
+        for i, stage in enumerate(self.sa):
+            xyz, features = stage(xyz, features, centroids[i], groups[i])
             levels_xyz.append(xyz)
             levels_features.append(features)
         out = levels_features[-1]
-        depth = len(self.sa)
         for j, stage in enumerate(self.fp):
-            fine = depth - j - 1
-            out = stage(levels_xyz[fine], levels_xyz[fine + 1], levels_features[fine], out)
+            fine = n_sa - j - 1
+            out = stage(
+                levels_xyz[fine], levels_xyz[fine + 1], levels_features[fine], out, neighbours[j]
+            )
         return out
+
+    def _check(self, hood: Neighbourhoods, xyz: torch.Tensor) -> tuple[list, list, list]:
+        if len(hood.groups) != len(self.sa) or len(hood.neighbours) != len(self.fp):
+            raise NetworkError(
+                f"neighbourhoods for {len(hood.groups)} SA / {len(hood.neighbours)} FP stages, "
+                f"the backbone has {len(self.sa)} / {len(self.fp)}"
+            )
+        for i, stage in enumerate(self.spec.sa):
+            g = hood.groups[i]
+            want = None if stage.group_all else (xyz.shape[0], stage.npoint, stage.nsample)
+            if (None if g is None else tuple(g.shape)) != want:
+                raise NetworkError(
+                    f"neighbourhoods.groups[{i}] has shape "
+                    f"{None if g is None else tuple(g.shape)}, expected {want}"
+                )
+            if g is not None and g.device != xyz.device:
+                raise NetworkError(f"neighbourhoods are on {g.device}, the points on {xyz.device}")
+        return list(hood.centroids), list(hood.groups), list(hood.neighbours)

@@ -9,6 +9,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from graspnet2.nn import train_ops
 from graspnet2.nn.config import HeadSpec
 from graspnet2.nn.modules import SharedMLP
 
@@ -73,12 +74,12 @@ class GraspHead(nn.Module):
         super().__init__()
         self.spec = spec
         self.hidden = SharedMLP(in_channels, [spec.hidden])
-        self.dropout = nn.Dropout(spec.dropout) if spec.dropout > 0 else nn.Identity()
         self.out = nn.Linear(spec.hidden, HEAD_CHANNELS)
 
     def forward(self, features: torch.Tensor) -> GraspNetOutput:
         """(B, N, C) features -> :class:`GraspNetOutput`."""
-        raw = self.out(self.dropout(self.hidden(features)))  # (B, N, 9)
+        hidden = train_ops.dropout(self.hidden(features), self.spec.dropout, self.training)
+        raw = self.out(hidden)  # (B, N, 9)
         normal = F.normalize(raw[..., 3:6], dim=-1)
         rotation = F.normalize(raw[..., 6:9], dim=-1)
         return GraspNetOutput(

@@ -14,7 +14,13 @@ import torch.nn.functional as F
 from torch import nn
 
 from graspnet2.nn import pointnet2_ops as ops
+from graspnet2.nn import train_ops
 from graspnet2.nn.config import FPStageSpec, SAStageSpec
+
+
+#: Layers with fewer input channels than this use the weight-gradient orientation of
+#: :meth:`SharedMLP._layer` on the fast training path.
+NARROW_INPUT = 8
 
 
 class SharedMLP(nn.Module):
@@ -81,8 +87,46 @@ class SharedMLP(nn.Module):
             x = self._layer(i, x)
         return x.view(*lead, x.shape[-1])
 
+    def forward_max(self, x: torch.Tensor, *, preactivation: bool = False) -> torch.Tensor:
+        """The MLP on every row of each group, then the max over the group.
+
+        Args:
+            x: (..., K, C_in) groups of K rows, or with ``preactivation`` the first layer's
+                pre-activations (..., K, l_1) (see :meth:`forward_preactivation`).
+
+        Returns:
+            (..., C_out) = ``self(x).amax(-2)``. In training on the fast path
+            (:mod:`graspnet2.nn.train_ops`) the last layer's ReLU runs after the max, which is
+            the same (ReLU is monotone), and the max has the cheap backward of
+            :func:`train_ops.max_over_neighbours`.
+        """
+        if not (self.training and train_ops.fast_training()):
+            out = self.forward_preactivation(x) if preactivation else self(x)
+            return out.amax(dim=-2)
+        lead, group = x.shape[:-2], x.shape[-2]
+        h = x.reshape(-1, x.shape[-1])
+        last = len(self.linears) - 1
+        if preactivation:
+            start = 1
+            z = h
+            if last > 0:
+                h = self.activate(0, h)
+        else:
+            start = 0
+        for i in range(start, last):
+            h = self._layer(i, h)
+        if last >= start:
+            z = torch.mm(h, self.linears[last].weight.t())
+        pooled = train_ops.max_over_neighbours(self.norms[last](z), group)
+        return F.relu(pooled).view(*lead, pooled.shape[-1])
+
     def _layer(self, i: int, x: torch.Tensor) -> torch.Tensor:
         weight, bias = self.layer_affine(i)
+        if bias is None and weight.shape[1] < NARROW_INPUT and train_ops.fast_training():
+            # A few input channels (SA1's relative coordinates): with the transposed weight as
+            # a contiguous operand, autograd takes the weight gradient as x.T @ grad
+            # (3 x M x C_out), which MKL ran 6x faster than grad.T @ x here.
+            return self.activate(i, torch.mm(x, weight.t().contiguous()))
         z = torch.mm(x, weight.t()) if bias is None else torch.addmm(bias, x, weight.t())
         return self.activate(i, z)
 
@@ -127,13 +171,20 @@ class SetAbstraction(nn.Module):
         self.out_channels = self.mlp.out_channels
 
     def forward(
-        self, xyz: torch.Tensor, features: torch.Tensor | None
+        self,
+        xyz: torch.Tensor,
+        features: torch.Tensor | None,
+        centroid_idx: torch.Tensor | None = None,
+        group_idx: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Abstract a level.
 
         Args:
             xyz: (B, N, 3) points, in the unit of the radius (the scaled frame).
             features: (B, N, C_in) or None when C_in is 0.
+            centroid_idx: (B, npoint) FPS indices computed beforehand
+                (graspnet2.nn.neighbourhoods), or None to compute them here.
+            group_idx: (B, npoint, nsample) ball-query indices, or None to compute them here.
 
         Returns:
             ``(new_xyz (B, K, 3), new_features (B, K, C_out))``; K is 1 for group-all.
@@ -144,31 +195,42 @@ class SetAbstraction(nn.Module):
             grouped = xyz.unsqueeze(1)  # (B, 1, N, 3)
             if features is not None:
                 grouped = torch.cat([grouped, features.unsqueeze(1)], dim=-1)
-            return new_xyz, self.mlp(grouped).amax(dim=2)
+            return new_xyz, self.mlp.forward_max(grouped)
         assert spec.npoint is not None and spec.radius is not None and spec.nsample is not None
-        centroid_idx = ops.farthest_point_sample(xyz, spec.npoint)
+        if centroid_idx is None:
+            centroid_idx = ops.farthest_point_sample(xyz, spec.npoint)
         new_xyz = ops.gather_points(xyz, centroid_idx)
-        neighbour_idx = ops.ball_query(xyz, new_xyz, spec.radius, spec.nsample)
-        if features is not None and self._preproject(xyz.shape[1]):
+        if group_idx is None:
+            group_idx = ops.ball_query(xyz, new_xyz, spec.radius, spec.nsample)
+        if (features is not None or self._preproject_xyz()) and self._preproject(xyz.shape[1]):
             # The first layer is affine: W [x_j - c; f_j] + b = W [x_j; f_j] - (W_xyz c - b).
             # Applying W to the N points before grouping instead of to the S*K grouped ones
             # gives the same pre-activations with a K-times smaller GEMM and no grouped concat.
             weight, bias = self.mlp.layer_affine(0)
-            projected = F.linear(torch.cat([xyz, features], dim=-1), weight)  # (B, N, l_1)
+            inputs = xyz if features is None else torch.cat([xyz, features], dim=-1)
+            projected = F.linear(inputs, weight)  # (B, N, l_1)
             offset = F.linear(new_xyz, weight[:, :3], None if bias is None else -bias)
-            z = ops.group_points(projected, neighbour_idx) - offset.unsqueeze(2)
-            return new_xyz, self.mlp.forward_preactivation(z).amax(dim=2)
-        grouped = ops.group_points(xyz, neighbour_idx) - new_xyz.unsqueeze(2)
+            z = ops.group_points(projected, group_idx).sub_(offset.unsqueeze(2))
+            return new_xyz, self.mlp.forward_max(z, preactivation=True)
+        grouped = ops.group_points(xyz, group_idx) - new_xyz.unsqueeze(2)
         if features is not None:
-            grouped = torch.cat([grouped, ops.group_points(features, neighbour_idx)], dim=-1)
-        return new_xyz, self.mlp(grouped).amax(dim=2)
+            grouped = torch.cat([grouped, ops.group_points(features, group_idx)], dim=-1)
+        return new_xyz, self.mlp.forward_max(grouped)
+
+    def _preproject_xyz(self) -> bool:
+        """Whether a stage without input features (SA1) projects its coordinates before grouping
+        too: only on the fast training path, where the 3-wide GEMM over every grouped row and
+        its weight gradient were slower than projecting the N points (docs/training.md)."""
+        return self.training and train_ops.fast_training() and train_ops.PREPROJECT_XYZ
 
     def _preproject(self, num_points: int) -> bool:
         """Whether projecting before grouping is cheaper: fewer points than grouped rows and a
         first layer no wider than its input."""
         spec = self.spec
         assert spec.npoint is not None and spec.nsample is not None
-        return num_points <= spec.npoint * spec.nsample and spec.mlp[0] <= self.mlp.in_channels
+        if num_points > spec.npoint * spec.nsample:
+            return False
+        return spec.mlp[0] <= self.mlp.in_channels or self.in_channels == 0
 
 
 class FeaturePropagation(nn.Module):
@@ -198,6 +260,7 @@ class FeaturePropagation(nn.Module):
         known_xyz: torch.Tensor,
         skip_features: torch.Tensor | None,
         known_features: torch.Tensor,
+        idx: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Propagate features to the fine level.
 
@@ -206,6 +269,8 @@ class FeaturePropagation(nn.Module):
             known_xyz: (B, M, 3) coarse points.
             skip_features: (B, N, C_skip) or None when C_skip is 0.
             known_features: (B, M, C_known).
+            idx: (B, N, k) 3-NN indices computed beforehand (graspnet2.nn.neighbourhoods), or
+                None to compute them here.
 
         Returns:
             (B, N, C_out).
@@ -214,7 +279,8 @@ class FeaturePropagation(nn.Module):
         if num_known == 1:  # a group-all level: the global feature everywhere
             idx = weight = None
         else:
-            idx = ops.three_nn(unknown_xyz, known_xyz)
+            if idx is None:
+                idx = ops.three_nn(unknown_xyz, known_xyz)
             weight = ops.interpolation_weights(unknown_xyz, known_xyz, idx)
         if self._preproject():
             return self.mlp.forward_preactivation(
@@ -223,7 +289,7 @@ class FeaturePropagation(nn.Module):
         if idx is None:
             interpolated = known_features.expand(-1, unknown_xyz.shape[1], -1)
         else:
-            interpolated = ops.three_interpolate(known_features, idx, weight)
+            interpolated = train_ops.three_interpolate(known_features, idx, weight)
         if skip_features is not None:
             interpolated = torch.cat([interpolated, skip_features], dim=-1)
         return self.mlp(interpolated)
@@ -251,7 +317,7 @@ class FeaturePropagation(nn.Module):
             z = projected.expand(-1, unknown_xyz.shape[1], -1).contiguous()
         else:
             assert weight is not None
-            z = ops.three_interpolate(projected, idx, weight)
+            z = train_ops.three_interpolate(projected, idx, weight)
         if skip_features is not None:
             flat = z.view(-1, z.shape[-1])
             skip = skip_features.reshape(-1, skip_features.shape[-1])

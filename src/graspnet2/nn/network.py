@@ -9,6 +9,7 @@ from graspnet2.nn.backbone import PointNet2Backbone
 from graspnet2.nn.config import GraspNetConfig
 from graspnet2.nn.errors import NetworkError
 from graspnet2.nn.heads import GraspHead, GraspNetOutput
+from graspnet2.nn.neighbourhoods import NeighbourhoodPlan, Neighbourhoods
 
 
 class GraspNet(nn.Module):
@@ -28,13 +29,23 @@ class GraspNet(nn.Module):
         self.backbone = PointNet2Backbone(config.backbone)
         self.head = GraspHead(self.backbone.out_channels, config.head)
 
-    def forward(self, points: torch.Tensor) -> GraspNetOutput:
+    @property
+    def neighbourhood_plan(self) -> NeighbourhoodPlan:
+        """What computes this network's :class:`Neighbourhoods` outside it (DataLoader workers)."""
+        return NeighbourhoodPlan(self.config.backbone)
+
+    def forward(
+        self, points: torch.Tensor, neighbourhoods: Neighbourhoods | None = None
+    ) -> GraspNetOutput:
         """Predict a grasp at every point.
 
         Args:
             points: (B, N, 3) float32 points in the scaled frame (centred, metres / M with
                 M = 0.33, graspnet2.data.transforms), N >= the first SA stage's npoint
                 (8192 in the paper).
+            neighbourhoods: the stages' indices for these points, computed beforehand by
+                :attr:`neighbourhood_plan` (training batches carry them), or None to compute
+                them here.
 
         Returns:
             :class:`GraspNetOutput` with (B, N, ...) tensors.
@@ -44,7 +55,7 @@ class GraspNet(nn.Module):
         """
         if not points.is_floating_point():
             raise NetworkError(f"points must be floating point, got {points.dtype}")
-        return self.head(self.backbone(points))
+        return self.head(self.backbone(points, neighbourhoods=neighbourhoods))
 
 
 def count_parameters(module: nn.Module) -> int:

@@ -191,11 +191,20 @@ def farthest_point_sample(
     points = _numpy(xyz.float())
     out = np.empty((batch, npoint), dtype=np.int64)
     for b in range(batch):
-        out[b] = _fps_fast(points[b], npoint)
+        out[b] = fps_numpy(points[b], npoint)
     return torch.from_numpy(out)
 
 
-def _fps_fast(points: np.ndarray, npoint: int) -> np.ndarray:
+def fps_numpy(points: np.ndarray, npoint: int) -> np.ndarray:
+    """The fast path of :func:`farthest_point_sample` for one cloud.
+
+    Args:
+        points: (N, 3) float32 coordinates.
+        npoint: the number of centroids, 1 <= npoint <= N (not checked here).
+
+    Returns:
+        (npoint,) int64 indices into N.
+    """
     num_points = points.shape[0]
     if npoint == num_points:
         return np.arange(num_points, dtype=np.int64)
@@ -264,27 +273,46 @@ def ball_query(
         dist, idx = d.topk(k, dim=-1, largest=False, sorted=True)
         idx = torch.where(dist < radius, idx, idx[..., :1])
     else:
-        idx = torch.from_numpy(_ball_query_fast(_numpy(xyz), _numpy(centroids), radius, k))
+        xyz_np, centroids_np = _numpy(xyz), _numpy(centroids)
+        idx = torch.from_numpy(
+            np.stack(
+                [ball_query_numpy(xyz_np[b], centroids_np[b], radius, k) for b in range(len(xyz))]
+            )
+        )
     if k < nsample:
         idx = torch.cat([idx, idx[..., :1].expand(*idx.shape[:2], nsample - k)], dim=-1)
     return idx
 
 
-def _ball_query_fast(xyz: np.ndarray, centroids: np.ndarray, radius: float, k: int) -> np.ndarray:
-    batch, num_points, _ = xyz.shape
-    out = np.empty((batch, centroids.shape[1], k), dtype=np.int64)
-    for b in range(batch):
-        tree = cKDTree(xyz[b], balanced_tree=False, compact_nodes=False)
-        _, idx = tree.query(
-            centroids[b], k=k, distance_upper_bound=radius, workers=_workers(len(centroids[b]), k)
-        )
-        idx = idx.reshape(-1, k)
-        empty = idx[:, 0] == num_points
-        if empty.any():  # no point within the radius: the nearest one everywhere
-            _, nearest = tree.query(centroids[b][empty], k=1)
-            idx[empty] = np.asarray(nearest).reshape(-1, 1)
-        out[b] = np.where(idx == num_points, idx[:, :1], idx)
-    return out
+def ball_query_numpy(
+    points: np.ndarray, centroids: np.ndarray, radius: float, nsample: int
+) -> np.ndarray:
+    """The fast path of :func:`ball_query` for one cloud (same contract, same indices).
+
+    Args:
+        points: (N, 3) coordinates.
+        centroids: (S, 3) query centres.
+        radius: the ball radius, > 0.
+        nsample: neighbours per centroid, >= 1; above N the slots are padded with slot 0.
+
+    Returns:
+        (S, nsample) int64 indices into N, nearest first.
+    """
+    num_points = points.shape[0]
+    k = min(nsample, num_points)
+    tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
+    _, idx = tree.query(
+        centroids, k=k, distance_upper_bound=radius, workers=_workers(len(centroids), k)
+    )
+    idx = idx.reshape(-1, k)
+    empty = idx[:, 0] == num_points
+    if empty.any():  # no point within the radius: the nearest one everywhere
+        _, nearest = tree.query(centroids[empty], k=1)
+        idx[empty] = np.asarray(nearest).reshape(-1, 1)
+    idx = np.where(idx == num_points, idx[:, :1], idx).astype(np.int64, copy=False)
+    if k < nsample:
+        idx = np.concatenate([idx, np.repeat(idx[:, :1], nsample - k, axis=1)], axis=1)
+    return idx
 
 
 # ----------------------------------------------------------------------------------------------
@@ -316,10 +344,16 @@ def three_nn(
     unknown_np, known_np = _numpy(unknown), _numpy(known)
     out = np.empty((unknown.shape[0], unknown.shape[1], k), dtype=np.int64)
     for b in range(unknown.shape[0]):
-        tree = cKDTree(known_np[b], balanced_tree=False, compact_nodes=False)
-        _, idx = tree.query(unknown_np[b], k=k, workers=_workers(len(unknown_np[b]), k))
-        out[b] = idx.reshape(-1, k)
+        out[b] = three_nn_numpy(unknown_np[b], known_np[b])
     return torch.from_numpy(out)
+
+
+def three_nn_numpy(unknown: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """The fast path of :func:`three_nn` for one cloud: (N, 3), (M, 3) -> (N, min(3, M)) int64."""
+    k = min(3, known.shape[0])
+    tree = cKDTree(known, balanced_tree=False, compact_nodes=False)
+    _, idx = tree.query(unknown, k=k, workers=_workers(len(unknown), k))
+    return idx.reshape(-1, k).astype(np.int64, copy=False)
 
 
 def interpolation_weights(
