@@ -20,6 +20,19 @@ test: true
 # the metric a sweep optimises (returned by run(cfg))
 optimized_metric: val/loss
 
+# Compute the network's neighbourhood indices (FPS, ball query, 3-NN: they depend only on the
+# points) in the DataLoader workers and pass them with each batch; the network's output is the
+# same (docs/training.md).
+precompute_neighbourhoods: true
+# Process settings (graspnet2.runtime.RuntimeConfig, docs/training.md):
+runtime:
+  # torch intra-op threads; null = torch's default (one per core)
+  torch_threads: null
+  # glibc reuses freed memory instead of unmapping it (CPU training about 15 % faster)
+  retain_freed_memory: true
+  # "fast" (default) or "reference": the training code before issue 12, for comparisons
+  train_path: fast
+
 # When the dataset directory has no shards: generate it first with the data-generation app
 # (stage=objects then stage=scenes on the embedded objects), with these overrides.
 generate_if_missing:

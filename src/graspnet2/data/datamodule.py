@@ -9,6 +9,11 @@ seeded by ``seed + epoch``) and then the samples through a buffer (seeded by see
 and worker); validation and test read in order. Resampling and jitter are seeded per sample
 (seed, epoch, key) so they do not depend on the number of workers.
 
+With a :class:`NeighbourhoodProvider` (the network's ``neighbourhood_plan``, given by the training
+pipeline), each worker also computes the network's neighbourhood indices of every sample right
+after preprocessing, and batches carry them (``SceneBatch.neighbourhoods``): the training process
+then only gathers and multiplies (docs/training.md).
+
 Under DDP every rank must produce the same number of batches or the collective operations hang.
 When the shards do not divide evenly (in count or in samples), each worker slot is cut to the
 smallest sample count that slot has on any rank, and the number of dropped samples is logged.
@@ -16,6 +21,7 @@ smallest sample count that slot has on any rank, and the number of dropped sampl
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import itertools
 import logging
@@ -23,7 +29,7 @@ import random
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import lightning as L
 import numpy as np
@@ -98,6 +104,21 @@ class SceneDataConfig:
             raise DataConfigError(f"on_error must be 'raise' or 'warn', got {self.on_error!r}")
 
 
+@runtime_checkable
+class NeighbourhoodProvider(Protocol):
+    """Per-sample work on the preprocessed points that batches carry to the network.
+
+    ``graspnet2.nn.NeighbourhoodPlan`` is one (the data layer does not import the network): its
+    ``sample`` runs in the DataLoader workers, its ``collate`` on each batch. It must be
+    picklable, and what ``collate`` returns must have ``to(device, non_blocking)`` and
+    ``pin_memory()``.
+    """
+
+    def sample(self, points: np.ndarray) -> Any: ...
+
+    def collate(self, items: Sequence[Any]) -> Any: ...
+
+
 # ---------------------------------------------------------------------------------- the batch
 @dataclass(frozen=True)
 class SceneBatch:
@@ -113,6 +134,8 @@ class SceneBatch:
         scale: (B,) float32 metres per unit.
         scene_id: B scene ids.
         view_index: B view indices.
+        neighbourhoods: the network's neighbourhood indices of ``points``
+            (``graspnet2.nn.Neighbourhoods``), when the DataModule has a provider; else None.
     """
 
     points: torch.Tensor
@@ -124,6 +147,7 @@ class SceneBatch:
     scale: torch.Tensor
     scene_id: list[str]
     view_index: list[int]
+    neighbourhoods: Any = None
 
     _TENSORS = ("points", "labels", "masks", "source", "segment", "centroid", "scale")
 
@@ -134,27 +158,48 @@ class SceneBatch:
     def __len__(self) -> int:
         return self.batch_size
 
-    def _map(self, fn: Callable[[torch.Tensor], torch.Tensor]) -> SceneBatch:
+    def _map(
+        self, fn: Callable[[torch.Tensor], torch.Tensor], hood: Callable[[Any], Any]
+    ) -> SceneBatch:
         tensors = {name: fn(getattr(self, name)) for name in self._TENSORS}
-        return SceneBatch(scene_id=list(self.scene_id), view_index=list(self.view_index), **tensors)
+        return SceneBatch(
+            scene_id=list(self.scene_id),
+            view_index=list(self.view_index),
+            neighbourhoods=None if self.neighbourhoods is None else hood(self.neighbourhoods),
+            **tensors,
+        )
 
     def to(self, device: torch.device | str, non_blocking: bool = False) -> SceneBatch:
         """A copy on ``device`` (Lightning calls this to move batches)."""
-        return self._map(lambda t: t.to(device, non_blocking=non_blocking))
+        return self._map(
+            lambda t: t.to(device, non_blocking=non_blocking),
+            lambda h: h.to(device, non_blocking=non_blocking),
+        )
 
     def pin_memory(self) -> SceneBatch:
         """A copy in pinned memory (the DataLoader calls this with ``pin_memory=True``)."""
-        return self._map(lambda t: t.pin_memory())
+        return self._map(lambda t: t.pin_memory(), lambda h: h.pin_memory())
 
 
-def collate_scenes(samples: Sequence[ProcessedSample]) -> SceneBatch:
-    """Stack processed samples of equal point count into a SceneBatch."""
+def collate_scenes(
+    samples: Sequence[ProcessedSample], neighbourhoods: NeighbourhoodProvider | None = None
+) -> SceneBatch:
+    """Stack processed samples of equal point count into a SceneBatch.
+
+    With ``neighbourhoods``, the samples' ``neighbourhoods`` (computed by its ``sample`` in the
+    workers) are collated by it into ``SceneBatch.neighbourhoods``.
+    """
     if not samples:
         raise DatasetError("cannot collate an empty batch")
 
     def stack(name: str, dtype: torch.dtype) -> torch.Tensor:
         return torch.from_numpy(np.stack([getattr(s, name) for s in samples])).to(dtype)
 
+    hood = None
+    if neighbourhoods is not None:
+        if any(s.neighbourhoods is None for s in samples):
+            raise DatasetError("collate_scenes got a provider but samples without neighbourhoods")
+        hood = neighbourhoods.collate([s.neighbourhoods for s in samples])
     return SceneBatch(
         points=stack("points", torch.float32),
         labels=stack("labels", torch.float32),
@@ -165,6 +210,7 @@ def collate_scenes(samples: Sequence[ProcessedSample]) -> SceneBatch:
         scale=torch.tensor([s.scale for s in samples], dtype=torch.float32),
         scene_id=[s.scene_id for s in samples],
         view_index=[s.view_index for s in samples],
+        neighbourhoods=hood,
     )
 
 
@@ -207,6 +253,8 @@ class SceneStream(IterableDataset):
         rank, world_size: this process's place in DDP.
         equalize: cut worker slots so that all ranks yield equally many samples (default: when
             ``world_size > 1``).
+        neighbourhoods: computes each sample's ``neighbourhoods`` after preprocessing (in the
+            worker), or None.
     """
 
     def __init__(
@@ -221,6 +269,7 @@ class SceneStream(IterableDataset):
         rank: int = 0,
         world_size: int = 1,
         equalize: bool | None = None,
+        neighbourhoods: NeighbourhoodProvider | None = None,
     ) -> None:
         super().__init__()
         if not shards:
@@ -241,6 +290,7 @@ class SceneStream(IterableDataset):
         self.rank = rank
         self.world_size = world_size
         self.equalize = world_size > 1 if equalize is None else equalize
+        self.neighbourhoods = neighbourhoods
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
@@ -285,7 +335,12 @@ class SceneStream(IterableDataset):
         stages.append(
             wds.map(
                 functools.partial(
-                    _process, config=self.preprocess, seed=self.seed, epoch=epoch, train=self.train
+                    _process,
+                    config=self.preprocess,
+                    seed=self.seed,
+                    epoch=epoch,
+                    train=self.train,
+                    neighbourhoods=self.neighbourhoods,
                 )
             )
         )
@@ -306,9 +361,18 @@ def _islice(src: Iterator[Any], stop: int) -> Iterator[Any]:
 
 
 def _process(
-    sample: SceneSample, *, config: PreprocessConfig, seed: int, epoch: int, train: bool
+    sample: SceneSample,
+    *,
+    config: PreprocessConfig,
+    seed: int,
+    epoch: int,
+    train: bool,
+    neighbourhoods: NeighbourhoodProvider | None = None,
 ) -> ProcessedSample:
-    return preprocess(sample, config, sample_rng(seed, sample.key, epoch), train=train)
+    processed = preprocess(sample, config, sample_rng(seed, sample.key, epoch), train=train)
+    if neighbourhoods is None:
+        return processed
+    return dataclasses.replace(processed, neighbourhoods=neighbourhoods.sample(processed.points))
 
 
 class _EpochDataLoader(DataLoader):
@@ -348,11 +412,22 @@ class SceneDataModule(L.LightningDataModule):
 
     Args:
         config: the data configuration.
+        neighbourhoods: per-sample neighbourhood indices to compute in the workers and carry
+            in batches (the network's ``neighbourhood_plan``; the training pipeline passes it),
+            or None.
     """
 
-    def __init__(self, config: SceneDataConfig) -> None:
+    def __init__(
+        self, config: SceneDataConfig, neighbourhoods: NeighbourhoodProvider | None = None
+    ) -> None:
         super().__init__()
+        if neighbourhoods is not None and not isinstance(neighbourhoods, NeighbourhoodProvider):
+            raise DataConfigError(
+                "neighbourhoods must have sample(points) and collate(items), got "
+                f"{type(neighbourhoods).__name__}"
+            )
         self.config = config
+        self.neighbourhoods = neighbourhoods
         self._manifest: DatasetManifest | None = None
 
     # Lightning calls prepare_data on one process per node, then setup everywhere.
@@ -439,6 +514,7 @@ class SceneDataModule(L.LightningDataModule):
             on_error=cfg.on_error,
             rank=rank,
             world_size=world_size,
+            neighbourhoods=self.neighbourhoods,
         )
 
     def dataloader(
@@ -449,7 +525,7 @@ class SceneDataModule(L.LightningDataModule):
         kwargs: dict[str, Any] = dict(
             batch_size=cfg.batch_size,
             num_workers=cfg.num_workers,
-            collate_fn=collate_scenes,
+            collate_fn=functools.partial(collate_scenes, neighbourhoods=self.neighbourhoods),
             pin_memory=cfg.pin_memory and torch.cuda.is_available(),
             persistent_workers=False,  # fresh dataset copies carry each epoch's seed
         )

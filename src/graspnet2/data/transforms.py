@@ -74,6 +74,8 @@ class ProcessedSample:
         index: (P,) int64 row of each point in the source sample (duplicates when N < P).
         centroid_world: (3,) float64, metres: the subtracted mean.
         scale: metres per unit (M).
+        neighbourhoods: what a :class:`graspnet2.data.datamodule.NeighbourhoodProvider`
+            computed from ``points`` (the network's neighbourhood indices), or None.
     """
 
     scene_id: str
@@ -86,6 +88,7 @@ class ProcessedSample:
     index: np.ndarray
     centroid_world: np.ndarray
     scale: float
+    neighbourhoods: Any = None
 
     @property
     def key(self) -> str:

@@ -113,8 +113,16 @@ class GraspLitModule(L.LightningModule):
 
     def model_step(self, batch: SceneBatch) -> tuple[GraspNetOutput, MultiMaskLoss]:
         """The output and the loss of one batch."""
-        output = self.net(batch.points)
+        output = self._net_on(batch)
         return output, self.loss_fn(output, batch.labels, batch.masks)
+
+    def _net_on(self, batch: SceneBatch) -> GraspNetOutput:
+        # Batches from a DataModule with the network's neighbourhood plan carry the indices the
+        # network would otherwise compute itself (same values, computed in the workers).
+        hood = getattr(batch, "neighbourhoods", None)
+        if hood is None:
+            return self.net(batch.points)
+        return self.net(batch.points, neighbourhoods=hood)
 
     # -------------------------------------------------------------------------------- steps
     def training_step(self, batch: SceneBatch, batch_idx: int) -> Tensor:
@@ -132,8 +140,9 @@ class GraspLitModule(L.LightningModule):
         self, batch: SceneBatch | Tensor, batch_idx: int, dataloader_idx: int = 0
     ) -> GraspNetOutput:
         """The network output for a SceneBatch or a points tensor (B, N, 3)."""
-        points = batch if isinstance(batch, Tensor) else batch.points
-        return self.net(points)
+        if isinstance(batch, Tensor):
+            return self.net(batch)
+        return self._net_on(batch)
 
     def _eval_step(self, stage: str, metrics: GraspMetrics, batch: SceneBatch) -> None:
         output, loss = self.model_step(batch)

@@ -97,11 +97,30 @@ def build_module(cfg: DictConfig):
     )
 
 
+def neighbourhood_plan(cfg: DictConfig, module: Any) -> Any:
+    """The network's neighbourhood plan when ``precompute_neighbourhoods`` (else None): the
+    DataLoader workers then compute FPS / ball query / 3-NN of every sample (docs/training.md)."""
+    if not cfg.get("precompute_neighbourhoods", False):
+        return None
+    return getattr(getattr(module, "net", None), "neighbourhood_plan", None)
+
+
+def apply_runtime_config(cfg: DictConfig) -> None:
+    """Threads, allocator and training path of this process (``cfg.runtime``)."""
+    from graspnet2.runtime import RuntimeConfig, apply_runtime
+
+    apply_runtime(to_dataclass(RuntimeConfig, cfg.get("runtime") or {}, "runtime"))
+
+
 def run(cfg: DictConfig) -> dict[str, float]:
     L.seed_everything(int(cfg.seed), workers=True)
+    apply_runtime_config(cfg)
     ensure_dataset(cfg)
-    datamodule = instantiate(cfg.data)
     module = build_module(cfg)
+    # a partial, then the plan: instantiate() would turn the plan into a config node
+    datamodule = instantiate(cfg.data, _partial_=True)(
+        neighbourhoods=neighbourhood_plan(cfg, module)
+    )
     callbacks = [instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c]
     loggers = [instantiate(c) for c in (cfg.get("logger") or {}).values() if c]
     trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
