@@ -3,10 +3,13 @@
 Writes outputs/bench/network.json: forward latency at batch 1 and 8192 points in
 ``torch.inference_mode`` for the fast op path and the pure-torch reference, measured in the same
 run and interleaved (so that load from other processes hits both alike); a per-stage and per-op
-breakdown of both; the pre-projection ablation; training samples per second at batch 8
-(forward + backward + SGD step on a dummy loss); parameter count and checkpoint size.
+breakdown of both; the pre-projection ablation; training samples per second at batch 8 x 8192
+(neighbourhoods + forward + backward + SGD step on a dummy loss) of the fast training path
+(``train.samples_per_s``) and of the training code before issue 12
+(``train.reference_samples_per_s``), interleaved, with wall and CPU times, the phases, an op
+profile and the data loading time per batch (issue 12); parameter count and checkpoint size.
 
-    python bench/network.py [--runs 20] [--threads 2,1] [--train-steps 5]
+    python bench/network.py [--runs 20] [--threads 2,1] [--train-steps 7]
 
 The input is a synthetic scene (spheres on a ground plane, graspnet2.data.synthetic) put through
 the paper's preprocessing (centre, scale by M = 0.33, 8192 points), so that neighbourhoods have a
@@ -32,9 +35,12 @@ from _machine import machine_info  # bench/_machine.py
 
 from graspnet2.data.synthetic import random_scene_sample
 from graspnet2.data.transforms import PreprocessConfig, preprocess
+from graspnet2 import runtime
 from graspnet2.nn import GraspNet, GraspNetConfig, count_parameters
 from graspnet2.nn import modules as nn_modules
 from graspnet2.nn import pointnet2_ops as ops
+from graspnet2.nn import train_ops
+from graspnet2.nn.neighbourhoods import NeighbourhoodPlan
 
 REPO = Path(__file__).resolve().parents[1]
 OPS = (
@@ -165,39 +171,189 @@ def latency(net: GraspNet, x: torch.Tensor, runs: int, variants: dict) -> dict[s
     return {name: stats_ms(t) for name, t in times.items()}
 
 
-def train_rate(config: GraspNetConfig, batch: int, steps: int, seed: int) -> dict[str, float]:
-    torch.manual_seed(seed)
-    net = GraspNet(config).train()
-    opt = torch.optim.SGD(net.parameters(), lr=1e-4, momentum=0.9, weight_decay=2**-5)
-    x = scene_batch(batch, seed)
+def _dummy_loss(out) -> torch.Tensor:
+    return (
+        out.score.square().mean()
+        + out.category_logits.square().mean()
+        + (1 - out.normal[..., 2]).mean()
+        + (1 - out.rotation_projected[..., 0] ** 2).mean()
+    )
 
-    def step() -> None:
-        out = net(x)
-        loss = (
-            out.score.square().mean()
-            + out.category_logits.square().mean()
-            + (1 - out.normal[..., 2]).mean()
-            + (1 - out.rotation_projected[..., 0] ** 2).mean()
-        )
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
 
-    step()  # warm-up
-    times = []
+class TrainStep:
+    """One SGD step of the paper network on a fixed batch, on the fast or the reference path.
+
+    ``"reference"``: the training code before issue 12 (index ops inside the forward pass,
+    ``amax`` pooling, Bernoulli dropout, gathers) with glibc's default allocator.
+    ``"fast"``: the default of train.py: the neighbourhood indices computed from the batch by
+    the NeighbourhoodPlan (here in the timed step, in this process: in train.py the DataLoader
+    workers do it), the fast training path and the allocator that keeps freed memory.
+    ``"fast_given"``: the fast path with the indices computed beforehand (what the training
+    process pays when the workers keep up).
+    """
+
+    def __init__(self, config: GraspNetConfig, batch: int, seed: int) -> None:
+        torch.manual_seed(seed)
+        self.net = GraspNet(config).train()
+        self.opt = torch.optim.SGD(self.net.parameters(), lr=1e-4, momentum=0.9, weight_decay=2e-5)
+        self.x = scene_batch(batch, seed)
+        self.plan = self.net.neighbourhood_plan
+        self.given = self.plan.batch(self.x)
+
+    def __call__(self, variant: str, phases: dict[str, list[float]] | None = None) -> None:
+        fast = variant != "reference"
+        runtime.retain_freed_memory(fast)  # the reference runs with glibc's defaults
+        marks = [time.perf_counter()]
+        with train_ops.use_train_path("fast" if fast else "reference"):
+            hood = None
+            if variant == "fast":
+                hood = self.plan.batch(self.x)
+            elif variant == "fast_given":
+                hood = self.given
+            marks.append(time.perf_counter())
+            loss = _dummy_loss(self.net(self.x, neighbourhoods=hood))
+            marks.append(time.perf_counter())
+            self.opt.zero_grad(set_to_none=True)
+            loss.backward()
+            marks.append(time.perf_counter())
+            self.opt.step()
+            marks.append(time.perf_counter())
+        if phases is not None:
+            for name, a, b in zip(PHASES, marks[:-1], marks[1:], strict=True):
+                phases[name].append(b - a)
+
+
+PHASES = ("neighbourhoods", "forward_and_loss", "backward", "optimizer")
+
+
+def train_rates(config: GraspNetConfig, batch: int, steps: int, seed: int) -> dict:
+    """Interleaved training steps of the fast path and the reference (same batch, same run)."""
+    step = TrainStep(config, batch, seed)
+    variants = ("reference", "fast", "fast_given")
+    wall: dict[str, list[float]] = {v: [] for v in variants}
+    cpu: dict[str, list[float]] = {v: [] for v in variants}
+    phases = {v: {p: [] for p in PHASES} for v in variants}
+    for v in variants:  # warm-up
+        step(v)
     for _ in range(steps):
-        t0 = time.perf_counter()
-        step()
-        times.append(time.perf_counter() - t0)
-    med = float(np.median(times))
-    return {
+        for v in variants:
+            t0, c0 = time.perf_counter(), time.process_time()
+            step(v, phases[v])
+            wall[v].append(time.perf_counter() - t0)
+            cpu[v].append(time.process_time() - c0)
+    runtime.retain_freed_memory(True)
+    med = {v: float(np.median(wall[v])) for v in variants}
+    med_cpu = {v: float(np.median(cpu[v])) for v in variants}
+    out = {
         "batch": batch,
+        "points": int(step.x.shape[1]),
         "steps": steps,
-        "step_median_s": med,
-        "step_min_s": float(np.min(times)),
-        "samples_per_s": batch / med,
+        "samples_per_s": batch / med["fast"],
+        "reference_samples_per_s": batch / med["reference"],
+        "speedup": med["reference"] / med["fast"],
+        "samples_per_s_neighbourhoods_given": batch / med["fast_given"],
+        "step_median_s": med["fast"],
+        "reference_step_median_s": med["reference"],
+        "step_cpu_median_s": med_cpu["fast"],
+        "reference_step_cpu_median_s": med_cpu["reference"],
+        "speedup_cpu_time": med_cpu["reference"] / med_cpu["fast"],
+        "phases_median_ms": {
+            v: {p: float(np.median(t)) * 1e3 for p, t in phases[v].items()} for v in variants
+        },
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
+    out["ops_ms"] = {v: op_profile(step, v) for v in ("reference", "fast_given")}
+    out["reference_index_ops_ms"] = reference_index_ops(step)
+    return out
+
+
+#: torch profiler op names -> what the docs call them (the rest is "other").
+OP_GROUPS = {
+    "matmul (GEMM, sparse interpolation)": ("aten::mm", "aten::addmm", "aten::bmm"),
+    "batch norm forward": ("aten::native_batch_norm",),
+    "batch norm backward": ("aten::native_batch_norm_backward",),
+    "ReLU forward and backward": ("aten::clamp_min_", "aten::clamp_min", "aten::threshold_backward"),
+    "max-pool forward and backward": ("aten::amax", "aten::max_pool2d_with_indices", "aten::eq",
+                                      "aten::scatter_", "aten::sum"),
+    "gathers and scatters": ("aten::index_select", "aten::index_add_", "aten::scatter_add_",
+                             "aten::index"),
+    "dropout mask": ("aten::bernoulli_", "aten::random_", "aten::ge"),
+    "elementwise (mul, copy, fill, ...)": ("aten::mul", "aten::mul_", "aten::copy_", "aten::fill_",
+                                            "aten::add", "aten::add_", "aten::sub", "aten::div",
+                                            "aten::addcmul_", "aten::div_", "aten::neg"),
+}
+
+
+def op_profile(step: TrainStep, variant: str) -> dict[str, float]:
+    """Self CPU time (ms, summed over threads' ops) of one step by op group (torch profiler)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    step(variant)
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        step(variant)
+    groups: dict[str, float] = defaultdict(float)
+    lookup = {name: g for g, names in OP_GROUPS.items() for name in names}
+    total = 0.0
+    for e in prof.key_averages():
+        if not e.key.startswith("aten::"):  # autograd and optimizer frames hold no own work
+            continue
+        ms = e.self_cpu_time_total / 1e3
+        total += ms
+        groups[lookup.get(e.key, "other")] += ms
+    return {"total": total, **{k: v for k, v in sorted(groups.items(), key=lambda kv: -kv[1])}}
+
+
+def reference_index_ops(step: TrainStep) -> dict[str, float]:
+    """Time of the index ops inside one reference step (FPS, ball query, 3-NN), in ms."""
+    names = ("farthest_point_sample", "ball_query", "three_nn")
+    totals: dict[str, float] = defaultdict(float)
+    original = nn_modules.ops
+    wrapped = {}
+    for name in names:
+        fn = getattr(ops, name)
+
+        def timed(*args, _fn=fn, _name=name, **kwargs):
+            t0 = time.perf_counter()
+            out = _fn(*args, **kwargs)
+            totals[_name] += time.perf_counter() - t0
+            return out
+
+        wrapped[name] = timed
+    nn_modules.ops = types.SimpleNamespace(
+        **{k: getattr(ops, k) for k in dir(ops) if not k.startswith("__")} | wrapped
+    )
+    try:
+        step("reference")
+    finally:
+        nn_modules.ops = original
+    return {k: v * 1e3 for k, v in totals.items()}
+
+
+def data_loading(config: GraspNetConfig, batch: int, batches: int) -> dict[str, float]:
+    """Per-batch time of reading, preprocessing and collating synthetic scene shards in this
+    process (num_workers 0), without and with the neighbourhood indices, in ms."""
+    import tempfile
+
+    from graspnet2.data.datamodule import SceneDataConfig, SceneDataModule
+    from graspnet2.data.synthetic import write_synthetic_dataset
+
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        scenes = batch * batches // 2
+        write_synthetic_dataset(tmp, scenes={"train": scenes, "val": 1, "test": 1},
+                                num_points=9000, scenes_per_shard=scenes)
+        for name, plan in (("collate", None), ("collate_with_neighbourhoods",
+                                               NeighbourhoodPlan(config.backbone))):
+            dm = SceneDataModule(
+                SceneDataConfig(root=Path(tmp), batch_size=batch, num_workers=0,
+                                shuffle_buffer=0), neighbourhoods=plan)
+            times = []
+            t0 = time.perf_counter()
+            for _ in dm.train_dataloader():
+                times.append(time.perf_counter() - t0)
+                t0 = time.perf_counter()
+            out[name] = float(np.median(times)) * 1e3
+    return out
 
 
 def main() -> None:
@@ -212,7 +368,7 @@ def main() -> None:
         "for the breakdown and training",
     )
     parser.add_argument("--train-batch", type=int, default=8)
-    parser.add_argument("--train-steps", type=int, default=5)
+    parser.add_argument("--train-steps", type=int, default=7)
     parser.add_argument("--config", type=Path, default=REPO / "conf" / "model" / "paper.yaml")
     parser.add_argument("--out", type=Path, default=REPO / "outputs" / "bench" / "network.json")
     args = parser.parse_args()
@@ -263,7 +419,8 @@ def main() -> None:
             "torch_reference": breakdown(net, x, "torch", max(2, args.breakdown_runs // 3)),
         },
     }
-    result["train"] = train_rate(config, args.train_batch, args.train_steps, seed=1)
+    result["train"] = train_rates(config, args.train_batch, args.train_steps, seed=1)
+    result["train"]["data_loading_ms_per_batch"] = data_loading(config, args.train_batch, 3)
     result["machine"]["loadavg_after"] = os.getloadavg()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
@@ -281,8 +438,15 @@ def main() -> None:
         print(f"  {impl}: " + ", ".join(f"{k} {v:.1f}" for k, v in rows.items()))
     tr = result["train"]
     print(
-        f"train batch {tr['batch']}: {tr['samples_per_s']:.2f} samples/s "
-        f"({tr['step_median_s']:.2f} s/step, peak RSS {tr['peak_rss_mb']:.0f} MB)\n"
+        f"train batch {tr['batch']} x {tr['points']}: fast {tr['samples_per_s']:.2f} samples/s "
+        f"({tr['step_median_s']:.2f} s/step), reference {tr['reference_samples_per_s']:.2f} "
+        f"samples/s ({tr['reference_step_median_s']:.2f} s/step): x{tr['speedup']:.2f} "
+        f"(CPU time x{tr['speedup_cpu_time']:.2f}); indices given: "
+        f"{tr['samples_per_s_neighbourhoods_given']:.2f} samples/s\n"
+        f"  phases (ms): {json.dumps(tr['phases_median_ms'])}\n"
+        f"  ops (ms): {json.dumps(tr['ops_ms'])}\n"
+        f"  data loading (ms/batch): {tr['data_loading_ms_per_batch']}; peak RSS "
+        f"{tr['peak_rss_mb']:.0f} MB\n"
         f"load average before {load_before}, after {result['machine']['loadavg_after']}\n"
         f"-> {args.out}"
     )
