@@ -33,13 +33,12 @@ import numpy as np
 import torch
 from _machine import machine_info  # bench/_machine.py
 
+from graspnet2 import runtime
 from graspnet2.data.synthetic import random_scene_sample
 from graspnet2.data.transforms import PreprocessConfig, preprocess
-from graspnet2 import runtime
-from graspnet2.nn import GraspNet, GraspNetConfig, count_parameters
+from graspnet2.nn import GraspNet, GraspNetConfig, count_parameters, train_ops
 from graspnet2.nn import modules as nn_modules
 from graspnet2.nn import pointnet2_ops as ops
-from graspnet2.nn import train_ops
 from graspnet2.nn.neighbourhoods import NeighbourhoodPlan
 
 REPO = Path(__file__).resolve().parents[1]
@@ -272,15 +271,38 @@ OP_GROUPS = {
     "matmul (GEMM, sparse interpolation)": ("aten::mm", "aten::addmm", "aten::bmm"),
     "batch norm forward": ("aten::native_batch_norm",),
     "batch norm backward": ("aten::native_batch_norm_backward",),
-    "ReLU forward and backward": ("aten::clamp_min_", "aten::clamp_min", "aten::threshold_backward"),
-    "max-pool forward and backward": ("aten::amax", "aten::max_pool2d_with_indices", "aten::eq",
-                                      "aten::scatter_", "aten::sum"),
-    "gathers and scatters": ("aten::index_select", "aten::index_add_", "aten::scatter_add_",
-                             "aten::index"),
+    "ReLU forward and backward": (
+        "aten::clamp_min_",
+        "aten::clamp_min",
+        "aten::threshold_backward",
+    ),
+    "max-pool forward and backward": (
+        "aten::amax",
+        "aten::max_pool2d_with_indices",
+        "aten::eq",
+        "aten::scatter_",
+        "aten::sum",
+    ),
+    "gathers and scatters": (
+        "aten::index_select",
+        "aten::index_add_",
+        "aten::scatter_add_",
+        "aten::index",
+    ),
     "dropout mask": ("aten::bernoulli_", "aten::random_", "aten::ge"),
-    "elementwise (mul, copy, fill, ...)": ("aten::mul", "aten::mul_", "aten::copy_", "aten::fill_",
-                                            "aten::add", "aten::add_", "aten::sub", "aten::div",
-                                            "aten::addcmul_", "aten::div_", "aten::neg"),
+    "elementwise (mul, copy, fill, ...)": (
+        "aten::mul",
+        "aten::mul_",
+        "aten::copy_",
+        "aten::fill_",
+        "aten::add",
+        "aten::add_",
+        "aten::sub",
+        "aten::div",
+        "aten::addcmul_",
+        "aten::div_",
+        "aten::neg",
+    ),
 }
 
 
@@ -340,13 +362,20 @@ def data_loading(config: GraspNetConfig, batch: int, batches: int) -> dict[str, 
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         scenes = batch * batches // 2
-        write_synthetic_dataset(tmp, scenes={"train": scenes, "val": 1, "test": 1},
-                                num_points=9000, scenes_per_shard=scenes)
-        for name, plan in (("collate", None), ("collate_with_neighbourhoods",
-                                               NeighbourhoodPlan(config.backbone))):
+        write_synthetic_dataset(
+            tmp,
+            scenes={"train": scenes, "val": 1, "test": 1},
+            num_points=9000,
+            scenes_per_shard=scenes,
+        )
+        for name, plan in (
+            ("collate", None),
+            ("collate_with_neighbourhoods", NeighbourhoodPlan(config.backbone)),
+        ):
             dm = SceneDataModule(
-                SceneDataConfig(root=Path(tmp), batch_size=batch, num_workers=0,
-                                shuffle_buffer=0), neighbourhoods=plan)
+                SceneDataConfig(root=Path(tmp), batch_size=batch, num_workers=0, shuffle_buffer=0),
+                neighbourhoods=plan,
+            )
             times = []
             t0 = time.perf_counter()
             for _ in dm.train_dataloader():

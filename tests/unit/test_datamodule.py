@@ -38,6 +38,7 @@ from graspnet2.data.transforms import (
 )
 
 NUM_POINTS = 200
+REPO = Path(__file__).resolve().parents[2]
 
 
 # ================================================================================ transforms
@@ -529,3 +530,52 @@ def test_extra_roots_read_two_datasets_with_colliding_scene_ids(
     assert len(_keys(dm.dataloader("test"))) == 4 + 4
     with pytest.raises(DataConfigError, match="list of directories"):
         SceneDataConfig(root=dataset, extra_roots=str(other))  # type: ignore[arg-type]
+
+
+# ======================================================================= neighbourhoods (issue 12)
+def _tiny_plan():
+    from graspnet2.nn import GraspNetConfig
+    from graspnet2.nn.neighbourhoods import NeighbourhoodPlan
+
+    return NeighbourhoodPlan(GraspNetConfig.from_yaml(REPO / "conf" / "model" / "tiny.yaml").backbone)
+
+
+@pytest.mark.parametrize("num_workers", [0, 2])
+def test_batches_carry_the_networks_neighbourhoods(dataset: Path, num_workers: int) -> None:
+    plan = _tiny_plan()
+    dm = SceneDataModule(
+        SceneDataConfig(
+            root=dataset, batch_size=3, num_workers=num_workers,
+            preprocess=PreprocessConfig(num_points=NUM_POINTS), seed=11,
+        ),
+        neighbourhoods=plan,
+    )  # fmt: skip
+    batches = list(dm.val_dataloader())
+    assert batches
+    for batch in batches:
+        want = plan.batch(batch.points)
+        for got, ref in zip(
+            (*batch.neighbourhoods.groups, *batch.neighbourhoods.neighbours),
+            (*want.groups, *want.neighbours),
+            strict=True,
+        ):
+            torch.testing.assert_close(got, ref, rtol=0, atol=0)
+        moved = batch.to("cpu")
+        assert moved.neighbourhoods.batch_size == batch.batch_size
+    without = next(iter(_module(dataset, num_workers=0).val_dataloader()))
+    assert without.neighbourhoods is None
+
+
+def test_neighbourhoods_must_be_a_provider(dataset: Path) -> None:
+    with pytest.raises(DataConfigError, match="sample\\(points\\) and collate"):
+        SceneDataModule(SceneDataConfig(root=dataset), neighbourhoods={"sa": []})
+
+
+def test_stream_without_webdataset_reads_every_sample_once(dataset: Path, monkeypatch) -> None:
+    from graspnet2.data import datamodule
+
+    with_wds = sorted(_keys(_module(dataset, num_workers=0).train_dataloader()))
+    monkeypatch.setattr(datamodule, "wds", None)
+    plain = _keys(_module(dataset, num_workers=0).train_dataloader())
+    assert sorted(plain) == with_wds and len(set(plain)) == len(plain)
+    assert plain == _keys(_module(dataset, num_workers=0).train_dataloader())  # seeded

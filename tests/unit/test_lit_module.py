@@ -466,3 +466,27 @@ def test_training_step_with_the_tiny_graspnet(repo_root):
     trainer.fit(module, train_dataloaders=_loader(batch, 3), val_dataloaders=_loader(batch))
     assert math.isfinite(float(trainer.callback_metrics["train/loss"]))
     assert "val/rotation_angle_deg" in trainer.callback_metrics
+
+
+def test_batches_with_neighbourhoods_reach_the_network():
+    """SceneBatch.neighbourhoods (computed in the DataLoader workers) go to the GraspNet and
+    give the same loss as the network computing them itself."""
+    import dataclasses
+
+    from graspnet2.nn import GraspNet, GraspNetConfig
+
+    torch.manual_seed(0)
+    net = GraspNet(GraspNetConfig.from_yaml(Path(__file__).parents[2] / "conf/model/tiny.yaml"))
+    module = GraspLitModule(net).eval()
+    batch = synthetic_batch(seed=4)
+    with_hood = dataclasses.replace(
+        batch, neighbourhoods=net.neighbourhood_plan.batch(batch.points)
+    )
+    _, plain = module.model_step(batch)
+    _, given = module.model_step(with_hood)
+    torch.testing.assert_close(given.total, plain.total, rtol=0, atol=0)
+    module.train()
+    torch.manual_seed(1)
+    loss = module.training_step(with_hood, 0)
+    loss.backward()
+    assert all(p.grad is not None for p in net.parameters())

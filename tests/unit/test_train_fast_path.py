@@ -24,9 +24,8 @@ from torch import nn
 from graspnet2.data.synthetic import random_scene_sample
 from graspnet2.data.transforms import PreprocessConfig, preprocess
 from graspnet2.losses import LossConfig, multi_mask_loss
-from graspnet2.nn import GraspNet, GraspNetConfig
+from graspnet2.nn import GraspNet, GraspNetConfig, train_ops
 from graspnet2.nn import pointnet2_ops as ops
-from graspnet2.nn import train_ops
 from graspnet2.nn.errors import NetworkError
 from graspnet2.nn.neighbourhoods import NeighbourhoodPlan
 
@@ -208,3 +207,30 @@ def test_train_path_switch() -> None:
     assert train_ops.fast_training()
     with pytest.raises(NetworkError, match="unknown training path"):
         train_ops.set_train_path("turbo")  # type: ignore[arg-type]
+
+
+def test_plan_without_fpsample_uses_exact_fps(monkeypatch) -> None:
+    monkeypatch.setattr(ops, "fpsample", None)
+    xyz = clouds(1, 300)
+    hood = NeighbourhoodPlan(TINY.backbone).batch(xyz)
+    with ops.use_impl("torch"):
+        want = ops.farthest_point_sample(xyz, TINY.backbone.sa[0].npoint)
+    torch.testing.assert_close(hood.centroids[0], want, rtol=0, atol=0)
+
+
+def test_runtime_settings() -> None:
+    from graspnet2 import runtime
+
+    assert runtime.retain_freed_memory(True) in (True, False)
+    assert runtime.retain_freed_memory(False) in (True, False)
+    with pytest.raises(runtime.RuntimeConfigError, match="torch_threads"):
+        runtime.RuntimeConfig(torch_threads=0)
+    with pytest.raises(runtime.RuntimeConfigError, match="train_path"):
+        runtime.RuntimeConfig(train_path="turbo")
+    threads = torch.get_num_threads()
+    try:
+        runtime.apply_runtime(runtime.RuntimeConfig(torch_threads=1, train_path="reference"))
+        assert torch.get_num_threads() == 1 and not train_ops.fast_training()
+    finally:
+        runtime.apply_runtime(runtime.RuntimeConfig(torch_threads=threads))
+    assert train_ops.fast_training()

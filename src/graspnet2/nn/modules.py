@@ -17,7 +17,6 @@ from graspnet2.nn import pointnet2_ops as ops
 from graspnet2.nn import train_ops
 from graspnet2.nn.config import FPStageSpec, SAStageSpec
 
-
 #: Layers with fewer input channels than this use the weight-gradient orientation of
 #: :meth:`SharedMLP._layer` on the fast training path.
 NARROW_INPUT = 8

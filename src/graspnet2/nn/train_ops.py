@@ -159,11 +159,7 @@ def dropout(x: torch.Tensor, p: float, training: bool) -> torch.Tensor:
     """
     if not training or p == 0:
         return x
-    if (
-        not fast_training()
-        or x.device.type != "cpu"
-        or p * _BYTE_LEVELS != int(p * _BYTE_LEVELS)
-    ):
+    if not fast_training() or x.device.type != "cpu" or p * _BYTE_LEVELS != int(p * _BYTE_LEVELS):
         return F.dropout(x, p, training=True)
     # The kept entries' scale as a float tensor: one multiplication forward and one backward
     # (a bool mask would be converted to float in both).

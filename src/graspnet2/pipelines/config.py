@@ -6,8 +6,6 @@ import dataclasses
 import typing
 from typing import Any, TypeVar
 
-from omegaconf import DictConfig, OmegaConf
-
 from graspnet2.exceptions import Graspnet2Error
 
 T = TypeVar("T")
@@ -18,10 +16,13 @@ class ConfigError(Graspnet2Error, ValueError):
 
 
 def to_container(node: Any) -> Any:
-    """A resolved plain-Python copy of a config node (dicts, lists, scalars)."""
-    if isinstance(node, DictConfig) or OmegaConf.is_config(node):
-        return OmegaConf.to_container(node, resolve=True)
-    return node
+    """A resolved plain-Python copy of a config node (dicts, lists, scalars); plain values as
+    they are (omegaconf is imported only for config nodes, so plain dicts need no Hydra)."""
+    if not type(node).__module__.startswith("omegaconf"):
+        return node
+    from omegaconf import OmegaConf
+
+    return OmegaConf.to_container(node, resolve=True)
 
 
 def to_dataclass(cls: type[T], node: Any, where: str = "") -> T:

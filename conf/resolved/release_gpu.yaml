@@ -1,0 +1,162 @@
+# GENERATED, do not edit: conf/experiment/release_gpu.yaml resolved for machines without Hydra
+# (scripts/train_resolved.py; tests/integration/test_train_gpu_recipe.py keeps it in sync). Regenerate:
+#   python train.py +experiment=release_gpu paths.output_dir=outputs paths.root_dir=. \
+#     run_dir=outputs/release_gpu/run --cfg job --resolve > conf/resolved/release_gpu.yaml
+paths:
+  output_dir: outputs
+  root_dir: .
+data:
+  _target_: graspnet2.data.datamodule.SceneDataModule
+  config:
+    _target_: graspnet2.data.datamodule.SceneDataConfig
+    root: outputs/urdf/dataset
+    extra_roots:
+    - outputs/ycb/dataset
+    batch_size: 8
+    num_workers: 8
+    shuffle_buffer: 100
+    seed: 0
+    on_error: raise
+    pin_memory: true
+    preprocess:
+      _target_: graspnet2.data.transforms.PreprocessConfig
+      num_points: 8192
+      scale_m: 0.33
+      jitter_std_m: 0.001
+      center: true
+      keep_labelled: true
+model:
+  backbone:
+    sa:
+    - npoint: 1024
+      radius: 0.1
+      nsample: 32
+      mlp:
+      - 32
+      - 32
+      - 64
+    - npoint: 256
+      radius: 0.3
+      nsample: 32
+      mlp:
+      - 64
+      - 64
+      - 128
+    - npoint: 64
+      radius: 0.5
+      nsample: 32
+      mlp:
+      - 128
+      - 128
+      - 256
+    - npoint: 16
+      radius: 1.0
+      nsample: 32
+      mlp:
+      - 256
+      - 256
+      - 512
+    fp:
+    - mlp:
+      - 256
+      - 256
+    - mlp:
+      - 256
+      - 256
+    - mlp:
+      - 256
+      - 128
+    - mlp:
+      - 128
+      - 128
+      - 128
+  head:
+    hidden: 128
+    dropout: 0.5
+lit:
+  loss:
+    category_loss: bce
+    normalization: mask
+    mask_floor: 1.0
+    eps: 1.0e-06
+    category_pos_weight: 100.0
+    weights:
+      score: 1.0
+      category: 1.0
+      normal: 1.0
+      rotation: 1.0
+  optimizer:
+    name: adam
+    lr: 0.001
+    momentum: 0.9
+    weight_decay: 0.0
+    betas:
+    - 0.9
+    - 0.999
+    nesterov: false
+  scheduler: null
+  category_threshold: 0.5
+trainer:
+  _target_: lightning.Trainer
+  accelerator: gpu
+  devices: 1
+  max_epochs: 100
+  max_steps: -1
+  log_every_n_steps: 50
+  check_val_every_n_epoch: 1
+  gradient_clip_val: null
+  deterministic: false
+  default_root_dir: outputs/release_gpu/run
+  precision: 32-true
+  max_time: null
+callbacks:
+  model_checkpoint:
+    _target_: lightning.pytorch.callbacks.ModelCheckpoint
+    dirpath: outputs/release_gpu/run/checkpoints
+    filename: epoch{epoch:03d}-step{step:06d}
+    monitor: val/loss
+    mode: min
+    save_top_k: 2
+    save_last: true
+    auto_insert_metric_name: false
+  rerun_predictions:
+    _target_: graspnet2.vis.rerun_callback.RerunPredictionCallback
+    out_dir: outputs/release_gpu/run/rerun
+    num_samples: 2
+    max_grasps: 60
+    every_n_epochs: 1
+  lr_monitor:
+    _target_: lightning.pytorch.callbacks.LearningRateMonitor
+    logging_interval: epoch
+logger:
+  csv:
+    _target_: lightning.pytorch.loggers.CSVLogger
+    save_dir: outputs/release_gpu/run
+    name: csv
+gripper:
+  name: paper_lowcost_60mm
+  max_opening_m: 0.06
+  finger_length_m: 0.045
+  finger_width_m: 0.02
+  finger_thickness_m: 0.008
+  palm_thickness_m: 0.02
+  palm_width_m: 0.03
+  palm_length_m: null
+  max_grip_force_n: 40.0
+run_name: release_gpu
+seed: 0
+ckpt_path: null
+test: true
+optimized_metric: val/loss
+precompute_neighbourhoods: true
+runtime:
+  torch_threads: null
+  retain_freed_memory: true
+  train_path: fast
+generate_if_missing:
+  enabled: false
+  run_name: release_gpu
+  overrides:
+  - objects.limit=20
+  - num_scenes=40
+run_dir: outputs/release_gpu/run
