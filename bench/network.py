@@ -232,6 +232,8 @@ def train_rates(config: GraspNetConfig, batch: int, steps: int, seed: int) -> di
     wall: dict[str, list[float]] = {v: [] for v in variants}
     cpu: dict[str, list[float]] = {v: [] for v in variants}
     phases = {v: {p: [] for p in PHASES} for v in variants}
+    gemms, gemm_flop = step_gemms(step)
+    gemm_wall: list[float] = []
     for v in variants:  # warm-up
         step(v)
     for _ in range(steps):
@@ -240,6 +242,10 @@ def train_rates(config: GraspNetConfig, batch: int, steps: int, seed: int) -> di
             step(v, phases[v])
             wall[v].append(time.perf_counter() - t0)
             cpu[v].append(time.process_time() - c0)
+        t0 = time.perf_counter()
+        for a, b in gemms:
+            torch.mm(a, b)
+        gemm_wall.append(time.perf_counter() - t0)
     runtime.retain_freed_memory(True)
     med = {v: float(np.median(wall[v])) for v in variants}
     med_cpu = {v: float(np.median(cpu[v])) for v in variants}
@@ -256,6 +262,12 @@ def train_rates(config: GraspNetConfig, batch: int, steps: int, seed: int) -> di
         "step_cpu_median_s": med_cpu["fast"],
         "reference_step_cpu_median_s": med_cpu["reference"],
         "speedup_cpu_time": med_cpu["reference"] / med_cpu["fast"],
+        # the dense matrix products of one fast step alone, back to back, in the same loop:
+        # what no rewrite of the same float32 maths can go below
+        "gemm_gflop_per_step": gemm_flop / 1e9,
+        "gemm_only_step_median_s": float(np.median(gemm_wall)),
+        "gemm_only_samples_per_s": batch / float(np.median(gemm_wall)),
+        "max_speedup_at_zero_overhead": med["reference"] / float(np.median(gemm_wall)),
         "phases_median_ms": {
             v: {p: float(np.median(t)) * 1e3 for p, t in phases[v].items()} for v in variants
         },
@@ -264,6 +276,34 @@ def train_rates(config: GraspNetConfig, batch: int, steps: int, seed: int) -> di
     out["ops_ms"] = {v: op_profile(step, v) for v in ("reference", "fast_given")}
     out["reference_index_ops_ms"] = reference_index_ops(step)
     return out
+
+
+def step_gemms(step: TrainStep) -> tuple[list[tuple[torch.Tensor, torch.Tensor]], float]:
+    """Operands of every dense matrix product of one fast training step (recorded shapes,
+    random values) and their floating-point operations."""
+    from torch.profiler import ProfilerActivity, profile
+
+    csr = train_ops.three_interpolate
+    train_ops.three_interpolate = ops.three_interpolate  # gathers: every mm left is dense
+    try:
+        with profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
+            step("fast_given")
+    finally:
+        train_ops.three_interpolate = csr
+    pairs, flop = [], 0.0
+    for e in prof.events():
+        shapes = [tuple(s) for s in e.input_shapes if s]
+        if e.name == "aten::mm" and len(shapes) >= 2:
+            a, b = shapes[0], shapes[1]
+        elif e.name == "aten::addmm" and len(shapes) >= 3:
+            a, b = shapes[1], shapes[2]
+        else:
+            continue
+        if len(a) != 2 or len(b) != 2 or a[1] != b[0]:
+            continue
+        pairs.append((torch.randn(*a), torch.randn(*b)))
+        flop += 2.0 * a[0] * a[1] * b[1]
+    return pairs, flop
 
 
 #: torch profiler op names -> what the docs call them (the rest is "other").
@@ -471,7 +511,10 @@ def main() -> None:
         f"({tr['step_median_s']:.2f} s/step), reference {tr['reference_samples_per_s']:.2f} "
         f"samples/s ({tr['reference_step_median_s']:.2f} s/step): x{tr['speedup']:.2f} "
         f"(CPU time x{tr['speedup_cpu_time']:.2f}); indices given: "
-        f"{tr['samples_per_s_neighbourhoods_given']:.2f} samples/s\n"
+        f"{tr['samples_per_s_neighbourhoods_given']:.2f} samples/s; the step's "
+        f"{tr['gemm_gflop_per_step']:.1f} GFLOP of GEMMs alone: "
+        f"{tr['gemm_only_step_median_s']:.2f} s "
+        f"(at most x{tr['max_speedup_at_zero_overhead']:.2f} over the reference)\n"
         f"  phases (ms): {json.dumps(tr['phases_median_ms'])}\n"
         f"  ops (ms): {json.dumps(tr['ops_ms'])}\n"
         f"  data loading (ms/batch): {tr['data_loading_ms_per_batch']}; peak RSS "
