@@ -98,7 +98,10 @@ class StandInNet(nn.Module):
 
 
 def small_config(**kw) -> PredictorConfig:
-    return PredictorConfig(preprocess=PreprocessConfig(num_points=512), **kw)
+    """512 network points and no filtering (every above-threshold point becomes a grasp), so
+    that the tests see the pipeline stage by stage; the filters are tested one by one."""
+    unfiltered = {"min_depth_m": None, "collision_check": False, "nms": False}
+    return PredictorConfig(preprocess=PreprocessConfig(num_points=512), **{**unfiltered, **kw})
 
 
 # --------------------------------------------------------------------------- eq. 4
@@ -267,7 +270,10 @@ def test_max_candidates_max_grasps_and_nms(scene_cloud) -> None:
     np.testing.assert_array_equal(capped.score, base.score[:20])
     few = GraspPredictor(StandInNet(), small_config(category_threshold=0.1, max_grasps=5))
     assert len(few.predict(scene_cloud)) == 5
-    nms = GraspPredictor(StandInNet(), small_config(category_threshold=0.1, nms=True))
+    # the network's openings kept (no refinement), so all grasps share n and r
+    nms = GraspPredictor(
+        StandInNet(), small_config(category_threshold=0.1, nms=True, refine_rotation=False)
+    )
     thinned = nms.predict(scene_cloud)
     assert 0 < len(thinned) < len(base)
     assert thinned.best().score == base.best().score

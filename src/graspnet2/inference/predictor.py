@@ -52,6 +52,7 @@ from graspnet2.inference.approach import (
 from graspnet2.inference.errors import CloudError, InferenceConfigError, InferenceError
 from graspnet2.inference.grasp_set import GraspSet
 from graspnet2.inference.normals import refine_normals
+from graspnet2.inference.rotation import RefineCloud, RotationRefineConfig, refine_openings
 from graspnet2.inference.selection import non_maximum_suppression
 
 log = logging.getLogger(__name__)
@@ -102,6 +103,11 @@ class PredictorConfig:
             from the paper, which uses the regressed n: set False for it).
         normal_radius_m: neighbourhood radius of that fit.
         normal_max_angle_deg: larger disagreements keep the network's n.
+        refine_rotation: rotate each r about n to the rotation, within a window around the
+            network's, whose closing region in the observed cloud scores best (fingers that
+            descend beside the object, pads on surfaces facing them; ``inference/rotation.py``;
+            a departure from the paper, which uses the regressed r: set False for it).
+        rotation: that local search (window, step, score weights).
     """
 
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
@@ -113,10 +119,13 @@ class PredictorConfig:
     approach: ApproachConfig = field(default_factory=lambda: ApproachConfig(clearance_m=0.003))
     max_candidates: int | None = 1024
     geometry_max_points: int | None = 16384
-    min_depth_m: float | None = None
-    collision_check: bool = False
+    # the defaults are the best measured post-processing (docs/inference.md, "Defaults"): a
+    # grasp whose fingers cannot descend 10 mm holds nothing (D_min of IV.A is 20 mm), blocked
+    # and colliding grasps fail, duplicates crowd the list. paper() is the paper's.
+    min_depth_m: float | None = 0.01
+    collision_check: bool = True
     collision_margin_m: float = 0.0
-    nms: bool = False
+    nms: bool = True
     nms_distance_m: float = 0.01
     nms_angle_deg: float = 30.0
     max_grasps: int | None = None
@@ -130,12 +139,16 @@ class PredictorConfig:
     refine_normals: bool = True
     normal_radius_m: float = 0.004
     normal_max_angle_deg: float = 60.0
+    refine_rotation: bool = True
+    rotation: RotationRefineConfig = field(default_factory=RotationRefineConfig)
 
     def __post_init__(self) -> None:
         if not isinstance(self.preprocess, PreprocessConfig):
             raise InferenceConfigError("PredictorConfig.preprocess must be a PreprocessConfig")
         if not isinstance(self.approach, ApproachConfig):
             raise InferenceConfigError("PredictorConfig.approach must be an ApproachConfig")
+        if not isinstance(self.rotation, RotationRefineConfig):
+            raise InferenceConfigError("PredictorConfig.rotation must be a RotationRefineConfig")
         if not (math.isfinite(self.category_threshold) and 0 <= self.category_threshold < 1):
             raise InferenceConfigError(
                 f"category_threshold must be in [0, 1), got {self.category_threshold}"
@@ -169,6 +182,49 @@ class PredictorConfig:
                 f"geometry_method must be 'kdtree' or 'dense', got {self.geometry_method!r}"
             )
 
+    @classmethod
+    def paper(cls, **changes: Any) -> PredictorConfig:
+        """The paper's post-processing (V, VI.A): the regressed n and r, eq. 4 as written
+        (no clearance), no depth, collision or duplicate filtering, P_category > 0.573.
+
+        Args:
+            **changes: fields to replace (e.g. ``preprocess``).
+        """
+        values: dict[str, Any] = {
+            "category_threshold": PAPER_CATEGORY_THRESHOLD,
+            "approach": ApproachConfig(),
+            "min_depth_m": None,
+            "collision_check": False,
+            "nms": False,
+            "refine_normals": False,
+            "refine_rotation": False,
+        }
+        return cls(**{**values, **changes})
+
+    @classmethod
+    def preset(cls, name: str, **changes: Any) -> PredictorConfig:
+        """A named preset (:data:`PREDICTOR_PRESETS`): ``"default"`` (the best measured
+        settings, this class's own defaults) or ``"paper"`` (:meth:`paper`).
+
+        Raises:
+            InferenceConfigError: an unknown name or field.
+        """
+        if name not in PREDICTOR_PRESETS:
+            raise InferenceConfigError(
+                f"unknown predictor preset {name!r}; valid: {sorted(PREDICTOR_PRESETS)}"
+            )
+        valid = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(changes) - valid)
+        if unknown:
+            raise InferenceConfigError(
+                f"unknown PredictorConfig field(s) {unknown}; valid: {sorted(valid)}"
+            )
+        return cls(**changes) if name == "default" else cls.paper(**changes)
+
+
+#: The named presets of :meth:`PredictorConfig.preset` (the CLI's ``predictor=NAME``).
+PREDICTOR_PRESETS = ("default", "paper")
+
 
 @dataclass(frozen=True)
 class StageTimings:
@@ -182,6 +238,7 @@ class StageTimings:
         total_ms: all of it.
         num_candidates: above-threshold points that went through eq. 4.
         num_grasps: grasps returned.
+        rotation_ms: the part of ``approach_ms`` spent refining r (0 when off).
     """
 
     preprocess_ms: float
@@ -191,6 +248,7 @@ class StageTimings:
     total_ms: float
     num_candidates: int
     num_grasps: int
+    rotation_ms: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         return {k: float(v) for k, v in dataclasses.asdict(self).items()}
@@ -314,16 +372,22 @@ class GraspPredictor:
         config: PredictorConfig | None = None,
         net_config: Any | None = None,
         trusted: bool = False,
+        preset: str = "default",
         **overrides: Any,
     ) -> GraspPredictor:
         """A predictor for a trained checkpoint (formats: ``inference/checkpoint.py``).
 
+        The defaults are the best measured settings (:class:`PredictorConfig`'s own), the
+        same ones ``predict.py`` and the evaluation planner use.
+
         Args:
             path: the Lightning ``.ckpt`` file.
             gripper: the gripper; default the training run's (when recorded) or the paper's.
-            config: the predictor config; by default :class:`PredictorConfig` with the
-                training run's preprocessing and the checkpoint's category threshold (when
-                recorded; else 0.5).
+            config: the predictor config; by default ``PredictorConfig.preset(preset)`` with
+                the training run's preprocessing and, for ``"default"``, the checkpoint's
+                category threshold (when recorded; else 0.5).
+            preset: ``"default"`` or ``"paper"`` (the paper's post-processing, threshold
+                0.573), when ``config`` is not given.
             net_config: a GraspNetConfig (or dict) to use instead of the recorded one.
             trusted: allow a full unpickle when weights_only loading refuses the file.
             **overrides: PredictorConfig fields to replace, e.g. ``category_threshold=0.573``.
@@ -336,12 +400,11 @@ class GraspPredictor:
 
         loaded = load_network(path, trusted=trusted, net_config=net_config)
         if config is None:
-            config = PredictorConfig(
-                preprocess=loaded.preprocess or PreprocessConfig(),
-                category_threshold=(
-                    0.5 if loaded.category_threshold is None else loaded.category_threshold
-                ),
+            config = PredictorConfig.preset(
+                preset, preprocess=loaded.preprocess or PreprocessConfig()
             )
+            if preset == "default" and loaded.category_threshold is not None:
+                config = dataclasses.replace(config, category_threshold=loaded.category_threshold)
         elif loaded.preprocess is not None and _differs(loaded.preprocess, config.preprocess):
             log.warning(
                 "preprocessing %s differs from the training run's %s",
@@ -451,6 +514,22 @@ class GraspPredictor:
             ok = np.linalg.norm(np.cross(n_fit, r), axis=1) > 1e-3
             n = np.where(ok[:, None], n_fit, n)
             r = orthogonalize_opening(n, r)
+        rotation_ms = 0.0
+        if cfg.refine_rotation and len(p):
+            t_rot = time.perf_counter()
+            refine_cloud = RefineCloud(index.points, cfg.rotation, cfg.seed, index.tree)
+            r = refine_openings(
+                refine_cloud,
+                p,
+                n,
+                r,
+                self.gripper,
+                cfg.rotation,
+                d_max_m=cfg.approach.d_max_m,
+                reach_above_m=cfg.approach.reach_above_m,
+                clearance_m=cfg.approach.clearance_m,
+            ).opening
+            rotation_ms = 1e3 * (time.perf_counter() - t_rot)
         d = approach_distance(index, p, n, r, self.gripper, cfg.approach)
         t3 = time.perf_counter()
 
@@ -496,6 +575,7 @@ class GraspPredictor:
             total_ms=1e3 * (t4 - t0),
             num_candidates=int(len(chosen)),
             num_grasps=len(grasps),
+            rotation_ms=rotation_ms,
         )
         return grasps, timings
 

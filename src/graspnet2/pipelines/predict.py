@@ -4,7 +4,8 @@ Inputs: a scene-frame cloud (.npy / .npz / .ply / .pcd / .xyz) or a depth image 
 .npy) with camera intrinsics (paper VI.B pre-processing, ``inference/depth_input.py``).
 Outputs in ``cfg.out``: ``grasps.npz`` and ``grasps.json`` (scene frame, sorted by score), the
 ACRONYM and GraspNet-1Billion exports, ``scene.json`` (input, camera pose, timings) and
-``predict.rrd`` (the cloud and the top grasps coloured red to green by score). Returns the number
+``predict.rrd`` (the cloud and the top grasps coloured red to green by score) and
+``predict.png`` (top and side views with the best grasps drawn). Returns the number
 of grasps, the best score and the stage timings.
 """
 
@@ -33,6 +34,8 @@ from graspnet2.inference.io import (
     load_intrinsics,
 )
 from graspnet2.inference.predictor import GraspPredictor
+from graspnet2.inference.rotation import RotationRefineConfig
+from graspnet2.pipelines import predictor_node  # noqa: F401 (registers the predictor group)
 from graspnet2.pipelines.config import (
     ConfigError,
     check_device,
@@ -46,7 +49,9 @@ log = logging.getLogger(__name__)
 
 
 def predictor_overrides(node: Any, where: str = "predictor") -> dict[str, Any]:
-    """PredictorConfig overrides from the ``predictor`` node (nested approach / preprocess).
+    """``from_checkpoint`` keyword arguments from the ``predictor`` node: its ``preset`` and
+    PredictorConfig fields (nested approach / rotation / preprocess); conf group ``predictor``
+    (``pipelines/predictor_node.py``).
 
     Raises:
         ConfigError: an unknown key, a value of the wrong type or a device this machine does
@@ -59,11 +64,19 @@ def predictor_overrides(node: Any, where: str = "predictor") -> dict[str, Any]:
         values.pop("category_threshold", None)
     check_values(
         PredictorConfig,
-        {k: v for k, v in values.items() if k not in ("approach", "preprocess")},
+        {
+            k: v
+            for k, v in values.items()
+            if k not in ("approach", "preprocess", "rotation", "preset")
+        },
         where,
     )
     if "approach" in values:
         values["approach"] = to_dataclass(ApproachConfig, values["approach"], f"{where}.approach")
+    if "rotation" in values:
+        values["rotation"] = to_dataclass(
+            RotationRefineConfig, values["rotation"], f"{where}.rotation"
+        )
     if "preprocess" in values:
         values["preprocess"] = to_dataclass(
             PreprocessConfig, values["preprocess"], f"{where}.preprocess"
@@ -224,6 +237,12 @@ def run(cfg: DictConfig) -> dict[str, float]:
         T_scene_cam,
         intrinsics,
     )
+    if cfg.get("png_max_grasps", 10):
+        from graspnet2.inference.figure import write_prediction_png
+
+        write_prediction_png(
+            out / "predict.png", points, grasps, predictor.gripper, int(cfg.png_max_grasps)
+        )
     metrics = {
         "num_grasps": float(len(grasps)),
         "best_score": float(grasps.best().score) if len(grasps) else 0.0,
