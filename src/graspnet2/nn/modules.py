@@ -201,13 +201,12 @@ class SetAbstraction(nn.Module):
         new_xyz = ops.gather_points(xyz, centroid_idx)
         if group_idx is None:
             group_idx = ops.ball_query(xyz, new_xyz, spec.radius, spec.nsample)
-        if (features is not None or self._preproject_xyz()) and self._preproject(xyz.shape[1]):
+        if features is not None and self._preproject(xyz.shape[1]):
             # The first layer is affine: W [x_j - c; f_j] + b = W [x_j; f_j] - (W_xyz c - b).
             # Applying W to the N points before grouping instead of to the S*K grouped ones
             # gives the same pre-activations with a K-times smaller GEMM and no grouped concat.
             weight, bias = self.mlp.layer_affine(0)
-            inputs = xyz if features is None else torch.cat([xyz, features], dim=-1)
-            projected = F.linear(inputs, weight)  # (B, N, l_1)
+            projected = F.linear(torch.cat([xyz, features], dim=-1), weight)  # (B, N, l_1)
             offset = F.linear(new_xyz, weight[:, :3], None if bias is None else -bias)
             z = ops.group_points(projected, group_idx).sub_(offset.unsqueeze(2))
             return new_xyz, self.mlp.forward_max(z, preactivation=True)
@@ -216,20 +215,12 @@ class SetAbstraction(nn.Module):
             grouped = torch.cat([grouped, ops.group_points(features, group_idx)], dim=-1)
         return new_xyz, self.mlp.forward_max(grouped)
 
-    def _preproject_xyz(self) -> bool:
-        """Whether a stage without input features (SA1) projects its coordinates before grouping
-        too: only on the fast training path, where the 3-wide GEMM over every grouped row and
-        its weight gradient were slower than projecting the N points (docs/training.md)."""
-        return self.training and train_ops.fast_training() and train_ops.PREPROJECT_XYZ
-
     def _preproject(self, num_points: int) -> bool:
         """Whether projecting before grouping is cheaper: fewer points than grouped rows and a
         first layer no wider than its input."""
         spec = self.spec
         assert spec.npoint is not None and spec.nsample is not None
-        if num_points > spec.npoint * spec.nsample:
-            return False
-        return spec.mlp[0] <= self.mlp.in_channels or self.in_channels == 0
+        return num_points <= spec.npoint * spec.nsample and spec.mlp[0] <= self.mlp.in_channels
 
 
 class FeaturePropagation(nn.Module):

@@ -1,7 +1,7 @@
 """The fast training path's autograd pieces, and the switch between it and the reference path.
 
 Training (not inference) of the paper stack on the 2-core CPU spent a large share of its time in
-two places that these replace with the same maths (docs/training.md has the profile):
+places that these replace with the same maths (docs/training.md has the profile):
 
 * the max-pool over each ball, ``amax(dim=2)``, whose backward is four dense passes over the
   (B, S, K, C) activations (compare with the max, count ties, divide, copy);
@@ -9,7 +9,9 @@ two places that these replace with the same maths (docs/training.md has the prof
   view: one vectorised pass) and its backward scatters the gradient into one zero tensor;
 * ``nn.Dropout``, whose CPU Bernoulli sampler draws one random number per element;
   :func:`dropout` draws one random byte per element from 64-bit words (exact keep probability
-  for ``p`` a multiple of 1/256, such as the paper's 0.5).
+  for ``p`` a multiple of 1/256, such as the paper's 0.5);
+* the 3-NN interpolation's k gathers and k scatter-adds: :func:`three_interpolate` is one CSR
+  sparse product forward and one with the transpose backward.
 
 ``"reference"`` (:func:`use_train_path`) restores the previous path everywhere (the benchmark's
 and the tests' baseline); ``"fast"`` is the default.
@@ -26,10 +28,6 @@ import torch
 import torch.nn.functional as F
 
 from graspnet2.nn.errors import NetworkError
-
-#: On the fast path, SA stages without input features (SA1) project their coordinates onto the
-#: first layer before grouping, like the other stages (measured: docs/training.md).
-PREPROJECT_XYZ = False
 
 TrainPath = Literal["fast", "reference"]
 _PATHS = ("fast", "reference")
