@@ -24,7 +24,7 @@ scene_grasps:
   ground_clearance_m: 0.0
   # grow the checked gripper by this on every side: the simulator counts surfaces within 1 mm
   # as touching, so a label that grazes a neighbour stops the approach (docs/evaluation.md)
-  margin_m: 0.0
+  margin_m: 0.002
   use_prefilter: true
 # databases are planned on demand and cached here (keyed by gripper, planner config and
 # seed, and by each mesh's fingerprint), so reruns and other settings reuse them
