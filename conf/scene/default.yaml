@@ -21,5 +21,5 @@ transfer:
   max_radius_m: 0.004
   max_normal_angle_deg: 20.0
   check: true
-  max_checks_per_view: 600    # bounds labelling time (~1.2 ms per check, mostly Ferrari-Canny)
+  max_checks_per_view: 1000   # bounds labelling time (~1.2 ms per check, mostly Ferrari-Canny)
   surface_samples: 20000

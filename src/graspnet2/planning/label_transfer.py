@@ -59,7 +59,7 @@ class LabelTransferConfig:
     max_radius_m: float = 0.004
     max_normal_angle_deg: float = 20.0
     check: bool = True
-    max_checks_per_view: int | None = 600
+    max_checks_per_view: int | None = 1000
     surface_samples: int = 20000
 
     def __post_init__(self) -> None:
