@@ -54,6 +54,8 @@ def test_experiment_composes_and_instantiates(experiment: str, tmp_path: Path) -
     )
     datamodule = instantiate(cfg.data)
     module = build_module(cfg)
+    if cfg.trainer.accelerator == "gpu" and not torch.cuda.is_available():
+        cfg.trainer.accelerator = "cpu"  # GPU experiments (release_gpu) instantiate on a CPU too
     trainer = instantiate(cfg.trainer, logger=False, enable_checkpointing=False, callbacks=[])
     num_params = sum(p.numel() for p in module.net.parameters())
     if experiment.startswith("baseline_"):  # candidate classifiers of issue 7 (CPU-small)
