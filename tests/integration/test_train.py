@@ -54,6 +54,8 @@ def test_experiment_composes_and_instantiates(experiment: str, tmp_path: Path) -
     )
     datamodule = instantiate(cfg.data)
     module = build_module(cfg)
+    if cfg.trainer.accelerator == "gpu" and not torch.cuda.is_available():
+        cfg.trainer.accelerator = "cpu"  # GPU experiments (release_gpu) instantiate on a CPU too
     trainer = instantiate(cfg.trainer, logger=False, enable_checkpointing=False, callbacks=[])
     num_params = sum(p.numel() for p in module.net.parameters())
     if experiment.startswith("baseline_"):  # candidate classifiers of issue 7 (CPU-small)
@@ -93,6 +95,120 @@ def test_fit_checkpoint_config_and_resume(dataset: Path, tmp_path: Path) -> None
         "global_step"
     ]
     assert second > first  # training continued from the checkpoint, not from scratch
+
+
+def _net_state(path: Path) -> dict[str, torch.Tensor]:
+    return torch.load(path, weights_only=True)["state_dict"]
+
+
+FAST_FIT = ["test=false", "callbacks.rerun_predictions=null", "model.head.dropout=0.5"]
+
+
+def test_last_checkpoint_is_written_at_every_epoch(dataset: Path, tmp_path: Path) -> None:
+    # ModelCheckpoint's own save_last writes only when a top-k checkpoint is saved: with a
+    # monitor that never improves after epoch 0, last.ckpt stayed at epoch 0
+    run(
+        _train_cfg(
+            dataset,
+            tmp_path,
+            "trainer.max_epochs=3",
+            "callbacks.model_checkpoint.monitor=epoch",
+            "callbacks.model_checkpoint.save_top_k=1",
+            *FAST_FIT,
+        )
+    )
+    last = torch.load(tmp_path / "run" / "checkpoints" / "last.ckpt", weights_only=True)
+    assert last["epoch"] == 2  # the final epoch (0-based), whatever the monitored value did
+    assert last["global_step"] > 0
+    assert len(list((tmp_path / "run" / "checkpoints").glob("epoch*.ckpt"))) == 1
+
+
+def test_resume_last_continues_the_run_in_its_folder_exactly(dataset: Path, tmp_path: Path) -> None:
+    # uninterrupted: 4 epochs
+    whole = tmp_path / "whole"
+    run(_train_cfg(dataset, whole, "trainer.max_epochs=4", *FAST_FIT))
+    # interrupted after 2 epochs, then `ckpt_path=last` (a new Hydra folder "second" is given)
+    parts = tmp_path / "parts"
+    run(_train_cfg(dataset, parts, "trainer.max_epochs=2", *FAST_FIT, run_dir="runs/first"))
+    first_step = torch.load(parts / "runs/first/checkpoints/last.ckpt", weights_only=True)[
+        "global_step"
+    ]
+    cfg = _train_cfg(
+        dataset,
+        parts,
+        "trainer.max_epochs=4",
+        "ckpt_path=last",
+        "run_name=.",
+        *FAST_FIT,
+        run_dir="runs/second",
+    )
+    run(cfg)
+    assert not (parts / "runs/second").exists()  # it went on in the run it resumed
+    last = parts / "runs/first/checkpoints/last.ckpt"
+    resumed = torch.load(last, weights_only=True)
+    reference = torch.load(whole / "run/checkpoints/last.ckpt", weights_only=True)
+    assert resumed["epoch"] == reference["epoch"] == 3
+    assert resumed["global_step"] == reference["global_step"] == 2 * first_step
+    # the top-k history carried over: the best checkpoints of both parts are known to it
+    state = next(v for k, v in resumed["callbacks"].items() if "val/loss" in k)
+    assert len(state["best_k_models"]) == 2
+    assert all(Path(p).parent == last.parent for p in state["best_k_models"])
+    # and training was the same as without the interruption (dropout included)
+    for key, value in reference["state_dict"].items():
+        assert torch.equal(value, resumed["state_dict"][key]), key
+
+
+def test_ckpt_path_last_without_a_checkpoint_says_why(dataset: Path, tmp_path: Path) -> None:
+    from graspnet2.pipelines.config import ConfigError
+
+    with pytest.raises(ConfigError, match="no training run named run_name=nothing"):
+        run(_train_cfg(dataset, tmp_path, "ckpt_path=last", "run_name=nothing"))
+    (tmp_path / "nothing" / "runs" / "killed_early").mkdir(parents=True)
+    with pytest.raises(ConfigError, match="not saved a checkpoint yet"):
+        run(_train_cfg(dataset, tmp_path, "ckpt_path=last", "run_name=nothing"))
+    from graspnet2.inference import CheckpointError
+
+    notes = tmp_path / "notes.ckpt"
+    notes.write_text("epoch 3 looked good")
+    with pytest.raises(CheckpointError, match="is not a PyTorch checkpoint"):
+        run(_train_cfg(dataset, tmp_path, f"ckpt_path={notes}"))
+
+
+def test_a_mistyped_dataset_root_is_an_error_not_a_new_dataset(
+    dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from graspnet2.pipelines import train as train_pipeline
+    from graspnet2.pipelines.config import ConfigError
+
+    calls = []
+    monkeypatch.setattr(train_pipeline.subprocess, "run", lambda *a, **k: calls.append(a))
+    typo = dataset.parent / (dataset.name + "x")
+    overrides = [o for o in TINY if not o.startswith("generate_if_missing")]
+    cfg = _compose(
+        [f"data.config.root={typo}", f"paths.output_dir={tmp_path}", f"run_dir={tmp_path}/r"]
+        + overrides
+    )
+    assert cfg.generate_if_missing.enabled  # on by default, yet only for its own directory
+    with pytest.raises(ConfigError, match=f"no scene shards in {typo}.*did you mean {dataset}"):
+        run(cfg)
+    assert not calls and not typo.exists()
+    extra = _compose(
+        [f"data.config.root={dataset}", f"data.config.extra_roots=[{typo}]"]
+        + [f"paths.output_dir={tmp_path}", f"run_dir={tmp_path}/r", *overrides]
+    )
+    with pytest.raises(ConfigError, match="extra_roots: no scene shards.*did you mean"):
+        run(extra)
+
+
+def test_wrong_value_types_and_unknown_keys_are_named(dataset: Path, tmp_path: Path) -> None:
+    from graspnet2.pipelines.config import ConfigError
+
+    with pytest.raises(ConfigError, match="trainer.max_epochs='abc': expected an integer"):
+        run(_train_cfg(dataset, tmp_path, "trainer.max_epochs=abc"))
+    with pytest.raises(ConfigError, match="data.config.batch_size='two'"):
+        run(_train_cfg(dataset, tmp_path, "data.config.batch_size=two"))
+    with pytest.raises(ConfigError, match="trainer.limit_train_batch: unknown key.*did you mean"):
+        run(_train_cfg(dataset, tmp_path, "+trainer.limit_train_batch=2"))
 
 
 def _cli(args: list[str], repo_root: Path, timeout: int = 300) -> subprocess.CompletedProcess:
@@ -138,3 +254,51 @@ def test_multirun_sweep(dataset: Path, tmp_path: Path, repo_root: Path) -> None:
     )
     assert out.returncode == 0, out.stderr[-3000:]
     assert len(list(tmp_path.glob("train/multiruns/*/*/checkpoints/last.ckpt"))) == 2
+
+
+@pytest.mark.slow
+def test_kill_9_and_ckpt_path_last_lose_nothing(
+    dataset: Path, tmp_path: Path, repo_root: Path
+) -> None:
+    """The issue's reproduction through train.py: kill -9 after the first checkpoint, then
+    the same command with ckpt_path=last ends with last.ckpt at the final step, in one run
+    folder, with the weights of a run that was never interrupted."""
+    import os
+    import signal
+    import time
+
+    from graspnet2.inference.checkpoint import load_checkpoint_file
+
+    args = [
+        f"data.config.root={dataset}",
+        *TINY,
+        "model.head.dropout=0.5",
+        "trainer.max_epochs=12",
+        "test=false",
+        "callbacks.rerun_predictions=null",
+    ]
+    whole = _cli([*args, f"paths.output_dir={tmp_path / 'whole'}"], repo_root, timeout=900)
+    assert whole.returncode == 0, whole.stderr[-3000:]
+    reference = load_checkpoint_file(
+        next((tmp_path / "whole").glob("train/runs/*/checkpoints/last.ckpt"))
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    out = tmp_path / "killed"
+    cmd = [sys.executable, str(repo_root / "train.py"), *args, f"paths.output_dir={out}"]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 600
+    while not list(out.glob("train/runs/*/checkpoints/last.ckpt")):
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.2)
+    time.sleep(1.0)  # into the next epoch
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    resumed = _cli([*args, f"paths.output_dir={out}", "ckpt_path=last"], repo_root, timeout=900)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    runs = list((out / "train" / "runs").iterdir())
+    assert len(runs) == 1  # the resumed run went on in its own folder
+    last = load_checkpoint_file(runs[0] / "checkpoints" / "last.ckpt")
+    assert last["epoch"] == reference["epoch"] == 11
+    assert last["global_step"] == reference["global_step"]
+    for key, value in reference["state_dict"].items():
+        assert torch.equal(value, last["state_dict"][key]), key

@@ -36,28 +36,53 @@ from graspnet2.inference.io import (
 from graspnet2.inference.predictor import GraspPredictor
 from graspnet2.inference.rotation import RotationRefineConfig
 from graspnet2.pipelines import predictor_node  # noqa: F401 (registers the predictor group)
-from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
+from graspnet2.pipelines.config import (
+    ConfigError,
+    check_device,
+    check_values,
+    to_container,
+    to_dataclass,
+    validate_config,
+)
 
 log = logging.getLogger(__name__)
 
 
-def predictor_overrides(node: Any) -> dict[str, Any]:
+def predictor_overrides(node: Any, where: str = "predictor") -> dict[str, Any]:
     """``from_checkpoint`` keyword arguments from the ``predictor`` node: its ``preset`` and
     PredictorConfig fields (nested approach / rotation / preprocess); conf group ``predictor``
-    (``pipelines/predictor_node.py``)."""
+    (``pipelines/predictor_node.py``).
+
+    Raises:
+        ConfigError: an unknown key, a value of the wrong type or a device this machine does
+            not have, named as ``where.key``.
+    """
+    from graspnet2.inference.predictor import PredictorConfig
+
     values = dict(to_container(node) or {})
     if values.get("category_threshold") is None:  # null: the checkpoint's, else 0.5
         values.pop("category_threshold", None)
+    check_values(
+        PredictorConfig,
+        {
+            k: v
+            for k, v in values.items()
+            if k not in ("approach", "preprocess", "rotation", "preset")
+        },
+        where,
+    )
     if "approach" in values:
-        values["approach"] = to_dataclass(ApproachConfig, values["approach"], "predictor.approach")
+        values["approach"] = to_dataclass(ApproachConfig, values["approach"], f"{where}.approach")
     if "rotation" in values:
         values["rotation"] = to_dataclass(
-            RotationRefineConfig, values["rotation"], "predictor.rotation"
+            RotationRefineConfig, values["rotation"], f"{where}.rotation"
         )
     if "preprocess" in values:
         values["preprocess"] = to_dataclass(
-            PreprocessConfig, values["preprocess"], "predictor.preprocess"
+            PreprocessConfig, values["preprocess"], f"{where}.preprocess"
         )
+    if values.get("device") is not None:
+        check_device(values["device"], f"{where}.device")
     return values
 
 
@@ -147,6 +172,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
         ConfigError: no checkpoint, input or output directory given.
         graspnet2.inference errors: unreadable files, missing intrinsics, bad clouds.
     """
+    validate_config(cfg)
     for key in ("checkpoint", "input", "out"):
         if not cfg.get(key):
             raise ConfigError(
