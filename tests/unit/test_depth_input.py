@@ -108,8 +108,15 @@ def test_predict_depth_returns_scene_grasps(view) -> None:
     from tests.unit.test_inference import StandInNet
 
     image, _ = view
+    # unfiltered: the stand-in network's grasps need not pass the default depth/collision filters
     predictor = GraspPredictor(
-        StandInNet(), PredictorConfig(preprocess=PreprocessConfig(num_points=512))
+        StandInNet(),
+        PredictorConfig(
+            preprocess=PreprocessConfig(num_points=512),
+            min_depth_m=None,
+            collision_check=False,
+            nms=False,
+        ),
     )
     grasps, scene = predictor.predict_depth(image.depth, INTRINSICS)
     assert len(grasps) > 0 and grasps.frame == "scene"
