@@ -79,7 +79,7 @@ lit:
     normalization: mask
     mask_floor: 1.0
     eps: 1.0e-06
-    category_pos_weight: 100.0
+    category_pos_weight: 1.0
     weights:
       score: 1.0
       category: 1.0
@@ -117,8 +117,19 @@ callbacks:
     monitor: val/loss
     mode: min
     save_top_k: 2
-    save_last: true
+    save_last: false
     auto_insert_metric_name: false
+  last_checkpoint:
+    _target_: lightning.pytorch.callbacks.ModelCheckpoint
+    dirpath: outputs/release_gpu/run/checkpoints
+    filename: last
+    monitor: null
+    save_top_k: 1
+    every_n_epochs: 1
+    save_on_train_epoch_end: true
+    enable_version_counter: false
+  rng_state:
+    _target_: graspnet2.lit.callbacks.RngStateCheckpoint
   rerun_predictions:
     _target_: graspnet2.vis.rerun_callback.RerunPredictionCallback
     out_dir: outputs/release_gpu/run/rerun
@@ -155,6 +166,7 @@ runtime:
   train_path: fast
 generate_if_missing:
   enabled: false
+  dataset_dir: outputs/scenes/dataset
   run_name: release_gpu
   overrides:
   - objects.limit=20
