@@ -352,6 +352,38 @@ def test_metrics_count_only_masked_points():
     assert float(stricter.compute()["category_recall"]) == pytest.approx(1 / 3)
 
 
+def test_metrics_report_fixed_thresholds_and_calibration_error():
+    labels, masks = _example()
+    labels[0, :, LABEL_CATEGORY] = torch.tensor([1.0, 1.0, 0.0, 0.0, 0.0, 1.0])
+    prob = torch.tensor([0.95, 0.62, 0.35, 0.82, 0.1, 0.92])
+    logits = torch.stack([torch.zeros(6), torch.logit(prob)], -1)[None]
+    metrics = GraspMetrics()
+    metrics.update(_output(labels, category_logits=logits), labels, masks)
+    values = {k: float(v) for k, v in metrics.compute().items()}
+    assert set(values) == set(GraspMetrics.NAMES)
+    expected = {
+        "t30": (3 / 5, 1.0),
+        "t50": (3 / 4, 1.0),
+        "t70": (2 / 3, 2 / 3),
+        "t90": (1.0, 2 / 3),
+    }
+    for suffix, (precision, recall) in expected.items():
+        assert values[f"category_precision_{suffix}"] == pytest.approx(precision)
+        assert values[f"category_recall_{suffix}"] == pytest.approx(recall)
+    # every point alone in its bin: the ECE is the mean |P - label|
+    assert values["category_ece"] == pytest.approx(
+        float((prob - labels[0, :, LABEL_CATEGORY]).abs().mean()), abs=1e-5
+    )
+    # a point without m_category is left out of the calibration error too
+    masks[0, 1, MASK_CATEGORY] = 0.0
+    metrics.reset()
+    metrics.update(_output(labels, category_logits=logits), labels, masks)
+    kept = torch.tensor([0, 2, 3, 4, 5])
+    assert float(metrics.compute()["category_ece"]) == pytest.approx(
+        float((prob[kept] - labels[0, kept, LABEL_CATEGORY]).abs().mean()), abs=1e-5
+    )
+
+
 # ---------------------------------------------------------------------------- optimisers
 def test_configure_optimizers_returns_the_papers_sgd_by_default():
     optimizer = GraspLitModule(StandInNet()).configure_optimizers()

@@ -1,9 +1,11 @@
 """Masked evaluation metrics of grasp predictions: category, normal and rotation angles, score.
 
 Each metric counts only the points whose corresponding mask is 1 (masks columns of
-:mod:`graspnet2.data.schema`): category accuracy / precision / recall on ``m_category``, the
-normal angle on ``m_normal``, the rotation angle on ``m_rotation`` and the score error on
-``m_score``. The metrics are torchmetrics objects, so Lightning accumulates them over an epoch
+:mod:`graspnet2.data.schema`): category accuracy / precision / recall on ``m_category`` (at the
+module's threshold, and precision / recall at the fixed :data:`REPORT_THRESHOLDS` so that one run
+shows the precision-recall trade-off), the expected calibration error of ``P_category`` on
+``m_category``, the normal angle on ``m_normal``, the rotation angle on ``m_rotation`` and the
+score error on ``m_score``. The metrics are torchmetrics objects, so Lightning accumulates them over an epoch
 and synchronises them across processes.
 """
 
@@ -16,7 +18,12 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 from torchmetrics import MeanMetric, Metric
-from torchmetrics.classification import BinaryAccuracy, BinaryPrecision, BinaryRecall
+from torchmetrics.classification import (
+    BinaryAccuracy,
+    BinaryCalibrationError,
+    BinaryPrecision,
+    BinaryRecall,
+)
 
 from graspnet2.data.schema import (
     LABEL_CATEGORY,
@@ -31,6 +38,14 @@ from graspnet2.data.schema import (
 
 _IGNORE = -1  # category target of points without m_category
 _DEG = 180.0 / math.pi
+# thresholds at which precision and recall are always reported (names end in _t30, _t50, ...)
+REPORT_THRESHOLDS = (0.3, 0.5, 0.7, 0.9)
+# equal-width bins of the expected calibration error (torchmetrics' default is 15)
+ECE_BINS = 15
+
+
+def _threshold_suffix(threshold: float) -> str:
+    return f"t{round(100 * threshold):02d}"
 
 
 def normal_angle_deg(normal: Tensor, label_normal: Tensor) -> Tensor:
@@ -82,6 +97,12 @@ class GraspMetrics(nn.Module):
         "normal_angle_deg",
         "rotation_angle_deg",
         "score_mae",
+        "category_ece",
+        *(
+            f"category_{kind}_{_threshold_suffix(t)}"
+            for t in REPORT_THRESHOLDS
+            for kind in ("precision", "recall")
+        ),
     )
 
     def __init__(self, threshold: float = 0.5) -> None:
@@ -95,8 +116,16 @@ class GraspMetrics(nn.Module):
                 "normal_angle_deg": MeanMetric(),
                 "rotation_angle_deg": MeanMetric(),
                 "score_mae": MeanMetric(),
+                # |mean P - share of positives| per bin, weighted by the bin's share of points
+                "category_ece": BinaryCalibrationError(
+                    n_bins=ECE_BINS, norm="l1", ignore_index=_IGNORE
+                ),
             }
         )
+        for t in REPORT_THRESHOLDS:
+            fixed: dict[str, Any] = dict(threshold=t, ignore_index=_IGNORE)
+            self.metrics[f"category_precision_{_threshold_suffix(t)}"] = BinaryPrecision(**fixed)
+            self.metrics[f"category_recall_{_threshold_suffix(t)}"] = BinaryRecall(**fixed)
 
     @torch.no_grad()
     def update(self, output: Any, labels: Tensor, masks: Tensor) -> None:
@@ -117,8 +146,9 @@ class GraspMetrics(nn.Module):
             labels[..., LABEL_CATEGORY].round().long(),
             torch.full_like(supervised, _IGNORE, dtype=torch.long),
         )
-        for name in ("category_accuracy", "category_precision", "category_recall"):
-            m[name].update(prob.reshape(-1), target.reshape(-1))
+        for name in m:
+            if name.startswith("category_"):
+                m[name].update(prob.reshape(-1), target.reshape(-1))
         m["normal_angle_deg"].update(
             normal_angle_deg(output.normal.float(), labels[..., LABEL_NORMAL]),
             masks[..., MASK_NORMAL],
