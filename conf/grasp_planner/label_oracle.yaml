@@ -35,3 +35,6 @@ seed: ${seed}
 # it again in that round (false: a label that fails without moving anything repeats until the
 # round's attempts run out)
 skip_failed: true
+# the free supplementary grasp that replaces a blocked major: score (Algorithm 1: the best) or
+# deepest (shallow fall-backs slide out of the fingers in the simulator)
+supplementary_order: score

@@ -180,3 +180,17 @@ def test_a_failed_grasp_point_is_not_offered_again_in_the_round(oracle, scene) -
     plain = SceneState(tuple(objects), poses, (0, 1))
     for _ in range(2):
         assert len(oracle(PlannerInput(NO_POINTS, scene_state=plain))) == len(first)
+
+
+def test_deepest_supplementary_first_reorders_within_each_major(oracle, scene) -> None:
+    from graspnet2.eval.oracle import deepest_supplementary_first
+
+    db = oracle.database(scene[0][0])
+    deep = deepest_supplementary_first(db)
+    np.testing.assert_array_equal(deep.supp_offsets, db.supp_offsets)
+    for lo, hi in zip(db.supp_offsets[:-1], db.supp_offsets[1:], strict=True):
+        assert np.all(np.diff(deep.supp_depth[lo:hi]) <= 0)
+        pairs = sorted(zip(db.supp_depth[lo:hi], db.supp_score[lo:hi], strict=True))
+        assert sorted(zip(deep.supp_depth[lo:hi], deep.supp_score[lo:hi], strict=True)) == pairs
+    with pytest.raises(EvaluationError, match="supplementary_order"):
+        LabelOraclePlanner(GRIPPER, CONFIG, supplementary_order="random")

@@ -27,6 +27,7 @@ the same planner config reuses them, and a rescaled object is never mistaken for
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -68,6 +69,26 @@ def config_key(gripper: GripperSpec, planner: PlannerConfig, seed: int) -> str:
     return hashlib.sha1(text.encode()).hexdigest()[:12]
 
 
+def deepest_supplementary_first(db: GraspDatabase) -> GraspDatabase:
+    """``db`` with each major's supplementary grasps sorted deepest first (stored: best score
+    first), so Algorithm 1's "first free supplementary" becomes the deepest free one."""
+    order = np.concatenate(
+        [
+            lo + np.argsort(-db.supp_depth[lo:hi], kind="stable")
+            for lo, hi in zip(db.supp_offsets[:-1], db.supp_offsets[1:], strict=True)
+        ]
+        or [np.zeros(0, dtype=np.int64)]
+    ).astype(np.int64)
+    return dataclasses.replace(
+        db,
+        supp_depth=db.supp_depth[order],
+        supp_width=db.supp_width[order],
+        supp_q_fc=db.supp_q_fc[order],
+        supp_q_c=db.supp_q_c[order],
+        supp_score=db.supp_score[order],
+    )
+
+
 def _object_rng(seed: int, name: str) -> np.random.Generator:
     # the stream of graspnet2.pipelines.datagen.object_rng (library code does not import pipelines)
     return np.random.default_rng([int(seed), zlib.crc32(name.encode())])
@@ -87,6 +108,12 @@ class LabelOraclePlanner:
         name: the name in reports.
         skip_failed: do not offer a grasp point again in a round once its grasp was ranked
             first and its object is still there at the next call (module docstring).
+        supplementary_order: which free supplementary grasp replaces a blocked major:
+            "score" (Algorithm 1: the best) or "deepest" (the deepest free one; shallow
+            fall-backs hold less in the simulator, docs/evaluation.md).
+
+    Raises:
+        EvaluationError: an unknown ``supplementary_order``.
     """
 
     #: The clutter loop passes the true scene (:class:`graspnet2.eval.planner.SceneState`).
@@ -101,6 +128,7 @@ class LabelOraclePlanner:
         seed: int = 0,
         name: str = "label_oracle",
         skip_failed: bool = True,
+        supplementary_order: str = "score",
     ) -> None:
         self.gripper = gripper
         self.planner_config = planner_config
@@ -111,6 +139,11 @@ class LabelOraclePlanner:
         self.cache_dir = None if cache_dir is None else Path(cache_dir) / self.key
         self._memory: dict[tuple[str, str], GraspDatabase] = {}
         self.skip_failed = bool(skip_failed)
+        if supplementary_order not in ("score", "deepest"):
+            raise EvaluationError(
+                f"supplementary_order must be 'score' or 'deepest', got {supplementary_order!r}"
+            )
+        self.supplementary_order = supplementary_order
         self.planning_seconds = 0.0
         self.planned = 0
         self.loaded = 0
@@ -165,6 +198,8 @@ class LabelOraclePlanner:
             if path is not None:
                 self._write_config()
                 db.save(path)
+        if self.supplementary_order == "deepest":
+            db = deepest_supplementary_first(db)
         self._memory[key] = db
         return db
 

@@ -86,6 +86,7 @@ def _baseline(kind: str) -> Callable[[dict[str, Any]], GraspPlanner]:
 
 
 def _label_oracle(values: dict[str, Any]) -> GraspPlanner:
+    from graspnet2.eval.errors import EvaluationError
     from graspnet2.eval.oracle import LabelOraclePlanner
     from graspnet2.geometry.gripper import GripperSpec
     from graspnet2.planning.scene_grasps import SceneGraspConfig
@@ -104,14 +105,25 @@ def _label_oracle(values: dict[str, Any]) -> GraspPlanner:
     seed = int(values.pop("seed", 0))
     name = str(values.pop("name", "label_oracle"))
     skip_failed = bool(values.pop("skip_failed", True))
+    order = str(values.pop("supplementary_order", "score"))
     if values:
         raise ConfigError(
             f"{where}: unknown key(s) {sorted(values)}; valid: name, gripper, label_planner, "
-            "scene_grasps, cache_dir, seed, skip_failed"
+            "scene_grasps, cache_dir, seed, skip_failed, supplementary_order"
         )
-    planner = LabelOraclePlanner(
-        gripper, config, scene, cache_dir, seed=seed, name=name, skip_failed=skip_failed
-    )
+    try:
+        planner = LabelOraclePlanner(
+            gripper,
+            config,
+            scene,
+            cache_dir,
+            seed=seed,
+            name=name,
+            skip_failed=skip_failed,
+            supplementary_order=order,
+        )
+    except EvaluationError as exc:
+        raise ConfigError(f"{where}: {exc}") from exc
     log.info("%r", planner)
     return planner
 
