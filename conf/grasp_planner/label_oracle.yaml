@@ -1,7 +1,7 @@
 # The label oracle (graspnet2.eval.oracle.LabelOraclePlanner, docs/evaluation.md). PRIVILEGED:
 # at every attempt it reads the simulator's true scene (object meshes and current poses) and
-# returns Algorithm 1's collision-free label grasps (majors, else their best free supplementary
-# grasp) best score first: the ceiling of learning from the labels. Clutter removal only (RAHP
+# returns Algorithm 1's collision-free label grasps (majors, else their deepest free
+# supplementary grasp) best score first: the ceiling of learning from the labels. Clutter removal only (RAHP
 # is skipped: the labels would be graded against themselves).
 #   python evaluate.py grasp_planner=label_oracle tasks=[clutter]
 #   python evaluate.py grasp_planner=label_oracle grasp_planner.label_planner.d_min_m=0.02
@@ -36,5 +36,7 @@ seed: ${seed}
 # round's attempts run out)
 skip_failed: true
 # the free supplementary grasp that replaces a blocked major: score (Algorithm 1: the best) or
-# deepest (shallow fall-backs slide out of the fingers in the simulator)
-supplementary_order: score
+# deepest (shallow fall-backs slide out of the fingers in the simulator: 56.0 % success /
+# 79.2 % completion against 50.6 / 76.4 with score, docs/evaluation.md), as the datasets'
+# labels (conf/scene/default.yaml)
+supplementary_order: deepest

@@ -8,6 +8,11 @@ grasps:                        # graspnet2.planning.scene_grasps.SceneGraspConfi
   approach_clearance_m: 0.10   # the gripper's approach volume behind the grasp pose
   ground_clearance_m: 0.0
   use_prefilter: true
+  # the free supplementary grasp that replaces a blocked major: "deepest" (shallow 10-15 mm
+  # fall-backs pass the analytic check but slide out of the simulated fingers: the label
+  # oracle lifts 56 % of its attempts with this order, 51 % with Algorithm 1's best-scored
+  # "score", docs/evaluation.md); conf/scene/paper.yaml keeps "score"
+  supplementary_order: deepest
 label_radius_m: 0.001          # R: kd-tree radius for adding grasp points (paper: 1 mm)
 split_fractions: [0.8, 0.1, 0.1]   # train / val / test share of SCENES (paper: 80 % / 20 % test)
 # Label transfer (graspnet2.planning.label_transfer, docs/data.md): each observed object point

@@ -6,3 +6,6 @@ defaults:
 
 transfer:
   enabled: false
+grasps:
+  # Algorithm 1 as printed: the best-scored free supplementary grasp
+  supplementary_order: score

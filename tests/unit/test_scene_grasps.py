@@ -131,3 +131,42 @@ def test_margin_keeps_grasps_away_from_neighbours_and_ground(box) -> None:
             assert np.min((T[:3, :3] @ corners.T).T[:, 2] + T[2, 3]) >= 0.003 - 1e-9
     with pytest.raises(ValueError, match="margin_m"):
         SceneGraspConfig(margin_m=-0.001)
+
+
+def test_deepest_order_takes_the_deepest_free_fall_back(box) -> None:
+    """Same neighbour scene: with supplementary_order="deepest" each rescued grasp is the
+    deepest collision-free supplementary of its major, never shallower than Algorithm 1's."""
+    import dataclasses
+
+    obj, db = box
+    # store each major's fall-backs shallowest first, as if the shallow ones scored best
+    bounds = zip(db.supp_offsets[:-1], db.supp_offsets[1:], strict=True)
+    order = np.concatenate(
+        [lo + np.argsort(db.supp_depth[lo:hi], kind="stable") for lo, hi in bounds]
+    )
+    fields = ("supp_depth", "supp_width", "supp_q_fc", "supp_q_c", "supp_score")
+    db = dataclasses.replace(db, **{f: getattr(db, f)[order] for f in fields})
+    low = ObjectMesh("low", trimesh.creation.box(extents=(0.04, 0.04, 0.03)))
+    low_db = plan_object(low, GripperSpec(), CONFIG, np.random.default_rng(1))
+    scene = [
+        SceneObject("a", db, obj.mesh, _on_ground(obj, (0.0, 0.0))),
+        SceneObject("b", low_db, low.mesh, _on_ground(low, (0.05, 0.0))),
+    ]
+    by_score = label_scene_grasps(scene, GripperSpec(), SceneGraspConfig())
+    deepest = label_scene_grasps(
+        scene, GripperSpec(), SceneGraspConfig(supplementary_order="deepest")
+    )
+    # the same majors are rescued (the order does not change whether one is free)
+    assert np.array_equal(by_score.pos_supplementary, deepest.pos_supplementary)
+    rescued = deepest.pos_supplementary
+    assert np.all(deepest.pos_grasps.depth[rescued] >= by_score.pos_grasps.depth[rescued] - 1e-12)
+    assert np.any(deepest.pos_grasps.depth[rescued] > by_score.pos_grasps.depth[rescued] + 1e-6)
+    # and nothing deeper was free: one step deeper collides with the neighbour (or is no stored
+    # supplementary grasp of that major)
+    model = GripperCollisionModel(GripperSpec())
+    neighbour = mesh_collision_object(low.mesh.copy().apply_transform(scene[1].T_world_obj))
+    for k in np.flatnonzero(rescued & (deepest.pos_object == 0)):
+        T = deepest.pos_grasps[k].poses()[0]
+        assert not model.collides(T, neighbour)
+    with pytest.raises(ValueError, match="supplementary_order"):
+        SceneGraspConfig(supplementary_order="random")

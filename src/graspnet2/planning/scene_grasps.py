@@ -2,7 +2,9 @@
 
 Every object's major grasps are moved to its resting pose and checked for collision with the
 scene: the ground and every other object. A colliding major grasp falls back to its
-supplementary grasps in descending score; the first collision-free one replaces it. When none
+supplementary grasps in descending score; the first collision-free one replaces it (or, with
+``supplementary_order="deepest"``, the deepest collision-free one: shallow fall-backs pass the
+analytic check but slip out of the fingers in the simulator, docs/evaluation.md). When none
 is free, the grasp point and normal become a scene negative (p~_neg, n~_neg). The object's own
 single-object negatives (p_neg, n_neg) are carried over.
 
@@ -43,18 +45,26 @@ class SceneGraspConfig:
         margin_m: the gripper boxes grow by this much on every side, a safety gap to the
             ground and the other objects (0: grazing counts as free; the simulator counts
             surfaces within 1 mm as touching, docs/evaluation.md "label oracle").
+        supplementary_order: which collision-free supplementary grasp replaces a blocked
+            major: "score" (Algorithm 1: the best scored) or "deepest" (the deepest one; the
+            label oracle lifts 56 % instead of 51 % of its attempts with it).
     """
 
     approach_clearance_m: float = 0.10
     ground_clearance_m: float = 0.0
     use_prefilter: bool = True
     margin_m: float = 0.0
+    supplementary_order: str = "score"
 
     def __post_init__(self) -> None:
         if self.approach_clearance_m < 0:
             raise ValueError("approach_clearance_m must be >= 0")
         if not 0 <= self.margin_m < 0.05:
             raise ValueError(f"margin_m={self.margin_m} must be in [0, 0.05) metres")
+        if self.supplementary_order not in ("score", "deepest"):
+            raise ValueError(
+                f"supplementary_order must be 'score' or 'deepest', got {self.supplementary_order!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -254,9 +264,13 @@ def label_scene_grasps(
                     np.repeat(majors.opening[g : g + 1], hi - lo, axis=0),
                     db.supp_depth[lo:hi],
                 )
-                # supplementary grasps are stored best first: take the first free one
+                # supplementary grasps are stored best first: take the first free one, or
+                # the deepest free one (stable: the best scored among equally deep ones)
                 supp_hit = checker.collides(supp.poses(), i)
                 free_supp = np.flatnonzero(~supp_hit)
+                if len(free_supp) and config.supplementary_order == "deepest":
+                    depth = db.supp_depth[lo:hi][free_supp]
+                    free_supp = free_supp[np.argsort(-depth, kind="stable")]
                 chosen = int(free_supp[0]) if len(free_supp) else -1
             if chosen < 0:
                 sneg_obj.append(i)
