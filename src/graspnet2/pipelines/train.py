@@ -217,8 +217,10 @@ def run(cfg: DictConfig) -> dict[str, float]:
     ensure_dataset(cfg)
     module = build_module(cfg)
     # a partial, then the plan: instantiate() would turn the plan into a config node
+    plan = neighbourhood_plan(cfg, module)
+    # only the scene datamodule takes a plan; the baselines' candidate classifiers have none
     datamodule = instantiate(cfg.data, _partial_=True)(
-        neighbourhoods=neighbourhood_plan(cfg, module)
+        **({} if plan is None else {"neighbourhoods": plan})
     )
     callbacks = [instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c]
     loggers = [instantiate(c) for c in (cfg.get("logger") or {}).values() if c]
