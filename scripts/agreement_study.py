@@ -1,0 +1,191 @@
+"""The analytic check against simulated execution, grasp by grasp (issue 15, docs/evaluation.md).
+
+    python scripts/agreement_study.py --dataset outputs/urdf/dataset --out outputs/agreement \
+        --planners network pointnetgpd gqcnn highest_point --top-k 10 --max-views 30
+
+For each test view (spread evenly over the split), each planner (a conf/grasp_planner name,
+built as evaluate.py builds it) plans on the observed cloud; its ``--top-k`` most confident
+grasps are checked analytically (RAHP's check and the variants of
+``graspnet2.eval.agreement.CHECK_VARIANTS``) and executed in the clutter simulator from the
+same settled scene (``graspnet2.sim.trial``). One JSON line per view goes to
+``OUT/records.jsonl`` as it finishes, so running the command again resumes; ``OUT/summary.json``
+holds the confusion matrices and per-planner precisions. ``--planner-override NAME.KEY=VALUE``
+changes a planner's config (e.g. ``pointnetgpd.num_samples=200``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import time
+from pathlib import Path
+
+from hydra import compose, initialize_config_dir
+
+from graspnet2.atomic import atomic_write_json
+from graspnet2.data.shards import iter_shard, load_manifest
+from graspnet2.eval.agreement import CHECK_VARIANTS, recheck, study_view, summarise
+from graspnet2.eval.grasp_check import labelling_from_dataset
+from graspnet2.pipelines import predictor_node  # noqa: F401 (registers the predictor group)
+from graspnet2.pipelines.paths import CONFIG_DIR
+from graspnet2.pipelines.planners import build_planner
+from graspnet2.sim.trial import SceneTrials, TrialConfig
+
+log = logging.getLogger("agreement_study")
+FORMAT = "graspnet2.agreement_records"
+
+
+def build_planners(names: list[str], overrides: list[str], output_dir: str) -> dict:
+    planners = {}
+    for name in names:
+        extra = [f"grasp_planner.{o.split('.', 1)[1]}" for o in overrides if o.startswith(name + ".")]
+        with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+            cfg = compose(
+                "evaluate", [f"grasp_planner={name}", f"paths.output_dir={output_dir}", *extra]
+            )
+        planners[name] = build_planner(cfg.grasp_planner)
+    return planners
+
+
+def spread_views(root: Path, split: str, limit: int | None):
+    """At most ``limit`` views of ``split``, spread evenly (every view of a picked scene)."""
+    manifest = load_manifest(root)
+    total = manifest.num_samples(split)
+    stride = 1 if limit is None else max(1, total // max(1, limit))
+    i = taken = 0
+    for shard in manifest.shards.get(split, ()):
+        for sample in iter_shard(shard.path):
+            if i % stride == 0 and (limit is None or taken < limit):
+                taken += 1
+                yield sample
+            i += 1
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    parser.add_argument("--dataset", type=Path)
+    parser.add_argument("--out", type=Path, default=Path("outputs/agreement"))
+    parser.add_argument("--planners", nargs="+", default=["network", "pointnetgpd", "gqcnn", "highest_point"])
+    parser.add_argument("--planner-override", nargs="*", default=[])
+    parser.add_argument("--split", default="test")
+    parser.add_argument("--top-k", type=int, default=10)
+    parser.add_argument("--max-views", type=int, default=None)
+    parser.add_argument("--max-grasps", type=int, default=None, help="stop after this many grasps")
+    parser.add_argument("--output-dir", default="outputs", help="paths.output_dir of the planners")
+    parser.add_argument(
+        "--recheck",
+        action="store_true",
+        help="recompute every check variant of the stored records (no planning, no simulation)",
+    )
+    parser.add_argument(
+        "--pool",
+        nargs="*",
+        type=Path,
+        help="only summarise: pool the records.jsonl of these study directories into OUT",
+    )
+    args = parser.parse_args()
+    if args.pool:
+        pooled = []
+        for d in args.pool:
+            for line in (d / "records.jsonl").read_text().splitlines()[1:]:
+                pooled += json.loads(line)["records"]
+        args.out.mkdir(parents=True, exist_ok=True)
+        summary = {"settings": {"pooled": [str(d) for d in args.pool]}, **summarise(pooled)}
+        atomic_write_json(args.out / "summary.json", summary, indent=1)
+        print(json.dumps({k: summary[k] for k in ("num_grasps", "variants", "planners")}, indent=1))
+        return
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    import torch
+
+    torch.set_num_threads(1)
+    if args.dataset is None:
+        raise SystemExit("--dataset is required (unless --pool)")
+    setup = labelling_from_dataset(args.dataset)
+    builder = setup.builder()
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "records.jsonl"
+    header = {
+        "format": FORMAT,
+        "dataset": str(args.dataset.resolve()),
+        "split": args.split,
+        "planners": args.planners,
+        "planner_overrides": args.planner_override,
+        "top_k": args.top_k,
+        "variants": list(CHECK_VARIANTS),
+    }
+    done: dict[tuple[str, int], list] = {}
+    if path.is_file() and path.stat().st_size:
+        data = path.read_bytes()
+        if not data.endswith(b"\n"):  # a line cut off by a killed run
+            path.write_bytes(data[: data.rfind(b"\n") + 1])
+        lines = path.read_text().splitlines()
+        if json.loads(lines[0]) != header:
+            raise SystemExit(f"{path} holds records of other settings; use another --out")
+        for line in lines[1:]:
+            view = json.loads(line)
+            done[(view["scene_id"], view["view_index"])] = view["records"]
+        log.info("resuming: %d views, %d grasps", len(done), sum(map(len, done.values())))
+    else:
+        path.write_text(json.dumps(header) + "\n")
+    if args.recheck:
+        rechecked = []
+        for line in path.read_text().splitlines()[1:]:
+            view = json.loads(line)
+            if not view["records"] or not view.get("object_names"):
+                rechecked.append(view)
+                continue
+            objects = [builder.load(n) for n in view["object_names"]]
+            rechecked.append(recheck(view, objects, setup.gripper, setup.config))
+        header["variants"] = list(CHECK_VARIANTS)
+        text = "".join(json.dumps(v) + "\n" for v in [header, *rechecked])
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(text)
+        tmp.replace(path)
+        records = [r for v in rechecked for r in v["records"]]
+        summary = {"settings": header, **summarise(records)}
+        atomic_write_json(out / "summary.json", summary, indent=1)
+        print(json.dumps({k: summary[k] for k in ("num_grasps", "variants", "planners")}, indent=1))
+        return
+    planners = build_planners(args.planners, args.planner_override, args.output_dir)
+    records = [r for rs in done.values() for r in rs]
+    t0 = time.perf_counter()
+
+    def trials(objects, T):
+        return SceneTrials(objects, T, setup.gripper, TrialConfig())
+
+    with path.open("a") as handle:
+        for sample in spread_views(args.dataset, args.split, args.max_views):
+            if args.max_grasps is not None and len(records) >= args.max_grasps:
+                break
+            key = (sample.scene_id, int(sample.view_index))
+            if key in done:
+                continue
+            objects = [builder.load(n) for n in sample.object_names]
+            view = study_view(
+                sample, planners, objects, setup.gripper, setup.config, trials, args.top_k
+            )
+            line = {
+                "scene_id": key[0],
+                "view_index": key[1],
+                "object_names": list(sample.object_names),
+                **view,
+            }
+            handle.write(json.dumps(line) + "\n")
+            handle.flush()
+            records += view["records"]
+            log.info(
+                "%s view %d: %d grasps (%d total, %.0f s)",
+                *key,
+                len(view["records"]),
+                len(records),
+                time.perf_counter() - t0,
+            )
+    summary = {"settings": header, **summarise(records)}
+    atomic_write_json(out / "summary.json", summary, indent=1)
+    print(json.dumps({k: summary[k] for k in ("num_grasps", "variants", "planners")}, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,273 @@
+"""Agreement of the analytic grasp check with simulated execution (issue 15, docs/evaluation.md).
+
+For a test view, each planner's most confident grasps are judged twice in the same scene:
+
+* by the analytic check of RAHP (:mod:`graspnet2.eval.grasp_check`), with the labels' settings
+  and with variants that change one assumption at a time (:data:`CHECK_VARIANTS`: the friction
+  coefficient, the approach volume, the force-closure rule);
+* by the clutter simulator (:class:`graspnet2.sim.trial.SceneTrials`): the floating gripper's
+  pre-grasp, approach, close and lift, from the same settled state for every grasp.
+
+Both use the poses after the simulator's settling (the view's planner input is the recorded
+cloud; objects that moved more than 5 mm in the settling are flagged per grasp). One record
+per grasp (:func:`study_view`); :func:`summarise` pools them into confusion matrices, each
+planner's precision under both judges and what the disagreements are made of.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import numpy as np
+
+from graspnet2.data.schema import SceneSample
+from graspnet2.eval.grasp_check import CheckScene, GraspCheckConfig, GraspChecker, Outcome
+from graspnet2.eval.planner import GraspPlanner, call_planner
+from graspnet2.eval.rahp import RahpConfig, planner_input
+from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.objects import ObjectMesh
+
+log = logging.getLogger(__name__)
+
+#: the simulator's effective Coulomb friction at the pads: pybullet multiplies the finger's
+#: coefficient (SimGripperConfig.finger_lateral_friction, 1.0) by the object's (DropConfig
+#: lateral_friction, 0.5)
+SIM_PAD_FRICTION = 0.5
+
+
+def _variant(config: GraspCheckConfig, **changes: Any) -> GraspCheckConfig:
+    """``q_FIELD`` changes the quality config, ``c_FIELD`` the collision, ``k_FIELD`` the
+    contact model."""
+    part = {p: {k[2:]: v for k, v in changes.items() if k.startswith(p)} for p in "qck"}
+    return dataclasses.replace(
+        config,
+        quality=dataclasses.replace(config.quality, **part["q"]),
+        collision=dataclasses.replace(config.collision, **part["c"]),
+        contacts=dataclasses.replace(config.contacts, **part["k"]),
+    )
+
+
+#: name -> how the variant changes the labels' check config. "labels" is RAHP's check.
+CHECK_VARIANTS: dict[str, Callable[[GraspCheckConfig], GraspCheckConfig]] = {
+    "labels": lambda c: c,
+    # the simulator's pad friction instead of the labels' mu = 0.2
+    "mu_sim": lambda c: _variant(c, q_mu=SIM_PAD_FRICTION),
+    # force closure by the soft-finger Ferrari-Canny alone (no hard-contact antipodal test)
+    "no_antipodal": lambda c: _variant(c, q_require_antipodal=False),
+    # the approach volume only as long as the simulated pre-grasp distance (7 cm, not 10 cm)
+    "approach_7cm": lambda c: _variant(c, c_approach_clearance_m=0.07),
+    # compliant pads: rays within 3 mm of the first touch form the contact patch (the labels'
+    # 0.5 mm puts the contact at a pad corner when a face is a few degrees off the pad, and
+    # the contact line then slants out of the friction cones; a squeezed object turns flat
+    # against the pads in the simulator)
+    "pad_3mm": lambda c: _variant(c, k_pad_tolerance_m=0.003),
+    "pad_3mm_mu_sim": lambda c: _variant(c, k_pad_tolerance_m=0.003, q_mu=SIM_PAD_FRICTION),
+    "pad_3mm_mu_sim_approach_7cm": lambda c: _variant(
+        c, k_pad_tolerance_m=0.003, q_mu=SIM_PAD_FRICTION, c_approach_clearance_m=0.07
+    ),
+}
+
+
+def top_grasps(grasps: Any, k: int | None) -> np.ndarray:
+    """Indices of the ``k`` most confident grasps (ties: planner order), best first."""
+    order = np.argsort(-np.asarray(grasps.category_prob), kind="stable")
+    return order if k is None else order[: int(k)]
+
+
+def study_view(
+    sample: SceneSample,
+    planners: dict[str, GraspPlanner],
+    objects: list[ObjectMesh],
+    gripper: GripperSpec,
+    check_config: GraspCheckConfig,
+    trials_factory: Callable[[list[ObjectMesh], np.ndarray], Any],
+    top_k: int | None = 10,
+    rahp_config: RahpConfig | None = None,
+    variants: Iterable[str] = tuple(CHECK_VARIANTS),
+) -> dict[str, Any]:
+    """The grasp records of one view (see the module docstring).
+
+    Args:
+        sample: the test view (its observed cloud is each planner's input, as in RAHP).
+        planners: name -> planner.
+        objects: the scene's object models, in ``sample.object_names`` order.
+        gripper: the dataset's gripper.
+        check_config: the labels' check settings (:func:`labelling_from_dataset`).
+        trials_factory: ``(objects, T_world_obj) -> SceneTrials`` (a context manager).
+        top_k: grasps per planner, most confident first (None: all).
+        rahp_config: the planner input settings (RAHP's defaults).
+        variants: names of :data:`CHECK_VARIANTS` to record.
+
+    Returns:
+        JSON-able: ``records`` (one dict per grasp), ``T_world_obj`` (the settled poses both
+        judges used, (M, 4, 4) as lists) and ``moved`` (objects the settling moved > 5 mm).
+    """
+    rahp_config = rahp_config or RahpConfig()
+    T_recorded = np.asarray(sample.meta["T_world_obj"], dtype=np.float64)
+    records: list[dict[str, Any]] = []
+    with trials_factory(objects, T_recorded) as trials:
+        scene = CheckScene(tuple(objects), trials.T_world_obj, sample.scene_id)
+        checkers = {
+            v: GraspChecker(scene, gripper, CHECK_VARIANTS[v](check_config)) for v in variants
+        }
+        moved = trials.moved(0.005)
+        for name, planner in planners.items():
+            result = call_planner(planner, planner_input(sample, rahp_config))
+            if not result.ok:
+                log.warning("%s on %s: %s", name, sample.key, result.error)
+            grasps = result.grasps
+            idx = top_grasps(grasps, top_k)
+            if not len(idx):
+                continue
+            chosen = grasps[idx]
+            checks = {v: c.check(chosen) for v, c in checkers.items()}
+            for rank in range(len(idx)):
+                t0 = time.perf_counter()
+                outcome = trials.execute(chosen.poses[rank])
+                labels = checks["labels"] if "labels" in checks else next(iter(checks.values()))
+                obj = int(labels.object_index[rank])
+                records.append(
+                    {
+                        "planner": name,
+                        "scene_id": sample.scene_id,
+                        "view_index": int(sample.view_index),
+                        "rank": rank,
+                        "confidence": float(chosen.category_prob[rank]),
+                        "depth_m": float(chosen.depth[rank]),
+                        "T_world_grasp": np.round(chosen.poses[rank], 6).tolist(),
+                        "planner_seconds": float(result.seconds),
+                        "check": {v: Outcome(int(c.outcome[rank])).name.lower()
+                                  for v, c in checks.items()},
+                        "q_c": float(labels.q_c[rank]),
+                        "object_index": obj,
+                        "object_mass_kg": float(trials.masses_kg[obj]) if obj >= 0 else None,
+                        "object_moved": bool(moved[obj]) if obj >= 0 else None,
+                        "sim": {
+                            "success": bool(outcome.success),
+                            "reason": outcome.reason,
+                            "held_object": outcome.held_object,
+                            "held_mass_kg": None
+                            if outcome.held_object is None
+                            else float(trials.masses_kg[outcome.held_object]),
+                            "approach_fraction": float(outcome.approach_fraction),
+                            "finger_gap_m": float(outcome.finger_gap_m),
+                            "pregrasp_contacts": len(outcome.pregrasp_contacts),
+                            "seconds": time.perf_counter() - t0,
+                        },
+                    }
+                )
+        settled = np.round(trials.T_world_obj, 6).tolist()
+    return {"records": records, "T_world_obj": settled, "moved": moved.tolist()}
+
+
+# --------------------------------------------------------------------------------- summary
+def confusion(records: list[dict[str, Any]], variant: str = "labels") -> dict[str, int]:
+    """Counts of (check positive?, simulated success?) under one check variant."""
+    out = {"check+sim+": 0, "check+sim-": 0, "check-sim+": 0, "check-sim-": 0}
+    for r in records:
+        c = "check+" if r["check"][variant] == "positive" else "check-"
+        s = "sim+" if r["sim"]["success"] else "sim-"
+        out[c + s] += 1
+    return out
+
+
+def agreement_metrics(counts: dict[str, int]) -> dict[str, float | None]:
+    """Accuracy, and the check's precision / recall / Cohen's kappa against execution."""
+    tp, fp = counts["check+sim+"], counts["check+sim-"]
+    fn, tn = counts["check-sim+"], counts["check-sim-"]
+    n = tp + fp + fn + tn
+    if n == 0:
+        return {"n": 0, "accuracy": None, "precision": None, "recall": None, "kappa": None}
+    acc = (tp + tn) / n
+    pe = ((tp + fp) * (tp + fn) + (fn + tn) * (fp + tn)) / n**2
+    return {
+        "n": n,
+        "accuracy": acc,
+        "precision": tp / (tp + fp) if tp + fp else None,
+        "recall": tp / (tp + fn) if tp + fn else None,
+        "kappa": (acc - pe) / (1 - pe) if pe < 1 else None,
+    }
+
+
+def _mass_bin(mass: float | None) -> str:
+    if mass is None:
+        return "none"
+    for hi, label in ((0.005, "<5 g"), (0.02, "5-20 g"), (0.05, "20-50 g")):
+        if mass < hi:
+            return label
+    return ">=50 g"
+
+
+def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Confusion matrices per variant, per-planner precision, what the disagreements are."""
+    variants = sorted({v for r in records for v in r["check"]})
+    out: dict[str, Any] = {"num_grasps": len(records), "variants": {}}
+    for v in variants:
+        counts = confusion(records, v)
+        out["variants"][v] = {"confusion": counts, **agreement_metrics(counts)}
+    planners: dict[str, Any] = {}
+    for name in sorted({r["planner"] for r in records}):
+        rs = [r for r in records if r["planner"] == name]
+        planners[name] = {
+            "grasps": len(rs),
+            "views": len({(r["scene_id"], r["view_index"]) for r in rs}),
+            "sim_success": float(np.mean([r["sim"]["success"] for r in rs])),
+            **{
+                f"check_positive/{v}": float(np.mean([r["check"][v] == "positive" for r in rs]))
+                for v in variants
+            },
+        }
+    out["planners"] = planners
+    # what the disagreements of RAHP's check are made of
+    fn = [r for r in records if r["check"].get("labels") != "positive" and r["sim"]["success"]]
+    fp = [r for r in records if r["check"].get("labels") == "positive" and not r["sim"]["success"]]
+    out["check_negative_sim_success_by_outcome"] = _count(r["check"]["labels"] for r in fn)
+    out["check_positive_sim_failure_by_reason"] = _count(r["sim"]["reason"] for r in fp)
+    out["check_positive_sim_failure_by_mass"] = _count(_mass_bin(r["object_mass_kg"]) for r in fp)
+    out["sim_success_by_mass"] = {
+        b: {"grasps": len(g), "success": float(np.mean([r["sim"]["success"] for r in g]))}
+        for b, g in _group(records, lambda r: _mass_bin(r["object_mass_kg"])).items()
+    }
+    out["sim_failure_reasons"] = _count(r["sim"]["reason"] for r in records if not r["sim"]["success"])
+    out["check_outcomes"] = _count(r["check"].get("labels", "?") for r in records)
+    out["moved_in_settling"] = int(sum(bool(r["object_moved"]) for r in records))
+    return out
+
+
+def _count(values: Iterable[str]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for v in values:
+        out[v] = out.get(v, 0) + 1
+    return dict(sorted(out.items(), key=lambda kv: -kv[1]))
+
+
+def _group(records: list[dict[str, Any]], key: Callable[[dict[str, Any]], str]) -> dict:
+    out: dict[str, list] = {}
+    for r in records:
+        out.setdefault(key(r), []).append(r)
+    return dict(sorted(out.items()))
+
+
+def recheck(
+    view: dict[str, Any],
+    objects: list[ObjectMesh],
+    gripper: GripperSpec,
+    check_config: GraspCheckConfig,
+    variants: Iterable[str] = tuple(CHECK_VARIANTS),
+) -> dict[str, Any]:
+    """The view's records with every check variant recomputed from the stored grasp poses and
+    settled scene (no simulation): new variants for an existing study."""
+    scene = CheckScene(tuple(objects), np.asarray(view["T_world_obj"], dtype=np.float64))
+    records = view["records"]
+    if not records:
+        return view
+    T = np.asarray([r["T_world_grasp"] for r in records], dtype=np.float64)
+    for v in variants:
+        check = GraspChecker(scene, gripper, CHECK_VARIANTS[v](check_config)).check(T)
+        for r, o in zip(records, check.outcome, strict=True):
+            r["check"][v] = Outcome(int(o)).name.lower()
+    return view
