@@ -3,7 +3,9 @@
 kind: gqcnn
 # the name carries the sample count, so a sweep over num_samples writes one directory each
 name: gqcnn_n${.num_samples}
-checkpoint: ${paths.output_dir}/baselines/gqcnn.ckpt
+# the shipped CPU model (docs/baselines.md: how it was trained); any train.py checkpoint of
+# +experiment=baseline_gqcnn works (grasp_planner.checkpoint=PATH)
+checkpoint: ${paths.root_dir}/models/baselines/gqcnn.ckpt
 # candidates sampled per call (paper Fig. 6 sweeps this every 500)
 num_samples: 500
 torch_threads: 1

@@ -3,7 +3,9 @@
 kind: pointnetgpd
 # the name carries the sample count, so a sweep over num_samples writes one directory each
 name: pointnetgpd_n${.num_samples}
-checkpoint: ${paths.output_dir}/baselines/pointnetgpd.ckpt
+# the shipped CPU model (docs/baselines.md: how it was trained); any train.py checkpoint of
+# +experiment=baseline_pointnetgpd works (grasp_planner.checkpoint=PATH)
+checkpoint: ${paths.root_dir}/models/baselines/pointnetgpd.ckpt
 # candidates sampled per call (paper Fig. 6 sweeps this every 500)
 num_samples: 500
 torch_threads: 1

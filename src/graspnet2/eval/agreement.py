@@ -25,9 +25,15 @@ from typing import Any
 import numpy as np
 
 from graspnet2.data.schema import SceneSample
-from graspnet2.eval.grasp_check import CheckScene, GraspCheckConfig, GraspChecker, Outcome
+from graspnet2.eval.grasp_check import (
+    CheckScene,
+    GraspCheck,
+    GraspCheckConfig,
+    GraspChecker,
+    Outcome,
+)
 from graspnet2.eval.planner import GraspPlanner, call_planner
-from graspnet2.eval.rahp import RahpConfig, planner_input
+from graspnet2.eval.rahp import LabelGrasps, RahpConfig, match_labels, planner_input, pr_curve
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects import ObjectMesh
 
@@ -115,6 +121,8 @@ def study_view(
             v: GraspChecker(scene, gripper, CHECK_VARIANTS[v](check_config)) for v in variants
         }
         moved = trials.moved(0.005)
+        labels = LabelGrasps.from_sample(sample, rahp_config)
+        matches: dict[str, dict[str, list]] = {}
         for name, planner in planners.items():
             result = call_planner(planner, planner_input(sample, rahp_config))
             if not result.ok:
@@ -125,11 +133,13 @@ def study_view(
                 continue
             chosen = grasps[idx]
             checks = {v: c.check(chosen) for v, c in checkers.items()}
+            outcomes = []
             for rank in range(len(idx)):
                 t0 = time.perf_counter()
                 outcome = trials.execute(chosen.poses[rank])
-                labels = checks["labels"] if "labels" in checks else next(iter(checks.values()))
-                obj = int(labels.object_index[rank])
+                outcomes.append(outcome)
+                first = checks["labels"] if "labels" in checks else next(iter(checks.values()))
+                obj = int(first.object_index[rank])
                 records.append(
                     {
                         "planner": name,
@@ -142,7 +152,7 @@ def study_view(
                         "planner_seconds": float(result.seconds),
                         "check": {v: Outcome(int(c.outcome[rank])).name.lower()
                                   for v, c in checks.items()},
-                        "q_c": float(labels.q_c[rank]),
+                        "q_c": float(first.q_c[rank]),
                         "object_index": obj,
                         "object_mass_kg": float(trials.masses_kg[obj]) if obj >= 0 else None,
                         "object_moved": bool(moved[obj]) if obj >= 0 else None,
@@ -160,8 +170,79 @@ def study_view(
                         },
                     }
                 )
+            judged = {**checks, "sim": _sim_check(outcomes)}
+            matches[name] = {
+                j: [None if not np.isfinite(c) else float(c) for c in match_labels(
+                    labels, chosen, check, rahp_config)]
+                for j, check in judged.items()
+            }
         settled = np.round(trials.T_world_obj, 6).tolist()
-    return {"records": records, "T_world_obj": settled, "moved": moved.tolist()}
+    return {
+        "records": records,
+        "T_world_obj": settled,
+        "moved": moved.tolist(),
+        "num_labels": len(labels),
+        "labels": {
+            "points": np.round(labels.points, 6).tolist(),
+            "approach": np.round(labels.approach, 6).tolist(),
+            "opening": np.round(labels.opening, 6).tolist(),
+            "object_index": labels.object_index.tolist(),
+        },
+        "label_confidence": matches,
+    }
+
+
+def _sim_check(outcomes: list[Any]) -> GraspCheck:
+    """Simulated outcomes as a :class:`GraspCheck` (positive = lifted; object = the held one)."""
+    ok = np.array([o.success for o in outcomes], bool)
+    held = np.array([-1 if o.held_object is None else int(o.held_object) for o in outcomes])
+    K = len(ok)
+    outcome = np.where(ok, Outcome.POSITIVE, Outcome.NO_OBJECT).astype(np.int8)
+    return GraspCheck(np.zeros(K, bool), held, ok * 1.0, ok * 1.0, np.zeros(K), outcome)
+
+
+def judge_curves(views: list[dict[str, Any]], targets=(0.99, 0.95, 0.9)) -> dict[str, Any]:
+    """RAHP-style numbers per planner and judge from study views (their top-k grasps only).
+
+    Precision pools the recorded grasps whose confidence is above a threshold (positive =
+    the judge's verdict: a check variant, or "sim" for the simulated lift); recall = the
+    views' visible labels found by a positive grasp of the same object within RAHP's
+    tolerances. Returns planner -> judge -> {recall_at_pNN, average_precision, ...}.
+    """
+    out: dict[str, Any] = {}
+    planners = sorted({r["planner"] for v in views for r in v["records"]})
+    judges = sorted({j for v in views for m in v.get("label_confidence", {}).values() for j in m})
+    for name in planners:
+        out[name] = {}
+        for judge in judges:
+            conf, pos, lab = [], [], []
+            for v in views:
+                rs = [r for r in v["records"] if r["planner"] == name]
+                conf += [r["confidence"] for r in rs]
+                pos += [
+                    r["sim"]["success"] if judge == "sim" else r["check"][judge] == "positive"
+                    for r in rs
+                ]
+                found = v.get("label_confidence", {}).get(name, {}).get(judge)
+                n = int(v.get("num_labels", 0))
+                lab += [-np.inf if c is None else c for c in (found or [None] * n)]
+            curve = pr_curve(np.asarray(conf, float), np.asarray(pos, bool), np.asarray(lab))
+            m: dict[str, Any] = {
+                "grasps": len(conf),
+                "positive": int(np.sum(pos)),
+                "labels": len(lab),
+                "average_precision": _none_if_nan(curve.average_precision()),
+            }
+            for t in targets:
+                recall, threshold, _ = curve.recall_at_precision(t)
+                m[f"recall_at_p{round(100 * t)}"] = _none_if_nan(recall)
+                m[f"threshold_at_p{round(100 * t)}"] = threshold
+            out[name][judge] = m
+    return out
+
+
+def _none_if_nan(value: float) -> float | None:
+    return None if value is None or not np.isfinite(value) else float(value)
 
 
 # --------------------------------------------------------------------------------- summary
@@ -258,16 +339,48 @@ def recheck(
     gripper: GripperSpec,
     check_config: GraspCheckConfig,
     variants: Iterable[str] = tuple(CHECK_VARIANTS),
+    rahp_config: RahpConfig | None = None,
 ) -> dict[str, Any]:
-    """The view's records with every check variant recomputed from the stored grasp poses and
-    settled scene (no simulation): new variants for an existing study."""
+    """The view with every check variant (and its label matches) recomputed from the stored
+    grasp poses, labels and settled scene (no planning, no simulation): new variants for an
+    existing study."""
+    rahp_config = rahp_config or RahpConfig()
     scene = CheckScene(tuple(objects), np.asarray(view["T_world_obj"], dtype=np.float64))
     records = view["records"]
     if not records:
         return view
-    T = np.asarray([r["T_world_grasp"] for r in records], dtype=np.float64)
-    for v in variants:
-        check = GraspChecker(scene, gripper, CHECK_VARIANTS[v](check_config)).check(T)
-        for r, o in zip(records, check.outcome, strict=True):
-            r["check"][v] = Outcome(int(o)).name.lower()
+    stored = view.get("labels")
+    labels = None
+    if stored is not None:
+        labels = LabelGrasps(
+            points=np.asarray(stored["points"], float).reshape(-1, 3),
+            approach=np.asarray(stored["approach"], float).reshape(-1, 3),
+            opening=np.asarray(stored["opening"], float).reshape(-1, 3),
+            object_index=np.asarray(stored["object_index"], np.int64),
+            num_scene=int(view.get("num_labels", 0)),
+        )
+    for name in sorted({r["planner"] for r in records}):
+        rs = [r for r in records if r["planner"] == name]
+        T = np.asarray([r["T_world_grasp"] for r in rs], dtype=np.float64)
+        predicted = _PosedGrasps(T, np.array([r["depth_m"] for r in rs]),
+                                 np.array([r["confidence"] for r in rs]))
+        for v in variants:
+            check = GraspChecker(scene, gripper, CHECK_VARIANTS[v](check_config)).check(T)
+            for r, o in zip(rs, check.outcome, strict=True):
+                r["check"][v] = Outcome(int(o)).name.lower()
+            if labels is not None:
+                found = match_labels(labels, predicted, check, rahp_config)  # type: ignore[arg-type]
+                view.setdefault("label_confidence", {}).setdefault(name, {})[v] = [
+                    None if not np.isfinite(c) else float(c) for c in found
+                ]
     return view
+
+
+class _PosedGrasps:
+    """What :func:`match_labels` reads of a grasp set, rebuilt from poses (metres)."""
+
+    def __init__(self, T: np.ndarray, depth: np.ndarray, confidence: np.ndarray) -> None:
+        self.approach = -T[:, :3, 2]
+        self.opening = T[:, :3, 0]
+        self.points = T[:, :3, 3] + depth[:, None] * self.approach
+        self.category_prob = confidence

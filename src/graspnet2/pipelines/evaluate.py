@@ -120,8 +120,16 @@ def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], 
     max_views = rcfg.get("max_views")
     if max_views is not None and (isinstance(max_views, bool) or not isinstance(max_views, int)):
         raise ConfigError(f"rahp.max_views={max_views!r}: expected an integer or null (all views)")
+    from graspnet2.pipelines.rahp_data import ensure_rahp_dataset
+
+    available = {str(r) for r in ensure_rahp_dataset(rcfg, cfg.paths.output_dir)}
+    entries = [
+        e
+        for e in to_container(rcfg.datasets) or []
+        if str(e["root"] if isinstance(e, dict) else e) in available
+    ] or sorted(available)
     results: dict[str, RahpResult] = {}
-    for entry in to_container(rcfg.datasets) or []:
+    for entry in entries:
         root = Path(entry["root"] if isinstance(entry, dict) else entry)
         name = root.parent.name if root.name == "dataset" else root.name
         if not (root / "_done" / "settings.json").is_file():

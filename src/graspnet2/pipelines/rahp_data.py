@@ -1,0 +1,94 @@
+"""RAHP's test scenes on a fresh clone: generate a small labelled test set when none exists.
+
+``evaluate.py tasks=[rahp]`` needs labelled test scenes (``datagen/generate.py stage=scenes``).
+When none of ``rahp.datasets`` holds one and ``rahp.generate_if_missing.enabled``, the
+data-generation app makes one at ``rahp.generate_if_missing.dataset_dir`` (stage=objects, then
+stage=scenes, with its ``overrides``: by default a few novel random_urdfs objects, which ship
+with pybullet, and every scene in the test split), once: the next run finds it there. Nothing
+is trained and nothing is downloaded.
+"""
+
+from __future__ import annotations
+
+import logging
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+from graspnet2.pipelines.config import ConfigError, to_container
+from graspnet2.pipelines.paths import CONFIG_DIR
+from graspnet2.workers import stop_on_signals
+
+log = logging.getLogger(__name__)
+
+
+def is_dataset(root: Path) -> bool:
+    """Whether ``root`` holds a finished scene dataset (its ``_done/settings.json``)."""
+    return (Path(root) / "_done" / "settings.json").is_file()
+
+
+def dataset_roots(entries: Any) -> list[Path]:
+    """The roots named by ``rahp.datasets`` entries (paths or ``{root: ...}`` mappings)."""
+    out = []
+    for entry in to_container(entries) or []:
+        out.append(Path(entry["root"] if isinstance(entry, dict) else entry))
+    return out
+
+
+def generation_commands(gen: Any, output_dir: str | Path) -> list[list[str]]:
+    """The two datagen commands (objects, then scenes) that make ``gen.dataset_dir``."""
+    values = dict(to_container(gen) or {})
+    target = values.get("dataset_dir")
+    if not target:
+        raise ConfigError("rahp.generate_if_missing.dataset_dir is required")
+    script = CONFIG_DIR.parent / "datagen" / "generate.py"
+    common = [
+        f"paths.output_dir={output_dir}",
+        f"run_name={values.get('run_name') or 'rahp_quick'}",
+        *[str(o) for o in values.get("overrides") or []],
+    ]
+    objects = [sys.executable, str(script), "stage=objects", *common]
+    objects = [c for c in objects if not c.startswith(("num_scenes=", "dataset_dir="))]
+    scenes = [sys.executable, str(script), "stage=scenes", *common, f"dataset_dir={target}"]
+    return [objects, scenes]
+
+
+def ensure_rahp_dataset(rcfg: Any, output_dir: str | Path) -> list[Path]:
+    """The dataset roots RAHP evaluates: those of ``rahp.datasets`` that exist, else the
+    generated fallback (made now when missing and enabled).
+
+    Raises:
+        ConfigError: nothing to evaluate and generation is off (naming what was looked for).
+    """
+    roots = dataset_roots(rcfg.datasets)
+    found = [r for r in roots if is_dataset(r)]
+    if found:
+        for r in roots:
+            if r not in found:
+                log.warning("rahp: skipping %s (no generated dataset there)", r)
+        return found
+    gen = rcfg.get("generate_if_missing") or {}
+    target = gen.get("dataset_dir") if gen else None
+    if target and is_dataset(Path(target)):
+        log.info("rahp: no dataset in rahp.datasets; using the generated %s", target)
+        return [Path(target)]
+    if not gen or not gen.get("enabled"):
+        raise ConfigError(
+            f"rahp: none of rahp.datasets ({[str(r) for r in roots]}) holds a generated dataset; "
+            "generate one (datagen/generate.py stage=objects, then stage=scenes), set "
+            "rahp.generate_if_missing.enabled=true to make a small one on the fly, or set "
+            "tasks=[clutter]"
+        )
+    log.warning(
+        "rahp: none of %s holds a dataset: generating a small test set at %s (once)",
+        [str(r) for r in roots],
+        target,
+    )
+    for cmd in generation_commands(gen, output_dir):
+        log.info("rahp: %s", " ".join(cmd[1:]))
+        with stop_on_signals():
+            subprocess.run(cmd, check=True)
+    if not is_dataset(Path(target)):
+        raise ConfigError(f"rahp: generation finished but {target} holds no dataset")
+    return [Path(target)]
