@@ -28,13 +28,14 @@ rahp:
   split: test
   # when none of rahp.datasets holds a dataset (a fresh clone): generate a small labelled test
   # set once at dataset_dir (datagen/generate.py stage=objects then stage=scenes with these
-  # overrides: 8 novel random_urdfs objects, which ship with pybullet, 3 scenes, all in the
-  # test split; a few minutes on one core) and evaluate on it (pipelines/rahp_data.py)
+  # overrides: 6 novel random_urdfs objects, which ship with pybullet, planned with 300 grasp
+  # points, 3 scenes of 5 views, all in the test split; minutes on one core) and evaluate on it
+  # (pipelines/rahp_data.py). A quick check that the pipeline runs, not the benchmark.
   generate_if_missing:
     enabled: true
     dataset_dir: ${paths.output_dir}/rahp_quick/dataset
     run_name: rahp_quick
-    overrides: [objects.start=500, objects.limit=8, num_scenes=3, "scene.split_fractions=[0.0,0.0,1.0]", num_workers=1, rrd_objects=0, rrd_samples=0]
+    overrides: [objects.start=500, objects.limit=6, planner.num_points=300, num_scenes=3, "scene.split_fractions=[0.0,0.0,1.0]", num_workers=1, rrd_objects=0, rrd_samples=0]
   # at most this many views per dataset (null: all), taken in shard order
   max_views: null
   # graspnet2.eval.rahp.RahpConfig

@@ -48,8 +48,9 @@ def build_planners(names: list[str], overrides: list[str], output_dir: str) -> d
     return planners
 
 
-def spread_views(root: Path, split: str, limit: int | None):
-    """At most ``limit`` views of ``split``, spread evenly (every view of a picked scene)."""
+def spread_views(root: Path, split: str, limit: int | None, shard: tuple[int, int] = (0, 1)):
+    """At most ``limit`` views of ``split``, spread evenly; of those, every ``shard[1]``-th
+    from ``shard[0]`` (parallel processes each take one shard)."""
     manifest = load_manifest(root)
     total = manifest.num_samples(split)
     stride = 1 if limit is None else max(1, total // max(1, limit))
@@ -57,8 +58,9 @@ def spread_views(root: Path, split: str, limit: int | None):
     for shard in manifest.shards.get(split, ()):
         for sample in iter_shard(shard.path):
             if i % stride == 0 and (limit is None or taken < limit):
+                if taken % shard[1] == shard[0]:
+                    yield sample
                 taken += 1
-                yield sample
             i += 1
 
 
@@ -71,6 +73,10 @@ def main() -> None:
     parser.add_argument("--split", default="test")
     parser.add_argument("--top-k", type=int, default=10)
     parser.add_argument("--max-views", type=int, default=None)
+    parser.add_argument(
+        "--shard", nargs=2, type=int, default=[0, 1], metavar=("INDEX", "COUNT"),
+        help="this process takes every COUNT-th of the chosen views from INDEX",
+    )
     parser.add_argument("--max-grasps", type=int, default=None, help="stop after this many grasps")
     parser.add_argument("--output-dir", default="outputs", help="paths.output_dir of the planners")
     parser.add_argument(
@@ -156,7 +162,7 @@ def main() -> None:
         return SceneTrials(objects, T, setup.gripper, TrialConfig())
 
     with path.open("a") as handle:
-        for sample in spread_views(args.dataset, args.split, args.max_views):
+        for sample in spread_views(args.dataset, args.split, args.max_views, tuple(args.shard)):
             if args.max_grasps is not None and len(records) >= args.max_grasps:
                 break
             key = (sample.scene_id, int(sample.view_index))
