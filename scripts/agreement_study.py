@@ -48,9 +48,9 @@ def build_planners(names: list[str], overrides: list[str], output_dir: str) -> d
     return planners
 
 
-def spread_views(root: Path, split: str, limit: int | None, shard: tuple[int, int] = (0, 1)):
-    """At most ``limit`` views of ``split``, spread evenly; of those, every ``shard[1]``-th
-    from ``shard[0]`` (parallel processes each take one shard)."""
+def spread_views(root: Path, split: str, limit: int | None, part: tuple[int, int] = (0, 1)):
+    """At most ``limit`` views of ``split``, spread evenly; of those, every ``part[1]``-th
+    from ``part[0]`` (parallel processes each take one part)."""
     manifest = load_manifest(root)
     total = manifest.num_samples(split)
     stride = 1 if limit is None else max(1, total // max(1, limit))
@@ -58,7 +58,7 @@ def spread_views(root: Path, split: str, limit: int | None, shard: tuple[int, in
     for shard in manifest.shards.get(split, ()):
         for sample in iter_shard(shard.path):
             if i % stride == 0 and (limit is None or taken < limit):
-                if taken % shard[1] == shard[0]:
+                if taken % part[1] == part[0]:
                     yield sample
                 taken += 1
             i += 1

@@ -44,8 +44,8 @@ log = logging.getLogger(__name__)
 
 TASKS = ("rahp", "clutter")
 CLUTTER_SETS = ("known", "novel")
-#: precision targets reported next to RAHP's (recall at 90 % and 50 % precision)
-EXTRA_PRECISION_TARGETS = (0.9, 0.5)
+#: precision targets reported next to RAHP's (recall at 95 %, 90 % and 50 % precision)
+EXTRA_PRECISION_TARGETS = (0.95, 0.9, 0.5)
 
 
 # ------------------------------------------------------------------------------ object pools
@@ -339,15 +339,17 @@ def markdown_report(
         lines += [
             "## Recall at high precision (paper VI.A)",
             "",
-            "| test set | views | scenes | RAHP | threshold | R@90 % | R@50 % | AP | s / view |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "| test set | views | scenes | RAHP | threshold | R@95 % | R@90 % | R@50 % | AP | "
+            "s / view |",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for set_name, res in rahp.items():
             m = res["metrics"]
             thr = "never reached" if res["threshold"] is None else f"{res['threshold']:.3f}"
             lines.append(
                 f"| {set_name} | {int(m['num_views'] or 0)} | {int(m['num_scenes'] or 0)} | "
-                f"{_pct(m['rahp'])} | {thr} | {_pct(m.get('recall_at_p90'))} | "
+                f"{_pct(m['rahp'])} | {thr} | {_pct(m.get('recall_at_p95'))} | "
+                f"{_pct(m.get('recall_at_p90'))} | "
                 f"{_pct(m.get('recall_at_p50'))} | {_pct(m['average_precision'])} | "
                 f"{(m['seconds_per_view'] or float('nan')):.3f} |"
             )

@@ -1,0 +1,157 @@
+"""The agreement study: simulated trials from one settled state, records of both judges, the
+confusion counts and RAHP-style numbers per judge, offline rechecks, and Fig. 6's levels."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from graspnet2.data.synthetic import random_scene_sample
+from graspnet2.eval.agreement import (
+    agreement_metrics,
+    confusion,
+    judge_curves,
+    recheck,
+    study_view,
+    summarise,
+)
+from graspnet2.eval.grasp_check import GraspCheckConfig
+from graspnet2.eval.rahp_levels import levels_table, plot_levels, rows_from_agreement
+from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.inference.grasp_set import GraspSet
+from graspnet2.objects import ObjectMesh
+from graspnet2.sim.trial import SceneTrials, TrialConfig
+
+GRIPPER = GripperSpec()
+BOX = (0.03, 0.05, 0.04)
+
+
+def _box_scene():
+    box = ObjectMesh("box", trimesh.creation.box(extents=BOX))
+    T = np.eye(4)
+    T[2, 3] = 0.5 * BOX[2]
+    return [box], T[None]
+
+
+def _top_down(x: float, y: float, depth: float, top: float = BOX[2]) -> GraspSet:
+    """A top-down grasp at (x, y) on a surface at height ``top``, opening along world x."""
+    return GraspSet.create(
+        points=[[x, y, top]],
+        approach=[[0.0, 0.0, 1.0]],
+        opening=[[1.0, 0.0, 0.0]],
+        depth=depth,
+        width=0.03,
+        score=[0.9],
+    )
+
+
+def test_every_trial_starts_from_the_same_settled_scene() -> None:
+    objects, T = _box_scene()
+    grasp = _top_down(0.0, 0.0, 0.02).poses[0]
+    with SceneTrials(objects, T, GRIPPER, TrialConfig()) as trials:
+        assert not trials.moved(0.005).any()
+        first = trials.execute(grasp)
+        second = trials.execute(grasp)  # the box was carried away by the first: restored
+        air = trials.execute(_top_down(0.3, 0.0, 0.02).poses[0])
+        assert trials.masses_kg[0] == pytest.approx(500 * np.prod(BOX))
+    assert first.success and first.held_object == 0
+    assert second.success and second.held_object == 0
+    assert not air.success and air.held_object is None
+
+
+class TwoGrasps:
+    """Planner stand-in: a good top-down grasp of the box and one in the air beside it."""
+
+    def __call__(self, observation):
+        good = _top_down(0.0, 0.0, 0.02)
+        air = _top_down(0.2, 0.0, 0.02, top=0.05)
+        return GraspSet(
+            *(np.concatenate([getattr(good, f), getattr(air, f)]) for f in (
+                "poses", "points", "approach", "opening", "depth", "width", "score"
+            )),
+            category_prob=np.array([0.9, 0.4]),
+        )
+
+
+def _sample_of_the_box():
+    sample = random_scene_sample(np.random.default_rng(0), num_objects=1, num_grasps=4)
+    _, T = _box_scene()
+    sample.meta["T_world_obj"] = T
+    # one label grasp: the good grasp's (p, n, r) on object 0, seen by the camera
+    p = np.array([[0.0, 0.0, BOX[2]]], np.float32)
+    sample.grasps.update(
+        points=p,
+        approach=np.array([[0, 0, 1]], np.float32),
+        opening=np.array([[1, 0, 0]], np.float32),
+        object_index=np.array([0], np.int32),
+        depth=np.array([0.02], np.float32),
+        width=np.array([0.03], np.float32),
+        q_c=np.array([0.1], np.float32),
+        score=np.array([1.0], np.float32),
+    )
+    # the camera saw the label's grasp point (an observed point on it)
+    observed = np.flatnonzero(sample.point_source == 1)[0]
+    sample.points_world[observed] = p[0]
+    return sample
+
+
+def _study(top_k=5):
+    objects, _ = _box_scene()
+    sample = _sample_of_the_box()
+
+    def trials(objs, T):
+        return SceneTrials(objs, T, GRIPPER, TrialConfig())
+
+    return study_view(
+        sample,
+        {"two": TwoGrasps()},
+        objects,
+        GRIPPER,
+        GraspCheckConfig(),
+        trials,
+        top_k=top_k,
+    ), sample
+
+
+def test_study_view_records_both_judges_and_the_label_matches(tmp_path) -> None:
+    view, sample = _study()
+    records = view["records"]
+    assert [r["rank"] for r in records] == [0, 1]
+    good, air = records
+    assert good["sim"]["success"] and not air["sim"]["success"]
+    assert air["check"]["labels"] == "no_object" and air["object_index"] == -1
+    assert good["object_mass_kg"] == pytest.approx(500 * np.prod(BOX))
+    assert np.asarray(good["T_world_grasp"]).shape == (4, 4)
+    assert {"labels", "sim", "mu_sim", "pad_3mm"} <= set(view["label_confidence"]["two"])
+    counts = confusion(records, "labels")
+    assert sum(counts.values()) == 2 and counts["check-sim-"] >= 1
+    m = agreement_metrics(counts)
+    assert m["n"] == 2 and 0 <= m["accuracy"] <= 1
+    summary = summarise(records)
+    assert summary["planners"]["two"]["sim_success"] == 0.5
+    # the simulated judge finds the view's label (the lifted box, within the tolerances)
+    views = [{"scene_id": sample.scene_id, "view_index": 0, **view}]
+    curves = judge_curves(views)
+    assert view["num_labels"] == 1
+    sim = curves["two"]["sim"]
+    assert sim["positive"] == 1 and sim["recall_at_p99"] == 1.0
+    # top-1 only: one record
+    one, _ = _study(top_k=1)
+    assert len(one["records"]) == 1
+    # rechecking from the stored poses gives the same verdicts
+    again = recheck(json.loads(json.dumps(view)), _box_scene()[0], GRIPPER, GraspCheckConfig())
+    assert [r["check"] for r in again["records"]] == [r["check"] for r in records]
+    assert again["label_confidence"]["two"]["labels"] == view["label_confidence"]["two"]["labels"]
+    # Fig. 6 levels from a study directory
+    study = tmp_path / "study"
+    study.mkdir()
+    (study / "records.jsonl").write_text(
+        json.dumps({"format": "x"}) + "\n" + json.dumps({**views[0], "object_names": ["box"]}) + "\n"
+    )
+    rows = rows_from_agreement([study])
+    assert {r.judge for r in rows} >= {"labels", "sim"}
+    assert "| two | sim |" in levels_table(rows)
+    assert plot_levels([r for r in rows if r.judge in ("labels", "sim")], tmp_path / "f.png").is_file()
