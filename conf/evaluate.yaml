@@ -40,6 +40,11 @@ rahp:
   max_views: null
   # graspnet2.eval.rahp.RahpConfig
   config: {}
+  # overrides of the analytic check (graspnet2.eval.grasp_check.GraspCheckConfig sections
+  # collision / contacts / quality, else the labelling's settings), e.g. the simulator's pad
+  # friction and compliant pads: {quality: {mu: 0.5}, contacts: {pad_tolerance_m: 0.003}}
+  # (docs/evaluation.md, agreement study); records of another check go to their own file
+  check: {}
 
 # ---------------------------------------------------------------- simulated clutter removal
 clutter:

@@ -120,7 +120,11 @@ def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], 
     max_views = rcfg.get("max_views")
     if max_views is not None and (isinstance(max_views, bool) or not isinstance(max_views, int)):
         raise ConfigError(f"rahp.max_views={max_views!r}: expected an integer or null (all views)")
-    from graspnet2.pipelines.rahp_data import ensure_rahp_dataset
+    from graspnet2.pipelines.rahp_data import (
+        apply_check_overrides,
+        ensure_rahp_dataset,
+        records_name,
+    )
 
     available = {str(r) for r in ensure_rahp_dataset(rcfg, cfg.paths.output_dir)}
     entries = [
@@ -144,12 +148,14 @@ def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], 
             log.warning("rahp: skipping %s: %s", root, exc)
             continue
         log.info("rahp: %s (%s), split %s", name, setup.object_set, rcfg.split)
+        check = rcfg.get("check")
+        setup = dataclasses.replace(setup, config=apply_check_overrides(setup.config, check))
         results[name] = evaluate_rahp(
             planner,
             iter_split(root, rcfg.split),
             setup.builder(),
             config=config,
-            records_path=out / "rahp" / f"{name}.jsonl",
+            records_path=out / "rahp" / f"{records_name(name, check)}.jsonl",
             max_views=max_views,
             name=getattr(planner, "name", None),
             total=load_manifest(root).num_samples(rcfg.split),

@@ -92,3 +92,60 @@ def ensure_rahp_dataset(rcfg: Any, output_dir: str | Path) -> list[Path]:
     if not is_dataset(Path(target)):
         raise ConfigError(f"rahp: generation finished but {target} holds no dataset")
     return [Path(target)]
+
+
+# ------------------------------------------------------------------ the check's settings
+_CHECK_SECTIONS = ("collision", "contacts", "quality")
+
+
+def apply_check_overrides(config: Any, overrides: Any) -> Any:
+    """The labelling's :class:`GraspCheckConfig` with ``rahp.check`` overrides applied.
+
+    ``overrides`` maps a section (``collision``, ``contacts``, ``quality``) to field values,
+    or sets a top-level field (``closing``, ``closing_margin_m``, ``torque_scale``); e.g.
+    ``{quality: {mu: 0.5}, contacts: {pad_tolerance_m: 0.003}}`` judges with the simulator's
+    pad friction and compliant pads (docs/evaluation.md, the agreement study).
+
+    Raises:
+        ConfigError: an unknown section or field.
+    """
+    import dataclasses
+
+    values = dict(to_container(overrides) or {})
+    if not values:
+        return config
+    changes: dict[str, Any] = {}
+    for key, value in values.items():
+        if key in _CHECK_SECTIONS:
+            if not isinstance(value, dict):
+                raise ConfigError(f"rahp.check.{key} must be a mapping, got {value!r}")
+            section = getattr(config, key)
+            known = {f.name for f in dataclasses.fields(section)}
+            unknown = sorted(set(value) - known)
+            if unknown:
+                raise ConfigError(f"rahp.check.{key}: unknown field(s) {unknown}; valid: {sorted(known)}")
+            changes[key] = dataclasses.replace(section, **value)
+        elif key in {f.name for f in dataclasses.fields(config)}:
+            changes[key] = value
+        else:
+            raise ConfigError(
+                f"rahp.check: unknown key {key!r}; valid: {list(_CHECK_SECTIONS)} or a field of "
+                "GraspCheckConfig"
+            )
+    try:
+        return dataclasses.replace(config, **changes)
+    except Exception as exc:  # noqa: BLE001 (the config's own validation errors)
+        raise ConfigError(f"rahp.check: {exc}") from exc
+
+
+def records_name(name: str, overrides: Any) -> str:
+    """The per-view records file stem of a dataset: the dataset's name, plus a short hash of
+    the ``rahp.check`` overrides when there are any (records of different checks never mix)."""
+    import hashlib
+    import json
+
+    values = to_container(overrides) or {}
+    if not values:
+        return name
+    digest = hashlib.sha1(json.dumps(values, sort_keys=True).encode()).hexdigest()[:8]
+    return f"{name}-check{digest}"
