@@ -75,6 +75,14 @@ CHECK_VARIANTS: dict[str, Callable[[GraspCheckConfig], GraspCheckConfig]] = {
     "pad_3mm_mu_sim_approach_7cm": lambda c: _variant(
         c, k_pad_tolerance_m=0.003, q_mu=SIM_PAD_FRICTION, c_approach_clearance_m=0.07
     ),
+    # face contact: every ray within 10 mm of the first touch is a contact of its own (a pad
+    # pressed flat on a face), simulator friction
+    "pad_face_mu_sim": lambda c: _variant(
+        c, k_pad_tolerance_m=0.01, k_pad_contacts=True, q_mu=SIM_PAD_FRICTION
+    ),
+    "no_antipodal_mu_sim": lambda c: _variant(
+        c, q_require_antipodal=False, q_mu=SIM_PAD_FRICTION
+    ),
 }
 
 
@@ -384,3 +392,40 @@ class _PosedGrasps:
         self.opening = T[:, :3, 0]
         self.points = T[:, :3, 3] + depth[:, None] * self.approach
         self.category_prob = confidence
+
+
+def summary_markdown(summary: dict[str, Any]) -> str:
+    """The tables of docs/evaluation.md from :func:`summarise`'s output."""
+
+    def pct(v: float | None) -> str:
+        return "n/a" if v is None else f"{100 * v:.1f} %"
+
+    lines = [
+        f"{summary['num_grasps']} grasps.",
+        "",
+        "| check | check+ sim+ | check+ sim- | check- sim+ | check- sim- | accuracy | "
+        "precision vs sim | recall vs sim | kappa |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for v, m in summary["variants"].items():
+        c = m["confusion"]
+        kappa = "n/a" if m["kappa"] is None else f"{m['kappa']:.2f}"
+        lines.append(
+            f"| {v} | {c['check+sim+']} | {c['check+sim-']} | {c['check-sim+']} | "
+            f"{c['check-sim-']} | {pct(m['accuracy'])} | {pct(m['precision'])} | "
+            f"{pct(m['recall'])} | {kappa} |"
+        )
+    variants = list(summary["variants"])
+    lines += [
+        "",
+        "| planner | views | grasps | lifted in sim | " + " | ".join(
+            f"positive: {v}" for v in variants) + " |",
+        "|---|---|---|---|" + "---|" * len(variants),
+    ]
+    for name, p in summary["planners"].items():
+        lines.append(
+            f"| {name} | {p['views']} | {p['grasps']} | {pct(p['sim_success'])} | "
+            + " | ".join(pct(p[f"check_positive/{v}"]) for v in variants)
+            + " |"
+        )
+    return "\n".join(lines)
