@@ -25,7 +25,13 @@ from hydra import compose, initialize_config_dir
 
 from graspnet2.atomic import atomic_write_json
 from graspnet2.data.shards import iter_shard, load_manifest
-from graspnet2.eval.agreement import CHECK_VARIANTS, recheck, study_view, summarise
+from graspnet2.eval.agreement import (
+    CHECK_VARIANTS,
+    recheck,
+    study_view,
+    summarise,
+    summary_markdown,
+)
 from graspnet2.eval.grasp_check import labelling_from_dataset
 from graspnet2.pipelines import predictor_node  # noqa: F401 (registers the predictor group)
 from graspnet2.pipelines.paths import CONFIG_DIR
@@ -99,6 +105,7 @@ def main() -> None:
         args.out.mkdir(parents=True, exist_ok=True)
         summary = {"settings": {"pooled": [str(d) for d in args.pool]}, **summarise(pooled)}
         atomic_write_json(args.out / "summary.json", summary, indent=1)
+        (args.out / "summary.md").write_text(summary_markdown(summary) + "\n")
         print(json.dumps({k: summary[k] for k in ("num_grasps", "variants", "planners")}, indent=1))
         return
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")

@@ -110,7 +110,14 @@ def test_bad_task_planner_and_missing_data(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="kind"):
         run(_evaluate(tmp_path / "b", "grasp_planner.kind=nope"))
     with pytest.raises(ConfigError, match="none of rahp.datasets"):
-        run(_evaluate(tmp_path / "c", "tasks=[rahp]", f"rahp.datasets=[{tmp_path}/missing]"))
+        run(
+            _evaluate(
+                tmp_path / "c",
+                "tasks=[rahp]",
+                f"rahp.datasets=[{tmp_path}/missing]",
+                "rahp.generate_if_missing.enabled=false",  # else a small set is generated
+            )
+        )
 
 
 def test_a_mistyped_split_or_view_count_is_named(dataset: Path, tmp_path: Path) -> None:
