@@ -75,11 +75,6 @@ CHECK_VARIANTS: dict[str, Callable[[GraspCheckConfig], GraspCheckConfig]] = {
     "pad_3mm_mu_sim_approach_7cm": lambda c: _variant(
         c, k_pad_tolerance_m=0.003, q_mu=SIM_PAD_FRICTION, c_approach_clearance_m=0.07
     ),
-    # face contact: every ray within 10 mm of the first touch is a contact of its own (a pad
-    # pressed flat on a face), simulator friction
-    "pad_face_mu_sim": lambda c: _variant(
-        c, k_pad_tolerance_m=0.01, k_pad_contacts=True, q_mu=SIM_PAD_FRICTION
-    ),
     "no_antipodal_mu_sim": lambda c: _variant(
         c, q_require_antipodal=False, q_mu=SIM_PAD_FRICTION
     ),
