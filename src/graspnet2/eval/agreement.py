@@ -235,6 +235,12 @@ def judge_curves(views: list[dict[str, Any]], targets=(0.99, 0.95, 0.9)) -> dict
                 "positive": int(np.sum(pos)),
                 "labels": len(lab),
                 "average_precision": _none_if_nan(curve.average_precision()),
+                # the best precision at a threshold that finds any label: why a level is missed
+                "best_precision_found": _none_if_nan(
+                    float(np.max(curve.precision[curve.recall > 0]))
+                    if np.any(curve.recall > 0)
+                    else float("nan")
+                ),
             }
             for t in targets:
                 recall, threshold, _ = curve.recall_at_precision(t)
@@ -306,12 +312,19 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
             },
         }
     out["planners"] = planners
-    # what the disagreements of RAHP's check are made of
-    fn = [r for r in records if r["check"].get("labels") != "positive" and r["sim"]["success"]]
-    fp = [r for r in records if r["check"].get("labels") == "positive" and not r["sim"]["success"]]
-    out["check_negative_sim_success_by_outcome"] = _count(r["check"]["labels"] for r in fn)
-    out["check_positive_sim_failure_by_reason"] = _count(r["sim"]["reason"] for r in fp)
-    out["check_positive_sim_failure_by_mass"] = _count(_mass_bin(r["object_mass_kg"]) for r in fp)
+    # what the disagreements are made of, per check variant
+    out["disagreements"] = {}
+    for v in variants:
+        fn = [r for r in records if r["check"].get(v) != "positive" and r["sim"]["success"]]
+        fp = [r for r in records if r["check"].get(v) == "positive" and not r["sim"]["success"]]
+        out["disagreements"][v] = {
+            "check_negative_sim_success_by_outcome": _count(r["check"][v] for r in fn),
+            "check_positive_sim_failure_by_reason": _count(r["sim"]["reason"] for r in fp),
+            "check_positive_sim_failure_by_mass": _count(
+                _mass_bin(r["object_mass_kg"]) for r in fp
+            ),
+            "check_positive_sim_failure_by_planner": _count(r["planner"] for r in fp),
+        }
     out["sim_success_by_mass"] = {
         b: {"grasps": len(g), "success": float(np.mean([r["sim"]["success"] for r in g]))}
         for b, g in _group(records, lambda r: _mass_bin(r["object_mass_kg"])).items()

@@ -40,6 +40,8 @@ class LevelRow:
         grasps: judged grasps; positive: of them judged positive; labels: label grasps counted.
         views: views pooled.
         source: where it came from.
+        best_precision_found: the best precision at a threshold where some label is found
+            (None: no label is ever found).
     """
 
     planner: str
@@ -51,6 +53,7 @@ class LevelRow:
     labels: int
     views: int
     source: str
+    best_precision_found: float | None = None
 
 
 def rows_from_agreement(study_dirs: list[Path]) -> list[LevelRow]:
@@ -77,6 +80,7 @@ def rows_from_agreement(study_dirs: list[Path]) -> list[LevelRow]:
                     labels=m["labels"],
                     views=n_views,
                     source=", ".join(str(d) for d in study_dirs),
+                    best_precision_found=m.get("best_precision_found"),
                 )
             )
     return rows
@@ -90,8 +94,15 @@ def rows_from_reports(paths: list[Path]) -> list[LevelRow]:
         rahp = report.get("rahp") or {}
         if not rahp:
             continue
-        m = next(iter(rahp.values()))["metrics"]
+        pooled = next(iter(rahp.values()))
+        m = pooled["metrics"]
         planner = report.get("planner") or {}
+        curve = pooled.get("curve") or {}
+        found = [
+            p
+            for p, r in zip(curve.get("precision", []), curve.get("recall", []), strict=False)
+            if r
+        ]
         rows.append(
             LevelRow(
                 planner=str(planner.get("name", Path(path).parent.name)),
@@ -107,6 +118,7 @@ def rows_from_reports(paths: list[Path]) -> list[LevelRow]:
                 labels=int(m.get("num_labels") or 0),
                 views=int(m.get("num_views") or 0),
                 source=str(path),
+                best_precision_found=max(found) if found else None,
             )
         )
     return rows
@@ -119,14 +131,15 @@ def _pct(value: float | None) -> str:
 def levels_table(rows: list[LevelRow]) -> str:
     """Markdown: planner, judge, R@99 / R@95 / R@90, AP, positives / grasps, labels, views."""
     lines = [
-        "| planner | judge | R@99 % (RAHP) | R@95 % | R@90 % | AP | positive / judged | "
-        "labels | views |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| planner | judge | R@99 % (RAHP) | R@95 % | R@90 % | AP | best precision with a "
+        "label found | positive / judged | labels | views |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in sorted(rows, key=lambda r: (r.judge, r.planner)):
         lines.append(
             f"| {r.planner} | {r.judge} | {_pct(r.recall[0.99])} | {_pct(r.recall[0.95])} | "
-            f"{_pct(r.recall[0.9])} | {_pct(r.average_precision)} | {r.positive} / {r.grasps} | "
+            f"{_pct(r.recall[0.9])} | {_pct(r.average_precision)} | "
+            f"{_pct(r.best_precision_found)} | {r.positive} / {r.grasps} | "
             f"{r.labels} | {r.views} |"
         )
     return "\n".join(lines)
@@ -139,7 +152,7 @@ def plot_levels(rows: list[LevelRow], path: str | Path, judges: list[str] | None
     from matplotlib.figure import Figure
 
     judges = judges or sorted({r.judge for r in rows}, key=lambda j: (j != "labels", j))
-    fig = Figure(figsize=(5.2 * len(judges), 4.4), dpi=120)
+    fig = Figure(figsize=(4.6 * len(judges), 4.6), dpi=120)
     FigureCanvasAgg(fig)
     names = ["R@99 %", "R@95 %", "R@90 %", "AP"]
     for k, judge in enumerate(judges):
@@ -147,37 +160,46 @@ def plot_levels(rows: list[LevelRow], path: str | Path, judges: list[str] | None
         group = sorted((r for r in rows if r.judge == judge), key=lambda r: r.planner)
         x = np.arange(len(group))
         width = 0.8 / len(names)
+        top = 0.0
         for i, label in enumerate(names):
             values = [
                 (r.average_precision if label == "AP" else r.recall[LEVELS[i]]) or 0.0
                 for r in group
             ]
+            top = max([top, *(100 * v for v in values)])
             bars = ax.bar(x + (i - 1.5) * width, [100 * v for v in values], width, label=label)
-            ax.bar_label(bars, fmt="%.1f", fontsize=6)
+            ax.bar_label(bars, fmt="%.1f", fontsize=5, rotation=90, padding=1)
+        ax.set_ylim(0, max(2.0, 1.9 * top))
         ax.set_xticks(x, [f"{r.planner}\n{r.positive}/{r.grasps} pos." for r in group], fontsize=7)
         ax.set_ylabel("%")
-        ax.set_title(JUDGE_TITLES.get(judge, judge), fontsize=9)
+        ax.set_title(JUDGE_TITLES.get(judge, judge), fontsize=8)
         ax.grid(axis="y", alpha=0.3)
         never = [
-            f"{round(100 * t)} %"
-            for t in LEVELS
-            if group and all(not (r.recall[t] or 0) for r in group)
+            f"{round(100 * t)}" for t in LEVELS if group and all(not (r.recall[t] or 0) for r in group)
         ]
         if never:
+            best = "\n".join(
+                f"  {r.planner}: "
+                + ("no label found" if r.best_precision_found is None
+                   else f"{100 * r.best_precision_found:.0f} %")
+                for r in group
+            )
             ax.text(
                 0.02,
-                0.97,
-                f"no planner reaches {', '.join(never)} precision\n"
-                "(its most confident grasps already include failures)",
+                0.98,
+                f"no planner reaches {' / '.join(never)} % precision\nwhere a label grasp is "
+                f"found; best precision there:\n{best}",
                 transform=ax.transAxes,
                 va="top",
-                fontsize=7,
+                fontsize=6,
                 color="darkred",
             )
         if k == 0:
-            ax.legend(fontsize=7, loc="upper right")
-    fig.suptitle("Recall of label grasps at high precision, same views, each planner's top-k")
-    fig.tight_layout()
+            fig.legend(*ax.get_legend_handles_labels(), loc="lower center", ncol=4, fontsize=7)
+    fig.suptitle(
+        "Recall of label grasps at high precision: same views, each planner's top-k", fontsize=10
+    )
+    fig.tight_layout(rect=(0, 0.06, 1, 0.95))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
