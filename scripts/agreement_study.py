@@ -45,7 +45,9 @@ FORMAT = "graspnet2.agreement_records"
 def build_planners(names: list[str], overrides: list[str], output_dir: str) -> dict:
     planners = {}
     for name in names:
-        extra = [f"grasp_planner.{o.split('.', 1)[1]}" for o in overrides if o.startswith(name + ".")]
+        extra = [
+            f"grasp_planner.{o.split('.', 1)[1]}" for o in overrides if o.startswith(name + ".")
+        ]
         with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
             cfg = compose(
                 "evaluate", [f"grasp_planner={name}", f"paths.output_dir={output_dir}", *extra]
@@ -71,16 +73,24 @@ def spread_views(root: Path, split: str, limit: int | None, part: tuple[int, int
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawTextHelpFormatter
+    )
     parser.add_argument("--dataset", type=Path)
     parser.add_argument("--out", type=Path, default=Path("outputs/agreement"))
-    parser.add_argument("--planners", nargs="+", default=["network", "pointnetgpd", "gqcnn", "highest_point"])
+    parser.add_argument(
+        "--planners", nargs="+", default=["network", "pointnetgpd", "gqcnn", "highest_point"]
+    )
     parser.add_argument("--planner-override", nargs="*", default=[])
     parser.add_argument("--split", default="test")
     parser.add_argument("--top-k", type=int, default=10)
     parser.add_argument("--max-views", type=int, default=None)
     parser.add_argument(
-        "--shard", nargs=2, type=int, default=[0, 1], metavar=("INDEX", "COUNT"),
+        "--shard",
+        nargs=2,
+        type=int,
+        default=[0, 1],
+        metavar=("INDEX", "COUNT"),
         help="this process takes every COUNT-th of the chosen views from INDEX",
     )
     parser.add_argument("--max-grasps", type=int, default=None, help="stop after this many grasps")

@@ -1,7 +1,7 @@
 """Paper Fig. 6 and a Table-I-like comparison from evaluation runs and agreement studies.
 
     python scripts/compare_planners.py outputs/fig6 outputs/evaluate --out outputs/comparison
-    python scripts/compare_planners.py --agreement outputs/agreement/all_s0 outputs/agreement/all_s1 \
+    python scripts/compare_planners.py --agreement outputs/agreement/all_s0 all_s1 \
         --out docs/figures
 
 Reads every report.json under the given directories (evaluate.py runs, e.g. a Hydra sweep over
@@ -18,7 +18,12 @@ import argparse
 from pathlib import Path
 
 from graspnet2.eval.figures import comparison_table, find_runs, plot_sampling_curves
-from graspnet2.eval.rahp_levels import levels_table, plot_levels, rows_from_agreement, rows_from_reports
+from graspnet2.eval.rahp_levels import (
+    levels_table,
+    plot_levels,
+    rows_from_agreement,
+    rows_from_reports,
+)
 
 
 def main() -> None:

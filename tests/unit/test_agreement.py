@@ -69,9 +69,10 @@ class TwoGrasps:
         good = _top_down(0.0, 0.0, 0.02)
         air = _top_down(0.2, 0.0, 0.02, top=0.05)
         return GraspSet(
-            *(np.concatenate([getattr(good, f), getattr(air, f)]) for f in (
-                "poses", "points", "approach", "opening", "depth", "width", "score"
-            )),
+            *(
+                np.concatenate([getattr(good, f), getattr(air, f)])
+                for f in ("poses", "points", "approach", "opening", "depth", "width", "score")
+            ),
             category_prob=np.array([0.9, 0.4]),
         )
 
@@ -149,9 +150,14 @@ def test_study_view_records_both_judges_and_the_label_matches(tmp_path) -> None:
     study = tmp_path / "study"
     study.mkdir()
     (study / "records.jsonl").write_text(
-        json.dumps({"format": "x"}) + "\n" + json.dumps({**views[0], "object_names": ["box"]}) + "\n"
+        json.dumps({"format": "x"})
+        + "\n"
+        + json.dumps({**views[0], "object_names": ["box"]})
+        + "\n"
     )
     rows = rows_from_agreement([study])
     assert {r.judge for r in rows} >= {"labels", "sim"}
     assert "| two | sim |" in levels_table(rows)
-    assert plot_levels([r for r in rows if r.judge in ("labels", "sim")], tmp_path / "f.png").is_file()
+    assert plot_levels(
+        [r for r in rows if r.judge in ("labels", "sim")], tmp_path / "f.png"
+    ).is_file()

@@ -46,9 +46,7 @@ def _tiny_training_checkpoint(tmp_path: Path) -> Path:
         "points": rng.uniform(-1, 1, (64, 16, 3)).astype(np.float32),
         "label": (rng.random(64) < 0.5).astype(np.float32),
     }
-    dm = CandidateDataModule(
-        CandidateDataConfig(root=tmp_path, kind="pointnetgpd", batch_size=16)
-    )
+    dm = CandidateDataModule(CandidateDataConfig(root=tmp_path, kind="pointnetgpd", batch_size=16))
     dm.data = {k: CandidateDataset(arrays, "pointnetgpd") for k in ("train", "val")}
     dm.gripper = GRIPPER.to_dict()
     module = CandidateLitModule(PointNetClassifier(), optimizer={"name": "adam", "lr": 1e-3})

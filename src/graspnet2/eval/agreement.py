@@ -75,9 +75,7 @@ CHECK_VARIANTS: dict[str, Callable[[GraspCheckConfig], GraspCheckConfig]] = {
     "pad_3mm_mu_sim_approach_7cm": lambda c: _variant(
         c, k_pad_tolerance_m=0.003, q_mu=SIM_PAD_FRICTION, c_approach_clearance_m=0.07
     ),
-    "no_antipodal_mu_sim": lambda c: _variant(
-        c, q_require_antipodal=False, q_mu=SIM_PAD_FRICTION
-    ),
+    "no_antipodal_mu_sim": lambda c: _variant(c, q_require_antipodal=False, q_mu=SIM_PAD_FRICTION),
 }
 
 
@@ -153,8 +151,9 @@ def study_view(
                         "depth_m": float(chosen.depth[rank]),
                         "T_world_grasp": np.round(chosen.poses[rank], 6).tolist(),
                         "planner_seconds": float(result.seconds),
-                        "check": {v: Outcome(int(c.outcome[rank])).name.lower()
-                                  for v, c in checks.items()},
+                        "check": {
+                            v: Outcome(int(c.outcome[rank])).name.lower() for v, c in checks.items()
+                        },
                         "q_c": float(first.q_c[rank]),
                         "object_index": obj,
                         "object_mass_kg": float(trials.masses_kg[obj]) if obj >= 0 else None,
@@ -175,8 +174,10 @@ def study_view(
                 )
             judged = {**checks, "sim": _sim_check(outcomes)}
             matches[name] = {
-                j: [None if not np.isfinite(c) else float(c) for c in match_labels(
-                    labels, chosen, check, rahp_config)]
+                j: [
+                    None if not np.isfinite(c) else float(c)
+                    for c in match_labels(labels, chosen, check, rahp_config)
+                ]
                 for j, check in judged.items()
             }
         settled = np.round(trials.T_world_obj, 6).tolist()
@@ -329,7 +330,9 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
         b: {"grasps": len(g), "success": float(np.mean([r["sim"]["success"] for r in g]))}
         for b, g in _group(records, lambda r: _mass_bin(r["object_mass_kg"])).items()
     }
-    out["sim_failure_reasons"] = _count(r["sim"]["reason"] for r in records if not r["sim"]["success"])
+    out["sim_failure_reasons"] = _count(
+        r["sim"]["reason"] for r in records if not r["sim"]["success"]
+    )
     out["check_outcomes"] = _count(r["check"].get("labels", "?") for r in records)
     out["moved_in_settling"] = int(sum(bool(r["object_moved"]) for r in records))
     return out
@@ -378,8 +381,9 @@ def recheck(
     for name in sorted({r["planner"] for r in records}):
         rs = [r for r in records if r["planner"] == name]
         T = np.asarray([r["T_world_grasp"] for r in rs], dtype=np.float64)
-        predicted = _PosedGrasps(T, np.array([r["depth_m"] for r in rs]),
-                                 np.array([r["confidence"] for r in rs]))
+        predicted = _PosedGrasps(
+            T, np.array([r["depth_m"] for r in rs]), np.array([r["confidence"] for r in rs])
+        )
         for v in variants:
             check = GraspChecker(scene, gripper, CHECK_VARIANTS[v](check_config)).check(T)
             for r, o in zip(rs, check.outcome, strict=True):
@@ -426,8 +430,9 @@ def summary_markdown(summary: dict[str, Any]) -> str:
     variants = list(summary["variants"])
     lines += [
         "",
-        "| planner | views | grasps | lifted in sim | " + " | ".join(
-            f"positive: {v}" for v in variants) + " |",
+        "| planner | views | grasps | lifted in sim | "
+        + " | ".join(f"positive: {v}" for v in variants)
+        + " |",
         "|---|---|---|---|" + "---|" * len(variants),
     ]
     for name, p in summary["planners"].items():

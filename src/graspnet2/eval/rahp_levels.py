@@ -13,7 +13,6 @@ import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -175,13 +174,18 @@ def plot_levels(rows: list[LevelRow], path: str | Path, judges: list[str] | None
         ax.set_title(JUDGE_TITLES.get(judge, judge), fontsize=8)
         ax.grid(axis="y", alpha=0.3)
         never = [
-            f"{round(100 * t)}" for t in LEVELS if group and all(not (r.recall[t] or 0) for r in group)
+            f"{round(100 * t)}"
+            for t in LEVELS
+            if group and all(not (r.recall[t] or 0) for r in group)
         ]
         if never:
             best = "\n".join(
                 f"  {r.planner}: "
-                + ("no label found" if r.best_precision_found is None
-                   else f"{100 * r.best_precision_found:.0f} %")
+                + (
+                    "no label found"
+                    if r.best_precision_found is None
+                    else f"{100 * r.best_precision_found:.0f} %"
+                )
                 for r in group
             )
             ax.text(

@@ -123,7 +123,9 @@ def apply_check_overrides(config: Any, overrides: Any) -> Any:
             known = {f.name for f in dataclasses.fields(section)}
             unknown = sorted(set(value) - known)
             if unknown:
-                raise ConfigError(f"rahp.check.{key}: unknown field(s) {unknown}; valid: {sorted(known)}")
+                raise ConfigError(
+                    f"rahp.check.{key}: unknown field(s) {unknown}; valid: {sorted(known)}"
+                )
             changes[key] = dataclasses.replace(section, **value)
         elif key in {f.name for f in dataclasses.fields(config)}:
             changes[key] = value
