@@ -1,7 +1,7 @@
 """Paper Fig. 6 and a Table-I-like comparison from evaluation runs and agreement studies.
 
     python scripts/compare_planners.py outputs/fig6 outputs/evaluate --out outputs/comparison
-    python scripts/compare_planners.py --agreement outputs/agreement/all_s0 all_s1 \
+    python scripts/compare_planners.py --agreement outputs/agreement/all_s* \
         --out docs/figures
 
 Reads every report.json under the given directories (evaluate.py runs, e.g. a Hydra sweep over
