@@ -44,8 +44,8 @@ log = logging.getLogger(__name__)
 
 TASKS = ("rahp", "clutter")
 CLUTTER_SETS = ("known", "novel")
-#: precision targets reported next to RAHP's (recall at 90 % and 50 % precision)
-EXTRA_PRECISION_TARGETS = (0.9, 0.5)
+#: precision targets reported next to RAHP's (recall at 95 %, 90 % and 50 % precision)
+EXTRA_PRECISION_TARGETS = (0.95, 0.9, 0.5)
 
 
 # ------------------------------------------------------------------------------ object pools
@@ -120,8 +120,20 @@ def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], 
     max_views = rcfg.get("max_views")
     if max_views is not None and (isinstance(max_views, bool) or not isinstance(max_views, int)):
         raise ConfigError(f"rahp.max_views={max_views!r}: expected an integer or null (all views)")
+    from graspnet2.pipelines.rahp_data import (
+        apply_check_overrides,
+        ensure_rahp_dataset,
+        records_name,
+    )
+
+    available = {str(r) for r in ensure_rahp_dataset(rcfg, cfg.paths.output_dir)}
+    entries = [
+        e
+        for e in to_container(rcfg.datasets) or []
+        if str(e["root"] if isinstance(e, dict) else e) in available
+    ] or sorted(available)
     results: dict[str, RahpResult] = {}
-    for entry in to_container(rcfg.datasets) or []:
+    for entry in entries:
         root = Path(entry["root"] if isinstance(entry, dict) else entry)
         name = root.parent.name if root.name == "dataset" else root.name
         if not (root / "_done" / "settings.json").is_file():
@@ -136,12 +148,14 @@ def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], 
             log.warning("rahp: skipping %s: %s", root, exc)
             continue
         log.info("rahp: %s (%s), split %s", name, setup.object_set, rcfg.split)
+        check = rcfg.get("check")
+        setup = dataclasses.replace(setup, config=apply_check_overrides(setup.config, check))
         results[name] = evaluate_rahp(
             planner,
             iter_split(root, rcfg.split),
             setup.builder(),
             config=config,
-            records_path=out / "rahp" / f"{name}.jsonl",
+            records_path=out / "rahp" / f"{records_name(name, check)}.jsonl",
             max_views=max_views,
             name=getattr(planner, "name", None),
             total=load_manifest(root).num_samples(rcfg.split),
@@ -331,15 +345,17 @@ def markdown_report(
         lines += [
             "## Recall at high precision (paper VI.A)",
             "",
-            "| test set | views | scenes | RAHP | threshold | R@90 % | R@50 % | AP | s / view |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "| test set | views | scenes | RAHP | threshold | R@95 % | R@90 % | R@50 % | AP | "
+            "s / view |",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for set_name, res in rahp.items():
             m = res["metrics"]
             thr = "never reached" if res["threshold"] is None else f"{res['threshold']:.3f}"
             lines.append(
                 f"| {set_name} | {int(m['num_views'] or 0)} | {int(m['num_scenes'] or 0)} | "
-                f"{_pct(m['rahp'])} | {thr} | {_pct(m.get('recall_at_p90'))} | "
+                f"{_pct(m['rahp'])} | {thr} | {_pct(m.get('recall_at_p95'))} | "
+                f"{_pct(m.get('recall_at_p90'))} | "
                 f"{_pct(m.get('recall_at_p50'))} | {_pct(m['average_precision'])} | "
                 f"{(m['seconds_per_view'] or float('nan')):.3f} |"
             )
