@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 export PYTHONHASHSEED := 0
 
-.PHONY: install quickstart test test-all bench clean
+.PHONY: install quickstart lint test test-all bench clean
 
 install:
 	VENV=$(VENV) bash scripts/install.sh
@@ -18,10 +18,20 @@ quickstart: install
 	@echo "prediction:      outputs/quickstart/prediction/ (grasps.npz/json; rerun the .rrd there)"
 	@echo "train a model:   $(PY) train.py +experiment=quickstart   (about 12 minutes on 2 cores)"
 
-## Default test run (slow tests excluded; see pyproject markers).
+## Style, formatting, types and the layer contract (pyproject: [tool.ruff], [tool.mypy],
+## [tool.importlinter]; docs/architecture.md). Runs on Python sources only.
+lint: install
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
+	$(VENV)/bin/lint-imports
+
+## Default test run (slow tests excluded; see pyproject markers). Includes the layer contract
+## (tests/unit/test_boundaries.py).
 test: install
 	$(PY) -m pytest -q
 
+## Everything, the slow subprocess tests (DDP, multirun, joblib launcher) included.
 test-all: install
 	$(PY) -m pytest -q -m ""
 

@@ -590,7 +590,9 @@ def _tiny_plan():
     from graspnet2.nn import GraspNetConfig
     from graspnet2.nn.neighbourhoods import NeighbourhoodPlan
 
-    return NeighbourhoodPlan(GraspNetConfig.from_yaml(REPO / "conf" / "model" / "tiny.yaml").backbone)
+    return NeighbourhoodPlan(
+        GraspNetConfig.from_yaml(REPO / "conf" / "model" / "tiny.yaml").backbone
+    )
 
 
 @pytest.mark.parametrize("num_workers", [0, 2])

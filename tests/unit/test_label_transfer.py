@@ -94,7 +94,7 @@ def test_points_of_another_object_take_nothing(scene):
 
 
 def test_every_transferred_positive_passes_the_analytic_check(scene):
-    from graspnet2.eval.grasp_check import CheckScene, GraspChecker, GraspCheckConfig
+    from graspnet2.eval.grasp_check import CheckScene, GraspCheckConfig, GraspChecker
     from graspnet2.geometry.grasp import GraspBatch
 
     gripper, objects, _, _, points, _, T = scene

@@ -88,7 +88,8 @@ class SceneDataConfig:
         object.__setattr__(self, "root", Path(self.root))
         if isinstance(self.extra_roots, (str, Path)):
             raise DataConfigError(
-                f"extra_roots must be a list of directories, got the single path {self.extra_roots!r}"
+                "extra_roots must be a list of directories, got the single path "
+                f"{self.extra_roots!r}"
             )
         object.__setattr__(self, "extra_roots", tuple(Path(r) for r in self.extra_roots))
         for name, low in (

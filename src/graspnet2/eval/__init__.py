@@ -11,3 +11,15 @@ from graspnet2.eval.planner import (
     needs_scene_state,
     planner_name,
 )
+
+__all__ = [
+    "EvaluationError",
+    "GraspPlanner",
+    "NetworkPlanner",
+    "PlannerInput",
+    "PlannerResult",
+    "SceneState",
+    "call_planner",
+    "needs_scene_state",
+    "planner_name",
+]

@@ -206,7 +206,7 @@ class RandomUrdfsObjectSet:
 
 
 def _placed_pieces(refs: Sequence[MeshRef], name: str) -> list[trimesh.Trimesh]:
-    pieces = []
+    pieces: list[trimesh.Trimesh] = []
     for ref in refs:
         raw = load_pieces(ref.path, name)
         for piece in raw:

@@ -237,7 +237,7 @@ def check_instantiated_nodes(cfg: DictConfig) -> None:
                 check_call_node(node, path)
             for key in node:
                 if path or key != "hydra":
-                    walk(node._get_node(key), f"{path}.{key}" if path else str(key))
+                    walk(node._get_node(key), f"{path}.{key}" if path else str(key))  # type: ignore[str-bytes-safe]
         elif isinstance(node, ListConfig):
             for i in range(len(node)):
                 walk(node._get_node(i), f"{path}[{i}]")
