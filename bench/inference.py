@@ -12,7 +12,7 @@ p10 / p90 of the total) over ``--runs`` calls of ``GraspPredictor.predict_timed`
 for two pipelines measured in the same run on the same clouds:
 
 * ``fast``: the defaults (graspnet2.nn fast CPU ops, the k-d tree box queries of
-  inference/approach.py);
+  geometry/approach.py);
 * ``fast_no_rotation_refinement``: the defaults without the opening-vector refinement
   (``refine_rotation=False``), to show its cost;
 * ``fast_geometry8192`` (inputs above 8192 points): the same with eq. 4, the collision test and

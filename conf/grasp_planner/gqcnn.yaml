@@ -1,4 +1,4 @@
-# The gqcnn baseline (graspnet2.eval.baselines.planners, docs/baselines.md): sampled candidates
+# The gqcnn baseline (graspnet2.baselines.planners, docs/baselines.md): sampled candidates
 # scored by a classifier trained with `python train.py +experiment=baseline_gqcnn`.
 kind: gqcnn
 # the name carries the sample count, so a sweep over num_samples writes one directory each

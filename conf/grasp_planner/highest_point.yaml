@@ -1,4 +1,4 @@
-# A sampling-free sanity baseline (graspnet2.eval.clutter.HighestPointPlanner): one top-down
+# A sampling-free sanity baseline (graspnet2.baselines.highest_point.HighestPointPlanner): one top-down
 # grasp at the highest object in the cloud. Checks the evaluation loop, not a serious planner.
 kind: highest_point
 name: highest_point

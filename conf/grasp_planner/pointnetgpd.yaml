@@ -1,4 +1,4 @@
-# The pointnetgpd baseline (graspnet2.eval.baselines.planners, docs/baselines.md): sampled candidates
+# The pointnetgpd baseline (graspnet2.baselines.planners, docs/baselines.md): sampled candidates
 # scored by a classifier trained with `python train.py +experiment=baseline_pointnetgpd`.
 kind: pointnetgpd
 # the name carries the sample count, so a sweep over num_samples writes one directory each

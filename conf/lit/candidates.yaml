@@ -1,7 +1,7 @@
-# Binary candidate classification of the sampling baselines (graspnet2.lit.baselines.
+# Binary candidate classification of the sampling baselines (graspnet2.baselines.training.
 # CandidateLitModule): BCE from the logits, accuracy / precision / recall / AP. pipelines/train.py
 # instantiates this node (it has a _target_) with net = the model group.
-_target_: graspnet2.lit.baselines.CandidateLitModule
+_target_: graspnet2.baselines.training.CandidateLitModule
 optimizer:
   # graspnet2.lit.OptimizerConfig fields (Adam: PointNetGPD and GQ-CNN both train with
   # Adam-like optimisers; a short CPU run needs it)

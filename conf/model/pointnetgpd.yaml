@@ -1,7 +1,7 @@
-# PointNetGPD's classifier, CPU-sized (graspnet2.nn.baselines.PointNetClassifier): shared MLP
+# PointNetGPD's classifier, CPU-sized (graspnet2.baselines.networks.PointNetClassifier): shared MLP
 # 3 -> 64 -> 128 -> 256, max-pool, 256 -> 128 -> 1 (PointNetGPD's goes to 1024). Instantiated by
 # pipelines/train.py when the lit group has a _target_.
-_target_: graspnet2.nn.baselines.build_baseline_net
+_target_: graspnet2.baselines.networks.build_baseline_net
 kind: pointnetgpd
 config:
   point_mlp: [64, 128, 256]

@@ -15,3 +15,15 @@ class GraspFrameError(Graspnet2Error, ValueError):
 
 class GraspDatabaseError(Graspnet2Error, ValueError):
     """A grasp database file is missing, corrupt or of an unsupported version."""
+
+
+class InferenceError(Graspnet2Error, ValueError):
+    """Base class of the errors raised while predicting grasps."""
+
+
+class GraspSetError(InferenceError):
+    """A grasp set is malformed, empty where a grasp is needed, or a grasp file is unreadable."""
+
+
+class InferenceConfigError(InferenceError):
+    """A predictor, approach or depth-input setting is out of range."""

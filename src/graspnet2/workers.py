@@ -6,6 +6,9 @@ still writing. Here
 
 * :func:`stop_on_signals` turns SIGTERM / SIGHUP into ``SystemExit(128 + signum)`` in the
   main thread, so context managers (pools, child processes, temporary files) clean up;
+* :func:`run_jobs` spreads one job list over this machine's cores with a progress bar
+  (across machines, pipelines split their jobs by ``shard.index/shard.count`` and a Hydra
+  launcher runs the shards);
 * :func:`process_pool` is a spawn-context ``ProcessPoolExecutor`` whose workers are
   terminated when the block is left by any exception (that signal, Ctrl-C, a failed job), and
   whose workers ask the kernel to SIGTERM them when the parent dies without cleaning up
@@ -24,12 +27,17 @@ import os
 import signal
 import sys
 import threading
-from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
-from typing import Any
+from typing import Any, TypeVar
+
+from tqdm import tqdm
 
 log = logging.getLogger(__name__)
+
+J = TypeVar("J")
+R = TypeVar("R")
 
 #: Signals that ask a run to stop (``timeout``, ``kill``, SLURM pre-emption, a closed terminal).
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
@@ -126,3 +134,34 @@ def process_pool(
             terminate_pool(pool)
             raise
         pool.shutdown(wait=True)
+
+
+def available_cores() -> int:
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+def worker_count(requested: int, jobs: int) -> int:
+    """``requested`` workers (0: all available cores), at most one per job, at least one."""
+    count = available_cores() if requested <= 0 else requested
+    return max(1, min(count, jobs))
+
+
+def run_jobs(
+    fn: Callable[[J], R], jobs: Sequence[J], workers: int, desc: str, unit: str
+) -> list[R]:
+    """``[fn(job) for job in jobs]`` in completion order, over ``workers`` spawned processes."""
+    results: list[R] = []
+    with tqdm(total=len(jobs), desc=desc, unit=unit, dynamic_ncols=True) as progress:
+        if workers <= 1:
+            with stop_on_signals():  # SIGTERM unwinds like Ctrl-C: temporary files are removed
+                for job in jobs:
+                    results.append(fn(job))
+                    progress.update()
+        else:
+            with process_pool(workers) as pool:
+                for future in as_completed([pool.submit(fn, job) for job in jobs]):
+                    results.append(future.result())
+                    progress.update()
+    return results

@@ -116,6 +116,7 @@ def test_random_urdfs_default_and_bad_keys(tmp_path: Path) -> None:
         run(_cfg(tmp_path, "shard.index=3"))
 
 
+@pytest.mark.slow  # joblib launcher: two generate.py processes
 def test_cli_multirun_with_joblib_launcher(
     tmp_path: Path, mesh_folder: Path, repo_root: Path
 ) -> None:

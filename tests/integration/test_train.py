@@ -220,6 +220,7 @@ def _cli(args: list[str], repo_root: Path, timeout: int = 300) -> subprocess.Com
     )
 
 
+@pytest.mark.slow  # two DDP processes in a train.py subprocess
 def test_ddp_two_cpu_processes(dataset: Path, tmp_path: Path, repo_root: Path) -> None:
     out = _cli(
         [
@@ -238,6 +239,7 @@ def test_ddp_two_cpu_processes(dataset: Path, tmp_path: Path, repo_root: Path) -
     assert list(tmp_path.glob("train/runs/*/checkpoints/last.ckpt"))
 
 
+@pytest.mark.slow  # a two-run Hydra multirun in a train.py subprocess
 def test_multirun_sweep(dataset: Path, tmp_path: Path, repo_root: Path) -> None:
     out = _cli(
         [

@@ -95,6 +95,7 @@ def test_one_step_without_hydra_then_export(dataset: Path, tmp_path: Path, repo_
     assert out.is_file()
 
 
+@pytest.mark.slow  # release_gpu.sh trains in a subprocess
 def test_release_script_train_and_export_stages(dataset: Path, tmp_path: Path, repo_root) -> None:
     out_dir = tmp_path / "out"
     (out_dir / "urdf").mkdir(parents=True)

@@ -12,7 +12,7 @@ import pytest
 import torch
 from torch import nn
 
-from graspnet2.eval.baselines import (
+from graspnet2.baselines import (
     AntipodalConfig,
     DepthCropConfig,
     GPGConfig,
@@ -24,7 +24,7 @@ from graspnet2.eval.baselines import (
     sample_antipodal,
     sample_gpg,
 )
-from graspnet2.eval.baselines.planners import (
+from graspnet2.baselines.planners import (
     CEMConfig,
     GQCNNPlanner,
     PointNetGPDPlanner,
@@ -33,7 +33,7 @@ from graspnet2.eval.baselines.planners import (
     load_baseline,
     planner_from_checkpoint,
 )
-from graspnet2.eval.baselines.sampling import (
+from graspnet2.baselines.sampling import (
     antipodal_pairs,
     estimate_normals,
     gripper_corners,
@@ -42,11 +42,11 @@ from graspnet2.eval.baselines.sampling import (
 from graspnet2.eval.errors import EvaluationError
 from graspnet2.eval.grasp_check import GraspCheck, Outcome
 from graspnet2.eval.planner import PlannerInput, call_planner
+from graspnet2.geometry.approach import CloudIndex, collides
 from graspnet2.geometry.grasp import GraspBatch
+from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.inference.approach import CloudIndex, collides
-from graspnet2.inference.grasp_set import GraspSet
-from graspnet2.lit.baselines import (
+from graspnet2.baselines.training import (
     CandidateDataConfig,
     CandidateDataModule,
     CandidateDataset,
@@ -54,7 +54,7 @@ from graspnet2.lit.baselines import (
     load_candidates,
     view_candidates,
 )
-from graspnet2.nn.baselines import GQCNN, GQCNNConfig, PointNetClassifier, build_baseline_net
+from graspnet2.baselines.networks import GQCNN, GQCNNConfig, PointNetClassifier, build_baseline_net
 from tests.conftest import random_rotation
 
 GRIPPER = GripperSpec()
@@ -358,7 +358,7 @@ def test_view_candidates_from_a_sample(tmp_path) -> None:
 
 
 def test_candidate_cache_is_built_once(tmp_path, monkeypatch) -> None:
-    import graspnet2.lit.baselines as lb
+    import graspnet2.baselines.training as lb
 
     calls = []
 
@@ -443,7 +443,7 @@ def test_nn_baselines_do_not_import_lightning() -> None:
     import subprocess
 
     code = (
-        "import sys, graspnet2.nn.baselines, graspnet2.eval.baselines.planners; "
+        "import sys, graspnet2.baselines.networks, graspnet2.baselines.planners; "
         "bad = [m for m in ('lightning', 'hydra', 'pybullet') if m in sys.modules]; "
         "assert not bad, bad"
     )

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from graspnet2.baselines.highest_point import HighestPointPlanner
 from graspnet2.eval import EvaluationError, PlannerInput
 from graspnet2.eval.clutter import (
     END_CLEARED,
@@ -20,7 +21,6 @@ from graspnet2.eval.clutter import (
     PROTOCOLS,
     AttemptRecord,
     ClutterProtocol,
-    HighestPointPlanner,
     RoundRecord,
     round_path,
     run_clutter,
@@ -29,7 +29,7 @@ from graspnet2.eval.clutter import (
 )
 from graspnet2.geometry import GripperSpec
 from graspnet2.geometry.camera import CameraIntrinsics
-from graspnet2.inference.grasp_set import GraspSet
+from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.objects import MeshFolderConfig, MeshFolderObjectSet, ObjectMesh
 from graspnet2.sim import SimConfigError
 from graspnet2.sim.clutter import ClutterWorld, ClutterWorldConfig

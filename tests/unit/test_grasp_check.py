@@ -24,7 +24,7 @@ from graspnet2.eval.grasp_check import (
     labelling_from_dataset,
 )
 from graspnet2.geometry import GraspBatch, GripperSpec
-from graspnet2.inference.grasp_set import GraspSet
+from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.objects import ObjectMesh
 from graspnet2.planning import PlannerConfig, plan_object
 from graspnet2.planning.database import database_path

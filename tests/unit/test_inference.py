@@ -15,6 +15,7 @@ from torch import nn
 from graspnet2.data.synthetic import random_scene_sample
 from graspnet2.data.transforms import PreprocessConfig, preprocess
 from graspnet2.exceptions import Graspnet2Error
+from graspnet2.geometry.grasp_set import FRANKA_HAND_TO_TCP_M
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.inference import (
     ApproachConfig,
@@ -32,7 +33,6 @@ from graspnet2.inference import (
     non_maximum_suppression,
     opening_width,
 )
-from graspnet2.inference.grasp_set import FRANKA_HAND_TO_TCP_M
 from graspnet2.nn import GraspNetOutput
 
 REPO = Path(__file__).resolve().parents[2]

@@ -11,7 +11,7 @@ from graspnet2.eval.clutter import ClutterProtocol, draw_objects, run_round, sce
 from graspnet2.eval.oracle import LabelOraclePlanner, mesh_fingerprint
 from graspnet2.geometry import GripperSpec
 from graspnet2.geometry.camera import CameraIntrinsics
-from graspnet2.inference.grasp_set import GraspSet
+from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.objects import ObjectMesh
 from graspnet2.planning import PlannerConfig
 from graspnet2.planning.scene_grasps import (

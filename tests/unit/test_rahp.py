@@ -23,7 +23,7 @@ from graspnet2.eval.rahp import (
     pr_curve,
 )
 from graspnet2.geometry import GripperSpec
-from graspnet2.inference.grasp_set import GraspSet
+from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.objects import ObjectMesh
 from graspnet2.planning import PlannerConfig, plan_object
 from graspnet2.planning.point_labels import label_view

@@ -16,7 +16,7 @@ pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="ne
 # a pipeline's local pool, two jobs that would run for a minute
 SCRIPT = """
 import time
-from graspnet2.pipelines.parallel import run_jobs
+from graspnet2.workers import run_jobs
 run_jobs(time.sleep, [60.0, 60.0], 2, "jobs", "job")
 """
 

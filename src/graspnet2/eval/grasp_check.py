@@ -48,8 +48,8 @@ import trimesh
 from graspnet2.data.schema import SceneSample
 from graspnet2.eval.errors import EvaluationError
 from graspnet2.geometry.grasp import GraspBatch
+from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.inference.grasp_set import GraspSet
 from graspnet2.objects import ObjectMesh, ObjectSet, make_object_set
 from graspnet2.planning.contacts import ContactConfig, close_jaws
 from graspnet2.planning.database import GraspDatabase, database_path

@@ -40,8 +40,8 @@ from graspnet2.atomic import atomic_write_json
 from graspnet2.eval.errors import EvaluationError
 from graspnet2.eval.planner import PlannerInput
 from graspnet2.exceptions import GraspDatabaseError
+from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.inference.grasp_set import GraspSet
 from graspnet2.objects import ObjectMesh
 from graspnet2.planning.database import GraspDatabase, database_path
 from graspnet2.planning.scene_grasps import SceneGraspConfig, SceneObject, label_scene_grasps

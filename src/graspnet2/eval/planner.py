@@ -31,7 +31,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from graspnet2.geometry.camera import CameraIntrinsics
-from graspnet2.inference.grasp_set import GraspSet
+from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.objects import ObjectMesh
 
 log = logging.getLogger(__name__)

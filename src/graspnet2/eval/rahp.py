@@ -54,8 +54,8 @@ from graspnet2.eval.errors import EvaluationError
 from graspnet2.eval.grasp_check import GraspCheck, GraspCheckConfig, Outcome, SceneBuilder
 from graspnet2.eval.planner import GraspPlanner, PlannerInput, call_planner, planner_name
 from graspnet2.geometry.camera import CameraIntrinsics
+from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.inference.grasp_set import GraspSet
 from graspnet2.objects import ObjectSet
 
 log = logging.getLogger(__name__)

@@ -1,6 +1,6 @@
 """Grasp prediction: GraspPredictor (points in, grasps out), eq. 4, selection, depth input."""
 
-from graspnet2.inference.approach import (
+from graspnet2.geometry.approach import (
     ApproachConfig,
     CloudIndex,
     approach_distance,
@@ -9,6 +9,7 @@ from graspnet2.inference.approach import (
     grasp_frames,
     opening_width,
 )
+from graspnet2.geometry.grasp_set import FRANKA_HAND_TO_TCP_M, Grasp, GraspSet
 from graspnet2.inference.depth_input import DepthInputConfig, SceneCloud, cloud_from_depth
 from graspnet2.inference.errors import (
     CheckpointError,
@@ -19,7 +20,6 @@ from graspnet2.inference.errors import (
     InferenceError,
     InputFileError,
 )
-from graspnet2.inference.grasp_set import FRANKA_HAND_TO_TCP_M, Grasp, GraspSet
 from graspnet2.inference.predictor import (
     PAPER_CATEGORY_THRESHOLD,
     PREDICTOR_PRESETS,

@@ -2,11 +2,20 @@
 
 from __future__ import annotations
 
-from graspnet2.exceptions import Graspnet2Error
+# The base class and the errors of the grasp types in geometry/ live in the lowest layer
+# (graspnet2.exceptions); they are re-exported here so ``except InferenceError`` keeps catching
+# every error of grasp prediction.
+from graspnet2.exceptions import GraspSetError, InferenceConfigError, InferenceError
 
-
-class InferenceError(Graspnet2Error, ValueError):
-    """Base class of the errors raised while predicting grasps."""
+__all__ = [
+    "CheckpointError",
+    "CloudError",
+    "DepthInputError",
+    "GraspSetError",
+    "InferenceConfigError",
+    "InferenceError",
+    "InputFileError",
+]
 
 
 class CloudError(InferenceError):
@@ -24,14 +33,6 @@ class CheckpointError(InferenceError):
     network it holds."""
 
 
-class GraspSetError(InferenceError):
-    """A grasp set is malformed, empty where a grasp is needed, or a grasp file is unreadable."""
-
-
 class InputFileError(InferenceError):
     """An input file (cloud, depth image, intrinsics) is missing, unreadable or of an unknown
     type."""
-
-
-class InferenceConfigError(InferenceError):
-    """A predictor, approach or depth-input setting is out of range."""

@@ -13,7 +13,7 @@ the workspace, as ``cloud_from_depth`` produces):
 4. selection: points whose category probability exceeds the threshold, by decreasing score
    (one per input point when the resampling repeated points; at most ``max_candidates``),
    r orthogonalised against n in float64;
-5. eq. 4's approach distance d against the observed cloud (``inference/approach.py``; the
+5. eq. 4's approach distance d against the observed cloud (``geometry/approach.py``; the
    input points, a seeded subset of at most ``geometry_max_points`` of them);
 6. optional minimum approach distance, collision filter and non-maximum suppression, the
    measured width, ``max_grasps``.
@@ -38,10 +38,7 @@ from scipy.spatial import cKDTree
 from torch import nn
 
 from graspnet2.data.transforms import PreprocessConfig, resample_indices
-from graspnet2.geometry.camera import CameraIntrinsics
-from graspnet2.geometry.grasp import orthogonalize_opening
-from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.inference.approach import (
+from graspnet2.geometry.approach import (
     ApproachConfig,
     CloudIndex,
     approach_distance,
@@ -49,8 +46,11 @@ from graspnet2.inference.approach import (
     grasp_frames,
     opening_width,
 )
+from graspnet2.geometry.camera import CameraIntrinsics
+from graspnet2.geometry.grasp import orthogonalize_opening
+from graspnet2.geometry.grasp_set import GraspSet
+from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.inference.errors import CloudError, InferenceConfigError, InferenceError
-from graspnet2.inference.grasp_set import GraspSet
 from graspnet2.inference.normals import refine_normals
 from graspnet2.inference.rotation import RefineCloud, RotationRefineConfig, refine_openings
 from graspnet2.inference.selection import non_maximum_suppression

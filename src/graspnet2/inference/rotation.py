@@ -12,7 +12,7 @@ rotations of r about n within ``window_deg`` of the network's r (r and -r are on
   the palm is left to eq. 4 and the collision filter, which run afterwards on the chosen r;
 * the closing region at that depth: the points between the open fingers (|x| < opening / 2,
   |y| < finger width / 2, from the palm to 2 mm short of the fingertips), as
-  ``inference/approach.py``'s width;
+  ``geometry/approach.py``'s width;
 * the contact patch on each side: the region points within ``contact_band_m`` of the outermost
   one (the first the closing pad touches), and its antipodality: the mean |n_q . x| of the
   cloud's PCA normals there (1: the surface faces the pad; a side that the camera does not see
@@ -36,8 +36,8 @@ from typing import NamedTuple
 import numpy as np
 from scipy.spatial import cKDTree
 
+from graspnet2.geometry.approach import TIP_MARGIN_M
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.inference.approach import TIP_MARGIN_M
 from graspnet2.inference.errors import InferenceConfigError
 from graspnet2.inference.normals import pca_normals
 

@@ -30,10 +30,10 @@ from graspnet2.pipelines.config import (
     to_dataclass,
     validate_config,
 )
-from graspnet2.pipelines.parallel import run_jobs, worker_count
 from graspnet2.planning.database import SUFFIX as DB_SUFFIX
 from graspnet2.planning.database import GraspDatabase, database_path
 from graspnet2.planning.single_object import PlannerConfig, plan_object
+from graspnet2.workers import run_jobs, worker_count
 
 log = logging.getLogger(__name__)
 

@@ -37,8 +37,8 @@ from graspnet2.objects.mesh import ObjectMesh
 from graspnet2.objects.sets import load_valid_objects, make_object_set
 from graspnet2.pipelines import predictor_node  # noqa: F401 (the predictor config group)
 from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass, validate_config
-from graspnet2.pipelines.parallel import worker_count
 from graspnet2.pipelines.planners import build_planner, planner_factory
+from graspnet2.workers import worker_count
 
 log = logging.getLogger(__name__)
 

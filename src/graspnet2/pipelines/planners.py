@@ -47,7 +47,7 @@ def _network(values: dict[str, Any]) -> GraspPlanner:
 
 
 def _highest_point(values: dict[str, Any]) -> GraspPlanner:
-    from graspnet2.eval.clutter import HighestPointPlanner
+    from graspnet2.baselines.highest_point import HighestPointPlanner
 
     name = values.pop("name", None)
     try:
@@ -62,7 +62,7 @@ def _highest_point(values: dict[str, Any]) -> GraspPlanner:
 
 def _baseline(kind: str) -> Callable[[dict[str, Any]], GraspPlanner]:
     def build(values: dict[str, Any]) -> GraspPlanner:
-        from graspnet2.eval.baselines.planners import load_baseline, planner_from_checkpoint
+        from graspnet2.baselines.planners import load_baseline, planner_from_checkpoint
 
         checkpoint = values.pop("checkpoint", None)
         if not checkpoint or not Path(checkpoint).is_file():

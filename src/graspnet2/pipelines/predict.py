@@ -21,11 +21,11 @@ from omegaconf import DictConfig
 
 from graspnet2.atomic import atomic_write_json
 from graspnet2.data.transforms import PreprocessConfig
+from graspnet2.geometry.approach import ApproachConfig
 from graspnet2.geometry.camera import CameraIntrinsics
+from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.inference.approach import ApproachConfig
 from graspnet2.inference.depth_input import DepthInputConfig, cloud_from_depth
-from graspnet2.inference.grasp_set import GraspSet
 from graspnet2.inference.io import (
     input_kind,
     intrinsics_from_dict,
@@ -238,7 +238,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
         intrinsics,
     )
     if cfg.get("png_max_grasps", 10):
-        from graspnet2.inference.figure import write_prediction_png
+        from graspnet2.vis.prediction_figure import write_prediction_png
 
         write_prediction_png(
             out / "predict.png", points, grasps, predictor.gripper, int(cfg.png_max_grasps)

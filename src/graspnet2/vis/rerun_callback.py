@@ -3,7 +3,7 @@
 Each logged scene shows the input cloud (world frame) coloured by predicted category probability
 and the top predicted grasps (category probability above the threshold) coloured red to green by
 predicted score, at the approach distance of eq. 4 computed from the cloud
-(``graspnet2.inference.approach``); labelled positives are shown for comparison.
+(``graspnet2.geometry.approach``); labelled positives are shown for comparison.
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ import numpy as np
 import rerun as rr
 import torch
 
+from graspnet2.geometry.approach import ApproachConfig, CloudIndex, approach_distance
 from graspnet2.geometry.grasp import GraspBatch, orthogonalize_opening
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.inference.approach import ApproachConfig, CloudIndex, approach_distance
 from graspnet2.vis.gripper_lines import grasp_outlines, red_to_green, score_colours
 from graspnet2.vis.recording import open_rrd
 

@@ -34,8 +34,8 @@ from typing import Any
 import numpy as np
 
 from graspnet2.atomic import atomic_open, atomic_write_json
+from graspnet2.exceptions import GraspSetError
 from graspnet2.geometry.grasp import GraspBatch
-from graspnet2.inference.errors import GraspSetError
 
 GRASP_SET_FORMAT = "graspnet2.grasp_set"
 GRASP_SET_VERSION = 1

@@ -40,9 +40,9 @@ from typing import NamedTuple
 import numpy as np
 from scipy.spatial import cKDTree
 
+from graspnet2.exceptions import InferenceConfigError, InferenceError
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.inference.errors import InferenceConfigError, InferenceError
 
 #: Slack of the box tests, metres: absorbs float rounding of points lying on a box face.
 BOX_TOLERANCE_M = 1e-9

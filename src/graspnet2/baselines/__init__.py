@@ -4,8 +4,8 @@ Samplers (:mod:`.sampling`), classifier inputs (:mod:`.features`) and the planne
 (:mod:`.planners`), which follow the one planner interface of :mod:`graspnet2.eval.planner`.
 """
 
-from graspnet2.eval.baselines.errors import BaselineError
-from graspnet2.eval.baselines.features import (
+from graspnet2.baselines.errors import BaselineError
+from graspnet2.baselines.features import (
     DepthCropConfig,
     PointCloudFeatureConfig,
     TopDownConfig,
@@ -14,7 +14,7 @@ from graspnet2.eval.baselines.features import (
     pointnetgpd_features,
     render_topdown,
 )
-from graspnet2.eval.baselines.sampling import (
+from graspnet2.baselines.sampling import (
     AntipodalConfig,
     Candidates,
     GPGConfig,

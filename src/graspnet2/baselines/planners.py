@@ -12,7 +12,7 @@
   defined modulo pi).
 
 Both return a :class:`GraspSet` sorted best first with score = category_prob = the classifier's
-success probability, depth d capped by eq. 4 (``inference/approach.py``) and the width measured
+success probability, depth d capped by eq. 4 (``geometry/approach.py``) and the width measured
 on the cloud. Randomness comes from ``PlannerInput.seed`` only. Build them from a training
 checkpoint with ``from_checkpoint`` (``torch.load(weights_only=True)``; the checkpoint carries
 the network, gripper, sampler and feature settings it was trained with).
@@ -31,15 +31,15 @@ import numpy as np
 import torch
 from torch import nn
 
-from graspnet2.eval.baselines.errors import BaselineError
-from graspnet2.eval.baselines.features import (
+from graspnet2.baselines.errors import BaselineError
+from graspnet2.baselines.features import (
     DepthCropConfig,
     PointCloudFeatureConfig,
     gqcnn_features,
     pointnetgpd_features,
     render_topdown,
 )
-from graspnet2.eval.baselines.sampling import (
+from graspnet2.baselines.sampling import (
     AntipodalConfig,
     Candidates,
     GPGConfig,
@@ -48,10 +48,10 @@ from graspnet2.eval.baselines.sampling import (
     topdown_grasps,
 )
 from graspnet2.eval.planner import PlannerInput
+from graspnet2.geometry.approach import CloudIndex
+from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.inference.approach import CloudIndex
-from graspnet2.inference.grasp_set import GraspSet
-from graspnet2.nn.baselines import build_baseline_net
+from graspnet2.baselines.networks import build_baseline_net
 
 log = logging.getLogger(__name__)
 
@@ -418,7 +418,7 @@ class GQCNNPlanner(_SamplingPlanner):
 def load_baseline(path: str | Path, kind: str | None = None) -> tuple[nn.Module, dict[str, Any]]:
     """The network (eval mode, CPU) and settings of a baseline checkpoint.
 
-    A checkpoint is a Lightning ``.ckpt`` of :class:`graspnet2.lit.baselines.CandidateLitModule`
+    A checkpoint is a Lightning ``.ckpt`` of :class:`graspnet2.baselines.training.CandidateLitModule`
     (``state_dict`` with ``net.`` prefixes) or any file holding ``state_dict`` and the
     :data:`CHECKPOINT_KEY` dict ``{net_kind, net_config, gripper, sampler, features}``. It is
     read with ``torch.load(weights_only=True)``: plain tensors and containers only.

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.inference.grasp_set import GraspSet
 
 #: Points drawn at most (an even stride of the cloud): enough to see, fast to render.
 MAX_DRAWN_POINTS = 30000

@@ -31,10 +31,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.ndimage import distance_transform_edt, map_coordinates
 
-from graspnet2.eval.baselines.errors import BaselineError
+from graspnet2.baselines.errors import BaselineError
+from graspnet2.geometry.approach import CloudIndex
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.inference.approach import CloudIndex
 
 
 # ---------------------------------------------------------------------------- depth map

@@ -46,15 +46,15 @@ from torchmetrics.classification import (
 from graspnet2.atomic import atomic_open
 from graspnet2.data.schema import PointSource, SceneSample
 from graspnet2.data.shards import iter_shard, load_manifest
-from graspnet2.eval.baselines.features import (
+from graspnet2.baselines.features import (
     DepthCropConfig,
     PointCloudFeatureConfig,
     gqcnn_features,
     pointnetgpd_features,
     render_topdown,
 )
-from graspnet2.eval.baselines.planners import CHECKPOINT_KEY
-from graspnet2.eval.baselines.sampling import (
+from graspnet2.baselines.planners import CHECKPOINT_KEY
+from graspnet2.baselines.sampling import (
     AntipodalConfig,
     Candidates,
     GPGConfig,
@@ -63,11 +63,11 @@ from graspnet2.eval.baselines.sampling import (
     sample_gpg,
     topdown_grasps,
 )
+from graspnet2.geometry.approach import CloudIndex
 from graspnet2.geometry.grasp import GraspBatch
-from graspnet2.inference.approach import CloudIndex
 from graspnet2.lit.config import OptimizerConfig
 from graspnet2.lit.errors import LitConfigError
-from graspnet2.nn.baselines import baseline_net_kind
+from graspnet2.baselines.networks import baseline_net_kind
 
 log = logging.getLogger(__name__)
 
@@ -457,7 +457,7 @@ class CandidateLitModule(L.LightningModule):
     ``threshold``) and ``/ap`` (average precision) per epoch.
 
     Args:
-        net: a :class:`graspnet2.nn.baselines.PointNetClassifier` or :class:`GQCNN`.
+        net: a :class:`graspnet2.baselines.networks.PointNetClassifier` or :class:`GQCNN`.
         optimizer: an :class:`OptimizerConfig` or its fields as a dict (default Adam 1e-3).
         pos_weight: weight of the positives in the BCE (1 with balanced batches).
         threshold: probability above which a candidate counts as predicted positive.

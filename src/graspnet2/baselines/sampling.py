@@ -14,7 +14,7 @@ d; the gripper travels along -n, its fingertips reach p - d n).
   about the approach by ``±opening_rotation_rad`` (rotations about the normal; a flat patch
   has no meaningful a) and the hand is shifted by up to ``±offset_m`` along the opening. The
   hand is pushed in along the approach until it touches the cloud (eq. 4,
-  :func:`graspnet2.inference.approach.approach_distance`); candidates blocked at the start,
+  :func:`graspnet2.geometry.approach.approach_distance`); candidates blocked at the start,
   colliding with the cloud, reaching below the ground (or, optionally, past the cloud's xy
   bounds), or with fewer than ``min_closing_points`` points between the fingers are dropped.
 * :func:`sample_antipodal` (GQ-CNN's sampler, after Dex-Net 2.0's antipodal depth-image
@@ -38,16 +38,14 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from graspnet2.eval.baselines.errors import BaselineError
-from graspnet2.eval.baselines.features import (
+from graspnet2.baselines.errors import BaselineError
+from graspnet2.baselines.features import (
     TopDownConfig,
     TopDownImage,
     grasp_axis_angle,
     render_topdown,
 )
-from graspnet2.geometry.grasp import GraspBatch
-from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.inference.approach import (
+from graspnet2.geometry.approach import (
     ApproachConfig,
     CloudIndex,
     approach_distance,
@@ -55,7 +53,9 @@ from graspnet2.inference.approach import (
     grasp_frames,
     opening_width,
 )
-from graspnet2.inference.grasp_set import GraspSet
+from graspnet2.geometry.grasp import GraspBatch
+from graspnet2.geometry.grasp_set import GraspSet
+from graspnet2.geometry.gripper import GripperSpec
 
 log = logging.getLogger(__name__)
 

@@ -8,7 +8,7 @@ with ``to_dict`` / ``from_dict`` so that a checkpoint rebuilds them.
   3 -> 64 -> 128 -> 256 (1x1 convolutions with BatchNorm and ReLU; PointNetGPD's PointNetCls
   goes to 1024), a max-pool over the points (order invariant), then an MLP 256 -> 128 -> 1
   with dropout. Input (B, P, 3): the normalised closing-region points of
-  ``eval/baselines/features.py``. About 76 k parameters.
+  ``baselines/features.py``. About 76 k parameters.
 * :class:`GQCNN` (Dex-Net 2.0, Mahler et al. 2017), reduced: image branch conv 5x5 16 -> conv
   5x5 16 -> max-pool 2 -> conv 3x3 32 -> conv 3x3 32 -> max-pool 2 -> fc 128; gripper-depth
   branch fc 1 -> 16; the concatenation -> fc 64 -> 1. Dex-Net's widths are 64 channels and
