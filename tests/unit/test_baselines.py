@@ -24,6 +24,7 @@ from graspnet2.baselines import (
     sample_antipodal,
     sample_gpg,
 )
+from graspnet2.baselines.networks import GQCNN, GQCNNConfig, PointNetClassifier, build_baseline_net
 from graspnet2.baselines.planners import (
     CEMConfig,
     GQCNNPlanner,
@@ -39,13 +40,6 @@ from graspnet2.baselines.sampling import (
     gripper_corners,
     local_frames,
 )
-from graspnet2.eval.errors import EvaluationError
-from graspnet2.eval.grasp_check import GraspCheck, Outcome
-from graspnet2.eval.planner import PlannerInput, call_planner
-from graspnet2.geometry.approach import CloudIndex, collides
-from graspnet2.geometry.grasp import GraspBatch
-from graspnet2.geometry.grasp_set import GraspSet
-from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.baselines.training import (
     CandidateDataConfig,
     CandidateDataModule,
@@ -54,7 +48,13 @@ from graspnet2.baselines.training import (
     load_candidates,
     view_candidates,
 )
-from graspnet2.baselines.networks import GQCNN, GQCNNConfig, PointNetClassifier, build_baseline_net
+from graspnet2.eval.errors import EvaluationError
+from graspnet2.eval.grasp_check import GraspCheck, Outcome
+from graspnet2.eval.planner import PlannerInput, call_planner
+from graspnet2.geometry.approach import CloudIndex, collides
+from graspnet2.geometry.grasp import GraspBatch
+from graspnet2.geometry.grasp_set import GraspSet
+from graspnet2.geometry.gripper import GripperSpec
 from tests.conftest import random_rotation
 
 GRIPPER = GripperSpec()
@@ -448,3 +448,12 @@ def test_nn_baselines_do_not_import_lightning() -> None:
         "assert not bad, bad"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_every_baseline_kind_has_a_network_and_a_planner_kind() -> None:
+    from graspnet2.baselines import BASELINE_KINDS
+    from graspnet2.baselines.networks import BASELINE_NETS
+    from graspnet2.pipelines.planners import PLANNER_KINDS
+
+    assert set(BASELINE_KINDS) == set(BASELINE_NETS)
+    assert set(BASELINE_KINDS) <= set(PLANNER_KINDS)

@@ -1,7 +1,16 @@
-"""The paper's sampling baselines (VI.A): PointNetGPD (GPG sampling) and GQ-CNN (antipodal + CEM).
+"""The baselines the network is compared with: everything of each baseline lives here.
 
-Samplers (:mod:`.sampling`), classifier inputs (:mod:`.features`) and the planners
-(:mod:`.planners`), which follow the one planner interface of :mod:`graspnet2.eval.planner`.
+* the paper's sampling baselines (VI.A), PointNetGPD (GPG sampling) and GQ-CNN (antipodal +
+  CEM): samplers (:mod:`.sampling`), classifier inputs (:mod:`.features`), the classifier
+  networks (:mod:`.networks`), their training data and LightningModule (:mod:`.training`) and
+  the grasp policies built from a trained checkpoint (:mod:`.planners`);
+* the sampling-free top-down heuristic :class:`.highest_point.HighestPointPlanner`.
+
+Every policy follows the one grasp-policy interface of :mod:`graspnet2.eval.planner`, and
+``graspnet2.pipelines.planners`` builds them from ``grasp_planner`` config nodes. This package
+sits above ``eval`` (it uses the analytic grasp check to label training candidates) and below
+``pipelines``; ``import graspnet2.baselines`` loads numpy and scipy only (torch with the
+networks).
 """
 
 from graspnet2.baselines.errors import BaselineError
@@ -22,7 +31,12 @@ from graspnet2.baselines.sampling import (
     sample_gpg,
 )
 
+#: The trained baselines; each is a ``grasp_planner.kind`` whose planner comes from a
+#: checkpoint, and a network kind of :data:`.networks.BASELINE_NETS`.
+BASELINE_KINDS = ("pointnetgpd", "gqcnn")
+
 __all__ = [
+    "BASELINE_KINDS",
     "AntipodalConfig",
     "BaselineError",
     "Candidates",

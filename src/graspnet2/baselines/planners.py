@@ -39,6 +39,7 @@ from graspnet2.baselines.features import (
     pointnetgpd_features,
     render_topdown,
 )
+from graspnet2.baselines.networks import build_baseline_net
 from graspnet2.baselines.sampling import (
     AntipodalConfig,
     Candidates,
@@ -51,7 +52,6 @@ from graspnet2.eval.planner import PlannerInput
 from graspnet2.geometry.approach import CloudIndex
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.baselines.networks import build_baseline_net
 
 log = logging.getLogger(__name__)
 
@@ -418,10 +418,11 @@ class GQCNNPlanner(_SamplingPlanner):
 def load_baseline(path: str | Path, kind: str | None = None) -> tuple[nn.Module, dict[str, Any]]:
     """The network (eval mode, CPU) and settings of a baseline checkpoint.
 
-    A checkpoint is a Lightning ``.ckpt`` of :class:`graspnet2.baselines.training.CandidateLitModule`
-    (``state_dict`` with ``net.`` prefixes) or any file holding ``state_dict`` and the
-    :data:`CHECKPOINT_KEY` dict ``{net_kind, net_config, gripper, sampler, features}``. It is
-    read with ``torch.load(weights_only=True)``: plain tensors and containers only.
+    A checkpoint is a Lightning ``.ckpt`` of
+    :class:`graspnet2.baselines.training.CandidateLitModule` (``state_dict`` with ``net.``
+    prefixes) or any file holding ``state_dict`` and the :data:`CHECKPOINT_KEY` dict
+    ``{net_kind, net_config, gripper, sampler, features}``. It is read with
+    ``torch.load(weights_only=True)``: plain tensors and containers only.
 
     Raises:
         BaselineError: a missing or foreign file, or a checkpoint of another kind.

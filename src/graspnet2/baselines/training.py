@@ -44,8 +44,6 @@ from torchmetrics.classification import (
 )
 
 from graspnet2.atomic import atomic_open
-from graspnet2.data.schema import PointSource, SceneSample
-from graspnet2.data.shards import iter_shard, load_manifest
 from graspnet2.baselines.features import (
     DepthCropConfig,
     PointCloudFeatureConfig,
@@ -53,6 +51,7 @@ from graspnet2.baselines.features import (
     pointnetgpd_features,
     render_topdown,
 )
+from graspnet2.baselines.networks import baseline_net_kind
 from graspnet2.baselines.planners import CHECKPOINT_KEY
 from graspnet2.baselines.sampling import (
     AntipodalConfig,
@@ -63,11 +62,12 @@ from graspnet2.baselines.sampling import (
     sample_gpg,
     topdown_grasps,
 )
+from graspnet2.data.schema import PointSource, SceneSample
+from graspnet2.data.shards import iter_shard, load_manifest
 from graspnet2.geometry.approach import CloudIndex
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.lit.config import OptimizerConfig
 from graspnet2.lit.errors import LitConfigError
-from graspnet2.baselines.networks import baseline_net_kind
 
 log = logging.getLogger(__name__)
 

@@ -1,8 +1,8 @@
 """Comparison figures and tables across evaluation runs (paper Fig. 6 and Table I).
 
 Each ``evaluate.py`` run leaves ``report.json`` in its output directory; these functions read
-them back, so a Hydra sweep over planners and sample counts (``-m grasp_planner=gqcnn,
-pointnetgpd grasp_planner.num_samples=500,1000``) becomes one figure.
+them back, so a Hydra sweep over planners and sample counts (``-m grasp_planner=A,B
+grasp_planner.num_samples=500,1000``, conf/grasp_planner/) becomes one figure.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ class RunSummary:
 
     Attributes:
         path: its ``report.json``.
-        kind: the planner kind (network, pointnetgpd, gqcnn, ...).
+        kind: the planner kind (network, a baseline's kind, ...).
         name: the planner's name.
         num_samples: candidates sampled per call (None for the network).
         rahp: pooled RAHP (None when the run had no RAHP).

@@ -16,6 +16,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from graspnet2.baselines import BASELINE_KINDS
 from graspnet2.eval.planner import GraspPlanner, NetworkPlanner
 from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
 
@@ -120,8 +121,7 @@ def _label_oracle(values: dict[str, Any]) -> GraspPlanner:
 PLANNER_KINDS: dict[str, Callable[[dict[str, Any]], GraspPlanner]] = {
     "network": _network,
     "highest_point": _highest_point,
-    "pointnetgpd": _baseline("pointnetgpd"),
-    "gqcnn": _baseline("gqcnn"),
+    **{kind: _baseline(kind) for kind in BASELINE_KINDS},
     "label_oracle": _label_oracle,
 }
 
