@@ -24,13 +24,8 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from graspnet2.eval.clutter import (  # noqa: E402
-    PROTOCOLS,
-    RoundRecord,
-    load_object_pool,
-    round_path,
-    run_clutter,
-)
+from graspnet2.eval.clutter import load_object_pool, round_path, run_clutter  # noqa: E402
+from graspnet2.eval.clutter_protocol import PROTOCOLS, RoundRecord  # noqa: E402
 from graspnet2.objects import make_object_set  # noqa: E402
 from graspnet2.pipelines.planners import planner_factory  # noqa: E402
 

@@ -12,16 +12,10 @@ from graspnet2.data.schema import PointSource, SceneSample
 from graspnet2.eval.errors import EvaluationError
 from graspnet2.eval.grasp_check import GraspCheck, Outcome, SceneBuilder
 from graspnet2.eval.planner import PlannerInput
-from graspnet2.eval.rahp import (
-    LabelGrasps,
-    RahpConfig,
-    RahpResult,
-    evaluate_rahp,
-    match_labels,
-    planner_input,
-    plot_pr_curves,
-    pr_curve,
-)
+from graspnet2.eval.pr_curve import plot_pr_curves, pr_curve
+from graspnet2.eval.rahp import evaluate_rahp, planner_input
+from graspnet2.eval.rahp_matching import LabelGrasps, RahpConfig, match_labels
+from graspnet2.eval.rahp_records import RahpResult
 from graspnet2.geometry import GripperSpec
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.objects import ObjectMesh

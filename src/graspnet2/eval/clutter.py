@@ -30,14 +30,12 @@ same ``out_dir`` skips the finished rounds (resume), and ``out_dir/summary.json`
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
-import math
 import pickle
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +43,19 @@ import numpy as np
 from tqdm import tqdm
 
 from graspnet2.atomic import atomic_write_json
+from graspnet2.eval.clutter_protocol import (
+    END_CLEARED,
+    END_CONSECUTIVE_FAILURES,
+    END_MAX_ATTEMPTS,
+    END_NO_GRASPS,
+    NO_GRASPS,
+    PLANNER_ERROR,
+    AttemptRecord,
+    ClutterProtocol,
+    RoundRecord,
+    get_protocol,
+)
+from graspnet2.eval.clutter_summary import ClutterSummary, summarize
 from graspnet2.eval.errors import EvaluationError
 from graspnet2.eval.planner import (
     GraspPlanner,
@@ -57,237 +68,13 @@ from graspnet2.eval.planner import (
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects import ObjectMesh, ObjectSet, load_valid_objects
-from graspnet2.sim.clutter import SCENE_KINDS, ClutterWorld, ClutterWorldConfig
+from graspnet2.sim.clutter import ClutterWorld, ClutterWorldConfig
 from graspnet2.workers import process_pool, worker_count
 
 log = logging.getLogger(__name__)
 
-ROUND_FORMAT = "graspnet2.clutter_round"
-ROUND_VERSION = 1
-#: Reasons of attempts that never reached the gripper.
-NO_GRASPS = "no grasps"
-PLANNER_ERROR = "planner error"
-#: Why a round ended.
-END_CLEARED = "cleared"
-END_MAX_ATTEMPTS = "max attempts"
-END_CONSECUTIVE_FAILURES = "consecutive failures"
-END_NO_GRASPS = "no grasps found"
 
 ObjectsSource = Sequence[ObjectMesh] | Callable[[], Sequence[ObjectMesh]]
-
-
-# ------------------------------------------------------------------------------- protocols
-@dataclass(frozen=True)
-class ClutterProtocol:
-    """The rules of a clutter-removal benchmark.
-
-    Attributes:
-        name: identifier (the round files record it; resume checks it).
-        num_objects: objects drawn per round (without replacement when the pool is big enough).
-        scene: "pile" or "packed".
-        max_attempts: a round ends after this many attempts (None: no limit).
-        max_consecutive_failures: a round ends after this many failed attempts in a row
-            (None: no limit).
-        rounds: rounds per seed.
-        seeds: one run of ``rounds`` rounds per seed; round r of seed s uses
-            ``np.random.default_rng([s, r])``.
-        end_on_no_grasps: the planner returning no grasp ends the round (VGN) instead of
-            spending a failed attempt (paper).
-    """
-
-    name: str
-    num_objects: int
-    scene: str = "pile"
-    max_attempts: int | None = None
-    max_consecutive_failures: int | None = None
-    rounds: int = 1
-    seeds: tuple[int, ...] = (0,)
-    end_on_no_grasps: bool = False
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.name, str) or not self.name:
-            raise EvaluationError(f"a clutter protocol needs a name, got {self.name!r}")
-        if self.scene not in SCENE_KINDS:
-            raise EvaluationError(
-                f"protocol {self.name}: scene must be one of {SCENE_KINDS}, got {self.scene!r}"
-            )
-        _check_int(self.name, "num_objects", self.num_objects, 1)
-        _check_int(self.name, "rounds", self.rounds, 0)
-        for key in ("max_attempts", "max_consecutive_failures"):
-            if getattr(self, key) is not None:
-                _check_int(self.name, key, getattr(self, key), 1)
-        if self.max_attempts is None and self.max_consecutive_failures is None:
-            raise EvaluationError(
-                f"protocol {self.name}: set max_attempts or max_consecutive_failures, or a "
-                "planner that always fails would never end its round"
-            )
-        seeds = tuple(int(s) for s in self.seeds)
-        if not seeds or len(set(seeds)) != len(seeds):
-            raise EvaluationError(f"protocol {self.name}: seeds must be distinct, got {seeds}")
-        object.__setattr__(self, "seeds", seeds)
-        object.__setattr__(self, "num_objects", int(self.num_objects))
-        object.__setattr__(self, "rounds", int(self.rounds))
-
-    def replace(self, **changes: Any) -> ClutterProtocol:
-        """A copy with some fields changed (e.g. fewer rounds for a quick run)."""
-        return dataclasses.replace(self, **changes)
-
-    def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
-        d["seeds"] = list(self.seeds)
-        return d
-
-    def rules(self) -> dict[str, Any]:
-        """The fields that make rounds comparable (everything but ``rounds`` and ``seeds``)."""
-        d = self.to_dict()
-        d.pop("rounds")
-        d.pop("seeds")
-        return d
-
-
-def _check_int(protocol: str, key: str, value: Any, minimum: int) -> None:
-    if isinstance(value, bool) or not float(value).is_integer() or int(value) < minimum:
-        raise EvaluationError(f"protocol {protocol}: {key} must be an integer >= {minimum}")
-
-
-PROTOCOLS: dict[str, ClutterProtocol] = {
-    "paper": ClutterProtocol("paper", 6, "pile", max_attempts=10, rounds=20, seeds=(0,)),
-    "vgn_pile": ClutterProtocol(
-        "vgn_pile",
-        5,
-        "pile",
-        max_consecutive_failures=2,
-        rounds=100,
-        seeds=(0, 1, 2, 3, 4),
-        end_on_no_grasps=True,
-    ),
-    "vgn_packed": ClutterProtocol(
-        "vgn_packed",
-        5,
-        "packed",
-        max_consecutive_failures=2,
-        rounds=100,
-        seeds=(0, 1, 2, 3, 4),
-        end_on_no_grasps=True,
-    ),
-}
-
-
-def get_protocol(protocol: ClutterProtocol | str) -> ClutterProtocol:
-    """A protocol, or the preset of that name.
-
-    Raises:
-        EvaluationError: an unknown preset name.
-    """
-    if isinstance(protocol, ClutterProtocol):
-        return protocol
-    if protocol not in PROTOCOLS:
-        raise EvaluationError(
-            f"unknown clutter protocol {protocol!r}; presets: {', '.join(PROTOCOLS)}"
-        )
-    return PROTOCOLS[protocol]
-
-
-# ------------------------------------------------------------------------------- records
-@dataclass(frozen=True)
-class AttemptRecord:
-    """One planner call and, when it gave a grasp, its execution.
-
-    Attributes:
-        planner_seconds: wall time of the planner call.
-        num_grasps: grasps the planner returned.
-        counted: whether this is an attempt of the success rate (False only for VGN's final
-            "no grasps found" call).
-        success: an object was removed.
-        reason: the gripper's outcome reason, "no grasps" or "planner error: ...".
-        held_object: index (in the round's object list) of the removed object, or None.
-        score: the executed grasp's score (None when nothing was executed).
-        T_world_grasp: (4, 4) the executed grasp as nested lists (None when nothing was).
-        execute_seconds: wall time of the simulated execution and settling.
-        approach_fraction: how much of the approach the gripper travelled before a contact
-            stopped it (1.0: all of it; None when nothing was executed).
-        finger_gap_m: distance between the fingers after the lift (None when nothing was
-            executed).
-    """
-
-    planner_seconds: float
-    num_grasps: int
-    counted: bool
-    success: bool
-    reason: str
-    held_object: int | None = None
-    score: float | None = None
-    T_world_grasp: list | None = None
-    execute_seconds: float = 0.0
-    approach_fraction: float | None = None
-    finger_gap_m: float | None = None
-
-    @property
-    def executed(self) -> bool:
-        return self.T_world_grasp is not None
-
-
-@dataclass(frozen=True)
-class RoundRecord:
-    """One round of a protocol (what the round's JSON file holds).
-
-    Attributes:
-        protocol: the protocol's :meth:`ClutterProtocol.rules` and name.
-        planner: the planner's name.
-        seed: the protocol seed.
-        round: the round index within the seed.
-        object_names: names of the drawn objects (index = object index).
-        objects: objects in the scene once it settled (the denominator of completion).
-        removed: objects removed by successful grasps.
-        lost_setup: (name, reason) of drawn objects that did not make it into the scene.
-        fell_out: (name, reason) of objects that left the workspace after a grasp attempt.
-        attempts: the planner calls in order.
-        end_reason: "cleared", "max attempts", "consecutive failures" or "no grasps found".
-        wall_seconds: wall time of the whole round.
-        physics_steps: simulated physics steps.
-    """
-
-    protocol: dict[str, Any]
-    planner: str
-    seed: int
-    round: int
-    object_names: list[str]
-    objects: int
-    removed: int
-    lost_setup: list[list[str]]
-    fell_out: list[list[str]]
-    attempts: list[AttemptRecord]
-    end_reason: str
-    wall_seconds: float
-    physics_steps: int
-
-    @property
-    def num_attempts(self) -> int:
-        return sum(a.counted for a in self.attempts)
-
-    @property
-    def successes(self) -> int:
-        return sum(a.success for a in self.attempts if a.counted)
-
-    def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
-        return {"format": ROUND_FORMAT, "version": ROUND_VERSION, **d}
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> RoundRecord:
-        if data.get("format") != ROUND_FORMAT:
-            raise EvaluationError(f"not a clutter round record (format {data.get('format')!r})")
-        fields_ = {f.name for f in dataclasses.fields(cls)}
-        values = {k: v for k, v in data.items() if k in fields_}
-        values["attempts"] = [AttemptRecord(**a) for a in data["attempts"]]
-        return cls(**values)
-
-    @classmethod
-    def load(cls, path: str | Path) -> RoundRecord:
-        try:
-            return cls.from_dict(json.loads(Path(path).read_text()))
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise EvaluationError(f"cannot read clutter round {path}: {exc}") from exc
 
 
 # ------------------------------------------------------------------------------- a round
@@ -421,142 +208,6 @@ def _execute(world: ClutterWorld, grasps: GraspSet, planner_seconds: float) -> A
         execute_seconds=time.perf_counter() - t0,
         approach_fraction=float(outcome.approach_fraction),
         finger_gap_m=float(outcome.finger_gap_m),
-    )
-
-
-# ------------------------------------------------------------------------------- summary
-def _rate(num: float, den: float) -> float:
-    return float(num) / float(den) if den else float("nan")
-
-
-def _mean_std(values: Sequence[float]) -> tuple[float, float]:
-    v = np.asarray([x for x in values if not math.isnan(x)], dtype=np.float64)
-    if len(v) == 0:
-        return float("nan"), float("nan")
-    return float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0
-
-
-@dataclass(frozen=True)
-class ClutterSummary:
-    """The metrics of a set of rounds (NaN where a denominator is 0).
-
-    Attributes:
-        protocol: protocol name.
-        planner: planner name(s), comma-separated.
-        rounds: rounds summarised.
-        attempts: counted attempts.
-        successes: successful grasps.
-        objects: objects in the rounds (after settling).
-        removed: objects removed by grasps.
-        fell_out: objects pushed out of the workspace during the rounds.
-        success_rate: successes / attempts, all rounds pooled.
-        completion_rate: removed / objects, all rounds pooled (the paper's CR).
-        completion_rate_round_mean: mean over rounds of removed / objects (VGN's "percent
-            cleared").
-        per_seed: seed -> {"rounds", "attempts", "successes", "objects", "removed",
-            "success_rate", "completion_rate"}.
-        success_rate_mean / success_rate_std: over seeds (sample std, 0 for one seed).
-        completion_rate_mean / completion_rate_std: over seeds.
-        planner_seconds_mean / planner_seconds_median: over all planner calls.
-        end_reasons: how many rounds ended for each reason.
-    """
-
-    protocol: str
-    planner: str
-    rounds: int
-    attempts: int
-    successes: int
-    objects: int
-    removed: int
-    fell_out: int
-    success_rate: float
-    completion_rate: float
-    completion_rate_round_mean: float
-    per_seed: dict[int, dict[str, float]] = field(default_factory=dict)
-    success_rate_mean: float = float("nan")
-    success_rate_std: float = float("nan")
-    completion_rate_mean: float = float("nan")
-    completion_rate_std: float = float("nan")
-    planner_seconds_mean: float = float("nan")
-    planner_seconds_median: float = float("nan")
-    end_reasons: dict[str, int] = field(default_factory=dict)
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready (NaN becomes None)."""
-        return _json_ready(dataclasses.asdict(self))
-
-    def metrics(self) -> dict[str, float]:
-        """The headline numbers, for a pipeline's ``run(cfg) -> dict[str, float]``."""
-        return {
-            "clutter/success_rate": self.success_rate,
-            "clutter/completion_rate": self.completion_rate,
-            "clutter/success_rate_std": self.success_rate_std,
-            "clutter/completion_rate_std": self.completion_rate_std,
-            "clutter/planner_seconds": self.planner_seconds_mean,
-        }
-
-
-def _json_ready(value: Any) -> Any:
-    if isinstance(value, float) and math.isnan(value):
-        return None
-    if isinstance(value, dict):
-        return {str(k): _json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_ready(v) for v in value]
-    return value
-
-
-def summarize(records: Sequence[RoundRecord]) -> ClutterSummary:
-    """Success and completion rates of ``records`` (module docstring), per seed and pooled."""
-    by_seed: dict[int, list[RoundRecord]] = {}
-    for r in records:
-        by_seed.setdefault(r.seed, []).append(r)
-    per_seed = {}
-    for seed, rs in sorted(by_seed.items()):
-        att = sum(r.num_attempts for r in rs)
-        suc = sum(r.successes for r in rs)
-        obj = sum(r.objects for r in rs)
-        rem = sum(r.removed for r in rs)
-        per_seed[seed] = {
-            "rounds": len(rs),
-            "attempts": att,
-            "successes": suc,
-            "objects": obj,
-            "removed": rem,
-            "success_rate": _rate(suc, att),
-            "completion_rate": _rate(rem, obj),
-        }
-    sr_mean, sr_std = _mean_std([s["success_rate"] for s in per_seed.values()])
-    cr_mean, cr_std = _mean_std([s["completion_rate"] for s in per_seed.values()])
-    times = [a.planner_seconds for r in records for a in r.attempts]
-    ends: dict[str, int] = {}
-    for r in records:
-        ends[r.end_reason] = ends.get(r.end_reason, 0) + 1
-    attempts = sum(r.num_attempts for r in records)
-    successes = sum(r.successes for r in records)
-    objects = sum(r.objects for r in records)
-    removed = sum(r.removed for r in records)
-    round_cr = [_rate(r.removed, r.objects) for r in records]
-    return ClutterSummary(
-        protocol=",".join(sorted({r.protocol.get("name", "?") for r in records})),
-        planner=",".join(sorted({r.planner for r in records})),
-        rounds=len(records),
-        attempts=attempts,
-        successes=successes,
-        objects=objects,
-        removed=removed,
-        fell_out=sum(len(r.fell_out) for r in records),
-        success_rate=_rate(successes, attempts),
-        completion_rate=_rate(removed, objects),
-        completion_rate_round_mean=_mean_std(round_cr)[0],
-        per_seed=per_seed,
-        success_rate_mean=sr_mean,
-        success_rate_std=sr_std,
-        completion_rate_mean=cr_mean,
-        completion_rate_std=cr_std,
-        planner_seconds_mean=float(np.mean(times)) if times else float("nan"),
-        planner_seconds_median=float(np.median(times)) if times else float("nan"),
-        end_reasons=ends,
     )
 
 

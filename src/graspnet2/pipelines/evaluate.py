@@ -105,13 +105,10 @@ def _object_specs(node: Any, where: str) -> list[dict[str, Any]]:
 def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], dict[str, float]]:
     """RAHP per dataset and pooled; writes rahp.json, pr_curves.png, calibration.json."""
     from graspnet2.eval.grasp_check import labelling_from_dataset
-    from graspnet2.eval.rahp import (
-        RahpConfig,
-        RahpResult,
-        evaluate_rahp,
-        iter_split,
-        plot_pr_curves,
-    )
+    from graspnet2.eval.pr_curve import plot_pr_curves
+    from graspnet2.eval.rahp import evaluate_rahp, iter_split
+    from graspnet2.eval.rahp_matching import RahpConfig
+    from graspnet2.eval.rahp_records import RahpResult
 
     rcfg = cfg.rahp
     config = to_dataclass(RahpConfig, rcfg.get("config"), "rahp.config")
@@ -196,7 +193,8 @@ def run_clutter_sets(
     cfg: DictConfig, gripper: GripperSpec, out: Path
 ) -> tuple[dict[str, Any], dict[str, float]]:
     """The clutter protocol on each object set of ``clutter.sets``; writes clutter.json/png."""
-    from graspnet2.eval.clutter import get_protocol, run_clutter
+    from graspnet2.eval.clutter import run_clutter
+    from graspnet2.eval.clutter_protocol import get_protocol
     from graspnet2.sim.clutter import ClutterWorldConfig
 
     ccfg = cfg.clutter

@@ -1,0 +1,251 @@
+"""Clutter-removal protocols (paper, VGN pile/packed) and the records of attempts and rounds."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from graspnet2.eval.errors import EvaluationError
+from graspnet2.sim.clutter import SCENE_KINDS
+
+ROUND_FORMAT = "graspnet2.clutter_round"
+
+
+ROUND_VERSION = 1
+
+
+#: Reasons of attempts that never reached the gripper.
+NO_GRASPS = "no grasps"
+
+
+PLANNER_ERROR = "planner error"
+
+
+#: Why a round ended.
+END_CLEARED = "cleared"
+
+
+END_MAX_ATTEMPTS = "max attempts"
+
+
+END_CONSECUTIVE_FAILURES = "consecutive failures"
+
+
+END_NO_GRASPS = "no grasps found"
+
+
+# ------------------------------------------------------------------------------- protocols
+@dataclass(frozen=True)
+class ClutterProtocol:
+    """The rules of a clutter-removal benchmark.
+
+    Attributes:
+        name: identifier (the round files record it; resume checks it).
+        num_objects: objects drawn per round (without replacement when the pool is big enough).
+        scene: "pile" or "packed".
+        max_attempts: a round ends after this many attempts (None: no limit).
+        max_consecutive_failures: a round ends after this many failed attempts in a row
+            (None: no limit).
+        rounds: rounds per seed.
+        seeds: one run of ``rounds`` rounds per seed; round r of seed s uses
+            ``np.random.default_rng([s, r])``.
+        end_on_no_grasps: the planner returning no grasp ends the round (VGN) instead of
+            spending a failed attempt (paper).
+    """
+
+    name: str
+    num_objects: int
+    scene: str = "pile"
+    max_attempts: int | None = None
+    max_consecutive_failures: int | None = None
+    rounds: int = 1
+    seeds: tuple[int, ...] = (0,)
+    end_on_no_grasps: bool = False
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise EvaluationError(f"a clutter protocol needs a name, got {self.name!r}")
+        if self.scene not in SCENE_KINDS:
+            raise EvaluationError(
+                f"protocol {self.name}: scene must be one of {SCENE_KINDS}, got {self.scene!r}"
+            )
+        _check_int(self.name, "num_objects", self.num_objects, 1)
+        _check_int(self.name, "rounds", self.rounds, 0)
+        for key in ("max_attempts", "max_consecutive_failures"):
+            if getattr(self, key) is not None:
+                _check_int(self.name, key, getattr(self, key), 1)
+        if self.max_attempts is None and self.max_consecutive_failures is None:
+            raise EvaluationError(
+                f"protocol {self.name}: set max_attempts or max_consecutive_failures, or a "
+                "planner that always fails would never end its round"
+            )
+        seeds = tuple(int(s) for s in self.seeds)
+        if not seeds or len(set(seeds)) != len(seeds):
+            raise EvaluationError(f"protocol {self.name}: seeds must be distinct, got {seeds}")
+        object.__setattr__(self, "seeds", seeds)
+        object.__setattr__(self, "num_objects", int(self.num_objects))
+        object.__setattr__(self, "rounds", int(self.rounds))
+
+    def replace(self, **changes: Any) -> ClutterProtocol:
+        """A copy with some fields changed (e.g. fewer rounds for a quick run)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["seeds"] = list(self.seeds)
+        return d
+
+    def rules(self) -> dict[str, Any]:
+        """The fields that make rounds comparable (everything but ``rounds`` and ``seeds``)."""
+        d = self.to_dict()
+        d.pop("rounds")
+        d.pop("seeds")
+        return d
+
+
+def _check_int(protocol: str, key: str, value: Any, minimum: int) -> None:
+    if isinstance(value, bool) or not float(value).is_integer() or int(value) < minimum:
+        raise EvaluationError(f"protocol {protocol}: {key} must be an integer >= {minimum}")
+
+
+PROTOCOLS: dict[str, ClutterProtocol] = {
+    "paper": ClutterProtocol("paper", 6, "pile", max_attempts=10, rounds=20, seeds=(0,)),
+    "vgn_pile": ClutterProtocol(
+        "vgn_pile",
+        5,
+        "pile",
+        max_consecutive_failures=2,
+        rounds=100,
+        seeds=(0, 1, 2, 3, 4),
+        end_on_no_grasps=True,
+    ),
+    "vgn_packed": ClutterProtocol(
+        "vgn_packed",
+        5,
+        "packed",
+        max_consecutive_failures=2,
+        rounds=100,
+        seeds=(0, 1, 2, 3, 4),
+        end_on_no_grasps=True,
+    ),
+}
+
+
+def get_protocol(protocol: ClutterProtocol | str) -> ClutterProtocol:
+    """A protocol, or the preset of that name.
+
+    Raises:
+        EvaluationError: an unknown preset name.
+    """
+    if isinstance(protocol, ClutterProtocol):
+        return protocol
+    if protocol not in PROTOCOLS:
+        raise EvaluationError(
+            f"unknown clutter protocol {protocol!r}; presets: {', '.join(PROTOCOLS)}"
+        )
+    return PROTOCOLS[protocol]
+
+
+# ------------------------------------------------------------------------------- records
+@dataclass(frozen=True)
+class AttemptRecord:
+    """One planner call and, when it gave a grasp, its execution.
+
+    Attributes:
+        planner_seconds: wall time of the planner call.
+        num_grasps: grasps the planner returned.
+        counted: whether this is an attempt of the success rate (False only for VGN's final
+            "no grasps found" call).
+        success: an object was removed.
+        reason: the gripper's outcome reason, "no grasps" or "planner error: ...".
+        held_object: index (in the round's object list) of the removed object, or None.
+        score: the executed grasp's score (None when nothing was executed).
+        T_world_grasp: (4, 4) the executed grasp as nested lists (None when nothing was).
+        execute_seconds: wall time of the simulated execution and settling.
+        approach_fraction: how much of the approach the gripper travelled before a contact
+            stopped it (1.0: all of it; None when nothing was executed).
+        finger_gap_m: distance between the fingers after the lift (None when nothing was
+            executed).
+    """
+
+    planner_seconds: float
+    num_grasps: int
+    counted: bool
+    success: bool
+    reason: str
+    held_object: int | None = None
+    score: float | None = None
+    T_world_grasp: list | None = None
+    execute_seconds: float = 0.0
+    approach_fraction: float | None = None
+    finger_gap_m: float | None = None
+
+    @property
+    def executed(self) -> bool:
+        return self.T_world_grasp is not None
+
+
+@dataclass(frozen=True)
+class RoundRecord:
+    """One round of a protocol (what the round's JSON file holds).
+
+    Attributes:
+        protocol: the protocol's :meth:`ClutterProtocol.rules` and name.
+        planner: the planner's name.
+        seed: the protocol seed.
+        round: the round index within the seed.
+        object_names: names of the drawn objects (index = object index).
+        objects: objects in the scene once it settled (the denominator of completion).
+        removed: objects removed by successful grasps.
+        lost_setup: (name, reason) of drawn objects that did not make it into the scene.
+        fell_out: (name, reason) of objects that left the workspace after a grasp attempt.
+        attempts: the planner calls in order.
+        end_reason: "cleared", "max attempts", "consecutive failures" or "no grasps found".
+        wall_seconds: wall time of the whole round.
+        physics_steps: simulated physics steps.
+    """
+
+    protocol: dict[str, Any]
+    planner: str
+    seed: int
+    round: int
+    object_names: list[str]
+    objects: int
+    removed: int
+    lost_setup: list[list[str]]
+    fell_out: list[list[str]]
+    attempts: list[AttemptRecord]
+    end_reason: str
+    wall_seconds: float
+    physics_steps: int
+
+    @property
+    def num_attempts(self) -> int:
+        return sum(a.counted for a in self.attempts)
+
+    @property
+    def successes(self) -> int:
+        return sum(a.success for a in self.attempts if a.counted)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        return {"format": ROUND_FORMAT, "version": ROUND_VERSION, **d}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RoundRecord:
+        if data.get("format") != ROUND_FORMAT:
+            raise EvaluationError(f"not a clutter round record (format {data.get('format')!r})")
+        fields_ = {f.name for f in dataclasses.fields(cls)}
+        values = {k: v for k, v in data.items() if k in fields_}
+        values["attempts"] = [AttemptRecord(**a) for a in data["attempts"]]
+        return cls(**values)
+
+    @classmethod
+    def load(cls, path: str | Path) -> RoundRecord:
+        try:
+            return cls.from_dict(json.loads(Path(path).read_text()))
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise EvaluationError(f"cannot read clutter round {path}: {exc}") from exc

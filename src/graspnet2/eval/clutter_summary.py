@@ -1,0 +1,151 @@
+"""Clutter-removal metrics of round records: success and completion rates per seed, mean, std."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from graspnet2.eval.clutter_protocol import (
+    RoundRecord,
+)
+
+
+# ------------------------------------------------------------------------------- summary
+def _rate(num: float, den: float) -> float:
+    return float(num) / float(den) if den else float("nan")
+
+
+def _mean_std(values: Sequence[float]) -> tuple[float, float]:
+    v = np.asarray([x for x in values if not math.isnan(x)], dtype=np.float64)
+    if len(v) == 0:
+        return float("nan"), float("nan")
+    return float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0
+
+
+@dataclass(frozen=True)
+class ClutterSummary:
+    """The metrics of a set of rounds (NaN where a denominator is 0).
+
+    Attributes:
+        protocol: protocol name.
+        planner: planner name(s), comma-separated.
+        rounds: rounds summarised.
+        attempts: counted attempts.
+        successes: successful grasps.
+        objects: objects in the rounds (after settling).
+        removed: objects removed by grasps.
+        fell_out: objects pushed out of the workspace during the rounds.
+        success_rate: successes / attempts, all rounds pooled.
+        completion_rate: removed / objects, all rounds pooled (the paper's CR).
+        completion_rate_round_mean: mean over rounds of removed / objects (VGN's "percent
+            cleared").
+        per_seed: seed -> {"rounds", "attempts", "successes", "objects", "removed",
+            "success_rate", "completion_rate"}.
+        success_rate_mean / success_rate_std: over seeds (sample std, 0 for one seed).
+        completion_rate_mean / completion_rate_std: over seeds.
+        planner_seconds_mean / planner_seconds_median: over all planner calls.
+        end_reasons: how many rounds ended for each reason.
+    """
+
+    protocol: str
+    planner: str
+    rounds: int
+    attempts: int
+    successes: int
+    objects: int
+    removed: int
+    fell_out: int
+    success_rate: float
+    completion_rate: float
+    completion_rate_round_mean: float
+    per_seed: dict[int, dict[str, float]] = field(default_factory=dict)
+    success_rate_mean: float = float("nan")
+    success_rate_std: float = float("nan")
+    completion_rate_mean: float = float("nan")
+    completion_rate_std: float = float("nan")
+    planner_seconds_mean: float = float("nan")
+    planner_seconds_median: float = float("nan")
+    end_reasons: dict[str, int] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready (NaN becomes None)."""
+        return _json_ready(dataclasses.asdict(self))
+
+    def metrics(self) -> dict[str, float]:
+        """The headline numbers, for a pipeline's ``run(cfg) -> dict[str, float]``."""
+        return {
+            "clutter/success_rate": self.success_rate,
+            "clutter/completion_rate": self.completion_rate,
+            "clutter/success_rate_std": self.success_rate_std,
+            "clutter/completion_rate_std": self.completion_rate_std,
+            "clutter/planner_seconds": self.planner_seconds_mean,
+        }
+
+
+def _json_ready(value: Any) -> Any:
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    if isinstance(value, dict):
+        return {str(k): _json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_ready(v) for v in value]
+    return value
+
+
+def summarize(records: Sequence[RoundRecord]) -> ClutterSummary:
+    """Success and completion rates of ``records`` (module docstring), per seed and pooled."""
+    by_seed: dict[int, list[RoundRecord]] = {}
+    for r in records:
+        by_seed.setdefault(r.seed, []).append(r)
+    per_seed = {}
+    for seed, rs in sorted(by_seed.items()):
+        att = sum(r.num_attempts for r in rs)
+        suc = sum(r.successes for r in rs)
+        obj = sum(r.objects for r in rs)
+        rem = sum(r.removed for r in rs)
+        per_seed[seed] = {
+            "rounds": len(rs),
+            "attempts": att,
+            "successes": suc,
+            "objects": obj,
+            "removed": rem,
+            "success_rate": _rate(suc, att),
+            "completion_rate": _rate(rem, obj),
+        }
+    sr_mean, sr_std = _mean_std([s["success_rate"] for s in per_seed.values()])
+    cr_mean, cr_std = _mean_std([s["completion_rate"] for s in per_seed.values()])
+    times = [a.planner_seconds for r in records for a in r.attempts]
+    ends: dict[str, int] = {}
+    for r in records:
+        ends[r.end_reason] = ends.get(r.end_reason, 0) + 1
+    attempts = sum(r.num_attempts for r in records)
+    successes = sum(r.successes for r in records)
+    objects = sum(r.objects for r in records)
+    removed = sum(r.removed for r in records)
+    round_cr = [_rate(r.removed, r.objects) for r in records]
+    return ClutterSummary(
+        protocol=",".join(sorted({r.protocol.get("name", "?") for r in records})),
+        planner=",".join(sorted({r.planner for r in records})),
+        rounds=len(records),
+        attempts=attempts,
+        successes=successes,
+        objects=objects,
+        removed=removed,
+        fell_out=sum(len(r.fell_out) for r in records),
+        success_rate=_rate(successes, attempts),
+        completion_rate=_rate(removed, objects),
+        completion_rate_round_mean=_mean_std(round_cr)[0],
+        per_seed=per_seed,
+        success_rate_mean=sr_mean,
+        success_rate_std=sr_std,
+        completion_rate_mean=cr_mean,
+        completion_rate_std=cr_std,
+        planner_seconds_mean=float(np.mean(times)) if times else float("nan"),
+        planner_seconds_median=float(np.median(times)) if times else float("nan"),
+        end_reasons=ends,
+    )
