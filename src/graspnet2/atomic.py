@@ -12,28 +12,65 @@ from typing import IO, Any
 
 
 @contextlib.contextmanager
-def atomic_open(path: str | Path, mode: str = "wb") -> Iterator[IO[Any]]:
+def atomic_open(
+    path: str | Path,
+    mode: str = "wb",
+    *,
+    temp_path: str | Path | None = None,
+    sync_dir: bool = False,
+    encoding: str | None = None,
+) -> Iterator[IO[Any]]:
     """Open a temporary file next to ``path``; on success fsync it and rename it onto ``path``.
 
     On an exception the temporary file is removed and ``path`` is left untouched.
+
+    Args:
+        path: the destination.
+        mode: a write mode of :func:`open`.
+        temp_path: the temporary file (same folder as ``path``); default a fresh hidden
+            ``.NAME.XXXX.tmp``. Writers whose leftovers are cleaned by name (the dataset's
+            shards) give their own.
+        sync_dir: also fsync the folder after the rename, so the rename survives a crash.
+        encoding: of a text ``mode``.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    # mkstemp creates 0600 files; give the result the usual permissions (0666 minus umask)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
+    if temp_path is None:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        # mkstemp creates 0600 files; give the result the usual permissions (0666 minus umask)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        opened: IO[Any] = os.fdopen(fd, mode, encoding=encoding)
+    else:
+        tmp = str(temp_path)
+        opened = open(tmp, mode, encoding=encoding)  # noqa: SIM115 (closed by the with below)
     try:
-        with os.fdopen(fd, mode) as handle:
+        with opened as handle:
             yield handle
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp, path)
+        if sync_dir:
+            fsync_dir(path.parent)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def fsync_dir(directory: str | Path) -> None:
+    """Make a rename in ``directory`` durable (POSIX); a no-op where folders cannot be opened."""
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 def atomic_write_json(path: str | Path, data: Any, **dump_kwargs: Any) -> Path:

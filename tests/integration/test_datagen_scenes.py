@@ -12,7 +12,8 @@ from hydra import compose, initialize_config_dir
 
 from graspnet2.data.datamodule import SceneDataConfig, SceneDataModule
 from graspnet2.data.schema import PointSource
-from graspnet2.data.shards import iter_shard, list_shards
+from graspnet2.data.shard_names import list_shards
+from graspnet2.data.shards import iter_shard
 from graspnet2.data.transforms import PreprocessConfig
 from graspnet2.pipelines.datagen import run
 from graspnet2.pipelines.paths import CONFIG_DIR

@@ -16,24 +16,19 @@ import numpy as np
 import pytest
 
 from graspnet2.data.errors import DatasetError, ShardError
+from graspnet2.data.manifest import DatasetManifest, build_manifest, load_manifest, write_manifest
 from graspnet2.data.schema import SceneSample
-from graspnet2.data.shards import (
+from graspnet2.data.shard_names import (
     HEADER_MEMBER,
     MANIFEST_NAME,
     TRAILER_MEMBER,
-    DatasetManifest,
-    build_manifest,
     clean_partial_shards,
-    iter_shard,
     list_shards,
-    load_manifest,
     parse_shard_name,
-    scan_shard,
     shard_name,
     shard_path,
-    write_manifest,
-    write_shard,
 )
+from graspnet2.data.shards import iter_shard, scan_shard, write_shard
 from graspnet2.data.synthetic import random_scene_sample, write_synthetic_dataset
 from graspnet2.exceptions import Graspnet2Error
 

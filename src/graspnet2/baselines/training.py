@@ -62,8 +62,9 @@ from graspnet2.baselines.sampling import (
     sample_gpg,
     topdown_grasps,
 )
+from graspnet2.data.manifest import load_manifest
 from graspnet2.data.schema import PointSource, SceneSample
-from graspnet2.data.shards import iter_shard, load_manifest
+from graspnet2.data.shards import iter_shard
 from graspnet2.geometry.approach import CloudIndex
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.lit.config import OptimizerConfig

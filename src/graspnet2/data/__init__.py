@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import Any
 
 from graspnet2.data.errors import DataConfigError, DataError, DatasetError, SampleError, ShardError
+from graspnet2.data.manifest import DatasetManifest, build_manifest, load_manifest, write_manifest
 from graspnet2.data.schema import (
     LABEL_CATEGORY,
     LABEL_DIM,
@@ -25,18 +26,8 @@ from graspnet2.data.schema import (
     SceneSample,
     empty_grasps,
 )
-from graspnet2.data.shards import (
-    DatasetManifest,
-    ShardInfo,
-    build_manifest,
-    clean_partial_shards,
-    iter_shard,
-    list_shards,
-    load_manifest,
-    shard_path,
-    write_manifest,
-    write_shard,
-)
+from graspnet2.data.shard_names import ShardInfo, clean_partial_shards, list_shards, shard_path
+from graspnet2.data.shards import iter_shard, write_shard
 from graspnet2.data.transforms import (
     PreprocessConfig,
     ProcessedSample,

@@ -42,14 +42,10 @@ except ImportError:  # pragma: no cover - exercised where webdataset is missing
     wds = None
 
 from graspnet2.data.errors import DataConfigError, DatasetError
+from graspnet2.data.manifest import DatasetManifest, load_manifest, merge_manifests
 from graspnet2.data.schema import SPLITS, SceneSample
-from graspnet2.data.shards import (
-    DatasetManifest,
-    ShardInfo,
-    iter_shard,
-    load_manifest,
-    merge_manifests,
-)
+from graspnet2.data.shard_names import ShardInfo
+from graspnet2.data.shards import iter_shard
 from graspnet2.data.transforms import PreprocessConfig, ProcessedSample, preprocess, sample_rng
 
 log = logging.getLogger(__name__)

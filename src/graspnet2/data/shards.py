@@ -39,136 +39,35 @@ import io
 import json
 import logging
 import os
-import re
 import tarfile
-import time
 import zipfile
 import zlib
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
-from graspnet2.data.errors import DatasetError, ShardError
-from graspnet2.data.schema import SPLITS, SceneSample
+from graspnet2.atomic import atomic_open
+from graspnet2.data.errors import ShardError
+from graspnet2.data.schema import SceneSample
+from graspnet2.data.shard_names import (
+    _MTIME,
+    _TMP_MARK,
+    ARRAY_FIELDS,
+    CHECKSUM_FIELD,
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    HEADER_MEMBER,
+    SAMPLE_FIELDS,
+    TRAILER_MEMBER,
+    OnError,
+    ShardInfo,
+    _report,
+    parse_shard_name,
+)
 
 log = logging.getLogger(__name__)
-
-FORMAT_NAME = "graspnet2.scene_shard"
-FORMAT_VERSION = 1
-MANIFEST_FORMAT = "graspnet2.scene_dataset"
-MANIFEST_VERSION = 1
-MANIFEST_NAME = "dataset.json"
-HEADER_MEMBER = "__graspnet2_shard_header__"
-TRAILER_MEMBER = "__graspnet2_shard_end__"
-CHECKSUM_FIELD = "crc32.json"
-# Array fields of a sample: (tar field, SceneSample attribute), in the order they are written.
-ARRAY_FIELDS = (
-    ("points.npy", "points_world"),
-    ("labels.npy", "labels"),
-    ("masks.npy", "masks"),
-    ("source.npy", "point_source"),
-    ("segment.npy", "segment_id"),
-)
-SAMPLE_FIELDS = (*(f for f, _ in ARRAY_FIELDS), "grasps.npz", "meta.json", CHECKSUM_FIELD)
-
-OnError = Literal["raise", "warn"]
-_SHARD_RE = re.compile(r"^(?P<split>train|val|test)-(?P<index>\d{6})\.tar$")
-_TMP_MARK = ".tmp-"
-_MTIME = 0  # fixed member mtime: the same samples always give the same bytes
-
-
-@dataclass(frozen=True)
-class ShardInfo:
-    """A written or scanned shard.
-
-    Attributes:
-        path: the shard file.
-        num_samples: how many samples it holds.
-        bytes: its size on disk.
-        scene_ids: the scenes it holds views of, sorted, each once.
-    """
-
-    path: Path
-    num_samples: int
-    bytes: int
-    scene_ids: tuple[str, ...] = ()
-
-
-# ------------------------------------------------------------------------------------ naming
-def shard_name(split: str, index: int) -> str:
-    """``{split}-{index:06d}.tar``."""
-    if split not in SPLITS:
-        raise DatasetError(f"split must be one of {SPLITS}, got {split!r}")
-    if not 0 <= index <= 999_999:
-        raise DatasetError(f"shard index must be in 0..999999, got {index}")
-    return f"{split}-{index:06d}.tar"
-
-
-def shard_path(root: str | Path, split: str, index: int) -> Path:
-    """Where shard ``index`` of ``split`` lives under the dataset directory ``root``."""
-    return Path(root) / shard_name(split, index)
-
-
-def parse_shard_name(name: str) -> tuple[str, int] | None:
-    """``("train", 12)`` for ``"train-000012.tar"``; None for any other name."""
-    match = _SHARD_RE.match(name)
-    return (match["split"], int(match["index"])) if match else None
-
-
-def list_shards(root: str | Path, split: str | None = None) -> list[Path]:
-    """The complete shards under ``root`` (temporary files excluded), by split then index.
-
-    Raises:
-        DatasetError: when ``root`` is not a directory or ``split`` is unknown.
-    """
-    root = Path(root)
-    if not root.is_dir():
-        raise DatasetError(
-            f"dataset directory {root} does not exist; generate scenes first or fix data.root"
-        )
-    if split is not None and split not in SPLITS:
-        raise DatasetError(f"split must be one of {SPLITS}, got {split!r}")
-    found: list[tuple[int, int, Path]] = []
-    for path in root.iterdir():
-        parsed = parse_shard_name(path.name)
-        if parsed is None:
-            if path.suffix == ".tar":
-                log.warning("ignoring %s: shard names are {split}-{index:06d}.tar", path)
-            continue
-        if split is None or parsed[0] == split:
-            found.append((SPLITS.index(parsed[0]), parsed[1], path))
-    return [p for _, _, p in sorted(found)]
-
-
-def clean_partial_shards(root: str | Path, older_than_s: float = 3600.0) -> list[Path]:
-    """Remove temporary files of interrupted writers (``*.tmp-<pid>``) from ``root``.
-
-    A running writer keeps touching its temporary file, so only files not modified for
-    ``older_than_s`` seconds are removed; pass 0 when no writer can be running.
-
-    Returns:
-        The removed paths.
-    """
-    root = Path(root)
-    if not root.is_dir():
-        return []
-    now = time.time()
-    removed = []
-    for path in sorted(root.iterdir()):
-        if _TMP_MARK not in path.name or not path.is_file():
-            continue
-        try:
-            if now - path.stat().st_mtime >= older_than_s:
-                path.unlink()
-                removed.append(path)
-        except FileNotFoundError:  # its writer finished or another cleaner was faster
-            continue
-    if removed:
-        log.info("removed %d partial files from %s", len(removed), root)
-    return removed
 
 
 # ------------------------------------------------------------------------------------ writing
@@ -197,47 +96,38 @@ def write_shard(path: str | Path, samples: Iterable[SceneSample]) -> ShardInfo:
     tmp = path.with_name(f"{path.name}{_TMP_MARK}{os.getpid()}")
     keys: list[str] = []
     scene_ids: set[str] = set()
-    try:
-        with open(tmp, "wb") as handle:
-            with tarfile.open(fileobj=handle, mode="w|", format=tarfile.USTAR_FORMAT) as tar:
-                header = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "split": split}
-                _add_member(tar, HEADER_MEMBER, _json_bytes(header))
-                seen: set[str] = set()
-                for i, sample in enumerate(samples):
-                    if not isinstance(sample, SceneSample):
-                        raise ShardError(
-                            f"shard {path}: item {i} is a {type(sample).__name__}, "
-                            "not a SceneSample",
-                            str(path),
-                        )
-                    if sample.key in seen:
-                        raise ShardError(f"shard {path}: duplicate sample {sample.key}", str(path))
-                    if split is not None and sample.split != split:
-                        raise ShardError(
-                            f"shard {path}: sample {sample.key} is of split {sample.split!r}, "
-                            f"the shard of split {split!r}",
-                            str(path),
-                        )
-                    seen.add(sample.key)
-                    for member, data in encode_sample(sample):
-                        _add_member(tar, f"{sample.key}.{member}", data)
-                    keys.append(sample.key)
-                    scene_ids.add(sample.scene_id)
-                trailer = {
-                    "format": FORMAT_NAME,
-                    "version": FORMAT_VERSION,
-                    "num_samples": len(keys),
-                    "keys": keys,
-                    "scene_ids": sorted(scene_ids),
-                }
-                _add_member(tar, TRAILER_MEMBER, _json_bytes(trailer))
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-        _fsync_dir(path.parent)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "wb", temp_path=tmp, sync_dir=True) as handle:
+        with tarfile.open(fileobj=handle, mode="w|", format=tarfile.USTAR_FORMAT) as tar:
+            header = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "split": split}
+            _add_member(tar, HEADER_MEMBER, _json_bytes(header))
+            seen: set[str] = set()
+            for i, sample in enumerate(samples):
+                if not isinstance(sample, SceneSample):
+                    raise ShardError(
+                        f"shard {path}: item {i} is a {type(sample).__name__}, not a SceneSample",
+                        str(path),
+                    )
+                if sample.key in seen:
+                    raise ShardError(f"shard {path}: duplicate sample {sample.key}", str(path))
+                if split is not None and sample.split != split:
+                    raise ShardError(
+                        f"shard {path}: sample {sample.key} is of split {sample.split!r}, "
+                        f"the shard of split {split!r}",
+                        str(path),
+                    )
+                seen.add(sample.key)
+                for member, data in encode_sample(sample):
+                    _add_member(tar, f"{sample.key}.{member}", data)
+                keys.append(sample.key)
+                scene_ids.add(sample.scene_id)
+            trailer = {
+                "format": FORMAT_NAME,
+                "version": FORMAT_VERSION,
+                "num_samples": len(keys),
+                "keys": keys,
+                "scene_ids": sorted(scene_ids),
+            }
+            _add_member(tar, TRAILER_MEMBER, _json_bytes(trailer))
     return ShardInfo(path, len(keys), path.stat().st_size, tuple(sorted(scene_ids)))
 
 
@@ -508,201 +398,6 @@ def _scan(path: Path) -> tuple[ShardInfo, list[str]]:
     return ShardInfo(path, len(keys), path.stat().st_size, scene_ids), keys
 
 
-# ----------------------------------------------------------------------------------- manifest
-@dataclass(frozen=True)
-class DatasetManifest:
-    """The shards of a dataset directory per split (``dataset.json``).
-
-    Attributes:
-        root: the dataset directory.
-        shards: split -> its shards sorted by index (every split of SPLITS is present).
-    """
-
-    root: Path
-    shards: dict[str, tuple[ShardInfo, ...]]
-
-    def num_samples(self, split: str) -> int:
-        return sum(s.num_samples for s in self.shards.get(split, ()))
-
-    def num_scenes(self, split: str) -> int:
-        return len({sid for s in self.shards.get(split, ()) for sid in s.scene_ids})
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "format": MANIFEST_FORMAT,
-            "version": MANIFEST_VERSION,
-            "num_samples": {split: self.num_samples(split) for split in SPLITS},
-            "num_scenes": {split: self.num_scenes(split) for split in SPLITS},
-            "splits": {
-                split: [
-                    {
-                        "name": s.path.name,
-                        "num_samples": s.num_samples,
-                        "bytes": s.bytes,
-                        "scene_ids": list(s.scene_ids),
-                    }
-                    for s in self.shards.get(split, ())
-                ]
-                for split in SPLITS
-            },
-        }
-
-    @classmethod
-    def from_json(cls, root: str | Path, data: dict[str, Any]) -> DatasetManifest:
-        root = Path(root)
-        if data.get("format") != MANIFEST_FORMAT or data.get("version") != MANIFEST_VERSION:
-            raise DatasetError(
-                f"{root / MANIFEST_NAME} is not a version {MANIFEST_VERSION} manifest"
-            )
-        try:
-            shards = {
-                split: tuple(
-                    ShardInfo(
-                        root / entry["name"],
-                        int(entry["num_samples"]),
-                        int(entry["bytes"]),
-                        tuple(entry["scene_ids"]),
-                    )
-                    for entry in data["splits"].get(split, [])
-                )
-                for split in SPLITS
-            }
-        except (KeyError, TypeError, ValueError, AttributeError) as exc:
-            raise DatasetError(f"{root / MANIFEST_NAME} is malformed: {exc}") from exc
-        return cls(root, shards)
-
-
-def build_manifest(root: str | Path, *, on_error: OnError = "raise") -> DatasetManifest:
-    """Scan every shard under ``root`` (end records only) into a manifest.
-
-    Args:
-        root: the dataset directory.
-        on_error: ``"raise"``, or ``"warn"`` to log an unreadable shard and leave it out.
-
-    Raises:
-        DatasetError: when ``root`` is missing, a scene has views in two splits, or a sample
-            key occurs in two shards.
-        ShardError: when a shard is truncated or corrupt.
-    """
-    root = Path(root)
-    shards: dict[str, list[ShardInfo]] = {split: [] for split in SPLITS}
-    owner: dict[str, Path] = {}
-    for path in list_shards(root):
-        try:
-            info, keys = _scan(path)
-        except ShardError as exc:
-            _report(exc, on_error, "it")
-            continue
-        for key in keys:
-            if key in owner:
-                raise DatasetError(f"sample {key} is in both {owner[key]} and {path}")
-            owner[key] = path
-        shards[parse_shard_name(path.name)[0]].append(info)  # type: ignore[index]
-    manifest = DatasetManifest(root, {split: tuple(v) for split, v in shards.items()})
-    check_scene_splits(manifest)
-    return manifest
-
-
-def check_scene_splits(manifest: DatasetManifest) -> None:
-    """Raise DatasetError when the views of one scene are in more than one split."""
-    split_of: dict[str, str] = {}
-    clashes: list[str] = []
-    for split in SPLITS:
-        for info in manifest.shards.get(split, ()):
-            for scene_id in info.scene_ids:
-                other = split_of.setdefault(scene_id, split)
-                if other != split:
-                    clashes.append(f"{scene_id} ({other} and {split})")
-    if clashes:
-        raise DatasetError(
-            f"{manifest.root}: {len(clashes)} scenes have views in two splits, e.g. "
-            f"{', '.join(clashes[:5])}; splits must be made by scene, never by view"
-        )
-
-
-def merge_manifests(manifests: list[DatasetManifest]) -> DatasetManifest:
-    """One manifest over several dataset directories (e.g. random_urdfs and YCB scenes).
-
-    Scene ids restart at ``s00000000`` in every dataset, so each id is qualified with its
-    dataset's position (``"1/s00000003"``) before the by-scene split check; the shards
-    themselves are untouched. The merged root is the first dataset's.
-
-    Raises:
-        DatasetError: for an empty list.
-    """
-    if not manifests:
-        raise DatasetError("merge_manifests needs at least one manifest")
-    if len(manifests) == 1:
-        return manifests[0]
-    shards: dict[str, tuple[ShardInfo, ...]] = {}
-    for split in SPLITS:
-        shards[split] = tuple(
-            ShardInfo(s.path, s.num_samples, s.bytes, tuple(f"{i}/{sid}" for sid in s.scene_ids))
-            for i, m in enumerate(manifests)
-            for s in m.shards.get(split, ())
-        )
-    merged = DatasetManifest(root=manifests[0].root, shards=shards)
-    check_scene_splits(merged)
-    return merged
-
-
-def write_manifest(manifest: DatasetManifest) -> Path:
-    """Write ``ROOT/dataset.json`` atomically; returns its path."""
-    path = manifest.root / MANIFEST_NAME
-    tmp = path.with_name(f"{path.name}{_TMP_MARK}{os.getpid()}")
-    try:
-        with open(tmp, "w", encoding="utf-8") as handle:
-            json.dump(manifest.to_json(), handle, indent=1)
-            handle.write("\n")
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-        _fsync_dir(path.parent)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
-
-
-def load_manifest(
-    root: str | Path, *, write: bool = False, on_error: OnError = "raise"
-) -> DatasetManifest:
-    """The manifest of ``root``: ``dataset.json`` when it matches the shards on disk, else a scan.
-
-    ``dataset.json`` is trusted only if it lists exactly the shard files present, with their
-    sizes; otherwise (missing, stale or unreadable) the shards are scanned again and, with
-    ``write=True``, the new manifest is written. ``on_error`` as :func:`build_manifest`.
-
-    Raises:
-        DatasetError, ShardError: as :func:`build_manifest`.
-    """
-    root = Path(root)
-    on_disk = {p.name: p.stat().st_size for p in list_shards(root)}
-    path = root / MANIFEST_NAME
-    if path.is_file():
-        try:
-            manifest = DatasetManifest.from_json(root, json.loads(path.read_text(encoding="utf-8")))
-        except (ValueError, OSError) as exc:
-            log.warning("%s is unreadable (%s): rescanning", path, exc)
-        else:
-            listed = {s.path.name: s.bytes for v in manifest.shards.values() for s in v}
-            if listed == on_disk:
-                check_scene_splits(manifest)
-                return manifest
-            log.info("%s is stale (shards added, removed or rewritten): rescanning", path)
-    manifest = build_manifest(root, on_error=on_error)
-    if write:
-        write_manifest(manifest)
-    return manifest
-
-
-# ------------------------------------------------------------------------------------ helpers
-def _report(error: ShardError, on_error: OnError, what: str) -> None:
-    if on_error == "raise":
-        raise error
-    log.warning("%s (on_error='warn': skipping %s)", error, what)
-
-
 def _add_member(tar: tarfile.TarFile, name: str, data: bytes) -> None:
     info = tarfile.TarInfo(name)
     info.size = len(data)
@@ -738,17 +433,3 @@ def _parse_json(data: bytes) -> Any:
         return json.loads(data.decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError):
         return None
-
-
-def _fsync_dir(directory: Path) -> None:
-    """Make a rename durable (POSIX); a no-op where folders cannot be opened."""
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)

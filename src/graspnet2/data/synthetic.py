@@ -24,7 +24,8 @@ from graspnet2.data.schema import (
     PointSource,
     SceneSample,
 )
-from graspnet2.data.shards import ShardInfo, shard_path, write_shard
+from graspnet2.data.shard_names import ShardInfo, shard_path
+from graspnet2.data.shards import write_shard
 
 _TOTE_HALF_M = 0.1  # the paper's 200 mm x 200 mm tote
 

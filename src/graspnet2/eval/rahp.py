@@ -324,7 +324,8 @@ def iter_split(
 ) -> Iterator[SceneSample]:
     """The samples of one split of a dataset directory, shard by shard (views of a scene are
     consecutive), at most ``max_views``."""
-    from graspnet2.data.shards import iter_shard, load_manifest
+    from graspnet2.data.manifest import load_manifest
+    from graspnet2.data.shards import iter_shard
 
     manifest = load_manifest(dataset_dir)
     count = 0

@@ -29,8 +29,8 @@ import numpy as np
 from omegaconf import DictConfig
 
 from graspnet2.atomic import atomic_write_json
+from graspnet2.data.manifest import load_manifest
 from graspnet2.data.schema import SPLITS
-from graspnet2.data.shards import load_manifest
 from graspnet2.eval.planner import needs_scene_state
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects.mesh import ObjectMesh

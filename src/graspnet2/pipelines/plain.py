@@ -142,7 +142,7 @@ def run_resolved(cfg: dict[str, Any]) -> dict[str, float]:
     """
     import lightning as L
 
-    from graspnet2.data.shards import list_shards
+    from graspnet2.data.shard_names import list_shards
     from graspnet2.runtime import RuntimeConfig, apply_runtime
 
     L.seed_everything(int(cfg.get("seed", 0)), workers=True)

@@ -22,15 +22,10 @@ import numpy as np
 from omegaconf import DictConfig
 
 from graspnet2.atomic import atomic_write_json
+from graspnet2.data.manifest import build_manifest, write_manifest
 from graspnet2.data.schema import SPLITS
-from graspnet2.data.shards import (
-    build_manifest,
-    list_shards,
-    parse_shard_name,
-    shard_path,
-    write_manifest,
-    write_shard,
-)
+from graspnet2.data.shard_names import list_shards, parse_shard_name, shard_path
+from graspnet2.data.shards import write_shard
 from graspnet2.geometry.camera import CameraIntrinsics
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects import make_object_set
@@ -399,7 +394,8 @@ def _store_summary(manifest_path: Path, stats: dict[str, Any]) -> None:
 
 
 def _write_rrd(dataset_dir: Path, gripper: GripperSpec, count: int) -> None:
-    from graspnet2.data.shards import iter_shard, list_shards
+    from graspnet2.data.shard_names import list_shards
+    from graspnet2.data.shards import iter_shard
     from graspnet2.vis.rerun_scenes import save_scene_samples_rrd
 
     samples = []

@@ -19,7 +19,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from graspnet2.atomic import atomic_write_text
-from graspnet2.data.shards import list_shards
+from graspnet2.data.shard_names import list_shards
 from graspnet2.pipelines.config import (
     ConfigError,
     check_values,
