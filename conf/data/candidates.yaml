@@ -1,11 +1,11 @@
-# Labelled grasp candidates of a sampling baseline (graspnet2.baselines.training.CandidateDataModule):
+# Labelled grasp candidates of a sampling baseline (graspnet2.baselines.candidates.CandidateDataModule):
 # sampled on the observed clouds of a scene dataset with the baseline's sampler, plus the views'
 # label grasps, labelled by eval/grasp_check.py (positive = collision-free and Q_c > 0), cached
 # per split as an .npz named by a hash of these settings (re-runs skip the labelling).
-_target_: graspnet2.baselines.training.CandidateDataModule
+_target_: graspnet2.baselines.candidates.CandidateDataModule
 _convert_: all
 config:
-  _target_: graspnet2.baselines.training.CandidateDataConfig
+  _target_: graspnet2.baselines.candidates.CandidateDataConfig
   # a dataset made by `datagen/generate.py stage=scenes` (its _done/settings.json names the
   # object set and labelling settings)
   root: ${paths.output_dir}/ycb/dataset

@@ -24,6 +24,15 @@ from graspnet2.baselines import (
     sample_antipodal,
     sample_gpg,
 )
+from graspnet2.baselines.antipodal import antipodal_pairs
+from graspnet2.baselines.candidates import (
+    CandidateDataConfig,
+    CandidateDataModule,
+    CandidateDataset,
+    load_candidates,
+    view_candidates,
+)
+from graspnet2.baselines.gpg import local_frames
 from graspnet2.baselines.networks import GQCNN, GQCNNConfig, PointNetClassifier, build_baseline_net
 from graspnet2.baselines.planners import (
     CEMConfig,
@@ -34,20 +43,8 @@ from graspnet2.baselines.planners import (
     load_baseline,
     planner_from_checkpoint,
 )
-from graspnet2.baselines.sampling import (
-    antipodal_pairs,
-    estimate_normals,
-    gripper_corners,
-    local_frames,
-)
-from graspnet2.baselines.training import (
-    CandidateDataConfig,
-    CandidateDataModule,
-    CandidateDataset,
-    CandidateLitModule,
-    load_candidates,
-    view_candidates,
-)
+from graspnet2.baselines.sampling import gripper_corners
+from graspnet2.baselines.training import CandidateLitModule
 from graspnet2.eval.errors import EvaluationError
 from graspnet2.eval.grasp_check import GraspCheck, Outcome
 from graspnet2.eval.planner import PlannerInput, call_planner
@@ -55,6 +52,7 @@ from graspnet2.geometry.approach import CloudIndex, collides
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.geometry.normals import oriented_normals
 from tests.conftest import random_rotation
 
 GRIPPER = GripperSpec()
@@ -100,7 +98,7 @@ def test_normals_and_curvature_axis_of_a_cylinder() -> None:
     tt, yy = np.meshgrid(t, y)
     pts = np.column_stack([0.025 * np.cos(tt.ravel()), yy.ravel(), 0.025 * np.sin(tt.ravel())])
     mid = np.flatnonzero(np.abs(pts[:, 1]) < 0.02)
-    normals = estimate_normals(pts, np.arange(len(pts)), 12, np.array([0.0, 0.0, 1.0]))
+    normals = oriented_normals(pts, np.arange(len(pts)), 12, np.array([0.0, 0.0, 1.0]))
     radial = pts.copy()
     radial[:, 1] = 0
     radial /= np.linalg.norm(radial, axis=1, keepdims=True)
@@ -358,7 +356,7 @@ def test_view_candidates_from_a_sample(tmp_path) -> None:
 
 
 def test_candidate_cache_is_built_once(tmp_path, monkeypatch) -> None:
-    import graspnet2.baselines.training as lb
+    import graspnet2.baselines.candidates as lb
 
     calls = []
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from graspnet2.inference.normals import pca_normals, refine_normals
+from graspnet2.geometry.normals import pca_normals
+from graspnet2.inference.normals import refine_normals
 
 
 def _plane(rng: np.random.Generator, normal: np.ndarray, n: int = 4000) -> np.ndarray:

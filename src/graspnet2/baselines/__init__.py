@@ -13,6 +13,7 @@ sits above ``eval`` (it uses the analytic grasp check to label training candidat
 networks).
 """
 
+from graspnet2.baselines.antipodal import AntipodalConfig, sample_antipodal
 from graspnet2.baselines.errors import BaselineError
 from graspnet2.baselines.features import (
     DepthCropConfig,
@@ -23,13 +24,8 @@ from graspnet2.baselines.features import (
     pointnetgpd_features,
     render_topdown,
 )
-from graspnet2.baselines.sampling import (
-    AntipodalConfig,
-    Candidates,
-    GPGConfig,
-    sample_antipodal,
-    sample_gpg,
-)
+from graspnet2.baselines.gpg import GPGConfig, sample_gpg
+from graspnet2.baselines.sampling import Candidates
 
 #: The trained baselines; each is a ``grasp_planner.kind`` whose planner comes from a
 #: checkpoint, and a network kind of :data:`.networks.BASELINE_NETS`.

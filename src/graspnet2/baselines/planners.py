@@ -31,6 +31,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from graspnet2.baselines.antipodal import AntipodalConfig, sample_antipodal, topdown_grasps
 from graspnet2.baselines.errors import BaselineError
 from graspnet2.baselines.features import (
     DepthCropConfig,
@@ -39,15 +40,9 @@ from graspnet2.baselines.features import (
     pointnetgpd_features,
     render_topdown,
 )
+from graspnet2.baselines.gpg import GPGConfig, sample_gpg
 from graspnet2.baselines.networks import build_baseline_net
-from graspnet2.baselines.sampling import (
-    AntipodalConfig,
-    Candidates,
-    GPGConfig,
-    sample_antipodal,
-    sample_gpg,
-    topdown_grasps,
-)
+from graspnet2.baselines.sampling import Candidates
 from graspnet2.eval.planner import PlannerInput
 from graspnet2.geometry.approach import CloudIndex
 from graspnet2.geometry.grasp_set import GraspSet

@@ -6,7 +6,8 @@ camera's cloud far better than the network regresses it: on the YCB and random_u
 views the PCA normal of the observed cloud is within 2.5 deg (median) of the label n at a
 3-4 mm radius, against a validation error of about 30 deg for the network's regressed n
 (docs/evaluation.md). :func:`refine_normals` keeps the network's side of the surface and
-replaces its direction by the fit where the fit is well conditioned and agrees roughly.
+replaces its direction by the fit where the fit is well conditioned and agrees roughly. The
+fit is :func:`graspnet2.geometry.normals.pca_normals`.
 """
 
 from __future__ import annotations
@@ -14,39 +15,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-
-def pca_normals(
-    tree: cKDTree,
-    cloud: np.ndarray,
-    points: np.ndarray,
-    radius_m: float,
-    max_neighbors: int = 24,
-    min_neighbors: int = 6,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Unit normals (K, 3) of ``cloud`` at ``points`` (unoriented) and which are valid (K,).
-
-    A normal is the eigenvector of the smallest eigenvalue of the covariance of the (at most
-    ``max_neighbors``) cloud points within ``radius_m``; it is invalid with fewer than
-    ``min_neighbors`` neighbours or when the neighbourhood is not flat (smallest eigenvalue
-    over 30 % of the middle one: an edge or a corner).
-    """
-    K = len(points)
-    if K == 0:
-        return np.zeros((0, 3)), np.zeros(0, dtype=bool)
-    k = min(max_neighbors, len(cloud))
-    dist, idx = tree.query(points, k=k, distance_upper_bound=radius_m)
-    dist, idx = dist.reshape(K, k), idx.reshape(K, k)
-    valid_nb = np.isfinite(dist)
-    count = valid_nb.sum(axis=1)
-    nb = cloud[np.where(valid_nb, idx, 0)]  # (K, k, 3); invalid rows are weighted out
-    w = valid_nb.astype(np.float64)[..., None]
-    mean = (nb * w).sum(axis=1) / np.maximum(count, 1)[:, None]
-    centred = (nb - mean[:, None, :]) * w
-    cov = np.einsum("kni,knj->kij", centred, centred)
-    evals, evecs = np.linalg.eigh(cov)
-    normals = evecs[:, :, 0]
-    flat = evals[:, 0] <= 0.3 * np.maximum(evals[:, 1], 1e-18)
-    return normals, (count >= min_neighbors) & flat
+from graspnet2.geometry.normals import pca_normals
 
 
 def refine_normals(

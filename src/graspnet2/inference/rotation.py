@@ -38,8 +38,8 @@ from scipy.spatial import cKDTree
 
 from graspnet2.geometry.approach import TIP_MARGIN_M
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.geometry.normals import pca_normals
 from graspnet2.inference.errors import InferenceConfigError
-from graspnet2.inference.normals import pca_normals
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,423 @@
+"""The baselines' training data: candidates sampled on a scene dataset's views, labelled by the
+analytic grasp check, cached per split and served by a LightningDataModule (see
+:mod:`.training`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from torch import Tensor
+from torch.utils.data import DataLoader, Dataset, WeightedRandomSampler
+
+from graspnet2.atomic import atomic_open
+from graspnet2.baselines import BASELINE_KINDS
+from graspnet2.baselines.antipodal import AntipodalConfig, sample_antipodal, topdown_grasps
+from graspnet2.baselines.features import (
+    DepthCropConfig,
+    PointCloudFeatureConfig,
+    gqcnn_features,
+    pointnetgpd_features,
+    render_topdown,
+)
+from graspnet2.baselines.gpg import GPGConfig, sample_gpg
+from graspnet2.baselines.sampling import Candidates, grasp_axis_angle_xy
+from graspnet2.data.manifest import load_manifest
+from graspnet2.data.schema import PointSource, SceneSample
+from graspnet2.data.shards import iter_shard
+from graspnet2.geometry.approach import CloudIndex
+from graspnet2.geometry.grasp import GraspBatch
+from graspnet2.lit.errors import LitConfigError
+
+log = logging.getLogger(__name__)
+
+
+KINDS = BASELINE_KINDS
+
+
+#: network inputs of each kind, in ``forward`` order (keys of a candidate batch).
+INPUT_KEYS: dict[str, tuple[str, ...]] = {
+    "pointnetgpd": ("points",),
+    "gqcnn": ("image", "gripper_depth"),
+}
+
+
+CACHE_FORMAT = 1
+
+
+def _plain(value: Any) -> Any:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+# ---------------------------------------------------------------------------- config
+@dataclass(frozen=True)
+class CandidateDataConfig:
+    """Labelled candidates of one baseline (conf/data/candidates.yaml).
+
+    Attributes:
+        root: a scene dataset directory (shards + ``_done/settings.json`` for labelling).
+        extra_roots: more dataset directories (each labelled with its own settings).
+        kind: ``"pointnetgpd"`` or ``"gqcnn"``.
+        cache_dir: where the per-split ``.npz`` caches go.
+        max_views: views used per split {"train": ..., "val": ..., "test": ...}, spread evenly
+            over the split's views (0: skip the split).
+        candidates_per_view: sampled candidates per view (the sampler's num_samples).
+        include_label_grasps: add each view's label grasps (re-checked) as candidates.
+        gpg: the PointNetGPD sampler.
+        antipodal: the GQ-CNN sampler.
+        point_features: PointNetGPD's input.
+        depth_features: GQ-CNN's input.
+        batch_size: candidates per batch.
+        num_workers: DataLoader workers.
+        balance: ``"sampler"`` (class-balanced batches), or ``"none"``.
+        seed: seeds sampling, features and batch order.
+        base_dir: where relative paths of the datasets' settings start (None: the working
+            directory, then the dataset's ancestors).
+    """
+
+    root: Path
+    extra_roots: tuple[Path, ...] = ()
+    kind: str = "pointnetgpd"
+    cache_dir: Path = Path("outputs/baselines/cache")
+    max_views: dict[str, int] = field(default_factory=lambda: {"train": 300, "val": 60, "test": 60})
+    candidates_per_view: int = 64
+    include_label_grasps: bool = True
+    gpg: GPGConfig = field(default_factory=GPGConfig)
+    antipodal: AntipodalConfig = field(default_factory=AntipodalConfig)
+    point_features: PointCloudFeatureConfig = field(default_factory=PointCloudFeatureConfig)
+    depth_features: DepthCropConfig = field(default_factory=DepthCropConfig)
+    batch_size: int = 64
+    num_workers: int = 0
+    balance: str = "sampler"
+    seed: int = 0
+    base_dir: Path | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "root", Path(self.root))
+        if isinstance(self.extra_roots, (str, Path)):
+            raise LitConfigError("extra_roots must be a list of directories")
+        object.__setattr__(self, "extra_roots", tuple(Path(r) for r in self.extra_roots))
+        object.__setattr__(self, "cache_dir", Path(self.cache_dir))
+        if self.base_dir is not None:
+            object.__setattr__(self, "base_dir", Path(self.base_dir))
+        if self.kind not in KINDS:
+            raise LitConfigError(f"kind must be one of {KINDS}, got {self.kind!r}")
+        views = {"train": 0, "val": 0, "test": 0}
+        unknown = set(self.max_views) - set(views)
+        if unknown:
+            raise LitConfigError(f"max_views has unknown splits {sorted(unknown)}")
+        views.update({k: int(v) for k, v in dict(self.max_views).items()})
+        if any(v < 0 for v in views.values()):
+            raise LitConfigError(f"max_views must be >= 0, got {views}")
+        object.__setattr__(self, "max_views", views)
+        for name, cls in (
+            ("gpg", GPGConfig),
+            ("antipodal", AntipodalConfig),
+            ("point_features", PointCloudFeatureConfig),
+            ("depth_features", DepthCropConfig),
+        ):
+            value = getattr(self, name)
+            if isinstance(value, dict):
+                value = cls(**value)
+            if not isinstance(value, cls):
+                raise LitConfigError(f"{name} must be a {cls.__name__}")
+            object.__setattr__(self, name, value)
+        for name, low in (
+            ("candidates_per_view", 1),
+            ("batch_size", 1),
+            ("num_workers", 0),
+            ("seed", 0),
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or int(value) != value or int(value) < low:
+                raise LitConfigError(f"{name} must be an integer >= {low}, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        if self.balance not in ("sampler", "none"):
+            raise LitConfigError(f"balance must be 'sampler' or 'none', got {self.balance!r}")
+
+    @property
+    def roots(self) -> tuple[Path, ...]:
+        return (self.root, *self.extra_roots)
+
+    @property
+    def sampler(self) -> GPGConfig | AntipodalConfig:
+        """The kind's sampler with ``candidates_per_view`` samples."""
+        base = self.gpg if self.kind == "pointnetgpd" else self.antipodal
+        return dataclasses.replace(base, num_samples=self.candidates_per_view)
+
+    @property
+    def features(self) -> PointCloudFeatureConfig | DepthCropConfig:
+        return self.point_features if self.kind == "pointnetgpd" else self.depth_features
+
+    def spec(self) -> dict[str, Any]:
+        """Plain settings a planner needs (sampler with its default count, features)."""
+        base = self.gpg if self.kind == "pointnetgpd" else self.antipodal
+        return {"sampler": _plain(base), "features": _plain(self.features)}
+
+    def cache_key(self, split: str) -> str:
+        """A hash of everything that changes the candidates of ``split``."""
+        data = {
+            "format": CACHE_FORMAT,
+            "split": split,
+            "roots": [str(r.resolve()) for r in self.roots],
+            "kind": self.kind,
+            "views": self.max_views[split],
+            "per_view": self.candidates_per_view,
+            "labels": self.include_label_grasps,
+            "sampler": _plain(self.sampler),
+            "features": _plain(self.features),
+            "seed": self.seed,
+        }
+        return hashlib.sha1(json.dumps(data, sort_keys=True).encode()).hexdigest()[:12]
+
+    def cache_path(self, split: str) -> Path:
+        return self.cache_dir / f"{self.kind}-{split}-{self.cache_key(split)}.npz"
+
+
+# ------------------------------------------------------------------------- candidates
+def observed_cloud(sample: SceneSample) -> np.ndarray:
+    """(N, 3) float64 the camera's points (ground and objects), without the added grasp points."""
+    keep = sample.point_source <= PointSource.OBSERVED
+    return sample.points_world[keep].astype(np.float64)
+
+
+def _views(root: Path, split: str, limit: int) -> Iterator[SceneSample]:
+    """At most ``limit`` views of ``split``, spread evenly over the split."""
+    if limit <= 0:
+        return
+    manifest = load_manifest(root)
+    shards = manifest.shards.get(split, ())
+    total = sum(s.num_samples for s in shards)
+    stride = max(1, total // limit)
+    i = taken = 0
+    for shard in shards:
+        for sample in iter_shard(shard.path):
+            if i % stride == 0 and taken < limit:
+                taken += 1
+                yield sample
+            i += 1
+        if taken >= limit:
+            return
+
+
+def _label_candidates(sample: SceneSample, config: CandidateDataConfig, index, image, gripper):
+    """The view's label grasps as candidates of the kind (see the module docstring)."""
+    g = sample.grasps
+    if len(g["points"]) == 0:
+        return Candidates.empty()
+    p, n, r = (g[k].astype(np.float64) for k in ("points", "approach", "opening"))
+    batch = GraspBatch.create(p, n, r, g["depth"].astype(np.float64))
+    if config.kind == "pointnetgpd":
+        return Candidates(batch, g["width"].astype(np.float64))
+    cand, valid = topdown_grasps(
+        p[:, :2],
+        grasp_axis_angle_xy(batch.opening),
+        batch.depth,
+        image,
+        index,
+        gripper,
+        config.sampler,
+    )
+    return cand[valid]
+
+
+def view_candidates(
+    sample: SceneSample, config: CandidateDataConfig, gripper, checker, rng: np.random.Generator
+) -> dict[str, np.ndarray]:
+    """Sampled (and label) candidates of one view with their features and check results."""
+    pts = observed_cloud(sample)
+    index = CloudIndex(pts)
+    image = None
+    if config.kind == "pointnetgpd":
+        T_cam = np.asarray(sample.meta["T_world_cam"], dtype=np.float64)
+        cands = sample_gpg(pts, gripper, config.sampler, rng, T_cam, index)
+    else:
+        image = render_topdown(pts, config.depth_features.topdown)
+        cands, _ = sample_antipodal(pts, gripper, config.sampler, rng, image, index)
+    source = np.zeros(len(cands), np.int8)
+    if config.include_label_grasps:
+        extra = _label_candidates(sample, config, index, image, gripper)
+        cands = Candidates.concatenate([cands, extra])
+        source = np.concatenate([source, np.ones(len(extra), np.int8)])
+    if len(cands) == 0:
+        return {}
+    check = checker.check(cands.grasps)
+    out: dict[str, np.ndarray] = {
+        "label": check.positive.astype(np.float32),
+        "q_c": check.q_c.astype(np.float32),
+        "outcome": check.outcome.astype(np.int8),
+        "source": source,
+    }
+    if config.kind == "pointnetgpd":
+        f = pointnetgpd_features(index, cands.poses(), gripper, config.point_features, rng)
+        out["points"] = f.points.astype(np.float16)
+    else:
+        f2 = gqcnn_features(image, cands.grasps, config.depth_features)
+        out["image"] = f2.image.astype(np.float16)
+        out["gripper_depth"] = f2.gripper_depth
+    return out
+
+
+def build_candidates(config: CandidateDataConfig, split: str) -> dict[str, np.ndarray]:
+    """Sample, featurise and label the candidates of ``split`` (uncached: see
+    :func:`load_candidates`)."""
+    from graspnet2.eval.grasp_check import labelling_from_dataset
+
+    parts: list[dict[str, np.ndarray]] = []
+    t0 = time.perf_counter()
+    views = 0
+    gripper = None
+    for r, root in enumerate(config.roots):
+        setup = labelling_from_dataset(root, config.base_dir)
+        if gripper is None:
+            gripper = setup.gripper
+        elif setup.gripper != gripper:
+            raise LitConfigError(f"{root} was labelled for another gripper than {config.root}")
+        builder = setup.builder()
+        split_id = ("train", "val", "test").index(split)
+        for sample in _views(root, split, config.max_views[split]):
+            rng = np.random.default_rng([config.seed, r, split_id, views])
+            part = view_candidates(sample, config, setup.gripper, builder.checker(sample), rng)
+            if part:
+                part["view"] = np.full(len(part["label"]), views, np.int32)
+                parts.append(part)
+            views += 1
+    if not parts:
+        raise LitConfigError(
+            f"no candidates in split {split!r} of {[str(r) for r in config.roots]}"
+        )
+    arrays = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    arrays["gripper"] = np.array(json.dumps(gripper.to_dict()))
+    log.info(
+        "%s %s: %d candidates from %d views, %.1f %% positive, %.0f s",
+        config.kind,
+        split,
+        len(arrays["label"]),
+        views,
+        100 * arrays["label"].mean(),
+        time.perf_counter() - t0,
+    )
+    return arrays
+
+
+def load_candidates(config: CandidateDataConfig, split: str) -> dict[str, np.ndarray]:
+    """The candidates of ``split`` from the cache, built and cached (atomically) when absent."""
+    path = config.cache_path(split)
+    if path.is_file():
+        with np.load(path, allow_pickle=False) as data:
+            return dict(data)
+    arrays = build_candidates(config, split)
+    with atomic_open(path, "wb") as handle:
+        np.savez(handle, **arrays)
+    log.info("cached %s", path)
+    return arrays
+
+
+class CandidateDataset(Dataset):
+    """Candidates as dicts of tensors: the kind's input keys and ``label`` (float 0/1)."""
+
+    def __init__(self, arrays: dict[str, np.ndarray], kind: str) -> None:
+        self.kind = kind
+        self.keys = INPUT_KEYS[kind]
+        self.inputs = {
+            k: torch.from_numpy(np.asarray(arrays[k], dtype=np.float32)) for k in self.keys
+        }
+        self.label = torch.from_numpy(np.asarray(arrays["label"], dtype=np.float32))
+
+    def __len__(self) -> int:
+        return int(self.label.shape[0])
+
+    def __getitem__(self, i: int) -> dict[str, Tensor]:
+        return {**{k: v[i] for k, v in self.inputs.items()}, "label": self.label[i]}
+
+    def __getitems__(self, idx: list[int]) -> dict[str, Tensor]:
+        # a whole batch at once: the default collate's per-item stacking is the slow part
+        t = torch.as_tensor(idx)
+        return {**{k: v[t] for k, v in self.inputs.items()}, "label": self.label[t]}
+
+
+def _identity(batch: Any) -> Any:
+    return batch
+
+
+class CandidateDataModule(L.LightningDataModule):
+    """Train / val / test candidates of one baseline (see the module docstring)."""
+
+    def __init__(self, config: CandidateDataConfig) -> None:
+        super().__init__()
+        if not isinstance(config, CandidateDataConfig):
+            raise TypeError(f"config must be a CandidateDataConfig, got {type(config).__name__}")
+        self.config = config
+        self.data: dict[str, CandidateDataset] = {}
+        self.gripper: dict[str, Any] | None = None
+
+    def prepare_data(self) -> None:
+        for split, views in self.config.max_views.items():
+            if split not in self.data and views > 0 and self._has_split(split):
+                load_candidates(self.config, split)
+
+    def _has_split(self, split: str) -> bool:
+        return any(load_manifest(r).num_samples(split) > 0 for r in self.config.roots)
+
+    def setup(self, stage: str | None = None) -> None:
+        for split, views in self.config.max_views.items():
+            if split in self.data or views <= 0 or not self._has_split(split):
+                continue
+            arrays = load_candidates(self.config, split)
+            self.gripper = json.loads(str(arrays["gripper"]))
+            self.data[split] = CandidateDataset(arrays, self.config.kind)
+
+    def spec(self) -> dict[str, Any]:
+        """What a planner needs besides the network (stored in checkpoints)."""
+        return {**self.config.spec(), "gripper": self.gripper}
+
+    def _loader(self, split: str, train: bool) -> DataLoader:
+        if split not in self.data:
+            self.setup()
+        if split not in self.data:
+            raise LitConfigError(f"no {split} candidates (max_views.{split} = 0 or no such split)")
+        ds = self.data[split]
+        cfg = self.config
+        generator = torch.Generator().manual_seed(cfg.seed)
+        sampler = None
+        if train and cfg.balance == "sampler":
+            y = ds.label
+            pos = float(y.sum())
+            if 0 < pos < len(y):
+                w = torch.where(y > 0.5, 0.5 / pos, 0.5 / (len(y) - pos)).double()
+                sampler = WeightedRandomSampler(w, len(y), replacement=True, generator=generator)
+        return DataLoader(
+            ds,
+            batch_size=cfg.batch_size,
+            shuffle=train and sampler is None,
+            sampler=sampler,
+            num_workers=cfg.num_workers,
+            collate_fn=_identity,
+            generator=generator if sampler is None and train else None,
+            drop_last=train and len(ds) > cfg.batch_size,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader("train", True)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader("val", False)
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader("test", False)
