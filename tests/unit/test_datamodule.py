@@ -14,20 +14,13 @@ import numpy as np
 import pytest
 import torch
 
-from graspnet2.data.datamodule import (
-    SceneBatch,
-    SceneDataConfig,
-    SceneDataModule,
-    SceneStream,
-    assign_shards,
-    collate_scenes,
-    equalized_counts,
-)
+from graspnet2.data.datamodule import SceneBatch, SceneDataConfig, SceneDataModule, collate_scenes
 from graspnet2.data.errors import DataConfigError, DatasetError, SampleError, ShardError
 from graspnet2.data.manifest import load_manifest
 from graspnet2.data.schema import PointSource, SceneSample
 from graspnet2.data.shard_names import ShardInfo, shard_path
 from graspnet2.data.shards import write_shard
+from graspnet2.data.stream import SceneStream, assign_shards, equalized_counts
 from graspnet2.data.synthetic import random_scene_sample, write_synthetic_dataset
 from graspnet2.data.transforms import (
     PreprocessConfig,

@@ -12,16 +12,14 @@ import pytest
 import trimesh
 
 from graspnet2.data.schema import SceneSample
+from graspnet2.eval.check_scenes import LabellingSetup, SceneBuilder, labelling_from_dataset
 from graspnet2.eval.errors import EvaluationError
 from graspnet2.eval.grasp_check import (
     CheckScene,
     GraspCheckConfig,
     GraspChecker,
-    LabellingSetup,
     Outcome,
-    SceneBuilder,
     check_grasps,
-    labelling_from_dataset,
 )
 from graspnet2.geometry import GraspBatch, GripperSpec
 from graspnet2.geometry.grasp_set import GraspSet

@@ -17,7 +17,7 @@ from graspnet2.sim.gripper import (
     SimGripper,
     SimGripperConfig,
 )
-from graspnet2.sim.scene import _TotePhysics
+from graspnet2.sim.tote_physics import _TotePhysics
 
 BOX_M = 0.04
 

@@ -8,7 +8,7 @@ import trimesh
 
 from graspnet2.objects import ObjectMesh, RandomUrdfsConfig, RandomUrdfsObjectSet
 from graspnet2.sim import DropConfig, SimConfigError, drop_scene, principal_frame
-from graspnet2.sim.scene import random_rotation
+from graspnet2.sim.tote_physics import random_rotation
 
 TOTE_HALF = 0.1
 

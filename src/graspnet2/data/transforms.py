@@ -77,7 +77,7 @@ class ProcessedSample:
         index: (P,) int64 row of each point in the source sample (duplicates when N < P).
         centroid_world: (3,) float64, metres: the subtracted mean.
         scale: metres per unit (M).
-        neighbourhoods: what a :class:`graspnet2.data.datamodule.NeighbourhoodProvider`
+        neighbourhoods: what a :class:`graspnet2.data.stream.NeighbourhoodProvider`
             computed from ``points`` (the network's neighbourhood indices), or None.
     """
 

@@ -52,8 +52,9 @@ import numpy as np
 from tqdm import tqdm
 
 from graspnet2.data.schema import SceneSample
+from graspnet2.eval.check_scenes import SceneBuilder
 from graspnet2.eval.errors import EvaluationError
-from graspnet2.eval.grasp_check import GraspCheckConfig, SceneBuilder
+from graspnet2.eval.grasp_check import GraspCheckConfig
 from graspnet2.eval.planner import GraspPlanner, PlannerInput, call_planner, planner_name
 from graspnet2.eval.rahp_matching import (
     RECORDS_FORMAT,

@@ -104,7 +104,7 @@ def _object_specs(node: Any, where: str) -> list[dict[str, Any]]:
 # ------------------------------------------------------------------------------------ RAHP
 def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], dict[str, float]]:
     """RAHP per dataset and pooled; writes rahp.json, pr_curves.png, calibration.json."""
-    from graspnet2.eval.grasp_check import labelling_from_dataset
+    from graspnet2.eval.check_scenes import labelling_from_dataset
     from graspnet2.eval.pr_curve import plot_pr_curves
     from graspnet2.eval.rahp import evaluate_rahp, iter_split
     from graspnet2.eval.rahp_matching import RahpConfig

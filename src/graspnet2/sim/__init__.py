@@ -16,14 +16,8 @@ from graspnet2.sim.render import (
     make_renderer,
     render_depth,
 )
-from graspnet2.sim.scene import (
-    DropConfig,
-    DroppedScene,
-    DropStats,
-    drop_scene,
-    principal_frame,
-    random_rotation,
-)
+from graspnet2.sim.scene import DropConfig, DroppedScene, DropStats, drop_scene
+from graspnet2.sim.tote_physics import principal_frame, random_rotation
 
 __all__ = [
     "GROUND_ID",

@@ -40,7 +40,8 @@ from graspnet2.sim.errors import SimConfigError
 from graspnet2.sim.gripper import GraspOutcome, SimGripper, SimGripperConfig
 from graspnet2.sim.observe import Observation, ObserveConfig, observe
 from graspnet2.sim.render import make_renderer
-from graspnet2.sim.scene import DropConfig, _release_pose, _TotePhysics
+from graspnet2.sim.scene import DropConfig
+from graspnet2.sim.tote_physics import _release_pose, _TotePhysics
 
 log = logging.getLogger(__name__)
 
