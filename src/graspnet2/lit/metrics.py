@@ -5,8 +5,8 @@ Each metric counts only the points whose corresponding mask is 1 (masks columns 
 module's threshold, and precision / recall at the fixed :data:`REPORT_THRESHOLDS` so that one run
 shows the precision-recall trade-off), the expected calibration error of ``P_category`` on
 ``m_category``, the normal angle on ``m_normal``, the rotation angle on ``m_rotation`` and the
-score error on ``m_score``. The metrics are torchmetrics objects, so Lightning accumulates them over an epoch
-and synchronises them across processes.
+score error on ``m_score``. The metrics are torchmetrics objects, so Lightning accumulates
+them over an epoch and synchronises them across processes.
 """
 
 from __future__ import annotations
