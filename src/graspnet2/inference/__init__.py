@@ -20,13 +20,11 @@ from graspnet2.inference.errors import (
     InferenceError,
     InputFileError,
 )
-from graspnet2.inference.predictor import (
+from graspnet2.inference.predictor import GraspPredictor, StageTimings, check_scene_cloud
+from graspnet2.inference.predictor_config import (
     PAPER_CATEGORY_THRESHOLD,
     PREDICTOR_PRESETS,
-    GraspPredictor,
     PredictorConfig,
-    StageTimings,
-    check_scene_cloud,
 )
 from graspnet2.inference.rotation import RotationRefineConfig, refine_openings
 from graspnet2.inference.selection import non_maximum_suppression

@@ -26,9 +26,8 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +38,6 @@ from torch import nn
 
 from graspnet2.data.transforms import PreprocessConfig, resample_indices
 from graspnet2.geometry.approach import (
-    ApproachConfig,
     CloudIndex,
     approach_distance,
     collides,
@@ -52,180 +50,14 @@ from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.inference.errors import CloudError, InferenceConfigError, InferenceError
 from graspnet2.inference.normals import refine_normals
-from graspnet2.inference.rotation import RefineCloud, RotationRefineConfig, refine_openings
+from graspnet2.inference.predictor_config import PredictorConfig
+from graspnet2.inference.rotation import RefineCloud, refine_openings
 from graspnet2.inference.selection import non_maximum_suppression
 
 log = logging.getLogger(__name__)
 
-#: The category threshold of the paper's evaluation (VI.A), where precision reached 99 %.
-PAPER_CATEGORY_THRESHOLD = 0.573
 #: Points the unit / frame checks of check_scene_cloud look at (an even stride of the cloud).
 _CHECK_SAMPLE = 20000
-
-
-@dataclass(frozen=True)
-class PredictorConfig:
-    """How :class:`GraspPredictor` turns network outputs into grasps (metres, degrees).
-
-    Attributes:
-        preprocess: the training preprocessing (paper V; its jitter is never applied here).
-            ``from_checkpoint`` takes it from the training run when recorded.
-        category_threshold: keep points whose P_category exceeds this (0.5 until evaluation
-            calibrates it; the paper used :data:`PAPER_CATEGORY_THRESHOLD`).
-        approach: eq. 4 (d_max = 40 mm) and the footprint tests; by default the fingers stop
-            3 mm before the first touch (``clearance_m``).
-        max_candidates: eq. 4 and the later steps run on at most this many above-threshold
-            points, the highest-scoring first (None: all of them).
-        geometry_max_points: eq. 4, collisions and the width use the input cloud, a seeded
-            random subset of this many points when it is larger (None: all points).
-        min_depth_m: drop grasps whose approach distance d is below this (e.g. 0.02, the D_min
-            that made a rotation valid in data generation, IV.A; 0 drops the blocked ones);
-            None keeps all, as the paper's inference does.
-        collision_check: drop grasps whose open gripper, at the predicted pose, has cloud
-            points strictly inside one of its boxes.
-        collision_margin_m: inflate the boxes by this much for that test.
-        nms: suppress near-duplicates (after the collision filter), keeping the best score.
-        nms_distance_m: duplicates have grasp points closer than this.
-        nms_angle_deg: and approach vectors, and opening vectors up to sign, closer than this.
-        max_grasps: return at most this many grasps (None: all).
-        seed: seeds the resampling and the geometry subset.
-        device: torch device of the network.
-        max_extent_m: a cloud larger than this along some axis looks like millimetres.
-        max_median_abs_z_m: a cloud whose median |z| exceeds this looks like millimetres.
-        max_median_height_m: a cloud whose median z exceeds this is not in the scene frame
-            (e.g. camera-frame depths); None disables the check.
-        workspace_radius_m: a centroid farther than this from the origin is not in the scene
-            frame.
-        geometry_method: ``"kdtree"`` or ``"dense"`` (the all-pairs reference).
-        refine_normals: replace each predicted approach vector n by the cloud's local plane
-            normal (PCA within ``normal_radius_m``) when that fit is flat and within
-            ``normal_max_angle_deg`` of the prediction (``inference/normals.py``; a departure
-            from the paper, which uses the regressed n: set False for it).
-        normal_radius_m: neighbourhood radius of that fit.
-        normal_max_angle_deg: larger disagreements keep the network's n.
-        refine_rotation: rotate each r about n to the rotation, within a window around the
-            network's, whose closing region in the observed cloud scores best (fingers that
-            descend beside the object, pads on surfaces facing them; ``inference/rotation.py``).
-            Off by default: with the shipped model it cuts the opening-vector error from 24 to
-            14 deg but did not raise clutter-removal success (docs/inference.md).
-        rotation: that local search (window, step, score weights).
-    """
-
-    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
-    category_threshold: float = 0.5
-    # eq. 4 stops the fingers exactly at the first observed point: a graze that the analytic
-    # check (and a real sensor's noise) counts as a collision. Stopping 3 mm short lifts the
-    # positives of label (p, n, r) with eq.-4 depth from 41-44 % to 74-76 % on the YCB and
-    # random_urdfs test views (docs/evaluation.md); clearance_m=0 restores eq. 4 as written.
-    approach: ApproachConfig = field(default_factory=lambda: ApproachConfig(clearance_m=0.003))
-    max_candidates: int | None = 1024
-    geometry_max_points: int | None = 16384
-    # the defaults are the best measured post-processing (docs/inference.md, "Defaults"): a
-    # grasp whose fingers cannot descend 10 mm holds nothing (D_min of IV.A is 20 mm), blocked
-    # and colliding grasps fail, duplicates crowd the list. paper() is the paper's.
-    min_depth_m: float | None = 0.01
-    collision_check: bool = True
-    collision_margin_m: float = 0.0
-    nms: bool = True
-    nms_distance_m: float = 0.01
-    nms_angle_deg: float = 30.0
-    max_grasps: int | None = None
-    seed: int = 0
-    device: str = "cpu"
-    max_extent_m: float = 10.0
-    max_median_abs_z_m: float = 5.0
-    max_median_height_m: float | None = 0.5
-    workspace_radius_m: float = 1.0
-    geometry_method: str = "kdtree"
-    refine_normals: bool = True
-    normal_radius_m: float = 0.004
-    normal_max_angle_deg: float = 60.0
-    # measured: a better r (24 -> 14 deg) but no more clutter successes; an option for now
-    refine_rotation: bool = False
-    rotation: RotationRefineConfig = field(default_factory=RotationRefineConfig)
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.preprocess, PreprocessConfig):
-            raise InferenceConfigError("PredictorConfig.preprocess must be a PreprocessConfig")
-        if not isinstance(self.approach, ApproachConfig):
-            raise InferenceConfigError("PredictorConfig.approach must be an ApproachConfig")
-        if not isinstance(self.rotation, RotationRefineConfig):
-            raise InferenceConfigError("PredictorConfig.rotation must be a RotationRefineConfig")
-        if not (math.isfinite(self.category_threshold) and 0 <= self.category_threshold < 1):
-            raise InferenceConfigError(
-                f"category_threshold must be in [0, 1), got {self.category_threshold}"
-            )
-        for name in ("max_candidates", "geometry_max_points", "max_grasps"):
-            value = getattr(self, name)
-            if value is not None and (isinstance(value, bool) or int(value) != value or value < 1):
-                raise InferenceConfigError(
-                    f"{name} must be a positive integer or None, got {value}"
-                )
-        if self.min_depth_m is not None and not math.isfinite(self.min_depth_m):
-            raise InferenceConfigError(
-                f"min_depth_m must be finite or None, got {self.min_depth_m}"
-            )
-        for name in ("collision_margin_m", "nms_distance_m"):
-            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
-                raise InferenceConfigError(f"{name} must be >= 0 m, got {getattr(self, name)}")
-        if not 0 <= self.nms_angle_deg <= 180:
-            raise InferenceConfigError(
-                f"nms_angle_deg must be in [0, 180], got {self.nms_angle_deg}"
-            )
-        for name in ("max_extent_m", "max_median_abs_z_m", "workspace_radius_m"):
-            if not getattr(self, name) > 0:
-                raise InferenceConfigError(f"{name} must be > 0 m, got {getattr(self, name)}")
-        if not (math.isfinite(self.normal_radius_m) and 0 < self.normal_radius_m < 0.1):
-            raise InferenceConfigError(
-                f"normal_radius_m must be in (0, 0.1) m, got {self.normal_radius_m}"
-            )
-        if self.geometry_method not in ("kdtree", "dense"):
-            raise InferenceConfigError(
-                f"geometry_method must be 'kdtree' or 'dense', got {self.geometry_method!r}"
-            )
-
-    @classmethod
-    def paper(cls, **changes: Any) -> PredictorConfig:
-        """The paper's post-processing (V, VI.A): the regressed n and r, eq. 4 as written
-        (no clearance), no depth, collision or duplicate filtering, P_category > 0.573.
-
-        Args:
-            **changes: fields to replace (e.g. ``preprocess``).
-        """
-        values: dict[str, Any] = {
-            "category_threshold": PAPER_CATEGORY_THRESHOLD,
-            "approach": ApproachConfig(),
-            "min_depth_m": None,
-            "collision_check": False,
-            "nms": False,
-            "refine_normals": False,
-            "refine_rotation": False,
-        }
-        return cls(**{**values, **changes})
-
-    @classmethod
-    def preset(cls, name: str, **changes: Any) -> PredictorConfig:
-        """A named preset (:data:`PREDICTOR_PRESETS`): ``"default"`` (the best measured
-        settings, this class's own defaults) or ``"paper"`` (:meth:`paper`).
-
-        Raises:
-            InferenceConfigError: an unknown name or field.
-        """
-        if name not in PREDICTOR_PRESETS:
-            raise InferenceConfigError(
-                f"unknown predictor preset {name!r}; valid: {sorted(PREDICTOR_PRESETS)}"
-            )
-        valid = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(changes) - valid)
-        if unknown:
-            raise InferenceConfigError(
-                f"unknown PredictorConfig field(s) {unknown}; valid: {sorted(valid)}"
-            )
-        return cls(**changes) if name == "default" else cls.paper(**changes)
-
-
-#: The named presets of :meth:`PredictorConfig.preset` (the CLI's ``predictor=NAME``).
-PREDICTOR_PRESETS = ("default", "paper")
 
 
 @dataclass(frozen=True)

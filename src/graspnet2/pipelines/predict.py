@@ -57,7 +57,7 @@ def predictor_overrides(node: Any, where: str = "predictor") -> dict[str, Any]:
         ConfigError: an unknown key, a value of the wrong type or a device this machine does
             not have, named as ``where.key``.
     """
-    from graspnet2.inference.predictor import PredictorConfig
+    from graspnet2.inference.predictor_config import PredictorConfig
 
     values = dict(to_container(node) or {})
     if values.get("category_threshold") is None:  # null: the checkpoint's, else 0.5

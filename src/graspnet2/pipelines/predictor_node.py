@@ -22,7 +22,7 @@ from typing import Any
 
 from hydra.core.config_store import ConfigStore
 
-from graspnet2.inference.predictor import PREDICTOR_PRESETS, PredictorConfig
+from graspnet2.inference.predictor_config import PREDICTOR_PRESETS, PredictorConfig
 
 GROUP = "predictor"
 
