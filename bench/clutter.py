@@ -1,4 +1,4 @@
-"""Benchmark of the simulated clutter-removal benchmark (issue 6) on one core.
+"""Benchmark of the simulated clutter-removal benchmark on one core.
 
 Writes outputs/bench/clutter.json: simulated grasp attempts per minute per core (scene building,
 rendering, planning, execution and settling all included), and the median time of a planner

@@ -1,13 +1,13 @@
-"""Benchmark of the paper's PointNet++ network on the CPU (issue 4).
+"""Benchmark of the paper's PointNet++ network on the CPU.
 
 Writes outputs/bench/network.json: forward latency at batch 1 and 8192 points in
 ``torch.inference_mode`` for the fast op path and the pure-torch reference, measured in the same
 run and interleaved (so that load from other processes hits both alike); a per-stage and per-op
 breakdown of both; the pre-projection ablation; training samples per second at batch 8 x 8192
 (neighbourhoods + forward + backward + SGD step on a dummy loss) of the fast training path
-(``train.samples_per_s``) and of the training code before issue 12
+(``train.samples_per_s``) and of the reference training path
 (``train.reference_samples_per_s``), interleaved, with wall and CPU times, the phases, an op
-profile and the data loading time per batch (issue 12); parameter count and checkpoint size.
+profile and the data loading time per batch; parameter count and checkpoint size.
 
     python bench/network.py [--runs 20] [--threads 2,1] [--train-steps 7]
 
@@ -182,7 +182,7 @@ def _dummy_loss(out) -> torch.Tensor:
 class TrainStep:
     """One SGD step of the paper network on a fixed batch, on the fast or the reference path.
 
-    ``"reference"``: the training code before issue 12 (index ops inside the forward pass,
+    ``"reference"``: the first training code (index ops inside the forward pass,
     ``amax`` pooling, Bernoulli dropout, gathers) with glibc's default allocator.
     ``"fast"``: the default of train.py: the neighbourhood indices computed from the batch by
     the NeighbourhoodPlan (here in the timed step, in this process: in train.py the DataLoader

@@ -1,4 +1,4 @@
-"""Benchmark of single-object grasp planning (issue 2, paper IV.A) on one core.
+"""Benchmark of single-object grasp planning (paper IV.A) on one core.
 
 Writes outputs/bench/single_object.json: seconds per object (median over random_urdfs objects
 and YCB objects when ../shared/ycb exists), candidates and Ferrari-Canny evaluations per second,

@@ -1,10 +1,10 @@
-"""Training throughput as train.py runs it: DataLoader workers, collate, the step (issue 12).
+"""Training throughput as train.py runs it: DataLoader workers, collate, the step.
 
 Writes outputs/bench/train_pipeline.json: samples per second of the training loop over a
 synthetic scene dataset (shards read, preprocessed and collated by ``SceneDataModule``, the
 multi-mask loss, SGD) at batch 8 x 8192 points, for the fast path (neighbourhoods computed in the
-DataLoader workers, fast training path, glibc keeping freed memory) and the reference (the code
-before issue 12), at several worker counts. Configurations run one after another, alternating
+DataLoader workers, fast training path, glibc keeping freed memory) and the reference (the first
+training code), at several worker counts. Configurations run one after another, alternating
 fast and reference, ``--repeats`` times; the medians are over all measured batches.
 
     python bench/train_pipeline.py [--workers 0,1,2] [--batches 6] [--repeats 2]

@@ -32,7 +32,7 @@ runtime:
   torch_threads: null
   # glibc reuses freed memory instead of unmapping it (CPU training about 15 % faster)
   retain_freed_memory: true
-  # "fast" (default) or "reference": the training code before issue 12, for comparisons
+  # "fast" (default) or "reference": the first training code, for comparisons
   train_path: fast
 
 # When the dataset directory has no shards: generate it first with the data-generation app

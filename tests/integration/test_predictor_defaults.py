@@ -1,6 +1,6 @@
 """One set of predictor defaults: the Python API, predict.py and the evaluation planner agree.
 
-Issue 14 (4): the same cloud gave 1024 grasps through the API and 81 through the CLI, because
+The same cloud once gave 1024 grasps through the API and 81 through the CLI, because
 each repeated different values. Now PredictorConfig's own defaults are composed into the
 `predictor` config group (pipelines/predictor_node.py); these tests hold them together on the
 shipped checkpoint and the example YCB cloud.

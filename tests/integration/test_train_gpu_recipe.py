@@ -1,4 +1,4 @@
-"""The one-GPU recipe (issue 12): trainer=gpu composes, the resolved config stays in sync with
+"""The one-GPU recipe: trainer=gpu composes, the resolved config stays in sync with
 Hydra's composition, and on the CPU one training step runs through both entry points of
 scripts/release_gpu.sh (train.py with Hydra; scripts/train_resolved.py without), then export."""
 

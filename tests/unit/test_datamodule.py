@@ -580,7 +580,7 @@ def test_keep_labelled_applies_to_training_only() -> None:
     assert np.array_equal(val.index, uniform.index)
 
 
-# ======================================================================= neighbourhoods (issue 12)
+# ======================================================================= neighbourhoods
 def _tiny_plan():
     from graspnet2.nn import GraspNetConfig
     from graspnet2.nn.neighbourhoods import NeighbourhoodPlan

@@ -1,4 +1,4 @@
-"""The fast training path (issue 12) computes what the reference path computes.
+"""The fast training path computes what the reference path computes.
 
 * Neighbourhood indices computed per sample (``NeighbourhoodPlan``) are identical to those the
   network computes itself.

@@ -67,7 +67,7 @@ class GripperSpec:
         palm_thickness_m: palm extent along the approach axis.
         palm_width_m: palm extent along y.
         palm_length_m: palm extent along x; ``None`` means max_opening + 2 finger thickness.
-        max_grip_force_n: closing force limit used by the simulated gripper (issue 6).
+        max_grip_force_n: closing force limit used by the simulated gripper.
     """
 
     name: str = "paper_lowcost_60mm"

@@ -1,6 +1,6 @@
 """Typed, validated specifications of the network: SA/FP stage lists, the head, the whole net.
 
-The backbone is declared as data (STYLE.md rule 6), e.g. conf/model/paper.yaml::
+The backbone is declared as data, e.g. conf/model/paper.yaml::
 
     backbone:
       sa: [{npoint: 1024, radius: 0.1, nsample: 32, mlp: [32, 32, 64]}, ...]

@@ -13,7 +13,7 @@ grasp even if the final pose is free). The grasp's own object is not checked: si
 planning already swept the gripper in along -n free of it. Ground contact is exact and
 vectorised (a box meets the half-space z < 0 iff a corner does); other objects go through a
 numpy AABB overlap test, then python-fcl (one plain ``fcl.collide`` per box and object, the
-fastest form measured in FACTS.md).
+fastest form measured).
 """
 
 from __future__ import annotations

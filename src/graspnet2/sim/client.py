@@ -1,4 +1,4 @@
-"""One place that opens PyBullet physics clients (never the global client, STYLE.md)."""
+"""One place that opens PyBullet physics clients (never the global client)."""
 
 from __future__ import annotations
 
