@@ -27,12 +27,12 @@ import numpy as np  # noqa: E402
 from graspnet2.eval.clutter import load_object_pool, round_path, run_clutter  # noqa: E402
 from graspnet2.eval.clutter_protocol import PROTOCOLS, RoundRecord  # noqa: E402
 from graspnet2.objects import make_object_set  # noqa: E402
-from graspnet2.pipelines.planners import planner_factory  # noqa: E402
+from graspnet2.pipelines.grasp_planners import planner_factory  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
 
-#: planner nodes as in conf/grasp_planner/ (built by graspnet2.pipelines.planners)
+#: planner nodes as in conf/grasp_planner/ (built by graspnet2.pipelines.grasp_planners)
 PLANNERS = {
     "highest_point": {"kind": "highest_point"},
     "network": {

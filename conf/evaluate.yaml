@@ -28,7 +28,7 @@ rahp:
   split: test
   # at most this many views per dataset (null: all), taken in shard order
   max_views: null
-  # graspnet2.eval.rahp.RahpConfig
+  # graspnet2.eval.rahp_matching.RahpConfig
   config: {}
 
 # ---------------------------------------------------------------- simulated clutter removal

@@ -11,8 +11,8 @@ from hydra import compose, initialize_config_dir
 from graspnet2.eval import needs_scene_state
 from graspnet2.eval.oracle import LabelOraclePlanner
 from graspnet2.pipelines.evaluate import run
+from graspnet2.pipelines.grasp_planners import build_planner
 from graspnet2.pipelines.paths import CONFIG_DIR
-from graspnet2.pipelines.planners import build_planner
 
 
 def _compose(overrides: list[str]):

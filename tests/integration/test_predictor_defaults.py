@@ -23,8 +23,8 @@ from graspnet2.inference import (
     PredictorConfig,
 )
 from graspnet2.pipelines.config import to_container
+from graspnet2.pipelines.grasp_planners import build_planner
 from graspnet2.pipelines.paths import CONFIG_DIR
-from graspnet2.pipelines.planners import build_planner
 from graspnet2.pipelines.predict import run
 
 REPO = Path(__file__).resolve().parents[2]

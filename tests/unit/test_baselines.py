@@ -47,7 +47,7 @@ from graspnet2.baselines.sampling import gripper_corners
 from graspnet2.baselines.training import CandidateLitModule
 from graspnet2.eval.errors import EvaluationError
 from graspnet2.eval.grasp_check import GraspCheck, Outcome
-from graspnet2.eval.planner import PlannerInput, call_planner
+from graspnet2.eval.grasp_planner import PlannerInput, call_planner
 from graspnet2.geometry.approach import CloudIndex, collides
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.grasp_set import GraspSet
@@ -451,7 +451,7 @@ def test_nn_baselines_do_not_import_lightning() -> None:
 def test_every_baseline_kind_has_a_network_and_a_planner_kind() -> None:
     from graspnet2.baselines import BASELINE_KINDS
     from graspnet2.baselines.networks import BASELINE_NETS
-    from graspnet2.pipelines.planners import PLANNER_KINDS
+    from graspnet2.pipelines.grasp_planners import PLANNER_KINDS
 
     assert set(BASELINE_KINDS) == set(BASELINE_NETS)
     assert set(BASELINE_KINDS) <= set(PLANNER_KINDS)

@@ -12,7 +12,7 @@ from graspnet2.data.schema import PointSource, SceneSample
 from graspnet2.eval.check_scenes import SceneBuilder
 from graspnet2.eval.errors import EvaluationError
 from graspnet2.eval.grasp_check import GraspCheck, Outcome
-from graspnet2.eval.planner import PlannerInput
+from graspnet2.eval.grasp_planner import PlannerInput
 from graspnet2.eval.pr_curve import plot_pr_curves, pr_curve
 from graspnet2.eval.rahp import evaluate_rahp, planner_input
 from graspnet2.eval.rahp_matching import LabelGrasps, RahpConfig, match_labels

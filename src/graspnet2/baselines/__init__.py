@@ -6,8 +6,8 @@
   the grasp policies built from a trained checkpoint (:mod:`.planners`);
 * the sampling-free top-down heuristic :class:`.highest_point.HighestPointPlanner`.
 
-Every policy follows the one grasp-policy interface of :mod:`graspnet2.eval.planner`, and
-``graspnet2.pipelines.planners`` builds them from ``grasp_planner`` config nodes. This package
+Every policy follows the one grasp-policy interface of :mod:`graspnet2.eval.grasp_planner`, and
+``graspnet2.pipelines.grasp_planners`` builds them from ``grasp_planner`` config nodes. This package
 sits above ``eval`` (it uses the analytic grasp check to label training candidates) and below
 ``pipelines``; ``import graspnet2.baselines`` loads numpy and scipy only (torch with the
 networks).

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from graspnet2.eval.planner import PlannerInput
+from graspnet2.eval.grasp_planner import PlannerInput
 from graspnet2.geometry.grasp_set import GraspSet
 
 

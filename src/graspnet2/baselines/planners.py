@@ -1,4 +1,4 @@
-"""The sampling baselines as planners of the one interface (``eval/planner.py``).
+"""The sampling baselines as planners of the one interface (``eval/grasp_planner.py``).
 
 * :class:`PointNetGPDPlanner`: GPG candidates on the cloud (:func:`sample_gpg`), each scored by
   the PointNet classifier on its closing-region points.
@@ -43,7 +43,7 @@ from graspnet2.baselines.features import (
 from graspnet2.baselines.gpg import GPGConfig, sample_gpg
 from graspnet2.baselines.networks import build_baseline_net
 from graspnet2.baselines.sampling import Candidates
-from graspnet2.eval.planner import PlannerInput
+from graspnet2.eval.grasp_planner import PlannerInput
 from graspnet2.geometry.approach import CloudIndex
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec

@@ -1,7 +1,7 @@
 """Evaluation: one planner interface, recall at high precision, simulated clutter removal."""
 
 from graspnet2.eval.errors import EvaluationError
-from graspnet2.eval.planner import (
+from graspnet2.eval.grasp_planner import (
     GraspPlanner,
     NetworkPlanner,
     PlannerInput,

@@ -15,7 +15,7 @@ Protocols (:data:`PROTOCOLS`):
 
 A planner that raises always costs a failed attempt (its round goes on under the rules above).
 A planner with ``needs_scene_state = True`` (an oracle) also gets the simulator's true scene,
-:func:`scene_state` (PRIVILEGED, ``eval.planner.SceneState``).
+:func:`scene_state` (PRIVILEGED, ``eval.grasp_planner.SceneState``).
 
 Metrics (:func:`summarize`): success rate = successful grasps / attempts; completion
 (declutter) rate = objects removed by grasps / objects in the rounds (after the scene settled:
@@ -57,7 +57,7 @@ from graspnet2.eval.clutter_protocol import (
 )
 from graspnet2.eval.clutter_summary import ClutterSummary, summarize
 from graspnet2.eval.errors import EvaluationError
-from graspnet2.eval.planner import (
+from graspnet2.eval.grasp_planner import (
     GraspPlanner,
     PlannerInput,
     SceneState,

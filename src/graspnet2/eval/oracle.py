@@ -1,6 +1,6 @@
 """The label oracle: Algorithm 1's collision-free label grasps on the TRUE current scene.
 
-A PRIVILEGED planner (``needs_scene_state = True``, :mod:`graspnet2.eval.planner`): at each
+A PRIVILEGED planner (``needs_scene_state = True``, :mod:`graspnet2.eval.grasp_planner`): at each
 attempt the clutter loop hands it the simulator's objects (meshes as loaded) and their current
 poses; it moves each object's single-object grasp database (paper IV.A) into its pose and runs
 Algorithm 1 steps 4-15 (:func:`graspnet2.planning.scene_grasps.label_scene_grasps`): a major
@@ -39,7 +39,7 @@ import numpy as np
 
 from graspnet2.atomic import atomic_write_json
 from graspnet2.eval.errors import EvaluationError
-from graspnet2.eval.planner import PlannerInput
+from graspnet2.eval.grasp_planner import PlannerInput
 from graspnet2.exceptions import GraspDatabaseError
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
@@ -116,7 +116,7 @@ class LabelOraclePlanner:
         EvaluationError: an unknown ``supplementary_order``.
     """
 
-    #: The clutter loop passes the true scene (:class:`graspnet2.eval.planner.SceneState`).
+    #: The clutter loop passes the true scene (:class:`graspnet2.eval.grasp_planner.SceneState`).
     needs_scene_state = True
 
     def __init__(

@@ -55,7 +55,7 @@ from graspnet2.data.schema import SceneSample
 from graspnet2.eval.check_scenes import SceneBuilder
 from graspnet2.eval.errors import EvaluationError
 from graspnet2.eval.grasp_check import GraspCheckConfig
-from graspnet2.eval.planner import GraspPlanner, PlannerInput, call_planner, planner_name
+from graspnet2.eval.grasp_planner import GraspPlanner, PlannerInput, call_planner, planner_name
 from graspnet2.eval.rahp_matching import (
     RECORDS_FORMAT,
     RECORDS_VERSION,

@@ -31,13 +31,13 @@ from omegaconf import DictConfig
 from graspnet2.atomic import atomic_write_json
 from graspnet2.data.manifest import load_manifest
 from graspnet2.data.schema import SPLITS
-from graspnet2.eval.planner import needs_scene_state
+from graspnet2.eval.grasp_planner import needs_scene_state
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects.mesh import ObjectMesh
 from graspnet2.objects.sets import load_valid_objects, make_object_set
 from graspnet2.pipelines import predictor_node  # noqa: F401 (the predictor config group)
 from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass, validate_config
-from graspnet2.pipelines.planners import build_planner, planner_factory
+from graspnet2.pipelines.grasp_planners import build_planner, planner_factory
 from graspnet2.workers import worker_count
 
 log = logging.getLogger(__name__)

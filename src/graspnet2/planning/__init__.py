@@ -1,4 +1,10 @@
-"""Grasp planning: gripper sweep, jaw contacts, single-object planner, grasp databases."""
+"""Label planning: the grasps that become training labels (gripper sweep, jaw contacts, the
+single-object label planner of paper IV.A, grasp databases).
+
+"Planner" here is the LABEL planner (``PlannerConfig``, the ``planner`` config group of
+datagen, conf/planner/). The grasp policies that evaluation scores are GRASP planners:
+:mod:`graspnet2.eval.grasp_planner`, the ``grasp_planner`` group (conf/grasp_planner/).
+"""
 
 from graspnet2.planning.contacts import ContactConfig, JawContacts, close_jaws
 from graspnet2.planning.database import GraspDatabase, database_path

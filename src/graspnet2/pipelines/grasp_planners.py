@@ -1,4 +1,4 @@
-"""Planners from config: ``grasp_planner`` nodes (conf/grasp_planner/*.yaml) to callables.
+"""Grasp planners from config: ``grasp_planner`` nodes (conf/grasp_planner/*.yaml) to callables.
 
 Evaluation runs rounds in worker processes, so a planner is described by a plain dict and
 built inside each worker (:func:`planner_factory` returns a picklable zero-argument callable).
@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from graspnet2.baselines import BASELINE_KINDS
-from graspnet2.eval.planner import GraspPlanner, NetworkPlanner
+from graspnet2.eval.grasp_planner import GraspPlanner, NetworkPlanner
 from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
 
 log = logging.getLogger(__name__)
