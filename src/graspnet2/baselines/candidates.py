@@ -38,6 +38,7 @@ from graspnet2.data.shards import iter_shard
 from graspnet2.geometry.approach import CloudIndex
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.lit.errors import LitConfigError
+from graspnet2.plain import to_plain
 
 log = logging.getLogger(__name__)
 
@@ -53,16 +54,6 @@ INPUT_KEYS: dict[str, tuple[str, ...]] = {
 
 
 CACHE_FORMAT = 1
-
-
-def _plain(value: Any) -> Any:
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, Path):
-        return str(value)
-    return value
 
 
 # ---------------------------------------------------------------------------- config
@@ -168,7 +159,7 @@ class CandidateDataConfig:
     def spec(self) -> dict[str, Any]:
         """Plain settings a planner needs (sampler with its default count, features)."""
         base = self.gpg if self.kind == "pointnetgpd" else self.antipodal
-        return {"sampler": _plain(base), "features": _plain(self.features)}
+        return {"sampler": to_plain(base), "features": to_plain(self.features)}
 
     def cache_key(self, split: str) -> str:
         """A hash of everything that changes the candidates of ``split``."""
@@ -180,8 +171,8 @@ class CandidateDataConfig:
             "views": self.max_views[split],
             "per_view": self.candidates_per_view,
             "labels": self.include_label_grasps,
-            "sampler": _plain(self.sampler),
-            "features": _plain(self.features),
+            "sampler": to_plain(self.sampler),
+            "features": to_plain(self.features),
             "seed": self.seed,
         }
         return hashlib.sha1(json.dumps(data, sort_keys=True).encode()).hexdigest()[:12]

@@ -34,11 +34,12 @@ from torchmetrics.classification import (
     BinaryRecall,
 )
 
-from graspnet2.baselines.candidates import INPUT_KEYS, CandidateDataModule, _plain
+from graspnet2.baselines.candidates import INPUT_KEYS, CandidateDataModule
 from graspnet2.baselines.networks import baseline_net_kind
 from graspnet2.baselines.planners import CHECKPOINT_KEY
 from graspnet2.lit.config import OptimizerConfig
 from graspnet2.lit.errors import LitConfigError
+from graspnet2.plain import to_plain
 
 log = logging.getLogger(__name__)
 
@@ -87,7 +88,7 @@ class CandidateLitModule(L.LightningModule):
             {
                 "net_kind": self.net_kind,
                 "net_config": net.config.to_dict(),
-                "optimizer": _plain(optimizer),
+                "optimizer": to_plain(optimizer),
                 "pos_weight": float(pos_weight),
                 "threshold": float(threshold),
             }

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from graspnet2.data.errors import SampleError
+from graspnet2.plain import to_plain
 
 # ---------------------------------------------------------------------------------- columns
 LABEL_NORMAL = slice(0, 3)  # n: approach vector (outward surface normal), unit where m_normal = 1
@@ -210,7 +211,7 @@ class SceneSample:
             view_index=int(view_index),
             seed=int(seed),
             split=split,
-            meta=_jsonable(dict(meta)),
+            meta=to_plain(dict(meta)),
             grasps=cast_grasps,
             **arrays,
         )
@@ -422,16 +423,3 @@ def _cast_int(value: Any, dtype: Any, name: str) -> np.ndarray:
     if arr.size and (arr.min() < info.min or arr.max() > info.max):
         raise ValueError(f"{name} has values outside the {np.dtype(dtype)} range")
     return np.ascontiguousarray(arr, dtype=dtype)
-
-
-def _jsonable(value: Any) -> Any:
-    """numpy arrays/scalars and tuples to plain lists and numbers, recursively."""
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, Mapping):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    return value

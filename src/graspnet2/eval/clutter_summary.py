@@ -13,6 +13,7 @@ import numpy as np
 from graspnet2.eval.clutter_protocol import (
     RoundRecord,
 )
+from graspnet2.plain import to_plain
 
 
 # ------------------------------------------------------------------------------- summary
@@ -74,7 +75,7 @@ class ClutterSummary:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (NaN becomes None)."""
-        return _json_ready(dataclasses.asdict(self))
+        return to_plain(dataclasses.asdict(self), nan_as_none=True)
 
     def metrics(self) -> dict[str, float]:
         """The headline numbers, for a pipeline's ``run(cfg) -> dict[str, float]``."""
@@ -85,16 +86,6 @@ class ClutterSummary:
             "clutter/completion_rate_std": self.completion_rate_std,
             "clutter/planner_seconds": self.planner_seconds_mean,
         }
-
-
-def _json_ready(value: Any) -> Any:
-    if isinstance(value, float) and math.isnan(value):
-        return None
-    if isinstance(value, dict):
-        return {str(k): _json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_ready(v) for v in value]
-    return value
 
 
 def summarize(records: Sequence[RoundRecord]) -> ClutterSummary:

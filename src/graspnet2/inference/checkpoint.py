@@ -44,6 +44,7 @@ from torch import nn
 from graspnet2.data.transforms import PreprocessConfig
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.inference.errors import CheckpointError
+from graspnet2.plain import to_plain
 
 log = logging.getLogger(__name__)
 
@@ -199,17 +200,6 @@ def check_checkpoint_format(path: Path) -> None:
     )
 
 
-def _plain(value: Any) -> Any:
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        to_dict = getattr(value, "to_dict", None)
-        return to_dict() if callable(to_dict) else dataclasses.asdict(value)
-    if hasattr(value, "items"):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    return value
-
-
 def _read_sidecar(path: Path) -> tuple[dict[str, Any], Path] | None:
     import yaml
 
@@ -289,11 +279,14 @@ def load_network(
     sidecar = _read_sidecar(path)
 
     source = "the net_config argument"
-    values = _plain(net_config) if net_config is not None else None
+    values = to_plain(net_config, use_to_dict=True) if net_config is not None else None
     if values is None:
         for key in ("net_config", "model"):
             if hparams.get(key) is not None:
-                values, source = _plain(hparams[key]), f"{path.name}: hyper_parameters[{key!r}]"
+                values, source = (
+                    to_plain(hparams[key], use_to_dict=True),
+                    f"{path.name}: hyper_parameters[{key!r}]",
+                )
                 break
     if values is None and sidecar is not None:
         values, source = sidecar[0]["model"], str(sidecar[1])

@@ -8,7 +8,6 @@ masks come from the data, never from the network, and Lightning moves batches to
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
@@ -21,6 +20,7 @@ from graspnet2.lit.config import OptimizerConfig, SchedulerConfig
 from graspnet2.lit.errors import LitConfigError
 from graspnet2.lit.metrics import GraspMetrics
 from graspnet2.losses import LossConfig, LossWeights, MultiMaskLoss, MultiMaskLossFn
+from graspnet2.plain import to_plain
 
 if TYPE_CHECKING:
     from graspnet2.data.datamodule import SceneBatch
@@ -200,13 +200,4 @@ class GraspLitModule(L.LightningModule):
 def plain_hparams(hparams: Mapping[str, Any]) -> dict[str, Any]:
     """Hyperparameters with dataclasses as dicts and tuples as lists (for loggers and YAML)."""
 
-    def plain(value: Any) -> Any:
-        if dataclasses.is_dataclass(value) and not isinstance(value, type):
-            return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
-        if isinstance(value, Mapping):
-            return {str(k): plain(v) for k, v in value.items()}
-        if isinstance(value, list | tuple):
-            return [plain(v) for v in value]
-        return value
-
-    return {str(k): plain(v) for k, v in hparams.items()}
+    return to_plain(dict(hparams))

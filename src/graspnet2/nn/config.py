@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from graspnet2.nn.errors import NetworkConfigError
+from graspnet2.plain import to_plain
 
 
 def _is_number(v: Any) -> bool:
@@ -246,14 +247,7 @@ class GraspNetConfig:
     def to_dict(self) -> dict[str, Any]:
         """The plain-dict form :meth:`from_dict` reads (lists, not tuples)."""
 
-        def plain(v: Any) -> Any:
-            if isinstance(v, (tuple, list)):
-                return [plain(x) for x in v]
-            if isinstance(v, dict):
-                return {k: plain(x) for k, x in v.items()}
-            return v
-
-        return plain(dataclasses.asdict(self))
+        return to_plain(dataclasses.asdict(self))
 
 
 def _mapping(

@@ -44,6 +44,7 @@ from graspnet2.pipelines.config import (
     to_dataclass,
     validate_config,
 )
+from graspnet2.plain import to_plain
 
 log = logging.getLogger(__name__)
 
@@ -196,7 +197,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
         "input_type": kind,
         "checkpoint": str(cfg.checkpoint),
         "gripper": predictor.gripper.to_dict(),
-        "predictor": _jsonable(dataclasses.asdict(predictor.config)),
+        "predictor": to_plain(dataclasses.asdict(predictor.config)),
     }
     T_scene_cam = intrinsics = None
     if kind == "depth":
@@ -260,11 +261,3 @@ def run(cfg: DictConfig) -> dict[str, float]:
         out,
     )
     return metrics
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    return value
