@@ -63,7 +63,8 @@ class SceneGraspConfig:
             raise ValueError(f"margin_m={self.margin_m} must be in [0, 0.05) metres")
         if self.supplementary_order not in ("score", "deepest"):
             raise ValueError(
-                f"supplementary_order must be 'score' or 'deepest', got {self.supplementary_order!r}"
+                "supplementary_order must be 'score' or 'deepest', got "
+                f"{self.supplementary_order!r}"
             )
 
 
