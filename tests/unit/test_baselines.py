@@ -437,7 +437,7 @@ def test_a_few_training_steps_lower_the_loss_and_the_checkpoint_builds_a_planner
         GQCNNPlanner.from_checkpoint(path)
 
 
-def test_nn_baselines_do_not_import_lightning() -> None:
+def test_baseline_networks_and_planners_do_not_import_lightning() -> None:
     import subprocess
 
     code = (
