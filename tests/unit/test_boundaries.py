@@ -8,10 +8,14 @@ import ast
 import json
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 import pytest
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10: `make lint` (import-linter) still checks the contract
+    tomllib = None
 
 REPO = Path(__file__).resolve().parents[2]
 SRC = REPO / "src"
@@ -20,6 +24,8 @@ SRC = REPO / "src"
 def layer_contract(pyproject: Path = REPO / "pyproject.toml") -> tuple[str, list[list[str]]]:
     """``(container, layers)`` of the import-linter layers contract, top layer first; each layer
     is its independent sibling packages."""
+    if tomllib is None:
+        pytest.skip("reading pyproject.toml needs Python 3.11 (tomllib)")
     config = tomllib.loads(pyproject.read_text())["tool"]["importlinter"]
     (contract,) = [c for c in config["contracts"] if c["type"] == "layers"]
     (container,) = contract["containers"]
