@@ -176,7 +176,8 @@ def test_killed_writer_leaves_only_a_cleanable_tmp(tmp_path: Path) -> None:
     """A writer killed mid-shard (os._exit: no cleanup runs) leaves no NAME.tar."""
     script = f"""
 import os, numpy as np
-from graspnet2.data.shards import write_shard, shard_path
+from graspnet2.data.shards import write_shard
+from graspnet2.data.shard_names import shard_path
 from graspnet2.data.synthetic import random_scene_sample
 def samples():
     rng = np.random.default_rng(0)
