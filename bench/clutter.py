@@ -1,4 +1,4 @@
-"""Benchmark of the simulated clutter-removal benchmark (issue 6) on one core.
+"""Benchmark of the simulated clutter-removal benchmark on one core.
 
 Writes outputs/bench/clutter.json: simulated grasp attempts per minute per core (scene building,
 rendering, planning, execution and settling all included), and the median time of a planner
@@ -24,20 +24,15 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from graspnet2.eval.clutter import (  # noqa: E402
-    PROTOCOLS,
-    RoundRecord,
-    load_object_pool,
-    round_path,
-    run_clutter,
-)
+from graspnet2.eval.clutter import load_object_pool, round_path, run_clutter  # noqa: E402
+from graspnet2.eval.clutter_protocol import PROTOCOLS, RoundRecord  # noqa: E402
 from graspnet2.objects import make_object_set  # noqa: E402
-from graspnet2.pipelines.planners import planner_factory  # noqa: E402
+from graspnet2.pipelines.grasp_planners import planner_factory  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
 
-#: planner nodes as in conf/grasp_planner/ (built by graspnet2.pipelines.planners)
+#: planner nodes as in conf/grasp_planner/ (built by graspnet2.pipelines.grasp_planners)
 PLANNERS = {
     "highest_point": {"kind": "highest_point"},
     "network": {

@@ -1,4 +1,4 @@
-"""The analytic check against simulated execution, grasp by grasp (issue 15, docs/evaluation.md).
+"""The analytic check against simulated execution, grasp by grasp (docs/evaluation.md).
 
     python scripts/agreement_study.py --dataset outputs/urdf/dataset --out outputs/agreement \
         --planners network pointnetgpd gqcnn highest_point --top-k 10 --max-views 30
@@ -24,7 +24,8 @@ from pathlib import Path
 from hydra import compose, initialize_config_dir
 
 from graspnet2.atomic import atomic_write_json
-from graspnet2.data.shards import iter_shard, load_manifest
+from graspnet2.data.manifest import load_manifest
+from graspnet2.data.shards import iter_shard
 from graspnet2.eval.agreement import (
     CHECK_VARIANTS,
     recheck,
@@ -32,10 +33,10 @@ from graspnet2.eval.agreement import (
     summarise,
     summary_markdown,
 )
-from graspnet2.eval.grasp_check import labelling_from_dataset
+from graspnet2.eval.check_scenes import labelling_from_dataset
 from graspnet2.pipelines import predictor_node  # noqa: F401 (registers the predictor group)
+from graspnet2.pipelines.grasp_planners import build_planner
 from graspnet2.pipelines.paths import CONFIG_DIR
-from graspnet2.pipelines.planners import build_planner
 from graspnet2.sim.trial import SceneTrials, TrialConfig
 
 log = logging.getLogger("agreement_study")

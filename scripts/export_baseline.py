@@ -16,7 +16,7 @@ import json
 import re
 from pathlib import Path
 
-from graspnet2.eval.baselines.export import export_baseline
+from graspnet2.baselines.export import export_baseline
 
 
 def _val_rows(run: Path) -> list[dict[str, float]]:

@@ -1,6 +1,6 @@
 """One set of predictor defaults: the Python API, predict.py and the evaluation planner agree.
 
-Issue 14 (4): the same cloud gave 1024 grasps through the API and 81 through the CLI, because
+The same cloud once gave 1024 grasps through the API and 81 through the CLI, because
 each repeated different values. Now PredictorConfig's own defaults are composed into the
 `predictor` config group (pipelines/predictor_node.py); these tests hold them together on the
 shipped checkpoint and the example YCB cloud.
@@ -23,8 +23,8 @@ from graspnet2.inference import (
     PredictorConfig,
 )
 from graspnet2.pipelines.config import to_container
+from graspnet2.pipelines.grasp_planners import build_planner
 from graspnet2.pipelines.paths import CONFIG_DIR
-from graspnet2.pipelines.planners import build_planner
 from graspnet2.pipelines.predict import run
 
 REPO = Path(__file__).resolve().parents[2]

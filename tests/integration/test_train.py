@@ -58,7 +58,7 @@ def test_experiment_composes_and_instantiates(experiment: str, tmp_path: Path) -
         cfg.trainer.accelerator = "cpu"  # GPU experiments (release_gpu) instantiate on a CPU too
     trainer = instantiate(cfg.trainer, logger=False, enable_checkpointing=False, callbacks=[])
     num_params = sum(p.numel() for p in module.net.parameters())
-    if experiment.startswith("baseline_"):  # candidate classifiers of issue 7 (CPU-small)
+    if experiment.startswith("baseline_"):  # the baselines' candidate classifiers (CPU-small)
         assert type(module).__name__ == "CandidateLitModule" and num_params > 10_000
     else:
         assert datamodule.config.preprocess.num_points == 8192
@@ -220,6 +220,7 @@ def _cli(args: list[str], repo_root: Path, timeout: int = 300) -> subprocess.Com
     )
 
 
+@pytest.mark.slow  # two DDP processes in a train.py subprocess
 def test_ddp_two_cpu_processes(dataset: Path, tmp_path: Path, repo_root: Path) -> None:
     out = _cli(
         [
@@ -238,6 +239,7 @@ def test_ddp_two_cpu_processes(dataset: Path, tmp_path: Path, repo_root: Path) -
     assert list(tmp_path.glob("train/runs/*/checkpoints/last.ckpt"))
 
 
+@pytest.mark.slow  # a two-run Hydra multirun in a train.py subprocess
 def test_multirun_sweep(dataset: Path, tmp_path: Path, repo_root: Path) -> None:
     out = _cli(
         [

@@ -20,8 +20,8 @@ from graspnet2.eval.agreement import (
 )
 from graspnet2.eval.grasp_check import GraspCheckConfig
 from graspnet2.eval.rahp_levels import levels_table, plot_levels, rows_from_agreement
+from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.inference.grasp_set import GraspSet
 from graspnet2.objects import ObjectMesh
 from graspnet2.sim.trial import SceneTrials, TrialConfig
 

@@ -11,26 +11,26 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from graspnet2.eval.baselines.errors import BaselineError
-from graspnet2.eval.baselines.export import MAX_SHIPPED_BYTES, export_baseline
-from graspnet2.eval.baselines.planners import (
+from graspnet2.baselines.candidates import (
+    CandidateDataConfig,
+    CandidateDataModule,
+    CandidateDataset,
+)
+from graspnet2.baselines.errors import BaselineError
+from graspnet2.baselines.export import MAX_SHIPPED_BYTES, export_baseline
+from graspnet2.baselines.networks import PointNetClassifier
+from graspnet2.baselines.planners import (
     GQCNNPlanner,
     PointNetGPDPlanner,
     load_baseline,
     planner_from_checkpoint,
 )
-from graspnet2.eval.planner import PlannerInput
+from graspnet2.baselines.training import CandidateLitModule
+from graspnet2.eval.grasp_planner import PlannerInput
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.lit.baselines import (
-    CandidateDataConfig,
-    CandidateDataModule,
-    CandidateDataset,
-    CandidateLitModule,
-)
-from graspnet2.nn.baselines import PointNetClassifier
 from graspnet2.pipelines.config import ConfigError
+from graspnet2.pipelines.grasp_planners import build_planner
 from graspnet2.pipelines.paths import CONFIG_DIR, ROOT_DIR
-from graspnet2.pipelines.planners import build_planner
 
 GRIPPER = GripperSpec()
 
@@ -125,7 +125,7 @@ def test_shipped_checkpoints_are_the_defaults_from_any_directory(
 def test_train_pipeline_fits_a_baseline(tmp_path, monkeypatch) -> None:
     """train.py +experiment=baseline_pointnetgpd runs end to end (the scene datamodule's
     neighbourhood plan must not be passed to the candidate datamodule)."""
-    import graspnet2.lit.baselines as lb
+    import graspnet2.baselines.training as lb
     import graspnet2.pipelines.train as train_pipeline
     from graspnet2.pipelines.train import run
 

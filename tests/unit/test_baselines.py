@@ -12,7 +12,7 @@ import pytest
 import torch
 from torch import nn
 
-from graspnet2.eval.baselines import (
+from graspnet2.baselines import (
     AntipodalConfig,
     DepthCropConfig,
     GPGConfig,
@@ -24,7 +24,17 @@ from graspnet2.eval.baselines import (
     sample_antipodal,
     sample_gpg,
 )
-from graspnet2.eval.baselines.planners import (
+from graspnet2.baselines.antipodal import antipodal_pairs
+from graspnet2.baselines.candidates import (
+    CandidateDataConfig,
+    CandidateDataModule,
+    CandidateDataset,
+    load_candidates,
+    view_candidates,
+)
+from graspnet2.baselines.gpg import local_frames
+from graspnet2.baselines.networks import GQCNN, GQCNNConfig, PointNetClassifier, build_baseline_net
+from graspnet2.baselines.planners import (
     CEMConfig,
     GQCNNPlanner,
     PointNetGPDPlanner,
@@ -33,28 +43,16 @@ from graspnet2.eval.baselines.planners import (
     load_baseline,
     planner_from_checkpoint,
 )
-from graspnet2.eval.baselines.sampling import (
-    antipodal_pairs,
-    estimate_normals,
-    gripper_corners,
-    local_frames,
-)
+from graspnet2.baselines.sampling import gripper_corners
+from graspnet2.baselines.training import CandidateLitModule
 from graspnet2.eval.errors import EvaluationError
 from graspnet2.eval.grasp_check import GraspCheck, Outcome
-from graspnet2.eval.planner import PlannerInput, call_planner
+from graspnet2.eval.grasp_planner import PlannerInput, call_planner
+from graspnet2.geometry.approach import CloudIndex, collides
 from graspnet2.geometry.grasp import GraspBatch
+from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.inference.approach import CloudIndex, collides
-from graspnet2.inference.grasp_set import GraspSet
-from graspnet2.lit.baselines import (
-    CandidateDataConfig,
-    CandidateDataModule,
-    CandidateDataset,
-    CandidateLitModule,
-    load_candidates,
-    view_candidates,
-)
-from graspnet2.nn.baselines import GQCNN, GQCNNConfig, PointNetClassifier, build_baseline_net
+from graspnet2.geometry.normals import oriented_normals
 from tests.conftest import random_rotation
 
 GRIPPER = GripperSpec()
@@ -100,7 +98,7 @@ def test_normals_and_curvature_axis_of_a_cylinder() -> None:
     tt, yy = np.meshgrid(t, y)
     pts = np.column_stack([0.025 * np.cos(tt.ravel()), yy.ravel(), 0.025 * np.sin(tt.ravel())])
     mid = np.flatnonzero(np.abs(pts[:, 1]) < 0.02)
-    normals = estimate_normals(pts, np.arange(len(pts)), 12, np.array([0.0, 0.0, 1.0]))
+    normals = oriented_normals(pts, np.arange(len(pts)), 12, np.array([0.0, 0.0, 1.0]))
     radial = pts.copy()
     radial[:, 1] = 0
     radial /= np.linalg.norm(radial, axis=1, keepdims=True)
@@ -358,7 +356,7 @@ def test_view_candidates_from_a_sample(tmp_path) -> None:
 
 
 def test_candidate_cache_is_built_once(tmp_path, monkeypatch) -> None:
-    import graspnet2.lit.baselines as lb
+    import graspnet2.baselines.candidates as lb
 
     calls = []
 
@@ -439,12 +437,21 @@ def test_a_few_training_steps_lower_the_loss_and_the_checkpoint_builds_a_planner
         GQCNNPlanner.from_checkpoint(path)
 
 
-def test_nn_baselines_do_not_import_lightning() -> None:
+def test_baseline_networks_and_planners_do_not_import_lightning() -> None:
     import subprocess
 
     code = (
-        "import sys, graspnet2.nn.baselines, graspnet2.eval.baselines.planners; "
+        "import sys, graspnet2.baselines.networks, graspnet2.baselines.planners; "
         "bad = [m for m in ('lightning', 'hydra', 'pybullet') if m in sys.modules]; "
         "assert not bad, bad"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_every_baseline_kind_has_a_network_and_a_planner_kind() -> None:
+    from graspnet2.baselines import BASELINE_KINDS
+    from graspnet2.baselines.networks import BASELINE_NETS
+    from graspnet2.pipelines.grasp_planners import PLANNER_KINDS
+
+    assert set(BASELINE_KINDS) == set(BASELINE_NETS)
+    assert set(BASELINE_KINDS) <= set(PLANNER_KINDS)

@@ -14,18 +14,13 @@ import numpy as np
 import pytest
 import torch
 
-from graspnet2.data.datamodule import (
-    SceneBatch,
-    SceneDataConfig,
-    SceneDataModule,
-    SceneStream,
-    assign_shards,
-    collate_scenes,
-    equalized_counts,
-)
+from graspnet2.data.datamodule import SceneBatch, SceneDataConfig, SceneDataModule, collate_scenes
 from graspnet2.data.errors import DataConfigError, DatasetError, SampleError, ShardError
+from graspnet2.data.manifest import load_manifest
 from graspnet2.data.schema import PointSource, SceneSample
-from graspnet2.data.shards import ShardInfo, load_manifest, shard_path, write_shard
+from graspnet2.data.shard_names import ShardInfo, shard_path
+from graspnet2.data.shards import write_shard
+from graspnet2.data.stream import SceneStream, assign_shards, equalized_counts
 from graspnet2.data.synthetic import random_scene_sample, write_synthetic_dataset
 from graspnet2.data.transforms import (
     PreprocessConfig,
@@ -585,12 +580,14 @@ def test_keep_labelled_applies_to_training_only() -> None:
     assert np.array_equal(val.index, uniform.index)
 
 
-# ======================================================================= neighbourhoods (issue 12)
+# ======================================================================= neighbourhoods
 def _tiny_plan():
     from graspnet2.nn import GraspNetConfig
     from graspnet2.nn.neighbourhoods import NeighbourhoodPlan
 
-    return NeighbourhoodPlan(GraspNetConfig.from_yaml(REPO / "conf" / "model" / "tiny.yaml").backbone)
+    return NeighbourhoodPlan(
+        GraspNetConfig.from_yaml(REPO / "conf" / "model" / "tiny.yaml").backbone
+    )
 
 
 @pytest.mark.parametrize("num_workers", [0, 2])

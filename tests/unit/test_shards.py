@@ -16,24 +16,19 @@ import numpy as np
 import pytest
 
 from graspnet2.data.errors import DatasetError, ShardError
+from graspnet2.data.manifest import DatasetManifest, build_manifest, load_manifest, write_manifest
 from graspnet2.data.schema import SceneSample
-from graspnet2.data.shards import (
+from graspnet2.data.shard_names import (
     HEADER_MEMBER,
     MANIFEST_NAME,
     TRAILER_MEMBER,
-    DatasetManifest,
-    build_manifest,
     clean_partial_shards,
-    iter_shard,
     list_shards,
-    load_manifest,
     parse_shard_name,
-    scan_shard,
     shard_name,
     shard_path,
-    write_manifest,
-    write_shard,
 )
+from graspnet2.data.shards import iter_shard, scan_shard, write_shard
 from graspnet2.data.synthetic import random_scene_sample, write_synthetic_dataset
 from graspnet2.exceptions import Graspnet2Error
 
@@ -181,7 +176,8 @@ def test_killed_writer_leaves_only_a_cleanable_tmp(tmp_path: Path) -> None:
     """A writer killed mid-shard (os._exit: no cleanup runs) leaves no NAME.tar."""
     script = f"""
 import os, numpy as np
-from graspnet2.data.shards import write_shard, shard_path
+from graspnet2.data.shards import write_shard
+from graspnet2.data.shard_names import shard_path
 from graspnet2.data.synthetic import random_scene_sample
 def samples():
     rng = np.random.default_rng(0)

@@ -1,7 +1,7 @@
 """Evaluation: one planner interface, recall at high precision, simulated clutter removal."""
 
 from graspnet2.eval.errors import EvaluationError
-from graspnet2.eval.planner import (
+from graspnet2.eval.grasp_planner import (
     GraspPlanner,
     NetworkPlanner,
     PlannerInput,
@@ -11,3 +11,15 @@ from graspnet2.eval.planner import (
     needs_scene_state,
     planner_name,
 )
+
+__all__ = [
+    "EvaluationError",
+    "GraspPlanner",
+    "NetworkPlanner",
+    "PlannerInput",
+    "PlannerResult",
+    "SceneState",
+    "call_planner",
+    "needs_scene_state",
+    "planner_name",
+]

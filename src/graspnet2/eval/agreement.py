@@ -1,4 +1,4 @@
-"""Agreement of the analytic grasp check with simulated execution (issue 15, docs/evaluation.md).
+"""Agreement of the analytic grasp check with simulated execution (docs/evaluation.md).
 
 For a test view, each planner's most confident grasps are judged twice in the same scene:
 
@@ -32,8 +32,10 @@ from graspnet2.eval.grasp_check import (
     GraspChecker,
     Outcome,
 )
-from graspnet2.eval.planner import GraspPlanner, call_planner
-from graspnet2.eval.rahp import LabelGrasps, RahpConfig, match_labels, planner_input, pr_curve
+from graspnet2.eval.grasp_planner import GraspPlanner, call_planner
+from graspnet2.eval.pr_curve import pr_curve
+from graspnet2.eval.rahp import planner_input
+from graspnet2.eval.rahp_matching import LabelGrasps, RahpConfig, match_labels
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects import ObjectMesh
 

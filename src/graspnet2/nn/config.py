@@ -1,6 +1,6 @@
 """Typed, validated specifications of the network: SA/FP stage lists, the head, the whole net.
 
-The backbone is declared as data (STYLE.md rule 6), e.g. conf/model/paper.yaml::
+The backbone is declared as data, e.g. conf/model/paper.yaml::
 
     backbone:
       sa: [{npoint: 1024, radius: 0.1, nsample: 32, mlp: [32, 32, 64]}, ...]
@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from graspnet2.nn.errors import NetworkConfigError
+from graspnet2.plain import to_plain
 
 
 def _is_number(v: Any) -> bool:
@@ -246,14 +247,7 @@ class GraspNetConfig:
     def to_dict(self) -> dict[str, Any]:
         """The plain-dict form :meth:`from_dict` reads (lists, not tuples)."""
 
-        def plain(v: Any) -> Any:
-            if isinstance(v, (tuple, list)):
-                return [plain(x) for x in v]
-            if isinstance(v, dict):
-                return {k: plain(x) for k, x in v.items()}
-            return v
-
-        return plain(dataclasses.asdict(self))
+        return to_plain(dataclasses.asdict(self))
 
 
 def _mapping(

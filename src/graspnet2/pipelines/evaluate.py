@@ -29,16 +29,16 @@ import numpy as np
 from omegaconf import DictConfig
 
 from graspnet2.atomic import atomic_write_json
+from graspnet2.data.manifest import load_manifest
 from graspnet2.data.schema import SPLITS
-from graspnet2.data.shards import load_manifest
-from graspnet2.eval.planner import needs_scene_state
+from graspnet2.eval.grasp_planner import needs_scene_state
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects.mesh import ObjectMesh
 from graspnet2.objects.sets import load_valid_objects, make_object_set
 from graspnet2.pipelines import predictor_node  # noqa: F401 (the predictor config group)
 from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass, validate_config
-from graspnet2.pipelines.parallel import worker_count
-from graspnet2.pipelines.planners import build_planner, planner_factory
+from graspnet2.pipelines.grasp_planners import build_planner, planner_factory
+from graspnet2.workers import worker_count
 
 log = logging.getLogger(__name__)
 
@@ -104,14 +104,11 @@ def _object_specs(node: Any, where: str) -> list[dict[str, Any]]:
 # ------------------------------------------------------------------------------------ RAHP
 def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], dict[str, float]]:
     """RAHP per dataset and pooled; writes rahp.json, pr_curves.png, calibration.json."""
-    from graspnet2.eval.grasp_check import labelling_from_dataset
-    from graspnet2.eval.rahp import (
-        RahpConfig,
-        RahpResult,
-        evaluate_rahp,
-        iter_split,
-        plot_pr_curves,
-    )
+    from graspnet2.eval.check_scenes import labelling_from_dataset
+    from graspnet2.eval.pr_curve import plot_pr_curves
+    from graspnet2.eval.rahp import evaluate_rahp, iter_split
+    from graspnet2.eval.rahp_matching import RahpConfig
+    from graspnet2.eval.rahp_records import RahpResult
 
     rcfg = cfg.rahp
     config = to_dataclass(RahpConfig, rcfg.get("config"), "rahp.config")
@@ -210,7 +207,8 @@ def run_clutter_sets(
     cfg: DictConfig, gripper: GripperSpec, out: Path
 ) -> tuple[dict[str, Any], dict[str, float]]:
     """The clutter protocol on each object set of ``clutter.sets``; writes clutter.json/png."""
-    from graspnet2.eval.clutter import get_protocol, run_clutter
+    from graspnet2.eval.clutter import run_clutter
+    from graspnet2.eval.clutter_protocol import get_protocol
     from graspnet2.sim.clutter import ClutterWorldConfig
 
     ccfg = cfg.clutter

@@ -21,11 +21,11 @@ from omegaconf import DictConfig
 
 from graspnet2.atomic import atomic_write_json
 from graspnet2.data.transforms import PreprocessConfig
+from graspnet2.geometry.approach import ApproachConfig
 from graspnet2.geometry.camera import CameraIntrinsics
+from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.inference.approach import ApproachConfig
 from graspnet2.inference.depth_input import DepthInputConfig, cloud_from_depth
-from graspnet2.inference.grasp_set import GraspSet
 from graspnet2.inference.io import (
     input_kind,
     intrinsics_from_dict,
@@ -44,6 +44,7 @@ from graspnet2.pipelines.config import (
     to_dataclass,
     validate_config,
 )
+from graspnet2.plain import to_plain
 
 log = logging.getLogger(__name__)
 
@@ -57,7 +58,7 @@ def predictor_overrides(node: Any, where: str = "predictor") -> dict[str, Any]:
         ConfigError: an unknown key, a value of the wrong type or a device this machine does
             not have, named as ``where.key``.
     """
-    from graspnet2.inference.predictor import PredictorConfig
+    from graspnet2.inference.predictor_config import PredictorConfig
 
     values = dict(to_container(node) or {})
     if values.get("category_threshold") is None:  # null: the checkpoint's, else 0.5
@@ -196,7 +197,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
         "input_type": kind,
         "checkpoint": str(cfg.checkpoint),
         "gripper": predictor.gripper.to_dict(),
-        "predictor": _jsonable(dataclasses.asdict(predictor.config)),
+        "predictor": to_plain(dataclasses.asdict(predictor.config)),
     }
     T_scene_cam = intrinsics = None
     if kind == "depth":
@@ -238,7 +239,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
         intrinsics,
     )
     if cfg.get("png_max_grasps", 10):
-        from graspnet2.inference.figure import write_prediction_png
+        from graspnet2.vis.prediction_figure import write_prediction_png
 
         write_prediction_png(
             out / "predict.png", points, grasps, predictor.gripper, int(cfg.png_max_grasps)
@@ -260,11 +261,3 @@ def run(cfg: DictConfig) -> dict[str, float]:
         out,
     )
     return metrics
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    return value

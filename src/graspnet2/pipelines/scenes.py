@@ -22,24 +22,19 @@ import numpy as np
 from omegaconf import DictConfig
 
 from graspnet2.atomic import atomic_write_json
+from graspnet2.data.manifest import build_manifest, write_manifest
 from graspnet2.data.schema import SPLITS
-from graspnet2.data.shards import (
-    build_manifest,
-    list_shards,
-    parse_shard_name,
-    shard_path,
-    write_manifest,
-    write_shard,
-)
+from graspnet2.data.shard_names import list_shards, parse_shard_name, shard_path
+from graspnet2.data.shards import write_shard
 from graspnet2.geometry.camera import CameraIntrinsics
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects import make_object_set
 from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
-from graspnet2.pipelines.parallel import run_jobs, worker_count
 from graspnet2.planning.label_transfer import LabelTransferConfig
 from graspnet2.planning.scene_grasps import SceneGraspConfig
 from graspnet2.scenes import CameraPoseConfig, SceneGenerator, SceneGeneratorConfig
 from graspnet2.sim import DropConfig, ObserveConfig
+from graspnet2.workers import run_jobs, worker_count
 
 log = logging.getLogger(__name__)
 
@@ -399,7 +394,8 @@ def _store_summary(manifest_path: Path, stats: dict[str, Any]) -> None:
 
 
 def _write_rrd(dataset_dir: Path, gripper: GripperSpec, count: int) -> None:
-    from graspnet2.data.shards import iter_shard, list_shards
+    from graspnet2.data.shard_names import list_shards
+    from graspnet2.data.shards import iter_shard
     from graspnet2.vis.rerun_scenes import save_scene_samples_rrd
 
     samples = []

@@ -15,7 +15,7 @@ grasp even if the final pose is free). The grasp's own object is not checked: si
 planning already swept the gripper in along -n free of it. Ground contact is exact and
 vectorised (a box meets the half-space z < 0 iff a corner does); other objects go through a
 numpy AABB overlap test, then python-fcl (one plain ``fcl.collide`` per box and object, the
-fastest form measured in FACTS.md).
+fastest form measured).
 """
 
 from __future__ import annotations
@@ -63,7 +63,8 @@ class SceneGraspConfig:
             raise ValueError(f"margin_m={self.margin_m} must be in [0, 0.05) metres")
         if self.supplementary_order not in ("score", "deepest"):
             raise ValueError(
-                f"supplementary_order must be 'score' or 'deepest', got {self.supplementary_order!r}"
+                "supplementary_order must be 'score' or 'deepest', got "
+                f"{self.supplementary_order!r}"
             )
 
 

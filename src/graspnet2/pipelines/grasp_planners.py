@@ -1,4 +1,4 @@
-"""Planners from config: ``grasp_planner`` nodes (conf/grasp_planner/*.yaml) to callables.
+"""Grasp planners from config: ``grasp_planner`` nodes (conf/grasp_planner/*.yaml) to callables.
 
 Evaluation runs rounds in worker processes, so a planner is described by a plain dict and
 built inside each worker (:func:`planner_factory` returns a picklable zero-argument callable).
@@ -16,7 +16,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from graspnet2.eval.planner import GraspPlanner, NetworkPlanner
+from graspnet2.baselines import BASELINE_KINDS
+from graspnet2.eval.grasp_planner import GraspPlanner, NetworkPlanner
 from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
 
 log = logging.getLogger(__name__)
@@ -47,7 +48,7 @@ def _network(values: dict[str, Any]) -> GraspPlanner:
 
 
 def _highest_point(values: dict[str, Any]) -> GraspPlanner:
-    from graspnet2.eval.clutter import HighestPointPlanner
+    from graspnet2.baselines.highest_point import HighestPointPlanner
 
     name = values.pop("name", None)
     try:
@@ -62,7 +63,7 @@ def _highest_point(values: dict[str, Any]) -> GraspPlanner:
 
 def _baseline(kind: str) -> Callable[[dict[str, Any]], GraspPlanner]:
     def build(values: dict[str, Any]) -> GraspPlanner:
-        from graspnet2.eval.baselines.planners import load_baseline, planner_from_checkpoint
+        from graspnet2.baselines.planners import load_baseline, planner_from_checkpoint
 
         checkpoint = values.pop("checkpoint", None)
         if not checkpoint or not Path(checkpoint).is_file():
@@ -132,8 +133,7 @@ def _label_oracle(values: dict[str, Any]) -> GraspPlanner:
 PLANNER_KINDS: dict[str, Callable[[dict[str, Any]], GraspPlanner]] = {
     "network": _network,
     "highest_point": _highest_point,
-    "pointnetgpd": _baseline("pointnetgpd"),
-    "gqcnn": _baseline("gqcnn"),
+    **{kind: _baseline(kind) for kind in BASELINE_KINDS},
     "label_oracle": _label_oracle,
 }
 

@@ -1,4 +1,8 @@
-"""The one planner interface of every evaluation: an observation in, ranked grasps out.
+"""The one grasp-planner interface of every evaluation: an observation in, ranked grasps out.
+
+A grasp planner is an evaluated grasp policy (the ``grasp_planner`` config group); it is not
+the label planner of :mod:`graspnet2.planning` (the ``planner`` group of datagen), which makes
+training labels.
 
 A planner is any callable ``planner(observation: PlannerInput) -> GraspSet`` (VGN's
 ``grasp_plan_fn``): the network (:class:`NetworkPlanner`) and the sampling baselines plug into
@@ -31,7 +35,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from graspnet2.geometry.camera import CameraIntrinsics
-from graspnet2.inference.grasp_set import GraspSet
+from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.objects import ObjectMesh
 
 log = logging.getLogger(__name__)

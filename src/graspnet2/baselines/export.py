@@ -1,8 +1,8 @@
 """Slim a baseline training checkpoint into the small file that ships in models/baselines/.
 
-A Lightning checkpoint of :class:`graspnet2.lit.baselines.CandidateLitModule` carries the
+A Lightning checkpoint of :class:`graspnet2.baselines.training.CandidateLitModule` carries the
 optimiser state, loop bookkeeping and random states besides the network; the shipped file
-keeps what :func:`graspnet2.eval.baselines.planners.load_baseline` reads (``state_dict`` with
+keeps what :func:`graspnet2.baselines.planners.load_baseline` reads (``state_dict`` with
 its ``net.`` keys and the ``baseline`` settings) plus plain provenance and validation metrics,
 so it loads with ``torch.load(weights_only=True)``.
 """
@@ -15,10 +15,10 @@ from typing import Any
 import torch
 
 from graspnet2.atomic import atomic_open
-from graspnet2.eval.baselines.errors import BaselineError
-from graspnet2.eval.baselines.planners import CHECKPOINT_KEY, load_baseline
+from graspnet2.baselines.errors import BaselineError
+from graspnet2.baselines.planners import CHECKPOINT_KEY, load_baseline
 
-#: the largest file that may ship in the repository (issue 15: at most 5 MB)
+#: the largest file that may ship in the repository (at most 5 MB)
 MAX_SHIPPED_BYTES = 5 * 1024 * 1024
 
 
