@@ -51,16 +51,22 @@ def test_single_object_on_the_ground(box) -> None:
             assert np.min((T[:3, :3] @ corners.T).T[:, 2] + T[2, 3]) >= -1e-9
 
 
-def test_neighbour_blocks_grasps_and_supplementary_grasps_rescue_some(box) -> None:
-    """A 30 mm tall neighbour 10 mm beside the 60 mm box: deep top grasps of the box put a
-    finger into it; shallower supplementary grasps (fingertips above 30 mm) clear it."""
-    obj, db = box
+def _beside_a_low_neighbour(obj: ObjectMesh, db) -> tuple[list[SceneObject], ObjectMesh]:
+    """``obj`` at the origin and a 30 mm tall box 10 mm beside it (x = 50 mm)."""
     low = ObjectMesh("low", trimesh.creation.box(extents=(0.04, 0.04, 0.03)))
     low_db = plan_object(low, GripperSpec(), CONFIG, np.random.default_rng(1))
     scene = [
         SceneObject("a", db, obj.mesh, _on_ground(obj, (0.0, 0.0))),
         SceneObject("b", low_db, low.mesh, _on_ground(low, (0.05, 0.0))),
     ]
+    return scene, low
+
+
+def test_neighbour_blocks_grasps_and_supplementary_grasps_rescue_some(box) -> None:
+    """A 30 mm tall neighbour 10 mm beside the 60 mm box: deep top grasps of the box put a
+    finger into it; shallower supplementary grasps (fingertips above 30 mm) clear it."""
+    obj, db = box
+    scene, low = _beside_a_low_neighbour(obj, db)
     out = label_scene_grasps(scene, GripperSpec(), SceneGraspConfig())
     alone = label_scene_grasps(scene[:1], GripperSpec(), SceneGraspConfig())
     a_pos = np.sum(out.pos_object == 0)
@@ -146,12 +152,7 @@ def test_deepest_order_takes_the_deepest_free_fall_back(box) -> None:
     )
     fields = ("supp_depth", "supp_width", "supp_q_fc", "supp_q_c", "supp_score")
     db = dataclasses.replace(db, **{f: getattr(db, f)[order] for f in fields})
-    low = ObjectMesh("low", trimesh.creation.box(extents=(0.04, 0.04, 0.03)))
-    low_db = plan_object(low, GripperSpec(), CONFIG, np.random.default_rng(1))
-    scene = [
-        SceneObject("a", db, obj.mesh, _on_ground(obj, (0.0, 0.0))),
-        SceneObject("b", low_db, low.mesh, _on_ground(low, (0.05, 0.0))),
-    ]
+    scene, low = _beside_a_low_neighbour(obj, db)
     by_score = label_scene_grasps(scene, GripperSpec(), SceneGraspConfig())
     deepest = label_scene_grasps(
         scene, GripperSpec(), SceneGraspConfig(supplementary_order="deepest")
