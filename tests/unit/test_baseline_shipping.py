@@ -125,7 +125,7 @@ def test_shipped_checkpoints_are_the_defaults_from_any_directory(
 def test_train_pipeline_fits_a_baseline(tmp_path, monkeypatch) -> None:
     """train.py +experiment=baseline_pointnetgpd runs end to end (the scene datamodule's
     neighbourhood plan must not be passed to the candidate datamodule)."""
-    import graspnet2.baselines.training as lb
+    import graspnet2.baselines.candidates as lb
     import graspnet2.pipelines.train as train_pipeline
     from graspnet2.pipelines.train import run
 

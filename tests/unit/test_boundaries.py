@@ -133,8 +133,8 @@ def _fake_tree(tmp_path: Path, files: dict[str, str]) -> Path:
         # eval/clutter.py used to take its worker count from the pipelines
         (
             "graspnet2/eval/clutter.py",
-            "from graspnet2.workers import worker_count\n",
-            "graspnet2.eval.clutter -> graspnet2.workers (upward)",
+            "from graspnet2.pipelines import evaluate\n",
+            "graspnet2.eval.clutter -> graspnet2.pipelines (upward)",
         ),
         # a function-level import counts as well
         (
