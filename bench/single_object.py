@@ -3,9 +3,11 @@
 Writes outputs/bench/single_object.json: seconds per object (median over random_urdfs objects
 and YCB objects when ../shared/ycb exists), candidates and Ferrari-Canny evaluations per second,
 the split between sweep / contacts / quality, and the Ferrari-Canny speed ratio against a
-straightforward per-facet QP implementation measured in the same run.
+straightforward per-facet QP implementation measured in the same run; and the slowest objects
+re-planned the way the planner worked before the staged quality search and the fall-back bound
+(``slowest_vs_before``: CPU-second ratios measured in the same run).
 
-    python bench/single_object.py [--urdfs 10] [--ycb 5]
+    python bench/single_object.py [--urdfs 10] [--ycb 5] [--slowest 3]
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
+from dataclasses import replace  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -33,11 +36,11 @@ REPO = Path(__file__).resolve().parents[1]
 YCB = REPO.parent / "shared" / "ycb"
 
 
-def bench_objects(objects, gripper, config, seed=0):
+def bench_objects(objects, gripper, config, seed=0, search="staged"):
     rows = []
     for obj in objects:
         t0, c0 = time.perf_counter(), time.process_time()
-        db = plan_object(obj, gripper, config, np.random.default_rng(seed))
+        db = plan_object(obj, gripper, config, np.random.default_rng(seed), search=search)
         wall = time.perf_counter() - t0
         cpu = time.process_time() - c0  # one core's cost, whatever else the machine runs
         t = db.meta["timings_s"]
@@ -104,6 +107,34 @@ def summarise(rows):
     }
 
 
+def bench_slowest(objects, rows, gripper, config, count):
+    """The ``count`` slowest objects again, the same run: with every fall-back step and the full
+    quality search (the planner before both changes), and with only the fall-back bound lifted
+    (what the exact staged search alone gives). CPU seconds, so the ratios hold under load."""
+    by_name = {o.name: o for o in objects}
+    slowest = sorted(rows, key=lambda r: -r["cpu_seconds"])[:count]
+    every_step = replace(config, max_supplementary=None)
+    out = []
+    for row in slowest:
+        obj = [by_name[row["name"]]]
+        full, _ = bench_objects(obj, gripper, every_step, search="all")
+        staged, _ = bench_objects(obj, gripper, every_step, search="staged")
+        new = row["cpu_seconds"]
+        out.append(
+            {
+                "name": row["name"],
+                "cpu_s_default": new,
+                "cpu_s_every_step_full_search": full[0]["cpu_seconds"],
+                "cpu_s_every_step_staged_search": staged[0]["cpu_seconds"],
+                "speedup_vs_before": full[0]["cpu_seconds"] / new,
+                "speedup_staged_search_alone": full[0]["cpu_seconds"] / staged[0]["cpu_seconds"],
+                "supplementary_default": row["counts"]["supplementary"],
+                "supplementary_every_step": full[0]["counts"]["supplementary"],
+            }
+        )
+    return out
+
+
 def bench_ferrari_canny(objects, gripper, config, count=60, repeats=5):
     """ms per grasp on real jaw contacts of one object: the vectorised qhull-facet
     ferrari_canny (one batched call, as the planner uses it) against one QP per hull facet."""
@@ -143,6 +174,9 @@ def main() -> None:
     parser.add_argument("--urdfs", type=int, default=10)
     parser.add_argument("--ycb", type=int, default=5)
     parser.add_argument(
+        "--slowest", type=int, default=3, help="re-plan the N slowest objects the old way"
+    )
+    parser.add_argument(
         "--out", type=Path, default=REPO / "outputs" / "bench" / "single_object.json"
     )
     parser.add_argument(
@@ -167,6 +201,8 @@ def main() -> None:
         ycb, _ = load_valid_objects(ycb_set, picks)
         print(f"YCB ({len(ycb)} objects):")
         ycb_rows, _ = bench_objects(ycb, gripper, config)
+    print(f"the {args.slowest} slowest again, every fall-back step, full and staged search:")
+    slowest = bench_slowest(urdfs + ycb, urdf_rows + ycb_rows, gripper, config, args.slowest)
     print("Ferrari-Canny: qhull facets vs per-facet QP ...")
     fc = bench_ferrari_canny(ycb + urdfs, gripper, config)
     urdf_summary, ycb_summary = summarise(urdf_rows), summarise(ycb_rows)
@@ -182,6 +218,7 @@ def main() -> None:
         "random_urdfs": urdf_summary,
         "ycb": ycb_summary,
         "ferrari_canny": fc,
+        "slowest_vs_before": slowest,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1))
@@ -195,6 +232,12 @@ def main() -> None:
                 f"{s['ferrari_canny_evaluations_per_s']:.0f} FC evals/s, split {split}; "
                 f"labels: {json.dumps(s['labels'])}"
             )
+    for r in slowest:
+        print(
+            f"{r['name']}: {r['cpu_s_default']:.2f} s CPU; every step + full search "
+            f"{r['cpu_s_every_step_full_search']:.2f} s (x{r['speedup_vs_before']:.2f}), "
+            f"every step + staged {r['cpu_s_every_step_staged_search']:.2f} s"
+        )
     print(
         f"Ferrari-Canny {fc['ferrari_canny_ms_per_grasp']:.2f} ms/grasp vs per-facet QP "
         f"{fc['per_facet_qp_ms_per_grasp']:.1f} ms/grasp: x{fc['speed_ratio_qp_over_fast']:.0f}"

@@ -11,3 +11,8 @@ d_min_m: 0.010    # paper: 20 mm; low objects lying flat get no grasp at 20 mm i
 # fall-back depths every 2 mm (paper: 1 mm): D_min = 10 mm doubles the depth range, and on thin
 # objects (a marker: 541 majors x up to 30 depths) the 1 mm steps alone cost 10+ s per object
 supplementary_step_m: 0.002
+# at most 8 fall-back depths per major, spread from D_min to the deepest step (paper: every
+# step): a small object that fits every rotation (a strawberry: 537 majors x up to 17 depths)
+# spent most of its 23 s on fall-backs; with 8 it plans in under 10 s (docs/data.md)
+max_supplementary: 8
+

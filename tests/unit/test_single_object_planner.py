@@ -13,7 +13,8 @@ from graspnet2.geometry import GripperSpec
 from graspnet2.objects import ObjectMesh
 from graspnet2.planning import GraspDatabase, PlannerConfig, database_path, plan_object
 from graspnet2.planning.contacts import close_jaws
-from graspnet2.quality import score_grasps
+from graspnet2.planning.single_object import supplementary_steps
+from graspnet2.quality import GraspQualityConfig, score_grasps
 
 FAST = PlannerConfig(num_points=60, num_rotations=12)
 
@@ -142,3 +143,82 @@ def test_planner_config_validation() -> None:
         PlannerConfig(d_min_m=20.0)
     with pytest.raises(ValueError, match="negative_rule"):
         PlannerConfig(negative_rule="sometimes")
+
+
+def _smooth_blob() -> ObjectMesh:
+    """A 36 x 44 x 52 mm ellipsoid: curved everywhere, so most rotations fit and close, and the
+    staged search has ties, eliminations and fall-backs to get wrong."""
+    mesh = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+    mesh.apply_scale((0.018, 0.022, 0.026))
+    return ObjectMesh("blob", mesh)
+
+
+@pytest.mark.parametrize("rule", ["no_force_closure", "no_valid_rotation"])
+@pytest.mark.parametrize(
+    "make",
+    [_smooth_blob, lambda: ObjectMesh("slab", trimesh.creation.box(extents=(0.1, 0.1, 0.03)))],
+)
+def test_staged_quality_search_equals_the_full_search(rule, make) -> None:
+    """The staged search skips soft-finger hulls but must give the same database, bit for bit."""
+    obj = make()
+    config = PlannerConfig(num_points=80, num_rotations=12, negative_rule=rule)
+    staged = plan_object(obj, GripperSpec(), config, np.random.default_rng(3))
+    full = plan_object(obj, GripperSpec(), config, np.random.default_rng(3), search="all")
+    assert staged.num_major > 10 and staged.supp_offsets[-1] > 0
+    for name in GraspDatabase.__dataclass_fields__:
+        a, b = getattr(staged, name), getattr(full, name)
+        if isinstance(a, np.ndarray):
+            assert np.array_equal(a, b), name
+    t_staged, t_full = staged.meta["timings_s"], full.meta["timings_s"]
+    assert staged.meta["counts"] == full.meta["counts"]
+    # the point of it: fewer soft-finger hulls for the same answer
+    assert t_staged["num_soft_hulls"] < t_full["num_soft_hulls"]
+
+
+def test_staged_search_falls_back_to_the_full_one_where_the_score_needs_q_fc() -> None:
+    obj = _smooth_blob()
+    raw = PlannerConfig(
+        num_points=40, num_rotations=8, quality=GraspQualityConfig(score_mode="raw")
+    )
+    staged = plan_object(obj, GripperSpec(), raw, np.random.default_rng(0))
+    full = plan_object(obj, GripperSpec(), raw, np.random.default_rng(0), search="all")
+    assert np.array_equal(staged.major_score, full.major_score)
+    assert staged.meta["timings_s"]["num_soft_hulls"] == full.meta["timings_s"]["num_soft_hulls"]
+
+
+def test_supplementary_steps_spread_evenly_and_keep_both_ends() -> None:
+    steps = np.array([3, 17, 0, 8, 9])
+    owner, local = supplementary_steps(steps, 8)
+    assert np.array_equal(np.bincount(owner, minlength=5), [3, 8, 0, 8, 8])
+    for g, n in enumerate(steps):
+        mine = local[owner == g]
+        if n == 0:
+            continue
+        assert mine[0] == 0 and mine[-1] == n - 1  # D_min and the deepest step
+        assert np.all(np.diff(mine) >= 1)  # distinct, increasing
+        if n > 8:  # spread: no gap more than one step wider than another
+            gaps = np.diff(mine)
+            assert gaps.max() - gaps.min() <= 1
+    # None: every step
+    owner_all, local_all = supplementary_steps(steps, None)
+    assert len(owner_all) == steps.sum()
+    assert np.array_equal(local_all[owner_all == 1], np.arange(17))
+
+
+def test_max_supplementary_bounds_fall_backs_to_a_subset_of_the_full_grid() -> None:
+    obj = _smooth_blob()
+    base = dict(num_points=60, num_rotations=12, d_min_m=0.010, supplementary_step_m=0.002)
+    full = plan_object(obj, GripperSpec(), PlannerConfig(**base), np.random.default_rng(1))
+    capped = plan_object(
+        obj, GripperSpec(), PlannerConfig(**base, max_supplementary=3), np.random.default_rng(1)
+    )
+    # the majors do not depend on the fall-backs
+    assert np.array_equal(full.major_points, capped.major_points)
+    per_full, per_capped = np.diff(full.supp_offsets), np.diff(capped.supp_offsets)
+    assert per_capped.max() <= 3 and per_full.max() > 3
+    for g in range(capped.num_major):
+        a = capped.supp_depth[capped.supp_offsets[g] : capped.supp_offsets[g + 1]]
+        b = full.supp_depth[full.supp_offsets[g] : full.supp_offsets[g + 1]]
+        assert set(np.round(a, 9)) <= set(np.round(b, 9))
+    with pytest.raises(ValueError, match="max_supplementary"):
+        PlannerConfig(max_supplementary=1)

@@ -100,6 +100,37 @@ class _Hits:
         return first, touching, centroid, normal
 
 
+def _first_hits(
+    mesh: trimesh.Trimesh, origins: np.ndarray, directions: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """First hit of each ray: (triangle, ray index, location), as trimesh's ``intersects_id``
+    with ``multiple_hits=False, return_locations=True`` gives them.
+
+    With Embree, the same scene query and float64 plane-line step as trimesh's, without its
+    multi-hit bookkeeping and copies: measured 2x faster closing on millions of pad rays
+    (bench/single_object.py), the hits identical.
+    """
+    scene = getattr(mesh.ray, "_scene", None) if trimesh.ray.has_embree else None
+    if scene is None:  # rtree backend: trimesh's own path
+        return mesh.ray.intersects_id(
+            origins, directions, multiple_hits=False, return_locations=True
+        )
+    directions = trimesh.util.unitize(directions)
+    query = scene.run(origins, directions)
+    ray = np.flatnonzero(query != -1)
+    tri = query[ray]
+    normal = mesh.face_normals[tri]
+    d, o = directions[ray], origins[ray]
+    # trimesh.intersections.planes_lines, the same arithmetic in the same order
+    projection_ori = np.einsum("ij,ij->i", mesh.vertices[mesh.faces[tri, 0]] - o, normal)
+    projection_dir = np.einsum("ij,ij->i", d, normal)
+    valid = np.abs(projection_dir) > 1e-5  # near-parallel: trimesh drops these hits
+    distance = projection_ori[valid] / projection_dir[valid]
+    location = d[valid] * distance[:, None]
+    location += o[valid]
+    return tri[valid], ray[valid], location
+
+
 def _cast(mesh: trimesh.Trimesh, T: np.ndarray, offsets_yz: np.ndarray, opening: float) -> _Hits:
     """Cast the pad rays of K grasps.
 
@@ -127,9 +158,7 @@ def _cast(mesh: trimesh.Trimesh, T: np.ndarray, offsets_yz: np.ndarray, opening:
     normal = np.zeros((n, 3))
     exiting = np.zeros(n, dtype=bool)
     if n:
-        tri, ray, loc = mesh.ray.intersects_id(
-            flat_o, flat_d, multiple_hits=False, return_locations=True
-        )
+        tri, ray, loc = _first_hits(mesh, flat_o, flat_d)
         travel = np.einsum("ij,ij->i", loc - flat_o[ray], flat_d[ray])
         keep = travel <= opening + 1e-9
         tri, ray, loc, travel = tri[keep], ray[keep], loc[keep], travel[keep]

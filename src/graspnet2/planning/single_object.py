@@ -20,10 +20,18 @@ import trimesh
 
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.planning.contacts import ContactConfig, close_jaws
+from graspnet2.planning.contacts import ContactConfig
 from graspnet2.planning.database import GraspDatabase
+from graspnet2.planning.scoring import (
+    PlanningTimings,
+    QualitySearch,
+    Scoring,
+    fill_soft,
+    score_rotations,
+    score_supplementary,
+)
 from graspnet2.planning.sweep import ApproachSweep, SweepConfig, opening_vectors
-from graspnet2.quality import GraspQualityConfig, reference_quality, score_grasps
+from graspnet2.quality import GraspQualityConfig, reference_quality
 
 if TYPE_CHECKING:  # only a type: planning works on any object exposing the ObjectMesh fields
     from graspnet2.objects import ObjectMesh
@@ -42,6 +50,10 @@ class PlannerConfig:
         num_rotations: N_r rotations of r about n, over half a turn (36: 5 degree steps).
         d_min_m: D_min, the shallowest acceptable approach distance (20 mm).
         supplementary_step_m: depth step of supplementary grasps (1 mm).
+        max_supplementary: at most this many fall-back depths per major, spread evenly over
+            the steps from D_min to the deepest one below the major (both kept); None: every
+            step (the paper). Fall-backs are most of a small object's planning time: every
+            depth is a jaw closing and two hulls.
         density_kg_m3: object density for the mass (0.5 g/cm^3).
         torque_scale: Ferrari-Canny torque scale; None uses 1 / (largest distance from the
             centre of mass to a mesh vertex), so torques are unit-free and comparable to
@@ -56,6 +68,7 @@ class PlannerConfig:
     num_rotations: int = 36
     d_min_m: float = 0.020
     supplementary_step_m: float = 0.001
+    max_supplementary: int | None = None
     density_kg_m3: float = 500.0
     torque_scale: float | None = None
     negative_rule: NegativeRule = "no_force_closure"
@@ -70,6 +83,11 @@ class PlannerConfig:
             raise ValueError(f"d_min_m={self.d_min_m} must be in (0, 0.5) metres")
         if self.supplementary_step_m <= 0:
             raise ValueError("supplementary_step_m must be > 0")
+        if self.max_supplementary is not None and self.max_supplementary < 2:
+            raise ValueError(
+                f"max_supplementary={self.max_supplementary} must be >= 2 (D_min and the "
+                "deepest step) or null (every step)"
+            )
         if self.negative_rule not in ("no_force_closure", "no_valid_rotation"):
             raise ValueError(f"unknown negative_rule {self.negative_rule!r}")
 
@@ -77,17 +95,31 @@ class PlannerConfig:
         return asdict(self)
 
 
-@dataclass
-class PlanningTimings:
-    """Seconds spent per phase of one object's planning."""
+def supplementary_steps(
+    steps: np.ndarray, max_per_major: int | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Which depth steps of each major become fall-back candidates.
 
-    sampling: float = 0.0
-    sweep: float = 0.0
-    contacts: float = 0.0
-    quality: float = 0.0
-    total: float = 0.0
-    num_candidates: int = 0
-    num_quality_evaluations: int = 0
+    Args:
+        steps: (G,) number of depth steps below each major (step k is D_min + k * step).
+        max_per_major: at most this many per major, spread evenly with the first and last
+            kept (``round(linspace(0, n - 1, max))``: distinct, as n - 1 >= max - 1); None:
+            all.
+
+    Returns:
+        owner (S,) the major of each candidate and local (S,) its step index, grouped by owner.
+    """
+    if max_per_major is None:
+        kept = steps
+    else:
+        kept = np.minimum(steps, max_per_major)
+    owner = np.repeat(np.arange(len(steps)), kept)
+    j = np.arange(len(owner)) - np.repeat(np.cumsum(kept) - kept, kept)  # rank within owner
+    n = steps[owner]
+    m = kept[owner]
+    spread = np.floor(j * (n - 1) / np.maximum(m - 1, 1) + 0.5).astype(int)
+    local = np.where(n > m, spread, j)
+    return owner, local.astype(int)
 
 
 def sweep_samples(
@@ -99,49 +131,13 @@ def sweep_samples(
     return np.concatenate([np.asarray(samples), np.asarray(mesh.vertices)], axis=0)
 
 
-def _evaluate(
-    mesh: trimesh.Trimesh,
-    grasps: GraspBatch,
-    gripper: GripperSpec,
-    config: PlannerConfig,
-    center: np.ndarray,
-    torque_scale: float,
-    q_ref: float | None,
-    timings: PlanningTimings,
-) -> dict[str, np.ndarray]:
-    t0 = time.perf_counter()
-    contacts = close_jaws(mesh, grasps, gripper, config.contacts)
-    t1 = time.perf_counter()
-    K = len(grasps)
-    q_fc = np.zeros(K)
-    q_c = np.zeros(K)
-    score = np.zeros(K)
-    ok = np.flatnonzero(contacts.valid)
-    if len(ok):
-        quality = score_grasps(
-            contacts.points[ok], contacts.normals[ok], center, torque_scale, config.quality, q_ref
-        )
-        q_fc[ok] = quality.q_fc
-        q_c[ok] = quality.q_c
-        score[ok] = quality.score
-    t2 = time.perf_counter()
-    timings.contacts += t1 - t0
-    timings.quality += t2 - t1
-    timings.num_quality_evaluations += len(ok)
-    return {
-        "valid": contacts.valid,
-        "width": contacts.width,
-        "q_fc": q_fc,
-        "q_c": q_c,
-        "score": score,
-    }
-
-
 def plan_object(
     obj: ObjectMesh,
     gripper: GripperSpec,
     config: PlannerConfig,
     rng: np.random.Generator,
+    *,
+    search: QualitySearch = "staged",
 ) -> GraspDatabase:
     """Plan the grasp database of one object (paper IV.A).
 
@@ -150,6 +146,9 @@ def plan_object(
         gripper: the gripper.
         config: planner constants.
         rng: the only source of randomness (surface sampling).
+        search: "staged" (default) builds the soft-finger hull only where a grasp can still
+            be a major or a kept fall-back; "all" scores every candidate fully, the
+            reference it must equal (``planning.scoring``; tests and benchmarks).
 
     Returns:
         The object's GraspDatabase, with counts and per-phase timings in ``meta``.
@@ -192,7 +191,10 @@ def plan_object(
     pi, ri = np.nonzero(rotation_valid)
     timings.num_candidates = len(pi)
     candidates = GraspBatch(points[pi], normals[pi], openings[pi, ri], d_deepest[pi, ri])
-    result = _evaluate(mesh, candidates, gripper, config, center, torque_scale, q_ref, timings)
+    scoring = Scoring(
+        mesh, gripper, config.contacts, config.quality, center, torque_scale, q_ref, search
+    )
+    result = score_rotations(scoring, candidates, pi, N, timings)
 
     # --- major grasp per point: best score (ties: larger Q_c, then the shallower rotation index)
     score_grid = np.full((N, R), -1.0)
@@ -219,12 +221,11 @@ def plan_object(
 
     # --- supplementary grasps every step from D_min up to (excluding) the major depth
     step = config.supplementary_step_m
-    counts = np.maximum(0, np.ceil((major.depth - config.d_min_m) / step - 1e-9).astype(int))
-    owner = np.repeat(np.arange(len(major)), counts)
-    local = np.concatenate([np.arange(c) for c in counts]) if len(counts) else np.zeros(0, int)
+    steps = np.maximum(0, np.ceil((major.depth - config.d_min_m) / step - 1e-9).astype(int))
+    owner, local = supplementary_steps(steps, config.max_supplementary)
     supp_depth = config.d_min_m + step * local
     supp = GraspBatch(major.points[owner], major.approach[owner], major.opening[owner], supp_depth)
-    supp_result = _evaluate(mesh, supp, gripper, config, center, torque_scale, q_ref, timings)
+    supp_result = score_supplementary(scoring, supp, timings)
     keep = supp_result["valid"] & (supp_result["q_c"] > 0.0)
     # sort: by owner, then descending score (then descending Q_c)
     order = np.lexsort((-supp_result["q_c"], -supp_result["score"], owner))
@@ -235,6 +236,8 @@ def plan_object(
     negative = np.flatnonzero(~is_major)
     timings.total = time.perf_counter() - t_start
     major_res = {k: v[rows] for k, v in result.items()}
+    # staged: a major without force closure (negative_rule="no_valid_rotation") has no Q_fc yet
+    major_res["q_fc"] = fill_soft(scoring, major, major_res["q_fc"], timings)
     meta = {
         "object_source": str(obj.source),
         # the load-time rescaling to fit the gripper (1.0: the set's own size) and the result

@@ -9,8 +9,11 @@ from graspnet2.quality.ferrari_canny import (
 from graspnet2.quality.labels import (
     GraspQuality,
     GraspQualityConfig,
+    closure_scores,
     reference_quality,
     score_grasps,
+    soft_q_fc,
+    stages_quality,
 )
 from graspnet2.quality.prefilter import two_contact_prefilter
 
@@ -21,7 +24,10 @@ __all__ = [
     "ferrari_canny",
     "ferrari_canny_no_torsion",
     "ferrari_canny_per_facet_qp",
+    "closure_scores",
     "reference_quality",
     "score_grasps",
+    "soft_q_fc",
+    "stages_quality",
     "two_contact_prefilter",
 ]

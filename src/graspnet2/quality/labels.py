@@ -208,3 +208,72 @@ def score_grasps(
     if config.normalize:
         score = np.clip(score / q_ref, 0.0, 1.0)
     return GraspQuality(q_fc=q_fc, q_b=q_b, q_c=q_c, score=score)
+
+
+def stages_quality(config: GraspQualityConfig) -> bool:
+    """Whether ``closure_scores`` + ``soft_q_fc`` can replace ``score_grasps`` for ``config``.
+
+    With ``score_mode="no_torsion"`` and ``require_antipodal`` the score is a function of the
+    hard-contact epsilon alone, gated by the soft-finger Q_fc > 0: the expensive 6-D hull is
+    then needed only where a grasp can still win (planning's major selection).
+    """
+    return config.score_mode == "no_torsion" and config.require_antipodal
+
+
+def closure_scores(
+    points: np.ndarray,
+    normals: np.ndarray,
+    center: np.ndarray,
+    torque_scale: float,
+    config: GraspQualityConfig,
+    q_ref: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The hard-contact epsilon of K grasps and the score each gets IF its Q_fc > 0.
+
+    For a config where ``stages_quality`` holds, ``score_grasps`` gives ``score = s`` where
+    ``q_fc > 0`` and 0 elsewhere, and ``q_b = (hard > 0) & (q_fc > 0)``: a grasp with
+    ``hard == 0`` has ``q_b = q_c = score = 0`` whatever its Q_fc. Same arguments as
+    ``score_grasps``.
+
+    Returns:
+        hard (K,) ``ferrari_canny_no_torsion`` values and s (K,) conditional scores.
+
+    Raises:
+        GraspQualityError: for a config ``stages_quality`` rejects, or a bad q_ref.
+    """
+    if not stages_quality(config):
+        raise GraspQualityError(
+            "closure_scores needs score_mode='no_torsion' and require_antipodal=True"
+        )
+    if config.normalize and (q_ref is None or not np.isfinite(q_ref) or q_ref <= 0):
+        raise GraspQualityError(
+            f"config.normalize needs q_ref > 0 (see reference_quality), got {q_ref}"
+        )
+    hard = ferrari_canny_no_torsion(
+        points, normals, center, config.mu, config.num_cone_edges, torque_scale
+    )
+    # the same arithmetic as score_grasps (q_b * value, then / q_ref and clip), so the values
+    # are bit-identical
+    score = (hard > 0).astype(np.float64) * hard
+    if config.normalize:
+        score = np.clip(score / q_ref, 0.0, 1.0)
+    return hard, score
+
+
+def soft_q_fc(
+    points: np.ndarray,
+    normals: np.ndarray,
+    center: np.ndarray,
+    torque_scale: float,
+    config: GraspQualityConfig,
+) -> np.ndarray:
+    """Q_fc (soft fingers, paper eq. 3) of K grasps with ``config``'s friction model."""
+    return ferrari_canny(
+        points,
+        normals,
+        center,
+        config.mu,
+        config.num_cone_edges,
+        torque_scale,
+        config.soft_finger_radius,
+    )
