@@ -129,3 +129,24 @@ def test_curved_surface_is_touched_at_its_widest_point() -> None:
     assert refined.width[0] == pytest.approx(0.018, abs=2e-4)
     coarse_tilt = np.degrees(np.arcsin(np.abs(coarse_only.normals[0, :, 2])))
     assert np.all(coarse_tilt > 5.0)
+
+
+def test_direct_embree_hits_equal_trimesh_intersects_id(monkeypatch) -> None:
+    """Closing casts on trimesh's Embree scene itself; without Embree it takes trimesh's own
+    ``intersects_id``. Both must give the same contacts on a curved, many-faced mesh."""
+    mesh = trimesh.creation.icosphere(subdivisions=3, radius=0.02)
+    rng = np.random.default_rng(0)
+    normals = rng.normal(size=(200, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    points = 0.02 * normals
+    opening = np.cross(normals, rng.normal(size=(200, 3)))
+    opening /= np.linalg.norm(opening, axis=1, keepdims=True)
+    grasps = GraspBatch(points, normals, opening, np.full(200, 0.015))
+    direct = close_jaws(mesh, grasps, GripperSpec(), ContactConfig())
+    monkeypatch.setattr(trimesh.ray, "has_embree", False)
+    through_trimesh = close_jaws(mesh, grasps, GripperSpec(), ContactConfig())
+    assert direct.valid.sum() > 150
+    assert np.array_equal(direct.valid, through_trimesh.valid)
+    np.testing.assert_allclose(direct.points, through_trimesh.points, atol=1e-12)
+    np.testing.assert_allclose(direct.normals, through_trimesh.normals, atol=1e-12)
+    np.testing.assert_allclose(direct.width, through_trimesh.width, atol=1e-12)
