@@ -3,6 +3,7 @@ num_points: 300            # N sampled surface points
 num_rotations: 36          # N_r rotations of r about n over half a turn (gripper symmetry)
 d_min_m: 0.020             # D_min
 supplementary_step_m: 0.001
+supplementary_min_depth_m: null   # shallowest fall-back (null: D_min, the paper)
 max_supplementary: null   # fall-back depths per major (null: every step, the paper)
 density_kg_m3: 500.0       # 0.5 g/cm^3
 torque_scale: null         # null: 1 / (largest distance from the centre of mass to a vertex)

@@ -222,3 +222,25 @@ def test_max_supplementary_bounds_fall_backs_to_a_subset_of_the_full_grid() -> N
         assert set(np.round(a, 9)) <= set(np.round(b, 9))
     with pytest.raises(ValueError, match="max_supplementary"):
         PlannerConfig(max_supplementary=1)
+
+
+def test_fall_back_floor_keeps_majors_and_drops_only_shallower_fall_backs() -> None:
+    obj = ObjectMesh("brick", trimesh.creation.box(extents=(0.03, 0.04, 0.05)))
+    base = dict(num_points=60, num_rotations=12, d_min_m=0.010, supplementary_step_m=0.002)
+    full = plan_object(obj, GripperSpec(), PlannerConfig(**base), np.random.default_rng(1))
+    floored = plan_object(
+        obj,
+        GripperSpec(),
+        PlannerConfig(**base, supplementary_min_depth_m=0.016),
+        np.random.default_rng(1),
+    )
+    assert np.array_equal(full.major_depth, floored.major_depth)
+    assert full.supp_depth.min() < 0.016 - 1e-9
+    assert floored.supp_depth.min() >= 0.016 - 1e-9
+    # exactly the full plan's fall-backs at or below the floor's depth, per major
+    for g in range(full.num_major):
+        a = full.supp_depth[full.supp_offsets[g] : full.supp_offsets[g + 1]]
+        b = floored.supp_depth[floored.supp_offsets[g] : floored.supp_offsets[g + 1]]
+        assert sorted(np.round(a[a >= 0.016 - 1e-9], 9)) == sorted(np.round(b, 9))
+    with pytest.raises(ValueError, match="supplementary_min_depth_m"):
+        PlannerConfig(d_min_m=0.02, supplementary_min_depth_m=0.01)

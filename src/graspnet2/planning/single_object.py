@@ -50,6 +50,9 @@ class PlannerConfig:
         num_rotations: N_r rotations of r about n, over half a turn (36: 5 degree steps).
         d_min_m: D_min, the shallowest acceptable approach distance (20 mm).
         supplementary_step_m: depth step of supplementary grasps (1 mm).
+        supplementary_min_depth_m: the shallowest fall-back depth; None: D_min (the paper).
+            Majors still go down to D_min (a low object lying flat has no deeper grasp),
+            but a fall-back that shallow mostly slides out of the fingers when executed.
         max_supplementary: at most this many fall-back depths per major, spread evenly over
             the steps from D_min to the deepest one below the major (both kept); None: every
             step (the paper). Fall-backs are most of a small object's planning time: every
@@ -68,6 +71,7 @@ class PlannerConfig:
     num_rotations: int = 36
     d_min_m: float = 0.020
     supplementary_step_m: float = 0.001
+    supplementary_min_depth_m: float | None = None
     max_supplementary: int | None = None
     density_kg_m3: float = 500.0
     torque_scale: float | None = None
@@ -83,6 +87,12 @@ class PlannerConfig:
             raise ValueError(f"d_min_m={self.d_min_m} must be in (0, 0.5) metres")
         if self.supplementary_step_m <= 0:
             raise ValueError("supplementary_step_m must be > 0")
+        floor = self.supplementary_min_depth_m
+        if floor is not None and not self.d_min_m <= floor < 0.5:
+            raise ValueError(
+                f"supplementary_min_depth_m={floor} must be in [d_min_m={self.d_min_m}, 0.5) "
+                "metres or null (D_min)"
+            )
         if self.max_supplementary is not None and self.max_supplementary < 2:
             raise ValueError(
                 f"max_supplementary={self.max_supplementary} must be >= 2 (D_min and the "
@@ -219,11 +229,17 @@ def plan_object(
         else GraspBatch(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
     )
 
-    # --- supplementary grasps every step from D_min up to (excluding) the major depth
+    # --- supplementary grasps every step from D_min (or the fall-back floor) up to (excluding)
+    # the major depth
     step = config.supplementary_step_m
-    steps = np.maximum(0, np.ceil((major.depth - config.d_min_m) / step - 1e-9).astype(int))
+    floor = (
+        config.d_min_m
+        if config.supplementary_min_depth_m is None
+        else config.supplementary_min_depth_m
+    )
+    steps = np.maximum(0, np.ceil((major.depth - floor) / step - 1e-9).astype(int))
     owner, local = supplementary_steps(steps, config.max_supplementary)
-    supp_depth = config.d_min_m + step * local
+    supp_depth = floor + step * local
     supp = GraspBatch(major.points[owner], major.approach[owner], major.opening[owner], supp_depth)
     supp_result = score_supplementary(scoring, supp, timings)
     keep = supp_result["valid"] & (supp_result["q_c"] > 0.0)
