@@ -16,6 +16,7 @@ from graspnet2.quality import (
     ferrari_canny_no_torsion,
     reference_quality,
     score_grasps,
+    score_grasps_lazily,
 )
 from graspnet2.quality.labels import pinch_contacts
 
@@ -158,3 +159,26 @@ def test_non_antipodal_soft_closure_is_not_labelled_graspable() -> None:
     assert strict.q_fc[0] > 0 and literal.q_fc[0] == strict.q_fc[0]
     assert strict.q_b[0] == 0.0 and strict.q_c[0] == 0.0 and strict.score[0] == 0.0
     assert literal.q_b[0] == 1.0 and literal.q_c[0] == literal.q_fc[0]
+
+
+@pytest.mark.parametrize("require_antipodal", [True, False])
+def test_lazy_scoring_equals_score_grasps_with_fewer_soft_hulls(require_antipodal, monkeypatch):
+    points, normals = _grasps(np.random.default_rng(5), num=80)
+    config = GraspQualityConfig(require_antipodal=require_antipodal)
+    q_ref = reference_quality(np.zeros(3), TS, WIDTH, config)
+    eager = score_grasps(points, normals, np.zeros(3), TS, config, q_ref)
+    calls = []
+    real = labels_module.ferrari_canny
+    monkeypatch.setattr(
+        labels_module, "ferrari_canny", lambda p, *a: calls.append(len(p)) or real(p, *a)
+    )
+    lazy = score_grasps_lazily(points, normals, np.zeros(3), TS, config, q_ref)
+    assert 0 < eager.q_b.sum() < 80  # both verdicts occur
+    for name in ("q_b", "q_c", "score"):
+        assert np.array_equal(getattr(lazy, name), getattr(eager, name)), name
+    known = np.isfinite(lazy.q_fc)
+    assert np.array_equal(lazy.q_fc[known], eager.q_fc[known])
+    if require_antipodal:  # soft hulls only where the hard contacts close
+        assert sum(calls) == known.sum() < 80
+    else:  # the score needs Q_fc of every grasp: score_grasps itself
+        assert known.all()

@@ -51,7 +51,7 @@ from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects import ObjectMesh
 from graspnet2.planning.contacts import ContactConfig, close_jaws
 from graspnet2.planning.scene_grasps import SceneCollisionChecker, SceneGraspConfig, SceneObject
-from graspnet2.quality import GraspQualityConfig, reference_quality, score_grasps
+from graspnet2.quality import GraspQualityConfig, reference_quality, score_grasps_lazily
 
 log = logging.getLogger(__name__)
 
@@ -331,7 +331,7 @@ class GraspChecker:
             travel[rows[ok], i, 0] = (half - x[:, :C]).min(axis=1)
             travel[rows[ok], i, 1] = (half + x[:, C:]).min(axis=1)
             center, ts, q_ref = self._per_object[i]
-            quality = score_grasps(
+            quality = score_grasps_lazily(
                 contacts.points[ok], contacts.normals[ok], center, ts, cfg.quality, q_ref
             )
             pair_qc[rows[ok], i] = quality.q_c

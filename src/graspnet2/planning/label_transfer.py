@@ -32,7 +32,7 @@ from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.planning.contacts import ContactConfig, close_jaws
 from graspnet2.planning.scene_grasps import SceneCollisionChecker, SceneGrasps
-from graspnet2.quality import GraspQualityConfig, score_grasps
+from graspnet2.quality import GraspQualityConfig, score_grasps_lazily
 
 
 @dataclass(frozen=True)
@@ -295,7 +295,7 @@ def check_reanchored(
         ok = np.flatnonzero(contacts.valid)
         if not len(ok):
             continue
-        quality = score_grasps(
+        quality = score_grasps_lazily(
             contacts.points[ok],
             contacts.normals[ok],
             obj.center_of_mass,

@@ -28,6 +28,7 @@ from graspnet2.quality import (
     GraspQualityConfig,
     closure_scores,
     score_grasps,
+    score_grasps_lazily,
     soft_q_fc,
     stages_quality,
 )
@@ -152,22 +153,30 @@ def score_supplementary(
 ) -> dict[str, np.ndarray]:
     """Close and score fall-back grasps: exact where Q_c > 0 (the ones a database keeps).
 
-    Staged, Q_fc is built only where the hard contacts close (elsewhere Q_c = score = 0 and
-    ``q_fc`` is NaN: not computed, and never stored).
+    Staged, Q_fc is built only where the hard contacts close (``score_grasps_lazily``;
+    elsewhere Q_c = score = 0 and ``q_fc`` is NaN: not computed, and never stored).
     """
     if not scoring.staged:
         return score_all(scoring, grasps, timings)
     contacts = scoring.close(grasps, timings)
     result = _empty_result(contacts)
-    hard, cond = _closure_scores(scoring, contacts, timings)
-    result["q_fc"][:] = np.nan
-    result["q_fc"][~contacts.valid] = 0.0
-    rows = np.flatnonzero(hard > 0)
-    q_fc = scoring.soft(contacts, rows, timings)
-    result["q_fc"][rows] = q_fc
-    closed = q_fc > 0
-    result["q_c"][rows] = np.where(closed, q_fc, 0.0)
-    result["score"][rows] = np.where(closed, cond[rows], 0.0)
+    ok = np.flatnonzero(contacts.valid)
+    t0 = time.perf_counter()
+    if len(ok):
+        quality = score_grasps_lazily(
+            contacts.points[ok],
+            contacts.normals[ok],
+            scoring.center,
+            scoring.torque_scale,
+            scoring.quality,
+            scoring.q_ref,
+        )
+        result["q_fc"][ok] = quality.q_fc
+        result["q_c"][ok] = quality.q_c
+        result["score"][ok] = quality.score
+        timings.num_soft_hulls += int(np.isfinite(quality.q_fc).sum())
+    timings.quality += time.perf_counter() - t0
+    timings.num_quality_evaluations += len(ok)
     return result
 
 

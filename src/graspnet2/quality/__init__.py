@@ -12,6 +12,7 @@ from graspnet2.quality.labels import (
     closure_scores,
     reference_quality,
     score_grasps,
+    score_grasps_lazily,
     soft_q_fc,
     stages_quality,
 )
@@ -27,6 +28,7 @@ __all__ = [
     "closure_scores",
     "reference_quality",
     "score_grasps",
+    "score_grasps_lazily",
     "soft_q_fc",
     "stages_quality",
     "two_contact_prefilter",

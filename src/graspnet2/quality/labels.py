@@ -277,3 +277,37 @@ def soft_q_fc(
         torque_scale,
         config.soft_finger_radius,
     )
+
+
+def score_grasps_lazily(
+    points: np.ndarray,
+    normals: np.ndarray,
+    center: np.ndarray,
+    torque_scale: float,
+    config: GraspQualityConfig,
+    q_ref: float | None = None,
+) -> GraspQuality:
+    """``score_grasps``, with the soft-finger hull built only where the hard contacts close.
+
+    Where ``stages_quality(config)`` holds, q_b, q_c and score equal ``score_grasps``' exactly
+    and ``q_fc`` is NaN where the hard contacts are not in force closure (there q_c and the
+    score are 0 whatever Q_fc is); otherwise it is ``score_grasps``. For callers that need the
+    labels, not Q_fc everywhere (label transfer, the analytic grasp check, fall-backs).
+    """
+    if not stages_quality(config):
+        return score_grasps(points, normals, center, torque_scale, config, q_ref)
+    hard, cond = closure_scores(points, normals, center, torque_scale, config, q_ref)
+    rows = np.flatnonzero(hard > 0)
+    q_fc = np.full(len(hard), np.nan)
+    if len(rows):
+        q_fc[rows] = soft_q_fc(
+            np.asarray(points)[rows], np.asarray(normals)[rows], center, torque_scale, config
+        )
+    closed = np.zeros(len(hard), dtype=bool)
+    closed[rows] = q_fc[rows] > 0
+    return GraspQuality(
+        q_fc=q_fc,
+        q_b=closed.astype(np.float64),
+        q_c=np.where(closed, q_fc, 0.0),
+        score=np.where(closed, cond, 0.0),
+    )
