@@ -186,3 +186,25 @@ def test_values_that_fit() -> None:
     assert value_matches(None, int, default=None)
     assert value_matches("/a/path", Path)
     assert not value_matches(None, int)
+
+
+def test_resume_accepts_a_record_from_before_an_option_with_null_default(tmp_path) -> None:
+    """A record written before a planner option existed matches the option at null (off),
+    but not the option switched on."""
+    import json
+
+    from graspnet2.pipelines.config import check_resume_settings
+
+    record = tmp_path / "_settings.json"
+    old = {"seed": 0, "planner": {"num_points": 300, "torque_scale": None}}
+    record.write_text(json.dumps(old))
+    with_null = {"seed": 0, "planner": {**old["planner"], "max_supplementary": None}}
+    check_resume_settings(record, with_null, overwrite=False)  # no error
+    switched_on = {"seed": 0, "planner": {**old["planner"], "max_supplementary": 8}}
+    with pytest.raises(ConfigError, match=r"changed: \['planner'\]"):
+        check_resume_settings(record, switched_on, overwrite=False)
+    # a real null -> value change is still one
+    record.write_text(json.dumps(old))
+    scaled = {"seed": 0, "planner": {"num_points": 300, "torque_scale": 20.0}}
+    with pytest.raises(ConfigError, match="other settings"):
+        check_resume_settings(record, scaled, overwrite=False)

@@ -419,6 +419,15 @@ def _suggest(keys: list[str], valid: Any) -> str:
     return f" (did you mean {', '.join(close)}?)" if close else ""
 
 
+def _without_nulls(value: Any) -> Any:
+    """``value`` with every null-valued mapping key dropped, recursively."""
+    if isinstance(value, dict):
+        return {k: _without_nulls(v) for k, v in value.items() if v is not None}
+    if isinstance(value, list):
+        return [_without_nulls(v) for v in value]
+    return value
+
+
 def check_resume_settings(path: Any, fingerprint: dict[str, Any], overwrite: bool) -> None:
     """Refuse to resume into outputs made with other settings; record the settings at ``path``.
 
@@ -439,9 +448,13 @@ def check_resume_settings(path: Any, fingerprint: dict[str, Any], overwrite: boo
             previous = json.loads(path.read_text())
         except (OSError, ValueError):
             previous = None  # a damaged record: the outputs' own checks still apply
-        if isinstance(previous, dict) and previous != current:
+        # an option added later with null (its "off" value) made the same outputs as a record
+        # from before the option existed
+        if isinstance(previous, dict) and _without_nulls(previous) != _without_nulls(current):
             changed = sorted(
-                k for k in set(current) | set(previous) if previous.get(k) != current.get(k)
+                k
+                for k in set(current) | set(previous)
+                if _without_nulls(previous.get(k)) != _without_nulls(current.get(k))
             )
             raise ConfigError(
                 f"{path.parent} was made with other settings (changed: {changed}); resuming "
