@@ -11,8 +11,9 @@ d_min_m: 0.010    # paper: 20 mm; low objects lying flat get no grasp at 20 mm i
 # fall-back depths every 2 mm (paper: 1 mm): D_min = 10 mm doubles the depth range, and on thin
 # objects (a marker: 541 majors x up to 30 depths) the 1 mm steps alone cost 10+ s per object
 supplementary_step_m: 0.002
-# at most 8 fall-back depths per major, spread from D_min to the deepest step (paper: every
+# at most 12 fall-back depths per major, spread from D_min to the deepest step (paper: every
 # step): a small object that fits every rotation (a strawberry: 537 majors x up to 17 depths)
-# spent most of its 23 s on fall-backs; with 8 it plans in under 10 s (docs/data.md)
-max_supplementary: 8
-
+# spent most of its time on fall-backs. 12 plans it in 8.9 CPU s (every step: 10.7 s, load 4)
+# and the label oracle removes as many objects as with every step (79.2 %; 8: 77.4 %),
+# docs/data.md
+max_supplementary: 12
