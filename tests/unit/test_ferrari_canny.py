@@ -314,3 +314,32 @@ def test_quality_imports_no_heavy_stack():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
+
+
+def test_direct_qhull_engine_gives_convex_hull_equations() -> None:
+    """hull.qhull_equations skips ConvexHull's object but must return its facet equations,
+    for both qhull option sets the epsilon uses, and raise QhullError where it does."""
+    from scipy.spatial import QhullError
+
+    from graspnet2.quality.hull import FAST_OPTIONS, SAFE_OPTIONS, qhull_equations
+
+    rng = np.random.default_rng(2)
+    points = np.zeros((60, 2, 3))
+    points[:, 0, 0], points[:, 1, 0] = -0.02, 0.02
+    points += rng.normal(0.0, 0.002, points.shape)
+    normals = np.zeros((60, 2, 3))
+    normals[:, 0, 0], normals[:, 1, 0] = -1.0, 1.0
+    normals += rng.normal(0.0, 0.1, normals.shape)
+    normals /= np.linalg.norm(normals, axis=-1, keepdims=True)
+    wrenches = np.ascontiguousarray(
+        grasp_wrenches(points, -normals, np.zeros(3), 0.2, 8, 30.0, 0.005)
+    )
+    for w in wrenches:
+        for options in (FAST_OPTIONS, SAFE_OPTIONS):
+            assert np.array_equal(
+                qhull_equations(w, options), ConvexHull(w, qhull_options=options).equations
+            )
+    flat = np.zeros((10, 6))
+    flat[:, :5] = rng.normal(size=(10, 5))  # lower-dimensional: qhull refuses it
+    with pytest.raises(QhullError):
+        qhull_equations(flat, SAFE_OPTIONS)

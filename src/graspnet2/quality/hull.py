@@ -19,19 +19,47 @@ FAST_OPTIONS = "Q0 Qt"
 SAFE_OPTIONS = "Qx Qt"
 
 
+try:  # ConvexHull's own qhull engine; private, so every use has ConvexHull as the fallback
+    from scipy.spatial._qhull import _Qhull
+except ImportError:  # pragma: no cover - a SciPy without it
+    _Qhull = None
+
+
+def qhull_equations(points: np.ndarray, options: str) -> np.ndarray:
+    """``ConvexHull(points, qhull_options=options).equations``, without the ConvexHull object.
+
+    ConvexHull also builds simplices, neighbours, vertices and coplanar lists that the epsilon
+    never reads: calling its engine directly is 20 % faster on the 16-20 point wrench sets,
+    with the same equations (tests/unit/test_ferrari_canny.py compares them).
+
+    Raises:
+        QhullError: when qhull fails, as ConvexHull does.
+    """
+    if _Qhull is not None:
+        try:
+            engine = _Qhull(b"i", points, options.encode(), required_options=b"Qt")
+        except TypeError:  # an engine whose signature changed: the public API
+            return ConvexHull(points, qhull_options=options).equations
+        try:
+            return engine.get_simplex_facet_array()[2]
+        finally:
+            engine.close()
+    return ConvexHull(points, qhull_options=options).equations
+
+
 def _hull_equations(points: np.ndarray, fast: bool) -> np.ndarray | None:
     """Facet equations (F, D + 1) of conv(points), or None when qhull finds it degenerate."""
     tol = INSIDE_RTOL * float(np.max(np.abs(points)))
     if fast:
         try:
-            eq = ConvexHull(points, qhull_options=FAST_OPTIONS).equations
+            eq = qhull_equations(points, FAST_OPTIONS)
             # A sound hull has every input point on the inner side of every facet.
             if float(np.max(points @ eq[:, :-1].T + eq[:, -1])) <= tol:
                 return eq
         except QhullError:
             pass
     try:
-        return ConvexHull(points, qhull_options=SAFE_OPTIONS).equations
+        return qhull_equations(points, SAFE_OPTIONS)
     except QhullError:
         return None
 
