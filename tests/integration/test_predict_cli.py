@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +20,7 @@ from graspnet2.inference import (
 from graspnet2.pipelines.config import ConfigError
 from graspnet2.pipelines.paths import CONFIG_DIR
 from graspnet2.pipelines.predict import run
+from tests.apps import run_app
 
 REPO = Path(__file__).resolve().parents[2]
 TINY = REPO / "conf" / "model" / "tiny.yaml"
@@ -255,19 +254,13 @@ def test_a_file_that_is_not_a_checkpoint_is_named_without_unsafe_advice(
 
 def test_the_hydra_app_runs(checkpoint, cloud_file, tmp_path) -> None:
     out = tmp_path / "cli"
-    result = subprocess.run(
-        [
-            sys.executable,
-            str(REPO / "predict.py"),
-            f"checkpoint={checkpoint}",
-            f"input={cloud_file}",
-            f"out={out}",
-            f"paths.output_dir={tmp_path / 'runs'}",
-            *FAST,
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
+    result = run_app(
+        REPO / "predict.py",
+        f"checkpoint={checkpoint}",
+        f"input={cloud_file}",
+        f"out={out}",
+        f"paths.output_dir={tmp_path / 'runs'}",
+        *FAST,
     )
     assert result.returncode == 0, result.stderr[-2000:]
     assert len(GraspSet.load(out / "grasps.npz")) > 0
@@ -308,13 +301,13 @@ def test_a_checkpoint_written_by_train_py(cloud_file, tmp_path) -> None:
     assert metrics["num_grasps"] > 0
     # the release export reads it with the safe loader (RNG states and hparams included)
     release = tmp_path / "release.ckpt"
-    export = [sys.executable, str(REPO / "scripts" / "export_checkpoint.py")]
-    done = subprocess.run([*export, str(ckpt), str(release)], capture_output=True, text=True)
+    export = REPO / "scripts" / "export_checkpoint.py"
+    done = run_app(export, ckpt, release)
     assert done.returncode == 0, done.stderr[-2000:]
     torch.load(release, weights_only=True)
     junk = tmp_path / "run" / "checkpoints" / "junk.ckpt"
     junk.write_text("not a checkpoint")
-    bad = subprocess.run([*export, str(junk), str(release)], capture_output=True, text=True)
+    bad = run_app(export, junk, release)
     assert bad.returncode != 0 and "Traceback" not in bad.stderr
     assert "is not a PyTorch checkpoint" in bad.stderr
     torch.load(release, weights_only=True)  # the earlier release is untouched

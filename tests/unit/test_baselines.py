@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
 
 import lightning as L
 import numpy as np
@@ -54,6 +53,7 @@ from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.geometry.normals import oriented_normals
 from tests.conftest import random_rotation
+from tests.import_probe import packages_loaded_by
 
 GRIPPER = GripperSpec()
 PX = 0.002
@@ -438,14 +438,9 @@ def test_a_few_training_steps_lower_the_loss_and_the_checkpoint_builds_a_planner
 
 
 def test_baseline_networks_and_planners_do_not_import_lightning() -> None:
-    import subprocess
-
-    code = (
-        "import sys, graspnet2.baselines.networks, graspnet2.baselines.planners; "
-        "bad = [m for m in ('lightning', 'hydra', 'pybullet') if m in sys.modules]; "
-        "assert not bad, bad"
-    )
-    subprocess.run([sys.executable, "-c", code], check=True)
+    modules = ["graspnet2.baselines.networks", "graspnet2.baselines.planners"]
+    forbidden = {"lightning", "hydra", "pybullet"}
+    assert not (forbidden & packages_loaded_by(modules, forbidden))
 
 
 def test_every_baseline_kind_has_a_network_and_a_planner_kind() -> None:

@@ -5,12 +5,11 @@ each low package may load, checked by importing it afresh."""
 from __future__ import annotations
 
 import ast
-import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+
+from tests.import_probe import packages_loaded_by
 
 try:
     import tomllib
@@ -202,13 +201,14 @@ FORBIDDEN = {
 
 @pytest.mark.parametrize("module", sorted(FORBIDDEN))
 def test_module_does_not_import(module: str) -> None:
-    code = (
-        f"import importlib, json, sys; importlib.import_module({module!r}); "
-        "print(json.dumps(sorted({m.split('.')[0] for m in sys.modules})))"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    loaded = set(json.loads(out.stdout.strip().splitlines()[-1]))
+    loaded = packages_loaded_by(module, FORBIDDEN[module])
     assert not (FORBIDDEN[module] & loaded), f"{module} imports {FORBIDDEN[module] & loaded}"
+
+
+def test_the_import_probe_sees_what_a_module_loads() -> None:
+    """The probe finds a forbidden package that the module imports (it is never preloaded)."""
+    assert "trimesh" in packages_loaded_by("graspnet2.objects", {"trimesh"})
+    assert "pybullet" in packages_loaded_by("graspnet2.sim", {"pybullet"})
 
 
 def test_only_pipelines_instantiate_configs(repo_root) -> None:
@@ -239,6 +239,4 @@ def test_only_sim_imports_pybullet(repo_root) -> None:
 
 
 def test_data_never_imports_pybullet() -> None:
-    code = "import graspnet2.data, sys; print('pybullet' in sys.modules)"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip().splitlines()[-1] == "False"
+    assert "pybullet" not in packages_loaded_by("graspnet2.data", {"pybullet"})

@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -22,6 +19,7 @@ from graspnet2.geometry.camera import (
     sample_camera_pose,
     transform_points,
 )
+from tests.import_probe import packages_loaded_by
 
 
 def assert_rigid(T: np.ndarray, atol: float = 1e-9) -> None:
@@ -224,10 +222,5 @@ def test_deproject_checks_the_image_shape():
 
 
 def test_camera_module_is_numpy_only():
-    code = (
-        "import json, sys; import graspnet2.geometry.camera; "
-        "print(json.dumps(sorted({m.split('.')[0] for m in sys.modules})))"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    loaded = set(json.loads(out.stdout.strip().splitlines()[-1]))
-    assert not ({"torch", "pybullet", "trimesh", "hydra", "rerun"} & loaded)
+    forbidden = {"torch", "pybullet", "trimesh", "hydra", "rerun"}
+    assert not (forbidden & packages_loaded_by("graspnet2.geometry.camera", forbidden))

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -20,6 +18,7 @@ from graspnet2.pipelines.config import (
     value_matches,
 )
 from graspnet2.pipelines.paths import CONFIG_DIR
+from tests.apps import run_app
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -101,17 +100,8 @@ def test_values_of_the_right_kind_pass(config_name, overrides) -> None:
     ],
 )
 def test_the_datagen_app_names_the_bad_key_before_any_work(tmp_path, override, words) -> None:
-    out = subprocess.run(
-        [
-            sys.executable,
-            str(REPO / "datagen" / "generate.py"),
-            override,
-            f"paths.output_dir={tmp_path}",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    # in-process (tests/apps.py): the app's own command-line path, without a fresh interpreter
+    out = run_app(REPO / "datagen" / "generate.py", override, f"paths.output_dir={tmp_path}")
     assert out.returncode != 0
     assert words in out.stderr
     assert not (tmp_path / "quickstart" / "objects").exists()  # refused before any work

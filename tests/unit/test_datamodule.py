@@ -3,10 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
-import subprocess
-import sys
 from collections import Counter, defaultdict
 from pathlib import Path
 
@@ -31,6 +28,7 @@ from graspnet2.data.transforms import (
     sample_rng,
     to_world,
 )
+from tests.import_probe import packages_loaded_by
 
 NUM_POINTS = 200
 REPO = Path(__file__).resolve().parents[2]
@@ -470,19 +468,12 @@ def test_hydra_config_instantiates(repo_root: Path, tmp_path: Path) -> None:
 
 def test_data_package_boundaries() -> None:
     """schema/shards/transforms need no torch (datagen imports them); nothing imports pybullet."""
-    code = (
-        "import json, sys, importlib; importlib.import_module({mod!r}); "
-        "print(json.dumps(sorted({{m.split('.')[0] for m in sys.modules}})))"
-    )
     for mod, forbidden in (
         ("graspnet2.data", {"torch", "lightning", "webdataset", "pybullet", "hydra"}),
         ("graspnet2.data.synthetic", {"torch", "pybullet"}),
         ("graspnet2.data.datamodule", {"pybullet", "hydra", "rerun"}),
     ):
-        out = subprocess.run(
-            [sys.executable, "-c", code.format(mod=mod)], capture_output=True, text=True, check=True
-        )
-        loaded = set(json.loads(out.stdout.strip().splitlines()[-1]))
+        loaded = packages_loaded_by(mod, forbidden)
         assert not forbidden & loaded, f"{mod} imports {forbidden & loaded}"
 
 

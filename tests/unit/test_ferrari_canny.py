@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 from scipy.optimize import linprog
@@ -19,6 +16,7 @@ from graspnet2.quality import (
     two_contact_prefilter,
 )
 from graspnet2.quality.wrenches import grasp_wrenches, hard_contact_wrenches
+from tests.import_probe import packages_loaded_by
 
 MU = 0.2
 BOX_HALF = 0.02  # 40 mm box
@@ -307,10 +305,5 @@ def test_negative_soft_finger_radius_is_rejected():
 
 
 def test_quality_imports_no_heavy_stack():
-    code = (
-        "import sys, graspnet2.quality; "
-        "bad = [m for m in ('torch', 'pybullet', 'lightning', 'hydra', 'rerun', 'trimesh') "
-        "if m in sys.modules]; print(','.join(bad))"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == ""
+    forbidden = {"torch", "pybullet", "lightning", "hydra", "rerun", "trimesh"}
+    assert not (forbidden & packages_loaded_by("graspnet2.quality", forbidden))

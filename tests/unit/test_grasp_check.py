@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -28,6 +26,7 @@ from graspnet2.planning import PlannerConfig, plan_object
 from graspnet2.planning.database import database_path
 from graspnet2.planning.point_labels import label_view
 from graspnet2.planning.scene_grasps import SceneGraspConfig, SceneObject, label_scene_grasps
+from tests.import_probe import packages_loaded_by
 
 GRIPPER = GripperSpec()
 BOX = (0.04, 0.04, 0.06)  # 40 mm across: inside the 60 mm opening
@@ -332,9 +331,6 @@ def test_config_validation() -> None:
 
 
 def test_eval_never_imports_pybullet() -> None:
-    code = (
-        "import sys, graspnet2.eval.grasp_check, graspnet2.eval.rahp; "
-        "bad = [m for m in sys.modules if m.startswith('pybullet')]; "
-        "assert not bad, bad"
-    )
-    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+    modules = ["graspnet2.eval.grasp_check", "graspnet2.eval.rahp"]
+    loaded = packages_loaded_by(modules, {"pybullet", "pybullet_data", "pybullet_utils"})
+    assert not [m for m in loaded if m.startswith("pybullet")]

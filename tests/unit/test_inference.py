@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +32,7 @@ from graspnet2.inference import (
     opening_width,
 )
 from graspnet2.nn import GraspNetOutput
+from tests.import_probe import packages_loaded_by
 
 REPO = Path(__file__).resolve().parents[2]
 GRIPPER = GripperSpec()  # the paper's 60 mm gripper: fingers 8 x 20 x 45 mm
@@ -570,13 +569,8 @@ def test_checkpoint_loading_is_weights_only_unless_trusted(tmp_path) -> None:
 
 
 def test_inference_does_not_import_heavy_optional_packages() -> None:
-    code = (
-        "import sys, graspnet2.inference; "
-        "print(sorted({m.split('.')[0] for m in sys.modules} & "
-        "{'open3d', 'rerun', 'hydra', 'lightning', 'pybullet'}))"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip().splitlines()[-1] == "[]"
+    forbidden = {"open3d", "rerun", "hydra", "lightning", "pybullet"}
+    assert not (forbidden & packages_loaded_by("graspnet2.inference", forbidden))
 
 
 def test_a_small_cloud_gives_one_grasp_per_input_point() -> None:

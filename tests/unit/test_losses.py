@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import json
 import math
-import subprocess
-import sys
 
 import pytest
 import torch
@@ -35,6 +32,7 @@ from graspnet2.losses import (
     rotation_term,
 )
 from graspnet2.nn import GraspNetOutput
+from tests.import_probe import packages_loaded_by
 
 TERM_MASK = {
     "score": MASK_SCORE,
@@ -360,13 +358,8 @@ def test_shape_mismatch_is_reported(gen):
 
 
 def test_losses_do_not_import_training_frameworks():
-    code = (
-        "import json, sys, graspnet2.losses; "
-        "print(json.dumps(sorted({m.split('.')[0] for m in sys.modules})))"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    loaded = set(json.loads(out.stdout.strip().splitlines()[-1]))
-    assert not ({"lightning", "pytorch_lightning", "hydra", "pybullet", "rerun"} & loaded)
+    forbidden = {"lightning", "pytorch_lightning", "hydra", "pybullet", "rerun"}
+    assert not (forbidden & packages_loaded_by("graspnet2.losses", forbidden))
 
 
 # ------------------------------------------------------------------- the default, measured

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import io
 import json
-import subprocess
-import sys
 
 import pytest
 import torch
@@ -27,6 +25,7 @@ from graspnet2.nn import (
     fold_batchnorm,
 )
 from graspnet2.nn import pointnet2_ops as ops
+from tests.import_probe import packages_loaded_by
 
 PAPER_SPEC = BackboneSpec(
     sa=(
@@ -304,10 +303,5 @@ def test_paper_network_at_8192_points(paper_config) -> None:
 
 
 def test_nn_does_not_import_forbidden_packages() -> None:
-    code = (
-        "import json, sys, graspnet2.nn; "
-        "print(json.dumps(sorted({m.split('.')[0] for m in sys.modules})))"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    loaded = set(json.loads(out.stdout.strip().splitlines()[-1]))
-    assert not ({"lightning", "hydra", "omegaconf", "pybullet", "rerun"} & loaded)
+    forbidden = {"lightning", "hydra", "omegaconf", "pybullet", "rerun"}
+    assert not (forbidden & packages_loaded_by("graspnet2.nn", forbidden))

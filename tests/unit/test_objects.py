@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import logging
 import pickle
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +28,7 @@ from graspnet2.objects import (
     validate_mesh,
     wider_than_opening,
 )
+from tests.import_probe import packages_loaded_by
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 YCB_ROOT = (REPO_ROOT / ".." / "shared" / "ycb").resolve()
@@ -263,12 +262,8 @@ def test_object_set_pickles_for_worker_processes():
 
 
 def test_objects_package_never_imports_pybullet():
-    code = (
-        "import sys, graspnet2.objects as o;"
-        "o.RandomUrdfsObjectSet().names();"
-        "assert 'pybullet' not in sys.modules, 'pybullet imported'"
-    )
-    subprocess.run([sys.executable, "-c", code], check=True)
+    code = "import graspnet2.objects as o; o.RandomUrdfsObjectSet().names()"
+    assert "pybullet" not in packages_loaded_by("graspnet2.objects", {"pybullet"}, code)
 
 
 # ---------------------------------------------------------------------------------------------
