@@ -45,8 +45,9 @@ def dataset(tmp_path_factory, meshes: Path) -> Path:
     out = tmp_path_factory.mktemp("gen")
     common = [f"paths.output_dir={out}", "objects=mesh_folder", f"objects.root={meshes}"]
     datagen(_compose("datagen", [*common, *FAST_DATAGEN, "stage=objects"]))
-    # enough scenes that the seeded split puts some in test
-    datagen(_compose("datagen", [*common, *FAST_DATAGEN, "stage=scenes", "num_scenes=12"]))
+    # two scenes, both in the test split: the 4 views that the RAHP runs below evaluate
+    test_only = ["stage=scenes", "num_scenes=2", "scene.split_fractions=[0.0,0.0,1.0]"]
+    datagen(_compose("datagen", [*common, *FAST_DATAGEN, *test_only]))
     return out / "quickstart" / "dataset"
 
 
@@ -71,6 +72,9 @@ def test_rahp_and_clutter_reports_and_resume(dataset: Path, meshes: Path, tmp_pa
     overrides = [
         f"rahp.datasets=[{dataset}]",
         "rahp.max_views=4",
+        # VGN's rule (a round ends after 2 failures in a row) keeps the rounds short; the
+        # paper's 10-attempt rule is tested on its own in tests/unit/test_clutter.py
+        "clutter.protocol=vgn_pile",
         "clutter.rounds=2",
         "clutter.seeds=[0]",
         f"clutter.known_objects=[{{kind: mesh_folder, root: {meshes}}}]",
