@@ -12,7 +12,7 @@ from hydra import compose, initialize_config_dir
 
 from graspnet2.geometry import GripperSpec
 from graspnet2.pipelines.config import to_container, to_dataclass
-from graspnet2.pipelines.scenes import generator_config
+from graspnet2.pipelines.datagen_scenes import generator_config
 from graspnet2.planning import PlannerConfig
 from graspnet2.scenes import SceneGeneratorConfig
 

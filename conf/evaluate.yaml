@@ -66,7 +66,7 @@ clutter:
   graspable_fraction: 0.9
   # which sets to run: known, novel or both
   sets: [known, novel]
-  # graspnet2.sim.clutter.ClutterWorldConfig overrides (camera ranges, drop, gripper
+  # graspnet2.sim.clutter_world.ClutterWorldConfig overrides (camera ranges, drop, gripper
   # execution, observe.noise for depth noise), e.g. world.gripper.finger_force_n=20
   world: {}
 

@@ -1,4 +1,4 @@
-"""Tests for the clutter world (sim.clutter) and the clutter-removal benchmark (eval.clutter)."""
+"""Tests for the clutter world (sim.clutter_world) and clutter removal (eval.clutter)."""
 
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ from graspnet2.geometry.camera import CameraIntrinsics
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.objects import MeshFolderConfig, MeshFolderObjectSet, ObjectMesh
 from graspnet2.sim import SimConfigError
-from graspnet2.sim.clutter import ClutterWorld, ClutterWorldConfig
+from graspnet2.sim.clutter_world import ClutterWorld, ClutterWorldConfig
 
 YCB = Path("/work/shared/ycb")
 #: A small camera keeps the embree renders of the tests cheap.

@@ -21,7 +21,7 @@ from graspnet2.planning.scene_grasps import (
     SceneObject,
     label_scene_grasps,
 )
-from graspnet2.sim.clutter import ClutterWorld, ClutterWorldConfig
+from graspnet2.sim.clutter_world import ClutterWorld, ClutterWorldConfig
 
 CONFIG = PlannerConfig(num_points=120, num_rotations=12)
 GRIPPER = GripperSpec()

@@ -1,7 +1,7 @@
 """Simulated clutter removal (paper VI.B, Table I; VGN's pile and packed benchmarks).
 
 A round: ``num_objects`` objects are drawn from the pool and dropped (pile) or placed (packed)
-in the tote (``sim.clutter.ClutterWorld``); then, until the tote is empty or the protocol ends
+in the tote (``sim.clutter_world.ClutterWorld``); then, until the tote is empty or the protocol ends
 the round: one depth view -> :class:`PlannerInput` -> :func:`call_planner` -> the best grasp
 (``grasps[0]``) is executed -> the held object is removed.
 
@@ -68,7 +68,7 @@ from graspnet2.eval.grasp_planner import (
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects import ObjectMesh, ObjectSet, load_valid_objects
-from graspnet2.sim.clutter import ClutterWorld, ClutterWorldConfig
+from graspnet2.sim.clutter_world import ClutterWorld, ClutterWorldConfig
 from graspnet2.workers import process_pool, worker_count
 
 log = logging.getLogger(__name__)

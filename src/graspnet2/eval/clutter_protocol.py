@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from graspnet2.eval.errors import EvaluationError
-from graspnet2.sim.clutter import SCENE_KINDS
+from graspnet2.sim.clutter_world import SCENE_KINDS
 
 ROUND_FORMAT = "graspnet2.clutter_round"
 

@@ -241,7 +241,7 @@ def _summarise(
 
 def run(cfg: DictConfig) -> dict[str, float]:
     """Dispatch on ``cfg.stage``."""
-    from graspnet2.pipelines.scenes import run_scenes
+    from graspnet2.pipelines.datagen_scenes import run_scenes
 
     validate_config(cfg)
     stages = {"objects": run_objects, "scenes": run_scenes}

@@ -209,7 +209,7 @@ def run_clutter_sets(
     """The clutter protocol on each object set of ``clutter.sets``; writes clutter.json/png."""
     from graspnet2.eval.clutter import run_clutter
     from graspnet2.eval.clutter_protocol import get_protocol
-    from graspnet2.sim.clutter import ClutterWorldConfig
+    from graspnet2.sim.clutter_world import ClutterWorldConfig
 
     ccfg = cfg.clutter
     protocol = get_protocol(str(ccfg.protocol))

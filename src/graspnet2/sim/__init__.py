@@ -3,6 +3,7 @@
 No other package imports pybullet; every simulation owns a ``BulletClient`` in DIRECT mode.
 """
 
+from graspnet2.sim.drop import DropConfig, DroppedScene, DropStats, drop_scene
 from graspnet2.sim.errors import RenderError, SimConfigError
 from graspnet2.sim.observe import DepthNoiseConfig, Observation, ObserveConfig, observe
 from graspnet2.sim.render import (
@@ -16,7 +17,6 @@ from graspnet2.sim.render import (
     make_renderer,
     render_depth,
 )
-from graspnet2.sim.scene import DropConfig, DroppedScene, DropStats, drop_scene
 from graspnet2.sim.tote_physics import principal_frame, random_rotation
 
 __all__ = [

@@ -15,7 +15,7 @@ from graspnet2.sim._obj import write_obj
 from graspnet2.sim.client import direct_client
 
 if TYPE_CHECKING:
-    from graspnet2.sim.scene import DropConfig
+    from graspnet2.sim.drop import DropConfig
 
 
 _GRAVITY = 9.81

@@ -1,7 +1,7 @@
 """Simulated grasp trials in one fixed scene: every grasp starts from the same settled state.
 
 A labelled dataset scene (objects and their poses ``T_world_obj``) is loaded into the clutter
-simulator's physics (``sim/scene.py``: the same collision shapes, masses and friction as data
+simulator's physics (``sim/drop.py``: the same collision shapes, masses and friction as data
 generation and clutter removal; no tote walls, as in clutter removal), settled once, and saved
 with ``saveState``. Each :meth:`SceneTrials.execute` restores that state and runs the floating
 gripper's attempt (``sim/gripper.py``: pre-grasp, approach, close, lift), so grasps are judged
@@ -23,9 +23,9 @@ import numpy as np
 
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects import ObjectMesh
+from graspnet2.sim.drop import DropConfig, _TotePhysics
 from graspnet2.sim.errors import SimConfigError
 from graspnet2.sim.gripper import GraspOutcome, SimGripper, SimGripperConfig
-from graspnet2.sim.scene import DropConfig, _TotePhysics
 
 
 @dataclass(frozen=True)

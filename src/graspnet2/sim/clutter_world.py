@@ -4,7 +4,7 @@ World frame = the scene frame of training and of the planners: the tote's footpr
 the origin, ground z = 0, z up, metres. Two ways to build a scene (VGN's two scenarios):
 
 * ``"pile"``: the objects are dropped into the tote one after another exactly as in data
-  generation (``sim/scene.py``: random orientation, released above the pile, settled), then the
+  generation (``sim/drop.py``: random orientation, released above the pile, settled), then the
   walls are removed and the pile settles again (VGN removes its box the same way).
 * ``"packed"``: VGN's packed scene: each object stands in its file frame's upright orientation
   (object z up) with a random yaw, on the ground, at a random position whose footprint lies in
@@ -36,11 +36,11 @@ from scipy.spatial.transform import Rotation
 from graspnet2.geometry.camera import CameraIntrinsics, sample_camera_pose
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects import ObjectMesh
+from graspnet2.sim.drop import DropConfig
 from graspnet2.sim.errors import SimConfigError
 from graspnet2.sim.gripper import GraspOutcome, SimGripper, SimGripperConfig
 from graspnet2.sim.observe import Observation, ObserveConfig, observe
 from graspnet2.sim.render import make_renderer
-from graspnet2.sim.scene import DropConfig
 from graspnet2.sim.tote_physics import _release_pose, _TotePhysics
 
 log = logging.getLogger(__name__)
@@ -59,7 +59,7 @@ class ClutterWorldConfig:
 
     Attributes:
         scene: "pile" or "packed" (module docstring).
-        drop: tote size, wall height, physics and settling (``sim/scene.py``); its object-count
+        drop: tote size, wall height, physics and settling (``sim/drop.py``); its object-count
             fields are not used (the caller passes the objects).
         packed_tries_per_object: placements tried per object in a packed scene.
         settle_after_grasp_max_steps: cap on the settling after a grasp, physics steps.

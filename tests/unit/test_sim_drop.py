@@ -1,4 +1,4 @@
-"""Tests for graspnet2.sim.scene: the drop configuration, body frames and drops into the tote."""
+"""Tests for graspnet2.sim.drop: the drop configuration, body frames and drops into the tote."""
 
 from __future__ import annotations
 
