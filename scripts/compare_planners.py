@@ -17,13 +17,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from graspnet2.eval.figures import comparison_table, find_runs, plot_sampling_curves
-from graspnet2.eval.rahp_levels import (
-    levels_table,
-    plot_levels,
-    rows_from_agreement,
-    rows_from_reports,
-)
+from graspnet2.eval.comparison import comparison_table, find_runs
+from graspnet2.eval.rahp_levels import LEVELS, levels_table, rows_from_agreement, rows_from_reports
+from graspnet2.vis.plots import plot_levels, plot_sampling_curves
 
 
 def main() -> None:
@@ -44,7 +40,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     parts = []
     if rows:
-        plot_levels(rows, args.out / "fig6.png")
+        plot_levels(rows, args.out / "fig6.png", LEVELS)
         parts += ["## Recall at high precision per planner", "", levels_table(rows), ""]
     if runs:
         if any(r.num_samples is not None for r in runs):

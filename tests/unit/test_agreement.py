@@ -19,11 +19,12 @@ from graspnet2.eval.agreement import (
     summarise,
 )
 from graspnet2.eval.grasp_check import GraspCheckConfig
-from graspnet2.eval.rahp_levels import levels_table, plot_levels, rows_from_agreement
+from graspnet2.eval.rahp_levels import LEVELS, levels_table, rows_from_agreement
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects import ObjectMesh
 from graspnet2.sim.trial import SceneTrials, TrialConfig
+from graspnet2.vis.plots import plot_levels
 
 GRIPPER = GripperSpec()
 BOX = (0.03, 0.05, 0.04)
@@ -159,5 +160,5 @@ def test_study_view_records_both_judges_and_the_label_matches(tmp_path) -> None:
     assert {r.judge for r in rows} >= {"labels", "sim"}
     assert "| two | sim |" in levels_table(rows)
     assert plot_levels(
-        [r for r in rows if r.judge in ("labels", "sim")], tmp_path / "f.png"
+        [r for r in rows if r.judge in ("labels", "sim")], tmp_path / "f.png", LEVELS
     ).is_file()

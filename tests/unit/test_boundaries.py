@@ -223,6 +223,19 @@ def test_only_pipelines_instantiate_configs(repo_root) -> None:
     assert not offenders
 
 
+def test_only_vis_plots_imports_matplotlib(repo_root) -> None:
+    """Every figure is drawn in one place (graspnet2.vis.plots)."""
+    package = repo_root / "src" / "graspnet2"
+    offenders = [
+        f"{path.relative_to(package)}:{line}: {name}"
+        for path in sorted(package.rglob("*.py"))
+        if path.relative_to(package).parts[:2] != ("vis", "plots")
+        for line, name in _imported_modules(path, _module_name(path, package.parent))
+        if name.split(".")[0] in ("matplotlib", "mpl_toolkits")
+    ]
+    assert not offenders
+
+
 def test_only_sim_imports_pybullet(repo_root) -> None:
     offenders = []
     for path in (repo_root / "src" / "graspnet2").rglob("*.py"):

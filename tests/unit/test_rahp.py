@@ -13,7 +13,7 @@ from graspnet2.eval.check_scenes import SceneBuilder
 from graspnet2.eval.errors import EvaluationError
 from graspnet2.eval.grasp_check import GraspCheck, Outcome
 from graspnet2.eval.grasp_planner import PlannerInput
-from graspnet2.eval.pr_curve import plot_pr_curves, pr_curve
+from graspnet2.eval.pr_curve import pr_curve
 from graspnet2.eval.rahp import evaluate_rahp, planner_input
 from graspnet2.eval.rahp_matching import LabelGrasps, RahpConfig, match_labels
 from graspnet2.eval.rahp_records import RahpResult
@@ -23,6 +23,7 @@ from graspnet2.objects import ObjectMesh
 from graspnet2.planning import PlannerConfig, plan_object
 from graspnet2.planning.point_labels import label_view
 from graspnet2.planning.scene_grasps import SceneGraspConfig, SceneObject, label_scene_grasps
+from graspnet2.vis.plots import plot_pr_curves
 
 GRIPPER = GripperSpec()
 

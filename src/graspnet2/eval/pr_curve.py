@@ -1,9 +1,9 @@
-"""Precision-recall curves of grasp predictions against the scene's labels, and their plot."""
+"""Precision-recall curves of grasp predictions against the scene's labels (their figure:
+:func:`graspnet2.vis.plots.plot_pr_curves`)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -11,7 +11,7 @@ import numpy as np
 from graspnet2.eval.errors import EvaluationError
 
 if TYPE_CHECKING:
-    from graspnet2.eval.rahp_records import RahpResult
+    pass
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,54 +87,3 @@ def pr_curve(confidence: np.ndarray, positive: np.ndarray, label_confidence: np.
     else:
         recall = np.full(len(thresholds), np.nan)
     return PrCurve(thresholds, precision.astype(np.float64), recall, n_pred.astype(np.int64))
-
-
-def plot_pr_curves(
-    results: dict[str, RahpResult], path: str | Path, title: str = "Recall at high precision"
-) -> Path:
-    """Precision against recall of each planner, its RAHP point marked; a PNG at ``path``."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(6.0, 4.5), dpi=120)
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot(1, 1, 1)
-    target = None
-    for label, result in results.items():
-        c = result.curve
-        if not len(c.thresholds) or not np.all(np.isfinite(c.recall)):
-            continue
-        reached = (
-            f"RAHP {result.rahp:.3f}"
-            if result.threshold is not None
-            else f"{100 * result.config.target_precision:g} % never reached"
-        )
-        (line,) = ax.step(
-            c.recall,
-            c.precision,
-            where="post",
-            label=f"{label} (AP {result.average_precision:.3f}, {reached})",
-        )
-        target = result.config.target_precision
-        if result.threshold is not None:
-            ax.plot(
-                [result.rahp],
-                [result.precision_at_rahp],
-                "o",
-                color=line.get_color(),
-                label=f"{label}: RAHP at t = {result.threshold:.3f}",
-            )
-    if target is not None:
-        ax.axhline(target, color="grey", linestyle="--", linewidth=0.8, label="target precision")
-    ax.set_xlabel("recall of label grasps")
-    ax.set_ylabel("precision (Q_c > 0, collision-free)")
-    ax.set_xlim(0.0, 1.0)
-    ax.set_ylim(0.0, 1.02)
-    ax.set_title(title)
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="lower left", fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    return path

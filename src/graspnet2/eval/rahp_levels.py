@@ -3,8 +3,8 @@
 Rows come from ``evaluate.py`` runs (``report.json``: the analytic check over every returned
 grasp) or from an agreement study (``scripts/agreement_study.py``: each planner's top-k grasps
 of the same views, judged by the analytic check, its variants and the simulated execution,
-:func:`graspnet2.eval.agreement.judge_curves`). :func:`plot_levels` draws one panel per judge;
-a panel where no planner reaches a level says so, with the best precision reached.
+:func:`graspnet2.eval.agreement.judge_curves`). The figure of these rows, one panel per judge, is
+:func:`graspnet2.vis.plots.plot_levels`.
 """
 
 from __future__ import annotations
@@ -19,12 +19,6 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 LEVELS = (0.99, 0.95, 0.9)
-#: judges' names in figures and tables
-JUDGE_TITLES = {
-    "labels": "analytic check (labels' settings, RAHP)",
-    "sim": "simulated execution (clutter simulator)",
-    "pad_3mm_mu_sim": "analytic check, compliant pads + simulator friction",
-}
 
 
 @dataclass(frozen=True)
@@ -142,69 +136,3 @@ def levels_table(rows: list[LevelRow]) -> str:
             f"{r.labels} | {r.views} |"
         )
     return "\n".join(lines)
-
-
-def plot_levels(rows: list[LevelRow], path: str | Path, judges: list[str] | None = None) -> Path:
-    """Grouped bars per planner (R@99, R@95, R@90, AP), one panel per judge. A panel whose
-    planners all stay at zero recall for a level states it in the panel."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    judges = judges or sorted({r.judge for r in rows}, key=lambda j: (j != "labels", j))
-    fig = Figure(figsize=(4.6 * len(judges), 4.6), dpi=120)
-    FigureCanvasAgg(fig)
-    names = ["R@99 %", "R@95 %", "R@90 %", "AP"]
-    for k, judge in enumerate(judges):
-        ax = fig.add_subplot(1, len(judges), k + 1)
-        group = sorted((r for r in rows if r.judge == judge), key=lambda r: r.planner)
-        x = np.arange(len(group))
-        width = 0.8 / len(names)
-        top = 0.0
-        for i, label in enumerate(names):
-            values = [
-                (r.average_precision if label == "AP" else r.recall[LEVELS[i]]) or 0.0
-                for r in group
-            ]
-            top = max([top, *(100 * v for v in values)])
-            bars = ax.bar(x + (i - 1.5) * width, [100 * v for v in values], width, label=label)
-            ax.bar_label(bars, fmt="%.1f", fontsize=5, rotation=90, padding=1)
-        ax.set_ylim(0, max(2.0, 1.9 * top))
-        ax.set_xticks(x, [f"{r.planner}\n{r.positive}/{r.grasps} pos." for r in group], fontsize=7)
-        ax.set_ylabel("%")
-        ax.set_title(JUDGE_TITLES.get(judge, judge), fontsize=8)
-        ax.grid(axis="y", alpha=0.3)
-        never = [
-            f"{round(100 * t)}"
-            for t in LEVELS
-            if group and all(not (r.recall[t] or 0) for r in group)
-        ]
-        if never:
-            best = "\n".join(
-                f"  {r.planner}: "
-                + (
-                    "no label found"
-                    if r.best_precision_found is None
-                    else f"{100 * r.best_precision_found:.0f} %"
-                )
-                for r in group
-            )
-            ax.text(
-                0.02,
-                0.98,
-                f"no planner reaches {' / '.join(never)} % precision\nwhere a label grasp is "
-                f"found; best precision there:\n{best}",
-                transform=ax.transAxes,
-                va="top",
-                fontsize=6,
-                color="darkred",
-            )
-        if k == 0:
-            fig.legend(*ax.get_legend_handles_labels(), loc="lower center", ncol=4, fontsize=7)
-    fig.suptitle(
-        "Recall of label grasps at high precision: same views, each planner's top-k", fontsize=10
-    )
-    fig.tight_layout(rect=(0, 0.06, 1, 0.95))
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    return path

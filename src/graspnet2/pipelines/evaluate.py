@@ -38,6 +38,7 @@ from graspnet2.objects.sets import load_valid_objects, make_object_set
 from graspnet2.pipelines import predictor_node  # noqa: F401 (the predictor config group)
 from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass, validate_config
 from graspnet2.pipelines.grasp_planners import build_planner, planner_factory
+from graspnet2.vis.plots import plot_clutter, plot_pr_curves
 from graspnet2.workers import worker_count
 
 log = logging.getLogger(__name__)
@@ -105,7 +106,6 @@ def _object_specs(node: Any, where: str) -> list[dict[str, Any]]:
 def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], dict[str, float]]:
     """RAHP per dataset and pooled; writes rahp.json, pr_curves.png, calibration.json."""
     from graspnet2.eval.check_scenes import labelling_from_dataset
-    from graspnet2.eval.pr_curve import plot_pr_curves
     from graspnet2.eval.rahp import evaluate_rahp, iter_split
     from graspnet2.eval.rahp_matching import RahpConfig
     from graspnet2.eval.rahp_records import RahpResult
@@ -257,35 +257,6 @@ def run_clutter_sets(
 def _summary_dict(summary: Any) -> dict[str, Any]:
     values = dataclasses.asdict(summary)
     return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in values.items()}
-
-
-def plot_clutter(summaries: dict[str, Any], protocol: str, path: Path) -> Path:
-    """Bars of success and completion rate per object set, with the spread over seeds."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(5.5, 3.8), dpi=120)
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot(1, 1, 1)
-    names = list(summaries)
-    x = np.arange(len(names))
-    for offset, key, label in (
-        (-0.18, "success_rate", "success"),
-        (0.18, "completion_rate", "completion"),
-    ):
-        values = [100 * (summaries[n].get(key) or 0.0) for n in names]
-        spread = [100 * (summaries[n].get(f"{key}_std") or 0.0) for n in names]
-        bars = ax.bar(x + offset, values, 0.34, yerr=spread, capsize=3, label=label)
-        ax.bar_label(bars, fmt="%.1f", fontsize=8)
-    ax.set_xticks(x, [f"{n}\n({summaries[n]['rounds']} rounds)" for n in names])
-    ax.set_ylim(0, 105)
-    ax.set_ylabel("%")
-    ax.set_title(f"Clutter removal, protocol {protocol}")
-    ax.legend(loc="lower right")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    return path
 
 
 # ---------------------------------------------------------------------------------- report

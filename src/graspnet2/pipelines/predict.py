@@ -239,7 +239,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
         intrinsics,
     )
     if cfg.get("png_max_grasps", 10):
-        from graspnet2.vis.prediction_figure import write_prediction_png
+        from graspnet2.vis.plots import write_prediction_png
 
         write_prediction_png(
             out / "predict.png", points, grasps, predictor.gripper, int(cfg.png_max_grasps)

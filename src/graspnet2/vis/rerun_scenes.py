@@ -11,7 +11,7 @@ import rerun as rr
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.vis.gripper_lines import grasp_outlines, score_colours
-from graspnet2.vis.plots import display_source
+from graspnet2.vis.plots.labels import display_source
 from graspnet2.vis.recording import open_rrd
 
 # Paper Fig. 3(b): observed points yellow-ish, p_neg red, p~_neg green, p_pos blue.

@@ -1,22 +1,21 @@
-"""Static matplotlib figures (PNG) for reports: an object's grasps like the paper's Fig. 2."""
+"""Figures of the labels datagen makes: objects with their grasps (paper Fig. 2) and labelled
+scene clouds coloured by point source (paper Fig. 3)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection  # noqa: E402
-
-from graspnet2.geometry.gripper import GripperSpec  # noqa: E402
-from graspnet2.planning.database import GraspDatabase  # noqa: E402
-from graspnet2.vis.gripper_lines import grasp_outlines, score_colours  # noqa: E402
+from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.planning.database import GraspDatabase
+from graspnet2.vis.gripper_lines import grasp_outlines, score_colours
+from graspnet2.vis.plots.canvas import new_figure, save_figure
 
 
 def _draw_object(ax, db: GraspDatabase, max_grasps: int) -> None:
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
+
     gripper = GripperSpec.from_dict(db.meta["gripper"])
     if "mesh_vertices" in db.extra:
         v, f = db.extra["mesh_vertices"], db.extra["mesh_faces"]
@@ -51,18 +50,14 @@ def plot_object_grasps(
     databases: list[GraspDatabase], out_path: str | Path, max_grasps: int = 40, columns: int = 4
 ) -> Path:
     """Grid of objects with their major grasps (red to green by score) and negative normals."""
-    out_path = Path(out_path)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
     rows = int(np.ceil(len(databases) / columns))
-    fig = plt.figure(figsize=(3.2 * columns, 3.2 * rows), dpi=110)
+    fig = new_figure(figsize=(3.2 * columns, 3.2 * rows), dpi=110)
     for k, db in enumerate(databases):
         ax = fig.add_subplot(rows, columns, k + 1, projection="3d")
         ax.view_init(elev=30, azim=45)
         _draw_object(ax, db, max_grasps)
     fig.tight_layout()
-    fig.savefig(out_path)
-    plt.close(fig)
-    return out_path
+    return save_figure(fig, out_path)
 
 
 # Paper Fig. 3(b) colours: observed points yellow, p_pos blue, p~_neg green, p_neg red.
@@ -87,11 +82,8 @@ def display_source(sample) -> np.ndarray:
 
 def plot_scene_samples(samples: list, out_path: str | Path) -> Path:
     """Top and side views of labelled scene clouds, coloured by point source (paper Fig. 3)."""
-    out_path = Path(out_path)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    fig, axes = plt.subplots(
-        len(samples), 2, figsize=(10, 4.6 * len(samples)), dpi=100, squeeze=False
-    )
+    fig = new_figure(figsize=(10, 4.6 * len(samples)), dpi=100)
+    axes = fig.subplots(len(samples), 2, squeeze=False)
     for row, sample in zip(axes, samples, strict=True):
         pts, src = np.asarray(sample.points_world), display_source(sample)
         for ax, (i, j), title in zip(
@@ -108,6 +100,4 @@ def plot_scene_samples(samples: list, out_path: str | Path) -> Path:
             ax.tick_params(labelsize=7)
         row[0].legend(fontsize=7, markerscale=3, loc="upper right")
     fig.tight_layout()
-    fig.savefig(out_path)
-    plt.close(fig)
-    return out_path
+    return save_figure(fig, out_path)

@@ -1,11 +1,12 @@
-"""Fig. 6 / Table I comparison from evaluation reports (eval/figures.py)."""
+"""Fig. 6 / Table I comparison from evaluation reports (eval/comparison.py, vis/plots)."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-from graspnet2.eval.figures import comparison_table, find_runs, plot_sampling_curves
+from graspnet2.eval.comparison import comparison_table, find_runs
+from graspnet2.vis.plots import plot_sampling_curves
 
 
 def _report(

@@ -1,8 +1,9 @@
-"""Comparison figures and tables across evaluation runs (paper Fig. 6 and Table I).
+"""Comparison across evaluation runs: their summaries and a table like paper Table I.
 
 Each ``evaluate.py`` run leaves ``report.json`` in its output directory; these functions read
 them back, so a Hydra sweep over planners and sample counts (``-m grasp_planner=A,B
-grasp_planner.num_samples=500,1000``, conf/grasp_planner/) becomes one figure.
+grasp_planner.num_samples=500,1000``, conf/grasp_planner/) becomes one table and one figure
+(:func:`graspnet2.vis.plots.plot_sampling_curves`, Fig. 6).
 """
 
 from __future__ import annotations
@@ -76,46 +77,6 @@ def find_runs(*roots: str | Path) -> list[RunSummary]:
             except (OSError, ValueError, KeyError, StopIteration) as exc:
                 log.warning("skipping %s: %s", path, exc)
     return runs
-
-
-def plot_sampling_curves(runs: list[RunSummary], path: str | Path) -> Path:
-    """Paper Fig. 6: (a) RAHP and (b) time per view against the number of sampled candidates,
-    one line per sampling planner; planners without sampling (the network) are flat lines."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(10.0, 4.0), dpi=120)
-    FigureCanvasAgg(fig)
-    ax_r, ax_t = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
-    sampled = sorted({r.num_samples for r in runs if r.num_samples is not None})
-    span = (min(sampled), max(sampled)) if sampled else (0, 1)
-    for kind in sorted({r.kind for r in runs}):
-        group = [r for r in runs if r.kind == kind and r.rahp is not None]
-        if not group:
-            continue
-        if all(r.num_samples is None for r in group):
-            r = group[0]
-            ax_r.hlines(100 * r.rahp, *span, label=r.name, linestyles="--")
-            ax_t.hlines(1e3 * (r.seconds_per_view or np.nan), *span, label=r.name, linestyles="--")
-            continue
-        group = sorted((r for r in group if r.num_samples is not None), key=lambda r: r.num_samples)
-        x = [r.num_samples for r in group]
-        ax_r.plot(x, [100 * r.rahp for r in group], "o-", label=kind)
-        ax_t.plot(x, [1e3 * (r.seconds_per_view or np.nan) for r in group], "o-", label=kind)
-    ax_r.set_xlabel("sampled candidates per view")
-    ax_r.set_ylabel("RAHP (%)")
-    ax_r.set_title("(a) recall at 99 % precision")
-    ax_t.set_xlabel("sampled candidates per view")
-    ax_t.set_ylabel("ms per view")
-    ax_t.set_title("(b) time per view")
-    for ax in (ax_r, ax_t):
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    return path
 
 
 def _pct(value: Any) -> str:

@@ -4,7 +4,7 @@
 look than read. Two orthographic views of the scene frame (top: x-y, side: x-z; z up), the
 cloud grey and lighter with height, the ``max_grasps`` best grasps as gripper outlines
 (fingers and palm at their measured width, and the approach stem) coloured red to green by
-score, the best one blue and thicker. matplotlib (Agg) is imported only here.
+score, the best one blue and thicker.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import numpy as np
 
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.vis.plots.canvas import new_figure, save_figure
 
 #: Points drawn at most (an even stride of the cloud): enough to see, fast to render.
 MAX_DRAWN_POINTS = 30000
@@ -41,21 +42,15 @@ def write_prediction_png(
     Returns:
         The path written.
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     from graspnet2.vis.gripper_lines import grasp_outlines, score_colours
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     pts = np.asarray(points_scene, dtype=np.float64)
     pts = pts[:: max(1, len(pts) // MAX_DRAWN_POINTS)]
     top = grasps.top(max_grasps) if len(grasps) else grasps
     strips = grasp_outlines(top.poses, gripper, top.width) if len(top) else []
     colours = score_colours(top.score) / 255.0 if len(top) else np.zeros((0, 3))
 
-    fig = Figure(figsize=(11, 5.2), dpi=110)
-    FigureCanvasAgg(fig)
+    fig = new_figure(figsize=(11, 5.2), dpi=110)
     views = (("top (x-y)", 0, 1), ("side (x-z)", 0, 2))
     z = pts[:, 2] if len(pts) else np.zeros(0)
     shade = 0.75 - 0.45 * np.clip(z / max(float(z.max()) if len(z) else 0.0, 1e-3), 0, 1)
@@ -92,5 +87,4 @@ def write_prediction_png(
         )
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path)
-    return path
+    return save_figure(fig, path)
