@@ -26,10 +26,10 @@ lint: install
 	$(VENV)/bin/mypy
 	$(VENV)/bin/lint-imports
 
-## Default test run (slow tests excluded; see pyproject markers). Includes the layer contract
-## (tests/unit/test_boundaries.py).
+## Default test run (slow tests excluded; see pyproject markers) on two workers (pytest-xdist).
+## Includes the layer contract (tests/unit/test_boundaries.py).
 test: install
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2
 
 ## Everything, the slow subprocess tests (DDP, multirun, joblib launcher) included.
 test-all: install

@@ -5,6 +5,8 @@ python datagen/generate.py stage=objects objects=random_urdfs objects.limit=20
 
 from __future__ import annotations
 
+import sys
+
 import hydra
 from omegaconf import DictConfig
 
@@ -20,4 +22,11 @@ def main(cfg: DictConfig) -> float:
 
 
 if __name__ == "__main__":
+    # before Hydra composes: it would fail on a renamed group without naming the new one
+    from graspnet2.pipelines.config import ConfigError, check_renamed_overrides
+
+    try:
+        check_renamed_overrides(sys.argv[1:])
+    except ConfigError as exc:
+        raise SystemExit(f"datagen/generate.py: {exc}") from None
     main()

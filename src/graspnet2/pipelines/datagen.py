@@ -25,6 +25,7 @@ from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects import InvalidMeshError, make_object_set
 from graspnet2.pipelines.config import (
     ConfigError,
+    check_renamed_keys,
     check_resume_settings,
     to_container,
     to_dataclass,
@@ -243,6 +244,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
     """Dispatch on ``cfg.stage``."""
     from graspnet2.pipelines.datagen_scenes import run_scenes
 
+    check_renamed_keys(cfg)
     validate_config(cfg)
     stages = {"objects": run_objects, "scenes": run_scenes}
     if cfg.stage not in stages:
