@@ -11,9 +11,9 @@ from typing import Any
 from hydra import compose, initialize_config_dir
 
 from graspnet2.geometry import GripperSpec
+from graspnet2.labelling import LabellingConfig
 from graspnet2.pipelines.config import to_container, to_dataclass
 from graspnet2.pipelines.datagen_scenes import generator_config
-from graspnet2.planning import PlannerConfig
 from graspnet2.scenes import SceneGeneratorConfig
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
@@ -22,7 +22,7 @@ CONF = Path(__file__).resolve().parents[1] / "conf"
 @dataclass(frozen=True)
 class DatagenDefaults:
     gripper: GripperSpec
-    planner: PlannerConfig
+    labelling: LabellingConfig
     objects_kind: str
     objects_kwargs: dict[str, Any]
     generator: SceneGeneratorConfig
@@ -30,14 +30,14 @@ class DatagenDefaults:
 
 
 def datagen_defaults(*overrides: str) -> DatagenDefaults:
-    """conf/datagen.yaml composed with ``overrides`` (e.g. "planner=paper")."""
+    """conf/datagen.yaml composed with ``overrides`` (e.g. "labelling=paper")."""
     with initialize_config_dir(str(CONF), version_base=None):
         cfg = compose("datagen", overrides=list(overrides))
     objects = dict(to_container(cfg.objects))
     kind = objects.pop("kind")
     return DatagenDefaults(
         gripper=to_dataclass(GripperSpec, cfg.gripper, "gripper"),
-        planner=to_dataclass(PlannerConfig, cfg.planner, "planner"),
+        labelling=to_dataclass(LabellingConfig, cfg.labelling, "labelling"),
         objects_kind=kind,
         objects_kwargs=objects,
         generator=generator_config(cfg),

@@ -156,7 +156,7 @@ def rank_corr(x: np.ndarray, y: np.ndarray) -> float | None:
 def reference_width(case: Case, rule: str) -> float:
     """The pinch width the labels are normalised by.
 
-    "planner": what graspnet2.planning uses, min(smallest object extent, max opening);
+    "planner": what graspnet2.labelling uses, min(smallest object extent, max opening);
     "max_opening": the gripper's maximum opening for every object.
     """
     if rule == "planner":

@@ -27,9 +27,9 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 from _defaults import datagen_defaults  # noqa: E402
 
+from graspnet2.labelling import database_path, plan_object  # noqa: E402
+from graspnet2.labelling.scene_grasps import SceneGraspConfig, label_scene_grasps  # noqa: E402
 from graspnet2.objects import load_valid_objects, make_object_set  # noqa: E402
-from graspnet2.planning import database_path, plan_object  # noqa: E402
-from graspnet2.planning.scene_grasps import SceneGraspConfig, label_scene_grasps  # noqa: E402
 from graspnet2.scenes import SceneGenerator  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -58,7 +58,7 @@ def main() -> None:
     # databases depend on the planner and the object sizes: one folder per configuration
     tag = "_".join(o.replace("=", "-") for o in args.override) or "defaults"
     db_dir = args.db_dir or REPO / "outputs" / "bench" / f"objects_{tag}"
-    ensure_databases(object_set, object_set.names(), db_dir, gripper, defaults.planner)
+    ensure_databases(object_set, object_set.names(), db_dir, gripper, defaults.labelling)
     base = defaults.generator
     gen = SceneGenerator(object_set, db_dir, gripper, base)
     plain = SceneGraspConfig(use_prefilter=False)
@@ -123,7 +123,7 @@ def main() -> None:
     result = {
         "benchmark": "scene_samples",
         "overrides": list(args.override),
-        "planner": defaults.planner.to_dict(),
+        "labelling": defaults.labelling.to_dict(),
         "transfer": dataclasses.asdict(base.transfer),
         "positives_per_view_median": float(
             np.median([p for x in rows for p in x["positives_per_view"]] or [np.nan])

@@ -28,8 +28,8 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 from _defaults import datagen_defaults  # noqa: E402
 
+from graspnet2.labelling import LabellingConfig, close_jaws, plan_object  # noqa: E402
 from graspnet2.objects import load_valid_objects, make_object_set  # noqa: E402
-from graspnet2.planning import PlannerConfig, close_jaws, plan_object  # noqa: E402
 from graspnet2.quality import ferrari_canny, ferrari_canny_per_facet_qp  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -140,7 +140,7 @@ def bench_ferrari_canny(objects, gripper, config, count=60, repeats=5):
     ferrari_canny (one batched call, as the planner uses it) against one QP per hull facet."""
     rng = np.random.default_rng(0)
     for obj in objects:
-        db = plan_object(obj, gripper, PlannerConfig(num_points=60, num_rotations=12), rng)
+        db = plan_object(obj, gripper, LabellingConfig(num_points=60, num_rotations=12), rng)
         if db.num_major >= 10:
             break
     grasps = db.major_grasps()
@@ -180,13 +180,13 @@ def main() -> None:
         "--out", type=Path, default=REPO / "outputs" / "bench" / "single_object.json"
     )
     parser.add_argument(
-        "--override", action="append", default=[], help="datagen override, e.g. planner=paper"
+        "--override", action="append", default=[], help="datagen override, e.g. labelling=paper"
     )
     args = parser.parse_args()
     # the project's label planner and object set (rescaled to fit the gripper) by default
     defaults = datagen_defaults(*args.override)
     gripper = defaults.gripper
-    config = defaults.planner
+    config = defaults.labelling
     urdf_kwargs = {**defaults.objects_kwargs, "limit": args.urdfs + 2}
     urdf_set = make_object_set(defaults.objects_kind, **urdf_kwargs)
     urdfs, rejected = load_valid_objects(urdf_set, urdf_set.names())

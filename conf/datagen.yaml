@@ -4,7 +4,7 @@ defaults:
   - paths: default
   - gripper: paper
   - objects: random_urdfs
-  - planner: dense     # the LABEL planner (planner=paper: the paper's IV.A constants); not grasp_planner
+  - labelling: dense   # label generation (labelling=paper: the paper's IV.A constants)
   - scene: default     # with label transfer (scene=paper: the paper's labels only)
   - camera: default
   - _self_

@@ -35,7 +35,7 @@ rahp:
     enabled: true
     dataset_dir: ${paths.output_dir}/rahp_quick/dataset
     run_name: rahp_quick
-    overrides: [objects.start=500, objects.limit=6, planner.num_points=300, num_scenes=3, "scene.split_fractions=[0.0,0.0,1.0]", num_workers=1, rrd_objects=0, rrd_samples=0]
+    overrides: [objects.start=500, objects.limit=6, labelling.num_points=300, num_scenes=3, "scene.split_fractions=[0.0,0.0,1.0]", num_workers=1, rrd_objects=0, rrd_samples=0]
   # at most this many views per dataset (null: all), taken in shard order
   max_views: null
   # graspnet2.eval.rahp_matching.RahpConfig

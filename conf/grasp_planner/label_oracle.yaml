@@ -8,7 +8,7 @@
 #   python evaluate.py grasp_planner=label_oracle planner@grasp_planner.label_planner=paper
 defaults:
   # single-object planning constants of the oracle's grasp databases: the project's label
-  # planner (conf/planner/dense.yaml, the datagen default);
+  # planner (conf/labelling/dense.yaml, the datagen default);
   # planner@grasp_planner.label_planner=paper gives the paper's IV.A constants
   - /planner@label_planner: dense
   - _self_
@@ -18,7 +18,7 @@ kind: label_oracle
 name: label_oracle_dmin${.label_planner.d_min_m}_n${.label_planner.num_points}
 # the evaluation's gripper: labels are planned for the gripper that executes them
 gripper: ${gripper}
-# Algorithm 1's scene check (graspnet2.planning.scene_grasps.SceneGraspConfig), as conf/scene/
+# Algorithm 1's scene check (graspnet2.labelling.scene_grasps.SceneGraspConfig), as conf/scene/
 scene_grasps:
   approach_clearance_m: 0.10   # the approach volume behind the grasp pose
   ground_clearance_m: 0.0

@@ -4,7 +4,7 @@ drop:                          # graspnet2.sim.DropConfig
   max_objects: 8
   tote_size_m: 0.2             # the invisible 200 x 200 mm tote
   wall_height_m: 0.16          # measured: objects rarely bounce out (docs/simulation.md)
-grasps:                        # graspnet2.planning.scene_grasps.SceneGraspConfig
+grasps:                        # graspnet2.labelling.scene_grasps.SceneGraspConfig
   approach_clearance_m: 0.10   # the gripper's approach volume behind the grasp pose
   ground_clearance_m: 0.0
   use_prefilter: true
@@ -15,7 +15,7 @@ grasps:                        # graspnet2.planning.scene_grasps.SceneGraspConfi
   supplementary_order: deepest
 label_radius_m: 0.001          # R: kd-tree radius for adding grasp points (paper: 1 mm)
 split_fractions: [0.8, 0.1, 0.1]   # train / val / test share of SCENES (paper: 80 % / 20 % test)
-# Label transfer (graspnet2.planning.label_transfer, docs/data.md): each observed object point
+# Label transfer (graspnet2.labelling.label_transfer, docs/data.md): each observed object point
 # takes the grasp of the nearest planned positive of the same object within radius_factor x
 # the planner's sample spacing when the normals agree, re-anchored at the point and kept only
 # if it passes the labels' analytic check. enabled: false gives the paper's labels.

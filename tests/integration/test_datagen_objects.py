@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -12,12 +13,12 @@ import pytest
 import trimesh
 from hydra import compose, initialize_config_dir
 
+from graspnet2.labelling import GraspDatabase
 from graspnet2.pipelines.config import ConfigError
 from graspnet2.pipelines.datagen import run
 from graspnet2.pipelines.paths import CONFIG_DIR
-from graspnet2.planning import GraspDatabase
 
-FAST = ["planner.num_points=40", "planner.num_rotations=8", "rrd_objects=2", "num_workers=1"]
+FAST = ["labelling.num_points=40", "labelling.num_rotations=8", "rrd_objects=2", "num_workers=1"]
 
 
 def _cfg(tmp_path: Path, *overrides: str):
@@ -47,7 +48,7 @@ def test_plans_rejects_and_resumes(tmp_path: Path, mesh_folder: Path) -> None:
     reasons = {o["name"]: o.get("reason", "") for o in report["objects"]}
     assert "millimetres" in reasons["millimetres"]
     db = GraspDatabase.load(out / "can.grasps.npz")
-    assert db.num_major > 0 and db.meta["planner"]["num_points"] == 40
+    assert db.num_major > 0 and db.meta["labelling"]["num_points"] == 40
     assert (tmp_path / "quickstart" / "object_grasps.rrd").stat().st_size > 1000
     mtime = (out / "box.grasps.npz").stat().st_mtime_ns
     again = run(cfg)  # resume: nothing to do for the two finished objects
@@ -58,6 +59,37 @@ def test_plans_rejects_and_resumes(tmp_path: Path, mesh_folder: Path) -> None:
     assert sorted(o["name"] for o in resumed["objects"]) == sorted(reasons)
     assert resumed["summary"]["median_majors_per_object"] > 0
     assert resumed["summary"]["fraction_with_major"] == 1.0
+
+
+def test_databases_from_before_the_labelling_rename_resume(
+    tmp_path: Path, mesh_folder: Path
+) -> None:
+    """Folders written when the label settings were the ``planner`` group (that key in
+    _settings.json and in each database's meta) resume: nothing is refused or re-planned."""
+    cfg = _cfg(tmp_path, "objects=mesh_folder", f"objects.root={mesh_folder}", "rrd_objects=0")
+    run(cfg)
+    out = tmp_path / "quickstart" / "objects"
+    settings = json.loads((out / "_settings.json").read_text())
+    settings["planner"] = settings.pop("labelling")
+    (out / "_settings.json").write_text(json.dumps(settings))
+    for path in out.glob("*.grasps.npz"):
+        db = GraspDatabase.load(path)
+        old_meta = {k: v for k, v in db.meta.items() if k != "labelling"}
+        old_meta["planner"] = db.meta["labelling"]
+        dataclasses.replace(db, meta=old_meta).save(path)
+        with np.load(path) as data:  # the file holds the old key, as an old one does
+            assert "planner" in json.loads(str(data["meta"]))
+    mtime = (out / "box.grasps.npz").stat().st_mtime_ns
+    again = run(cfg)
+    assert again["skipped_already_done"] == 2 and again["planned"] == 0
+    assert (out / "box.grasps.npz").stat().st_mtime_ns == mtime
+    # read under the new name: the label transfer and the analytic check look it up there
+    assert GraspDatabase.load(out / "box.grasps.npz").meta["labelling"]["num_points"] == 40
+    assert json.loads((out / "_settings.json").read_text())["labelling"] == settings["planner"]
+    # and other settings are still refused against the old record
+    with pytest.raises(ConfigError, match=r"other settings \(changed: \['labelling'\]\)"):
+        run(_cfg(tmp_path, "objects=mesh_folder", f"objects.root={mesh_folder}",
+                 "labelling.num_points=30"))  # fmt: skip
 
 
 def test_interrupted_write_is_replanned(tmp_path: Path, mesh_folder: Path) -> None:
@@ -77,18 +109,18 @@ def test_resume_with_other_settings_is_refused_and_overwrite_replaces(
     run(_cfg(tmp_path, *base))
     out = tmp_path / "quickstart" / "objects"
     # other planner settings would leave databases of both settings side by side
-    with pytest.raises(ConfigError, match=r"other settings \(changed: \['planner'\]\)"):
-        run(_cfg(tmp_path, *base, "planner.num_points=30"))
+    with pytest.raises(ConfigError, match=r"other settings \(changed: \['labelling'\]\)"):
+        run(_cfg(tmp_path, *base, "labelling.num_points=30"))
     # a larger or smaller selection is not another setting
     assert run(_cfg(tmp_path, *base, "objects.limit=1"))["skipped_already_done"] == 1
     # overwrite with other settings and fewer objects: nothing of the old run stays
     metrics = run(
-        _cfg(tmp_path, *base, "planner.num_points=30", "objects.limit=1", "overwrite=true")
+        _cfg(tmp_path, *base, "labelling.num_points=30", "objects.limit=1", "overwrite=true")
     )
     assert metrics["planned"] == 1
     remaining = sorted(p.name for p in out.glob("*.grasps.npz"))
     assert remaining == ["box.grasps.npz"]
-    assert GraspDatabase.load(out / "box.grasps.npz").meta["planner"]["num_points"] == 30
+    assert GraspDatabase.load(out / "box.grasps.npz").meta["labelling"]["num_points"] == 30
 
 
 def test_shards_partition_the_objects_and_are_deterministic(
@@ -111,7 +143,7 @@ def test_random_urdfs_default_and_bad_keys(tmp_path: Path) -> None:
     metrics = run(_cfg(tmp_path, "objects.limit=2"))
     assert metrics["planned"] == 2
     with pytest.raises(ConfigError, match="unknown key"):
-        run(_cfg(tmp_path, "+planner.num_point=3"))
+        run(_cfg(tmp_path, "+labelling.num_point=3"))
     with pytest.raises(ConfigError, match="shard.index"):
         run(_cfg(tmp_path, "shard.index=3"))
 

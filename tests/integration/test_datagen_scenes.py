@@ -19,8 +19,8 @@ from graspnet2.pipelines.datagen import run
 from graspnet2.pipelines.paths import CONFIG_DIR
 
 FAST = [
-    "planner.num_points=60",
-    "planner.num_rotations=12",
+    "labelling.num_points=60",
+    "labelling.num_rotations=12",
     "num_workers=1",
     "rrd_objects=0",
     "camera.cameras_per_scene=2",

@@ -15,8 +15,8 @@ from graspnet2.pipelines.evaluate import run
 from graspnet2.pipelines.paths import CONFIG_DIR
 
 FAST_DATAGEN = [
-    "planner.num_points=60",
-    "planner.num_rotations=12",
+    "labelling.num_points=60",
+    "labelling.num_rotations=12",
     "num_workers=1",
     "rrd_objects=0",
     "rrd_samples=0",

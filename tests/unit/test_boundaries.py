@@ -191,7 +191,7 @@ FORBIDDEN = {
     "graspnet2.geometry": {"torch", "pybullet", "lightning", "hydra", "rerun", "trimesh", "fcl"},
     "graspnet2.quality": {"torch", "pybullet", "lightning", "hydra", "rerun", "trimesh", "fcl"},
     "graspnet2.objects": {"torch", "pybullet", "lightning", "hydra", "rerun"},
-    "graspnet2.planning": {"torch", "pybullet", "lightning", "hydra", "rerun"},
+    "graspnet2.labelling": {"torch", "pybullet", "lightning", "hydra", "rerun"},
     "graspnet2.nn": {"lightning", "hydra", "pybullet", "rerun"},
     "graspnet2.losses": {"lightning", "hydra", "pybullet", "rerun"},
     "graspnet2.data.schema": {"pybullet", "lightning", "hydra", "rerun"},

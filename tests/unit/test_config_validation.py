@@ -13,7 +13,9 @@ from graspnet2.pipelines.config import (
     ConfigError,
     check_instantiated_nodes,
     check_overrides,
+    check_renamed_overrides,
     check_values,
+    renamed_record,
     to_dataclass,
     value_matches,
 )
@@ -95,7 +97,7 @@ def test_values_of_the_right_kind_pass(config_name, overrides) -> None:
     "override, words",
     [
         ("+num_scene=5", "unknown key 'num_scene' (did you mean num_scenes?)"),
-        ("planner.num_points=many", "planner.num_points='many': expected an integer"),
+        ("labelling.num_points=many", "labelling.num_points='many': expected an integer"),
         ("num_scene=5", "Could not override 'num_scene'"),  # Hydra's own check, without +
     ],
 )
@@ -105,6 +107,51 @@ def test_the_datagen_app_names_the_bad_key_before_any_work(tmp_path, override, w
     assert out.returncode != 0
     assert words in out.stderr
     assert not (tmp_path / "quickstart" / "objects").exists()  # refused before any work
+
+
+@pytest.mark.parametrize(
+    "override, fixed",
+    [
+        ("planner=paper", "labelling=paper"),
+        ("planner.num_points=60", "labelling.num_points=60"),
+        ("+planner=dense", "+labelling=dense"),
+    ],
+)
+def test_the_old_label_group_name_points_to_the_new_one(tmp_path, override, fixed) -> None:
+    out = run_app(REPO / "datagen" / "generate.py", override, f"paths.output_dir={tmp_path}")
+    assert out.returncode != 0
+    assert "the config group 'planner' is now 'labelling'" in out.stderr
+    assert f"write {fixed}" in out.stderr
+    assert not (tmp_path / "quickstart").exists()  # refused before any work
+
+
+def test_renamed_override_check_leaves_other_names_alone() -> None:
+    check_renamed_overrides(
+        ["labelling=paper", "grasp_planner=gqcnn", "labelling.num_points=5", "-m", "stage=scenes"]
+    )
+    with pytest.raises(ConfigError, match="write labelling.sweep.cell_size_m=0.002"):
+        check_renamed_overrides(["planner.sweep.cell_size_m=0.002"])
+
+
+def test_a_user_config_with_the_old_label_group_points_to_the_new_one(tmp_path) -> None:
+    """A user's config or experiment that still sets ``planner:`` would be ignored silently."""
+    from omegaconf import open_dict
+
+    from graspnet2.pipelines.datagen import run
+
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose(config_name="datagen", overrides=[f"paths.output_dir={tmp_path}"])
+    with open_dict(cfg):
+        cfg.planner = {"num_points": 100}
+    with pytest.raises(ConfigError, match="'planner' is now 'labelling'.*rename that node"):
+        run(cfg)
+    assert not (tmp_path / "quickstart").exists()
+
+
+def test_settings_recorded_under_the_old_name_read_under_the_new_one() -> None:
+    old = {"seed": 0, "planner": {"num_points": 600}}
+    assert renamed_record(old) == {"seed": 0, "labelling": {"num_points": 600}}
+    assert old == {"seed": 0, "planner": {"num_points": 600}}  # the record read is not changed
 
 
 def _instantiated(overrides: list[str]) -> None:
@@ -179,8 +226,9 @@ def test_values_that_fit() -> None:
 
 
 def test_resume_accepts_a_record_from_before_an_option_with_null_default(tmp_path) -> None:
-    """A record written before a planner option existed matches the option at null (off),
-    but not the option switched on."""
+    """A record written before a labelling option existed matches the option at null (off),
+    but not the option switched on. The record is that old: its label settings are still under
+    the group's old name, ``planner``."""
     import json
 
     from graspnet2.pipelines.config import check_resume_settings
@@ -188,13 +236,14 @@ def test_resume_accepts_a_record_from_before_an_option_with_null_default(tmp_pat
     record = tmp_path / "_settings.json"
     old = {"seed": 0, "planner": {"num_points": 300, "torque_scale": None}}
     record.write_text(json.dumps(old))
-    with_null = {"seed": 0, "planner": {**old["planner"], "max_supplementary": None}}
+    with_null = {"seed": 0, "labelling": {**old["planner"], "max_supplementary": None}}
     check_resume_settings(record, with_null, overwrite=False)  # no error
-    switched_on = {"seed": 0, "planner": {**old["planner"], "max_supplementary": 8}}
-    with pytest.raises(ConfigError, match=r"changed: \['planner'\]"):
+    record.write_text(json.dumps(old))
+    switched_on = {"seed": 0, "labelling": {**old["planner"], "max_supplementary": 8}}
+    with pytest.raises(ConfigError, match=r"changed: \['labelling'\]"):
         check_resume_settings(record, switched_on, overwrite=False)
     # a real null -> value change is still one
     record.write_text(json.dumps(old))
-    scaled = {"seed": 0, "planner": {"num_points": 300, "torque_scale": 20.0}}
+    scaled = {"seed": 0, "labelling": {"num_points": 300, "torque_scale": 20.0}}
     with pytest.raises(ConfigError, match="other settings"):
         check_resume_settings(record, scaled, overwrite=False)

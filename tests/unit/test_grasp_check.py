@@ -21,11 +21,11 @@ from graspnet2.eval.grasp_check import (
 )
 from graspnet2.geometry import GraspBatch, GripperSpec
 from graspnet2.geometry.grasp_set import GraspSet
+from graspnet2.labelling import LabellingConfig, plan_object
+from graspnet2.labelling.database import database_path
+from graspnet2.labelling.point_labels import label_view
+from graspnet2.labelling.scene_grasps import SceneGraspConfig, SceneObject, label_scene_grasps
 from graspnet2.objects import ObjectMesh
-from graspnet2.planning import PlannerConfig, plan_object
-from graspnet2.planning.database import database_path
-from graspnet2.planning.point_labels import label_view
-from graspnet2.planning.scene_grasps import SceneGraspConfig, SceneObject, label_scene_grasps
 from tests.import_probe import packages_loaded_by
 
 GRIPPER = GripperSpec()
@@ -178,7 +178,7 @@ def test_pose_inputs_agree(box_scene) -> None:
 @pytest.fixture(scope="module")
 def labelled_scene():
     """Two planned boxes resting side by side, labelled by Algorithm 1 steps 4-15."""
-    cfg = PlannerConfig(num_points=60, num_rotations=8)
+    cfg = LabellingConfig(num_points=60, num_rotations=8)
     a, b = _box("a"), _box("b", (0.03, 0.03, 0.03))
     dbs = [plan_object(o, GRIPPER, cfg, np.random.default_rng(i)) for i, o in enumerate((a, b))]
     poses = [_on_ground(a, (0.0, 0.0)), _on_ground(b, (0.045, 0.01))]

@@ -10,7 +10,7 @@ import trimesh
 
 from graspnet2.exceptions import GripperSpecError
 from graspnet2.geometry import GripperSpec
-from graspnet2.planning.gripper_models import (
+from graspnet2.labelling.gripper_models import (
     GripperCollisionModel,
     gripper_mesh,
     mesh_collision_object,

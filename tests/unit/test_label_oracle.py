@@ -13,17 +13,17 @@ from graspnet2.eval.oracle import LabelOraclePlanner, mesh_fingerprint
 from graspnet2.geometry import GripperSpec
 from graspnet2.geometry.camera import CameraIntrinsics
 from graspnet2.geometry.grasp_set import GraspSet
-from graspnet2.objects import ObjectMesh
-from graspnet2.planning import PlannerConfig
-from graspnet2.planning.scene_grasps import (
+from graspnet2.labelling import LabellingConfig
+from graspnet2.labelling.scene_grasps import (
     SceneCollisionChecker,
     SceneGraspConfig,
     SceneObject,
     label_scene_grasps,
 )
+from graspnet2.objects import ObjectMesh
 from graspnet2.sim.clutter_world import ClutterWorld, ClutterWorldConfig
 
-CONFIG = PlannerConfig(num_points=120, num_rotations=12)
+CONFIG = LabellingConfig(num_points=120, num_rotations=12)
 GRIPPER = GripperSpec()
 NO_POINTS = np.zeros((0, 3))
 
@@ -151,7 +151,7 @@ def test_databases_are_cached_and_reused(tmp_path, scene) -> None:
     np.testing.assert_array_equal(db2.supp_score, db.supp_score)
     # another D_min is another directory; a rescaled mesh is another file
     other = LabelOraclePlanner(
-        GRIPPER, PlannerConfig(num_points=60, num_rotations=12, d_min_m=0.01), cache_dir=tmp_path
+        GRIPPER, LabellingConfig(num_points=60, num_rotations=12, d_min_m=0.01), cache_dir=tmp_path
     )
     assert other.cache_dir != first.cache_dir
     scaled = ObjectMesh(obj.name, obj.mesh.copy().apply_scale(0.9))

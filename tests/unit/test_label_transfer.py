@@ -8,20 +8,20 @@ import pytest
 import trimesh
 
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.objects import ObjectMesh
-from graspnet2.planning.label_transfer import (
+from graspnet2.labelling.label_transfer import (
     LabelTransferConfig,
     transfer_labels,
     transfer_object,
 )
-from graspnet2.planning.point_labels import label_view
-from graspnet2.planning.scene_grasps import (
+from graspnet2.labelling.point_labels import label_view
+from graspnet2.labelling.scene_grasps import (
     SceneCollisionChecker,
     SceneGraspConfig,
     SceneObject,
     label_scene_grasps,
 )
-from graspnet2.planning.single_object import PlannerConfig, plan_object
+from graspnet2.labelling.single_object import LabellingConfig, plan_object
+from graspnet2.objects import ObjectMesh
 
 EXTENTS = (0.03, 0.05, 0.07)
 
@@ -33,7 +33,7 @@ def scene():
     mesh = trimesh.creation.box(extents=EXTENTS)
     obj = ObjectMesh("box", mesh, (trimesh.creation.box(extents=EXTENTS),))
     db = plan_object(
-        obj, gripper, PlannerConfig(num_points=80, num_rotations=12), np.random.default_rng(0)
+        obj, gripper, LabellingConfig(num_points=80, num_rotations=12), np.random.default_rng(0)
     )
     T = np.eye(4)
     T[2, 3] = EXTENTS[2] / 2  # resting on its smallest face, long axis up
@@ -105,7 +105,7 @@ def test_every_transferred_positive_passes_the_analytic_check(scene):
     # the project's evaluation check (eval.grasp_check), independent of the transfer code
     db = objects[0].db
     obj = ObjectMesh("box", objects[0].mesh)
-    config = GraspCheckConfig.from_labelling(db.meta["planner"])
+    config = GraspCheckConfig.from_labelling(db.meta["labelling"])
     checker = GraspChecker(CheckScene((obj,), T[None]), gripper, config)
     depth = scene[3].pos_grasps.depth
     kept = GraspBatch.create(

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from graspnet2.geometry import GraspBatch
-from graspnet2.planning.point_labels import (
+from graspnet2.labelling.point_labels import (
     SOURCE_GROUND,
     SOURCE_NEG,
     SOURCE_OBJECT,
@@ -13,7 +13,7 @@ from graspnet2.planning.point_labels import (
     SOURCE_SCENE_NEG,
     label_view,
 )
-from graspnet2.planning.scene_grasps import SceneGrasps
+from graspnet2.labelling.scene_grasps import SceneGrasps
 
 
 def _grasps() -> SceneGrasps:

@@ -19,10 +19,10 @@ from graspnet2.eval.rahp_matching import LabelGrasps, RahpConfig, match_labels
 from graspnet2.eval.rahp_records import RahpResult
 from graspnet2.geometry import GripperSpec
 from graspnet2.geometry.grasp_set import GraspSet
+from graspnet2.labelling import LabellingConfig, plan_object
+from graspnet2.labelling.point_labels import label_view
+from graspnet2.labelling.scene_grasps import SceneGraspConfig, SceneObject, label_scene_grasps
 from graspnet2.objects import ObjectMesh
-from graspnet2.planning import PlannerConfig, plan_object
-from graspnet2.planning.point_labels import label_view
-from graspnet2.planning.scene_grasps import SceneGraspConfig, SceneObject, label_scene_grasps
 from graspnet2.vis.plots import plot_pr_curves
 
 GRIPPER = GripperSpec()
@@ -164,7 +164,7 @@ class _DictObjectSet:
 def dataset():
     """Two boxes resting side by side, labelled by Algorithm 1; three views: one sees every
     label grasp point, one half of them, one none."""
-    cfg = PlannerConfig(num_points=60, num_rotations=8)
+    cfg = LabellingConfig(num_points=60, num_rotations=8)
     objs = (
         ObjectMesh("a", trimesh.creation.box(extents=(0.04, 0.04, 0.06))),
         ObjectMesh("b", trimesh.creation.box(extents=(0.03, 0.03, 0.03))),

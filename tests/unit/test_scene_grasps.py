@@ -7,17 +7,17 @@ import pytest
 import trimesh
 
 from graspnet2.geometry import GraspBatch, GripperSpec
-from graspnet2.objects import ObjectMesh
-from graspnet2.planning import PlannerConfig, plan_object
-from graspnet2.planning.gripper_models import GripperCollisionModel, mesh_collision_object
-from graspnet2.planning.scene_grasps import (
+from graspnet2.labelling import LabellingConfig, plan_object
+from graspnet2.labelling.gripper_models import GripperCollisionModel, mesh_collision_object
+from graspnet2.labelling.scene_grasps import (
     SceneGraspConfig,
     SceneObject,
     label_scene_grasps,
     swept_gripper_boxes,
 )
+from graspnet2.objects import ObjectMesh
 
-CONFIG = PlannerConfig(num_points=120, num_rotations=12)
+CONFIG = LabellingConfig(num_points=120, num_rotations=12)
 
 
 def _on_ground(obj: ObjectMesh, xy=(0.0, 0.0)) -> np.ndarray:

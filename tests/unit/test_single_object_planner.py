@@ -10,13 +10,13 @@ import trimesh
 
 from graspnet2.exceptions import GraspDatabaseError
 from graspnet2.geometry import GripperSpec
+from graspnet2.labelling import GraspDatabase, LabellingConfig, database_path, plan_object
+from graspnet2.labelling.contacts import close_jaws
+from graspnet2.labelling.single_object import supplementary_steps
 from graspnet2.objects import ObjectMesh
-from graspnet2.planning import GraspDatabase, PlannerConfig, database_path, plan_object
-from graspnet2.planning.contacts import close_jaws
-from graspnet2.planning.single_object import supplementary_steps
 from graspnet2.quality import GraspQualityConfig, score_grasps
 
-FAST = PlannerConfig(num_points=60, num_rotations=12)
+FAST = LabellingConfig(num_points=60, num_rotations=12)
 
 
 @pytest.fixture(scope="module")
@@ -92,7 +92,7 @@ def test_cube_grasps_follow_the_geometry() -> None:
     other axis is below (60 - 40) / 2 = 10 mm minus the sweep margins. Grasps whose closing
     line passes nearer the centre of mass score higher."""
     cube = ObjectMesh("cube", trimesh.creation.box(extents=(0.04, 0.04, 0.04)))
-    config = PlannerConfig(num_points=120, num_rotations=12)
+    config = LabellingConfig(num_points=120, num_rotations=12)
     db = plan_object(cube, GripperSpec(), config, np.random.default_rng(1))
 
     def in_face_offset(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
@@ -121,7 +121,7 @@ def test_database_round_trip_and_atomic_write(tmp_path: Path, slab_db: GraspData
     assert path.name == "slab.grasps.npz"
     assert [p.name for p in tmp_path.iterdir()] == ["slab.grasps.npz"]  # no temporary leftovers
     loaded = GraspDatabase.load(path)
-    assert loaded.meta["version"] == 1 and loaded.meta["planner"]["num_points"] == 60
+    assert loaded.meta["version"] == 1 and loaded.meta["labelling"]["num_points"] == 60
     for key in ("major_points", "major_q_c", "supp_offsets", "supp_score", "neg_normals"):
         assert np.array_equal(getattr(loaded, key), getattr(slab_db, key))
     grasps, q_c = loaded.supplementary(0)
@@ -140,9 +140,9 @@ def test_corrupt_database_is_reported_by_name(tmp_path: Path, slab_db: GraspData
 
 def test_planner_config_validation() -> None:
     with pytest.raises(ValueError, match="d_min_m"):
-        PlannerConfig(d_min_m=20.0)
+        LabellingConfig(d_min_m=20.0)
     with pytest.raises(ValueError, match="negative_rule"):
-        PlannerConfig(negative_rule="sometimes")
+        LabellingConfig(negative_rule="sometimes")
 
 
 def _smooth_blob() -> ObjectMesh:
@@ -161,7 +161,7 @@ def _smooth_blob() -> ObjectMesh:
 def test_staged_quality_search_equals_the_full_search(rule, make) -> None:
     """The staged search skips soft-finger hulls but must give the same database, bit for bit."""
     obj = make()
-    config = PlannerConfig(num_points=80, num_rotations=12, negative_rule=rule)
+    config = LabellingConfig(num_points=80, num_rotations=12, negative_rule=rule)
     staged = plan_object(obj, GripperSpec(), config, np.random.default_rng(3))
     full = plan_object(obj, GripperSpec(), config, np.random.default_rng(3), search="all")
     assert staged.num_major > 10 and staged.supp_offsets[-1] > 0
@@ -177,7 +177,7 @@ def test_staged_quality_search_equals_the_full_search(rule, make) -> None:
 
 def test_staged_search_falls_back_to_the_full_one_where_the_score_needs_q_fc() -> None:
     obj = _smooth_blob()
-    raw = PlannerConfig(
+    raw = LabellingConfig(
         num_points=40, num_rotations=8, quality=GraspQualityConfig(score_mode="raw")
     )
     staged = plan_object(obj, GripperSpec(), raw, np.random.default_rng(0))
@@ -208,9 +208,9 @@ def test_supplementary_steps_spread_evenly_and_keep_both_ends() -> None:
 def test_max_supplementary_bounds_fall_backs_to_a_subset_of_the_full_grid() -> None:
     obj = _smooth_blob()
     base = dict(num_points=60, num_rotations=12, d_min_m=0.010, supplementary_step_m=0.002)
-    full = plan_object(obj, GripperSpec(), PlannerConfig(**base), np.random.default_rng(1))
+    full = plan_object(obj, GripperSpec(), LabellingConfig(**base), np.random.default_rng(1))
     capped = plan_object(
-        obj, GripperSpec(), PlannerConfig(**base, max_supplementary=3), np.random.default_rng(1)
+        obj, GripperSpec(), LabellingConfig(**base, max_supplementary=3), np.random.default_rng(1)
     )
     # the majors do not depend on the fall-backs
     assert np.array_equal(full.major_points, capped.major_points)
@@ -221,17 +221,17 @@ def test_max_supplementary_bounds_fall_backs_to_a_subset_of_the_full_grid() -> N
         b = full.supp_depth[full.supp_offsets[g] : full.supp_offsets[g + 1]]
         assert set(np.round(a, 9)) <= set(np.round(b, 9))
     with pytest.raises(ValueError, match="max_supplementary"):
-        PlannerConfig(max_supplementary=1)
+        LabellingConfig(max_supplementary=1)
 
 
 def test_fall_back_floor_keeps_majors_and_drops_only_shallower_fall_backs() -> None:
     obj = ObjectMesh("brick", trimesh.creation.box(extents=(0.03, 0.04, 0.05)))
     base = dict(num_points=60, num_rotations=12, d_min_m=0.010, supplementary_step_m=0.002)
-    full = plan_object(obj, GripperSpec(), PlannerConfig(**base), np.random.default_rng(1))
+    full = plan_object(obj, GripperSpec(), LabellingConfig(**base), np.random.default_rng(1))
     floored = plan_object(
         obj,
         GripperSpec(),
-        PlannerConfig(**base, supplementary_min_depth_m=0.016),
+        LabellingConfig(**base, supplementary_min_depth_m=0.016),
         np.random.default_rng(1),
     )
     assert np.array_equal(full.major_depth, floored.major_depth)
@@ -243,4 +243,4 @@ def test_fall_back_floor_keeps_majors_and_drops_only_shallower_fall_backs() -> N
         b = floored.supp_depth[floored.supp_offsets[g] : floored.supp_offsets[g + 1]]
         assert sorted(np.round(a[a >= 0.016 - 1e-9], 9)) == sorted(np.round(b, 9))
     with pytest.raises(ValueError, match="supplementary_min_depth_m"):
-        PlannerConfig(d_min_m=0.02, supplementary_min_depth_m=0.01)
+        LabellingConfig(d_min_m=0.02, supplementary_min_depth_m=0.01)

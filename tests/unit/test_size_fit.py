@@ -85,10 +85,10 @@ def test_mesh_folder_keeps_real_sizes_unless_asked(tmp_path):
 
 def test_planned_database_records_the_scale(tmp_path):
     from graspnet2.geometry.gripper import GripperSpec
-    from graspnet2.planning.single_object import PlannerConfig, plan_object
+    from graspnet2.labelling.single_object import LabellingConfig, plan_object
 
     obj = fit_to_gripper(_box("b"), SizeFitConfig(**FIT))
-    cfg = PlannerConfig(num_points=20, num_rotations=4)
+    cfg = LabellingConfig(num_points=20, num_rotations=4)
     db = plan_object(obj, GripperSpec(), cfg, np.random.default_rng(0))
     assert db.meta["object_scale"] == pytest.approx(obj.scale)
     assert db.meta["min_width_m"] == pytest.approx(obj.min_width_m)

@@ -7,10 +7,10 @@ import pytest
 import trimesh
 
 from graspnet2.geometry import GraspBatch, GripperSpec
-from graspnet2.planning.contacts import ContactConfig, close_jaws
-from graspnet2.planning.gripper_models import GripperCollisionModel, mesh_collision_object
-from graspnet2.planning.single_object import sweep_samples
-from graspnet2.planning.sweep import ApproachSweep, SweepConfig, opening_vectors
+from graspnet2.labelling.contacts import ContactConfig, close_jaws
+from graspnet2.labelling.gripper_models import GripperCollisionModel, mesh_collision_object
+from graspnet2.labelling.single_object import sweep_samples
+from graspnet2.labelling.sweep import ApproachSweep, SweepConfig, opening_vectors
 
 
 def _box(extents=(0.04, 0.04, 0.04)) -> trimesh.Trimesh:

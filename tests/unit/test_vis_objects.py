@@ -12,8 +12,8 @@ import pytest
 import trimesh
 
 from graspnet2.geometry import GripperSpec
+from graspnet2.labelling import LabellingConfig, plan_object
 from graspnet2.objects import ObjectMesh
-from graspnet2.planning import PlannerConfig, plan_object
 from graspnet2.vis.object_grasps_cli import main as cli_main
 from graspnet2.vis.plots import plot_object_grasps
 from graspnet2.vis.rerun_objects import save_object_databases_rrd
@@ -23,7 +23,10 @@ from graspnet2.vis.rerun_objects import save_object_databases_rrd
 def db():
     obj = ObjectMesh("box", trimesh.creation.box(extents=(0.03, 0.05, 0.08)))
     database = plan_object(
-        obj, GripperSpec(), PlannerConfig(num_points=40, num_rotations=8), np.random.default_rng(0)
+        obj,
+        GripperSpec(),
+        LabellingConfig(num_points=40, num_rotations=8),
+        np.random.default_rng(0),
     )
     database.extra["mesh_vertices"] = obj.mesh.vertices.astype(np.float32)
     database.extra["mesh_faces"] = obj.mesh.faces.astype(np.int32)

@@ -13,8 +13,8 @@ from graspnet2.data.schema import SceneSample
 from graspnet2.eval.errors import EvaluationError
 from graspnet2.eval.grasp_check import CheckScene, GraspCheckConfig, GraspChecker
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.labelling.database import GraspDatabase, database_path
 from graspnet2.objects import ObjectMesh, ObjectSet, make_object_set
-from graspnet2.planning.database import GraspDatabase, database_path
 
 
 class SceneBuilder:
@@ -154,7 +154,7 @@ def labelling_from_dataset(
     for name in object_set.names():
         db_path = database_path(objects_dir, name)
         if db_path.is_file():
-            planner = GraspDatabase.load(db_path).meta.get("planner")
+            planner = GraspDatabase.load(db_path).meta.get("labelling")
             break
     if planner is None:
         raise EvaluationError(

@@ -11,7 +11,7 @@ A grasp is checked the way the labels were made (``planning.scene_grasps`` and
    volume is checked against all of them (it is the volume the gripper passes through on its
    way in, so an object on top of the target blocks the grasp). A colliding grasp is negative.
 2. Object between the fingers: the jaws are closed by ray casting
-   (:func:`graspnet2.planning.contacts.close_jaws`, the labels' contact model and
+   (:func:`graspnet2.labelling.contacts.close_jaws`, the labels' contact model and
    :class:`ContactConfig`) on every object whose bounding box meets the closing region,
    each alone, as Algorithm 1 closed a label grasp on its own object; when several close, the
    grasp is on the one nearest its grasp point p (given a GraspSet / GraspBatch; the largest
@@ -48,9 +48,9 @@ from graspnet2.eval.errors import EvaluationError
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.labelling.contacts import ContactConfig, close_jaws
+from graspnet2.labelling.scene_grasps import SceneCollisionChecker, SceneGraspConfig, SceneObject
 from graspnet2.objects import ObjectMesh
-from graspnet2.planning.contacts import ContactConfig, close_jaws
-from graspnet2.planning.scene_grasps import SceneCollisionChecker, SceneGraspConfig, SceneObject
 from graspnet2.quality import GraspQualityConfig, reference_quality, score_grasps_lazily
 
 log = logging.getLogger(__name__)
@@ -130,7 +130,7 @@ class GraspCheckConfig:
         """The config a dataset was labelled with.
 
         Args:
-            planner: a grasp database's ``meta["planner"]`` (``PlannerConfig.to_dict()``):
+            planner: a grasp database's ``meta["labelling"]`` (``LabellingConfig.to_dict()``):
                 its ``contacts``, ``quality`` and ``torque_scale`` are used.
             grasps: the dataset's ``generator.grasps`` (``SceneGraspConfig`` fields); None
                 keeps the defaults.

@@ -1,7 +1,7 @@
 """The one grasp-planner interface of every evaluation: an observation in, ranked grasps out.
 
 A grasp planner is an evaluated grasp policy (the ``grasp_planner`` config group); it is not
-the label planner of :mod:`graspnet2.planning` (the ``planner`` group of datagen), which makes
+the label planner of :mod:`graspnet2.labelling` (the ``planner`` group of datagen), which makes
 training labels.
 
 A planner is any callable ``planner(observation: PlannerInput) -> GraspSet`` (VGN's

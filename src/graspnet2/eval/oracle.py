@@ -3,7 +3,7 @@
 A PRIVILEGED planner (``needs_scene_state = True``, :mod:`graspnet2.eval.grasp_planner`): at each
 attempt the clutter loop hands it the simulator's objects (meshes as loaded) and their current
 poses; it moves each object's single-object grasp database (paper IV.A) into its pose and runs
-Algorithm 1 steps 4-15 (:func:`graspnet2.planning.scene_grasps.label_scene_grasps`): a major
+Algorithm 1 steps 4-15 (:func:`graspnet2.labelling.scene_grasps.label_scene_grasps`): a major
 grasp whose open gripper and approach volume are free of the ground and the other objects is
 kept, a blocked one falls back to its best free supplementary grasp. The kept grasps come back
 best score first, ``category_prob`` 1, ``score`` = the label score.
@@ -43,10 +43,10 @@ from graspnet2.eval.grasp_planner import PlannerInput
 from graspnet2.exceptions import GraspDatabaseError
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.labelling.database import GraspDatabase, database_path
+from graspnet2.labelling.scene_grasps import SceneGraspConfig, SceneObject, label_scene_grasps
+from graspnet2.labelling.single_object import LabellingConfig, plan_object
 from graspnet2.objects import ObjectMesh
-from graspnet2.planning.database import GraspDatabase, database_path
-from graspnet2.planning.scene_grasps import SceneGraspConfig, SceneObject, label_scene_grasps
-from graspnet2.planning.single_object import PlannerConfig, plan_object
 
 log = logging.getLogger(__name__)
 
@@ -59,7 +59,7 @@ def mesh_fingerprint(obj: ObjectMesh) -> str:
     return h.hexdigest()[:12]
 
 
-def config_key(gripper: GripperSpec, planner: PlannerConfig, seed: int) -> str:
+def config_key(gripper: GripperSpec, planner: LabellingConfig, seed: int) -> str:
     """12 hex digits naming a database directory: gripper, planner config and seed."""
     text = json.dumps(
         {"gripper": gripper.to_dict(), "planner": planner.to_dict(), "seed": int(seed)},
@@ -122,7 +122,7 @@ class LabelOraclePlanner:
     def __init__(
         self,
         gripper: GripperSpec,
-        planner_config: PlannerConfig,
+        planner_config: LabellingConfig,
         scene_config: SceneGraspConfig | None = None,
         cache_dir: str | Path | None = None,
         seed: int = 0,

@@ -22,6 +22,9 @@ from omegaconf import DictConfig
 from graspnet2.atomic import atomic_write_json
 from graspnet2.exceptions import GraspDatabaseError
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.labelling.database import SUFFIX as DB_SUFFIX
+from graspnet2.labelling.database import GraspDatabase, database_path
+from graspnet2.labelling.single_object import LabellingConfig, plan_object
 from graspnet2.objects import InvalidMeshError, make_object_set
 from graspnet2.pipelines.config import (
     ConfigError,
@@ -31,9 +34,6 @@ from graspnet2.pipelines.config import (
     to_dataclass,
     validate_config,
 )
-from graspnet2.planning.database import SUFFIX as DB_SUFFIX
-from graspnet2.planning.database import GraspDatabase, database_path
-from graspnet2.planning.single_object import PlannerConfig, plan_object
 from graspnet2.workers import run_jobs, worker_count
 
 log = logging.getLogger(__name__)
@@ -47,7 +47,7 @@ class ObjectJob:
     objects_kind: str
     objects_kwargs: dict[str, Any]
     gripper: GripperSpec
-    planner: PlannerConfig
+    labelling: LabellingConfig
     seed: int
     out_dir: str
 
@@ -63,7 +63,7 @@ def plan_one(job: ObjectJob) -> dict[str, Any]:
     try:
         object_set = make_object_set(job.objects_kind, **job.objects_kwargs)
         obj = object_set.load(job.name)
-        db = plan_object(obj, job.gripper, job.planner, object_rng(job.seed, job.name))
+        db = plan_object(obj, job.gripper, job.labelling, object_rng(job.seed, job.name))
         db.extra["mesh_vertices"] = np.asarray(obj.mesh.vertices, dtype=np.float32)
         db.extra["mesh_faces"] = np.asarray(obj.mesh.faces, dtype=np.int32)
         db.save(database_path(job.out_dir, job.name))
@@ -109,7 +109,7 @@ def _planned_names(out_dir: Path) -> list[str]:
 def run_objects(cfg: DictConfig) -> dict[str, float]:
     """Plan every object of ``cfg.objects`` (this shard), returning summary metrics."""
     gripper = to_dataclass(GripperSpec, cfg.gripper, "gripper")
-    planner = to_dataclass(PlannerConfig, cfg.planner, "planner")
+    labelling = to_dataclass(LabellingConfig, cfg.labelling, "labelling")
     objects_cfg = dict(to_container(cfg.objects))
     kind = objects_cfg.pop("kind")
     object_set = make_object_set(kind, **objects_cfg)
@@ -128,7 +128,7 @@ def run_objects(cfg: DictConfig) -> dict[str, float]:
             "seed": int(cfg.seed),
             "objects": {"kind": kind, **selection},
             "gripper": to_container(cfg.gripper),
-            "planner": to_container(cfg.planner),
+            "labelling": to_container(cfg.labelling),
         },
         bool(cfg.overwrite),
     )
@@ -145,7 +145,8 @@ def run_objects(cfg: DictConfig) -> dict[str, float]:
     if skipped:
         log.info("resuming: %d of %d objects already planned in %s", skipped, len(names), out_dir)
     jobs = [
-        ObjectJob(n, kind, objects_cfg, gripper, planner, int(cfg.seed), str(out_dir)) for n in todo
+        ObjectJob(n, kind, objects_cfg, gripper, labelling, int(cfg.seed), str(out_dir))
+        for n in todo
     ]
     t0 = time.perf_counter()
     workers = worker_count(int(cfg.num_workers), len(jobs))

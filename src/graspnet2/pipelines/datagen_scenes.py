@@ -28,10 +28,10 @@ from graspnet2.data.shard_names import list_shards, parse_shard_name, shard_path
 from graspnet2.data.shards import write_shard
 from graspnet2.geometry.camera import CameraIntrinsics
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.labelling.label_transfer import LabelTransferConfig
+from graspnet2.labelling.scene_grasps import SceneGraspConfig
 from graspnet2.objects import make_object_set
 from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
-from graspnet2.planning.label_transfer import LabelTransferConfig
-from graspnet2.planning.scene_grasps import SceneGraspConfig
 from graspnet2.scenes import CameraPoseConfig, SceneGenerator, SceneGeneratorConfig
 from graspnet2.sim import DropConfig, ObserveConfig
 from graspnet2.workers import run_jobs, worker_count

@@ -90,15 +90,17 @@ def _label_oracle(values: dict[str, Any]) -> GraspPlanner:
     from graspnet2.eval.errors import EvaluationError
     from graspnet2.eval.oracle import LabelOraclePlanner
     from graspnet2.geometry.gripper import GripperSpec
-    from graspnet2.planning.scene_grasps import SceneGraspConfig
-    from graspnet2.planning.single_object import PlannerConfig
+    from graspnet2.labelling.scene_grasps import SceneGraspConfig
+    from graspnet2.labelling.single_object import LabellingConfig
 
     where = "grasp_planner (kind=label_oracle)"
     for key in ("gripper", "label_planner"):
         if not isinstance(values.get(key), dict):
             raise ConfigError(f"{where}: {key} must be a mapping, got {values.get(key)!r}")
     gripper = to_dataclass(GripperSpec, values.pop("gripper"), "grasp_planner.gripper")
-    config = to_dataclass(PlannerConfig, values.pop("label_planner"), "grasp_planner.label_planner")
+    config = to_dataclass(
+        LabellingConfig, values.pop("label_planner"), "grasp_planner.label_planner"
+    )
     scene = to_dataclass(
         SceneGraspConfig, values.pop("scene_grasps", None) or {}, "grasp_planner.scene_grasps"
     )

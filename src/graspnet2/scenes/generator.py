@@ -2,9 +2,9 @@
 
 Steps 2-3: m objects (uniform in [min, max]) chosen at random among those with a grasp database,
 dropped into the invisible tote (``graspnet2.sim.drop_scene``). Steps 4-15: their grasps
-filtered against the scene (``planning.scene_grasps``). Step 16: N_cam random cameras whose
+filtered against the scene (``labelling.scene_grasps``). Step 16: N_cam random cameras whose
 optical axis passes through the tote centre (``geometry.camera.sample_camera_pose``), rendered
-and cropped (``sim.observe``). Step 17: per-point labels and masks (``planning.point_labels``).
+and cropped (``sim.observe``). Step 17: per-point labels and masks (``labelling.point_labels``).
 Each view becomes a ``data.SceneSample``.
 """
 
@@ -22,21 +22,21 @@ import numpy as np
 from graspnet2.data.schema import SPLITS, SceneSample
 from graspnet2.geometry.camera import CameraIntrinsics, sample_camera_pose
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.objects import ObjectMesh, ObjectSet
-from graspnet2.planning.database import GraspDatabase, database_path
-from graspnet2.planning.label_transfer import (
+from graspnet2.labelling.database import GraspDatabase, database_path
+from graspnet2.labelling.label_transfer import (
     LabelTransferConfig,
     TransferObject,
     transfer_labels,
     transfer_object,
 )
-from graspnet2.planning.point_labels import label_view
-from graspnet2.planning.scene_grasps import (
+from graspnet2.labelling.point_labels import label_view
+from graspnet2.labelling.scene_grasps import (
     SceneCollisionChecker,
     SceneGraspConfig,
     SceneObject,
     label_scene_grasps,
 )
+from graspnet2.objects import ObjectMesh, ObjectSet
 from graspnet2.sim import DropConfig, ObserveConfig, drop_scene, make_renderer, observe
 
 log = logging.getLogger(__name__)

@@ -9,7 +9,7 @@ import argparse
 import logging
 from pathlib import Path
 
-from graspnet2.planning.database import SUFFIX, GraspDatabase
+from graspnet2.labelling.database import SUFFIX, GraspDatabase
 from graspnet2.vis.rerun_objects import save_object_databases_rrd
 
 log = logging.getLogger("graspnet2.vis")

@@ -8,7 +8,7 @@ import numpy as np
 import rerun as rr
 
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.planning.database import GraspDatabase
+from graspnet2.labelling.database import GraspDatabase
 from graspnet2.vis.gripper_lines import grasp_outlines, score_colours
 from graspnet2.vis.recording import open_rrd
 

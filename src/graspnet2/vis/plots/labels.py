@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.planning.database import GraspDatabase
+from graspnet2.labelling.database import GraspDatabase
 from graspnet2.vis.gripper_lines import grasp_outlines, score_colours
 from graspnet2.vis.plots.canvas import new_figure, save_figure
 

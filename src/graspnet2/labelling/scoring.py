@@ -23,7 +23,7 @@ import trimesh
 
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.planning.contacts import ContactConfig, JawContacts, close_jaws
+from graspnet2.labelling.contacts import ContactConfig, JawContacts, close_jaws
 from graspnet2.quality import (
     GraspQualityConfig,
     closure_scores,

@@ -30,8 +30,8 @@ from scipy.spatial import cKDTree
 
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.planning.contacts import ContactConfig, close_jaws
-from graspnet2.planning.scene_grasps import SceneCollisionChecker, SceneGrasps
+from graspnet2.labelling.contacts import ContactConfig, close_jaws
+from graspnet2.labelling.scene_grasps import SceneCollisionChecker, SceneGrasps
 from graspnet2.quality import GraspQualityConfig, score_grasps_lazily
 
 
@@ -148,7 +148,7 @@ class TransferredLabels:
 def transfer_object(
     mesh: trimesh.Trimesh,
     T_world_obj: np.ndarray,
-    planner_meta: dict,
+    database_meta: dict,
     config: LabelTransferConfig,
     rng: np.random.Generator,
 ) -> TransferObject:
@@ -157,22 +157,22 @@ def transfer_object(
     Args:
         mesh: the planning surface (object frame).
         T_world_obj: its resting pose.
-        planner_meta: ``GraspDatabase.meta`` (planner settings, centre of mass, torque scale).
+        database_meta: ``GraspDatabase.meta`` (planner settings, centre of mass, torque scale).
         config: the transfer settings.
         rng: draws the normal look-up samples.
     """
-    planner = planner_meta["planner"]
+    planner = database_meta["labelling"]
     spacing = float(np.sqrt(mesh.area / max(int(planner["num_points"]), 1)))
     points, faces = trimesh.sample.sample_surface(
         mesh, config.surface_samples, seed=int(rng.integers(2**31))
     )
-    q_ref = planner_meta.get("q_ref")
+    q_ref = database_meta.get("q_ref")
     return TransferObject(
         mesh=mesh,
         T_world_obj=np.asarray(T_world_obj, dtype=np.float64),
         spacing_m=spacing,
-        center_of_mass=np.asarray(planner_meta["center_of_mass"], dtype=np.float64),
-        torque_scale=float(planner_meta["torque_scale"]),
+        center_of_mass=np.asarray(database_meta["center_of_mass"], dtype=np.float64),
+        torque_scale=float(database_meta["torque_scale"]),
         q_ref=None if q_ref is None else float(q_ref),
         contacts=ContactConfig(**planner["contacts"]),
         quality=GraspQualityConfig(**planner["quality"]),

@@ -1,7 +1,7 @@
-# The label planner of the default datasets and experiments: the paper's constants
-# (conf/planner/paper.yaml) with more surface points and a shallower D_min, chosen by
+# The label generation settings of the default datasets and experiments: the paper's constants
+# (conf/labelling/paper.yaml) with more surface points and a shallower D_min, chosen by
 # measurement (docs/data.md: positives per view, planning time; docs/evaluation.md: the label
-# oracle's clutter completion). planner=paper gives the paper's values.
+# oracle's clutter completion). labelling=paper gives the paper's values.
 defaults:
   - paper
   - _self_

@@ -5,7 +5,7 @@ each normal; sweep it in along -n to the deepest collision-free approach distanc
 rotations deeper than D_min; close the jaws there (ray casting) and score them with
 Ferrari-Canny; the best rotation of a point is its major grasp, and its supplementary grasps
 are the same (p, n, r) closed every 1 mm from D_min to the major depth. Points with no
-usable rotation become negative points (see ``PlannerConfig.negative_rule``).
+usable rotation become negative points (see ``LabellingConfig.negative_rule``).
 """
 
 from __future__ import annotations
@@ -20,9 +20,9 @@ import trimesh
 
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.planning.contacts import ContactConfig
-from graspnet2.planning.database import GraspDatabase
-from graspnet2.planning.scoring import (
+from graspnet2.labelling.contacts import ContactConfig
+from graspnet2.labelling.database import GraspDatabase
+from graspnet2.labelling.scoring import (
     PlanningTimings,
     QualitySearch,
     Scoring,
@@ -30,7 +30,7 @@ from graspnet2.planning.scoring import (
     score_rotations,
     score_supplementary,
 )
-from graspnet2.planning.sweep import ApproachSweep, SweepConfig, opening_vectors
+from graspnet2.labelling.sweep import ApproachSweep, SweepConfig, opening_vectors
 from graspnet2.quality import GraspQualityConfig, reference_quality
 
 if TYPE_CHECKING:  # only a type: planning works on any object exposing the ObjectMesh fields
@@ -42,7 +42,7 @@ NegativeRule = Literal["no_force_closure", "no_valid_rotation"]
 
 
 @dataclass(frozen=True)
-class PlannerConfig:
+class LabellingConfig:
     """Constants of single-object planning, with the paper's defaults (IV.A).
 
     Attributes:
@@ -144,7 +144,7 @@ def sweep_samples(
 def plan_object(
     obj: ObjectMesh,
     gripper: GripperSpec,
-    config: PlannerConfig,
+    config: LabellingConfig,
     rng: np.random.Generator,
     *,
     search: QualitySearch = "staged",
@@ -158,7 +158,7 @@ def plan_object(
         rng: the only source of randomness (surface sampling).
         search: "staged" (default) builds the soft-finger hull only where a grasp can still
             be a major or a kept fall-back; "all" scores every candidate fully, the
-            reference it must equal (``planning.scoring``; tests and benchmarks).
+            reference it must equal (``labelling.scoring``; tests and benchmarks).
 
     Returns:
         The object's GraspDatabase, with counts and per-phase timings in ``meta``.
@@ -266,7 +266,7 @@ def plan_object(
         "q_ref": None if q_ref is None else float(q_ref),
         "q_ref_width_m": ref_width,
         "gripper": gripper.to_dict(),
-        "planner": config.to_dict(),
+        "labelling": config.to_dict(),
         "counts": {
             "points": N,
             "rotations": R,

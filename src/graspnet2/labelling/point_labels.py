@@ -6,7 +6,7 @@ category is trained there) and [0, 0, 0, 0] on objects. Every grasp point that t
 p_pos with label [n, r, 1, score] and mask [1, 1, 1, 1]; p~_neg and p_neg with label
 [n, 0, 0, 0] and mask [1, 0, 1, 1]. The score label takes the place of the paper's Q_c
 (docs/quality.md). Optionally, observed object points that took a planned positive's grasp by
-label transfer (:mod:`graspnet2.planning.label_transfer`) get [n', r', 1, score] and mask
+label transfer (:mod:`graspnet2.labelling.label_transfer`) get [n', r', 1, score] and mask
 [1, 1, 1, 1]; their ``source`` stays "observed object point" (they are camera points).
 """
 
@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from graspnet2.planning.label_transfer import TransferredLabels
-from graspnet2.planning.scene_grasps import SceneGrasps
+from graspnet2.labelling.label_transfer import TransferredLabels
+from graspnet2.labelling.scene_grasps import SceneGrasps
 
 # point_source values (kept in sync with graspnet2.data.schema)
 SOURCE_GROUND, SOURCE_OBJECT, SOURCE_POS, SOURCE_SCENE_NEG, SOURCE_NEG = 0, 1, 2, 3, 4

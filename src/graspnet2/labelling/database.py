@@ -7,7 +7,9 @@ key                           shape      meaning (object frame, metres)
 ============================  =========  ==================================================
 meta                          ()         JSON string: format, version, object name/source,
                                          centre of mass, mass, torque_scale, q_ref, gripper,
-                                         planner config, counts and timings
+                                         labelling config (``labelling``; ``planner`` in
+                                         files written before the rename, read as
+                                         ``labelling``), counts and timings
 major_points                  (G, 3)     grasp point p of each major grasp
 major_approach                (G, 3)     n: outward surface normal at p
 major_opening                 (G, 3)     r: opening vector, orthogonal to n
@@ -180,6 +182,9 @@ class GraspDatabase:
                 f"{path} has format version {meta.get('version')}; this graspnet2 reads "
                 f"version {FORMAT_VERSION}: re-run `datagen/generate.py stage=objects`"
             )
+        if "planner" in meta and "labelling" not in meta:
+            # written before the label settings were renamed (same content, same format)
+            meta["labelling"] = meta.pop("planner")
         db = cls(object_name=meta["object_name"], meta=meta, extra=extra, **arrays)
         db.validate()
         return db

@@ -29,8 +29,8 @@ import trimesh
 
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import Box, GripperSpec
-from graspnet2.planning.database import GraspDatabase
-from graspnet2.planning.gripper_models import mesh_collision_object
+from graspnet2.labelling.database import GraspDatabase
+from graspnet2.labelling.gripper_models import mesh_collision_object
 
 
 @dataclass(frozen=True)
