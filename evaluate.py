@@ -6,6 +6,8 @@ conf/evaluate.yaml and docs/evaluation.md. Running the same command again resume
 
 from __future__ import annotations
 
+import sys
+
 import hydra
 from omegaconf import DictConfig
 
@@ -22,4 +24,12 @@ def main(cfg: DictConfig) -> float:
 
 
 if __name__ == "__main__":
+    # before Hydra composes: it would fail on a renamed group without naming the new one
+    # (planner@grasp_planner.label_planner=paper -> labelling@...)
+    from graspnet2.pipelines.config import ConfigError, check_renamed_overrides
+
+    try:
+        check_renamed_overrides(sys.argv[1:])
+    except ConfigError as exc:
+        raise SystemExit(f"evaluate.py: {exc}") from None
     main()

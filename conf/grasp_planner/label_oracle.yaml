@@ -5,12 +5,12 @@
 # is skipped: the labels would be graded against themselves).
 #   python evaluate.py grasp_planner=label_oracle tasks=[clutter]
 #   python evaluate.py grasp_planner=label_oracle grasp_planner.label_planner.d_min_m=0.02
-#   python evaluate.py grasp_planner=label_oracle planner@grasp_planner.label_planner=paper
+#   python evaluate.py grasp_planner=label_oracle labelling@grasp_planner.label_planner=paper
 defaults:
   # single-object planning constants of the oracle's grasp databases: the project's label
-  # planner (conf/labelling/dense.yaml, the datagen default);
-  # planner@grasp_planner.label_planner=paper gives the paper's IV.A constants
-  - /planner@label_planner: dense
+  # settings (conf/labelling/dense.yaml, the datagen default);
+  # labelling@grasp_planner.label_planner=paper gives the paper's IV.A constants
+  - /labelling@label_planner: dense
   - _self_
 
 kind: label_oracle

@@ -125,6 +125,18 @@ def test_the_old_label_group_name_points_to_the_new_one(tmp_path, override, fixe
     assert not (tmp_path / "quickstart").exists()  # refused before any work
 
 
+def test_the_old_label_group_in_an_evaluate_override_points_to_the_new_one(tmp_path) -> None:
+    out = run_app(
+        REPO / "evaluate.py",
+        "grasp_planner=label_oracle",
+        "planner@grasp_planner.label_planner=paper",
+        f"paths.output_dir={tmp_path}",
+    )
+    assert out.returncode != 0
+    assert "write labelling@grasp_planner.label_planner=paper" in out.stderr
+    assert not any(tmp_path.iterdir())
+
+
 def test_renamed_override_check_leaves_other_names_alone() -> None:
     check_renamed_overrides(
         ["labelling=paper", "grasp_planner=gqcnn", "labelling.num_points=5", "-m", "stage=scenes"]

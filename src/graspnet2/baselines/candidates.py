@@ -294,6 +294,7 @@ def build_candidates(config: CandidateDataConfig, split: str) -> dict[str, np.nd
             f"no candidates in split {split!r} of {[str(r) for r in config.roots]}"
         )
     arrays = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    assert gripper is not None  # set by the first root (parts is not empty)
     arrays["gripper"] = np.array(json.dumps(gripper.to_dict()))
     log.info(
         "%s %s: %d candidates from %d views, %.1f %% positive, %.0f s",

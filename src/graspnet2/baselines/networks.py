@@ -175,7 +175,7 @@ class GQCNN(nn.Module):
 
 
 #: name -> (network class, config class): how a checkpoint's ``net_kind`` is rebuilt.
-BASELINE_NETS: dict[str, tuple[type[nn.Module], type]] = {
+BASELINE_NETS: dict[str, tuple[type[nn.Module], type[Any]]] = {
     "pointnetgpd": (PointNetClassifier, PointNetClassifierConfig),
     "gqcnn": (GQCNN, GQCNNConfig),
 }

@@ -84,10 +84,11 @@ class CandidateLitModule(L.LightningModule):
         self.input_keys = INPUT_KEYS[self.net_kind]
         self.optimizer_config = optimizer
         # plain values only: checkpoints load with weights_only=True
+        config: Any = net.config  # a baseline network's config dataclass
         self.save_hyperparameters(
             {
                 "net_kind": self.net_kind,
-                "net_config": net.config.to_dict(),
+                "net_config": config.to_dict(),
                 "optimizer": to_plain(optimizer),
                 "pos_weight": float(pos_weight),
                 "threshold": float(threshold),
@@ -147,9 +148,10 @@ class CandidateLitModule(L.LightningModule):
 
     def baseline_spec(self) -> dict[str, Any]:
         """The checkpoint's ``baseline`` entry: network, and the datamodule's settings."""
+        config: Any = self.net.config  # a baseline network's config dataclass
         spec: dict[str, Any] = {
             "net_kind": self.net_kind,
-            "net_config": self.net.config.to_dict(),
+            "net_config": config.to_dict(),
         }
         dm = getattr(self._trainer, "datamodule", None) if self._trainer is not None else None
         if isinstance(dm, CandidateDataModule):

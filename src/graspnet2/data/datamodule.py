@@ -266,7 +266,9 @@ class SceneDataModule(L.LightningDataModule):
         # Lightning creates the first train iterator before it advances current_epoch (still
         # the finished epoch then); the processed-epoch count is right at that point and equals
         # current_epoch at every other pass
-        return int(self.trainer.fit_loop.epoch_progress.current.processed)
+        # (Lightning annotates the tracker as one without ``processed``; it has it)
+        current: Any = self.trainer.fit_loop.epoch_progress.current
+        return int(current.processed)
 
     def _rank_world(self) -> tuple[int, int]:
         if self.trainer is not None:

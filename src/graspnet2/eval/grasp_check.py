@@ -351,12 +351,12 @@ class GraspChecker:
             if len(several) and points is not None:
                 chosen[several] = self._nearest_object(points[free[several]], closes[several])
         rows = np.flatnonzero(chosen >= 0)
-        i = chosen[rows]
+        held = chosen[rows]  # the object each of those grasps closes on
         k = free[rows]
-        object_index[k] = i
-        q_c[k] = pair_qc[rows, i]
-        score[k] = pair_score[rows, i]
-        width[k] = pair_width[rows, i]
+        object_index[k] = held
+        q_c[k] = pair_qc[rows, held]
+        score[k] = pair_score[rows, held]
+        width[k] = pair_width[rows, held]
         outcome[k] = np.where(q_c[k] > 0, Outcome.POSITIVE, Outcome.NO_FORCE_CLOSURE)
 
     def _nearest_object(self, points_world: np.ndarray, candidates: np.ndarray) -> np.ndarray:

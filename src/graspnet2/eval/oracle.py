@@ -276,7 +276,8 @@ class LabelOraclePlanner:
         for i, p in zip(pos_object, points, strict=True):
             T = state.T_scene_obj[i]
             p_obj = T[:3, :3].T @ (p - T[:3, 3])
-            keys.append((state.indices[i], tuple(int(v) for v in np.round(p_obj * 1e4))))
+            q = np.round(p_obj * 1e4)
+            keys.append((state.indices[i], (int(q[0]), int(q[1]), int(q[2]))))
         return keys
 
     def _remember_failure(self, state) -> None:

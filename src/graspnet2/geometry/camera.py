@@ -184,7 +184,7 @@ def project(points_cam: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
 def look_at(
     eye_world: np.ndarray,
     target_world: np.ndarray,
-    up_world: np.ndarray = (0.0, 0.0, 1.0),
+    up_world: np.ndarray | tuple[float, float, float] = (0.0, 0.0, 1.0),
 ) -> np.ndarray:
     """Pose of a camera at ``eye_world`` whose optical axis passes through ``target_world``.
 
@@ -264,7 +264,7 @@ def camera_pose_on_sphere(
 
 def sample_camera_pose(
     rng: np.random.Generator,
-    target_world: np.ndarray = (0.0, 0.0, 0.0),
+    target_world: np.ndarray | tuple[float, float, float] = (0.0, 0.0, 0.0),
     distance_range_m: tuple[float, float] = (0.5, 0.8),
     elevation_range_deg: tuple[float, float] = (40.0, 90.0),
     azimuth_range_deg: tuple[float, float] = (0.0, 360.0),

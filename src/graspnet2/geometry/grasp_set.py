@@ -168,12 +168,10 @@ class GraspSet:
     @classmethod
     def empty(cls, frame: str = "scene") -> GraspSet:
         """A set with no grasps."""
-        return cls(
-            np.zeros((0, 4, 4)),
-            *(np.zeros((0, 3)) for _ in _VECTORS),
-            *(np.zeros(0) for _ in _SCALARS),
-            frame=frame,
-        )
+        arrays: dict[str, np.ndarray] = {"poses": np.zeros((0, 4, 4))}
+        arrays.update({k: np.zeros((0, 3)) for k in _VECTORS})
+        arrays.update({k: np.zeros(0) for k in _SCALARS})
+        return cls(**arrays, frame=frame)
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, Any], frame: str = "scene") -> GraspSet:

@@ -10,13 +10,14 @@ sampling baselines, k nearest, turned towards a viewpoint) are both
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 
-class NeighbourhoodPCA(NamedTuple):
+@dataclass(frozen=True)
+class NeighbourhoodPCA:
     """The neighbourhood fit at K query points.
 
     Attributes:

@@ -274,8 +274,9 @@ def load_network(
 
     path = Path(path)
     checkpoint = load_checkpoint_file(path, trusted=trusted)
-    hparams = checkpoint.get("hyper_parameters") if isinstance(checkpoint, dict) else None
-    hparams = hparams if hasattr(hparams, "get") else {}
+    found = checkpoint.get("hyper_parameters") if isinstance(checkpoint, dict) else None
+    # a dict, Lightning's AttributeDict or a DictConfig: whatever maps keys to values
+    hparams: Any = found if hasattr(found, "get") else {}
     sidecar = _read_sidecar(path)
 
     source = "the net_config argument"

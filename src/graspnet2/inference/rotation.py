@@ -248,6 +248,8 @@ def refine_openings(
 
     def score_at(theta: np.ndarray | float) -> np.ndarray:
         """(C,) scores of rotating each candidate's r by theta (scalar or (C,)) radians."""
+        c: np.ndarray | np.float32
+        s: np.ndarray | np.float32
         if np.ndim(theta):
             c = np.cos(theta).astype(np.float32)[group]
             s = np.sin(theta).astype(np.float32)[group]

@@ -15,7 +15,9 @@ def gripper_mesh(gripper: GripperSpec, opening_m: float | None = None) -> trimes
         trimesh.creation.box(extents=box.extents_m, transform=box.T_grasp_box)
         for box in gripper.boxes(opening_m)
     ]
-    return trimesh.util.concatenate(parts)
+    mesh = trimesh.util.concatenate(parts)
+    assert isinstance(mesh, trimesh.Trimesh)  # boxes concatenate to one mesh
+    return mesh
 
 
 class GripperCollisionModel:

@@ -157,15 +157,15 @@ class SceneCollisionChecker:
             ]
         )
         self._obstacles = []
-        self._aabbs = []
+        aabbs = []
         for obj in objects:
             co = mesh_collision_object(obj.mesh)
             R, t = obj.T_world_obj[:3, :3], obj.T_world_obj[:3, 3]
             co.setTransform(fcl.Transform(R, t))
             self._obstacles.append(co)
             world = obj.mesh.vertices @ R.T + t
-            self._aabbs.append(np.stack([world.min(axis=0), world.max(axis=0)]))
-        self._aabbs = np.array(self._aabbs).reshape(-1, 2, 3)
+            aabbs.append(np.stack([world.min(axis=0), world.max(axis=0)]))
+        self._aabbs = np.array(aabbs).reshape(-1, 2, 3)
         # the ground as a thick slab below z = 0 (only used without the prefilter)
         self._ground = fcl.CollisionObject(
             fcl.Box(10.0, 10.0, 1.0), fcl.Transform(np.eye(3), np.array([0.0, 0.0, -0.5]))

@@ -12,7 +12,7 @@ them over an epoch and synchronises them across processes.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, cast
 
 import torch
 import torch.nn.functional as F
@@ -138,7 +138,6 @@ class GraspMetrics(nn.Module):
             labels: (B, N, 8) schema labels.
             masks: (B, N, 4) schema masks.
         """
-        m = self.metrics
         prob = torch.softmax(output.category_logits.float(), dim=-1)[..., 1]
         supervised = masks[..., MASK_CATEGORY] > 0.5
         target = torch.where(
@@ -146,29 +145,33 @@ class GraspMetrics(nn.Module):
             labels[..., LABEL_CATEGORY].round().long(),
             torch.full_like(supervised, _IGNORE, dtype=torch.long),
         )
-        for name in m:
+        for name in self.metrics:
             if name.startswith("category_"):
-                m[name].update(prob.reshape(-1), target.reshape(-1))
-        m["normal_angle_deg"].update(
+                self._metric(name).update(prob.reshape(-1), target.reshape(-1))
+        self._metric("normal_angle_deg").update(
             normal_angle_deg(output.normal.float(), labels[..., LABEL_NORMAL]),
             masks[..., MASK_NORMAL],
         )
-        m["rotation_angle_deg"].update(
+        self._metric("rotation_angle_deg").update(
             rotation_angle_deg(output.rotation_projected.float(), labels[..., LABEL_ROTATION]),
             masks[..., MASK_ROTATION],
         )
-        m["score_mae"].update(
+        self._metric("score_mae").update(
             (output.score.float() - labels[..., LABEL_SCORE]).abs(), masks[..., MASK_SCORE]
         )
 
     def compute(self) -> dict[str, Tensor]:
         """The metrics over everything added since the last reset (NaN where no point counted
         for an angle or the score)."""
-        return {name: metric.compute() for name, metric in self.metrics.items()}
+        return {name: self._metric(name).compute() for name in self.metrics}
 
     def reset(self) -> None:
-        for metric in self.metrics.values():
-            metric.reset()
+        for name in self.metrics:
+            self._metric(name).reset()
+
+    def _metric(self, name: str) -> Metric:
+        # a ModuleDict entry is typed as any Module; every entry here is a torchmetrics Metric
+        return cast(Metric, self.metrics[name])
 
     def items(self) -> list[tuple[str, Metric]]:
         """``(name, metric)`` pairs, for logging the metric objects themselves."""

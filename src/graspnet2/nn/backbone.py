@@ -85,6 +85,7 @@ class PointNet2Backbone(nn.Module):
             levels_xyz.append(xyz)
             levels_features.append(features)
         out = levels_features[-1]
+        assert out is not None  # the last SA stage's output (a spec has at least one stage)
         for j, stage in enumerate(self.fp):
             fine = n_sa - j - 1
             out = stage(

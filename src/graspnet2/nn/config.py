@@ -72,7 +72,7 @@ class SAStageSpec:
                 )
             return
         _int_at_least("SAStageSpec.npoint", self.npoint, 1)
-        if not _is_number(self.radius) or not self.radius > 0:
+        if self.radius is None or not _is_number(self.radius) or not self.radius > 0:
             raise NetworkConfigError(
                 f"SAStageSpec.radius must be a number > 0, got {self.radius!r}"
             )

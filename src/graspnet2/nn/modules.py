@@ -8,6 +8,7 @@ tensor computes the same but measured 10x slower on the CPU (docs/network.md).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import cast
 
 import torch
 import torch.nn.functional as F
@@ -46,8 +47,15 @@ class SharedMLP(nn.Module):
         self.in_channels = in_channels
         self.out_channels = channels[-1]
 
+    # ModuleList entries are typed as any Module: these give the layer types they hold
+    def _linear(self, i: int) -> nn.Linear:
+        return cast(nn.Linear, self.linears[i])
+
+    def _norm(self, i: int) -> nn.BatchNorm1d:
+        return cast(nn.BatchNorm1d, self.norms[i])
+
     def _folded(self, i: int) -> bool:
-        return not self.training and self.norms[i].track_running_stats
+        return not self.training and self._norm(i).track_running_stats
 
     def layer_affine(self, i: int) -> tuple[torch.Tensor, torch.Tensor | None]:
         """The affine map that layer ``i`` applies before its activation.
@@ -57,8 +65,8 @@ class SharedMLP(nn.Module):
             ``(weight, None)`` in training, where :meth:`activate` applies the BatchNorm.
         """
         if self._folded(i):
-            return fold_batchnorm(self.linears[i].weight, self.norms[i])
-        return self.linears[i].weight, None
+            return fold_batchnorm(self._linear(i).weight, self._norm(i))
+        return self._linear(i).weight, None
 
     def activate(self, i: int, z: torch.Tensor) -> torch.Tensor:
         """Layer ``i``'s activation of its pre-activation ``z`` (M, C), see :meth:`layer_affine`."""
@@ -115,8 +123,8 @@ class SharedMLP(nn.Module):
         for i in range(start, last):
             h = self._layer(i, h)
         if last >= start:
-            z = torch.mm(h, self.linears[last].weight.t())
-        pooled = train_ops.max_over_neighbours(self.norms[last](z), group)
+            z = torch.mm(h, self._linear(last).weight.t())
+        pooled = train_ops.max_over_neighbours(self._norm(last)(z), group)
         return F.relu(pooled).view(*lead, pooled.shape[-1])
 
     def _layer(self, i: int, x: torch.Tensor) -> torch.Tensor:
@@ -140,6 +148,8 @@ def fold_batchnorm(weight: torch.Tensor, norm: nn.BatchNorm1d) -> tuple[torch.Te
     Returns:
         ``(weight', bias')`` with ``x @ weight'.T + bias' == norm.eval()(x @ weight.T)``.
     """
+    # folded only in eval mode with running statistics (SharedMLP._folded), so they exist
+    assert norm.running_var is not None and norm.running_mean is not None
     scale = torch.rsqrt(norm.running_var + norm.eps)
     shift = -norm.running_mean * scale
     if norm.affine:

@@ -152,7 +152,8 @@ def _mesh_ref(element: ET.Element, urdf: Path, name: str) -> MeshRef:
     origin = element.find("origin")
     xyz = _floats(origin.get("xyz", "0 0 0")) if origin is not None else np.zeros(3)
     rpy = _floats(origin.get("rpy", "0 0 0")) if origin is not None else np.zeros(3)
-    T = trimesh.transformations.euler_matrix(*rpy, axes="sxyz")  # URDF: fixed-axis roll, pitch, yaw
+    # URDF: fixed-axis roll, pitch, yaw
+    T = trimesh.transformations.euler_matrix(rpy[0], rpy[1], rpy[2], axes="sxyz")
     T[:3, 3] = xyz
     return MeshRef(path=urdf.parent / filename, scale=scale, T_frame_mesh=T)
 

@@ -18,7 +18,7 @@ import logging
 import os
 import types
 import typing
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
@@ -156,7 +156,8 @@ def check_overrides(
     ]
     if not keys:
         return
-    reference = _reference_config(config_name, [o.input_line for o in parsed if is_group(o)])
+    group_lines = [o.input_line for o in parsed if is_group(o) and o.input_line is not None]
+    reference = _reference_config(config_name, group_lines)
     if reference is None:
         return
     for override in keys:
@@ -306,7 +307,7 @@ def check_values(target: Any, values: dict[str, Any], where: str, name: str | No
 
 
 def _type_hints(target: Any) -> dict[str, Any]:
-    func = target.__init__ if isinstance(target, type) else target
+    func = cast(Any, target).__init__ if isinstance(target, type) else target
     for candidate in ((target,) if dataclasses.is_dataclass(target) else ()) + (func,):
         try:
             return typing.get_type_hints(candidate)

@@ -16,6 +16,7 @@ from typing import Any
 
 import lightning as L
 from hydra.utils import instantiate
+from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf
 
 from graspnet2.atomic import atomic_write_text
@@ -232,7 +233,8 @@ def run(cfg: DictConfig) -> dict[str, float]:
     metrics: dict[str, Any] = {k: float(v) for k, v in trainer.callback_metrics.items()}
     if cfg.test and list_shards(Path(cfg.data.config.root), "test"):
         # the best by val/loss (the first ModelCheckpoint; last.ckpt is the second)
-        best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
+        first = trainer.checkpoint_callback
+        best = first.best_model_path if isinstance(first, ModelCheckpoint) else ""
         tested = trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
         for row in tested:
             metrics.update({k: float(v) for k, v in row.items()})

@@ -20,9 +20,9 @@ Images: depth (H, W) float32 distance along the optical axis in metres, 0 where 
 
 from __future__ import annotations
 
+import importlib.util
 import logging
 import math
-import pkgutil
 import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -270,10 +270,10 @@ class PybulletRenderer(SceneRenderer):
         try:
             if config.backend == "egl":
                 # The plugin must be loaded before any body is created, else images come back empty.
-                loader = pkgutil.get_loader("eglRenderer")
-                if loader is None:
+                spec = importlib.util.find_spec("eglRenderer")
+                if spec is None or spec.origin is None:
                     raise RenderError("pybullet's eglRenderer plugin is not installed")
-                self._plugin = self.client.loadPlugin(loader.get_filename(), "_eglRendererPlugin")
+                self._plugin = self.client.loadPlugin(spec.origin, "_eglRendererPlugin")
                 if self._plugin < 0:
                     raise RenderError("loading pybullet's EGL renderer plugin failed (no EGL?)")
                 self._renderer = pybullet.ER_BULLET_HARDWARE_OPENGL
