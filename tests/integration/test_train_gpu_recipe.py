@@ -18,6 +18,7 @@ from omegaconf import OmegaConf
 from graspnet2.data.synthetic import write_synthetic_dataset
 from graspnet2.pipelines.paths import CONFIG_DIR
 from graspnet2.pipelines.plain import load_resolved, run_resolved
+from tests.apps import run_app
 
 RESOLVED = CONFIG_DIR / "resolved" / "release_gpu.yaml"
 RESOLVE_OVERRIDES = [
@@ -87,11 +88,8 @@ def test_one_step_without_hydra_then_export(dataset: Path, tmp_path: Path, repo_
     last = run_dir / "checkpoints" / "last.ckpt"
     assert torch.load(last, weights_only=False)["global_step"] == 1
     out = tmp_path / "model.ckpt"
-    subprocess.run(
-        [sys.executable, str(repo_root / "scripts" / "export_checkpoint.py"), str(last), str(out)],
-        check=True,
-        capture_output=True,
-    )
+    done = run_app(repo_root / "scripts" / "export_checkpoint.py", last, out)
+    assert done.returncode == 0, done.stderr[-2000:]
     assert out.is_file()
 
 

@@ -24,7 +24,7 @@ A grasp is checked the way the labels were made (``planning.scene_grasps`` and
    exactly the rule that made a single-object grasp a label (``negative_rule =
    "no_force_closure"``).
 
-The centre of mass and torque scale come from the :class:`ObjectMesh` (the planner's defaults:
+The centre of mass and torque scale come from the :class:`ObjectMesh` (the labelling's defaults:
 uniform density, ``1 / max vertex distance``); ``score`` is normalised like the score label
 (the ideal pinch as wide as the gripper opens).
 
@@ -76,10 +76,10 @@ class GraspCheckConfig:
 
     Attributes:
         collision: the scene collision check of the labels (approach clearance 0.10 m).
-        contacts: jaw closing by ray casting (the planner's ``contacts``).
-        quality: Q_fc / Q_b / Q_c (the planner's ``quality``).
+        contacts: jaw closing by ray casting (the labelling's ``contacts``).
+        quality: Q_fc / Q_b / Q_c (the labelling's ``quality``).
         torque_scale: Ferrari-Canny torque scale, 1/m; None: the object's own
-            ``1 / max vertex distance from the centre of mass`` (the planner's default).
+            ``1 / max vertex distance from the centre of mass`` (the labelling's default).
         closing_margin_m: objects whose bounding box is within this distance of the closing
             region (the box between the open fingers) are closed on.
         closing: which object a grasp closes on when several lie between the fingers.

@@ -1,8 +1,8 @@
 """The one grasp-planner interface of every evaluation: an observation in, ranked grasps out.
 
-A grasp planner is an evaluated grasp policy (the ``grasp_planner`` config group); it is not
-the label planner of :mod:`graspnet2.labelling` (the ``planner`` group of datagen), which makes
-training labels.
+A grasp planner is an evaluated grasp policy (the ``grasp_planner`` config group); label
+generation, which makes the training labels, is :mod:`graspnet2.labelling` (the ``labelling``
+group of datagen).
 
 A planner is any callable ``planner(observation: PlannerInput) -> GraspSet`` (VGN's
 ``grasp_plan_fn``): the network (:class:`NetworkPlanner`) and the sampling baselines plug into

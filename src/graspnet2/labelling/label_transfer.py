@@ -6,7 +6,7 @@ of ~30k, and the network is supervised almost nowhere on the points it sees at i
 Here each observed point q of object k takes the grasp of the nearest collision-free positive
 g = (p, n, r, d) of the same object when
 
-* |q - p| is within ``radius_factor`` x the planner's sample spacing sqrt(area / N) (clipped
+* |q - p| is within ``radius_factor`` x the labelling's sample spacing sqrt(area / N) (clipped
   to [min_radius_m, max_radius_m]), and
 * the object's surface normal at q is within ``max_normal_angle_deg`` of n.
 
@@ -15,7 +15,7 @@ paper), opening r projected orthogonal to n', the same depth d. Moving a grasp b
 changes its contacts (measured: 84 % of moved grasps still pass within 1.5 mm, 48 % at 3-5 mm),
 so with ``check`` every re-anchored grasp goes through the analytic check of the labels: the
 open gripper with its approach volume against the ground and every object (own object
-included), jaws closed on the object by ray casting, Q_c > 0 under the planner's contact and
+included), jaws closed on the object by ray casting, Q_c > 0 under the labelling's contact and
 quality settings. Passing points become positives with the re-computed score; failing ones stay
 unlabelled (not negative: a failed transfer says nothing about q itself).
 """
@@ -41,7 +41,7 @@ class LabelTransferConfig:
 
     Attributes:
         enabled: transfer at all (off: the paper's labels, inserted grasp points only).
-        radius_factor: transfer radius as a fraction of the planner's mean sample spacing
+        radius_factor: transfer radius as a fraction of the labelling's mean sample spacing
             sqrt(surface area / N).
         min_radius_m, max_radius_m: clip of that radius, metres.
         max_normal_angle_deg: largest angle between the surface normal at q and the grasp's
@@ -87,9 +87,9 @@ class TransferObject:
     Attributes:
         mesh: the planning surface.
         T_world_obj: (4, 4) resting pose.
-        spacing_m: the planner's mean sample spacing sqrt(area / N) on it.
-        center_of_mass, torque_scale, q_ref: the planner's Ferrari-Canny settings for it.
-        contacts, quality: the planner's contact and quality settings.
+        spacing_m: the labelling's mean sample spacing sqrt(area / N) on it.
+        center_of_mass, torque_scale, q_ref: the labelling's Ferrari-Canny settings for it.
+        contacts, quality: the labelling's contact and quality settings.
         sample_points, sample_normals: dense surface samples for normal look-up.
     """
 
