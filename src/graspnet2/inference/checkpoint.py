@@ -275,7 +275,7 @@ def load_network(
     path = Path(path)
     checkpoint = load_checkpoint_file(path, trusted=trusted)
     found = checkpoint.get("hyper_parameters") if isinstance(checkpoint, dict) else None
-    # a dict, Lightning's AttributeDict or a DictConfig: whatever maps keys to values
+    # a dict, Lightning's AttributeDict or an OmegaConf node: whatever maps keys to values
     hparams: Any = found if hasattr(found, "get") else {}
     sidecar = _read_sidecar(path)
 
