@@ -23,7 +23,8 @@ def main(cfg: DictConfig) -> float:
 
 if __name__ == "__main__":
     # before Hydra composes: it would fail on a renamed group without naming the new one
-    from graspnet2.pipelines.config import ConfigError, check_renamed_overrides
+    from graspnet2.pipelines.config import ConfigError
+    from graspnet2.pipelines.renamed_keys import check_renamed_overrides
 
     try:
         check_renamed_overrides(sys.argv[1:])

@@ -13,13 +13,12 @@ from graspnet2.pipelines.config import (
     ConfigError,
     check_instantiated_nodes,
     check_overrides,
-    check_renamed_overrides,
     check_values,
-    renamed_record,
     to_dataclass,
     value_matches,
 )
 from graspnet2.pipelines.paths import CONFIG_DIR
+from graspnet2.pipelines.renamed_keys import check_renamed_overrides, renamed_record
 from tests.apps import run_app
 
 REPO = Path(__file__).resolve().parents[2]

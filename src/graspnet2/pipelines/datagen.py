@@ -28,12 +28,12 @@ from graspnet2.labelling.single_object import LabellingConfig, plan_object
 from graspnet2.objects import InvalidMeshError, make_object_set
 from graspnet2.pipelines.config import (
     ConfigError,
-    check_renamed_keys,
     check_resume_settings,
     to_container,
     to_dataclass,
     validate_config,
 )
+from graspnet2.pipelines.renamed_keys import check_renamed_keys
 from graspnet2.workers import run_jobs, worker_count
 
 log = logging.getLogger(__name__)
