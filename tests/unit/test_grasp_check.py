@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -23,11 +21,12 @@ from graspnet2.eval.grasp_check import (
 )
 from graspnet2.geometry import GraspBatch, GripperSpec
 from graspnet2.geometry.grasp_set import GraspSet
+from graspnet2.labelling import LabellingConfig, plan_object
+from graspnet2.labelling.database import database_path
+from graspnet2.labelling.point_labels import label_view
+from graspnet2.labelling.scene_grasps import SceneGraspConfig, SceneObject, label_scene_grasps
 from graspnet2.objects import ObjectMesh
-from graspnet2.planning import PlannerConfig, plan_object
-from graspnet2.planning.database import database_path
-from graspnet2.planning.point_labels import label_view
-from graspnet2.planning.scene_grasps import SceneGraspConfig, SceneObject, label_scene_grasps
+from tests.import_probe import packages_loaded_by
 
 GRIPPER = GripperSpec()
 BOX = (0.04, 0.04, 0.06)  # 40 mm across: inside the 60 mm opening
@@ -179,7 +178,7 @@ def test_pose_inputs_agree(box_scene) -> None:
 @pytest.fixture(scope="module")
 def labelled_scene():
     """Two planned boxes resting side by side, labelled by Algorithm 1 steps 4-15."""
-    cfg = PlannerConfig(num_points=60, num_rotations=8)
+    cfg = LabellingConfig(num_points=60, num_rotations=8)
     a, b = _box("a"), _box("b", (0.03, 0.03, 0.03))
     dbs = [plan_object(o, GRIPPER, cfg, np.random.default_rng(i)) for i, o in enumerate((a, b))]
     poses = [_on_ground(a, (0.0, 0.0)), _on_ground(b, (0.045, 0.01))]
@@ -332,9 +331,6 @@ def test_config_validation() -> None:
 
 
 def test_eval_never_imports_pybullet() -> None:
-    code = (
-        "import sys, graspnet2.eval.grasp_check, graspnet2.eval.rahp; "
-        "bad = [m for m in sys.modules if m.startswith('pybullet')]; "
-        "assert not bad, bad"
-    )
-    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+    modules = ["graspnet2.eval.grasp_check", "graspnet2.eval.rahp"]
+    loaded = packages_loaded_by(modules, {"pybullet", "pybullet_data", "pybullet_utils"})
+    assert not [m for m in loaded if m.startswith("pybullet")]

@@ -11,7 +11,7 @@ A grasp is checked the way the labels were made (``planning.scene_grasps`` and
    volume is checked against all of them (it is the volume the gripper passes through on its
    way in, so an object on top of the target blocks the grasp). A colliding grasp is negative.
 2. Object between the fingers: the jaws are closed by ray casting
-   (:func:`graspnet2.planning.contacts.close_jaws`, the labels' contact model and
+   (:func:`graspnet2.labelling.contacts.close_jaws`, the labels' contact model and
    :class:`ContactConfig`) on every object whose bounding box meets the closing region,
    each alone, as Algorithm 1 closed a label grasp on its own object; when several close, the
    grasp is on the one nearest its grasp point p (given a GraspSet / GraspBatch; the largest
@@ -24,7 +24,7 @@ A grasp is checked the way the labels were made (``planning.scene_grasps`` and
    exactly the rule that made a single-object grasp a label (``negative_rule =
    "no_force_closure"``).
 
-The centre of mass and torque scale come from the :class:`ObjectMesh` (the planner's defaults:
+The centre of mass and torque scale come from the :class:`ObjectMesh` (the labelling's defaults:
 uniform density, ``1 / max vertex distance``); ``score`` is normalised like the score label
 (the ideal pinch as wide as the gripper opens).
 
@@ -48,9 +48,9 @@ from graspnet2.eval.errors import EvaluationError
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.labelling.contacts import ContactConfig, close_jaws
+from graspnet2.labelling.scene_grasps import SceneCollisionChecker, SceneGraspConfig, SceneObject
 from graspnet2.objects import ObjectMesh
-from graspnet2.planning.contacts import ContactConfig, close_jaws
-from graspnet2.planning.scene_grasps import SceneCollisionChecker, SceneGraspConfig, SceneObject
 from graspnet2.quality import GraspQualityConfig, reference_quality, score_grasps_lazily
 
 log = logging.getLogger(__name__)
@@ -76,10 +76,10 @@ class GraspCheckConfig:
 
     Attributes:
         collision: the scene collision check of the labels (approach clearance 0.10 m).
-        contacts: jaw closing by ray casting (the planner's ``contacts``).
-        quality: Q_fc / Q_b / Q_c (the planner's ``quality``).
+        contacts: jaw closing by ray casting (the labelling's ``contacts``).
+        quality: Q_fc / Q_b / Q_c (the labelling's ``quality``).
         torque_scale: Ferrari-Canny torque scale, 1/m; None: the object's own
-            ``1 / max vertex distance from the centre of mass`` (the planner's default).
+            ``1 / max vertex distance from the centre of mass`` (the labelling's default).
         closing_margin_m: objects whose bounding box is within this distance of the closing
             region (the box between the open fingers) are closed on.
         closing: which object a grasp closes on when several lie between the fingers.
@@ -130,7 +130,7 @@ class GraspCheckConfig:
         """The config a dataset was labelled with.
 
         Args:
-            planner: a grasp database's ``meta["planner"]`` (``PlannerConfig.to_dict()``):
+            planner: a grasp database's ``meta["labelling"]`` (``LabellingConfig.to_dict()``):
                 its ``contacts``, ``quality`` and ``torque_scale`` are used.
             grasps: the dataset's ``generator.grasps`` (``SceneGraspConfig`` fields); None
                 keeps the defaults.
@@ -351,12 +351,12 @@ class GraspChecker:
             if len(several) and points is not None:
                 chosen[several] = self._nearest_object(points[free[several]], closes[several])
         rows = np.flatnonzero(chosen >= 0)
-        i = chosen[rows]
+        held = chosen[rows]  # the object each of those grasps closes on
         k = free[rows]
-        object_index[k] = i
-        q_c[k] = pair_qc[rows, i]
-        score[k] = pair_score[rows, i]
-        width[k] = pair_width[rows, i]
+        object_index[k] = held
+        q_c[k] = pair_qc[rows, held]
+        score[k] = pair_score[rows, held]
+        width[k] = pair_width[rows, held]
         outcome[k] = np.where(q_c[k] > 0, Outcome.POSITIVE, Outcome.NO_FORCE_CLOSURE)
 
     def _nearest_object(self, points_world: np.ndarray, candidates: np.ndarray) -> np.ndarray:
