@@ -15,6 +15,7 @@ Two ways give the same database:
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -25,6 +26,7 @@ from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.labelling.contacts import ContactConfig, JawContacts, close_jaws
 from graspnet2.quality import (
+    GraspQuality,
     GraspQualityConfig,
     closure_scores,
     score_grasps,
@@ -100,16 +102,19 @@ def _empty_result(contacts: JawContacts) -> dict[str, np.ndarray]:
     }
 
 
-def score_all(
-    scoring: Scoring, grasps: GraspBatch, timings: PlanningTimings
+def _score_closed(
+    scoring: Scoring,
+    grasps: GraspBatch,
+    timings: PlanningTimings,
+    scorer: Callable[..., GraspQuality],
 ) -> dict[str, np.ndarray]:
-    """Close every grasp and score it with ``score_grasps`` (both hulls everywhere)."""
+    """Close ``grasps`` and score those with a valid contact pair with ``scorer``."""
     contacts = scoring.close(grasps, timings)
     result = _empty_result(contacts)
     ok = np.flatnonzero(contacts.valid)
     t0 = time.perf_counter()
     if len(ok):
-        quality = score_grasps(
+        quality = scorer(
             contacts.points[ok],
             contacts.normals[ok],
             scoring.center,
@@ -120,10 +125,17 @@ def score_all(
         result["q_fc"][ok] = quality.q_fc
         result["q_c"][ok] = quality.q_c
         result["score"][ok] = quality.score
+        timings.num_soft_hulls += int(np.isfinite(quality.q_fc).sum())
     timings.quality += time.perf_counter() - t0
     timings.num_quality_evaluations += len(ok)
-    timings.num_soft_hulls += len(ok)
     return result
+
+
+def score_all(
+    scoring: Scoring, grasps: GraspBatch, timings: PlanningTimings
+) -> dict[str, np.ndarray]:
+    """Close every grasp and score it with ``score_grasps`` (both hulls everywhere)."""
+    return _score_closed(scoring, grasps, timings, score_grasps)
 
 
 def _closure_scores(
@@ -156,28 +168,8 @@ def score_supplementary(
     Staged, Q_fc is built only where the hard contacts close (``score_grasps_lazily``;
     elsewhere Q_c = score = 0 and ``q_fc`` is NaN: not computed, and never stored).
     """
-    if not scoring.staged:
-        return score_all(scoring, grasps, timings)
-    contacts = scoring.close(grasps, timings)
-    result = _empty_result(contacts)
-    ok = np.flatnonzero(contacts.valid)
-    t0 = time.perf_counter()
-    if len(ok):
-        quality = score_grasps_lazily(
-            contacts.points[ok],
-            contacts.normals[ok],
-            scoring.center,
-            scoring.torque_scale,
-            scoring.quality,
-            scoring.q_ref,
-        )
-        result["q_fc"][ok] = quality.q_fc
-        result["q_c"][ok] = quality.q_c
-        result["score"][ok] = quality.score
-        timings.num_soft_hulls += int(np.isfinite(quality.q_fc).sum())
-    timings.quality += time.perf_counter() - t0
-    timings.num_quality_evaluations += len(ok)
-    return result
+    scorer = score_grasps_lazily if scoring.staged else score_grasps
+    return _score_closed(scoring, grasps, timings, scorer)
 
 
 def score_rotations(

@@ -85,15 +85,7 @@ def _mode_value(
     config: GraspQualityConfig,
 ) -> np.ndarray:
     if config.score_mode == "raw":
-        return ferrari_canny(
-            points,
-            normals,
-            center,
-            config.mu,
-            config.num_cone_edges,
-            torque_scale,
-            config.soft_finger_radius,
-        )
+        return soft_q_fc(points, normals, center, torque_scale, config)
     return ferrari_canny_no_torsion(
         points, normals, center, config.mu, config.num_cone_edges, torque_scale
     )
@@ -178,15 +170,7 @@ def score_grasps(
         raise GraspQualityError(
             f"config.normalize needs q_ref > 0 (see reference_quality), got {q_ref}"
         )
-    q_fc = ferrari_canny(
-        points,
-        normals,
-        center,
-        config.mu,
-        config.num_cone_edges,
-        torque_scale,
-        config.soft_finger_radius,
-    )
+    q_fc = soft_q_fc(points, normals, center, torque_scale, config)
     q_b = (q_fc > 0).astype(np.float64)
     needs_hard = config.score_mode == "no_torsion" or config.require_antipodal
     hard = np.zeros_like(q_fc)
