@@ -161,10 +161,14 @@ def test_non_antipodal_soft_closure_is_not_labelled_graspable() -> None:
     assert literal.q_b[0] == 1.0 and literal.q_c[0] == literal.q_fc[0]
 
 
+@pytest.mark.parametrize("radius", [0.005, 0.0])
 @pytest.mark.parametrize("require_antipodal", [True, False])
-def test_lazy_scoring_equals_score_grasps_with_fewer_soft_hulls(require_antipodal, monkeypatch):
+def test_lazy_scoring_equals_score_grasps_with_fewer_soft_hulls(
+    require_antipodal, radius, monkeypatch
+):
+    """Radius 0 makes every Q_fc 0 where the hard contacts close: the gate must hold there."""
     points, normals = _grasps(np.random.default_rng(5), num=80)
-    config = GraspQualityConfig(require_antipodal=require_antipodal)
+    config = GraspQualityConfig(require_antipodal=require_antipodal, soft_finger_radius=radius)
     q_ref = reference_quality(np.zeros(3), TS, WIDTH, config)
     eager = score_grasps(points, normals, np.zeros(3), TS, config, q_ref)
     calls = []
@@ -173,7 +177,7 @@ def test_lazy_scoring_equals_score_grasps_with_fewer_soft_hulls(require_antipoda
         labels_module, "ferrari_canny", lambda p, *a: calls.append(len(p)) or real(p, *a)
     )
     lazy = score_grasps_lazily(points, normals, np.zeros(3), TS, config, q_ref)
-    assert 0 < eager.q_b.sum() < 80  # both verdicts occur
+    assert 0 < eager.q_b.sum() < 80 if radius > 0 else eager.q_b.sum() == 0
     for name in ("q_b", "q_c", "score"):
         assert np.array_equal(getattr(lazy, name), getattr(eager, name)), name
     known = np.isfinite(lazy.q_fc)

@@ -146,8 +146,7 @@ def test_planner_config_validation() -> None:
 
 
 def _smooth_blob() -> ObjectMesh:
-    """A 36 x 44 x 52 mm ellipsoid: curved everywhere, so most rotations fit and close, and the
-    staged search has ties, eliminations and fall-backs to get wrong."""
+    """A 36 x 44 x 52 mm ellipsoid: curved everywhere, so most rotations fit and close."""
     mesh = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
     mesh.apply_scale((0.018, 0.022, 0.026))
     return ObjectMesh("blob", mesh)
@@ -173,6 +172,53 @@ def test_staged_quality_search_equals_the_full_search(rule, make) -> None:
     assert staged.meta["counts"] == full.meta["counts"]
     # the point of it: fewer soft-finger hulls for the same answer
     assert t_staged["num_soft_hulls"] < t_full["num_soft_hulls"]
+
+
+def _assert_same_database(staged: GraspDatabase, full: GraspDatabase) -> None:
+    for name in GraspDatabase.__dataclass_fields__:
+        a, b = getattr(staged, name), getattr(full, name)
+        if isinstance(a, np.ndarray):
+            assert np.array_equal(a, b), name
+    assert staged.meta["counts"] == full.meta["counts"]
+
+
+@pytest.mark.parametrize("rule", ["no_force_closure", "no_valid_rotation"])
+@pytest.mark.parametrize("case", ["ties", "eliminations"])
+def test_staged_search_handles_ties_and_eliminations(rule, case, monkeypatch) -> None:
+    """The cases the staged search can get wrong, forced: every major's score clipped to 1.0
+    (a reference quality 50x too small: the winner is decided by Q_c among tied rotations), and
+    no soft-finger closure at all (soft_finger_radius 0: every evaluated group is eliminated
+    and the next best tried, round after round, until no rotation is left)."""
+    import graspnet2.labelling.scoring as scoring_module
+    import graspnet2.labelling.single_object as planner_module
+
+    quality = GraspQualityConfig(soft_finger_radius=0.0 if case == "eliminations" else 0.005)
+    if case == "ties":
+        real = planner_module.reference_quality
+        monkeypatch.setattr(planner_module, "reference_quality", lambda *a: real(*a) / 50)
+    config = LabellingConfig(num_points=40, num_rotations=12, negative_rule=rule, quality=quality)
+    rounds: list[int] = []
+    soft = scoring_module.Scoring.soft
+
+    def counting(self, contacts, rows, timings):
+        rounds.append(len(rows))
+        return soft(self, contacts, rows, timings)
+
+    monkeypatch.setattr(scoring_module.Scoring, "soft", counting)
+    staged = plan_object(_smooth_blob(), GripperSpec(), config, np.random.default_rng(3))
+    staged_rounds = list(rounds)
+    monkeypatch.setattr(scoring_module.Scoring, "soft", soft)
+    full = plan_object(
+        _smooth_blob(), GripperSpec(), config, np.random.default_rng(3), search="all"
+    )
+    _assert_same_database(staged, full)
+    if case == "ties":
+        assert staged.num_major > 10 and np.all(staged.major_score == 1.0)
+        # the first round took every tied rotation of each point, more than one per point
+        assert staged_rounds[0] > 40
+    else:
+        assert len(staged_rounds) > 3  # eliminated groups, then the next best, again and again
+        assert staged.num_major == (40 - staged.num_negative)
 
 
 def test_staged_search_falls_back_to_the_full_one_where_the_score_needs_q_fc() -> None:

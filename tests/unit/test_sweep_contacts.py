@@ -147,6 +147,6 @@ def test_direct_embree_hits_equal_trimesh_intersects_id(monkeypatch) -> None:
     through_trimesh = close_jaws(mesh, grasps, GripperSpec(), ContactConfig())
     assert direct.valid.sum() > 150
     assert np.array_equal(direct.valid, through_trimesh.valid)
-    np.testing.assert_allclose(direct.points, through_trimesh.points, atol=1e-12)
-    np.testing.assert_allclose(direct.normals, through_trimesh.normals, atol=1e-12)
-    np.testing.assert_allclose(direct.width, through_trimesh.width, atol=1e-12)
+    assert np.array_equal(direct.points, through_trimesh.points)
+    assert np.array_equal(direct.normals, through_trimesh.normals)
+    assert np.array_equal(direct.width, through_trimesh.width)

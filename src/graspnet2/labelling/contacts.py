@@ -121,9 +121,9 @@ def _first_hits(
     tri = query[ray]
     normal = mesh.face_normals[tri]
     d, o = directions[ray], origins[ray]
-    # trimesh.intersections.planes_lines, the same arithmetic in the same order
-    projection_ori = np.einsum("ij,ij->i", mesh.vertices[mesh.faces[tri, 0]] - o, normal)
-    projection_dir = np.einsum("ij,ij->i", d, normal)
+    # trimesh.intersections.planes_lines: the same arithmetic, so the same bits
+    projection_ori = trimesh.util.diagonal_dot(mesh.vertices[mesh.faces[tri, 0]] - o, normal)
+    projection_dir = trimesh.util.diagonal_dot(d, normal)
     valid = np.abs(projection_dir) > 1e-5  # near-parallel: trimesh drops these hits
     distance = projection_ori[valid] / projection_dir[valid]
     location = d[valid] * distance[:, None]

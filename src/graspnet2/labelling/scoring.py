@@ -188,7 +188,9 @@ def score_rotations(
     strictly below the winner's, so the caller's ranking is the full search's.
 
     Returns:
-        The per-candidate arrays of ``score_all``; ``q_fc`` is NaN where it was not needed.
+        The per-candidate arrays of ``score_all``, exact at every point's winner; elsewhere a
+        rotation that could not win keeps its conditional score (an upper bound) with q_c 0,
+        and ``q_fc`` is NaN where it was not needed. Read only the majors' rows.
     """
     if not scoring.staged:
         return score_all(scoring, candidates, timings)

@@ -54,7 +54,8 @@ class LabellingConfig:
             Majors still go down to D_min (a low object lying flat has no deeper grasp),
             but a fall-back that shallow mostly slides out of the fingers when executed.
         max_supplementary: at most this many fall-back depths per major, spread evenly over
-            the steps from D_min to the deepest one below the major (both kept); None: every
+            the steps from the fall-back floor (D_min by default) to the deepest one below the
+            major (both kept); None: every
             step (the paper). Fall-backs are most of a small object's planning time: every
             depth is a jaw closing and two hulls.
         density_kg_m3: object density for the mass (0.5 g/cm^3).
@@ -111,7 +112,8 @@ def supplementary_steps(
     """Which depth steps of each major become fall-back candidates.
 
     Args:
-        steps: (G,) number of depth steps below each major (step k is D_min + k * step).
+        steps: (G,) number of depth steps below each major (step k is floor + k * step, the
+            floor being D_min or ``supplementary_min_depth_m``).
         max_per_major: at most this many per major, spread evenly with the first and last
             kept (``round(linspace(0, n - 1, max))``: distinct, as n - 1 >= max - 1); None:
             all.
@@ -163,6 +165,8 @@ def plan_object(
     Returns:
         The object's GraspDatabase, with counts and per-phase timings in ``meta``.
     """
+    if search not in ("staged", "all"):
+        raise ValueError(f"search={search!r}: expected 'staged' or 'all'")
     timings = PlanningTimings()
     t_start = time.perf_counter()
     mesh = obj.mesh
@@ -250,10 +254,10 @@ def plan_object(
     offsets = np.concatenate([[0], np.cumsum(np.bincount(supp_owner, minlength=len(major)))])
 
     negative = np.flatnonzero(~is_major)
-    timings.total = time.perf_counter() - t_start
     major_res = {k: v[rows] for k, v in result.items()}
     # staged: a major without force closure (negative_rule="no_valid_rotation") has no Q_fc yet
     major_res["q_fc"] = fill_soft(scoring, major, major_res["q_fc"], timings)
+    timings.total = time.perf_counter() - t_start
     meta = {
         "object_source": str(obj.source),
         # the load-time rescaling to fit the gripper (1.0: the set's own size) and the result

@@ -420,10 +420,20 @@ def _suggest(keys: list[str], valid: Any) -> str:
     return f" (did you mean {', '.join(close)}?)" if close else ""
 
 
+#: Options added after datasets were already made, whose null is the behaviour from before
+#: them: a record without the key matches the option at null (and only these: elsewhere null
+#: may mean something of its own, e.g. "automatic").
+ADDED_WITH_NULL_DEFAULT = frozenset({"max_supplementary", "supplementary_min_depth_m"})
+
+
 def _without_nulls(value: Any) -> Any:
-    """``value`` with every null-valued mapping key dropped, recursively."""
+    """``value`` with the null-valued ``ADDED_WITH_NULL_DEFAULT`` keys dropped, recursively."""
     if isinstance(value, dict):
-        return {k: _without_nulls(v) for k, v in value.items() if v is not None}
+        return {
+            k: _without_nulls(v)
+            for k, v in value.items()
+            if not (v is None and k in ADDED_WITH_NULL_DEFAULT)
+        }
     if isinstance(value, list):
         return [_without_nulls(v) for v in value]
     return value
@@ -453,8 +463,8 @@ def check_resume_settings(path: Any, fingerprint: dict[str, Any], overwrite: boo
             from graspnet2.pipelines.renamed_keys import renamed_record
 
             previous = renamed_record(previous)
-        # an option added later with null (its "off" value) made the same outputs as a record
-        # from before the option existed
+        # an option added later at null (its "off" value) made the same outputs as a record from
+        # before the option existed
         if isinstance(previous, dict) and _without_nulls(previous) != _without_nulls(current):
             changed = sorted(
                 k

@@ -41,6 +41,7 @@ def qhull_equations(points: np.ndarray, options: str) -> np.ndarray:
         except TypeError:  # an engine whose signature changed: the public API
             return ConvexHull(points, qhull_options=options).equations
         try:
+            engine.triangulate()  # as ConvexHull does: facets as simplices (a no-op after Qt)
             return engine.get_simplex_facet_array()[2]
         finally:
             engine.close()

@@ -63,7 +63,8 @@ class GraspQuality:
     """Quality of K grasps; every field is a (K,) float array.
 
     Attributes:
-        q_fc: Ferrari-Canny epsilon with soft fingers (paper eq. 3), >= 0.
+        q_fc: Ferrari-Canny epsilon with soft fingers (paper eq. 3), >= 0; NaN from
+            ``score_grasps_lazily`` where it was not needed (q_c and score are 0 there).
         q_b: 1.0 where q_fc > 0 (force closure, eq. 1) and, with ``require_antipodal``,
             the hard contacts are in force closure too; else 0.0.
         q_c: q_b * q_fc (eq. 2).
