@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,18 @@ import pytest
 import graspnet2.pipelines.predictor_node  # noqa: F401
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def pytest_configure(config) -> None:
+    """One torch thread in each pytest-xdist worker (`make test` runs two): torch's default of
+    one intra-op thread per core would put workers x cores threads on the cores, spinning while
+    they wait for each other."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        import torch
+
+        torch.set_num_threads(1)
+
+
 YCB_ROOT = REPO_ROOT.parent / "shared" / "ycb"
 
 
