@@ -45,6 +45,15 @@ rahp:
   # friction and compliant pads: {quality: {mu: 0.5}, contacts: {pad_tolerance_m: 0.003}}
   # (docs/evaluation.md, agreement study); records of another check go to their own file
   check: {}
+  # what judges each predicted grasp: analytic (the check above) or sim (the clutter
+  # simulator executes it in the view's scene, settled without the tote walls, every grasp
+  # from the same state; positive = an object lifted: eval/sim_check.py). About 3 s per grasp,
+  # so sim judges only the sim.max_grasps most confident grasps of each view
+  judge: analytic
+  sim:
+    max_grasps: 10
+    # graspnet2.sim.trial.TrialConfig overrides (drop physics, gripper execution, settling)
+    trial: {}
 
 # ---------------------------------------------------------------- simulated clutter removal
 clutter:

@@ -127,3 +127,23 @@ def test_a_mistyped_split_or_view_count_is_named(dataset: Path, tmp_path: Path) 
         run(_evaluate(tmp_path / "a", *base, "rahp.split=tset"))
     with pytest.raises(ConfigError, match="rahp.max_views='all'"):
         run(_evaluate(tmp_path / "b", *base, "rahp.max_views=all"))
+
+
+def test_rahp_judged_by_simulated_execution(dataset: Path, tmp_path: Path) -> None:
+    """rahp.judge=sim from the config: the top grasps of a view are executed, in their own
+    records file, and the report names the judge."""
+    out = tmp_path / "sim"
+    base = [f"rahp.datasets=[{dataset}]", "rahp.max_views=1", "tasks=[rahp]"]
+    run(_evaluate(out, *base, "rahp.judge=sim", "rahp.sim.max_grasps=2"))
+    lines = (out / "rahp" / "quickstart-sim.jsonl").read_text().splitlines()
+    header, view = json.loads(lines[0]), json.loads(lines[1])
+    assert header["config"]["max_grasps"] == 2 and len(lines) == 2
+    assert len(view["outcome"]) == min(2, view["num_returned"]) >= 1
+    assert set(view["outcome"]) <= {0, 1, 2, 4}  # positive, collision, no object, not lifted
+    assert view["check_seconds"] > 0.5  # a simulated attempt, not a 1 ms analytic check
+    report = json.loads((out / "report.json").read_text())
+    assert report["rahp"]["quickstart"]["judge"] == "sim"
+    assert "Judge: sim." in (out / "report.md").read_text()
+    assert not (out / "rahp" / "quickstart.jsonl").exists()  # the analytic records: not run
+    with pytest.raises(ConfigError, match="rahp.judge"):
+        run(_evaluate(tmp_path / "bad", *base, "rahp.judge=physics"))

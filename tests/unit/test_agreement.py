@@ -161,3 +161,89 @@ def test_study_view_records_both_judges_and_the_label_matches(tmp_path) -> None:
     assert plot_levels(
         [r for r in rows if r.judge in ("labels", "sim")], tmp_path / "f.png"
     ).is_file()
+
+
+class _BoxSet:
+    """Object-set stand-in: every name loads the test box."""
+
+    def load(self, name: str) -> ObjectMesh:
+        return _box_scene()[0][0]
+
+
+def test_rahp_judged_by_simulated_execution(tmp_path) -> None:
+    """evaluate.py's rahp.judge=sim: the grasps are executed (the box lifted, the air grasp
+    not), the label is found by the lifted grasp, and at most rahp.sim.max_grasps are judged."""
+    from omegaconf import OmegaConf
+
+    from graspnet2.eval.check_scenes import SceneBuilder
+    from graspnet2.eval.grasp_check import Outcome
+    from graspnet2.eval.rahp import evaluate_rahp
+    from graspnet2.eval.rahp_matching import RahpConfig
+    from graspnet2.eval.sim_check import SimulatedCheck
+    from graspnet2.pipelines.config import ConfigError
+    from graspnet2.pipelines.rahp_data import rahp_judge
+
+    sample = _sample_of_the_box()
+    sample.meta["object_names"] = ["box"]
+    builder = SceneBuilder(_BoxSet(), GRIPPER, GraspCheckConfig())
+    rcfg = OmegaConf.create({"judge": "sim", "check": {}, "sim": {"max_grasps": 10, "trial": {}}})
+    judge, config, stem = rahp_judge(rcfg, builder, RahpConfig(), "boxes")
+    assert isinstance(judge, SimulatedCheck) and config.max_grasps == 10 and stem == "boxes-sim"
+    executed = []
+    execute = SceneTrials.execute
+
+    def spy(self, T):
+        executed.append(np.asarray(T))
+        return execute(self, T)
+
+    SceneTrials.execute = spy  # type: ignore[method-assign]
+    try:
+        with judge:
+            result = evaluate_rahp(
+                TwoGrasps(), [sample], builder, config=config, progress=False, judge=judge,
+                records_path=tmp_path / f"{stem}.jsonl",
+            )  # fmt: skip
+            assert len(executed) == 2  # both grasps were executed in the simulator
+            # one grasp per view under rahp.sim.max_grasps=1: only the most confident runs
+            _, one, _ = rahp_judge(
+                OmegaConf.merge(rcfg, {"sim": {"max_grasps": 1}}), builder, RahpConfig(), "b"
+            )
+            single = evaluate_rahp(
+                TwoGrasps(), [sample], builder, config=one, progress=False, judge=judge
+            )
+    finally:
+        SceneTrials.execute = execute  # type: ignore[method-assign]
+    record = result.records[0]
+    assert record.outcome.tolist() == [Outcome.POSITIVE, Outcome.NO_OBJECT]
+    assert record.label_confidence.tolist() == [pytest.approx(0.9)]  # found by the lift
+    assert result.rahp == 1.0 and result.precision_at_rahp == 1.0
+    assert len(executed) == 3 and single.records[0].outcome.tolist() == [Outcome.POSITIVE]
+    assert (tmp_path / "boxes-sim.jsonl").is_file()
+    # the analytic judge stays the default, with its own records file
+    none, _, analytic_stem = rahp_judge(OmegaConf.create({"check": {}}), builder, RahpConfig(), "b")
+    assert none is None and analytic_stem == "b"
+    with pytest.raises(ConfigError, match="rahp.judge"):
+        rahp_judge(OmegaConf.create({"judge": "simulation"}), builder, RahpConfig(), "b")
+    with pytest.raises(ConfigError, match="max_grasps"):
+        rahp_judge(OmegaConf.merge(rcfg, {"sim": {"max_grasps": 0}}), builder, RahpConfig(), "b")
+
+
+def test_simulated_failures_keep_their_reason() -> None:
+    from graspnet2.eval.grasp_check import Outcome
+    from graspnet2.eval.sim_check import outcomes_as_check
+    from graspnet2.sim.gripper import GraspOutcome
+
+    check = outcomes_as_check(
+        [
+            GraspOutcome(True, "success", held_body=3, held_object=1),
+            GraspOutcome(False, "collision at pre-grasp"),
+            GraspOutcome(False, "object not lifted"),
+            GraspOutcome(False, "nothing held"),
+        ]
+    )
+    assert check.outcome.tolist() == [
+        Outcome.POSITIVE, Outcome.COLLISION, Outcome.NO_FORCE_CLOSURE, Outcome.NO_OBJECT,
+    ]  # fmt: skip
+    assert check.object_index.tolist() == [1, -1, -1, -1]
+    assert check.positive.tolist() == [True, False, False, False]
+    assert check.collides.tolist() == [False, True, False, False]

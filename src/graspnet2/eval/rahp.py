@@ -100,9 +100,16 @@ def planner_input(sample: SceneSample, config: RahpConfig) -> PlannerInput:
 
 
 def evaluate_view(
-    planner: GraspPlanner, sample: SceneSample, builder: SceneBuilder, config: RahpConfig
+    planner: GraspPlanner,
+    sample: SceneSample,
+    builder: SceneBuilder,
+    config: RahpConfig,
+    judge: Any = None,
 ) -> ViewRecord:
-    """Run the planner on one view, check its grasps and match them to the view's labels."""
+    """Run the planner on one view, check its grasps and match them to the view's labels.
+
+    ``judge`` (default: ``builder``, the analytic check) gives the view's checker by
+    ``judge.checker(sample)``; e.g. :class:`graspnet2.eval.sim_check.SimulatedCheck`."""
     observation = planner_input(sample, config)
     result = call_planner(planner, observation)
     grasps = result.grasps
@@ -116,7 +123,7 @@ def evaluate_view(
             f"planner {planner_name(planner)} returned grasps in frame {grasps.frame!r}; "
             "RAHP needs the scene frame"
         )
-    check = builder.checker(sample).check(grasps)
+    check = (builder if judge is None else judge).checker(sample).check(grasps)
     labels = LabelGrasps.from_sample(sample, config)
     label_conf = match_labels(labels, grasps, check, config)
     return ViewRecord(
@@ -152,6 +159,7 @@ def evaluate_rahp(
     max_views: int | None = None,
     name: str | None = None,
     total: int | None = None,
+    judge: Any = None,
 ) -> RahpResult:
     """RAHP of ``planner`` over test views.
 
@@ -172,6 +180,9 @@ def evaluate_rahp(
         max_views: stop after this many views (resumed ones included).
         name: the planner's name in reports (default: ``planner.name`` or its type).
         total: how many views ``samples`` holds, for the progress bar.
+        judge: what judges the grasps, anything with ``checker(sample).check(grasps) ->
+            GraspCheck`` (default: the analytic check of ``object_set``'s builder; e.g.
+            :class:`graspnet2.eval.sim_check.SimulatedCheck`, simulated execution).
 
     Raises:
         EvaluationError: on an inconsistent set-up or a records file of other settings.
@@ -220,7 +231,7 @@ def evaluate_rahp(
                 records.append(done[key])
                 bar.update()
                 continue
-            record = evaluate_view(planner, sample, builder, config)
+            record = evaluate_view(planner, sample, builder, config, judge)
             records.append(record)
             if writer is not None:
                 writer.write(json.dumps(record.to_json()) + "\n")

@@ -117,11 +117,7 @@ def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], 
     max_views = rcfg.get("max_views")
     if max_views is not None and (isinstance(max_views, bool) or not isinstance(max_views, int)):
         raise ConfigError(f"rahp.max_views={max_views!r}: expected an integer or null (all views)")
-    from graspnet2.pipelines.rahp_data import (
-        apply_check_overrides,
-        ensure_rahp_dataset,
-        records_name,
-    )
+    from graspnet2.pipelines.rahp_data import apply_check_overrides, ensure_rahp_dataset, rahp_judge
 
     available = {str(r) for r in ensure_rahp_dataset(rcfg, cfg.paths.output_dir)}
     entries = [
@@ -147,16 +143,23 @@ def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], 
         log.info("rahp: %s (%s), split %s", name, setup.object_set, rcfg.split)
         check = rcfg.get("check")
         setup = dataclasses.replace(setup, config=apply_check_overrides(setup.config, check))
-        results[name] = evaluate_rahp(
-            planner,
-            iter_split(root, rcfg.split),
-            setup.builder(),
-            config=config,
-            records_path=out / "rahp" / f"{records_name(name, check)}.jsonl",
-            max_views=max_views,
-            name=getattr(planner, "name", None),
-            total=load_manifest(root).num_samples(rcfg.split),
-        )
+        builder = setup.builder()
+        judge, run_config, stem = rahp_judge(rcfg, builder, config, name)
+        try:
+            results[name] = evaluate_rahp(
+                planner,
+                iter_split(root, rcfg.split),
+                builder,
+                config=run_config,
+                records_path=out / "rahp" / f"{stem}.jsonl",
+                max_views=max_views,
+                name=getattr(planner, "name", None),
+                total=load_manifest(root).num_samples(rcfg.split),
+                judge=judge,
+            )
+        finally:
+            if judge is not None:
+                judge.close()
     if not results:
         raise ConfigError(
             "rahp: none of rahp.datasets holds a generated dataset; generate one "
@@ -168,7 +171,8 @@ def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], 
             [r for res in results.values() for r in res.records], config, first.name
         )
         results = {"all": pooled, **results}
-    report = {name: res.to_json(views=False) for name, res in results.items()}
+    judge = str(rcfg.get("judge") or "analytic")
+    report = {name: {"judge": judge, **res.to_json(views=False)} for name, res in results.items()}
     # 99 % precision is rarely reached by short CPU-trained planners: lower targets too, so
     # that such planners can still be told apart (the same pooled curve)
     for name, res in results.items():
@@ -342,6 +346,8 @@ def markdown_report(
     if rahp:
         lines += [
             "## Recall at high precision (paper VI.A)",
+            "",
+            f"Judge: {next(iter(rahp.values())).get('judge', 'analytic')}.",
             "",
             "| test set | views | scenes | RAHP | threshold | R@95 % | R@90 % | R@50 % | AP | "
             "s / view |",

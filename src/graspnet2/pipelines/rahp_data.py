@@ -151,3 +151,49 @@ def records_name(name: str, overrides: Any) -> str:
         return name
     digest = hashlib.sha1(json.dumps(values, sort_keys=True).encode()).hexdigest()[:8]
     return f"{name}-check{digest}"
+
+
+# ------------------------------------------------------------------ the judge
+JUDGES = ("analytic", "sim")
+
+
+def rahp_judge(rcfg: Any, builder: Any, config: Any, name: str) -> tuple[Any, Any, str]:
+    """What judges RAHP's grasps: ``rahp.judge`` = ``analytic`` (the labels' check with the
+    ``rahp.check`` overrides) or ``sim`` (simulated execution in the view's scene,
+    :class:`graspnet2.eval.sim_check.SimulatedCheck`, with ``rahp.sim``'s settings).
+
+    Returns:
+        ``(judge, config, stem)``: the judge (None: the analytic check of ``builder``), the
+        RAHP config (under ``sim`` at most ``rahp.sim.max_grasps`` grasps per view, the most
+        confident, are judged) and the per-view records' file stem (each judge and check its
+        own file).
+
+    Raises:
+        ConfigError: an unknown judge or ``rahp.sim`` field.
+    """
+    import dataclasses
+
+    from graspnet2.pipelines.config import to_dataclass
+
+    judge = str(rcfg.get("judge") or "analytic")
+    if judge not in JUDGES:
+        raise ConfigError(f"rahp.judge={judge!r}: must be one of {list(JUDGES)}")
+    if judge == "analytic":
+        return None, config, records_name(name, rcfg.get("check"))
+    from graspnet2.eval.sim_check import SimulatedCheck
+    from graspnet2.sim.trial import TrialConfig
+
+    values = dict(to_container(rcfg.get("sim")) or {})
+    unknown = sorted(set(values) - {"max_grasps", "trial"})
+    if unknown:
+        raise ConfigError(f"rahp.sim: unknown key(s) {unknown}; valid: ['max_grasps', 'trial']")
+    max_grasps = values.get("max_grasps")
+    if max_grasps is not None:
+        if isinstance(max_grasps, bool) or not isinstance(max_grasps, int) or max_grasps < 1:
+            raise ConfigError(f"rahp.sim.max_grasps={max_grasps!r}: expected an integer >= 1")
+        if config.max_grasps is None or config.max_grasps > max_grasps:
+            config = dataclasses.replace(config, max_grasps=max_grasps)
+    trial_values = values.get("trial") or {}
+    trial = to_dataclass(TrialConfig, trial_values, "rahp.sim.trial")
+    stem = records_name(f"{name}-sim", trial_values)
+    return SimulatedCheck(builder, trial), config, stem
