@@ -276,3 +276,43 @@ def test_parallel_workers_match_in_process(tmp_path):
         b = RoundRecord.load(round_path(tmp_path / "b", 0, r))
         assert [x.reason for x in a.attempts] == [x.reason for x in b.attempts]
     assert serial.success_rate == parallel.success_rate
+
+
+class _Interrupted(BaseException):
+    """Stands in for Ctrl-C / SIGTERM: not an Exception, so call_planner does not catch it."""
+
+
+def test_an_interrupted_vgn_run_resumes_without_redoing_finished_rounds(tmp_path):
+    """VGN pile rules, 2 seeds x 2 rounds: the run is stopped inside its third round; the same
+    call again plays only the rounds without a file, and the summary has all four."""
+    protocol = PROTOCOLS["vgn_pile"].replace(num_objects=1, rounds=2, seeds=(0, 1))
+    calls: list[int] = []
+
+    class Planner(Scripted):
+        def __init__(self, stop_at: int | None) -> None:
+            super().__init__(_air_grasp())  # fails: every round ends after 2 failures
+            self.stop_at = stop_at
+
+        def __call__(self, observation):
+            calls.append(1)
+            if self.stop_at is not None and len(calls) == self.stop_at:
+                raise _Interrupted
+            return super().__call__(observation)
+
+    with pytest.raises(_Interrupted):  # 2 calls per round: call 6 is inside the third round
+        run_clutter(lambda: Planner(6), _pool(), protocol, tmp_path, world_config=WORLD,
+                    progress=False)  # fmt: skip
+    finished = sorted((tmp_path / "rounds").glob("*.json"))
+    # round-major order: round 0 of both seeds first, so the stopped run covers both seeds
+    assert [p.name for p in finished] == ["seed0000_round0000.json", "seed0001_round0000.json"]
+    stamps = [p.stat().st_mtime_ns for p in finished]
+    calls.clear()
+    summary = run_clutter(lambda: Planner(None), _pool(), protocol, tmp_path, world_config=WORLD,
+                          progress=False)  # fmt: skip
+    assert len(calls) == 4  # two rounds of two failed attempts: only the unfinished rounds ran
+    assert [p.stat().st_mtime_ns for p in finished] == stamps
+    assert summary.rounds == 4 and summary.attempts == 8 and summary.successes == 0
+    for seed in (0, 1):
+        for r in (0, 1):
+            record = RoundRecord.load(round_path(tmp_path, seed, r))
+            assert record.end_reason == END_CONSECUTIVE_FAILURES and record.num_attempts == 2

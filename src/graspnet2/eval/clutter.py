@@ -24,7 +24,8 @@ the workspace later count as not removed); both per seed, then mean and std over
 planner's mean wall time per call.
 
 :func:`run_clutter` writes one JSON per round, atomically, to ``out_dir/rounds``: a rerun with the
-same ``out_dir`` skips the finished rounds (resume), and ``out_dir/summary.json``.
+same ``out_dir`` skips the finished rounds (resume), and ``out_dir/summary.json``. Rounds run
+round-major (round r of every seed, then round r + 1), so a run stopped early covers all seeds.
 """
 
 from __future__ import annotations
@@ -326,6 +327,9 @@ def run_clutter(
         log.info(
             "resuming %s: %d of %d rounds done", protocol.name, len(done), len(done) + len(todo)
         )
+    # round r of every seed before round r + 1 of any (each round is seeded by (seed, r), so
+    # the order changes no result): a run stopped early has its rounds spread over the seeds
+    todo.sort(key=lambda job: (job[1], job[0]))
     if todo:
         n = worker_count(workers, len(todo))
         bar = tqdm(
