@@ -455,5 +455,17 @@ def _pose_matrix(position: np.ndarray, R: np.ndarray) -> np.ndarray:
     return T
 
 
+#: rotation matrix bytes -> quaternion: the palm keeps its orientation through a motion, and
+#: scipy's conversion of the same matrix at every physics step was 15 % of a grasp's wall time
+_QUATERNIONS: dict[bytes, list[float]] = {}
+
+
 def _position_quat(T: np.ndarray) -> tuple[list[float], list[float]]:
-    return T[:3, 3].tolist(), Rotation.from_matrix(T[:3, :3]).as_quat().tolist()
+    R = np.ascontiguousarray(T[:3, :3], dtype=np.float64)
+    key = R.tobytes()
+    quat = _QUATERNIONS.get(key)
+    if quat is None:  # the same matrix gives the same quaternion: the cache changes no result
+        if len(_QUATERNIONS) >= 256:
+            _QUATERNIONS.clear()
+        quat = _QUATERNIONS[key] = Rotation.from_matrix(R).as_quat().tolist()
+    return T[:3, 3].tolist(), list(quat)
