@@ -5,7 +5,7 @@ and YCB objects when ../shared/ycb exists), candidates and Ferrari-Canny evaluat
 the split between sweep / contacts / quality, and the Ferrari-Canny speed ratio against a
 straightforward per-facet QP implementation measured in the same run; and the slowest objects
 re-planned the way the planner worked before the staged quality search and the fall-back bound
-(``slowest_vs_before``: CPU-second ratios measured in the same run).
+and without the work bounds (``slowest_vs_before``: CPU-second ratios measured in the same run).
 
     python bench/single_object.py [--urdfs 10] [--ycb 5] [--slowest 3]
 """
@@ -108,28 +108,32 @@ def summarise(rows):
 
 
 def bench_slowest(objects, rows, gripper, config, count):
-    """The ``count`` slowest objects again, the same run: with every fall-back step and the full
-    quality search (the planner before both changes), and with only the fall-back bound lifted
-    (what the exact staged search alone gives). CPU seconds, so the ratios hold under load."""
+    """The ``count`` slowest objects again, the same run: the planner before the staged quality
+    search and the work bounds (every fall-back step, full search, every point), and the exact
+    staged search with the fall-back and major bounds lifted (what the bounds save). CPU
+    seconds, so the ratios hold under load."""
     by_name = {o.name: o for o in objects}
     slowest = sorted(rows, key=lambda r: -r["cpu_seconds"])[:count]
-    every_step = replace(config, max_supplementary=None)
+    unbounded = replace(
+        config, max_supplementary=None, max_supplementary_per_object=None, max_majors=None
+    )
     out = []
     for row in slowest:
         obj = [by_name[row["name"]]]
-        full, _ = bench_objects(obj, gripper, every_step, search="all")
-        staged, _ = bench_objects(obj, gripper, every_step, search="staged")
+        full, _ = bench_objects(obj, gripper, unbounded, search="all")
+        staged, _ = bench_objects(obj, gripper, unbounded, search="staged")
         new = row["cpu_seconds"]
         out.append(
             {
                 "name": row["name"],
                 "cpu_s_default": new,
-                "cpu_s_every_step_full_search": full[0]["cpu_seconds"],
-                "cpu_s_every_step_staged_search": staged[0]["cpu_seconds"],
+                "cpu_s_unbounded_full_search": full[0]["cpu_seconds"],
+                "cpu_s_unbounded_staged_search": staged[0]["cpu_seconds"],
                 "speedup_vs_before": full[0]["cpu_seconds"] / new,
                 "speedup_staged_search_alone": full[0]["cpu_seconds"] / staged[0]["cpu_seconds"],
-                "supplementary_default": row["counts"]["supplementary"],
-                "supplementary_every_step": full[0]["counts"]["supplementary"],
+                "speedup_of_the_bounds": staged[0]["cpu_seconds"] / new,
+                "counts_default": row["counts"],
+                "counts_unbounded": full[0]["counts"],
             }
         )
     return out
@@ -201,7 +205,7 @@ def main() -> None:
         ycb, _ = load_valid_objects(ycb_set, picks)
         print(f"YCB ({len(ycb)} objects):")
         ycb_rows, _ = bench_objects(ycb, gripper, config)
-    print(f"the {args.slowest} slowest again, every fall-back step, full and staged search:")
+    print(f"the {args.slowest} slowest again, without the work bounds, full and staged search:")
     slowest = bench_slowest(urdfs + ycb, urdf_rows + ycb_rows, gripper, config, args.slowest)
     print("Ferrari-Canny: qhull facets vs per-facet QP ...")
     fc = bench_ferrari_canny(ycb + urdfs, gripper, config)

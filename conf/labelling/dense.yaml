@@ -17,3 +17,11 @@ supplementary_step_m: 0.002
 # and the label oracle removes as many objects as with every step (79.2 %; 8: 77.4 %),
 # docs/data.md
 max_supplementary: 12
+# A work budget for objects that fit the gripper in (nearly) every rotation: their points are
+# planned in sample order until 250 majors are found (the rest are left unlabelled, neither
+# positive nor negative), and their fall-back candidates are bounded to 2000 per object (the
+# per-major bound drops, at least 2). A strawberry then plans 280 points (250 majors) in
+# 7.0 CPU s instead of 600 points (537 majors) in 18.3 s, on the same loaded machine
+# (docs/data.md). Objects with fewer majors are planned exactly as before.
+max_majors: 250
+max_supplementary_per_object: 2000

@@ -247,12 +247,14 @@ def test_resume_accepts_a_record_from_before_an_option_with_null_default(tmp_pat
     record = tmp_path / "_settings.json"
     old = {"seed": 0, "planner": {"num_points": 300, "torque_scale": None}}
     record.write_text(json.dumps(old))
-    with_null = {"seed": 0, "labelling": {**old["planner"], "max_supplementary": None}}
+    added = ("max_supplementary", "max_supplementary_per_object", "max_majors")
+    with_null = {"seed": 0, "labelling": {**old["planner"], **dict.fromkeys(added)}}
     check_resume_settings(record, with_null, overwrite=False)  # no error
-    record.write_text(json.dumps(old))
-    switched_on = {"seed": 0, "labelling": {**old["planner"], "max_supplementary": 8}}
-    with pytest.raises(ConfigError, match=r"changed: \['labelling'\]"):
-        check_resume_settings(record, switched_on, overwrite=False)
+    for key in added:
+        record.write_text(json.dumps(old))
+        switched_on = {"seed": 0, "labelling": {**old["planner"], key: 8}}
+        with pytest.raises(ConfigError, match=r"changed: \['labelling'\]"):
+            check_resume_settings(record, switched_on, overwrite=False)
     # a real null -> value change is still one
     record.write_text(json.dumps(old))
     scaled = {"seed": 0, "labelling": {"num_points": 300, "torque_scale": 20.0}}

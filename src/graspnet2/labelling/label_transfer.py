@@ -162,7 +162,9 @@ def transfer_object(
         rng: draws the normal look-up samples.
     """
     planner = database_meta["labelling"]
-    spacing = float(np.sqrt(mesh.area / max(int(planner["num_points"]), 1)))
+    # the planned points' spacing: a major budget (LabellingConfig.max_majors) plans fewer
+    planned = database_meta.get("counts", {}).get("points_planned", planner["num_points"])
+    spacing = float(np.sqrt(mesh.area / max(int(planned), 1)))
     points, faces = trimesh.sample.sample_surface(
         mesh, config.surface_samples, seed=int(rng.integers(2**31))
     )

@@ -58,6 +58,17 @@ class LabellingConfig:
             major (both kept); None: every
             step (the paper). Fall-backs are most of a small object's planning time: every
             depth is a jaw closing and two hulls.
+        max_supplementary_per_object: at most this many fall-back candidates per object: the
+            per-major bound above drops to the largest one (at least 2) whose candidates fit;
+            None: no per-object bound (the paper). An object that fits the gripper in every
+            rotation has hundreds of majors, and each of them needs fewer fall-backs: a
+            neighbouring point's major is another way in.
+        max_majors: plan the sampled points in their (i.i.d., so uniformly spread) sample
+            order until this many majors are found; the remaining points are not planned
+            (neither positive nor negative: ``meta["counts"]["points_planned"]``). The
+            database is then exactly the full one restricted to the planned points. None:
+            plan all N (the paper). It bounds the work on small objects, where nearly every
+            point and rotation is a grasp.
         density_kg_m3: object density for the mass (0.5 g/cm^3).
         torque_scale: Ferrari-Canny torque scale; None uses 1 / (largest distance from the
             centre of mass to a mesh vertex), so torques are unit-free and comparable to
@@ -74,6 +85,8 @@ class LabellingConfig:
     supplementary_step_m: float = 0.001
     supplementary_min_depth_m: float | None = None
     max_supplementary: int | None = None
+    max_supplementary_per_object: int | None = None
+    max_majors: int | None = None
     density_kg_m3: float = 500.0
     torque_scale: float | None = None
     negative_rule: NegativeRule = "no_force_closure"
@@ -99,6 +112,13 @@ class LabellingConfig:
                 f"max_supplementary={self.max_supplementary} must be >= 2 (D_min and the "
                 "deepest step) or null (every step)"
             )
+        per_object = self.max_supplementary_per_object
+        if per_object is not None and per_object < 2:
+            raise ValueError(
+                f"max_supplementary_per_object={per_object} must be >= 2 or null (no bound)"
+            )
+        if self.max_majors is not None and self.max_majors < 1:
+            raise ValueError(f"max_majors={self.max_majors} must be >= 1 or null (plan all N)")
         if self.negative_rule not in ("no_force_closure", "no_valid_rotation"):
             raise ValueError(f"unknown negative_rule {self.negative_rule!r}")
 
@@ -132,6 +152,124 @@ def supplementary_steps(
     spread = np.floor(j * (n - 1) / np.maximum(m - 1, 1) + 0.5).astype(int)
     local = np.where(n > m, spread, j)
     return owner, local.astype(int)
+
+
+def supplementary_cap(
+    steps: np.ndarray, max_per_major: int | None, max_per_object: int | None
+) -> int | None:
+    """The per-major fall-back bound that keeps an object within ``max_per_object``.
+
+    Args:
+        steps: (G,) depth steps below each major.
+        max_per_major: ``LabellingConfig.max_supplementary`` (None: every step).
+        max_per_object: ``LabellingConfig.max_supplementary_per_object`` (None: no bound).
+
+    Returns:
+        ``max_per_major`` when its candidates fit (or there is no per-object bound), else the
+        largest k >= 2 with ``sum(min(steps, k)) <= max_per_object`` (2 when none fits).
+    """
+    steps = np.asarray(steps)
+    if max_per_object is None or not len(steps):
+        return max_per_major
+    top = int(steps.max()) if max_per_major is None else max_per_major
+    if int(np.minimum(steps, top).sum()) <= max_per_object:
+        return max_per_major
+    ks = np.arange(2, max(top, 2) + 1)
+    totals = np.minimum(steps[None, :], ks[:, None]).sum(axis=1)  # nondecreasing in k
+    fits = ks[totals <= max_per_object]
+    return int(fits[-1]) if len(fits) else 2
+
+
+# Chunk of points planned at a time when a major budget may stop the loop: small enough that
+# the sweep of unplanned points is mostly skipped, large enough to keep the vector work.
+_BUDGET_CHUNK_POINTS = 50
+_FIELDS = ("points", "approach", "opening", "depth")
+
+
+@dataclass(frozen=True)
+class _ChunkMajors:
+    """The majors of the sampled points ``start .. start + len(is_major)``."""
+
+    start: int
+    is_major: np.ndarray  # (n,) per point of the chunk
+    major_idx: np.ndarray  # (M,) sample indices (global) of the majors, ascending
+    major: GraspBatch
+    major_res: dict[str, np.ndarray]  # score_rotations' arrays at the majors' rows
+    valid_rotations: int
+    valid_per_point: np.ndarray  # (n,) rotations deeper than D_min
+
+    @property
+    def end(self) -> int:
+        return self.start + len(self.is_major)
+
+    def head(self, n: int) -> _ChunkMajors:
+        """The first ``n`` points of the chunk only."""
+        keep = self.major_idx < self.start + n
+        return _ChunkMajors(
+            self.start,
+            self.is_major[:n],
+            self.major_idx[keep],
+            self.major[np.flatnonzero(keep)],
+            {k: v[keep] for k, v in self.major_res.items()},
+            int(self.valid_per_point[:n].sum()),
+            self.valid_per_point[:n],
+        )
+
+
+def _plan_chunk(
+    points: np.ndarray,
+    normals: np.ndarray,
+    start: int,
+    dense: np.ndarray,
+    sweep: ApproachSweep,
+    scoring: Scoring,
+    config: LabellingConfig,
+    timings: PlanningTimings,
+) -> _ChunkMajors:
+    """Sweep, close and score every rotation of some points and pick each one's major."""
+    t0 = time.perf_counter()
+    n, R = len(points), config.num_rotations
+    d_deepest = np.empty((n, R))
+    openings = np.empty((n, R, 3))
+    for i in range(n):
+        d_deepest[i] = sweep.deepest(dense, points[i], normals[i])
+        openings[i] = opening_vectors(normals[i], sweep.angles)
+    timings.sweep += time.perf_counter() - t0
+    rotation_valid = d_deepest > config.d_min_m
+
+    # --- close and score every valid rotation
+    pi, ri = np.nonzero(rotation_valid)
+    timings.num_candidates += len(pi)
+    candidates = GraspBatch(points[pi], normals[pi], openings[pi, ri], d_deepest[pi, ri])
+    result = score_rotations(scoring, candidates, pi, n, timings)
+
+    # --- major grasp per point: best score (ties: larger Q_c, then the shallower rotation index)
+    score_grid = np.full((n, R), -1.0)
+    qc_grid = np.full((n, R), -1.0)
+    score_grid[pi, ri] = np.where(result["valid"], result["score"], -0.5)
+    qc_grid[pi, ri] = np.where(result["valid"], result["q_c"], -0.5)
+    best = np.lexsort((-qc_grid, -score_grid), axis=1)[:, 0] if R > 1 else np.zeros(n, dtype=int)
+    at = np.arange(n)
+    best_valid = rotation_valid[at, best] & (score_grid[at, best] > -0.75)
+    # an invalid jaw closure is no grasp at all
+    best_valid &= qc_grid[at, best] > -0.25
+    if config.negative_rule == "no_force_closure":
+        is_major = best_valid & (qc_grid[at, best] > 0.0)
+    else:
+        is_major = best_valid
+    candidate_row = -np.ones((n, R), dtype=np.int64)
+    candidate_row[pi, ri] = np.arange(len(pi))
+    local = np.flatnonzero(is_major)
+    rows = candidate_row[local, best[local]]
+    return _ChunkMajors(
+        start=start,
+        is_major=is_major,
+        major_idx=start + local,
+        major=candidates[rows],
+        major_res={k: v[rows] for k, v in result.items()},
+        valid_rotations=int(rotation_valid.sum()),
+        valid_per_point=rotation_valid.sum(axis=1),
+    )
 
 
 def sweep_samples(
@@ -189,49 +327,38 @@ def plan_object(
     dense = sweep_samples(mesh, config.sweep, rng)
     timings.sampling = time.perf_counter() - t_start
 
-    # --- collision sweep: d_deepest for every (point, rotation)
-    t0 = time.perf_counter()
     sweep = ApproachSweep(gripper, config.num_rotations, config.sweep)
-    N, R = config.num_points, config.num_rotations
-    d_deepest = np.empty((N, R))
-    openings = np.empty((N, R, 3))
-    for i in range(N):
-        d_deepest[i] = sweep.deepest(dense, points[i], normals[i])
-        openings[i] = opening_vectors(normals[i], sweep.angles)
-    timings.sweep = time.perf_counter() - t0
-    rotation_valid = d_deepest > config.d_min_m
-
-    # --- close and score every valid rotation
-    pi, ri = np.nonzero(rotation_valid)
-    timings.num_candidates = len(pi)
-    candidates = GraspBatch(points[pi], normals[pi], openings[pi, ri], d_deepest[pi, ri])
     scoring = Scoring(
         mesh, gripper, config.contacts, config.quality, center, torque_scale, q_ref, search
     )
-    result = score_rotations(scoring, candidates, pi, N, timings)
-
-    # --- major grasp per point: best score (ties: larger Q_c, then the shallower rotation index)
-    score_grid = np.full((N, R), -1.0)
-    qc_grid = np.full((N, R), -1.0)
-    score_grid[pi, ri] = np.where(result["valid"], result["score"], -0.5)
-    qc_grid[pi, ri] = np.where(result["valid"], result["q_c"], -0.5)
-    best = np.lexsort((-qc_grid, -score_grid), axis=1)[:, 0] if R > 1 else np.zeros(N, dtype=int)
-    best_valid = rotation_valid[np.arange(N), best] & (score_grid[np.arange(N), best] > -0.75)
-    # an invalid jaw closure is no grasp at all
-    best_valid &= qc_grid[np.arange(N), best] > -0.25
-    if config.negative_rule == "no_force_closure":
-        is_major = best_valid & (qc_grid[np.arange(N), best] > 0.0)
-    else:
-        is_major = best_valid
-    candidate_row = -np.ones((N, R), dtype=np.int64)
-    candidate_row[pi, ri] = np.arange(len(pi))
+    N = config.num_points
+    # Points are independent: planned in chunks, the database is the same as in one go; with
+    # a major budget the loop stops inside the chunk that reaches it.
+    chunk = N if config.max_majors is None else min(N, _BUDGET_CHUNK_POINTS)
+    chunks: list[_ChunkMajors] = []
+    found = 0
+    for lo in range(0, N, chunk):
+        part = _plan_chunk(
+            points[lo : lo + chunk],
+            normals[lo : lo + chunk],
+            lo,
+            dense,
+            sweep,
+            scoring,
+            config,
+            timings,
+        )
+        if config.max_majors is not None and found + len(part.major_idx) >= config.max_majors:
+            part = part.head(int(part.major_idx[config.max_majors - found - 1]) + 1 - lo)
+            chunks.append(part)
+            break
+        found += len(part.major_idx)
+        chunks.append(part)
+    planned = chunks[-1].end
+    is_major = np.concatenate([c.is_major for c in chunks])
     major_idx = np.flatnonzero(is_major)
-    rows = candidate_row[major_idx, best[major_idx]]
-    major = (
-        candidates[rows]
-        if len(rows)
-        else GraspBatch(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
-    )
+    major = GraspBatch(*(np.concatenate([getattr(c.major, f) for c in chunks]) for f in _FIELDS))
+    result_rows = {k: np.concatenate([c.major_res[k] for c in chunks]) for k in chunks[0].major_res}
 
     # --- supplementary grasps every step from D_min (or the fall-back floor) up to (excluding)
     # the major depth
@@ -242,7 +369,10 @@ def plan_object(
         else config.supplementary_min_depth_m
     )
     steps = np.maximum(0, np.ceil((major.depth - floor) / step - 1e-9).astype(int))
-    owner, local = supplementary_steps(steps, config.max_supplementary)
+    per_major = supplementary_cap(
+        steps, config.max_supplementary, config.max_supplementary_per_object
+    )
+    owner, local = supplementary_steps(steps, per_major)
     supp_depth = floor + step * local
     supp = GraspBatch(major.points[owner], major.approach[owner], major.opening[owner], supp_depth)
     supp_result = score_supplementary(scoring, supp, timings)
@@ -253,8 +383,8 @@ def plan_object(
     supp_owner = owner[order]
     offsets = np.concatenate([[0], np.cumsum(np.bincount(supp_owner, minlength=len(major)))])
 
-    negative = np.flatnonzero(~is_major)
-    major_res = {k: v[rows] for k, v in result.items()}
+    negative = np.flatnonzero(~is_major)  # of the planned points
+    major_res = result_rows
     # staged: a major without force closure (negative_rule="no_valid_rotation") has no Q_fc yet
     major_res["q_fc"] = fill_soft(scoring, major, major_res["q_fc"], timings)
     timings.total = time.perf_counter() - t_start
@@ -273,8 +403,10 @@ def plan_object(
         "labelling": config.to_dict(),
         "counts": {
             "points": N,
-            "rotations": R,
-            "valid_rotations": int(rotation_valid.sum()),
+            "points_planned": int(planned),
+            "rotations": config.num_rotations,
+            "valid_rotations": int(sum(c.valid_rotations for c in chunks)),
+            "supplementary_per_major": per_major,
             "major": int(len(major)),
             "supplementary": int(len(order)),
             "negative": int(len(negative)),

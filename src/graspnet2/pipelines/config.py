@@ -423,7 +423,9 @@ def _suggest(keys: list[str], valid: Any) -> str:
 #: Options added after datasets were already made, whose null is the behaviour from before
 #: them: a record without the key matches the option at null (and only these: elsewhere null
 #: may mean something of its own, e.g. "automatic").
-ADDED_WITH_NULL_DEFAULT = frozenset({"max_supplementary", "supplementary_min_depth_m"})
+ADDED_WITH_NULL_DEFAULT = frozenset(
+    {"max_supplementary", "supplementary_min_depth_m", "max_supplementary_per_object", "max_majors"}
+)
 
 
 def _without_nulls(value: Any) -> Any:
