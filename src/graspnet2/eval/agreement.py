@@ -36,6 +36,7 @@ from graspnet2.eval.grasp_planner import GraspPlanner, call_planner
 from graspnet2.eval.pr_curve import pr_curve
 from graspnet2.eval.rahp import planner_input
 from graspnet2.eval.rahp_matching import LabelGrasps, RahpConfig, match_labels
+from graspnet2.eval.rahp_views import ViewPredictions, top_k_curve, view_metrics
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects import ObjectMesh
 
@@ -213,7 +214,10 @@ def judge_curves(views: list[dict[str, Any]], targets=(0.99, 0.95, 0.9)) -> dict
     Precision pools the recorded grasps whose confidence is above a threshold (positive =
     the judge's verdict: a check variant, or "sim" for the simulated lift); recall = the
     views' visible labels found by a positive grasp of the same object within RAHP's
-    tolerances. Returns planner -> judge -> {recall_at_pNN, average_precision, ...}.
+    tolerances. Beside the pooled sweep, the view-averaged readings of
+    :mod:`graspnet2.eval.rahp_views` (``view_recall_at_pNN`` etc.) and ``top_k``: recall at
+    the first target against the grasps kept per view (1 .. the most recorded). Returns
+    planner -> judge -> {recall_at_pNN, average_precision, ...}.
     """
     out: dict[str, Any] = {}
     planners = sorted({r["planner"] for v in views for r in v["records"]})
@@ -221,22 +225,29 @@ def judge_curves(views: list[dict[str, Any]], targets=(0.99, 0.95, 0.9)) -> dict
     for name in planners:
         out[name] = {}
         for judge in judges:
-            conf, pos, lab = [], [], []
+            per_view = []
             for v in views:
                 rs = [r for r in v["records"] if r["planner"] == name]
-                conf += [r["confidence"] for r in rs]
-                pos += [
-                    r["sim"]["success"] if judge == "sim" else r["check"][judge] == "positive"
-                    for r in rs
-                ]
                 found = v.get("label_confidence", {}).get(name, {}).get(judge)
-                n = int(v.get("num_labels", 0))
-                lab += [-np.inf if c is None else c for c in (found or [None] * n)]
-            curve = pr_curve(np.asarray(conf, float), np.asarray(pos, bool), np.asarray(lab))
+                per_view.append(
+                    ViewPredictions.of(
+                        [r["confidence"] for r in rs],
+                        [
+                            r["sim"]["success"]
+                            if judge == "sim"
+                            else r["check"][judge] == "positive"
+                            for r in rs
+                        ],
+                        found or [None] * int(v.get("num_labels", 0)),
+                    )
+                )
+            conf = np.concatenate([p.confidence for p in per_view])
+            pos = np.concatenate([p.positive for p in per_view])
+            curve = pr_curve(conf, pos, np.concatenate([p.label_confidence for p in per_view]))
             m: dict[str, Any] = {
                 "grasps": len(conf),
                 "positive": int(np.sum(pos)),
-                "labels": len(lab),
+                "labels": int(sum(len(p.label_confidence) for p in per_view)),
                 "average_precision": _none_if_nan(curve.average_precision()),
                 # the best precision at a threshold that finds any label: why a level is missed
                 "best_precision_found": _none_if_nan(
@@ -249,6 +260,9 @@ def judge_curves(views: list[dict[str, Any]], targets=(0.99, 0.95, 0.9)) -> dict
                 recall, threshold, _ = curve.recall_at_precision(t)
                 m[f"recall_at_p{round(100 * t)}"] = _none_if_nan(recall)
                 m[f"threshold_at_p{round(100 * t)}"] = threshold
+            m.update(view_metrics(per_view, targets))
+            most = max((len(p.confidence) for p in per_view), default=0)
+            m["top_k"] = top_k_curve(per_view, range(1, most + 1), targets[0])
             out[name][judge] = m
     return out
 

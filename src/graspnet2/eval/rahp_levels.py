@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import json
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -35,6 +36,15 @@ class LevelRow:
         source: where it came from.
         best_precision_found: the best precision at a threshold where some label is found
             (None: no label is ever found).
+        view_recall: level -> recall averaged over the views with labels, each at its own
+            threshold (an oracle choice, :mod:`graspnet2.eval.rahp_views`).
+        view_recall_se: level -> the standard error of ``view_recall`` over the views.
+        views_reaching: level -> views with a label found at that precision, own threshold.
+        mean_recall: level -> recall averaged over views at one threshold (pooled precision).
+        view_average_precision: each view's AP, averaged.
+        labelled_views: views with labels (the averages' denominator).
+        top_k: recall at 99 % against the grasps kept per view: {"k": [...], "per_view":
+            [...], "mean": [...], "pooled": [...]} (empty: not recorded).
     """
 
     planner: str
@@ -47,6 +57,13 @@ class LevelRow:
     views: int
     source: str
     best_precision_found: float | None = None
+    view_recall: dict[float, float | None] = field(default_factory=dict)
+    view_recall_se: dict[float, float | None] = field(default_factory=dict)
+    views_reaching: dict[float, int | None] = field(default_factory=dict)
+    mean_recall: dict[float, float | None] = field(default_factory=dict)
+    view_average_precision: float | None = None
+    labelled_views: int | None = None
+    top_k: dict[str, list] = field(default_factory=dict)
 
 
 def rows_from_agreement(study_dirs: list[Path]) -> list[LevelRow]:
@@ -74,9 +91,23 @@ def rows_from_agreement(study_dirs: list[Path]) -> list[LevelRow]:
                     views=n_views,
                     source=", ".join(str(d) for d in study_dirs),
                     best_precision_found=m.get("best_precision_found"),
+                    **_view_fields(m),
+                    top_k=m.get("top_k") or {},
                 )
             )
     return rows
+
+
+def _view_fields(m: dict[str, Any]) -> dict[str, Any]:
+    """The view-averaged fields of a row from flat metrics (``view_recall_at_p99``, ...)."""
+    return {
+        "view_recall": {t: m.get(f"view_recall_at_p{round(100 * t)}") for t in LEVELS},
+        "view_recall_se": {t: m.get(f"view_recall_se_at_p{round(100 * t)}") for t in LEVELS},
+        "views_reaching": {t: m.get(f"views_reaching_p{round(100 * t)}") for t in LEVELS},
+        "mean_recall": {t: m.get(f"mean_recall_at_p{round(100 * t)}") for t in LEVELS},
+        "view_average_precision": m.get("view_average_precision"),
+        "labelled_views": None if m.get("labelled_views") is None else int(m["labelled_views"]),
+    }
 
 
 def rows_from_reports(paths: list[Path]) -> list[LevelRow]:
@@ -112,6 +143,8 @@ def rows_from_reports(paths: list[Path]) -> list[LevelRow]:
                 views=int(m.get("num_views") or 0),
                 source=str(path),
                 best_precision_found=max(found) if found else None,
+                **_view_fields(m),
+                top_k=pooled.get("top_k") or {},
             )
         )
     return rows
@@ -121,18 +154,35 @@ def _pct(value: float | None) -> str:
     return "n/a" if value is None or not np.isfinite(value) else f"{100 * value:.1f} %"
 
 
+def _pm(value: float | None, se: float | None) -> str:
+    if value is None or not np.isfinite(value):
+        return "n/a"
+    if se is None or not np.isfinite(se):
+        return _pct(value)
+    return f"{100 * value:.1f} ± {100 * se:.1f} %"
+
+
 def levels_table(rows: list[LevelRow]) -> str:
-    """Markdown: planner, judge, R@99 / R@95 / R@90, AP, positives / grasps, labels, views."""
+    """Markdown: planner, judge, pooled R@99 / R@95 / R@90 and AP, the view-averaged readings
+    (per-view threshold: R@99 with its standard error, R@95 / R@90, the views reaching 99 %,
+    AP; one threshold: R@99), positives / grasps, labels, views."""
     lines = [
         "| planner | judge | R@99 % (RAHP) | R@95 % | R@90 % | AP | best precision with a "
-        "label found | positive / judged | labels | views |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "label found | per-view t: R@99 % ± s.e. | per-view t: R@95 / R@90 % | views with a "
+        "label at 99 % | per-view AP | one t: view-mean R@99 % | positive / judged | labels | "
+        "views |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in sorted(rows, key=lambda r: (r.judge, r.planner)):
+        reaching = r.views_reaching.get(0.99)
+        reach = "n/a" if reaching is None else f"{reaching} / {r.labelled_views}"
         lines.append(
             f"| {r.planner} | {r.judge} | {_pct(r.recall[0.99])} | {_pct(r.recall[0.95])} | "
             f"{_pct(r.recall[0.9])} | {_pct(r.average_precision)} | "
-            f"{_pct(r.best_precision_found)} | {r.positive} / {r.grasps} | "
-            f"{r.labels} | {r.views} |"
+            f"{_pct(r.best_precision_found)} | "
+            f"{_pm(r.view_recall.get(0.99), r.view_recall_se.get(0.99))} | "
+            f"{_pct(r.view_recall.get(0.95))} / {_pct(r.view_recall.get(0.9))} | {reach} | "
+            f"{_pct(r.view_average_precision)} | {_pct(r.mean_recall.get(0.99))} | "
+            f"{r.positive} / {r.grasps} | {r.labels} | {r.views} |"
         )
     return "\n".join(lines)

@@ -15,6 +15,10 @@ from graspnet2.eval.pr_curve import PrCurve, pr_curve
 from graspnet2.eval.rahp_matching import (
     RahpConfig,
 )
+from graspnet2.eval.rahp_views import ViewPredictions, top_k_curve, view_metrics
+
+#: grasps kept per view for the top-k curve of :meth:`RahpResult.to_json`
+TOP_K = (1, 2, 3, 5, 10, 20, 50)
 
 log = logging.getLogger(__name__)
 
@@ -165,6 +169,20 @@ class RahpResult:
         """Median wall-clock seconds of one planner call."""
         return float(np.median([r.seconds for r in self.records])) if self.records else np.nan
 
+    @property
+    def views(self) -> list[ViewPredictions]:
+        """Each view's confidences, verdicts and label matches (:mod:`.rahp_views`)."""
+        return [ViewPredictions(r.confidence, r.positive, r.label_confidence) for r in self.records]
+
+    def view_metrics(self, targets: tuple[float, ...] | None = None) -> dict[str, float]:
+        """The view-averaged readings (:func:`graspnet2.eval.rahp_views.view_metrics`) at
+        ``targets`` (default: the config's target precision); None is NaN."""
+        targets = targets or (self.config.target_precision,)
+        return {
+            k: np.nan if v is None else float(v)
+            for k, v in view_metrics(self.views, targets).items()
+        }
+
     def outcome_counts(self) -> dict[str, int]:
         out = np.concatenate([r.outcome for r in self.records]) if self.records else np.zeros(0)
         return {o.name.lower(): int(np.sum(out == o)) for o in Outcome}
@@ -183,6 +201,7 @@ class RahpResult:
             "num_predictions": float(self.num_predictions),
             "num_positive": float(self.num_positive),
             "final_recall": float(self.curve.recall[-1]) if len(self.curve.recall) else np.nan,
+            **self.view_metrics(),
         }
 
     def to_json(self, curve_points: int | None = 500, views: bool = True) -> dict[str, Any]:
@@ -206,6 +225,8 @@ class RahpResult:
                 "recall": [_finite_or_none(v) for v in c.recall[idx]],
                 "num_predictions": c.num_predictions[idx].tolist(),
             },
+            # recall at the target against the grasps kept per view (Fig. 6's x-axis)
+            "top_k": top_k_curve(self.views, TOP_K, self.config.target_precision),
         }
         if views:
             out["views"] = [

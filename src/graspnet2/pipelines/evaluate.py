@@ -179,6 +179,9 @@ def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], 
         for target in EXTRA_PRECISION_TARGETS:
             recall, _, _ = res.curve.recall_at_precision(target)
             report[name]["metrics"][f"recall_at_p{round(100 * target)}"] = _finite(recall)
+        # and averaged over views (eval.rahp_views: a per-view oracle threshold; one threshold)
+        views = res.view_metrics(EXTRA_PRECISION_TARGETS)
+        report[name]["metrics"].update({k: _finite(v) for k, v in views.items()})
     if "all" in report:  # scene ids restart in every dataset: count them per dataset
         report["all"]["metrics"]["num_scenes"] = float(
             sum(res.num_scenes for n, res in results.items() if n != "all")
@@ -321,19 +324,28 @@ def markdown_report(
             f"Judge: {next(iter(rahp.values())).get('judge', 'analytic')}.",
             "",
             "| test set | views | scenes | RAHP | threshold | R@95 % | R@90 % | R@50 % | AP | "
-            "s / view |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "per-view RAHP (oracle t) | view-mean RAHP (one t) | s / view |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for set_name, res in rahp.items():
             m = res["metrics"]
             thr = "never reached" if res["threshold"] is None else f"{res['threshold']:.3f}"
+            at = round(100 * float(res.get("target_precision") or 0.99))
             lines.append(
                 f"| {set_name} | {int(m['num_views'] or 0)} | {int(m['num_scenes'] or 0)} | "
                 f"{_pct(m['rahp'])} | {thr} | {_pct(m.get('recall_at_p95'))} | "
                 f"{_pct(m.get('recall_at_p90'))} | "
                 f"{_pct(m.get('recall_at_p50'))} | {_pct(m['average_precision'])} | "
+                f"{_pct(m.get(f'view_recall_at_p{at}'))} | "
+                f"{_pct(m.get(f'mean_recall_at_p{at}'))} | "
                 f"{(m['seconds_per_view'] or float('nan')):.3f} |"
             )
+        lines += [
+            "",
+            "Per-view RAHP: each view's own threshold (an oracle no robot has), recall averaged "
+            "over the views with labels; view-mean RAHP: the pooled threshold, recall averaged "
+            "over views (docs/evaluation.md).",
+        ]
         lines.append("")
     if clutter:
         p = clutter["protocol"]
