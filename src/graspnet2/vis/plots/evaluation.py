@@ -1,6 +1,6 @@
-"""Figures of evaluation results: precision-recall curves (RAHP), clutter-removal bars, recall
-at high precision per planner and judge (Fig. 6 a) and RAHP / time against sampled candidates
-(Fig. 6). The results are eval/'s records, handed over by the pipelines and scripts."""
+"""Figures of evaluation results: precision-recall curves (RAHP), clutter-removal bars and RAHP /
+time against sampled candidates (Fig. 6; recall at high precision per planner and judge is
+:mod:`.levels`). The results are eval/'s records, handed over by the pipelines and scripts."""
 
 from __future__ import annotations
 
@@ -11,13 +11,6 @@ from typing import Any
 import numpy as np
 
 from graspnet2.vis.plots.canvas import new_figure, save_figure
-
-#: judges' names in figures
-JUDGE_TITLES = {
-    "labels": "analytic check (labels' settings, RAHP)",
-    "sim": "simulated execution (clutter simulator)",
-    "pad_3mm_mu_sim": "analytic check, compliant pads + simulator friction",
-}
 
 
 def plot_pr_curves(
@@ -64,83 +57,6 @@ def plot_pr_curves(
     ax.grid(True, alpha=0.3)
     ax.legend(loc="lower left", fontsize=8)
     fig.tight_layout()
-    return save_figure(fig, path)
-
-
-def plot_levels(
-    rows: Sequence[Any],
-    path: str | Path,
-    levels: Sequence[float],
-    judges: list[str] | None = None,
-) -> Path:
-    """Grouped bars per planner (R@99, R@95, R@90, AP), one panel per judge. A panel whose
-    planners all stay at zero recall for a level states it in the panel.
-
-    Args:
-        rows: ``eval.rahp_levels.LevelRow`` records (planner, judge, recall per level, AP,
-            grasps, positive, best_precision_found).
-        path: the PNG to write.
-        levels: the precision levels of ``rows[*].recall`` (``eval.rahp_levels.LEVELS``).
-        judges: the panels, in order (default: "labels" first, then the others by name).
-    """
-    judges = judges or sorted({r.judge for r in rows}, key=lambda j: (j != "labels", j))
-    fig = new_figure(figsize=(4.6 * len(judges), 4.6), dpi=120)
-    names = [f"R@{round(100 * t)} %" for t in levels] + ["AP"]
-    for k, judge in enumerate(judges):
-        ax = fig.add_subplot(1, len(judges), k + 1)
-        group = sorted((r for r in rows if r.judge == judge), key=lambda r: r.planner)
-        x = np.arange(len(group))
-        width = 0.8 / len(names)
-        top = 0.0
-        for i, label in enumerate(names):
-            values = [
-                (r.average_precision if label == "AP" else r.recall[levels[i]]) or 0.0
-                for r in group
-            ]
-            top = max([top, *(100 * v for v in values)])
-            bars = ax.bar(
-                x + (i - (len(names) - 1) / 2) * width,
-                [100 * v for v in values],
-                width,
-                label=label,
-            )
-            ax.bar_label(bars, fmt="%.1f", fontsize=5, rotation=90, padding=1)
-        ax.set_ylim(0, max(2.0, 1.9 * top))
-        ax.set_xticks(x, [f"{r.planner}\n{r.positive}/{r.grasps} pos." for r in group], fontsize=7)
-        ax.set_ylabel("%")
-        ax.set_title(JUDGE_TITLES.get(judge, judge), fontsize=8)
-        ax.grid(axis="y", alpha=0.3)
-        never = [
-            f"{round(100 * t)}"
-            for t in levels
-            if group and all(not (r.recall[t] or 0) for r in group)
-        ]
-        if never:
-            best = "\n".join(
-                f"  {r.planner}: "
-                + (
-                    "no label found"
-                    if r.best_precision_found is None
-                    else f"{100 * r.best_precision_found:.0f} %"
-                )
-                for r in group
-            )
-            ax.text(
-                0.02,
-                0.98,
-                f"no planner reaches {' / '.join(never)} % precision\nwhere a label grasp is "
-                f"found; best precision there:\n{best}",
-                transform=ax.transAxes,
-                va="top",
-                fontsize=6,
-                color="darkred",
-            )
-        if k == 0:
-            fig.legend(*ax.get_legend_handles_labels(), loc="lower center", ncol=4, fontsize=7)
-    fig.suptitle(
-        "Recall of label grasps at high precision: same views, each planner's top-k", fontsize=10
-    )
-    fig.tight_layout(rect=(0, 0.06, 1, 0.95))
     return save_figure(fig, path)
 
 
