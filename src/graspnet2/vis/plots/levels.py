@@ -193,12 +193,12 @@ def _plot_top_k(ax: Any, group: Sequence[Any], colour: dict[str, str]) -> None:
     if flat:
         ax.text(
             0.98,
-            0.02,
+            0.98,
             f"dashed (pooled) 0 at every k: {', '.join(flat)}",
-            **{**_NOTE, "transform": ax.transAxes, "va": "bottom", "ha": "right"},
+            **{**_NOTE, "transform": ax.transAxes, "ha": "right"},
         )
     ax.set_xlabel("grasps kept per view (most confident first)", fontsize=7)
     ax.xaxis.get_major_locator().set_params(integer=True)
-    ax.set_ylim(0, max(1.0, 1.2 * top))
+    ax.set_ylim(0, max(1.0, 1.3 * top))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=6, loc="upper left")
