@@ -87,6 +87,19 @@ def test_rahp_and_clutter_reports_and_resume(dataset: Path, meshes: Path, tmp_pa
         assert (out / name).is_file(), name
     report = json.loads((out / "report.json").read_text())
     assert report["rahp"]["quickstart"]["metrics"]["num_views"] == 4
+    # the view-averaged readings beside the pooled one, from the same per-view records
+    from graspnet2.eval.rahp_records import ViewRecord
+    from graspnet2.eval.rahp_views import ViewPredictions, per_view_recall
+
+    lines = (out / "rahp" / "quickstart.jsonl").read_text().splitlines()[1:]
+    views = [ViewRecord.from_json(json.loads(line)) for line in lines]
+    views = [ViewPredictions(v.confidence, v.positive, v.label_confidence) for v in views]
+    m = report["rahp"]["quickstart"]["metrics"]
+    for at in (99, 95, 90):
+        assert m[f"view_recall_at_p{at}"] == pytest.approx(per_view_recall(views, at / 100))
+        assert f"mean_recall_at_p{at}" in m
+    assert report["rahp"]["quickstart"]["top_k"]["k"][0] == 1
+    assert "per-view RAHP (oracle t)" in (out / "report.md").read_text()
     assert 0.0 <= metrics["rahp"] <= 1.0
     for s in ("known", "novel"):
         summary = report["clutter"]["sets"][s]
