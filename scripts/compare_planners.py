@@ -8,8 +8,9 @@ Reads every report.json under the given directories (evaluate.py runs, e.g. a Hy
 planners and num_samples) and the records of agreement studies (scripts/agreement_study.py:
 every planner's top-k grasps on the same views, judged by the analytic check and by simulated
 execution). Writes fig6.png (recall at 99 / 95 / 90 % precision and AP per planner, one panel
-per judge), fig6_sampling.png (RAHP and time per view against the number of sampled
-candidates, when the runs sweep it) and table.md.
+per judge, pooled over the views and averaged over them, and recall at 99 % against the
+grasps kept per view: graspnet2.eval.rahp_views), fig6_sampling.png (RAHP and time per view
+against the number of sampled candidates, when the runs sweep it) and table.md.
 """
 
 from __future__ import annotations

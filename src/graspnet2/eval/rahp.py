@@ -35,7 +35,8 @@ from it by (scene_id, view_index).
 
 This module is the loop; the settings and the matching are in :mod:`.rahp_matching`, the view
 records and the pooled result in :mod:`.rahp_records`, the curve and its plot in
-:mod:`.pr_curve`.
+:mod:`.pr_curve`, the readings averaged over views (beside the pooled one) in
+:mod:`.rahp_views`.
 """
 
 from __future__ import annotations
