@@ -7,6 +7,7 @@ supplementary_min_depth_m: null   # shallowest fall-back (null: D_min, the paper
 max_supplementary: null   # fall-back depths per major (null: every step, the paper)
 max_supplementary_per_object: null   # fall-back candidates per object (null: no bound)
 max_majors: null           # plan points in sample order until this many majors (null: all N)
+max_candidates: null       # above this many valid (point, rotation) pairs, every s-th rotation
 density_kg_m3: 500.0       # 0.5 g/cm^3
 torque_scale: null         # null: 1 / (largest distance from the centre of mass to a vertex)
 negative_rule: no_force_closure   # or no_valid_rotation (the paper's literal rule)

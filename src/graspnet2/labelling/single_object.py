@@ -69,6 +69,11 @@ class LabellingConfig:
             database is then exactly the full one restricted to the planned points. None:
             plan all N (the paper). It bounds the work on small objects, where nearly every
             point and rotation is a grasp.
+        max_candidates: when the sweep leaves more valid (point, rotation) pairs than this,
+            every point keeps only every s-th rotation (s = ceil(valid / max_candidates): 10
+            degree steps at s = 2), so every point is still planned; None: all N_r (the
+            paper). On an object that fits every rotation the 36 neighbouring rotations of a
+            point are near-duplicates, and closing and scoring them is most of its time.
         density_kg_m3: object density for the mass (0.5 g/cm^3).
         torque_scale: Ferrari-Canny torque scale; None uses 1 / (largest distance from the
             centre of mass to a mesh vertex), so torques are unit-free and comparable to
@@ -87,6 +92,7 @@ class LabellingConfig:
     max_supplementary: int | None = None
     max_supplementary_per_object: int | None = None
     max_majors: int | None = None
+    max_candidates: int | None = None
     density_kg_m3: float = 500.0
     torque_scale: float | None = None
     negative_rule: NegativeRule = "no_force_closure"
@@ -119,6 +125,10 @@ class LabellingConfig:
             )
         if self.max_majors is not None and self.max_majors < 1:
             raise ValueError(f"max_majors={self.max_majors} must be >= 1 or null (plan all N)")
+        if self.max_candidates is not None and self.max_candidates < 1:
+            raise ValueError(
+                f"max_candidates={self.max_candidates} must be >= 1 or null (every rotation)"
+            )
         if self.negative_rule not in ("no_force_closure", "no_valid_rotation"):
             raise ValueError(f"unknown negative_rule {self.negative_rule!r}")
 
@@ -180,6 +190,13 @@ def supplementary_cap(
     return int(fits[-1]) if len(fits) else 2
 
 
+def rotation_stride(valid: int, max_candidates: int | None) -> int:
+    """Every how many rotations a point keeps so that ``valid`` candidates fit (1: all)."""
+    if max_candidates is None or valid <= max_candidates:
+        return 1
+    return -(-valid // max_candidates)
+
+
 # Chunk of points planned at a time when a major budget may stop the loop: small enough that
 # the sweep of unplanned points is mostly skipped, large enough to keep the vector work.
 _BUDGET_CHUNK_POINTS = 50
@@ -220,22 +237,15 @@ def _plan_chunk(
     points: np.ndarray,
     normals: np.ndarray,
     start: int,
-    dense: np.ndarray,
-    sweep: ApproachSweep,
+    d_deepest: np.ndarray,
+    openings: np.ndarray,
+    rotation_valid: np.ndarray,
     scoring: Scoring,
     config: LabellingConfig,
     timings: PlanningTimings,
 ) -> _ChunkMajors:
-    """Sweep, close and score every rotation of some points and pick each one's major."""
-    t0 = time.perf_counter()
+    """Close and score the valid rotations of some swept points and pick each one's major."""
     n, R = len(points), config.num_rotations
-    d_deepest = np.empty((n, R))
-    openings = np.empty((n, R, 3))
-    for i in range(n):
-        d_deepest[i] = sweep.deepest(dense, points[i], normals[i])
-        openings[i] = opening_vectors(normals[i], sweep.angles)
-    timings.sweep += time.perf_counter() - t0
-    rotation_valid = d_deepest > config.d_min_m
 
     # --- close and score every valid rotation
     pi, ri = np.nonzero(rotation_valid)
@@ -327,23 +337,37 @@ def plan_object(
     dense = sweep_samples(mesh, config.sweep, rng)
     timings.sampling = time.perf_counter() - t_start
 
+    # --- collision sweep: d_deepest for every (point, rotation)
+    t0 = time.perf_counter()
     sweep = ApproachSweep(gripper, config.num_rotations, config.sweep)
+    N, R = config.num_points, config.num_rotations
+    d_deepest = np.empty((N, R))
+    openings = np.empty((N, R, 3))
+    for i in range(N):
+        d_deepest[i] = sweep.deepest(dense, points[i], normals[i])
+        openings[i] = opening_vectors(normals[i], sweep.angles)
+    timings.sweep = time.perf_counter() - t0
+    rotation_valid = d_deepest > config.d_min_m
+    stride = rotation_stride(int(rotation_valid.sum()), config.max_candidates)
+    rotation_valid[:, np.arange(R) % stride != 0] = False
+
     scoring = Scoring(
         mesh, gripper, config.contacts, config.quality, center, torque_scale, q_ref, search
     )
-    N = config.num_points
     # Points are independent: planned in chunks, the database is the same as in one go; with
     # a major budget the loop stops inside the chunk that reaches it.
     chunk = N if config.max_majors is None else min(N, _BUDGET_CHUNK_POINTS)
     chunks: list[_ChunkMajors] = []
     found = 0
     for lo in range(0, N, chunk):
+        at = slice(lo, lo + chunk)
         part = _plan_chunk(
-            points[lo : lo + chunk],
-            normals[lo : lo + chunk],
+            points[at],
+            normals[at],
             lo,
-            dense,
-            sweep,
+            d_deepest[at],
+            openings[at],
+            rotation_valid[at],
             scoring,
             config,
             timings,
@@ -407,6 +431,7 @@ def plan_object(
             "rotations": config.num_rotations,
             "valid_rotations": int(sum(c.valid_rotations for c in chunks)),
             "supplementary_per_major": per_major,
+            "rotation_stride": stride,
             "major": int(len(major)),
             "supplementary": int(len(order)),
             "negative": int(len(negative)),

@@ -424,7 +424,13 @@ def _suggest(keys: list[str], valid: Any) -> str:
 #: them: a record without the key matches the option at null (and only these: elsewhere null
 #: may mean something of its own, e.g. "automatic").
 ADDED_WITH_NULL_DEFAULT = frozenset(
-    {"max_supplementary", "supplementary_min_depth_m", "max_supplementary_per_object", "max_majors"}
+    {
+        "max_supplementary",
+        "supplementary_min_depth_m",
+        "max_supplementary_per_object",
+        "max_majors",
+        "max_candidates",
+    }
 )
 
 
