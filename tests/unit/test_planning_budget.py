@@ -1,6 +1,6 @@
 """The per-object work budget of label generation: a major budget plans a prefix of the sampled
-points exactly as the full plan does, and the per-object fall-back bound lowers the per-major
-one to what fits."""
+points exactly as the full plan does, a candidate bound keeps every s-th rotation of every
+point, and the per-object fall-back bound lowers the per-major one to what fits."""
 
 from __future__ import annotations
 
@@ -11,7 +11,12 @@ import trimesh
 from graspnet2.geometry import GripperSpec
 from graspnet2.labelling import LabellingConfig, plan_object
 from graspnet2.labelling.label_transfer import LabelTransferConfig, transfer_object
-from graspnet2.labelling.single_object import supplementary_cap, supplementary_steps
+from graspnet2.labelling.single_object import (
+    rotation_stride,
+    supplementary_cap,
+    supplementary_steps,
+)
+from graspnet2.labelling.sweep import opening_vectors, rotation_angles
 from graspnet2.objects import ObjectMesh
 
 # a 30 mm ball fits the 60 mm gripper in every rotation: nearly every point is a major
@@ -114,3 +119,41 @@ def test_label_transfer_spacing_follows_the_planned_points(ball, full) -> None:
     assert a.spacing_m == pytest.approx(np.sqrt(ball.mesh.area / 80))
     assert b.spacing_m == pytest.approx(np.sqrt(ball.mesh.area / planned))
     assert b.spacing_m > a.spacing_m
+
+
+def _rotation_index(db, num_rotations: int) -> np.ndarray:
+    """Which of the N_r rotations each major's opening vector is."""
+    angles = rotation_angles(num_rotations)
+    out = []
+    for n, r in zip(db.major_approach, db.major_opening, strict=True):
+        cands = opening_vectors(n, angles)
+        out.append(int(np.argmax(np.abs(cands @ r))))
+    return np.array(out)
+
+
+def test_a_candidate_bound_keeps_every_point_and_every_s_th_rotation(ball, full) -> None:
+    valid = full.meta["counts"]["valid_rotations"]
+    assert rotation_stride(valid, None) == 1 and rotation_stride(valid, valid) == 1
+    assert rotation_stride(valid, valid - 1) == 2
+    thinned = plan_object(
+        ball,
+        GripperSpec(),
+        LabellingConfig(**BASE, max_candidates=valid // 3),
+        np.random.default_rng(4),
+    )
+    counts = thinned.meta["counts"]
+    assert counts["rotation_stride"] == rotation_stride(valid, valid // 3) >= 3
+    assert counts["points_planned"] == 80  # no point is dropped
+    assert counts["valid_rotations"] <= valid // 3 + 80
+    stride = counts["rotation_stride"]
+    assert np.all(_rotation_index(thinned, BASE["num_rotations"]) % stride == 0)
+    # the full plan's majors use other rotations too: the bound is what restricts them
+    assert np.any(_rotation_index(full, BASE["num_rotations"]) % stride != 0)
+    # a point whose full-plan major sits on a kept rotation keeps that very grasp
+    kept = _rotation_index(full, BASE["num_rotations"]) % stride == 0
+    same = np.isin(full.major_sample_index[kept], thinned.major_sample_index)
+    assert same.all()
+    rows = np.searchsorted(thinned.major_sample_index, full.major_sample_index[kept])
+    assert np.allclose(thinned.major_score[rows], full.major_score[kept])
+    with pytest.raises(ValueError, match="max_candidates"):
+        LabellingConfig(max_candidates=0)
