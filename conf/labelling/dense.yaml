@@ -17,11 +17,12 @@ supplementary_step_m: 0.002
 # and the label oracle removes as many objects as with every step (79.2 %; 8: 77.4 %),
 # docs/data.md
 max_supplementary: 12
-# A work budget for objects that fit the gripper in (nearly) every rotation: their points are
-# planned in sample order until 250 majors are found (the rest are left unlabelled, neither
-# positive nor negative), and their fall-back candidates are bounded to 2000 per object (the
-# per-major bound drops, at least 2). A strawberry then plans 280 points (250 majors) in
-# 7.0 CPU s instead of 600 points (537 majors) in 18.3 s, on the same loaded machine
-# (docs/data.md). Objects with fewer majors are planned exactly as before.
-max_majors: 250
-max_supplementary_per_object: 2000
+# A work budget for objects that fit the gripper in (nearly) every rotation: when the sweep
+# leaves more than 7000 valid (point, rotation) pairs, every point keeps only every s-th
+# rotation (s = ceil(valid / 7000): 10-15 degree steps), so every point is still planned; and
+# an object's fall-back candidates are bounded to 4000 (the per-major bound drops from 12, at
+# least 2). Measured (docs/data.md): the five slowest YCB objects plan 1.7-2.2x faster; a major
+# budget (max_majors, fewer points) was as fast but left thin objects without a free label.
+max_majors: null
+max_candidates: 7000
+max_supplementary_per_object: 4000
