@@ -238,9 +238,10 @@ def main() -> None:
             )
     for r in slowest:
         print(
-            f"{r['name']}: {r['cpu_s_default']:.2f} s CPU; every step + full search "
-            f"{r['cpu_s_every_step_full_search']:.2f} s (x{r['speedup_vs_before']:.2f}), "
-            f"every step + staged {r['cpu_s_every_step_staged_search']:.2f} s"
+            f"{r['name']}: {r['cpu_s_default']:.2f} s CPU; unbounded + full search "
+            f"{r['cpu_s_unbounded_full_search']:.2f} s (x{r['speedup_vs_before']:.2f}), "
+            f"unbounded + staged {r['cpu_s_unbounded_staged_search']:.2f} s "
+            f"(the bounds: x{r['speedup_of_the_bounds']:.2f})"
         )
     print(
         f"Ferrari-Canny {fc['ferrari_canny_ms_per_grasp']:.2f} ms/grasp vs per-facet QP "
