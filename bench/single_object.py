@@ -115,7 +115,11 @@ def bench_slowest(objects, rows, gripper, config, count):
     by_name = {o.name: o for o in objects}
     slowest = sorted(rows, key=lambda r: -r["cpu_seconds"])[:count]
     unbounded = replace(
-        config, max_supplementary=None, max_supplementary_per_object=None, max_majors=None
+        config,
+        max_supplementary=None,
+        max_supplementary_per_object=None,
+        max_majors=None,
+        max_candidates=None,
     )
     out = []
     for row in slowest:
