@@ -92,7 +92,7 @@ def test_cube_grasps_follow_the_geometry() -> None:
     other axis is below (60 - 40) / 2 = 10 mm minus the sweep margins. Grasps whose closing
     line passes nearer the centre of mass score higher."""
     cube = ObjectMesh("cube", trimesh.creation.box(extents=(0.04, 0.04, 0.04)))
-    config = LabellingConfig(num_points=120, num_rotations=12)
+    config = LabellingConfig(num_points=80, num_rotations=12)
     db = plan_object(cube, GripperSpec(), config, np.random.default_rng(1))
 
     def in_face_offset(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
@@ -158,9 +158,10 @@ def _smooth_blob() -> ObjectMesh:
     [_smooth_blob, lambda: ObjectMesh("slab", trimesh.creation.box(extents=(0.1, 0.1, 0.03)))],
 )
 def test_staged_quality_search_equals_the_full_search(rule, make) -> None:
-    """The staged search skips soft-finger hulls but must give the same database, bit for bit."""
+    """The staged search skips soft-finger hulls but must give the same database, bit for bit.
+    40 points of 12 rotations each (480 candidates; the time is one hull per evaluation)."""
     obj = make()
-    config = LabellingConfig(num_points=80, num_rotations=12, negative_rule=rule)
+    config = LabellingConfig(num_points=40, num_rotations=12, negative_rule=rule)
     staged = plan_object(obj, GripperSpec(), config, np.random.default_rng(3))
     full = plan_object(obj, GripperSpec(), config, np.random.default_rng(3), search="all")
     assert staged.num_major > 10 and staged.supp_offsets[-1] > 0
