@@ -1,8 +1,14 @@
-"""stage=scenes end to end: shards per split, resume, determinism, DataModule reading them."""
+"""stage=scenes end to end: shards per split, resume, determinism, DataModule reading them.
+
+Generating a scene is the cost here (drop, collision checks, label transfer: seconds each), so
+one dataset of six scenes is generated per module (``generated``) and the resume tests work on
+copies of it (copying the shards is cheap; markers name their files relative to the folder).
+"""
 
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +37,8 @@ FAST = [
     "camera.intrinsics.cx=159.5",
     "camera.intrinsics.cy=119.5",
     "scene.drop.max_objects=3",
+    # a few hundred transfer candidates per view; checking 60 still transfers most positives
+    "scene.transfer.max_checks_per_view=60",
 ]
 
 
@@ -60,12 +68,27 @@ def planned(tmp_path_factory) -> tuple[Path, Path]:
     return out, root
 
 
-def test_scenes_write_split_shards_and_resume(planned) -> None:
+GENERATED = ["stage=scenes", "num_scenes=6", "scenes_per_shard=2"]
+
+
+@pytest.fixture(scope="module")
+def generated(planned) -> tuple[Path, dict[str, float]]:
+    """Six scenes in three shards of two at the default dataset_dir, and the run's metrics."""
     out, root = planned
-    cfg = _cfg(out, root, "stage=scenes", "num_scenes=6", "scenes_per_shard=2", "rrd_samples=2")
-    metrics = run(cfg)
+    metrics = run(_cfg(out, root, *GENERATED, "rrd_samples=2"))
+    return out / "quickstart" / "dataset", metrics
+
+
+def _copy(dataset: Path, to: Path) -> Path:
+    """A copy of a generated dataset to grow, resume or overwrite (file times kept)."""
+    return Path(shutil.copytree(dataset, to))
+
+
+def test_scenes_write_split_shards_and_resume(planned, generated) -> None:
+    out, root = planned
+    cfg = _cfg(out, root, *GENERATED, "rrd_samples=2")
+    dataset, metrics = generated
     assert metrics["scenes"] == 6 and metrics["samples"] > 0
-    dataset = out / "quickstart" / "dataset"
     shards = list_shards(dataset)
     assert shards and all(p.name.split("-")[0] in ("train", "val", "test") for p in shards)
     manifest = json.loads((dataset / "dataset.json").read_text())
@@ -113,18 +136,11 @@ def test_scenes_write_split_shards_and_resume(planned) -> None:
     assert {p.name: p.stat().st_mtime_ns for p in list_shards(dataset)} == before
 
 
-def test_scenes_are_deterministic(planned, tmp_path: Path) -> None:
+def test_scenes_are_deterministic(planned, generated, tmp_path: Path) -> None:
+    """Another run of the first shard's two scenes, into another folder, without the .rrd,
+    gives the samples of the six-scene run bit for bit (a scene depends on (seed, index))."""
     out, root = planned
-    a = _cfg(
-        out,
-        root,
-        "stage=scenes",
-        "num_scenes=2",
-        "scenes_per_shard=2",
-        "rrd_samples=0",
-        f"dataset_dir={tmp_path / 'a'}",
-    )
-    b = _cfg(
+    again = _cfg(
         out,
         root,
         "stage=scenes",
@@ -133,10 +149,11 @@ def test_scenes_are_deterministic(planned, tmp_path: Path) -> None:
         "rrd_samples=0",
         f"dataset_dir={tmp_path / 'b'}",
     )
-    run(a)
-    run(b)
-    sa = [s for p in list_shards(tmp_path / "a") for s in iter_shard(p)]
+    run(again)
+    first = {"s00000000", "s00000001"}
+    sa = [s for p in list_shards(generated[0]) for s in iter_shard(p) if s.scene_id in first]
     sb = [s for p in list_shards(tmp_path / "b") for s in iter_shard(p)]
+    sa, sb = sorted(sa, key=lambda s: s.key), sorted(sb, key=lambda s: s.key)
     assert len(sa) == len(sb) > 0
     for x, y in zip(sa, sb, strict=True):
         assert x.key == y.key
@@ -144,21 +161,8 @@ def test_scenes_are_deterministic(planned, tmp_path: Path) -> None:
         assert np.array_equal(x.point_source, y.point_source)
 
 
-def test_datamodule_streams_generated_scenes(planned, tmp_path: Path) -> None:
-    out, root = planned
-    dataset = tmp_path / "ds"
-    run(
-        _cfg(
-            out,
-            root,
-            "stage=scenes",
-            "num_scenes=6",
-            "scenes_per_shard=1",
-            "rrd_samples=0",
-            f"dataset_dir={dataset}",
-            "scene.split_fractions=[0.5,0.25,0.25]",
-        )
-    )
+def test_datamodule_streams_generated_scenes(generated, tmp_path: Path) -> None:
+    dataset = _copy(generated[0], tmp_path / "ds")
     splits = {p.name.split("-")[0] for p in list_shards(dataset)}
     assert "train" in splits
     dm = SceneDataModule(
@@ -177,15 +181,15 @@ def test_datamodule_streams_generated_scenes(planned, tmp_path: Path) -> None:
     assert float(batch.points.abs().max()) < 1.0
 
 
-def test_resume_refuses_other_settings(planned, tmp_path: Path) -> None:
+def test_resume_refuses_other_settings(planned, generated, tmp_path: Path) -> None:
     from graspnet2.pipelines.config import ConfigError
 
     out, root = planned
-    base = ["stage=scenes", "num_scenes=2", "rrd_samples=0", f"dataset_dir={tmp_path / 'd'}"]
-    run(_cfg(out, root, *base, "scenes_per_shard=2"))
+    dataset = _copy(generated[0], tmp_path / "d")
+    base = ["stage=scenes", "num_scenes=6", "rrd_samples=0", f"dataset_dir={dataset}"]
     with pytest.raises(ConfigError, match="scenes_per_shard"):
         run(_cfg(out, root, *base, "scenes_per_shard=1"))
-    grown = run(_cfg(out, root, *base[:1], "num_scenes=4", *base[2:], "scenes_per_shard=2"))
+    grown = run(_cfg(out, root, *base[:1], "num_scenes=8", *base[2:], "scenes_per_shard=2"))
     assert grown["shards_done"] == 1  # only the new shard
 
 
@@ -198,55 +202,65 @@ def _scene_ids(dataset: Path) -> list[str]:
     )
 
 
-def test_growing_num_scenes_completes_the_partial_last_shard(planned, tmp_path: Path) -> None:
+def test_growing_num_scenes_completes_the_partial_last_shard(
+    planned, generated, tmp_path: Path
+) -> None:
     out, root = planned
-    base = ["stage=scenes", "scenes_per_shard=2", "rrd_samples=0", f"dataset_dir={tmp_path}"]
-    run(_cfg(out, root, *base, "num_scenes=3"))  # shard 1 holds scene 2 only
-    assert _scene_ids(tmp_path) == ["s00000000", "s00000001", "s00000002"]
-    grown = run(_cfg(out, root, *base, "num_scenes=4"))
-    assert grown["shards_done"] == 1  # shard 1 again, now with scenes 2 and 3
-    assert _scene_ids(tmp_path) == [f"s{i:08d}" for i in range(4)]
-    marker = json.loads((tmp_path / "_done" / "shard-000001.json").read_text())
-    assert marker["scene_indices"] == [2, 3]
+    dataset = _copy(generated[0], tmp_path / "d")
+    base = ["stage=scenes", "scenes_per_shard=2", "rrd_samples=0", f"dataset_dir={dataset}"]
+    run(_cfg(out, root, *base, "num_scenes=7"))  # shard 3 holds scene 6 only
+    assert _scene_ids(dataset) == [f"s{i:08d}" for i in range(7)]
+    grown = run(_cfg(out, root, *base, "num_scenes=8"))
+    assert grown["shards_done"] == 1  # shard 3 again, now with scenes 6 and 7
+    assert _scene_ids(dataset) == [f"s{i:08d}" for i in range(8)]
+    marker = json.loads((dataset / "_done" / "shard-000003.json").read_text())
+    assert marker["scene_indices"] == [6, 7]
 
 
-def test_lowering_num_scenes_without_overwrite_is_refused(planned, tmp_path: Path) -> None:
+def test_lowering_num_scenes_without_overwrite_is_refused(
+    planned, generated, tmp_path: Path
+) -> None:
     from graspnet2.pipelines.config import ConfigError
 
     out, root = planned
-    base = ["stage=scenes", "scenes_per_shard=1", "rrd_samples=0", f"dataset_dir={tmp_path}"]
-    run(_cfg(out, root, *base, "num_scenes=2"))
-    with pytest.raises(ConfigError, match="beyond num_scenes=1.*overwrite=true"):
-        run(_cfg(out, root, *base, "num_scenes=1"))
+    dataset = _copy(generated[0], tmp_path / "d")
+    base = ["stage=scenes", "scenes_per_shard=2", "rrd_samples=0", f"dataset_dir={dataset}"]
+    with pytest.raises(ConfigError, match="beyond num_scenes=4.*overwrite=true"):
+        run(_cfg(out, root, *base, "num_scenes=4"))
+    # a partial last shard: its marker holds more scenes than the lowered count gives it
+    with pytest.raises(ConfigError, match="holds 2 scenes in shard 2.*overwrite=true"):
+        run(_cfg(out, root, *base, "num_scenes=5"))
 
 
-def test_overwrite_removes_the_shards_it_replaces(planned, tmp_path: Path) -> None:
+def test_overwrite_removes_the_shards_it_replaces(planned, generated, tmp_path: Path) -> None:
     out, root = planned
-    base = ["stage=scenes", "scenes_per_shard=1", "rrd_samples=0", f"dataset_dir={tmp_path}"]
-    run(_cfg(out, root, *base, "num_scenes=3"))
-    assert len(list((tmp_path / "_done").glob("shard-*.json"))) == 3
-    # other settings (one camera per scene) and fewer scenes: nothing of the old run may stay
+    dataset = _copy(generated[0], tmp_path / "d")
+    assert len(list((dataset / "_done").glob("shard-*.json"))) == 3
+    # other settings (one camera per scene, one scene per shard) and fewer scenes: nothing of
+    # the old run may stay
+    base = ["stage=scenes", "scenes_per_shard=1", "rrd_samples=0", f"dataset_dir={dataset}"]
     run(_cfg(out, root, *base, "num_scenes=1", "camera.cameras_per_scene=1", "overwrite=true"))
-    assert [p.name for p in (tmp_path / "_done").glob("shard-*.json")] == ["shard-000000.json"]
-    assert {p.name.split("-")[1] for p in list_shards(tmp_path)} == {"000000.tar"}
-    assert _scene_ids(tmp_path) == ["s00000000"]
-    samples = [s for p in list_shards(tmp_path) for s in iter_shard(p)]
+    assert [p.name for p in (dataset / "_done").glob("shard-*.json")] == ["shard-000000.json"]
+    assert {p.name.split("-")[1] for p in list_shards(dataset)} == {"000000.tar"}
+    assert _scene_ids(dataset) == ["s00000000"]
+    samples = [s for p in list_shards(dataset) for s in iter_shard(p)]
     assert len(samples) <= 1 and all(s.view_index == 0 for s in samples)
-    settings = json.loads((tmp_path / "_done" / "settings.json").read_text())
+    settings = json.loads((dataset / "_done" / "settings.json").read_text())
     assert settings["generator"]["cameras_per_scene"] == 1
 
 
-def test_a_shard_whose_files_are_gone_is_generated_again(planned, tmp_path: Path) -> None:
+def test_a_shard_whose_files_are_gone_is_generated_again(
+    planned, generated, tmp_path: Path
+) -> None:
     out, root = planned
-    cfg = _cfg(
-        out, root, "stage=scenes", "num_scenes=1", "rrd_samples=0", f"dataset_dir={tmp_path}"
-    )
-    run(cfg)
-    before = {p.name: p.read_bytes() for p in list_shards(tmp_path)}
-    for path in list_shards(tmp_path):
-        path.unlink()
+    dataset = _copy(generated[0], tmp_path / "d")
+    cfg = _cfg(out, root, *GENERATED, "rrd_samples=0", f"dataset_dir={dataset}")
+    before = {p.name: p.read_bytes() for p in list_shards(dataset)}
+    for path in list_shards(dataset):
+        if path.name.endswith("-000001.tar"):
+            path.unlink()
     assert run(cfg)["shards_done"] == 1  # the marker alone does not count as done
-    assert {p.name: p.read_bytes() for p in list_shards(tmp_path)} == before
+    assert {p.name: p.read_bytes() for p in list_shards(dataset)} == before
 
 
 @pytest.mark.slow
