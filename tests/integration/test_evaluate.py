@@ -14,6 +14,14 @@ from graspnet2.pipelines.datagen import run as datagen
 from graspnet2.pipelines.evaluate import run
 from graspnet2.pipelines.paths import CONFIG_DIR
 
+SMALL_CAMERA = [
+    "camera.intrinsics.width=320",
+    "camera.intrinsics.height=240",
+    "camera.intrinsics.fx=307.5",
+    "camera.intrinsics.fy=307.5",
+    "camera.intrinsics.cx=159.5",
+    "camera.intrinsics.cy=119.5",
+]
 FAST_DATAGEN = [
     "labelling.num_points=60",
     "labelling.num_rotations=12",
@@ -22,6 +30,9 @@ FAST_DATAGEN = [
     "rrd_samples=0",
     "camera.cameras_per_scene=2",
     "scene.drop.max_objects=3",
+    # the cost of a scene is its labels: cap the transfer's checks, render 320 x 240
+    "scene.transfer.max_checks_per_view=60",
+    *SMALL_CAMERA,
 ]
 
 
@@ -79,7 +90,10 @@ def test_rahp_and_clutter_reports_and_resume(dataset: Path, meshes: Path, tmp_pa
         "clutter.seeds=[0]",
         f"clutter.known_objects=[{{kind: mesh_folder, root: {meshes}}}]",
         "objects=random_urdfs",
-        "objects.limit=12",
+        "objects.limit=8",  # novel piles of 5 drawn from 8 (loading them is part of the cost)
+        # the simulated depth camera at 320 x 240 (rendering and cropping scale with pixels)
+        "+clutter.world.intrinsics={width: 320, height: 240, fx: 307.5, fy: 307.5, "
+        "cx: 159.5, cy: 119.5}",
     ]
     metrics = run(_evaluate(out, *overrides))
     for name in ("report.md", "report.json", "rahp.json", "pr_curves.png", "calibration.json",
