@@ -1,9 +1,14 @@
-"""The datagen Hydra app end to end: stage=objects plans, resumes, rejects bad meshes, shards."""
+"""The datagen Hydra app end to end: stage=objects plans, resumes, rejects bad meshes, shards.
+
+Planning is the cost (seconds per object), so the mesh folder is planned once per module
+(``planned``) and the resume tests start from copies of that output.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -29,9 +34,10 @@ def _cfg(tmp_path: Path, *overrides: str):
         )
 
 
-@pytest.fixture
-def mesh_folder(tmp_path: Path) -> Path:
-    root = tmp_path / "meshes_root"
+@pytest.fixture(scope="module")
+def mesh_folder(tmp_path_factory) -> Path:
+    """Read by every test (its path is part of the recorded settings): never written to."""
+    root = tmp_path_factory.mktemp("meshes_root")
     (root / "meshes").mkdir(parents=True)
     trimesh.creation.box(extents=(0.03, 0.05, 0.08)).export(root / "meshes" / "box.obj")
     trimesh.creation.cylinder(radius=0.02, height=0.09).export(root / "meshes" / "can.obj")
@@ -39,9 +45,23 @@ def mesh_folder(tmp_path: Path) -> Path:
     return root
 
 
-def test_plans_rejects_and_resumes(tmp_path: Path, mesh_folder: Path) -> None:
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory, mesh_folder: Path) -> tuple[Path, dict[str, float]]:
+    """The mesh folder planned once with FAST (its paths.output_dir) and the run's metrics."""
+    out = tmp_path_factory.mktemp("planned")
+    return out, run(_cfg(out, "objects=mesh_folder", f"objects.root={mesh_folder}"))
+
+
+def _copy_planned(planned: tuple[Path, dict[str, float]], output_dir: Path) -> Path:
+    """``output_dir`` holding a copy of the planned run (file times kept), to resume into."""
+    shutil.copytree(planned[0] / "quickstart", output_dir / "quickstart")
+    return output_dir
+
+
+def test_plans_rejects_and_resumes(planned, tmp_path: Path, mesh_folder: Path) -> None:
     cfg = _cfg(tmp_path, "objects=mesh_folder", f"objects.root={mesh_folder}")
-    metrics = run(cfg)
+    metrics = planned[1]
+    _copy_planned(planned, tmp_path)
     assert metrics["planned"] == 2 and metrics["rejected"] == 1
     out = tmp_path / "quickstart" / "objects"
     report = json.loads((out / "_report_shard0of1.json").read_text())
@@ -62,12 +82,12 @@ def test_plans_rejects_and_resumes(tmp_path: Path, mesh_folder: Path) -> None:
 
 
 def test_databases_from_before_the_labelling_rename_resume(
-    tmp_path: Path, mesh_folder: Path
+    planned, tmp_path: Path, mesh_folder: Path
 ) -> None:
     """Folders written when the label settings were the ``planner`` group (that key in
     _settings.json and in each database's meta) resume: nothing is refused or re-planned."""
     cfg = _cfg(tmp_path, "objects=mesh_folder", f"objects.root={mesh_folder}", "rrd_objects=0")
-    run(cfg)
+    _copy_planned(planned, tmp_path)
     out = tmp_path / "quickstart" / "objects"
     settings = json.loads((out / "_settings.json").read_text())
     settings["planner"] = settings.pop("labelling")
@@ -92,9 +112,9 @@ def test_databases_from_before_the_labelling_rename_resume(
                  "labelling.num_points=30"))  # fmt: skip
 
 
-def test_interrupted_write_is_replanned(tmp_path: Path, mesh_folder: Path) -> None:
+def test_interrupted_write_is_replanned(planned, tmp_path: Path, mesh_folder: Path) -> None:
     cfg = _cfg(tmp_path, "objects=mesh_folder", f"objects.root={mesh_folder}")
-    run(cfg)
+    _copy_planned(planned, tmp_path)
     out = tmp_path / "quickstart" / "objects"
     (out / "box.grasps.npz").write_bytes(b"truncated")
     metrics = run(cfg)
@@ -103,10 +123,10 @@ def test_interrupted_write_is_replanned(tmp_path: Path, mesh_folder: Path) -> No
 
 
 def test_resume_with_other_settings_is_refused_and_overwrite_replaces(
-    tmp_path: Path, mesh_folder: Path
+    planned, tmp_path: Path, mesh_folder: Path
 ) -> None:
     base = ["objects=mesh_folder", f"objects.root={mesh_folder}", "rrd_objects=0"]
-    run(_cfg(tmp_path, *base))
+    _copy_planned(planned, tmp_path)
     out = tmp_path / "quickstart" / "objects"
     # other planner settings would leave databases of both settings side by side
     with pytest.raises(ConfigError, match=r"other settings \(changed: \['labelling'\]\)"):
@@ -124,18 +144,19 @@ def test_resume_with_other_settings_is_refused_and_overwrite_replaces(
 
 
 def test_shards_partition_the_objects_and_are_deterministic(
-    tmp_path: Path, mesh_folder: Path
+    planned, tmp_path: Path, mesh_folder: Path
 ) -> None:
+    """Two shard jobs plan what the one unsharded run (``planned``) planned, bit for bit."""
     base = ["objects=mesh_folder", f"objects.root={mesh_folder}", "shard.count=2"]
     run(_cfg(tmp_path / "a", *base, "shard.index=0"))
     run(_cfg(tmp_path / "a", *base, "shard.index=1"))
-    run(_cfg(tmp_path / "b", *base[:2]))
+    whole = planned[0] / "quickstart" / "objects"
     a = sorted(p.name for p in (tmp_path / "a" / "quickstart" / "objects").glob("*.npz"))
-    b = sorted(p.name for p in (tmp_path / "b" / "quickstart" / "objects").glob("*.npz"))
+    b = sorted(p.name for p in whole.glob("*.npz"))
     assert a == b == ["box.grasps.npz", "can.grasps.npz"]
     for name in a:
         da = GraspDatabase.load(tmp_path / "a" / "quickstart" / "objects" / name)
-        db = GraspDatabase.load(tmp_path / "b" / "quickstart" / "objects" / name)
+        db = GraspDatabase.load(whole / name)
         assert np.array_equal(da.major_points, db.major_points)
 
 
