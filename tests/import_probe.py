@@ -11,6 +11,10 @@ found loaded, not missed), and a server whose preload itself loads a forbidden p
 used for that question (the question goes to a server without preload). A child forked from the
 server imports the module exactly as a fresh interpreter would, except that the preloaded
 packages are already in ``sys.modules`` -- and none of them is one the question forbids.
+
+The servers live in the pytest process that asked: under pytest-xdist every worker would start
+its own, so the tests that ask are marked ``@probe_group`` (one xdist group; ``--dist
+loadgroup`` in pyproject's addopts sends a group to one worker) and each server starts once.
 """
 
 from __future__ import annotations
@@ -20,6 +24,11 @@ import json
 import subprocess
 import sys
 from collections.abc import Iterable
+
+import pytest
+
+#: Marks a test that asks the probe: all of them run on one pytest-xdist worker.
+probe_group = pytest.mark.xdist_group("import_probe")
 
 #: Third-party packages worth preloading (the slow imports), in import order.
 PRELOADABLE = ("numpy", "scipy", "trimesh", "torch")

@@ -53,7 +53,7 @@ from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.geometry.normals import oriented_normals
 from tests.conftest import random_rotation
-from tests.import_probe import packages_loaded_by
+from tests.import_probe import packages_loaded_by, probe_group
 
 GRIPPER = GripperSpec()
 PX = 0.002
@@ -437,6 +437,7 @@ def test_a_few_training_steps_lower_the_loss_and_the_checkpoint_builds_a_planner
         GQCNNPlanner.from_checkpoint(path)
 
 
+@probe_group
 def test_baseline_networks_and_planners_do_not_import_lightning() -> None:
     modules = ["graspnet2.baselines.networks", "graspnet2.baselines.planners"]
     forbidden = {"lightning", "hydra", "pybullet"}

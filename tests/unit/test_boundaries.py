@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.import_probe import packages_loaded_by
+from tests.import_probe import packages_loaded_by, probe_group
 
 try:
     import tomllib
@@ -199,15 +199,19 @@ FORBIDDEN = {
 }
 
 
+@probe_group
 @pytest.mark.parametrize("module", sorted(FORBIDDEN))
 def test_module_does_not_import(module: str) -> None:
     loaded = packages_loaded_by(module, FORBIDDEN[module])
     assert not (FORBIDDEN[module] & loaded), f"{module} imports {FORBIDDEN[module] & loaded}"
 
 
+@probe_group
 def test_the_import_probe_sees_what_a_module_loads() -> None:
-    """The probe finds a forbidden package that the module imports (it is never preloaded)."""
-    assert "trimesh" in packages_loaded_by("graspnet2.objects", {"trimesh"})
+    """The probe finds a forbidden package that the module imports (it is never preloaded).
+    (torch is forbidden with trimesh so that the question goes to the numpy/scipy server that
+    the geometry questions start anyway, not to a server of its own.)"""
+    assert "trimesh" in packages_loaded_by("graspnet2.objects", {"trimesh", "torch"})
     assert "pybullet" in packages_loaded_by("graspnet2.sim", {"pybullet"})
 
 
@@ -251,5 +255,6 @@ def test_only_sim_imports_pybullet(repo_root) -> None:
     assert not offenders
 
 
+@probe_group
 def test_data_never_imports_pybullet() -> None:
     assert "pybullet" not in packages_loaded_by("graspnet2.data", {"pybullet"})

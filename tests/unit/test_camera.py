@@ -19,7 +19,7 @@ from graspnet2.geometry.camera import (
     sample_camera_pose,
     transform_points,
 )
-from tests.import_probe import packages_loaded_by
+from tests.import_probe import packages_loaded_by, probe_group
 
 
 def assert_rigid(T: np.ndarray, atol: float = 1e-9) -> None:
@@ -221,6 +221,7 @@ def test_deproject_checks_the_image_shape():
         deproject(np.ones((10, 10)), CameraIntrinsics())
 
 
+@probe_group
 def test_camera_module_is_numpy_only():
     forbidden = {"torch", "pybullet", "trimesh", "hydra", "rerun"}
     assert not (forbidden & packages_loaded_by("graspnet2.geometry.camera", forbidden))

@@ -28,7 +28,7 @@ from graspnet2.data.transforms import (
     sample_rng,
     to_world,
 )
-from tests.import_probe import packages_loaded_by
+from tests.import_probe import packages_loaded_by, probe_group
 
 NUM_POINTS = 200
 REPO = Path(__file__).resolve().parents[2]
@@ -466,6 +466,7 @@ def test_hydra_config_instantiates(repo_root: Path, tmp_path: Path) -> None:
     assert c.preprocess == PreprocessConfig(num_points=8192, scale_m=0.33, jitter_std_m=0.001)
 
 
+@probe_group
 def test_data_package_boundaries() -> None:
     """schema/shards/transforms need no torch (datagen imports them); nothing imports pybullet."""
     for mod, forbidden in (

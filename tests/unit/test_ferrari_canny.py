@@ -16,7 +16,7 @@ from graspnet2.quality import (
     two_contact_prefilter,
 )
 from graspnet2.quality.wrenches import grasp_wrenches, hard_contact_wrenches
-from tests.import_probe import packages_loaded_by
+from tests.import_probe import packages_loaded_by, probe_group
 
 MU = 0.2
 BOX_HALF = 0.02  # 40 mm box
@@ -304,6 +304,7 @@ def test_negative_soft_finger_radius_is_rejected():
         ferrari_canny(points, normals, np.zeros(3), soft_finger_radius=-0.001)
 
 
+@probe_group
 def test_quality_imports_no_heavy_stack():
     forbidden = {"torch", "pybullet", "lightning", "hydra", "rerun", "trimesh"}
     assert not (forbidden & packages_loaded_by("graspnet2.quality", forbidden))

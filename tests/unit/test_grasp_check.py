@@ -26,7 +26,7 @@ from graspnet2.labelling.database import database_path
 from graspnet2.labelling.point_labels import label_view
 from graspnet2.labelling.scene_grasps import SceneGraspConfig, SceneObject, label_scene_grasps
 from graspnet2.objects import ObjectMesh
-from tests.import_probe import packages_loaded_by
+from tests.import_probe import packages_loaded_by, probe_group
 
 GRIPPER = GripperSpec()
 BOX = (0.04, 0.04, 0.06)  # 40 mm across: inside the 60 mm opening
@@ -330,6 +330,7 @@ def test_config_validation() -> None:
         CheckScene((_box("a"),), np.zeros((2, 4, 4)))
 
 
+@probe_group
 def test_eval_never_imports_pybullet() -> None:
     modules = ["graspnet2.eval.grasp_check", "graspnet2.eval.rahp"]
     loaded = packages_loaded_by(modules, {"pybullet", "pybullet_data", "pybullet_utils"})

@@ -32,7 +32,7 @@ from graspnet2.inference import (
     opening_width,
 )
 from graspnet2.nn import GraspNetOutput
-from tests.import_probe import packages_loaded_by
+from tests.import_probe import packages_loaded_by, probe_group
 
 REPO = Path(__file__).resolve().parents[2]
 GRIPPER = GripperSpec()  # the paper's 60 mm gripper: fingers 8 x 20 x 45 mm
@@ -568,6 +568,7 @@ def test_checkpoint_loading_is_weights_only_unless_trusted(tmp_path) -> None:
     assert GraspPredictor.from_checkpoint(unsafe, trusted=True).config.preprocess.num_points == 128
 
 
+@probe_group
 def test_inference_does_not_import_heavy_optional_packages() -> None:
     forbidden = {"open3d", "rerun", "hydra", "lightning", "pybullet"}
     assert not (forbidden & packages_loaded_by("graspnet2.inference", forbidden))

@@ -32,7 +32,7 @@ from graspnet2.losses import (
     rotation_term,
 )
 from graspnet2.nn import GraspNetOutput
-from tests.import_probe import packages_loaded_by
+from tests.import_probe import packages_loaded_by, probe_group
 
 TERM_MASK = {
     "score": MASK_SCORE,
@@ -357,6 +357,7 @@ def test_shape_mismatch_is_reported(gen):
         multi_mask_loss(pred, labels, masks[:1])
 
 
+@probe_group
 def test_losses_do_not_import_training_frameworks():
     forbidden = {"lightning", "pytorch_lightning", "hydra", "pybullet", "rerun"}
     assert not (forbidden & packages_loaded_by("graspnet2.losses", forbidden))

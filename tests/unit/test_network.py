@@ -25,7 +25,7 @@ from graspnet2.nn import (
     fold_batchnorm,
 )
 from graspnet2.nn import pointnet2_ops as ops
-from tests.import_probe import packages_loaded_by
+from tests.import_probe import packages_loaded_by, probe_group
 
 PAPER_SPEC = BackboneSpec(
     sa=(
@@ -302,6 +302,7 @@ def test_paper_network_at_8192_points(paper_config) -> None:
     check_output(out, 1, 8192)
 
 
+@probe_group
 def test_nn_does_not_import_forbidden_packages() -> None:
     forbidden = {"lightning", "hydra", "omegaconf", "pybullet", "rerun"}
     assert not (forbidden & packages_loaded_by("graspnet2.nn", forbidden))

@@ -28,7 +28,7 @@ from graspnet2.objects import (
     validate_mesh,
     wider_than_opening,
 )
-from tests.import_probe import packages_loaded_by
+from tests.import_probe import packages_loaded_by, probe_group
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 YCB_ROOT = (REPO_ROOT / ".." / "shared" / "ycb").resolve()
@@ -261,6 +261,7 @@ def test_object_set_pickles_for_worker_processes():
     assert obj.mesh.is_watertight and obj.name == "003"
 
 
+@probe_group
 def test_objects_package_never_imports_pybullet():
     code = "import graspnet2.objects as o; o.RandomUrdfsObjectSet().names()"
     assert "pybullet" not in packages_loaded_by("graspnet2.objects", {"pybullet"}, code)
