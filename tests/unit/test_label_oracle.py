@@ -136,29 +136,31 @@ def test_clutter_loop_passes_the_true_scene_only_to_privileged_planners() -> Non
 
 
 def test_databases_are_cached_and_reused(tmp_path, scene) -> None:
+    # the caching does not depend on the plan's size: 40 points of 8 rotations (planned twice)
+    small = LabellingConfig(num_points=40, num_rotations=8)
     obj = scene[0][0]
-    first = LabelOraclePlanner(GRIPPER, CONFIG, cache_dir=tmp_path)
+    first = LabelOraclePlanner(GRIPPER, small, cache_dir=tmp_path)
     db = first.database(obj)
     assert (first.planned, first.loaded) == (1, 0)
     assert first.database(obj) is db  # memory
     path = first.database_file(obj)
     assert path.is_file() and mesh_fingerprint(obj) in path.name
     assert (path.parent / "config.json").is_file()
-    again = LabelOraclePlanner(GRIPPER, CONFIG, cache_dir=tmp_path)
+    again = LabelOraclePlanner(GRIPPER, small, cache_dir=tmp_path)
     db2 = again.database(obj)
     assert (again.planned, again.loaded) == (0, 1)
     np.testing.assert_array_equal(db2.major_points, db.major_points)
     np.testing.assert_array_equal(db2.supp_score, db.supp_score)
     # another D_min is another directory; a rescaled mesh is another file
     other = LabelOraclePlanner(
-        GRIPPER, LabellingConfig(num_points=60, num_rotations=12, d_min_m=0.01), cache_dir=tmp_path
+        GRIPPER, LabellingConfig(num_points=40, num_rotations=8, d_min_m=0.01), cache_dir=tmp_path
     )
     assert other.cache_dir != first.cache_dir
     scaled = ObjectMesh(obj.name, obj.mesh.copy().apply_scale(0.9))
     assert first.database_file(scaled) != path
     # a corrupt file is re-planned, not fatal
     path.write_bytes(b"not a database")
-    third = LabelOraclePlanner(GRIPPER, CONFIG, cache_dir=tmp_path)
+    third = LabelOraclePlanner(GRIPPER, small, cache_dir=tmp_path)
     np.testing.assert_array_equal(third.database(obj).major_points, db.major_points)
     assert third.planned == 1
 

@@ -51,10 +51,16 @@ def test_single_object_on_the_ground(box) -> None:
             assert np.min((T[:3, :3] @ corners.T).T[:, 2] + T[2, 3]) >= -1e-9
 
 
-def _beside_a_low_neighbour(obj: ObjectMesh, db) -> tuple[list[SceneObject], ObjectMesh]:
-    """``obj`` at the origin and a 30 mm tall box 10 mm beside it (x = 50 mm)."""
+@pytest.fixture(scope="module")
+def low_box() -> tuple[ObjectMesh, object]:
+    """The 30 mm tall neighbour, planned once for the tests that place it."""
     low = ObjectMesh("low", trimesh.creation.box(extents=(0.04, 0.04, 0.03)))
-    low_db = plan_object(low, GripperSpec(), CONFIG, np.random.default_rng(1))
+    return low, plan_object(low, GripperSpec(), CONFIG, np.random.default_rng(1))
+
+
+def _beside_a_low_neighbour(obj: ObjectMesh, db, low_box) -> tuple[list[SceneObject], ObjectMesh]:
+    """``obj`` at the origin and a 30 mm tall box 10 mm beside it (x = 50 mm)."""
+    low, low_db = low_box
     scene = [
         SceneObject("a", db, obj.mesh, _on_ground(obj, (0.0, 0.0))),
         SceneObject("b", low_db, low.mesh, _on_ground(low, (0.05, 0.0))),
@@ -62,11 +68,11 @@ def _beside_a_low_neighbour(obj: ObjectMesh, db) -> tuple[list[SceneObject], Obj
     return scene, low
 
 
-def test_neighbour_blocks_grasps_and_supplementary_grasps_rescue_some(box) -> None:
+def test_neighbour_blocks_grasps_and_supplementary_grasps_rescue_some(box, low_box) -> None:
     """A 30 mm tall neighbour 10 mm beside the 60 mm box: deep top grasps of the box put a
     finger into it; shallower supplementary grasps (fingertips above 30 mm) clear it."""
     obj, db = box
-    scene, low = _beside_a_low_neighbour(obj, db)
+    scene, low = _beside_a_low_neighbour(obj, db, low_box)
     out = label_scene_grasps(scene, GripperSpec(), SceneGraspConfig())
     alone = label_scene_grasps(scene[:1], GripperSpec(), SceneGraspConfig())
     a_pos = np.sum(out.pos_object == 0)
@@ -115,12 +121,11 @@ def test_object_on_top_blocks_the_approach(box) -> None:
     assert isinstance(swept.pos_grasps, GraspBatch)
 
 
-def test_margin_keeps_grasps_away_from_neighbours_and_ground(box) -> None:
+def test_margin_keeps_grasps_away_from_neighbours_and_ground(box, low_box) -> None:
     """A margin grows the checked gripper: it can only remove grasps, and the kept ones stay
     that far from the ground."""
     obj, db = box
-    low = ObjectMesh("low", trimesh.creation.box(extents=(0.04, 0.04, 0.03)))
-    low_db = plan_object(low, GripperSpec(), CONFIG, np.random.default_rng(1))
+    low, low_db = low_box
     scene = [
         SceneObject("box", db, obj.mesh, _on_ground(obj)),
         SceneObject("low", low_db, low.mesh, _on_ground(low, (0.045, 0.0))),
@@ -139,7 +144,7 @@ def test_margin_keeps_grasps_away_from_neighbours_and_ground(box) -> None:
         SceneGraspConfig(margin_m=-0.001)
 
 
-def test_deepest_order_takes_the_deepest_free_fall_back(box) -> None:
+def test_deepest_order_takes_the_deepest_free_fall_back(box, low_box) -> None:
     """Same neighbour scene: with supplementary_order="deepest" each rescued grasp is the
     deepest collision-free supplementary of its major, never shallower than Algorithm 1's."""
     import dataclasses
@@ -152,7 +157,7 @@ def test_deepest_order_takes_the_deepest_free_fall_back(box) -> None:
     )
     fields = ("supp_depth", "supp_width", "supp_q_fc", "supp_q_c", "supp_score")
     db = dataclasses.replace(db, **{f: getattr(db, f)[order] for f in fields})
-    scene, low = _beside_a_low_neighbour(obj, db)
+    scene, low = _beside_a_low_neighbour(obj, db, low_box)
     by_score = label_scene_grasps(scene, GripperSpec(), SceneGraspConfig())
     deepest = label_scene_grasps(
         scene, GripperSpec(), SceneGraspConfig(supplementary_order="deepest")
