@@ -46,5 +46,16 @@ else
 fi
 constraints="$VENV/torch-constraint.txt"
 "$VENV/bin/python" -c 'import torch; print(f"torch=={torch.__version__}")' > "$constraints"
-"${PIP[@]}" install -c "$constraints" -e ".[dev]" 2>&1 | grep -v -E "^WARNING: Location|is ignored" || true
+# pip resolves every dependency again even when nothing changed (about 40 s): skip it while the
+# dependency list (pyproject.toml) and torch are the ones of the last successful install. The
+# package is editable, so source changes need no reinstall.
+stamp="$VENV/.graspnet2-install-stamp"
+want=$(cat pyproject.toml "$constraints" | sha256sum | cut -d' ' -f1)
+if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ] && "$VENV/bin/python" -c "import graspnet2" >/dev/null 2>&1; then
+  echo "[install] dependencies unchanged since the last install (pyproject.toml, torch): pip skipped"
+else
+  rm -f "$stamp"
+  "${PIP[@]}" install -c "$constraints" -e ".[dev]" 2>&1 | grep -v -E "^WARNING: Location|is ignored" || true
+fi
 "$VENV/bin/python" -c "import graspnet2, torch, open3d, pybullet, fcl, trimesh, rerun; print('[install] ok: torch', torch.__version__)" 2>&1 | grep -v -E "^pybullet build time"
+echo "$want" > "$stamp"
