@@ -33,13 +33,11 @@ def run_app(script: str | Path, *args: str) -> AppResult:
 
     root = logging.getLogger()
     handlers, level = list(root.handlers), root.level
-    argv, cwd, path = list(sys.argv), os.getcwd(), list(sys.path)
+    argv, cwd = list(sys.argv), os.getcwd()
     out, err = io.StringIO(), io.StringIO()
     code = 0
     try:
         sys.argv = [str(script), *map(str, args)]
-        # as `python SCRIPT` does: the script's folder first on the path
-        sys.path.insert(0, str(Path(script).resolve().parent))
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
             try:
                 runpy.run_path(str(script), run_name="__main__")
@@ -48,7 +46,7 @@ def run_app(script: str | Path, *args: str) -> AppResult:
                 if not isinstance(exc.code, int | None):
                     err.write(f"{exc.code}\n")
     finally:
-        sys.argv, sys.path[:] = argv, path
+        sys.argv = argv
         os.chdir(cwd)
         for handler in root.handlers[:]:
             if handler not in handlers:

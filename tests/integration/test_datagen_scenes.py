@@ -23,6 +23,7 @@ from graspnet2.data.shards import iter_shard
 from graspnet2.data.transforms import PreprocessConfig
 from graspnet2.pipelines.datagen import run
 from graspnet2.pipelines.paths import CONFIG_DIR
+from tests.overrides import SMALL_CAMERA
 
 FAST = [
     "labelling.num_points=60",
@@ -30,12 +31,7 @@ FAST = [
     "num_workers=1",
     "rrd_objects=0",
     "camera.cameras_per_scene=2",
-    "camera.intrinsics.width=320",
-    "camera.intrinsics.height=240",
-    "camera.intrinsics.fx=307.5",
-    "camera.intrinsics.fy=307.5",
-    "camera.intrinsics.cx=159.5",
-    "camera.intrinsics.cy=119.5",
+    *SMALL_CAMERA,
     "scene.drop.max_objects=3",
     # a few hundred transfer candidates per view; checking 60 still transfers most positives
     "scene.transfer.max_checks_per_view=60",

@@ -13,15 +13,8 @@ from graspnet2.pipelines.config import ConfigError
 from graspnet2.pipelines.datagen import run as datagen
 from graspnet2.pipelines.evaluate import run
 from graspnet2.pipelines.paths import CONFIG_DIR
+from tests.overrides import SMALL_CAMERA
 
-SMALL_CAMERA = [
-    "camera.intrinsics.width=320",
-    "camera.intrinsics.height=240",
-    "camera.intrinsics.fx=307.5",
-    "camera.intrinsics.fy=307.5",
-    "camera.intrinsics.cx=159.5",
-    "camera.intrinsics.cy=119.5",
-]
 FAST_DATAGEN = [
     "labelling.num_points=60",
     "labelling.num_rotations=12",
