@@ -37,6 +37,23 @@ if [ ! -x "$VENV/bin/python" ]; then
   fi
 fi
 PIP=("$VENV/bin/python" -m pip --disable-pip-version-check -q)
+constraints="$VENV/torch-constraint.txt"
+stamp="$VENV/.graspnet2-install-stamp"
+
+# pip resolves every dependency again even when nothing changed (about 40 s), and importing
+# torch, open3d and pybullet to check them takes another 15 s: skip both while the dependency
+# list (pyproject.toml) and the installed torch (read from its metadata, no import) are those of
+# the last install that passed the import check below. The package is editable, so source
+# changes need no reinstall.
+installed_torch() {
+  "$VENV/bin/python" -c 'import importlib.metadata as m; print("torch==" + m.version("torch"))' 2>/dev/null
+}
+if [ -f "$stamp" ] && [ -f "$constraints" ] && [ "$(installed_torch)" = "$(cat "$constraints")" ] \
+  && [ "$(cat pyproject.toml "$constraints" | sha256sum | cut -d' ' -f1)" = "$(cat "$stamp")" ] \
+  && "$VENV/bin/python" -c "import graspnet2" >/dev/null 2>&1; then
+  echo "[install] dependencies unchanged since the last install ($(cat "$constraints"), pyproject.toml): skipped"
+  exit 0
+fi
 
 if "$VENV/bin/python" -c "import torch" >/dev/null 2>&1; then
   echo "[install] keeping installed torch $("$VENV/bin/python" -c 'import torch; print(torch.__version__)')"
@@ -44,18 +61,8 @@ else
   echo "[install] installing torch==$TORCH_VERSION (CPU wheel)"
   "${PIP[@]}" install "torch==$TORCH_VERSION" 2>&1 | grep -v -E "^WARNING: Location|is ignored" || true
 fi
-constraints="$VENV/torch-constraint.txt"
 "$VENV/bin/python" -c 'import torch; print(f"torch=={torch.__version__}")' > "$constraints"
-# pip resolves every dependency again even when nothing changed (about 40 s): skip it while the
-# dependency list (pyproject.toml) and torch are the ones of the last successful install. The
-# package is editable, so source changes need no reinstall.
-stamp="$VENV/.graspnet2-install-stamp"
-want=$(cat pyproject.toml "$constraints" | sha256sum | cut -d' ' -f1)
-if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ] && "$VENV/bin/python" -c "import graspnet2" >/dev/null 2>&1; then
-  echo "[install] dependencies unchanged since the last install (pyproject.toml, torch): pip skipped"
-else
-  rm -f "$stamp"
-  "${PIP[@]}" install -c "$constraints" -e ".[dev]" 2>&1 | grep -v -E "^WARNING: Location|is ignored" || true
-fi
+rm -f "$stamp"
+"${PIP[@]}" install -c "$constraints" -e ".[dev]" 2>&1 | grep -v -E "^WARNING: Location|is ignored" || true
 "$VENV/bin/python" -c "import graspnet2, torch, open3d, pybullet, fcl, trimesh, rerun; print('[install] ok: torch', torch.__version__)" 2>&1 | grep -v -E "^pybullet build time"
-echo "$want" > "$stamp"
+cat pyproject.toml "$constraints" | sha256sum | cut -d' ' -f1 > "$stamp"

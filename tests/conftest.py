@@ -8,20 +8,49 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-# the `predictor` config group (conf/predict.yaml, conf/grasp_planner/network.yaml compose it)
-import graspnet2.pipelines.predictor_node  # noqa: F401
-
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
-def pytest_configure(config) -> None:
-    """One torch thread in each pytest-xdist worker (`make test` runs two): torch's default of
-    one intra-op thread per core would put workers x cores threads on the cores, spinning while
-    they wait for each other."""
+def _is_xdist_controller(config: pytest.Config) -> bool:
+    """The process that only hands tests to the pytest-xdist workers and runs none itself."""
+    return bool(getattr(config.option, "numprocesses", None)) and not os.environ.get(
+        "PYTEST_XDIST_WORKER"
+    )
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """In the processes that run tests: register the `predictor` config group (conf/predict.yaml
+    and conf/grasp_planner/network.yaml compose it) and use one torch thread per xdist worker.
+
+    The xdist controller does neither: it runs no test, and the group's import (torch, about
+    4 s) would delay the start of every worker. torch's default of one intra-op thread per core
+    would put workers x cores threads on the cores, spinning while they wait for each other."""
+    if _is_xdist_controller(config):
+        return
+    import graspnet2.pipelines.predictor_node  # noqa: F401
+
     if os.environ.get("PYTEST_XDIST_WORKER"):
         import torch
 
         torch.set_num_threads(1)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Keep the tests of a module that share a module-scoped fixture on one xdist worker.
+
+    Under ``--dist loadgroup`` ungrouped tests are spread one by one, so a module fixture (a
+    planned object, a generated dataset: seconds each) would be built again on every worker
+    that runs one of its tests. Grouping by module builds it once. Runs before xdist reads the
+    groups (tryfirst); an explicit ``xdist_group`` mark is left as it is."""
+    for item in items:
+        if item.get_closest_marker("xdist_group") is not None:
+            continue
+        info = getattr(item, "_fixtureinfo", None)
+        if info is None:
+            continue
+        if any(defs[-1].scope == "module" for defs in info.name2fixturedefs.values() if defs):
+            item.add_marker(pytest.mark.xdist_group(f"module:{item.module.__name__}"))
 
 
 YCB_ROOT = REPO_ROOT.parent / "shared" / "ycb"
