@@ -260,3 +260,24 @@ def test_resume_accepts_a_record_from_before_an_option_with_null_default(tmp_pat
     scaled = {"seed": 0, "labelling": {"num_points": 300, "torque_scale": 20.0}}
     with pytest.raises(ConfigError, match="other settings"):
         check_resume_settings(record, scaled, overwrite=False)
+
+
+def test_the_reference_config_is_composed_once_per_choice_and_read_only(tmp_path) -> None:
+    """check_overrides' reference: one compose per (config folder, name, group choices)."""
+    from omegaconf.errors import ReadonlyConfigError
+
+    from graspnet2.pipelines import reference_config as module
+
+    module._compose.cache_clear()
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        default = module.reference_config("train", [])
+        assert module.reference_config("train", []) is default
+        tiny = module.reference_config("train", ["model=tiny"])
+    assert tiny is not default and tiny.model != default.model
+    assert module._compose.cache_info().misses == 2
+    with pytest.raises(ReadonlyConfigError):
+        default.seed = 5  # shared by every later check: nobody may change it
+    (tmp_path / "train.yaml").write_text("seed: 7\n")
+    with initialize_config_dir(config_dir=str(tmp_path), version_base="1.3"):
+        assert module.reference_config("train", []).seed == 7  # another folder, its own
+    assert module.reference_config("train", []) is None  # outside a Hydra context: no check

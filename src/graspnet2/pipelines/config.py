@@ -14,7 +14,6 @@ import dataclasses
 import difflib
 import enum
 import inspect
-import logging
 import os
 import types
 import typing
@@ -23,8 +22,7 @@ from typing import Any, TypeVar, cast
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from graspnet2.exceptions import Graspnet2Error
-
-log = logging.getLogger(__name__)
+from graspnet2.pipelines.reference_config import reference_config
 
 T = TypeVar("T")
 
@@ -157,7 +155,7 @@ def check_overrides(
     if not keys:
         return
     group_lines = [o.input_line for o in parsed if is_group(o) and o.input_line is not None]
-    reference = _reference_config(config_name, group_lines)
+    reference = reference_config(config_name, group_lines)
     if reference is None:
         return
     for override in keys:
@@ -190,19 +188,6 @@ def _check_value_kind(cfg: DictConfig, reference: DictConfig, key: str) -> None:
 
 def _show(value: Any) -> str:
     return repr(OmegaConf.to_container(value) if OmegaConf.is_config(value) else value)
-
-
-def _reference_config(config_name: str | None, overrides: list[str]) -> DictConfig | None:
-    """The config composed without the key additions (what the config files define)."""
-    if config_name is None:
-        return None
-    from hydra import compose
-
-    try:
-        return compose(config_name=config_name, overrides=overrides)
-    except Exception as exc:  # noqa: BLE001 (outside a Hydra app's context: skip the check)
-        log.debug("cannot compose %s to check added keys: %s", config_name, exc)
-        return None
 
 
 def _check_added_key(cfg: DictConfig, reference: DictConfig, key: str, line: str) -> None:
