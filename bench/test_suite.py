@@ -1,0 +1,138 @@
+"""Benchmark of the README's test command (`make test`) against a baseline revision.
+
+The host's speed drifts by up to 2x within minutes, so the two are run alternately in the same
+session and compared as medians and ratios. Each repeat runs, for the working tree and for the
+baseline revision (checked out in a temporary git worktree, removed afterwards):
+
+- the default suite, ``python -m pytest -q -n 2`` as ``make test`` runs it, with the same
+  virtualenv; wall time and the CPU seconds of the whole process tree;
+- for the working tree also the install step (``scripts/install.sh``), which ``make test``
+  runs first. The baseline's own install step is not run: it would reinstall the package
+  from the baseline's worktree into the shared virtualenv.
+
+``--baseline-path DIR`` puts DIR first on the baseline's PYTHONPATH, for a package version the
+baseline ran with (say an older pytest-xdist installed with ``pip install --target DIR``).
+Writes outputs/bench/test_suite.json.
+
+    python bench/test_suite.py [--baseline REV] [--baseline-path DIR] [--repeats 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _timed(cmd: list[str], cwd: Path, env: dict[str, str]) -> dict[str, Any]:
+    """Wall seconds, CPU seconds of the process tree and the pytest summary of one run."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    summary = proc.stdout.strip().splitlines()[-1] if proc.stdout.strip() else ""
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed in {cwd}:\n{proc.stdout[-3000:]}")
+    return {"wall_s": round(wall, 2), "cpu_s": round(cpu, 1), "summary": summary}
+
+
+def _passed(summary: str) -> int:
+    match = re.search(r"(\d+) passed", summary)
+    return int(match.group(1)) if match else 0
+
+
+def _median(runs: list[dict[str, Any]], key: str) -> float:
+    return round(statistics.median(r[key] for r in runs), 2)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--baseline", default="HEAD~1", help="git revision to compare with")
+    parser.add_argument("--baseline-path", type=Path, default=None)
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=REPO / "outputs" / "bench" / "test_suite.json")
+    args = parser.parse_args()
+    rev = subprocess.run(
+        ["git", "rev-parse", "--short", args.baseline], cwd=REPO, capture_output=True,
+        text=True, check=True,
+    ).stdout.strip()  # fmt: skip
+    python = sys.executable
+    pytest_cmd = [python, "-m", "pytest", "-q", "-n", "2", "-p", "no:cacheprovider"]
+    env = {**os.environ, "PYTHONHASHSEED": "0"}
+    current_env = {**env, "PYTHONPATH": str(REPO / "src")}
+    results: dict[str, list[dict[str, Any]]] = {"current": [], "baseline": [], "install": []}
+    load_before = os.getloadavg()
+    with tempfile.TemporaryDirectory(prefix="graspnet2-bench-") as tmp:
+        worktree = Path(tmp) / "baseline"
+        subprocess.run(
+            ["git", "worktree", "add", "--detach", "-q", str(worktree), rev], cwd=REPO, check=True
+        )
+        try:
+            paths = [str(worktree / "src")]
+            if args.baseline_path is not None:
+                paths.insert(0, str(args.baseline_path.resolve()))
+            baseline_env = {**env, "PYTHONPATH": os.pathsep.join(paths)}
+            for repeat in range(args.repeats):
+                # alternate which goes first: a drift of the host's speed hits both alike
+                order = ["current", "baseline"] if repeat % 2 == 0 else ["baseline", "current"]
+                for which in order:
+                    if which == "current":
+                        venv = {**current_env, "VENV": str(Path(python).parents[1])}
+                        install = ["bash", "scripts/install.sh"]
+                        results["install"].append(_timed(install, REPO, venv))
+                        results["current"].append(_timed(pytest_cmd, REPO, current_env))
+                    else:
+                        results["baseline"].append(_timed(pytest_cmd, worktree, baseline_env))
+                    print(which, results[which][-1], flush=True)
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", str(worktree)], cwd=REPO)
+    current, baseline = results["current"], results["baseline"]
+    report = {
+        "baseline_rev": rev,
+        "baseline_path": str(args.baseline_path) if args.baseline_path else None,
+        "repeats": args.repeats,
+        "runs": results,
+        "median": {
+            "current_pytest_wall_s": _median(current, "wall_s"),
+            "baseline_pytest_wall_s": _median(baseline, "wall_s"),
+            "current_pytest_cpu_s": _median(current, "cpu_s"),
+            "baseline_pytest_cpu_s": _median(baseline, "cpu_s"),
+            "current_install_wall_s": _median(results["install"], "wall_s"),
+            "current_make_test_wall_s": round(
+                _median(current, "wall_s") + _median(results["install"], "wall_s"), 1
+            ),
+        },
+        "ratio_wall_baseline_over_current": round(
+            _median(baseline, "wall_s") / _median(current, "wall_s"), 2
+        ),
+        "ratio_cpu_baseline_over_current": round(
+            _median(baseline, "cpu_s") / _median(current, "cpu_s"), 2
+        ),
+        "tests_passed": {"current": _passed(current[-1]["summary"]),
+                         "baseline": _passed(baseline[-1]["summary"])},  # fmt: skip
+        "cpus": os.cpu_count(),
+        "loadavg_before": load_before,
+        "loadavg_after": os.getloadavg(),
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=2))
+    print(json.dumps(report["median"], indent=2))
+    print(f"baseline/current: wall x{report['ratio_wall_baseline_over_current']}, "
+          f"CPU x{report['ratio_cpu_baseline_over_current']} -> {args.out}")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
