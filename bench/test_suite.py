@@ -121,8 +121,10 @@ def main() -> None:
         "ratio_cpu_baseline_over_current": round(
             _median(baseline, "cpu_s") / _median(current, "cpu_s"), 2
         ),
-        "tests_passed": {"current": _passed(current[-1]["summary"]),
-                         "baseline": _passed(baseline[-1]["summary"])},  # fmt: skip
+        "tests_passed": {
+            "current": _passed(current[-1]["summary"]),
+            "baseline": _passed(baseline[-1]["summary"]),
+        },  # fmt: skip
         "cpus": os.cpu_count(),
         "loadavg_before": load_before,
         "loadavg_after": os.getloadavg(),
