@@ -35,6 +35,22 @@ def pytest_configure(config: pytest.Config) -> None:
         torch.set_num_threads(1)
 
 
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """Spend less time in Python's cyclic garbage collector while the tests run.
+
+    After collection a test process holds millions of long-lived objects (torch, Lightning,
+    scipy, the test modules), and every full collection walks them all; Hydra composes and
+    Lightning fits allocate containers fast enough to trigger collections all the time.
+    Freezing what collection loaded moves it out of the collector's sight, and larger
+    thresholds collect less often: garbage is still collected, about 2 s less per worker
+    spent on it."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+    gc.set_threshold(20_000, 20, 20)
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Keep the tests of a module that share a module-scoped fixture on one xdist worker.

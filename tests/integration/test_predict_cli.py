@@ -24,8 +24,14 @@ from tests.apps import run_app
 
 REPO = Path(__file__).resolve().parents[2]
 TINY = REPO / "conf" / "model" / "tiny.yaml"
-# small and permissive: the random tiny network predicts low category probabilities
-FAST = ["predictor.category_threshold=0.0", "predictor.max_candidates=200", "rrd_max_grasps=10"]
+# small and permissive: the random tiny network predicts low category probabilities. No
+# predict.png (a second of matplotlib each) but where a test looks at it.
+FAST = [
+    "predictor.category_threshold=0.0",
+    "predictor.max_candidates=200",
+    "rrd_max_grasps=10",
+    "png_max_grasps=0",
+]
 
 
 @pytest.fixture(scope="module")
@@ -96,8 +102,10 @@ def config(*overrides: str):
 
 def test_cloud_input_writes_every_output(checkpoint, cloud_file, tmp_path) -> None:
     out = tmp_path / "out"
-    metrics = run(config(f"checkpoint={checkpoint}", f"input={cloud_file}", f"out={out}", *FAST))
+    overrides = [f"checkpoint={checkpoint}", f"input={cloud_file}", f"out={out}", *FAST]
+    metrics = run(config(*overrides, "png_max_grasps=10"))
     for name in (
+        "predict.png",
         "grasps.npz",
         "grasps.json",
         "grasps_acronym.npz",

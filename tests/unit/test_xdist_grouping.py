@@ -37,17 +37,31 @@ def test_loadgroup_keeps_a_group_on_one_worker(tmp_path: Path) -> None:
         "import time, pytest\n"
         "@pytest.mark.xdist_group('a')\n"
         "@pytest.mark.parametrize('i', range(6))\n"
-        "def test_a(i): time.sleep(0.05)\n"
+        "def test_a(i): time.sleep(0.02)\n"
         "@pytest.mark.xdist_group('b')\n"
         "@pytest.mark.parametrize('i', range(6))\n"
-        "def test_b(i): time.sleep(0.05)\n"
+        "def test_b(i): time.sleep(0.02)\n"
         "@pytest.mark.parametrize('i', range(4))\n"
-        "def test_free(i): time.sleep(0.05)\n"
+        "def test_free(i): time.sleep(0.02)\n"
     )
     (tmp_path / "pytest.ini").write_text("[pytest]\n")  # not this repository's addopts
     out = subprocess.run(
-        [sys.executable, "-m", "pytest", "-p", "no:dash", "-p", "no:cacheprovider", "-v",
-         "-n", "2", "--dist", "loadgroup", "test_groups.py"],  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "--disable-plugin-autoload",
+            "-p",
+            "xdist.plugin",
+            "-p",
+            "no:cacheprovider",
+            "-v",
+            "-n",
+            "2",
+            "--dist",
+            "loadgroup",
+            "test_groups.py",
+        ],  # fmt: skip
         cwd=tmp_path,
         capture_output=True,
         text=True,
