@@ -153,9 +153,20 @@ def test_a_mistyped_split_or_view_count_is_named(dataset: Path, tmp_path: Path) 
         run(_evaluate(tmp_path / "b", *base, "rahp.max_views=all"))
 
 
-def test_rahp_judged_by_simulated_execution(dataset: Path, tmp_path: Path) -> None:
+def test_rahp_judged_by_simulated_execution(dataset: Path, tmp_path: Path, monkeypatch) -> None:
     """rahp.judge=sim from the config: the top grasps of a view are executed, in their own
     records file, and the report names the judge."""
+    from graspnet2.eval import sim_check
+
+    executed: list[int] = []
+    real_check = sim_check.SimulatedScene.check
+
+    def counting(self, grasps):
+        result = real_check(self, grasps)
+        executed.append(len(result.outcome))
+        return result
+
+    monkeypatch.setattr(sim_check.SimulatedScene, "check", counting)
     out = tmp_path / "sim"
     base = [f"rahp.datasets=[{dataset}]", "rahp.max_views=1", "tasks=[rahp]"]
     run(_evaluate(out, *base, "rahp.judge=sim", "rahp.sim.max_grasps=2"))
@@ -164,7 +175,8 @@ def test_rahp_judged_by_simulated_execution(dataset: Path, tmp_path: Path) -> No
     assert header["config"]["max_grasps"] == 2 and len(lines) == 2
     assert len(view["outcome"]) == min(2, view["num_returned"]) >= 1
     assert set(view["outcome"]) <= {0, 1, 2, 4}  # positive, collision, no object, not lifted
-    assert view["check_seconds"] > 0.5  # a simulated attempt, not a 1 ms analytic check
+    # the recorded outcomes are those of simulated executions (not the analytic check's)
+    assert sum(executed) == len(view["outcome"])
     report = json.loads((out / "report.json").read_text())
     assert report["rahp"]["quickstart"]["judge"] == "sim"
     assert "Judge: sim." in (out / "report.md").read_text()
