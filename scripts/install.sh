@@ -48,8 +48,9 @@ stamp="$VENV/.graspnet2-install-stamp"
 installed_torch() {
   "$VENV/bin/python" -c 'import importlib.metadata as m; print("torch==" + m.version("torch"))' 2>/dev/null
 }
+install_hash() { cat pyproject.toml "$constraints" | sha256sum | cut -d' ' -f1; }
 if [ -f "$stamp" ] && [ -f "$constraints" ] && [ "$(installed_torch)" = "$(cat "$constraints")" ] \
-  && [ "$(cat pyproject.toml "$constraints" | sha256sum | cut -d' ' -f1)" = "$(cat "$stamp")" ] \
+  && [ "$(install_hash)" = "$(cat "$stamp")" ] \
   && "$VENV/bin/python" -c "import graspnet2" >/dev/null 2>&1; then
   echo "[install] dependencies unchanged since the last install ($(cat "$constraints"), pyproject.toml): skipped"
   exit 0
@@ -65,4 +66,4 @@ fi
 rm -f "$stamp"
 "${PIP[@]}" install -c "$constraints" -e ".[dev]" 2>&1 | grep -v -E "^WARNING: Location|is ignored" || true
 "$VENV/bin/python" -c "import graspnet2, torch, open3d, pybullet, fcl, trimesh, rerun; print('[install] ok: torch', torch.__version__)" 2>&1 | grep -v -E "^pybullet build time"
-cat pyproject.toml "$constraints" | sha256sum | cut -d' ' -f1 > "$stamp"
+install_hash > "$stamp"

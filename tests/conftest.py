@@ -57,8 +57,9 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
     Under ``--dist loadgroup`` ungrouped tests are spread one by one, so a module fixture (a
     planned object, a generated dataset: seconds each) would be built again on every worker
-    that runs one of its tests. Grouping by module builds it once. Runs before xdist reads the
-    groups (tryfirst); an explicit ``xdist_group`` mark is left as it is."""
+    that runs one of its tests. Grouping by module builds it once. pytest-xdist reads the marks
+    when collection finishes; tryfirst keeps the marks ahead of any plugin that reads them in
+    this hook. An explicit ``xdist_group`` mark is left as it is."""
     for item in items:
         if item.get_closest_marker("xdist_group") is not None:
             continue
