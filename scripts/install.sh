@@ -49,10 +49,16 @@ installed_torch() {
   "$VENV/bin/python" -c 'import importlib.metadata as m; print("torch==" + m.version("torch"))' 2>/dev/null
 }
 install_hash() { cat pyproject.toml "$constraints" | sha256sum | cut -d' ' -f1; }
+# The package is editable, so pip compiles none of it, and where PYTHONDONTWRITEBYTECODE is set
+# (as on CI machines) no process writes bytecode either: every test worker, subprocess and
+# spawned worker compiled src/ again. Compile it here (about 1 s, 0.1 s when up to date; only
+# changed files are recompiled). Bytecode is a cache: a stale file is recompiled on import.
+compile_sources() { [ ! -x "$VENV/bin/python" ] || "$VENV/bin/python" -m compileall -q src >/dev/null || true; }
 if [ -f "$stamp" ] && [ -f "$constraints" ] && [ "$(installed_torch)" = "$(cat "$constraints")" ] \
   && [ "$(install_hash)" = "$(cat "$stamp")" ] \
   && "$VENV/bin/python" -c "import graspnet2" >/dev/null 2>&1; then
   echo "[install] dependencies unchanged since the last install ($(cat "$constraints"), pyproject.toml): skipped"
+  compile_sources
   exit 0
 fi
 
@@ -67,3 +73,4 @@ rm -f "$stamp"
 "${PIP[@]}" install -c "$constraints" -e ".[dev]" 2>&1 | grep -v -E "^WARNING: Location|is ignored" || true
 "$VENV/bin/python" -c "import graspnet2, torch, open3d, pybullet, fcl, trimesh, rerun; print('[install] ok: torch', torch.__version__)" 2>&1 | grep -v -E "^pybullet build time"
 install_hash > "$stamp"
+compile_sources

@@ -77,9 +77,11 @@ def test_rahp_and_clutter_reports_and_resume(dataset: Path, meshes: Path, tmp_pa
         f"rahp.datasets=[{dataset}]",
         "rahp.max_views=4",
         # VGN's rule (a round ends after 2 failures in a row) keeps the rounds short; the
-        # paper's 10-attempt rule is tested on its own in tests/unit/test_clutter.py
+        # paper's 10-attempt rule, several rounds per seed and resuming an interrupted round
+        # are tested on their own in tests/unit/test_clutter.py. One round per set here: the
+        # cost is the simulated grasps (about a second each)
         "clutter.protocol=vgn_pile",
-        "clutter.rounds=2",
+        "clutter.rounds=1",
         "clutter.seeds=[0]",
         f"clutter.known_objects=[{{kind: mesh_folder, root: {meshes}}}]",
         "objects=random_urdfs",
@@ -110,12 +112,12 @@ def test_rahp_and_clutter_reports_and_resume(dataset: Path, meshes: Path, tmp_pa
     assert 0.0 <= metrics["rahp"] <= 1.0
     for s in ("known", "novel"):
         summary = report["clutter"]["sets"][s]
-        assert summary["rounds"] == 2 and summary["attempts"] >= 1
+        assert summary["rounds"] == 1 and summary["attempts"] >= 1
         assert 0 <= summary["removed"] <= summary["objects"]
         assert metrics[f"clutter/{s}/success_rate"] == pytest.approx(
             summary["successes"] / summary["attempts"]
         )
-    assert "| known | 2 |" in (out / "report.md").read_text()
+    assert "| known | 1 |" in (out / "report.md").read_text()
     # the same command again resumes: nothing is re-run, the same numbers come back
     rounds = sorted((out / "clutter").rglob("round*.json"))
     stamps = [p.stat().st_mtime_ns for p in rounds]

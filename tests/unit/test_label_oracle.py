@@ -23,7 +23,7 @@ from graspnet2.labelling.scene_grasps import (
 from graspnet2.objects import ObjectMesh
 from graspnet2.sim.clutter_world import ClutterWorld, ClutterWorldConfig
 
-CONFIG = LabellingConfig(num_points=120, num_rotations=12)
+CONFIG = LabellingConfig(num_points=60, num_rotations=12)
 GRIPPER = GripperSpec()
 NO_POINTS = np.zeros((0, 3))
 

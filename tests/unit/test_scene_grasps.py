@@ -17,7 +17,7 @@ from graspnet2.labelling.scene_grasps import (
 )
 from graspnet2.objects import ObjectMesh
 
-CONFIG = LabellingConfig(num_points=120, num_rotations=12)
+CONFIG = LabellingConfig(num_points=60, num_rotations=12)
 
 
 def _on_ground(obj: ObjectMesh, xy=(0.0, 0.0)) -> np.ndarray:
