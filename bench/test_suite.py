@@ -12,9 +12,14 @@ baseline revision (checked out in a temporary git worktree, removed afterwards):
 
 ``--baseline-path DIR`` puts DIR first on the baseline's PYTHONPATH, for a package version the
 baseline ran with (say an older pytest-xdist installed with ``pip install --target DIR``).
-Writes outputs/bench/test_suite.json.
 
-    python bench/test_suite.py [--baseline REV] [--baseline-path DIR] [--repeats 2]
+``--fresh`` measures what CI measures on a clean clone: every run, of the current commit (HEAD,
+so commit first) and of the baseline alike, gets a new worktree without any bytecode, and its
+own ``scripts/install.sh`` (the fast path: the virtualenv is shared) runs before pytest, as
+``make test`` does after ``.ci/run``'s ``make lint`` installed everything. Their sum is the
+``make test`` time. Writes outputs/bench/test_suite.json (test_suite_fresh.json with --fresh).
+
+    python bench/test_suite.py [--baseline REV] [--baseline-path DIR] [--repeats 2] [--fresh]
 """
 
 from __future__ import annotations
@@ -63,8 +68,14 @@ def main() -> None:
     parser.add_argument("--baseline", default="HEAD~1", help="git revision to compare with")
     parser.add_argument("--baseline-path", type=Path, default=None)
     parser.add_argument("--repeats", type=int, default=2)
-    parser.add_argument("--out", type=Path, default=REPO / "outputs" / "bench" / "test_suite.json")
+    parser.add_argument("--fresh", action="store_true", help="new worktrees, as on a clean clone")
+    parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
+    if args.out is None:
+        name = "test_suite_fresh.json" if args.fresh else "test_suite.json"
+        args.out = REPO / "outputs" / "bench" / name
+    if args.fresh:
+        return _main_fresh(args)
     rev = subprocess.run(
         ["git", "rev-parse", "--short", args.baseline], cwd=REPO, capture_output=True,
         text=True, check=True,
@@ -133,6 +144,81 @@ def main() -> None:
     args.out.write_text(json.dumps(report, indent=2))
     print(json.dumps(report["median"], indent=2))
     print(f"baseline/current: wall x{report['ratio_wall_baseline_over_current']}, "
+          f"CPU x{report['ratio_cpu_baseline_over_current']} -> {args.out}")  # fmt: skip
+
+
+def _rev(name: str) -> str:
+    return subprocess.run(
+        ["git", "rev-parse", "--short", name], cwd=REPO, capture_output=True, text=True,
+        check=True,
+    ).stdout.strip()  # fmt: skip
+
+
+def _fresh_run(rev: str, tmp: Path, env: dict[str, str], extra_path: Path | None) -> dict[str, Any]:
+    """`make test` of ``rev`` in a new worktree: its install step, then pytest; both timed."""
+    worktree = tmp / f"{rev}-{time.monotonic_ns()}"
+    subprocess.run(["git", "worktree", "add", "--detach", "-q", str(worktree), rev], cwd=REPO,
+                   check=True)  # fmt: skip
+    try:
+        paths = [str(worktree / "src")]
+        if extra_path is not None:
+            paths.insert(0, str(extra_path.resolve()))
+        run_env = {**env, "PYTHONPATH": os.pathsep.join(paths)}
+        install = _timed(["bash", "scripts/install.sh"], worktree, run_env)
+        pytest_cmd = [sys.executable, "-m", "pytest", "-q", "-n", "2", "-p", "no:cacheprovider"]
+        result = _timed(pytest_cmd, worktree, run_env)
+        result["install_wall_s"] = install["wall_s"]
+        result["make_test_wall_s"] = round(install["wall_s"] + result["wall_s"], 2)
+        return result
+    finally:
+        subprocess.run(["git", "worktree", "remove", "--force", str(worktree)], cwd=REPO)
+
+
+def _main_fresh(args: argparse.Namespace) -> None:
+    current_rev, baseline_rev = _rev("HEAD"), _rev(args.baseline)
+    venv = str(Path(sys.executable).parents[1])
+    env = {**os.environ, "PYTHONHASHSEED": "0", "VENV": venv}
+    results: dict[str, list[dict[str, Any]]] = {"current": [], "baseline": []}
+    load_before = os.getloadavg()
+    with tempfile.TemporaryDirectory(prefix="graspnet2-bench-") as tmp:
+        for repeat in range(args.repeats):
+            order = ["current", "baseline"] if repeat % 2 == 0 else ["baseline", "current"]
+            for which in order:
+                rev = current_rev if which == "current" else baseline_rev
+                extra = args.baseline_path if which == "baseline" else None
+                results[which].append(_fresh_run(rev, Path(tmp), env, extra))
+                print(which, results[which][-1], flush=True)
+    current, baseline = results["current"], results["baseline"]
+    report = {
+        "mode": "fresh worktrees (clean-clone bytecode), install step + pytest -n 2",
+        "current_rev": current_rev,
+        "baseline_rev": baseline_rev,
+        "baseline_path": str(args.baseline_path) if args.baseline_path else None,
+        "repeats": args.repeats,
+        "runs": results,
+        "median": {
+            f"{which}_{key}": _median(runs, key)
+            for which, runs in results.items()
+            for key in ("make_test_wall_s", "wall_s", "cpu_s")
+        },
+        "max_make_test_wall_s": {
+            w: max(r["make_test_wall_s"] for r in runs) for w, runs in results.items()
+        },  # fmt: skip
+        "ratio_wall_baseline_over_current": round(
+            _median(baseline, "make_test_wall_s") / _median(current, "make_test_wall_s"), 2
+        ),
+        "ratio_cpu_baseline_over_current": round(
+            _median(baseline, "cpu_s") / _median(current, "cpu_s"), 2
+        ),
+        "tests_passed": {w: _passed(runs[-1]["summary"]) for w, runs in results.items()},
+        "cpus": os.cpu_count(),
+        "loadavg_before": load_before,
+        "loadavg_after": os.getloadavg(),
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=2))
+    print(json.dumps(report["median"], indent=2))
+    print(f"baseline/current: make test x{report['ratio_wall_baseline_over_current']}, "
           f"CPU x{report['ratio_cpu_baseline_over_current']} -> {args.out}")  # fmt: skip
 
 
