@@ -50,9 +50,10 @@ installed_torch() {
 }
 install_hash() { cat pyproject.toml "$constraints" | sha256sum | cut -d' ' -f1; }
 # The package is editable, so pip compiles none of it, and where PYTHONDONTWRITEBYTECODE is set
-# (as on CI machines) no process writes bytecode either: every test worker, subprocess and
-# spawned worker compiled src/ again. Compile it here (about 1 s, 0.1 s when up to date; only
-# changed files are recompiled). Bytecode is a cache: a stale file is recompiled on import.
+# (as on the machines this project is tested on) no process writes bytecode either: every test
+# worker, subprocess and spawned worker compiled src/ again. Compile it here (about 1 s, 0.1 s
+# when up to date: only changed files are recompiled). Bytecode is a cache: Python recompiles
+# a file whose source changed since.
 compile_sources() { [ ! -x "$VENV/bin/python" ] || "$VENV/bin/python" -m compileall -q src >/dev/null || true; }
 if [ -f "$stamp" ] && [ -f "$constraints" ] && [ "$(installed_torch)" = "$(cat "$constraints")" ] \
   && [ "$(install_hash)" = "$(cat "$stamp")" ] \
