@@ -63,6 +63,33 @@ def _median(runs: list[dict[str, Any]], key: str) -> float:
     return round(statistics.median(r[key] for r in runs), 2)
 
 
+def _comparison(
+    results: dict[str, list[dict[str, Any]]], wall_key: str, load_before: tuple[float, ...]
+) -> dict[str, Any]:
+    """The ratios of the medians (baseline over current), the tests passed, the host's load."""
+    current, baseline = results["current"], results["baseline"]
+    return {
+        "ratio_wall_baseline_over_current": round(
+            _median(baseline, wall_key) / _median(current, wall_key), 2
+        ),
+        "ratio_cpu_baseline_over_current": round(
+            _median(baseline, "cpu_s") / _median(current, "cpu_s"), 2
+        ),
+        "tests_passed": {w: _passed(results[w][-1]["summary"]) for w in ("current", "baseline")},
+        "cpus": os.cpu_count(),
+        "loadavg_before": load_before,
+        "loadavg_after": os.getloadavg(),
+    }
+
+
+def _write(report: dict[str, Any], out: Path, what: str) -> None:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(report, indent=2))
+    print(json.dumps(report["median"], indent=2))
+    print(f"baseline/current: {what} x{report['ratio_wall_baseline_over_current']}, "
+          f"CPU x{report['ratio_cpu_baseline_over_current']} -> {out}")  # fmt: skip
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--baseline", default="HEAD~1", help="git revision to compare with")
@@ -76,10 +103,7 @@ def main() -> None:
         args.out = REPO / "outputs" / "bench" / name
     if args.fresh:
         return _main_fresh(args)
-    rev = subprocess.run(
-        ["git", "rev-parse", "--short", args.baseline], cwd=REPO, capture_output=True,
-        text=True, check=True,
-    ).stdout.strip()  # fmt: skip
+    rev = _rev(args.baseline)
     python = sys.executable
     pytest_cmd = [python, "-m", "pytest", "-q", "-n", "2", "-p", "no:cacheprovider"]
     env = {**os.environ, "PYTHONHASHSEED": "0"}
@@ -126,25 +150,9 @@ def main() -> None:
                 _median(current, "wall_s") + _median(results["install"], "wall_s"), 1
             ),
         },
-        "ratio_wall_baseline_over_current": round(
-            _median(baseline, "wall_s") / _median(current, "wall_s"), 2
-        ),
-        "ratio_cpu_baseline_over_current": round(
-            _median(baseline, "cpu_s") / _median(current, "cpu_s"), 2
-        ),
-        "tests_passed": {
-            "current": _passed(current[-1]["summary"]),
-            "baseline": _passed(baseline[-1]["summary"]),
-        },  # fmt: skip
-        "cpus": os.cpu_count(),
-        "loadavg_before": load_before,
-        "loadavg_after": os.getloadavg(),
+        **_comparison(results, "wall_s", load_before),
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=2))
-    print(json.dumps(report["median"], indent=2))
-    print(f"baseline/current: wall x{report['ratio_wall_baseline_over_current']}, "
-          f"CPU x{report['ratio_cpu_baseline_over_current']} -> {args.out}")  # fmt: skip
+    _write(report, args.out, "pytest wall")
 
 
 def _rev(name: str) -> str:
@@ -188,7 +196,6 @@ def _main_fresh(args: argparse.Namespace) -> None:
                 extra = args.baseline_path if which == "baseline" else None
                 results[which].append(_fresh_run(rev, Path(tmp), env, extra))
                 print(which, results[which][-1], flush=True)
-    current, baseline = results["current"], results["baseline"]
     report = {
         "mode": "fresh worktrees (clean-clone bytecode), install step + pytest -n 2",
         "current_rev": current_rev,
@@ -204,22 +211,9 @@ def _main_fresh(args: argparse.Namespace) -> None:
         "max_make_test_wall_s": {
             w: max(r["make_test_wall_s"] for r in runs) for w, runs in results.items()
         },  # fmt: skip
-        "ratio_wall_baseline_over_current": round(
-            _median(baseline, "make_test_wall_s") / _median(current, "make_test_wall_s"), 2
-        ),
-        "ratio_cpu_baseline_over_current": round(
-            _median(baseline, "cpu_s") / _median(current, "cpu_s"), 2
-        ),
-        "tests_passed": {w: _passed(runs[-1]["summary"]) for w, runs in results.items()},
-        "cpus": os.cpu_count(),
-        "loadavg_before": load_before,
-        "loadavg_after": os.getloadavg(),
+        **_comparison(results, "make_test_wall_s", load_before),
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=2))
-    print(json.dumps(report["median"], indent=2))
-    print(f"baseline/current: make test x{report['ratio_wall_baseline_over_current']}, "
-          f"CPU x{report['ratio_cpu_baseline_over_current']} -> {args.out}")  # fmt: skip
+    _write(report, args.out, "make test")
 
 
 if __name__ == "__main__":
