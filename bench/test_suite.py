@@ -25,6 +25,7 @@ own ``scripts/install.sh`` (the fast path: the virtualenv is shared) runs before
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import re
@@ -34,6 +35,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -110,30 +112,23 @@ def main() -> None:
     current_env = {**env, "PYTHONPATH": str(REPO / "src")}
     results: dict[str, list[dict[str, Any]]] = {"current": [], "baseline": [], "install": []}
     load_before = os.getloadavg()
-    with tempfile.TemporaryDirectory(prefix="graspnet2-bench-") as tmp:
-        worktree = Path(tmp) / "baseline"
-        subprocess.run(
-            ["git", "worktree", "add", "--detach", "-q", str(worktree), rev], cwd=REPO, check=True
-        )
-        try:
-            paths = [str(worktree / "src")]
-            if args.baseline_path is not None:
-                paths.insert(0, str(args.baseline_path.resolve()))
-            baseline_env = {**env, "PYTHONPATH": os.pathsep.join(paths)}
-            for repeat in range(args.repeats):
-                # alternate which goes first: a drift of the host's speed hits both alike
-                order = ["current", "baseline"] if repeat % 2 == 0 else ["baseline", "current"]
-                for which in order:
-                    if which == "current":
-                        venv = {**current_env, "VENV": str(Path(python).parents[1])}
-                        install = ["bash", "scripts/install.sh"]
-                        results["install"].append(_timed(install, REPO, venv))
-                        results["current"].append(_timed(pytest_cmd, REPO, current_env))
-                    else:
-                        results["baseline"].append(_timed(pytest_cmd, worktree, baseline_env))
-                    print(which, results[which][-1], flush=True)
-        finally:
-            subprocess.run(["git", "worktree", "remove", "--force", str(worktree)], cwd=REPO)
+    with (
+        tempfile.TemporaryDirectory(prefix="graspnet2-bench-") as tmp,
+        _worktree(rev, Path(tmp) / "baseline") as worktree,
+    ):
+        baseline_env = {**env, "PYTHONPATH": _pythonpath(worktree, args.baseline_path)}
+        for repeat in range(args.repeats):
+            # alternate which goes first: a drift of the host's speed hits both alike
+            order = ["current", "baseline"] if repeat % 2 == 0 else ["baseline", "current"]
+            for which in order:
+                if which == "current":
+                    venv = {**current_env, "VENV": str(Path(python).parents[1])}
+                    install = ["bash", "scripts/install.sh"]
+                    results["install"].append(_timed(install, REPO, venv))
+                    results["current"].append(_timed(pytest_cmd, REPO, current_env))
+                else:
+                    results["baseline"].append(_timed(pytest_cmd, worktree, baseline_env))
+                print(which, results[which][-1], flush=True)
     current, baseline = results["current"], results["baseline"]
     report = {
         "baseline_rev": rev,
@@ -155,6 +150,27 @@ def main() -> None:
     _write(report, args.out, "pytest wall")
 
 
+@contextlib.contextmanager
+def _worktree(rev: str, path: Path) -> Iterator[Path]:
+    """``rev`` checked out at ``path`` (a git worktree, no bytecode), removed afterwards."""
+    subprocess.run(
+        ["git", "worktree", "add", "--detach", "-q", str(path), rev], cwd=REPO, check=True
+    )
+    try:
+        yield path
+    finally:
+        subprocess.run(["git", "worktree", "remove", "--force", str(path)], cwd=REPO)
+
+
+def _pythonpath(worktree: Path, first: Path | None) -> str:
+    """PYTHONPATH that imports the worktree's package, after ``first`` (say an older
+    pytest-xdist for the baseline) where given."""
+    paths = [str(worktree / "src")]
+    if first is not None:
+        paths.insert(0, str(first.resolve()))
+    return os.pathsep.join(paths)
+
+
 def _rev(name: str) -> str:
     return subprocess.run(
         ["git", "rev-parse", "--short", name], cwd=REPO, capture_output=True, text=True,
@@ -164,22 +180,14 @@ def _rev(name: str) -> str:
 
 def _fresh_run(rev: str, tmp: Path, env: dict[str, str], extra_path: Path | None) -> dict[str, Any]:
     """`make test` of ``rev`` in a new worktree: its install step, then pytest; both timed."""
-    worktree = tmp / f"{rev}-{time.monotonic_ns()}"
-    subprocess.run(["git", "worktree", "add", "--detach", "-q", str(worktree), rev], cwd=REPO,
-                   check=True)  # fmt: skip
-    try:
-        paths = [str(worktree / "src")]
-        if extra_path is not None:
-            paths.insert(0, str(extra_path.resolve()))
-        run_env = {**env, "PYTHONPATH": os.pathsep.join(paths)}
+    with _worktree(rev, tmp / f"{rev}-{time.monotonic_ns()}") as worktree:
+        run_env = {**env, "PYTHONPATH": _pythonpath(worktree, extra_path)}
         install = _timed(["bash", "scripts/install.sh"], worktree, run_env)
         pytest_cmd = [sys.executable, "-m", "pytest", "-q", "-n", "2", "-p", "no:cacheprovider"]
         result = _timed(pytest_cmd, worktree, run_env)
-        result["install_wall_s"] = install["wall_s"]
-        result["make_test_wall_s"] = round(install["wall_s"] + result["wall_s"], 2)
-        return result
-    finally:
-        subprocess.run(["git", "worktree", "remove", "--force", str(worktree)], cwd=REPO)
+    result["install_wall_s"] = install["wall_s"]
+    result["make_test_wall_s"] = round(install["wall_s"] + result["wall_s"], 2)
+    return result
 
 
 def _main_fresh(args: argparse.Namespace) -> None:
