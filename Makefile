@@ -26,14 +26,16 @@ lint: install
 	$(VENV)/bin/mypy
 	$(VENV)/bin/lint-imports
 
-## Default test run (slow tests excluded; see pyproject markers) on two workers (pytest-xdist).
-## Includes the layer contract (tests/unit/test_boundaries.py).
+## The quick loop, under 3 minutes on two cores: the library's tests (tests/unit, slow ones
+## excluded; see pyproject markers) on two workers (pytest-xdist). Includes the layer contract
+## (tests/unit/test_boundaries.py).
 test: install
-	$(PY) -m pytest -q -n 2
+	$(PY) -m pytest -q -n 2 tests/unit
 
-## Everything, the slow subprocess tests (DDP, multirun, joblib launcher) included.
+## Every test, as CI runs it (.ci/run): tests/unit, the entry points end to end
+## (tests/integration) and the slow subprocess tests (DDP, multirun, joblib launcher, kill -9).
 test-all: install
-	$(PY) -m pytest -q -m ""
+	$(PY) -m pytest -q -n 2 -m ""
 
 bench: install
 	$(PY) bench/single_object.py
