@@ -37,3 +37,6 @@ config:
     # training subsampling keeps category positives first, then the other grasp-labelled points,
     # then the rest (validation/test stay uniform); false: the paper's uniform resampling
     keep_labelled: true
+    # side of the square xy window the clouds span (the tote crop, camera.observe.tote_size_m):
+    # recorded in the checkpoint; inference feeds wider clouds to the network in windows of it
+    window_m: 0.2

@@ -42,6 +42,11 @@ class PreprocessConfig:
             subsampling of a ~30k-point view to 8192 throws away about 3 in 4 of the rare
             supervised points; false gives the paper's uniform resampling. Validation and test
             samples are always resampled uniformly, so their metrics see the true class mix.
+        window_m: side, metres, of the square xy window the training clouds span: the scene
+            generator's tote crop (``camera.observe.tote_size_m``, paper: 200 mm). Training
+            samples are already cropped to it, so it changes nothing here; it travels in the
+            checkpoint with the rest, and inference feeds the network windows of this size
+            (``inference/workspace.py``).
     """
 
     num_points: int = 8192
@@ -49,6 +54,7 @@ class PreprocessConfig:
     jitter_std_m: float = 0.001
     center: bool = True
     keep_labelled: bool = True
+    window_m: float = 0.2
 
     def __post_init__(self) -> None:
         if isinstance(self.num_points, bool) or not isinstance(self.num_points, int):
@@ -61,6 +67,10 @@ class PreprocessConfig:
             )
         if not np.isfinite(self.jitter_std_m) or self.jitter_std_m < 0:
             raise DataConfigError(f"jitter_std_m must be >= 0 metres, got {self.jitter_std_m}")
+        if not np.isfinite(self.window_m) or self.window_m <= 0:
+            raise DataConfigError(
+                f"window_m must be a positive length in metres, got {self.window_m}"
+            )
 
 
 @dataclass(frozen=True, eq=False)

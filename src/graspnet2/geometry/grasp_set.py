@@ -26,6 +26,7 @@ Python's shortest round-tripping repr, so float64 values survive too). Exports f
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -83,7 +84,13 @@ class GraspSet:
     """K grasps in one frame, normally sorted by decreasing score (:meth:`create` sorts).
 
     Build with :meth:`create` from (p, n, r, d) or with the constructor from complete arrays
-    (validated, not re-sorted). Attributes as the module docstring; all float64.
+    (validated, not re-sorted). Attributes as the module docstring; all float64. Two more
+    describe how the set came about:
+
+    Attributes:
+        below_threshold: no grasp passed the predictor's category threshold, so these are the
+            best ones below it (ranked as usual): use them knowing the network doubts them.
+        note: why the set is empty or below threshold, in words ("" when neither).
     """
 
     poses: np.ndarray
@@ -95,6 +102,8 @@ class GraspSet:
     score: np.ndarray
     category_prob: np.ndarray
     frame: str = "scene"
+    below_threshold: bool = False
+    note: str = ""
 
     def __post_init__(self) -> None:
         poses = np.asarray(self.poses, dtype=np.float64)
@@ -117,6 +126,11 @@ class GraspSet:
                 raise GraspSetError(f"{name} contains NaN or infinite values")
         if not isinstance(self.frame, str) or not self.frame:
             raise GraspSetError(f"frame must be a non-empty string, got {self.frame!r}")
+        if not isinstance(self.below_threshold, (bool, np.bool_)):
+            raise GraspSetError(f"below_threshold must be a bool, got {self.below_threshold!r}")
+        object.__setattr__(self, "below_threshold", bool(self.below_threshold))
+        if not isinstance(self.note, str):
+            raise GraspSetError(f"note must be a string, got {self.note!r}")
 
     # ----------------------------------------------------------------- constructors
     @classmethod
@@ -166,20 +180,35 @@ class GraspSet:
         )
 
     @classmethod
-    def empty(cls, frame: str = "scene") -> GraspSet:
-        """A set with no grasps."""
+    def empty(cls, frame: str = "scene", note: str = "") -> GraspSet:
+        """A set with no grasps; ``note`` says why."""
         arrays: dict[str, np.ndarray] = {"poses": np.zeros((0, 4, 4))}
         arrays.update({k: np.zeros((0, 3)) for k in _VECTORS})
         arrays.update({k: np.zeros(0) for k in _SCALARS})
-        return cls(**arrays, frame=frame)
+        return cls(**arrays, frame=frame, note=note)
 
     @classmethod
-    def from_arrays(cls, arrays: dict[str, Any], frame: str = "scene") -> GraspSet:
+    def from_arrays(
+        cls,
+        arrays: dict[str, Any],
+        frame: str = "scene",
+        below_threshold: bool = False,
+        note: str = "",
+    ) -> GraspSet:
         """From a mapping holding every field (e.g. an .npz); unknown keys are ignored."""
         missing = [k for k in _FIELDS if k not in arrays]
         if missing:
             raise GraspSetError(f"grasp arrays lack {missing}")
-        return cls(**{k: np.asarray(arrays[k]) for k in _FIELDS}, frame=frame)
+        return cls(
+            **{k: np.asarray(arrays[k]) for k in _FIELDS},
+            frame=frame,
+            below_threshold=below_threshold,
+            note=note,
+        )
+
+    def with_status(self, below_threshold: bool, note: str) -> GraspSet:
+        """The same grasps with another :attr:`below_threshold` and :attr:`note`."""
+        return dataclasses.replace(self, below_threshold=below_threshold, note=note)
 
     # ----------------------------------------------------------------- access
     def __len__(self) -> int:
@@ -203,7 +232,7 @@ class GraspSet:
                 frame=self.frame,
             )
         idx = np.arange(len(self))[index]
-        return GraspSet(**{k: getattr(self, k)[idx] for k in _FIELDS}, frame=self.frame)
+        return dataclasses.replace(self, **{k: getattr(self, k)[idx] for k in _FIELDS})
 
     def best(self) -> Grasp:
         """The grasp with the largest predicted score (the one the paper executes).
@@ -212,9 +241,10 @@ class GraspSet:
             GraspSetError: when the set is empty.
         """
         if not len(self):
+            why = f" ({self.note})" if self.note else ""
             raise GraspSetError(
-                "no grasps were predicted: lower the category threshold, check that the cloud "
-                "shows graspable objects, or disable collision filtering"
+                f"no grasps were predicted{why}: check that the cloud shows graspable objects "
+                "standing on the ground plane, or disable collision filtering"
             )
         return self[int(np.argmax(self.score))]  # type: ignore[return-value]
 
@@ -233,15 +263,12 @@ class GraspSet:
         if T.shape != (4, 4):
             raise GraspSetError(f"T_new_frame must have shape (4, 4), got {T.shape}")
         R, t = T[:3, :3], T[:3, 3]
-        return GraspSet(
+        return dataclasses.replace(
+            self,
             poses=T[None] @ self.poses,
             points=self.points @ R.T + t,
             approach=self.approach @ R.T,
             opening=self.opening @ R.T,
-            depth=self.depth,
-            width=self.width,
-            score=self.score,
-            category_prob=self.category_prob,
             frame=frame,
         )
 
@@ -279,7 +306,7 @@ class GraspSet:
                 with np.load(path, allow_pickle=False) as data:
                     meta = json.loads(str(data["meta"])) if "meta" in data else {}
                     cls._check_meta(meta, path)
-                    return cls.from_arrays(dict(data), frame=meta.get("frame", "scene"))
+                    return cls.from_arrays(dict(data), **cls._status_of(meta))
             if path.suffix == ".json":
                 return cls.from_json_dict(json.loads(path.read_text()), str(path))
         except GraspSetError:
@@ -312,17 +339,30 @@ class GraspSet:
         records = data.get("grasps")
         if not isinstance(records, list):
             raise GraspSetError(f"{where}: no 'grasps' list")
+        status = cls._status_of(data)
         if not records:
-            return cls.empty(data.get("frame", "scene"))
+            return cls.empty(status["frame"], status["note"])
         singular = {"poses": "pose", "points": "point"}
         arrays = {k: np.array([rec[singular.get(k, k)] for rec in records]) for k in _FIELDS}
-        return cls.from_arrays(arrays, frame=data.get("frame", "scene"))
+        return cls.from_arrays(arrays, **status)
+
+    @staticmethod
+    def _status_of(meta: dict[str, Any]) -> dict[str, Any]:
+        """frame, below_threshold and note of a file's metadata (version 1 files lack the
+        last two)."""
+        return {
+            "frame": meta.get("frame", "scene"),
+            "below_threshold": bool(meta.get("below_threshold", False)),
+            "note": str(meta.get("note", "")),
+        }
 
     def _meta(self) -> dict[str, Any]:
         return {
             "format": GRASP_SET_FORMAT,
             "version": GRASP_SET_VERSION,
             "frame": self.frame,
+            "below_threshold": self.below_threshold,
+            "note": self.note,
             "num_grasps": len(self),
             "conventions": (
                 "metres; pose = T_frame_grasp with origin at the fingertips p - d n, x = r "

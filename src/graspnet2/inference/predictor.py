@@ -33,31 +33,25 @@ from typing import Any
 
 import numpy as np
 import torch
-from scipy.spatial import cKDTree
 from torch import nn
 
 from graspnet2.data.transforms import PreprocessConfig, resample_indices
-from graspnet2.geometry.approach import (
-    CloudIndex,
-    approach_distance,
-    collides,
-    grasp_frames,
-    opening_width,
-)
+from graspnet2.geometry.approach import CloudIndex
 from graspnet2.geometry.camera import CameraIntrinsics
-from graspnet2.geometry.grasp import orthogonalize_opening
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.inference.errors import CloudError, InferenceConfigError, InferenceError
-from graspnet2.inference.normals import refine_normals
+from graspnet2.inference.postprocess import PointPredictions, build_grasps, rank_candidates
 from graspnet2.inference.predictor_config import PredictorConfig
-from graspnet2.inference.rotation import RefineCloud, refine_openings
-from graspnet2.inference.selection import non_maximum_suppression
+from graspnet2.inference.workspace import Window, Workspace, find_workspace
 
 log = logging.getLogger(__name__)
 
 #: Points the unit / frame checks of check_scene_cloud look at (an even stride of the cloud).
 _CHECK_SAMPLE = 20000
+#: The geometry cloud of a windowed cloud reaches this far past its windows: farther than
+#: any gripper of graspnet2 reaches from its grasp point (half a 85 mm opening plus a finger).
+_GEOMETRY_MARGIN_M = 0.06
 
 
 @dataclass(frozen=True)
@@ -65,14 +59,17 @@ class StageTimings:
     """Wall-clock milliseconds of one :meth:`GraspPredictor.predict_timed` call.
 
     Attributes:
-        preprocess_ms: validation, centring, scaling, resampling, tensor copy.
-        network_ms: the forward pass (and the copy of its outputs to numpy).
-        approach_ms: thresholding, the geometry index and eq. 4.
-        selection_ms: collision filter, NMS, width, the GraspSet.
+        preprocess_ms: validation, the workspace (ground, objects, windows), centring,
+            scaling, resampling, tensor copies, the geometry index.
+        network_ms: the forward passes, one per window (and the copy of outputs to numpy).
+        approach_ms: thresholding, n, r and eq. 4 (with the below-threshold fall-back, when
+            it ran).
+        selection_ms: depth and collision filters, NMS, width, the GraspSet.
         total_ms: all of it.
         num_candidates: above-threshold points that went through eq. 4.
         num_grasps: grasps returned.
         rotation_ms: the part of ``approach_ms`` spent refining r (0 when off).
+        num_windows: network windows the cloud was read as (``inference/workspace.py``).
     """
 
     preprocess_ms: float
@@ -83,6 +80,7 @@ class StageTimings:
     num_candidates: int
     num_grasps: int
     rotation_ms: float = 0.0
+    num_windows: int = 1
 
     def as_dict(self) -> dict[str, float]:
         return {k: float(v) for k, v in dataclasses.asdict(self).items()}
@@ -315,103 +313,108 @@ class GraspPredictor:
         cfg = self.config
         t0 = time.perf_counter()
         pts = check_scene_cloud(points_scene, cfg)
-        prepared = self.prepare(pts)
-        t1 = time.perf_counter()
-        out = self.run_network(prepared.points_net)
+        workspace = find_workspace(pts, self.window_m, cfg.workspace)
+        if workspace.empty:
+            note = (
+                f"nothing stands above the ground plane: {workspace.num_object_points} points "
+                f"are {cfg.workspace.object_min_height_m}-{cfg.workspace.object_max_height_m} m "
+                f"above it, {cfg.workspace.min_object_points} needed ({workspace.describe()})"
+            )
+            log.warning("no grasps: %s", note)
+            total = 1e3 * (time.perf_counter() - t0)
+            return GraspSet.empty(note=note), StageTimings(total, 0, 0, 0, total, 0, 0)
+        predictions, network_ms = self._window_predictions(pts, workspace)
+        index = CloudIndex(self._geometry_cloud(pts, workspace), cfg.geometry_method)
         t2 = time.perf_counter()
-
-        chosen = np.flatnonzero(
-            (out["category_prob"] > cfg.category_threshold)
-            & np.isfinite(out["score"])
-            & np.all(np.isfinite(out["normal"]), axis=1)
-            & np.all(np.isfinite(out["rotation"]), axis=1)
-        )
-        chosen = chosen[np.argsort(-out["score"][chosen], kind="stable")]
-        # a cloud smaller than num_points is resampled with repeats: one grasp per input point
-        _, first = np.unique(prepared.index[chosen], return_index=True)
-        chosen = chosen[np.sort(first)]
-        n, r = out["normal"][chosen], out["rotation"][chosen]
-        n_norm = np.linalg.norm(n, axis=1)
-        # rotation_projected is zero where the prediction was parallel to the normal
-        valid = (n_norm > 0.5) & (np.linalg.norm(np.cross(n, r), axis=1) > 1e-3)
-        chosen = chosen[valid][: cfg.max_candidates]
-        n = n[valid][: cfg.max_candidates] / n_norm[valid][: cfg.max_candidates, None]
-        r = orthogonalize_opening(n, r[valid][: cfg.max_candidates]) if len(n) else n.copy()
-        p = pts[prepared.index[chosen]]
-        index = CloudIndex(self._geometry_cloud(pts), cfg.geometry_method)
-        if cfg.refine_normals and len(p):
-            tree = index.tree if index.tree is not None else cKDTree(index.points)
-            n_fit, _ = refine_normals(
-                tree, index.points, p, n, cfg.normal_radius_m, cfg.normal_max_angle_deg
-            )
-            # keep the network's n where the fitted one is (nearly) parallel to r
-            ok = np.linalg.norm(np.cross(n_fit, r), axis=1) > 1e-3
-            n = np.where(ok[:, None], n_fit, n)
-            r = orthogonalize_opening(n, r)
-        rotation_ms = 0.0
-        if cfg.refine_rotation and len(p):
-            t_rot = time.perf_counter()
-            refine_cloud = RefineCloud(index.points, cfg.rotation, cfg.seed, index.tree)
-            r = refine_openings(
-                refine_cloud,
-                p,
-                n,
-                r,
-                self.gripper,
-                cfg.rotation,
-                d_max_m=cfg.approach.d_max_m,
-                reach_above_m=cfg.approach.reach_above_m,
-                clearance_m=cfg.approach.clearance_m,
-            ).opening
-            rotation_ms = 1e3 * (time.perf_counter() - t_rot)
-        d = approach_distance(index, p, n, r, self.gripper, cfg.approach)
+        above = np.flatnonzero(predictions.category_prob > cfg.category_threshold)
+        candidates = rank_candidates(predictions, above, cfg.max_candidates)
+        built = build_grasps(candidates, pts, index, self.gripper, cfg)
+        grasps, note = built.grasps, ""
+        tried = len(candidates)
+        selection_ms = built.selection_ms
+        if not len(grasps):
+            grasps, note, tried = self._below_threshold(pts, workspace, predictions, index, tried)
         t3 = time.perf_counter()
-
-        T = grasp_frames(p, n, r, d)
-        keep = np.arange(len(chosen))
-        if cfg.min_depth_m is not None:
-            keep = keep[d >= cfg.min_depth_m]
-        if cfg.collision_check and len(keep):
-            hit = collides(
-                index, T[keep], self.gripper, cfg.collision_margin_m, cfg.approach.cell_m
-            )
-            keep = keep[~hit]
-        if cfg.nms and len(keep):
-            kept = non_maximum_suppression(
-                p[keep],
-                n[keep],
-                r[keep],
-                out["score"][chosen[keep]],
-                cfg.nms_distance_m,
-                cfg.nms_angle_deg,
-            )
-            keep = keep[np.sort(kept)]  # back in score order
-        if cfg.max_grasps is not None:
-            keep = keep[: cfg.max_grasps]
-        width = opening_width(index, T[keep], self.gripper, cfg.approach.cell_m)
-        grasps = GraspSet(
-            poses=T[keep],
-            points=p[keep],
-            approach=n[keep],
-            opening=r[keep],
-            depth=d[keep],
-            width=width,
-            score=out["score"][chosen[keep]],
-            category_prob=out["category_prob"][chosen[keep]],
-            frame="scene",
-        )
-        t4 = time.perf_counter()
+        if len(grasps) and grasps.below_threshold:
+            log.warning("%s", note)
+        elif not len(grasps):
+            log.warning("no grasps: %s", note)
         timings = StageTimings(
-            preprocess_ms=1e3 * (t1 - t0),
-            network_ms=1e3 * (t2 - t1),
-            approach_ms=1e3 * (t3 - t2),
-            selection_ms=1e3 * (t4 - t3),
-            total_ms=1e3 * (t4 - t0),
-            num_candidates=int(len(chosen)),
+            preprocess_ms=1e3 * (t2 - t0) - network_ms,
+            network_ms=network_ms,
+            approach_ms=1e3 * (t3 - t2) - selection_ms,
+            selection_ms=selection_ms,
+            total_ms=1e3 * (t3 - t0),
+            num_candidates=int(tried),
             num_grasps=len(grasps),
-            rotation_ms=rotation_ms,
+            rotation_ms=built.rotation_ms,
+            num_windows=len(workspace.windows),
         )
-        return grasps, timings
+        return grasps.with_status(grasps.below_threshold, note), timings
+
+    def _window_predictions(
+        self, pts: np.ndarray, workspace: Workspace
+    ) -> tuple[PointPredictions, float]:
+        """The network's outputs over every window, each point's from the window it is most
+        central in (``inference/workspace.py``); and the milliseconds of the forward passes."""
+        parts, network_s = [], 0.0
+        for k in range(len(workspace.windows)):
+            rows = workspace.window_points(pts, k)
+            if not len(rows):
+                continue
+            prepared = self.prepare(pts[rows])
+            t = time.perf_counter()
+            out = self.run_network(prepared.points_net)
+            network_s += time.perf_counter() - t
+            index = rows[prepared.index]
+            owned = workspace.owner(pts[index]) == k
+            parts.append(
+                PointPredictions(
+                    index[owned],
+                    out["score"][owned],
+                    out["category_prob"][owned],
+                    out["normal"][owned],
+                    out["rotation"][owned],
+                )
+            )
+        return PointPredictions.concatenate(parts), 1e3 * network_s
+
+    def _below_threshold(
+        self,
+        pts: np.ndarray,
+        workspace: Workspace,
+        predictions: PointPredictions,
+        index: CloudIndex,
+        tried: int,
+    ) -> tuple[GraspSet, str, int]:
+        """No grasp passed the threshold: the best below it, on points standing on objects."""
+        cfg = self.config
+        why = (
+            f"no grasp passed category_threshold = {cfg.category_threshold} ({tried} points "
+            "above it, none left after the depth, collision and duplicate filters)"
+        )
+        if not cfg.below_threshold_fallback:
+            return GraspSet.empty(note=why + "; below_threshold_fallback is off"), why, tried
+        height = workspace.plane.height(pts[predictions.index])
+        on_object = np.flatnonzero(
+            (predictions.category_prob <= cfg.category_threshold)
+            & (height >= cfg.workspace.object_min_height_m)
+        )
+        on_object = on_object[np.argsort(-predictions.category_prob[on_object], kind="stable")]
+        candidates = rank_candidates(predictions, on_object, cfg.max_candidates)
+        grasps = build_grasps(candidates, pts, index, self.gripper, cfg).grasps
+        if len(grasps):
+            note = (
+                f"{why}: these {len(grasps)} grasps are the best below it (category_prob up to "
+                f"{grasps.category_prob.max():.3f}), marked below_threshold"
+            )
+            return grasps.with_status(True, note), note, tried + len(candidates)
+        note = (
+            f"{why}; the {len(candidates)} best points below it on the objects gave no grasp "
+            "either (every one collides with the cloud or cannot descend min_depth_m): "
+            + workspace.describe()
+        )
+        return GraspSet.empty(note=note), note, tried + len(candidates)
 
     def predict_depth(
         self,
@@ -431,8 +434,25 @@ class GraspPredictor:
         scene = cloud_from_depth(depth, intrinsics, depth_config or DepthInputConfig())
         return self.predict(scene.points_scene), scene
 
-    def _geometry_cloud(self, pts: np.ndarray) -> np.ndarray:
+    @property
+    def window_m(self) -> float:
+        """Side of the network windows: ``workspace.window_m``, else the training window."""
+        configured = self.config.workspace.window_m
+        return float(configured if configured is not None else self.config.preprocess.window_m)
+
+    def _geometry_cloud(self, pts: np.ndarray, workspace: Workspace | None = None) -> np.ndarray:
+        """The observed points eq. 4, collisions and width use: those in the windows (all of
+        a whole cloud), a seeded subset of ``geometry_max_points`` per window when more."""
+        if workspace is not None and not workspace.whole_cloud:
+            # with a margin: a gripper at a window's edge reaches past it
+            margin = _GEOMETRY_MARGIN_M
+            inside = np.zeros(len(pts), dtype=bool)
+            for window in workspace.windows:
+                inside |= Window(window.centre_xy, window.half_m + margin).contains(pts)
+            pts = pts[inside]
         limit = self.config.geometry_max_points
+        if workspace is not None and limit is not None:
+            limit *= len(workspace.windows)
         if limit is None or len(pts) <= limit:
             return pts
         rng = np.random.default_rng([self.config.seed, 1])

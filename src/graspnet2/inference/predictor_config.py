@@ -13,6 +13,7 @@ from graspnet2.geometry.approach import (
 )
 from graspnet2.inference.errors import InferenceConfigError
 from graspnet2.inference.rotation import RotationRefineConfig
+from graspnet2.inference.workspace import WorkspaceConfig
 
 #: The category threshold of the paper's evaluation (VI.A), where precision reached 99 %.
 PAPER_CATEGORY_THRESHOLD = 0.573
@@ -64,6 +65,12 @@ class PredictorConfig:
             Off by default: with the shipped model it cuts the opening-vector error from 24 to
             14 deg but did not raise clutter-removal success (docs/inference.md).
         rotation: that local search (window, step, score weights).
+        workspace: how a cloud is read as ground, objects and network windows of the training
+            size (``inference/workspace.py``); a cloud that fits one window is fed whole.
+        below_threshold_fallback: when no grasp passes ``category_threshold`` but objects
+            stand on the ground, return the best grasps below it (ranked by score, at most
+            ``max_candidates`` points standing on objects), marked ``below_threshold`` on the
+            result; False returns the empty set (its ``note`` says why).
     """
 
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
@@ -98,6 +105,8 @@ class PredictorConfig:
     # measured: a better r (24 -> 14 deg) but no more clutter successes; an option for now
     refine_rotation: bool = False
     rotation: RotationRefineConfig = field(default_factory=RotationRefineConfig)
+    workspace: WorkspaceConfig = field(default_factory=WorkspaceConfig)
+    below_threshold_fallback: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.preprocess, PreprocessConfig):
@@ -106,6 +115,8 @@ class PredictorConfig:
             raise InferenceConfigError("PredictorConfig.approach must be an ApproachConfig")
         if not isinstance(self.rotation, RotationRefineConfig):
             raise InferenceConfigError("PredictorConfig.rotation must be a RotationRefineConfig")
+        if not isinstance(self.workspace, WorkspaceConfig):
+            raise InferenceConfigError("PredictorConfig.workspace must be a WorkspaceConfig")
         if not (math.isfinite(self.category_threshold) and 0 <= self.category_threshold < 1):
             raise InferenceConfigError(
                 f"category_threshold must be in [0, 1), got {self.category_threshold}"

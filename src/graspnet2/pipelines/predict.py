@@ -35,6 +35,7 @@ from graspnet2.inference.io import (
 )
 from graspnet2.inference.predictor import GraspPredictor
 from graspnet2.inference.rotation import RotationRefineConfig
+from graspnet2.inference.workspace import WorkspaceConfig
 from graspnet2.pipelines import predictor_node  # noqa: F401 (registers the predictor group)
 from graspnet2.pipelines.config import (
     ConfigError,
@@ -68,7 +69,7 @@ def predictor_overrides(node: Any, where: str = "predictor") -> dict[str, Any]:
         {
             k: v
             for k, v in values.items()
-            if k not in ("approach", "preprocess", "rotation", "preset")
+            if k not in ("approach", "preprocess", "rotation", "workspace", "preset")
         },
         where,
     )
@@ -77,6 +78,10 @@ def predictor_overrides(node: Any, where: str = "predictor") -> dict[str, Any]:
     if "rotation" in values:
         values["rotation"] = to_dataclass(
             RotationRefineConfig, values["rotation"], f"{where}.rotation"
+        )
+    if "workspace" in values:
+        values["workspace"] = to_dataclass(
+            WorkspaceConfig, values["workspace"], f"{where}.workspace"
         )
     if "preprocess" in values:
         values["preprocess"] = to_dataclass(
@@ -248,15 +253,29 @@ def run(cfg: DictConfig) -> dict[str, float]:
         "num_grasps": float(len(grasps)),
         "best_score": float(grasps.best().score) if len(grasps) else 0.0,
         "num_points": float(len(points)),
+        "below_threshold": float(grasps.below_threshold),
+        "num_windows": float(timings.num_windows),
         **{k: v for k, v in timings.as_dict().items() if k.endswith("_ms")},
     }
-    scene.update(num_points=len(points), metrics=metrics)
+    scene.update(
+        num_points=len(points),
+        metrics=metrics,
+        below_threshold=grasps.below_threshold,
+        note=grasps.note,
+    )
     atomic_write_json(out / "scene.json", scene, indent=1)
+    status = ""
+    if grasps.below_threshold:
+        status = " BELOW THE CATEGORY THRESHOLD"
+    if grasps.note:
+        status += f" ({grasps.note})"
     log.info(
-        "%d grasps (best score %.3f) from %d points in %.0f ms; written to %s",
+        "%d grasps%s (best score %.3f) from %d points in %d window(s), %.0f ms; written to %s",
         len(grasps),
+        status,
         metrics["best_score"],
         len(points),
+        timings.num_windows,
         timings.total_ms,
         out,
     )

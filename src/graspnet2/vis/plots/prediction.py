@@ -21,6 +21,26 @@ from graspnet2.vis.plots.canvas import new_figure, save_figure
 MAX_DRAWN_POINTS = 30000
 
 
+def prediction_title(grasps: GraspSet, drawn: int) -> str:
+    """The figure title: how many grasps, the best score, and whether they are below the
+    category threshold or why there are none (the set's ``note``)."""
+    if not len(grasps):
+        return "no grasps: " + _wrapped(grasps.note or "none predicted")
+    title = (
+        f"{len(grasps)} grasps, best score {grasps.best().score:.3f} (blue); "
+        f"the {drawn} best drawn, red to green by score"
+    )
+    if grasps.below_threshold:
+        title += "\nBELOW THE CATEGORY THRESHOLD: the network doubts every one of them"
+    return title
+
+
+def _wrapped(text: str, width: int = 110) -> str:
+    import textwrap
+
+    return "\n".join(textwrap.wrap(text, width))
+
+
 def write_prediction_png(
     path: str | Path,
     points_scene: np.ndarray,
@@ -79,12 +99,7 @@ def write_prediction_png(
         ax.set_title(name)
         ax.grid(alpha=0.3)
     if title is None:
-        title = (
-            f"{len(grasps)} grasps, best score {grasps.best().score:.3f} (blue); "
-            f"the {len(top)} best drawn, red to green by score"
-            if len(grasps)
-            else "no grasps"
-        )
+        title = prediction_title(grasps, len(top))
     fig.suptitle(title)
     fig.tight_layout()
     return save_figure(fig, path)

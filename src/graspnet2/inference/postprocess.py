@@ -1,0 +1,199 @@
+"""From per-point network outputs to grasps: ranking, the cloud's normals, eq. 4, the filters.
+
+The stages 4-10 of ``docs/inference.md`` ("What predict does"), shared by every window of a cloud:
+:class:`PointPredictions` holds the network's answer for some points of the input cloud, merged
+over windows; :func:`rank_candidates` picks the rows to turn into grasps; :func:`build_grasps`
+runs the geometry on them against the observed cloud.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from graspnet2.geometry.approach import (
+    CloudIndex,
+    approach_distance,
+    collides,
+    grasp_frames,
+    opening_width,
+)
+from graspnet2.geometry.grasp import orthogonalize_opening
+from graspnet2.geometry.grasp_set import GraspSet
+from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.inference.normals import refine_normals
+from graspnet2.inference.predictor_config import PredictorConfig
+from graspnet2.inference.rotation import RefineCloud, refine_openings
+from graspnet2.inference.selection import non_maximum_suppression
+
+
+@dataclass(frozen=True, eq=False)
+class PointPredictions:
+    """The network's outputs for points of the input cloud (rows aligned; float64).
+
+    Attributes:
+        index: (K,) row of each in the input cloud (repeats when a window was resampled with
+            repeats).
+        score: (K,) predicted quality.
+        category_prob: (K,) P_category.
+        normal: (K, 3) predicted n (not yet unit).
+        rotation: (K, 3) predicted r (``rotation_projected``).
+    """
+
+    index: np.ndarray
+    score: np.ndarray
+    category_prob: np.ndarray
+    normal: np.ndarray
+    rotation: np.ndarray
+
+    @classmethod
+    def concatenate(cls, parts: list[PointPredictions]) -> PointPredictions:
+        """Rows of several windows, in order."""
+        if not parts:
+            empty = (np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
+            return cls(*empty, np.zeros((0, 3)), np.zeros((0, 3)))
+        return cls(*(np.concatenate([getattr(p, k) for p in parts]) for k in _FIELDS))
+
+    def rows(self, rows: np.ndarray) -> PointPredictions:
+        """A subset of rows."""
+        return PointPredictions(*(getattr(self, k)[rows] for k in _FIELDS))
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def usable(self) -> np.ndarray:
+        """(K,) bool: finite outputs whose n is not degenerate and r not parallel to it."""
+        finite = (
+            np.isfinite(self.score)
+            & np.isfinite(self.category_prob)
+            & np.all(np.isfinite(self.normal), axis=1)
+            & np.all(np.isfinite(self.rotation), axis=1)
+        )
+        n_norm = np.linalg.norm(np.where(finite[:, None], self.normal, 0.0), axis=1)
+        cross = np.linalg.norm(np.cross(self.normal, self.rotation), axis=1)
+        # rotation_projected is zero where the prediction was parallel to the normal
+        return finite & (n_norm > 0.5) & (np.where(finite, cross, 0.0) > 1e-3)
+
+
+_FIELDS = ("index", "score", "category_prob", "normal", "rotation")
+
+
+def rank_candidates(
+    predictions: PointPredictions, rows: np.ndarray, limit: int | None
+) -> PointPredictions:
+    """The usable ``rows`` by decreasing score, one per input point (its best), at most
+    ``limit`` (None: all)."""
+    rows = rows[predictions.usable()[rows]]
+    rows = rows[np.argsort(-predictions.score[rows], kind="stable")]
+    # a cloud smaller than num_points is resampled with repeats: one grasp per input point
+    _, first = np.unique(predictions.index[rows], return_index=True)
+    rows = rows[np.sort(first)][:limit]
+    return predictions.rows(rows)
+
+
+@dataclass(frozen=True, eq=False)
+class BuiltGrasps:
+    """Attributes: grasps (scene frame, by score); rotation_ms: time refining r (0 if off);
+    approach_ms: n, r and eq. 4 (rotation_ms included); selection_ms: the filters, NMS, width."""
+
+    grasps: GraspSet
+    rotation_ms: float
+    approach_ms: float
+    selection_ms: float
+
+
+def build_grasps(
+    candidates: PointPredictions,
+    points_scene: np.ndarray,
+    index: CloudIndex,
+    gripper: GripperSpec,
+    config: PredictorConfig,
+) -> BuiltGrasps:
+    """Grasps for ranked candidates: unit n and r, the cloud's normals, optional r refinement,
+    eq. 4, the depth and collision filters, NMS, the width (stages 4-10).
+
+    Args:
+        candidates: from :func:`rank_candidates`.
+        points_scene: the input cloud (the grasp points are its rows).
+        index: the observed cloud eq. 4, the collisions and the width are measured against.
+        gripper: the gripper.
+        config: the post-processing settings.
+    """
+    t0 = time.perf_counter()
+    n = candidates.normal / np.linalg.norm(candidates.normal, axis=1, keepdims=True)
+    r = orthogonalize_opening(n, candidates.rotation) if len(n) else n.copy()
+    p = points_scene[candidates.index]
+    if config.refine_normals and len(p):
+        tree = index.tree if index.tree is not None else cKDTree(index.points)
+        n_fit, _ = refine_normals(
+            tree, index.points, p, n, config.normal_radius_m, config.normal_max_angle_deg
+        )
+        # keep the network's n where the fitted one is (nearly) parallel to r
+        ok = np.linalg.norm(np.cross(n_fit, r), axis=1) > 1e-3
+        n = np.where(ok[:, None], n_fit, n)
+        r = orthogonalize_opening(n, r)
+    rotation_ms = 0.0
+    if config.refine_rotation and len(p):
+        t_rot = time.perf_counter()
+        refine_cloud = RefineCloud(index.points, config.rotation, config.seed, index.tree)
+        r = refine_openings(
+            refine_cloud,
+            p,
+            n,
+            r,
+            gripper,
+            config.rotation,
+            d_max_m=config.approach.d_max_m,
+            reach_above_m=config.approach.reach_above_m,
+            clearance_m=config.approach.clearance_m,
+        ).opening
+        rotation_ms = 1e3 * (time.perf_counter() - t_rot)
+    d = approach_distance(index, p, n, r, gripper, config.approach)
+    t1 = time.perf_counter()
+    T = grasp_frames(p, n, r, d)
+    keep = _filtered(index, T, p, n, r, d, candidates.score, gripper, config)
+    width = opening_width(index, T[keep], gripper, config.approach.cell_m)
+    grasps = GraspSet(
+        poses=T[keep],
+        points=p[keep],
+        approach=n[keep],
+        opening=r[keep],
+        depth=d[keep],
+        width=width,
+        score=candidates.score[keep],
+        category_prob=candidates.category_prob[keep],
+        frame="scene",
+    )
+    t2 = time.perf_counter()
+    return BuiltGrasps(grasps, rotation_ms, 1e3 * (t1 - t0), 1e3 * (t2 - t1))
+
+
+def _filtered(
+    index: CloudIndex,
+    T: np.ndarray,
+    p: np.ndarray,
+    n: np.ndarray,
+    r: np.ndarray,
+    d: np.ndarray,
+    score: np.ndarray,
+    gripper: GripperSpec,
+    config: PredictorConfig,
+) -> np.ndarray:
+    """Rows that pass the depth and collision filters and NMS, by score, at most max_grasps."""
+    keep = np.arange(len(p))
+    if config.min_depth_m is not None:
+        keep = keep[d >= config.min_depth_m]
+    if config.collision_check and len(keep):
+        hit = collides(index, T[keep], gripper, config.collision_margin_m, config.approach.cell_m)
+        keep = keep[~hit]
+    if config.nms and len(keep):
+        kept = non_maximum_suppression(
+            p[keep], n[keep], r[keep], score[keep], config.nms_distance_m, config.nms_angle_deg
+        )
+        keep = keep[np.sort(kept)]  # back in score order
+    if config.max_grasps is not None:
+        keep = keep[: config.max_grasps]
+    return keep
