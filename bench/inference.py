@@ -32,6 +32,13 @@ rendered scene (boxes and cylinders on the ground, a 1024 x 768 depth camera at 
 |x|, |y| < 0.2 m by cloud_from_depth), subsampled to each size. ``depth_to_cloud`` times
 cloud_from_depth on a 640 x 480 image of the same scene.
 
+``wide_clouds`` (last, pinned to one CPU core, one torch thread): the same scene as a planner
+sees it at three widths, with the shipped checkpoint (``--wide-checkpoint``) so that the number
+of candidates is the model's: the training window (|x|, |y| < 0.1 m, one window: the baseline),
+the 0.4 m depth crop and a 1 m table (the crop plus ground at the cloud's own spacing out to
++-0.5 m). Each is read as ground, objects and network windows (inference/workspace.py); the
+issue's target is a planner call within 0.5 s on one core for the 0.4 m cloud.
+
     python bench/inference.py [--checkpoint CKPT] [--runs 20] [--threads 1 2]
 """
 
@@ -114,6 +121,61 @@ def measure(pipelines: dict[str, tuple], cloud: np.ndarray, runs: int) -> dict[s
     return results
 
 
+def ground_around(cloud: np.ndarray, half_m: float) -> np.ndarray:
+    """The cloud plus ground (z = 0) out to |x|, |y| < half_m at the spacing of its own ground."""
+    from scipy.spatial import cKDTree
+
+    ground = cloud[np.abs(cloud[:, 2]) < 0.002]
+    spacing = float(np.median(cKDTree(ground).query(ground[::20], k=2)[0][:, 1]))
+    g = np.arange(-half_m, half_m, spacing) + spacing / 2
+    X, Y = np.meshgrid(g, g)
+    lo, hi = cloud[:, :2].min(axis=0), cloud[:, :2].max(axis=0)
+    outside = (X < lo[0]) | (X > hi[0]) | (Y < lo[1]) | (Y > hi[1])
+    ring = np.stack([X[outside], Y[outside], np.zeros(int(outside.sum()))], axis=1)
+    return np.concatenate([cloud, ring])
+
+
+def measure_wide(checkpoint: Path, full: np.ndarray, runs: int) -> dict:
+    """Planner calls on the training window, the 0.4 m crop and a 1 m table, on one core."""
+    if not checkpoint.is_file():
+        log.warning("no checkpoint at %s: skipping the wide clouds", checkpoint)
+        return {}
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    torch.set_num_threads(1)
+    predictor = GraspPredictor.from_checkpoint(checkpoint)
+    in_window = np.all(np.abs(full[:, :2]) < 0.1, axis=1)
+    clouds = {
+        "window_0.2m": full[in_window],
+        "crop_0.4m": full,
+        "table_1m": ground_around(full, 0.5),
+    }
+    out: dict = {"checkpoint": str(checkpoint), "cores": 1, "torch_threads": 1}
+    for name, cloud in clouds.items():
+        rows = []
+        for i in range(runs + 2):
+            grasps, timings = predictor.predict_timed(cloud)
+            if i >= 2:
+                rows.append(timings.as_dict())
+        totals = np.array([r["total_ms"] for r in rows])
+        out[name] = {
+            "num_points": int(len(cloud)),
+            "extent_m": float(np.max(cloud[:, :2].max(axis=0) - cloud[:, :2].min(axis=0))),
+            "num_windows": int(rows[0]["num_windows"]),
+            "num_grasps": len(grasps),
+            "below_threshold": bool(grasps.below_threshold),
+            **{k: float(np.median([r[k] for r in rows])) for k in STAGES},
+            "total_p10_ms": float(np.percentile(totals, 10)),
+            "total_p90_ms": float(np.percentile(totals, 90)),
+            "runs": runs,
+        }
+        log.info("wide cloud %s: %s", name, out[name])
+    base = out["window_0.2m"]["total_ms"]
+    out["ratio_to_window"] = {k: out[k]["total_ms"] / base for k in clouds}
+    out["target_crop_0.4m_ms"] = 500.0
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--checkpoint", type=Path, default=None)
@@ -124,6 +186,9 @@ def main() -> None:
     parser.add_argument("--grasp-fraction", type=float, default=0.25)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument(
+        "--wide-checkpoint", type=Path, default=REPO / "models" / "graspnet2_cpu.ckpt"
+    )
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     logging.getLogger("graspnet2").setLevel(logging.WARNING)
@@ -200,6 +265,8 @@ def main() -> None:
         row["category_threshold"] = threshold
         results[str(size)] = row
 
+    wide = measure_wide(args.wide_checkpoint, full, args.runs)
+
     result = {
         "machine": machine_info(load_before),
         "network": {
@@ -220,6 +287,7 @@ def main() -> None:
         "target_total_ms": 100.0,
         "paper_total_ms": 102.0,
         "results": results,
+        "wide_clouds": wide,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
@@ -231,6 +299,13 @@ def main() -> None:
             if isinstance(values, dict) and "runs" in values:
                 cells = "  ".join(f"{values[s]:10.1f}" for s in STAGES)
                 print(f"{size:>7}  {name:<38}  {cells}")
+    for name, values in wide.items():
+        if isinstance(values, dict) and "num_points" in values:
+            print(
+                f"wide cloud {name:<16} {values['num_points']:>8} points, "
+                f"{values['num_windows']} window(s): total {values['total_ms']:.0f} ms "
+                f"(p90 {values['total_p90_ms']:.0f}), {values['num_grasps']} grasps"
+            )
     print(f"written {args.out}")
 
 

@@ -389,12 +389,14 @@ class GraspPredictor:
     ) -> tuple[GraspSet, str, int]:
         """No grasp passed the threshold: the best below it, on points standing on objects."""
         cfg = self.config
-        why = (
-            f"no grasp passed category_threshold = {cfg.category_threshold} ({tried} points "
-            "above it, none left after the depth, collision and duplicate filters)"
+        why = f"no grasp passed category_threshold = {cfg.category_threshold} (" + (
+            f"{tried} points above it, none left after the depth, collision and duplicate filters)"
+            if tried
+            else "no point above it)"
         )
         if not cfg.below_threshold_fallback:
-            return GraspSet.empty(note=why + "; below_threshold_fallback is off"), why, tried
+            note = why + "; below_threshold_fallback is off"
+            return GraspSet.empty(note=note), note, tried
         height = workspace.plane.height(pts[predictions.index])
         on_object = np.flatnonzero(
             (predictions.category_prob <= cfg.category_threshold)

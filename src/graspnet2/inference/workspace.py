@@ -35,6 +35,11 @@ from scipy import ndimage
 
 from graspnet2.inference.errors import CloudError, InferenceConfigError
 
+#: At most this many ground candidates fit the plane (an even stride of them).
+_PLANE_SAMPLE = 40_000
+#: At most this many object points are clustered (an even stride of them).
+_CLUSTER_SAMPLE = 40_000
+
 __all__ = [
     "GroundPlane",
     "Window",
@@ -232,7 +237,10 @@ class Workspace:
 def ground_plane_scene(points: np.ndarray, config: WorkspaceConfig) -> GroundPlane:
     """The ground plane of a scene-frame cloud (module docstring, step 1)."""
     flat = GroundPlane(np.array([0.0, 0.0, 1.0]), 0.0, 0, False)
-    near = points[np.abs(points[:, 2]) < config.ground_search_m]
+    # a plane is well fixed by tens of thousands of points: an even stride of a large cloud
+    # (the ground is most of it) gives as good a fit in a fraction of the time
+    sample = points[:: max(1, len(points) // (2 * _PLANE_SAMPLE))]
+    near = sample[np.abs(sample[:, 2]) < config.ground_search_m]
     if len(near) < config.min_ground_points:
         return flat
     # the densest layer of heights: a histogram of plane_distance_m bins over the search slab
@@ -245,7 +253,7 @@ def ground_plane_scene(points: np.ndarray, config: WorkspaceConfig) -> GroundPla
     normal, offset = np.array([0.0, 0.0, 1.0]), -level
     inliers = near
     for _ in range(2):  # least squares on the inliers of the current plane, twice
-        dist = near @ normal + offset
+        dist = near[:, 0] * normal[0] + near[:, 1] * normal[1] + near[:, 2] * normal[2] + offset
         inliers = near[np.abs(dist) < config.plane_distance_m]
         if len(inliers) < config.min_ground_points:
             return flat
@@ -259,7 +267,12 @@ def ground_plane_scene(points: np.ndarray, config: WorkspaceConfig) -> GroundPla
 def _fit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
     """Least-squares plane (unit normal with z >= 0, offset) through (M, 3) points."""
     centre = points.mean(axis=0)
-    normal = np.linalg.eigh(np.cov((points - centre).T))[1][:, 0]
+    centred = points - centre
+    # the 3 x 3 scatter matrix column by column (a BLAS matmul of tall arrays is slow when
+    # its threads compete on a small machine, see inference/depth_input.py)
+    cols = [centred[:, i] for i in range(3)]
+    scatter = np.array([[float(a @ b) for b in cols] for a in cols])
+    normal = np.linalg.eigh(scatter)[1][:, 0]
     if normal[2] < 0:
         normal = -normal
     return normal, -float(normal @ centre)
@@ -282,12 +295,18 @@ def find_workspace(points: np.ndarray, window_m: float, config: WorkspaceConfig)
     num_objects = int(standing.sum())
     if num_objects < config.min_object_points:
         return Workspace(plane, num_objects, 0, (), False, window_m)
-    extent = points[:, :2].max(axis=0) - points[:, :2].min(axis=0)
+    x, y = points[:, 0], points[:, 1]
+    lo = np.array([x.min(), y.min()])
+    hi = np.array([x.max(), y.max()])
+    extent = hi - lo
     if np.all(extent <= window_m + config.fit_tolerance_m):
-        lo, hi = points[:, :2].min(axis=0), points[:, :2].max(axis=0)
         whole = Window(0.5 * (lo + hi), 0.5 * float(extent.max()))
         return Workspace(plane, num_objects, 1, (whole,), True, window_m)
     objects_xy = points[standing, :2]
+    # clusters and their bounds from an even stride of a large cloud: windows need only where
+    # the objects are (a cluster smaller than the stride may be missed; its points still get
+    # predictions from any window that covers them)
+    objects_xy = objects_xy[:: max(1, len(objects_xy) // _CLUSTER_SAMPLE)]
     clusters = _clusters(objects_xy, config)
     windows: list[Window] = []
     for members in clusters:

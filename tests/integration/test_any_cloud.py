@@ -1,0 +1,166 @@
+"""Grasps from any cloud (docs/inference.md, "The workspace"): the shipped model on clouds wider
+than its 0.2 m training window, off-centre piles, the camera frame and five real captures.
+
+Each wide cloud is the example YCB pile (``examples/ycb_scene_cloud.npy``, cropped to the
+0.2 m tote) with more ground around it at the example's own spacing; its answer is compared
+with the answer for the cropped cloud: at least half as many grasps, the best ones where the
+cropped answer has grasps (on the same objects).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from graspnet2.geometry.camera import CameraIntrinsics, look_at, project, transform_points
+from graspnet2.geometry.grasp_set import GraspSet
+from graspnet2.inference import GraspPredictor
+from graspnet2.inference.io import load_depth, load_intrinsics
+
+REPO = Path(__file__).resolve().parents[2]
+CAPTURES = REPO / "examples" / "real_captures"
+SHARED_CAPTURES = REPO.parent / "shared" / "real_captures"
+CAPTURE_NAMES = ("blue_mug", "cheezit", "green_bowl", "mustard", "red_mug")
+#: The example's ground spacing, metres (its median nearest-neighbour distance).
+SPACING_M = 0.0012
+#: The best wide-cloud grasps lie this close to a grasp of the cropped answer (the objects of
+#: the pile are 50-200 mm; NMS keeps grasps 10 mm apart).
+SAME_PLACE_M = 0.02
+
+
+@pytest.fixture(scope="module")
+def predictor() -> GraspPredictor:
+    ckpt = REPO / "models" / "graspnet2_cpu.ckpt"
+    if not ckpt.is_file():
+        pytest.skip("no shipped checkpoint")
+    return GraspPredictor.from_checkpoint(ckpt)
+
+
+@pytest.fixture(scope="module")
+def pile() -> np.ndarray:
+    return np.load(REPO / "examples" / "ycb_scene_cloud.npy").astype(np.float64)
+
+
+@pytest.fixture(scope="module")
+def cropped(predictor, pile) -> GraspSet:
+    grasps = predictor.predict(pile)
+    assert len(grasps) >= 5 and not grasps.below_threshold
+    return grasps
+
+
+def ground_ring(half_m: float, *centres_xy, inner_m: float = 0.1) -> np.ndarray:
+    """Ground points (z = 0) of the square |x|, |y| < half_m outside the totes (0.2 m squares)
+    around ``centres_xy`` (default: the origin)."""
+    g = np.arange(-half_m, half_m, SPACING_M) + SPACING_M / 2
+    X, Y = np.meshgrid(g, g)
+    outside = np.ones(X.shape, dtype=bool)
+    for cx, cy in centres_xy or ((0.0, 0.0),):
+        outside &= (np.abs(X - cx) > inner_m) | (np.abs(Y - cy) > inner_m)
+    return np.stack([X[outside], Y[outside], np.zeros(int(outside.sum()))], axis=1)
+
+
+def assert_same_answer(wide: GraspSet, cropped: GraspSet, shift=np.zeros(3), best: int = 5):
+    assert not wide.below_threshold, wide.note
+    assert len(wide) >= len(cropped) / 2, (len(wide), len(cropped))
+    distance, _ = cKDTree(cropped.points).query(wide.points[:best] - shift)
+    assert np.all(distance < SAME_PLACE_M), distance
+
+
+@pytest.mark.parametrize("half_m", [0.2, 0.4, 0.5])
+def test_wider_ground_gives_the_cropped_answer(predictor, pile, cropped, half_m) -> None:
+    # +-0.2 and +-0.4 m of ground, and a whole 1 m table: 0 grasps before the workspace windows
+    cloud = np.concatenate([pile, ground_ring(half_m)])
+    wide = predictor.predict(cloud)
+    assert_same_answer(wide, cropped)
+
+
+def test_an_off_centre_pile_in_a_table_cloud(predictor, pile, cropped) -> None:
+    shift = np.array([0.27, -0.18, 0.0])
+    cloud = np.concatenate([pile + shift, ground_ring(0.5, shift[:2])])
+    grasps, timings = predictor.predict_timed(cloud)
+    assert timings.num_windows == 1
+    assert_same_answer(grasps, cropped, shift)
+
+
+def test_two_piles_get_a_window_each(predictor, pile, cropped) -> None:
+    shift = np.array([0.05, 0.45, 0.0])  # a second copy of the pile, 0.45 m away
+    cloud = np.concatenate([pile, pile + shift, ground_ring(0.6, (0, 0), shift[:2])])
+    grasps, timings = predictor.predict_timed(cloud)
+    assert timings.num_windows == 2
+    near = grasps.points[:, 1] < 0.25
+    assert near.sum() >= len(cropped) / 2 and (~near).sum() >= len(cropped) / 2
+
+
+def test_the_same_cloud_seen_by_a_camera(predictor, pile, cropped) -> None:
+    """The +-0.4 m cloud rendered into a tilted depth camera, through predict_depth."""
+    cloud = np.concatenate([pile, ground_ring(0.4)])
+    T_world_cam = look_at(np.array([0.12, -0.35, 0.55]), np.array([0.0, 0.0, 0.02]))
+    intrinsics = CameraIntrinsics(width=640, height=480, fx=420.0, fy=420.0, cx=319.5, cy=239.5)
+    depth = z_buffer(transform_points(np.linalg.inv(T_world_cam), cloud), intrinsics)
+    grasps, scene = predictor.predict_depth(depth, intrinsics)
+    in_world = grasps.transformed(T_world_cam @ scene.T_cam_scene, "world")
+    assert_same_answer(in_world, cropped)
+
+
+def z_buffer(points_cam: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
+    """(H, W) float32 depth of the nearest point in each pixel (0: none), metres."""
+    uv = np.round(project(points_cam, intrinsics)).astype(np.int64)
+    ok = (uv[:, 0] >= 0) & (uv[:, 0] < intrinsics.width)
+    ok &= (uv[:, 1] >= 0) & (uv[:, 1] < intrinsics.height)
+    flat = uv[ok, 1] * intrinsics.width + uv[ok, 0]
+    depth = np.full(intrinsics.width * intrinsics.height, np.inf)
+    np.minimum.at(depth, flat, points_cam[ok, 2])
+    depth[~np.isfinite(depth)] = 0.0
+    return depth.reshape(intrinsics.shape).astype(np.float32)
+
+
+def test_ground_only_is_empty_and_says_why(predictor) -> None:
+    grasps = predictor.predict(ground_ring(0.3, inner_m=0.0))
+    assert len(grasps) == 0
+    assert "nothing stands above the ground plane" in grasps.note
+
+
+def test_no_grasp_above_threshold_gives_the_best_below_it(pile) -> None:
+    strict = GraspPredictor.from_checkpoint(
+        REPO / "models" / "graspnet2_cpu.ckpt", category_threshold=0.999
+    )
+    grasps = strict.predict(np.concatenate([pile, ground_ring(0.4)]))
+    assert len(grasps) > 0 and grasps.below_threshold
+    assert np.all(grasps.category_prob <= 0.999)
+    assert np.all(np.diff(grasps.score) <= 0)  # still ranked
+    assert "category_threshold = 0.999" in grasps.note
+    assert np.all(grasps.points[:, 2] >= 0.01)  # on the objects, not the ground
+
+
+# ----------------------------------------------------------------------------- real captures
+@pytest.mark.parametrize("name", CAPTURE_NAMES)
+def test_real_capture_gives_grasps_on_its_object(predictor, name) -> None:
+    depth = load_depth(CAPTURES / f"{name}_depth.png")
+    grasps, scene = predictor.predict_depth(depth, load_intrinsics(CAPTURES / f"{name}_K.json"))
+    assert len(grasps) >= 1, grasps.note
+    points = scene.points_scene
+    standing = points[(points[:, 2] > 0.01) & (points[:, 2] < 0.5)]
+    # every grasp point is on the object: above the table, and within 5 mm of its points
+    assert np.all(grasps.points[:, 2] > 0.01)
+    distance, _ = cKDTree(standing).query(grasps.points)
+    assert np.all(distance < 0.005)
+    # the fingers stay above the table
+    fingertips = grasps.points - grasps.depth[:, None] * grasps.approach
+    assert np.all(fingertips[:, 2] > -0.005)
+
+
+@pytest.mark.parametrize("name", CAPTURE_NAMES)
+def test_the_repository_copy_matches_the_shared_captures(name) -> None:
+    original = SHARED_CAPTURES / f"{name}_depth.npy"
+    if not original.is_file():
+        pytest.skip(f"{SHARED_CAPTURES} is absent (the repository copy is used alone)")
+    metres = np.load(original)
+    metres = np.where(np.isfinite(metres), metres, 0.0)
+    copy = load_depth(CAPTURES / f"{name}_depth.png").astype(np.float64) * 0.001
+    assert np.max(np.abs(copy - metres)) <= 0.0005 + 1e-6  # float32 metres
+    ours = json.loads((CAPTURES / f"{name}_K.json").read_text())
+    assert ours == json.loads((SHARED_CAPTURES / f"{name}_K.json").read_text())
