@@ -63,10 +63,10 @@ def ground_ring(half_m: float, *centres_xy, inner_m: float = 0.1) -> np.ndarray:
     return np.stack([X[outside], Y[outside], np.zeros(int(outside.sum()))], axis=1)
 
 
-def assert_same_answer(wide: GraspSet, cropped: GraspSet, shift=np.zeros(3), best: int = 5):
+def assert_same_answer(wide: GraspSet, cropped: GraspSet, shift=(0.0, 0.0, 0.0), best: int = 5):
     assert not wide.below_threshold, wide.note
     assert len(wide) >= len(cropped) / 2, (len(wide), len(cropped))
-    distance, _ = cKDTree(cropped.points).query(wide.points[:best] - shift)
+    distance, _ = cKDTree(cropped.points).query(wide.points[:best] - np.asarray(shift))
     assert np.all(distance < SAME_PLACE_M), distance
 
 

@@ -621,3 +621,15 @@ def test_stream_without_webdataset_reads_every_sample_once(dataset: Path, monkey
     plain = _keys(_module(dataset, num_workers=0).train_dataloader())
     assert sorted(plain) == with_wds and len(set(plain)) == len(plain)
     assert plain == _keys(_module(dataset, num_workers=0).train_dataloader())  # seeded
+
+
+def test_a_dataset_rendered_with_another_crop_than_window_m_is_refused(tmp_path) -> None:
+    from graspnet2.data.datamodule import check_training_window
+
+    done = tmp_path / "_done"
+    done.mkdir()
+    (done / "settings.json").write_text('{"generator": {"observe": {"tote_size_m": 0.3}}}')
+    with pytest.raises(DataConfigError, match="window_m=0.3"):
+        check_training_window(tmp_path, 0.2)
+    check_training_window(tmp_path, 0.3)  # the same: accepted
+    check_training_window(tmp_path / "elsewhere", 0.2)  # no settings: not checked

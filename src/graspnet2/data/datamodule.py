@@ -23,6 +23,7 @@ smallest sample count that slot has on any rank, and the number of dropped sampl
 from __future__ import annotations
 
 import functools
+import json
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -164,6 +165,27 @@ class SceneBatch:
         return self._map(lambda t: t.pin_memory(), lambda h: h.pin_memory())
 
 
+def check_training_window(root: Path, window_m: float) -> None:
+    """Refuse a dataset whose camera crop is not ``preprocess.window_m``: the checkpoint records
+    the window, and inference feeds the network windows of that size (inference/workspace.py).
+
+    The crop is ``generator.observe.tote_size_m`` of the dataset's ``_done/settings.json``
+    (datagen's fingerprint); a dataset without it (made elsewhere) is not checked.
+    """
+    path = Path(root) / "_done" / "settings.json"
+    try:
+        settings = json.loads(path.read_text())
+        crop = float(settings["generator"]["observe"]["tote_size_m"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return
+    if abs(crop - float(window_m)) > 1e-9:
+        raise DataConfigError(
+            f"{root} was rendered with a {crop} m crop (camera.observe.tote_size_m) but "
+            f"data.config.preprocess.window_m = {window_m}: set window_m={crop}, so that the "
+            "checkpoint records the window inference must feed the network"
+        )
+
+
 def collate_scenes(
     samples: Sequence[ProcessedSample], neighbourhoods: NeighbourhoodProvider | None = None
 ) -> SceneBatch:
@@ -235,6 +257,8 @@ class SceneDataModule(L.LightningDataModule):
         self._manifest = merge_manifests(
             [load_manifest(r, on_error=self.config.on_error) for r in self.roots]  # type: ignore[arg-type]
         )
+        for root in self.roots:
+            check_training_window(root, self.config.preprocess.window_m)
         m = self._manifest
         log.info(
             "scene dataset %s: %s",
