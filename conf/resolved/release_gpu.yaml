@@ -25,6 +25,7 @@ data:
       jitter_std_m: 0.001
       center: true
       keep_labelled: true
+      window_m: 0.2
 model:
   backbone:
     sa:
