@@ -52,7 +52,7 @@ def _protocol(**changes) -> ClutterProtocol:
 
 
 def _air_grasp() -> GraspSet:
-    """One top-down grasp far outside the tote: always "nothing held"."""
+    """One top-down grasp far outside the tote: always "missed"."""
     return GraspSet.create(
         points=[[0.5, 0.5, 0.1]], approach=[[0, 0, 1]], opening=[[1, 0, 0]], depth=0.02,
         width=0.04, score=[1.0],
@@ -170,7 +170,7 @@ def test_failing_planner_uses_up_max_attempts():
     record = run_round(planner, _pool(), _protocol(), 0, 0, world_config=WORLD)
     assert record.end_reason == END_MAX_ATTEMPTS
     assert planner.calls == 3 and record.num_attempts == 3 and record.successes == 0
-    assert all(a.reason == "nothing held" and a.executed for a in record.attempts)
+    assert all(a.reason == "missed" and a.executed for a in record.attempts)
     assert record.removed == 0 and record.objects == 2
 
 

@@ -9,7 +9,8 @@ simulated judge of the agreement study, inside RAHP.
 
 A failed execution is recorded with the analytic check's nearest outcome: a contact at the
 pre-grasp or during the approach -> ``COLLISION``; nothing between the fingers after the lift
--> ``NO_OBJECT``; an object touched by both fingers but not lifted -> ``NO_FORCE_CLOSURE``.
+-> ``NO_OBJECT`` (a miss); an object touched by both fingers but not lifted, or lost during the
+lift -> ``NO_FORCE_CLOSURE``.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from graspnet2.sim.gripper import (
     COLLISION_AT_PREGRASP,
     COLLISION_DURING_APPROACH,
     NOT_LIFTED,
+    SLIPPED,
     GraspOutcome,
 )
 from graspnet2.sim.trial import SceneTrials, TrialConfig
@@ -35,6 +37,7 @@ _REASONS = {
     COLLISION_AT_PREGRASP: Outcome.COLLISION,
     COLLISION_DURING_APPROACH: Outcome.COLLISION,
     NOT_LIFTED: Outcome.NO_FORCE_CLOSURE,
+    SLIPPED: Outcome.NO_FORCE_CLOSURE,
 }
 
 

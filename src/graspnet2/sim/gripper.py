@@ -11,8 +11,11 @@ A kinematic gripper (``resetBasePositionAndOrientation`` every step) would telep
 and let the solver resolve arbitrary penetrations with arbitrary impulses, so objects in its way
 would be shot out of the pile; a constraint-driven body gives physical contact forces, is
 stopped by what it cannot push, and its contacts are reported by the engine like any other body's.
-The fingers are position controlled with a force limit (``finger_force_n``, the gripper's
-``max_grip_force_n`` unless set), so a grasped object is squeezed with that force, not crushed.
+The fingers close under position control at ``finger_speed_m_s`` (force-limited) until both
+touch, then the leading finger switches to force control and presses with ``finger_force_n``
+(the gripper's ``max_grip_force_n`` unless set): the held squeeze is that force, as with a real
+gripper's grasp command, whatever the closing speed. The pads' contacts are compliant
+(``pad_contact_stiffness_n_m``). ``bench/sim_calibration.py`` measures it all.
 
 All lengths are metres, times seconds, forces newtons.
 """
@@ -32,152 +35,57 @@ from pybullet_utils.bullet_client import BulletClient
 from scipy.spatial.transform import Rotation
 
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.sim.errors import SimConfigError
+from graspnet2.sim.gripper_config import (
+    COLLISION_AT_PREGRASP,
+    COLLISION_DURING_APPROACH,
+    MISSED,
+    NOT_LIFTED,
+    NOTHING_HELD,
+    SLIPPED,
+    SUCCESS,
+    GraspOutcome,
+    SimGripperConfig,
+)
+
+__all__ = [
+    "COLLISION_AT_PREGRASP",
+    "COLLISION_DURING_APPROACH",
+    "MISSED",
+    "NOTHING_HELD",
+    "NOT_LIFTED",
+    "SLIPPED",
+    "SUCCESS",
+    "GraspOutcome",
+    "SimGripper",
+    "SimGripperConfig",
+]
 
 log = logging.getLogger(__name__)
 
-#: Outcome reasons of :meth:`SimGripper.execute_grasp`.
-SUCCESS = "success"
-COLLISION_AT_PREGRASP = "collision at pre-grasp"
-COLLISION_DURING_APPROACH = "collision during approach"
-NOTHING_HELD = "nothing held"
-NOT_LIFTED = "object not lifted"
-
-#: The follower finger's force limit, as a multiple of the leader's.
-_FOLLOWER_FORCE_FACTOR = 1.5
+#: A finger contact is on its pad when the normal is within 60 deg of the closing axis.
+_PAD_NORMAL_COS = 0.5
+#: The gear constraint's force limit, as a multiple of the grip force (it carries the neg
+#: finger's share of closing and corrects asymmetries; it never needs to hold the squeeze).
+_GEAR_FORCE_FACTOR = 3.0
 #: Where the gripper waits between grasps: far from the tote, in the air (it is never rendered).
 _PARK_POSITION_M = (2.0, 2.0, 1.0)
-
-
-@dataclass(frozen=True)
-class SimGripperConfig:
-    """How the simulated gripper executes a grasp (metres, seconds, newtons).
-
-    Attributes:
-        finger_force_n: closing force limit of each finger; None uses the gripper spec's
-            ``max_grip_force_n``.
-        pregrasp_distance_m: the pre-grasp pose is the grasp pose moved back this far along the
-            grasp z axis (against the approach direction).
-        approach_speed_m_s: speed of the linear approach from the pre-grasp to the grasp pose.
-        lift_m: the grasp is lifted this far along world +z.
-        lift_speed_m_s: speed of the lift.
-        finger_speed_m_s: largest closing speed of each finger. Faster fingers hit an object
-            hard enough to sink into it (40 N at 0.1 m/s: 7 mm into a 40 mm box at 240 Hz,
-            which then squeezed it out sideways); at 0.04 m/s the gap on a 40 mm box is 39.8 mm.
-        close_max_steps: at most this many steps of closing (the fingers stop earlier when they
-            no longer move).
-        hold_steps: steps at the top of the lift before the held object is checked.
-        min_lift_fraction: an object counts as held when it touches both fingers and its centre
-            of mass rose by at least this fraction of ``lift_m``.
-        contact_tolerance_m: surfaces closer than this count as touching.
-        abort_on_approach_contact: a contact during the approach fails the grasp
-            (``"collision during approach"``); when False (default, VGN's ``allow_contact``) the
-            approach stops at the contact, which is recorded, and the gripper closes there.
-        constraint_max_force_n: force of the constraint that drives the palm.
-        finger_lateral_friction: Coulomb friction coefficient of the finger pads (pybullet
-            multiplies it by the object's coefficient).
-        timestep_s: the physics step the world runs at (to convert speeds to per-step moves).
-    """
-
-    finger_force_n: float | None = None
-    pregrasp_distance_m: float = 0.07
-    approach_speed_m_s: float = 0.1
-    lift_m: float = 0.1
-    lift_speed_m_s: float = 0.1
-    finger_speed_m_s: float = 0.04
-    close_max_steps: int = 300
-    hold_steps: int = 24
-    min_lift_fraction: float = 0.5
-    contact_tolerance_m: float = 0.001
-    abort_on_approach_contact: bool = False
-    constraint_max_force_n: float = 300.0
-    finger_lateral_friction: float = 1.0
-    timestep_s: float = 1.0 / 240.0
-
-    def __post_init__(self) -> None:
-        positive = (
-            "pregrasp_distance_m",
-            "approach_speed_m_s",
-            "lift_m",
-            "lift_speed_m_s",
-            "finger_speed_m_s",
-            "constraint_max_force_n",
-            "timestep_s",
-        )
-        for name in positive:
-            value = float(getattr(self, name))
-            if not (math.isfinite(value) and value > 0):
-                raise SimConfigError(f"gripper {name} must be a finite value > 0, got {value}")
-            object.__setattr__(self, name, value)
-        if self.finger_force_n is not None:
-            force = float(self.finger_force_n)
-            if not (math.isfinite(force) and force > 0):
-                raise SimConfigError(f"gripper finger_force_n must be > 0 N, got {force}")
-            object.__setattr__(self, "finger_force_n", force)
-        for name in ("close_max_steps", "hold_steps"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not float(value).is_integer() or value < 0:
-                raise SimConfigError(f"gripper {name} must be an integer >= 0, got {value!r}")
-            object.__setattr__(self, name, int(value))
-        if not 0.0 < float(self.min_lift_fraction) <= 1.0:
-            raise SimConfigError(
-                f"gripper min_lift_fraction must be in (0, 1], got {self.min_lift_fraction}"
-            )
-        for name in ("contact_tolerance_m", "finger_lateral_friction"):
-            value = float(getattr(self, name))
-            if not (math.isfinite(value) and value >= 0):
-                raise SimConfigError(f"gripper {name} must be finite and >= 0, got {value}")
-            object.__setattr__(self, name, value)
-        if self.timestep_s > 0.05:
-            raise SimConfigError(f"timestep_s {self.timestep_s} s is too coarse (use <= 0.05 s)")
-
-
-@dataclass(frozen=True)
-class GraspOutcome:
-    """What one executed grasp did.
-
-    Attributes:
-        success: an object was held after the lift.
-        reason: :data:`SUCCESS`, :data:`COLLISION_AT_PREGRASP`, :data:`COLLISION_DURING_APPROACH`,
-            :data:`NOTHING_HELD` or :data:`NOT_LIFTED`.
-        held_body: pybullet body id of the held object (None unless ``success``).
-        held_object: index of the held object in the caller's object list (filled in by the
-            world that knows the mapping, e.g. ``ClutterWorld``; None otherwise).
-        pregrasp_contacts: body ids touching the gripper at the pre-grasp pose.
-        approach_contacts: body ids the gripper touched during the approach (it stopped there).
-        approach_fraction: how much of the approach was travelled, in [0, 1].
-        finger_gap_m: distance between the inner finger faces at the end of the lift.
-        steps: physics steps simulated.
-    """
-
-    success: bool
-    reason: str
-    held_body: int | None = None
-    held_object: int | None = None
-    pregrasp_contacts: tuple[int, ...] = ()
-    approach_contacts: tuple[int, ...] = ()
-    approach_fraction: float = 0.0
-    finger_gap_m: float = float("nan")
-    steps: int = 0
-
-    def to_dict(self) -> dict:
-        return {
-            "success": self.success,
-            "reason": self.reason,
-            "held_body": self.held_body,
-            "held_object": self.held_object,
-            "pregrasp_contacts": list(self.pregrasp_contacts),
-            "approach_contacts": list(self.approach_contacts),
-            "approach_fraction": self.approach_fraction,
-            "finger_gap_m": self.finger_gap_m,
-            "steps": self.steps,
-        }
 
 
 @dataclass
 class _Motion:
     steps: int = 0
     contacts: set[int] = field(default_factory=set)
+
+
+@dataclass
+class _Measurement:
+    """What ``execute_grasp(measure=True)`` samples at every step of closing, lift and hold."""
+
+    objects: set[int] | None = None
+    deepest_m: float = 0.0
+    held_forces: list[tuple[float, float]] = field(default_factory=list)
+    holding: bool = False
+    body: int | None = None
 
 
 class SimGripper:
@@ -221,6 +129,40 @@ class SimGripper:
             client.changeDynamics(
                 self.body, link, lateralFriction=self.config.finger_lateral_friction
             )
+        for link in self.fingers:
+            # Bullet's friction anchors keep a contact's friction point fixed on both bodies
+            # between steps: without them a 500 g sphere slid out of 40 N pads at the finer
+            # steps a 5 g object needs (0 of 6 held at 8 substeps, all with anchors)
+            client.changeDynamics(self.body, link, frictionAnchor=1)
+        if self.config.pad_contact_stiffness_n_m is not None:
+            for link in self.fingers:
+                client.changeDynamics(
+                    self.body,
+                    link,
+                    contactStiffness=self.config.pad_contact_stiffness_n_m,
+                    contactDamping=self.config.pad_contact_damping_n_s_m,
+                )
+        self._squeeze_n: float | None = None
+        self._ramp = 0.0
+        self._substeps = 1
+        self._measurement: _Measurement | None = None
+        # the fingers' linkage: q_neg = q_pos (Bullet's gear: q_a + ratio q_b = 0), its motor off
+        self.gear = client.createConstraint(
+            self.body,
+            self.fingers[0],
+            self.body,
+            self.fingers[1],
+            pybullet.JOINT_GEAR,
+            [1, 0, 0],
+            [0, 0, 0],
+            [0, 0, 0],
+        )
+        client.changeConstraint(
+            self.gear, gearRatio=-1.0, maxForce=_GEAR_FORCE_FACTOR * self.force_n
+        )
+        client.setJointMotorControl2(
+            self.body, self.fingers[1], pybullet.VELOCITY_CONTROL, force=0.0
+        )
         # pybullet poses a base by its inertial frame: keep the grasp -> inertial offset.
         info = client.getDynamicsInfo(self.body, -1)
         self.T_grasp_com = _pose_matrix(np.array(info[3]), Rotation.from_quat(info[4]).as_matrix())
@@ -278,10 +220,19 @@ class SimGripper:
                 out.add(other)
         return out
 
-    def _finger_contacts(self, finger: int) -> set[int]:
+    def _finger_contacts(self, finger: int, pads_only: bool = False) -> set[int]:
+        """Bodies touching a finger; ``pads_only``: on its inner pad (the contact normal
+        within 60 deg of the closing axis), not its tip or back."""
         tol = self.config.contact_tolerance_m
         points = self.client.getContactPoints(bodyA=self.body, linkIndexA=finger)
-        return {p[2] for p in points if p[8] <= tol and p[2] != self.body}
+        axis = self.T_world_grasp()[:3, 0] if pads_only else None
+        return {
+            p[2]
+            for p in points
+            if p[8] <= tol
+            and p[2] != self.body
+            and (axis is None or abs(float(np.dot(p[7], axis))) >= _PAD_NORMAL_COS)
+        }
 
     def _contacts(self) -> set[int]:
         tol = self.config.contact_tolerance_m
@@ -300,16 +251,19 @@ class SimGripper:
         )
 
     def _drive_fingers(self, target: float) -> None:
-        """Drive the "pos" finger to ``target`` with the force limit; the "neg" finger follows.
+        """Drive the "pos" finger to ``target`` at ``finger_speed_m_s`` with the force limit;
+        the gear constraint (:meth:`__init__`) moves the "neg" finger alike.
 
         A real parallel gripper's linkage keeps the fingers centred. Two independent
         force-limited fingers fight over an object instead, and the sequential solver lets one
-        win and push the object sideways (seen: 12 mm off-centre at 40 N; a JOINT_GEAR
-        constraint, VGN's fix, drifted the same way). So the neg finger is a stiff follower of
-        the pos finger's position (updated every step by :meth:`_step`): the motion is
-        symmetric and the squeeze is limited by the pos finger's force.
+        win and push the object sideways (seen: 12 mm off-centre at 40 N). A position servo of
+        the neg finger on the pos finger's position, used before, kept them together while
+        both were position-controlled but oscillated against a force-controlled pos finger on
+        light objects (a 5 g box was squeezed out); the gear is one constraint the solver
+        solves with the contacts.
         """
         self._finger_target = float(target)
+        self._squeeze_n = None
         self.client.setJointMotorControl2(
             self.body,
             self.fingers[0],
@@ -318,23 +272,52 @@ class SimGripper:
             force=self.force_n,
             maxVelocity=self.config.finger_speed_m_s,
         )
-        self._follow()
-
-    def _follow(self) -> None:
-        q_pos = self.client.getJointState(self.body, self.fingers[0])[0]
-        self.client.setJointMotorControl2(
-            self.body,
-            self.fingers[1],
-            pybullet.POSITION_CONTROL,
-            targetPosition=q_pos,
-            force=_FOLLOWER_FORCE_FACTOR * self.force_n,
-            positionGain=1.0,
-            maxVelocity=10.0 * self.config.finger_speed_m_s,
-        )
 
     def _step(self) -> None:
-        self._follow()
-        self.client.stepSimulation()
+        """One physics step of ``timestep_s``: ``_substeps`` world steps (see :attr:`substeps`)."""
+        if self._squeeze_n is not None:
+            self._ramp = min(1.0, self._ramp + 1.0 / max(1, self.config.squeeze_ramp_steps))
+        for _ in range(self._substeps):
+            if self._squeeze_n is not None:  # a joint force lasts one world step: apply again
+                for finger in self.fingers:
+                    self.client.setJointMotorControl2(
+                        self.body,
+                        finger,
+                        pybullet.TORQUE_CONTROL,
+                        force=self._ramp * self._squeeze_n,
+                    )
+            self.client.stepSimulation()
+        if self._measurement is not None:
+            self._sample(self._measurement)
+
+    def _sample(self, m: _Measurement) -> None:
+        points = self.client.getContactPoints(bodyA=self.body)
+        fingers = set(self.fingers)
+        objects = m.objects
+        depths = [
+            -p[8]
+            for p in points
+            if p[3] in fingers and p[2] != self.body and (objects is None or p[2] in objects)
+        ]
+        m.deepest_m = max([m.deepest_m, *depths])
+        if m.holding and m.body is not None:
+            force = [
+                sum(p[9] for p in points if p[3] == f and p[2] == m.body) for f in self.fingers
+            ]
+            m.held_forces.append((force[0], force[1]))
+
+    def _squeeze(self) -> None:
+        """From position to force control: each finger presses with the set force (the gear
+        keeps them symmetric), so the squeeze no longer depends on how the
+        position motor's velocity target meets the contact's stiffness (measured: 2.2 N at
+        0.01 m/s and 22.6 N at 0.1 m/s whatever the set force)."""
+        self.client.setJointMotorControl2(  # its motor off: the joint forces alone act
+            self.body, self.fingers[0], pybullet.VELOCITY_CONTROL, force=0.0
+        )
+        # ramped up over squeeze_ramp_steps, as a gripper's force controller does: a step to
+        # the full force drove a 5 g object through the pads
+        self._squeeze_n = float(self.force_n)
+        self._ramp = 0.0
 
     def _move_linear(
         self, T_start: np.ndarray, T_goal: np.ndarray, speed: float, stop_on_contact: bool
@@ -363,11 +346,15 @@ class SimGripper:
         return motion, 1.0
 
     def _close(self) -> int:
-        """Close the fingers until they stop (or ``close_max_steps``); returns the steps."""
+        """Close the fingers at ``finger_speed_m_s`` until both touch something (or they stop,
+        or ``close_max_steps``), then squeeze with the set force for ``squeeze_steps``;
+        returns the steps."""
         self._drive_fingers(self.travel_m)
         still, steps, last = 0, 0, self.finger_positions()
         for steps in range(1, self.config.close_max_steps + 1):  # noqa: B007
             self._step()
+            if self._finger_contacts(self.fingers[0]) and self._finger_contacts(self.fingers[1]):
+                break
             if steps % 4:
                 continue
             now = self.finger_positions()
@@ -376,11 +363,23 @@ class SimGripper:
             still = still + 1 if moved < 1e-5 else 0
             if still >= 3:
                 break
-        return steps
+        self._squeeze()
+        for _ in range(self.config.squeeze_steps):
+            self._step()
+        return steps + self.config.squeeze_steps
+
+    def _between_fingers(self, candidates: set[int] | None, pads_only: bool = False) -> set[int]:
+        both = self._finger_contacts(self.fingers[0], pads_only) & self._finger_contacts(
+            self.fingers[1], pads_only
+        )
+        return both if candidates is None else both & candidates
 
     # ----------------------------------------------------------------- the grasp
     def execute_grasp(
-        self, T_world_grasp: np.ndarray, object_bodies: Collection[int] | None = None
+        self,
+        T_world_grasp: np.ndarray,
+        object_bodies: Collection[int] | None = None,
+        measure: bool = False,
     ) -> GraspOutcome:
         """Pre-grasp, approach, close, lift and check whether an object is held.
 
@@ -388,6 +387,8 @@ class SimGripper:
             T_world_grasp: (4, 4) grasp pose (fingertip midpoint, x = opening, z = approach).
             object_bodies: the bodies that count as graspable objects; None: every body other
                 than the gripper touching both fingers counts.
+            measure: also measure the held squeeze and the fingers' deepest penetration
+                (``GraspOutcome.squeeze_n``, ``penetration_m``; a contact query per step).
 
         Returns:
             The outcome. The gripper is left where the grasp ended (call :meth:`park` or
@@ -416,19 +417,30 @@ class SimGripper:
                 finger_gap_m=self.finger_gap_m(),
                 steps=steps,
             )
-        steps += self._close()
-        T_now = self.T_world_grasp()
-        T_lift = T_now.copy()
-        T_lift[2, 3] += cfg.lift_m
-        lift, _ = self._move_linear(T_now, T_lift, cfg.lift_speed_m_s, False)
-        steps += lift.steps
-        for _ in range(cfg.hold_steps):
-            self._step()
-        steps += cfg.hold_steps
+        measurement = self._measurement = _Measurement(candidates) if measure else None
+        # finer world steps from closing to the end of the hold (Bullet's own substeps would
+        # apply a joint force in the first of them only)
+        c.setPhysicsEngineParameter(fixedTimeStep=cfg.timestep_s / cfg.substeps)
+        self._substeps = cfg.substeps
+        try:
+            steps += self._close()
+            grasped = self._between_fingers(candidates, pads_only=True)
+            T_now = self.T_world_grasp()
+            T_lift = T_now.copy()
+            T_lift[2, 3] += cfg.lift_m
+            lift, _ = self._move_linear(T_now, T_lift, cfg.lift_speed_m_s, False)
+            steps += lift.steps
+            if measurement is not None:
+                measurement.holding, measurement.body = True, min(grasped, default=None)
+            for _ in range(cfg.hold_steps):
+                self._step()
+            steps += cfg.hold_steps
+        finally:
+            self._measurement = None
+            c.setPhysicsEngineParameter(fixedTimeStep=cfg.timestep_s)
+            self._substeps = 1
 
-        both = self._finger_contacts(self.fingers[0]) & self._finger_contacts(self.fingers[1])
-        if candidates is not None:
-            both &= candidates
+        both = self._between_fingers(candidates)
         rises = {
             b: c.getBasePositionAndOrientation(b)[0][2] - z_before.get(b, math.inf) for b in both
         }
@@ -438,11 +450,22 @@ class SimGripper:
             "approach_fraction": fraction,
             "finger_gap_m": self.finger_gap_m(),
             "steps": steps,
+            "grasped_body": min(grasped) if grasped else None,
+            **_measured(measurement),
         }
         if raised:
             held = max(raised, key=lambda b: rises[b])
             return GraspOutcome(True, SUCCESS, held_body=int(held), **common)
-        return GraspOutcome(False, NOT_LIFTED if both else NOTHING_HELD, **common)
+        reason = NOT_LIFTED if both else SLIPPED if grasped else MISSED
+        return GraspOutcome(False, reason, **common)
+
+
+def _measured(m: _Measurement | None) -> dict[str, float]:
+    if m is None:
+        return {}
+    forces = np.array(m.held_forces).reshape(-1, 2)
+    squeeze = float(forces.mean(axis=0).min()) if len(forces) else float("nan")
+    return {"squeeze_n": squeeze, "penetration_m": float(m.deepest_m)}
 
 
 def _ids(bodies: Collection[int]) -> tuple[int, ...]:

@@ -1,0 +1,196 @@
+"""The simulated gripper's settings and what one executed grasp did (``sim/gripper.py``).
+
+All lengths are metres, times seconds, forces newtons.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from graspnet2.sim.errors import SimConfigError
+
+#: Outcome reasons of :meth:`SimGripper.execute_grasp`.
+SUCCESS = "success"
+COLLISION_AT_PREGRASP = "collision at pre-grasp"
+COLLISION_DURING_APPROACH = "collision during approach"
+#: No object was between both fingers when they had closed (the grasp closed beside or above it).
+MISSED = "missed"
+#: An object was between both fingers when they had closed, and none after the lift.
+SLIPPED = "slipped during the lift"
+#: An object is still between both fingers after the lift but did not rise with them.
+NOT_LIFTED = "object not lifted"
+#: The former name of :data:`MISSED` (before the outcome told a miss from a slip).
+NOTHING_HELD = MISSED
+
+
+@dataclass(frozen=True)
+class SimGripperConfig:
+    """How the simulated gripper executes a grasp (metres, seconds, newtons).
+
+    Attributes:
+        finger_force_n: closing force limit of each finger; None uses the gripper spec's
+            ``max_grip_force_n``.
+        pregrasp_distance_m: the pre-grasp pose is the grasp pose moved back this far along the
+            grasp z axis (against the approach direction).
+        approach_speed_m_s: speed of the linear approach from the pre-grasp to the grasp pose.
+        lift_m: the grasp is lifted this far along world +z.
+        lift_speed_m_s: speed of the lift.
+        finger_speed_m_s: largest closing speed of each finger. Faster fingers hit an object
+            hard enough to sink into it (40 N at 0.1 m/s: 7 mm into a 40 mm box at 240 Hz,
+            which then squeezed it out sideways); at 0.04 m/s the gap on a 40 mm box is 39.8 mm.
+        close_max_steps: at most this many steps of closing (the fingers stop earlier when they
+            no longer move).
+        hold_steps: steps at the top of the lift before the held object is checked.
+        min_lift_fraction: an object counts as held when it touches both fingers and its centre
+            of mass rose by at least this fraction of ``lift_m``.
+        contact_tolerance_m: surfaces closer than this count as touching.
+        abort_on_approach_contact: a contact during the approach fails the grasp
+            (``"collision during approach"``); when False (default, VGN's ``allow_contact``) the
+            approach stops at the contact, which is recorded, and the gripper closes there.
+        constraint_max_force_n: force of the constraint that drives the palm.
+        finger_lateral_friction: Coulomb friction coefficient of the finger pads (pybullet
+            multiplies it by the object's coefficient).
+        timestep_s: the physics step the world runs at (to convert speeds to per-step moves).
+        squeeze_steps: steps of force control after both fingers touch, before the lift:
+            the fingers press with ``finger_force_n`` each (a real gripper's grasp command:
+            move at a speed until contact, then hold a force), so the held squeeze is the set
+            force at any closing speed (docs/simulation.md, "The simulated gripper").
+        pad_contact_stiffness_n_m: stiffness of the finger pads' contacts (Bullet's
+            ``contactStiffness``): compliant rubber-like pads, which also keep the solver from
+            driving a light object into the fingers; None: Bullet's rigid contacts.
+        pad_contact_damping_n_s_m: damping of those contacts (``contactDamping``).
+        substeps: world steps of ``timestep_s / substeps`` per physics step from closing to
+            the end of the hold (``timestep_s`` elsewhere): a 5 g object squeezed at 40 N
+            needs them. On 48 noisy grasps of 5 g boxes, cylinders and spheres: at 240 Hz
+            alone 14 were pushed out of the pads; with 4 substeps none, but the pads sank up
+            to 2.1 mm; with 6, 0.54 mm; with 8, 0.30 mm (a trial then costs 0.6 s instead of
+            0.14 s). Substeps only while closing, not during the lift, let 1-7 of 48 slip.
+    """
+
+    finger_force_n: float | None = None
+    pregrasp_distance_m: float = 0.07
+    approach_speed_m_s: float = 0.1
+    lift_m: float = 0.1
+    lift_speed_m_s: float = 0.1
+    finger_speed_m_s: float = 0.04
+    close_max_steps: int = 300
+    hold_steps: int = 24
+    min_lift_fraction: float = 0.5
+    contact_tolerance_m: float = 0.001
+    abort_on_approach_contact: bool = False
+    constraint_max_force_n: float = 300.0
+    finger_lateral_friction: float = 1.0
+    timestep_s: float = 1.0 / 240.0
+    squeeze_steps: int = 60
+    squeeze_ramp_steps: int = 30
+    substeps: int = 8
+    pad_contact_stiffness_n_m: float | None = 3.0e5
+    pad_contact_damping_n_s_m: float = 300.0
+
+    def __post_init__(self) -> None:
+        positive = (
+            "pregrasp_distance_m",
+            "approach_speed_m_s",
+            "lift_m",
+            "lift_speed_m_s",
+            "finger_speed_m_s",
+            "constraint_max_force_n",
+            "timestep_s",
+        )
+        for name in positive:
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and value > 0):
+                raise SimConfigError(f"gripper {name} must be a finite value > 0, got {value}")
+            object.__setattr__(self, name, value)
+        if self.finger_force_n is not None:
+            force = float(self.finger_force_n)
+            if not (math.isfinite(force) and force > 0):
+                raise SimConfigError(f"gripper finger_force_n must be > 0 N, got {force}")
+            object.__setattr__(self, "finger_force_n", force)
+        if self.pad_contact_stiffness_n_m is not None:
+            stiffness = float(self.pad_contact_stiffness_n_m)
+            if not (math.isfinite(stiffness) and stiffness > 0):
+                raise SimConfigError(
+                    f"gripper pad_contact_stiffness_n_m must be > 0 or None, got {stiffness}"
+                )
+            object.__setattr__(self, "pad_contact_stiffness_n_m", stiffness)
+        damping = float(self.pad_contact_damping_n_s_m)
+        if not (math.isfinite(damping) and damping >= 0):
+            raise SimConfigError(f"gripper pad_contact_damping_n_s_m must be >= 0, got {damping}")
+        object.__setattr__(self, "pad_contact_damping_n_s_m", damping)
+        for name in ("close_max_steps", "hold_steps", "squeeze_steps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not float(value).is_integer() or value < 0:
+                raise SimConfigError(f"gripper {name} must be an integer >= 0, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        for name in ("squeeze_ramp_steps", "substeps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not float(value).is_integer() or value < 1:
+                raise SimConfigError(f"gripper {name} must be an integer >= 1, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        if not 0.0 < float(self.min_lift_fraction) <= 1.0:
+            raise SimConfigError(
+                f"gripper min_lift_fraction must be in (0, 1], got {self.min_lift_fraction}"
+            )
+        for name in ("contact_tolerance_m", "finger_lateral_friction"):
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and value >= 0):
+                raise SimConfigError(f"gripper {name} must be finite and >= 0, got {value}")
+            object.__setattr__(self, name, value)
+        if self.timestep_s > 0.05:
+            raise SimConfigError(f"timestep_s {self.timestep_s} s is too coarse (use <= 0.05 s)")
+
+
+@dataclass(frozen=True)
+class GraspOutcome:
+    """What one executed grasp did.
+
+    Attributes:
+        success: an object was held after the lift.
+        reason: :data:`SUCCESS`, :data:`COLLISION_AT_PREGRASP`, :data:`COLLISION_DURING_APPROACH`,
+            :data:`MISSED`, :data:`SLIPPED` or :data:`NOT_LIFTED`.
+        held_body: pybullet body id of the held object (None unless ``success``).
+        held_object: index of the held object in the caller's object list (filled in by the
+            world that knows the mapping, e.g. ``ClutterWorld``; None otherwise).
+        pregrasp_contacts: body ids touching the gripper at the pre-grasp pose.
+        approach_contacts: body ids the gripper touched during the approach (it stopped there).
+        approach_fraction: how much of the approach was travelled, in [0, 1].
+        finger_gap_m: distance between the inner finger faces at the end of the lift.
+        steps: physics steps simulated.
+        grasped_body: the object between both fingers when they had closed (None: a miss).
+        squeeze_n: with ``measure=True``: the mean normal force between each finger and the
+            grasped object over the hold at the top of the lift (the smaller finger's), N;
+            NaN when not measured or nothing was grasped.
+        penetration_m: with ``measure=True``: the deepest any finger sank into any object
+            from the start of closing to the end of the hold (>= 0), metres; NaN otherwise.
+    """
+
+    success: bool
+    reason: str
+    held_body: int | None = None
+    held_object: int | None = None
+    pregrasp_contacts: tuple[int, ...] = ()
+    approach_contacts: tuple[int, ...] = ()
+    approach_fraction: float = 0.0
+    finger_gap_m: float = float("nan")
+    steps: int = 0
+    grasped_body: int | None = None
+    squeeze_n: float = float("nan")
+    penetration_m: float = float("nan")
+
+    def to_dict(self) -> dict:
+        return {
+            "success": self.success,
+            "reason": self.reason,
+            "held_body": self.held_body,
+            "held_object": self.held_object,
+            "pregrasp_contacts": list(self.pregrasp_contacts),
+            "approach_contacts": list(self.approach_contacts),
+            "approach_fraction": self.approach_fraction,
+            "finger_gap_m": self.finger_gap_m,
+            "steps": self.steps,
+            "grasped_body": self.grasped_body,
+            "squeeze_n": self.squeeze_n,
+            "penetration_m": self.penetration_m,
+        }
