@@ -43,7 +43,9 @@ from graspnet2.sim.calibration import (
     bad_grasp,
     good_grasp,
     run_trial,
+    side_grasp_height,
 )
+from graspnet2.sim.errors import SimConfigError
 
 REPO = Path(__file__).resolve().parents[1]
 OUT = REPO / "outputs" / "bench" / "sim_calibration.json"
@@ -62,10 +64,11 @@ def gripper_spec(name: str) -> GripperSpec:
     return GripperSpec(**{k: v for k, v in values.items() if not k.startswith("_")})
 
 
-def directions(obj: CalibrationObject, spec: GripperSpec) -> tuple[str, ...]:
+def directions(obj: CalibrationObject, spec: GripperSpec, config: CalibrationConfig) -> tuple:
     """Side grasps where the palm clears the ground and a sphere is held below 17 deg."""
-    height = max(obj.height_m / 2, spec.palm_width_m / 2 + 0.005)
-    if obj.shape == "sphere" and height - obj.height_m / 2 > 0.3 * obj.height_m / 2:
+    try:
+        side_grasp_height(obj, spec, config)
+    except SimConfigError:
         return ("top",)
     return ("top", "side")
 
@@ -81,8 +84,9 @@ def trials(repeats: int, seed: int) -> list[tuple[str, CalibrationObject, object
         for shape, width, mass in itertools.product(SHAPES, widths, MASSES_KG):
             obj = CalibrationObject(shape, width, mass)
             for _ in range(repeats):
-                for direction in directions(obj, spec):
-                    out.append((name, obj, good_grasp(obj, direction, rng, config), next(speed)))
+                for direction in directions(obj, spec, config):
+                    grasp = good_grasp(obj, direction, rng, config, spec)
+                    out.append((name, obj, grasp, next(speed)))
                 kinds = ["bad_beside"]
                 kinds += ["bad_friction_cone"] if shape == "sphere" else []
                 kinds += ["bad_heavy"] if mass >= 0.2 else []

@@ -121,7 +121,7 @@ def test_database_round_trip_and_atomic_write(tmp_path: Path, slab_db: GraspData
     assert path.name == "slab.grasps.npz"
     assert [p.name for p in tmp_path.iterdir()] == ["slab.grasps.npz"]  # no temporary leftovers
     loaded = GraspDatabase.load(path)
-    assert loaded.meta["version"] == 1 and loaded.meta["labelling"]["num_points"] == 60
+    assert loaded.meta["version"] == 2 and loaded.meta["labelling"]["num_points"] == 60
     for key in ("major_points", "major_q_c", "supp_offsets", "supp_score", "neg_normals"):
         assert np.array_equal(getattr(loaded, key), getattr(slab_db, key))
     grasps, q_c = loaded.supplementary(0)
@@ -167,8 +167,8 @@ def test_staged_quality_search_equals_the_full_search(rule, make) -> None:
     assert staged.num_major > 10 and staged.supp_offsets[-1] > 0
     for name in GraspDatabase.__dataclass_fields__:
         a, b = getattr(staged, name), getattr(full, name)
-        if isinstance(a, np.ndarray):
-            assert np.array_equal(a, b), name
+        if isinstance(a, np.ndarray):  # the rotation sets are NaN where a rotation fails
+            assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), name
     t_staged, t_full = staged.meta["timings_s"], full.meta["timings_s"]
     assert staged.meta["counts"] == full.meta["counts"]
     # the point of it: fewer soft-finger hulls for the same answer
@@ -178,8 +178,8 @@ def test_staged_quality_search_equals_the_full_search(rule, make) -> None:
 def _assert_same_database(staged: GraspDatabase, full: GraspDatabase) -> None:
     for name in GraspDatabase.__dataclass_fields__:
         a, b = getattr(staged, name), getattr(full, name)
-        if isinstance(a, np.ndarray):
-            assert np.array_equal(a, b), name
+        if isinstance(a, np.ndarray):  # the rotation sets are NaN where a rotation fails
+            assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), name
     assert staged.meta["counts"] == full.meta["counts"]
 
 

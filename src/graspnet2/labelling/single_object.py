@@ -21,12 +21,13 @@ import trimesh
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.labelling.contacts import ContactConfig
-from graspnet2.labelling.database import GraspDatabase
+from graspnet2.labelling.database import GraspDatabase, rotation_rows
 from graspnet2.labelling.scoring import (
     PlanningTimings,
     QualitySearch,
     Scoring,
     fill_soft,
+    score_all,
     score_rotations,
     score_supplementary,
 )
@@ -103,6 +104,8 @@ class LabellingConfig:
     def __post_init__(self) -> None:
         if self.num_points < 1 or self.num_rotations < 1:
             raise ValueError("num_points and num_rotations must be >= 1")
+        if self.num_rotations > 64:  # labelling/database.py stores them as uint64 bitmasks
+            raise ValueError(f"num_rotations must be <= 64, got {self.num_rotations}")
         if not 0 < self.d_min_m < 0.5:
             raise ValueError(f"d_min_m={self.d_min_m} must be in (0, 0.5) metres")
         if self.supplementary_step_m <= 0:
@@ -214,6 +217,7 @@ class _ChunkMajors:
     major_res: dict[str, np.ndarray]  # score_rotations' arrays at the majors' rows
     valid_rotations: int
     valid_per_point: np.ndarray  # (n,) rotations deeper than D_min
+    rotations: dict[str, np.ndarray]  # the majors' rotation sets (database.RotationSets)
 
     @property
     def end(self) -> int:
@@ -230,6 +234,7 @@ class _ChunkMajors:
             {k: v[keep] for k, v in self.major_res.items()},
             int(self.valid_per_point[:n].sum()),
             self.valid_per_point[:n],
+            {k: v[keep] for k, v in self.rotations.items()},
         )
 
 
@@ -271,6 +276,21 @@ def _plan_chunk(
     candidate_row[pi, ri] = np.arange(len(pi))
     local = np.flatnonzero(is_major)
     rows = candidate_row[local, best[local]]
+    # every rotation of a major's point that passes the same check as the major itself;
+    # the staged search left the rotations that could not win unscored (q_fc NaN): score
+    # those of the majors' points exactly (the majors are already chosen, so this changes
+    # none of them)
+    at_major = np.zeros(n, dtype=bool)
+    at_major[local] = True
+    # (score 0 there: no hard force closure, a fail either way; score > 0: an upper bound)
+    redo = np.flatnonzero(at_major[pi] & np.isnan(result["q_fc"]) & (result["score"] > 0))
+    if len(redo):
+        exact = score_all(scoring, candidates[redo], timings)
+        score_grid[pi[redo], ri[redo]] = np.where(exact["valid"], exact["score"], -0.5)
+        qc_grid[pi[redo], ri[redo]] = np.where(exact["valid"], exact["q_c"], -0.5)
+    passes = rotation_valid & (score_grid > -0.75) & (qc_grid > -0.25)
+    if config.negative_rule == "no_force_closure":
+        passes &= qc_grid > 0.0
     return _ChunkMajors(
         start=start,
         is_major=is_major,
@@ -279,6 +299,9 @@ def _plan_chunk(
         major_res={k: v[rows] for k, v in result.items()},
         valid_rotations=int(rotation_valid.sum()),
         valid_per_point=rotation_valid.sum(axis=1),
+        rotations=rotation_rows(
+            best[local], passes[local], rotation_valid[local], d_deepest[local], score_grid[local]
+        ),
     )
 
 
@@ -383,6 +406,9 @@ def plan_object(
     major_idx = np.flatnonzero(is_major)
     major = GraspBatch(*(np.concatenate([getattr(c.major, f) for c in chunks]) for f in _FIELDS))
     result_rows = {k: np.concatenate([c.major_res[k] for c in chunks]) for k in chunks[0].major_res}
+    rotation_rows = {
+        k: np.concatenate([c.rotations[k] for c in chunks]) for k in chunks[0].rotations
+    }
 
     # --- supplementary grasps every step from D_min (or the fall-back floor) up to (excluding)
     # the major depth
@@ -435,6 +461,11 @@ def plan_object(
             "major": int(len(major)),
             "supplementary": int(len(order)),
             "negative": int(len(negative)),
+            "median_valid_rotations_per_major": float(
+                np.median([int(m).bit_count() for m in rotation_rows["mask"].tolist()])
+                if len(rotation_rows["mask"])
+                else 0.0
+            ),
         },
         "timings_s": asdict(timings),
     }
@@ -459,4 +490,9 @@ def plan_object(
         supp_score=supp_result["score"][order],
         neg_points=points[negative],
         neg_normals=normals[negative],
+        major_rotation_index=rotation_rows["index"],
+        major_rotation_mask=rotation_rows["mask"],
+        major_rotation_tested=rotation_rows["tested"],
+        major_rotation_depth=rotation_rows["depth"],
+        major_rotation_score=rotation_rows["score"],
     )

@@ -173,16 +173,43 @@ def _noisy(T: np.ndarray, rng: np.random.Generator, noise_m: float, noise_deg: f
     return out
 
 
+def side_grasp_height(
+    obj: CalibrationObject, spec: GripperSpec, config: CalibrationConfig
+) -> float:
+    """Height of a side grasp: half the object's, or higher where the palm (its width spans
+    the grasp height) would touch the ground, with 5 mm to spare beyond the pose noise (the
+    offset and the tilt over the fingers and palm).
+
+    Raises:
+        SimConfigError: a sphere would then be held above its friction cone (more than 0.3 of
+            its radius above the equator): only top grasps are physical.
+    """
+    reach = spec.finger_length_m + spec.palm_thickness_m
+    spare = 0.005 + config.noise_m + math.sin(math.radians(config.noise_deg)) * reach
+    height = max(obj.height_m / 2, spec.palm_width_m / 2 + spare)
+    if obj.shape == "sphere" and height - obj.height_m / 2 > 0.3 * obj.height_m / 2:
+        raise SimConfigError(
+            f"a side grasp of a {obj.width_m * 1e3:.0f} mm sphere on the ground touches it "
+            "above the friction cone (the palm keeps the jaws too high): use top grasps"
+        )
+    return height
+
+
 def good_grasp(
-    obj: CalibrationObject, direction: str, rng: np.random.Generator, config: CalibrationConfig
+    obj: CalibrationObject,
+    direction: str,
+    rng: np.random.Generator,
+    config: CalibrationConfig,
+    spec: GripperSpec | None = None,
 ) -> CalibrationGrasp:
     """A well-centred antipodal grasp (module docstring) with pose noise.
 
     Top-down: the fingertips 15-30 mm below a box's or cylinder's top, or 2-10 mm below a
-    sphere's equator. From the side (approach along -y at half the height): the fingertips
-    15-30 mm past the near face of a box or cylinder (at most its depth less 5 mm), 2-10 mm past
-    a sphere's centre.
+    sphere's equator. From the side (approach along -y, at :func:`side_grasp_height`): the
+    fingertips 15-30 mm past a box's near face (at most its depth less 5 mm), 2-10 mm past a
+    cylinder's or sphere's axis.
     """
+    spec = spec or GripperSpec()
     h = obj.height_m
     if direction == "top":
         if obj.shape == "sphere":
@@ -192,17 +219,11 @@ def good_grasp(
         origin = np.array([0.0, 0.0, h - depth])
     else:
         near = _BOX_LENGTH_M / 2 if obj.shape == "box" else obj.width_m / 2
-        if obj.shape == "sphere":
-            past = near + rng.uniform(0.002, 0.010)
-        else:
+        if obj.shape == "box":
             past = min(rng.uniform(0.015, 0.030), 2 * near - 0.005)
-        # the palm's width spans the grasp height: keep its lower edge 5 mm off the ground
-        height = max(h / 2, GripperSpec().palm_width_m / 2 + 0.005)
-        if obj.shape == "sphere" and height - h / 2 > 0.3 * h / 2:
-            raise SimConfigError(
-                f"a side grasp of a {obj.width_m * 1e3:.0f} mm sphere on the ground touches it "
-                "above the friction cone (the palm keeps the jaws too high): use top grasps"
-            )
+        else:  # a round flank: the pads must reach past the axis to close across it
+            past = near + rng.uniform(0.002, 0.010)
+        height = side_grasp_height(obj, spec, config)
         origin = np.array([0.0, near - past, height])
     T = _noisy(_grasp_pose(origin, direction), rng, config.noise_m, config.noise_deg)
     return CalibrationGrasp("good", direction, T, config.force_n)
