@@ -176,3 +176,54 @@ def test_deepest_order_takes_the_deepest_free_fall_back(box, low_box) -> None:
         assert not model.collides(T, neighbour)
     with pytest.raises(ValueError, match="supplementary_order"):
         SceneGraspConfig(supplementary_order="random")
+
+
+@pytest.fixture(scope="module")
+def cylinder() -> tuple[ObjectMesh, object]:
+    """An upright 40 mm cylinder: top grasps keep several rotations of their point."""
+    obj = ObjectMesh("cyl", trimesh.creation.cylinder(radius=0.02, height=0.06, sections=48))
+    config = LabellingConfig(num_points=60, num_rotations=12, d_min_m=0.01)
+    return obj, plan_object(obj, GripperSpec(), config, np.random.default_rng(0))
+
+
+def test_rotation_sets_are_carried_through_the_scene_check(cylinder, box) -> None:
+    """Every positive keeps its rotation set (relative to its own r: bit 0 is itself), and a
+    neighbour removes exactly the rotations whose gripper it blocks: the 60 mm box 15 mm
+    beside the cylinder (at +y) takes the top grasps that open towards it, not those across."""
+    from graspnet2.labelling.database import rotated_openings
+    from graspnet2.labelling.scene_grasps import SceneCollisionChecker
+
+    obj, db = cylinder
+    sets = db.rotation_sets()
+    assert sets.counts().max() > 1
+    alone_scene = [SceneObject("c", db, obj.mesh, _on_ground(obj))]
+    alone = label_scene_grasps(alone_scene, GripperSpec(), SceneGraspConfig())
+    assert alone.num_rotations == 12 and len(alone.pos_rotation_mask) == alone.num_pos
+    assert np.all(alone.pos_rotation_mask & np.uint64(1))
+    tall, tall_db = box
+    scene = [
+        SceneObject("c", db, obj.mesh, _on_ground(obj)),
+        SceneObject("b", tall_db, tall.mesh, _on_ground(tall, (0.0, 0.055))),
+    ]
+    out = label_scene_grasps(scene, GripperSpec(), SceneGraspConfig())
+    checker = SceneCollisionChecker(scene, GripperSpec(), SceneGraspConfig())
+    T = scene[0].T_world_obj
+    majors = db.major_grasps().transformed(T)
+    removed = 0
+    for p in np.flatnonzero((out.pos_object == 0) & ~out.pos_supplementary):
+        g = int(np.argmin(np.linalg.norm(majors.points - out.pos_grasps.points[p], axis=1)))
+        openings = rotated_openings(
+            majors.approach[g : g + 1], majors.opening[g : g + 1], sets.index[g : g + 1], 12
+        )[0]
+        for k in np.flatnonzero(sets.valid()[g]):
+            relative = (k - sets.index[g]) % 12
+            pose = GraspBatch(
+                majors.points[g : g + 1],
+                majors.approach[g : g + 1],
+                openings[k : k + 1],
+                sets.depth[g, k : k + 1].astype(np.float64),
+            ).poses()
+            kept = bool(int(out.pos_rotation_mask[p]) >> int(relative) & 1)
+            assert kept == (not checker.collides(pose, 0)[0])
+            removed += not kept
+    assert removed > 0  # the neighbour blocks some rotations of kept grasps

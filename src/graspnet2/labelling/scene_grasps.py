@@ -29,7 +29,7 @@ import trimesh
 
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import Box, GripperSpec
-from graspnet2.labelling.database import GraspDatabase
+from graspnet2.labelling.database import GraspDatabase, rotated_openings
 from graspnet2.labelling.gripper_models import mesh_collision_object
 
 
@@ -95,6 +95,12 @@ class SceneGrasps:
         pos_grasps: the positive grasps (their points are p_pos).
         pos_width, pos_q_c, pos_score: (P,) closed width, Q_c and score label.
         pos_supplementary: (P,) whether the grasp is a supplementary fall-back g*.
+        pos_rotation_mask: (P,) uint64 the grasp's rotation set in the scene, relative to its
+            own opening vector: bit j set when r turned about n by j pi / N_r passes the
+            single-object check (grasp database v2) and, at its own depth, this scene's
+            collision check; bit 0 is the grasp itself. A supplementary fall-back keeps bit 0
+            alone (its depth was planned for the major's rotation only).
+        num_rotations: N_r of those masks.
         scene_neg_object, scene_neg_points, scene_neg_normals: p~_neg (blocked majors).
         neg_object, neg_points, neg_normals: the carried single-object negatives p_neg.
         timings: where the time went.
@@ -113,6 +119,8 @@ class SceneGrasps:
     neg_points: np.ndarray
     neg_normals: np.ndarray
     timings: SceneGraspTimings = field(default_factory=SceneGraspTimings)
+    pos_rotation_mask: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint64))
+    num_rotations: int = 36
 
     @property
     def num_pos(self) -> int:
@@ -239,6 +247,8 @@ def label_scene_grasps(
     """
     checker = checker or SceneCollisionChecker(objects, gripper, config)
     pos_obj, pos_p, pos_n, pos_r, pos_d, pos_w, pos_qc, pos_s, pos_sup = ([] for _ in range(9))
+    pos_rot: list[np.ndarray] = []
+    num_rotations = objects[0].db.num_rotations if objects else 36
     sneg_obj, sneg_p, sneg_n, neg_obj, neg_p, neg_n = ([] for _ in range(6))
     for i, obj in enumerate(objects):
         db = obj.db
@@ -255,6 +265,7 @@ def label_scene_grasps(
         pos_qc.append(db.major_q_c[free])
         pos_s.append(db.major_score[free])
         pos_sup.append(np.zeros(len(free), dtype=bool))
+        pos_rot.append(_free_rotations(checker, i, db, majors, free))
         for g in np.flatnonzero(blocked):
             lo, hi = int(db.supp_offsets[g]), int(db.supp_offsets[g + 1])
             chosen = -1
@@ -288,6 +299,7 @@ def label_scene_grasps(
             pos_qc.append(db.supp_q_c[s : s + 1])
             pos_s.append(db.supp_score[s : s + 1])
             pos_sup.append(np.ones(1, dtype=bool))
+            pos_rot.append(np.ones(1, dtype=np.uint64))
         R, t = T[:3, :3], T[:3, 3]
         neg_obj.append(np.full(db.num_negative, i))
         neg_p.append(db.neg_points @ R.T + t)
@@ -313,4 +325,37 @@ def label_scene_grasps(
         neg_points=cat(neg_p, (0, 3)),
         neg_normals=cat(neg_n, (0, 3)),
         timings=checker.timings,
+        pos_rotation_mask=cat(pos_rot, dtype=np.uint64),
+        num_rotations=num_rotations,
     )
+
+
+def _free_rotations(
+    checker: SceneCollisionChecker,
+    own_index: int,
+    db: GraspDatabase,
+    majors: GraspBatch,
+    free: np.ndarray,
+) -> np.ndarray:
+    """(F,) uint64 rotation sets of the free majors in the scene, relative to each major's r:
+    the other valid rotations of its point (grasp database v2) that are collision-free here."""
+    sets = db.rotation_sets()
+    R = sets.num_rotations
+    masks = np.ones(len(free), dtype=np.uint64)  # bit 0: the major, free by construction
+    valid = sets.valid()[free]
+    valid[np.arange(len(free)), sets.index[free]] = False
+    rows, ks = np.nonzero(valid)
+    if not len(rows):
+        return masks
+    g = free[rows]
+    openings = rotated_openings(majors.approach[g], majors.opening[g], sets.index[g], R)
+    batch = GraspBatch(
+        majors.points[g],
+        majors.approach[g],
+        openings[np.arange(len(g)), ks],
+        sets.depth[g, ks].astype(np.float64),
+    )
+    ok = ~checker.collides(batch.poses(), own_index)
+    relative = ((ks - sets.index[g]) % R).astype(np.uint64)
+    np.bitwise_or.at(masks, rows[ok], np.left_shift(np.uint64(1), relative[ok]))
+    return masks
