@@ -239,3 +239,44 @@ def test_equality_is_exact(sample: SceneSample) -> None:
 def test_samples_are_frozen(sample: SceneSample) -> None:
     with pytest.raises(dataclasses.FrozenInstanceError):
         sample.split = "test"  # type: ignore[misc]
+
+
+def _with_rotation_sets(s: SceneSample, seed: int = 0) -> SceneSample:
+    """``s`` with random rotation sets on its rotation-supervised points (bit 0 always)."""
+    rng = np.random.default_rng(seed)
+    supervised = s.masks[:, 1] > 0.5
+    bits = rng.integers(0, 2**36, size=s.num_points, dtype=np.uint64) | np.uint64(1)
+    mask = np.where(supervised, bits, np.uint64(0)).astype(np.uint64)
+    return dataclasses.replace(s, rotation_mask=mask, meta={**s.meta, "num_rotations": 36})
+
+
+def test_rotation_sets_are_validated(sample: SceneSample) -> None:
+    with_sets = _with_rotation_sets(sample)
+    assert with_sets.rotation_mask is not None and with_sets != sample
+    rows = np.flatnonzero(sample.masks[:, 1] > 0.5)
+    free = np.flatnonzero(sample.masks[:, 1] < 0.5)
+    assert len(rows) and len(free)
+    bad = {
+        "bit 0": _with_row(with_sets.rotation_mask, rows[0], np.uint64(2)),
+        "not supervised": _with_row(with_sets.rotation_mask, free[0], np.uint64(1)),
+        "beyond num_rotations": _with_row(with_sets.rotation_mask, rows[0], np.uint64(2**40 + 1)),
+    }
+    for match, mask in bad.items():
+        with pytest.raises(SampleError, match=match):
+            dataclasses.replace(with_sets, rotation_mask=mask)
+    with pytest.raises(SampleError, match="num_rotations"):
+        dataclasses.replace(with_sets, meta=sample.meta)
+    with pytest.raises(SampleError, match="dtype uint64"):
+        dataclasses.replace(with_sets, rotation_mask=with_sets.rotation_mask.astype(np.int64))
+
+
+def test_rotation_sets_survive_a_shard_and_old_shards_have_none(sample, tmp_path) -> None:
+    from graspnet2.data.shards import decode_sample, encode_sample
+
+    with_sets = _with_rotation_sets(sample)
+    for s in (with_sets, sample):
+        members = dict(encode_sample(s))
+        assert ("rotations.npy" in members) == (s.rotation_mask is not None)
+        back = decode_sample(s.key, members)
+        assert back == s
+    assert decode_sample(sample.key, dict(encode_sample(sample))).rotation_mask is None

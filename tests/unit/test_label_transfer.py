@@ -157,3 +157,39 @@ def test_transfer_config_validation():
         LabelTransferConfig(max_normal_angle_deg=0)
     with pytest.raises(ValueError, match="max_checks"):
         LabelTransferConfig(max_checks_per_view=0)
+
+
+def test_transferred_rotation_sets_hold_only_rotations_that_pass_re_anchored(scene):
+    """Give every scene positive a full rotation set: a transferred point keeps bit 0 and
+    exactly the other rotations that pass the labels' check at the new point."""
+    import dataclasses
+
+    from graspnet2.geometry.grasp import GraspBatch
+    from graspnet2.labelling.label_transfer import check_reanchored
+
+    gripper, _, checker, grasps, points, tobj, _ = scene
+    full = np.full(grasps.num_pos, np.uint64(2**12 - 1))
+    wide = dataclasses.replace(grasps, pos_rotation_mask=full, num_rotations=12)
+    out = transfer_labels(
+        points,
+        np.zeros(len(points), np.int16),
+        wide,
+        [tobj],
+        checker,
+        gripper,
+        LabelTransferConfig(),
+        np.random.default_rng(3),
+    )
+    assert len(out.index) and out.rotation_mask is not None
+    assert np.all(out.rotation_mask & np.uint64(1))
+    depth = _source_depth(scene, out, grasps.pos_grasps.depth)
+    kept_other = 0
+    for j in range(1, 12):
+        angle = np.pi * j / 12
+        turned = np.cos(angle) * out.opening + np.sin(angle) * np.cross(out.approach, out.opening)
+        batch = GraspBatch(points[out.index], out.approach, turned, depth)
+        ok, _ = check_reanchored(batch, np.zeros(len(batch), np.int64), [tobj], checker, gripper)
+        bit = ((out.rotation_mask >> np.uint64(j)) & np.uint64(1)).astype(bool)
+        assert np.array_equal(bit, ok), j
+        kept_other += int(bit.sum())
+    assert kept_other > 0

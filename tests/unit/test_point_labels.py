@@ -64,3 +64,28 @@ def test_labels_and_masks_follow_the_paper() -> None:
 def test_empty_cloud_adds_nothing() -> None:
     out = label_view(np.zeros((0, 3)), np.zeros(0, dtype=int), _grasps())
     assert len(out.points_world) == 0 and out.masks.shape == (0, 4)
+
+
+def test_each_positive_carries_its_rotation_set_into_the_cloud() -> None:
+    import dataclasses
+
+    from graspnet2.labelling.label_transfer import TransferredLabels
+
+    grasps = dataclasses.replace(
+        _grasps(), pos_rotation_mask=np.array([0b1011, 0b1], dtype=np.uint64), num_rotations=12
+    )
+    observed = np.array([[0.0, 0.0, 0.0], [0.0, 0.0005, 0.05], [0.02, 0.0, 0.05]])
+    transferred = TransferredLabels(
+        index=np.array([2]),
+        approach=np.array([[0, 0, 1.0]]),
+        opening=np.array([[1.0, 0, 0]]),
+        score=np.array([0.5]),
+        rotation_mask=np.array([0b101], dtype=np.uint64),
+    )
+    out = label_view(observed, np.array([-1, 0, 0]), grasps, 0.001, transferred)
+    pos = np.flatnonzero(out.source == SOURCE_POS)
+    assert out.rotation_mask.dtype == np.uint64 and len(out.rotation_mask) == len(out.source)
+    assert list(out.rotation_mask[pos]) == [0b1011]  # the visible positive's set
+    assert out.rotation_mask[2] == 0b101  # the transferred point's
+    rotation_supervised = out.masks[:, 1] > 0.5
+    assert np.all(out.rotation_mask[~rotation_supervised] == 0)

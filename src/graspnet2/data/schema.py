@@ -10,6 +10,16 @@ Per-point columns (constants below)::
 
     labels (N, 8) = [n_x, n_y, n_z, r_x, r_y, r_z, Q_b, score]
     masks  (N, 4) = [m_normal, m_rotation, m_category, m_score]
+    rotation_mask (N,) uint64, optional: the point's rotation set
+
+``rotation_mask`` (samples generated since the grasp database's version 2; None in older
+shards) holds every valid rotation of a point, relative to its label r: bit j is set when r
+turned about n by j pi / N_r (``meta["num_rotations"]`` = N_r of the labelling sweep, 36 by
+default; r and -r are one grasp, so j covers the half-turn) passes the labels' check, the
+scene collision check and, for transferred labels, the same check re-anchored at the point.
+Bit 0, the label r itself, is set wherever m_rotation = 1; the mask is 0 where m_rotation = 0.
+A supplementary fall-back keeps bit 0 alone. Rotation j's opening vector is
+``cos(j pi / N_r) r + sin(j pi / N_r) (n x r)``.
 
 ``score`` is the score label in [0, 1] that plays the role of the paper's Q_c
 (docs/quality.md). The paper's initial values per point source are in :data:`PAPER_LABELS`
@@ -134,6 +144,8 @@ class SceneSample:
             plus free-form keys. Stored in canonical JSON form (tuples become lists).
         grasps: the scene's collision-free grasps, world frame: :data:`GRASP_FIELDS` arrays of
             first dimension G (G may be 0); extra arrays of first dimension G are allowed.
+        rotation_mask: (N,) uint64 rotation sets (module docstring), or None; with it,
+            ``meta["num_rotations"]`` is required.
     """
 
     scene_id: str
@@ -147,6 +159,7 @@ class SceneSample:
     segment_id: np.ndarray
     meta: dict[str, Any]
     grasps: dict[str, np.ndarray]
+    rotation_mask: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self._check_ids()
@@ -160,6 +173,22 @@ class SceneSample:
         self._check_labels_and_masks()
         self._check_sources(num_objects)
         self._check_grasps(num_objects)
+        self._check_rotation_mask(n)
+
+    def _check_rotation_mask(self, n: int) -> None:
+        if self.rotation_mask is None:
+            return
+        self._check_array("rotation_mask", self.rotation_mask, np.uint64, (n,))
+        R = self.meta.get("num_rotations")
+        if isinstance(R, bool) or not isinstance(R, int) or not 1 <= R <= 64:
+            raise self._fail(f"a rotation_mask needs meta['num_rotations'] in [1, 64], got {R!r}")
+        supervised = self.masks[:, MASK_ROTATION] > 0.5
+        if np.any(self.rotation_mask[~supervised]):
+            raise self._fail("rotation_mask is set on points whose rotation is not supervised")
+        if not np.all(self.rotation_mask[supervised] & np.uint64(1)):
+            raise self._fail("rotation_mask lacks bit 0 (the label r) on a supervised point")
+        if R < 64 and np.any(self.rotation_mask >> np.uint64(R)):
+            raise self._fail(f"rotation_mask has bits beyond num_rotations = {R}")
 
     # ----------------------------------------------------------------------- constructors
     @classmethod
@@ -177,6 +206,7 @@ class SceneSample:
         segment_id: Any,
         meta: Mapping[str, Any],
         grasps: Mapping[str, Any] | None = None,
+        rotation_mask: Any | None = None,
     ) -> SceneSample:
         """Build a sample, casting arrays to the schema dtypes and meta to plain JSON values.
 
@@ -195,6 +225,8 @@ class SceneSample:
                 "point_source": _cast_int(point_source, np.int8, "point_source"),
                 "segment_id": _cast_int(segment_id, np.int16, "segment_id"),
             }
+            if rotation_mask is not None:
+                arrays["rotation_mask"] = np.ascontiguousarray(rotation_mask, dtype=np.uint64)
             cast_grasps = empty_grasps()
             if grasps is not None:
                 cast_grasps = {}
@@ -250,6 +282,12 @@ class SceneSample:
             return False
         arrays = ("points_world", "labels", "masks", "point_source", "segment_id")
         if not all(_same_array(getattr(self, k), getattr(other, k)) for k in arrays):
+            return False
+        if (self.rotation_mask is None) != (other.rotation_mask is None):
+            return False
+        if self.rotation_mask is not None and not _same_array(
+            self.rotation_mask, other.rotation_mask
+        ):
             return False
         if self.grasps.keys() != other.grasps.keys():
             return False

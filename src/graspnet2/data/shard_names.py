@@ -33,6 +33,8 @@ ARRAY_FIELDS = (
     ("segment.npy", "segment_id"),
 )
 SAMPLE_FIELDS = (*(f for f, _ in ARRAY_FIELDS), "grasps.npz", "meta.json", CHECKSUM_FIELD)
+# Array fields a sample may lack (older shards, or samples without them): written when set.
+OPTIONAL_ARRAY_FIELDS = (("rotations.npy", "rotation_mask"),)
 _SHARD_RE = re.compile(r"^(?P<split>train|val|test)-(?P<index>\d{6})\.tar$")
 _TMP_MARK = ".tmp-"
 _MTIME = 0  # fixed member mtime: the same samples always give the same bytes

@@ -17,6 +17,7 @@ labels.npy      labels (N, 8) float32
 masks.npy       masks (N, 4) float32
 source.npy      point_source (N,) int8
 segment.npy     segment_id (N,) int16
+rotations.npy   rotation_mask (N,) uint64, only in samples that have one (data/schema.py)
 grasps.npz      the grasps dict, one array per key (``np.savez``)
 meta.json       {"scene_id", "view_index", "seed", "split", "meta"}
 crc32.json      CRC-32 of each of the members above: a flipped bit is an error, not a sample
@@ -59,6 +60,7 @@ from graspnet2.data.shard_names import (
     FORMAT_NAME,
     FORMAT_VERSION,
     HEADER_MEMBER,
+    OPTIONAL_ARRAY_FIELDS,
     SAMPLE_FIELDS,
     TRAILER_MEMBER,
     OnError,
@@ -134,6 +136,11 @@ def write_shard(path: str | Path, samples: Iterable[SceneSample]) -> ShardInfo:
 def encode_sample(sample: SceneSample) -> list[tuple[str, bytes]]:
     """The tar members of one sample, ``[(field, bytes), ...]``, checksum member last."""
     members = [(member, _npy_bytes(getattr(sample, attr))) for member, attr in ARRAY_FIELDS]
+    members += [
+        (member, _npy_bytes(getattr(sample, attr)))
+        for member, attr in OPTIONAL_ARRAY_FIELDS
+        if getattr(sample, attr) is not None
+    ]
     grasps = io.BytesIO()
     np.savez(grasps, **sample.grasps)
     members.append(("grasps.npz", grasps.getvalue()))
@@ -316,7 +323,8 @@ def decode_sample(key: str, members: dict[str, bytes]) -> SceneSample:
     missing = [f for f in SAMPLE_FIELDS if f not in members]
     if missing:
         raise ValueError(f"missing members {missing}")
-    extra = sorted(set(members) - set(SAMPLE_FIELDS))
+    optional = {f for f, _ in OPTIONAL_ARRAY_FIELDS}
+    extra = sorted(set(members) - set(SAMPLE_FIELDS) - optional)
     if extra:
         raise ValueError(f"unexpected members {extra}")
     crcs = _parse_json(members[CHECKSUM_FIELD])
@@ -326,7 +334,8 @@ def decode_sample(key: str, members: dict[str, bytes]) -> SceneSample:
         if field != CHECKSUM_FIELD and crcs.get(field) != zlib.crc32(data):
             raise ValueError(f"{field} fails its CRC-32 check (corrupt)")
     arrays = {}
-    for field, attr in ARRAY_FIELDS:
+    present = [(f, a) for f, a in OPTIONAL_ARRAY_FIELDS if f in members]
+    for field, attr in (*ARRAY_FIELDS, *present):
         try:
             arrays[attr] = np.load(io.BytesIO(members[field]), allow_pickle=False)
         except (ValueError, OSError, EOFError) as exc:

@@ -130,6 +130,9 @@ class TransferredLabels:
         score: (K,) the re-computed score label.
         candidates: points within the radius with agreeing normals.
         checked: how many of them were checked (all unless capped).
+        rotation_mask: (K,) uint64 the rotation set at the new point, relative to r': bit 0
+            (r' itself, checked) and each other rotation of the source positive's set that
+            passes the same check re-anchored there; None: r' alone.
     """
 
     index: np.ndarray
@@ -138,6 +141,7 @@ class TransferredLabels:
     score: np.ndarray
     candidates: int = 0
     checked: int = 0
+    rotation_mask: np.ndarray | None = None
 
     @classmethod
     def empty(cls, candidates: int = 0, checked: int = 0) -> TransferredLabels:
@@ -255,14 +259,47 @@ def transfer_labels(
             0,
         )
     passed, score = check_reanchored(batch, grasps.pos_object[src], objects, collision, gripper)
+    kept = np.flatnonzero(passed)
+    masks = transfer_rotation_sets(batch[kept], grasps, src[kept], objects, collision, gripper)
     return TransferredLabels(
-        rows[passed].astype(np.int64),
-        batch.approach[passed],
-        batch.opening[passed],
-        score[passed],
+        rows[kept].astype(np.int64),
+        batch.approach[kept],
+        batch.opening[kept],
+        score[kept],
         candidates,
         len(rows),
+        masks,
     )
+
+
+def transfer_rotation_sets(
+    batch: GraspBatch,
+    grasps: SceneGrasps,
+    src: np.ndarray,
+    objects: list[TransferObject],
+    collision: SceneCollisionChecker,
+    gripper: GripperSpec,
+) -> np.ndarray:
+    """(K,) uint64 rotation sets of re-anchored grasps that passed (bit 0): each other
+    rotation j of the source's set, r' turned about n' by j pi / N_r at the same depth, is
+    kept when it passes :func:`check_reanchored` too."""
+    masks = np.ones(len(batch), dtype=np.uint64)
+    source = np.asarray(grasps.pos_rotation_mask, dtype=np.uint64)
+    if not len(batch) or len(source) != grasps.num_pos:
+        return masks
+    R = grasps.num_rotations
+    bits = (source[src][:, None] >> np.arange(1, R, dtype=np.uint64)[None, :]) & np.uint64(1)
+    rows, js = np.nonzero(bits.astype(bool))
+    if not len(rows):
+        return masks
+    js = js + 1
+    angle = np.pi * js / R
+    n, r = batch.approach[rows], batch.opening[rows]
+    turned = np.cos(angle)[:, None] * r + np.sin(angle)[:, None] * np.cross(n, r)
+    others = GraspBatch(batch.points[rows], n, turned, batch.depth[rows])
+    ok, _ = check_reanchored(others, grasps.pos_object[src][rows], objects, collision, gripper)
+    np.bitwise_or.at(masks, rows[ok], np.left_shift(np.uint64(1), js[ok].astype(np.uint64)))
+    return masks
 
 
 def check_reanchored(

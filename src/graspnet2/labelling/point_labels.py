@@ -36,6 +36,10 @@ class LabelledCloud:
         source: (N,) int8 point source (SOURCE_* constants).
         segment: (N,) int16, -1 ground, k object index.
         pos_index: (P_visible,) index into SceneGrasps' positives of each added p_pos.
+        rotation_mask: (N,) uint64 each point's rotation set relative to its label r
+            (``data/schema.py``): the scene positives' (``SceneGrasps.pos_rotation_mask``)
+            and the transferred ones' (``TransferredLabels.rotation_mask``); 0 where r is not
+            supervised.
     """
 
     points_world: np.ndarray
@@ -44,6 +48,7 @@ class LabelledCloud:
     source: np.ndarray
     segment: np.ndarray
     pos_index: np.ndarray
+    rotation_mask: np.ndarray | None = None
 
 
 def _visible(tree: cKDTree | None, points: np.ndarray, radius_m: float) -> np.ndarray:
@@ -80,6 +85,7 @@ def label_view(
     ground = segment == GROUND_SEGMENT
     labels = [np.zeros((N, 8))]
     masks = [np.zeros((N, 4))]
+    rotations = [np.zeros(N, dtype=np.uint64)]
     masks[0][ground, 2] = 1.0
     if transferred is not None and len(transferred.index):
         rows = transferred.index
@@ -90,6 +96,9 @@ def label_view(
         labels[0][rows, 6] = 1.0
         labels[0][rows, 7] = transferred.score
         masks[0][rows] = 1.0
+        rotations[0][rows] = (
+            transferred.rotation_mask if transferred.rotation_mask is not None else np.uint64(1)
+        )
     sources = [np.where(ground, SOURCE_GROUND, SOURCE_OBJECT)]
     segments = [segment]
     points = [points_world]
@@ -104,6 +113,8 @@ def label_view(
     points.append(pos.points[seen])
     labels.append(lab)
     masks.append(np.ones((len(seen), 4)))
+    sets = np.asarray(grasps.pos_rotation_mask, dtype=np.uint64)
+    rotations.append(sets[seen] if len(sets) == grasps.num_pos else np.ones(len(seen), np.uint64))
     sources.append(np.full(len(seen), SOURCE_POS))
     segments.append(grasps.pos_object[seen])
 
@@ -123,6 +134,7 @@ def label_view(
         points.append(pts[vis])
         labels.append(lab)
         masks.append(msk)
+        rotations.append(np.zeros(len(vis), dtype=np.uint64))
         sources.append(np.full(len(vis), src))
         segments.append(obj[vis])
 
@@ -133,4 +145,5 @@ def label_view(
         source=np.concatenate(sources).astype(np.int8),
         segment=np.concatenate(segments).astype(np.int16),
         pos_index=seen.astype(np.int64),
+        rotation_mask=np.concatenate(rotations),
     )

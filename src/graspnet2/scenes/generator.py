@@ -271,8 +271,9 @@ class SceneGenerator:
                         masks=cloud.masks,
                         point_source=cloud.source,
                         segment_id=cloud.segment,
-                        meta=meta,
+                        meta={**meta, "num_rotations": grasps.num_rotations},
                         grasps=world_grasps,
+                        rotation_mask=cloud.rotation_mask,
                     )
                 )
                 counts["points"] += len(cloud.points_world)
