@@ -145,7 +145,15 @@ def main() -> None:
         if not data.endswith(b"\n"):  # a line cut off by a killed run
             path.write_bytes(data[: data.rfind(b"\n") + 1])
         lines = path.read_text().splitlines()
-        if json.loads(lines[0]) != header:
+        stored = json.loads(lines[0])
+        # a recheck recomputes every variant: records of another variant list are its input
+        same = (
+            {k: v for k, v in stored.items() if k != "variants"}
+            == {k: v for k, v in header.items() if k != "variants"}
+            if args.recheck
+            else stored == header
+        )
+        if not same:
             raise SystemExit(f"{path} holds records of other settings; use another --out")
         for line in lines[1:]:
             view = json.loads(line)

@@ -79,6 +79,21 @@ CHECK_VARIANTS: dict[str, Callable[[GraspCheckConfig], GraspCheckConfig]] = {
         c, k_pad_tolerance_m=0.003, q_mu=SIM_PAD_FRICTION, c_approach_clearance_m=0.07
     ),
     "no_antipodal_mu_sim": lambda c: _variant(c, q_require_antipodal=False, q_mu=SIM_PAD_FRICTION),
+    # the calibrated gripper's pads turn a squeezed object flat against them from further off
+    # (measured with the calibrated simulator: docs/evaluation.md)
+    "pad_5mm_mu_sim": lambda c: _variant(c, k_pad_tolerance_m=0.005, q_mu=SIM_PAD_FRICTION),
+    "pad_3mm_mu_sim_no_antipodal": lambda c: _variant(
+        c, k_pad_tolerance_m=0.003, q_mu=SIM_PAD_FRICTION, q_require_antipodal=False
+    ),
+    "pad_5mm_mu_sim_no_antipodal": lambda c: _variant(
+        c, k_pad_tolerance_m=0.005, q_mu=SIM_PAD_FRICTION, q_require_antipodal=False
+    ),
+    "pad_8mm_mu_sim_no_antipodal": lambda c: _variant(
+        c, k_pad_tolerance_m=0.008, q_mu=SIM_PAD_FRICTION, q_require_antipodal=False
+    ),
+    "pad_12mm_mu_sim_no_antipodal": lambda c: _variant(
+        c, k_pad_tolerance_m=0.012, q_mu=SIM_PAD_FRICTION, q_require_antipodal=False
+    ),
 }
 
 
