@@ -309,3 +309,22 @@ def test_scenes_before_their_objects_say_which_command_to_run(planned, tmp_path:
     cfg = _cfg(out, root, "stage=scenes", "num_scenes=1", "run_name=unplanned", "rrd_samples=0")
     with pytest.raises(FileNotFoundError, match="no grasp databases .* stage=objects"):
         run(cfg)
+
+
+def test_a_dataset_of_an_older_sample_format_is_not_extended(
+    planned, generated, tmp_path: Path
+) -> None:
+    """Shards written before the rotation sets must not be mixed with new ones: a dataset
+    whose settings record another sample format (or none) refuses a resume."""
+    from graspnet2.pipelines.config import ConfigError
+
+    out, root = planned
+    dataset = _copy(generated[0], tmp_path / "d")
+    settings = dataset / "_done" / "settings.json"
+    values = json.loads(settings.read_text())
+    assert values["sample_format"] == 2
+    del values["sample_format"]  # as written before the rotation sets
+    settings.write_text(json.dumps(values))
+    base = ["stage=scenes", "num_scenes=8", "rrd_samples=0", f"dataset_dir={dataset}"]
+    with pytest.raises(ConfigError, match="sample_format"):
+        run(_cfg(out, root, *base))

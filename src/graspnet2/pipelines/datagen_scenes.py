@@ -202,6 +202,11 @@ def _observe_config(node: DictConfig) -> ObserveConfig:
     return to_dataclass(ObserveConfig, node, "camera.observe")
 
 
+#: The content of a generated sample beyond its settings (1: before the rotation sets; 2: with
+#: ``rotation_mask`` and ``meta["num_rotations"]``). Part of the resume fingerprint.
+SAMPLE_FORMAT = 2
+
+
 def _check_fingerprint(dataset_dir: Path, fingerprint: dict[str, Any], overwrite: bool) -> None:
     """Refuse to resume into a dataset made with other settings (its shards would mix)."""
     path = dataset_dir / "_done" / "settings.json"
@@ -242,6 +247,9 @@ def run_scenes(cfg: DictConfig) -> dict[str, float]:
             "objects_dir": str(cfg.objects_dir),
             "gripper": to_container(cfg.gripper),
             "generator": dataclasses.asdict(gen_cfg),
+            # what a sample holds beyond the settings: shards of another sample format must
+            # not mix with these (version 2: the rotation sets, data/schema.py)
+            "sample_format": SAMPLE_FORMAT,
         },
         bool(cfg.overwrite),
     )
