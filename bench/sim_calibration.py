@@ -58,10 +58,7 @@ log = logging.getLogger("bench.sim_calibration")
 
 
 def gripper_spec(name: str) -> GripperSpec:
-    import yaml
-
-    values = yaml.safe_load((CONFIG_DIR / "gripper" / f"{name}.yaml").read_text())
-    return GripperSpec(**{k: v for k, v in values.items() if not k.startswith("_")})
+    return GripperSpec.from_yaml(CONFIG_DIR / "gripper" / f"{name}.yaml")
 
 
 def directions(obj: CalibrationObject, spec: GripperSpec, config: CalibrationConfig) -> tuple:
