@@ -10,7 +10,9 @@ grasps are checked analytically (RAHP's check and the variants of
 same settled scene (``graspnet2.sim.trial``). One JSON line per view goes to
 ``OUT/records.jsonl`` as it finishes, so running the command again resumes; ``OUT/summary.json``
 holds the confusion matrices and per-planner precisions. ``--planner-override NAME.KEY=VALUE``
-changes a planner's config (e.g. ``pointnetgpd.num_samples=200``).
+changes a planner's config (e.g. ``pointnetgpd.num_samples=200``). ``--label-sources P C``
+adds, per view, P of its label grasps and C of the label planner's unchecked candidates
+(``graspnet2.eval.label_candidates``).
 """
 
 from __future__ import annotations
@@ -19,8 +21,10 @@ import argparse
 import json
 import logging
 import time
+import zlib
 from pathlib import Path
 
+import numpy as np
 from hydra import compose, initialize_config_dir
 
 from graspnet2.atomic import atomic_write_json
@@ -34,6 +38,7 @@ from graspnet2.eval.agreement import (
     summary_markdown,
 )
 from graspnet2.eval.check_scenes import labelling_from_dataset
+from graspnet2.eval.label_candidates import LabelCandidateConfig, label_sources
 from graspnet2.pipelines import predictor_node  # noqa: F401 (registers the predictor group)
 from graspnet2.pipelines.grasp_planners import build_planner
 from graspnet2.pipelines.paths import CONFIG_DIR
@@ -80,7 +85,7 @@ def main() -> None:
     parser.add_argument("--dataset", type=Path)
     parser.add_argument("--out", type=Path, default=Path("outputs/agreement"))
     parser.add_argument(
-        "--planners", nargs="+", default=["network", "pointnetgpd", "gqcnn", "highest_point"]
+        "--planners", nargs="*", default=["network", "pointnetgpd", "gqcnn", "highest_point"]
     )
     parser.add_argument("--planner-override", nargs="*", default=[])
     parser.add_argument("--split", default="test")
@@ -96,6 +101,16 @@ def main() -> None:
     )
     parser.add_argument("--max-grasps", type=int, default=None, help="stop after this many grasps")
     parser.add_argument("--output-dir", default="outputs", help="paths.output_dir of the planners")
+    parser.add_argument(
+        "--label-sources",
+        nargs=2,
+        type=int,
+        default=[0, 0],
+        metavar=("POSITIVES", "CANDIDATES"),
+        help="per view, also study this many of its label grasps and of the label planner's "
+        "unchecked candidates (graspnet2.eval.label_candidates)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the label sources' draws")
     parser.add_argument(
         "--recheck",
         action="store_true",
@@ -139,6 +154,8 @@ def main() -> None:
         "top_k": args.top_k,
         "variants": list(CHECK_VARIANTS),
     }
+    if any(args.label_sources):  # absent otherwise: studies made before it still resume
+        header["label_sources"] = [*args.label_sources, args.seed]
     done: dict[tuple[str, int], list] = {}
     if path.is_file() and path.stat().st_size:
         data = path.read_bytes()
@@ -187,6 +204,17 @@ def main() -> None:
     def trials(objects, T):
         return SceneTrials(objects, T, setup.gripper, TrialConfig())
 
+    draw_config = LabelCandidateConfig.from_labelling(
+        setup.labelling,
+        positives_per_view=args.label_sources[0],
+        candidates_per_view=args.label_sources[1],
+    )
+
+    def label_draws(sample, objects):
+        # one generator per view: a resumed study draws what the first run would have
+        rng = np.random.default_rng([args.seed, zlib.crc32(sample.key.encode())])
+        return lambda T: label_sources(sample, objects, T, setup.gripper, draw_config, rng)
+
     with path.open("a") as handle:
         for sample in spread_views(args.dataset, args.split, args.max_views, tuple(args.shard)):
             if args.max_grasps is not None and len(records) >= args.max_grasps:
@@ -196,7 +224,14 @@ def main() -> None:
                 continue
             objects = [builder.load(n) for n in sample.object_names]
             view = study_view(
-                sample, planners, objects, setup.gripper, setup.config, trials, args.top_k
+                sample,
+                planners,
+                objects,
+                setup.gripper,
+                setup.config,
+                trials,
+                args.top_k,
+                sources=label_draws(sample, objects) if any(args.label_sources) else None,
             )
             line = {
                 "scene_id": key[0],

@@ -37,6 +37,7 @@ from graspnet2.eval.pr_curve import pr_curve
 from graspnet2.eval.rahp import planner_input
 from graspnet2.eval.rahp_matching import LabelGrasps, RahpConfig, match_labels
 from graspnet2.eval.rahp_views import ViewPredictions, top_k_curve, view_metrics
+from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects import ObjectMesh
 
@@ -113,6 +114,7 @@ def study_view(
     top_k: int | None = 10,
     rahp_config: RahpConfig | None = None,
     variants: Iterable[str] = tuple(CHECK_VARIANTS),
+    sources: Callable[[np.ndarray], dict[str, GraspSet]] | None = None,
 ) -> dict[str, Any]:
     """The grasp records of one view (see the module docstring).
 
@@ -126,6 +128,9 @@ def study_view(
         top_k: grasps per planner, most confident first (None: all).
         rahp_config: the planner input settings (RAHP's defaults).
         variants: names of :data:`CHECK_VARIANTS` to record.
+        sources: privileged grasp sources beside the planners: ``T_world_obj`` (the settled
+            poses) -> name -> grasps, every one studied
+            (:func:`graspnet2.eval.label_candidates.label_sources`).
 
     Returns:
         JSON-able: ``records`` (one dict per grasp), ``T_world_obj`` (the settled poses both
@@ -142,12 +147,10 @@ def study_view(
         moved = trials.moved(0.005)
         labels = LabelGrasps.from_sample(sample, rahp_config)
         matches: dict[str, dict[str, list]] = {}
-        for name, planner in planners.items():
-            result = call_planner(planner, planner_input(sample, rahp_config))
-            if not result.ok:
-                log.warning("%s on %s: %s", name, sample.key, result.error)
-            grasps = result.grasps
-            idx = top_grasps(grasps, top_k)
+        for name, grasps, seconds, k in _planned(
+            sample, planners, rahp_config, top_k, sources, trials.T_world_obj
+        ):
+            idx = top_grasps(grasps, k)
             if not len(idx):
                 continue
             chosen = grasps[idx]
@@ -168,7 +171,7 @@ def study_view(
                         "confidence": float(chosen.category_prob[rank]),
                         "depth_m": float(chosen.depth[rank]),
                         "T_world_grasp": np.round(chosen.poses[rank], 6).tolist(),
-                        "planner_seconds": float(result.seconds),
+                        "planner_seconds": seconds,
                         "check": {
                             v: Outcome(int(c.outcome[rank])).name.lower() for v, c in checks.items()
                         },
@@ -212,6 +215,28 @@ def study_view(
         },
         "label_confidence": matches,
     }
+
+
+def _planned(
+    sample: SceneSample,
+    planners: dict[str, GraspPlanner],
+    rahp_config: RahpConfig,
+    top_k: int | None,
+    sources: Callable[[np.ndarray], dict[str, GraspSet]] | None,
+    T_world_obj: np.ndarray,
+) -> Iterable[tuple[str, GraspSet, float, int | None]]:
+    """(name, grasps, planning seconds, how many to study) of each planner, then each source."""
+    for name, planner in planners.items():
+        result = call_planner(planner, planner_input(sample, rahp_config))
+        if not result.ok:
+            log.warning("%s on %s: %s", name, sample.key, result.error)
+        yield name, result.grasps, float(result.seconds), top_k
+    if sources is not None:
+        t0 = time.perf_counter()
+        drawn = sources(T_world_obj)
+        seconds = (time.perf_counter() - t0) / max(1, len(drawn))
+        for name, grasps in drawn.items():
+            yield name, grasps, seconds, None
 
 
 def _sim_check(outcomes: list[Any]) -> GraspCheck:

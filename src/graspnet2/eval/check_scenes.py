@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -87,12 +87,15 @@ class LabellingSetup:
         gripper: the gripper the grasps were labelled for.
         config: the labelling's collision, contact and quality settings.
         settings: the raw ``_done/settings.json``.
+        labelling: the single-object planning settings of its grasp databases
+            (``meta["labelling"]``, ``LabellingConfig.to_dict()``).
     """
 
     object_set: ObjectSet
     gripper: GripperSpec
     config: GraspCheckConfig
     settings: dict[str, Any]
+    labelling: dict[str, Any] = field(default_factory=dict)
 
     def builder(self) -> SceneBuilder:
         return SceneBuilder(self.object_set, self.gripper, self.config)
@@ -163,4 +166,4 @@ def labelling_from_dataset(
         )
     grasps = settings.get("generator", {}).get("grasps")
     config = GraspCheckConfig.from_labelling(planner, grasps)
-    return LabellingSetup(object_set, gripper, config, settings)
+    return LabellingSetup(object_set, gripper, config, settings, planner)
