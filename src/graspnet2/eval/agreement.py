@@ -98,6 +98,31 @@ CHECK_VARIANTS: dict[str, Callable[[GraspCheckConfig], GraspCheckConfig]] = {
 }
 
 
+def _pad_mu(pad_mm: int, mu: float, antipodal: bool) -> Callable[[GraspCheckConfig], Any]:
+    return lambda c: _variant(
+        c, k_pad_tolerance_m=pad_mm / 1000, q_mu=mu, q_require_antipodal=antipodal
+    )
+
+
+# A friction coefficient above the simulator's pad friction: its compliant pads hold a patch,
+# not a point, and a squeezed object turns into the jaws, so grasps whose contact line leaves
+# the mu = 0.5 cones still lift (docs/evaluation.md, the pooled study). "_antipodal" keeps
+# the hard-contact antipodal test.
+CHECK_VARIANTS |= {
+    f"pad_{pad}mm_mu_{mu}{'_antipodal' if anti else ''}": _pad_mu(pad, mu, anti)
+    for pad, mu, anti in (
+        (5, 0.8, False),
+        (8, 0.6, False),
+        (8, 0.7, False),
+        (8, 0.8, False),
+        (8, 0.8, True),
+        (8, 1.0, False),
+        (12, 0.8, False),
+        (12, 1.0, False),
+    )
+}
+
+
 def top_grasps(grasps: Any, k: int | None) -> np.ndarray:
     """Indices of the ``k`` most confident grasps (ties: planner order), best first."""
     order = np.argsort(-np.asarray(grasps.category_prob), kind="stable")
