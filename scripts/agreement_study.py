@@ -32,6 +32,7 @@ from graspnet2.data.manifest import load_manifest
 from graspnet2.data.shards import iter_shard
 from graspnet2.eval.agreement import (
     CHECK_VARIANTS,
+    agreement_figure,
     recheck,
     study_view,
     summarise,
@@ -122,16 +123,28 @@ def main() -> None:
         type=Path,
         help="only summarise: pool the records.jsonl of these study directories into OUT",
     )
+    parser.add_argument(
+        "--figure",
+        nargs=2,
+        metavar=("VARIANT", "PATH"),
+        help="with --pool: write VARIANT's pooled agreement (kappa, precision, recall, grasps; "
+        "per study and per source) to PATH, e.g. docs/figures/agreement_summary.json",
+    )
     args = parser.parse_args()
     if args.pool:
-        pooled = []
+        studies: dict[str, list] = {}
         for d in args.pool:
+            studies[d.name] = []
             for line in (d / "records.jsonl").read_text().splitlines()[1:]:
-                pooled += json.loads(line)["records"]
+                studies[d.name] += json.loads(line)["records"]
+        pooled = [r for rs in studies.values() for r in rs]
         args.out.mkdir(parents=True, exist_ok=True)
         summary = {"settings": {"pooled": [str(d) for d in args.pool]}, **summarise(pooled)}
         atomic_write_json(args.out / "summary.json", summary, indent=1)
         (args.out / "summary.md").write_text(summary_markdown(summary) + "\n")
+        if args.figure:
+            variant, figure = args.figure
+            atomic_write_json(Path(figure), agreement_figure(variant, studies), indent=1)
         print(json.dumps({k: summary[k] for k in ("num_grasps", "variants", "planners")}, indent=1))
         return
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")

@@ -144,8 +144,13 @@ def test_study_view_records_both_judges_and_the_label_matches(tmp_path) -> None:
     one, _ = _study(top_k=1)
     assert len(one["records"]) == 1
     # rechecking from the stored poses gives the same verdicts
-    again = recheck(json.loads(json.dumps(view)), _box_scene()[0], GRIPPER, GraspCheckConfig())
+    stale = json.loads(json.dumps(view))
+    stale["records"][0]["check"]["retired_variant"] = "positive"
+    stale["label_confidence"]["two"]["retired_variant"] = [1.0]
+    again = recheck(stale, _box_scene()[0], GRIPPER, GraspCheckConfig())
     assert [r["check"] for r in again["records"]] == [r["check"] for r in records]
+    assert "retired_variant" not in again["label_confidence"]["two"]
+    assert again["label_confidence"]["two"]["sim"] == view["label_confidence"]["two"]["sim"]
     assert again["label_confidence"]["two"]["labels"] == view["label_confidence"]["two"]["labels"]
     # Fig. 6 levels from a study directory
     study = tmp_path / "study"
@@ -248,3 +253,24 @@ def test_simulated_failures_keep_their_reason() -> None:
     assert check.object_index.tolist() == [1, -1, -1, -1]
     assert check.positive.tolist() == [True, False, False, False]
     assert check.collides.tolist() == [False, True, False, False]
+
+
+def test_agreement_figure_pools_studies_and_names_each_source() -> None:
+    from graspnet2.eval.agreement import agreement_figure
+
+    def rec(planner, check, lifted):
+        return {"planner": planner, "check": {"c": check}, "sim": {"success": lifted}}
+
+    studies = {
+        "a": [rec("p", "positive", True), rec("p", "collision", False)],
+        "b": [rec("label_candidates", "positive", False), rec("p", "positive", True)],
+    }
+    fig = agreement_figure("c", studies)
+    assert fig["check"] == "c" and fig["grasps"] == 4
+    assert fig["confusion"] == {"check+sim+": 2, "check+sim-": 1, "check-sim+": 0, "check-sim-": 1}
+    assert fig["precision"] == pytest.approx(2 / 3) and fig["recall"] == 1.0
+    assert fig["kappa"] == pytest.approx(0.5)
+    assert fig["studies"]["a"]["kappa"] == 1.0 and fig["studies"]["b"]["grasps"] == 2
+    assert fig["sources"]["label_candidates"]["precision"] == 0.0
+    with pytest.raises(ValueError, match="recheck"):
+        agreement_figure("other", studies)

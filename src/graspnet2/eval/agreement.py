@@ -365,6 +365,35 @@ def agreement_metrics(counts: dict[str, int]) -> dict[str, float | None]:
     }
 
 
+def agreement_figure(variant: str, studies: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
+    """One check variant's agreement with execution, pooled over studies (name -> records),
+    and per study and per grasp source (planner or label source):
+    docs/figures/agreement_summary.json."""
+    pooled = [r for rs in studies.values() for r in rs]
+    missing = sum(variant not in r["check"] for r in pooled)
+    if missing:
+        raise ValueError(f"{missing} records lack the check {variant!r}: recheck them first")
+
+    def block(records: list[dict[str, Any]]) -> dict[str, Any]:
+        counts = confusion(records, variant)
+        m = agreement_metrics(counts)
+        return {
+            "kappa": m["kappa"],
+            "precision": m["precision"],
+            "recall": m["recall"],
+            "grasps": m["n"],
+            "confusion": counts,
+        }
+
+    planners = sorted({r["planner"] for r in pooled})
+    return {
+        "check": variant,
+        **block(pooled),
+        "studies": {name: block(rs) for name, rs in studies.items()},
+        "sources": {p: block([r for r in pooled if r["planner"] == p]) for p in planners},
+    }
+
+
 def _mass_bin(mass: float | None) -> str:
     if mass is None:
         return "none"
@@ -376,7 +405,8 @@ def _mass_bin(mass: float | None) -> str:
 
 def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
     """Confusion matrices per variant, per-planner precision, what the disagreements are."""
-    variants = sorted({v for r in records for v in r["check"]})
+    # the variants every record has (pooled studies may have been rechecked with others)
+    variants = sorted(set.intersection(*(set(r["check"]) for r in records))) if records else []
     out: dict[str, Any] = {"num_grasps": len(records), "variants": {}}
     for v in variants:
         counts = confusion(records, v)
@@ -459,6 +489,13 @@ def recheck(
             object_index=np.asarray(stored["object_index"], np.int64),
             num_scene=int(view.get("num_labels", 0)),
         )
+    variants = tuple(variants)
+    for r in records:  # the recheck's variants replace the stored ones (the sim judge stays)
+        r["check"] = {}
+    view["label_confidence"] = {
+        name: {j: found for j, found in judged.items() if j == "sim"}
+        for name, judged in view.get("label_confidence", {}).items()
+    }
     for name in sorted({r["planner"] for r in records}):
         rs = [r for r in records if r["planner"] == name]
         T = np.asarray([r["T_world_grasp"] for r in rs], dtype=np.float64)
