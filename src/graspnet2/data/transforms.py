@@ -24,6 +24,7 @@ import numpy as np
 
 from graspnet2.data.errors import DataConfigError, SampleError
 from graspnet2.data.schema import SceneSample
+from graspnet2.typecheck import check_field_types
 
 
 @dataclass(frozen=True)
@@ -57,6 +58,7 @@ class PreprocessConfig:
     window_m: float = 0.2
 
     def __post_init__(self) -> None:
+        check_field_types(self, DataConfigError)
         if isinstance(self.num_points, bool) or not isinstance(self.num_points, int):
             raise DataConfigError(f"num_points must be an integer, got {self.num_points!r}")
         if self.num_points < 1:

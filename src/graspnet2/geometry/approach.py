@@ -43,6 +43,7 @@ from scipy.spatial import cKDTree
 from graspnet2.exceptions import InferenceConfigError, InferenceError
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.typecheck import check_field_types
 
 #: Slack of the box tests, metres: absorbs float rounding of points lying on a box face.
 BOX_TOLERANCE_M = 1e-9
@@ -76,6 +77,7 @@ class ApproachConfig:
     cell_m: float = 0.020
 
     def __post_init__(self) -> None:
+        check_field_types(self, InferenceConfigError)
         for name, lo in (
             ("d_max_m", 0.0),
             ("reach_above_m", 0.0),

@@ -30,6 +30,7 @@ import numpy as np
 
 from graspnet2.geometry.camera import CameraIntrinsics, deproject
 from graspnet2.inference.errors import DepthInputError, InferenceConfigError
+from graspnet2.typecheck import check_field_types
 
 ORIGINS = ("above_plane", "optical_axis", "centroid")
 
@@ -79,6 +80,7 @@ class DepthInputConfig:
     below_plane_m: float = 0.005
 
     def __post_init__(self) -> None:
+        check_field_types(self, InferenceConfigError)
         for name in ("depth_scale_m", "max_depth_m", "max_float_depth_m", "plane_distance_m"):
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value > 0):

@@ -14,6 +14,7 @@ from graspnet2.geometry.approach import (
 from graspnet2.inference.errors import InferenceConfigError
 from graspnet2.inference.rotation import RotationRefineConfig
 from graspnet2.inference.workspace import WorkspaceConfig
+from graspnet2.typecheck import check_field_types
 
 #: The category threshold of the paper's evaluation (VI.A), where precision reached 99 %.
 PAPER_CATEGORY_THRESHOLD = 0.573
@@ -109,6 +110,7 @@ class PredictorConfig:
     below_threshold_fallback: bool = True
 
     def __post_init__(self) -> None:
+        check_field_types(self, InferenceConfigError)
         if not isinstance(self.preprocess, PreprocessConfig):
             raise InferenceConfigError("PredictorConfig.preprocess must be a PreprocessConfig")
         if not isinstance(self.approach, ApproachConfig):

@@ -40,6 +40,7 @@ from graspnet2.geometry.approach import TIP_MARGIN_M
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.geometry.normals import pca_normals
 from graspnet2.inference.errors import InferenceConfigError
+from graspnet2.typecheck import check_field_types
 
 
 @dataclass(frozen=True)
@@ -75,6 +76,7 @@ class RotationRefineConfig:
     fine_search: bool = True
 
     def __post_init__(self) -> None:
+        check_field_types(self, InferenceConfigError)
         if not (math.isfinite(self.window_deg) and 0 <= self.window_deg <= 90):
             raise InferenceConfigError(
                 f"RotationRefineConfig.window_deg must be in [0, 90], got {self.window_deg}"

@@ -34,6 +34,7 @@ import numpy as np
 from scipy import ndimage
 
 from graspnet2.inference.errors import CloudError, InferenceConfigError
+from graspnet2.typecheck import check_field_types
 
 #: At most this many ground candidates fit the plane (an even stride of them).
 _PLANE_SAMPLE = 40_000
@@ -92,6 +93,7 @@ class WorkspaceConfig:
     max_windows: int = 64
 
     def __post_init__(self) -> None:
+        check_field_types(self, InferenceConfigError)
         if self.window_m is not None and not _positive(self.window_m):
             raise InferenceConfigError(
                 f"workspace.window_m must be > 0 m or None, got {self.window_m}"

@@ -9,13 +9,9 @@ deep inside a library.
 
 from __future__ import annotations
 
-import collections.abc
 import dataclasses
 import difflib
-import enum
 import inspect
-import os
-import types
 import typing
 from typing import Any, TypeVar, cast
 
@@ -23,6 +19,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from graspnet2.exceptions import Graspnet2Error
 from graspnet2.pipelines.reference_config import reference_config
+from graspnet2.typecheck import describe_type, value_matches
 
 T = TypeVar("T")
 
@@ -299,76 +296,6 @@ def _type_hints(target: Any) -> dict[str, Any]:
         except Exception:  # noqa: BLE001 (unresolvable forward references: nothing to check)
             continue
     return {}
-
-
-def value_matches(value: Any, hint: Any, default: Any = inspect.Parameter.empty) -> bool:
-    """Whether a config value (plain Python: str, int, float, bool, None, list, dict) fits the
-    annotation ``hint``. Types a config cannot express (callables, tensors, other classes)
-    always fit; None fits a parameter whose default is None."""
-    if value is None and default is None:
-        return True
-    if hint is Any or hint is inspect.Parameter.empty or isinstance(hint, (str, typing.TypeVar)):
-        return True
-    origin = typing.get_origin(hint)
-    args = typing.get_args(hint)
-    if origin is typing.Union or origin is types.UnionType:
-        return any(value_matches(value, a) for a in args)
-    if origin is typing.Literal:
-        return value in args
-    if hint is type(None):
-        return value is None
-    if hint is bool:
-        return isinstance(value, bool)
-    if hint is int:
-        return isinstance(value, int) and not isinstance(value, bool)
-    if hint is float:
-        return isinstance(value, (int, float)) and not isinstance(value, bool)
-    if hint is str:
-        return isinstance(value, str)
-    base = origin or hint
-    if not isinstance(base, type):
-        return True
-    if issubclass(base, (str, bytes)):
-        return isinstance(value, str)
-    if issubclass(base, collections.abc.Mapping):
-        return isinstance(value, dict)
-    if issubclass(base, (list, tuple, set, frozenset, collections.abc.Sequence)):
-        return isinstance(value, (list, tuple))
-    if issubclass(base, os.PathLike):
-        return isinstance(value, (str, os.PathLike))
-    if issubclass(base, enum.Enum):
-        return isinstance(value, base) or value in {m.value for m in base} | set(base.__members__)
-    if dataclasses.is_dataclass(base):
-        return isinstance(value, (dict, base))
-    if base in (int, float, bool):
-        return value_matches(value, base)
-    if isinstance(value, (bool, int, float, str)):
-        # a config scalar is never an instance of another class (Accelerator, Profiler, ...);
-        # numbers.Number and the like still take numbers
-        return isinstance(value, base)
-    return True  # a list or mapping the target may convert itself
-
-
-_TYPE_WORDS = {"float": "a number", "int": "an integer", "bool": "true or false", "str": "a string"}
-
-
-def describe_type(hint: Any) -> str:
-    """``int``, ``int | None``, ``one of ['a', 'b']``: an annotation in a user's words."""
-    origin = typing.get_origin(hint)
-    if origin is typing.Literal:
-        return f"one of {list(typing.get_args(hint))}"
-    if origin is typing.Union or origin is types.UnionType:
-        return " or ".join(describe_type(a) for a in typing.get_args(hint))
-    if hint is type(None):
-        return "null"
-    if isinstance(hint, type) and not typing.get_args(hint):
-        return {
-            "float": "a number",
-            "int": "an integer",
-            "bool": "true or false",
-            "str": "a string",
-        }.get(hint.__name__, hint.__name__)
-    return str(hint).replace("typing.", "")
 
 
 def check_device(device: Any, where: str) -> None:

@@ -1,0 +1,130 @@
+"""Does a value fit its annotation? The one type check of configs, CLI and Python API.
+
+:func:`value_matches` reads an annotation the way a config file is written (a number, a
+string, true/false, null, a list, a mapping); :func:`check_field_types` applies it to every
+field of a dataclass, so a config built in Python (``PredictorConfig(nms="yes")``) is refused
+with the field named, exactly as ``predictor.nms=yes`` is on the command line.
+"""
+
+from __future__ import annotations
+
+import collections.abc
+import dataclasses
+import enum
+import inspect
+import numbers
+import os
+import types
+import typing
+from typing import Any
+
+import numpy as np
+
+
+def value_matches(value: Any, hint: Any, default: Any = inspect.Parameter.empty) -> bool:
+    """Whether a config value (plain Python: str, int, float, bool, None, list, dict) fits the
+    annotation ``hint``. Types a config cannot express (callables, tensors, other classes)
+    always fit; None fits a parameter whose default is None."""
+    if value is None and default is None:
+        return True
+    if hint is Any or hint is inspect.Parameter.empty or isinstance(hint, (str, typing.TypeVar)):
+        return True
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin is typing.Union or origin is types.UnionType:
+        return any(value_matches(value, a) for a in args)
+    if origin is typing.Literal:
+        return value in args
+    if hint is type(None):
+        return value is None
+    if hint is bool:
+        return isinstance(value, bool)
+    if hint is int:  # numpy integers too; a bool is not a number here
+        return isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
+    if hint is float:
+        return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+    if hint is str:
+        return isinstance(value, str)
+    base = origin or hint
+    if not isinstance(base, type):
+        return True
+    if issubclass(base, (str, bytes)):
+        return isinstance(value, str)
+    if issubclass(base, collections.abc.Mapping):
+        return isinstance(value, dict)
+    if issubclass(base, (list, tuple, set, frozenset, collections.abc.Sequence)):
+        return isinstance(value, (list, tuple))
+    if issubclass(base, os.PathLike):
+        return isinstance(value, (str, os.PathLike))
+    if issubclass(base, enum.Enum):
+        return isinstance(value, base) or value in {m.value for m in base} | set(base.__members__)
+    if dataclasses.is_dataclass(base):
+        return isinstance(value, (dict, base))
+    if base in (int, float, bool):
+        return value_matches(value, base)
+    if isinstance(value, (bool, int, float, str)):
+        # a config scalar is never an instance of another class (Accelerator, Profiler, ...);
+        # numbers.Number and the like still take numbers
+        return isinstance(value, base)
+    return True  # a list or mapping the target may convert itself
+
+
+_TYPE_WORDS = {"float": "a number", "int": "an integer", "bool": "true or false", "str": "a string"}
+
+
+def describe_type(hint: Any) -> str:
+    """``int``, ``int | None``, ``one of ['a', 'b']``: an annotation in a user's words."""
+    origin = typing.get_origin(hint)
+    if origin is typing.Literal:
+        return f"one of {list(typing.get_args(hint))}"
+    if origin is typing.Union or origin is types.UnionType:
+        return " or ".join(describe_type(a) for a in typing.get_args(hint))
+    if hint is type(None):
+        return "null"
+    if isinstance(hint, type) and not typing.get_args(hint):
+        return {
+            "float": "a number",
+            "int": "an integer",
+            "bool": "true or false",
+            "str": "a string",
+        }.get(hint.__name__, hint.__name__)
+    return str(hint).replace("typing.", "")
+
+
+def check_field_types(obj: Any, error: type[Exception], where: str | None = None) -> None:
+    """Raise ``error`` naming the first field of the dataclass ``obj`` whose value does not
+    fit its annotation (the field's default None admits None; nested dataclasses are checked
+    by their own ``__post_init__``).
+
+    Args:
+        obj: a dataclass instance (call it from ``__post_init__``).
+        error: the exception class to raise (the module's config error).
+        where: the name in the message (default: the class name).
+    """
+    cls = type(obj)
+    hints = _hints(cls)
+    name = where or cls.__name__
+    for f in dataclasses.fields(obj):
+        hint = hints.get(f.name)
+        if hint is None:
+            continue
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            continue
+        if not value_matches(value, hint, f.default):
+            raise error(
+                f"{name}.{f.name}={value!r}: expected {describe_type(hint)}, "
+                f"got {type(value).__name__}"
+            )
+
+
+_HINTS: dict[type, dict[str, Any]] = {}
+
+
+def _hints(cls: type) -> dict[str, Any]:
+    if cls not in _HINTS:
+        try:
+            _HINTS[cls] = typing.get_type_hints(cls)
+        except Exception:  # noqa: BLE001 (unresolvable forward references: nothing to check)
+            _HINTS[cls] = {}
+    return _HINTS[cls]
