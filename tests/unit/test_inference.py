@@ -265,8 +265,9 @@ def test_max_candidates_max_grasps_and_nms(scene_cloud) -> None:
     capped = GraspPredictor(
         StandInNet(), small_config(category_threshold=0.1, max_candidates=20)
     ).predict(scene_cloud)
-    assert len(capped) == 20
-    np.testing.assert_array_equal(capped.score, base.score[:20])
+    # the 20 best candidates, less those whose fingers would pass below the ground
+    assert 15 <= len(capped) <= 20
+    np.testing.assert_array_equal(capped.score, base.score[: len(capped)])
     few = GraspPredictor(StandInNet(), small_config(category_threshold=0.1, max_grasps=5))
     assert len(few.predict(scene_cloud)) == 5
     # the network's openings kept (no refinement), so all grasps share n and r

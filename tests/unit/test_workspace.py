@@ -195,3 +195,61 @@ def test_the_status_survives_files_slices_and_frames(tmp_path) -> None:
     assert GraspSet.load(empty.save(tmp_path / "e.json")).note == empty.note
     with pytest.raises(Exception, match="nothing stands above"):
         empty.best()
+
+
+# ----------------------------------------------------------------------- degenerate clouds
+@pytest.mark.parametrize("n", [1, 10, 31])
+def test_a_cloud_too_small_to_be_a_scene_is_refused(n) -> None:
+    cloud = np.concatenate([ground(0.1), box((0.0, 0.0))])
+    cloud = cloud[np.random.default_rng(0).choice(len(cloud), n, replace=False)]
+    net = StandInNet()
+    with pytest.raises(CloudError, match=f"the cloud has {n} point.*min_points = 32"):
+        GraspPredictor(net, small(category_threshold=0.0)).predict(cloud)
+    assert net.seen == []
+
+
+def test_a_cloud_smaller_than_a_grasp_footprint_is_refused() -> None:
+    speck = grid((0.0, 0.01), (0.0, 0.01), 0.02, 0.001)  # 100+ points in 1 cm x 1 cm
+    with pytest.raises(CloudError, match="min_extent_m"):
+        GraspPredictor(StandInNet(), small()).predict(speck)
+
+
+@pytest.mark.parametrize("tilt", [False, True])
+def test_an_upside_down_cloud_is_refused_not_answered_empty(tilt) -> None:
+    cloud = np.concatenate([ground(0.15), box((0.0, 0.0)), box((0.08, 0.05), height=0.03)])
+    flipped = cloud * [1.0, 1.0, -1.0]
+    if tilt:  # a camera frame rolled over: the same, rotated 5 degrees about x
+        a = np.deg2rad(5.0)
+        flipped = flipped @ np.array(
+            [[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]]
+        )
+    with pytest.raises(CloudError, match="upside down"):
+        find_workspace(flipped, 0.2, CONFIG)
+    with pytest.raises(CloudError, match="upside down"):
+        GraspPredictor(StandInNet(), small(category_threshold=0.0)).predict(flipped)
+    # the cloud the right way up is answered
+    assert len(GraspPredictor(StandInNet(), small(category_threshold=0.0)).predict(cloud))
+
+
+def test_no_grasp_has_fingers_below_the_ground_plane() -> None:
+    from graspnet2.geometry.gripper import GripperSpec
+    from graspnet2.inference.postprocess import below_ground
+
+    # a box top 35 mm up and no ground points: nothing in the cloud stops a 40 mm descent
+    cloud = box((0.0, 0.0), height=0.035)
+    gripper = GripperSpec()
+    plane = find_workspace(cloud, 0.2, CONFIG).plane  # none found: z = 0
+    unguarded = GraspPredictor(StandInNet(), small(category_threshold=0.0, ground_tolerance_m=1.0))
+    reaching = below_ground(unguarded.predict(cloud).poses, gripper, plane, 0.003)
+    assert reaching.sum() > 0  # without the filter some fingers pass below the ground
+    config = small(category_threshold=0.0)
+    grasps = GraspPredictor(StandInNet(), config).predict(cloud)
+    assert len(grasps) == (~reaching).sum()
+    assert not below_ground(grasps.poses, gripper, plane, config.ground_tolerance_m).any()
+    # the test itself: a top-down grasp 4 cm deep on a 2 cm object reaches below the ground
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # approach -z
+    T[2, 3] = 0.02 - 0.04
+    assert below_ground(T[None], gripper, plane, 0.003).all()
+    T[2, 3] = 0.02 - 0.015
+    assert not below_ground(T[None], gripper, plane, 0.003).any()

@@ -28,6 +28,7 @@ from graspnet2.inference.normals import refine_normals
 from graspnet2.inference.predictor_config import PredictorConfig
 from graspnet2.inference.rotation import RefineCloud, refine_openings
 from graspnet2.inference.selection import non_maximum_suppression
+from graspnet2.inference.workspace import GroundPlane
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,6 +112,7 @@ def build_grasps(
     index: CloudIndex,
     gripper: GripperSpec,
     config: PredictorConfig,
+    ground: GroundPlane | None = None,
 ) -> BuiltGrasps:
     """Grasps for ranked candidates: unit n and r, the cloud's normals, optional r refinement,
     eq. 4, the depth and collision filters, NMS, the width (stages 4-10).
@@ -121,6 +123,8 @@ def build_grasps(
         index: the observed cloud eq. 4, the collisions and the width are measured against.
         gripper: the gripper.
         config: the post-processing settings.
+        ground: the ground plane: grasps whose open gripper reaches more than
+            ``config.ground_tolerance_m`` below it are dropped (None: the plane z = 0).
     """
     t0 = time.perf_counter()
     n = candidates.normal / np.linalg.norm(candidates.normal, axis=1, keepdims=True)
@@ -155,6 +159,8 @@ def build_grasps(
     t1 = time.perf_counter()
     T = grasp_frames(p, n, r, d)
     keep = _filtered(index, T, p, n, r, d, candidates.score, gripper, config)
+    # a cloud without ground points under the object cannot stop the fingers at the ground
+    keep = keep[~below_ground(T[keep], gripper, ground, config.ground_tolerance_m)]
     width = opening_width(index, T[keep], gripper, config.approach.cell_m)
     grasps = GraspSet(
         poses=T[keep],
@@ -169,6 +175,31 @@ def build_grasps(
     )
     t2 = time.perf_counter()
     return BuiltGrasps(grasps, rotation_ms, 1e3 * (t1 - t0), 1e3 * (t2 - t1))
+
+
+def below_ground(
+    T_scene_grasp: np.ndarray,
+    gripper: GripperSpec,
+    ground: GroundPlane | None,
+    tolerance_m: float,
+) -> np.ndarray:
+    """(K,) whether the open gripper at each pose has a box corner more than ``tolerance_m``
+    below the ground plane (None: z = 0)."""
+    if not len(T_scene_grasp):
+        return np.zeros(0, dtype=bool)
+    corners = np.concatenate(
+        [
+            np.array([[x, y, z] for x in b[:, 0] for y in b[:, 1] for z in b[:, 2]])
+            for b in (box.bounds_grasp() for box in gripper.boxes())
+        ]
+    )
+    scene = np.einsum("kij,cj->kci", T_scene_grasp[:, :3, :3], corners)
+    scene = scene + T_scene_grasp[:, None, :3, 3]
+    if ground is None:
+        height = scene[..., 2]
+    else:
+        height = ground.height(scene.reshape(-1, 3)).reshape(scene.shape[:2])
+    return height.min(axis=1) < -tolerance_m
 
 
 def _filtered(

@@ -134,9 +134,23 @@ def check_scene_cloud(points: Any, config: PredictorConfig | None = None) -> np.
             f"{bad} of {len(pts)} points have NaN or infinite coordinates: "
             "drop them first (e.g. points[np.isfinite(points).all(axis=1)])"
         )
+    if len(pts) < config.min_points:
+        raise CloudError(
+            f"the cloud has {len(pts)} point{'' if len(pts) == 1 else 's'}, fewer than "
+            f"min_points = {config.min_points}: "
+            "too few to show a ground and an object on it (a depth image of a table gives "
+            "tens of thousands); pass the whole observed cloud"
+        )
     # the unit and frame heuristics look at an evenly strided sample (fast on 300k points)
     sample = pts[:: max(1, len(pts) // _CHECK_SAMPLE)]
     extent = float(np.max(sample.max(axis=0) - sample.min(axis=0)))
+    extent_xy = float(np.max(pts[:, :2].max(axis=0) - pts[:, :2].min(axis=0)))
+    if extent_xy < config.min_extent_m:
+        raise CloudError(
+            f"the cloud spans {extent_xy:.4f} m in x and y, less than min_extent_m = "
+            f"{config.min_extent_m} m: smaller than a grasp's footprint, it cannot show an "
+            "object on a ground"
+        )
     median_abs_z = float(np.median(np.abs(sample[:, 2])))
     if extent > config.max_extent_m or median_abs_z > config.max_median_abs_z_m:
         raise CloudError(
@@ -328,7 +342,7 @@ class GraspPredictor:
         t2 = time.perf_counter()
         above = np.flatnonzero(predictions.category_prob > cfg.category_threshold)
         candidates = rank_candidates(predictions, above, cfg.max_candidates)
-        built = build_grasps(candidates, pts, index, self.gripper, cfg)
+        built = build_grasps(candidates, pts, index, self.gripper, cfg, workspace.plane)
         grasps, note = built.grasps, ""
         tried = len(candidates)
         selection_ms = built.selection_ms
@@ -404,7 +418,7 @@ class GraspPredictor:
         )
         on_object = on_object[np.argsort(-predictions.category_prob[on_object], kind="stable")]
         candidates = rank_candidates(predictions, on_object, cfg.max_candidates)
-        grasps = build_grasps(candidates, pts, index, self.gripper, cfg).grasps
+        grasps = build_grasps(candidates, pts, index, self.gripper, cfg, workspace.plane).grasps
         if len(grasps):
             note = (
                 f"{why}: these {len(grasps)} grasps are the best below it (category_prob up to "

@@ -47,6 +47,12 @@ class PredictorConfig:
         max_grasps: return at most this many grasps (None: all).
         seed: seeds the resampling and the geometry subset.
         device: torch device of the network.
+        min_points: a cloud of fewer points is refused: too few to be a scene (a ground and
+            something on it); a depth image of a table gives tens of thousands.
+        min_extent_m: a cloud whose xy extent is below this is refused: smaller than any
+            grasp's footprint, it cannot show an object on a ground.
+        ground_tolerance_m: no returned grasp has a gripper box corner more than this below
+            the ground plane (a cloud without ground points cannot stop fingers there).
         max_extent_m: a cloud larger than this along some axis looks like millimetres.
         max_median_abs_z_m: a cloud whose median |z| exceeds this looks like millimetres.
         max_median_height_m: a cloud whose median z exceeds this is not in the scene frame
@@ -95,6 +101,9 @@ class PredictorConfig:
     max_grasps: int | None = None
     seed: int = 0
     device: str = "cpu"
+    min_points: int = 32
+    min_extent_m: float = 0.02
+    ground_tolerance_m: float = 0.003
     max_extent_m: float = 10.0
     max_median_abs_z_m: float = 5.0
     max_median_height_m: float | None = 0.5
@@ -140,6 +149,11 @@ class PredictorConfig:
             raise InferenceConfigError(
                 f"nms_angle_deg must be in [0, 180], got {self.nms_angle_deg}"
             )
+        if self.min_points < 1:
+            raise InferenceConfigError(f"min_points must be >= 1, got {self.min_points}")
+        for name in ("min_extent_m", "ground_tolerance_m"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise InferenceConfigError(f"{name} must be >= 0 m, got {getattr(self, name)}")
         for name in ("max_extent_m", "max_median_abs_z_m", "workspace_radius_m"):
             if not getattr(self, name) > 0:
                 raise InferenceConfigError(f"{name} must be > 0 m, got {getattr(self, name)}")

@@ -295,6 +295,17 @@ def find_workspace(points: np.ndarray, window_m: float, config: WorkspaceConfig)
     height = plane.height(points)
     standing = (height >= config.object_min_height_m) & (height <= config.object_max_height_m)
     num_objects = int(standing.sum())
+    # upside down: more below the scene origin's ground (z = 0) than above it (the fitted
+    # plane is no reference there: the densest layer near z = 0 may be an object's top)
+    below = int((points[:, 2] <= -config.object_min_height_m).sum())
+    above = int((points[:, 2] >= config.object_min_height_m).sum())
+    if below >= config.min_object_points and below > above:
+        raise CloudError(
+            f"{below} points lie more than {config.object_min_height_m} m below z = 0 and "
+            f"{above} above it: the cloud looks upside down (its z axis points into the "
+            "ground). The scene frame has z up, away from the ground: flip z "
+            "(points * [1, 1, -1]) or build the cloud with cloud_from_depth"
+        )
     if num_objects < config.min_object_points:
         return Workspace(plane, num_objects, 0, (), False, window_m)
     x, y = points[:, 0], points[:, 1]
