@@ -39,6 +39,9 @@ def _added(config_name: str, overrides: list[str]) -> None:
         ("train", "+epochs=3", "unknown key 'epochs'"),
         ("predict", "+exports.acronym_offset=0.1", "unknown key 'exports.acronym_offset'"),
         ("evaluate", "+clutter.round=3", "did you mean rounds"),
+        # a key at the wrong level names where it belongs
+        ("predict", "+device=cuda", "it is a key of predictor: write predictor.device=cuda"),
+        ("evaluate", "+max_views=3", r"write rahp.max_views=3"),
     ],
 )
 def test_an_added_key_no_config_defines_is_refused(config_name, override, words) -> None:

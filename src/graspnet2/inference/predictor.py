@@ -36,6 +36,7 @@ import torch
 from torch import nn
 
 from graspnet2.data.transforms import PreprocessConfig, resample_indices
+from graspnet2.devices import device_problem
 from graspnet2.geometry.approach import CloudIndex
 from graspnet2.geometry.camera import CameraIntrinsics
 from graspnet2.geometry.grasp_set import GraspSet
@@ -197,6 +198,12 @@ class GraspPredictor:
     ) -> None:
         self.config = config or PredictorConfig()
         self.gripper = gripper or GripperSpec()
+        problem = device_problem(self.config.device)
+        if problem is not None:
+            raise InferenceConfigError(
+                f"PredictorConfig.device={self.config.device!r} (predictor.device on the "
+                f"command line): {problem}; use device='cpu'"
+            )
         self.device = torch.device(self.config.device)
         self.net = net.to(self.device).eval()
         backbone = getattr(getattr(net, "config", None), "backbone", None)

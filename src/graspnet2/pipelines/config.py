@@ -17,6 +17,7 @@ from typing import Any, TypeVar, cast
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from graspnet2.devices import cuda_problem, device_problem
 from graspnet2.exceptions import Graspnet2Error
 from graspnet2.pipelines.reference_config import reference_config
 from graspnet2.typecheck import describe_type, value_matches
@@ -202,10 +203,37 @@ def _check_added_key(cfg: DictConfig, reference: DictConfig, key: str, line: str
             return  # keywords of an instantiated node, or a mapping meant for additions
         valid = sorted(str(k) for k in parent) if isinstance(parent, DictConfig) else []
         where = f"in {parent_key}" if parent_key else "at the top level"
+        elsewhere = _paths_ending_in(reference, parts[depth])
+        hint = (
+            f"; it is a key of {' and '.join(p.rsplit('.', 1)[0] for p in elsewhere)}: "
+            f"write {' or '.join(p + line[line.index('=') :] for p in elsewhere)}"
+            if elsewhere and "=" in line
+            else ""
+        )
         raise ConfigError(
-            f"{line}: unknown key {prefix!r}{_suggest([parts[depth]], valid)}; no config "
+            f"{line}: unknown key {prefix!r}{_suggest([parts[depth]], valid)}{hint}; no config "
             f"defines it {where}, so nothing would read it. Valid keys {where}: {valid}"
         )
+
+
+def _paths_ending_in(reference: DictConfig, name: str, limit: int = 3) -> list[str]:
+    """Dotted paths of ``reference`` (outside ``hydra``) whose last key is ``name``: where a
+    key given at the wrong level belongs (``device`` -> ``predictor.device``)."""
+    found: list[str] = []
+
+    def walk(node: Any, path: str, depth: int) -> None:
+        if not isinstance(node, DictConfig) or depth > 4 or len(found) >= limit:
+            return
+        for key in node:
+            child = f"{path}.{key}" if path else str(key)
+            if child == "hydra":
+                continue
+            if str(key) == name and path:
+                found.append(child)
+            walk(node._get_node(key), child, depth + 1)  # type: ignore[arg-type]
+
+    walk(reference, "", 0)
+    return found
 
 
 _MISSING = object()
@@ -304,27 +332,30 @@ def check_device(device: Any, where: str) -> None:
     Raises:
         ConfigError: naming ``where``, the device and what is available.
     """
-    import torch
+    problem = device_problem(device)
+    if problem is not None:
+        raise ConfigError(f"{where}={device}: {problem}; use {where}=cpu")
 
-    try:
-        dev = torch.device(device)
-    except (RuntimeError, TypeError) as exc:
-        raise ConfigError(
-            f"{where}={device!r} is not a torch device ({exc}); use cpu or cuda"
-        ) from exc
-    if dev.type == "cuda":
-        if not torch.cuda.is_available():
-            build = "a CPU-only build" if torch.version.cuda is None else "no CUDA device visible"
+
+def check_accelerator(trainer: Any) -> None:
+    """Refuse a Lightning accelerator this machine does not have (``trainer=gpu`` on a
+    CPU-only torch), before Lightning says "No supported gpu backend found!".
+
+    Raises:
+        ConfigError: naming ``trainer.accelerator`` and the group to choose instead.
+    """
+    accelerator = str(trainer.get("accelerator", "auto")).lower() if trainer else "auto"
+    if accelerator in ("gpu", "cuda"):
+        problem = cuda_problem()
+        if problem is not None:
             raise ConfigError(
-                f"{where}={device}: this torch {torch.__version__} has no CUDA ({build}); "
-                f"use {where}=cpu"
+                f"trainer.accelerator={accelerator} (trainer=gpu): {problem}; use trainer=cpu "
+                "(or trainer=ddp for several CPU processes)"
             )
-        if dev.index is not None and dev.index >= torch.cuda.device_count():
-            raise ConfigError(
-                f"{where}={device}: only {torch.cuda.device_count()} CUDA device(s) visible"
-            )
-    elif dev.type == "mps" and not torch.backends.mps.is_available():
-        raise ConfigError(f"{where}={device}: MPS is not available here; use {where}=cpu")
+    elif accelerator == "mps":
+        problem = device_problem("mps")
+        if problem is not None:
+            raise ConfigError(f"trainer.accelerator=mps: {problem}; use trainer=cpu")
 
 
 def _suggest(keys: list[str], valid: Any) -> str:

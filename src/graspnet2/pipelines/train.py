@@ -23,6 +23,7 @@ from graspnet2.atomic import atomic_write_text
 from graspnet2.data.shard_names import list_shards
 from graspnet2.pipelines.config import (
     ConfigError,
+    check_accelerator,
     check_values,
     to_container,
     to_dataclass,
@@ -204,6 +205,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
     checkpoints, top-k history, CSV metrics and .rrd files), whatever ``run_dir`` says.
     """
     validate_config(cfg)
+    check_accelerator(cfg.get("trainer"))
     L.seed_everything(int(cfg.seed), workers=True)
     apply_runtime_config(cfg)
     ckpt_path = resolve_ckpt(cfg)
