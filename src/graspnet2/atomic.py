@@ -85,3 +85,30 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     with atomic_open(path, "w") as handle:
         handle.write(text)
     return Path(path)
+
+
+def ensure_writable_dir(path: str | Path, key: str) -> Path:
+    """``path`` as a folder that exists and takes new files (created with its parents), checked
+    before any work is done.
+
+    Args:
+        path: the output folder.
+        key: its config key, for the message (``out``).
+
+    Raises:
+        OutputWriteError: ``path`` is a file, or cannot be created or written (the OS's reason).
+    """
+    from graspnet2.exceptions import OutputWriteError
+
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise OutputWriteError(f"{key}={path} is an existing file, not a folder: name a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as exc:
+        raise OutputWriteError(
+            f"{key}={path} cannot be written: {exc.strerror or exc} ({exc.filename or path})"
+        ) from exc
+    return path

@@ -22,13 +22,14 @@ def cuda_problem() -> str | None:
 
 
 def device_problem(device: Any) -> str | None:
-    """Why ``device`` (a string or torch.device) cannot be used here (None: it can)."""
+    """Why ``device`` (a string or torch.device) cannot be used here (None: it can); a name
+    torch does not know gives a reason starting "is not a torch device"."""
     import torch
 
     try:
         dev = torch.device(device)
     except (RuntimeError, TypeError) as exc:
-        return f"{device!r} is not a torch device ({exc}); use cpu or cuda"
+        return f"is not a torch device ({exc}); use cpu or cuda"
     if dev.type == "cuda":
         problem = cuda_problem()
         if problem is not None:

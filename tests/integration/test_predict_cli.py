@@ -319,3 +319,39 @@ def test_a_checkpoint_written_by_train_py(cloud_file, tmp_path) -> None:
     assert bad.returncode != 0 and "Traceback" not in bad.stderr
     assert "is not a PyTorch checkpoint" in bad.stderr
     torch.load(release, weights_only=True)  # the earlier release is untouched
+
+
+def test_an_unwritable_out_is_named_before_any_work(checkpoint, cloud_file, tmp_path) -> None:
+    from graspnet2.exceptions import OutputWriteError
+
+    a_file = tmp_path / "taken"
+    a_file.write_text("x")
+    for out, words in ((a_file, "is an existing file, not a folder"), (a_file / "sub", "taken")):
+        with pytest.raises(OutputWriteError, match=words):
+            run(config(f"checkpoint={checkpoint}", f"input={cloud_file}", f"out={out}", *FAST))
+    assert a_file.read_text() == "x"
+
+
+def test_a_full_disk_is_named_and_leaves_no_cut_file(
+    checkpoint, cloud_file, tmp_path, monkeypatch
+) -> None:
+    """ENOSPC while the recording is written: an error naming the file, no predict.rrd, and
+    no hang (rerun's streaming writer retried the write forever)."""
+    import errno
+
+    import graspnet2.vis.recording as recording
+    from graspnet2.exceptions import OutputWriteError
+
+    real = recording.atomic_open
+
+    def full(path, mode="wb", **kw):
+        if str(path).endswith(".rrd"):
+            raise OSError(errno.ENOSPC, "No space left on device", str(path))
+        return real(path, mode, **kw)
+
+    monkeypatch.setattr(recording, "atomic_open", full)
+    out = tmp_path / "o"
+    with pytest.raises(OutputWriteError, match=r"predict\.rrd.*No space left on device"):
+        run(config(f"checkpoint={checkpoint}", f"input={cloud_file}", f"out={out}", *FAST))
+    assert not (out / "predict.rrd").exists()
+    assert not [p for p in out.iterdir() if p.suffix == ".tmp"]

@@ -38,6 +38,6 @@ def test_the_cli_device_check_names_its_key() -> None:
 
 def test_device_problems() -> None:
     assert device_problem("cpu") is None and device_problem(torch.device("cpu")) is None
-    assert "not a torch device" in device_problem("tpu9")
+    assert device_problem("tpu9").startswith("is not a torch device")
     if not torch.cuda.is_available():
         assert "no CUDA" in device_problem("cuda")

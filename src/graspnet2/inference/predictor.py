@@ -202,7 +202,8 @@ class GraspPredictor:
         if problem is not None:
             raise InferenceConfigError(
                 f"PredictorConfig.device={self.config.device!r} (predictor.device on the "
-                f"command line): {problem}; use device='cpu'"
+                f"command line): {problem}"
+                + ("" if problem.startswith("is not") else "; use device='cpu'")
             )
         self.device = torch.device(self.config.device)
         self.net = net.to(self.device).eval()

@@ -333,6 +333,8 @@ def check_device(device: Any, where: str) -> None:
         ConfigError: naming ``where``, the device and what is available.
     """
     problem = device_problem(device)
+    if problem is not None and problem.startswith("is not"):
+        raise ConfigError(f"{where}={device!r} {problem}")
     if problem is not None:
         raise ConfigError(f"{where}={device}: {problem}; use {where}=cpu")
 

@@ -19,8 +19,9 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig
 
-from graspnet2.atomic import atomic_write_json
+from graspnet2.atomic import atomic_open, atomic_write_json, ensure_writable_dir
 from graspnet2.data.transforms import PreprocessConfig
+from graspnet2.exceptions import OutputWriteError
 from graspnet2.geometry.approach import ApproachConfig
 from graspnet2.geometry.camera import CameraIntrinsics
 from graspnet2.geometry.grasp_set import GraspSet
@@ -116,54 +117,53 @@ def write_prediction_rrd(
     import rerun as rr
 
     from graspnet2.vis.gripper_lines import grasp_outlines, score_colours
+    from graspnet2.vis.recording import rrd_file
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    rec = rr.RecordingStream("graspnet2_predict")
-    rec.save(path)
-    rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    # grey, lighter with height
-    z = points_scene[:, 2]
-    level = (90 + 130 * np.clip(z / max(float(z.max()), 1e-3), 0, 1)).astype(np.uint8)
-    rec.log(
-        "scene/cloud",
-        rr.Points3D(points_scene, colors=np.repeat(level[:, None], 3, axis=1), radii=0.0008),
-    )
-    top = grasps.top(max_grasps)
-    if len(top):
-        strips = grasp_outlines(top.poses, gripper, top.width)
-        colours = np.repeat(score_colours(top.score), 2, axis=0)
-        labels = [f"{s:.2f}" for s in np.repeat(top.score, 2)]
+    with rrd_file("graspnet2_predict", path) as rec:
+        # grey, lighter with height
+        z = points_scene[:, 2]
+        level = (90 + 130 * np.clip(z / max(float(z.max()), 1e-3), 0, 1)).astype(np.uint8)
         rec.log(
-            "scene/grasps", rr.LineStrips3D(strips, colors=colours, radii=0.0004, labels=labels)
+            "scene/cloud",
+            rr.Points3D(points_scene, colors=np.repeat(level[:, None], 3, axis=1), radii=0.0008),
         )
-        best = grasps.best()
-        rec.log(
-            "scene/best_grasp",
-            rr.LineStrips3D(
-                grasp_outlines(best.pose[None], gripper, np.array([best.width])),
-                colors=(40, 90, 255),
-                radii=0.0009,
-                labels=[f"best {best.score:.3f}", ""],
-            ),
-        )
-        rec.log("scene/grasp_points", rr.Points3D(top.points, colors=colours[::2], radii=0.0015))
-    if T_scene_cam is not None:
-        rec.log(
-            "scene/camera",
-            rr.Transform3D(translation=T_scene_cam[:3, 3], mat3x3=T_scene_cam[:3, :3]),
-        )
-        if intrinsics is not None:
+        top = grasps.top(max_grasps)
+        if len(top):
+            strips = grasp_outlines(top.poses, gripper, top.width)
+            colours = np.repeat(score_colours(top.score), 2, axis=0)
+            labels = [f"{s:.2f}" for s in np.repeat(top.score, 2)]
             rec.log(
-                "scene/camera",
-                rr.Pinhole(
-                    image_from_camera=intrinsics.K,
-                    width=intrinsics.width,
-                    height=intrinsics.height,
-                    camera_xyz=rr.ViewCoordinates.RDF,
-                    image_plane_distance=0.05,
+                "scene/grasps", rr.LineStrips3D(strips, colors=colours, radii=0.0004, labels=labels)
+            )
+            best = grasps.best()
+            rec.log(
+                "scene/best_grasp",
+                rr.LineStrips3D(
+                    grasp_outlines(best.pose[None], gripper, np.array([best.width])),
+                    colors=(40, 90, 255),
+                    radii=0.0009,
+                    labels=[f"best {best.score:.3f}", ""],
                 ),
             )
-    rec.flush()
+            rec.log(
+                "scene/grasp_points", rr.Points3D(top.points, colors=colours[::2], radii=0.0015)
+            )
+        if T_scene_cam is not None:
+            rec.log(
+                "scene/camera",
+                rr.Transform3D(translation=T_scene_cam[:3, 3], mat3x3=T_scene_cam[:3, :3]),
+            )
+            if intrinsics is not None:
+                rec.log(
+                    "scene/camera",
+                    rr.Pinhole(
+                        image_from_camera=intrinsics.K,
+                        width=intrinsics.width,
+                        height=intrinsics.height,
+                        camera_xyz=rr.ViewCoordinates.RDF,
+                        image_plane_distance=0.05,
+                    ),
+                )
     return path
 
 
@@ -184,7 +184,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
             raise ConfigError(
                 f"{key}= is required: python predict.py checkpoint=PATH.ckpt input=FILE out=DIR"
             )
-    out = Path(cfg.out)
+    out = ensure_writable_dir(Path(cfg.out), "out")
     kind = input_kind(cfg.input, cfg.get("input_type", "auto"))
     if cfg.get("torch_threads"):
         import torch
@@ -211,8 +211,8 @@ def run(cfg: DictConfig) -> dict[str, float]:
         scene_cloud = cloud_from_depth(load_depth(cfg.input), intrinsics, depth_config)
         points = scene_cloud.points_scene
         T_scene_cam = scene_cloud.T_scene_cam
-        out.mkdir(parents=True, exist_ok=True)
-        np.save(out / "cloud_scene.npy", points)
+        with atomic_open(out / "cloud_scene.npy", "wb") as handle:
+            np.save(handle, points)
         scene.update(
             T_scene_cam=T_scene_cam.tolist(),
             plane_model_cam=scene_cloud.plane_model.tolist(),
@@ -224,7 +224,51 @@ def run(cfg: DictConfig) -> dict[str, float]:
         points = load_cloud(cfg.input)
     grasps, timings = predictor.predict_timed(points)
 
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        metrics = _write_outputs(
+            cfg, out, points, grasps, timings, predictor, T_scene_cam, intrinsics
+        )
+    except OutputWriteError:
+        raise
+    except OSError as exc:  # every file is written atomically: none is left half-written
+        where = exc.filename or out
+        raise OutputWriteError(f"cannot write {where}: {exc.strerror or exc}") from exc
+    scene.update(
+        num_points=len(points),
+        metrics=metrics,
+        below_threshold=grasps.below_threshold,
+        note=grasps.note,
+    )
+    atomic_write_json(out / "scene.json", scene, indent=1)
+    status = ""
+    if grasps.below_threshold:
+        status = " BELOW THE CATEGORY THRESHOLD"
+    if grasps.note:
+        status += f" ({grasps.note})"
+    log.info(
+        "%d grasps%s (best score %.3f) from %d points in %d window(s), %.0f ms; written to %s",
+        len(grasps),
+        status,
+        metrics["best_score"],
+        len(points),
+        timings.num_windows,
+        timings.total_ms,
+        out,
+    )
+    return metrics
+
+
+def _write_outputs(
+    cfg: DictConfig,
+    out: Path,
+    points: np.ndarray,
+    grasps: GraspSet,
+    timings: Any,
+    predictor: GraspPredictor,
+    T_scene_cam: np.ndarray | None,
+    intrinsics: CameraIntrinsics | None,
+) -> dict[str, float]:
+    """The grasp files, the .rrd and the PNG (each atomic); the run's metrics."""
     grasps.save(out / "grasps.npz")
     grasps.save(out / "grasps.json")
     exports = cfg.get("exports") or {}
@@ -257,26 +301,4 @@ def run(cfg: DictConfig) -> dict[str, float]:
         "num_windows": float(timings.num_windows),
         **{k: v for k, v in timings.as_dict().items() if k.endswith("_ms")},
     }
-    scene.update(
-        num_points=len(points),
-        metrics=metrics,
-        below_threshold=grasps.below_threshold,
-        note=grasps.note,
-    )
-    atomic_write_json(out / "scene.json", scene, indent=1)
-    status = ""
-    if grasps.below_threshold:
-        status = " BELOW THE CATEGORY THRESHOLD"
-    if grasps.note:
-        status += f" ({grasps.note})"
-    log.info(
-        "%d grasps%s (best score %.3f) from %d points in %d window(s), %.0f ms; written to %s",
-        len(grasps),
-        status,
-        metrics["best_score"],
-        len(points),
-        timings.num_windows,
-        timings.total_ms,
-        out,
-    )
     return metrics

@@ -19,7 +19,7 @@ from graspnet2.geometry.approach import ApproachConfig, CloudIndex, approach_dis
 from graspnet2.geometry.grasp import GraspBatch, orthogonalize_opening
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.vis.gripper_lines import grasp_outlines, red_to_green, score_colours
-from graspnet2.vis.recording import open_rrd
+from graspnet2.vis.recording import rrd_file
 
 
 class RerunPredictionCallback(L.Callback):
@@ -70,44 +70,43 @@ class RerunPredictionCallback(L.Callback):
 
 def write_prediction_rrd(path: Path, batch, pred, cfg: RerunPredictionCallback, epoch: int) -> Path:
     """Write the .rrd of the first ``cfg.num_samples`` samples of a batch."""
-    rec = open_rrd("graspnet2_validation", path)
-    B = min(cfg.num_samples, batch.points.shape[0])
-    for b in range(B):
-        rec.set_time("sample", sequence=b)
-        scale = float(batch.scale[b])
-        centroid = batch.centroid[b].detach().cpu().numpy()
-        pts = batch.points[b].detach().cpu().numpy() * scale + centroid
-        prob = pred.category_prob[b].detach().cpu().numpy()
-        score = pred.score[b].detach().cpu().numpy()
-        entity = f"val/epoch{epoch}/sample{b}"
-        rec.log(f"{entity}/cloud", rr.Points3D(pts, colors=red_to_green(prob), radii=0.0008))
-        labels = batch.labels[b].detach().cpu().numpy()
-        masks = batch.masks[b].detach().cpu().numpy()
-        positive = (masks[:, 2] > 0) & (labels[:, 6] > 0.5)
-        if positive.any():
-            rec.log(
-                f"{entity}/label_positives",
-                rr.Points3D(pts[positive], colors=(40, 90, 255), radii=0.002),
-            )
-        chosen = np.flatnonzero(prob > cfg.category_threshold)
-        chosen = chosen[np.argsort(-score[chosen])][: cfg.max_grasps]
-        if len(chosen):
-            n = pred.normal[b].detach().cpu().numpy()[chosen].astype(np.float64)
-            r = pred.rotation_projected[b].detach().cpu().numpy()[chosen].astype(np.float64)
-            ok = np.linalg.norm(np.cross(n, r), axis=1) > 1e-3
-            if ok.any():
-                n_ok = n[ok] / np.linalg.norm(n[ok], axis=1, keepdims=True)
-                r_ok = orthogonalize_opening(n_ok, r[ok])
-                depth = approach_distance(
-                    CloudIndex(pts), pts[chosen][ok], n_ok, r_ok, cfg.gripper, ApproachConfig()
-                )
-                depth = np.where(depth > 0, depth, cfg.draw_depth_m)
-                grasps = GraspBatch.create(pts[chosen][ok], n_ok, r_ok, depth)
-                strips = grasp_outlines(grasps.poses(), cfg.gripper)
-                colours = np.repeat(score_colours(score[chosen][ok]), 2, axis=0)
+    with rrd_file("graspnet2_validation", path) as rec:
+        B = min(cfg.num_samples, batch.points.shape[0])
+        for b in range(B):
+            rec.set_time("sample", sequence=b)
+            scale = float(batch.scale[b])
+            centroid = batch.centroid[b].detach().cpu().numpy()
+            pts = batch.points[b].detach().cpu().numpy() * scale + centroid
+            prob = pred.category_prob[b].detach().cpu().numpy()
+            score = pred.score[b].detach().cpu().numpy()
+            entity = f"val/epoch{epoch}/sample{b}"
+            rec.log(f"{entity}/cloud", rr.Points3D(pts, colors=red_to_green(prob), radii=0.0008))
+            labels = batch.labels[b].detach().cpu().numpy()
+            masks = batch.masks[b].detach().cpu().numpy()
+            positive = (masks[:, 2] > 0) & (labels[:, 6] > 0.5)
+            if positive.any():
                 rec.log(
-                    f"{entity}/predicted_grasps",
-                    rr.LineStrips3D(strips, colors=colours, radii=0.0004),
+                    f"{entity}/label_positives",
+                    rr.Points3D(pts[positive], colors=(40, 90, 255), radii=0.002),
                 )
-    rec.flush()
+            chosen = np.flatnonzero(prob > cfg.category_threshold)
+            chosen = chosen[np.argsort(-score[chosen])][: cfg.max_grasps]
+            if len(chosen):
+                n = pred.normal[b].detach().cpu().numpy()[chosen].astype(np.float64)
+                r = pred.rotation_projected[b].detach().cpu().numpy()[chosen].astype(np.float64)
+                ok = np.linalg.norm(np.cross(n, r), axis=1) > 1e-3
+                if ok.any():
+                    n_ok = n[ok] / np.linalg.norm(n[ok], axis=1, keepdims=True)
+                    r_ok = orthogonalize_opening(n_ok, r[ok])
+                    depth = approach_distance(
+                        CloudIndex(pts), pts[chosen][ok], n_ok, r_ok, cfg.gripper, ApproachConfig()
+                    )
+                    depth = np.where(depth > 0, depth, cfg.draw_depth_m)
+                    grasps = GraspBatch.create(pts[chosen][ok], n_ok, r_ok, depth)
+                    strips = grasp_outlines(grasps.poses(), cfg.gripper)
+                    colours = np.repeat(score_colours(score[chosen][ok]), 2, axis=0)
+                    rec.log(
+                        f"{entity}/predicted_grasps",
+                        rr.LineStrips3D(strips, colors=colours, radii=0.0004),
+                    )
     return path

@@ -10,7 +10,7 @@ import rerun as rr
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.labelling.database import GraspDatabase
 from graspnet2.vis.gripper_lines import grasp_outlines, score_colours
-from graspnet2.vis.recording import open_rrd
+from graspnet2.vis.recording import rrd_file
 
 NEGATIVE_RGB = (230, 30, 30)
 SUPPLEMENTARY_FOCUS_RGB = (40, 90, 255)
@@ -86,11 +86,10 @@ def save_object_databases_rrd(
 ) -> Path:
     """Write an .rrd with each object on its own timeline step (``object`` sequence)."""
     out_path = Path(out_path)
-    rec = open_rrd("graspnet2_objects", out_path)
-    for k, db in enumerate(databases):
-        rec.set_time("object", sequence=k)
-        rec.log("object", rr.Clear(recursive=True))
-        rec.log("object/name", rr.TextDocument(db.object_name))
-        log_object_database(rec, db, "object")
-    rec.flush()
+    with rrd_file("graspnet2_objects", out_path) as rec:
+        for k, db in enumerate(databases):
+            rec.set_time("object", sequence=k)
+            rec.log("object", rr.Clear(recursive=True))
+            rec.log("object/name", rr.TextDocument(db.object_name))
+            log_object_database(rec, db, "object")
     return out_path

@@ -12,7 +12,7 @@ from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.vis.gripper_lines import grasp_outlines, score_colours
 from graspnet2.vis.plots.labels import display_source
-from graspnet2.vis.recording import open_rrd
+from graspnet2.vis.recording import rrd_file
 
 # Paper Fig. 3(b): observed points yellow-ish, p_neg red, p~_neg green, p_pos blue.
 SOURCE_COLOURS = {
@@ -99,11 +99,10 @@ def log_scene_sample(
 def save_scene_samples_rrd(samples: Sequence, gripper: GripperSpec, out_path: str | Path) -> Path:
     """An .rrd with one timeline step per sample (``sample`` sequence)."""
     out_path = Path(out_path)
-    rec = open_rrd("graspnet2_scenes", out_path)
-    for k, sample in enumerate(samples):
-        rec.set_time("sample", sequence=k)
-        rec.log("scene", rr.Clear(recursive=True))
-        rec.log("scene/key", rr.TextDocument(f"{sample.scene_id} view {sample.view_index}"))
-        log_scene_sample(rec, sample, gripper, "scene")
-    rec.flush()
+    with rrd_file("graspnet2_scenes", out_path) as rec:
+        for k, sample in enumerate(samples):
+            rec.set_time("sample", sequence=k)
+            rec.log("scene", rr.Clear(recursive=True))
+            rec.log("scene/key", rr.TextDocument(f"{sample.scene_id} view {sample.view_index}"))
+            log_scene_sample(rec, sample, gripper, "scene")
     return out_path

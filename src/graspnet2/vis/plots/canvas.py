@@ -5,6 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from graspnet2.atomic import atomic_open
+from graspnet2.exceptions import OutputWriteError
+
 
 def new_figure(**kwargs: Any) -> Any:
     """A ``matplotlib.figure.Figure(**kwargs)`` attached to an Agg canvas (no pyplot)."""
@@ -17,8 +20,16 @@ def new_figure(**kwargs: Any) -> Any:
 
 
 def save_figure(fig: Any, path: str | Path) -> Path:
-    """Write ``fig`` to ``path`` (its folder created); the path."""
+    """Write ``fig`` to ``path`` (its folder created; the format from the suffix), atomically:
+    a full disk leaves no cut image behind.
+
+    Raises:
+        OutputWriteError: the file cannot be written (the path and the OS's reason).
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
+    try:
+        with atomic_open(path, "wb") as handle:
+            fig.savefig(handle, format=path.suffix.lstrip(".") or "png")
+    except OSError as exc:
+        raise OutputWriteError(f"cannot write the figure {path}: {exc.strerror or exc}") from exc
     return path
