@@ -11,6 +11,11 @@ from pathlib import Path
 from typing import IO, Any
 
 
+class OutputWriteError(OSError):
+    """An output could not be written (full disk, no permission, a file where a folder is
+    needed); the message names the path and the cause, and no partial file is left."""
+
+
 @contextlib.contextmanager
 def atomic_open(
     path: str | Path,
@@ -98,8 +103,6 @@ def ensure_writable_dir(path: str | Path, key: str) -> Path:
     Raises:
         OutputWriteError: ``path`` is a file, or cannot be created or written (the OS's reason).
     """
-    from graspnet2.exceptions import OutputWriteError
-
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise OutputWriteError(f"{key}={path} is an existing file, not a folder: name a folder")

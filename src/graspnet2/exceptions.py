@@ -27,8 +27,3 @@ class GraspSetError(InferenceError):
 
 class InferenceConfigError(InferenceError):
     """A predictor, approach or depth-input setting is out of range."""
-
-
-class OutputWriteError(Graspnet2Error, OSError):
-    """An output could not be written (full disk, no permission, a file where a folder is
-    needed); the message names the path and the cause, and no partial file is left."""

@@ -322,7 +322,7 @@ def test_a_checkpoint_written_by_train_py(cloud_file, tmp_path) -> None:
 
 
 def test_an_unwritable_out_is_named_before_any_work(checkpoint, cloud_file, tmp_path) -> None:
-    from graspnet2.exceptions import OutputWriteError
+    from graspnet2.atomic import OutputWriteError
 
     a_file = tmp_path / "taken"
     a_file.write_text("x")
@@ -340,7 +340,7 @@ def test_a_full_disk_is_named_and_leaves_no_cut_file(
     import errno
 
     import graspnet2.vis.recording as recording
-    from graspnet2.exceptions import OutputWriteError
+    from graspnet2.atomic import OutputWriteError
 
     real = recording.atomic_open
 

@@ -8,8 +8,7 @@ import errno
 import numpy as np
 import pytest
 
-from graspnet2.atomic import ensure_writable_dir
-from graspnet2.exceptions import OutputWriteError
+from graspnet2.atomic import OutputWriteError, ensure_writable_dir
 from graspnet2.vis.plots.canvas import new_figure, save_figure
 from graspnet2.vis.recording import rrd_file
 

@@ -19,9 +19,8 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig
 
-from graspnet2.atomic import atomic_open, atomic_write_json, ensure_writable_dir
+from graspnet2.atomic import OutputWriteError, atomic_open, atomic_write_json, ensure_writable_dir
 from graspnet2.data.transforms import PreprocessConfig
-from graspnet2.exceptions import OutputWriteError
 from graspnet2.geometry.approach import ApproachConfig
 from graspnet2.geometry.camera import CameraIntrinsics
 from graspnet2.geometry.grasp_set import GraspSet

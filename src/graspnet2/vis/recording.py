@@ -15,8 +15,7 @@ from pathlib import Path
 
 import rerun as rr
 
-from graspnet2.atomic import atomic_open
-from graspnet2.exceptions import OutputWriteError
+from graspnet2.atomic import OutputWriteError, atomic_open
 
 
 @contextlib.contextmanager

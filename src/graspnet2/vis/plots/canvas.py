@@ -5,8 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from graspnet2.atomic import atomic_open
-from graspnet2.exceptions import OutputWriteError
+from graspnet2.atomic import OutputWriteError, atomic_open
 
 
 def new_figure(**kwargs: Any) -> Any:
