@@ -189,6 +189,23 @@ def test_resume_refuses_other_settings(planned, generated, tmp_path: Path) -> No
     assert grown["shards_done"] == 1  # only the new shard
 
 
+def test_a_dataset_without_its_settings_is_not_extended(planned, generated, tmp_path) -> None:
+    """Its settings.json lost: another run's settings would mix with its shards unchecked."""
+    from graspnet2.pipelines.config import ConfigError
+
+    out, root = planned
+    dataset = _copy(generated[0], tmp_path / "d")
+    (dataset / "_done" / "settings.json").unlink()
+    before = sorted(p.name for p in dataset.iterdir())
+    base = ["stage=scenes", "rrd_samples=0", f"dataset_dir={dataset}", "num_scenes=6"]
+    for other in ([], ["camera.cameras_per_scene=1"]):
+        with pytest.raises(ConfigError, match="no _done/settings.json.*To recover"):
+            run(_cfg(out, root, *base, "scenes_per_shard=2", *other))
+    assert sorted(p.name for p in dataset.iterdir()) == before  # nothing written
+    again = run(_cfg(out, root, *base, "scenes_per_shard=2", "overwrite=true"))
+    assert again["shards_done"] == 3 and (dataset / "_done" / "settings.json").is_file()
+
+
 def _scene_ids(dataset: Path) -> list[str]:
     return sorted(
         sid

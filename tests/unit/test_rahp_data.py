@@ -47,6 +47,19 @@ def test_existing_datasets_are_used_and_missing_ones_skipped(tmp_path) -> None:
     assert ensure_rahp_dataset(rcfg, tmp_path) == [there]
 
 
+def test_a_named_dataset_without_settings_is_refused_not_replaced(tmp_path, monkeypatch) -> None:
+    broken = tmp_path / "a" / "dataset"
+    (broken / "_done").mkdir(parents=True)
+    (broken / "train-000000.tar").write_bytes(b"")
+    (broken / "dataset.json").write_text("{}")
+    ran = []
+    monkeypatch.setattr(rahp_data.subprocess, "run", lambda cmd, check: ran.append(cmd))
+    rcfg = _rcfg([broken], True, tmp_path / "gen")
+    with pytest.raises(ConfigError, match=r"rahp.datasets: .*no _done/settings.json.*recover"):
+        ensure_rahp_dataset(rcfg, tmp_path)
+    assert ran == []  # no fresh dataset evaluated in its place
+
+
 def test_no_dataset_and_generation_off_is_a_clear_error(tmp_path) -> None:
     rcfg = _rcfg([tmp_path / "missing"], False, tmp_path / "gen")
     with pytest.raises(ConfigError, match="generate_if_missing.enabled=true"):

@@ -207,10 +207,35 @@ def _observe_config(node: DictConfig) -> ObserveConfig:
 SAMPLE_FORMAT = 2
 
 
+def unverifiable_dataset(dataset_dir: str | Path) -> str | None:
+    """Why ``dataset_dir`` holds generated shards whose settings cannot be checked (its
+    ``_done/settings.json`` is gone), or None. Resuming into it, or evaluating a fresh
+    dataset in its place, would silently mix or swap data."""
+    dataset_dir = Path(dataset_dir)
+    if (dataset_dir / "_done" / "settings.json").is_file():
+        return None
+    shards = sorted(dataset_dir.glob("*.tar")) + sorted((dataset_dir / "_done").glob("shard-*"))
+    manifest = dataset_dir / "dataset.json"
+    if not shards and not manifest.is_file():
+        return None
+    what = f"{len(shards)} shard file(s)" + (" and a manifest" if manifest.is_file() else "")
+    return (
+        f"{dataset_dir} holds {what} but no _done/settings.json, so the settings they were "
+        "made with cannot be checked. To recover: put back _done/settings.json (from a backup, "
+        "or from a dataset made by the same command: the file is the same for the same "
+        "settings); or regenerate with overwrite=true; or use another run_name / dataset_dir. "
+        "The manifest (dataset.json) and the shards still hold the samples themselves"
+    )
+
+
 def _check_fingerprint(dataset_dir: Path, fingerprint: dict[str, Any], overwrite: bool) -> None:
-    """Refuse to resume into a dataset made with other settings (its shards would mix)."""
+    """Refuse to resume into a dataset made with other settings (its shards would mix), or
+    into one whose settings cannot be checked."""
     path = dataset_dir / "_done" / "settings.json"
     text = json.dumps(fingerprint, sort_keys=True, default=str)
+    problem = None if overwrite else unverifiable_dataset(dataset_dir)
+    if problem is not None:
+        raise ConfigError(problem)
     if path.is_file() and not overwrite:
         previous = json.loads(path.read_text())
         if json.dumps(previous, sort_keys=True, default=str) != text:

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from graspnet2.pipelines.config import ConfigError, to_container
+from graspnet2.pipelines.datagen_scenes import unverifiable_dataset
 from graspnet2.pipelines.paths import CONFIG_DIR
 from graspnet2.workers import stop_on_signals
 
@@ -62,6 +63,10 @@ def ensure_rahp_dataset(rcfg: Any, output_dir: str | Path) -> list[Path]:
         ConfigError: nothing to evaluate and generation is off (naming what was looked for).
     """
     roots = dataset_roots(rcfg.datasets)
+    for r in roots:
+        problem = unverifiable_dataset(r)
+        if problem is not None:  # named by the user: never replaced by another dataset
+            raise ConfigError(f"rahp.datasets: {problem}")
     found = [r for r in roots if is_dataset(r)]
     if found:
         for r in roots:
