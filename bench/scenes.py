@@ -20,6 +20,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import dataclasses  # noqa: E402
+import hashlib  # noqa: E402
 import json  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -55,8 +56,18 @@ def main() -> None:
     gripper = defaults.gripper
     kwargs = {**defaults.objects_kwargs, "limit": args.objects}
     object_set = make_object_set(defaults.objects_kind, **kwargs)
-    # databases depend on the planner and the object sizes: one folder per configuration
-    tag = "_".join(o.replace("=", "-") for o in args.override) or "defaults"
+    # databases depend on the planner, the gripper and the object sizes: one folder per
+    # configuration, named by its hash (a changed default must not reuse old databases)
+    planned_with = json.dumps(
+        {
+            "labelling": dataclasses.asdict(defaults.labelling),
+            "gripper": gripper.to_dict(),
+            "objects": [defaults.objects_kind, kwargs],
+        },
+        sort_keys=True,
+        default=str,
+    )
+    tag = hashlib.sha1(planned_with.encode()).hexdigest()[:10]
     db_dir = args.db_dir or REPO / "outputs" / "bench" / f"objects_{tag}"
     ensure_databases(object_set, object_set.names(), db_dir, gripper, defaults.labelling)
     base = defaults.generator

@@ -204,3 +204,13 @@ def test_launcher_configs_compose(launcher: str) -> None:
         )
     target = cfg.hydra.launcher._target_
     assert ("Joblib" in target) if launcher == "joblib_local" else ("Slurm" in target)
+
+
+def test_an_empty_object_selection_is_an_error_not_a_nan_report(tmp_path, mesh_folder) -> None:
+    args = ("objects=mesh_folder", f"objects.root={mesh_folder}", "objects.limit=0")
+    with pytest.raises(ConfigError, match="holds no objects: nothing to plan"):
+        run(_cfg(tmp_path, *args))
+    empty = tmp_path / "empty"
+    (empty / "meshes").mkdir(parents=True)
+    with pytest.raises(Exception, match="holds no mesh files"):
+        run(_cfg(tmp_path, "objects=mesh_folder", f"objects.root={empty}"))

@@ -347,3 +347,21 @@ def test_ycb_folder_loads():
         assert 0.1 < obj.extents_m.max() < 0.3
         assert len(obj.collision_pieces) == count
         assert all(p.is_convex for p in obj.collision_pieces)
+
+
+def test_a_mesh_folder_without_meshes_or_root_says_what_to_set(tmp_path):
+    from graspnet2.objects.errors import ObjectSetError
+
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "meshes" / "notes.txt").write_text("no meshes here")
+    with pytest.raises(ObjectSetError, match=r"meshes holds no mesh files \(.*\.obj"):
+        MeshFolderObjectSet(MeshFolderConfig(root=str(tmp_path))).names()
+    for unset in ("???", ""):
+        with pytest.raises(ObjectSetError, match=r"objects\.root is not set.*objects\.root="):
+            MeshFolderConfig(root=unset)
+    a_file = tmp_path / "file.obj"
+    a_file.write_text("")
+    with pytest.raises(
+        FileNotFoundError, match=r"objects\.root=.*file\.obj does not exist \(it is a file\)"
+    ):
+        MeshFolderObjectSet(MeshFolderConfig(root=str(a_file))).names()

@@ -4,6 +4,7 @@ factory the pipelines use to build one from the ``objects`` config group."""
 from __future__ import annotations
 
 import logging
+import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -240,6 +241,11 @@ class MeshFolderConfig:
     size_fit: SizeFitConfig | None = None
 
     def __post_init__(self) -> None:
+        if not isinstance(self.root, (str, os.PathLike)) or str(self.root) in ("", "???"):
+            raise ObjectSetError(
+                "objects.root is not set: objects=mesh_folder needs the folder of meshes, "
+                "objects.root=/path/to/folder (holding meshes/NAME.obj)"
+            )
         object.__setattr__(self, "size_fit", SizeFitConfig.coerce(self.size_fit))
         if self.limit is not None and int(self.limit) < 0:
             raise ObjectSetError(f"mesh_folder limit must be >= 0 or None, got {self.limit}")
@@ -312,7 +318,10 @@ class MeshFolderObjectSet:
         if self._files is None:
             meshes = self.root / "meshes"
             if not self.root.is_dir():
-                raise FileNotFoundError(f"mesh folder {self.root} does not exist")
+                raise FileNotFoundError(
+                    f"mesh folder objects.root={self.root} does not exist"
+                    + (" (it is a file)" if self.root.exists() else "")
+                )
             if not meshes.is_dir():
                 raise FileNotFoundError(
                     f"mesh folder {self.root} has no meshes/ subfolder (expected "
@@ -328,6 +337,11 @@ class MeshFolderObjectSet:
                         f"{path.name}"
                     )
                 files[path.stem] = path
+            if not files:
+                raise ObjectSetError(
+                    f"{meshes} holds no mesh files ({', '.join(sorted(MESH_SUFFIXES))}): "
+                    "nothing to load; put one NAME.obj per object there"
+                )
             names = _window(sorted(files), 0, self.config.limit)
             self._files = {n: files[n] for n in names}
         return self._files

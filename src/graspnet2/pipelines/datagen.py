@@ -117,6 +117,11 @@ def run_objects(cfg: DictConfig) -> dict[str, float]:
     if not 0 <= shard_index < shard_count:
         raise ConfigError(f"shard.index={shard_index} must be in [0, shard.count={shard_count})")
     all_names = object_set.names()
+    if not all_names:
+        raise ConfigError(
+            f"the object set {object_set!r} holds no objects: nothing to plan (check "
+            "objects.root, objects.limit and objects.start)"
+        )
     names = all_names[shard_index::shard_count]
     out_dir = Path(cfg.objects_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
