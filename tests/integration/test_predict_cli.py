@@ -355,3 +355,36 @@ def test_a_full_disk_is_named_and_leaves_no_cut_file(
         run(config(f"checkpoint={checkpoint}", f"input={cloud_file}", f"out={out}", *FAST))
     assert not (out / "predict.rrd").exists()
     assert not [p for p in out.iterdir() if p.suffix == ".tmp"]
+
+
+@pytest.mark.parametrize("content", ["random", "pickled", "npz_random"])
+def test_a_file_that_is_not_an_array_is_named_without_unsafe_advice(
+    checkpoint, tmp_path, content
+) -> None:
+    path = tmp_path / ("cloud.npz" if content.startswith("npz") else "cloud.npy")
+    if content == "pickled":
+        np.save(path, np.array([{"x": 1}, None], dtype=object), allow_pickle=True)
+        words = "holds pickled Python objects, not a plain numeric array"
+    else:
+        path.write_bytes(np.random.default_rng(0).bytes(300))
+        words = f"is not a readable {path.suffix} array file"
+    with pytest.raises(InputFileError, match=words) as info:
+        run(config(f"checkpoint={checkpoint}", f"input={path}", f"out={tmp_path / 'o'}", *FAST))
+    assert "allow_pickle" not in str(info.value)
+
+
+def test_checkpoints_of_the_wrong_kind_say_what_they_are(tmp_path) -> None:
+    from graspnet2.baselines.errors import BaselineError
+    from graspnet2.baselines.planners import load_baseline
+    from graspnet2.inference import GraspPredictor
+
+    repo = Path(__file__).resolve().parents[2]
+    gqcnn = repo / "models" / "baselines" / "gqcnn.ckpt"
+    with pytest.raises(CheckpointError, match=r"gqcnn baseline checkpoint.*grasp_planner=gqcnn"):
+        GraspPredictor.from_checkpoint(gqcnn)
+    with pytest.raises(CheckpointError, match="is a folder, not a checkpoint file.*release_last"):
+        GraspPredictor.from_checkpoint(repo / "models")
+    with pytest.raises(BaselineError, match="graspnet2 network checkpoint.*grasp_planner=network"):
+        load_baseline(repo / "models" / "graspnet2_cpu.ckpt")
+    with pytest.raises(BaselineError, match="is a folder"):
+        load_baseline(tmp_path)

@@ -423,6 +423,8 @@ def load_baseline(path: str | Path, kind: str | None = None) -> tuple[nn.Module,
         BaselineError: a missing or foreign file, or a checkpoint of another kind.
     """
     path = Path(path)
+    if path.is_dir():
+        raise BaselineError(f"baseline checkpoint {path} is a folder, not a checkpoint file")
     if not path.is_file():
         raise BaselineError(f"baseline checkpoint {path} does not exist")
     try:
@@ -430,6 +432,13 @@ def load_baseline(path: str | Path, kind: str | None = None) -> tuple[nn.Module,
     except Exception as exc:  # noqa: BLE001 (unpickling errors have many types)
         raise BaselineError(f"cannot read baseline checkpoint {path}: {exc}") from exc
     spec = ckpt.get(CHECKPOINT_KEY) if isinstance(ckpt, dict) else None
+    hparams = ckpt.get("hyper_parameters") if isinstance(ckpt, dict) else None
+    if (not isinstance(spec, dict)) and hasattr(hparams, "get") and hparams.get("net_config"):
+        raise BaselineError(
+            f"{path} is a graspnet2 network checkpoint, not a baseline's: evaluate it with "
+            f"grasp_planner=network grasp_planner.checkpoint={path}, or predict with "
+            f"python predict.py checkpoint={path}"
+        )
     if not isinstance(spec, dict) or "net_kind" not in spec:
         raise BaselineError(
             f"{path} is not a baseline checkpoint (no '{CHECKPOINT_KEY}' entry): train one with "

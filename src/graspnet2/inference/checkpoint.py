@@ -111,6 +111,12 @@ def load_checkpoint_file(path: str | Path, trusted: bool = False) -> Any:
             data.
     """
     path = Path(path)
+    if path.is_dir():
+        inside = sorted(p.name for p in path.glob("*.ckpt"))[:5]
+        raise CheckpointError(
+            f"checkpoint {path} is a folder, not a checkpoint file"
+            + (f"; it holds {inside}: name one of them" if inside else "")
+        )
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist")
     check_checkpoint_format(path)
@@ -291,6 +297,15 @@ def load_network(
                 break
     if values is None and sidecar is not None:
         values, source = sidecar[0]["model"], str(sidecar[1])
+    baseline = checkpoint.get("baseline") if isinstance(checkpoint, dict) else None
+    if values is None and hasattr(baseline, "get"):
+        kind = str(baseline.get("net_kind", "a baseline"))
+        raise CheckpointError(
+            f"{path} is a {kind} baseline checkpoint (a grasp classifier of the sampling "
+            f"baselines), not a graspnet2 network: evaluate it as a planner, "
+            f"python evaluate.py grasp_planner={kind} grasp_planner.checkpoint={path} "
+            "(docs/baselines.md)"
+        )
     if values is None:
         raise CheckpointError(
             f"{path} does not say how to rebuild its network: expected "

@@ -81,9 +81,43 @@ def _cloud_hint(shape: tuple[int, ...]) -> str:
     return "a cloud must be (N, 3) x, y, z metres"
 
 
+_NPY_MAGIC = b"\x93NUMPY"
+_ZIP_MAGIC = b"PK\x03\x04"
+
+
+def load_array_file(path: Path, mmap: bool = False) -> Any:
+    """``np.load`` of a .npy / .npz without unpickling: a file that is not a plain array is
+    named as such (numpy's own message advises ``allow_pickle=True``, which would run code
+    from the file, and it is no help for a file that is not an array at all).
+
+    Raises:
+        InputFileError: not a .npy / .npz file, or one holding pickled objects.
+    """
+    with open(path, "rb") as handle:
+        head = handle.read(len(_NPY_MAGIC))
+    expected = _ZIP_MAGIC if path.suffix.lower() == ".npz" else _NPY_MAGIC
+    if not head.startswith(expected[: len(head)]) or len(head) < len(expected):
+        raise InputFileError(
+            f"{path} is not a readable {path.suffix} array file (it lacks the "
+            f"{path.suffix} header): save arrays with np.save / np.savez"
+        )
+    try:
+        return np.load(path, mmap_mode="r" if mmap else None, allow_pickle=False)
+    except ValueError as exc:
+        if "pickle" not in str(exc) and "Python objects" not in str(exc):
+            raise
+        raise InputFileError(
+            f"{path} holds pickled Python objects, not a plain numeric array; input files "
+            "are never unpickled (that would run code from the file): save the array itself, "
+            "e.g. np.save(path, np.asarray(points, dtype=np.float32))"
+        ) from exc
+
+
 def _npy_shape(path: Path) -> tuple[int, ...]:
     try:
-        return tuple(np.load(path, mmap_mode="r", allow_pickle=False).shape)
+        return tuple(load_array_file(path, mmap=True).shape)
+    except InputFileError:
+        raise
     except (OSError, ValueError) as exc:
         raise InputFileError(f"cannot read {path} as a .npy array: {exc}") from exc
 
@@ -99,9 +133,9 @@ def load_cloud(path: str | Path) -> np.ndarray:
     suffix = path.suffix.lower()
     try:
         if suffix == ".npy":
-            points = np.load(path, allow_pickle=False)
+            points = load_array_file(path)
         elif suffix == ".npz":
-            with np.load(path, allow_pickle=False) as data:
+            with load_array_file(path) as data:
                 keys = list(data.keys())
                 key = next((k for k in ("points", "points_scene", "xyz") if k in keys), None)
                 if key is None and len(keys) == 1:
@@ -161,7 +195,7 @@ def load_depth(path: str | Path) -> np.ndarray:
     suffix = path.suffix.lower()
     try:
         if suffix == ".npy":
-            image = np.load(path, allow_pickle=False)
+            image = load_array_file(path)
         elif suffix in DEPTH_SUFFIXES:
             from PIL import Image
 
