@@ -214,3 +214,13 @@ def test_an_empty_object_selection_is_an_error_not_a_nan_report(tmp_path, mesh_f
     (empty / "meshes").mkdir(parents=True)
     with pytest.raises(Exception, match="holds no mesh files"):
         run(_cfg(tmp_path, "objects=mesh_folder", f"objects.root={empty}"))
+
+
+def test_a_second_datagen_on_the_same_run_is_refused(tmp_path, mesh_folder) -> None:
+    from graspnet2.pipelines.locks import RunLockedError, run_lock
+
+    cfg = _cfg(tmp_path, "objects=mesh_folder", f"objects.root={mesh_folder}")
+    with run_lock(cfg.objects_dir, "planning objects"):  # as if another process held it
+        with pytest.raises(RunLockedError, match="is planning objects in"):
+            run(cfg)
+    assert not list(Path(cfg.objects_dir).glob("*.grasps.npz"))  # it did none of the work

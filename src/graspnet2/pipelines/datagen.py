@@ -33,6 +33,7 @@ from graspnet2.pipelines.config import (
     to_dataclass,
     validate_config,
 )
+from graspnet2.pipelines.locks import run_lock
 from graspnet2.pipelines.renamed_keys import check_renamed_keys
 from graspnet2.workers import run_jobs, worker_count
 
@@ -255,4 +256,11 @@ def run(cfg: DictConfig) -> dict[str, float]:
     stages = {"objects": run_objects, "scenes": run_scenes}
     if cfg.stage not in stages:
         raise ConfigError(f"unknown stage {cfg.stage!r}; valid stages: {sorted(stages)}")
-    return stages[cfg.stage](cfg)
+    folder, what = (
+        (cfg.objects_dir, "planning objects")
+        if cfg.stage == "objects"
+        else (cfg.dataset_dir, "generating scenes")
+    )
+    # a second process on the same folder and shard is refused (it would redo all the work)
+    with run_lock(folder, what, (int(cfg.shard.index), int(cfg.shard.count))):
+        return stages[cfg.stage](cfg)
