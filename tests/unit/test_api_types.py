@@ -76,3 +76,12 @@ def test_check_field_types_on_any_dataclass() -> None:
     check_field_types(Probe(2, "b", 0.5), Bad)
     with pytest.raises(Bad, match=r"Probe\.count='2': expected an integer, got str"):
         check_field_types(Probe("2"), Bad)  # type: ignore[arg-type]
+
+
+def test_the_predictor_takes_only_its_own_config_types() -> None:
+    from tests.unit.test_inference import StandInNet
+
+    with pytest.raises(InferenceConfigError, match="config must be a PredictorConfig, got dict"):
+        GraspPredictor(StandInNet(), {"nms": True})  # type: ignore[arg-type]
+    with pytest.raises(InferenceConfigError, match="gripper must be a GripperSpec, got str"):
+        GraspPredictor(StandInNet(), gripper="paper")  # type: ignore[arg-type]

@@ -196,6 +196,16 @@ class GraspPredictor:
         config: PredictorConfig | None = None,
         gripper: GripperSpec | None = None,
     ) -> None:
+        if config is not None and not isinstance(config, PredictorConfig):
+            raise InferenceConfigError(
+                f"config must be a PredictorConfig, got {type(config).__name__}: build one with "
+                "PredictorConfig(**values), or pass the values to from_checkpoint(path, **values)"
+            )
+        if gripper is not None and not isinstance(gripper, GripperSpec):
+            raise InferenceConfigError(
+                f"gripper must be a GripperSpec, got {type(gripper).__name__} "
+                "(GripperSpec.from_dict / from_yaml build one)"
+            )
         self.config = config or PredictorConfig()
         self.gripper = gripper or GripperSpec()
         problem = device_problem(self.config.device)

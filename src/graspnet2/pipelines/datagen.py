@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig
 
-from graspnet2.atomic import atomic_write_json
+from graspnet2.atomic import atomic_write_json, ensure_writable_dir
 from graspnet2.exceptions import GraspDatabaseError
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.labelling.database import SUFFIX as DB_SUFFIX
@@ -261,6 +261,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
         if cfg.stage == "objects"
         else (cfg.dataset_dir, "generating scenes")
     )
+    ensure_writable_dir(folder, "objects_dir" if cfg.stage == "objects" else "dataset_dir")
     # a second process on the same folder and shard is refused (it would redo all the work)
     with run_lock(folder, what, (int(cfg.shard.index), int(cfg.shard.count))):
         return stages[cfg.stage](cfg)

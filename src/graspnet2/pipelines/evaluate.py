@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig
 
-from graspnet2.atomic import atomic_write_json
+from graspnet2.atomic import atomic_write_json, ensure_writable_dir
 from graspnet2.data.manifest import load_manifest
 from graspnet2.data.schema import SPLITS
 from graspnet2.eval.grasp_planner import needs_scene_state
@@ -424,7 +424,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
     out = Path(cfg.out)
     if cfg.get("overwrite") and out.exists():
         shutil.rmtree(out)
-    out.mkdir(parents=True, exist_ok=True)
+    ensure_writable_dir(out, "out")
     gripper = to_dataclass(GripperSpec, cfg.gripper, "gripper")
     _check_planner_fingerprint(out, cfg)
     np.random.seed(int(cfg.seed))  # only for third-party code; ours takes explicit generators
