@@ -3,8 +3,14 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 export PYTHONHASHSEED := 0
 
-.PHONY: install quickstart lint test test-all bench clean
+.PHONY: help install quickstart lint test test-all bench clean
+.DEFAULT_GOAL := help
 
+## This list: each target and the comment above it.
+help:
+	@awk '/^## /{doc = doc substr($$0, 4) " "; next} /^[a-z-]+:/{if (doc) {sub(/:.*/, "", $$1); printf "  make %-10s %s\n", $$1, doc}; doc = ""; next} {doc = ""}' $(MAKEFILE_LIST)
+
+## Create .venv and install the project with every dependency (CPU torch pinned first).
 install:
 	VENV=$(VENV) bash scripts/install.sh
 
@@ -37,8 +43,11 @@ test: install
 test-all: install
 	$(PY) -m pytest -q -n 2 -m ""
 
+## The single-object planning benchmark (outputs/bench/single_object.json); the others are
+## bench/*.py.
 bench: install
 	$(PY) bench/single_object.py
 
+## Remove the quickstart outputs and pytest's cache.
 clean:
 	rm -rf outputs/quickstart .pytest_cache
