@@ -155,12 +155,11 @@ def test_the_predictor_refines_r_only() -> None:
     cloud = box_cloud(0.015, 0.05, 0.04, walls=True)
     cloud = cloud[rng.choice(len(cloud), 4000, replace=False)]
     net_r = (0.3, 1.0, 0.0)
-    off = GraspPredictor(
-        StandInNet(net_r), small_config(category_threshold=0.1, refine_rotation=False)
-    )
-    on = GraspPredictor(
-        StandInNet(net_r), small_config(category_threshold=0.1, refine_rotation=True)
-    )
+    # the ground filter off: a turned r turns the fingers, so it would keep other ground-level
+    # grasps, and this test compares the same grasps with and without the refinement
+    common = {"category_threshold": 0.1, "ground_tolerance_m": 1.0}
+    off = GraspPredictor(StandInNet(net_r), small_config(refine_rotation=False, **common))
+    on = GraspPredictor(StandInNet(net_r), small_config(refine_rotation=True, **common))
     (a, ta), (b, tb) = off.predict_timed(cloud), on.predict_timed(cloud)
     assert ta.rotation_ms == 0.0 < tb.rotation_ms
     np.testing.assert_array_equal(a.points, b.points)
