@@ -432,7 +432,7 @@ def load_baseline(path: str | Path, kind: str | None = None) -> tuple[nn.Module,
     except Exception as exc:  # noqa: BLE001 (unpickling errors have many types)
         raise BaselineError(f"cannot read baseline checkpoint {path}: {exc}") from exc
     spec = ckpt.get(CHECKPOINT_KEY) if isinstance(ckpt, dict) else None
-    hparams = ckpt.get("hyper_parameters") if isinstance(ckpt, dict) else None
+    hparams: Any = ckpt.get("hyper_parameters") if isinstance(ckpt, dict) else None
     if (not isinstance(spec, dict)) and hasattr(hparams, "get") and hparams.get("net_config"):
         raise BaselineError(
             f"{path} is a graspnet2 network checkpoint, not a baseline's: evaluate it with "

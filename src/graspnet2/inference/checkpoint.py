@@ -297,7 +297,7 @@ def load_network(
                 break
     if values is None and sidecar is not None:
         values, source = sidecar[0]["model"], str(sidecar[1])
-    baseline = checkpoint.get("baseline") if isinstance(checkpoint, dict) else None
+    baseline: Any = checkpoint.get("baseline") if isinstance(checkpoint, dict) else None
     if values is None and hasattr(baseline, "get"):
         kind = str(baseline.get("net_kind", "a baseline"))
         raise CheckpointError(

@@ -225,7 +225,7 @@ def _paths_ending_in(reference: DictConfig, name: str, limit: int = 3) -> list[s
         if not isinstance(node, DictConfig) or depth > 4 or len(found) >= limit:
             return
         for key in node:
-            child = f"{path}.{key}" if path else str(key)
+            child = f"{path}.{key!s}" if path else str(key)
             if child == "hydra":
                 continue
             if str(key) == name and path:
