@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.geometry.tangent import tangent_frames
 
 
 @dataclass(frozen=True)
@@ -53,13 +54,9 @@ class SweepConfig:
 
 
 def tangent_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A deterministic right-handed orthonormal pair (e1, e2) with e1 x e2 = n."""
-    n = np.asarray(normal, dtype=np.float64)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(helper, n)
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(n, e1)
-    return e1, e2
+    """A deterministic right-handed orthonormal pair (e1, e2) with e1 x e2 = n
+    (:func:`graspnet2.geometry.tangent.tangent_frames`, which the rotation bins share)."""
+    return tangent_frames(np.asarray(normal, dtype=np.float64))
 
 
 def rotation_angles(num_rotations: int) -> np.ndarray:
