@@ -86,3 +86,46 @@ def test_a_bin_decodes_to_an_opening_within_half_a_bin() -> None:
     np.testing.assert_allclose((decoded * normals).sum(1), 0.0, atol=1e-12)
     cos = np.abs((decoded * openings).sum(1))  # r and -r alike
     assert np.all(np.degrees(np.arccos(np.clip(cos, -1, 1))) <= 7.5 + 1e-9)
+
+
+def test_preprocess_and_collate_carry_the_bins_of_the_kept_points() -> None:
+    import dataclasses
+
+    from graspnet2.data.datamodule import collate_scenes
+    from graspnet2.data.schema import LABEL_NORMAL, LABEL_ROTATION, MASK_ROTATION
+    from graspnet2.data.synthetic import random_scene_sample
+    from graspnet2.data.transforms import PreprocessConfig, preprocess
+
+    sample = random_scene_sample(np.random.default_rng(0), num_objects=2, num_grasps=6)
+    labelled = sample.masks[:, MASK_ROTATION] > 0
+    assert labelled.any()
+    sets = np.where(labelled, np.uint64(1) | np.uint64(1 << 9), np.uint64(0)).astype(np.uint64)
+    sample = dataclasses.replace(
+        sample, rotation_mask=sets, meta={**sample.meta, "num_rotations": 36}
+    )
+    config = PreprocessConfig(num_points=256, rotation_bins=12)
+    out = preprocess(sample, config, np.random.default_rng(1), train=True)
+    rows = out.index
+    expected = bin_masks(
+        sample.labels[rows, LABEL_NORMAL],
+        sample.labels[rows, LABEL_ROTATION],
+        sets[rows],
+        labelled[rows],
+        36,
+        12,
+    )
+    np.testing.assert_array_equal(out.rotation_bins, expected)
+    # r and r turned by 45 degrees: bins 3 apart (mod 12), on the labelled points only
+    on = labelled[rows]
+    assert np.all(np.bitwise_count(out.rotation_bins[on].astype(np.uint64)) == 2)
+    assert np.all(out.rotation_bins[~on] == 0)
+    batch = collate_scenes([out, out])
+    assert batch.rotation_bins is not None and tuple(batch.rotation_bins.shape) == (2, 256)
+    assert batch.to("cpu").rotation_bins is not None
+    # without the setting: no bins anywhere
+    plain = preprocess(sample, PreprocessConfig(num_points=256), np.random.default_rng(1), True)
+    assert plain.rotation_bins is None and collate_scenes([plain]).rotation_bins is None
+    with pytest.raises(Exception, match="with and without rotation bins"):
+        collate_scenes([out, plain])
+    with pytest.raises(Exception, match="rotation_bins must be in"):
+        PreprocessConfig(rotation_bins=0)

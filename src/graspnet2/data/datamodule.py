@@ -120,6 +120,7 @@ class SceneBatch:
         view_index: B view indices.
         neighbourhoods: the network's neighbourhood indices of ``points``
             (``graspnet2.nn.Neighbourhoods``), when the DataModule has a provider; else None.
+        rotation_bins: (B, P) int64 rotation-bin masks (``preprocess.rotation_bins``), or None.
     """
 
     points: torch.Tensor
@@ -132,6 +133,7 @@ class SceneBatch:
     scene_id: list[str]
     view_index: list[int]
     neighbourhoods: Any = None
+    rotation_bins: torch.Tensor | None = None
 
     _TENSORS = ("points", "labels", "masks", "source", "segment", "centroid", "scale")
 
@@ -150,6 +152,7 @@ class SceneBatch:
             scene_id=list(self.scene_id),
             view_index=list(self.view_index),
             neighbourhoods=None if self.neighbourhoods is None else hood(self.neighbourhoods),
+            rotation_bins=None if self.rotation_bins is None else fn(self.rotation_bins),
             **tensors,
         )
 
@@ -205,7 +208,11 @@ def collate_scenes(
         if any(s.neighbourhoods is None for s in samples):
             raise DatasetError("collate_scenes got a provider but samples without neighbourhoods")
         hood = neighbourhoods.collate([s.neighbourhoods for s in samples])
+    with_bins = [s.rotation_bins is not None for s in samples]
+    if any(with_bins) and not all(with_bins):
+        raise DatasetError("collate_scenes got samples with and without rotation bins")
     return SceneBatch(
+        rotation_bins=stack("rotation_bins", torch.int64) if all(with_bins) else None,
         points=stack("points", torch.float32),
         labels=stack("labels", torch.float32),
         masks=stack("masks", torch.float32),

@@ -23,7 +23,8 @@ from typing import Any
 import numpy as np
 
 from graspnet2.data.errors import DataConfigError, SampleError
-from graspnet2.data.schema import SceneSample
+from graspnet2.data.rotation_bins import MAX_BINS, bin_masks
+from graspnet2.data.schema import LABEL_NORMAL, LABEL_ROTATION, MASK_ROTATION, SceneSample
 from graspnet2.typecheck import check_field_types
 
 
@@ -48,6 +49,9 @@ class PreprocessConfig:
             samples are already cropped to it, so it changes nothing here; it travels in the
             checkpoint with the rest, and inference feeds the network windows of this size
             (``inference/workspace.py``).
+        rotation_bins: K: also give each point its rotation-bin targets, every bin of pi / K
+            about n that holds a valid rotation of its set (``data/rotation_bins.py``), for a
+            rotation head that classifies bins; None (the paper's regressed r) gives none.
     """
 
     num_points: int = 8192
@@ -56,6 +60,7 @@ class PreprocessConfig:
     center: bool = True
     keep_labelled: bool = True
     window_m: float = 0.2
+    rotation_bins: int | None = None
 
     def __post_init__(self) -> None:
         check_field_types(self, DataConfigError)
@@ -72,6 +77,10 @@ class PreprocessConfig:
         if not np.isfinite(self.window_m) or self.window_m <= 0:
             raise DataConfigError(
                 f"window_m must be a positive length in metres, got {self.window_m}"
+            )
+        if self.rotation_bins is not None and not 1 <= self.rotation_bins <= MAX_BINS:
+            raise DataConfigError(
+                f"rotation_bins must be in [1, {MAX_BINS}] or None, got {self.rotation_bins}"
             )
 
 
@@ -91,6 +100,7 @@ class ProcessedSample:
         scale: metres per unit (M).
         neighbourhoods: what a :class:`graspnet2.data.stream.NeighbourhoodProvider`
             computed from ``points`` (the network's neighbourhood indices), or None.
+        rotation_bins: (P,) int64 bin masks (``PreprocessConfig.rotation_bins``), or None.
     """
 
     scene_id: str
@@ -104,6 +114,7 @@ class ProcessedSample:
     centroid_world: np.ndarray
     scale: float
     neighbourhoods: Any = None
+    rotation_bins: np.ndarray | None = None
 
     @property
     def key(self) -> str:
@@ -255,6 +266,18 @@ def preprocess(
     points = normalized[index]
     if train and config.jitter_std_m > 0:
         points = points + rng.normal(0.0, config.jitter_std_m / scale, size=points.shape)
+    bins = None
+    if config.rotation_bins is not None:
+        labels = sample.labels[index]
+        sets = None if sample.rotation_mask is None else sample.rotation_mask[index]
+        bins = bin_masks(
+            labels[:, LABEL_NORMAL],
+            labels[:, LABEL_ROTATION],
+            sets,
+            sample.masks[index, MASK_ROTATION] > 0,
+            int(sample.meta.get("num_rotations", 1)) if sets is not None else 1,
+            config.rotation_bins,
+        )
     return ProcessedSample(
         scene_id=sample.scene_id,
         view_index=sample.view_index,
@@ -266,6 +289,7 @@ def preprocess(
         index=index,
         centroid_world=centroid,
         scale=scale,
+        rotation_bins=bins,
     )
 
 
