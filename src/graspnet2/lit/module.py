@@ -114,7 +114,8 @@ class GraspLitModule(L.LightningModule):
     def model_step(self, batch: SceneBatch) -> tuple[GraspNetOutput, MultiMaskLoss]:
         """The output and the loss of one batch."""
         output = self._net_on(batch)
-        return output, self.loss_fn(output, batch.labels, batch.masks)
+        bins = getattr(batch, "rotation_bins", None)
+        return output, self.loss_fn(output, batch.labels, batch.masks, bins)
 
     def _net_on(self, batch: SceneBatch) -> GraspNetOutput:
         # Batches from a DataModule with the network's neighbourhood plan carry the indices the

@@ -21,6 +21,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any, Protocol, runtime_checkable
 
+import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
@@ -285,12 +286,31 @@ def rotation_term(rotation: Tensor, label_rotation: Tensor, label_normal: Tensor
     return 1.0 - cos.square()
 
 
+def rotation_bins_term(logits: Tensor, bin_masks: Tensor) -> Tensor:
+    """The rotation term of a head that classifies bins: per point, the mean binary
+    cross-entropy of its K bin logits against every bin that holds a valid rotation
+    (multi-label; ``data/rotation_bins.py``). r and -r are one bin (the bins span pi).
+
+    Args:
+        logits: (B, N, K) bin logits.
+        bin_masks: (B, N) int64 K-bit masks of the valid bins (0 where unlabelled).
+
+    Returns:
+        (B, N) unmasked values >= 0.
+    """
+    k = logits.shape[-1]
+    bits = torch.arange(k, device=bin_masks.device)
+    targets = ((bin_masks[..., None] >> bits) & 1).to(logits.dtype)
+    return F.binary_cross_entropy_with_logits(logits, targets, reduction="none").mean(-1)
+
+
 # ------------------------------------------------------------------------------ the total
 def multi_mask_loss(
     prediction: GraspPrediction,
     labels: Tensor,
     masks: Tensor,
     config: LossConfig | None = None,
+    rotation_bins: Tensor | None = None,
 ) -> MultiMaskLoss:
     """The multi-mask loss of one batch (eqs. 5-9).
 
@@ -300,12 +320,15 @@ def multi_mask_loss(
         labels: (B, N, 8) ``[n, r, Q_b, score]`` (schema LABEL_* columns).
         masks: (B, N, 4) ``[m_normal, m_rotation, m_category, m_score]`` in {0, 1}.
         config: options (default :class:`LossConfig`).
+        rotation_bins: (B, N) int64 bin masks (``SceneBatch.rotation_bins``): needed when the
+            prediction classifies rotation bins (``rotation_bin_logits``), whose rotation term
+            is then :func:`rotation_bins_term` instead of eq. 8.
 
     Returns:
         The weighted total and the four unweighted terms.
 
     Raises:
-        LossInputError: when the shapes do not match.
+        LossInputError: when the shapes do not match, or a bin head has no bin targets.
     """
     config = config if config is not None else LossConfig()
     _check_shapes(prediction, labels, masks)
@@ -321,9 +344,7 @@ def multi_mask_loss(
             pos_weight=config.category_pos_weight,
         ),
         "normal": normal_term(prediction.normal.float(), labels[..., LABEL_NORMAL]),
-        "rotation": rotation_term(
-            prediction.rotation.float(), labels[..., LABEL_ROTATION], labels[..., LABEL_NORMAL]
-        ),
+        "rotation": _rotation_term(prediction, labels, rotation_bins),
     }
     mask_of = {
         "score": masks[..., MASK_SCORE],
@@ -340,6 +361,24 @@ def multi_mask_loss(
     return MultiMaskLoss(total=total, **terms)  # type: ignore[arg-type]
 
 
+def _rotation_term(prediction: Any, labels: Tensor, rotation_bins: Tensor | None) -> Tensor:
+    logits = getattr(prediction, "rotation_bin_logits", None)
+    if logits is None:
+        return rotation_term(
+            prediction.rotation.float(), labels[..., LABEL_ROTATION], labels[..., LABEL_NORMAL]
+        )
+    if rotation_bins is None:
+        raise LossInputError(
+            "the network classifies rotation bins (model.head.rotation_bins) but the batch has "
+            "no bin targets: set data.config.preprocess.rotation_bins to the same K"
+        )
+    if tuple(rotation_bins.shape) != tuple(labels.shape[:2]):
+        raise LossInputError(
+            f"rotation_bins must be {tuple(labels.shape[:2])}, got {tuple(rotation_bins.shape)}"
+        )
+    return rotation_bins_term(logits.float(), rotation_bins)
+
+
 class MultiMaskLossFn(nn.Module):
     """:func:`multi_mask_loss` with its configuration, as a (parameter-free) module.
 
@@ -351,8 +390,14 @@ class MultiMaskLossFn(nn.Module):
         super().__init__()
         self.config = config if config is not None else LossConfig()
 
-    def forward(self, prediction: GraspPrediction, labels: Tensor, masks: Tensor) -> MultiMaskLoss:
-        return multi_mask_loss(prediction, labels, masks, self.config)
+    def forward(
+        self,
+        prediction: GraspPrediction,
+        labels: Tensor,
+        masks: Tensor,
+        rotation_bins: Tensor | None = None,
+    ) -> MultiMaskLoss:
+        return multi_mask_loss(prediction, labels, masks, self.config, rotation_bins)
 
     def extra_repr(self) -> str:
         c = self.config

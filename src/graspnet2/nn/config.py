@@ -167,13 +167,23 @@ class HeadSpec:
     Attributes:
         hidden: width of the first convolution (Conv1d + BatchNorm + ReLU).
         dropout: dropout probability after it (0 disables it).
+        rotation_bins: K: classify the opening vector's angle about n into K bins of pi / K
+            (multi-label over every valid rotation, ``data/rotation_bins.py``) instead of
+            regressing it (None, the paper's eq. 8).
     """
 
     hidden: int = 128
     dropout: float = 0.5
+    rotation_bins: int | None = None
 
     def __post_init__(self) -> None:
         _int_at_least("HeadSpec.hidden", self.hidden, 1)
+        if self.rotation_bins is not None:
+            _int_at_least("HeadSpec.rotation_bins", self.rotation_bins, 2)
+            if self.rotation_bins > 63:
+                raise NetworkConfigError(
+                    f"HeadSpec.rotation_bins must be at most 63, got {self.rotation_bins}"
+                )
         if not _is_number(self.dropout) or not 0 <= self.dropout < 1:
             raise NetworkConfigError(f"HeadSpec.dropout must be in [0, 1), got {self.dropout!r}")
         object.__setattr__(self, "dropout", float(self.dropout))
@@ -228,7 +238,11 @@ class GraspNetConfig:
         head = _build(
             "model.head",
             HeadSpec,
-            _mapping("model.head", top.get("head") or {}, optional={"hidden", "dropout"}),
+            _mapping(
+                "model.head",
+                top.get("head") or {},
+                optional={"hidden", "dropout", "rotation_bins"},
+            ),
         )
         return cls(backbone=backbone, head=head)
 

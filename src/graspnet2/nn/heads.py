@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from graspnet2.geometry.tangent import HELPER_SWITCH
 from graspnet2.nn import train_ops
 from graspnet2.nn.config import HeadSpec
 from graspnet2.nn.modules import SharedMLP
@@ -30,6 +32,9 @@ class GraspNetOutput:
             predicted ``normal`` and renormalised: the opening vector of a valid grasp frame.
             (Eq. 8 projects onto the plane of the *label* normal; that is the loss's job.) Zero
             where the prediction is parallel to the normal.
+        rotation_bin_logits: (B, N, K) logits of the rotation bins about n when the head
+            classifies them (``HeadSpec.rotation_bins``); ``rotation`` is then the centre of the
+            most likely bin in the predicted normal's tangent frame. None for the regressed r.
     """
 
     score: torch.Tensor
@@ -37,6 +42,7 @@ class GraspNetOutput:
     normal: torch.Tensor
     rotation: torch.Tensor
     rotation_projected: torch.Tensor
+    rotation_bin_logits: torch.Tensor | None = None
 
     @property
     def category_prob(self) -> torch.Tensor:
@@ -46,7 +52,12 @@ class GraspNetOutput:
     def to(self, *args, **kwargs) -> GraspNetOutput:
         """The same output with every tensor moved/cast (lets Lightning move predictions)."""
         return type(self)(
-            **{f.name: getattr(self, f.name).to(*args, **kwargs) for f in dataclasses.fields(self)}
+            **{
+                f.name: None
+                if getattr(self, f.name) is None
+                else getattr(self, f.name).to(*args, **kwargs)
+                for f in dataclasses.fields(self)
+            }
         )
 
     @property
@@ -74,18 +85,47 @@ class GraspHead(nn.Module):
         super().__init__()
         self.spec = spec
         self.hidden = SharedMLP(in_channels, [spec.hidden])
-        self.out = nn.Linear(spec.hidden, HEAD_CHANNELS)
+        bins = spec.rotation_bins
+        # score 1, category 2, normal 3, then the rotation: 3 (regressed) or K bin logits
+        self.out = nn.Linear(spec.hidden, HEAD_CHANNELS if bins is None else 6 + bins)
 
     def forward(self, features: torch.Tensor) -> GraspNetOutput:
         """(B, N, C) features -> :class:`GraspNetOutput`."""
         hidden = train_ops.dropout(self.hidden(features), self.spec.dropout, self.training)
-        raw = self.out(hidden)  # (B, N, 9)
+        raw = self.out(hidden)  # (B, N, 9) or (B, N, 6 + K)
         normal = F.normalize(raw[..., 3:6], dim=-1)
-        rotation = F.normalize(raw[..., 6:9], dim=-1)
+        logits = None
+        if self.spec.rotation_bins is None:
+            rotation = F.normalize(raw[..., 6:9], dim=-1)
+            projected = project_orthogonal(rotation, normal)
+        else:
+            logits = raw[..., 6:]
+            rotation = bin_centre_openings(normal, logits.argmax(-1), self.spec.rotation_bins)
+            projected = rotation  # already orthogonal to the predicted normal
         return GraspNetOutput(
             score=torch.sigmoid(raw[..., 0]),
             category_logits=raw[..., 1:3],
             normal=normal,
             rotation=rotation,
-            rotation_projected=project_orthogonal(rotation, normal),
+            rotation_projected=projected,
+            rotation_bin_logits=logits,
         )
+
+
+def tangent_frames_torch(normals: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(e1, e2) of (..., 3) unit normals: ``geometry/tangent.py``'s frame, in torch (the helper
+    axis is x, or y where |n_x| >= 0.9), so that bins mean the labels' directions."""
+    use_y = normals[..., 0].abs() >= HELPER_SWITCH
+    helper = torch.zeros_like(normals)
+    helper[..., 0] = (~use_y).to(normals.dtype)
+    helper[..., 1] = use_y.to(normals.dtype)
+    e1 = F.normalize(torch.linalg.cross(helper, normals, dim=-1), dim=-1)
+    e2 = torch.linalg.cross(normals, e1, dim=-1)
+    return e1, e2
+
+
+def bin_centre_openings(normals: torch.Tensor, bins: torch.Tensor, num_bins: int) -> torch.Tensor:
+    """(..., 3) opening vectors at the centres of ``bins`` (..., int) about unit ``normals``."""
+    e1, e2 = tangent_frames_torch(normals)
+    angle = (bins.to(normals.dtype) + 0.5) * (math.pi / num_bins)
+    return torch.cos(angle)[..., None] * e1 + torch.sin(angle)[..., None] * e2
