@@ -40,3 +40,6 @@ config:
     # side of the square xy window the clouds span (the tote crop, camera.observe.tote_size_m):
     # recorded in the checkpoint; inference feeds wider clouds to the network in windows of it
     window_m: 0.2
+    # rotation-bin targets for a head that classifies bins: follows model.head.rotation_bins
+    # (conf/model/bins.yaml; null for the paper's regressed r, and outside training)
+    rotation_bins: ${oc.select:model.head.rotation_bins,null}

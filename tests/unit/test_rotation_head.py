@@ -147,3 +147,18 @@ def test_a_bin_head_trains_through_the_lightning_module() -> None:
         loss.total.backward()
         optimizer.step()
     assert float(module.model_step(batch)[1].rotation) < 0.6 * first
+
+
+def test_model_bins_is_the_bin_head_and_the_data_follow_it() -> None:
+    from hydra import compose, initialize_config_dir
+
+    from graspnet2.pipelines.paths import CONFIG_DIR
+    from graspnet2.pipelines.train import build_module
+
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        bins = compose("train", ["model=bins"])
+        paper = compose("train", ["model=paper"])
+    assert bins.data.config.preprocess.rotation_bins == 12
+    assert paper.data.config.preprocess.rotation_bins is None
+    assert build_module(bins).net.config.head.rotation_bins == 12
+    assert build_module(paper).net.config.head.rotation_bins is None
