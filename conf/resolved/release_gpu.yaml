@@ -26,6 +26,7 @@ data:
       center: true
       keep_labelled: true
       window_m: 0.2
+      rotation_bins: null
 model:
   backbone:
     sa:
