@@ -112,7 +112,8 @@ def _trainer(**kwargs) -> L.Trainer:
 
 def synthetic_batch(batch_size: int = 2, num_points: int = 128, seed: int = 0) -> SceneBatch:
     rng = np.random.default_rng(seed)
-    config = PreprocessConfig(num_points=num_points)
+    # with rotation-bin targets, so that the rotation validity is measured too
+    config = PreprocessConfig(num_points=num_points, rotation_bins=12)
     samples = [
         preprocess(
             random_scene_sample(rng, scene_id=f"s{i:08d}", num_points=num_points),

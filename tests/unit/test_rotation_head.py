@@ -4,6 +4,7 @@ bin's centre in the predicted normal's tangent frame, trained multi-label on the
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -162,3 +163,31 @@ def test_model_bins_is_the_bin_head_and_the_data_follow_it() -> None:
     assert paper.data.config.preprocess.rotation_bins is None
     assert build_module(bins).net.config.head.rotation_bins == 12
     assert build_module(paper).net.config.head.rotation_bins is None
+
+
+def test_rotation_validity_counts_predictions_in_a_valid_bin() -> None:
+    from graspnet2.lit.metrics import GraspMetrics, rotation_validity
+
+    rng = np.random.default_rng(4)
+    labels, masks, bins = _labels(64, rng)  # valid: the label r's bin and the one 60 deg on
+    n = labels[..., 0:3].double()
+    r = labels[..., 3:6].double()
+    valid, counted = rotation_validity(r, labels.double(), bins, 12)
+    assert torch.all(valid[counted] == 1) and int(counted.sum()) == 32
+    e1, e2 = tangent_frames_torch(n)
+    phi = torch.atan2((r * e2).sum(-1), (r * e1).sum(-1))
+    turned = (
+        torch.cos(phi + math.pi / 2)[..., None] * e1 + torch.sin(phi + math.pi / 2)[..., None] * e2
+    )
+    assert torch.all(rotation_validity(turned, labels.double(), bins, 12)[0][counted] == 0)
+    sixty = (
+        torch.cos(phi + math.pi / 3)[..., None] * e1 + torch.sin(phi + math.pi / 3)[..., None] * e2
+    )
+    assert torch.all(rotation_validity(sixty, labels.double(), bins, 12)[0][counted] == 1)
+    metrics = GraspMetrics()
+    out = _Output(64, torch.zeros(1, 64, 12))
+    out.rotation_projected = torch.where(
+        (torch.arange(64) % 2 == 0)[None, :, None], r.float(), turned.float()
+    )
+    metrics.update(out, labels, masks, bins, 12)
+    assert float(metrics.compute()["rotation_valid"]) == pytest.approx(0.5)

@@ -121,6 +121,7 @@ class SceneBatch:
         neighbourhoods: the network's neighbourhood indices of ``points``
             (``graspnet2.nn.Neighbourhoods``), when the DataModule has a provider; else None.
         rotation_bins: (B, P) int64 rotation-bin masks (``preprocess.rotation_bins``), or None.
+        num_rotation_bins: K of those masks, or None.
     """
 
     points: torch.Tensor
@@ -134,6 +135,7 @@ class SceneBatch:
     view_index: list[int]
     neighbourhoods: Any = None
     rotation_bins: torch.Tensor | None = None
+    num_rotation_bins: int | None = None
 
     _TENSORS = ("points", "labels", "masks", "source", "segment", "centroid", "scale")
 
@@ -153,6 +155,7 @@ class SceneBatch:
             view_index=list(self.view_index),
             neighbourhoods=None if self.neighbourhoods is None else hood(self.neighbourhoods),
             rotation_bins=None if self.rotation_bins is None else fn(self.rotation_bins),
+            num_rotation_bins=self.num_rotation_bins,
             **tensors,
         )
 
@@ -213,6 +216,7 @@ def collate_scenes(
         raise DatasetError("collate_scenes got samples with and without rotation bins")
     return SceneBatch(
         rotation_bins=stack("rotation_bins", torch.int64) if all(with_bins) else None,
+        num_rotation_bins=samples[0].num_rotation_bins if all(with_bins) else None,
         points=stack("points", torch.float32),
         labels=stack("labels", torch.float32),
         masks=stack("masks", torch.float32),

@@ -101,6 +101,7 @@ class ProcessedSample:
         neighbourhoods: what a :class:`graspnet2.data.stream.NeighbourhoodProvider`
             computed from ``points`` (the network's neighbourhood indices), or None.
         rotation_bins: (P,) int64 bin masks (``PreprocessConfig.rotation_bins``), or None.
+        num_rotation_bins: K of those masks, or None.
     """
 
     scene_id: str
@@ -115,6 +116,7 @@ class ProcessedSample:
     scale: float
     neighbourhoods: Any = None
     rotation_bins: np.ndarray | None = None
+    num_rotation_bins: int | None = None
 
     @property
     def key(self) -> str:
@@ -290,6 +292,7 @@ def preprocess(
         centroid_world=centroid,
         scale=scale,
         rotation_bins=bins,
+        num_rotation_bins=config.rotation_bins,
     )
 
 

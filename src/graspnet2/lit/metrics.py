@@ -35,6 +35,7 @@ from graspnet2.data.schema import (
     MASK_ROTATION,
     MASK_SCORE,
 )
+from graspnet2.nn.heads import tangent_frames_torch
 
 _IGNORE = -1  # category target of points without m_category
 _DEG = 180.0 / math.pi
@@ -60,6 +61,25 @@ def normal_angle_deg(normal: Tensor, label_normal: Tensor) -> Tensor:
     """
     cos = (F.normalize(normal, dim=-1, eps=1e-8) * label_normal).sum(-1)
     return torch.rad2deg(torch.acos(cos.clamp(-1.0, 1.0)))
+
+
+def rotation_validity(
+    rotation: Tensor, labels: Tensor, rotation_bins: Tensor, num_bins: int
+) -> tuple[Tensor, Tensor]:
+    """Whether each predicted opening vector lies in a valid rotation bin of its point.
+
+    The angle of ``rotation`` about the LABEL normal (in its tangent frame, as the bin targets
+    are measured) picks a bin of pi / K; it is valid when that bin's bit is set.
+
+    Returns:
+        valid (B, N) float {0, 1}, and counted (B, N) bool: the points with any valid bin.
+    """
+    normal = labels[..., LABEL_NORMAL]
+    e1, e2 = tangent_frames_torch(normal)
+    angle = torch.remainder(torch.atan2((rotation * e2).sum(-1), (rotation * e1).sum(-1)), math.pi)
+    bins = (angle * num_bins / math.pi).long().clamp(0, num_bins - 1)
+    valid = ((rotation_bins >> bins) & 1).to(rotation.dtype)
+    return valid, rotation_bins != 0
 
 
 def rotation_angle_deg(rotation: Tensor, label_rotation: Tensor) -> Tensor:
@@ -96,6 +116,7 @@ class GraspMetrics(nn.Module):
         "category_recall",
         "normal_angle_deg",
         "rotation_angle_deg",
+        "rotation_valid",
         "score_mae",
         "category_ece",
         *(
@@ -115,6 +136,9 @@ class GraspMetrics(nn.Module):
                 "category_recall": BinaryRecall(**kw),
                 "normal_angle_deg": MeanMetric(),
                 "rotation_angle_deg": MeanMetric(),
+                # the share of predicted opening vectors in a valid rotation bin (batches with
+                # rotation-bin targets only: NaN otherwise)
+                "rotation_valid": MeanMetric(),
                 "score_mae": MeanMetric(),
                 # |mean P - share of positives| per bin, weighted by the bin's share of points
                 "category_ece": BinaryCalibrationError(
@@ -128,7 +152,14 @@ class GraspMetrics(nn.Module):
             self.metrics[f"category_recall_{_threshold_suffix(t)}"] = BinaryRecall(**fixed)
 
     @torch.no_grad()
-    def update(self, output: Any, labels: Tensor, masks: Tensor) -> None:
+    def update(
+        self,
+        output: Any,
+        labels: Tensor,
+        masks: Tensor,
+        rotation_bins: Tensor | None = None,
+        num_rotation_bins: int | None = None,
+    ) -> None:
         """Add one batch.
 
         Args:
@@ -137,6 +168,9 @@ class GraspMetrics(nn.Module):
                 (B, N, 3).
             labels: (B, N, 8) schema labels.
             masks: (B, N, 4) schema masks.
+            rotation_bins: (B, N) int64 K-bit masks of the valid rotation bins
+                (``SceneBatch.rotation_bins``), for ``rotation_valid``; None skips it.
+            num_rotation_bins: K.
         """
         prob = torch.softmax(output.category_logits.float(), dim=-1)[..., 1]
         supervised = masks[..., MASK_CATEGORY] > 0.5
@@ -156,6 +190,11 @@ class GraspMetrics(nn.Module):
             rotation_angle_deg(output.rotation_projected.float(), labels[..., LABEL_ROTATION]),
             masks[..., MASK_ROTATION],
         )
+        if rotation_bins is not None and num_rotation_bins:
+            valid, counted = rotation_validity(
+                output.rotation_projected.float(), labels, rotation_bins, num_rotation_bins
+            )
+            self._metric("rotation_valid").update(valid, counted & (masks[..., MASK_ROTATION] > 0))
         self._metric("score_mae").update(
             (output.score.float() - labels[..., LABEL_SCORE]).abs(), masks[..., MASK_SCORE]
         )

@@ -148,8 +148,17 @@ class GraspLitModule(L.LightningModule):
     def _eval_step(self, stage: str, metrics: GraspMetrics, batch: SceneBatch) -> None:
         output, loss = self.model_step(batch)
         self._log_loss(stage, loss, batch.batch_size, on_step=False, on_epoch=True)
-        metrics.update(output, batch.labels, batch.masks)
+        metrics.update(
+            output,
+            batch.labels,
+            batch.masks,
+            getattr(batch, "rotation_bins", None),
+            getattr(batch, "num_rotation_bins", None),
+        )
+        with_bins = getattr(batch, "rotation_bins", None) is not None
         for name, metric in metrics.items():
+            if name == "rotation_valid" and not with_bins:
+                continue  # no rotation-bin targets in these batches: nothing to measure
             self.log(
                 f"{stage}/{name}",
                 metric,
