@@ -32,6 +32,7 @@ from graspnet2.objects import ObjectMesh
 #: the names of the two sources in study records
 POSITIVES = "label_positives"
 CANDIDATES = "label_candidates"
+_FIELDS = ("points", "approach", "opening", "depth")
 
 
 @dataclass(frozen=True)
@@ -146,6 +147,3 @@ def label_sources(
     pool = GraspBatch(*(np.concatenate([getattr(b, f) for b in drawn]) for f in _FIELDS))
     pick = rng.permutation(len(pool))[: config.candidates_per_view]
     return {POSITIVES: _as_set(positives, gripper), CANDIDATES: _as_set(pool[pick], gripper)}
-
-
-_FIELDS = ("points", "approach", "opening", "depth")
