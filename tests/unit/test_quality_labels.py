@@ -14,6 +14,7 @@ from graspnet2.quality import (
     GraspQualityError,
     ferrari_canny,
     ferrari_canny_no_torsion,
+    force_closure,
     reference_quality,
     score_grasps,
     score_grasps_lazily,
@@ -24,10 +25,10 @@ TS = 1.0 / 0.035
 WIDTH = 0.04
 
 
-def _grasps(rng: np.random.Generator, num: int = 40):
+def _grasps(rng: np.random.Generator, num: int = 40, max_tilt_deg: float = 16.0):
     """Box-face pinches with offsets and tilts: some in force closure, some not."""
     offset = rng.uniform(-0.015, 0.015, size=(num, 2))
-    tilt = rng.uniform(0, np.radians(16), size=num)
+    tilt = rng.uniform(0, np.radians(max_tilt_deg), size=num)
     points = np.zeros((num, 2, 3))
     points[:, 0, 0], points[:, 1, 0] = 0.02, -0.02
     points[:, :, 1:] = offset[:, None]
@@ -186,3 +187,29 @@ def test_lazy_scoring_equals_score_grasps_with_fewer_soft_hulls(
         assert sum(calls) == known.sum() < 80
     else:  # the score needs Q_fc of every grasp: score_grasps itself
         assert known.all()
+
+
+@pytest.mark.parametrize("mu", [0.2, 0.6])
+@pytest.mark.parametrize("require_antipodal", [True, False])
+def test_force_closure_is_q_b_without_the_hulls_the_verdict_does_not_need(
+    require_antipodal, mu, monkeypatch
+):
+    """The rotation sets of label transfer keep a grasp by this verdict alone."""
+    # tilts on both sides of the friction cone's half-angle (11 and 31 degrees)
+    points, normals = _grasps(np.random.default_rng(11), num=80, max_tilt_deg=55.0 * mu + 5.0)
+    config = GraspQualityConfig(require_antipodal=require_antipodal, mu=mu)
+    q_ref = reference_quality(np.zeros(3), TS, WIDTH, config)
+    eager = score_grasps(points, normals, np.zeros(3), TS, config, q_ref)
+    hard_calls = []
+    real = labels_module.ferrari_canny_no_torsion
+    monkeypatch.setattr(
+        labels_module,
+        "ferrari_canny_no_torsion",
+        lambda p, *a: hard_calls.append(len(p)) or real(p, *a),
+    )
+    verdict = force_closure(points, normals, np.zeros(3), TS, config)
+    assert verdict.dtype == bool and 0 < verdict.sum() < 80
+    assert np.array_equal(verdict, eager.q_b > 0)
+    # the hard-contact hull only gates the verdict with require_antipodal; otherwise only the
+    # score reads it
+    assert (sum(hard_calls) == 80) if require_antipodal else not hard_calls

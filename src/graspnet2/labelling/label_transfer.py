@@ -32,7 +32,7 @@ from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.labelling.contacts import ContactConfig, close_jaws
 from graspnet2.labelling.scene_grasps import SceneCollisionChecker, SceneGrasps
-from graspnet2.quality import GraspQualityConfig, score_grasps_lazily
+from graspnet2.quality import GraspQualityConfig, force_closure, score_grasps_lazily
 
 
 @dataclass(frozen=True)
@@ -297,7 +297,9 @@ def transfer_rotation_sets(
     n, r = batch.approach[rows], batch.opening[rows]
     turned = np.cos(angle)[:, None] * r + np.sin(angle)[:, None] * np.cross(n, r)
     others = GraspBatch(batch.points[rows], n, turned, batch.depth[rows])
-    ok, _ = check_reanchored(others, grasps.pos_object[src][rows], objects, collision, gripper)
+    ok, _ = check_reanchored(
+        others, grasps.pos_object[src][rows], objects, collision, gripper, scored=False
+    )
     np.bitwise_or.at(masks, rows[ok], np.left_shift(np.uint64(1), js[ok].astype(np.uint64)))
     return masks
 
@@ -308,8 +310,13 @@ def check_reanchored(
     objects: list[TransferObject],
     collision: SceneCollisionChecker,
     gripper: GripperSpec,
+    scored: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The labels' analytic check of world-frame grasps, each closed on its own object.
+
+    Args:
+        scored: also compute the score label; False gives the same verdicts with only the
+            hulls they need (``force_closure``) and a score of 0.
 
     Returns:
         (passed (K,) bool, score (K,) normalised score label, 0 where not passed).
@@ -333,6 +340,15 @@ def check_reanchored(
         contacts = close_jaws(obj.mesh, local, gripper, obj.contacts)
         ok = np.flatnonzero(contacts.valid)
         if not len(ok):
+            continue
+        if not scored:
+            passed[sel[ok]] = force_closure(
+                contacts.points[ok],
+                contacts.normals[ok],
+                obj.center_of_mass,
+                obj.torque_scale,
+                obj.quality,
+            )
             continue
         quality = score_grasps_lazily(
             contacts.points[ok],

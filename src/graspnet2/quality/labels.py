@@ -264,6 +264,42 @@ def soft_q_fc(
     )
 
 
+def force_closure(
+    points: np.ndarray,
+    normals: np.ndarray,
+    center: np.ndarray,
+    torque_scale: float,
+    config: GraspQualityConfig,
+) -> np.ndarray:
+    """(K,) bool: ``score_grasps(...).q_b > 0`` exactly, with only the hulls the verdict needs.
+
+    For callers that keep or drop a grasp but never read its score (label transfer's rotation
+    sets, which check every other valid rotation of a positive: 70 % of a scene's labelling
+    time went to those hulls, half of it to hard-contact hulls whose value only the score
+    reads). Without ``require_antipodal`` the verdict is Q_fc > 0 alone; with it the
+    hard-contact test (Nguyen's prefilter, then its hull) goes first and Q_fc is built only
+    where it holds. Every hull is a per-grasp computation, so the values are the ones
+    ``score_grasps`` computes on the full batch.
+    """
+    if not config.require_antipodal:
+        return soft_q_fc(points, normals, center, torque_scale, config) > 0
+    closed = (
+        ferrari_canny_no_torsion(
+            points, normals, center, config.mu, config.num_cone_edges, torque_scale
+        )
+        > 0
+    )
+    rows = np.flatnonzero(closed)
+    if len(rows):
+        closed[rows] = (
+            soft_q_fc(
+                np.asarray(points)[rows], np.asarray(normals)[rows], center, torque_scale, config
+            )
+            > 0
+        )
+    return closed
+
+
 def score_grasps_lazily(
     points: np.ndarray,
     normals: np.ndarray,
