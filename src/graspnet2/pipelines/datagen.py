@@ -184,19 +184,38 @@ def _summarise(
     out_dir: Path,
     cfg: DictConfig,
 ) -> dict[str, float]:
+    """Write this shard's report and figures, log the summary and return its metrics."""
     shard = f"{int(cfg.shard.index)}of{int(cfg.shard.count)}"
     report_path = out_dir / f"_report_shard{shard}.json"
-    # a resumed run keeps the report rows of the objects planned before (else the report and
-    # its summary would describe only this run's objects)
     now_ok = [r for r in results if r["status"] == "ok"]
     bad = [r for r in results if r["status"] != "ok"]
     for r in bad:
         log.warning("%s %s: %s", r["status"], r["name"], r["reason"])
-    seconds = [r["seconds"] for r in now_ok]
+    # a resumed run keeps the report rows of the objects planned before (else the report and
+    # its summary would describe only this run's objects)
     results = _with_previous_rows(results, names, report_path)
     ok = [r for r in results if r["status"] == "ok"]  # this run's and earlier runs' objects
-    summary = {
-        "objects": len(names),
+    summary = _summary_metrics(now_ok, bad, ok, len(names), skipped, wall_s)
+    report = {"summary": summary, "objects": sorted(results, key=lambda r: r["name"])}
+    atomic_write_json(report_path, report, indent=1)
+    _log_summary(summary, bool(ok), float(cfg.gripper.max_opening_m), report_path)
+    if int(cfg.rrd_objects) > 0 and ok:
+        _save_object_figures(ok, int(cfg.rrd_objects), out_dir)
+    return {k: float(v) for k, v in summary.items()}
+
+
+def _summary_metrics(
+    now_ok: list[dict[str, Any]],
+    bad: list[dict[str, Any]],
+    ok: list[dict[str, Any]],
+    n_objects: int,
+    skipped: int,
+    wall_s: float,
+) -> dict[str, float]:
+    """The report's summary: this run's counts and timings, and the grasps of all ``ok`` rows."""
+    seconds = [r["seconds"] for r in now_ok]
+    return {
+        "objects": n_objects,
         "planned": len(now_ok),
         "skipped_already_done": skipped,
         "rejected": sum(r["status"] == "rejected" for r in bad),
@@ -216,35 +235,41 @@ def _summarise(
             float(np.mean([r["wider_than_opening"] for r in ok])) if ok else float("nan")
         ),
     }
-    report = {"summary": summary, "objects": sorted(results, key=lambda r: r["name"])}
-    atomic_write_json(report_path, report, indent=1)
+
+
+def _log_summary(
+    summary: dict[str, float], any_ok: bool, max_opening_m: float, report_path: Path
+) -> None:
+    """One log line with the summary of a shard's run."""
     log.info(
         "planned %d, skipped %d, rejected %d, failed %d in %.1f s (median %.2f s/object); "
         "%.0f%% wider than the %.0f mm opening on every axis; %.0f%% with a major grasp, "
         "median %.0f majors per object; report: %s",
         summary["planned"],
-        skipped,
+        summary["skipped_already_done"],
         summary["rejected"],
         summary["failed"],
-        wall_s,
+        summary["wall_s"],
         summary["median_s_per_object"],
-        100 * summary["fraction_wider_than_opening"] if ok else float("nan"),
-        1000 * float(cfg.gripper.max_opening_m),
+        100 * summary["fraction_wider_than_opening"] if any_ok else float("nan"),
+        1000 * max_opening_m,
         100 * summary["fraction_with_major"],
         summary["median_majors_per_object"],
         report_path,
     )
-    if int(cfg.rrd_objects) > 0 and ok:
-        from graspnet2.vis.rerun_objects import save_object_databases_rrd
 
-        chosen = sorted(r["name"] for r in ok)[: int(cfg.rrd_objects)]
-        dbs = [GraspDatabase.load(database_path(out_dir, n)) for n in chosen]
-        from graspnet2.vis.plots import plot_object_grasps
 
-        rrd = save_object_databases_rrd(dbs, out_dir.parent / "object_grasps.rrd")
-        png = plot_object_grasps(dbs[:8], out_dir.parent / "object_grasps.png")
-        log.info("grasps of %d objects: rerun %s (figure: %s)", len(dbs), rrd, png)
-    return {k: float(v) for k, v in summary.items()}
+def _save_object_figures(ok: list[dict[str, Any]], n_objects: int, out_dir: Path) -> None:
+    """A rerun recording and a figure of the grasps of the first ``n_objects`` planned objects."""
+    from graspnet2.vis.rerun_objects import save_object_databases_rrd
+
+    chosen = sorted(r["name"] for r in ok)[:n_objects]
+    dbs = [GraspDatabase.load(database_path(out_dir, n)) for n in chosen]
+    from graspnet2.vis.plots import plot_object_grasps
+
+    rrd = save_object_databases_rrd(dbs, out_dir.parent / "object_grasps.rrd")
+    png = plot_object_grasps(dbs[:8], out_dir.parent / "object_grasps.png")
+    log.info("grasps of %d objects: rerun %s (figure: %s)", len(dbs), rrd, png)
 
 
 def run(cfg: DictConfig) -> dict[str, float]:
