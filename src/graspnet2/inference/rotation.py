@@ -208,86 +208,204 @@ def refine_openings(
     if K == 0 or cloud.tree is None or config.window_deg == 0:
         return keep
     y = -np.cross(n, r)  # the grasp frame's y = z x x with z = -n, x = r
+    cylinder = _SweptCylinder.of(gripper, d_max_m, reach_above_m, clearance_m)
+    ci, qi = _ball_pairs(cloud.tree, p, n, cylinder)
+    pairs = _cylinder_pairs(cloud, ci, qi, (p, n, r, y), cylinder)
+    if pairs is None:
+        return keep
+    score_at = _RotationScorer(pairs, gripper, config, d_max_m, clearance_m)
+    coarse = config.angles_rad()
+    theta, best_score, own = _coarse_search(score_at, coarse)
+    if config.fine_search and len(coarse) > 1:
+        theta, best_score = _fine_search(score_at, theta, best_score, config)
+    better = np.isfinite(best_score) & ~(best_score <= own + config.min_gain)
+    theta = np.where(better, theta, 0.0)
+    return _apply_rotations(
+        keep, pairs.cand, r, y, theta, np.where(better, best_score, own), np.isfinite(best_score)
+    )
 
-    outer = 0.5 * gripper.max_opening_m + gripper.finger_thickness_m
-    half_y = 0.5 * gripper.finger_width_m
-    h_lo, h_hi = -reach_above_m, d_max_m + clearance_m
-    radius_xy = math.hypot(outer, half_y)
+
+@dataclass(frozen=True)
+class _SweptCylinder:
+    """The cylinder about each candidate's approach axis that the fingers sweep (metres).
+
+    Attributes:
+        radius_xy: its radius in the grasp plane (the fingers' outer corners).
+        h_lo, h_hi: its extent in depth h below p along the approach.
+    """
+
+    radius_xy: float
+    h_lo: float
+    h_hi: float
+
+    @classmethod
+    def of(
+        cls, gripper: GripperSpec, d_max_m: float, reach_above_m: float, clearance_m: float
+    ) -> _SweptCylinder:
+        """The cylinder of ``gripper`` for eq. 4's settings."""
+        outer = 0.5 * gripper.max_opening_m + gripper.finger_thickness_m
+        half_y = 0.5 * gripper.finger_width_m
+        h_lo, h_hi = -reach_above_m, d_max_m + clearance_m
+        return cls(math.hypot(outer, half_y), h_lo, h_hi)
+
+
+@dataclass(frozen=True)
+class _Pairs:
+    """Candidate-neighbour pairs (P,) in the swept cylinder, sorted by candidate (float32).
+
+    Attributes:
+        u, v: in-plane coordinates along (r, y), metres.
+        h: depth below p along the approach, metres.
+        nu, nv: the neighbour's normal components along (r, y).
+        group: (P,) each pair's candidate as an index into ``cand``.
+        cand: (C,) the candidates with neighbours, indices into the K candidates.
+    """
+
+    u: np.ndarray
+    v: np.ndarray
+    h: np.ndarray
+    nu: np.ndarray
+    nv: np.ndarray
+    group: np.ndarray
+    cand: np.ndarray
+
+
+def _ball_pairs(
+    tree: cKDTree, p: np.ndarray, n: np.ndarray, cylinder: _SweptCylinder
+) -> tuple[np.ndarray, np.ndarray]:
+    """(candidate, cloud point) index pairs within a ball around each candidate's cylinder."""
     # one ball per candidate around the swept cylinder (rho <= radius_xy, h in [h_lo, h_hi])
+    h_lo, h_hi = cylinder.h_lo, cylinder.h_hi
     h_mid, h_half = 0.5 * (h_lo + h_hi), 0.5 * (h_hi - h_lo)
     centres = p - h_mid * n
     pairs = cKDTree(centres).sparse_distance_matrix(
-        cloud.tree, math.hypot(radius_xy, h_half), output_type="ndarray"
+        tree, math.hypot(cylinder.radius_xy, h_half), output_type="ndarray"
     )
-    ci, qi = pairs["i"], pairs["j"]
+    return pairs["i"], pairs["j"]
+
+
+def _cylinder_pairs(
+    cloud: RefineCloud,
+    ci: np.ndarray,
+    qi: np.ndarray,
+    frame: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    cylinder: _SweptCylinder,
+) -> _Pairs | None:
+    """The ball pairs inside the cylinder, in grasp-plane coordinates; None when there are none."""
+    K = len(frame[0])
     # per-axis float32 arithmetic: a tenth of a micrometre at these offsets, half the traffic
     q32 = cloud.points32
-    p32, n32, r32, y32 = (a.astype(np.float32) for a in (p, n, r, y))
+    p32, n32, r32, y32 = (a.astype(np.float32) for a in frame)
     rel = [q32[i][qi] - p32[:, i][ci] for i in range(3)]
     h = -(rel[0] * n32[:, 0][ci] + rel[1] * n32[:, 1][ci] + rel[2] * n32[:, 2][ci])
-    near = np.flatnonzero((h >= h_lo) & (h <= h_hi))
+    near = np.flatnonzero((h >= cylinder.h_lo) & (h <= cylinder.h_hi))
     ci, qi, h = ci[near], qi[near], h[near]
     rel = [a[near] for a in rel]
     u = rel[0] * r32[:, 0][ci] + rel[1] * r32[:, 1][ci] + rel[2] * r32[:, 2][ci]
     v = rel[0] * y32[:, 0][ci] + rel[1] * y32[:, 1][ci] + rel[2] * y32[:, 2][ci]
-    inside = np.flatnonzero(u * u + v * v <= radius_xy * radius_xy)
+    inside = np.flatnonzero(u * u + v * v <= cylinder.radius_xy * cylinder.radius_xy)
     # a stable radix sort by candidate (small integer keys)
     key = ci[inside].astype(np.int16 if K < 2**15 else np.int32)
     order = inside[np.argsort(key, kind="stable")]
     ci, qi, h, u, v = (a[order] for a in (ci, qi, h, u, v))
     if not len(ci):
-        return keep
+        return None
     nq = cloud.normals32
     nu = nq[0][qi] * r32[:, 0][ci] + nq[1][qi] * r32[:, 1][ci] + nq[2][qi] * r32[:, 2][ci]
     nv = nq[0][qi] * y32[:, 0][ci] + nq[1][qi] * y32[:, 1][ci] + nq[2][qi] * y32[:, 2][ci]
     # candidates with neighbours; ci is sorted, so each one's pairs are contiguous
     first = np.flatnonzero(np.diff(ci, prepend=-1))
-    cand = ci[first]
-    C = len(cand)
-    group = np.repeat(np.arange(C), np.diff(np.append(first, len(ci))))
+    group = np.repeat(np.arange(len(first)), np.diff(np.append(first, len(ci))))
+    return _Pairs(u, v, h, nu, nv, group, ci[first])
 
-    window = max(np.radians(config.window_deg), 1e-9)
 
-    def score_at(theta: np.ndarray | float) -> np.ndarray:
+@dataclass(frozen=True)
+class _RotationScorer:
+    """The score of rotating each candidate's r about n, the prior included (module doc)."""
+
+    pairs: _Pairs
+    gripper: GripperSpec
+    config: RotationRefineConfig
+    d_max_m: float
+    clearance_m: float
+
+    def __call__(self, theta: np.ndarray | float) -> np.ndarray:
         """(C,) scores of rotating each candidate's r by theta (scalar or (C,)) radians."""
+        pairs, config = self.pairs, self.config
+        window = max(np.radians(config.window_deg), 1e-9)
         c: np.ndarray | np.float32
         s: np.ndarray | np.float32
         if np.ndim(theta):
-            c = np.cos(theta).astype(np.float32)[group]
-            s = np.sin(theta).astype(np.float32)[group]
+            c = np.cos(theta).astype(np.float32)[pairs.group]
+            s = np.sin(theta).astype(np.float32)[pairs.group]
         else:  # one rotation for all: scalars, no per-pair gathers
             c, s = np.float32(math.cos(theta)), np.float32(math.sin(theta))
-        value = _score(u, v, h, nu, nv, c, s, group, C, gripper, config, d_max_m, clearance_m)
+        value = _score(
+            pairs.u,
+            pairs.v,
+            pairs.h,
+            pairs.nu,
+            pairs.nv,
+            c,
+            s,
+            pairs.group,
+            len(pairs.cand),
+            self.gripper,
+            config,
+            self.d_max_m,
+            self.clearance_m,
+        )
         wrapped = np.abs((theta + 0.5 * np.pi) % np.pi - 0.5 * np.pi)
         return value - config.prior_weight * np.minimum(wrapped / window, 1.0)
 
-    coarse = config.angles_rad()
+
+def _coarse_search(
+    score_at: _RotationScorer, coarse: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(theta, score) of the best of the ``coarse`` rotations, and the network r's score."""
     score = np.stack([score_at(float(t)) for t in coarse])  # (A, C), angle 0 first
     best = np.argmax(score, axis=0)
-    theta = coarse[best]
-    best_score = score[best, np.arange(C)]
-    if config.fine_search and len(coarse) > 1:
-        for offset in (-0.5, 0.5):  # half a step either side of the best coarse rotation
-            trial = theta + offset * np.radians(config.step_deg)
-            wrapped = np.abs((trial + 0.5 * np.pi) % np.pi - 0.5 * np.pi)
-            inside = wrapped <= np.radians(config.window_deg) + 1e-9
-            value = np.where(inside, score_at(trial), -np.inf)
-            gain = value > best_score
-            theta = np.where(gain, trial, theta)
-            best_score = np.where(gain, value, best_score)
     own = score[0]  # the network's r
-    better = np.isfinite(best_score) & ~(best_score <= own + config.min_gain)
-    theta = np.where(better, theta, 0.0)
+    return coarse[best], score[best, np.arange(score.shape[1])], own
 
+
+def _fine_search(
+    score_at: _RotationScorer,
+    theta: np.ndarray,
+    best_score: np.ndarray,
+    config: RotationRefineConfig,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(theta, score) after trying half a step either side of the best coarse rotation."""
+    for offset in (-0.5, 0.5):  # half a step either side of the best coarse rotation
+        trial = theta + offset * np.radians(config.step_deg)
+        wrapped = np.abs((trial + 0.5 * np.pi) % np.pi - 0.5 * np.pi)
+        inside = wrapped <= np.radians(config.window_deg) + 1e-9
+        value = np.where(inside, score_at(trial), -np.inf)
+        gain = value > best_score
+        theta = np.where(gain, trial, theta)
+        best_score = np.where(gain, value, best_score)
+    return theta, best_score
+
+
+def _apply_rotations(
+    keep: RefinedOpenings,
+    cand: np.ndarray,
+    r: np.ndarray,
+    y: np.ndarray,
+    theta: np.ndarray,
+    score: np.ndarray,
+    qualified: np.ndarray,
+) -> RefinedOpenings:
+    """``keep`` with the candidates ``cand`` rotated by theta about n and their scores."""
     out_r, out_theta = keep.opening, keep.angle_rad
     cr, sr = np.cos(theta)[:, None], np.sin(theta)[:, None]
     out_r[cand] = cr * r[cand] + sr * y[cand]
     out_r[cand] /= np.linalg.norm(out_r[cand], axis=1, keepdims=True)
     out_theta[cand] = theta
     out_score = keep.score
-    out_score[cand] = np.where(better, best_score, own)
+    out_score[cand] = score
     out_qualified = keep.qualified
-    out_qualified[cand] = np.isfinite(best_score)
+    out_qualified[cand] = qualified
     return RefinedOpenings(out_r, out_theta, out_score, out_qualified)
 
 
