@@ -179,54 +179,106 @@ def study_view(
             if not len(idx):
                 continue
             chosen = grasps[idx]
-            checks = {v: c.check(chosen) for v, c in checkers.items()}
-            outcomes = []
-            for rank in range(len(idx)):
-                t0 = time.perf_counter()
-                outcome = trials.execute(chosen.poses[rank])
-                outcomes.append(outcome)
-                first = checks["labels"] if "labels" in checks else next(iter(checks.values()))
-                obj = int(first.object_index[rank])
-                records.append(
-                    {
-                        "planner": name,
-                        "scene_id": sample.scene_id,
-                        "view_index": int(sample.view_index),
-                        "rank": rank,
-                        "confidence": float(chosen.category_prob[rank]),
-                        "depth_m": float(chosen.depth[rank]),
-                        "T_world_grasp": np.round(chosen.poses[rank], 6).tolist(),
-                        "planner_seconds": seconds,
-                        "check": {
-                            v: Outcome(int(c.outcome[rank])).name.lower() for v, c in checks.items()
-                        },
-                        "q_c": float(first.q_c[rank]),
-                        "object_index": obj,
-                        "object_mass_kg": float(trials.masses_kg[obj]) if obj >= 0 else None,
-                        "object_moved": bool(moved[obj]) if obj >= 0 else None,
-                        "sim": {
-                            "success": bool(outcome.success),
-                            "reason": outcome.reason,
-                            "held_object": outcome.held_object,
-                            "held_mass_kg": None
-                            if outcome.held_object is None
-                            else float(trials.masses_kg[outcome.held_object]),
-                            "approach_fraction": float(outcome.approach_fraction),
-                            "finger_gap_m": float(outcome.finger_gap_m),
-                            "pregrasp_contacts": len(outcome.pregrasp_contacts),
-                            "seconds": time.perf_counter() - t0,
-                        },
-                    }
-                )
-            judged = {**checks, "sim": _sim_check(outcomes)}
-            matches[name] = {
-                j: [
-                    None if not np.isfinite(c) else float(c)
-                    for c in match_labels(labels, chosen, check, rahp_config)
-                ]
-                for j, check in judged.items()
-            }
+            studied = _Studied(
+                sample, name, seconds, chosen, {v: c.check(chosen) for v, c in checkers.items()}
+            )
+            outcomes = _execute_and_record(studied, trials, moved, records)
+            judged = {**studied.checks, "sim": _sim_check(outcomes)}
+            matches[name] = _label_matches(labels, chosen, judged, rahp_config)
         settled = np.round(trials.T_world_obj, 6).tolist()
+    return _view_result(records, settled, moved, labels, matches)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Studied:
+    """One planner's studied grasps in a view and their analytic checks (variant -> check)."""
+
+    sample: SceneSample
+    planner: str
+    planner_seconds: float
+    chosen: GraspSet
+    checks: dict[str, GraspCheck]
+
+
+def _execute_and_record(
+    studied: _Studied, trials: Any, moved: np.ndarray, records: list[dict[str, Any]]
+) -> list[Any]:
+    """Execute the studied grasps in rank order, appending one record each; their outcomes."""
+    outcomes = []
+    for rank in range(len(studied.chosen)):
+        t0 = time.perf_counter()
+        outcome = trials.execute(studied.chosen.poses[rank])
+        seconds = time.perf_counter() - t0
+        outcomes.append(outcome)
+        records.append(_grasp_record(studied, rank, trials.masses_kg, moved, outcome, seconds))
+    return outcomes
+
+
+def _grasp_record(
+    studied: _Studied,
+    rank: int,
+    masses_kg: np.ndarray,
+    moved: np.ndarray,
+    outcome: Any,
+    sim_seconds: float,
+) -> dict[str, Any]:
+    """The JSON record of one studied grasp: both judges' verdicts and what they saw."""
+    chosen, checks = studied.chosen, studied.checks
+    first = checks["labels"] if "labels" in checks else next(iter(checks.values()))
+    obj = int(first.object_index[rank])
+    return {
+        "planner": studied.planner,
+        "scene_id": studied.sample.scene_id,
+        "view_index": int(studied.sample.view_index),
+        "rank": rank,
+        "confidence": float(chosen.category_prob[rank]),
+        "depth_m": float(chosen.depth[rank]),
+        "T_world_grasp": np.round(chosen.poses[rank], 6).tolist(),
+        "planner_seconds": studied.planner_seconds,
+        "check": {v: Outcome(int(c.outcome[rank])).name.lower() for v, c in checks.items()},
+        "q_c": float(first.q_c[rank]),
+        "object_index": obj,
+        "object_mass_kg": float(masses_kg[obj]) if obj >= 0 else None,
+        "object_moved": bool(moved[obj]) if obj >= 0 else None,
+        "sim": {
+            "success": bool(outcome.success),
+            "reason": outcome.reason,
+            "held_object": outcome.held_object,
+            "held_mass_kg": None
+            if outcome.held_object is None
+            else float(masses_kg[outcome.held_object]),
+            "approach_fraction": float(outcome.approach_fraction),
+            "finger_gap_m": float(outcome.finger_gap_m),
+            "pregrasp_contacts": len(outcome.pregrasp_contacts),
+            "seconds": sim_seconds,
+        },
+    }
+
+
+def _label_matches(
+    labels: LabelGrasps,
+    chosen: GraspSet,
+    judged: dict[str, GraspCheck],
+    rahp_config: RahpConfig,
+) -> dict[str, list[float | None]]:
+    """Judge -> the confidence at which each label is found by the chosen grasps (None: not)."""
+    return {
+        j: [
+            None if not np.isfinite(c) else float(c)
+            for c in match_labels(labels, chosen, check, rahp_config)
+        ]
+        for j, check in judged.items()
+    }
+
+
+def _view_result(
+    records: list[dict[str, Any]],
+    settled: list,
+    moved: np.ndarray,
+    labels: LabelGrasps,
+    matches: dict[str, dict[str, list]],
+) -> dict[str, Any]:
+    """The JSON-able view: its grasp records, settled scene, labels and label matches."""
     return {
         "records": records,
         "T_world_obj": settled,
