@@ -276,15 +276,28 @@ def load_network(
         CheckpointError: unreadable file, no network config anywhere, or weights that do not
             match the config.
     """
-    from graspnet2.nn import GraspNet, GraspNetConfig, NetworkConfigError
-
     path = Path(path)
     checkpoint = load_checkpoint_file(path, trusted=trusted)
     found = checkpoint.get("hyper_parameters") if isinstance(checkpoint, dict) else None
     # a dict, Lightning's AttributeDict or an OmegaConf node: whatever maps keys to values
     hparams: Any = found if hasattr(found, "get") else {}
     sidecar = _read_sidecar(path)
+    values, source = _network_config_values(path, hparams, sidecar, net_config)
+    if values is None:
+        raise _no_network_config(path, checkpoint)
+    net, config = _build_network(path, checkpoint, values, source)
+    preprocess, gripper, threshold = _training_settings(hparams, sidecar)
+    log.info("rebuilt the network from %s (config: %s)", path, source)
+    return LoadedNetwork(net, config.to_dict(), preprocess, gripper, source, threshold)
 
+
+def _network_config_values(
+    path: Path,
+    hparams: Any,
+    sidecar: tuple[dict[str, Any], Path] | None,
+    net_config: Any | None,
+) -> tuple[Any, str]:
+    """(plain network config or None, where it came from): argument, hyper-parameters, sidecar."""
     source = "the net_config argument"
     values = to_plain(net_config, use_to_dict=True) if net_config is not None else None
     if values is None:
@@ -297,23 +310,33 @@ def load_network(
                 break
     if values is None and sidecar is not None:
         values, source = sidecar[0]["model"], str(sidecar[1])
+    return values, source
+
+
+def _no_network_config(path: Path, checkpoint: Any) -> CheckpointError:
+    """The error for a checkpoint without a network config: a baseline's, or one that lacks it."""
     baseline: Any = checkpoint.get("baseline") if isinstance(checkpoint, dict) else None
-    if values is None and hasattr(baseline, "get"):
+    if hasattr(baseline, "get"):
         kind = str(baseline.get("net_kind", "a baseline"))
-        raise CheckpointError(
+        return CheckpointError(
             f"{path} is a {kind} baseline checkpoint (a grasp classifier of the sampling "
             f"baselines), not a graspnet2 network: evaluate it as a planner, "
             f"python evaluate.py grasp_planner={kind} grasp_planner.checkpoint={path} "
             "(docs/baselines.md)"
         )
-    if values is None:
-        raise CheckpointError(
-            f"{path} does not say how to rebuild its network: expected "
-            "checkpoint['hyper_parameters']['net_config'] (GraspNetConfig.to_dict()) or a "
-            f"config.yaml with a 'model:' node at {path.parent / 'config.yaml'} or "
-            f"{path.parent.parent / 'config.yaml'} (train.py writes <run_dir>/config.yaml); "
-            "or pass net_config=GraspNetConfig.from_yaml('conf/model/<name>.yaml')"
-        )
+    return CheckpointError(
+        f"{path} does not say how to rebuild its network: expected "
+        "checkpoint['hyper_parameters']['net_config'] (GraspNetConfig.to_dict()) or a "
+        f"config.yaml with a 'model:' node at {path.parent / 'config.yaml'} or "
+        f"{path.parent.parent / 'config.yaml'} (train.py writes <run_dir>/config.yaml); "
+        "or pass net_config=GraspNetConfig.from_yaml('conf/model/<name>.yaml')"
+    )
+
+
+def _build_network(path: Path, checkpoint: Any, values: Any, source: str) -> tuple[nn.Module, Any]:
+    """(the network in eval mode with the checkpoint's weights, its ``GraspNetConfig``)."""
+    from graspnet2.nn import GraspNet, GraspNetConfig, NetworkConfigError
+
     try:
         config = GraspNetConfig.from_dict(values)
     except NetworkConfigError as exc:
@@ -328,7 +351,13 @@ def load_network(
             f"the weights in {path} do not fit the network config from {source}: {exc}"
         ) from exc
     net.eval()
+    return net, config
 
+
+def _training_settings(
+    hparams: Any, sidecar: tuple[dict[str, Any], Path] | None
+) -> tuple[PreprocessConfig | None, GripperSpec | None, float | None]:
+    """The recorded preprocessing, gripper and category threshold (None where not recorded)."""
     data_node = (sidecar[0].get("data") or {}).get("config") or {} if sidecar else {}
     preprocess = _preprocess_from(hparams.get("preprocess")) or _preprocess_from(
         data_node.get("preprocess") if isinstance(data_node, dict) else None
@@ -338,5 +367,4 @@ def load_network(
     )
     threshold = hparams.get("category_threshold")
     threshold = float(threshold) if isinstance(threshold, (int, float)) else None
-    log.info("rebuilt the network from %s (config: %s)", path, source)
-    return LoadedNetwork(net, config.to_dict(), preprocess, gripper, source, threshold)
+    return preprocess, gripper, threshold
