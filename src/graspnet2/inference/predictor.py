@@ -112,6 +112,17 @@ def check_scene_cloud(points: Any, config: PredictorConfig | None = None) -> np.
             frame; the message says what to fix.
     """
     config = config or PredictorConfig()
+    arr = _point_array(points)
+    pts = _finite_points(arr, config)
+    # the unit and frame heuristics look at an evenly strided sample (fast on 300k points)
+    sample = pts[:: max(1, len(pts) // _CHECK_SAMPLE)]
+    _check_extent_and_units(pts, sample, config)
+    _check_scene_frame(sample, config)
+    return pts
+
+
+def _point_array(points: Any) -> np.ndarray:
+    """``points`` as a non-empty (N, 3) float array (a torch tensor is copied to numpy)."""
     if hasattr(points, "detach"):  # a torch tensor
         points = points.detach().cpu().numpy()
     arr = np.asarray(points)
@@ -128,6 +139,11 @@ def check_scene_cloud(points: Any, config: PredictorConfig | None = None) -> np.
         )
     if arr.shape[0] == 0:
         raise CloudError("the cloud is empty (N = 0): nothing to predict grasps on")
+    return arr
+
+
+def _finite_points(arr: np.ndarray, config: PredictorConfig) -> np.ndarray:
+    """``arr`` as float64, refused with NaN/inf points or fewer than ``min_points``."""
     pts = np.asarray(arr, dtype=np.float64)
     if not np.isfinite(pts).all():
         bad = int((~np.all(np.isfinite(pts), axis=1)).sum())
@@ -142,8 +158,11 @@ def check_scene_cloud(points: Any, config: PredictorConfig | None = None) -> np.
             "too few to show a ground and an object on it (a depth image of a table gives "
             "tens of thousands); pass the whole observed cloud"
         )
-    # the unit and frame heuristics look at an evenly strided sample (fast on 300k points)
-    sample = pts[:: max(1, len(pts) // _CHECK_SAMPLE)]
+    return pts
+
+
+def _check_extent_and_units(pts: np.ndarray, sample: np.ndarray, config: PredictorConfig) -> None:
+    """Refuse a cloud smaller than a grasp's footprint, or one that looks like millimetres."""
     extent = float(np.max(sample.max(axis=0) - sample.min(axis=0)))
     extent_xy = float(np.max(pts[:, :2].max(axis=0) - pts[:, :2].min(axis=0)))
     if extent_xy < config.min_extent_m:
@@ -158,6 +177,10 @@ def check_scene_cloud(points: Any, config: PredictorConfig | None = None) -> np.
             f"the cloud spans {extent:.3g} and its median |z| is {median_abs_z:.3g}: this looks "
             "like millimetres; pass metres (divide by 1000)"
         )
+
+
+def _check_scene_frame(sample: np.ndarray, config: PredictorConfig) -> None:
+    """Refuse a cloud whose median height or centroid says it is not in the scene frame."""
     median_z = float(np.median(sample[:, 2]))
     if config.max_median_height_m is not None and median_z > config.max_median_height_m:
         raise CloudError(
@@ -174,7 +197,6 @@ def check_scene_cloud(points: Any, config: PredictorConfig | None = None) -> np.
             "put the scene origin on the ground plane under the workspace, z up (as "
             "cloud_from_depth does), or raise workspace_radius_m"
         )
-    return pts
 
 
 class GraspPredictor:
