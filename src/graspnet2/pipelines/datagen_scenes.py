@@ -247,65 +247,104 @@ def _check_fingerprint(dataset_dir: Path, fingerprint: dict[str, Any], overwrite
     atomic_write_json(path, fingerprint, sort_keys=True, default=str)
 
 
-def run_scenes(cfg: DictConfig) -> dict[str, float]:
-    """Generate ``num_scenes`` scenes (this job's shards), returning summary metrics."""
-    gripper = to_dataclass(GripperSpec, cfg.gripper, "gripper")
-    gen_cfg = generator_config(cfg)
-    objects_cfg = dict(to_container(cfg.objects))
-    kind = objects_cfg.pop("kind")
+@dataclass(frozen=True)
+class _ShardLayout:
+    """Which scenes each shard holds, and which shards this job generates."""
+
+    num_scenes: int
+    per_shard: int
+    shard_index: int
+    num_shards: int
+    mine: tuple[int, ...]
+
+    def scenes_of(self, k: int) -> tuple[int, ...]:
+        """The scene indices of shard ``k``: [k S, (k + 1) S), cut at ``num_scenes``."""
+        return tuple(range(k * self.per_shard, min(self.num_scenes, (k + 1) * self.per_shard)))
+
+
+def _shard_layout(cfg: DictConfig) -> _ShardLayout:
+    """The shards of ``num_scenes`` scenes and this job's share of them (validated)."""
     num_scenes, per_shard = int(cfg.num_scenes), int(cfg.scenes_per_shard)
     if num_scenes < 1 or per_shard < 1:
         raise ConfigError("num_scenes and scenes_per_shard must be >= 1")
     shard_index, shard_count = int(cfg.shard.index), int(cfg.shard.count)
     if not 0 <= shard_index < shard_count:
         raise ConfigError(f"shard.index={shard_index} must be in [0, shard.count={shard_count})")
-    dataset_dir = Path(cfg.dataset_dir)
-    dataset_dir.mkdir(parents=True, exist_ok=True)
+    all_shards = range((num_scenes + per_shard - 1) // per_shard)
+    mine = tuple(list(all_shards)[shard_index::shard_count])
+    return _ShardLayout(num_scenes, per_shard, shard_index, len(all_shards), mine)
+
+
+def _fingerprint(cfg: DictConfig, gen_cfg: SceneGeneratorConfig) -> dict[str, Any]:
+    """The settings a dataset is made with, which a resumed run must share."""
     # everything that decides which scene lands in which shard, and what it contains
     # (num_scenes may grow: a longer run extends the dataset)
-    _check_fingerprint(
-        dataset_dir,
-        {
-            "seed": int(cfg.seed),
-            "scenes_per_shard": per_shard,
-            "objects": to_container(cfg.objects),
-            "objects_dir": str(cfg.objects_dir),
-            "gripper": to_container(cfg.gripper),
-            "generator": dataclasses.asdict(gen_cfg),
-            # what a sample holds beyond the settings: shards of another sample format must
-            # not mix with these (version 2: the rotation sets, data/schema.py)
-            "sample_format": SAMPLE_FORMAT,
-        },
-        bool(cfg.overwrite),
-    )
-    all_shards = range((num_scenes + per_shard - 1) // per_shard)
-    mine = list(all_shards)[shard_index::shard_count]
-    beyond = sorted(k for k in _existing_shard_indices(dataset_dir) if k >= len(all_shards))
-    if cfg.overwrite:
+    return {
+        "seed": int(cfg.seed),
+        "scenes_per_shard": int(cfg.scenes_per_shard),
+        "objects": to_container(cfg.objects),
+        "objects_dir": str(cfg.objects_dir),
+        "gripper": to_container(cfg.gripper),
+        "generator": dataclasses.asdict(gen_cfg),
+        # what a sample holds beyond the settings: shards of another sample format must
+        # not mix with these (version 2: the rotation sets, data/schema.py)
+        "sample_format": SAMPLE_FORMAT,
+    }
+
+
+def _replace_or_refuse_old_shards(dataset_dir: Path, layout: _ShardLayout, overwrite: bool) -> None:
+    """With ``overwrite``, remove the shards this job replaces; else refuse shards beyond
+    ``num_scenes``."""
+    beyond = sorted(k for k in _existing_shard_indices(dataset_dir) if k >= layout.num_shards)
+    if overwrite:
         # what this run replaces goes first, so no old shard stays beside the new ones (each
         # job of a multirun removes its own shards; job 0 those beyond the new num_scenes)
-        removed = remove_shards(dataset_dir, mine + (beyond if shard_index == 0 else []))
+        removed = remove_shards(
+            dataset_dir, list(layout.mine) + (beyond if layout.shard_index == 0 else [])
+        )
         if removed:
             log.info("overwrite: removed %d old shard files from %s", len(removed), dataset_dir)
     elif beyond:
         raise ConfigError(
-            f"{dataset_dir} holds shards {beyond} beyond num_scenes={num_scenes} "
-            f"({len(all_shards)} shards of {per_shard} scenes): lowering num_scenes would leave "
-            "them in the dataset; use overwrite=true to regenerate it, or another dataset_dir"
+            f"{dataset_dir} holds shards {beyond} beyond num_scenes={layout.num_scenes} "
+            f"({layout.num_shards} shards of {layout.per_shard} scenes): lowering num_scenes "
+            "would leave them in the dataset; use overwrite=true to regenerate it, or another "
+            "dataset_dir"
         )
-    scenes_of = {k: tuple(range(k * per_shard, min(num_scenes, (k + 1) * per_shard))) for k in mine}
-    todo = [k for k in mine if cfg.overwrite or not shard_is_done(dataset_dir, k, scenes_of[k])]
-    if len(todo) < len(mine):
+
+
+def _pending_shards(dataset_dir: Path, layout: _ShardLayout, overwrite: bool) -> list[int]:
+    """This job's shards that are not finished (all of them with ``overwrite``)."""
+    todo = [
+        k
+        for k in layout.mine
+        if overwrite or not shard_is_done(dataset_dir, k, layout.scenes_of(k))
+    ]
+    if len(todo) < len(layout.mine):
         log.info(
             "resuming: %d of %d shards already done in %s",
-            len(mine) - len(todo),
-            len(mine),
+            len(layout.mine) - len(todo),
+            len(layout.mine),
             dataset_dir,
         )
-    jobs = [
+    return todo
+
+
+def _shard_jobs(
+    todo: list[int],
+    layout: _ShardLayout,
+    cfg: DictConfig,
+    objects: tuple[str, dict[str, Any]],
+    dataset_dir: Path,
+    gripper: GripperSpec,
+    gen_cfg: SceneGeneratorConfig,
+) -> list[ShardJob]:
+    """One worker job per pending shard; ``objects`` is the object set's kind and arguments."""
+    kind, objects_cfg = objects
+    return [
         ShardJob(
             k,
-            scenes_of[k],
+            layout.scenes_of(k),
             kind,
             objects_cfg,
             str(cfg.objects_dir),
@@ -316,6 +355,48 @@ def run_scenes(cfg: DictConfig) -> dict[str, float]:
         )
         for k in todo
     ]
+
+
+def _write_dataset_manifest(dataset_dir: Path) -> tuple[Path, dict[str, Any]]:
+    """Write the manifest of every shard with the label statistics in it; log the statistics."""
+    manifest = write_manifest(build_manifest(dataset_dir))
+    stats = dataset_summary(dataset_dir)
+    _store_summary(manifest, stats)
+    log.info("dataset summary: %s", format_summary(stats))
+    return manifest, stats
+
+
+def _run_summary(
+    results: list[dict[str, Any]], wall: float, stats: dict[str, Any]
+) -> dict[str, float]:
+    """The metrics of this run's shards, with the dataset's label statistics."""
+    scenes = [s for r in results for s in r["scenes"]]
+    samples = sum(s["samples"] for s in scenes)
+    return {
+        "shards_done": float(len(results)),
+        "scenes": float(len(scenes)),
+        "scenes_skipped": float(sum(s["skipped"] is not None for s in scenes)),
+        "samples": float(samples),
+        "wall_s": wall,
+        "samples_per_min": 60.0 * samples / wall if wall > 0 else 0.0,
+        "positives_per_view_median": stats["positives_per_view"]["median"],
+        "fraction_views_without_positive": stats["fraction_views_without_positive"],
+    }
+
+
+def run_scenes(cfg: DictConfig) -> dict[str, float]:
+    """Generate ``num_scenes`` scenes (this job's shards), returning summary metrics."""
+    gripper = to_dataclass(GripperSpec, cfg.gripper, "gripper")
+    gen_cfg = generator_config(cfg)
+    objects_cfg = dict(to_container(cfg.objects))
+    kind = objects_cfg.pop("kind")
+    layout = _shard_layout(cfg)
+    dataset_dir = Path(cfg.dataset_dir)
+    dataset_dir.mkdir(parents=True, exist_ok=True)
+    _check_fingerprint(dataset_dir, _fingerprint(cfg, gen_cfg), bool(cfg.overwrite))
+    _replace_or_refuse_old_shards(dataset_dir, layout, bool(cfg.overwrite))
+    todo = _pending_shards(dataset_dir, layout, bool(cfg.overwrite))
+    jobs = _shard_jobs(todo, layout, cfg, (kind, objects_cfg), dataset_dir, gripper, gen_cfg)
     workers = worker_count(int(cfg.num_workers), len(jobs))
     log.info(
         "generating %d shards (%d scenes) with %d worker(s) -> %s",
@@ -327,34 +408,20 @@ def run_scenes(cfg: DictConfig) -> dict[str, float]:
     t0 = time.perf_counter()
     results = run_jobs(run_shard, jobs, workers, "scene shards", "shard")
     wall = time.perf_counter() - t0
-    manifest = write_manifest(build_manifest(dataset_dir))
-    stats = dataset_summary(dataset_dir)
-    _store_summary(manifest, stats)
-    log.info("dataset summary: %s", format_summary(stats))
-    scenes = [s for r in results for s in r["scenes"]]
-    samples = sum(s["samples"] for s in scenes)
-    summary = {
-        "shards_done": float(len(results)),
-        "scenes": float(len(scenes)),
-        "scenes_skipped": float(sum(s["skipped"] is not None for s in scenes)),
-        "samples": float(samples),
-        "wall_s": wall,
-        "samples_per_min": 60.0 * samples / wall if wall > 0 else 0.0,
-        "positives_per_view_median": stats["positives_per_view"]["median"],
-        "fraction_views_without_positive": stats["fraction_views_without_positive"],
-    }
+    manifest, stats = _write_dataset_manifest(dataset_dir)
+    summary = _run_summary(results, wall, stats)
     log.info(
         "%d samples from %d scenes (%d skipped) in %.1f s: %.1f samples/min with %d "
         "worker(s); manifest %s",
-        samples,
-        len(scenes),
+        summary["samples"],
+        summary["scenes"],
         summary["scenes_skipped"],
         wall,
         summary["samples_per_min"],
         workers,
         manifest,
     )
-    if int(cfg.rrd_samples) > 0 and samples:
+    if int(cfg.rrd_samples) > 0 and summary["samples"]:
         _write_rrd(dataset_dir, gripper, int(cfg.rrd_samples))
     return summary
 
