@@ -21,11 +21,13 @@ fastest form measured).
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import fcl
 import numpy as np
 import trimesh
+from numpy.typing import DTypeLike
 
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import Box, GripperSpec
@@ -235,6 +237,170 @@ class SceneCollisionChecker:
         return hit
 
 
+@dataclass(frozen=True)
+class _Positives:
+    """Positive grasps of one object, world frame: a part of ``SceneGrasps``' ``pos_*``."""
+
+    object_index: np.ndarray  # (K,)
+    points: np.ndarray  # (K, 3)
+    approach: np.ndarray  # (K, 3)
+    opening: np.ndarray  # (K, 3)
+    depth: np.ndarray  # (K,)
+    width: np.ndarray  # (K,)
+    q_c: np.ndarray  # (K,)
+    score: np.ndarray  # (K,)
+    supplementary: np.ndarray  # (K,) bool
+    rotation_mask: np.ndarray  # (K,) uint64
+
+
+@dataclass(frozen=True)
+class _ObjectGrasps:
+    """What one object contributes: its positives and its scene negatives p~_neg."""
+
+    positives: list[_Positives]
+    # (object index, point (3,), normal (3,)) of each blocked major without a free fall-back
+    scene_negatives: list[tuple[int, np.ndarray, np.ndarray]]
+
+
+def _free_majors(
+    checker: SceneCollisionChecker,
+    own_index: int,
+    db: GraspDatabase,
+    majors: GraspBatch,
+    free: np.ndarray,
+) -> _Positives:
+    """The collision-free majors of an object, with their rotation sets in the scene."""
+    return _Positives(
+        object_index=np.full(len(free), own_index),
+        points=majors.points[free],
+        approach=majors.approach[free],
+        opening=majors.opening[free],
+        depth=majors.depth[free],
+        width=db.major_width[free],
+        q_c=db.major_q_c[free],
+        score=db.major_score[free],
+        supplementary=np.zeros(len(free), dtype=bool),
+        rotation_mask=_free_rotations(checker, own_index, db, majors, free),
+    )
+
+
+def _choose_supplementary(
+    checker: SceneCollisionChecker,
+    own_index: int,
+    db: GraspDatabase,
+    majors: GraspBatch,
+    g: int,
+    order: str,
+) -> int:
+    """Row of ``db.supp_*`` that replaces the blocked major ``g`` (-1: none is free)."""
+    lo, hi = int(db.supp_offsets[g]), int(db.supp_offsets[g + 1])
+    if hi <= lo:
+        return -1
+    supp = GraspBatch(
+        np.repeat(majors.points[g : g + 1], hi - lo, axis=0),
+        np.repeat(majors.approach[g : g + 1], hi - lo, axis=0),
+        np.repeat(majors.opening[g : g + 1], hi - lo, axis=0),
+        db.supp_depth[lo:hi],
+    )
+    # supplementary grasps are stored best first: take the first free one, or
+    # the deepest free one (stable: the best scored among equally deep ones)
+    supp_hit = checker.collides(supp.poses(), own_index)
+    free_supp = np.flatnonzero(~supp_hit)
+    if len(free_supp) and order == "deepest":
+        depth = db.supp_depth[lo:hi][free_supp]
+        free_supp = free_supp[np.argsort(-depth, kind="stable")]
+    return lo + int(free_supp[0]) if len(free_supp) else -1
+
+
+def _fallback(own_index: int, db: GraspDatabase, majors: GraspBatch, g: int, s: int) -> _Positives:
+    """The blocked major ``g`` replaced by its supplementary grasp ``s`` (bit 0 alone)."""
+    return _Positives(
+        object_index=np.array([own_index]),
+        points=majors.points[g : g + 1],
+        approach=majors.approach[g : g + 1],
+        opening=majors.opening[g : g + 1],
+        depth=db.supp_depth[s : s + 1],
+        width=db.supp_width[s : s + 1],
+        q_c=db.supp_q_c[s : s + 1],
+        score=db.supp_score[s : s + 1],
+        supplementary=np.ones(1, dtype=bool),
+        rotation_mask=np.ones(1, dtype=np.uint64),
+    )
+
+
+def _object_grasps(
+    checker: SceneCollisionChecker, own_index: int, obj: SceneObject, order: str
+) -> _ObjectGrasps:
+    """Check an object's majors in the scene, falling back to supplementary grasps."""
+    db = obj.db
+    majors = db.major_grasps().transformed(obj.T_world_obj)
+    blocked = checker.collides(majors.poses(), own_index)
+    free = np.flatnonzero(~blocked)
+    positives = [_free_majors(checker, own_index, db, majors, free)]
+    scene_negatives = []
+    for g in np.flatnonzero(blocked):
+        s = _choose_supplementary(checker, own_index, db, majors, g, order)
+        if s < 0:
+            scene_negatives.append((own_index, majors.points[g], majors.approach[g]))
+            continue
+        positives.append(_fallback(own_index, db, majors, g, s))
+    return _ObjectGrasps(positives, scene_negatives)
+
+
+def _carried_negatives(
+    own_index: int, obj: SceneObject
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The object's single-object negatives p_neg in the world: (object, points, normals)."""
+    db = obj.db
+    R, t = obj.T_world_obj[:3, :3], obj.T_world_obj[:3, 3]
+    return np.full(db.num_negative, own_index), db.neg_points @ R.T + t, db.neg_normals @ R.T
+
+
+def _cat(
+    parts: Sequence[np.ndarray], shape: tuple[int, ...] = (0,), dtype: DTypeLike = np.float64
+) -> np.ndarray:
+    """The non-empty parts concatenated as ``dtype`` (an empty ``shape`` array when none)."""
+    arrays = [np.asarray(p) for p in parts if len(p)]
+    return np.concatenate(arrays).astype(dtype) if arrays else np.zeros(shape, dtype)
+
+
+def _scene_grasps(
+    positives: list[_Positives],
+    scene_negatives: list[tuple[int, np.ndarray, np.ndarray]],
+    carried: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    timings: SceneGraspTimings,
+    num_rotations: int,
+) -> SceneGrasps:
+    """Concatenate the objects' parts into the scene's labels."""
+
+    def pos(name: str, shape: tuple[int, ...] = (0,), dtype: DTypeLike = np.float64) -> np.ndarray:
+        return _cat([getattr(p, name) for p in positives], shape, dtype)
+
+    return SceneGrasps(
+        pos_object=pos("object_index", dtype=np.int64),
+        pos_grasps=GraspBatch(
+            pos("points", (0, 3)), pos("approach", (0, 3)), pos("opening", (0, 3)), pos("depth")
+        ),
+        pos_width=pos("width"),
+        pos_q_c=pos("q_c"),
+        pos_score=pos("score"),
+        pos_supplementary=pos("supplementary", dtype=bool),
+        scene_neg_object=np.asarray([o for o, _, _ in scene_negatives], dtype=np.int64),
+        scene_neg_points=np.asarray([p for _, p, _ in scene_negatives], dtype=np.float64).reshape(
+            -1, 3
+        ),
+        scene_neg_normals=np.asarray([n for _, _, n in scene_negatives], dtype=np.float64).reshape(
+            -1, 3
+        ),
+        neg_object=_cat([o for o, _, _ in carried], dtype=np.int64),
+        neg_points=_cat([p for _, p, _ in carried], (0, 3)),
+        neg_normals=_cat([n for _, _, n in carried], (0, 3)),
+        timings=timings,
+        pos_rotation_mask=pos("rotation_mask", dtype=np.uint64),
+        num_rotations=num_rotations,
+    )
+
+
 def label_scene_grasps(
     objects: list[SceneObject],
     gripper: GripperSpec,
@@ -246,88 +412,16 @@ def label_scene_grasps(
     ``checker`` may be passed in to reuse its collision objects (built for ``objects``).
     """
     checker = checker or SceneCollisionChecker(objects, gripper, config)
-    pos_obj, pos_p, pos_n, pos_r, pos_d, pos_w, pos_qc, pos_s, pos_sup = ([] for _ in range(9))
-    pos_rot: list[np.ndarray] = []
     num_rotations = objects[0].db.num_rotations if objects else 36
-    sneg_obj, sneg_p, sneg_n, neg_obj, neg_p, neg_n = ([] for _ in range(6))
+    positives: list[_Positives] = []
+    scene_negatives: list[tuple[int, np.ndarray, np.ndarray]] = []
+    carried = []
     for i, obj in enumerate(objects):
-        db = obj.db
-        T = obj.T_world_obj
-        majors = db.major_grasps().transformed(T)
-        blocked = checker.collides(majors.poses(), i)
-        free = np.flatnonzero(~blocked)
-        pos_obj.append(np.full(len(free), i))
-        pos_p.append(majors.points[free])
-        pos_n.append(majors.approach[free])
-        pos_r.append(majors.opening[free])
-        pos_d.append(majors.depth[free])
-        pos_w.append(db.major_width[free])
-        pos_qc.append(db.major_q_c[free])
-        pos_s.append(db.major_score[free])
-        pos_sup.append(np.zeros(len(free), dtype=bool))
-        pos_rot.append(_free_rotations(checker, i, db, majors, free))
-        for g in np.flatnonzero(blocked):
-            lo, hi = int(db.supp_offsets[g]), int(db.supp_offsets[g + 1])
-            chosen = -1
-            if hi > lo:
-                supp = GraspBatch(
-                    np.repeat(majors.points[g : g + 1], hi - lo, axis=0),
-                    np.repeat(majors.approach[g : g + 1], hi - lo, axis=0),
-                    np.repeat(majors.opening[g : g + 1], hi - lo, axis=0),
-                    db.supp_depth[lo:hi],
-                )
-                # supplementary grasps are stored best first: take the first free one, or
-                # the deepest free one (stable: the best scored among equally deep ones)
-                supp_hit = checker.collides(supp.poses(), i)
-                free_supp = np.flatnonzero(~supp_hit)
-                if len(free_supp) and config.supplementary_order == "deepest":
-                    depth = db.supp_depth[lo:hi][free_supp]
-                    free_supp = free_supp[np.argsort(-depth, kind="stable")]
-                chosen = int(free_supp[0]) if len(free_supp) else -1
-            if chosen < 0:
-                sneg_obj.append(i)
-                sneg_p.append(majors.points[g])
-                sneg_n.append(majors.approach[g])
-                continue
-            s = lo + chosen
-            pos_obj.append(np.array([i]))
-            pos_p.append(majors.points[g : g + 1])
-            pos_n.append(majors.approach[g : g + 1])
-            pos_r.append(majors.opening[g : g + 1])
-            pos_d.append(db.supp_depth[s : s + 1])
-            pos_w.append(db.supp_width[s : s + 1])
-            pos_qc.append(db.supp_q_c[s : s + 1])
-            pos_s.append(db.supp_score[s : s + 1])
-            pos_sup.append(np.ones(1, dtype=bool))
-            pos_rot.append(np.ones(1, dtype=np.uint64))
-        R, t = T[:3, :3], T[:3, 3]
-        neg_obj.append(np.full(db.num_negative, i))
-        neg_p.append(db.neg_points @ R.T + t)
-        neg_n.append(db.neg_normals @ R.T)
-
-    def cat(parts, shape=(0,), dtype=np.float64):
-        parts = [np.asarray(p) for p in parts if len(p)]
-        return np.concatenate(parts).astype(dtype) if parts else np.zeros(shape, dtype)
-
-    return SceneGrasps(
-        pos_object=cat(pos_obj, dtype=np.int64),
-        pos_grasps=GraspBatch(
-            cat(pos_p, (0, 3)), cat(pos_n, (0, 3)), cat(pos_r, (0, 3)), cat(pos_d)
-        ),
-        pos_width=cat(pos_w),
-        pos_q_c=cat(pos_qc),
-        pos_score=cat(pos_s),
-        pos_supplementary=cat(pos_sup, dtype=bool),
-        scene_neg_object=np.asarray(sneg_obj, dtype=np.int64),
-        scene_neg_points=np.asarray(sneg_p, dtype=np.float64).reshape(-1, 3),
-        scene_neg_normals=np.asarray(sneg_n, dtype=np.float64).reshape(-1, 3),
-        neg_object=cat(neg_obj, dtype=np.int64),
-        neg_points=cat(neg_p, (0, 3)),
-        neg_normals=cat(neg_n, (0, 3)),
-        timings=checker.timings,
-        pos_rotation_mask=cat(pos_rot, dtype=np.uint64),
-        num_rotations=num_rotations,
-    )
+        found = _object_grasps(checker, i, obj, config.supplementary_order)
+        positives += found.positives
+        scene_negatives += found.scene_negatives
+        carried.append(_carried_negatives(i, obj))
+    return _scene_grasps(positives, scene_negatives, carried, checker.timings, num_rotations)
 
 
 def _free_rotations(
