@@ -61,6 +61,7 @@ from graspnet2.eval.errors import EvaluationError
 from graspnet2.eval.grasp_planner import (
     GraspPlanner,
     PlannerInput,
+    PlannerResult,
     SceneState,
     call_planner,
     needs_scene_state,
@@ -121,48 +122,9 @@ def run_round(
     objects = draw_objects(pool, protocol.num_objects, rng)
     name = planner_name(planner)
     privileged = needs_scene_state(planner)  # an oracle: it also gets the true scene
-    attempts: list[AttemptRecord] = []
+    episode = _Episode(planner, name, privileged, protocol, seed, round_index)
     with ClutterWorld(objects, gripper, config, rng) as world:
-        consecutive = 0
-        while True:
-            counted = sum(a.counted for a in attempts)
-            if world.num_remaining == 0:
-                end = END_CLEARED
-                break
-            if protocol.max_attempts is not None and counted >= protocol.max_attempts:
-                end = END_MAX_ATTEMPTS
-                break
-            limit = protocol.max_consecutive_failures
-            if limit is not None and consecutive >= limit:
-                end = END_CONSECUTIVE_FAILURES
-                break
-            obs = world.observe()
-            request = PlannerInput(
-                points_scene=obs.points_world,
-                depth_m=obs.depth,
-                intrinsics=obs.intrinsics,
-                T_scene_cam=obs.T_world_cam,
-                seed=int(rng.integers(2**31)),
-                scene_state=scene_state(world, (seed, round_index)) if privileged else None,
-            )
-            result = call_planner(planner, request)
-            grasps, error = result.grasps, result.error
-            if error is None and grasps.frame != "scene":
-                error = f"grasps are in frame {grasps.frame!r}, expected 'scene'"
-            if error is None and len(grasps) == 0 and protocol.end_on_no_grasps:
-                attempts.append(AttemptRecord(result.seconds, 0, False, False, NO_GRASPS))
-                end = END_NO_GRASPS
-                break
-            if error is not None or len(grasps) == 0:
-                reason = NO_GRASPS if error is None else f"{PLANNER_ERROR}: {error}"
-                log.info(
-                    "%s seed %d round %d: failed attempt (%s)", name, seed, round_index, reason
-                )
-                attempts.append(AttemptRecord(result.seconds, len(grasps), True, False, reason))
-                consecutive += 1
-                continue
-            attempts.append(_execute(world, grasps, result.seconds))
-            consecutive = 0 if attempts[-1].success else consecutive + 1
+        attempts, end = _play_attempts(world, rng, episode)
         record = RoundRecord(
             protocol={"name": protocol.name, **protocol.rules()},
             planner=name,
@@ -179,6 +141,92 @@ def run_round(
             physics_steps=world.physics_steps,
         )
     return record
+
+
+@dataclass(frozen=True)
+class _Episode:
+    """What stays fixed in a round: the planner (its name, whether it is an oracle), the
+    rules and which round of which seed it is."""
+
+    planner: GraspPlanner
+    name: str
+    privileged: bool
+    protocol: ClutterProtocol
+    seed: int
+    round_index: int
+
+
+def _play_attempts(
+    world: ClutterWorld, rng: np.random.Generator, episode: _Episode
+) -> tuple[list[AttemptRecord], str]:
+    """Observe, plan and execute until the protocol ends the round: attempts, end reason."""
+    protocol = episode.protocol
+    attempts: list[AttemptRecord] = []
+    consecutive = 0
+    while True:
+        end = _round_end(world, protocol, attempts, consecutive)
+        if end is not None:
+            return attempts, end
+        result = _plan(world, rng, episode)
+        grasps, error = result.grasps, _planner_error(result)
+        if error is None and len(grasps) == 0 and protocol.end_on_no_grasps:
+            attempts.append(AttemptRecord(result.seconds, 0, False, False, NO_GRASPS))
+            return attempts, END_NO_GRASPS
+        if error is not None or len(grasps) == 0:
+            reason = NO_GRASPS if error is None else f"{PLANNER_ERROR}: {error}"
+            log.info(
+                "%s seed %d round %d: failed attempt (%s)",
+                episode.name,
+                episode.seed,
+                episode.round_index,
+                reason,
+            )
+            attempts.append(AttemptRecord(result.seconds, len(grasps), True, False, reason))
+            consecutive += 1
+            continue
+        attempts.append(_execute(world, grasps, result.seconds))
+        consecutive = 0 if attempts[-1].success else consecutive + 1
+
+
+def _round_end(
+    world: ClutterWorld,
+    protocol: ClutterProtocol,
+    attempts: list[AttemptRecord],
+    consecutive: int,
+) -> str | None:
+    """Why the protocol ends the round before another attempt (None: it goes on)."""
+    counted = sum(a.counted for a in attempts)
+    if world.num_remaining == 0:
+        return END_CLEARED
+    if protocol.max_attempts is not None and counted >= protocol.max_attempts:
+        return END_MAX_ATTEMPTS
+    limit = protocol.max_consecutive_failures
+    if limit is not None and consecutive >= limit:
+        return END_CONSECUTIVE_FAILURES
+    return None
+
+
+def _plan(world: ClutterWorld, rng: np.random.Generator, episode: _Episode) -> PlannerResult:
+    """One depth view of the world -> one planner call (its seed drawn from ``rng``)."""
+    obs = world.observe()
+    request = PlannerInput(
+        points_scene=obs.points_world,
+        depth_m=obs.depth,
+        intrinsics=obs.intrinsics,
+        T_scene_cam=obs.T_world_cam,
+        seed=int(rng.integers(2**31)),
+        scene_state=(
+            scene_state(world, (episode.seed, episode.round_index)) if episode.privileged else None
+        ),
+    )
+    return call_planner(episode.planner, request)
+
+
+def _planner_error(result: PlannerResult) -> str | None:
+    """The planner's error, or grasps outside the scene frame as one (None: usable grasps)."""
+    if result.error is None and result.grasps.frame != "scene":
+        return f"grasps are in frame {result.grasps.frame!r}, expected 'scene'"
+    return result.error
 
 
 def scene_state(world: ClutterWorld, episode: tuple[int, ...] | None = None) -> SceneState:
@@ -228,6 +276,9 @@ def load_object_pool(object_set: ObjectSet, names: Sequence[str] | None = None) 
 def round_path(out_dir: str | Path, seed: int, round_index: int) -> Path:
     """Where round ``round_index`` of ``seed`` is written."""
     return Path(out_dir) / "rounds" / f"seed{int(seed):04d}_round{int(round_index):04d}.json"
+
+
+_Job = tuple[int, int]  # (seed, round)
 
 
 @dataclass(frozen=True)
@@ -307,9 +358,26 @@ def run_clutter(
         world_config or ClutterWorldConfig(),
         out_dir,
     )
+    done, todo = _finished_rounds(out_dir, protocol)
+    if done:
+        log.info(
+            "resuming %s: %d of %d rounds done", protocol.name, len(done), len(done) + len(todo)
+        )
+    # round r of every seed before round r + 1 of any (each round is seeded by (seed, r), so
+    # the order changes no result): a run stopped early has its rounds spread over the seeds
+    todo.sort(key=lambda job: (job[1], job[0]))
+    if todo:
+        _play_rounds(setup, todo, worker_count(workers, len(todo)), progress, done)
+    return _write_summary(out_dir, protocol, [done[k] for k in sorted(done)])
+
+
+def _finished_rounds(
+    out_dir: Path, protocol: ClutterProtocol
+) -> tuple[dict[_Job, RoundRecord], list[_Job]]:
+    """The rounds of ``protocol`` already in ``out_dir`` (job -> record) and those to play."""
     rules = {"name": protocol.name, **protocol.rules()}
-    done: dict[tuple[int, int], RoundRecord] = {}
-    todo: list[tuple[int, int]] = []
+    done: dict[_Job, RoundRecord] = {}
+    todo: list[_Job] = []
     for seed in protocol.seeds:
         for r in range(protocol.rounds):
             path = round_path(out_dir, seed, r)
@@ -323,41 +391,63 @@ def run_clutter(
                     "another out_dir"
                 )
             done[(seed, r)] = record
-    if done:
-        log.info(
-            "resuming %s: %d of %d rounds done", protocol.name, len(done), len(done) + len(todo)
-        )
-    # round r of every seed before round r + 1 of any (each round is seeded by (seed, r), so
-    # the order changes no result): a run stopped early has its rounds spread over the seeds
-    todo.sort(key=lambda job: (job[1], job[0]))
-    if todo:
-        n = worker_count(workers, len(todo))
-        bar = tqdm(
-            total=len(todo),
-            desc=f"clutter {protocol.name}",
-            unit="round",
-            dynamic_ncols=True,
-            disable=not progress,
-        )
-        with bar:
-            if n <= 1:
-                _init_worker(setup)
-                try:
-                    for job in todo:
-                        data = _play(job)
-                        done[job] = RoundRecord.from_dict(data)
-                        bar.update()
-                finally:
-                    _WORKER.clear()
-            else:
-                _check_picklable(setup)
-                # workers end with the run (SIGTERM, Ctrl-C, kill -9 of this process)
-                with process_pool(n, initializer=_init_worker, initargs=(setup,)) as pool:
-                    futures = {pool.submit(_play, job): job for job in todo}
-                    for future in as_completed(futures):
-                        done[futures[future]] = RoundRecord.from_dict(future.result())
-                        bar.update()
-    records = [done[k] for k in sorted(done)]
+    return done, todo
+
+
+def _play_rounds(
+    setup: _Setup, todo: list[_Job], n: int, progress: bool, done: dict[_Job, RoundRecord]
+) -> None:
+    """Play the rounds ``todo`` under a progress bar, in this process (``n`` <= 1) or in ``n``
+    worker processes, adding their records to ``done``."""
+    bar = tqdm(
+        total=len(todo),
+        desc=f"clutter {setup.protocol.name}",
+        unit="round",
+        dynamic_ncols=True,
+        disable=not progress,
+    )
+    with bar:
+        if n <= 1:
+            _play_in_process(setup, todo, done, bar.update)
+        else:
+            _play_in_workers(setup, todo, n, done, bar.update)
+
+
+def _play_in_process(
+    setup: _Setup, todo: list[_Job], done: dict[_Job, RoundRecord], advance: Callable[[], object]
+) -> None:
+    """Play the rounds ``todo`` one after another in this process, in ``todo`` order."""
+    _init_worker(setup)
+    try:
+        for job in todo:
+            data = _play(job)
+            done[job] = RoundRecord.from_dict(data)
+            advance()
+    finally:
+        _WORKER.clear()
+
+
+def _play_in_workers(
+    setup: _Setup,
+    todo: list[_Job],
+    n: int,
+    done: dict[_Job, RoundRecord],
+    advance: Callable[[], object],
+) -> None:
+    """Play the rounds ``todo`` in ``n`` worker processes, recording them as they finish."""
+    _check_picklable(setup)
+    # workers end with the run (SIGTERM, Ctrl-C, kill -9 of this process)
+    with process_pool(n, initializer=_init_worker, initargs=(setup,)) as pool:
+        futures = {pool.submit(_play, job): job for job in todo}
+        for future in as_completed(futures):
+            done[futures[future]] = RoundRecord.from_dict(future.result())
+            advance()
+
+
+def _write_summary(
+    out_dir: Path, protocol: ClutterProtocol, records: list[RoundRecord]
+) -> ClutterSummary:
+    """Summarize the rounds, write ``out_dir/summary.json`` and log the headline numbers."""
     summary = summarize(records)
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out_dir / "summary.json", summary.to_dict(), indent=1)
