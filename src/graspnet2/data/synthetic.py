@@ -47,10 +47,40 @@ def random_scene_sample(
     positive, scene-negative and single-object-negative points.
     """
     k = max(int(num_objects), 1)
+    radii, centres = _random_spheres(rng, k)
+    sources, n_ground = _point_sources(num_points)
+    n_obj_pts = num_points - n_ground
+    segment = np.concatenate([np.full(n_ground, -1), rng.integers(0, k, size=n_obj_pts)]).astype(
+        np.int16
+    )
+    points, normals = _sphere_scene_points(rng, radii, centres, segment[n_ground:], n_ground)
+    labels, masks = _point_labels(rng, sources, normals, n_ground)
+    return SceneSample.from_arrays(
+        scene_id=scene_id,
+        view_index=view_index,
+        seed=seed,
+        split=split,
+        points_world=points,
+        labels=labels,
+        masks=masks,
+        point_source=sources,
+        segment_id=segment,
+        meta=_scene_meta(centres),
+        grasps=_sphere_grasps(rng, radii, centres, num_grasps),
+    )
+
+
+def _random_spheres(rng: np.random.Generator, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(radii (k,), centres (k, 3)) of ``k`` random spheres on the ground, metres."""
     radii = rng.uniform(0.02, 0.04, size=k)
     centres = np.column_stack(
         [rng.uniform(-0.06, 0.06, size=(k, 2)), radii]  # resting on the ground
     )
+    return radii, centres
+
+
+def _point_sources(num_points: int) -> tuple[np.ndarray, int]:
+    """(the (N,) int8 PointSource of each point, ground first; the number of ground points)."""
     n_ground = max(1, int(0.4 * num_points))
     n_rest = num_points - n_ground
     n_obs = int(0.6 * n_rest)
@@ -67,20 +97,31 @@ def random_scene_sample(
             np.full(n_oneg, PointSource.OBJECT_NEGATIVE),
         ]
     ).astype(np.int8)
-    n_obj_pts = num_points - n_ground
-    segment = np.concatenate([np.full(n_ground, -1), rng.integers(0, k, size=n_obj_pts)]).astype(
-        np.int16
-    )
+    return sources, n_ground
 
-    normals = _unit(rng.normal(size=(n_obj_pts, 3)))
+
+def _sphere_scene_points(
+    rng: np.random.Generator,
+    radii: np.ndarray,
+    centres: np.ndarray,
+    obj_seg: np.ndarray,
+    n_ground: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(points (N, 3): ground then sphere points; the sphere points' radial normals)."""
+    normals = _unit(rng.normal(size=(len(obj_seg), 3)))
     normals[:, 2] = np.abs(normals[:, 2])  # the visible upper half
-    obj_seg = segment[n_ground:]
     obj_points = centres[obj_seg] + radii[obj_seg, None] * normals
     ground = np.column_stack(
         [rng.uniform(-_TOTE_HALF_M, _TOTE_HALF_M, size=(n_ground, 2)), np.zeros(n_ground)]
     )
-    points = np.concatenate([ground, obj_points])
+    return np.concatenate([ground, obj_points]), normals
 
+
+def _point_labels(
+    rng: np.random.Generator, sources: np.ndarray, normals: np.ndarray, n_ground: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """(labels, masks) per point: the paper's per-source ones, normals and positives' r, score."""
+    num_points = len(sources)
     labels = np.zeros((num_points, LABEL_DIM))
     masks = np.zeros((num_points, MASK_DIM))
     for src in PointSource:
@@ -92,11 +133,18 @@ def random_scene_sample(
     positive = sources == PointSource.POSITIVE
     labels[positive, LABEL_ROTATION] = _orthogonal(obj_normals[positive], rng)
     labels[positive, LABEL_SCORE] = rng.uniform(0.05, 1.0, size=int(positive.sum()))
+    return labels, masks
 
+
+def _sphere_grasps(
+    rng: np.random.Generator, radii: np.ndarray, centres: np.ndarray, num_grasps: int
+) -> dict[str, np.ndarray]:
+    """``num_grasps`` random grasps on the spheres' upper halves (the schema's grasp arrays)."""
+    k = len(radii)
     g_index = rng.integers(0, k, size=num_grasps)
     g_normal = _unit(rng.normal(size=(num_grasps, 3)))
     g_normal[:, 2] = np.abs(g_normal[:, 2])
-    grasps = {
+    return {
         "object_index": g_index.astype(np.int32),
         "points": (centres[g_index] + radii[g_index, None] * g_normal).astype(np.float32),
         "approach": g_normal.astype(np.float32),
@@ -106,11 +154,16 @@ def random_scene_sample(
         "q_c": rng.uniform(0.0, 0.1, size=num_grasps).astype(np.float32),
         "score": rng.uniform(0.0, 1.0, size=num_grasps).astype(np.float32),
     }
+
+
+def _scene_meta(centres: np.ndarray) -> dict[str, object]:
+    """The sample's meta: sphere names and poses, a camera 0.6 m above the origin."""
+    k = len(centres)
     T_world_obj = np.tile(np.eye(4), (k, 1, 1))
     T_world_obj[:, :3, 3] = centres
     T_world_cam = np.eye(4)
     T_world_cam[:3, 3] = [0.0, 0.0, 0.6]
-    meta = {
+    return {
         "object_names": [f"sphere_{i}" for i in range(k)],
         "T_world_obj": T_world_obj,
         "T_world_cam": T_world_cam,
@@ -124,19 +177,6 @@ def random_scene_sample(
         },
         "synthetic": True,
     }
-    return SceneSample.from_arrays(
-        scene_id=scene_id,
-        view_index=view_index,
-        seed=seed,
-        split=split,
-        points_world=points,
-        labels=labels,
-        masks=masks,
-        point_source=sources,
-        segment_id=segment,
-        meta=meta,
-        grasps=grasps,
-    )
 
 
 def write_synthetic_dataset(
