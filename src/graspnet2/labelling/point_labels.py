@@ -58,6 +58,91 @@ def _visible(tree: cKDTree | None, points: np.ndarray, radius_m: float) -> np.nd
     return np.isfinite(dist)
 
 
+@dataclass(frozen=True)
+class _CloudPart:
+    """Rows of the labelled cloud from one source, before the dtype casts."""
+
+    points: np.ndarray  # (K, 3) metres
+    labels: np.ndarray  # (K, 8)
+    masks: np.ndarray  # (K, 4)
+    rotation_mask: np.ndarray  # (K,) uint64
+    source: np.ndarray  # (K,)
+    segment: np.ndarray  # (K,)
+
+
+def _observed_part(
+    points_world: np.ndarray, segment: np.ndarray, transferred: TransferredLabels | None
+) -> _CloudPart:
+    """The observed points: category-only on the ground, transferred positives on objects."""
+    N = len(points_world)
+    ground = segment == GROUND_SEGMENT
+    labels = np.zeros((N, 8))
+    masks = np.zeros((N, 4))
+    rotations = np.zeros(N, dtype=np.uint64)
+    masks[ground, 2] = 1.0
+    if transferred is not None and len(transferred.index):
+        rows = transferred.index
+        if np.any(ground[rows]):
+            raise ValueError("label transfer must not label ground points")
+        labels[rows, 0:3] = transferred.approach
+        labels[rows, 3:6] = transferred.opening
+        labels[rows, 6] = 1.0
+        labels[rows, 7] = transferred.score
+        masks[rows] = 1.0
+        rotations[rows] = (
+            transferred.rotation_mask if transferred.rotation_mask is not None else np.uint64(1)
+        )
+    sources = np.where(ground, SOURCE_GROUND, SOURCE_OBJECT)
+    return _CloudPart(points_world, labels, masks, rotations, sources, segment)
+
+
+def _positive_part(
+    tree: cKDTree | None, grasps: SceneGrasps, radius_m: float
+) -> tuple[_CloudPart, np.ndarray]:
+    """The visible positives p_pos (label [n, r, 1, score], every mask on) and their index."""
+    pos = grasps.pos_grasps
+    seen = np.flatnonzero(_visible(tree, pos.points, radius_m))
+    lab = np.zeros((len(seen), 8))
+    lab[:, 0:3] = pos.approach[seen]
+    lab[:, 3:6] = pos.opening[seen]
+    lab[:, 6] = 1.0
+    lab[:, 7] = grasps.pos_score[seen]
+    sets = np.asarray(grasps.pos_rotation_mask, dtype=np.uint64)
+    part = _CloudPart(
+        points=pos.points[seen],
+        labels=lab,
+        masks=np.ones((len(seen), 4)),
+        rotation_mask=(
+            sets[seen] if len(sets) == grasps.num_pos else np.ones(len(seen), np.uint64)
+        ),
+        source=np.full(len(seen), SOURCE_POS),
+        segment=grasps.pos_object[seen],
+    )
+    return part, seen
+
+
+def _negative_part(
+    tree: cKDTree | None,
+    points: np.ndarray,
+    normals: np.ndarray,
+    object_index: np.ndarray,
+    source: int,
+    radius_m: float,
+) -> _CloudPart:
+    """The visible negatives of one kind: label [n, 0, 0, 0], mask [1, 0, 1, 1]."""
+    vis = np.flatnonzero(_visible(tree, points, radius_m))
+    lab = np.zeros((len(vis), 8))
+    lab[:, 0:3] = normals[vis]
+    return _CloudPart(
+        points=points[vis],
+        labels=lab,
+        masks=np.tile([1.0, 0.0, 1.0, 1.0], (len(vis), 1)),
+        rotation_mask=np.zeros(len(vis), dtype=np.uint64),
+        source=np.full(len(vis), source),
+        segment=object_index[vis],
+    )
+
+
 def label_view(
     points_world: np.ndarray,
     segment: np.ndarray,
@@ -79,71 +164,30 @@ def label_view(
     """
     points_world = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
     segment = np.asarray(segment).reshape(-1)
-    N = len(points_world)
-    tree = cKDTree(points_world) if N else None
-
-    ground = segment == GROUND_SEGMENT
-    labels = [np.zeros((N, 8))]
-    masks = [np.zeros((N, 4))]
-    rotations = [np.zeros(N, dtype=np.uint64)]
-    masks[0][ground, 2] = 1.0
-    if transferred is not None and len(transferred.index):
-        rows = transferred.index
-        if np.any(ground[rows]):
-            raise ValueError("label transfer must not label ground points")
-        labels[0][rows, 0:3] = transferred.approach
-        labels[0][rows, 3:6] = transferred.opening
-        labels[0][rows, 6] = 1.0
-        labels[0][rows, 7] = transferred.score
-        masks[0][rows] = 1.0
-        rotations[0][rows] = (
-            transferred.rotation_mask if transferred.rotation_mask is not None else np.uint64(1)
-        )
-    sources = [np.where(ground, SOURCE_GROUND, SOURCE_OBJECT)]
-    segments = [segment]
-    points = [points_world]
-
-    pos = grasps.pos_grasps
-    seen = np.flatnonzero(_visible(tree, pos.points, radius_m))
-    lab = np.zeros((len(seen), 8))
-    lab[:, 0:3] = pos.approach[seen]
-    lab[:, 3:6] = pos.opening[seen]
-    lab[:, 6] = 1.0
-    lab[:, 7] = grasps.pos_score[seen]
-    points.append(pos.points[seen])
-    labels.append(lab)
-    masks.append(np.ones((len(seen), 4)))
-    sets = np.asarray(grasps.pos_rotation_mask, dtype=np.uint64)
-    rotations.append(sets[seen] if len(sets) == grasps.num_pos else np.ones(len(seen), np.uint64))
-    sources.append(np.full(len(seen), SOURCE_POS))
-    segments.append(grasps.pos_object[seen])
-
-    for pts, nrm, obj, src in (
-        (
+    tree = cKDTree(points_world) if len(points_world) else None
+    observed = _observed_part(points_world, segment, transferred)
+    positives, seen = _positive_part(tree, grasps, radius_m)
+    parts = [
+        observed,
+        positives,
+        _negative_part(
+            tree,
             grasps.scene_neg_points,
             grasps.scene_neg_normals,
             grasps.scene_neg_object,
             SOURCE_SCENE_NEG,
+            radius_m,
         ),
-        (grasps.neg_points, grasps.neg_normals, grasps.neg_object, SOURCE_NEG),
-    ):
-        vis = np.flatnonzero(_visible(tree, pts, radius_m))
-        lab = np.zeros((len(vis), 8))
-        lab[:, 0:3] = nrm[vis]
-        msk = np.tile([1.0, 0.0, 1.0, 1.0], (len(vis), 1))
-        points.append(pts[vis])
-        labels.append(lab)
-        masks.append(msk)
-        rotations.append(np.zeros(len(vis), dtype=np.uint64))
-        sources.append(np.full(len(vis), src))
-        segments.append(obj[vis])
-
+        _negative_part(
+            tree, grasps.neg_points, grasps.neg_normals, grasps.neg_object, SOURCE_NEG, radius_m
+        ),
+    ]
     return LabelledCloud(
-        points_world=np.concatenate(points).astype(np.float32),
-        labels=np.concatenate(labels).astype(np.float32),
-        masks=np.concatenate(masks).astype(np.float32),
-        source=np.concatenate(sources).astype(np.int8),
-        segment=np.concatenate(segments).astype(np.int16),
+        points_world=np.concatenate([p.points for p in parts]).astype(np.float32),
+        labels=np.concatenate([p.labels for p in parts]).astype(np.float32),
+        masks=np.concatenate([p.masks for p in parts]).astype(np.float32),
+        source=np.concatenate([p.source for p in parts]).astype(np.int8),
+        segment=np.concatenate([p.segment for p in parts]).astype(np.int16),
         pos_index=seen.astype(np.int64),
-        rotation_mask=np.concatenate(rotations),
+        rotation_mask=np.concatenate([p.rotation_mask for p in parts]),
     )
