@@ -28,6 +28,35 @@ log = logging.getLogger(__name__)
 
 #: Rounds of "remove the objects outside the footprint, settle again".
 _REMOVAL_ROUNDS = 4
+#: DropConfig's integer fields.
+_INT_FIELDS = (
+    "min_objects",
+    "max_objects",
+    "solver_iterations",
+    "release_max_steps",
+    "settle_max_steps",
+    "settle_checks",
+    "settle_check_every",
+)
+#: DropConfig's float fields that must be > 0 ...
+_POSITIVE_FIELDS = (
+    "tote_size_m",
+    "wall_height_m",
+    "wall_thickness_m",
+    "density_kg_m3",
+    "timestep_s",
+    "settle_velocity_threshold",
+    "settle_angular_threshold",
+)
+#: ... and those that must be >= 0.
+_NON_NEGATIVE_FIELDS = (
+    "lateral_friction",
+    "spinning_friction",
+    "rolling_friction",
+    "restitution",
+    "collision_margin_m",
+    "footprint_tolerance_m",
+)
 
 
 @dataclass(frozen=True)
@@ -90,6 +119,14 @@ class DropConfig:
     min_com_z_m: float = -0.01
 
     def __post_init__(self) -> None:
+        self._check_drop_height_range()
+        self._check_integers()
+        self._check_floats()
+        if self.timestep_s > 0.05:
+            raise SimConfigError(f"timestep_s {self.timestep_s} s is too coarse (use <= 0.05 s)")
+
+    def _check_drop_height_range(self) -> None:
+        """Store ``drop_height_range_m`` as a float pair; refuse one outside 0 <= min <= max."""
         try:
             lo, hi = (float(x) for x in self.drop_height_range_m)
         except (TypeError, ValueError) as err:
@@ -101,16 +138,10 @@ class DropConfig:
             raise SimConfigError(
                 f"drop_height_range_m must satisfy 0 <= min <= max < inf, got {(lo, hi)}"
             )
-        ints = (
-            "min_objects",
-            "max_objects",
-            "solver_iterations",
-            "release_max_steps",
-            "settle_max_steps",
-            "settle_checks",
-            "settle_check_every",
-        )
-        for name in ints:
+
+    def _check_integers(self) -> None:
+        """Store the integer fields as int; refuse non-integers and counts out of range."""
+        for name in _INT_FIELDS:
             value = getattr(self, name)
             if isinstance(value, bool) or not float(value).is_integer():
                 raise SimConfigError(f"{name} must be an integer, got {value!r}")
@@ -125,36 +156,20 @@ class DropConfig:
         for name in ("release_max_steps", "settle_max_steps"):
             if getattr(self, name) < 0:
                 raise SimConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
-        positive = (
-            "tote_size_m",
-            "wall_height_m",
-            "wall_thickness_m",
-            "density_kg_m3",
-            "timestep_s",
-            "settle_velocity_threshold",
-            "settle_angular_threshold",
-        )
-        non_negative = (
-            "lateral_friction",
-            "spinning_friction",
-            "rolling_friction",
-            "restitution",
-            "collision_margin_m",
-            "footprint_tolerance_m",
-        )
-        for name in positive + non_negative + ("min_com_z_m",):
+
+    def _check_floats(self) -> None:
+        """Store the float fields as float; refuse non-finite, non-positive or negative ones."""
+        for name in _POSITIVE_FIELDS + _NON_NEGATIVE_FIELDS + ("min_com_z_m",):
             value = float(getattr(self, name))
             if not math.isfinite(value):
                 raise SimConfigError(f"{name} must be finite, got {value}")
             object.__setattr__(self, name, value)
-        for name in positive:
+        for name in _POSITIVE_FIELDS:
             if not getattr(self, name) > 0:
                 raise SimConfigError(f"{name} must be > 0, got {getattr(self, name)}")
-        for name in non_negative:
+        for name in _NON_NEGATIVE_FIELDS:
             if getattr(self, name) < 0:
                 raise SimConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if self.timestep_s > 0.05:
-            raise SimConfigError(f"timestep_s {self.timestep_s} s is too coarse (use <= 0.05 s)")
 
     def sample_object_count(self, rng: np.random.Generator) -> int:
         """m uniform in [min_objects, max_objects] (paper: m in {1, ..., 8})."""
@@ -263,44 +278,12 @@ def drop_scene(
     Raises:
         SimConfigError: no objects, more than ``config.max_objects``, or malformed start poses.
     """
-    if len(objects) == 0:
-        raise SimConfigError("drop_scene needs at least one object")
-    if len(objects) > config.max_objects:
-        raise SimConfigError(
-            f"{len(objects)} objects exceed max_objects={config.max_objects} of the drop config"
-        )
-    if T_world_obj_init is not None:
-        T_world_obj_init = np.asarray(T_world_obj_init, dtype=np.float64)
-        if T_world_obj_init.shape != (len(objects), 4, 4):
-            raise SimConfigError(
-                f"T_world_obj_init must have shape ({len(objects)}, 4, 4), "
-                f"got {T_world_obj_init.shape}"
-            )
+    T_world_obj_init = _checked_drop_inputs(objects, config, T_world_obj_init)
     t_start = time.perf_counter()
     with _TotePhysics(config) as sim:
-        if T_world_obj_init is None:
-            for obj in objects:
-                sim.add(obj, _release_pose(obj, config, rng, sim.pile_top()))
-                sim.settle(config.release_max_steps)
-        else:
-            for obj, T in zip(objects, T_world_obj_init, strict=True):
-                sim.add(obj, T)
-        sim.settle(config.settle_max_steps)
-        escaped = set(sim.outside_footprint())
-        sim.remove_walls()
-        settled = sim.settle(config.settle_max_steps)
-        removed: dict[int, str] = {}
-        for round_ in range(_REMOVAL_ROUNDS):  # a removal can let a neighbour roll out
-            new = {i: r for i, r in sim.outside_footprint().items() if i not in removed}
-            if not new:
-                break
-            for i, reason in new.items():
-                when = "bounced over the walls" if i in escaped else "left after the walls went"
-                removed[i] = f"{reason} ({when})"
-                sim.remove(i)
-            # the last round removes without settling again: the rest may not be at rest
-            last = round_ == _REMOVAL_ROUNDS - 1
-            settled = False if last else sim.settle(config.settle_max_steps)
+        _place_objects(sim, objects, config, rng, T_world_obj_init)
+        escaped, settled = _settle_and_remove_walls(sim, config)
+        removed, settled = _remove_outside_footprint(sim, config, escaped, settled)
         kept = [i for i in range(len(objects)) if i not in removed]
         poses = np.stack([sim.T_world_obj(i) for i in kept]) if kept else np.zeros((0, 4, 4))
         steps = sim.steps
@@ -324,3 +307,68 @@ def drop_scene(
     if scene.empty:
         log.info("dropped scene is empty: %s", scene.skip_reason)
     return scene
+
+
+def _checked_drop_inputs(
+    objects: Sequence[ObjectMesh], config: DropConfig, T_world_obj_init: np.ndarray | None
+) -> np.ndarray | None:
+    """The start poses as float64 (or None); refuse no objects, too many, or malformed poses."""
+    if len(objects) == 0:
+        raise SimConfigError("drop_scene needs at least one object")
+    if len(objects) > config.max_objects:
+        raise SimConfigError(
+            f"{len(objects)} objects exceed max_objects={config.max_objects} of the drop config"
+        )
+    if T_world_obj_init is not None:
+        T_world_obj_init = np.asarray(T_world_obj_init, dtype=np.float64)
+        if T_world_obj_init.shape != (len(objects), 4, 4):
+            raise SimConfigError(
+                f"T_world_obj_init must have shape ({len(objects)}, 4, 4), "
+                f"got {T_world_obj_init.shape}"
+            )
+    return T_world_obj_init
+
+
+def _place_objects(
+    sim: _TotePhysics,
+    objects: Sequence[ObjectMesh],
+    config: DropConfig,
+    rng: np.random.Generator,
+    T_world_obj_init: np.ndarray | None,
+) -> None:
+    """Release the objects one after another above the pile, or place them all at the poses."""
+    if T_world_obj_init is None:
+        for obj in objects:
+            sim.add(obj, _release_pose(obj, config, rng, sim.pile_top()))
+            sim.settle(config.release_max_steps)
+    else:
+        for obj, T in zip(objects, T_world_obj_init, strict=True):
+            sim.add(obj, T)
+
+
+def _settle_and_remove_walls(sim: _TotePhysics, config: DropConfig) -> tuple[set[int], bool]:
+    """Settle with the walls, note who escaped, remove the walls, settle: (escaped, settled)."""
+    sim.settle(config.settle_max_steps)
+    escaped = set(sim.outside_footprint())
+    sim.remove_walls()
+    settled = sim.settle(config.settle_max_steps)
+    return escaped, settled
+
+
+def _remove_outside_footprint(
+    sim: _TotePhysics, config: DropConfig, escaped: set[int], settled: bool
+) -> tuple[dict[int, str], bool]:
+    """({removed object: reason}, settled) after the rounds of removal and settling again."""
+    removed: dict[int, str] = {}
+    for round_ in range(_REMOVAL_ROUNDS):  # a removal can let a neighbour roll out
+        new = {i: r for i, r in sim.outside_footprint().items() if i not in removed}
+        if not new:
+            break
+        for i, reason in new.items():
+            when = "bounced over the walls" if i in escaped else "left after the walls went"
+            removed[i] = f"{reason} ({when})"
+            sim.remove(i)
+        # the last round removes without settling again: the rest may not be at rest
+        last = round_ == _REMOVAL_ROUNDS - 1
+        settled = False if last else sim.settle(config.settle_max_steps)
+    return removed, settled
