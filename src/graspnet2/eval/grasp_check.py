@@ -222,6 +222,31 @@ class CheckScene:
         return [o.name for o in self.objects]
 
 
+@dataclass(frozen=True, eq=False)
+class _Closures:
+    """Per (grasp, object): closing the jaws on that object alone (as Algorithm 1 does).
+
+    Attributes:
+        travel: (F, M, 2) each pad's travel before its first touch, metres (inf: no valid
+            closing).
+        q_c: (F, M) Q_c of that closing (-1: no valid closing).
+        score: (F, M) its normalised score.
+        width: (F, M) its finger separation once closed, metres.
+    """
+
+    travel: np.ndarray
+    q_c: np.ndarray
+    score: np.ndarray
+    width: np.ndarray
+
+    @classmethod
+    def unclosed(cls, F: int, M: int) -> _Closures:
+        """F grasps and M objects, none closed yet."""
+        return cls(
+            np.full((F, M, 2), np.inf), np.full((F, M), -1.0), np.zeros((F, M)), np.zeros((F, M))
+        )
+
+
 class GraspChecker:
     """Checks grasps in one scene (see the module docstring); reuse it for every view of it.
 
@@ -298,66 +323,81 @@ class GraspChecker:
         width: np.ndarray,
         points: np.ndarray | None,
     ) -> None:
-        cfg, M = self.config, len(self.scene.objects)
-        corners = (
-            np.einsum("kij,jc->kci", T[free, :3, :3], self._closing_corners) + T[free, None, :3, 3]
-        )  # (F, 8, 3)
-        lo = corners.min(axis=1) - cfg.closing_margin_m
-        hi = corners.max(axis=1) + cfg.closing_margin_m
-        F = len(free)
-        # per (grasp, object): each pad's travel before its first touch (inf: no valid closing),
-        # and Q_c, score and width of closing on that object alone (as Algorithm 1 does)
-        travel = np.full((F, M, 2), np.inf)
-        pair_qc = np.full((F, M), -1.0)
-        pair_score = np.zeros((F, M))
-        pair_width = np.zeros((F, M))
-        half = 0.5 * self.gripper.max_opening_m
-        for i, (obj, T_world_obj) in enumerate(
-            zip(self.scene.objects, self.scene.T_world_obj, strict=True)
-        ):
-            a = self._aabbs[i]
-            rows = np.flatnonzero(np.all((lo <= a[1]) & (hi >= a[0]), axis=1))
-            if not len(rows):
-                continue
-            T_obj_grasp = np.linalg.inv(T_world_obj)[None] @ T[free[rows]]
-            contacts = close_jaws(obj.mesh, _batch(T_obj_grasp), self.gripper, cfg.contacts)
-            ok = np.flatnonzero(contacts.valid)
-            if not len(ok):
-                continue
-            # contact x in the grasp frame: pad 0 starts at +w/2 moving -x, pad 1 at -w/2 (+x)
-            rel = contacts.points[ok] - T_obj_grasp[ok, None, :3, 3]
-            x = np.einsum("kci,ki->kc", rel, T_obj_grasp[ok, :3, 0])
-            C = x.shape[1] // 2
-            travel[rows[ok], i, 0] = (half - x[:, :C]).min(axis=1)
-            travel[rows[ok], i, 1] = (half + x[:, C:]).min(axis=1)
-            center, ts, q_ref = self._per_object[i]
-            quality = score_grasps_lazily(
-                contacts.points[ok], contacts.normals[ok], center, ts, cfg.quality, q_ref
-            )
-            pair_qc[rows[ok], i] = quality.q_c
-            pair_score[rows[ok], i] = quality.score
-            pair_width[rows[ok], i] = contacts.width[ok]
-        closes = pair_qc >= 0  # (F, M)
-        any_close = closes.any(axis=1)
-        if cfg.closing == "first_touch":
-            first0 = np.argmin(travel[:, :, 0], axis=1)
-            first1 = np.argmin(travel[:, :, 1], axis=1)
-            two = any_close & (first0 != first1)
-            outcome[free[two]] = Outcome.TWO_OBJECTS
-            chosen = np.where(any_close & ~two, first0, -1)
-        else:  # per_object: each object alone; several: the one nearest the grasp point
-            chosen = np.where(any_close, np.argmax(pair_qc, axis=1), -1)
-            several = np.flatnonzero(closes.sum(axis=1) > 1)
-            if len(several) and points is not None:
-                chosen[several] = self._nearest_object(points[free[several]], closes[several])
+        """Close the collision-free grasps ``free`` and score them on the object each holds."""
+        pairs = self._close_on_each_object(T, free)
+        chosen, two = self._choose_objects(pairs, free, points)
+        outcome[free[two]] = Outcome.TWO_OBJECTS
         rows = np.flatnonzero(chosen >= 0)
         held = chosen[rows]  # the object each of those grasps closes on
         k = free[rows]
         object_index[k] = held
-        q_c[k] = pair_qc[rows, held]
-        score[k] = pair_score[rows, held]
-        width[k] = pair_width[rows, held]
+        q_c[k] = pairs.q_c[rows, held]
+        score[k] = pairs.score[rows, held]
+        width[k] = pairs.width[rows, held]
         outcome[k] = np.where(q_c[k] > 0, Outcome.POSITIVE, Outcome.NO_FORCE_CLOSURE)
+
+    def _closing_bounds(self, T: np.ndarray, free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(F, 3) lower and upper world corners of the closing region of grasps ``free``."""
+        corners = (
+            np.einsum("kij,jc->kci", T[free, :3, :3], self._closing_corners) + T[free, None, :3, 3]
+        )  # (F, 8, 3)
+        margin = self.config.closing_margin_m
+        return corners.min(axis=1) - margin, corners.max(axis=1) + margin
+
+    def _close_on_each_object(self, T: np.ndarray, free: np.ndarray) -> _Closures:
+        """Close grasps ``free`` on every object whose box meets their closing region."""
+        lo, hi = self._closing_bounds(T, free)
+        pairs = _Closures.unclosed(len(free), len(self.scene.objects))
+        for i in range(len(self.scene.objects)):
+            a = self._aabbs[i]
+            rows = np.flatnonzero(np.all((lo <= a[1]) & (hi >= a[0]), axis=1))
+            if len(rows):
+                self._close_on_object(i, T[free[rows]], rows, pairs)
+        return pairs
+
+    def _close_on_object(
+        self, i: int, T_world_grasp: np.ndarray, rows: np.ndarray, pairs: _Closures
+    ) -> None:
+        """Close the grasps (rows ``rows`` of ``pairs``) on object ``i`` alone and score them."""
+        cfg = self.config
+        T_obj_grasp = np.linalg.inv(self.scene.T_world_obj[i])[None] @ T_world_grasp
+        mesh = self.scene.objects[i].mesh
+        contacts = close_jaws(mesh, _batch(T_obj_grasp), self.gripper, cfg.contacts)
+        ok = np.flatnonzero(contacts.valid)
+        if not len(ok):
+            return
+        # contact x in the grasp frame: pad 0 starts at +w/2 moving -x, pad 1 at -w/2 (+x)
+        half = 0.5 * self.gripper.max_opening_m
+        rel = contacts.points[ok] - T_obj_grasp[ok, None, :3, 3]
+        x = np.einsum("kci,ki->kc", rel, T_obj_grasp[ok, :3, 0])
+        C = x.shape[1] // 2
+        pairs.travel[rows[ok], i, 0] = (half - x[:, :C]).min(axis=1)
+        pairs.travel[rows[ok], i, 1] = (half + x[:, C:]).min(axis=1)
+        center, ts, q_ref = self._per_object[i]
+        quality = score_grasps_lazily(
+            contacts.points[ok], contacts.normals[ok], center, ts, cfg.quality, q_ref
+        )
+        pairs.q_c[rows[ok], i] = quality.q_c
+        pairs.score[rows[ok], i] = quality.score
+        pairs.width[rows[ok], i] = contacts.width[ok]
+
+    def _choose_objects(
+        self, pairs: _Closures, free: np.ndarray, points: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(F,) the object each grasp holds (-1: none) and (F,) whether it squeezes two."""
+        closes = pairs.q_c >= 0  # (F, M)
+        any_close = closes.any(axis=1)
+        if self.config.closing == "first_touch":
+            first0 = np.argmin(pairs.travel[:, :, 0], axis=1)
+            first1 = np.argmin(pairs.travel[:, :, 1], axis=1)
+            two = any_close & (first0 != first1)
+            return np.where(any_close & ~two, first0, -1), two
+        # per_object: each object alone; several: the one nearest the grasp point
+        chosen = np.where(any_close, np.argmax(pairs.q_c, axis=1), -1)
+        several = np.flatnonzero(closes.sum(axis=1) > 1)
+        if len(several) and points is not None:
+            chosen[several] = self._nearest_object(points[free[several]], closes[several])
+        return chosen, np.zeros(len(free), bool)
 
     def _nearest_object(self, points_world: np.ndarray, candidates: np.ndarray) -> np.ndarray:
         """(R,) per row, the candidate object (R, M) whose surface is nearest the point."""
