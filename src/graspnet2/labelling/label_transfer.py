@@ -187,6 +187,104 @@ def transfer_object(
     )
 
 
+@dataclass(frozen=True)
+class _Candidates:
+    """Observed rows near a positive of their own object, with normals that agree with it."""
+
+    rows: np.ndarray  # (K,) rows into the observed cloud
+    src: np.ndarray  # (K,) the nearest positive of each row (index into the scene's)
+    normals: np.ndarray  # (K, 3) surface normals at the rows, world frame
+
+
+def _object_candidates(
+    points_world: np.ndarray,
+    segment: np.ndarray,
+    grasps: SceneGrasps,
+    k: int,
+    obj: TransferObject,
+    config: LabelTransferConfig,
+    exclude: np.ndarray | None,
+) -> _Candidates | None:
+    """The candidates on object ``k`` (None: it has no observed rows or no positives)."""
+    rows = np.flatnonzero(segment == k)
+    if exclude is not None:
+        rows = rows[~exclude[rows]]
+    mine = np.flatnonzero(grasps.pos_object == k)
+    if not len(rows) or not len(mine):
+        return None
+    pos = grasps.pos_grasps
+    dist, nearest = cKDTree(pos.points[mine]).query(
+        points_world[rows], k=1, distance_upper_bound=obj.radius_m(config)
+    )
+    near = np.isfinite(dist)
+    rows, src = rows[near], mine[nearest[near]]
+    if not len(rows):
+        return None
+    normals = obj.normals_world(points_world[rows])
+    cos_max = np.cos(np.deg2rad(config.max_normal_angle_deg))
+    agree = np.einsum("ki,ki->k", normals, pos.approach[src]) >= cos_max
+    return _Candidates(rows[agree], src[agree], normals[agree])
+
+
+def _find_candidates(
+    points_world: np.ndarray,
+    segment: np.ndarray,
+    grasps: SceneGrasps,
+    objects: list[TransferObject],
+    config: LabelTransferConfig,
+    exclude: np.ndarray | None,
+) -> _Candidates | None:
+    """The candidates of every object, in object order (None: there are none)."""
+    found: list[_Candidates] = []
+    for k, obj in enumerate(objects):
+        part = _object_candidates(points_world, segment, grasps, k, obj, config, exclude)
+        if part is not None:
+            found.append(part)
+    if not found or not sum(len(c.rows) for c in found):
+        return None
+    return _Candidates(
+        np.concatenate([c.rows for c in found]),
+        np.concatenate([c.src for c in found]),
+        np.concatenate([c.normals for c in found]),
+    )
+
+
+def _checked_subset(
+    found: _Candidates, config: LabelTransferConfig, rng: np.random.Generator
+) -> _Candidates:
+    """The candidates to check: a random subset of ``max_checks_per_view`` when over it."""
+    cap = config.max_checks_per_view
+    if config.check and cap is not None and len(found.rows) > cap:
+        pick = np.sort(rng.choice(len(found.rows), size=cap, replace=False))
+        return _Candidates(found.rows[pick], found.src[pick], found.normals[pick])
+    return found
+
+
+def _checked_labels(
+    batch: GraspBatch,
+    chosen: _Candidates,
+    candidates: int,
+    grasps: SceneGrasps,
+    objects: list[TransferObject],
+    collision: SceneCollisionChecker,
+    gripper: GripperSpec,
+) -> TransferredLabels:
+    """The re-anchored grasps that pass the analytic check, with their rotation sets."""
+    rows, src = chosen.rows, chosen.src
+    passed, score = check_reanchored(batch, grasps.pos_object[src], objects, collision, gripper)
+    kept = np.flatnonzero(passed)
+    masks = transfer_rotation_sets(batch[kept], grasps, src[kept], objects, collision, gripper)
+    return TransferredLabels(
+        rows[kept].astype(np.int64),
+        batch.approach[kept],
+        batch.opening[kept],
+        score[kept],
+        candidates,
+        len(rows),
+        masks,
+    )
+
+
 def transfer_labels(
     points_world: np.ndarray,
     segment: np.ndarray,
@@ -218,58 +316,22 @@ def transfer_labels(
     segment = np.asarray(segment).reshape(-1)
     if not config.enabled or grasps.num_pos == 0 or len(points_world) == 0:
         return TransferredLabels.empty()
-    cos_max = np.cos(np.deg2rad(config.max_normal_angle_deg))
-    rows_all, src_all, n_all = [], [], []
-    pos = grasps.pos_grasps
-    for k, obj in enumerate(objects):
-        rows = np.flatnonzero(segment == k)
-        if exclude is not None:
-            rows = rows[~exclude[rows]]
-        mine = np.flatnonzero(grasps.pos_object == k)
-        if not len(rows) or not len(mine):
-            continue
-        dist, nearest = cKDTree(pos.points[mine]).query(
-            points_world[rows], k=1, distance_upper_bound=obj.radius_m(config)
-        )
-        near = np.isfinite(dist)
-        rows, src = rows[near], mine[nearest[near]]
-        if not len(rows):
-            continue
-        normals = obj.normals_world(points_world[rows])
-        agree = np.einsum("ki,ki->k", normals, pos.approach[src]) >= cos_max
-        rows_all.append(rows[agree])
-        src_all.append(src[agree])
-        n_all.append(normals[agree])
-    if not rows_all or not sum(len(r) for r in rows_all):
+    found = _find_candidates(points_world, segment, grasps, objects, config, exclude)
+    if found is None:
         return TransferredLabels.empty()
-    rows, src, normals = np.concatenate(rows_all), np.concatenate(src_all), np.concatenate(n_all)
-    candidates = len(rows)
-    cap = config.max_checks_per_view
-    if config.check and cap is not None and candidates > cap:
-        pick = np.sort(rng.choice(candidates, size=cap, replace=False))
-        rows, src, normals = rows[pick], src[pick], normals[pick]
-    batch = GraspBatch.create(points_world[rows], normals, pos.opening[src], pos.depth[src])
+    chosen = _checked_subset(found, config, rng)
+    rows, src, pos = chosen.rows, chosen.src, grasps.pos_grasps
+    batch = GraspBatch.create(points_world[rows], chosen.normals, pos.opening[src], pos.depth[src])
     if not config.check:
         return TransferredLabels(
             rows.astype(np.int64),
             batch.approach,
             batch.opening,
             grasps.pos_score[src].astype(np.float64),
-            candidates,
+            len(found.rows),
             0,
         )
-    passed, score = check_reanchored(batch, grasps.pos_object[src], objects, collision, gripper)
-    kept = np.flatnonzero(passed)
-    masks = transfer_rotation_sets(batch[kept], grasps, src[kept], objects, collision, gripper)
-    return TransferredLabels(
-        rows[kept].astype(np.int64),
-        batch.approach[kept],
-        batch.opening[kept],
-        score[kept],
-        candidates,
-        len(rows),
-        masks,
-    )
+    return _checked_labels(batch, chosen, len(found.rows), grasps, objects, collision, gripper)
 
 
 def transfer_rotation_sets(
