@@ -23,7 +23,7 @@ import logging
 import math
 import shutil
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from omegaconf import DictConfig
@@ -40,6 +40,11 @@ from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass, 
 from graspnet2.pipelines.grasp_planners import build_planner, planner_factory
 from graspnet2.vis.plots import plot_clutter, plot_pr_curves
 from graspnet2.workers import worker_count
+
+if TYPE_CHECKING:
+    from graspnet2.eval.check_scenes import LabellingSetup
+    from graspnet2.eval.rahp_matching import RahpConfig
+    from graspnet2.eval.rahp_records import RahpResult
 
 log = logging.getLogger(__name__)
 
@@ -105,73 +110,133 @@ def _object_specs(node: Any, where: str) -> list[dict[str, Any]]:
 # ------------------------------------------------------------------------------------ RAHP
 def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], dict[str, float]]:
     """RAHP per dataset and pooled; writes rahp.json, pr_curves.png, calibration.json."""
-    from graspnet2.eval.check_scenes import labelling_from_dataset
-    from graspnet2.eval.rahp import evaluate_rahp, iter_split
-    from graspnet2.eval.rahp_matching import RahpConfig
-    from graspnet2.eval.rahp_records import RahpResult
-
     rcfg = cfg.rahp
+    config, max_views = _rahp_settings(rcfg)
+    results: dict[str, RahpResult] = {}
+    for entry in _rahp_entries(rcfg, cfg.paths.output_dir):
+        evaluated = _evaluate_rahp_dataset(entry, rcfg, config, max_views, planner, out)
+        if evaluated is not None:
+            name, result = evaluated
+            results[name] = result
+    if not results:
+        raise ConfigError(
+            "rahp: none of rahp.datasets holds a generated dataset; generate one "
+            "(datagen/generate.py stage=scenes) or set tasks=[clutter]"
+        )
+    results = _with_pooled_result(results, config)
+    report = _rahp_report(results, str(rcfg.get("judge") or "analytic"))
+    atomic_write_json(out / "rahp.json", report, indent=1)
+    plot_pr_curves(results, out / "pr_curves.png")
+    main = next(iter(results.values()))
+    _write_calibration(out / "calibration.json", main, config, results)
+    metrics = {
+        f"rahp/{name}/{k}" if name != "all" or len(results) == 1 else f"rahp/{k}": v
+        for name, res in results.items()
+        for k, v in res.metrics().items()
+    }
+    metrics["rahp"] = main.rahp
+    return report, metrics
+
+
+def _rahp_settings(rcfg: DictConfig) -> tuple[RahpConfig, int | None]:
+    """The matching config and view limit of ``rahp`` (validated, with its split)."""
+    from graspnet2.eval.rahp_matching import RahpConfig
+
     config = to_dataclass(RahpConfig, rcfg.get("config"), "rahp.config")
     if rcfg.split not in SPLITS:
         raise ConfigError(f"rahp.split={rcfg.split!r}: must be one of {list(SPLITS)}")
     max_views = rcfg.get("max_views")
     if max_views is not None and (isinstance(max_views, bool) or not isinstance(max_views, int)):
         raise ConfigError(f"rahp.max_views={max_views!r}: expected an integer or null (all views)")
-    from graspnet2.pipelines.rahp_data import apply_check_overrides, ensure_rahp_dataset, rahp_judge
+    return config, max_views
 
-    available = {str(r) for r in ensure_rahp_dataset(rcfg, cfg.paths.output_dir)}
-    entries = [
+
+def _rahp_entries(rcfg: DictConfig, output_dir: str | Path) -> list[Any]:
+    """The ``rahp.datasets`` entries (roots or dicts) that exist, else the fallback's roots."""
+    from graspnet2.pipelines.rahp_data import ensure_rahp_dataset
+
+    available = {str(r) for r in ensure_rahp_dataset(rcfg, output_dir)}
+    return [
         e
         for e in to_container(rcfg.datasets) or []
         if str(e["root"] if isinstance(e, dict) else e) in available
     ] or sorted(available)
-    results: dict[str, RahpResult] = {}
-    for entry in entries:
-        root = Path(entry["root"] if isinstance(entry, dict) else entry)
-        name = root.parent.name if root.name == "dataset" else root.name
-        if not (root / "_done" / "settings.json").is_file():
-            log.warning("rahp: skipping %s (no generated dataset there)", root)
-            continue
-        overrides = dict((entry.get("objects") or {}) if isinstance(entry, dict) else {})
-        if overrides.pop("kind", None) is not None:
-            log.warning("rahp: %s: objects.kind comes from the dataset's settings; ignored", root)
-        try:
-            setup = labelling_from_dataset(root, **overrides)
-        except Exception as exc:  # noqa: BLE001 (one missing object set must not stop the rest)
-            log.warning("rahp: skipping %s: %s", root, exc)
-            continue
-        log.info("rahp: %s (%s), split %s", name, setup.object_set, rcfg.split)
-        check = rcfg.get("check")
-        setup = dataclasses.replace(setup, config=apply_check_overrides(setup.config, check))
-        builder = setup.builder()
-        judge, run_config, stem = rahp_judge(rcfg, builder, config, name)
-        try:
-            results[name] = evaluate_rahp(
-                planner,
-                iter_split(root, rcfg.split),
-                builder,
-                config=run_config,
-                records_path=out / "rahp" / f"{stem}.jsonl",
-                max_views=max_views,
-                name=getattr(planner, "name", None),
-                total=load_manifest(root).num_samples(rcfg.split),
-                judge=judge,
-            )
-        finally:
-            if judge is not None:
-                judge.close()
-    if not results:
-        raise ConfigError(
-            "rahp: none of rahp.datasets holds a generated dataset; generate one "
-            "(datagen/generate.py stage=scenes) or set tasks=[clutter]"
+
+
+def _evaluate_rahp_dataset(
+    entry: Any,
+    rcfg: DictConfig,
+    config: RahpConfig,
+    max_views: int | None,
+    planner: Any,
+    out: Path,
+) -> tuple[str, RahpResult] | None:
+    """(name, result) of RAHP on one dataset's split; None (logged) when it is skipped."""
+    from graspnet2.eval.rahp import evaluate_rahp, iter_split
+    from graspnet2.pipelines.rahp_data import apply_check_overrides, rahp_judge
+
+    root = Path(entry["root"] if isinstance(entry, dict) else entry)
+    name = root.parent.name if root.name == "dataset" else root.name
+    if not (root / "_done" / "settings.json").is_file():
+        log.warning("rahp: skipping %s (no generated dataset there)", root)
+        return None
+    setup = _dataset_labelling(entry, root)
+    if setup is None:
+        return None
+    log.info("rahp: %s (%s), split %s", name, setup.object_set, rcfg.split)
+    check = rcfg.get("check")
+    setup = dataclasses.replace(setup, config=apply_check_overrides(setup.config, check))
+    builder = setup.builder()
+    judge, run_config, stem = rahp_judge(rcfg, builder, config, name)
+    try:
+        return name, evaluate_rahp(
+            planner,
+            iter_split(root, rcfg.split),
+            builder,
+            config=run_config,
+            records_path=out / "rahp" / f"{stem}.jsonl",
+            max_views=max_views,
+            name=getattr(planner, "name", None),
+            total=load_manifest(root).num_samples(rcfg.split),
+            judge=judge,
         )
+    finally:
+        if judge is not None:
+            judge.close()
+
+
+def _dataset_labelling(entry: Any, root: Path) -> LabellingSetup | None:
+    """The labelling a dataset was made with, with the entry's ``objects`` overrides; None
+    (logged) when it cannot be loaded."""
+    from graspnet2.eval.check_scenes import labelling_from_dataset
+
+    overrides = dict((entry.get("objects") or {}) if isinstance(entry, dict) else {})
+    if overrides.pop("kind", None) is not None:
+        log.warning("rahp: %s: objects.kind comes from the dataset's settings; ignored", root)
+    try:
+        return labelling_from_dataset(root, **overrides)
+    except Exception as exc:  # noqa: BLE001 (one missing object set must not stop the rest)
+        log.warning("rahp: skipping %s: %s", root, exc)
+        return None
+
+
+def _with_pooled_result(
+    results: dict[str, RahpResult], config: RahpConfig
+) -> dict[str, RahpResult]:
+    """``results`` with the records of every dataset pooled first as ``all`` (if several)."""
+    from graspnet2.eval.rahp_records import RahpResult
+
     if len(results) > 1:
         first = next(iter(results.values()))
         pooled = RahpResult.from_records(
             [r for res in results.values() for r in res.records], config, first.name
         )
         results = {"all": pooled, **results}
-    judge = str(rcfg.get("judge") or "analytic")
+    return results
+
+
+def _rahp_report(results: dict[str, RahpResult], judge: str) -> dict[str, Any]:
+    """The content of rahp.json: each result's summary with the extra precision targets."""
     report = {name: {"judge": judge, **res.to_json(views=False)} for name, res in results.items()}
     # 99 % precision is rarely reached by short CPU-trained planners: lower targets too, so
     # that such planners can still be told apart (the same pooled curve)
@@ -186,11 +251,15 @@ def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], 
         report["all"]["metrics"]["num_scenes"] = float(
             sum(res.num_scenes for n, res in results.items() if n != "all")
         )
-    atomic_write_json(out / "rahp.json", report, indent=1)
-    plot_pr_curves(results, out / "pr_curves.png")
-    main = next(iter(results.values()))
+    return report
+
+
+def _write_calibration(
+    path: Path, main: RahpResult, config: RahpConfig, results: dict[str, RahpResult]
+) -> None:
+    """calibration.json: the category threshold of ``main`` at the target precision."""
     atomic_write_json(
-        out / "calibration.json",
+        path,
         {
             "category_threshold": main.threshold,
             "target_precision": config.target_precision,
@@ -200,13 +269,6 @@ def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], 
         },
         indent=1,
     )
-    metrics = {
-        f"rahp/{name}/{k}" if name != "all" or len(results) == 1 else f"rahp/{k}": v
-        for name, res in results.items()
-        for k, v in res.metrics().items()
-    }
-    metrics["rahp"] = main.rahp
-    return report, metrics
 
 
 # --------------------------------------------------------------------------------- clutter
@@ -318,69 +380,86 @@ def markdown_report(
     """
     lines = [f"# Evaluation of {name}", ""]
     if rahp:
-        lines += [
-            "## Recall at high precision (paper VI.A)",
-            "",
-            f"Judge: {next(iter(rahp.values())).get('judge', 'analytic')}.",
-            "",
-            "| test set | views | scenes | RAHP | threshold | R@95 % | R@90 % | R@50 % | AP | "
-            "per-view RAHP (oracle t) | view-mean RAHP (one t) | s / view |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|",
-        ]
-        for set_name, res in rahp.items():
-            m = res["metrics"]
-            thr = "never reached" if res["threshold"] is None else f"{res['threshold']:.3f}"
-            at = round(100 * float(res.get("target_precision") or 0.99))
-            lines.append(
-                f"| {set_name} | {int(m['num_views'] or 0)} | {int(m['num_scenes'] or 0)} | "
-                f"{_pct(m['rahp'])} | {thr} | {_pct(m.get('recall_at_p95'))} | "
-                f"{_pct(m.get('recall_at_p90'))} | "
-                f"{_pct(m.get('recall_at_p50'))} | {_pct(m['average_precision'])} | "
-                f"{_pct(m.get(f'view_recall_at_p{at}'))} | "
-                f"{_pct(m.get(f'mean_recall_at_p{at}'))} | "
-                f"{(m['seconds_per_view'] or float('nan')):.3f} |"
-            )
-        lines += [
-            "",
-            "Per-view RAHP: each view's own threshold (an oracle no robot has), recall averaged "
-            "over the views with labels; view-mean RAHP: the pooled threshold, recall averaged "
-            "over views (docs/evaluation.md).",
-        ]
-        lines.append("")
+        lines += _rahp_section(rahp)
     if clutter:
-        p = clutter["protocol"]
-        lines += [
-            f"## Clutter removal, protocol {p['name']} (paper VI.B, Table I)",
-            "",
-            "| objects | rounds | attempts | SR | CR | SR std over seeds | CR std | planner s |",
-            "|---|---|---|---|---|---|---|---|",
-        ]
-        for set_name, s in clutter["sets"].items():
-            lines.append(
-                f"| {set_name} | {s['rounds']} | {s['attempts']} | {_pct(s['success_rate'])} | "
-                f"{_pct(s['completion_rate'])} | {_pct(s['success_rate_std'])} | "
-                f"{_pct(s['completion_rate_std'])} | "
-                f"{(s['planner_seconds_mean'] or float('nan')):.3f} |"
-            )
-        for ref_name, ref in (references or {}).items():
-            for set_name, s in ref["sets"].items():
-                if set_name in clutter["sets"]:
-                    lines.append(
-                        f"| {set_name}: {ref_name} (label oracle, privileged ceiling) | "
-                        f"{s['rounds']} | {s['attempts']} | {_pct(s['success_rate'])} | "
-                        f"{_pct(s['completion_rate'])} | {_pct(s['success_rate_std'])} | "
-                        f"{_pct(s['completion_rate_std'])} | "
-                        f"{(s['planner_seconds_mean'] or float('nan')):.3f} |"
-                    )
-        if references is not None and not references and clutter["sets"]:
-            lines += [
-                "",
-                "The ceiling of learning from the labels: `python evaluate.py "
-                "grasp_planner=label_oracle tasks=[clutter]` with the same run_name adds the "
-                "label oracle's rows here.",
-            ]
-        lines.append("")
+        lines += _clutter_section(clutter, references)
     return "\n".join(lines)
+
+
+def _rahp_section(rahp: dict[str, Any]) -> list[str]:
+    """The report's RAHP table (one row per test set) and how to read it."""
+    lines = [
+        "## Recall at high precision (paper VI.A)",
+        "",
+        f"Judge: {next(iter(rahp.values())).get('judge', 'analytic')}.",
+        "",
+        "| test set | views | scenes | RAHP | threshold | R@95 % | R@90 % | R@50 % | AP | "
+        "per-view RAHP (oracle t) | view-mean RAHP (one t) | s / view |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    lines += [_rahp_row(set_name, res) for set_name, res in rahp.items()]
+    lines += [
+        "",
+        "Per-view RAHP: each view's own threshold (an oracle no robot has), recall averaged "
+        "over the views with labels; view-mean RAHP: the pooled threshold, recall averaged "
+        "over views (docs/evaluation.md).",
+    ]
+    lines.append("")
+    return lines
+
+
+def _rahp_row(set_name: str, res: dict[str, Any]) -> str:
+    """One test set's row of the RAHP table."""
+    m = res["metrics"]
+    thr = "never reached" if res["threshold"] is None else f"{res['threshold']:.3f}"
+    at = round(100 * float(res.get("target_precision") or 0.99))
+    return (
+        f"| {set_name} | {int(m['num_views'] or 0)} | {int(m['num_scenes'] or 0)} | "
+        f"{_pct(m['rahp'])} | {thr} | {_pct(m.get('recall_at_p95'))} | "
+        f"{_pct(m.get('recall_at_p90'))} | "
+        f"{_pct(m.get('recall_at_p50'))} | {_pct(m['average_precision'])} | "
+        f"{_pct(m.get(f'view_recall_at_p{at}'))} | "
+        f"{_pct(m.get(f'mean_recall_at_p{at}'))} | "
+        f"{(m['seconds_per_view'] or float('nan')):.3f} |"
+    )
+
+
+def _clutter_section(
+    clutter: dict[str, Any], references: dict[str, dict[str, Any]] | None
+) -> list[str]:
+    """The report's clutter table: this planner's sets, then the label oracle's rows."""
+    p = clutter["protocol"]
+    lines = [
+        f"## Clutter removal, protocol {p['name']} (paper VI.B, Table I)",
+        "",
+        "| objects | rounds | attempts | SR | CR | SR std over seeds | CR std | planner s |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    lines += [_clutter_row(set_name, s) for set_name, s in clutter["sets"].items()]
+    for ref_name, ref in (references or {}).items():
+        for set_name, s in ref["sets"].items():
+            if set_name in clutter["sets"]:
+                label = f"{set_name}: {ref_name} (label oracle, privileged ceiling)"
+                lines.append(_clutter_row(label, s))
+    if references is not None and not references and clutter["sets"]:
+        lines += [
+            "",
+            "The ceiling of learning from the labels: `python evaluate.py "
+            "grasp_planner=label_oracle tasks=[clutter]` with the same run_name adds the "
+            "label oracle's rows here.",
+        ]
+    lines.append("")
+    return lines
+
+
+def _clutter_row(label: str, s: dict[str, Any]) -> str:
+    """One row of the clutter table: an object set's rates, first column ``label``."""
+    return (
+        f"| {label} | {s['rounds']} | {s['attempts']} | {_pct(s['success_rate'])} | "
+        f"{_pct(s['completion_rate'])} | {_pct(s['success_rate_std'])} | "
+        f"{_pct(s['completion_rate_std'])} | "
+        f"{(s['planner_seconds_mean'] or float('nan')):.3f} |"
+    )
 
 
 # ------------------------------------------------------------------------------------- run
