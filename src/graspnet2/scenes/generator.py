@@ -26,18 +26,29 @@ from graspnet2.labelling.database import GraspDatabase, database_path
 from graspnet2.labelling.label_transfer import (
     LabelTransferConfig,
     TransferObject,
+    TransferredLabels,
     transfer_labels,
     transfer_object,
 )
-from graspnet2.labelling.point_labels import label_view
+from graspnet2.labelling.point_labels import LabelledCloud, label_view
 from graspnet2.labelling.scene_grasps import (
     SceneCollisionChecker,
     SceneGraspConfig,
+    SceneGrasps,
     SceneObject,
     label_scene_grasps,
 )
 from graspnet2.objects import ObjectMesh, ObjectSet
-from graspnet2.sim import DropConfig, ObserveConfig, drop_scene, make_renderer, observe
+from graspnet2.sim import (
+    DropConfig,
+    DroppedScene,
+    Observation,
+    ObserveConfig,
+    SceneRenderer,
+    drop_scene,
+    make_renderer,
+    observe,
+)
 
 log = logging.getLogger(__name__)
 
@@ -116,6 +127,77 @@ class SceneResult:
     scene_objects: list[SceneObject] = field(default_factory=list, repr=False)
 
 
+@dataclass(frozen=True)
+class _SharedByViews:
+    """What every view of a dropped scene shares: its labels and the sample fields."""
+
+    scene_id: str
+    split: str
+    seed: int
+    grasps: SceneGrasps
+    checker: SceneCollisionChecker
+    transfer_objects: list[TransferObject]
+    world_grasps: dict[str, np.ndarray]  # the scene's positives, stored with every view
+    base_meta: dict
+
+
+def _world_grasps(grasps: SceneGrasps) -> dict[str, np.ndarray]:
+    """The scene's positive grasps as stored with each sample (world frame)."""
+    return {
+        "object_index": grasps.pos_object.astype(np.int32),
+        "points": grasps.pos_grasps.points,
+        "approach": grasps.pos_grasps.approach,
+        "opening": grasps.pos_grasps.opening,
+        "depth": grasps.pos_grasps.depth,
+        "width": grasps.pos_width,
+        "q_c": grasps.pos_q_c,
+        "score": grasps.pos_score,
+        "supplementary": grasps.pos_supplementary.astype(np.int8),
+    }
+
+
+def _base_meta(
+    chosen: list[str],
+    objects: list[ObjectMesh],
+    dropped: DroppedScene,
+    kept: list[int],
+    scene_index: int,
+) -> dict:
+    """The sample meta every view of the scene shares: its objects and their poses."""
+    return {
+        "object_names": [chosen[i] for i in kept],
+        "T_world_obj": dropped.T_world_obj.tolist(),
+        "removed_objects": [list(r) for r in dropped.removed],
+        "scene_index": int(scene_index),
+        "object_sources": [str(objects[i].source) for i in kept],
+    }
+
+
+def _view_summary(cloud: LabelledCloud, transferred: TransferredLabels | None) -> dict[str, int]:
+    """A stored view's category positives (inserted + transferred), negatives and points."""
+    category = cloud.masks[:, 2] > 0
+    return {
+        "positives": int(np.sum(category & (cloud.labels[:, 6] > 0.5))),
+        "transferred": 0 if transferred is None else len(transferred.index),
+        "negatives": int(np.sum(np.isin(cloud.source, (3, 4)))),
+        "points": len(cloud.points_world),
+    }
+
+
+def _scene_counts(grasps: SceneGrasps, num_objects: int) -> dict[str, int]:
+    """The scene's grasp counts (read after the views: the transfer adds fcl calls)."""
+    return {
+        "objects": num_objects,
+        "grasps_free": grasps.num_pos,
+        "grasps_supplementary": int(grasps.pos_supplementary.sum()),
+        "scene_negatives": len(grasps.scene_neg_points),
+        "fcl_calls": grasps.timings.fcl_calls,
+        "objects_without_grasp": int(
+            np.sum(np.bincount(grasps.pos_object, minlength=num_objects) == 0)
+        ),
+    }
+
+
 class SceneGenerator:
     """Generates scenes from an object set whose grasp databases live in ``db_dir``.
 
@@ -157,11 +239,7 @@ class SceneGenerator:
         split = scene_split(seed, scene_index, cfg.split_fractions)
         timings = {"drop": 0.0, "collision": 0.0, "render": 0.0, "labelling": 0.0, "transfer": 0.0}
         t0 = time.perf_counter()
-        m = min(cfg.drop.sample_object_count(rng), len(self.names))
-        chosen = [self.names[i] for i in rng.choice(len(self.names), size=m, replace=False)]
-        loaded = [self._load(n) for n in chosen]
-        objects = [o for o, _ in loaded]
-        dropped = drop_scene(objects, cfg.drop, rng)
+        chosen, loaded, dropped = self._drop_objects(rng)
         timings["drop"] = time.perf_counter() - t0
         if dropped.empty:
             log.info("scene %s skipped: %s", scene_id, dropped.skip_reason)
@@ -169,6 +247,7 @@ class SceneGenerator:
 
         t0 = time.perf_counter()
         kept = [int(i) for i in dropped.indices]
+        objects = [o for o, _ in loaded]
         scene_objects = [
             SceneObject(chosen[i], loaded[i][1], objects[i].mesh, T)
             for i, T in zip(kept, dropped.T_world_obj, strict=True)
@@ -176,28 +255,44 @@ class SceneGenerator:
         checker = SceneCollisionChecker(scene_objects, self.gripper, cfg.grasps)
         grasps = label_scene_grasps(scene_objects, self.gripper, cfg.grasps, checker)
         timings["collision"] = time.perf_counter() - t0
-        transfer_objects = (
-            [self._transfer_object(o) for o in scene_objects] if cfg.transfer.enabled else []
+        shared = _SharedByViews(
+            scene_id=scene_id,
+            split=split,
+            seed=int(seed),
+            grasps=grasps,
+            checker=checker,
+            transfer_objects=(
+                [self._transfer_object(o) for o in scene_objects] if cfg.transfer.enabled else []
+            ),
+            world_grasps=_world_grasps(grasps),
+            base_meta=_base_meta(chosen, objects, dropped, kept, scene_index),
         )
-        world_grasps = {
-            "object_index": grasps.pos_object.astype(np.int32),
-            "points": grasps.pos_grasps.points,
-            "approach": grasps.pos_grasps.approach,
-            "opening": grasps.pos_grasps.opening,
-            "depth": grasps.pos_grasps.depth,
-            "width": grasps.pos_width,
-            "q_c": grasps.pos_q_c,
-            "score": grasps.pos_score,
-            "supplementary": grasps.pos_supplementary.astype(np.int8),
-        }
-        names = [chosen[i] for i in kept]
-        base_meta = {
-            "object_names": names,
-            "T_world_obj": dropped.T_world_obj.tolist(),
-            "removed_objects": [list(r) for r in dropped.removed],
-            "scene_index": int(scene_index),
-            "object_sources": [str(objects[i].source) for i in kept],
-        }
+        with make_renderer(dropped.placed_meshes(objects), cfg.observe.render) as renderer:
+            samples, views, counts = self._views(shared, renderer, rng, timings)
+        counts.update(_scene_counts(grasps, len(kept)))
+        return SceneResult(
+            scene_id, split, samples, None, len(kept), timings, counts, views, scene_objects
+        )
+
+    def _drop_objects(
+        self, rng: np.random.Generator
+    ) -> tuple[list[str], list[tuple[ObjectMesh, GraspDatabase]], DroppedScene]:
+        """Choose m objects at random and drop them into the tote (Algorithm 1 steps 2-3)."""
+        m = min(self.config.drop.sample_object_count(rng), len(self.names))
+        chosen = [self.names[i] for i in rng.choice(len(self.names), size=m, replace=False)]
+        loaded = [self._load(n) for n in chosen]
+        dropped = drop_scene([o for o, _ in loaded], self.config.drop, rng)
+        return chosen, loaded, dropped
+
+    def _views(
+        self,
+        shared: _SharedByViews,
+        renderer: SceneRenderer,
+        rng: np.random.Generator,
+        timings: dict[str, float],
+    ) -> tuple[list[SceneSample], list[dict[str, int]], dict[str, int]]:
+        """Render and label the N_cam views (step 16-17): samples, per-view sizes and counts."""
+        cfg = self.config
         samples: list[SceneSample] = []
         views: list[dict[str, int]] = []
         counts = {
@@ -210,97 +305,93 @@ class SceneGenerator:
             "transfer_checked": 0,
             "transferred": 0,
         }
-        with make_renderer(dropped.placed_meshes(objects), cfg.observe.render) as renderer:
-            for view in range(cfg.cameras_per_scene):
-                t1 = time.perf_counter()
-                c = cfg.camera
-                T_world_cam = sample_camera_pose(
-                    rng,
-                    np.asarray(c.target_world),
-                    c.distance_range_m,
-                    c.elevation_range_deg,
-                    c.azimuth_range_deg,
-                )
-                obs = observe(renderer, T_world_cam, cfg.intrinsics, cfg.observe, rng)
-                t2 = time.perf_counter()
-                timings["render"] += t2 - t1
-                if len(obs) == 0:
-                    counts["empty_views"] += 1
-                    continue
-                transferred = None
-                if cfg.transfer.enabled:
-                    t3 = time.perf_counter()
-                    transferred = transfer_labels(
-                        obs.points_world,
-                        obs.segment,
-                        grasps,
-                        transfer_objects,
-                        checker,
-                        self.gripper,
-                        cfg.transfer,
-                        rng,
-                    )
-                    timings["transfer"] += time.perf_counter() - t3
-                    counts["transfer_candidates"] += transferred.candidates
-                    counts["transfer_checked"] += transferred.checked
-                    counts["transferred"] += len(transferred.index)
-                cloud = label_view(
-                    obs.points_world, obs.segment, grasps, cfg.label_radius_m, transferred
-                )
-                intr = cfg.intrinsics
-                meta = dict(base_meta)
-                meta.update(
-                    T_world_cam=T_world_cam.tolist(),
-                    intrinsics={
-                        "width": intr.width,
-                        "height": intr.height,
-                        "fx": intr.fx,
-                        "fy": intr.fy,
-                        "cx": intr.cx,
-                        "cy": intr.cy,
-                    },
-                )
-                samples.append(
-                    SceneSample.from_arrays(
-                        scene_id=scene_id,
-                        view_index=view,
-                        seed=int(seed),
-                        split=split,
-                        points_world=cloud.points_world,
-                        labels=cloud.labels,
-                        masks=cloud.masks,
-                        point_source=cloud.source,
-                        segment_id=cloud.segment,
-                        meta={**meta, "num_rotations": grasps.num_rotations},
-                        grasps=world_grasps,
-                        rotation_mask=cloud.rotation_mask,
-                    )
-                )
-                counts["points"] += len(cloud.points_world)
-                category = cloud.masks[:, 2] > 0
-                views.append(
-                    {
-                        "positives": int(np.sum(category & (cloud.labels[:, 6] > 0.5))),
-                        "transferred": 0 if transferred is None else len(transferred.index),
-                        "negatives": int(np.sum(np.isin(cloud.source, (3, 4)))),
-                        "points": len(cloud.points_world),
-                    }
-                )
-                for key, value in (("p_pos", 2), ("p_neg_scene", 3), ("p_neg", 4)):
-                    counts[key] += int(np.sum(cloud.source == value))
-                timings["labelling"] += time.perf_counter() - t2
-        counts.update(
-            objects=len(kept),
-            grasps_free=grasps.num_pos,
-            grasps_supplementary=int(grasps.pos_supplementary.sum()),
-            scene_negatives=len(grasps.scene_neg_points),
-            fcl_calls=grasps.timings.fcl_calls,
-            objects_without_grasp=int(
-                np.sum(np.bincount(grasps.pos_object, minlength=len(kept)) == 0)
-            ),
+        for view in range(cfg.cameras_per_scene):
+            t1 = time.perf_counter()
+            T_world_cam, obs = self._observe(renderer, rng)
+            t2 = time.perf_counter()
+            timings["render"] += t2 - t1
+            if len(obs) == 0:
+                counts["empty_views"] += 1
+                continue
+            transferred = None
+            if cfg.transfer.enabled:
+                t3 = time.perf_counter()
+                transferred = self._transfer_view(shared, obs, rng)
+                timings["transfer"] += time.perf_counter() - t3
+                counts["transfer_candidates"] += transferred.candidates
+                counts["transfer_checked"] += transferred.checked
+                counts["transferred"] += len(transferred.index)
+            cloud = label_view(
+                obs.points_world, obs.segment, shared.grasps, cfg.label_radius_m, transferred
+            )
+            samples.append(self._sample(shared, view, T_world_cam, cloud))
+            counts["points"] += len(cloud.points_world)
+            views.append(_view_summary(cloud, transferred))
+            for key, value in (("p_pos", 2), ("p_neg_scene", 3), ("p_neg", 4)):
+                counts[key] += int(np.sum(cloud.source == value))
+            timings["labelling"] += time.perf_counter() - t2
+        return samples, views, counts
+
+    def _observe(
+        self, renderer: SceneRenderer, rng: np.random.Generator
+    ) -> tuple[np.ndarray, Observation]:
+        """A random camera pose looking at the tote centre (4, 4) and its cropped view."""
+        cfg = self.config
+        c = cfg.camera
+        T_world_cam = sample_camera_pose(
+            rng,
+            np.asarray(c.target_world),
+            c.distance_range_m,
+            c.elevation_range_deg,
+            c.azimuth_range_deg,
         )
-        return SceneResult(
-            scene_id, split, samples, None, len(kept), timings, counts, views, scene_objects
+        return T_world_cam, observe(renderer, T_world_cam, cfg.intrinsics, cfg.observe, rng)
+
+    def _transfer_view(
+        self, shared: _SharedByViews, obs: Observation, rng: np.random.Generator
+    ) -> TransferredLabels:
+        """The view's observed points that take a planned positive's grasp."""
+        return transfer_labels(
+            obs.points_world,
+            obs.segment,
+            shared.grasps,
+            shared.transfer_objects,
+            shared.checker,
+            self.gripper,
+            self.config.transfer,
+            rng,
+        )
+
+    def _sample(
+        self, shared: _SharedByViews, view: int, T_world_cam: np.ndarray, cloud: LabelledCloud
+    ) -> SceneSample:
+        """The stored sample of one labelled view."""
+        intr = self.config.intrinsics
+        meta = dict(shared.base_meta)
+        meta.update(
+            T_world_cam=T_world_cam.tolist(),
+            intrinsics={
+                "width": intr.width,
+                "height": intr.height,
+                "fx": intr.fx,
+                "fy": intr.fy,
+                "cx": intr.cx,
+                "cy": intr.cy,
+            },
+        )
+        return SceneSample.from_arrays(
+            scene_id=shared.scene_id,
+            view_index=view,
+            seed=shared.seed,
+            split=shared.split,
+            points_world=cloud.points_world,
+            labels=cloud.labels,
+            masks=cloud.masks,
+            point_source=cloud.source,
+            segment_id=cloud.segment,
+            meta={**meta, "num_rotations": shared.grasps.num_rotations},
+            grasps=shared.world_grasps,
+            rotation_mask=cloud.rotation_mask,
         )
 
     def _transfer_object(self, obj: SceneObject) -> TransferObject:
