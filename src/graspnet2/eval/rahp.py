@@ -47,7 +47,7 @@ import time
 import zlib
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 from tqdm import tqdm
@@ -194,27 +194,8 @@ def evaluate_rahp(
     if gripper is not None and not isinstance(gripper, GripperSpec):
         raise EvaluationError(f"gripper must be a GripperSpec, got {type(gripper).__name__}")
     name = name or planner_name(planner)
-    if isinstance(object_set, SceneBuilder):
-        builder = object_set
-    else:
-        if gripper is None:
-            raise EvaluationError("evaluate_rahp needs the dataset's gripper with an object set")
-        builder = SceneBuilder(object_set, gripper, check_config)
-    done: dict[tuple[str, int], ViewRecord] = {}
-    writer = None
-    if records_path is not None:
-        records_path = Path(records_path)
-        _drop_partial_last_line(records_path)
-        done = _read_records(records_path, config, name)
-        if done:
-            log.info("resuming RAHP of %s: %d views in %s", name, len(done), records_path)
-        records_path.parent.mkdir(parents=True, exist_ok=True)
-        new_file = not records_path.is_file() or records_path.stat().st_size == 0
-        writer = records_path.open("a")
-        if new_file:
-            writer.write(json.dumps(_header(config, name)) + "\n")
-            writer.flush()
-    records: list[ViewRecord] = []
+    builder = _scene_builder(object_set, gripper, check_config)
+    done, writer = _open_records(records_path, config, name)
     t_start = time.perf_counter()
     bar = tqdm(
         total=total if max_views is None or total is None else min(total, max_views),
@@ -224,45 +205,120 @@ def evaluate_rahp(
         dynamic_ncols=True,
     )
     try:
-        for sample in samples:
-            if max_views is not None and len(records) >= max_views:
-                break
-            key = (sample.scene_id, sample.view_index)
-            if key in done:
-                records.append(done[key])
-                bar.update()
-                continue
-            record = evaluate_view(planner, sample, builder, config, judge)
-            records.append(record)
-            if writer is not None:
-                writer.write(json.dumps(record.to_json()) + "\n")
-                writer.flush()
-            bar.update()
-            bar.set_postfix(
-                positive=int(sum(int(r.positive.sum()) for r in records)),
-                found=int(sum(int(np.isfinite(r.label_confidence).sum()) for r in records)),
-                refresh=False,
-            )
-            if log.isEnabledFor(logging.DEBUG):
-                log.debug(
-                    "RAHP %s view %d %s: %d grasps (%d positive), %d/%d labels found, "
-                    "planner %.3f s, check %.2f s, %.0f s so far",
-                    name,
-                    len(records),
-                    sample.key,
-                    len(record.confidence),
-                    int(record.positive.sum()),
-                    int(np.isfinite(record.label_confidence).sum()),
-                    len(record.label_confidence),
-                    record.seconds,
-                    record.check_seconds,
-                    time.perf_counter() - t_start,
-                )
+        views = _view_records(planner, samples, builder, config, judge, done, max_views)
+        records = _record_views(views, writer, bar, name, t_start)
     finally:
         bar.close()
         if writer is not None:
             writer.close()
     result = RahpResult.from_records(records, config, name)
+    _log_result(name, result)
+    return result
+
+
+def _scene_builder(
+    object_set: ObjectSet | SceneBuilder,
+    gripper: GripperSpec | None,
+    check_config: GraspCheckConfig | None,
+) -> SceneBuilder:
+    """The ready builder, or one of the object set with the dataset's gripper."""
+    if isinstance(object_set, SceneBuilder):
+        return object_set
+    if gripper is None:
+        raise EvaluationError("evaluate_rahp needs the dataset's gripper with an object set")
+    return SceneBuilder(object_set, gripper, check_config)
+
+
+def _open_records(
+    records_path: str | Path | None, config: RahpConfig, name: str
+) -> tuple[dict[tuple[str, int], ViewRecord], TextIO | None]:
+    """The views already in ``records_path`` and the file open to append (header first)."""
+    if records_path is None:
+        return {}, None
+    records_path = Path(records_path)
+    _drop_partial_last_line(records_path)
+    done = _read_records(records_path, config, name)
+    if done:
+        log.info("resuming RAHP of %s: %d views in %s", name, len(done), records_path)
+    records_path.parent.mkdir(parents=True, exist_ok=True)
+    new_file = not records_path.is_file() or records_path.stat().st_size == 0
+    writer = records_path.open("a")
+    if new_file:
+        writer.write(json.dumps(_header(config, name)) + "\n")
+        writer.flush()
+    return done, writer
+
+
+def _view_records(
+    planner: GraspPlanner,
+    samples: Iterable[SceneSample],
+    builder: SceneBuilder,
+    config: RahpConfig,
+    judge: Any,
+    done: dict[tuple[str, int], ViewRecord],
+    max_views: int | None,
+) -> Iterator[tuple[SceneSample, ViewRecord, bool]]:
+    """(sample, record, resumed) per view, at most ``max_views``: from ``done`` or evaluated."""
+    count = 0
+    for sample in samples:
+        if max_views is not None and count >= max_views:
+            return
+        count += 1
+        key = (sample.scene_id, sample.view_index)
+        if key in done:
+            yield sample, done[key], True
+        else:
+            yield sample, evaluate_view(planner, sample, builder, config, judge), False
+
+
+def _record_views(
+    views: Iterable[tuple[SceneSample, ViewRecord, bool]],
+    writer: TextIO | None,
+    bar: tqdm,
+    name: str,
+    t_start: float,
+) -> list[ViewRecord]:
+    """The views' records; new ones are appended to ``writer``, counted on the bar, logged."""
+    records: list[ViewRecord] = []
+    for sample, record, resumed in views:
+        records.append(record)
+        if resumed:
+            bar.update()
+            continue
+        if writer is not None:
+            writer.write(json.dumps(record.to_json()) + "\n")
+            writer.flush()
+        bar.update()
+        bar.set_postfix(
+            positive=int(sum(int(r.positive.sum()) for r in records)),
+            found=int(sum(int(np.isfinite(r.label_confidence).sum()) for r in records)),
+            refresh=False,
+        )
+        _log_view(name, len(records), sample, record, t_start)
+    return records
+
+
+def _log_view(name: str, n: int, sample: SceneSample, record: ViewRecord, t_start: float) -> None:
+    """The DEBUG line of the run's ``n``-th view (the run started at ``t_start``)."""
+    if log.isEnabledFor(logging.DEBUG):
+        log.debug(
+            "RAHP %s view %d %s: %d grasps (%d positive), %d/%d labels found, "
+            "planner %.3f s, check %.2f s, %.0f s so far",
+            name,
+            n,
+            sample.key,
+            len(record.confidence),
+            int(record.positive.sum()),
+            int(np.isfinite(record.label_confidence).sum()),
+            len(record.label_confidence),
+            record.seconds,
+            record.check_seconds,
+            time.perf_counter() - t_start,
+        )
+
+
+def _log_result(name: str, result: RahpResult) -> None:
+    """The INFO line of the run's result."""
     log.info(
         "RAHP %s: %.4f at threshold %s (precision %.4f), AP %.4f over %d views of %d scenes, "
         "%d labels, %.3f s per view",
@@ -276,7 +332,6 @@ def evaluate_rahp(
         result.num_labels,
         result.seconds_per_view,
     )
-    return result
 
 
 def _header(config: RahpConfig, name: str) -> dict[str, Any]:
