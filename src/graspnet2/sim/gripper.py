@@ -88,6 +88,19 @@ class _Measurement:
     body: int | None = None
 
 
+@dataclass(frozen=True)
+class _Attempt:
+    """A grasp up to the end of the hold: what judging its lift needs."""
+
+    candidates: set[int] | None
+    grasped: set[int]
+    z_before: dict[int, float]
+    approach: _Motion
+    fraction: float
+    steps: int
+    measurement: _Measurement | None
+
+
 class SimGripper:
     """The floating gripper in an existing pybullet world.
 
@@ -111,20 +124,36 @@ class SimGripper:
             else spec.max_grip_force_n
         )
         self.travel_m = 0.5 * spec.max_opening_m
-        with tempfile.TemporaryDirectory(prefix="graspnet2_gripper_") as tmp:
-            path = Path(tmp) / "gripper.urdf"
-            path.write_text(spec.to_urdf())
-            park = _pose_matrix(np.array(_PARK_POSITION_M), np.eye(3))
-            self.body = client.loadURDF(
-                str(path),
-                basePosition=park[:3, 3].tolist(),
-                flags=pybullet.URDF_USE_INERTIA_FROM_FILE,
-            )
+        park = _pose_matrix(np.array(_PARK_POSITION_M), np.eye(3))
+        self.body = _load_gripper_body(client, spec, park)
+        self.fingers = self._finger_joints()
+        self._set_finger_dynamics()
+        self._squeeze_n: float | None = None
+        self._ramp = 0.0
+        self._substeps = 1
+        self._measurement: _Measurement | None = None
+        self.gear = self._create_gear()
+        # pybullet poses a base by its inertial frame: keep the grasp -> inertial offset.
+        info = client.getDynamicsInfo(self.body, -1)
+        self.T_grasp_com = _pose_matrix(np.array(info[3]), Rotation.from_quat(info[4]).as_matrix())
+        self.T_com_grasp = np.linalg.inv(self.T_grasp_com)
+        self.constraint = client.createConstraint(
+            self.body, -1, -1, -1, pybullet.JOINT_FIXED, [0, 0, 0], [0, 0, 0], [0, 0, 0]
+        )
+        self.reset(park)
+
+    def _finger_joints(self) -> tuple[int, int]:
+        """(pos, neg) joint indices of the fingers in the loaded body."""
+        client = self.client
         joints = {
             client.getJointInfo(self.body, j)[1].decode(): j
             for j in range(client.getNumJoints(self.body))
         }
-        self.fingers = (joints["finger_pos_joint"], joints["finger_neg_joint"])
+        return (joints["finger_pos_joint"], joints["finger_neg_joint"])
+
+    def _set_finger_dynamics(self) -> None:
+        """Friction of palm and fingers, the fingers' friction anchors and pad stiffness."""
+        client = self.client
         for link in (-1, *self.fingers):
             client.changeDynamics(
                 self.body, link, lateralFriction=self.config.finger_lateral_friction
@@ -142,12 +171,12 @@ class SimGripper:
                     contactStiffness=self.config.pad_contact_stiffness_n_m,
                     contactDamping=self.config.pad_contact_damping_n_s_m,
                 )
-        self._squeeze_n: float | None = None
-        self._ramp = 0.0
-        self._substeps = 1
-        self._measurement: _Measurement | None = None
+
+    def _create_gear(self) -> int:
+        """The gear constraint between the fingers (its id), the neg finger's motor off."""
+        client = self.client
         # the fingers' linkage: q_neg = q_pos (Bullet's gear: q_a + ratio q_b = 0), its motor off
-        self.gear = client.createConstraint(
+        gear = client.createConstraint(
             self.body,
             self.fingers[0],
             self.body,
@@ -157,20 +186,11 @@ class SimGripper:
             [0, 0, 0],
             [0, 0, 0],
         )
-        client.changeConstraint(
-            self.gear, gearRatio=-1.0, maxForce=_GEAR_FORCE_FACTOR * self.force_n
-        )
+        client.changeConstraint(gear, gearRatio=-1.0, maxForce=_GEAR_FORCE_FACTOR * self.force_n)
         client.setJointMotorControl2(
             self.body, self.fingers[1], pybullet.VELOCITY_CONTROL, force=0.0
         )
-        # pybullet poses a base by its inertial frame: keep the grasp -> inertial offset.
-        info = client.getDynamicsInfo(self.body, -1)
-        self.T_grasp_com = _pose_matrix(np.array(info[3]), Rotation.from_quat(info[4]).as_matrix())
-        self.T_com_grasp = np.linalg.inv(self.T_grasp_com)
-        self.constraint = client.createConstraint(
-            self.body, -1, -1, -1, pybullet.JOINT_FIXED, [0, 0, 0], [0, 0, 0], [0, 0, 0]
-        )
-        self.reset(park)
+        return gear
 
     # ----------------------------------------------------------------- state
     def T_world_grasp(self) -> np.ndarray:
@@ -394,7 +414,7 @@ class SimGripper:
             The outcome. The gripper is left where the grasp ended (call :meth:`park` or
             :meth:`reset` next); a held object is left in the fingers.
         """
-        cfg, c = self.config, self.client
+        cfg = self.config
         T_grasp = np.asarray(T_world_grasp, dtype=np.float64)
         T_pre = T_grasp.copy()
         T_pre[:3, 3] -= cfg.pregrasp_distance_m * T_grasp[:3, 2]
@@ -403,8 +423,7 @@ class SimGripper:
         if blocked:
             return GraspOutcome(False, COLLISION_AT_PREGRASP, pregrasp_contacts=_ids(blocked))
         candidates = None if object_bodies is None else set(object_bodies)
-        bodies = [c.getBodyUniqueId(k) for k in range(c.getNumBodies())]
-        z_before = {b: c.getBasePositionAndOrientation(b)[0][2] for b in bodies if b != self.body}
+        z_before = self._body_heights()
 
         approach, fraction = self._move_linear(T_pre, T_grasp, cfg.approach_speed_m_s, True)
         steps = approach.steps
@@ -418,12 +437,29 @@ class SimGripper:
                 steps=steps,
             )
         measurement = self._measurement = _Measurement(candidates) if measure else None
+        grasped, closed_steps = self._close_lift_and_hold(candidates, measurement)
+        steps += closed_steps
+        return self._judge_lift(
+            _Attempt(candidates, grasped, z_before, approach, fraction, steps, measurement)
+        )
+
+    def _body_heights(self) -> dict[int, float]:
+        """{body: height of its base, metres} of every body in the world but the gripper."""
+        c = self.client
+        bodies = [c.getBodyUniqueId(k) for k in range(c.getNumBodies())]
+        return {b: c.getBasePositionAndOrientation(b)[0][2] for b in bodies if b != self.body}
+
+    def _close_lift_and_hold(
+        self, candidates: set[int] | None, measurement: _Measurement | None
+    ) -> tuple[set[int], int]:
+        """(bodies between the pads once closed, steps) of closing, lifting and holding."""
+        cfg, c = self.config, self.client
         # finer world steps from closing to the end of the hold (Bullet's own substeps would
         # apply a joint force in the first of them only)
         c.setPhysicsEngineParameter(fixedTimeStep=cfg.timestep_s / cfg.substeps)
         self._substeps = cfg.substeps
         try:
-            steps += self._close()
+            steps = self._close()
             grasped = self._between_fingers(candidates, pads_only=True)
             T_now = self.T_world_grasp()
             T_lift = T_now.copy()
@@ -439,19 +475,25 @@ class SimGripper:
             self._measurement = None
             c.setPhysicsEngineParameter(fixedTimeStep=cfg.timestep_s)
             self._substeps = 1
+        return grasped, steps
 
-        both = self._between_fingers(candidates)
+    def _judge_lift(self, attempt: _Attempt) -> GraspOutcome:
+        """The outcome after the hold: held if an object between the fingers rose with them."""
+        cfg, c = self.config, self.client
+        grasped = attempt.grasped
+        both = self._between_fingers(attempt.candidates)
         rises = {
-            b: c.getBasePositionAndOrientation(b)[0][2] - z_before.get(b, math.inf) for b in both
+            b: c.getBasePositionAndOrientation(b)[0][2] - attempt.z_before.get(b, math.inf)
+            for b in both
         }
         raised = [b for b, dz in rises.items() if dz >= cfg.min_lift_fraction * cfg.lift_m]
         common = {
-            "approach_contacts": _ids(approach.contacts),
-            "approach_fraction": fraction,
+            "approach_contacts": _ids(attempt.approach.contacts),
+            "approach_fraction": attempt.fraction,
             "finger_gap_m": self.finger_gap_m(),
-            "steps": steps,
+            "steps": attempt.steps,
             "grasped_body": min(grasped) if grasped else None,
-            **_measured(measurement),
+            **_measured(attempt.measurement),
         }
         if raised:
             held = max(raised, key=lambda b: rises[b])
@@ -470,6 +512,18 @@ def _measured(m: _Measurement | None) -> dict[str, float]:
 
 def _ids(bodies: Collection[int]) -> tuple[int, ...]:
     return tuple(sorted(int(b) for b in bodies))
+
+
+def _load_gripper_body(client: BulletClient, spec: GripperSpec, park: np.ndarray) -> int:
+    """Load the gripper's URDF into the world at the ``park`` pose; its body id."""
+    with tempfile.TemporaryDirectory(prefix="graspnet2_gripper_") as tmp:
+        path = Path(tmp) / "gripper.urdf"
+        path.write_text(spec.to_urdf())
+        return client.loadURDF(
+            str(path),
+            basePosition=park[:3, 3].tolist(),
+            flags=pybullet.URDF_USE_INERTIA_FROM_FILE,
+        )
 
 
 def _pose_matrix(position: np.ndarray, R: np.ndarray) -> np.ndarray:
