@@ -119,53 +119,85 @@ def plot_levels(
     names = _bar_names(levels)
     planners = sorted({r.planner for r in rows})
     colour = {p: f"C{i % 10}" for i, p in enumerate(planners)}
-    first = round(100 * levels[0])
     handles: tuple[list, list] = ([], [])
     for k, judge in enumerate(judges):
         ax = fig.add_subplot(n_rows, len(judges), k + 1)
         group = sorted((r for r in rows if r.judge == judge), key=lambda r: r.planner)
-        x = np.arange(len(group))
-        width = 0.84 / len(names)
-        values = np.array([_values(r, levels) for r in group]).reshape(len(group), len(names))
-        top = 100 * float(values.max()) if values.size else 0.0
-        for i, label in enumerate(names):
-            se = None
-            if label.startswith("per-view"):
-                se = [100 * _v(r.view_recall_se.get(levels[0])) for r in group]
-                top = max([top, *(100 * values[:, i] + np.asarray(se))]) if group else top
-            bars = ax.bar(
-                x + (i - (len(names) - 1) / 2) * width,
-                100 * values[:, i],
-                width,
-                yerr=se,
-                capsize=1.5,
-                error_kw={"linewidth": 0.6},
-                label=label,
-            )
-            ax.bar_label(bars, fmt="%.1f", fontsize=4.5, rotation=90, padding=1)
-        ax.set_ylim(0, max(2.0, 2.2 * top))
-        ticks = []
-        for r in group:
-            reach = r.views_reaching.get(levels[0])
-            at = "" if reach is None else f"\n{reach}/{r.labelled_views} views at {first} %"
-            ticks.append(f"{r.planner}\n{r.positive}/{r.grasps} pos.{at}")
-        ax.set_xticks(x, ticks, fontsize=6)
-        ax.set_ylabel("%")
-        ax.set_title(f"(a) {JUDGE_TITLES.get(judge, judge)}", fontsize=8)
-        ax.grid(axis="y", alpha=0.3)
-        notes = _notes(group, levels)
-        if notes:
-            ax.text(0.02, 0.98, notes, **{**_NOTE, "transform": ax.transAxes})
+        _plot_level_bars(ax, group, names, levels)
+        _label_level_panel(ax, group, levels, judge)
         if k == 0:
             handles = ax.get_legend_handles_labels()
         if with_k:
-            _plot_top_k(fig.add_subplot(n_rows, len(judges), len(judges) + k + 1), group, colour)
-            ax_k = fig.axes[-1]
-            ax_k.set_title(
-                f"(b) R@{first} % against grasps kept per view: {JUDGE_TITLES.get(judge, judge)}",
-                fontsize=7,
-            )
-            ax_k.set_ylabel(f"R@{first} % (solid: per-view t, oracle; dashed: pooled)", fontsize=6)
+            cell = (n_rows, len(judges), len(judges) + k + 1)
+            _plot_top_k_panel(fig, cell, group, colour, levels, judge)
+    _finish_levels_figure(fig, handles, n_rows)
+    return save_figure(fig, path)
+
+
+def _plot_level_bars(
+    ax: Any, group: Sequence[Any], names: Sequence[str], levels: Sequence[float]
+) -> None:
+    """One judge's grouped bars per planner (the per-view one with its s.e.) and the y range."""
+    x = np.arange(len(group))
+    width = 0.84 / len(names)
+    values = np.array([_values(r, levels) for r in group]).reshape(len(group), len(names))
+    top = 100 * float(values.max()) if values.size else 0.0
+    for i, label in enumerate(names):
+        se = None
+        if label.startswith("per-view"):
+            se = [100 * _v(r.view_recall_se.get(levels[0])) for r in group]
+            top = max([top, *(100 * values[:, i] + np.asarray(se))]) if group else top
+        bars = ax.bar(
+            x + (i - (len(names) - 1) / 2) * width,
+            100 * values[:, i],
+            width,
+            yerr=se,
+            capsize=1.5,
+            error_kw={"linewidth": 0.6},
+            label=label,
+        )
+        ax.bar_label(bars, fmt="%.1f", fontsize=4.5, rotation=90, padding=1)
+    ax.set_ylim(0, max(2.0, 2.2 * top))
+
+
+def _label_level_panel(ax: Any, group: Sequence[Any], levels: Sequence[float], judge: str) -> None:
+    """The bar panel's planner ticks (label counts, views reaching), title, grid and notes."""
+    first = round(100 * levels[0])
+    ticks = []
+    for r in group:
+        reach = r.views_reaching.get(levels[0])
+        at = "" if reach is None else f"\n{reach}/{r.labelled_views} views at {first} %"
+        ticks.append(f"{r.planner}\n{r.positive}/{r.grasps} pos.{at}")
+    ax.set_xticks(np.arange(len(group)), ticks, fontsize=6)
+    ax.set_ylabel("%")
+    ax.set_title(f"(a) {JUDGE_TITLES.get(judge, judge)}", fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    notes = _notes(group, levels)
+    if notes:
+        ax.text(0.02, 0.98, notes, **{**_NOTE, "transform": ax.transAxes})
+
+
+def _plot_top_k_panel(
+    fig: Any,
+    cell: tuple[int, int, int],
+    group: Sequence[Any],
+    colour: dict[str, str],
+    levels: Sequence[float],
+    judge: str,
+) -> None:
+    """The panel below a judge's bars (subplot ``cell``): recall at the first level against k."""
+    first = round(100 * levels[0])
+    _plot_top_k(fig.add_subplot(*cell), group, colour)
+    ax_k = fig.axes[-1]
+    ax_k.set_title(
+        f"(b) R@{first} % against grasps kept per view: {JUDGE_TITLES.get(judge, judge)}",
+        fontsize=7,
+    )
+    ax_k.set_ylabel(f"R@{first} % (solid: per-view t, oracle; dashed: pooled)", fontsize=6)
+
+
+def _finish_levels_figure(fig: Any, handles: tuple[list, list], n_rows: int) -> None:
+    """The figure's shared legend, its title and the layout."""
     fig.legend(*handles, loc="lower center", ncol=3, fontsize=7)
     fig.suptitle(
         "Recall of label grasps at high precision: same views, each planner's top-k.\n"
@@ -174,7 +206,6 @@ def plot_levels(
         fontsize=9,
     )
     fig.tight_layout(rect=(0, 0.1 / n_rows, 1, 0.95 if n_rows == 2 else 0.9))
-    return save_figure(fig, path)
 
 
 def _plot_top_k(ax: Any, group: Sequence[Any], colour: dict[str, str]) -> None:
