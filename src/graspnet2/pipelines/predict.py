@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from omegaconf import DictConfig
@@ -46,6 +47,9 @@ from graspnet2.pipelines.config import (
     validate_config,
 )
 from graspnet2.plain import to_plain
+
+if TYPE_CHECKING:
+    import rerun as rr
 
 log = logging.getLogger(__name__)
 
@@ -113,57 +117,88 @@ def write_prediction_rrd(
 ) -> Path:
     """An .rrd of the cloud, the top ``max_grasps`` grasps (red to green by score, the best one
     blue and thicker) and the camera when known."""
-    import rerun as rr
-
-    from graspnet2.vis.gripper_lines import grasp_outlines, score_colours
     from graspnet2.vis.recording import rrd_file
 
     with rrd_file("graspnet2_predict", path) as rec:
-        # grey, lighter with height
-        z = points_scene[:, 2]
-        level = (90 + 130 * np.clip(z / max(float(z.max()), 1e-3), 0, 1)).astype(np.uint8)
-        rec.log(
-            "scene/cloud",
-            rr.Points3D(points_scene, colors=np.repeat(level[:, None], 3, axis=1), radii=0.0008),
-        )
-        top = grasps.top(max_grasps)
-        if len(top):
-            strips = grasp_outlines(top.poses, gripper, top.width)
-            colours = np.repeat(score_colours(top.score), 2, axis=0)
-            labels = [f"{s:.2f}" for s in np.repeat(top.score, 2)]
-            rec.log(
-                "scene/grasps", rr.LineStrips3D(strips, colors=colours, radii=0.0004, labels=labels)
-            )
-            best = grasps.best()
-            rec.log(
-                "scene/best_grasp",
-                rr.LineStrips3D(
-                    grasp_outlines(best.pose[None], gripper, np.array([best.width])),
-                    colors=(40, 90, 255),
-                    radii=0.0009,
-                    labels=[f"best {best.score:.3f}", ""],
-                ),
-            )
-            rec.log(
-                "scene/grasp_points", rr.Points3D(top.points, colors=colours[::2], radii=0.0015)
-            )
+        _log_cloud(rec, points_scene)
+        _log_top_grasps(rec, grasps, gripper, max_grasps)
         if T_scene_cam is not None:
-            rec.log(
-                "scene/camera",
-                rr.Transform3D(translation=T_scene_cam[:3, 3], mat3x3=T_scene_cam[:3, :3]),
-            )
-            if intrinsics is not None:
-                rec.log(
-                    "scene/camera",
-                    rr.Pinhole(
-                        image_from_camera=intrinsics.K,
-                        width=intrinsics.width,
-                        height=intrinsics.height,
-                        camera_xyz=rr.ViewCoordinates.RDF,
-                        image_plane_distance=0.05,
-                    ),
-                )
+            _log_camera(rec, T_scene_cam, intrinsics)
     return path
+
+
+def _log_cloud(rec: rr.RecordingStream, points_scene: np.ndarray) -> None:
+    """The scene cloud, grey and lighter with height."""
+    import rerun as rr
+
+    z = points_scene[:, 2]
+    level = (90 + 130 * np.clip(z / max(float(z.max()), 1e-3), 0, 1)).astype(np.uint8)
+    rec.log(
+        "scene/cloud",
+        rr.Points3D(points_scene, colors=np.repeat(level[:, None], 3, axis=1), radii=0.0008),
+    )
+
+
+def _log_top_grasps(
+    rec: rr.RecordingStream, grasps: GraspSet, gripper: GripperSpec, max_grasps: int
+) -> None:
+    """The top ``max_grasps`` grasps coloured by score, their points and the best grasp."""
+    import rerun as rr
+
+    from graspnet2.vis.gripper_lines import grasp_outlines, score_colours
+
+    top = grasps.top(max_grasps)
+    if not len(top):
+        return
+    strips = grasp_outlines(top.poses, gripper, top.width)
+    colours = np.repeat(score_colours(top.score), 2, axis=0)
+    labels = [f"{s:.2f}" for s in np.repeat(top.score, 2)]
+    rec.log("scene/grasps", rr.LineStrips3D(strips, colors=colours, radii=0.0004, labels=labels))
+    best = grasps.best()
+    rec.log(
+        "scene/best_grasp",
+        rr.LineStrips3D(
+            grasp_outlines(best.pose[None], gripper, np.array([best.width])),
+            colors=(40, 90, 255),
+            radii=0.0009,
+            labels=[f"best {best.score:.3f}", ""],
+        ),
+    )
+    rec.log("scene/grasp_points", rr.Points3D(top.points, colors=colours[::2], radii=0.0015))
+
+
+def _log_camera(
+    rec: rr.RecordingStream, T_scene_cam: np.ndarray, intrinsics: CameraIntrinsics | None
+) -> None:
+    """The camera pose in the scene and, when known, its pinhole."""
+    import rerun as rr
+
+    rec.log(
+        "scene/camera",
+        rr.Transform3D(translation=T_scene_cam[:3, 3], mat3x3=T_scene_cam[:3, :3]),
+    )
+    if intrinsics is not None:
+        rec.log(
+            "scene/camera",
+            rr.Pinhole(
+                image_from_camera=intrinsics.K,
+                width=intrinsics.width,
+                height=intrinsics.height,
+                camera_xyz=rr.ViewCoordinates.RDF,
+                image_plane_distance=0.05,
+            ),
+        )
+
+
+@dataclass(frozen=True)
+class _SceneInput:
+    """The scene-frame cloud to predict on and, for a depth image, its camera."""
+
+    points: np.ndarray
+    T_scene_cam: np.ndarray | None = None
+    intrinsics: CameraIntrinsics | None = None
+    #: scene.json's entries about the input (depth: camera pose, plane, intrinsics, settings)
+    record: dict[str, Any] = field(default_factory=dict)
 
 
 def run(cfg: DictConfig) -> dict[str, float]:
@@ -178,24 +213,10 @@ def run(cfg: DictConfig) -> dict[str, float]:
         graspnet2.inference errors: unreadable files, missing intrinsics, bad clouds.
     """
     validate_config(cfg)
-    for key in ("checkpoint", "input", "out"):
-        if not cfg.get(key):
-            raise ConfigError(
-                f"{key}= is required: python predict.py checkpoint=PATH.ckpt input=FILE out=DIR"
-            )
+    _check_required_keys(cfg)
     out = ensure_writable_dir(Path(cfg.out), "out")
     kind = input_kind(cfg.input, cfg.get("input_type", "auto"))
-    if cfg.get("torch_threads"):
-        import torch
-
-        torch.set_num_threads(int(cfg.torch_threads))
-    gripper = to_dataclass(GripperSpec, cfg.gripper, "gripper") if cfg.get("gripper") else None
-    predictor = GraspPredictor.from_checkpoint(
-        cfg.checkpoint,
-        gripper=gripper,
-        trusted=bool(cfg.get("trust_checkpoint", False)),
-        **predictor_overrides(cfg.get("predictor")),
-    )
+    predictor = _build_predictor(cfg)
     scene: dict[str, Any] = {
         "input": str(cfg.input),
         "input_type": kind,
@@ -203,35 +224,11 @@ def run(cfg: DictConfig) -> dict[str, float]:
         "gripper": predictor.gripper.to_dict(),
         "predictor": to_plain(dataclasses.asdict(predictor.config)),
     }
-    T_scene_cam = intrinsics = None
-    if kind == "depth":
-        intrinsics = camera_intrinsics(cfg)
-        depth_config = to_dataclass(DepthInputConfig, cfg.get("depth"), "depth")
-        scene_cloud = cloud_from_depth(load_depth(cfg.input), intrinsics, depth_config)
-        points = scene_cloud.points_scene
-        T_scene_cam = scene_cloud.T_scene_cam
-        with atomic_open(out / "cloud_scene.npy", "wb") as handle:
-            np.save(handle, points)
-        scene.update(
-            T_scene_cam=T_scene_cam.tolist(),
-            plane_model_cam=scene_cloud.plane_model.tolist(),
-            num_plane_inliers=scene_cloud.num_plane_inliers,
-            intrinsics=dataclasses.asdict(intrinsics) if intrinsics else None,
-            depth=dataclasses.asdict(depth_config),
-        )
-    else:
-        points = load_cloud(cfg.input)
+    scene_input = _depth_input(cfg, out) if kind == "depth" else _SceneInput(load_cloud(cfg.input))
+    scene.update(scene_input.record)
+    points = scene_input.points
     grasps, timings = predictor.predict_timed(points)
-
-    try:
-        metrics = _write_outputs(
-            cfg, out, points, grasps, timings, predictor, T_scene_cam, intrinsics
-        )
-    except OutputWriteError:
-        raise
-    except OSError as exc:  # every file is written atomically: none is left half-written
-        where = exc.filename or out
-        raise OutputWriteError(f"cannot write {where}: {exc.strerror or exc}") from exc
+    metrics = _write_outputs_naming_failures(cfg, out, scene_input, grasps, timings, predictor)
     scene.update(
         num_points=len(points),
         metrics=metrics,
@@ -239,6 +236,84 @@ def run(cfg: DictConfig) -> dict[str, float]:
         note=grasps.note,
     )
     atomic_write_json(out / "scene.json", scene, indent=1)
+    _log_prediction(grasps, metrics, len(points), timings, out)
+    return metrics
+
+
+def _check_required_keys(cfg: DictConfig) -> None:
+    """Refuse a run without a checkpoint, an input or an output directory."""
+    for key in ("checkpoint", "input", "out"):
+        if not cfg.get(key):
+            raise ConfigError(
+                f"{key}= is required: python predict.py checkpoint=PATH.ckpt input=FILE out=DIR"
+            )
+
+
+def _build_predictor(cfg: DictConfig) -> GraspPredictor:
+    """The predictor of ``cfg.checkpoint`` with the config's gripper and predictor settings."""
+    if cfg.get("torch_threads"):
+        import torch
+
+        torch.set_num_threads(int(cfg.torch_threads))
+    gripper = to_dataclass(GripperSpec, cfg.gripper, "gripper") if cfg.get("gripper") else None
+    return GraspPredictor.from_checkpoint(
+        cfg.checkpoint,
+        gripper=gripper,
+        trusted=bool(cfg.get("trust_checkpoint", False)),
+        **predictor_overrides(cfg.get("predictor")),
+    )
+
+
+def _depth_input(cfg: DictConfig, out: Path) -> _SceneInput:
+    """The scene cloud of the depth image ``cfg.input``, also written as cloud_scene.npy."""
+    intrinsics = camera_intrinsics(cfg)
+    depth_config = to_dataclass(DepthInputConfig, cfg.get("depth"), "depth")
+    scene_cloud = cloud_from_depth(load_depth(cfg.input), intrinsics, depth_config)
+    points = scene_cloud.points_scene
+    T_scene_cam = scene_cloud.T_scene_cam
+    with atomic_open(out / "cloud_scene.npy", "wb") as handle:
+        np.save(handle, points)
+    record = {
+        "T_scene_cam": T_scene_cam.tolist(),
+        "plane_model_cam": scene_cloud.plane_model.tolist(),
+        "num_plane_inliers": scene_cloud.num_plane_inliers,
+        "intrinsics": dataclasses.asdict(intrinsics) if intrinsics else None,
+        "depth": dataclasses.asdict(depth_config),
+    }
+    return _SceneInput(points, T_scene_cam, intrinsics, record)
+
+
+def _write_outputs_naming_failures(
+    cfg: DictConfig,
+    out: Path,
+    scene_input: _SceneInput,
+    grasps: GraspSet,
+    timings: Any,
+    predictor: GraspPredictor,
+) -> dict[str, float]:
+    """:func:`_write_outputs`, an OS error raised as an OutputWriteError naming the file."""
+    try:
+        return _write_outputs(
+            cfg,
+            out,
+            scene_input.points,
+            grasps,
+            timings,
+            predictor,
+            scene_input.T_scene_cam,
+            scene_input.intrinsics,
+        )
+    except OutputWriteError:
+        raise
+    except OSError as exc:  # every file is written atomically: none is left half-written
+        where = exc.filename or out
+        raise OutputWriteError(f"cannot write {where}: {exc.strerror or exc}") from exc
+
+
+def _log_prediction(
+    grasps: GraspSet, metrics: dict[str, float], num_points: int, timings: Any, out: Path
+) -> None:
+    """One log line: the grasps, whether they pass the category threshold, and the time."""
     status = ""
     if grasps.below_threshold:
         status = " BELOW THE CATEGORY THRESHOLD"
@@ -249,12 +324,11 @@ def run(cfg: DictConfig) -> dict[str, float]:
         len(grasps),
         status,
         metrics["best_score"],
-        len(points),
+        num_points,
         timings.num_windows,
         timings.total_ms,
         out,
     )
-    return metrics
 
 
 def _write_outputs(
