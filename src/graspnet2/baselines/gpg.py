@@ -197,58 +197,122 @@ def sample_gpg(
         At most ``config.num_samples`` collision-free candidates, in sampling order.
     """
     pts = np.asarray(points_scene, dtype=np.float64)
-    roi = np.flatnonzero(pts[:, 2] > config.min_height_m)
-    if len(roi) < 3:
+    cloud = _GPGCloud.build(pts, gripper, config, rng, T_scene_cam, index)
+    if cloud is None:
         return Candidates.empty()
-    if len(roi) > config.max_normal_points:
-        roi = np.sort(rng.choice(roi, config.max_normal_points, replace=False))
-    index = index if index is not None else CloudIndex(pts)
-    tree = index.tree if index.tree is not None else cKDTree(pts)
-    normals = oriented_normals(pts, roi, config.normal_knn, _viewpoint(T_scene_cam), tree)
-    roi_pts = pts[roi]
-    roi_tree = cKDTree(roi_pts)
-    lo, hi = closing_region(gripper)
-    lo_inner = lo.copy()
-    hi_inner = hi.copy()
-    hi_inner[2] = -1e-3  # the surface under the fingertips is not "between the fingers"
     per_round = max(1, int(math.ceil(config.num_samples * config.oversample)))
     kept: list[Candidates] = []
     total = 0
     for _ in range(config.max_rounds):
-        seeds = rng.integers(len(roi), size=per_round)
-        frames = local_frames(roi_pts, normals, seeds, config.curvature_knn, roi_tree)
-        tilt = rng.uniform(-config.tilt_range_rad, config.tilt_range_rad, per_round)
-        spin = rng.uniform(-config.opening_rotation_rad, config.opening_rotation_rad, per_round)
-        offset = rng.uniform(-config.offset_m, config.offset_m, per_round)
-        # fingers along the curvature axis a, closing along b; tilt the hand about a
-        n = _rotate(frames.normal, frames.axis, tilt)
-        r = _rotate(frames.binormal, frames.axis, tilt)
-        r = _rotate(r, n, spin)
-        p = roi_pts[seeds] + offset[:, None] * r
-        d = approach_distance(index, p, n, r, gripper, config.approach)
-        ok = np.flatnonzero(d >= config.min_depth_m)
-        if len(ok):
-            T = grasp_frames(p[ok], n[ok], r[ok], d[ok])
-            free = gripper_in_view(
-                T, gripper, pts, config.ground_clearance_m, config.workspace_tolerance_m
-            )
-            free &= ~collides(index, T, gripper, cell_m=config.approach.cell_m)
-            if config.min_closing_points > 0:
-                hits = index.points_in_box(T, lo_inner, hi_inner, cell_m=config.approach.cell_m)
-                count = _unique_counts(hits.frame, hits.point, len(T), len(index))
-                free &= count >= config.min_closing_points
-            ok = ok[free]
-        if len(ok):
-            T = grasp_frames(p[ok], n[ok], r[ok], d[ok])
-            width = opening_width(index, T, gripper, config.approach.cell_m)
-            kept.append(Candidates(GraspBatch(p[ok], n[ok], r[ok], d[ok]), width))
-            total += len(ok)
+        p, n, r = _draw_hands(cloud, config, rng, per_round)
+        found = _feasible_hands(cloud, gripper, config, p, n, r)
+        if found is not None:
+            kept.append(found)
+            total += len(found)
         if total >= config.num_samples:
             break
     out = Candidates.concatenate(kept)
     if len(out) < config.num_samples:
         log.debug("GPG found %d of %d candidates", len(out), config.num_samples)
     return out[: config.num_samples]
+
+
+@dataclass(frozen=True, eq=False)
+class _GPGCloud:
+    """The cloud as GPG samples it: the above-ground points with normals, and the indexes.
+
+    Attributes:
+        pts: (M, 3) the whole cloud, scene frame, metres.
+        index: a :class:`CloudIndex` of ``pts``.
+        roi_pts: (R, 3) the above-ground points that get normals.
+        normals: (R, 3) their outward unit normals.
+        roi_tree: a k-d tree of ``roi_pts``.
+        lo_inner, hi_inner: (3,) the closing region between the fingers, grasp frame.
+    """
+
+    pts: np.ndarray
+    index: CloudIndex
+    roi_pts: np.ndarray
+    normals: np.ndarray
+    roi_tree: cKDTree
+    lo_inner: np.ndarray
+    hi_inner: np.ndarray
+
+    @classmethod
+    def build(
+        cls,
+        pts: np.ndarray,
+        gripper: GripperSpec,
+        config: GPGConfig,
+        rng: np.random.Generator,
+        T_scene_cam: np.ndarray | None,
+        index: CloudIndex | None,
+    ) -> _GPGCloud | None:
+        """Normals of (a seeded subset of) the above-ground points; None below 3 of them."""
+        roi = np.flatnonzero(pts[:, 2] > config.min_height_m)
+        if len(roi) < 3:
+            return None
+        if len(roi) > config.max_normal_points:
+            roi = np.sort(rng.choice(roi, config.max_normal_points, replace=False))
+        index = index if index is not None else CloudIndex(pts)
+        tree = index.tree if index.tree is not None else cKDTree(pts)
+        normals = oriented_normals(pts, roi, config.normal_knn, _viewpoint(T_scene_cam), tree)
+        roi_pts = pts[roi]
+        roi_tree = cKDTree(roi_pts)
+        lo, hi = closing_region(gripper)
+        lo_inner = lo.copy()
+        hi_inner = hi.copy()
+        hi_inner[2] = -1e-3  # the surface under the fingertips is not "between the fingers"
+        return cls(pts, index, roi_pts, normals, roi_tree, lo_inner, hi_inner)
+
+
+def _draw_hands(
+    cloud: _GPGCloud, config: GPGConfig, rng: np.random.Generator, count: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(p, n, r) (count, 3) of hands at random seeds: frames tilted, turned and shifted."""
+    seeds = rng.integers(len(cloud.roi_pts), size=count)
+    frames = local_frames(cloud.roi_pts, cloud.normals, seeds, config.curvature_knn, cloud.roi_tree)
+    tilt = rng.uniform(-config.tilt_range_rad, config.tilt_range_rad, count)
+    spin = rng.uniform(-config.opening_rotation_rad, config.opening_rotation_rad, count)
+    offset = rng.uniform(-config.offset_m, config.offset_m, count)
+    # fingers along the curvature axis a, closing along b; tilt the hand about a
+    n = _rotate(frames.normal, frames.axis, tilt)
+    r = _rotate(frames.binormal, frames.axis, tilt)
+    r = _rotate(r, n, spin)
+    p = cloud.roi_pts[seeds] + offset[:, None] * r
+    return p, n, r
+
+
+def _feasible_hands(
+    cloud: _GPGCloud,
+    gripper: GripperSpec,
+    config: GPGConfig,
+    p: np.ndarray,
+    n: np.ndarray,
+    r: np.ndarray,
+) -> Candidates | None:
+    """The hands deep enough, in view, collision-free and holding points; None if none is."""
+    index = cloud.index
+    d = approach_distance(index, p, n, r, gripper, config.approach)
+    ok = np.flatnonzero(d >= config.min_depth_m)
+    if len(ok):
+        T = grasp_frames(p[ok], n[ok], r[ok], d[ok])
+        free = gripper_in_view(
+            T, gripper, cloud.pts, config.ground_clearance_m, config.workspace_tolerance_m
+        )
+        free &= ~collides(index, T, gripper, cell_m=config.approach.cell_m)
+        if config.min_closing_points > 0:
+            hits = index.points_in_box(
+                T, cloud.lo_inner, cloud.hi_inner, cell_m=config.approach.cell_m
+            )
+            count = _unique_counts(hits.frame, hits.point, len(T), len(index))
+            free &= count >= config.min_closing_points
+        ok = ok[free]
+    if not len(ok):
+        return None
+    T = grasp_frames(p[ok], n[ok], r[ok], d[ok])
+    width = opening_width(index, T, gripper, config.approach.cell_m)
+    return Candidates(GraspBatch(p[ok], n[ok], r[ok], d[ok]), width)
 
 
 def _unique_counts(frame: np.ndarray, point: np.ndarray, K: int, M: int) -> np.ndarray:
