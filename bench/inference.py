@@ -130,7 +130,7 @@ def ground_around(cloud: np.ndarray, half_m: float) -> np.ndarray:
     g = np.arange(-half_m, half_m, spacing) + spacing / 2
     X, Y = np.meshgrid(g, g)
     lo, hi = cloud[:, :2].min(axis=0), cloud[:, :2].max(axis=0)
-    outside = (X < lo[0]) | (X > hi[0]) | (Y < lo[1]) | (Y > hi[1])
+    outside = (lo[0] > X) | (hi[0] < X) | (lo[1] > Y) | (hi[1] < Y)
     ring = np.stack([X[outside], Y[outside], np.zeros(int(outside.sum()))], axis=1)
     return np.concatenate([cloud, ring])
 

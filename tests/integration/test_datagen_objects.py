@@ -220,7 +220,9 @@ def test_a_second_datagen_on_the_same_run_is_refused(tmp_path, mesh_folder) -> N
     from graspnet2.pipelines.locks import RunLockedError, run_lock
 
     cfg = _cfg(tmp_path, "objects=mesh_folder", f"objects.root={mesh_folder}")
-    with run_lock(cfg.objects_dir, "planning objects"):  # as if another process held it
-        with pytest.raises(RunLockedError, match="is planning objects in"):
-            run(cfg)
+    with (
+        run_lock(cfg.objects_dir, "planning objects"),  # as if another process held it
+        pytest.raises(RunLockedError, match="is planning objects in"),
+    ):
+        run(cfg)
     assert not list(Path(cfg.objects_dir).glob("*.grasps.npz"))  # it did none of the work

@@ -153,8 +153,8 @@ def test_sample_camera_pose_respects_ranges_and_looks_at_target():
         p = point_in_camera(T, target)
         np.testing.assert_allclose(p[:2], 0.0, atol=1e-9)
         assert p[2] == pytest.approx(d)
-    assert 0.5 <= min(distances) and max(distances) <= 0.8
-    assert 40.0 - 1e-9 <= min(elevations) and max(elevations) <= 90.0 + 1e-9
+    assert min(distances) >= 0.5 and max(distances) <= 0.8
+    assert min(elevations) >= 40.0 - 1e-9 and max(elevations) <= 90.0 + 1e-9
     assert max(distances) - min(distances) > 0.25  # the whole range is used
     assert max(elevations) - min(elevations) > 40.0
 

@@ -38,9 +38,11 @@ def test_a_full_disk_is_named_for_recordings_and_figures(tmp_path, monkeypatch) 
     import graspnet2.vis.recording as recording
 
     _no_space(monkeypatch, recording)
-    with pytest.raises(OutputWriteError, match=r"r\.rrd .*No space left on device"):
-        with rrd_file("t", tmp_path / "r.rrd"):
-            pass
+    with (
+        pytest.raises(OutputWriteError, match=r"r\.rrd .*No space left on device"),
+        rrd_file("t", tmp_path / "r.rrd"),
+    ):
+        pass
     _no_space(monkeypatch, canvas)
     with pytest.raises(OutputWriteError, match=r"f\.png: No space left on device"):
         save_figure(new_figure(), tmp_path / "f.png")

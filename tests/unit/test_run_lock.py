@@ -23,9 +23,11 @@ def test_a_second_process_on_the_same_folder_is_refused_naming_the_first(tmp_pat
     holder.start()
     try:
         assert ready.wait(30)
-        with pytest.raises(RunLockedError, match=rf"pid {holder.pid}.*planning objects.*run_name"):
-            with run_lock(tmp_path, "planning objects"):
-                pass
+        with (
+            pytest.raises(RunLockedError, match=rf"pid {holder.pid}.*planning objects.*run_name"),
+            run_lock(tmp_path, "planning objects"),
+        ):
+            pass
         # another shard of a multirun is not blocked
         with run_lock(tmp_path, "planning objects", (1, 2)):
             pass

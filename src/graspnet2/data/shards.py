@@ -98,38 +98,40 @@ def write_shard(path: str | Path, samples: Iterable[SceneSample]) -> ShardInfo:
     tmp = path.with_name(f"{path.name}{_TMP_MARK}{os.getpid()}")
     keys: list[str] = []
     scene_ids: set[str] = set()
-    with atomic_open(path, "wb", temp_path=tmp, sync_dir=True) as handle:
-        with tarfile.open(fileobj=handle, mode="w|", format=tarfile.USTAR_FORMAT) as tar:
-            header = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "split": split}
-            _add_member(tar, HEADER_MEMBER, _json_bytes(header))
-            seen: set[str] = set()
-            for i, sample in enumerate(samples):
-                if not isinstance(sample, SceneSample):
-                    raise ShardError(
-                        f"shard {path}: item {i} is a {type(sample).__name__}, not a SceneSample",
-                        str(path),
-                    )
-                if sample.key in seen:
-                    raise ShardError(f"shard {path}: duplicate sample {sample.key}", str(path))
-                if split is not None and sample.split != split:
-                    raise ShardError(
-                        f"shard {path}: sample {sample.key} is of split {sample.split!r}, "
-                        f"the shard of split {split!r}",
-                        str(path),
-                    )
-                seen.add(sample.key)
-                for member, data in encode_sample(sample):
-                    _add_member(tar, f"{sample.key}.{member}", data)
-                keys.append(sample.key)
-                scene_ids.add(sample.scene_id)
-            trailer = {
-                "format": FORMAT_NAME,
-                "version": FORMAT_VERSION,
-                "num_samples": len(keys),
-                "keys": keys,
-                "scene_ids": sorted(scene_ids),
-            }
-            _add_member(tar, TRAILER_MEMBER, _json_bytes(trailer))
+    with (
+        atomic_open(path, "wb", temp_path=tmp, sync_dir=True) as handle,
+        tarfile.open(fileobj=handle, mode="w|", format=tarfile.USTAR_FORMAT) as tar,
+    ):
+        header = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "split": split}
+        _add_member(tar, HEADER_MEMBER, _json_bytes(header))
+        seen: set[str] = set()
+        for i, sample in enumerate(samples):
+            if not isinstance(sample, SceneSample):
+                raise ShardError(
+                    f"shard {path}: item {i} is a {type(sample).__name__}, not a SceneSample",
+                    str(path),
+                )
+            if sample.key in seen:
+                raise ShardError(f"shard {path}: duplicate sample {sample.key}", str(path))
+            if split is not None and sample.split != split:
+                raise ShardError(
+                    f"shard {path}: sample {sample.key} is of split {sample.split!r}, "
+                    f"the shard of split {split!r}",
+                    str(path),
+                )
+            seen.add(sample.key)
+            for member, data in encode_sample(sample):
+                _add_member(tar, f"{sample.key}.{member}", data)
+            keys.append(sample.key)
+            scene_ids.add(sample.scene_id)
+        trailer = {
+            "format": FORMAT_NAME,
+            "version": FORMAT_VERSION,
+            "num_samples": len(keys),
+            "keys": keys,
+            "scene_ids": sorted(scene_ids),
+        }
+        _add_member(tar, TRAILER_MEMBER, _json_bytes(trailer))
     return ShardInfo(path, len(keys), path.stat().st_size, tuple(sorted(scene_ids)))
 
 
@@ -182,7 +184,8 @@ def iter_shard(path: str | Path, *, on_error: OnError = "raise") -> Iterator[Sce
 
 def _iter_shard(path: Path, on_error: OnError) -> Iterator[SceneSample]:
     try:
-        handle = open(path, "rb")
+        # opened outside a with: only the open's OSError is reported here (closed below)
+        handle = open(path, "rb")  # noqa: SIM115
     except OSError as exc:
         _report(ShardError(f"shard {path} cannot be opened: {exc}", str(path)), on_error, "it")
         return
@@ -201,6 +204,8 @@ class _ShardReader:
         self.keys: list[str] = []  # every sample group seen, good or bad, in order
         self.key_set: set[str] = set()
         self.yielded = 0
+        self.trailer: dict[str, Any] | None = None  # the end record, once read
+        self.aborted = False  # reading stopped at a bad header or a failed read
 
     def error(self, message: str) -> ShardError:
         return ShardError(f"shard {self.path}: {message}", str(self.path))
@@ -213,60 +218,74 @@ class _ShardReader:
 
     def samples(self, handle: io.BufferedReader) -> Iterator[SceneSample]:
         try:
-            tar = tarfile.open(fileobj=handle, mode="r|")
+            # opened outside a with: only a bad header is reported here (closed below)
+            tar = tarfile.open(fileobj=handle, mode="r|")  # noqa: SIM115
         except (tarfile.TarError, OSError, EOFError, zlib.error) as exc:
             _report(self.error(f"is not a readable tar file ({exc})"), self.on_error, "it")
             return
+        with tar:
+            yield from self._grouped(self._members(tar))
+        if not self.aborted:
+            self._check_trailer(self.trailer)
+
+    def _members(self, tar: tarfile.TarFile) -> Iterator[tuple[str, bytes]]:
+        """(name, data) of the sample members after a valid header, up to the end record
+        (kept in ``trailer``); ``aborted`` is set where reading had to stop."""
+        first = True
+        while True:
+            try:
+                member = tar.next()
+                if member is None:
+                    return
+                data = _read_member(tar, member)
+            except (tarfile.TarError, OSError, EOFError, zlib.error) as exc:
+                _report(self.damaged(f"read failed ({exc})"), self.on_error, "the rest")
+                self.aborted = True
+                return
+            if first:
+                first = False
+                if not self._header_ok(member.name, data):
+                    self.aborted = True
+                    return
+                continue
+            if member.name == TRAILER_MEMBER:
+                trailer = _parse_json(data)
+                self.trailer = trailer if isinstance(trailer, dict) else {}
+                return
+            yield member.name, data
+
+    def _grouped(self, members: Iterator[tuple[str, bytes]]) -> Iterator[SceneSample]:
+        """The samples of consecutive members sharing a key, each checked as it completes."""
         group_key: str | None = None
         group: dict[str, bytes] = {}
         group_bad = False
-        trailer: dict[str, Any] | None = None
-        first = True
-        with tar:
-            while True:
-                try:
-                    member = tar.next()
-                    if member is None:
-                        break
-                    data = _read_member(tar, member)
-                except (tarfile.TarError, OSError, EOFError, zlib.error) as exc:
-                    _report(self.damaged(f"read failed ({exc})"), self.on_error, "the rest")
-                    return
-                if first:
-                    first = False
-                    if not self._header_ok(member.name, data):
-                        return
-                    continue
-                if member.name == TRAILER_MEMBER:
-                    trailer = _parse_json(data)
-                    trailer = trailer if isinstance(trailer, dict) else {}
-                    break
-                key, dot, field = member.name.partition(".")
-                if not dot or "/" in member.name:
-                    _report(self.error(f"unexpected member {member.name!r}"), self.on_error, "it")
-                    continue
-                if key != group_key:
-                    if group_key is not None and not group_bad:
-                        sample = self._finish(group_key, group)
-                        if sample is not None:
-                            yield sample
-                    group_key, group, group_bad = key, {}, False
-                    if key in self.key_set:
-                        group_bad = True
-                        _report(self.error(f"sample {key} occurs twice"), self.on_error, "it")
-                    self.keys.append(key)
-                    self.key_set.add(key)
-                if field in group and not group_bad:
+        for name, data in members:
+            key, dot, field = name.partition(".")
+            if not dot or "/" in name:
+                _report(self.error(f"unexpected member {name!r}"), self.on_error, "it")
+                continue
+            if key != group_key:
+                if group_key is not None and not group_bad:
+                    sample = self._finish(group_key, group)
+                    if sample is not None:
+                        yield sample
+                group_key, group, group_bad = key, {}, False
+                if key in self.key_set:
                     group_bad = True
-                    _report(self.error(f"sample {key}: member {field} twice"), self.on_error, "it")
-                group[field] = data
-        if group_key is not None and not group_bad:
-            # without an end record the last sample may be cut short: it is kept only when it
-            # checks out in full, and the truncation is reported below either way
-            sample = self._finish(group_key, group, quiet=trailer is None)
-            if sample is not None:
-                yield sample
-        self._check_trailer(trailer)
+                    _report(self.error(f"sample {key} occurs twice"), self.on_error, "it")
+                self.keys.append(key)
+                self.key_set.add(key)
+            if field in group and not group_bad:
+                group_bad = True
+                _report(self.error(f"sample {key}: member {field} twice"), self.on_error, "it")
+            group[field] = data
+        if self.aborted or group_key is None or group_bad:
+            return
+        # without an end record the last sample may be cut short: it is kept only when it
+        # checks out in full, and the truncation is reported below either way
+        sample = self._finish(group_key, group, quiet=self.trailer is None)
+        if sample is not None:
+            yield sample
 
     def _header_ok(self, name: str, data: bytes) -> bool:
         header = _parse_json(data) if name == HEADER_MEMBER else None

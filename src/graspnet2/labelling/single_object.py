@@ -154,10 +154,7 @@ def supplementary_steps(
     Returns:
         owner (S,) the major of each candidate and local (S,) its step index, grouped by owner.
     """
-    if max_per_major is None:
-        kept = steps
-    else:
-        kept = np.minimum(steps, max_per_major)
+    kept = steps if max_per_major is None else np.minimum(steps, max_per_major)
     owner = np.repeat(np.arange(len(steps)), kept)
     j = np.arange(len(owner)) - np.repeat(np.cumsum(kept) - kept, kept)  # rank within owner
     n = steps[owner]

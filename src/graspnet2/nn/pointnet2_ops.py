@@ -214,7 +214,7 @@ def fps_numpy(points: np.ndarray, npoint: int) -> np.ndarray:
         return np.arange(num_points, dtype=np.int64)
     if fpsample is None:
         return _fps_exact_numpy(points, npoint)
-    if num_points >= FPS_BUCKET_MIN_POINTS and 2**FPS_BUCKET_HEIGHT <= num_points:
+    if num_points >= FPS_BUCKET_MIN_POINTS and num_points >= 2**FPS_BUCKET_HEIGHT:
         idx = fpsample.bucket_fps_kdline_sampling(points, npoint, h=FPS_BUCKET_HEIGHT, start_idx=0)
     else:
         idx = fpsample.fps_sampling(points, npoint, start_idx=0)

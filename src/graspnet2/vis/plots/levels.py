@@ -77,7 +77,7 @@ def _notes(group: Sequence[Any], levels: Sequence[float]) -> str:
             lines.append(f"per-view R@{others} = R@{first}")
             kmax = max((max(r.top_k.get("k") or [0]) for r in group), default=0)
             lowest = min(levels)
-            if 0 < kmax and (kmax - 1) / kmax < lowest:
+            if kmax > 0 and (kmax - 1) / kmax < lowest:
                 lines.append(
                     f"  (<= {kmax} grasps per view: a view's precision >= "
                     f"{round(100 * lowest)} %\n  means all its kept grasps are positive)"
