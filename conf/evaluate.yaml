@@ -38,7 +38,7 @@ rahp:
     overrides: [objects.start=500, objects.limit=6, labelling.num_points=300, num_scenes=3, "scene.split_fractions=[0.0,0.0,1.0]", num_workers=1, rrd_objects=0, rrd_samples=0]
   # at most this many views per dataset (null: all), taken in shard order
   max_views: null
-  # graspnet2.eval.rahp_matching.RahpConfig
+  # graspnet2.eval.rahp.matching.RahpConfig
   config: {}
   # overrides of the analytic check (graspnet2.eval.grasp_check.GraspCheckConfig sections
   # collision / contacts / quality, else the labelling's settings), e.g. the simulator's pad

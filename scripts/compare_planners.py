@@ -9,7 +9,7 @@ planners and num_samples) and the records of agreement studies (scripts/agreemen
 every planner's top-k grasps on the same views, judged by the analytic check and by simulated
 execution). Writes fig6.png (recall at 99 / 95 / 90 % precision and AP per planner, one panel
 per judge, pooled over the views and averaged over them, and recall at 99 % against the
-grasps kept per view: graspnet2.eval.rahp_views), fig6_sampling.png (RAHP and time per view
+grasps kept per view: graspnet2.eval.rahp.views), fig6_sampling.png (RAHP and time per view
 against the number of sampled candidates, when the runs sweep it) and table.md.
 """
 
@@ -19,7 +19,7 @@ import argparse
 from pathlib import Path
 
 from graspnet2.eval.comparison import comparison_table, find_runs
-from graspnet2.eval.rahp_levels import LEVELS, levels_table, rows_from_agreement, rows_from_reports
+from graspnet2.eval.rahp import LEVELS, levels_table, rows_from_agreement, rows_from_reports
 from graspnet2.vis.plots import plot_levels, plot_sampling_curves
 
 

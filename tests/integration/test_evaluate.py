@@ -97,8 +97,7 @@ def test_rahp_and_clutter_reports_and_resume(dataset: Path, meshes: Path, tmp_pa
     report = json.loads((out / "report.json").read_text())
     assert report["rahp"]["quickstart"]["metrics"]["num_views"] == 4
     # the view-averaged readings beside the pooled one, from the same per-view records
-    from graspnet2.eval.rahp_records import ViewRecord
-    from graspnet2.eval.rahp_views import ViewPredictions, per_view_recall
+    from graspnet2.eval.rahp import ViewPredictions, ViewRecord, per_view_recall
 
     lines = (out / "rahp" / "quickstart.jsonl").read_text().splitlines()[1:]
     views = [ViewRecord.from_json(json.loads(line)) for line in lines]

@@ -19,7 +19,7 @@ from graspnet2.eval.agreement import (
     summarise,
 )
 from graspnet2.eval.grasp_check import GraspCheckConfig
-from graspnet2.eval.rahp_levels import LEVELS, levels_table, rows_from_agreement
+from graspnet2.eval.rahp import LEVELS, levels_table, rows_from_agreement
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects import ObjectMesh
@@ -183,8 +183,7 @@ def test_rahp_judged_by_simulated_execution(tmp_path) -> None:
 
     from graspnet2.eval.check_scenes import SceneBuilder
     from graspnet2.eval.grasp_check import Outcome
-    from graspnet2.eval.rahp import evaluate_rahp
-    from graspnet2.eval.rahp_matching import RahpConfig
+    from graspnet2.eval.rahp import RahpConfig, evaluate_rahp
     from graspnet2.eval.sim_check import SimulatedCheck
     from graspnet2.pipelines.config import ConfigError
     from graspnet2.pipelines.rahp_data import rahp_judge

@@ -13,10 +13,15 @@ from graspnet2.eval.check_scenes import SceneBuilder
 from graspnet2.eval.errors import EvaluationError
 from graspnet2.eval.grasp_check import GraspCheck, Outcome
 from graspnet2.eval.grasp_planner import PlannerInput
-from graspnet2.eval.pr_curve import pr_curve
-from graspnet2.eval.rahp import evaluate_rahp, planner_input
-from graspnet2.eval.rahp_matching import LabelGrasps, RahpConfig, match_labels
-from graspnet2.eval.rahp_records import RahpResult
+from graspnet2.eval.rahp import (
+    LabelGrasps,
+    RahpConfig,
+    RahpResult,
+    evaluate_rahp,
+    match_labels,
+    planner_input,
+    pr_curve,
+)
 from graspnet2.geometry import GripperSpec
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.labelling import LabellingConfig, plan_object

@@ -1,4 +1,4 @@
-"""RAHP averaged over views (eval.rahp_views) beside the pooled sweep: hand-built views with
+"""RAHP averaged over views (eval.rahp.views) beside the pooled sweep: hand-built views with
 known answers, the agreement study's and evaluate.py's reports of them, and their figure."""
 
 from __future__ import annotations
@@ -11,10 +11,16 @@ import pytest
 from graspnet2.eval.agreement import judge_curves
 from graspnet2.eval.errors import EvaluationError
 from graspnet2.eval.grasp_check import Outcome
-from graspnet2.eval.rahp_levels import LEVELS, levels_table, rows_from_agreement, rows_from_reports
-from graspnet2.eval.rahp_matching import RahpConfig
-from graspnet2.eval.rahp_records import RahpResult, ViewRecord
-from graspnet2.eval.rahp_views import (
+from graspnet2.eval.rahp import (
+    LEVELS,
+    RahpConfig,
+    RahpResult,
+    ViewRecord,
+    levels_table,
+    rows_from_agreement,
+    rows_from_reports,
+)
+from graspnet2.eval.rahp.views import (
     ViewPredictions,
     global_threshold_recall,
     per_view_average_precision,

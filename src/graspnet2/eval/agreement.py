@@ -33,10 +33,16 @@ from graspnet2.eval.grasp_check import (
     Outcome,
 )
 from graspnet2.eval.grasp_planner import GraspPlanner, call_planner
-from graspnet2.eval.pr_curve import pr_curve
-from graspnet2.eval.rahp import planner_input
-from graspnet2.eval.rahp_matching import LabelGrasps, RahpConfig, match_labels
-from graspnet2.eval.rahp_views import ViewPredictions, top_k_curve, view_metrics
+from graspnet2.eval.rahp import (
+    LabelGrasps,
+    RahpConfig,
+    ViewPredictions,
+    match_labels,
+    planner_input,
+    pr_curve,
+    top_k_curve,
+    view_metrics,
+)
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects import ObjectMesh
@@ -332,7 +338,7 @@ def judge_curves(views: list[dict[str, Any]], targets=(0.99, 0.95, 0.9)) -> dict
     the judge's verdict: a check variant, or "sim" for the simulated lift); recall = the
     views' visible labels found by a positive grasp of the same object within RAHP's
     tolerances. Beside the pooled sweep, the view-averaged readings of
-    :mod:`graspnet2.eval.rahp_views` (``view_recall_at_pNN`` etc.) and ``top_k``: recall at
+    :mod:`graspnet2.eval.rahp.views` (``view_recall_at_pNN`` etc.) and ``top_k``: recall at
     the first target against the grasps kept per view (1 .. the most recorded). Returns
     planner -> judge -> {recall_at_pNN, average_precision, ...}.
     """

@@ -43,8 +43,7 @@ from graspnet2.workers import worker_count
 
 if TYPE_CHECKING:
     from graspnet2.eval.check_scenes import LabellingSetup
-    from graspnet2.eval.rahp_matching import RahpConfig
-    from graspnet2.eval.rahp_records import RahpResult
+    from graspnet2.eval.rahp import RahpConfig, RahpResult
 
 log = logging.getLogger(__name__)
 
@@ -140,7 +139,7 @@ def run_rahp(cfg: DictConfig, planner: Any, out: Path) -> tuple[dict[str, Any], 
 
 def _rahp_settings(rcfg: DictConfig) -> tuple[RahpConfig, int | None]:
     """The matching config and view limit of ``rahp`` (validated, with its split)."""
-    from graspnet2.eval.rahp_matching import RahpConfig
+    from graspnet2.eval.rahp import RahpConfig
 
     config = to_dataclass(RahpConfig, rcfg.get("config"), "rahp.config")
     if rcfg.split not in SPLITS:
@@ -224,7 +223,7 @@ def _with_pooled_result(
     results: dict[str, RahpResult], config: RahpConfig
 ) -> dict[str, RahpResult]:
     """``results`` with the records of every dataset pooled first as ``all`` (if several)."""
-    from graspnet2.eval.rahp_records import RahpResult
+    from graspnet2.eval.rahp import RahpResult
 
     if len(results) > 1:
         first = next(iter(results.values()))
@@ -244,7 +243,7 @@ def _rahp_report(results: dict[str, RahpResult], judge: str) -> dict[str, Any]:
         for target in EXTRA_PRECISION_TARGETS:
             recall, _, _ = res.curve.recall_at_precision(target)
             report[name]["metrics"][f"recall_at_p{round(100 * target)}"] = _finite(recall)
-        # and averaged over views (eval.rahp_views: a per-view oracle threshold; one threshold)
+        # and averaged over views (eval.rahp.views: a per-view oracle threshold; one threshold)
         views = res.view_metrics(EXTRA_PRECISION_TARGETS)
         report[name]["metrics"].update({k: _finite(v) for k, v in views.items()})
     if "all" in report:  # scene ids restart in every dataset: count them per dataset

@@ -18,7 +18,7 @@ def plot_pr_curves(
 ) -> Path:
     """Precision against recall of each planner, its RAHP point marked; a PNG at ``path``.
 
-    ``results``: label -> ``eval.rahp_records.RahpResult`` (its curve, RAHP, threshold, AP).
+    ``results``: label -> ``eval.rahp.records.RahpResult`` (its curve, RAHP, threshold, AP).
     """
     fig = new_figure(figsize=(6.0, 4.5), dpi=120)
     ax = fig.add_subplot(1, 1, 1)

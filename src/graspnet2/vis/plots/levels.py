@@ -1,6 +1,6 @@
 """Recall at high precision per planner and judge (the Fig. 6 (a) analogue): the pooled sweep's
 recall at 99 / 95 / 90 % precision and AP, beside the readings averaged over views
-(``eval.rahp_views``), and recall at 99 % against the grasps kept per view."""
+(``eval.rahp.views``), and recall at 99 % against the grasps kept per view."""
 
 from __future__ import annotations
 
@@ -105,11 +105,11 @@ def plot_levels(
     (per-view threshold solid, pooled dashed), one line per planner.
 
     Args:
-        rows: ``eval.rahp_levels.LevelRow`` records (planner, judge, recall per level, AP,
+        rows: ``eval.rahp.levels.LevelRow`` records (planner, judge, recall per level, AP,
             grasps, positive, best_precision_found, view_recall, view_recall_se, mean_recall,
             views_reaching, labelled_views, top_k).
         path: the PNG to write.
-        levels: the precision levels of ``rows[*].recall`` (``eval.rahp_levels.LEVELS``).
+        levels: the precision levels of ``rows[*].recall`` (``eval.rahp.levels.LEVELS``).
         judges: the panels, in order (default: "labels" first, then the others by name).
     """
     judges = judges or sorted({r.judge for r in rows}, key=lambda j: (j != "labels", j))

@@ -11,11 +11,11 @@ import numpy as np
 
 from graspnet2.eval.errors import EvaluationError
 from graspnet2.eval.grasp_check import Outcome
-from graspnet2.eval.pr_curve import PrCurve, pr_curve
-from graspnet2.eval.rahp_matching import (
+from graspnet2.eval.rahp.matching import (
     RahpConfig,
 )
-from graspnet2.eval.rahp_views import ViewPredictions, top_k_curve, view_metrics
+from graspnet2.eval.rahp.pr_curve import PrCurve, pr_curve
+from graspnet2.eval.rahp.views import ViewPredictions, top_k_curve, view_metrics
 
 #: grasps kept per view for the top-k curve of :meth:`RahpResult.to_json`
 TOP_K = (1, 2, 3, 5, 10, 20, 50)
@@ -171,11 +171,11 @@ class RahpResult:
 
     @property
     def views(self) -> list[ViewPredictions]:
-        """Each view's confidences, verdicts and label matches (:mod:`.rahp_views`)."""
+        """Each view's confidences, verdicts and label matches (:mod:`.views`)."""
         return [ViewPredictions(r.confidence, r.positive, r.label_confidence) for r in self.records]
 
     def view_metrics(self, targets: tuple[float, ...] | None = None) -> dict[str, float]:
-        """The view-averaged readings (:func:`graspnet2.eval.rahp_views.view_metrics`) at
+        """The view-averaged readings (:func:`graspnet2.eval.rahp.views.view_metrics`) at
         ``targets`` (default: the config's target precision); None is NaN."""
         targets = targets or (self.config.target_precision,)
         return {

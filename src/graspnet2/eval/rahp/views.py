@@ -1,6 +1,6 @@
 """Recall at high precision averaged over views, next to the pooled sweep of :mod:`.pr_curve`.
 
-The pooled RAHP (:class:`graspnet2.eval.rahp_records.RahpResult`) sweeps one confidence
+The pooled RAHP (:class:`graspnet2.eval.rahp.records.RahpResult`) sweeps one confidence
 threshold over the predictions of all views: one failure among the most confident grasps of
 any view keeps the pooled precision below 99 % at every threshold that finds a label. The
 paper's Fig. 6 (a) plots the *average* RAHP; these readings average over views instead:
@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from graspnet2.eval.errors import EvaluationError
-from graspnet2.eval.pr_curve import pr_curve
+from graspnet2.eval.rahp.pr_curve import pr_curve
 
 
 @dataclass(frozen=True, eq=False)

@@ -37,7 +37,7 @@ class LevelRow:
         best_precision_found: the best precision at a threshold where some label is found
             (None: no label is ever found).
         view_recall: level -> recall averaged over the views with labels, each at its own
-            threshold (an oracle choice, :mod:`graspnet2.eval.rahp_views`).
+            threshold (an oracle choice, :mod:`graspnet2.eval.rahp.views`).
         view_recall_se: level -> the standard error of ``view_recall`` over the views.
         views_reaching: level -> views with a label found at that precision, own threshold.
         mean_recall: level -> recall averaged over views at one threshold (pooled precision).
