@@ -19,8 +19,8 @@ seed: 0
 ckpt_path: null
 # run the test split after fitting (when test shards exist)
 test: true
-# the metric a sweep optimises (returned by run(cfg))
-optimized_metric: val/loss
+# the metric a sweep optimises, returned by run(cfg) (maximise: the checkpoints' grasp metric)
+optimized_metric: val/top5_precision
 
 # Compute the network's neighbourhood indices (FPS, ball query, 3-NN: they depend only on the
 # points) in the DataLoader workers and pass them with each batch; the network's output is the

@@ -1,15 +1,18 @@
 # Order matters: Lightning runs checkpoint callbacks last, in this order, so last.ckpt (written
 # second) holds the top-k bookkeeping of the epoch it ends.
 model_checkpoint:
-  # the best `save_top_k` checkpoints by val/loss (trainer.test uses the best one)
+  # the best `save_top_k` checkpoints by a grasp metric, not the loss (trainer.test uses the
+  # best one): the precision of each validation cloud's 5 most confident labelled points
+  # (graspnet2.lit.metrics.top_k_precision). A lower loss is not a better grasper: the loss
+  # weighs every labelled point, a planner executes a view's few best.
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
   dirpath: ${run_dir}/checkpoints
   filename: "epoch{epoch:03d}-step{step:06d}"
-  monitor: val/loss
-  mode: min
+  monitor: val/top5_precision
+  mode: max
   save_top_k: 2
   # last.ckpt comes from last_checkpoint below: ModelCheckpoint's save_last writes only when a
-  # top-k checkpoint is saved, so epochs whose val/loss is not in the top k would be lost
+  # top-k checkpoint is saved, so epochs not in the top k would be lost
   save_last: false
   auto_insert_metric_name: false
 last_checkpoint:
@@ -34,3 +37,7 @@ rerun_predictions:
 lr_monitor:
   _target_: lightning.pytorch.callbacks.LearningRateMonitor
   logging_interval: epoch
+throughput:
+  # train/samples_per_sec, train/samples (seen in this fit) and train/time in the csv log: the
+  # samples/s and samples seen of docs/model_card.md
+  _target_: graspnet2.lit.callbacks.SampleThroughput

@@ -14,6 +14,10 @@ data:
     kind: gqcnn
 callbacks:
   rerun_predictions: null
+  # the candidate module's grasp metric (the network's top-5 precision needs per-point labels)
+  model_checkpoint:
+    monitor: val/ap
+    mode: max
 trainer:
   max_epochs: 8
   log_every_n_steps: 20

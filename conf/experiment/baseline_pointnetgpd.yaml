@@ -13,6 +13,10 @@ data:
     kind: pointnetgpd
 callbacks:
   rerun_predictions: null   # draws GraspNet outputs; not a candidate classifier's
+  # the candidate module's grasp metric (the network's top-5 precision needs per-point labels)
+  model_checkpoint:
+    monitor: val/ap
+    mode: max
 trainer:
   max_epochs: 8
   log_every_n_steps: 20

@@ -116,8 +116,8 @@ callbacks:
     _target_: lightning.pytorch.callbacks.ModelCheckpoint
     dirpath: outputs/release_gpu/run/checkpoints
     filename: epoch{epoch:03d}-step{step:06d}
-    monitor: val/loss
-    mode: min
+    monitor: val/top5_precision
+    mode: max
     save_top_k: 2
     save_last: false
     auto_insert_metric_name: false
@@ -141,6 +141,8 @@ callbacks:
   lr_monitor:
     _target_: lightning.pytorch.callbacks.LearningRateMonitor
     logging_interval: epoch
+  throughput:
+    _target_: graspnet2.lit.callbacks.SampleThroughput
 logger:
   csv:
     _target_: lightning.pytorch.loggers.CSVLogger
@@ -160,7 +162,7 @@ run_name: release_gpu
 seed: 0
 ckpt_path: null
 test: true
-optimized_metric: val/loss
+optimized_metric: val/top5_precision
 precompute_neighbourhoods: true
 runtime:
   torch_threads: null

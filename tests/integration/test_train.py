@@ -83,6 +83,15 @@ def test_fit_checkpoint_config_and_resume(dataset: Path, tmp_path: Path) -> None
     assert (run_dir / "checkpoints" / "last.ckpt").is_file()
     assert list((run_dir / "rerun").glob("val_epoch*.rrd"))
     assert "val/loss" in metrics and "test/loss" in metrics
+    # the grasp metric that chooses checkpoints, and the throughput of the model card
+    assert 0.0 <= metrics["val/top5_precision"] <= 1.0
+    assert 0.0 <= metrics["test/top5_precision"] <= 1.0
+    best = [p for p in (run_dir / "checkpoints").glob("epoch*.ckpt")]
+    assert best and all(
+        "top5_precision" in str(torch.load(p, weights_only=False)["callbacks"]) for p in best
+    )
+    header = next((run_dir / "csv").rglob("metrics.csv")).read_text().splitlines()[0]
+    assert "train/samples" in header.split(",")
     checkpoint = torch.load(run_dir / "checkpoints" / "last.ckpt", weights_only=False)
     first = checkpoint["global_step"]
     assert checkpoint["hyper_parameters"]["net_config"]["backbone"]["sa"]  # rebuildable net
@@ -150,7 +159,7 @@ def test_resume_last_continues_the_run_in_its_folder_exactly(dataset: Path, tmp_
     assert resumed["epoch"] == reference["epoch"] == 3
     assert resumed["global_step"] == reference["global_step"] == 2 * first_step
     # the top-k history carried over: the best checkpoints of both parts are known to it
-    state = next(v for k, v in resumed["callbacks"].items() if "val/loss" in k)
+    state = next(v for k, v in resumed["callbacks"].items() if "val/top5_precision" in k)
     assert len(state["best_k_models"]) == 2
     assert all(Path(p).parent == last.parent for p in state["best_k_models"])
     # and training was the same as without the interruption (dropout included)

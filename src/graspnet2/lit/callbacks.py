@@ -1,4 +1,5 @@
-"""Lightning callbacks that make a resumed training the same as an uninterrupted one."""
+"""Lightning callbacks: random states that make a resumed training the same as an uninterrupted
+one, and the batch size the throughput monitor counts."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from typing import Any
 import lightning as L
 import numpy as np
 import torch
+from lightning.pytorch.callbacks import ThroughputMonitor
 
 
 class RngStateCheckpoint(L.Callback):
@@ -65,3 +67,29 @@ class RngStateCheckpoint(L.Callback):
 def _python_state() -> tuple[int, list[int], float | None]:
     version, internal, gauss = random.getstate()
     return version, list(internal), gauss
+
+
+def batch_size_of(batch: Any) -> int:
+    """Samples in a training batch: ``SceneBatch.batch_size``, the length of a candidate batch's
+    ``label`` (the baselines' dict batches), or a tensor's first dimension.
+
+    The count :class:`SampleThroughput` logs.
+    """
+    size = getattr(batch, "batch_size", None)
+    if size is None and isinstance(batch, dict):
+        size = len(batch["label"])
+    if size is None:
+        size = len(batch)
+    return int(size)
+
+
+class SampleThroughput(ThroughputMonitor):
+    """Lightning's ``ThroughputMonitor`` counting this project's batches (:func:`batch_size_of`).
+
+    Logs ``train/samples_per_sec``, ``train/samples`` (seen in this fit) and ``train/time``:
+    the samples/s and samples seen of docs/model_card.md. A class rather than a config
+    ``batch_size_fn``, so the resolved configs of ``scripts/train_resolved.py`` need no Hydra.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(batch_size_fn=batch_size_of, **kwargs)

@@ -5,8 +5,10 @@ Each metric counts only the points whose corresponding mask is 1 (masks columns 
 module's threshold, and precision / recall at the fixed :data:`REPORT_THRESHOLDS` so that one run
 shows the precision-recall trade-off), the expected calibration error of ``P_category`` on
 ``m_category``, the normal angle on ``m_normal``, the rotation angle on ``m_rotation`` and the
-score error on ``m_score``. The metrics are torchmetrics objects, so Lightning accumulates
-them over an epoch and synchronises them across processes.
+score error on ``m_score``, and the precision of each cloud's 5 most confident labelled
+points (:func:`top_k_precision`, the checkpoint-choosing grasp metric). The metrics are
+torchmetrics objects, so Lightning accumulates them over an epoch and synchronises them across
+processes.
 """
 
 from __future__ import annotations
@@ -43,6 +45,10 @@ _DEG = 180.0 / math.pi
 REPORT_THRESHOLDS = (0.3, 0.5, 0.7, 0.9)
 # equal-width bins of the expected calibration error (torchmetrics' default is 15)
 ECE_BINS = 15
+# top-k precision: the grasps a planner would execute are a view's few most confident ones
+TOP_K = 5
+# a predicted approach this far from the label's is not the labelled grasp (RAHP's tolerance)
+TOP_K_MAX_NORMAL_DEG = 30.0
 
 
 def _threshold_suffix(threshold: float) -> str:
@@ -82,6 +88,46 @@ def rotation_validity(
     return valid, rotation_bins != 0
 
 
+def top_k_precision(
+    prob: Tensor,
+    output: Any,
+    labels: Tensor,
+    masks: Tensor,
+    rotation_bins: Tensor | None = None,
+    num_rotation_bins: int | None = None,
+    k: int = TOP_K,
+) -> tuple[Tensor, Tensor]:
+    """Per cloud, the share of its ``k`` most confident labelled points that are right grasps.
+
+    A grasp metric for choosing checkpoints, not a loss: among the points with ``m_category``
+    (those the labels judged), the ``k`` with the highest P_category are right when labelled
+    positive, with the predicted approach within 30 degrees of the label's and the predicted
+    opening vector in a valid rotation bin (batches with bin targets) or, without bins, within
+    30 degrees of the label's (r ~ -r).
+
+    Returns:
+        precision (B,) in [0, 1], and counted (B,) bool: clouds with any labelled point.
+    """
+    supervised = masks[..., MASK_CATEGORY] > 0.5
+    ranked = torch.where(supervised, prob, torch.full_like(prob, -1.0))
+    kk = min(k, prob.shape[-1])
+    _, top = ranked.topk(kk, dim=-1)  # (B, k)
+    right = labels[..., LABEL_CATEGORY] > 0.5
+    right &= normal_angle_deg(output.normal.float(), labels[..., LABEL_NORMAL]) <= (
+        TOP_K_MAX_NORMAL_DEG
+    )
+    rotation = output.rotation_projected.float()
+    if rotation_bins is not None and num_rotation_bins:
+        valid, _ = rotation_validity(rotation, labels, rotation_bins, num_rotation_bins)
+        right &= valid > 0.5
+    else:
+        right &= rotation_angle_deg(rotation, labels[..., LABEL_ROTATION]) <= TOP_K_MAX_NORMAL_DEG
+    chosen = supervised.gather(-1, top)
+    hits = (right.gather(-1, top) & chosen).sum(-1).to(prob.dtype)
+    picked = chosen.sum(-1)
+    return hits / picked.clamp(min=1).to(prob.dtype), picked > 0
+
+
 def rotation_angle_deg(rotation: Tensor, label_rotation: Tensor) -> Tensor:
     """Angle between predicted and label opening vectors modulo r ~ -r, degrees in [0, 90].
 
@@ -119,6 +165,7 @@ class GraspMetrics(nn.Module):
         "rotation_valid",
         "score_mae",
         "category_ece",
+        "top5_precision",
         *(
             f"category_{kind}_{_threshold_suffix(t)}"
             for t in REPORT_THRESHOLDS
@@ -140,6 +187,9 @@ class GraspMetrics(nn.Module):
                 # rotation-bin targets only: NaN otherwise)
                 "rotation_valid": MeanMetric(),
                 "score_mae": MeanMetric(),
+                # of each cloud's 5 most confident labelled points, the share that are right
+                # grasps (top_k_precision): the checkpoint-choosing metric (conf/callbacks)
+                "top5_precision": MeanMetric(),
                 # |mean P - share of positives| per bin, weighted by the bin's share of points
                 "category_ece": BinaryCalibrationError(
                     n_bins=ECE_BINS, norm="l1", ignore_index=_IGNORE
@@ -198,6 +248,10 @@ class GraspMetrics(nn.Module):
         self._metric("score_mae").update(
             (output.score.float() - labels[..., LABEL_SCORE]).abs(), masks[..., MASK_SCORE]
         )
+        precision, counted = top_k_precision(
+            prob, output, labels, masks, rotation_bins, num_rotation_bins, k=TOP_K
+        )
+        self._metric("top5_precision").update(precision, counted.to(precision.dtype))
 
     def compute(self) -> dict[str, Tensor]:
         """The metrics over everything added since the last reset (NaN where no point counted

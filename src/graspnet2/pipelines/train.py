@@ -234,7 +234,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
     trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
     metrics: dict[str, Any] = {k: float(v) for k, v in trainer.callback_metrics.items()}
     if cfg.test and list_shards(Path(cfg.data.config.root), "test"):
-        # the best by val/loss (the first ModelCheckpoint; last.ckpt is the second)
+        # the best by the grasp metric (the first ModelCheckpoint; last.ckpt is the second)
         first = trainer.checkpoint_callback
         best = first.best_model_path if isinstance(first, ModelCheckpoint) else ""
         tested = trainer.test(module, datamodule=datamodule, ckpt_path=best or None)
