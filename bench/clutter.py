@@ -24,8 +24,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from graspnet2.eval.clutter import load_object_pool, round_path, run_clutter  # noqa: E402
-from graspnet2.eval.clutter_protocol import PROTOCOLS, RoundRecord  # noqa: E402
+from graspnet2.eval.clutter import PROTOCOLS, RoundRecord, load_object_pool, round_path, run_clutter  # noqa: E402  # noqa: E402
 from graspnet2.objects import make_object_set  # noqa: E402
 from graspnet2.pipelines.grasp_planners import planner_factory  # noqa: E402
 

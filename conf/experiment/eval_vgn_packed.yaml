@@ -1,5 +1,5 @@
 # @package _global_
-# Clutter removal with the vgn_packed protocol (graspnet2.eval.clutter_protocol.PROTOCOLS["vgn_packed"]) plus RAHP:
+# Clutter removal with the vgn_packed protocol (graspnet2.eval.clutter.PROTOCOLS["vgn_packed"]) plus RAHP:
 #   python evaluate.py +experiment=eval_vgn_packed [grasp_planner=...]
 run_name: eval_vgn_packed
 clutter:

@@ -1,5 +1,5 @@
 # @package _global_
-# Clutter removal with the vgn_pile protocol (graspnet2.eval.clutter_protocol.PROTOCOLS["vgn_pile"]) plus RAHP:
+# Clutter removal with the vgn_pile protocol (graspnet2.eval.clutter.PROTOCOLS["vgn_pile"]) plus RAHP:
 #   python evaluate.py +experiment=eval_vgn_pile [grasp_planner=...]
 run_name: eval_vgn_pile
 clutter:

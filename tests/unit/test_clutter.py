@@ -12,19 +12,23 @@ import trimesh
 
 from graspnet2.baselines.highest_point import HighestPointPlanner
 from graspnet2.eval import EvaluationError, PlannerInput
-from graspnet2.eval.clutter import round_path, run_clutter, run_round
-from graspnet2.eval.clutter_protocol import (
+from graspnet2.eval.clutter import (
+    PROTOCOLS,
+    AttemptRecord,
+    ClutterProtocol,
+    RoundRecord,
+    round_path,
+    run_clutter,
+    run_round,
+    summarize,
+)
+from graspnet2.eval.clutter.protocol import (
     END_CLEARED,
     END_CONSECUTIVE_FAILURES,
     END_MAX_ATTEMPTS,
     END_NO_GRASPS,
     NO_GRASPS,
-    PROTOCOLS,
-    AttemptRecord,
-    ClutterProtocol,
-    RoundRecord,
 )
-from graspnet2.eval.clutter_summary import summarize
 from graspnet2.geometry import GripperSpec
 from graspnet2.geometry.camera import CameraIntrinsics
 from graspnet2.geometry.grasp_set import GraspSet

@@ -7,8 +7,7 @@ import pytest
 import trimesh
 
 from graspnet2.eval import EvaluationError, PlannerInput, SceneState, needs_scene_state
-from graspnet2.eval.clutter import draw_objects, run_round, scene_state
-from graspnet2.eval.clutter_protocol import ClutterProtocol
+from graspnet2.eval.clutter import ClutterProtocol, draw_objects, run_round, scene_state
 from graspnet2.eval.oracle import LabelOraclePlanner, mesh_fingerprint
 from graspnet2.geometry import GripperSpec
 from graspnet2.geometry.camera import CameraIntrinsics

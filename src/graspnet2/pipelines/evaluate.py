@@ -275,8 +275,7 @@ def run_clutter_sets(
     cfg: DictConfig, gripper: GripperSpec, out: Path
 ) -> tuple[dict[str, Any], dict[str, float]]:
     """The clutter protocol on each object set of ``clutter.sets``; writes clutter.json/png."""
-    from graspnet2.eval.clutter import run_clutter
-    from graspnet2.eval.clutter_protocol import get_protocol
+    from graspnet2.eval.clutter import get_protocol, run_clutter
     from graspnet2.sim.clutter_world import ClutterWorldConfig
 
     ccfg = cfg.clutter

@@ -96,7 +96,7 @@ def plot_sampling_curves(runs: Sequence[Any], path: str | Path) -> Path:
 
 def plot_clutter(summaries: Mapping[str, Any], protocol: str, path: str | Path) -> Path:
     """Bars of success and completion rate per object set, with the spread over seeds.
-    ``summaries``: set name -> the plain ``eval.clutter_summary`` summary (rates, their
+    ``summaries``: set name -> the plain ``eval.clutter.summary`` summary (rates, their
     spread over seeds ``*_std``, rounds)."""
     fig = new_figure(figsize=(5.5, 3.8), dpi=120)
     ax = fig.add_subplot(1, 1, 1)

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from graspnet2.eval.clutter_protocol import (
+from graspnet2.eval.clutter.protocol import (
     RoundRecord,
 )
 from graspnet2.plain import to_plain

@@ -5,7 +5,7 @@ in the tote (``sim.clutter_world.ClutterWorld``); then, until the tote is empty 
 the round: one depth view -> :class:`PlannerInput` -> :func:`call_planner` -> the best grasp
 (``grasps[0]``) is executed -> the held object is removed.
 
-Protocols (:data:`PROTOCOLS`):
+Protocols (:data:`.protocol.PROTOCOLS`):
 
 * ``paper``: 6 objects, at most 10 attempts per round, 20 rounds. A planner that returns no
   grasp (or raises) spends one failed attempt.
@@ -44,7 +44,7 @@ import numpy as np
 from tqdm import tqdm
 
 from graspnet2.atomic import atomic_write_json
-from graspnet2.eval.clutter_protocol import (
+from graspnet2.eval.clutter.protocol import (
     END_CLEARED,
     END_CONSECUTIVE_FAILURES,
     END_MAX_ATTEMPTS,
@@ -56,7 +56,7 @@ from graspnet2.eval.clutter_protocol import (
     RoundRecord,
     get_protocol,
 )
-from graspnet2.eval.clutter_summary import ClutterSummary, summarize
+from graspnet2.eval.clutter.summary import ClutterSummary, summarize
 from graspnet2.eval.errors import EvaluationError
 from graspnet2.eval.grasp_planner import (
     GraspPlanner,
@@ -333,7 +333,7 @@ def run_clutter(
         objects: the object pool, or a zero-argument callable returning it (picklable for
             ``workers`` > 1, e.g. ``partial(load_object_pool, object_set)``), evaluated once
             per worker.
-        protocol: a :class:`ClutterProtocol` or a :data:`PROTOCOLS` name.
+        protocol: a :class:`ClutterProtocol` or a :data:`.protocol.PROTOCOLS` name.
         out_dir: where ``rounds/*.json`` and ``summary.json`` go; rounds already there are
             skipped.
         workers: processes (0: all cores; 1: in this process).
