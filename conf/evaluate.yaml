@@ -40,15 +40,15 @@ rahp:
   max_views: null
   # graspnet2.eval.rahp.matching.RahpConfig
   config: {}
-  # overrides of the analytic check (graspnet2.eval.grasp_check.GraspCheckConfig sections
+  # overrides of the analytic check (graspnet2.eval.judges.analytic.GraspCheckConfig sections
   # collision / contacts / quality, else the labelling's settings), e.g. the simulator's pad
   # friction and compliant pads: {quality: {mu: 0.5}, contacts: {pad_tolerance_m: 0.003}}
   # (docs/evaluation.md, agreement study); records of another check go to their own file
   check: {}
   # what judges each predicted grasp: analytic (the check above) or sim (the clutter
   # simulator executes it in the view's scene, settled without the tote walls, every grasp
-  # from the same state; positive = an object lifted: eval/sim_check.py). About 3 s per grasp,
-  # so sim judges only the sim.max_grasps most confident grasps of each view
+  # from the same state; positive = an object lifted: eval/judges/simulated.py). About 3 s per
+  # grasp, so sim judges only the sim.max_grasps most confident grasps of each view
   judge: analytic
   sim:
     max_grasps: 10

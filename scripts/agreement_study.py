@@ -38,7 +38,7 @@ from graspnet2.eval.agreement import (
     summarise,
     summary_markdown,
 )
-from graspnet2.eval.check_scenes import labelling_from_dataset
+from graspnet2.eval.judges.scenes import labelling_from_dataset
 from graspnet2.eval.label_candidates import LabelCandidateConfig, label_sources
 from graspnet2.pipelines import predictor_node  # noqa: F401 (registers the predictor group)
 from graspnet2.pipelines.grasp_planners import build_planner

@@ -1,6 +1,6 @@
 # Labelled grasp candidates of a sampling baseline (graspnet2.baselines.candidates.CandidateDataModule):
 # sampled on the observed clouds of a scene dataset with the baseline's sampler, plus the views'
-# label grasps, labelled by eval/grasp_check.py (positive = collision-free and Q_c > 0), cached
+# label grasps, labelled by eval/judges/analytic.py (positive = collision-free and Q_c > 0), cached
 # per split as an .npz named by a hash of these settings (re-runs skip the labelling).
 _target_: graspnet2.baselines.candidates.CandidateDataModule
 _convert_: all

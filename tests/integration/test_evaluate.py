@@ -157,17 +157,17 @@ def test_a_mistyped_split_or_view_count_is_named(dataset: Path, tmp_path: Path) 
 def test_rahp_judged_by_simulated_execution(dataset: Path, tmp_path: Path, monkeypatch) -> None:
     """rahp.judge=sim from the config: the top grasps of a view are executed, in their own
     records file, and the report names the judge."""
-    from graspnet2.eval import sim_check
+    from graspnet2.eval.judges import simulated
 
     executed: list[int] = []
-    real_check = sim_check.SimulatedScene.check
+    real_check = simulated.SimulatedScene.check
 
     def counting(self, grasps):
         result = real_check(self, grasps)
         executed.append(len(result.outcome))
         return result
 
-    monkeypatch.setattr(sim_check.SimulatedScene, "check", counting)
+    monkeypatch.setattr(simulated.SimulatedScene, "check", counting)
     out = tmp_path / "sim"
     base = [f"rahp.datasets=[{dataset}]", "rahp.max_views=1", "tasks=[rahp]"]
     run(_evaluate(out, *base, "rahp.judge=sim", "rahp.sim.max_grasps=2"))

@@ -18,7 +18,7 @@ from graspnet2.eval.agreement import (
     study_view,
     summarise,
 )
-from graspnet2.eval.grasp_check import GraspCheckConfig
+from graspnet2.eval.judges.analytic import GraspCheckConfig
 from graspnet2.eval.rahp import LEVELS, levels_table, rows_from_agreement
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
@@ -181,10 +181,10 @@ def test_rahp_judged_by_simulated_execution(tmp_path) -> None:
     not), the label is found by the lifted grasp, and at most rahp.sim.max_grasps are judged."""
     from omegaconf import OmegaConf
 
-    from graspnet2.eval.check_scenes import SceneBuilder
-    from graspnet2.eval.grasp_check import Outcome
+    from graspnet2.eval.judges.analytic import Outcome
+    from graspnet2.eval.judges.scenes import SceneBuilder
+    from graspnet2.eval.judges.simulated import SimulatedCheck
     from graspnet2.eval.rahp import RahpConfig, evaluate_rahp
-    from graspnet2.eval.sim_check import SimulatedCheck
     from graspnet2.pipelines.config import ConfigError
     from graspnet2.pipelines.rahp_data import rahp_judge
 
@@ -234,8 +234,8 @@ def test_rahp_judged_by_simulated_execution(tmp_path) -> None:
 
 
 def test_simulated_failures_keep_their_reason() -> None:
-    from graspnet2.eval.grasp_check import Outcome
-    from graspnet2.eval.sim_check import outcomes_as_check
+    from graspnet2.eval.judges.analytic import Outcome
+    from graspnet2.eval.judges.simulated import outcomes_as_check
     from graspnet2.sim.gripper import GraspOutcome
 
     check = outcomes_as_check(

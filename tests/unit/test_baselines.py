@@ -45,8 +45,8 @@ from graspnet2.baselines.planners import (
 from graspnet2.baselines.sampling import gripper_corners
 from graspnet2.baselines.training import CandidateLitModule
 from graspnet2.eval.errors import EvaluationError
-from graspnet2.eval.grasp_check import GraspCheck, Outcome
 from graspnet2.eval.grasp_planner import PlannerInput, call_planner
+from graspnet2.eval.judges.analytic import GraspCheck, Outcome
 from graspnet2.geometry.approach import CloudIndex, collides
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.grasp_set import GraspSet
@@ -331,7 +331,7 @@ def test_gqcnn_planner_refines_with_cem_and_returns_a_sorted_grasp_set(cloud) ->
 
 # ------------------------------------------------------------------------------- training
 class StandInChecker:
-    """grasp_check stand-in: positive when the fingertips end above 1 cm."""
+    """A stand-in for the analytic judge: positive when the fingertips end above 1 cm."""
 
     def check(self, grasps: GraspBatch) -> GraspCheck:
         ok = (grasps.points[:, 2] - grasps.depth) > 0.01

@@ -10,15 +10,15 @@ import pytest
 import trimesh
 
 from graspnet2.data.schema import SceneSample
-from graspnet2.eval.check_scenes import LabellingSetup, SceneBuilder, labelling_from_dataset
 from graspnet2.eval.errors import EvaluationError
-from graspnet2.eval.grasp_check import (
+from graspnet2.eval.judges.analytic import (
     CheckScene,
     GraspCheckConfig,
     GraspChecker,
     Outcome,
     check_grasps,
 )
+from graspnet2.eval.judges.scenes import LabellingSetup, SceneBuilder, labelling_from_dataset
 from graspnet2.geometry import GraspBatch, GripperSpec
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.labelling import LabellingConfig, plan_object
@@ -332,6 +332,6 @@ def test_config_validation() -> None:
 
 @probe_group
 def test_eval_never_imports_pybullet() -> None:
-    modules = ["graspnet2.eval.grasp_check", "graspnet2.eval.rahp"]
+    modules = ["graspnet2.eval.judges.analytic", "graspnet2.eval.rahp"]
     loaded = packages_loaded_by(modules, {"pybullet", "pybullet_data", "pybullet_utils"})
     assert not [m for m in loaded if m.startswith("pybullet")]

@@ -8,7 +8,7 @@ import pytest
 import trimesh
 
 from graspnet2.eval.agreement import study_view
-from graspnet2.eval.grasp_check import GraspCheckConfig
+from graspnet2.eval.judges.analytic import GraspCheckConfig
 from graspnet2.eval.label_candidates import (
     CANDIDATES,
     POSITIVES,

@@ -9,7 +9,7 @@ from pathlib import Path
 from hydra import compose, initialize_config_dir
 
 from graspnet2.eval.agreement import CHECK_VARIANTS
-from graspnet2.eval.grasp_check import GraspCheckConfig
+from graspnet2.eval.judges.analytic import GraspCheckConfig
 from graspnet2.labelling.single_object import LabellingConfig
 from graspnet2.pipelines.config import to_dataclass
 from graspnet2.pipelines.paths import CONFIG_DIR

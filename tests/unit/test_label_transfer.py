@@ -94,7 +94,7 @@ def test_points_of_another_object_take_nothing(scene):
 
 
 def test_every_transferred_positive_passes_the_analytic_check(scene):
-    from graspnet2.eval.grasp_check import CheckScene, GraspCheckConfig, GraspChecker
+    from graspnet2.eval.judges.analytic import CheckScene, GraspCheckConfig, GraspChecker
     from graspnet2.geometry.grasp import GraspBatch
 
     gripper, objects, _, _, points, _, T = scene
@@ -102,7 +102,7 @@ def test_every_transferred_positive_passes_the_analytic_check(scene):
     assert out.checked == out.candidates > 50
     assert 0 < len(out.index) <= out.checked
     unchecked = _run(scene, LabelTransferConfig(check=False))
-    # the project's evaluation check (eval.grasp_check), independent of the transfer code
+    # the project's evaluation check (eval.judges.analytic), independent of the transfer code
     db = objects[0].db
     obj = ObjectMesh("box", objects[0].mesh)
     config = GraspCheckConfig.from_labelling(db.meta["labelling"])

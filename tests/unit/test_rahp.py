@@ -9,10 +9,10 @@ import pytest
 import trimesh
 
 from graspnet2.data.schema import PointSource, SceneSample
-from graspnet2.eval.check_scenes import SceneBuilder
 from graspnet2.eval.errors import EvaluationError
-from graspnet2.eval.grasp_check import GraspCheck, Outcome
 from graspnet2.eval.grasp_planner import PlannerInput
+from graspnet2.eval.judges.analytic import GraspCheck, Outcome
+from graspnet2.eval.judges.scenes import SceneBuilder
 from graspnet2.eval.rahp import (
     LabelGrasps,
     RahpConfig,

@@ -11,7 +11,7 @@ import pytest
 from omegaconf import OmegaConf
 
 import graspnet2.pipelines.rahp_data as rahp_data
-from graspnet2.eval.grasp_check import GraspCheckConfig
+from graspnet2.eval.judges.analytic import GraspCheckConfig
 from graspnet2.pipelines.config import ConfigError
 from graspnet2.pipelines.rahp_data import (
     apply_check_overrides,

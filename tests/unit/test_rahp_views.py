@@ -10,7 +10,7 @@ import pytest
 
 from graspnet2.eval.agreement import judge_curves
 from graspnet2.eval.errors import EvaluationError
-from graspnet2.eval.grasp_check import Outcome
+from graspnet2.eval.judges.analytic import Outcome
 from graspnet2.eval.rahp import (
     LEVELS,
     RahpConfig,

@@ -268,7 +268,7 @@ def view_candidates(
 def build_candidates(config: CandidateDataConfig, split: str) -> dict[str, np.ndarray]:
     """Sample, featurise and label the candidates of ``split`` (uncached: see
     :func:`load_candidates`)."""
-    from graspnet2.eval.check_scenes import labelling_from_dataset
+    from graspnet2.eval.judges.scenes import labelling_from_dataset
 
     parts: list[dict[str, np.ndarray]] = []
     t0 = time.perf_counter()

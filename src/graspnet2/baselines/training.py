@@ -4,7 +4,7 @@ Candidates (:func:`.candidates.build_candidates`) are sampled on the observed cl
 and object points, without the grasp points Algorithm 1 adds) of a dataset split with the
 baseline's own sampler (GPG for PointNetGPD, antipodal top-down for GQ-CNN), optionally joined
 by the view's label grasps (PointNetGPD: as they are; GQ-CNN: turned into top-down grasps at the
-same point, axis and depth), and labelled with the analytic check of ``eval/grasp_check.py``
+same point, axis and depth), and labelled with the analytic check of ``eval/judges/analytic.py``
 against the object models: positive = collision-free with one object between the fingers
 and Q_c > 0 (the rule RAHP scores grasps with). Per split the features and labels are cached
 in one ``.npz`` (written atomically, named by a hash of every setting), so a re-run skips the

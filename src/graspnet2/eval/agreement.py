@@ -2,7 +2,7 @@
 
 For a test view, each planner's most confident grasps are judged twice in the same scene:
 
-* by the analytic check of RAHP (:mod:`graspnet2.eval.grasp_check`), with the labels' settings
+* by the analytic check of RAHP (:mod:`graspnet2.eval.judges.analytic`), with the labels' settings
   and with variants that change one assumption at a time (:data:`CHECK_VARIANTS`: the friction
   coefficient, the approach volume, the force-closure rule);
 * by the clutter simulator (:class:`graspnet2.sim.trial.SceneTrials`): the floating gripper's
@@ -25,14 +25,14 @@ from typing import Any
 import numpy as np
 
 from graspnet2.data.schema import SceneSample
-from graspnet2.eval.grasp_check import (
+from graspnet2.eval.grasp_planner import GraspPlanner, call_planner
+from graspnet2.eval.judges.analytic import (
     CheckScene,
     GraspCheck,
     GraspCheckConfig,
     GraspChecker,
     Outcome,
 )
-from graspnet2.eval.grasp_planner import GraspPlanner, call_planner
 from graspnet2.eval.rahp import (
     LabelGrasps,
     RahpConfig,

@@ -42,7 +42,7 @@ from graspnet2.vis.plots import plot_clutter, plot_pr_curves
 from graspnet2.workers import worker_count
 
 if TYPE_CHECKING:
-    from graspnet2.eval.check_scenes import LabellingSetup
+    from graspnet2.eval.judges.scenes import LabellingSetup
     from graspnet2.eval.rahp import RahpConfig, RahpResult
 
 log = logging.getLogger(__name__)
@@ -207,7 +207,7 @@ def _evaluate_rahp_dataset(
 def _dataset_labelling(entry: Any, root: Path) -> LabellingSetup | None:
     """The labelling a dataset was made with, with the entry's ``objects`` overrides; None
     (logged) when it cannot be loaded."""
-    from graspnet2.eval.check_scenes import labelling_from_dataset
+    from graspnet2.eval.judges.scenes import labelling_from_dataset
 
     overrides = dict((entry.get("objects") or {}) if isinstance(entry, dict) else {})
     if overrides.pop("kind", None) is not None:

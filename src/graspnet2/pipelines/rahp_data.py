@@ -165,7 +165,7 @@ JUDGES = ("analytic", "sim")
 def rahp_judge(rcfg: Any, builder: Any, config: Any, name: str) -> tuple[Any, Any, str]:
     """What judges RAHP's grasps: ``rahp.judge`` = ``analytic`` (the labels' check with the
     ``rahp.check`` overrides) or ``sim`` (simulated execution in the view's scene,
-    :class:`graspnet2.eval.sim_check.SimulatedCheck`, with ``rahp.sim``'s settings).
+    :class:`graspnet2.eval.judges.simulated.SimulatedCheck`, with ``rahp.sim``'s settings).
 
     Returns:
         ``(judge, config, stem)``: the judge (None: the analytic check of ``builder``), the
@@ -185,7 +185,7 @@ def rahp_judge(rcfg: Any, builder: Any, config: Any, name: str) -> tuple[Any, An
         raise ConfigError(f"rahp.judge={judge!r}: must be one of {list(JUDGES)}")
     if judge == "analytic":
         return None, config, records_name(name, rcfg.get("check"))
-    from graspnet2.eval.sim_check import SimulatedCheck
+    from graspnet2.eval.judges.simulated import SimulatedCheck
     from graspnet2.sim.trial import TrialConfig
 
     values = dict(to_container(rcfg.get("sim")) or {})

@@ -2,7 +2,7 @@
 
 For every test view the planner sees the OBSERVED cloud (ground and object points; the label
 points Algorithm 1 adds to y_t are left out, they would give the labels away). Each predicted
-grasp is checked analytically (:mod:`graspnet2.eval.grasp_check`: collision -> negative, else
+grasp is checked analytically (:mod:`graspnet2.eval.judges.analytic`: collision -> negative, else
 Q_c > 0 on the object between the fingers -> positive). Then, over a threshold t on the
 planner's confidence (``GraspSet.category_prob``), pooled over all views:
 
@@ -53,10 +53,10 @@ import numpy as np
 from tqdm import tqdm
 
 from graspnet2.data.schema import SceneSample
-from graspnet2.eval.check_scenes import SceneBuilder
 from graspnet2.eval.errors import EvaluationError
-from graspnet2.eval.grasp_check import GraspCheckConfig
 from graspnet2.eval.grasp_planner import GraspPlanner, PlannerInput, call_planner, planner_name
+from graspnet2.eval.judges.analytic import GraspCheckConfig
+from graspnet2.eval.judges.scenes import SceneBuilder
 from graspnet2.eval.rahp.matching import (
     RECORDS_FORMAT,
     RECORDS_VERSION,
@@ -110,7 +110,7 @@ def evaluate_view(
     """Run the planner on one view, check its grasps and match them to the view's labels.
 
     ``judge`` (default: ``builder``, the analytic check) gives the view's checker by
-    ``judge.checker(sample)``; e.g. :class:`graspnet2.eval.sim_check.SimulatedCheck`."""
+    ``judge.checker(sample)``; e.g. :class:`graspnet2.eval.judges.simulated.SimulatedCheck`."""
     observation = planner_input(sample, config)
     result = call_planner(planner, observation)
     grasps = result.grasps
@@ -183,7 +183,7 @@ def evaluate_rahp(
         total: how many views ``samples`` holds, for the progress bar.
         judge: what judges the grasps, anything with ``checker(sample).check(grasps) ->
             GraspCheck`` (default: the analytic check of ``object_set``'s builder; e.g.
-            :class:`graspnet2.eval.sim_check.SimulatedCheck`, simulated execution).
+            :class:`graspnet2.eval.judges.simulated.SimulatedCheck`, simulated execution).
 
     Raises:
         EvaluationError: on an inconsistent set-up or a records file of other settings.

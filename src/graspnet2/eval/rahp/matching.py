@@ -10,7 +10,7 @@ from scipy.spatial import cKDTree
 
 from graspnet2.data.schema import PointSource, SceneSample
 from graspnet2.eval.errors import EvaluationError
-from graspnet2.eval.grasp_check import GraspCheck
+from graspnet2.eval.judges.analytic import GraspCheck
 from graspnet2.geometry.grasp_set import GraspSet
 
 RECORDS_FORMAT = "graspnet2.rahp_records"

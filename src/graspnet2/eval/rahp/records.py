@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from graspnet2.eval.errors import EvaluationError
-from graspnet2.eval.grasp_check import Outcome
+from graspnet2.eval.judges.analytic import Outcome
 from graspnet2.eval.rahp.matching import (
     RahpConfig,
 )

@@ -11,7 +11,7 @@ import numpy as np
 
 from graspnet2.data.schema import SceneSample
 from graspnet2.eval.errors import EvaluationError
-from graspnet2.eval.grasp_check import CheckScene, GraspCheckConfig, GraspChecker
+from graspnet2.eval.judges.analytic import CheckScene, GraspCheckConfig, GraspChecker
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.labelling.database import GraspDatabase, database_path
 from graspnet2.objects import ObjectMesh, ObjectSet, make_object_set

@@ -1,7 +1,7 @@
 """Analytic checking of predicted grasps against the object models in their scene poses (VI.A).
 
-A grasp is checked the way the labels were made (``planning.scene_grasps`` and
-``planning.single_object``), so that a label grasp passes its own check:
+A grasp is checked the way the labels were made (``labelling.scene_grasps`` and
+``labelling.single_object``), so that a label grasp passes its own check:
 
 1. Collision: the fully open gripper at the pose, with its fingers and palm extended
    ``collision.approach_clearance_m`` (0.10 m, as in labelling) back along the approach
@@ -28,10 +28,10 @@ The centre of mass and torque scale come from the :class:`ObjectMesh` (the label
 uniform density, ``1 / max vertex distance``); ``score`` is normalised like the score label
 (the ideal pinch as wide as the gripper opens).
 
-Build a scene from a dataset sample with :class:`.check_scenes.SceneBuilder` (object meshes
+Build a scene from a dataset sample with :class:`.scenes.SceneBuilder` (object meshes
 looked up by ``meta["object_names"]`` in an object set, placed by ``meta["T_world_obj"]``) and
 the labelling settings of a dataset directory with
-:func:`.check_scenes.labelling_from_dataset`.
+:func:`.scenes.labelling_from_dataset`.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """RAHP's judge by simulated execution: each grasp is executed, not checked analytically.
 
 ``evaluate.py rahp.judge=sim`` (docs/evaluation.md) replaces the analytic check of
-:mod:`graspnet2.eval.grasp_check` by the clutter simulator's floating gripper
+:mod:`graspnet2.eval.judges.analytic` by the clutter simulator's floating gripper
 (:class:`graspnet2.sim.trial.SceneTrials`: the view's objects in their recorded poses, settled
 once without the tote walls, every grasp from that same settled state): a grasp is positive
 when it lifts an object, and the held object is the one its label match must be on. It is the
@@ -21,8 +21,8 @@ from typing import Any
 import numpy as np
 
 from graspnet2.data.schema import SceneSample
-from graspnet2.eval.check_scenes import SceneBuilder
-from graspnet2.eval.grasp_check import GraspCheck, Outcome
+from graspnet2.eval.judges.analytic import GraspCheck, Outcome
+from graspnet2.eval.judges.scenes import SceneBuilder
 from graspnet2.sim.gripper import (
     COLLISION_AT_PREGRASP,
     COLLISION_DURING_APPROACH,
