@@ -38,7 +38,7 @@ from graspnet2.quality import (
     ferrari_canny_no_torsion,
     reference_quality,
 )
-from graspnet2.quality.labels import pinch_contacts
+from graspnet2.quality.scores import pinch_contacts
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402

@@ -1,4 +1,4 @@
-"""Quality labels: reference pinch, score range and normalisation, score modes, config checks."""
+"""Quality scores: reference pinch, score range and normalisation, score modes, config checks."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-import graspnet2.quality.labels as labels_module
+import graspnet2.quality.scores as scores_module
 from graspnet2.quality import (
     GraspQualityConfig,
     GraspQualityError,
@@ -19,7 +19,7 @@ from graspnet2.quality import (
     score_grasps,
     score_grasps_lazily,
 )
-from graspnet2.quality.labels import pinch_contacts
+from graspnet2.quality.scores import pinch_contacts
 
 TS = 1.0 / 0.035
 WIDTH = 0.04
@@ -112,13 +112,13 @@ def test_raw_and_no_torsion_modes_share_q_fc_but_not_score():
 
 def test_mode_value_is_computed_only_for_force_closure(monkeypatch):
     calls = []
-    real = labels_module.ferrari_canny_no_torsion
+    real = scores_module.ferrari_canny_no_torsion
 
     def spy(points, *args, **kwargs):
         calls.append(len(points))
         return real(points, *args, **kwargs)
 
-    monkeypatch.setattr(labels_module, "ferrari_canny_no_torsion", spy)
+    monkeypatch.setattr(scores_module, "ferrari_canny_no_torsion", spy)
     points, normals = _grasps(np.random.default_rng(3))
     out = score_grasps(points, normals, np.zeros(3), TS, GraspQualityConfig(normalize=False))
     assert calls == [int(out.q_b.sum())]
@@ -173,9 +173,9 @@ def test_lazy_scoring_equals_score_grasps_with_fewer_soft_hulls(
     q_ref = reference_quality(np.zeros(3), TS, WIDTH, config)
     eager = score_grasps(points, normals, np.zeros(3), TS, config, q_ref)
     calls = []
-    real = labels_module.ferrari_canny
+    real = scores_module.ferrari_canny
     monkeypatch.setattr(
-        labels_module, "ferrari_canny", lambda p, *a: calls.append(len(p)) or real(p, *a)
+        scores_module, "ferrari_canny", lambda p, *a: calls.append(len(p)) or real(p, *a)
     )
     lazy = score_grasps_lazily(points, normals, np.zeros(3), TS, config, q_ref)
     assert 0 < eager.q_b.sum() < 80 if radius > 0 else eager.q_b.sum() == 0
@@ -201,9 +201,9 @@ def test_force_closure_is_q_b_without_the_hulls_the_verdict_does_not_need(
     q_ref = reference_quality(np.zeros(3), TS, WIDTH, config)
     eager = score_grasps(points, normals, np.zeros(3), TS, config, q_ref)
     hard_calls = []
-    real = labels_module.ferrari_canny_no_torsion
+    real = scores_module.ferrari_canny_no_torsion
     monkeypatch.setattr(
-        labels_module,
+        scores_module,
         "ferrari_canny_no_torsion",
         lambda p, *a: hard_calls.append(len(p)) or real(p, *a),
     )

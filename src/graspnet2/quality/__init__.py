@@ -1,4 +1,4 @@
-"""Grasp quality from contacts: friction cones, Ferrari-Canny epsilon, labels (numpy/scipy only)."""
+"""Grasp quality from contacts: friction cones, Ferrari-Canny epsilon, scores (numpy/scipy only)."""
 
 from graspnet2.quality.errors import GraspQualityError
 from graspnet2.quality.ferrari_canny import (
@@ -6,7 +6,8 @@ from graspnet2.quality.ferrari_canny import (
     ferrari_canny_no_torsion,
     ferrari_canny_per_facet_qp,
 )
-from graspnet2.quality.labels import (
+from graspnet2.quality.prefilter import two_contact_prefilter
+from graspnet2.quality.scores import (
     GraspQuality,
     GraspQualityConfig,
     closure_scores,
@@ -17,7 +18,6 @@ from graspnet2.quality.labels import (
     soft_q_fc,
     stages_quality,
 )
-from graspnet2.quality.prefilter import two_contact_prefilter
 
 __all__ = [
     "GraspQuality",

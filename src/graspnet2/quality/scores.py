@@ -1,4 +1,4 @@
-"""Grasp-quality labels: Q_fc, Q_b (eq. 1), Q_c (eq. 2) and the normalised training score."""
+"""Grasp-quality scores: Q_fc, Q_b (eq. 1), Q_c (eq. 2) and the normalised training score."""
 
 from __future__ import annotations
 
