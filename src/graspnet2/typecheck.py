@@ -102,7 +102,7 @@ def check_field_types(obj: Any, error: type[Exception], where: str | None = None
         where: the name in the message (default: the class name).
     """
     cls = type(obj)
-    hints = _hints(cls)
+    hints = field_hints(cls)
     name = where or cls.__name__
     for f in dataclasses.fields(obj):
         hint = hints.get(f.name)
@@ -121,7 +121,8 @@ def check_field_types(obj: Any, error: type[Exception], where: str | None = None
 _HINTS: dict[type, dict[str, Any]] = {}
 
 
-def _hints(cls: type) -> dict[str, Any]:
+def field_hints(cls: type) -> dict[str, Any]:
+    """The resolved annotations of ``cls``'s fields, cached ({} when they cannot be resolved)."""
     if cls not in _HINTS:
         try:
             _HINTS[cls] = typing.get_type_hints(cls)

@@ -36,6 +36,7 @@ from graspnet2.sim.drop import DropConfig
 from graspnet2.sim.errors import SimConfigError
 from graspnet2.sim.gripper import GraspOutcome, SimGripper, SimGripperConfig
 from graspnet2.sim.tote_physics import _TotePhysics
+from graspnet2.validation import spec, validate_fields
 
 SHAPES = ("box", "cylinder", "sphere")
 KINDS = ("good", "bad_friction_cone", "bad_beside", "bad_heavy")
@@ -55,17 +56,12 @@ class CalibrationObject:
         mass_kg: its mass.
     """
 
-    shape: str
-    width_m: float
-    mass_kg: float
+    shape: str = field(metadata=spec(choices=SHAPES))
+    width_m: float = field(metadata=spec(gt=0))
+    mass_kg: float = field(metadata=spec(gt=0))
 
     def __post_init__(self) -> None:
-        if self.shape not in SHAPES:
-            raise SimConfigError(f"shape must be one of {SHAPES}, got {self.shape!r}")
-        for name in ("width_m", "mass_kg"):
-            value = float(getattr(self, name))
-            if not (math.isfinite(value) and value > 0):
-                raise SimConfigError(f"{name} must be > 0, got {value}")
+        validate_fields(self, SimConfigError)
 
     @property
     def height_m(self) -> float:

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -42,6 +41,7 @@ from graspnet2.sim.gripper import GraspOutcome, SimGripper, SimGripperConfig
 from graspnet2.sim.observe import Observation, ObserveConfig, observe
 from graspnet2.sim.render import make_renderer
 from graspnet2.sim.tote_physics import _release_pose, _TotePhysics
+from graspnet2.validation import checked, validate_fields
 
 log = logging.getLogger(__name__)
 
@@ -72,43 +72,25 @@ class ClutterWorldConfig:
         gripper: grasp execution settings (its ``timestep_s`` is replaced by ``drop``'s).
     """
 
-    scene: str = "pile"
+    scene: str = checked(
+        "pile",
+        choices=SCENE_KINDS,
+        message="unknown clutter scene {value}; choose one of {options}",
+    )
     drop: DropConfig = field(default_factory=DropConfig)
-    packed_tries_per_object: int = 3
-    settle_after_grasp_max_steps: int = 720
-    camera_distance_range_m: tuple[float, float] = (0.5, 0.8)
-    camera_elevation_range_deg: tuple[float, float] = (40.0, 90.0)
-    camera_azimuth_range_deg: tuple[float, float] = (0.0, 360.0)
+    packed_tries_per_object: int = checked(3, ge=1)
+    settle_after_grasp_max_steps: int = checked(720, ge=1)
+    camera_distance_range_m: tuple[float, float] = checked((0.5, 0.8), gt=0, ordered=True)
+    camera_elevation_range_deg: tuple[float, float] = checked(
+        (40.0, 90.0), ge=-90, le=90, ordered=True
+    )
+    camera_azimuth_range_deg: tuple[float, float] = checked((0.0, 360.0), ordered=True)
     intrinsics: CameraIntrinsics = field(default_factory=CameraIntrinsics)
     observe: ObserveConfig = field(default_factory=ObserveConfig)
     gripper: SimGripperConfig = field(default_factory=SimGripperConfig)
 
     def __post_init__(self) -> None:
-        if self.scene not in SCENE_KINDS:
-            raise SimConfigError(
-                f"unknown clutter scene {self.scene!r}; choose one of {', '.join(SCENE_KINDS)}"
-            )
-        for name in ("packed_tries_per_object", "settle_after_grasp_max_steps"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not float(value).is_integer() or value < 1:
-                raise SimConfigError(f"{name} must be an integer >= 1, got {value!r}")
-            object.__setattr__(self, name, int(value))
-        for name in (
-            "camera_distance_range_m",
-            "camera_elevation_range_deg",
-            "camera_azimuth_range_deg",
-        ):
-            try:
-                lo, hi = (float(x) for x in getattr(self, name))
-            except (TypeError, ValueError) as err:
-                raise SimConfigError(f"{name} must be a (min, max) pair") from err
-            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-                raise SimConfigError(f"{name} must be finite with min <= max, got {(lo, hi)}")
-            object.__setattr__(self, name, (lo, hi))
-        if self.camera_distance_range_m[0] <= 0:
-            raise SimConfigError("camera_distance_range_m must be > 0")
-        if self.camera_elevation_range_deg[0] < -90 or self.camera_elevation_range_deg[1] > 90:
-            raise SimConfigError("camera_elevation_range_deg must lie in [-90, 90]")
+        validate_fields(self, SimConfigError, coerce=True)
         if abs(self.observe.tote_size_m - self.drop.tote_size_m) > 1e-9:
             raise SimConfigError(
                 f"observe.tote_size_m {self.observe.tote_size_m} differs from drop.tote_size_m "

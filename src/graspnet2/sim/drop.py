@@ -12,7 +12,6 @@ can be dropped in parallel processes and a fixed ``rng`` seed gives the same sce
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -23,40 +22,12 @@ import trimesh
 from graspnet2.objects import ObjectMesh
 from graspnet2.sim.errors import SimConfigError
 from graspnet2.sim.tote_physics import _release_pose, _TotePhysics
+from graspnet2.validation import checked, validate_fields
 
 log = logging.getLogger(__name__)
 
 #: Rounds of "remove the objects outside the footprint, settle again".
 _REMOVAL_ROUNDS = 4
-#: DropConfig's integer fields.
-_INT_FIELDS = (
-    "min_objects",
-    "max_objects",
-    "solver_iterations",
-    "release_max_steps",
-    "settle_max_steps",
-    "settle_checks",
-    "settle_check_every",
-)
-#: DropConfig's float fields that must be > 0 ...
-_POSITIVE_FIELDS = (
-    "tote_size_m",
-    "wall_height_m",
-    "wall_thickness_m",
-    "density_kg_m3",
-    "timestep_s",
-    "settle_velocity_threshold",
-    "settle_angular_threshold",
-)
-#: ... and those that must be >= 0.
-_NON_NEGATIVE_FIELDS = (
-    "lateral_friction",
-    "spinning_friction",
-    "rolling_friction",
-    "restitution",
-    "collision_margin_m",
-    "footprint_tolerance_m",
-)
 
 
 @dataclass(frozen=True)
@@ -95,81 +66,35 @@ class DropConfig:
             ground and is removed, metres.
     """
 
-    min_objects: int = 1
-    max_objects: int = 8
-    tote_size_m: float = 0.2
-    wall_height_m: float = 0.16
-    wall_thickness_m: float = 0.02
-    density_kg_m3: float = 500.0
-    drop_height_range_m: tuple[float, float] = (0.05, 0.25)
-    lateral_friction: float = 0.5
-    spinning_friction: float = 0.001
-    rolling_friction: float = 0.0002
-    restitution: float = 0.0
-    collision_margin_m: float = 0.0005
-    timestep_s: float = 1.0 / 240.0
-    solver_iterations: int = 50
-    release_max_steps: int = 240
-    settle_max_steps: int = 2400
-    settle_velocity_threshold: float = 0.005
-    settle_angular_threshold: float = 0.05
-    settle_checks: int = 3
-    settle_check_every: int = 10
-    footprint_tolerance_m: float = 0.01
-    min_com_z_m: float = -0.01
+    min_objects: int = checked(1, ge=1)
+    max_objects: int = checked(8, ge=1)
+    tote_size_m: float = checked(0.2, gt=0)
+    wall_height_m: float = checked(0.16, gt=0)
+    wall_thickness_m: float = checked(0.02, gt=0)
+    density_kg_m3: float = checked(500.0, gt=0)
+    drop_height_range_m: tuple[float, float] = checked((0.05, 0.25), ge=0, ordered=True)
+    lateral_friction: float = checked(0.5, ge=0)
+    spinning_friction: float = checked(0.001, ge=0)
+    rolling_friction: float = checked(0.0002, ge=0)
+    restitution: float = checked(0.0, ge=0)
+    collision_margin_m: float = checked(0.0005, ge=0)
+    timestep_s: float = checked(1.0 / 240.0, gt=0, le=0.05, unit="s")
+    solver_iterations: int = checked(50, ge=1)
+    release_max_steps: int = checked(240, ge=0)
+    settle_max_steps: int = checked(2400, ge=0)
+    settle_velocity_threshold: float = checked(0.005, gt=0)
+    settle_angular_threshold: float = checked(0.05, gt=0)
+    settle_checks: int = checked(3, ge=1)
+    settle_check_every: int = checked(10, ge=1)
+    footprint_tolerance_m: float = checked(0.01, ge=0)
+    min_com_z_m: float = checked(-0.01)
 
     def __post_init__(self) -> None:
-        self._check_drop_height_range()
-        self._check_integers()
-        self._check_floats()
-        if self.timestep_s > 0.05:
-            raise SimConfigError(f"timestep_s {self.timestep_s} s is too coarse (use <= 0.05 s)")
-
-    def _check_drop_height_range(self) -> None:
-        """Store ``drop_height_range_m`` as a float pair; refuse one outside 0 <= min <= max."""
-        try:
-            lo, hi = (float(x) for x in self.drop_height_range_m)
-        except (TypeError, ValueError) as err:
-            raise SimConfigError(
-                f"drop_height_range_m must be a (min, max) pair, got {self.drop_height_range_m!r}"
-            ) from err
-        object.__setattr__(self, "drop_height_range_m", (lo, hi))
-        if not 0.0 <= lo <= hi or not math.isfinite(hi):
-            raise SimConfigError(
-                f"drop_height_range_m must satisfy 0 <= min <= max < inf, got {(lo, hi)}"
-            )
-
-    def _check_integers(self) -> None:
-        """Store the integer fields as int; refuse non-integers and counts out of range."""
-        for name in _INT_FIELDS:
-            value = getattr(self, name)
-            if isinstance(value, bool) or not float(value).is_integer():
-                raise SimConfigError(f"{name} must be an integer, got {value!r}")
-            object.__setattr__(self, name, int(value))
-        if not 1 <= self.min_objects <= self.max_objects:
+        validate_fields(self, SimConfigError, coerce=True)
+        if self.min_objects > self.max_objects:
             raise SimConfigError(
                 f"need 1 <= min_objects <= max_objects, got {self.min_objects}, {self.max_objects}"
             )
-        for name in ("solver_iterations", "settle_checks", "settle_check_every"):
-            if getattr(self, name) < 1:
-                raise SimConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("release_max_steps", "settle_max_steps"):
-            if getattr(self, name) < 0:
-                raise SimConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
-
-    def _check_floats(self) -> None:
-        """Store the float fields as float; refuse non-finite, non-positive or negative ones."""
-        for name in _POSITIVE_FIELDS + _NON_NEGATIVE_FIELDS + ("min_com_z_m",):
-            value = float(getattr(self, name))
-            if not math.isfinite(value):
-                raise SimConfigError(f"{name} must be finite, got {value}")
-            object.__setattr__(self, name, value)
-        for name in _POSITIVE_FIELDS:
-            if not getattr(self, name) > 0:
-                raise SimConfigError(f"{name} must be > 0, got {getattr(self, name)}")
-        for name in _NON_NEGATIVE_FIELDS:
-            if getattr(self, name) < 0:
-                raise SimConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
 
     def sample_object_count(self, rng: np.random.Generator) -> int:
         """m uniform in [min_objects, max_objects] (paper: m in {1, ..., 8})."""

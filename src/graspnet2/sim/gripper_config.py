@@ -5,10 +5,10 @@ All lengths are metres, times seconds, forces newtons.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from graspnet2.sim.errors import SimConfigError
+from graspnet2.validation import checked, validate_fields
 
 #: Outcome reasons of :meth:`SimGripper.execute_grasp`.
 SUCCESS = "success"
@@ -68,78 +68,28 @@ class SimGripperConfig:
             0.14 s). Substeps only while closing, not during the lift, let 1-7 of 48 slip.
     """
 
-    finger_force_n: float | None = None
-    pregrasp_distance_m: float = 0.07
-    approach_speed_m_s: float = 0.1
-    lift_m: float = 0.1
-    lift_speed_m_s: float = 0.1
-    finger_speed_m_s: float = 0.04
-    close_max_steps: int = 300
-    hold_steps: int = 24
-    min_lift_fraction: float = 0.5
-    contact_tolerance_m: float = 0.001
+    finger_force_n: float | None = checked(None, gt=0, unit="N")
+    pregrasp_distance_m: float = checked(0.07, gt=0)
+    approach_speed_m_s: float = checked(0.1, gt=0)
+    lift_m: float = checked(0.1, gt=0)
+    lift_speed_m_s: float = checked(0.1, gt=0)
+    finger_speed_m_s: float = checked(0.04, gt=0)
+    close_max_steps: int = checked(300, ge=0)
+    hold_steps: int = checked(24, ge=0)
+    min_lift_fraction: float = checked(0.5, gt=0, le=1)
+    contact_tolerance_m: float = checked(0.001, ge=0)
     abort_on_approach_contact: bool = False
-    constraint_max_force_n: float = 300.0
-    finger_lateral_friction: float = 1.0
-    timestep_s: float = 1.0 / 240.0
-    squeeze_steps: int = 60
-    squeeze_ramp_steps: int = 30
-    substeps: int = 8
-    pad_contact_stiffness_n_m: float | None = 3.0e5
-    pad_contact_damping_n_s_m: float = 300.0
+    constraint_max_force_n: float = checked(300.0, gt=0)
+    finger_lateral_friction: float = checked(1.0, ge=0)
+    timestep_s: float = checked(1.0 / 240.0, gt=0, le=0.05, unit="s")
+    squeeze_steps: int = checked(60, ge=0)
+    squeeze_ramp_steps: int = checked(30, ge=1)
+    substeps: int = checked(8, ge=1)
+    pad_contact_stiffness_n_m: float | None = checked(3.0e5, gt=0)
+    pad_contact_damping_n_s_m: float = checked(300.0, ge=0)
 
     def __post_init__(self) -> None:
-        positive = (
-            "pregrasp_distance_m",
-            "approach_speed_m_s",
-            "lift_m",
-            "lift_speed_m_s",
-            "finger_speed_m_s",
-            "constraint_max_force_n",
-            "timestep_s",
-        )
-        for name in positive:
-            value = float(getattr(self, name))
-            if not (math.isfinite(value) and value > 0):
-                raise SimConfigError(f"gripper {name} must be a finite value > 0, got {value}")
-            object.__setattr__(self, name, value)
-        if self.finger_force_n is not None:
-            force = float(self.finger_force_n)
-            if not (math.isfinite(force) and force > 0):
-                raise SimConfigError(f"gripper finger_force_n must be > 0 N, got {force}")
-            object.__setattr__(self, "finger_force_n", force)
-        if self.pad_contact_stiffness_n_m is not None:
-            stiffness = float(self.pad_contact_stiffness_n_m)
-            if not (math.isfinite(stiffness) and stiffness > 0):
-                raise SimConfigError(
-                    f"gripper pad_contact_stiffness_n_m must be > 0 or None, got {stiffness}"
-                )
-            object.__setattr__(self, "pad_contact_stiffness_n_m", stiffness)
-        damping = float(self.pad_contact_damping_n_s_m)
-        if not (math.isfinite(damping) and damping >= 0):
-            raise SimConfigError(f"gripper pad_contact_damping_n_s_m must be >= 0, got {damping}")
-        object.__setattr__(self, "pad_contact_damping_n_s_m", damping)
-        for name in ("close_max_steps", "hold_steps", "squeeze_steps"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not float(value).is_integer() or value < 0:
-                raise SimConfigError(f"gripper {name} must be an integer >= 0, got {value!r}")
-            object.__setattr__(self, name, int(value))
-        for name in ("squeeze_ramp_steps", "substeps"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not float(value).is_integer() or value < 1:
-                raise SimConfigError(f"gripper {name} must be an integer >= 1, got {value!r}")
-            object.__setattr__(self, name, int(value))
-        if not 0.0 < float(self.min_lift_fraction) <= 1.0:
-            raise SimConfigError(
-                f"gripper min_lift_fraction must be in (0, 1], got {self.min_lift_fraction}"
-            )
-        for name in ("contact_tolerance_m", "finger_lateral_friction"):
-            value = float(getattr(self, name))
-            if not (math.isfinite(value) and value >= 0):
-                raise SimConfigError(f"gripper {name} must be finite and >= 0, got {value}")
-            object.__setattr__(self, name, value)
-        if self.timestep_s > 0.05:
-            raise SimConfigError(f"timestep_s {self.timestep_s} s is too coarse (use <= 0.05 s)")
+        validate_fields(self, SimConfigError, prefix="gripper ", coerce=True)
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,6 @@ passes through the tote centre, cropped to the 200 x 200 mm tote region.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -14,6 +13,7 @@ import numpy as np
 from graspnet2.geometry.camera import CameraIntrinsics, deproject, transform_points
 from graspnet2.sim.errors import SimConfigError
 from graspnet2.sim.render import RenderConfig, SceneMeshes, SceneRenderer, make_renderer
+from graspnet2.validation import checked, validate_fields
 
 
 @dataclass(frozen=True)
@@ -33,20 +33,12 @@ class DepthNoiseConfig:
     """
 
     enabled: bool = False
-    sigma_m: float = 0.0002
-    sigma_per_m2: float = 0.0015
-    dropout_fraction: float = 0.0
+    sigma_m: float = checked(0.0002, ge=0)
+    sigma_per_m2: float = checked(0.0015, ge=0)
+    dropout_fraction: float = checked(0.0, ge=0, lt=1)
 
     def __post_init__(self) -> None:
-        for name in ("sigma_m", "sigma_per_m2", "dropout_fraction"):
-            value = float(getattr(self, name))
-            if not (math.isfinite(value) and value >= 0):
-                raise SimConfigError(f"depth noise {name} must be finite and >= 0, got {value}")
-            object.__setattr__(self, name, value)
-        if self.dropout_fraction >= 1.0:
-            raise SimConfigError(
-                f"depth noise dropout_fraction must be < 1, got {self.dropout_fraction}"
-            )
+        validate_fields(self, SimConfigError, prefix="depth noise ", coerce=True)
 
     def apply(self, depth_m: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """A noisy copy of ``depth_m`` (H, W) float32 metres; pixels at 0 stay 0.
@@ -81,19 +73,13 @@ class ObserveConfig:
         noise: the depth-noise model (off by default).
     """
 
-    tote_size_m: float = 0.2
-    min_z_m: float = -0.01
+    tote_size_m: float = checked(0.2, gt=0)
+    min_z_m: float = checked(-0.01)
     render: RenderConfig = field(default_factory=RenderConfig)
     noise: DepthNoiseConfig = field(default_factory=DepthNoiseConfig)
 
     def __post_init__(self) -> None:
-        size = float(self.tote_size_m)
-        if not (math.isfinite(size) and size > 0):
-            raise SimConfigError(f"tote_size_m must be a finite value > 0, got {self.tote_size_m}")
-        object.__setattr__(self, "tote_size_m", size)
-        if not math.isfinite(float(self.min_z_m)):
-            raise SimConfigError(f"min_z_m must be finite, got {self.min_z_m}")
-        object.__setattr__(self, "min_z_m", float(self.min_z_m))
+        validate_fields(self, SimConfigError, coerce=True)
 
 
 @dataclass(frozen=True, eq=False)

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import importlib.util
 import logging
-import math
 import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -37,6 +36,7 @@ from graspnet2.geometry.camera import CameraError, CameraIntrinsics, pixel_rays_
 from graspnet2.sim._obj import write_obj
 from graspnet2.sim.client import direct_client
 from graspnet2.sim.errors import RenderError, SimConfigError
+from graspnet2.validation import checked, validate_fields
 
 log = logging.getLogger(__name__)
 
@@ -63,22 +63,17 @@ class RenderConfig:
             centred on the origin; the embree backend uses the infinite plane.
     """
 
-    backend: str = "embree"
-    max_depth_m: float = 3.0
-    near_m: float = 0.02
-    ground_half_size_m: float = 5.0
+    backend: str = checked(
+        "embree",
+        choices=RENDER_BACKENDS,
+        message="unknown render backend {value}; choose one of {options}",
+    )
+    max_depth_m: float = checked(3.0, gt=0)
+    near_m: float = checked(0.02, gt=0)
+    ground_half_size_m: float = checked(5.0, gt=0)
 
     def __post_init__(self) -> None:
-        if self.backend not in RENDER_BACKENDS:
-            raise SimConfigError(
-                f"unknown render backend {self.backend!r}; "
-                f"choose one of {', '.join(RENDER_BACKENDS)}"
-            )
-        for name in ("max_depth_m", "near_m", "ground_half_size_m"):
-            value = float(getattr(self, name))
-            if not (math.isfinite(value) and value > 0):
-                raise SimConfigError(f"{name} must be a finite value > 0, got {value}")
-            object.__setattr__(self, name, value)
+        validate_fields(self, SimConfigError, coerce=True)
         if self.near_m >= self.max_depth_m:
             raise SimConfigError(
                 f"near_m ({self.near_m}) must be smaller than max_depth_m ({self.max_depth_m})"

@@ -26,6 +26,7 @@ from graspnet2.objects import ObjectMesh
 from graspnet2.sim.drop import DropConfig, _TotePhysics
 from graspnet2.sim.errors import SimConfigError
 from graspnet2.sim.gripper import GraspOutcome, SimGripper, SimGripperConfig
+from graspnet2.validation import checked, validate_fields
 
 
 @dataclass(frozen=True)
@@ -42,12 +43,10 @@ class TrialConfig:
 
     drop: DropConfig = field(default_factory=DropConfig)
     gripper: SimGripperConfig = field(default_factory=SimGripperConfig)
-    settle_max_steps: int = 480
+    settle_max_steps: int = checked(480, ge=0)
 
     def __post_init__(self) -> None:
-        value = self.settle_max_steps
-        if isinstance(value, bool) or not float(value).is_integer() or value < 0:
-            raise SimConfigError(f"settle_max_steps must be an integer >= 0, got {value!r}")
+        validate_fields(self, SimConfigError)
         if self.gripper.timestep_s != self.drop.timestep_s:
             object.__setattr__(
                 self, "gripper", dataclasses.replace(self.gripper, timestep_s=self.drop.timestep_s)

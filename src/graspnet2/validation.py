@@ -1,0 +1,365 @@
+"""Declared field checks of the frozen config dataclasses: ranges, integers, choices, pairs.
+
+A config class declares what each field admits beside its default, and checks only what
+crosses fields in code::
+
+    @dataclass(frozen=True)
+    class RenderConfig:
+        backend: str = checked("embree", choices=RENDER_BACKENDS)
+        near_m: float = checked(0.02, gt=0)
+        max_depth_m: float = checked(3.0, gt=0)
+
+        def __post_init__(self) -> None:
+            validate_fields(self, SimConfigError)
+            if self.near_m >= self.max_depth_m:  # a check across fields stays code
+                raise SimConfigError(...)
+
+The field's annotation says what kind of value it takes (``int`` an integer, ``float`` a
+number, ``X | None`` also None, ``tuple[float, float]`` two numbers, ``tuple[int, ...]`` a
+list); the declaration adds bounds, choices and a unit. Every failure raises the class's own
+error with one message per field, ``<prefix><name> must be <what>, got <value>``::
+
+    tote_size_m must be > 0, got -0.1
+    ApproachConfig.cell_m must be > 0 m, got 0.0
+    gripper 'panda': finger_length_m must be finite and > 0, got nan
+    max_candidates must be an integer >= 1 or None, got 0
+    drop_height_range_m must be a finite (min, max) pair with 0 <= min <= max, got (0.3, 0.1)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+import types
+import typing
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+import numpy as np
+
+from graspnet2.typecheck import check_field_types, field_hints
+
+T = TypeVar("T")
+
+_KEY = "graspnet2.check"
+
+
+@dataclass(frozen=True)
+class Check:
+    """What one field admits (see :func:`checked` for the meaning of each setting)."""
+
+    gt: float | None = None
+    ge: float | None = None
+    lt: float | None = None
+    le: float | None = None
+    choices: tuple[Any, ...] | None = None
+    finite: bool = True
+    ordered: bool = False
+    nonempty: bool = False
+    unit: str = ""
+    implausible_above: float | None = None
+    message: str | None = None
+
+    def bounds(self) -> str:
+        """``> 0``, ``>= 1``, ``in (0, 1]``, or '' without bounds (the unit appended)."""
+        low = (">", self.gt) if self.gt is not None else (">=", self.ge)
+        high = ("<", self.lt) if self.lt is not None else ("<=", self.le)
+        if low[1] is not None and high[1] is not None:
+            left, right = "(" if low[0] == ">" else "[", ")" if high[0] == "<" else "]"
+            text = f"in {left}{_number(low[1])}, {_number(high[1])}{right}"
+        elif low[1] is not None or high[1] is not None:
+            op, bound = low if low[1] is not None else high
+            text = f"{op} {_number(bound)}"
+        else:
+            return ""
+        return f"{text} {self.unit}" if self.unit else text
+
+    def admits(self, x: float) -> bool:
+        """Whether the number ``x`` lies within the bounds."""
+        return not (
+            (self.gt is not None and not x > self.gt)
+            or (self.ge is not None and not x >= self.ge)
+            or (self.lt is not None and not x < self.lt)
+            or (self.le is not None and not x <= self.le)
+        )
+
+
+def spec(
+    *,
+    gt: float | None = None,
+    ge: float | None = None,
+    lt: float | None = None,
+    le: float | None = None,
+    choices: Iterable[Any] | None = None,
+    finite: bool = True,
+    ordered: bool = False,
+    nonempty: bool = False,
+    unit: str = "",
+    implausible_above: float | None = None,
+    message: str | None = None,
+) -> dict[str, Check]:
+    """The ``metadata`` of a checked field without a plain default:
+    ``field(default_factory=..., metadata=spec(ge=0))``, ``field(metadata=spec(gt=0))``.
+    The settings are those of :func:`checked`."""
+    check = Check(
+        gt=gt,
+        ge=ge,
+        lt=lt,
+        le=le,
+        choices=None if choices is None else tuple(choices),
+        finite=finite,
+        ordered=ordered,
+        nonempty=nonempty,
+        unit=unit,
+        implausible_above=implausible_above,
+        message=message,
+    )
+    return {_KEY: check}
+
+
+def checked(
+    default: T,
+    *,
+    gt: float | None = None,
+    ge: float | None = None,
+    lt: float | None = None,
+    le: float | None = None,
+    choices: Iterable[Any] | None = None,
+    finite: bool = True,
+    ordered: bool = False,
+    nonempty: bool = False,
+    unit: str = "",
+    implausible_above: float | None = None,
+    message: str | None = None,
+) -> T:
+    """A dataclass field with ``default`` whose value :func:`validate_fields` checks.
+
+    Args:
+        default: the field's default.
+        gt, ge, lt, le: bounds of a number (of each number of a tuple field).
+        choices: the values a field may take (``one of [...]``).
+        finite: refuse NaN and infinities (numbers only).
+        ordered: a ``tuple[float, float]`` field is a (min, max) pair: min <= max.
+        nonempty: a ``tuple[X, ...]`` field needs at least one value.
+        unit: written after the bounds (``must be >= 0 m``).
+        implausible_above: a length in metres above this is a units mistake: the message
+            says so (``... m is implausibly large: lengths are metres ...``).
+        message: replaces the message; formatted with ``prefix``, ``name``, ``value`` and
+            ``options`` (the choices, comma-separated).
+    """
+    metadata = spec(
+        gt=gt,
+        ge=ge,
+        lt=lt,
+        le=le,
+        choices=choices,
+        finite=finite,
+        ordered=ordered,
+        nonempty=nonempty,
+        unit=unit,
+        implausible_above=implausible_above,
+        message=message,
+    )
+    return typing.cast(T, dataclasses.field(default=default, metadata=metadata))
+
+
+@dataclass(frozen=True)
+class _Kind:
+    """What a field's annotation takes: ``int``/``float``/``bool``/``str``/``any`` values,
+    a scalar or a tuple (``length`` None for ``tuple[X, ...]``), None or not."""
+
+    value: str
+    optional: bool
+    sequence: bool = False
+    length: int | None = None
+
+    def words(self, check: Check) -> str:
+        """What a value of this kind must be, in a user's words: ``an integer >= 1``."""
+        bounds = check.bounds()
+        if check.choices is not None:
+            return f"one of {list(check.choices)}"
+        if self.value == "bool":
+            return "true or false"
+        if self.value == "str":
+            return "a string"
+        noun = {"int": "integer", "float": "number"}.get(self.value, "number")
+        if self.sequence and check.ordered:
+            low, high = _pair_bounds(check)
+            return f"a finite (min, max) pair with {low}min <= max{high}"
+        if self.sequence:
+            empty = "non-empty " if check.nonempty else ""
+            count = f"{self.length} {noun}s" if self.length else f"a {empty}list of {noun}s"
+            return f"{count} {bounds}".rstrip()
+        if self.value == "int":
+            return f"an integer {bounds}".rstrip()
+        return bounds or "finite"
+
+
+class _Invalid(Exception):
+    """A declared check failed: ``what`` the value must be (``None``: the message is set)."""
+
+    def __init__(self, what: str | None = None, message: str | None = None) -> None:
+        super().__init__(what)
+        self.what = what
+        self.message = message
+
+
+def validate_fields(
+    obj: Any, error: type[Exception], *, prefix: str = "", types: bool = False, coerce: bool = False
+) -> None:
+    """Check every declared field of the dataclass ``obj``; call it from ``__post_init__``.
+
+    Args:
+        obj: the dataclass instance.
+        error: the exception class to raise (the package's config error).
+        prefix: put before the field name in messages (``ApproachConfig.``, ``gripper 'x': ``).
+        types: first check every field against its annotation (:func:`check_field_types`:
+            ``PredictorConfig.nms='yes': expected true or false, got str``).
+        coerce: store numbers as the annotation's type (an int as float, an integral float
+            as int, a list as a tuple), as read from YAML.
+
+    Raises:
+        error: naming the first field, in declaration order, whose value is refused.
+    """
+    if types:
+        check_field_types(obj, error)
+    for name, check, kind in _declared(type(obj)):
+        value = getattr(obj, name)
+        if value is None and kind.optional:
+            continue
+        try:
+            stored = _checked(value, check, kind)
+        except _Invalid as bad:
+            raise error(_message(bad, prefix, name, value, check, kind)) from None
+        if coerce and stored is not value:
+            object.__setattr__(obj, name, stored)
+
+
+def _message(bad: _Invalid, prefix: str, name: str, value: Any, check: Check, kind: _Kind) -> str:
+    shown = _show(value)
+    if check.message is not None:
+        options = ", ".join(str(c) for c in check.choices or ())
+        return check.message.format(prefix=prefix, name=name, value=shown, options=options)
+    if bad.message is not None:
+        return f"{prefix}{name}={shown}{bad.message}"
+    none = " or None" if kind.optional else ""
+    return f"{prefix}{name} must be {bad.what}{none}, got {shown}"
+
+
+def _checked(value: Any, check: Check, kind: _Kind) -> Any:
+    """``value`` as stored (coerced to the annotation's type); :class:`_Invalid` if refused."""
+    if check.choices is not None:
+        if value not in check.choices:
+            raise _Invalid(kind.words(check))
+        return value
+    if kind.value == "bool":
+        if not isinstance(value, bool | np.bool_):
+            raise _Invalid(kind.words(check))
+        return bool(value)
+    if kind.value == "str":
+        if not isinstance(value, str):
+            raise _Invalid(kind.words(check))
+        return value
+    if kind.sequence:
+        return _checked_sequence(value, check, kind)
+    return _checked_number(value, check, kind)
+
+
+def _checked_number(value: Any, check: Check, kind: _Kind) -> Any:
+    words = kind.words(check)
+    if not isinstance(value, numbers.Real) or isinstance(value, bool | np.bool_):
+        raise _Invalid(words if kind.value == "int" else f"a number {check.bounds()}".rstrip())
+    if kind.value == "int":
+        if not float(value).is_integer():
+            raise _Invalid(words)
+        number: float = int(value) if isinstance(value, numbers.Integral) else int(float(value))
+    else:
+        number = float(value)
+        if check.finite and not math.isfinite(number):
+            raise _Invalid(f"finite and {words}" if check.bounds() else "finite")
+    if not check.admits(number):
+        raise _Invalid(words)
+    if check.implausible_above is not None and number > check.implausible_above:
+        raise _Invalid(
+            message=" m is implausibly large: lengths are metres (did you give millimetres?)"
+        )
+    return number
+
+
+def _checked_sequence(value: Any, check: Check, kind: _Kind) -> tuple[Any, ...]:
+    words = kind.words(check)
+    if isinstance(value, str | bytes | Mapping) or not isinstance(value, Sequence):
+        raise _Invalid(words)
+    if (kind.length is not None and len(value) != kind.length) or (check.nonempty and not value):
+        raise _Invalid(words)
+    element = _Kind(kind.value, optional=False)
+    try:
+        out = tuple(_checked_number(v, check, element) for v in value)
+    except _Invalid:
+        raise _Invalid(words) from None
+    if check.ordered and not out[0] <= out[1]:
+        raise _Invalid(words)
+    return out
+
+
+def _pair_bounds(check: Check) -> tuple[str, str]:
+    low = (
+        f"{_number(check.gt)} < "
+        if check.gt is not None
+        else f"{_number(check.ge)} <= "
+        if check.ge is not None
+        else ""
+    )
+    high = (
+        f" < {_number(check.lt)}"
+        if check.lt is not None
+        else f" <= {_number(check.le)}"
+        if check.le is not None
+        else ""
+    )
+    return low, high
+
+
+_DECLARED: dict[type, list[tuple[str, Check, _Kind]]] = {}
+
+
+def _declared(cls: type) -> list[tuple[str, Check, _Kind]]:
+    """(name, check, kind) of the checked fields of ``cls``, in declaration order (cached)."""
+    if cls not in _DECLARED:
+        hints = field_hints(cls)
+        _DECLARED[cls] = [
+            (f.name, f.metadata[_KEY], _kind(hints.get(f.name, Any)))
+            for f in dataclasses.fields(cls)
+            if _KEY in f.metadata
+        ]
+    return _DECLARED[cls]
+
+
+def _kind(hint: Any) -> _Kind:
+    """The kind of value the annotation ``hint`` takes."""
+    optional = False
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(hint) if a is not type(None)]
+        optional = len(args) < len(typing.get_args(hint))
+        hint = args[0] if len(args) == 1 else Any
+    if typing.get_origin(hint) is tuple:
+        items = typing.get_args(hint)
+        length = None if len(items) == 2 and items[1] is Ellipsis else len(items)
+        element = _kind(items[0]).value if items else "float"
+        return _Kind(element, optional, sequence=True, length=length)
+    names = {int: "int", float: "float", bool: "bool", str: "str"}
+    return _Kind(names.get(hint, "float"), optional)
+
+
+def _number(x: float) -> str:
+    """A bound as written: ``0``, ``0.5``, ``1e-05``."""
+    return str(int(x)) if float(x).is_integer() and abs(x) < 1e15 else repr(float(x))
+
+
+def _show(value: Any) -> str:
+    """A refused value as the message shows it: numbers plainly, the rest as repr."""
+    if isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_):
+        return str(value)
+    return repr(value)

@@ -1,0 +1,85 @@
+"""graspnet2.validation: declared field checks and their messages."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from graspnet2.validation import checked, spec, validate_fields
+
+
+class Bad(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class _Probe:
+    size_m: float = checked(0.2, gt=0, unit="m")
+    count: int = checked(3, ge=1)
+    fraction: float | None = checked(None, gt=0, le=1)
+    span: tuple[float, float] = checked((0.05, 0.25), ge=0, ordered=True)
+    betas: tuple[float, float] = checked((0.9, 0.99), ge=0, lt=1)
+    widths: tuple[int, ...] = checked((8, 16), ge=1, nonempty=True)
+    mode: str = checked("fast", choices=("fast", "slow"))
+    offset: float = checked(-0.01)
+    opening_m: float = checked(0.06, gt=0, implausible_above=0.5)
+    flag: bool = checked(False)
+    unchecked: float = 1.0
+
+    def __post_init__(self) -> None:
+        validate_fields(self, Bad, prefix="probe ", coerce=True)
+
+
+@dataclass(frozen=True)
+class _Required:
+    shape: str = field(metadata=spec(choices=("box",), message="unknown shape {value}"))
+    width_m: float = field(metadata=spec(gt=0))
+
+    def __post_init__(self) -> None:
+        validate_fields(self, Bad)
+
+
+@pytest.mark.parametrize(
+    "values, words",
+    [
+        ({"size_m": 0.0}, "probe size_m must be > 0 m, got 0.0"),
+        ({"size_m": math.nan}, "probe size_m must be finite and > 0 m, got nan"),
+        ({"size_m": "0.2"}, "probe size_m must be a number > 0 m, got '0.2'"),
+        ({"size_m": True}, "probe size_m must be a number > 0 m, got True"),
+        ({"count": 0}, "probe count must be an integer >= 1, got 0"),
+        ({"count": 1.5}, "probe count must be an integer >= 1, got 1.5"),
+        ({"fraction": 1.5}, r"probe fraction must be in \(0, 1\] or None, got 1.5"),
+        ({"span": (0.3, 0.1)}, r"span must be a finite \(min, max\) pair with 0 <= min <= max"),
+        ({"span": 0.1}, r"span must be a finite \(min, max\) pair"),
+        ({"betas": (0.9,)}, r"betas must be 2 numbers in \[0, 1\), got \(0.9,\)"),
+        ({"widths": ()}, r"widths must be a non-empty list of integers >= 1, got \(\)"),
+        ({"widths": (8, 0)}, "widths must be a non-empty list of integers >= 1"),
+        ({"mode": "medium"}, r"probe mode must be one of \['fast', 'slow'\], got 'medium'"),
+        ({"offset": math.inf}, "probe offset must be finite, got inf"),
+        ({"opening_m": 60.0}, "probe opening_m=60.0 m is implausibly large: lengths are metres"),
+        ({"flag": "yes"}, "probe flag must be true or false, got 'yes'"),
+    ],
+)
+def test_a_refused_value_names_the_field_and_what_it_must_be(values, words) -> None:
+    with pytest.raises(Bad, match=words):
+        _Probe(**values)
+
+
+def test_values_are_stored_as_their_annotation_with_coerce() -> None:
+    probe = _Probe(size_m=1, count=4.0, span=[0, 1], widths=[8], flag=np.bool_(True))
+    assert probe.size_m == 1.0 and type(probe.size_m) is float
+    assert probe.count == 4 and type(probe.count) is int
+    assert probe.span == (0.0, 1.0) and probe.widths == (8,) and probe.flag is True
+    assert _Probe(count=np.int64(2)).count == 2
+    assert _Probe().unchecked == 1.0 and _Probe(unchecked=-5).unchecked == -5  # not declared
+
+
+def test_fields_without_a_default_and_message_overrides() -> None:
+    assert _Required("box", 0.1).width_m == 0.1
+    with pytest.raises(Bad, match="unknown shape 'ball'"):
+        _Required("ball", 0.1)
+    with pytest.raises(Bad, match="width_m must be > 0, got -1"):
+        _Required("box", -1)
