@@ -6,13 +6,13 @@ the weight decay printed as "2^-5" is read as 2e-5 (docs/training.md gives the m
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
 import torch
 
 from graspnet2.lit.errors import LitConfigError
+from graspnet2.validation import checked, validate_fields
 
 OPTIMIZERS = ("sgd", "adam", "adamw")
 SCHEDULERS = ("none", "cosine", "step")
@@ -40,28 +40,15 @@ class OptimizerConfig:
         LitConfigError: for an unknown name or a value out of range.
     """
 
-    name: str = "sgd"
-    lr: float = 1e-4
-    momentum: float = 0.9
-    weight_decay: float = PAPER_WEIGHT_DECAY
-    betas: tuple[float, float] = (0.9, 0.999)
-    nesterov: bool = False
+    name: str = checked("sgd", choices=OPTIMIZERS)
+    lr: float = checked(1e-4, gt=0)
+    momentum: float = checked(0.9, ge=0, lt=1)
+    weight_decay: float = checked(PAPER_WEIGHT_DECAY, ge=0)
+    betas: tuple[float, float] = checked((0.9, 0.999), ge=0, lt=1)
+    nesterov: bool = checked(False)
 
     def __post_init__(self) -> None:
-        if self.name not in OPTIMIZERS:
-            raise LitConfigError(f"optimizer name must be one of {OPTIMIZERS}, got {self.name!r}")
-        _number(self, "lr", low=0.0, low_open=True)
-        _number(self, "momentum", low=0.0, high=1.0)
-        _number(self, "weight_decay", low=0.0)
-        try:
-            betas = tuple(float(b) for b in self.betas)
-        except (TypeError, ValueError):
-            raise LitConfigError(f"betas must be two numbers, got {self.betas!r}") from None
-        if len(betas) != 2 or not all(0.0 <= b < 1.0 for b in betas):
-            raise LitConfigError(f"betas must be two numbers in [0, 1), got {self.betas!r}")
-        object.__setattr__(self, "betas", betas)
-        if not isinstance(self.nesterov, bool):
-            raise LitConfigError(f"nesterov must be true or false, got {self.nesterov!r}")
+        validate_fields(self, LitConfigError, prefix="optimizer ", coerce=True)
         if self.nesterov and (self.name != "sgd" or self.momentum == 0.0):
             raise LitConfigError("nesterov needs name='sgd' and momentum > 0")
 
@@ -97,26 +84,15 @@ class SchedulerConfig:
         LitConfigError: for an unknown name or a value out of range.
     """
 
-    name: str = "none"
-    interval: str = "epoch"
-    t_max: int | None = None
-    min_lr: float = 0.0
-    step_size: int = 30
-    gamma: float = 0.1
+    name: str = checked("none", choices=SCHEDULERS)
+    interval: str = checked("epoch", choices=INTERVALS)
+    t_max: int | None = checked(None, ge=1)
+    min_lr: float = checked(0.0, ge=0)
+    step_size: int = checked(30, ge=1)
+    gamma: float = checked(0.1, gt=0, le=1)
 
     def __post_init__(self) -> None:
-        if self.name not in SCHEDULERS:
-            raise LitConfigError(f"scheduler name must be one of {SCHEDULERS}, got {self.name!r}")
-        if self.interval not in INTERVALS:
-            raise LitConfigError(f"interval must be one of {INTERVALS}, got {self.interval!r}")
-        for name in ("t_max", "step_size"):
-            value = getattr(self, name)
-            if value is None and name == "t_max":
-                continue
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise LitConfigError(f"{name} must be an integer >= 1, got {value!r}")
-        _number(self, "min_lr", low=0.0)
-        _number(self, "gamma", low=0.0, high=1.0, low_open=True, high_open=False)
+        validate_fields(self, LitConfigError, prefix="scheduler ", coerce=True)
 
     def build(
         self, optimizer: torch.optim.Optimizer, run_length: int | None = None
@@ -144,24 +120,3 @@ class SchedulerConfig:
         return torch.optim.lr_scheduler.CosineAnnealingLR(
             optimizer, T_max=int(t_max), eta_min=self.min_lr
         )
-
-
-def _number(
-    obj: object,
-    name: str,
-    *,
-    low: float = -math.inf,
-    high: float = math.inf,
-    low_open: bool = False,
-    high_open: bool = True,
-) -> None:
-    """Check that ``obj.name`` is a finite number in the interval and store it as a float."""
-    value = getattr(obj, name)
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise LitConfigError(f"{name} must be a finite number, got {value!r}")
-    too_low = value <= low if low_open else value < low
-    too_high = value >= high if high_open else value > high
-    if too_low or too_high:
-        left, right = "(" if low_open else "[", ")" if high_open else "]"
-        raise LitConfigError(f"{name} must lie in {left}{low}, {high}{right}, got {value}")
-    object.__setattr__(obj, name, float(value))
