@@ -43,7 +43,7 @@ from scipy.spatial import cKDTree
 from graspnet2.exceptions import InferenceConfigError, InferenceError
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.typecheck import check_field_types
+from graspnet2.validation import checked, validate_fields
 
 #: Slack of the box tests, metres: absorbs float rounding of points lying on a box face.
 BOX_TOLERANCE_M = 1e-9
@@ -70,33 +70,16 @@ class ApproachConfig:
             sweep slabs (speed only: the results do not depend on it).
     """
 
-    d_max_m: float = 0.040
-    reach_above_m: float = 0.010
-    clearance_m: float = 0.0
-    margin_m: float = 0.0
-    cell_m: float = 0.020
+    d_max_m: float = checked(0.040, gt=0, unit="m", implausible_above=0.5)
+    reach_above_m: float = checked(0.010, ge=0, unit="m")
+    clearance_m: float = checked(0.0, ge=0, unit="m")
+    margin_m: float = checked(0.0, ge=0, unit="m")
+    cell_m: float = checked(0.020, gt=0, unit="m")
 
     def __post_init__(self) -> None:
-        check_field_types(self, InferenceConfigError)
-        for name, lo in (
-            ("d_max_m", 0.0),
-            ("reach_above_m", 0.0),
-            ("clearance_m", 0.0),
-            ("margin_m", 0.0),
-        ):
-            value = float(getattr(self, name))
-            if not math.isfinite(value) or value < lo:
-                raise InferenceConfigError(f"ApproachConfig.{name} must be >= {lo} m, got {value}")
-            object.__setattr__(self, name, value)
-        if not math.isfinite(float(self.cell_m)) or self.cell_m <= 0:
-            raise InferenceConfigError(f"ApproachConfig.cell_m must be > 0 m, got {self.cell_m}")
-        if self.d_max_m == 0:
-            raise InferenceConfigError("ApproachConfig.d_max_m must be > 0 m")
-        if self.d_max_m > 0.5:
-            raise InferenceConfigError(
-                f"ApproachConfig.d_max_m={self.d_max_m} m is implausibly large: lengths are "
-                "metres (paper: 0.04)"
-            )
+        validate_fields(
+            self, InferenceConfigError, prefix="ApproachConfig.", types=True, coerce=True
+        )
 
 
 class BoxHits(NamedTuple):

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from graspnet2.exceptions import Graspnet2Error
+from graspnet2.validation import checked, validate_fields
 
 _EPS = 1e-9
 
@@ -45,26 +46,15 @@ class CameraIntrinsics:
         cy: principal point row.
     """
 
-    width: int = 640
-    height: int = 480
-    fx: float = DEFAULT_FOCAL_PX
-    fy: float = DEFAULT_FOCAL_PX
-    cx: float = 319.5
-    cy: float = 239.5
+    width: int = checked(640, ge=1)
+    height: int = checked(480, ge=1)
+    fx: float = checked(DEFAULT_FOCAL_PX, gt=0, unit="px")
+    fy: float = checked(DEFAULT_FOCAL_PX, gt=0, unit="px")
+    cx: float = checked(319.5)
+    cy: float = checked(239.5)
 
     def __post_init__(self) -> None:
-        for name in ("width", "height"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not float(value).is_integer() or int(value) <= 0:
-                raise CameraError(f"camera {name} must be a positive integer, got {value!r}")
-            object.__setattr__(self, name, int(value))
-        for name in ("fx", "fy", "cx", "cy"):
-            value = float(getattr(self, name))
-            if not math.isfinite(value):
-                raise CameraError(f"camera {name} must be finite, got {value}")
-            object.__setattr__(self, name, value)
-        if self.fx <= 0 or self.fy <= 0:
-            raise CameraError(f"focal lengths must be > 0 px, got fx={self.fx}, fy={self.fy}")
+        validate_fields(self, CameraError, prefix="camera ", coerce=True)
 
     @classmethod
     def from_fov(cls, width: int = 640, height: int = 480, fov_y_deg: float = 42.5):

@@ -37,6 +37,7 @@ import numpy as np
 from graspnet2.atomic import atomic_open, atomic_write_json
 from graspnet2.exceptions import GraspSetError
 from graspnet2.geometry.grasp import GraspBatch
+from graspnet2.validation import checked, validate_fields
 
 GRASP_SET_FORMAT = "graspnet2.grasp_set"
 GRASP_SET_VERSION = 1
@@ -102,8 +103,8 @@ class GraspSet:
     score: np.ndarray
     category_prob: np.ndarray
     frame: str = "scene"
-    below_threshold: bool = False
-    note: str = ""
+    below_threshold: bool = checked(False)
+    note: str = checked("")
 
     def __post_init__(self) -> None:
         poses = np.asarray(self.poses, dtype=np.float64)
@@ -126,11 +127,7 @@ class GraspSet:
                 raise GraspSetError(f"{name} contains NaN or infinite values")
         if not isinstance(self.frame, str) or not self.frame:
             raise GraspSetError(f"frame must be a non-empty string, got {self.frame!r}")
-        if not isinstance(self.below_threshold, (bool, np.bool_)):
-            raise GraspSetError(f"below_threshold must be a bool, got {self.below_threshold!r}")
-        object.__setattr__(self, "below_threshold", bool(self.below_threshold))
-        if not isinstance(self.note, str):
-            raise GraspSetError(f"note must be a string, got {self.note!r}")
+        validate_fields(self, GraspSetError, coerce=True)
 
     # ----------------------------------------------------------------- constructors
     @classmethod

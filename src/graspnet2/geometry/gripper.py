@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from graspnet2.exceptions import GripperSpecError
+from graspnet2.validation import checked, validate_fields
 
 
 @dataclass(frozen=True)
@@ -71,42 +72,23 @@ class GripperSpec:
     """
 
     name: str = "paper_lowcost_60mm"
-    max_opening_m: float = 0.060
-    finger_length_m: float = 0.045
-    finger_width_m: float = 0.020
-    finger_thickness_m: float = 0.008
-    palm_thickness_m: float = 0.020
-    palm_width_m: float = 0.030
-    palm_length_m: float | None = None
-    max_grip_force_n: float = 40.0
+    # a parallel-jaw gripper larger than half a metre is almost surely millimetres
+    max_opening_m: float = checked(0.060, gt=0, implausible_above=0.5)
+    finger_length_m: float = checked(0.045, gt=0, implausible_above=0.5)
+    finger_width_m: float = checked(0.020, gt=0, implausible_above=0.5)
+    finger_thickness_m: float = checked(0.008, gt=0, implausible_above=0.5)
+    palm_thickness_m: float = checked(0.020, gt=0, implausible_above=0.5)
+    palm_width_m: float = checked(0.030, gt=0, implausible_above=0.5)
+    palm_length_m: float | None = checked(None, gt=0, implausible_above=0.5)
+    max_grip_force_n: float = checked(40.0, gt=0)
 
     def __post_init__(self) -> None:
-        lengths = {
-            "max_opening_m": self.max_opening_m,
-            "finger_length_m": self.finger_length_m,
-            "finger_width_m": self.finger_width_m,
-            "finger_thickness_m": self.finger_thickness_m,
-            "palm_thickness_m": self.palm_thickness_m,
-            "palm_width_m": self.palm_width_m,
-        }
-        if self.palm_length_m is not None:
-            lengths["palm_length_m"] = self.palm_length_m
-        for key, value in lengths.items():
-            if not np.isfinite(value) or value <= 0:
-                raise GripperSpecError(f"gripper '{self.name}': {key} must be > 0, got {value}")
-            # A parallel-jaw gripper larger than half a metre is almost surely millimetres.
-            if value > 0.5:
-                raise GripperSpecError(
-                    f"gripper '{self.name}': {key}={value} m is implausibly large; "
-                    "gripper dimensions are metres (did you give millimetres?)"
-                )
+        validate_fields(self, GripperSpecError, prefix=f"gripper '{self.name}': ")
         if self.palm_length_m is not None and self.palm_length_m < self.outer_width_m:
             raise GripperSpecError(
                 f"gripper '{self.name}': palm_length_m={self.palm_length_m} is shorter than "
                 f"the open fingers' outer width {self.outer_width_m:.4f} m"
             )
-        if self.max_grip_force_n <= 0:
-            raise GripperSpecError(f"gripper '{self.name}': max_grip_force_n must be > 0")
 
     # ----------------------------------------------------------------- constructors
     @classmethod
