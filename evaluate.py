@@ -25,7 +25,7 @@ def main(cfg: DictConfig) -> float:
 
 if __name__ == "__main__":
     # before Hydra composes: it would fail on a renamed group without naming the new one
-    # (planner@grasp_planner.label_planner=paper -> labelling@...)
+    # (planner@grasp_planner.label_planner=paper -> labelling@grasp_planner.labelling=paper)
     from graspnet2.pipelines.config import ConfigError
     from graspnet2.pipelines.renamed_keys import check_renamed_overrides
 

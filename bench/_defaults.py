@@ -1,5 +1,5 @@
 """The project's data-generation defaults (conf/datagen.yaml), for benchmarks that must measure
-what `datagen/generate.py` runs: the label planner, the object set (with its rescaling) and the
+what `datagen/generate.py` runs: the labelling, the object set (with its rescaling) and the
 scene generator (with label transfer)."""
 
 from __future__ import annotations

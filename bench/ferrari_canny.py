@@ -1,10 +1,10 @@
 """Time Ferrari-Canny variants per grasp on a realistic mix -> outputs/bench/ferrari_canny.json.
 
-The mix is the paper's planner geometry (IV.A) on a 40 x 60 x 100 mm ellipsoid: surface points,
-approach along -n, the jaws closing along 18 rotations of r about n (r and -r are the same
-grasp), contacts and normals by exact line/ellipsoid intersection. Most rotations leave a
-friction cone (prefilter hits); the normals are generally not coplanar with the contact line,
-unlike a box's.
+The mix is the paper's label-generation geometry (IV.A) on a 40 x 60 x 100 mm ellipsoid:
+surface points, approach along -n, the jaws closing along 18 rotations of r about n (r and -r
+are the same grasp), contacts and normals by exact line/ellipsoid intersection. Most rotations
+leave a friction cone (prefilter hits); the normals are generally not coplanar with the contact
+line, unlike a box's.
 
 A second, near-antipodal set (chords within a few degrees of a principal axis, mostly in force
 closure) times the qhull path itself, the Dex-Net-style per-facet QP and qhull's default
@@ -54,7 +54,7 @@ def _chords(origin: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.n
 def planner_mix(
     num_points: int, rotations: int, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The paper's planner geometry on the ellipsoid: (num_points * rotations, 2, 3) each.
+    """The paper's label-generation geometry on the ellipsoid: (num_points * rotations, 2, 3) each.
 
     At a random surface point p with outward normal n the gripper approaches along -n; the
     fingertip midpoint sits 5-20 mm deep at p - d n and the jaws close along r, rotated

@@ -10,7 +10,7 @@ across it). Labels compared on the same grasps:
 * pad: each finger pad as 4 hard contacts at the corners of a 10 x 10 mm square around the
   contact point (same normal), full-space ``ferrari_canny`` with soft_finger_radius=0;
 * each normalised by its value for the ideal pinch through the centre (``reference_quality``;
-  the pad label by the pad pinch) at the planner's width, min(smallest extent, 60 mm max
+  the pad label by the pad pinch) at label generation's width, min(smallest extent, 60 mm max
   opening), and, for comparison, at the 60 mm max opening.
 
 For each label: spread over force-closure grasps and Spearman rank correlation with the offset

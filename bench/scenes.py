@@ -1,5 +1,5 @@
 """Benchmark of scene sample generation (paper Algorithm 1) on one core, with the project's
-defaults (conf/datagen.yaml: the label planner, objects rescaled to fit the gripper, label
+defaults (conf/datagen.yaml: the labelling, objects rescaled to fit the gripper, label
 transfer with its analytic check).
 
 Writes outputs/bench/scenes.json: labelled samples per minute per core for m = 1..8 objects
@@ -56,7 +56,7 @@ def main() -> None:
     gripper = defaults.gripper
     kwargs = {**defaults.objects_kwargs, "limit": args.objects}
     object_set = make_object_set(defaults.objects_kind, **kwargs)
-    # databases depend on the planner, the gripper and the object sizes: one folder per
+    # databases depend on the labelling, the gripper and the object sizes: one folder per
     # configuration, named by its hash (a changed default must not reuse old databases)
     planned_with = json.dumps(
         {

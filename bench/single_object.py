@@ -4,7 +4,7 @@ Writes outputs/bench/single_object.json: seconds per object (median over random_
 and YCB objects when ../shared/ycb exists), candidates and Ferrari-Canny evaluations per second,
 the split between sweep / contacts / quality, and the Ferrari-Canny speed ratio against a
 straightforward per-facet QP implementation measured in the same run; and the slowest objects
-re-planned the way the planner worked before the staged quality search and the fall-back bound
+re-planned the way label generation worked before the staged quality search and the fall-back bound
 and without the work bounds (``slowest_vs_before``: CPU-second ratios measured in the same run).
 
     python bench/single_object.py [--urdfs 10] [--ycb 5] [--slowest 3]
@@ -108,7 +108,7 @@ def summarise(rows):
 
 
 def bench_slowest(objects, rows, gripper, config, count):
-    """The ``count`` slowest objects again, the same run: the planner before the staged quality
+    """The ``count`` slowest objects again, the same run: labelling before the staged quality
     search and the work bounds (every fall-back step, full search, every point), and the exact
     staged search with the fall-back and major bounds lifted (what the bounds save). CPU
     seconds, so the ratios hold under load."""
@@ -145,7 +145,7 @@ def bench_slowest(objects, rows, gripper, config, count):
 
 def bench_ferrari_canny(objects, gripper, config, count=60, repeats=5):
     """ms per grasp on real jaw contacts of one object: the vectorised qhull-facet
-    ferrari_canny (one batched call, as the planner uses it) against one QP per hull facet."""
+    ferrari_canny (one batched call, as label generation uses it) against one QP per hull facet."""
     rng = np.random.default_rng(0)
     for obj in objects:
         db = plan_object(obj, gripper, LabellingConfig(num_points=60, num_rotations=12), rng)
@@ -191,7 +191,7 @@ def main() -> None:
         "--override", action="append", default=[], help="datagen override, e.g. labelling=paper"
     )
     args = parser.parse_args()
-    # the project's label planner and object set (rescaled to fit the gripper) by default
+    # the project's labelling and object set (rescaled to fit the gripper) by default
     defaults = datagen_defaults(*args.override)
     gripper = defaults.gripper
     config = defaults.labelling

@@ -11,7 +11,7 @@ same settled scene (``graspnet2.sim.trial``). One JSON line per view goes to
 ``OUT/records.jsonl`` as it finishes, so running the command again resumes; ``OUT/summary.json``
 holds the confusion matrices and per-planner precisions. ``--planner-override NAME.KEY=VALUE``
 changes a planner's config (e.g. ``pointnetgpd.num_samples=200``). ``--label-sources P C``
-adds, per view, P of its label grasps and C of the label planner's unchecked candidates
+adds, per view, P of its label grasps and C of label generation's unchecked candidates
 (``graspnet2.eval.label_candidates``).
 """
 
@@ -108,7 +108,7 @@ def main() -> None:
         type=int,
         default=[0, 0],
         metavar=("POSITIVES", "CANDIDATES"),
-        help="per view, also study this many of its label grasps and of the label planner's "
+        help="per view, also study this many of its label grasps and of label generation's "
         "unchecked candidates (graspnet2.eval.label_candidates)",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the label sources' draws")

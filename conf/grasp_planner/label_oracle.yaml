@@ -4,18 +4,18 @@
 # supplementary grasp) best score first: the ceiling of learning from the labels. Clutter removal only (RAHP
 # is skipped: the labels would be graded against themselves).
 #   python evaluate.py grasp_planner=label_oracle tasks=[clutter]
-#   python evaluate.py grasp_planner=label_oracle grasp_planner.label_planner.d_min_m=0.02
-#   python evaluate.py grasp_planner=label_oracle labelling@grasp_planner.label_planner=paper
+#   python evaluate.py grasp_planner=label_oracle grasp_planner.labelling.d_min_m=0.02
+#   python evaluate.py grasp_planner=label_oracle labelling@grasp_planner.labelling=paper
 defaults:
-  # single-object planning constants of the oracle's grasp databases: the project's label
-  # settings (conf/labelling/dense.yaml, the datagen default);
-  # labelling@grasp_planner.label_planner=paper gives the paper's IV.A constants
-  - /labelling@label_planner: dense
+  # label generation of the oracle's grasp databases (single-object planning constants): the
+  # project's label settings (conf/labelling/dense.yaml, the datagen default);
+  # labelling@grasp_planner.labelling=paper gives the paper's IV.A constants
+  - /labelling@labelling: dense
   - _self_
 
 kind: label_oracle
 # the name carries D_min and N, so each setting writes its own result directory
-name: label_oracle_dmin${.label_planner.d_min_m}_n${.label_planner.num_points}
+name: label_oracle_dmin${.labelling.d_min_m}_n${.labelling.num_points}
 # the evaluation's gripper: labels are planned for the gripper that executes them
 gripper: ${gripper}
 # Algorithm 1's scene check (graspnet2.labelling.scene_grasps.SceneGraspConfig), as conf/scene/
@@ -26,7 +26,7 @@ scene_grasps:
   # as touching, so a label that grazes a neighbour stops the approach (docs/evaluation.md)
   margin_m: 0.002
   use_prefilter: true
-# databases are planned on demand and cached here (keyed by gripper, planner config and
+# databases are planned on demand and cached here (keyed by gripper, labelling config and
 # seed, and by each mesh's fingerprint), so reruns and other settings reuse them
 cache_dir: ${paths.output_dir}/${run_name}/label_oracle_databases
 # base seed of planning (datagen's per-object generators)

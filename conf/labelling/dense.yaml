@@ -27,8 +27,8 @@ max_majors: null
 max_candidates: 7000
 max_supplementary_per_object: 4000
 # The label check chosen by agreement with the calibrated simulated gripper (docs/evaluation.md,
-# "The label check chosen by agreement": 3,000+ grasps of four planners and of the label
-# planner itself, on random_urdfs and YCB): compliant 8 mm pad patches, mu = 0.6 (above the
+# "The label check chosen by agreement": 3,000+ grasps of four planners and of label
+# generation itself, on random_urdfs and YCB): compliant 8 mm pad patches, mu = 0.6 (above the
 # simulator's 0.5 pad friction: its pads hold a patch and a squeezed object turns into the
 # jaws) and force closure by the soft-finger Ferrari-Canny alone. The paper's check (0.5 mm
 # pads, mu = 0.2, hard-contact antipodal test) agreed at kappa 0.02: labelling=paper.

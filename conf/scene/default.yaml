@@ -17,7 +17,7 @@ label_radius_m: 0.001          # R: kd-tree radius for adding grasp points (pape
 split_fractions: [0.8, 0.1, 0.1]   # train / val / test share of SCENES (paper: 80 % / 20 % test)
 # Label transfer (graspnet2.labelling.label_transfer, docs/data.md): each observed object point
 # takes the grasp of the nearest planned positive of the same object within radius_factor x
-# the planner's sample spacing when the normals agree, re-anchored at the point and kept only
+# the labelling's sample spacing when the normals agree, re-anchored at the point and kept only
 # if it passes the labels' analytic check. enabled: false gives the paper's labels.
 transfer:
   enabled: true

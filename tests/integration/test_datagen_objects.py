@@ -128,7 +128,7 @@ def test_resume_with_other_settings_is_refused_and_overwrite_replaces(
     base = ["objects=mesh_folder", f"objects.root={mesh_folder}", "rrd_objects=0"]
     _copy_planned(planned, tmp_path)
     out = tmp_path / "quickstart" / "objects"
-    # other planner settings would leave databases of both settings side by side
+    # other labelling settings would leave databases of both settings side by side
     with pytest.raises(ConfigError, match=r"other settings \(changed: \['labelling'\]\)"):
         run(_cfg(tmp_path, *base, "labelling.num_points=30"))
     # a larger or smaller selection is not another setting

@@ -5,11 +5,14 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
 import trimesh
 from hydra import compose, initialize_config_dir
+from omegaconf import open_dict
 
 from graspnet2.eval import needs_scene_state
 from graspnet2.eval.oracle import LabelOraclePlanner
+from graspnet2.pipelines.config import ConfigError
 from graspnet2.pipelines.evaluate import run
 from graspnet2.pipelines.grasp_planners import build_planner
 from graspnet2.pipelines.paths import CONFIG_DIR
@@ -25,16 +28,28 @@ def test_label_oracle_config_composes_and_builds(tmp_path: Path) -> None:
         [
             "grasp_planner=label_oracle",
             f"paths.output_dir={tmp_path}",
-            "grasp_planner.label_planner.d_min_m=0.01",
+            "grasp_planner.labelling.d_min_m=0.01",
             "gripper=robotiq_2f85",
         ]
     )
     planner = build_planner(cfg.grasp_planner)
     assert isinstance(planner, LabelOraclePlanner) and needs_scene_state(planner)
-    assert planner.planner_config.d_min_m == 0.01
+    assert planner.labelling_config.d_min_m == 0.01
     assert planner.gripper.name == cfg.gripper.name  # the evaluation's gripper
     assert "dmin0.01" in planner.name and Path(cfg.out).name == planner.name
     assert planner.cache_dir.is_relative_to(tmp_path / "evaluate")
+
+
+def test_the_old_label_planner_node_points_to_the_new_name(tmp_path: Path) -> None:
+    """A user config that still sets grasp_planner.label_planner would otherwise be an unknown
+    key of the label oracle (its labels made with the defaults if it were ignored)."""
+    cfg = _compose(["grasp_planner=label_oracle", f"paths.output_dir={tmp_path}"])
+    with open_dict(cfg):
+        cfg.grasp_planner.label_planner = {"d_min_m": 0.01}
+    with pytest.raises(
+        ConfigError, match=r"'grasp_planner.label_planner' is now 'grasp_planner.labelling'"
+    ):
+        build_planner(cfg.grasp_planner)
 
 
 def test_evaluate_label_oracle_clutter(tmp_path: Path) -> None:
@@ -46,8 +61,8 @@ def test_evaluate_label_oracle_clutter(tmp_path: Path) -> None:
         [
             "grasp_planner=label_oracle",
             f"paths.output_dir={tmp_path}",
-            "grasp_planner.label_planner.num_points=60",
-            "grasp_planner.label_planner.num_rotations=12",
+            "grasp_planner.labelling.num_points=60",
+            "grasp_planner.labelling.num_rotations=12",
             "objects=mesh_folder",
             f"objects.root={meshes}",
             "clutter.sets=[novel]",

@@ -135,13 +135,30 @@ def test_the_old_label_group_in_an_evaluate_override_points_to_the_new_one(tmp_p
         f"paths.output_dir={tmp_path}",
     )
     assert out.returncode != 0
-    assert "write labelling@grasp_planner.label_planner=paper" in out.stderr
+    assert "write labelling@grasp_planner.labelling=paper" in out.stderr
     assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize(
+    "override, fixed",
+    [
+        ("grasp_planner.label_planner.d_min_m=0.02", "grasp_planner.labelling.d_min_m=0.02"),
+        ("labelling@grasp_planner.label_planner=paper", "labelling@grasp_planner.labelling=paper"),
+        ("+grasp_planner.label_planner.seed=3", "+grasp_planner.labelling.seed=3"),
+    ],
+)
+def test_the_label_oracles_old_label_planner_key_points_to_the_new_one(override, fixed) -> None:
+    with pytest.raises(ConfigError, match="'grasp_planner.label_planner' is now") as err:
+        check_renamed_overrides([override])
+    assert f"write {fixed}" in str(err.value)
 
 
 def test_renamed_override_check_leaves_other_names_alone() -> None:
     check_renamed_overrides(
         ["labelling=paper", "grasp_planner=gqcnn", "labelling.num_points=5", "-m", "stage=scenes"]
+    )
+    check_renamed_overrides(
+        ["grasp_planner=label_oracle", "grasp_planner.labelling.d_min_m=0.02", "rahp.judge=sim"]
     )
     with pytest.raises(ConfigError, match="write labelling.sweep.cell_size_m=0.002"):
         check_renamed_overrides(["planner.sweep.cell_size_m=0.002"])
@@ -166,6 +183,11 @@ def test_settings_recorded_under_the_old_name_read_under_the_new_one() -> None:
     old = {"seed": 0, "planner": {"num_points": 600}}
     assert renamed_record(old) == {"seed": 0, "labelling": {"num_points": 600}}
     assert old == {"seed": 0, "planner": {"num_points": 600}}  # the record read is not changed
+    nested = {"grasp_planner": {"kind": "label_oracle", "label_planner": {"num_points": 60}}}
+    assert renamed_record(nested) == {
+        "grasp_planner": {"kind": "label_oracle", "labelling": {"num_points": 60}}
+    }
+    assert "label_planner" in nested["grasp_planner"]  # not changed either
 
 
 def _instantiated(overrides: list[str]) -> None:

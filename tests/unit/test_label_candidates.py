@@ -1,4 +1,4 @@
-"""The label planner's grasps as agreement-study sources: unchecked candidates drawn like
+"""Label generation's grasps as agreement-study sources: unchecked candidates drawn like
 single-object planning draws them, and the view's label grasps."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Rotation bins from rotation sets: the label r's own bin, r and -r alike, the planner's
+"""Rotation bins from rotation sets: the label r's own bin, r and -r alike, the labelling's
 sweep angles, and decoding a bin back to an opening vector."""
 
 from __future__ import annotations

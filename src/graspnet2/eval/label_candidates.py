@@ -1,11 +1,11 @@
-"""The label planner's own grasps, as sources of the agreement study (docs/evaluation.md).
+"""Label generation's own grasps, as sources of the agreement study (docs/evaluation.md).
 
-The agreement of a label check with execution matters most on the grasps the label planner
+The agreement of a label check with execution matters most on the grasps label generation
 makes, so the study judges two privileged sources beside the planners:
 
 * ``label_positives``: the view's label grasps (``SceneSample.grasps``: the candidates that
   passed the dataset's label check and the scene collision check), a random subset;
-* ``label_candidates``: the label planner's candidates before any check, drawn the way single
+* ``label_candidates``: label generation's candidates before any check, drawn the way single
   object planning makes them (:func:`graspnet2.labelling.single_object.plan_object`): a
   surface point with its outward normal, one of the N_r rotations about it, at the deepest
   collision-free approach distance of that rotation when it is deeper than D_min. Most are
@@ -43,7 +43,7 @@ class LabelCandidateConfig:
         positives_per_view: label grasps drawn per view (all when fewer).
         candidates_per_view: unchecked candidates drawn per view.
         points_per_object: surface points swept per object to draw candidates from.
-        num_rotations: N_r of the label planner's sweep.
+        num_rotations: N_r of label generation's sweep.
         d_min_m: D_min: shallower rotations are no candidate.
         sweep: the collision sweep's resolution (the labelling's ``sweep``).
     """

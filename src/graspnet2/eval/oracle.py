@@ -19,10 +19,10 @@ point (major and supplementary grasps share it) is not offered again in that rou
 one label that fails without disturbing the scene would be executed until the round's attempts
 run out, and completion would measure that, not whether the labels exist.
 
-Databases are planned on demand with the oracle's planner config (the project's label-planner
+Databases are planned on demand with the oracle's labelling config (the project's labelling
 defaults unless overridden) and cached atomically under ``cache_dir/<config key>/`` with the
 mesh's fingerprint in the file name, so a rerun, another worker or another D_min setting with
-the same planner config reuses them, and a rescaled object is never mistaken for the original.
+the same labelling config reuses them, and a rescaled object is never mistaken for the original.
 """
 
 from __future__ import annotations
@@ -59,10 +59,13 @@ def mesh_fingerprint(obj: ObjectMesh) -> str:
     return h.hexdigest()[:12]
 
 
-def config_key(gripper: GripperSpec, planner: LabellingConfig, seed: int) -> str:
-    """12 hex digits naming a database directory: gripper, planner config and seed."""
+def config_key(gripper: GripperSpec, labelling: LabellingConfig, seed: int) -> str:
+    """12 hex digits naming a database directory: gripper, labelling config and seed.
+
+    The labelling config is hashed under its old name ``"planner"``, so existing cache
+    directories keep their keys."""
     text = json.dumps(
-        {"gripper": gripper.to_dict(), "planner": planner.to_dict(), "seed": int(seed)},
+        {"gripper": gripper.to_dict(), "planner": labelling.to_dict(), "seed": int(seed)},
         sort_keys=True,
         default=str,
     )
@@ -99,7 +102,8 @@ class LabelOraclePlanner:
 
     Args:
         gripper: the gripper (the evaluation's, so the labels fit the simulated gripper).
-        planner_config: single-object planning constants of the databases (D_min, N, ...).
+        labelling_config: label generation of the databases (single-object planning
+            constants: D_min, N, ...).
         scene_config: Algorithm 1's scene collision check (approach volume, ground clearance).
         cache_dir: where databases are cached (None: in memory only).
         seed: base seed of planning; object ``name`` is planned with the generator that
@@ -122,7 +126,7 @@ class LabelOraclePlanner:
     def __init__(
         self,
         gripper: GripperSpec,
-        planner_config: LabellingConfig,
+        labelling_config: LabellingConfig,
         scene_config: SceneGraspConfig | None = None,
         cache_dir: str | Path | None = None,
         seed: int = 0,
@@ -131,11 +135,11 @@ class LabelOraclePlanner:
         supplementary_order: str = "score",
     ) -> None:
         self.gripper = gripper
-        self.planner_config = planner_config
+        self.labelling_config = labelling_config
         self.scene_config = scene_config or SceneGraspConfig()
         self.seed = int(seed)
         self.name = name
-        self.key = config_key(gripper, planner_config, self.seed)
+        self.key = config_key(gripper, labelling_config, self.seed)
         self.cache_dir = None if cache_dir is None else Path(cache_dir) / self.key
         self._memory: dict[tuple[str, str], GraspDatabase] = {}
         self.skip_failed = bool(skip_failed)
@@ -154,8 +158,8 @@ class LabelOraclePlanner:
 
     def __repr__(self) -> str:
         return (
-            f"LabelOraclePlanner(name={self.name!r}, d_min_m={self.planner_config.d_min_m}, "
-            f"num_points={self.planner_config.num_points}, cache={self.cache_dir})"
+            f"LabelOraclePlanner(name={self.name!r}, d_min_m={self.labelling_config.d_min_m}, "
+            f"num_points={self.labelling_config.num_points}, cache={self.cache_dir})"
         )
 
     # ------------------------------------------------------------------ databases
@@ -182,7 +186,7 @@ class LabelOraclePlanner:
         if db is None:
             t0 = time.perf_counter()
             db = plan_object(
-                obj, self.gripper, self.planner_config, _object_rng(self.seed, obj.name)
+                obj, self.gripper, self.labelling_config, _object_rng(self.seed, obj.name)
             )
             seconds = time.perf_counter() - t0
             self.planning_seconds += seconds
@@ -211,7 +215,7 @@ class LabelOraclePlanner:
                 path,
                 {
                     "gripper": self.gripper.to_dict(),
-                    "planner": self.planner_config.to_dict(),
+                    "planner": self.labelling_config.to_dict(),  # as existing caches record it
                     "seed": self.seed,
                 },
                 indent=1,

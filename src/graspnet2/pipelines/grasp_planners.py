@@ -19,6 +19,7 @@ from typing import Any
 from graspnet2.baselines import BASELINE_KINDS
 from graspnet2.eval.grasp_planner import GraspPlanner, NetworkPlanner
 from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
+from graspnet2.pipelines.renamed_keys import check_renamed_keys
 
 log = logging.getLogger(__name__)
 
@@ -94,13 +95,12 @@ def _label_oracle(values: dict[str, Any]) -> GraspPlanner:
     from graspnet2.labelling.single_object import LabellingConfig
 
     where = "grasp_planner (kind=label_oracle)"
-    for key in ("gripper", "label_planner"):
+    check_renamed_keys({"grasp_planner": values})  # a user config's old label_planner node
+    for key in ("gripper", "labelling"):
         if not isinstance(values.get(key), dict):
             raise ConfigError(f"{where}: {key} must be a mapping, got {values.get(key)!r}")
     gripper = to_dataclass(GripperSpec, values.pop("gripper"), "grasp_planner.gripper")
-    config = to_dataclass(
-        LabellingConfig, values.pop("label_planner"), "grasp_planner.label_planner"
-    )
+    labelling = to_dataclass(LabellingConfig, values.pop("labelling"), "grasp_planner.labelling")
     scene = to_dataclass(
         SceneGraspConfig, values.pop("scene_grasps", None) or {}, "grasp_planner.scene_grasps"
     )
@@ -111,13 +111,13 @@ def _label_oracle(values: dict[str, Any]) -> GraspPlanner:
     order = str(values.pop("supplementary_order", "score"))
     if values:
         raise ConfigError(
-            f"{where}: unknown key(s) {sorted(values)}; valid: name, gripper, label_planner, "
+            f"{where}: unknown key(s) {sorted(values)}; valid: name, gripper, labelling, "
             "scene_grasps, cache_dir, seed, skip_failed, supplementary_order"
         )
     try:
         planner = LabelOraclePlanner(
             gripper,
-            config,
+            labelling,
             scene,
             cache_dir,
             seed=seed,

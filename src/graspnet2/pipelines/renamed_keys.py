@@ -1,55 +1,101 @@
-"""Config groups that were renamed: the old names fail with a pointer to the new ones, and
-settings recorded on disk under an old name are read under the new one."""
+"""Config groups and keys that were renamed: the old names fail with a pointer to the new ones,
+and settings recorded on disk under an old name are read under the new one."""
 
 from __future__ import annotations
 
+import re
 from typing import Any
 
 from graspnet2.pipelines.config import ConfigError
 
-#: Config groups (and their keys) that were renamed, old name -> new name. The old name on a
-#: command line or in a user's config is an error naming the new one: Hydra would otherwise say
-#: only that no such key exists, and a ``planner:`` node in a user config would be ignored, so
-#: labels would silently be made with the defaults. Settings that outputs on disk recorded
-#: under an old name are read under the new one (renamed_record), so they stay resumable.
-RENAMED_KEYS = {"planner": "labelling"}
+#: Config groups and keys that were renamed, old name -> new name (a dotted path for a key
+#: inside a node, renamed within that node). The old name on a command line or in a user's
+#: config is an error naming the new one: Hydra would otherwise say only that no such key
+#: exists, and a ``planner:`` node in a user config would be ignored, so labels would silently
+#: be made with the defaults. Settings that outputs on disk recorded under an old name are read
+#: under the new one (renamed_record), so they stay resumable.
+RENAMED_KEYS = {
+    "planner": "labelling",
+    "grasp_planner.label_planner": "grasp_planner.labelling",
+}
 _WHY_RENAMED = {
     "planner": "label generation; the evaluated grasp policies are the 'grasp_planner' group",
+    "grasp_planner.label_planner": (
+        "the label oracle's label-generation settings, the 'labelling' group placed there"
+    ),
 }
 
 
 def _renamed(old: str, where: str, fix: str) -> ConfigError:
     new = RENAMED_KEYS[old]
+    what = "key" if "." in old else "group"
     return ConfigError(
-        f"{where}: the config group {old!r} is now {new!r} ({_WHY_RENAMED[old]}); {fix}"
+        f"{where}: the config {what} {old!r} is now {new!r} ({_WHY_RENAMED[old]}); {fix}"
     )
+
+
+def _rename_path(path: str) -> tuple[str, str | None]:
+    """``path`` (``a.b.c`` or a group path ``a/b``) with its renamed head written under the new
+    name, and the old name it had (None: nothing renamed)."""
+    parts = re.split(r"[./]", path)
+    for old, new in RENAMED_KEYS.items():
+        head = old.split(".")
+        if parts[: len(head)] == head:
+            length = sum(len(p) for p in head) + len(head) - 1  # the head and its separators
+            return new + path[length:], old
+    return path, None
 
 
 def check_renamed_overrides(overrides: list[str]) -> None:
     """ConfigError for a command-line override of a renamed group or key (``planner=paper``,
-    ``planner.num_points=60``, ``+planner=...``), naming the override to write instead."""
+    ``planner.num_points=60``, ``+planner=...``, ``grasp_planner.label_planner.d_min_m=0.02``,
+    ``labelling@grasp_planner.label_planner=paper``), naming the override to write instead."""
     for override in overrides:
         body = override.lstrip("+~")
         prefix = override[: len(override) - len(body)]
-        key = body.split("=", 1)[0]
-        head = key.replace("/", ".").split(".", 1)[0].split("@", 1)[0]
-        if head in RENAMED_KEYS:
-            fixed = prefix + RENAMED_KEYS[head] + body[len(head) :]
-            raise _renamed(head, override, f"write {fixed}")
+        key, eq, value = body.partition("=")
+        group, at, package = key.partition("@")
+        group, old = _rename_path(group)
+        package, old_package = _rename_path(package) if at else (package, None)
+        first = old or old_package
+        if first is not None:
+            fixed = prefix + group + at + package + eq + value
+            raise _renamed(first, override, f"write {fixed}")
+
+
+def _node(cfg: Any, path: list[str]) -> Any:
+    """The node of ``cfg`` at ``path`` (keys), or None where there is none."""
+    for key in path:
+        if not hasattr(cfg, "__contains__") or isinstance(cfg, str) or key not in cfg:
+            return None
+        cfg = cfg[key]
+    return cfg
 
 
 def check_renamed_keys(cfg: Any) -> None:
-    """ConfigError for a renamed group's old key in a composed config (a user's config file or
-    experiment that still sets ``planner:``)."""
+    """ConfigError for a renamed group's or key's old name in a composed config (a user's config
+    file or experiment that still sets ``planner:``)."""
     for old, new in RENAMED_KEYS.items():
-        if old in cfg:
+        *parent, last = old.split(".")
+        node = _node(cfg, parent)
+        if node is not None and not isinstance(node, str) and last in node:
             raise _renamed(old, f"the config sets {old!r}", f"rename that node to {new!r}")
 
 
 def renamed_record(record: dict[str, Any]) -> dict[str, Any]:
-    """``record`` (settings read back from disk) with renamed keys under their new names."""
+    """``record`` (settings read back from disk) with renamed keys under their new names; the
+    record read is not changed."""
     record = dict(record)
     for old, new in RENAMED_KEYS.items():
-        if old in record and new not in record:
-            record[new] = record.pop(old)
+        *parent, last = old.split(".")
+        *_, new_last = new.split(".")
+        node = record
+        for key in parent:  # copy the path down to the renamed key, never the record read
+            if not isinstance(node.get(key), dict):
+                break
+            node[key] = dict(node[key])
+            node = node[key]
+        else:
+            if last in node and new_last not in node:
+                node[new_last] = node.pop(last)
     return record

@@ -106,7 +106,7 @@ def ferrari_canny(
         center: (3,) centre of mass (torque reference), metres.
         mu: Coulomb friction coefficient, > 0.
         num_cone_edges: edges E of each polyhedral friction cone, >= 3.
-        torque_scale: 1/metres, multiplies torques (the planner passes 1 / the largest
+        torque_scale: 1/metres, multiplies torques (label generation passes 1 / the largest
             distance from the centre of mass to a mesh vertex).
         soft_finger_radius: soft-contact patch radius r in metres; 0 for hard contacts.
         prefilter: for C == 2, skip qhull where ``two_contact_prefilter`` proves Q = 0

@@ -154,7 +154,7 @@ def score_grasps(
         points: (K, C, 3) contact points, metres.
         normals: (K, C, 3) outward unit surface normals.
         center: (3,) centre of mass, metres.
-        torque_scale: 1/metres; the planner passes 1 / (largest distance from the centre of
+        torque_scale: 1/metres; label generation passes 1 / (largest distance from the centre of
             mass to a mesh vertex).
         config: scoring configuration.
         q_ref: the object's ``reference_quality``; required when ``config.normalize``,
