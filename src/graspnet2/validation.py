@@ -15,8 +15,9 @@ crosses fields in code::
                 raise SimConfigError(...)
 
 The field's annotation says what kind of value it takes (``int`` an integer, ``float`` a
-number, ``X | None`` also None, ``tuple[float, float]`` two numbers, ``tuple[int, ...]`` a
-list); the declaration adds bounds, choices and a unit. Every failure raises the class's own
+number, ``bool`` true or false, ``X | None`` also None, ``tuple[float, float]`` two numbers,
+``tuple[int, ...]`` a list, a class an instance of it: a nested config given as a mapping is
+refused); the declaration adds bounds, choices and a unit. Every failure raises the class's own
 error with one message per field, ``<prefix><name> must be <what>, got <value>``::
 
     tote_size_m must be > 0, got -0.1
@@ -167,13 +168,15 @@ def checked(
 
 @dataclass(frozen=True)
 class _Kind:
-    """What a field's annotation takes: ``int``/``float``/``bool``/``str``/``any`` values,
-    a scalar or a tuple (``length`` None for ``tuple[X, ...]``), None or not."""
+    """What a field's annotation takes: ``int``/``float``/``bool``/``str`` values or
+    ``instance``s of ``cls``, a scalar or a tuple (``length`` None for ``tuple[X, ...]``),
+    None or not."""
 
     value: str
     optional: bool
     sequence: bool = False
     length: int | None = None
+    cls: type | None = None
 
     def words(self, check: Check) -> str:
         """What a value of this kind must be, in a user's words: ``an integer >= 1``."""
@@ -184,6 +187,9 @@ class _Kind:
             return "true or false"
         if self.value == "str":
             return "a string"
+        if self.cls is not None:
+            name = self.cls.__name__
+            return f"{'an' if name[0] in 'AEIOU' else 'a'} {name}"
         noun = {"int": "integer", "float": "number"}.get(self.value, "number")
         if self.sequence and check.ordered:
             low, high = _pair_bounds(check)
@@ -238,7 +244,7 @@ def validate_fields(
 
 
 def _message(bad: _Invalid, prefix: str, name: str, value: Any, check: Check, kind: _Kind) -> str:
-    shown = _show(value)
+    shown = type(value).__name__ if kind.cls is not None else _show(value)
     if check.message is not None:
         options = ", ".join(str(c) for c in check.choices or ())
         return check.message.format(prefix=prefix, name=name, value=shown, options=options)
@@ -260,6 +266,10 @@ def _checked(value: Any, check: Check, kind: _Kind) -> Any:
         return bool(value)
     if kind.value == "str":
         if not isinstance(value, str):
+            raise _Invalid(kind.words(check))
+        return value
+    if kind.cls is not None:
+        if not isinstance(value, kind.cls):
             raise _Invalid(kind.words(check))
         return value
     if kind.sequence:
@@ -350,6 +360,8 @@ def _kind(hint: Any) -> _Kind:
         element = _kind(items[0]).value if items else "float"
         return _Kind(element, optional, sequence=True, length=length)
     names = {int: "int", float: "float", bool: "bool", str: "str"}
+    if isinstance(hint, type) and hint not in names:
+        return _Kind("instance", optional, cls=hint)
     return _Kind(names.get(hint, "float"), optional)
 
 

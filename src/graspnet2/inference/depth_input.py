@@ -30,7 +30,7 @@ import numpy as np
 
 from graspnet2.geometry.camera import CameraIntrinsics, deproject
 from graspnet2.inference.errors import DepthInputError, InferenceConfigError
-from graspnet2.typecheck import check_field_types
+from graspnet2.validation import checked, validate_fields
 
 ORIGINS = ("above_plane", "optical_axis", "centroid")
 
@@ -61,52 +61,32 @@ class DepthInputConfig:
         below_plane_m: drop points more than this below the plane.
     """
 
-    depth_scale_m: float = 0.001
-    min_depth_m: float = 0.05
-    max_depth_m: float = 3.0
-    max_float_depth_m: float = 20.0
-    voxel_size_m: float = 0.005
-    plane_distance_m: float = 0.005
-    ransac_n: int = 3
-    num_iterations: int = 1000
+    depth_scale_m: float = checked(0.001, gt=0)
+    min_depth_m: float = checked(0.05, ge=0)
+    max_depth_m: float = checked(3.0, gt=0)
+    max_float_depth_m: float = checked(20.0, gt=0)
+    voxel_size_m: float = checked(0.005, ge=0)
+    plane_distance_m: float = checked(0.005, gt=0)
+    ransac_n: int = checked(3, ge=3)
+    num_iterations: int = checked(1000, ge=1)
     seed: int = 0
-    min_plane_fraction: float = 0.05
-    min_plane_points: int = 100
-    origin: str = "above_plane"
-    object_min_height_m: float = 0.01
+    min_plane_fraction: float = checked(0.05, ge=0, le=1)
+    min_plane_points: int = checked(100, ge=3)
+    origin: str = checked("above_plane", choices=ORIGINS)
+    object_min_height_m: float = checked(0.01, ge=0)
     object_max_height_m: float = 0.5
     min_object_points: int = 30
-    crop_half_extent_m: float | None = 0.2
-    below_plane_m: float = 0.005
+    crop_half_extent_m: float | None = checked(0.2, gt=0, finite=False)
+    below_plane_m: float = checked(0.005, ge=0)
 
     def __post_init__(self) -> None:
-        check_field_types(self, InferenceConfigError)
-        for name in ("depth_scale_m", "max_depth_m", "max_float_depth_m", "plane_distance_m"):
-            value = float(getattr(self, name))
-            if not (math.isfinite(value) and value > 0):
-                raise InferenceConfigError(f"DepthInputConfig.{name} must be > 0, got {value}")
-        for name in ("min_depth_m", "voxel_size_m", "below_plane_m"):
-            value = float(getattr(self, name))
-            if not (math.isfinite(value) and value >= 0):
-                raise InferenceConfigError(f"DepthInputConfig.{name} must be >= 0, got {value}")
+        validate_fields(self, InferenceConfigError, prefix="DepthInputConfig.", types=True)
         if self.min_depth_m >= self.max_depth_m:
             raise InferenceConfigError("DepthInputConfig.min_depth_m must be < max_depth_m")
-        if self.ransac_n < 3 or self.num_iterations < 1 or self.min_plane_points < 3:
-            raise InferenceConfigError(
-                "DepthInputConfig: ransac_n >= 3, num_iterations >= 1, min_plane_points >= 3"
-            )
-        if not 0 <= self.min_plane_fraction <= 1:
-            raise InferenceConfigError("DepthInputConfig.min_plane_fraction must be in [0, 1]")
-        if not 0 <= self.object_min_height_m < self.object_max_height_m:
+        if not self.object_min_height_m < self.object_max_height_m:
             raise InferenceConfigError(
                 "DepthInputConfig: need 0 <= object_min_height_m < object_max_height_m"
             )
-        if self.origin not in ORIGINS:
-            raise InferenceConfigError(
-                f"DepthInputConfig.origin must be one of {ORIGINS}, got {self.origin!r}"
-            )
-        if self.crop_half_extent_m is not None and not self.crop_half_extent_m > 0:
-            raise InferenceConfigError("DepthInputConfig.crop_half_extent_m must be > 0 or None")
 
 
 @dataclass(frozen=True, eq=False)

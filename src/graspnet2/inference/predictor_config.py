@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -14,7 +13,7 @@ from graspnet2.geometry.approach import (
 from graspnet2.inference.errors import InferenceConfigError
 from graspnet2.inference.rotation import RotationRefineConfig
 from graspnet2.inference.workspace import WorkspaceConfig
-from graspnet2.typecheck import check_field_types
+from graspnet2.validation import checked, spec, validate_fields
 
 #: The category threshold of the paper's evaluation (VI.A), where precision reached 99 %.
 PAPER_CATEGORY_THRESHOLD = 0.573
@@ -80,91 +79,48 @@ class PredictorConfig:
             result; False returns the empty set (its ``note`` says why).
     """
 
-    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
-    category_threshold: float = 0.5
+    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig, metadata=spec())
+    category_threshold: float = checked(0.5, ge=0, lt=1)
     # eq. 4 stops the fingers exactly at the first observed point: a graze that the analytic
     # check (and a real sensor's noise) counts as a collision. Stopping 3 mm short lifts the
     # positives of label (p, n, r) with eq.-4 depth from 41-44 % to 74-76 % on the YCB and
     # random_urdfs test views (docs/evaluation.md); clearance_m=0 restores eq. 4 as written.
-    approach: ApproachConfig = field(default_factory=lambda: ApproachConfig(clearance_m=0.003))
-    max_candidates: int | None = 1024
-    geometry_max_points: int | None = 16384
+    approach: ApproachConfig = field(
+        default_factory=lambda: ApproachConfig(clearance_m=0.003), metadata=spec()
+    )
+    max_candidates: int | None = checked(1024, ge=1)
+    geometry_max_points: int | None = checked(16384, ge=1)
     # the defaults are the best measured post-processing (docs/inference.md, "Defaults"): a
     # grasp whose fingers cannot descend 10 mm holds nothing (D_min of IV.A is 20 mm), blocked
     # and colliding grasps fail, duplicates crowd the list. paper() is the paper's.
-    min_depth_m: float | None = 0.01
+    min_depth_m: float | None = checked(0.01)
     collision_check: bool = True
-    collision_margin_m: float = 0.0
+    collision_margin_m: float = checked(0.0, ge=0, unit="m")
     nms: bool = True
-    nms_distance_m: float = 0.01
-    nms_angle_deg: float = 30.0
-    max_grasps: int | None = None
+    nms_distance_m: float = checked(0.01, ge=0, unit="m")
+    nms_angle_deg: float = checked(30.0, ge=0, le=180)
+    max_grasps: int | None = checked(None, ge=1)
     seed: int = 0
     device: str = "cpu"
-    min_points: int = 32
-    min_extent_m: float = 0.02
-    ground_tolerance_m: float = 0.003
-    max_extent_m: float = 10.0
-    max_median_abs_z_m: float = 5.0
+    min_points: int = checked(32, ge=1)
+    min_extent_m: float = checked(0.02, ge=0, unit="m")
+    ground_tolerance_m: float = checked(0.003, ge=0, unit="m")
+    max_extent_m: float = checked(10.0, gt=0, finite=False, unit="m")
+    max_median_abs_z_m: float = checked(5.0, gt=0, finite=False, unit="m")
     max_median_height_m: float | None = 0.5
-    workspace_radius_m: float = 1.0
-    geometry_method: str = "kdtree"
+    workspace_radius_m: float = checked(1.0, gt=0, finite=False, unit="m")
+    geometry_method: str = checked("kdtree", choices=("kdtree", "dense"))
     refine_normals: bool = True
-    normal_radius_m: float = 0.004
+    normal_radius_m: float = checked(0.004, gt=0, lt=0.1, unit="m")
     normal_max_angle_deg: float = 60.0
     # measured: a better r (24 -> 14 deg) but no more clutter successes; an option for now
     refine_rotation: bool = False
-    rotation: RotationRefineConfig = field(default_factory=RotationRefineConfig)
-    workspace: WorkspaceConfig = field(default_factory=WorkspaceConfig)
+    rotation: RotationRefineConfig = field(default_factory=RotationRefineConfig, metadata=spec())
+    workspace: WorkspaceConfig = field(default_factory=WorkspaceConfig, metadata=spec())
     below_threshold_fallback: bool = True
 
     def __post_init__(self) -> None:
-        check_field_types(self, InferenceConfigError)
-        if not isinstance(self.preprocess, PreprocessConfig):
-            raise InferenceConfigError("PredictorConfig.preprocess must be a PreprocessConfig")
-        if not isinstance(self.approach, ApproachConfig):
-            raise InferenceConfigError("PredictorConfig.approach must be an ApproachConfig")
-        if not isinstance(self.rotation, RotationRefineConfig):
-            raise InferenceConfigError("PredictorConfig.rotation must be a RotationRefineConfig")
-        if not isinstance(self.workspace, WorkspaceConfig):
-            raise InferenceConfigError("PredictorConfig.workspace must be a WorkspaceConfig")
-        if not (math.isfinite(self.category_threshold) and 0 <= self.category_threshold < 1):
-            raise InferenceConfigError(
-                f"category_threshold must be in [0, 1), got {self.category_threshold}"
-            )
-        for name in ("max_candidates", "geometry_max_points", "max_grasps"):
-            value = getattr(self, name)
-            if value is not None and (isinstance(value, bool) or int(value) != value or value < 1):
-                raise InferenceConfigError(
-                    f"{name} must be a positive integer or None, got {value}"
-                )
-        if self.min_depth_m is not None and not math.isfinite(self.min_depth_m):
-            raise InferenceConfigError(
-                f"min_depth_m must be finite or None, got {self.min_depth_m}"
-            )
-        for name in ("collision_margin_m", "nms_distance_m"):
-            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
-                raise InferenceConfigError(f"{name} must be >= 0 m, got {getattr(self, name)}")
-        if not 0 <= self.nms_angle_deg <= 180:
-            raise InferenceConfigError(
-                f"nms_angle_deg must be in [0, 180], got {self.nms_angle_deg}"
-            )
-        if self.min_points < 1:
-            raise InferenceConfigError(f"min_points must be >= 1, got {self.min_points}")
-        for name in ("min_extent_m", "ground_tolerance_m"):
-            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
-                raise InferenceConfigError(f"{name} must be >= 0 m, got {getattr(self, name)}")
-        for name in ("max_extent_m", "max_median_abs_z_m", "workspace_radius_m"):
-            if not getattr(self, name) > 0:
-                raise InferenceConfigError(f"{name} must be > 0 m, got {getattr(self, name)}")
-        if not (math.isfinite(self.normal_radius_m) and 0 < self.normal_radius_m < 0.1):
-            raise InferenceConfigError(
-                f"normal_radius_m must be in (0, 0.1) m, got {self.normal_radius_m}"
-            )
-        if self.geometry_method not in ("kdtree", "dense"):
-            raise InferenceConfigError(
-                f"geometry_method must be 'kdtree' or 'dense', got {self.geometry_method!r}"
-            )
+        validate_fields(self, InferenceConfigError, prefix="PredictorConfig.", types=True)
 
     @classmethod
     def paper(cls, **changes: Any) -> PredictorConfig:

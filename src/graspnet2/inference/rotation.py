@@ -40,7 +40,7 @@ from graspnet2.geometry.approach import TIP_MARGIN_M
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.geometry.normals import pca_normals
 from graspnet2.inference.errors import InferenceConfigError
-from graspnet2.typecheck import check_field_types
+from graspnet2.validation import checked, validate_fields
 
 
 @dataclass(frozen=True)
@@ -64,47 +64,19 @@ class RotationRefineConfig:
             the best one.
     """
 
-    window_deg: float = 90.0
-    step_deg: float = 15.0
-    max_points: int | None = 2048
-    normal_radius_m: float = 0.005
-    contact_band_m: float = 0.003
-    min_depth_m: float = 0.01
-    depth_weight: float = 0.5
-    prior_weight: float = 0.2
-    min_gain: float = 0.0
+    window_deg: float = checked(90.0, ge=0, le=90)
+    step_deg: float = checked(15.0, gt=0, le=90)
+    max_points: int | None = checked(2048, ge=16)
+    normal_radius_m: float = checked(0.005, gt=0, lt=0.1, unit="m")
+    contact_band_m: float = checked(0.003, ge=0)
+    min_depth_m: float = checked(0.01, ge=0)
+    depth_weight: float = checked(0.5, ge=0)
+    prior_weight: float = checked(0.2, ge=0)
+    min_gain: float = checked(0.0, ge=0)
     fine_search: bool = True
 
     def __post_init__(self) -> None:
-        check_field_types(self, InferenceConfigError)
-        if not (math.isfinite(self.window_deg) and 0 <= self.window_deg <= 90):
-            raise InferenceConfigError(
-                f"RotationRefineConfig.window_deg must be in [0, 90], got {self.window_deg}"
-            )
-        if not (math.isfinite(self.step_deg) and 0 < self.step_deg <= 90):
-            raise InferenceConfigError(
-                f"RotationRefineConfig.step_deg must be in (0, 90], got {self.step_deg}"
-            )
-        if self.max_points is not None and (
-            isinstance(self.max_points, bool)
-            or int(self.max_points) != self.max_points
-            or self.max_points < 16
-        ):
-            raise InferenceConfigError(
-                f"RotationRefineConfig.max_points must be an integer >= 16 or None, got "
-                f"{self.max_points}"
-            )
-        if not (math.isfinite(self.normal_radius_m) and 0 < self.normal_radius_m < 0.1):
-            raise InferenceConfigError(
-                f"RotationRefineConfig.normal_radius_m must be in (0, 0.1) m, got "
-                f"{self.normal_radius_m}"
-            )
-        for name in ("contact_band_m", "min_depth_m", "depth_weight", "prior_weight", "min_gain"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise InferenceConfigError(
-                    f"RotationRefineConfig.{name} must be finite and >= 0, got {value}"
-                )
+        validate_fields(self, InferenceConfigError, prefix="RotationRefineConfig.", types=True)
 
     def angles_rad(self) -> np.ndarray:
         """The tried rotations, radians, 0 first: 0, +-step, +-2 step, ... within the window."""

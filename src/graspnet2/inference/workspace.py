@@ -34,7 +34,7 @@ import numpy as np
 from scipy import ndimage
 
 from graspnet2.inference.errors import CloudError, InferenceConfigError
-from graspnet2.typecheck import check_field_types
+from graspnet2.validation import checked, validate_fields
 
 #: At most this many ground candidates fit the plane (an even stride of them).
 _PLANE_SAMPLE = 40_000
@@ -78,69 +78,26 @@ class WorkspaceConfig:
         max_windows: refuse a cloud that needs more windows than this (each is a forward pass).
     """
 
-    window_m: float | None = None
-    fit_tolerance_m: float = 0.01
-    ground_search_m: float = 0.03
-    plane_distance_m: float = 0.005
-    min_ground_points: int = 100
-    max_ground_tilt_deg: float = 20.0
-    object_min_height_m: float = 0.01
-    object_max_height_m: float = 0.5
-    min_object_points: int = 5
-    cluster_cell_m: float = 0.005
-    cluster_gap_m: float = 0.03
-    overlap: float = 0.5
-    max_windows: int = 64
+    window_m: float | None = checked(None, gt=0, unit="m")
+    fit_tolerance_m: float = checked(0.01, ge=0, unit="m")
+    ground_search_m: float = checked(0.03, gt=0, unit="m")
+    plane_distance_m: float = checked(0.005, gt=0, unit="m")
+    min_ground_points: int = checked(100, ge=1)
+    max_ground_tilt_deg: float = checked(20.0, ge=0, lt=90)
+    object_min_height_m: float = checked(0.01, ge=0, unit="m")
+    object_max_height_m: float = checked(0.5, gt=0, unit="m")
+    min_object_points: int = checked(5, ge=1)
+    cluster_cell_m: float = checked(0.005, gt=0, unit="m")
+    cluster_gap_m: float = checked(0.03, gt=0, unit="m")
+    overlap: float = checked(0.5, ge=0, lt=1)
+    max_windows: int = checked(64, ge=1)
 
     def __post_init__(self) -> None:
-        check_field_types(self, InferenceConfigError)
-        if self.window_m is not None and not _positive(self.window_m):
-            raise InferenceConfigError(
-                f"workspace.window_m must be > 0 m or None, got {self.window_m}"
-            )
-        for name in (
-            "ground_search_m",
-            "plane_distance_m",
-            "object_max_height_m",
-            "cluster_cell_m",
-            "cluster_gap_m",
-        ):
-            if not _positive(getattr(self, name)):
-                raise InferenceConfigError(
-                    f"workspace.{name} must be > 0 m, got {getattr(self, name)}"
-                )
-        for name in ("fit_tolerance_m", "object_min_height_m"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise InferenceConfigError(f"workspace.{name} must be >= 0 m, got {value}")
+        validate_fields(self, InferenceConfigError, prefix="workspace.", types=True)
         if self.object_min_height_m >= self.object_max_height_m:
             raise InferenceConfigError(
                 "workspace: object_min_height_m must be below object_max_height_m"
             )
-        for name in ("min_ground_points", "min_object_points", "max_windows"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise InferenceConfigError(
-                    f"workspace.{name} must be a positive integer, got {value!r}"
-                )
-        if not (isinstance(self.overlap, (int, float)) and 0 <= self.overlap < 1):
-            raise InferenceConfigError(f"workspace.overlap must be in [0, 1), got {self.overlap}")
-        if not (
-            isinstance(self.max_ground_tilt_deg, (int, float))
-            and 0 <= self.max_ground_tilt_deg < 90
-        ):
-            raise InferenceConfigError(
-                f"workspace.max_ground_tilt_deg must be in [0, 90), got {self.max_ground_tilt_deg}"
-            )
-
-
-def _positive(value: object) -> bool:
-    return (
-        isinstance(value, (int, float))
-        and not isinstance(value, bool)
-        and math.isfinite(value)
-        and value > 0
-    )
 
 
 @dataclass(frozen=True)
