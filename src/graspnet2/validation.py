@@ -18,12 +18,14 @@ The field's annotation says what kind of value it takes (``int`` an integer, ``f
 number, ``bool`` true or false, ``X | None`` also None, ``tuple[float, float]`` two numbers,
 ``tuple[int, ...]`` a list, a class an instance of it: a nested config given as a mapping is
 refused); the declaration adds bounds, choices and a unit. Every failure raises the class's own
-error with one message per field, ``<prefix><name> must be <what>, got <value>``::
+error naming the field, what it must be and the value given,
+``<prefix><name> must be <what>, got <value>``::
 
     tote_size_m must be > 0, got -0.1
     ApproachConfig.cell_m must be > 0 m, got 0.0
     gripper 'panda': finger_length_m must be finite and > 0, got nan
-    max_candidates must be an integer >= 1 or None, got 0
+    max_candidates must be >= 1 or None, got 0
+    min_objects must be an integer >= 1, got 1.5
     drop_height_range_m must be a finite (min, max) pair with 0 <= min <= max, got (0.3, 0.1)
 """
 
@@ -289,8 +291,8 @@ def _checked_number(value: Any, check: Check, kind: _Kind) -> Any:
         number = float(value)
         if check.finite and not math.isfinite(number):
             raise _Invalid(f"finite and {words}" if check.bounds() else "finite")
-    if not check.admits(number):
-        raise _Invalid(words)
+    if not check.admits(number):  # an integer out of range: the range alone
+        raise _Invalid(check.bounds())
     if check.implausible_above is not None and number > check.implausible_above:
         raise _Invalid(
             message=" m is implausibly large: lengths are metres (did you give millimetres?)"

@@ -34,6 +34,15 @@ class _Probe:
 
 
 @dataclass(frozen=True)
+class _Nested:
+    inner: _Probe = field(default_factory=_Probe, metadata=spec())
+    limit: int | None = checked(None, ge=1, le=64)
+
+    def __post_init__(self) -> None:
+        validate_fields(self, Bad)
+
+
+@dataclass(frozen=True)
 class _Required:
     shape: str = field(metadata=spec(choices=("box",), message="unknown shape {value}"))
     width_m: float = field(metadata=spec(gt=0))
@@ -49,7 +58,7 @@ class _Required:
         ({"size_m": math.nan}, "probe size_m must be finite and > 0 m, got nan"),
         ({"size_m": "0.2"}, "probe size_m must be a number > 0 m, got '0.2'"),
         ({"size_m": True}, "probe size_m must be a number > 0 m, got True"),
-        ({"count": 0}, "probe count must be an integer >= 1, got 0"),
+        ({"count": 0}, "probe count must be >= 1, got 0"),
         ({"count": 1.5}, "probe count must be an integer >= 1, got 1.5"),
         ({"fraction": 1.5}, r"probe fraction must be in \(0, 1\] or None, got 1.5"),
         ({"span": (0.3, 0.1)}, r"span must be a finite \(min, max\) pair with 0 <= min <= max"),
@@ -83,3 +92,12 @@ def test_fields_without_a_default_and_message_overrides() -> None:
         _Required("ball", 0.1)
     with pytest.raises(Bad, match="width_m must be > 0, got -1"):
         _Required("box", -1)
+
+
+def test_a_nested_config_must_be_an_instance_and_integers_name_their_range() -> None:
+    with pytest.raises(Bad, match="inner must be a _Probe, got dict"):
+        _Nested(inner={"size_m": 1.0})  # type: ignore[arg-type]
+    with pytest.raises(Bad, match=r"limit must be in \[1, 64\] or None, got 0"):
+        _Nested(limit=0)
+    with pytest.raises(Bad, match=r"limit must be an integer in \[1, 64\] or None, got 2.5"):
+        _Nested(limit=2.5)  # type: ignore[arg-type]

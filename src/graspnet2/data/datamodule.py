@@ -45,6 +45,7 @@ from graspnet2.data.manifest import DatasetManifest, load_manifest, merge_manife
 from graspnet2.data.schema import SPLITS
 from graspnet2.data.stream import NeighbourhoodProvider, SceneStream, _EpochDataLoader
 from graspnet2.data.transforms import PreprocessConfig, ProcessedSample
+from graspnet2.validation import checked, spec, validate_fields
 
 log = logging.getLogger(__name__)
 
@@ -70,12 +71,12 @@ class SceneDataConfig:
 
     root: Path
     extra_roots: tuple[Path, ...] = ()
-    batch_size: int = 8
-    num_workers: int = 2
-    shuffle_buffer: int = 100
-    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
-    seed: int = 0
-    on_error: str = "raise"
+    batch_size: int = checked(8, ge=1)
+    num_workers: int = checked(2, ge=0)
+    shuffle_buffer: int = checked(100, ge=0)
+    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig, metadata=spec())
+    seed: int = checked(0, ge=0)
+    on_error: str = checked("raise", choices=("raise", "warn"))
     pin_memory: bool = True
 
     def __post_init__(self) -> None:
@@ -86,21 +87,7 @@ class SceneDataConfig:
                 f"{self.extra_roots!r}"
             )
         object.__setattr__(self, "extra_roots", tuple(Path(r) for r in self.extra_roots))
-        for name, low in (
-            ("batch_size", 1),
-            ("num_workers", 0),
-            ("shuffle_buffer", 0),
-            ("seed", 0),
-        ):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
-                raise DataConfigError(f"{name} must be an integer >= {low}, got {value!r}")
-        if not isinstance(self.preprocess, PreprocessConfig):
-            raise DataConfigError(
-                f"preprocess must be a PreprocessConfig, got {type(self.preprocess).__name__}"
-            )
-        if self.on_error not in ("raise", "warn"):
-            raise DataConfigError(f"on_error must be 'raise' or 'warn', got {self.on_error!r}")
+        validate_fields(self, DataConfigError, types=True)
 
 
 # ---------------------------------------------------------------------------------- the batch

@@ -25,7 +25,7 @@ import numpy as np
 from graspnet2.data.errors import DataConfigError, SampleError
 from graspnet2.data.rotation_bins import MAX_BINS, bin_masks
 from graspnet2.data.schema import LABEL_NORMAL, LABEL_ROTATION, MASK_ROTATION, SceneSample
-from graspnet2.typecheck import check_field_types
+from graspnet2.validation import checked, validate_fields
 
 
 @dataclass(frozen=True)
@@ -54,34 +54,16 @@ class PreprocessConfig:
             rotation head that classifies bins; None (the paper's regressed r) gives none.
     """
 
-    num_points: int = 8192
-    scale_m: float = 0.33
-    jitter_std_m: float = 0.001
+    num_points: int = checked(8192, ge=1)
+    scale_m: float = checked(0.33, gt=0, unit="m")
+    jitter_std_m: float = checked(0.001, ge=0, unit="m")
     center: bool = True
     keep_labelled: bool = True
-    window_m: float = 0.2
-    rotation_bins: int | None = None
+    window_m: float = checked(0.2, gt=0, unit="m")
+    rotation_bins: int | None = checked(None, ge=1, le=MAX_BINS)
 
     def __post_init__(self) -> None:
-        check_field_types(self, DataConfigError)
-        if isinstance(self.num_points, bool) or not isinstance(self.num_points, int):
-            raise DataConfigError(f"num_points must be an integer, got {self.num_points!r}")
-        if self.num_points < 1:
-            raise DataConfigError(f"num_points must be >= 1, got {self.num_points}")
-        if not np.isfinite(self.scale_m) or self.scale_m <= 0:
-            raise DataConfigError(
-                f"scale_m must be a positive length in metres, got {self.scale_m}"
-            )
-        if not np.isfinite(self.jitter_std_m) or self.jitter_std_m < 0:
-            raise DataConfigError(f"jitter_std_m must be >= 0 metres, got {self.jitter_std_m}")
-        if not np.isfinite(self.window_m) or self.window_m <= 0:
-            raise DataConfigError(
-                f"window_m must be a positive length in metres, got {self.window_m}"
-            )
-        if self.rotation_bins is not None and not 1 <= self.rotation_bins <= MAX_BINS:
-            raise DataConfigError(
-                f"rotation_bins must be in [1, {MAX_BINS}] or None, got {self.rotation_bins}"
-            )
+        validate_fields(self, DataConfigError, types=True)
 
 
 @dataclass(frozen=True, eq=False)
