@@ -63,6 +63,7 @@ class Check:
     nonempty: bool = False
     unit: str = ""
     implausible_above: float | None = None
+    note: str = ""
     message: str | None = None
 
     def bounds(self) -> str:
@@ -101,6 +102,7 @@ def spec(
     nonempty: bool = False,
     unit: str = "",
     implausible_above: float | None = None,
+    note: str = "",
     message: str | None = None,
 ) -> dict[str, Check]:
     """The ``metadata`` of a checked field without a plain default:
@@ -117,6 +119,7 @@ def spec(
         nonempty=nonempty,
         unit=unit,
         implausible_above=implausible_above,
+        note=note,
         message=message,
     )
     return {_KEY: check}
@@ -135,6 +138,7 @@ def checked(
     nonempty: bool = False,
     unit: str = "",
     implausible_above: float | None = None,
+    note: str = "",
     message: str | None = None,
 ) -> T:
     """A dataclass field with ``default`` whose value :func:`validate_fields` checks.
@@ -149,6 +153,8 @@ def checked(
         unit: written after the bounds (``must be >= 0 m``).
         implausible_above: a length in metres above this is a units mistake: the message
             says so (``... m is implausibly large: lengths are metres ...``).
+        note: why, or what None means, in brackets after the rule
+            (``max_majors must be >= 1 or None (None: plan all N), got 0``).
         message: replaces the message; formatted with ``prefix``, ``name``, ``value`` and
             ``options`` (the choices, comma-separated).
     """
@@ -163,6 +169,7 @@ def checked(
         nonempty=nonempty,
         unit=unit,
         implausible_above=implausible_above,
+        note=note,
         message=message,
     )
     return typing.cast(T, dataclasses.field(default=default, metadata=metadata))
@@ -253,7 +260,8 @@ def _message(bad: _Invalid, prefix: str, name: str, value: Any, check: Check, ki
     if bad.message is not None:
         return f"{prefix}{name}={shown}{bad.message}"
     none = " or None" if kind.optional else ""
-    return f"{prefix}{name} must be {bad.what}{none}, got {shown}"
+    note = f" ({check.note})" if check.note else ""
+    return f"{prefix}{name} must be {bad.what}{none}{note}, got {shown}"
 
 
 def _checked(value: Any, check: Check, kind: _Kind) -> Any:

@@ -36,7 +36,7 @@ class _Probe:
 @dataclass(frozen=True)
 class _Nested:
     inner: _Probe = field(default_factory=_Probe, metadata=spec())
-    limit: int | None = checked(None, ge=1, le=64)
+    limit: int | None = checked(None, ge=1, le=64, note="None: no limit")
 
     def __post_init__(self) -> None:
         validate_fields(self, Bad)
@@ -97,7 +97,9 @@ def test_fields_without_a_default_and_message_overrides() -> None:
 def test_a_nested_config_must_be_an_instance_and_integers_name_their_range() -> None:
     with pytest.raises(Bad, match="inner must be a _Probe, got dict"):
         _Nested(inner={"size_m": 1.0})  # type: ignore[arg-type]
-    with pytest.raises(Bad, match=r"limit must be in \[1, 64\] or None, got 0"):
+    with pytest.raises(Bad, match=r"limit must be in \[1, 64\] or None \(None: no limit\), got 0"):
         _Nested(limit=0)
-    with pytest.raises(Bad, match=r"limit must be an integer in \[1, 64\] or None, got 2.5"):
+    with pytest.raises(
+        Bad, match=r"limit must be an integer in \[1, 64\] or None \(None: no limit\), got 2.5"
+    ):
         _Nested(limit=2.5)  # type: ignore[arg-type]

@@ -21,6 +21,7 @@ import trimesh
 
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.validation import checked, validate_fields
 
 _CHUNK_GRASPS = 4096  # bounds the ray arrays' memory
 
@@ -41,14 +42,13 @@ class ContactConfig:
             a real pad settles flat; 0.5 mm of compliance models that.
     """
 
-    rays_along_length: int = 24
-    rays_along_width: int = 3
+    rays_along_length: int = checked(24, ge=1)
+    rays_along_width: int = checked(3, ge=1)
     pad_contacts: bool = False
     pad_tolerance_m: float = 0.0005
 
     def __post_init__(self) -> None:
-        if self.rays_along_length < 1 or self.rays_along_width < 1:
-            raise ValueError("ContactConfig needs at least one ray along each pad axis")
+        validate_fields(self, ValueError, prefix="ContactConfig.")
 
     @property
     def max_rays_per_pad(self) -> int:

@@ -33,6 +33,7 @@ from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.labelling.contacts import ContactConfig, close_jaws
 from graspnet2.labelling.scene_grasps import SceneCollisionChecker, SceneGrasps
 from graspnet2.quality import GraspQualityConfig, force_closure, score_grasps_lazily
+from graspnet2.validation import checked, validate_fields
 
 
 @dataclass(frozen=True)
@@ -54,30 +55,21 @@ class LabelTransferConfig:
     """
 
     enabled: bool = True
-    radius_factor: float = 0.5
-    min_radius_m: float = 0.0015
-    max_radius_m: float = 0.004
-    max_normal_angle_deg: float = 20.0
+    radius_factor: float = checked(0.5, gt=0)
+    min_radius_m: float = checked(0.0015, gt=0, unit="m")
+    max_radius_m: float = checked(0.004, gt=0, le=0.02, unit="m")
+    max_normal_angle_deg: float = checked(20.0, gt=0, le=90)
     check: bool = True
-    max_checks_per_view: int | None = 1000
-    surface_samples: int = 20000
+    max_checks_per_view: int | None = checked(1000, ge=1)
+    surface_samples: int = checked(20000, ge=100)
 
     def __post_init__(self) -> None:
-        if not self.radius_factor > 0:
-            raise ValueError(f"radius_factor must be > 0, got {self.radius_factor}")
-        if not 0 < self.min_radius_m <= self.max_radius_m <= 0.02:
+        validate_fields(self, ValueError)
+        if not self.min_radius_m <= self.max_radius_m:
             raise ValueError(
                 "need 0 < min_radius_m <= max_radius_m <= 0.02 m, got "
                 f"{self.min_radius_m}, {self.max_radius_m}"
             )
-        if not 0 < self.max_normal_angle_deg <= 90:
-            raise ValueError(
-                f"max_normal_angle_deg must be in (0, 90], got {self.max_normal_angle_deg}"
-            )
-        if self.max_checks_per_view is not None and self.max_checks_per_view < 1:
-            raise ValueError("max_checks_per_view must be >= 1 or None")
-        if self.surface_samples < 100:
-            raise ValueError("surface_samples must be >= 100")
 
 
 @dataclass(frozen=True, eq=False)

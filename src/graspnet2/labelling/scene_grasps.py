@@ -33,6 +33,7 @@ from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import Box, GripperSpec
 from graspnet2.labelling.database import GraspDatabase, rotated_openings
 from graspnet2.labelling.gripper_models import mesh_collision_object
+from graspnet2.validation import checked, validate_fields
 
 
 @dataclass(frozen=True)
@@ -52,22 +53,14 @@ class SceneGraspConfig:
             label oracle lifts 56 % instead of 51 % of its attempts with it).
     """
 
-    approach_clearance_m: float = 0.10
+    approach_clearance_m: float = checked(0.10, ge=0)
     ground_clearance_m: float = 0.0
     use_prefilter: bool = True
-    margin_m: float = 0.0
-    supplementary_order: str = "score"
+    margin_m: float = checked(0.0, ge=0, lt=0.05, unit="m")
+    supplementary_order: str = checked("score", choices=("score", "deepest"))
 
     def __post_init__(self) -> None:
-        if self.approach_clearance_m < 0:
-            raise ValueError("approach_clearance_m must be >= 0")
-        if not 0 <= self.margin_m < 0.05:
-            raise ValueError(f"margin_m={self.margin_m} must be in [0, 0.05) metres")
-        if self.supplementary_order not in ("score", "deepest"):
-            raise ValueError(
-                "supplementary_order must be 'score' or 'deepest', got "
-                f"{self.supplementary_order!r}"
-            )
+        validate_fields(self, ValueError)
 
 
 @dataclass(frozen=True)

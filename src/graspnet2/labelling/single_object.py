@@ -33,6 +33,7 @@ from graspnet2.labelling.scoring import (
 )
 from graspnet2.labelling.sweep import ApproachSweep, SweepConfig, opening_vectors
 from graspnet2.quality import GraspQualityConfig, reference_quality
+from graspnet2.validation import checked, validate_fields
 
 if TYPE_CHECKING:  # only a type: planning works on any object exposing the ObjectMesh fields
     from graspnet2.objects import ObjectMesh
@@ -85,55 +86,36 @@ class LabellingConfig:
             negative point; majors with Q_c = 0 are kept).
     """
 
-    num_points: int = 300
-    num_rotations: int = 36
-    d_min_m: float = 0.020
-    supplementary_step_m: float = 0.001
+    num_points: int = checked(300, ge=1)
+    num_rotations: int = checked(36, ge=1)
+    d_min_m: float = checked(0.020, gt=0, lt=0.5, unit="m")
+    supplementary_step_m: float = checked(0.001, gt=0)
     supplementary_min_depth_m: float | None = None
-    max_supplementary: int | None = None
-    max_supplementary_per_object: int | None = None
-    max_majors: int | None = None
-    max_candidates: int | None = None
+    max_supplementary: int | None = checked(
+        None, ge=2, note="D_min and the deepest step; None: every step"
+    )
+    max_supplementary_per_object: int | None = checked(None, ge=2, note="None: no bound")
+    max_majors: int | None = checked(None, ge=1, note="None: plan all N")
+    max_candidates: int | None = checked(None, ge=1, note="None: every rotation")
     density_kg_m3: float = 500.0
     torque_scale: float | None = None
-    negative_rule: NegativeRule = "no_force_closure"
+    negative_rule: NegativeRule = checked(
+        "no_force_closure", choices=("no_force_closure", "no_valid_rotation")
+    )
     sweep: SweepConfig = field(default_factory=SweepConfig)
     contacts: ContactConfig = field(default_factory=ContactConfig)
     quality: GraspQualityConfig = field(default_factory=GraspQualityConfig)
 
     def __post_init__(self) -> None:
-        if self.num_points < 1 or self.num_rotations < 1:
-            raise ValueError("num_points and num_rotations must be >= 1")
+        validate_fields(self, ValueError)
         if self.num_rotations > 64:  # labelling/database.py stores them as uint64 bitmasks
             raise ValueError(f"num_rotations must be <= 64, got {self.num_rotations}")
-        if not 0 < self.d_min_m < 0.5:
-            raise ValueError(f"d_min_m={self.d_min_m} must be in (0, 0.5) metres")
-        if self.supplementary_step_m <= 0:
-            raise ValueError("supplementary_step_m must be > 0")
         floor = self.supplementary_min_depth_m
         if floor is not None and not self.d_min_m <= floor < 0.5:
             raise ValueError(
                 f"supplementary_min_depth_m={floor} must be in [d_min_m={self.d_min_m}, 0.5) "
                 "metres or null (D_min)"
             )
-        if self.max_supplementary is not None and self.max_supplementary < 2:
-            raise ValueError(
-                f"max_supplementary={self.max_supplementary} must be >= 2 (D_min and the "
-                "deepest step) or null (every step)"
-            )
-        per_object = self.max_supplementary_per_object
-        if per_object is not None and per_object < 2:
-            raise ValueError(
-                f"max_supplementary_per_object={per_object} must be >= 2 or null (no bound)"
-            )
-        if self.max_majors is not None and self.max_majors < 1:
-            raise ValueError(f"max_majors={self.max_majors} must be >= 1 or null (plan all N)")
-        if self.max_candidates is not None and self.max_candidates < 1:
-            raise ValueError(
-                f"max_candidates={self.max_candidates} must be >= 1 or null (every rotation)"
-            )
-        if self.negative_rule not in ("no_force_closure", "no_valid_rotation"):
-            raise ValueError(f"unknown negative_rule {self.negative_rule!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)

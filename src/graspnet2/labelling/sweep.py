@@ -23,6 +23,7 @@ import numpy as np
 
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.geometry.tangent import tangent_frames
+from graspnet2.validation import checked, validate_fields
 
 
 @dataclass(frozen=True)
@@ -39,18 +40,14 @@ class SweepConfig:
             collision for python-fcl, e.g. in scene collision checks).
     """
 
-    cell_size_m: float = 0.001
-    margin_m: float = 0.001
-    sample_spacing_m: float = 0.0015
+    cell_size_m: float = checked(0.001, gt=0)
+    margin_m: float = checked(0.001, ge=0)
+    sample_spacing_m: float = checked(0.0015, gt=0)
     max_samples: int = 200_000
-    clearance_m: float = 0.0005
+    clearance_m: float = checked(0.0005, ge=0)
 
     def __post_init__(self) -> None:
-        for key in ("cell_size_m", "sample_spacing_m"):
-            if getattr(self, key) <= 0:
-                raise ValueError(f"SweepConfig.{key} must be > 0")
-        if self.margin_m < 0 or self.clearance_m < 0:
-            raise ValueError("SweepConfig.margin_m and clearance_m must be >= 0")
+        validate_fields(self, ValueError, prefix="SweepConfig.")
 
 
 def tangent_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
