@@ -49,6 +49,7 @@ from graspnet2.sim import (
     make_renderer,
     observe,
 )
+from graspnet2.validation import checked, validate_fields
 
 log = logging.getLogger(__name__)
 
@@ -85,22 +86,19 @@ class SceneGeneratorConfig:
     observe: ObserveConfig = field(default_factory=ObserveConfig)
     intrinsics: CameraIntrinsics = field(default_factory=CameraIntrinsics)
     camera: CameraPoseConfig = field(default_factory=CameraPoseConfig)
-    cameras_per_scene: int = 5
+    cameras_per_scene: int = checked(5, ge=1)
     label_radius_m: float = 0.001
-    split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
+    split_fractions: tuple[float, float, float] = checked(
+        (0.8, 0.1, 0.1), ge=0, note="summing to 1"
+    )
     transfer: LabelTransferConfig = field(
         default_factory=lambda: LabelTransferConfig(enabled=False)
     )
 
     def __post_init__(self) -> None:
-        if self.cameras_per_scene < 1:
-            raise ValueError("cameras_per_scene must be >= 1")
-        fractions = np.asarray(self.split_fractions, dtype=float)
-        if fractions.shape != (3,) or np.any(fractions < 0) or not np.isclose(fractions.sum(), 1):
-            raise ValueError(
-                "split_fractions must be 3 non-negative values summing to 1, "
-                f"got {self.split_fractions}"
-            )
+        validate_fields(self, ValueError)
+        if not np.isclose(sum(self.split_fractions), 1):
+            raise ValueError(f"split_fractions must sum to 1, got {self.split_fractions}")
 
 
 def scene_split(seed: int, scene_index: int, fractions: tuple[float, float, float]) -> str:
