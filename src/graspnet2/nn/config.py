@@ -16,33 +16,13 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from graspnet2.nn.errors import NetworkConfigError
 from graspnet2.plain import to_plain
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-def _int_at_least(where: str, v: Any, lo: int) -> None:
-    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-        raise NetworkConfigError(f"{where} must be an integer >= {lo}, got {v!r}")
-
-
-def _positive_ints(where: str, values: Sequence[int], allow_empty: bool = False) -> tuple[int, ...]:
-    if isinstance(values, (str, bytes)) or not isinstance(values, Sequence):
-        raise NetworkConfigError(f"{where}: expected a list of integers, got {values!r}")
-    out = tuple(values)
-    if not out and not allow_empty:
-        raise NetworkConfigError(f"{where}: needs at least one layer width")
-    for v in out:
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise NetworkConfigError(f"{where}: layer widths must be integers >= 1, got {out}")
-    return out
+from graspnet2.validation import checked, spec, validate_fields
 
 
 @dataclass(frozen=True)
@@ -57,27 +37,23 @@ class SAStageSpec:
         mlp: widths l_1..l_d of the shared MLP (1x1 conv + BatchNorm + ReLU each).
     """
 
-    npoint: int | None
-    radius: float | None
-    nsample: int | None
-    mlp: tuple[int, ...]
+    npoint: int | None = field(metadata=spec(ge=1, note="None: one group of all points"))
+    radius: float | None = field(metadata=spec(gt=0, note="None only when npoint is"))
+    nsample: int | None = field(metadata=spec(ge=1, note="None only when npoint is"))
+    mlp: tuple[int, ...] = field(metadata=spec(ge=1, nonempty=True))
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "mlp", _positive_ints("SAStageSpec.mlp", self.mlp))
-        if self.npoint is None:
-            if self.radius is not None or self.nsample is not None:
-                raise NetworkConfigError(
-                    "SAStageSpec: a group-all stage (npoint null) takes radius and nsample null, "
-                    f"got radius={self.radius}, nsample={self.nsample}"
-                )
-            return
-        _int_at_least("SAStageSpec.npoint", self.npoint, 1)
-        if self.radius is None or not _is_number(self.radius) or not self.radius > 0:
+        validate_fields(self, NetworkConfigError, prefix="SAStageSpec.", coerce=True)
+        if self.npoint is None and (self.radius is not None or self.nsample is not None):
             raise NetworkConfigError(
-                f"SAStageSpec.radius must be a number > 0, got {self.radius!r}"
+                "SAStageSpec: a group-all stage (npoint null) takes radius and nsample null, "
+                f"got radius={self.radius}, nsample={self.nsample}"
             )
-        object.__setattr__(self, "radius", float(self.radius))
-        _int_at_least("SAStageSpec.nsample", self.nsample, 1)
+        if self.npoint is not None and (self.radius is None or self.nsample is None):
+            raise NetworkConfigError(
+                f"SAStageSpec: a stage of npoint={self.npoint} centroids needs a radius and "
+                f"an nsample, got radius={self.radius}, nsample={self.nsample}"
+            )
 
     @property
     def group_all(self) -> bool:
@@ -93,10 +69,10 @@ class SAStageSpec:
 class FPStageSpec:
     """One feature propagation level FP(l_1..l_d): 3-NN interpolation, skip concat, shared MLP."""
 
-    mlp: tuple[int, ...]
+    mlp: tuple[int, ...] = field(metadata=spec(ge=1, nonempty=True))
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "mlp", _positive_ints("FPStageSpec.mlp", self.mlp))
+        validate_fields(self, NetworkConfigError, prefix="FPStageSpec.", coerce=True)
 
     @property
     def out_channels(self) -> int:
@@ -118,9 +94,10 @@ class BackboneSpec:
 
     sa: tuple[SAStageSpec, ...]
     fp: tuple[FPStageSpec, ...]
-    in_channels: int = 0
+    in_channels: int = checked(0, ge=0)
 
     def __post_init__(self) -> None:
+        validate_fields(self, NetworkConfigError, prefix="BackboneSpec.")
         object.__setattr__(self, "sa", tuple(self.sa))
         object.__setattr__(self, "fp", tuple(self.fp))
         if not self.sa:
@@ -145,7 +122,6 @@ class BackboneSpec:
                     f"{previous} points"
                 )
             previous = 1 if stage.group_all else stage.npoint
-        _int_at_least("BackboneSpec.in_channels", self.in_channels, 0)
 
     @property
     def out_channels(self) -> int:
@@ -172,21 +148,12 @@ class HeadSpec:
             regressing it (None, the paper's eq. 8).
     """
 
-    hidden: int = 128
-    dropout: float = 0.5
-    rotation_bins: int | None = None
+    hidden: int = checked(128, ge=1)
+    dropout: float = checked(0.5, ge=0, lt=1)
+    rotation_bins: int | None = checked(None, ge=2, le=63)
 
     def __post_init__(self) -> None:
-        _int_at_least("HeadSpec.hidden", self.hidden, 1)
-        if self.rotation_bins is not None:
-            _int_at_least("HeadSpec.rotation_bins", self.rotation_bins, 2)
-            if self.rotation_bins > 63:
-                raise NetworkConfigError(
-                    f"HeadSpec.rotation_bins must be at most 63, got {self.rotation_bins}"
-                )
-        if not _is_number(self.dropout) or not 0 <= self.dropout < 1:
-            raise NetworkConfigError(f"HeadSpec.dropout must be in [0, 1), got {self.dropout!r}")
-        object.__setattr__(self, "dropout", float(self.dropout))
+        validate_fields(self, NetworkConfigError, prefix="HeadSpec.", coerce=True)
 
 
 @dataclass(frozen=True)
