@@ -31,6 +31,7 @@ from graspnet2.objects.mesh import (
     weld_convex_pieces,
 )
 from graspnet2.objects.size_fit import SizeFitConfig, fit_to_gripper
+from graspnet2.validation import checked, validate_fields
 
 log = logging.getLogger(__name__)
 
@@ -75,30 +76,20 @@ class RandomUrdfsConfig:
             true size); None keeps the URDF's 0.015 scale.
     """
 
-    limit: int | None = None
-    start: int = 0
-    ids: tuple[int, ...] | None = None
+    limit: int | None = checked(None, ge=0)
+    start: int = checked(0, ge=0)
+    ids: tuple[int, ...] | None = checked(None, ge=0)
     data_root: str | None = None
-    weld_gap_m: float = 5e-5
+    weld_gap_m: float = checked(
+        5e-5, ge=0, le=1e-3, unit="m", note="larger gaps change the shape, not just close seams"
+    )
     size_fit: SizeFitConfig | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "size_fit", SizeFitConfig.coerce(self.size_fit))
-        if self.limit is not None and int(self.limit) < 0:
-            raise ObjectSetError(f"random_urdfs limit must be >= 0 or None, got {self.limit}")
-        if int(self.start) < 0:
-            raise ObjectSetError(f"random_urdfs start must be >= 0, got {self.start}")
-        if self.ids is not None:
-            # Accept any sequence (a Hydra list arrives as a list) and keep an immutable tuple.
-            ids = tuple(int(i) for i in self.ids)
-            if any(i < 0 for i in ids):
-                raise ObjectSetError(f"random_urdfs ids must be >= 0, got {ids}")
-            object.__setattr__(self, "ids", ids)
-        if not 0.0 <= float(self.weld_gap_m) <= 1e-3:
-            raise ObjectSetError(
-                f"random_urdfs weld_gap_m must be in [0, 1 mm], got {self.weld_gap_m} m "
-                "(larger values change the shape, not just close decomposition gaps)"
-            )
+        validate_fields(self, ObjectSetError, prefix="random_urdfs ")
+        if self.ids is not None:  # a Hydra list arrives as a list: keep an immutable tuple
+            object.__setattr__(self, "ids", tuple(int(i) for i in self.ids))
 
 
 def default_random_urdfs_root() -> Path:
@@ -235,8 +226,8 @@ class MeshFolderConfig:
     """
 
     root: str
-    limit: int | None = None
-    scale: float = 1.0
+    limit: int | None = checked(None, ge=0)
+    scale: float = checked(1.0, gt=0)
     union_bodies: bool = True
     size_fit: SizeFitConfig | None = None
 
@@ -247,10 +238,7 @@ class MeshFolderConfig:
                 "objects.root=/path/to/folder (holding meshes/NAME.obj)"
             )
         object.__setattr__(self, "size_fit", SizeFitConfig.coerce(self.size_fit))
-        if self.limit is not None and int(self.limit) < 0:
-            raise ObjectSetError(f"mesh_folder limit must be >= 0 or None, got {self.limit}")
-        if not float(self.scale) > 0:
-            raise ObjectSetError(f"mesh_folder scale must be > 0, got {self.scale}")
+        validate_fields(self, ObjectSetError, prefix="mesh_folder ")
 
 
 class MeshFolderObjectSet:

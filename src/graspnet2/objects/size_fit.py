@@ -14,13 +14,14 @@ from __future__ import annotations
 
 import zlib
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from graspnet2.objects.errors import ObjectSetError
 from graspnet2.objects.mesh import ObjectMesh
+from graspnet2.validation import checked, spec, validate_fields
 
 
 @dataclass(frozen=True)
@@ -35,20 +36,16 @@ class SizeFitConfig:
         seed: seeds the per-object draws (together with the object name).
     """
 
-    max_opening_m: float
-    min_fraction: float = 0.3
-    max_fraction: float = 0.9
+    max_opening_m: float = field(
+        metadata=spec(ge=0.005, le=0.5, unit="m", note="the gripper's opening, in metres")
+    )
+    min_fraction: float = checked(0.3, gt=0)
+    max_fraction: float = checked(0.9, gt=0, le=1.5)
     seed: int = 0
 
     def __post_init__(self) -> None:
-        opening = float(self.max_opening_m)
-        if not (np.isfinite(opening) and 0.005 <= opening <= 0.5):
-            raise ObjectSetError(
-                f"size_fit.max_opening_m must be a gripper opening in metres (5 mm to 0.5 m), "
-                f"got {self.max_opening_m}"
-            )
-        lo, hi = float(self.min_fraction), float(self.max_fraction)
-        if not (0.0 < lo <= hi <= 1.5):
+        validate_fields(self, ObjectSetError, prefix="size_fit.")
+        if not self.min_fraction <= self.max_fraction:
             raise ObjectSetError(
                 "size_fit needs 0 < min_fraction <= max_fraction <= 1.5 (fractions of the "
                 f"opening), got min_fraction={self.min_fraction}, max_fraction={self.max_fraction}"
