@@ -1,6 +1,7 @@
 # The gqcnn baseline (graspnet2.baselines.planners, docs/baselines.md): sampled candidates
 # scored by a classifier trained with `python train.py +experiment=baseline_gqcnn`.
-kind: gqcnn
+_target_: graspnet2.baselines.planners.GQCNNPlanner.from_checkpoint
+_partial_: true   # built in each evaluation worker
 # the name carries the sample count, so a sweep over num_samples writes one directory each
 name: gqcnn_n${.num_samples}
 # the shipped CPU model (docs/baselines.md: how it was trained); any train.py checkpoint of

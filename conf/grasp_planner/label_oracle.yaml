@@ -13,7 +13,8 @@ defaults:
   - /labelling@labelling: dense
   - _self_
 
-kind: label_oracle
+_target_: graspnet2.eval.oracle.LabelOraclePlanner.from_settings
+_partial_: true   # built in each evaluation worker
 # the name carries D_min and N, so each setting writes its own result directory
 name: label_oracle_dmin${.labelling.d_min_m}_n${.labelling.num_points}
 # the evaluation's gripper: labels are planned for the gripper that executes them

@@ -7,7 +7,8 @@ defaults:
   - /predictor@predictor: default
   - _self_
 
-kind: network
+_target_: graspnet2.eval.NetworkPlanner.from_checkpoint
+_partial_: true   # built in each evaluation worker
 name: graspnet2
 # the shipped CPU model; any train.py checkpoint works (its config travels with it)
 checkpoint: ${paths.root_dir}/models/graspnet2_cpu.ckpt

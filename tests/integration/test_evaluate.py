@@ -65,7 +65,7 @@ def _evaluate(out: Path, *overrides: str):
 def test_evaluate_composes_with_every_planner_and_experiment() -> None:
     for planner in sorted(p.stem for p in (CONFIG_DIR / "grasp_planner").glob("*.yaml")):
         cfg = _compose("evaluate", [f"grasp_planner={planner}"])
-        assert cfg.grasp_planner.kind
+        assert cfg.grasp_planner._target_ and cfg.grasp_planner._partial_
     for exp in sorted(p.stem for p in (CONFIG_DIR / "experiment").glob("eval_*.yaml")):
         cfg = _compose("evaluate", [f"+experiment={exp}"])
         assert cfg.clutter.protocol
@@ -132,8 +132,10 @@ def test_rahp_and_clutter_reports_and_resume(dataset: Path, meshes: Path, tmp_pa
 def test_bad_task_planner_and_missing_data(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="tasks"):
         run(_evaluate(tmp_path / "a", "tasks=[nope]"))
-    with pytest.raises(ConfigError, match="kind"):
-        run(_evaluate(tmp_path / "b", "grasp_planner.kind=nope"))
+    with pytest.raises(ConfigError, match=r"grasp_planner._target_='nope' cannot be imported"):
+        run(_evaluate(tmp_path / "b", "grasp_planner._target_=nope"))
+    with pytest.raises(ConfigError, match=r"grasp_planner.radius: unknown key.*radius_m"):
+        run(_evaluate(tmp_path / "b", "+grasp_planner.radius=0.1"))
     with pytest.raises(ConfigError, match="none of rahp.datasets"):
         run(
             _evaluate(

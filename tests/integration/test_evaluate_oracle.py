@@ -12,9 +12,9 @@ from omegaconf import open_dict
 
 from graspnet2.eval import needs_scene_state
 from graspnet2.eval.oracle import LabelOraclePlanner
-from graspnet2.pipelines.config import ConfigError
+from graspnet2.pipelines.config import ConfigError, to_container
 from graspnet2.pipelines.evaluate import run
-from graspnet2.pipelines.grasp_planners import build_planner
+from graspnet2.pipelines.grasp_planners import ORACLE_TARGET, build_planner
 from graspnet2.pipelines.paths import CONFIG_DIR
 
 
@@ -52,6 +52,21 @@ def test_the_old_label_planner_node_points_to_the_new_name(tmp_path: Path) -> No
         build_planner(cfg.grasp_planner)
 
 
+def test_an_old_kind_node_names_the_target_to_write(tmp_path: Path) -> None:
+    """A user config from before _target_ (``kind: label_oracle``) would otherwise be a node
+    without a class; the message says what to write instead."""
+    cfg = _compose(["grasp_planner=label_oracle", f"paths.output_dir={tmp_path}"])
+    node = {k: v for k, v in to_container(cfg.grasp_planner).items() if k[0] != "_"}
+    with pytest.raises(
+        ConfigError,
+        match=r"'kind: label_oracle' is no longer read.*'_target_: "
+        r"graspnet2.eval.oracle.LabelOraclePlanner.from_settings' and '_partial_: true'",
+    ):
+        build_planner({**node, "kind": "label_oracle"})
+    with pytest.raises(ConfigError, match=r"'kind: nope'.*known kinds were \['gqcnn', "):
+        build_planner({"kind": "nope"})
+
+
 def test_evaluate_label_oracle_clutter(tmp_path: Path) -> None:
     meshes = tmp_path / "meshes"
     (meshes / "meshes").mkdir(parents=True)
@@ -82,7 +97,6 @@ def test_evaluate_label_oracle_clutter(tmp_path: Path) -> None:
 
 def test_other_planners_reports_show_the_oracle_as_ceiling(tmp_path: Path) -> None:
     from graspnet2.atomic import atomic_write_json
-    from graspnet2.pipelines.config import to_container
     from graspnet2.pipelines.evaluate import markdown_report, oracle_references
 
     cfg = _compose(["grasp_planner=highest_point", f"paths.output_dir={tmp_path}"])
@@ -91,21 +105,24 @@ def test_other_planners_reports_show_the_oracle_as_ceiling(tmp_path: Path) -> No
         "rounds": 20, "attempts": 100, "success_rate": 0.9, "completion_rate": 0.88,
         "success_rate_std": 0.0, "completion_rate_std": 0.0, "planner_seconds_mean": 0.2,
     }  # fmt: skip
-    for name, kind, protocol in (
-        ("label_oracle_x", "label_oracle", "paper"),
-        ("label_oracle_vgn", "label_oracle", "vgn_pile"),
-        ("other", "highest_point", "paper"),
+    oracle = {"_target_": ORACLE_TARGET}
+    for name, node, protocol in (
+        ("label_oracle_x", oracle, "paper"),
+        ("label_oracle_old", {"kind": "label_oracle"}, "paper"),  # a run from before _target_
+        ("label_oracle_vgn", oracle, "vgn_pile"),
+        ("other", {"_target_": "graspnet2.baselines.highest_point.HighestPointPlanner"}, "paper"),
     ):
         atomic_write_json(
             out.parent / name / "planner.json",
-            {"grasp_planner": {"kind": kind, "name": name}, "gripper": to_container(cfg.gripper)},
+            {"grasp_planner": {**node, "name": name}, "gripper": to_container(cfg.gripper)},
         )
         atomic_write_json(
             out.parent / name / "clutter.json",
             {"protocol": {"name": protocol}, "sets": {"novel": summary}},
         )
     refs = oracle_references(out, cfg)
-    assert list(refs) == ["label_oracle_x"]  # same protocol and gripper, oracles only
+    assert list(refs) == ["label_oracle_old", "label_oracle_x"]  # same protocol and gripper
+    refs.pop("label_oracle_old")
     mine = {"protocol": {"name": "paper"}, "sets": {"novel": {**summary, "success_rate": 0.5}}}
     text = markdown_report("highest_point", None, mine, refs)
     assert "label_oracle_x (label oracle, privileged ceiling) | 20 | 100 | 90.0 %" in text

@@ -444,10 +444,14 @@ def test_baseline_networks_and_planners_do_not_import_lightning() -> None:
     assert not (forbidden & packages_loaded_by(modules, forbidden))
 
 
-def test_every_baseline_kind_has_a_network_and_a_planner_kind() -> None:
+def test_every_baseline_kind_has_a_network_and_a_planner_config() -> None:
+    from omegaconf import OmegaConf
+
     from graspnet2.baselines import BASELINE_KINDS
     from graspnet2.baselines.networks import BASELINE_NETS
-    from graspnet2.pipelines.grasp_planners import PLANNER_KINDS
+    from graspnet2.pipelines.paths import CONFIG_DIR
 
     assert set(BASELINE_KINDS) == set(BASELINE_NETS)
-    assert set(BASELINE_KINDS) <= set(PLANNER_KINDS)
+    for kind in BASELINE_KINDS:
+        node = OmegaConf.load(CONFIG_DIR / "grasp_planner" / f"{kind}.yaml")
+        assert node._target_.endswith("Planner.from_checkpoint") and node._partial_

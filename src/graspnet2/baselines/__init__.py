@@ -27,8 +27,9 @@ from graspnet2.baselines.features import (
 from graspnet2.baselines.gpg import GPGConfig, sample_gpg
 from graspnet2.baselines.sampling import Candidates
 
-#: The trained baselines; each is a ``grasp_planner.kind`` whose planner comes from a
-#: checkpoint, and a network kind of :data:`.networks.BASELINE_NETS`.
+#: The trained baselines: network kinds of :data:`.networks.BASELINE_NETS` (a checkpoint's
+#: ``net_kind``), each with a planner built from its checkpoint (conf/grasp_planner/KIND.yaml:
+#: ``_target_: graspnet2.baselines.planners.<Kind>Planner.from_checkpoint``).
 BASELINE_KINDS = ("pointnetgpd", "gqcnn")
 
 __all__ = [

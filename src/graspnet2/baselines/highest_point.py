@@ -27,7 +27,9 @@ class HighestPointPlanner:
         ground_m: float = 0.005,
         top_band_m: float = 0.005,
         radius_m: float = 0.03,
+        name: str = "highest_point",
     ) -> None:
+        self.name = name
         self.depth_m = depth_m
         self.ground_m = ground_m
         self.top_band_m = top_band_m

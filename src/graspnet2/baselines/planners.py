@@ -43,7 +43,7 @@ from graspnet2.baselines.features import (
 from graspnet2.baselines.gpg import GPGConfig, sample_gpg
 from graspnet2.baselines.networks import build_baseline_net
 from graspnet2.baselines.sampling import Candidates
-from graspnet2.eval.grasp_planner import PlannerInput
+from graspnet2.eval.grasp_planner import PlannerInput, set_torch_threads
 from graspnet2.geometry.approach import CloudIndex
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
@@ -295,18 +295,25 @@ class PointNetGPDPlanner(_SamplingPlanner):
 
     @classmethod
     def from_checkpoint(
-        cls, path: str | Path, num_samples: int | None = None, **kwargs: Any
+        cls,
+        checkpoint: str | Path,
+        num_samples: int | None = None,
+        batch_size: int = 512,
+        name: str = "pointnetgpd",
+        torch_threads: int | None = None,
     ) -> PointNetGPDPlanner:
-        """The planner of a ``pointnetgpd`` training checkpoint (see :func:`load_baseline`);
-        ``kwargs`` go to the constructor (batch_size, name)."""
-        net, spec = load_baseline(path, "pointnetgpd")
+        """The planner of a ``pointnetgpd`` training checkpoint (see :func:`load_baseline`;
+        conf/grasp_planner/pointnetgpd.yaml); ``torch_threads``: this process's torch threads."""
+        set_torch_threads(torch_threads)
+        net, spec = load_baseline(checkpoint, "pointnetgpd")
         return cls(
             net,
             gripper=_gripper(spec.get("gripper")),
             sampler=GPGConfig(**spec.get("sampler", {})),
             features=PointCloudFeatureConfig(**spec.get("features", {})),
             num_samples=num_samples,
-            **kwargs,
+            batch_size=batch_size,
+            name=name,
         )
 
 
@@ -392,13 +399,17 @@ class GQCNNPlanner(_SamplingPlanner):
     @classmethod
     def from_checkpoint(
         cls,
-        path: str | Path,
+        checkpoint: str | Path,
         num_samples: int | None = None,
         cem: CEMConfig | None = None,
-        **kwargs: Any,
+        batch_size: int = 512,
+        name: str = "gqcnn",
+        torch_threads: int | None = None,
     ) -> GQCNNPlanner:
-        """The planner of a ``gqcnn`` training checkpoint (see :func:`load_baseline`)."""
-        net, spec = load_baseline(path, "gqcnn")
+        """The planner of a ``gqcnn`` training checkpoint (see :func:`load_baseline`;
+        conf/grasp_planner/gqcnn.yaml); ``torch_threads``: this process's torch threads."""
+        set_torch_threads(torch_threads)
+        net, spec = load_baseline(checkpoint, "gqcnn")
         return cls(
             net,
             gripper=_gripper(spec.get("gripper")),
@@ -406,7 +417,8 @@ class GQCNNPlanner(_SamplingPlanner):
             features=DepthCropConfig(**spec.get("features", {})),
             num_samples=num_samples,
             cem=cem,
-            **kwargs,
+            batch_size=batch_size,
+            name=name,
         )
 
 
@@ -425,6 +437,11 @@ def load_baseline(path: str | Path, kind: str | None = None) -> tuple[nn.Module,
     path = Path(path)
     if path.is_dir():
         raise BaselineError(f"baseline checkpoint {path} is a folder, not a checkpoint file")
+    if not path.is_file() and kind is not None:
+        raise BaselineError(
+            f"no {kind} checkpoint at {path}; train one with "
+            f"`python train.py +experiment=baseline_{kind}` (docs/baselines.md)"
+        )
     if not path.is_file():
         raise BaselineError(f"baseline checkpoint {path} does not exist")
     try:

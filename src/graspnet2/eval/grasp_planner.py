@@ -30,7 +30,7 @@ import logging
 import time
 import traceback
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -174,6 +174,42 @@ class NetworkPlanner:
     def __init__(self, predictor, name: str = "graspnet2") -> None:  # noqa: ANN001
         self.predictor = predictor
         self.name = name
+
+    @classmethod
+    def from_checkpoint(
+        cls,
+        checkpoint: str,
+        name: str = "graspnet2",
+        trust_checkpoint: bool = False,
+        predictor: dict[str, Any] | None = None,
+        torch_threads: int | None = None,
+    ) -> NetworkPlanner:
+        """The planner of a train.py checkpoint (conf/grasp_planner/network.yaml).
+
+        Args:
+            checkpoint: the ``.ckpt`` file (its network and predictor settings travel with it).
+            name: the name in reports.
+            trust_checkpoint: read a checkpoint that is not plain tensors (see
+                :meth:`GraspPredictor.from_checkpoint`'s ``trusted``).
+            predictor: keyword arguments of :meth:`GraspPredictor.from_checkpoint` (``preset``
+                and PredictorConfig fields, nested settings as their dataclasses).
+            torch_threads: torch intra-op threads of this process (one per evaluation worker).
+        """
+        from graspnet2.inference.predictor import GraspPredictor
+
+        set_torch_threads(torch_threads)
+        net = GraspPredictor.from_checkpoint(
+            checkpoint, trusted=trust_checkpoint, **dict(predictor or {})
+        )
+        return cls(net, name=name)
+
+
+def set_torch_threads(threads: int | None) -> None:
+    """``torch.set_num_threads(threads)`` unless ``threads`` is None or 0 (torch's default)."""
+    if threads:
+        import torch
+
+        torch.set_num_threads(int(threads))
 
     def __call__(self, observation: PlannerInput) -> GraspSet:
         return self.predictor.predict(observation.points_scene)

@@ -156,6 +156,33 @@ class LabelOraclePlanner:
         self._last: tuple[int, tuple[int, int, int]] | None = None
         self._failed: set[tuple[int, tuple[int, int, int]]] = set()
 
+    @classmethod
+    def from_settings(
+        cls,
+        gripper: GripperSpec,
+        labelling: LabellingConfig,
+        scene_grasps: SceneGraspConfig | None = None,
+        cache_dir: str | None = None,
+        seed: int = 0,
+        name: str = "label_oracle",
+        skip_failed: bool = True,
+        supplementary_order: str = "score",
+    ) -> LabelOraclePlanner:
+        """The oracle under the names of conf/grasp_planner/label_oracle.yaml (its
+        ``labelling`` and ``scene_grasps`` nodes); the arguments as the constructor's."""
+        planner = cls(
+            gripper,
+            labelling,
+            scene_grasps,
+            cache_dir,
+            seed=seed,
+            name=name,
+            skip_failed=skip_failed,
+            supplementary_order=supplementary_order,
+        )
+        log.info("%r", planner)
+        return planner
+
     def __repr__(self) -> str:
         return (
             f"LabelOraclePlanner(name={self.name!r}, d_min_m={self.labelling_config.d_min_m}, "

@@ -76,6 +76,62 @@ def to_dataclass(cls: type[T], node: Any, where: str = "") -> T:
         raise ConfigError(f"{where or cls.__name__}: {exc}") from exc
 
 
+def instantiate_node(node: Any, where: str, given: dict[str, Any] | None = None) -> Any:
+    """The object of a ``_target_`` node (``functools.partial`` of it with ``_partial_: true``).
+
+    The node is checked first (:func:`check_values`: an unknown key is named with the keys the
+    target takes). A plain mapping given for a parameter annotated with a dataclass
+    (``gripper: GripperSpec``, ``scene_grasps: SceneGraspConfig | None``) becomes that dataclass
+    (:func:`to_dataclass`), so the target receives typed objects, never a config node;
+    ``given`` supplies keyword values prepared by the caller (they bypass Hydra). A partial of a
+    top-level class or classmethod with such values is picklable (built in worker processes).
+
+    Raises:
+        ConfigError: no ``_target_``, one that cannot be imported, an unknown key or a value of
+            the wrong type, named as ``where.key``.
+    """
+    import functools
+
+    from hydra.utils import instantiate
+
+    values = dict(to_container(node) or {})
+    target = values.get("_target_")
+    if not target:
+        raise ConfigError(f"{where}: a node that builds an object needs a _target_, got {values}")
+    obj = _import_target(str(target), where)
+    plain = {k: v for k, v in values.items() if k not in _HYDRA_KEYS}
+    check_values(obj, {k: v for k, v in plain.items() if k not in (given or {})}, where, target)
+    hints = _type_hints(obj)
+    typed = dict(given or {})
+    for key, value in plain.items():
+        cls = _dataclass_of(hints.get(key))
+        if key not in typed and cls is not None and isinstance(value, dict):
+            typed[key] = to_dataclass(cls, value, f"{where}.{key}")
+    rest = {k: v for k, v in values.items() if k not in typed}
+    made = instantiate(rest, _partial_=True, _convert_="all")
+    made = functools.partial(made.func, *made.args, **made.keywords, **typed)
+    return made if values.get("_partial_") else made()
+
+
+def _dataclass_of(hint: Any) -> type | None:
+    """The dataclass of annotation ``hint`` (``X`` or ``X | None``), else None."""
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+        return hint
+    args = [a for a in typing.get_args(hint) if a is not type(None)]
+    if len(args) == 1 and isinstance(args[0], type) and dataclasses.is_dataclass(args[0]):
+        return args[0]
+    return None
+
+
+def _import_target(target: str, where: str) -> Any:
+    from hydra.utils import get_object
+
+    try:
+        return get_object(target)
+    except Exception as exc:  # noqa: BLE001 (ImportError, AttributeError, ValueError)
+        raise ConfigError(f"{where}._target_={target!r} cannot be imported: {exc}") from exc
+
+
 # ------------------------------------------------------------------------------ validation
 #: Keys of an instantiated node that Hydra consumes itself.
 _HYDRA_KEYS = frozenset({"_target_", "_partial_", "_convert_", "_recursive_", "_args_"})
@@ -259,13 +315,8 @@ def check_instantiated_nodes(cfg: DictConfig) -> None:
 def check_call_node(node: DictConfig, path: str) -> None:
     """Check one ``_target_`` node: the target imports, takes every key, and each value fits
     the annotation of its parameter."""
-    from hydra.utils import get_object
-
     target = node.get("_target_")
-    try:
-        obj = get_object(str(target))
-    except Exception as exc:  # noqa: BLE001 (ImportError, AttributeError, ValueError)
-        raise ConfigError(f"{path}._target_={target!r} cannot be imported: {exc}") from exc
+    obj = _import_target(str(target), path)
     values = {}
     for key in node:
         if key in _HYDRA_KEYS:

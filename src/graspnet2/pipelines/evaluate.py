@@ -37,7 +37,12 @@ from graspnet2.objects.mesh import ObjectMesh
 from graspnet2.objects.sets import load_valid_objects, make_object_set
 from graspnet2.pipelines import predictor_node  # noqa: F401 (the predictor config group)
 from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass, validate_config
-from graspnet2.pipelines.grasp_planners import build_planner, planner_factory
+from graspnet2.pipelines.grasp_planners import (
+    build_planner,
+    is_label_oracle,
+    planner_factory,
+    planner_name,
+)
 from graspnet2.vis.plots import plot_clutter, plot_pr_curves
 from graspnet2.workers import worker_count
 
@@ -355,7 +360,7 @@ def oracle_references(out: Path, cfg: DictConfig) -> dict[str, dict[str, Any]]:
             clutter = json.loads((other / "clutter.json").read_text())
         except (OSError, ValueError):
             continue
-        if planner.get("grasp_planner", {}).get("kind") != "label_oracle":
+        if not is_label_oracle(planner.get("grasp_planner")):
             continue
         if planner.get("gripper") != gripper:
             continue
@@ -491,7 +496,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
         Flat metrics: ``rahp`` and ``rahp/...``, ``clutter/{known,novel}/success_rate`` etc.
 
     Raises:
-        ConfigError: an unknown task, planner kind or key; nothing to evaluate.
+        ConfigError: an unknown task, planner key or ``_target_``; nothing to evaluate.
     """
     validate_config(cfg)
     tasks = list(cfg.tasks)
@@ -507,7 +512,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
     np.random.seed(int(cfg.seed))  # only for third-party code; ours takes explicit generators
     metrics: dict[str, float] = {}
     rahp_report = clutter_report = None
-    name = str(cfg.grasp_planner.get("name") or cfg.grasp_planner.kind)
+    name = planner_name(cfg.grasp_planner)
     if "rahp" in tasks:
         threads = cfg.grasp_planner.get("torch_threads")
         planner = build_planner(cfg.grasp_planner)
@@ -525,7 +530,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
     if "clutter" in tasks:
         clutter_report, m = run_clutter_sets(cfg, gripper, out)
         metrics.update(m)
-    oracle = cfg.grasp_planner.get("kind") == "label_oracle"
+    oracle = is_label_oracle(cfg.grasp_planner)
     references = None if oracle or clutter_report is None else oracle_references(out, cfg)
     text = markdown_report(name, rahp_report, clutter_report, references)
     (out / "report.md").write_text(text)

@@ -1,11 +1,13 @@
 """Grasp planners from config: ``grasp_planner`` nodes (conf/grasp_planner/*.yaml) to callables.
 
-Evaluation runs rounds in worker processes, so a planner is described by a plain dict and
-built inside each worker (:func:`planner_factory` returns a picklable zero-argument callable).
-Kinds: ``network`` (the end-to-end model, :class:`graspnet2.eval.NetworkPlanner`),
-``highest_point`` (a top-down sanity baseline), the sampling baselines, and ``label_oracle``
-(PRIVILEGED: Algorithm 1's label grasps on the simulator's true scene, the ceiling of learning
-from the labels; :mod:`graspnet2.eval.oracle`).
+Each node names the class (or classmethod) that builds its planner with ``_target_`` and
+``_partial_: true``: evaluation runs rounds in worker processes, so :func:`planner_factory`
+returns a picklable zero-argument ``functools.partial`` that builds the planner in each worker.
+A new planner is one class plus one YAML file. The shipped ones: the end-to-end network
+(:meth:`graspnet2.eval.NetworkPlanner.from_checkpoint`), ``highest_point`` (a top-down sanity
+baseline), the sampling baselines, and ``label_oracle`` (PRIVILEGED: Algorithm 1's label
+grasps on the simulator's true scene, the ceiling of learning from the labels;
+:mod:`graspnet2.eval.oracle`).
 """
 
 from __future__ import annotations
@@ -13,153 +15,65 @@ from __future__ import annotations
 import functools
 import logging
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
-from graspnet2.baselines import BASELINE_KINDS
-from graspnet2.eval.grasp_planner import GraspPlanner, NetworkPlanner
-from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
-from graspnet2.pipelines.renamed_keys import check_renamed_keys
+from graspnet2.eval.grasp_planner import GraspPlanner
+from graspnet2.exceptions import Graspnet2Error
+from graspnet2.pipelines.config import ConfigError, instantiate_node, to_container
+from graspnet2.pipelines.renamed_keys import check_kind_node, check_renamed_keys
 
 log = logging.getLogger(__name__)
 
 
-def _network(values: dict[str, Any]) -> GraspPlanner:
-    from graspnet2.inference.predictor import GraspPredictor
-    from graspnet2.pipelines.predict import predictor_overrides
+def planner_factory(node: Any) -> Callable[[], GraspPlanner]:
+    """A picklable zero-argument callable that builds the planner (in a worker process).
 
-    checkpoint = values.pop("checkpoint", None)
-    if not checkpoint:
-        raise ConfigError("grasp_planner.checkpoint= is required for kind=network")
-    if not Path(checkpoint).is_file():
-        raise ConfigError(f"grasp_planner.checkpoint: no file {checkpoint}")
-    name = values.pop("name", "graspnet2")
-    trusted = bool(values.pop("trust_checkpoint", False))
-    predictor = GraspPredictor.from_checkpoint(
-        checkpoint,
-        trusted=trusted,
-        **predictor_overrides(values.pop("predictor", None), "grasp_planner.predictor"),
-    )
-    if values:
-        raise ConfigError(
-            f"grasp_planner (kind=network): unknown key(s) {sorted(values)}; valid: checkpoint, "
-            "name, trust_checkpoint, predictor, torch_threads"
-        )
-    return NetworkPlanner(predictor, name=name)
-
-
-def _highest_point(values: dict[str, Any]) -> GraspPlanner:
-    from graspnet2.baselines.highest_point import HighestPointPlanner
-
-    name = values.pop("name", None)
-    try:
-        planner = HighestPointPlanner(**values)
-    except TypeError as exc:
-        raise ConfigError(f"grasp_planner (kind=highest_point): {exc}") from exc
-    values.clear()
-    if name:
-        planner.name = name
-    return planner
-
-
-def _baseline(kind: str) -> Callable[[dict[str, Any]], GraspPlanner]:
-    def build(values: dict[str, Any]) -> GraspPlanner:
-        from graspnet2.baselines.planners import load_baseline, planner_from_checkpoint
-
-        checkpoint = values.pop("checkpoint", None)
-        if not checkpoint or not Path(checkpoint).is_file():
-            raise ConfigError(
-                f"grasp_planner.checkpoint: no {kind} checkpoint at {checkpoint}; train one with "
-                f"`python train.py +experiment=baseline_{kind}` (docs/baselines.md)"
-            )
-        _, spec = load_baseline(checkpoint)
-        if spec["net_kind"] != kind:
-            raise ConfigError(
-                f"grasp_planner.checkpoint {checkpoint} is a {spec['net_kind']} model, not {kind}"
-            )
-        try:
-            return planner_from_checkpoint(checkpoint, **values)
-        except TypeError as exc:
-            raise ConfigError(f"grasp_planner (kind={kind}): {exc}") from exc
-        finally:
-            values.clear()
-
-    return build
-
-
-def _label_oracle(values: dict[str, Any]) -> GraspPlanner:
-    from graspnet2.eval.errors import EvaluationError
-    from graspnet2.eval.oracle import LabelOraclePlanner
-    from graspnet2.geometry.gripper import GripperSpec
-    from graspnet2.labelling.scene_grasps import SceneGraspConfig
-    from graspnet2.labelling.single_object import LabellingConfig
-
-    where = "grasp_planner (kind=label_oracle)"
+    Raises:
+        ConfigError: an old ``kind:`` node, an unknown key or a value of the wrong type.
+    """
+    values = dict(to_container(node) or {})
+    check_kind_node(values, "grasp_planner")
     check_renamed_keys({"grasp_planner": values})  # a user config's old label_planner node
-    for key in ("gripper", "labelling"):
-        if not isinstance(values.get(key), dict):
-            raise ConfigError(f"{where}: {key} must be a mapping, got {values.get(key)!r}")
-    gripper = to_dataclass(GripperSpec, values.pop("gripper"), "grasp_planner.gripper")
-    labelling = to_dataclass(LabellingConfig, values.pop("labelling"), "grasp_planner.labelling")
-    scene = to_dataclass(
-        SceneGraspConfig, values.pop("scene_grasps", None) or {}, "grasp_planner.scene_grasps"
-    )
-    cache_dir = values.pop("cache_dir", None)
-    seed = int(values.pop("seed", 0))
-    name = str(values.pop("name", "label_oracle"))
-    skip_failed = bool(values.pop("skip_failed", True))
-    order = str(values.pop("supplementary_order", "score"))
-    if values:
-        raise ConfigError(
-            f"{where}: unknown key(s) {sorted(values)}; valid: name, gripper, labelling, "
-            "scene_grasps, cache_dir, seed, skip_failed, supplementary_order"
-        )
+    given = {}
+    if "predictor" in values:  # the network's GraspPredictor.from_checkpoint settings
+        from graspnet2.pipelines.predict import predictor_overrides
+
+        given["predictor"] = predictor_overrides(values["predictor"], "grasp_planner.predictor")
+    make = instantiate_node({**values, "_partial_": True}, "grasp_planner", given)
+    return functools.partial(_build, make, str(values["_target_"]))
+
+
+def _build(make: Callable[[], GraspPlanner], target: str) -> GraspPlanner:
     try:
-        planner = LabelOraclePlanner(
-            gripper,
-            labelling,
-            scene,
-            cache_dir,
-            seed=seed,
-            name=name,
-            skip_failed=skip_failed,
-            supplementary_order=order,
-        )
-    except EvaluationError as exc:
-        raise ConfigError(f"{where}: {exc}") from exc
-    log.info("%r", planner)
-    return planner
-
-
-#: kind -> builder of a planner from the node's other values (which it consumes).
-PLANNER_KINDS: dict[str, Callable[[dict[str, Any]], GraspPlanner]] = {
-    "network": _network,
-    "highest_point": _highest_point,
-    **{kind: _baseline(kind) for kind in BASELINE_KINDS},
-    "label_oracle": _label_oracle,
-}
+        return make()
+    except (TypeError, Graspnet2Error) as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        raise ConfigError(f"grasp_planner ({target}): {exc}") from exc
 
 
 def build_planner(node: Any) -> GraspPlanner:
-    """A planner from a ``grasp_planner`` node or dict (``kind`` plus that kind's values).
+    """The planner of a ``grasp_planner`` node or dict, built now (:func:`planner_factory`).
 
     Raises:
-        ConfigError: unknown kind or key, a missing checkpoint.
+        ConfigError: an old ``kind:`` node, an unknown key, a missing checkpoint.
     """
-    values = dict(to_container(node) or {})
-    kind = values.pop("kind", None)
-    if kind not in PLANNER_KINDS:
-        raise ConfigError(
-            f"grasp_planner.kind must be one of {sorted(PLANNER_KINDS)}, got {kind!r}"
-        )
-    threads = values.pop("torch_threads", None)
-    if threads:
-        import torch
-
-        torch.set_num_threads(int(threads))
-    return PLANNER_KINDS[kind](values)
+    return planner_factory(node)()
 
 
-def planner_factory(node: Any) -> Callable[[], GraspPlanner]:
-    """A picklable zero-argument callable that builds the planner (in a worker process)."""
-    return functools.partial(build_planner, to_container(node))
+def planner_name(node: Any) -> str:
+    """The name in reports: the node's ``name``, else its target's last name."""
+    values = to_container(node) or {}
+    target = str(values.get("_target_") or values.get("kind") or "planner")
+    return str(values.get("name") or target.removesuffix(".from_checkpoint").rsplit(".", 1)[-1])
+
+
+#: The label oracle's target (``kind: label_oracle`` in records of runs from before _target_).
+ORACLE_TARGET = "graspnet2.eval.oracle.LabelOraclePlanner.from_settings"
+
+
+def is_label_oracle(node: Any) -> bool:
+    """Whether a ``grasp_planner`` node (or one recorded in a run's planner.json) is the label
+    oracle's."""
+    values = to_container(node) or {}
+    return values.get("_target_") == ORACLE_TARGET or values.get("kind") == "label_oracle"

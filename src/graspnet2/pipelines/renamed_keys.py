@@ -99,3 +99,35 @@ def renamed_record(record: dict[str, Any]) -> dict[str, Any]:
             if last in node and new_last not in node:
                 node[new_last] = node.pop(last)
     return record
+
+
+#: Config nodes that named their object with ``kind: X`` (a registry in the code) now name it
+#: with ``_target_`` (and ``_partial_: true`` where it is built later): node -> kind -> target.
+KIND_TARGETS: dict[str, dict[str, str]] = {
+    "grasp_planner": {
+        "network": "graspnet2.eval.NetworkPlanner.from_checkpoint",
+        "highest_point": "graspnet2.baselines.highest_point.HighestPointPlanner",
+        "gqcnn": "graspnet2.baselines.planners.GQCNNPlanner.from_checkpoint",
+        "pointnetgpd": "graspnet2.baselines.planners.PointNetGPDPlanner.from_checkpoint",
+        "label_oracle": "graspnet2.eval.oracle.LabelOraclePlanner.from_settings",
+    },
+}
+
+
+def check_kind_node(values: Any, where: str) -> None:
+    """ConfigError for a node that still names its object with ``kind: X`` (a user's config
+    from before ``_target_``), naming the ``_target_`` to write instead."""
+    if not isinstance(values, dict) or "kind" not in values or "_target_" in values:
+        return
+    kind = values["kind"]
+    targets = KIND_TARGETS.get(where.split(".", 1)[0].split("[", 1)[0], {})
+    target = targets.get(str(kind))
+    fix = (
+        f"replace 'kind: {kind}' with '_target_: {target}' and '_partial_: true'"
+        if target
+        else f"known kinds were {sorted(targets)} (their targets: {sorted(targets.values())})"
+    )
+    raise ConfigError(
+        f"{where}: 'kind: {kind}' is no longer read: a config node names the class that builds "
+        f"its object with _target_; {fix} (or choose the group's file, e.g. {where}=NAME)"
+    )
