@@ -36,9 +36,9 @@ import math
 import numbers
 import types
 import typing
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any, TypedDict, TypeVar, Unpack
 
 import numpy as np
 
@@ -49,9 +49,41 @@ T = TypeVar("T")
 _KEY = "graspnet2.check"
 
 
+class Rules(TypedDict, total=False):
+    """What a field admits beside its annotation; the keywords of :func:`checked`/:func:`spec`.
+
+    Attributes:
+        gt, ge, lt, le: bounds of a number (of each number of a tuple field).
+        choices: the values a field may take (``one of [...]``).
+        finite: refuse NaN and infinities (numbers; default True).
+        ordered: a ``tuple[float, float]`` field is a (min, max) pair: min <= max.
+        nonempty: a ``tuple[X, ...]`` field needs at least one value.
+        unit: written after the bounds (``must be >= 0 m``).
+        implausible_above: a length in metres above this is a units mistake: the message
+            says so (``... m is implausibly large: lengths are metres ...``).
+        note: why, or what None means, in brackets after the rule
+            (``max_majors must be >= 1 or None (None: plan all N), got 0``).
+        message: replaces the message; formatted with ``prefix``, ``name``, ``value`` and
+            ``options`` (the choices, comma-separated).
+    """
+
+    gt: float
+    ge: float
+    lt: float
+    le: float
+    choices: tuple[Any, ...]
+    finite: bool
+    ordered: bool
+    nonempty: bool
+    unit: str
+    implausible_above: float
+    note: str
+    message: str
+
+
 @dataclass(frozen=True)
 class Check:
-    """What one field admits (see :func:`checked` for the meaning of each setting)."""
+    """The :class:`Rules` of one field."""
 
     gt: float | None = None
     ge: float | None = None
@@ -90,89 +122,16 @@ class Check:
         )
 
 
-def spec(
-    *,
-    gt: float | None = None,
-    ge: float | None = None,
-    lt: float | None = None,
-    le: float | None = None,
-    choices: Iterable[Any] | None = None,
-    finite: bool = True,
-    ordered: bool = False,
-    nonempty: bool = False,
-    unit: str = "",
-    implausible_above: float | None = None,
-    note: str = "",
-    message: str | None = None,
-) -> dict[str, Check]:
+def spec(**rules: Unpack[Rules]) -> dict[str, Check]:
     """The ``metadata`` of a checked field without a plain default:
-    ``field(default_factory=..., metadata=spec(ge=0))``, ``field(metadata=spec(gt=0))``.
-    The settings are those of :func:`checked`."""
-    check = Check(
-        gt=gt,
-        ge=ge,
-        lt=lt,
-        le=le,
-        choices=None if choices is None else tuple(choices),
-        finite=finite,
-        ordered=ordered,
-        nonempty=nonempty,
-        unit=unit,
-        implausible_above=implausible_above,
-        note=note,
-        message=message,
-    )
-    return {_KEY: check}
+    ``field(default_factory=..., metadata=spec(ge=0))``, ``field(metadata=spec(gt=0))``."""
+    return {_KEY: Check(**rules)}
 
 
-def checked(
-    default: T,
-    *,
-    gt: float | None = None,
-    ge: float | None = None,
-    lt: float | None = None,
-    le: float | None = None,
-    choices: Iterable[Any] | None = None,
-    finite: bool = True,
-    ordered: bool = False,
-    nonempty: bool = False,
-    unit: str = "",
-    implausible_above: float | None = None,
-    note: str = "",
-    message: str | None = None,
-) -> T:
-    """A dataclass field with ``default`` whose value :func:`validate_fields` checks.
-
-    Args:
-        default: the field's default.
-        gt, ge, lt, le: bounds of a number (of each number of a tuple field).
-        choices: the values a field may take (``one of [...]``).
-        finite: refuse NaN and infinities (numbers only).
-        ordered: a ``tuple[float, float]`` field is a (min, max) pair: min <= max.
-        nonempty: a ``tuple[X, ...]`` field needs at least one value.
-        unit: written after the bounds (``must be >= 0 m``).
-        implausible_above: a length in metres above this is a units mistake: the message
-            says so (``... m is implausibly large: lengths are metres ...``).
-        note: why, or what None means, in brackets after the rule
-            (``max_majors must be >= 1 or None (None: plan all N), got 0``).
-        message: replaces the message; formatted with ``prefix``, ``name``, ``value`` and
-            ``options`` (the choices, comma-separated).
-    """
-    metadata = spec(
-        gt=gt,
-        ge=ge,
-        lt=lt,
-        le=le,
-        choices=choices,
-        finite=finite,
-        ordered=ordered,
-        nonempty=nonempty,
-        unit=unit,
-        implausible_above=implausible_above,
-        note=note,
-        message=message,
-    )
-    return typing.cast(T, dataclasses.field(default=default, metadata=metadata))
+def checked(default: T, **rules: Unpack[Rules]) -> T:
+    """A dataclass field with ``default`` whose value :func:`validate_fields` checks against
+    ``rules`` (:class:`Rules`): ``checked(0.2, gt=0, unit="m")``."""
+    return typing.cast(T, dataclasses.field(default=default, metadata=spec(**rules)))
 
 
 @dataclass(frozen=True)
@@ -264,24 +223,20 @@ def _message(bad: _Invalid, prefix: str, name: str, value: Any, check: Check, ki
     return f"{prefix}{name} must be {bad.what}{none}{note}, got {shown}"
 
 
+_TYPES: dict[str, type | tuple[type, ...]] = {"bool": (bool, np.bool_), "str": str}
+
+
 def _checked(value: Any, check: Check, kind: _Kind) -> Any:
     """``value`` as stored (coerced to the annotation's type); :class:`_Invalid` if refused."""
-    if check.choices is not None:
-        if value not in check.choices:
+    if check.choices is not None or kind.cls is not None or kind.value in _TYPES:
+        admitted = (
+            value in check.choices
+            if check.choices is not None
+            else isinstance(value, kind.cls or _TYPES[kind.value])
+        )
+        if not admitted:
             raise _Invalid(kind.words(check))
-        return value
-    if kind.value == "bool":
-        if not isinstance(value, bool | np.bool_):
-            raise _Invalid(kind.words(check))
-        return bool(value)
-    if kind.value == "str":
-        if not isinstance(value, str):
-            raise _Invalid(kind.words(check))
-        return value
-    if kind.cls is not None:
-        if not isinstance(value, kind.cls):
-            raise _Invalid(kind.words(check))
-        return value
+        return bool(value) if kind.value == "bool" else value
     if kind.sequence:
         return _checked_sequence(value, check, kind)
     return _checked_number(value, check, kind)
@@ -325,20 +280,10 @@ def _checked_sequence(value: Any, check: Check, kind: _Kind) -> tuple[Any, ...]:
 
 
 def _pair_bounds(check: Check) -> tuple[str, str]:
-    low = (
-        f"{_number(check.gt)} < "
-        if check.gt is not None
-        else f"{_number(check.ge)} <= "
-        if check.ge is not None
-        else ""
-    )
-    high = (
-        f" < {_number(check.lt)}"
-        if check.lt is not None
-        else f" <= {_number(check.le)}"
-        if check.le is not None
-        else ""
-    )
+    """The bounds of a (min, max) pair either side of ``min <= max``: ``0 <= ``, `` <= 90``."""
+    lows, highs = (("<", check.gt), ("<=", check.ge)), (("<", check.lt), ("<=", check.le))
+    low = next((f"{_number(b)} {op} " for op, b in lows if b is not None), "")
+    high = next((f" {op} {_number(b)}" for op, b in highs if b is not None), "")
     return low, high
 
 
