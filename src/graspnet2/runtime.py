@@ -18,6 +18,7 @@ import platform
 from dataclasses import dataclass
 
 from graspnet2.exceptions import Graspnet2Error
+from graspnet2.validation import checked, validate_fields
 
 log = logging.getLogger(__name__)
 
@@ -76,18 +77,12 @@ class RuntimeConfig:
         train_path: ``"fast"`` or ``"reference"`` (graspnet2.nn.train_ops).
     """
 
-    torch_threads: int | None = None
+    torch_threads: int | None = checked(None, ge=1, note="None: torch's default")
     retain_freed_memory: bool = True
-    train_path: str = "fast"
+    train_path: str = checked("fast", choices=("fast", "reference"))
 
     def __post_init__(self) -> None:
-        t = self.torch_threads
-        if t is not None and (isinstance(t, bool) or not isinstance(t, int) or t < 1):
-            raise RuntimeConfigError(f"torch_threads must be None or an integer >= 1, got {t!r}")
-        if self.train_path not in ("fast", "reference"):
-            raise RuntimeConfigError(
-                f"train_path must be 'fast' or 'reference', got {self.train_path!r}"
-            )
+        validate_fields(self, RuntimeConfigError, coerce=True)
 
 
 def apply_runtime(config: RuntimeConfig) -> None:

@@ -38,6 +38,7 @@ from graspnet2.data.schema import (
     MASK_SCORE,
 )
 from graspnet2.losses.errors import LossConfigError, LossInputError
+from graspnet2.validation import checked, validate_fields
 
 CATEGORY_LOSSES = ("squared_ll", "bce")
 """``"squared_ll"``: eq. 6 as printed, the squared log-likelihood; ``"bce"``: binary
@@ -59,19 +60,13 @@ class LossWeights:
         score, category, normal, rotation: finite, >= 0.
     """
 
-    score: float = 1.0
-    category: float = 1.0
-    normal: float = 1.0
-    rotation: float = 1.0
+    score: float = checked(1.0, ge=0)
+    category: float = checked(1.0, ge=0)
+    normal: float = checked(1.0, ge=0)
+    rotation: float = checked(1.0, ge=0)
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise LossConfigError(f"weights.{f.name} must be a number, got {value!r}")
-            if not math.isfinite(value) or value < 0:
-                raise LossConfigError(f"weights.{f.name} must be finite and >= 0, got {value}")
-            object.__setattr__(self, f.name, float(value))
+        validate_fields(self, LossConfigError, prefix="weights.", coerce=True)
 
     @classmethod
     def from_sequence(cls, values: Sequence[float]) -> LossWeights:
@@ -129,22 +124,15 @@ class LossConfig:
         LossConfigError: for an unknown option or a value out of range.
     """
 
-    category_loss: str = "bce"
-    normalization: str = "points"
+    category_loss: str = checked("bce", choices=CATEGORY_LOSSES)
+    normalization: str = checked("points", choices=NORMALIZATIONS)
     weights: LossWeights = field(default_factory=LossWeights)
-    mask_floor: float = 1.0
-    eps: float = 1e-6
-    category_pos_weight: float = 1.0
+    mask_floor: float = checked(1.0, gt=0)
+    eps: float = checked(1e-6, gt=0, lt=0.5)
+    category_pos_weight: float = checked(1.0, gt=0)
 
     def __post_init__(self) -> None:
-        if self.category_loss not in CATEGORY_LOSSES:
-            raise LossConfigError(
-                f"category_loss must be one of {CATEGORY_LOSSES}, got {self.category_loss!r}"
-            )
-        if self.normalization not in NORMALIZATIONS:
-            raise LossConfigError(
-                f"normalization must be one of {NORMALIZATIONS}, got {self.normalization!r}"
-            )
+        validate_fields(self, LossConfigError, coerce=True)
         weights = self.weights
         if isinstance(weights, Mapping):
             weights = LossWeights.from_mapping(weights)
@@ -155,17 +143,6 @@ class LossConfig:
                 f"weights must be LossWeights, 4 numbers or a mapping, got {weights!r}"
             )
         object.__setattr__(self, "weights", weights)
-        for name, low, high in (
-            ("mask_floor", 0.0, math.inf),
-            ("eps", 0.0, 0.5),
-            ("category_pos_weight", 0.0, math.inf),
-        ):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise LossConfigError(f"{name} must be a number, got {value!r}")
-            if not (low < value < high):
-                raise LossConfigError(f"{name} must lie in ({low}, {high}), got {value}")
-            object.__setattr__(self, name, float(value))
 
 
 # ---------------------------------------------------------------------------------- results
