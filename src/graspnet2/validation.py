@@ -321,8 +321,8 @@ def _kind(hint: Any) -> _Kind:
 
 
 def _number(x: float) -> str:
-    """A bound as written: ``0``, ``0.5``, ``1e-05``."""
-    return str(int(x)) if float(x).is_integer() and abs(x) < 1e15 else repr(float(x))
+    """A bound as written: ``0``, ``0.5``, ``1e-05``, ``1.5708`` (pi / 2)."""
+    return str(int(x)) if float(x).is_integer() and abs(x) < 1e15 else f"{float(x):.6g}"
 
 
 def _show(value: Any) -> str:

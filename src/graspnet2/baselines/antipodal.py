@@ -17,9 +17,6 @@ from graspnet2.baselines.features import (
 from graspnet2.baselines.sampling import (
     BASELINE_APPROACH,
     Candidates,
-    _check_metres,
-    _non_negative,
-    _positive,
     gripper_in_view,
 )
 from graspnet2.geometry.approach import (
@@ -32,6 +29,7 @@ from graspnet2.geometry.approach import (
 )
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.validation import checked, spec, validate_fields
 
 
 # -------------------------------------------------------------------------------- antipodal
@@ -60,51 +58,30 @@ class AntipodalConfig:
         approach: eq. 4's settings (as GPG's).
     """
 
-    num_samples: int = 256
-    friction_coef: float = 0.2
-    min_width_m: float = 0.004
-    width_margin_m: float = 0.002
-    edge_slope: float = 1.0
-    min_height_m: float = 0.005
-    smoothing_px: float = 0.7
-    max_edge_pixels: int = 2000
-    depth_offset_range_m: tuple[float, float] = (0.01, 0.04)
-    line_samples: int = 12
+    num_samples: int = checked(256, ge=1)
+    friction_coef: float = checked(0.2, gt=0)
+    min_width_m: float = checked(0.004, ge=0)
+    width_margin_m: float = checked(0.002, ge=0)
+    edge_slope: float = checked(1.0, gt=0)
+    min_height_m: float = checked(0.005, ge=0)
+    smoothing_px: float = checked(0.7, ge=0)
+    max_edge_pixels: int = checked(2000, ge=1)
+    depth_offset_range_m: tuple[float, float] = checked(
+        (0.01, 0.04), ge=0, le=0.5, ordered=True, note="metres"
+    )
+    line_samples: int = checked(12, ge=1)
     collision_check: bool = True
-    ground_clearance_m: float = 0.002
+    ground_clearance_m: float = checked(0.002, ge=0)
     workspace_tolerance_m: float | None = None
-    topdown: TopDownConfig = field(default_factory=TopDownConfig)
-    approach: ApproachConfig = field(default_factory=lambda: BASELINE_APPROACH)
+    topdown: TopDownConfig = field(default_factory=TopDownConfig, metadata=spec())
+    approach: ApproachConfig = field(default_factory=lambda: BASELINE_APPROACH, metadata=spec())
 
     def __post_init__(self) -> None:
-        cls = "AntipodalConfig"
-        for name in ("num_samples", "max_edge_pixels", "line_samples"):
-            if int(getattr(self, name)) < 1:
-                raise BaselineError(f"{cls}.{name} must be >= 1, got {getattr(self, name)}")
-            object.__setattr__(self, name, int(getattr(self, name)))
-        for name in ("friction_coef", "edge_slope"):
-            object.__setattr__(self, name, _positive(name, getattr(self, name), cls))
-        for name in (
-            "min_width_m",
-            "width_margin_m",
-            "min_height_m",
-            "smoothing_px",
-            "ground_clearance_m",
-        ):
-            object.__setattr__(self, name, _non_negative(name, getattr(self, name), cls))
-        lo, hi = (float(v) for v in self.depth_offset_range_m)
-        if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi):
-            raise BaselineError(f"{cls}.depth_offset_range_m must be 0 <= lo <= hi metres")
-        _check_metres("depth_offset_range_m", hi, cls)
-        object.__setattr__(self, "depth_offset_range_m", (lo, hi))
         if isinstance(self.topdown, dict):
             object.__setattr__(self, "topdown", TopDownConfig(**self.topdown))
         if isinstance(self.approach, dict):
             object.__setattr__(self, "approach", ApproachConfig(**self.approach))
-        if not isinstance(self.topdown, TopDownConfig):
-            raise BaselineError(f"{cls}.topdown must be a TopDownConfig")
-        if not isinstance(self.approach, ApproachConfig):
-            raise BaselineError(f"{cls}.approach must be an ApproachConfig")
+        validate_fields(self, BaselineError, prefix="AntipodalConfig.", coerce=True)
 
     @property
     def cone_cos(self) -> float:

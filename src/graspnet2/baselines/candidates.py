@@ -39,6 +39,7 @@ from graspnet2.geometry.approach import CloudIndex
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.lit.errors import LitConfigError
 from graspnet2.plain import to_plain
+from graspnet2.validation import checked, spec, validate_fields
 
 log = logging.getLogger(__name__)
 
@@ -84,19 +85,21 @@ class CandidateDataConfig:
 
     root: Path
     extra_roots: tuple[Path, ...] = ()
-    kind: str = "pointnetgpd"
+    kind: str = checked("pointnetgpd", choices=KINDS)
     cache_dir: Path = Path("outputs/baselines/cache")
     max_views: dict[str, int] = field(default_factory=lambda: {"train": 300, "val": 60, "test": 60})
-    candidates_per_view: int = 64
+    candidates_per_view: int = checked(64, ge=1)
     include_label_grasps: bool = True
-    gpg: GPGConfig = field(default_factory=GPGConfig)
-    antipodal: AntipodalConfig = field(default_factory=AntipodalConfig)
-    point_features: PointCloudFeatureConfig = field(default_factory=PointCloudFeatureConfig)
-    depth_features: DepthCropConfig = field(default_factory=DepthCropConfig)
-    batch_size: int = 64
-    num_workers: int = 0
-    balance: str = "sampler"
-    seed: int = 0
+    gpg: GPGConfig = field(default_factory=GPGConfig, metadata=spec())
+    antipodal: AntipodalConfig = field(default_factory=AntipodalConfig, metadata=spec())
+    point_features: PointCloudFeatureConfig = field(
+        default_factory=PointCloudFeatureConfig, metadata=spec()
+    )
+    depth_features: DepthCropConfig = field(default_factory=DepthCropConfig, metadata=spec())
+    batch_size: int = checked(64, ge=1)
+    num_workers: int = checked(0, ge=0)
+    balance: str = checked("sampler", choices=("sampler", "none"))
+    seed: int = checked(0, ge=0)
     base_dir: Path | None = None
 
     def __post_init__(self) -> None:
@@ -107,8 +110,6 @@ class CandidateDataConfig:
         object.__setattr__(self, "cache_dir", Path(self.cache_dir))
         if self.base_dir is not None:
             object.__setattr__(self, "base_dir", Path(self.base_dir))
-        if self.kind not in KINDS:
-            raise LitConfigError(f"kind must be one of {KINDS}, got {self.kind!r}")
         views = {"train": 0, "val": 0, "test": 0}
         unknown = set(self.max_views) - set(views)
         if unknown:
@@ -123,24 +124,9 @@ class CandidateDataConfig:
             ("point_features", PointCloudFeatureConfig),
             ("depth_features", DepthCropConfig),
         ):
-            value = getattr(self, name)
-            if isinstance(value, dict):
-                value = cls(**value)
-            if not isinstance(value, cls):
-                raise LitConfigError(f"{name} must be a {cls.__name__}")
-            object.__setattr__(self, name, value)
-        for name, low in (
-            ("candidates_per_view", 1),
-            ("batch_size", 1),
-            ("num_workers", 0),
-            ("seed", 0),
-        ):
-            value = getattr(self, name)
-            if isinstance(value, bool) or int(value) != value or int(value) < low:
-                raise LitConfigError(f"{name} must be an integer >= {low}, got {value!r}")
-            object.__setattr__(self, name, int(value))
-        if self.balance not in ("sampler", "none"):
-            raise LitConfigError(f"balance must be 'sampler' or 'none', got {self.balance!r}")
+            if isinstance(getattr(self, name), dict):
+                object.__setattr__(self, name, cls(**getattr(self, name)))
+        validate_fields(self, LitConfigError, coerce=True)
 
     @property
     def roots(self) -> tuple[Path, ...]:

@@ -35,6 +35,7 @@ from graspnet2.baselines.errors import BaselineError
 from graspnet2.geometry.approach import CloudIndex
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.validation import checked, spec, validate_fields
 
 
 # ---------------------------------------------------------------------------- depth map
@@ -52,22 +53,13 @@ class TopDownConfig:
         max_pixels: most pixels along a side (a larger cloud is an error: not a tote scene).
     """
 
-    pixel_m: float = 0.002
-    margin_m: float = 0.06
-    ground_z_m: float = 0.0
-    max_pixels: int = 1024
+    pixel_m: float = checked(0.002, gt=0, le=0.05, unit="m")
+    margin_m: float = checked(0.06, ge=0, le=0.5, unit="m")
+    ground_z_m: float = checked(0.0)
+    max_pixels: int = checked(1024, ge=8)
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.pixel_m) and 0 < self.pixel_m <= 0.05):
-            raise BaselineError(f"TopDownConfig.pixel_m must be in (0, 0.05] m, got {self.pixel_m}")
-        if not (math.isfinite(self.margin_m) and 0 <= self.margin_m <= 0.5):
-            raise BaselineError(
-                f"TopDownConfig.margin_m must be in [0, 0.5] m, got {self.margin_m}"
-            )
-        if not math.isfinite(self.ground_z_m):
-            raise BaselineError("TopDownConfig.ground_z_m must be finite")
-        if int(self.max_pixels) < 8:
-            raise BaselineError("TopDownConfig.max_pixels must be >= 8")
+        validate_fields(self, BaselineError, prefix="TopDownConfig.")
 
 
 @dataclass(frozen=True, eq=False)
@@ -176,15 +168,11 @@ class PointCloudFeatureConfig:
         cell_m: ball-grid cell of the closing-region query (speed only).
     """
 
-    num_points: int = 512
-    cell_m: float = 0.02
+    num_points: int = checked(512, ge=1)
+    cell_m: float = checked(0.02, gt=0, unit="m")
 
     def __post_init__(self) -> None:
-        if int(self.num_points) < 1:
-            raise BaselineError(f"num_points must be >= 1, got {self.num_points}")
-        object.__setattr__(self, "num_points", int(self.num_points))
-        if not (math.isfinite(self.cell_m) and self.cell_m > 0):
-            raise BaselineError(f"cell_m must be > 0 m, got {self.cell_m}")
+        validate_fields(self, BaselineError, prefix="PointCloudFeatureConfig.", coerce=True)
 
 
 @dataclass(frozen=True, eq=False)
@@ -264,23 +252,15 @@ class DepthCropConfig:
         topdown: the depth map the patch is cut from.
     """
 
-    crop_px: int = 32
-    crop_m: float = 0.096
-    depth_scale_m: float = 0.05
-    topdown: TopDownConfig = field(default_factory=TopDownConfig)
+    crop_px: int = checked(32, ge=4)
+    crop_m: float = checked(0.096, gt=0, le=0.5, unit="m")
+    depth_scale_m: float = checked(0.05, gt=0, le=0.5, unit="m")
+    topdown: TopDownConfig = field(default_factory=TopDownConfig, metadata=spec())
 
     def __post_init__(self) -> None:
-        if int(self.crop_px) < 4:
-            raise BaselineError(f"crop_px must be >= 4, got {self.crop_px}")
-        object.__setattr__(self, "crop_px", int(self.crop_px))
-        for name in ("crop_m", "depth_scale_m"):
-            value = float(getattr(self, name))
-            if not (math.isfinite(value) and 0 < value <= 0.5):
-                raise BaselineError(f"DepthCropConfig.{name} must be in (0, 0.5] m, got {value}")
         if isinstance(self.topdown, dict):
             object.__setattr__(self, "topdown", TopDownConfig(**self.topdown))
-        if not isinstance(self.topdown, TopDownConfig):
-            raise BaselineError("DepthCropConfig.topdown must be a TopDownConfig")
+        validate_fields(self, BaselineError, prefix="DepthCropConfig.", coerce=True)
 
 
 @dataclass(frozen=True, eq=False)

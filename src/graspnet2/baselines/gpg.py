@@ -14,8 +14,6 @@ from graspnet2.baselines.sampling import (
     BASELINE_APPROACH,
     DEFAULT_VIEWPOINT_SCENE,
     Candidates,
-    _check_metres,
-    _non_negative,
     _rotate,
     closing_region,
     gripper_in_view,
@@ -31,6 +29,7 @@ from graspnet2.geometry.approach import (
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.geometry.normals import oriented_normals
+from graspnet2.validation import checked, spec, validate_fields
 
 log = logging.getLogger(__name__)
 
@@ -122,50 +121,28 @@ class GPGConfig:
             partial cloud overshoots the true contact by millimetres).
     """
 
-    num_samples: int = 256
-    min_height_m: float = 0.005
-    normal_knn: int = 20
-    curvature_knn: int = 20
-    tilt_range_rad: float = math.radians(60.0)
-    opening_rotation_rad: float = math.radians(30.0)
-    offset_m: float = 0.01
-    min_depth_m: float = 0.005
-    min_closing_points: int = 5
-    oversample: float = 3.0
-    max_rounds: int = 4
-    max_normal_points: int = 20000
-    ground_clearance_m: float = 0.002
+    num_samples: int = checked(256, ge=1)
+    min_height_m: float = checked(0.005, ge=0, implausible_above=0.5)
+    normal_knn: int = checked(20, ge=1)
+    curvature_knn: int = checked(20, ge=1)
+    tilt_range_rad: float = checked(math.radians(60.0), ge=0, le=math.pi / 2, note="at most pi / 2")
+    opening_rotation_rad: float = checked(
+        math.radians(30.0), ge=0, le=math.pi / 2, note="at most pi / 2"
+    )
+    offset_m: float = checked(0.01, ge=0, implausible_above=0.5)
+    min_depth_m: float = checked(0.005)
+    min_closing_points: int = checked(5, ge=0)
+    oversample: float = checked(3.0, ge=1, finite=False)
+    max_rounds: int = checked(4, ge=1)
+    max_normal_points: int = checked(20000, ge=3)
+    ground_clearance_m: float = checked(0.002, ge=0)
     workspace_tolerance_m: float | None = None
-    approach: ApproachConfig = field(default_factory=lambda: BASELINE_APPROACH)
+    approach: ApproachConfig = field(default_factory=lambda: BASELINE_APPROACH, metadata=spec())
 
     def __post_init__(self) -> None:
-        cls = "GPGConfig"
-        for name in ("num_samples", "normal_knn", "curvature_knn", "max_rounds"):
-            if int(getattr(self, name)) < 1:
-                raise BaselineError(f"{cls}.{name} must be >= 1, got {getattr(self, name)}")
-            object.__setattr__(self, name, int(getattr(self, name)))
-        if int(self.min_closing_points) < 0 or int(self.max_normal_points) < 3:
-            raise BaselineError(f"{cls}: min_closing_points >= 0 and max_normal_points >= 3")
-        for name in (
-            "min_height_m",
-            "offset_m",
-            "tilt_range_rad",
-            "opening_rotation_rad",
-            "ground_clearance_m",
-        ):
-            object.__setattr__(self, name, _non_negative(name, getattr(self, name), cls))
-        for name in ("min_height_m", "offset_m"):
-            _check_metres(name, getattr(self, name), cls)
-        if self.tilt_range_rad > math.pi / 2 or self.opening_rotation_rad > math.pi / 2:
-            raise BaselineError(f"{cls}: tilt_range_rad and opening_rotation_rad are <= pi/2")
-        if not math.isfinite(float(self.min_depth_m)):
-            raise BaselineError(f"{cls}.min_depth_m must be finite")
-        if float(self.oversample) < 1.0:
-            raise BaselineError(f"{cls}.oversample must be >= 1, got {self.oversample}")
         if isinstance(self.approach, dict):
             object.__setattr__(self, "approach", ApproachConfig(**self.approach))
-        if not isinstance(self.approach, ApproachConfig):
-            raise BaselineError(f"{cls}.approach must be an ApproachConfig")
+        validate_fields(self, BaselineError, prefix="GPGConfig.", coerce=True)
 
 
 def _viewpoint(T_scene_cam: np.ndarray | None) -> np.ndarray:

@@ -26,22 +26,7 @@ import torch
 from torch import Tensor, nn
 
 from graspnet2.nn.errors import NetworkConfigError
-
-
-def _widths(name: str, values: Any) -> tuple[int, ...]:
-    out = tuple(int(v) for v in values)
-    if not out or any(v < 1 for v in out):
-        raise NetworkConfigError(
-            f"{name} must be a non-empty list of positive widths, got {values}"
-        )
-    return out
-
-
-def _dropout(value: float) -> float:
-    value = float(value)
-    if not 0.0 <= value < 1.0:
-        raise NetworkConfigError(f"dropout must be in [0, 1), got {value}")
-    return value
+from graspnet2.validation import checked, validate_fields
 
 
 @dataclass(frozen=True)
@@ -49,14 +34,12 @@ class PointNetClassifierConfig:
     """Attributes: point_mlp: widths of the shared per-point layers (the last is the global
     feature); head: hidden widths after the max-pool; dropout: before the last layer."""
 
-    point_mlp: tuple[int, ...] = (64, 128, 256)
-    head: tuple[int, ...] = (128,)
-    dropout: float = 0.3
+    point_mlp: tuple[int, ...] = checked((64, 128, 256), ge=1, nonempty=True)
+    head: tuple[int, ...] = checked((128,), ge=1)
+    dropout: float = checked(0.3, ge=0, lt=1)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "point_mlp", _widths("point_mlp", self.point_mlp))
-        object.__setattr__(self, "head", tuple(int(v) for v in self.head))
-        object.__setattr__(self, "dropout", _dropout(self.dropout))
+        validate_fields(self, NetworkConfigError, prefix="PointNetClassifierConfig.", coerce=True)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -101,27 +84,19 @@ class GQCNNConfig:
     convolutions (max-pool after the 2nd and 4th); fc: image-branch width; pose: gripper-depth
     branch width; merge: width after concatenation; dropout: before the last layer."""
 
-    crop_px: int = 32
-    conv: tuple[int, int, int, int] = (16, 16, 32, 32)
-    fc: int = 128
-    pose: int = 16
-    merge: int = 64
-    dropout: float = 0.3
+    crop_px: int = checked(32, ge=8, note="and a multiple of 4")
+    conv: tuple[int, int, int, int] = checked((16, 16, 32, 32), ge=1)
+    fc: int = checked(128, ge=1)
+    pose: int = checked(16, ge=1)
+    merge: int = checked(64, ge=1)
+    dropout: float = checked(0.3, ge=0, lt=1)
 
     def __post_init__(self) -> None:
-        conv = _widths("conv", self.conv)
-        if len(conv) != 4:
-            raise NetworkConfigError(f"conv needs 4 channel counts, got {conv}")
-        object.__setattr__(self, "conv", conv)
-        for name in ("crop_px", "fc", "pose", "merge"):
-            if int(getattr(self, name)) < 1:
-                raise NetworkConfigError(f"GQCNNConfig.{name} must be >= 1")
-            object.__setattr__(self, name, int(getattr(self, name)))
-        if self.crop_px % 4 or self.crop_px < 8:
+        validate_fields(self, NetworkConfigError, prefix="GQCNNConfig.", coerce=True)
+        if self.crop_px % 4:  # two max-pools halve it twice
             raise NetworkConfigError(
                 f"crop_px must be a multiple of 4 and >= 8, got {self.crop_px}"
             )
-        object.__setattr__(self, "dropout", _dropout(self.dropout))
 
     def to_dict(self) -> dict[str, Any]:
         return {

@@ -47,6 +47,7 @@ from graspnet2.eval.grasp_planner import PlannerInput, set_torch_threads
 from graspnet2.geometry.approach import CloudIndex
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.validation import checked, validate_fields
 
 log = logging.getLogger(__name__)
 
@@ -143,23 +144,16 @@ class CEMConfig:
         return_all: return the grasps of every iteration, not only the last.
     """
 
-    iterations: int = 3
-    elite_fraction: float = 0.25
-    component_divisor: int = 5
-    min_std: tuple[float, ...] = (0.002, 0.002, 0.05, 0.05, 0.002)
+    iterations: int = checked(3, ge=0)
+    elite_fraction: float = checked(0.25, gt=0, le=1)
+    component_divisor: int = checked(5, ge=1)
+    min_std: tuple[float, float, float, float, float] = checked(
+        (0.002, 0.002, 0.05, 0.05, 0.002), gt=0
+    )
     return_all: bool = False
 
     def __post_init__(self) -> None:
-        if int(self.iterations) < 0 or int(self.component_divisor) < 1:
-            raise BaselineError("CEMConfig: iterations >= 0 and component_divisor >= 1")
-        object.__setattr__(self, "iterations", int(self.iterations))
-        object.__setattr__(self, "component_divisor", int(self.component_divisor))
-        if not 0.0 < float(self.elite_fraction) <= 1.0:
-            raise BaselineError(f"elite_fraction must be in (0, 1], got {self.elite_fraction}")
-        stds = tuple(float(v) for v in self.min_std)
-        if len(stds) != 5 or any(not (math.isfinite(v) and v > 0) for v in stds):
-            raise BaselineError(f"min_std needs 5 positive values, got {self.min_std}")
-        object.__setattr__(self, "min_std", stds)
+        validate_fields(self, BaselineError, prefix="CEMConfig.", coerce=True)
 
 
 def cem_refit(

@@ -35,7 +35,6 @@ top-down candidates; the GQ-CNN planner's cross-entropy method samples in that s
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,25 +61,6 @@ BASELINE_APPROACH = ApproachConfig(d_max_m=0.040, clearance_m=0.005, margin_m=0.
 
 #: Where normals point when the camera pose is unknown: high above the tote centre (scene frame).
 DEFAULT_VIEWPOINT_SCENE = (0.0, 0.0, 1.0)
-
-
-def _positive(name: str, value: float, cls: str) -> float:
-    value = float(value)
-    if not math.isfinite(value) or value <= 0:
-        raise BaselineError(f"{cls}.{name} must be > 0, got {value}")
-    return value
-
-
-def _non_negative(name: str, value: float, cls: str) -> float:
-    value = float(value)
-    if not math.isfinite(value) or value < 0:
-        raise BaselineError(f"{cls}.{name} must be >= 0, got {value}")
-    return value
-
-
-def _check_metres(name: str, value: float, cls: str) -> None:
-    if value > 0.5:
-        raise BaselineError(f"{cls}.{name}={value} m is implausibly large: lengths are metres")
 
 
 # --------------------------------------------------------------------------------- candidates
