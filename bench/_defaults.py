@@ -23,8 +23,8 @@ CONF = Path(__file__).resolve().parents[1] / "conf"
 class DatagenDefaults:
     gripper: GripperSpec
     labelling: LabellingConfig
-    objects_kind: str
-    objects_kwargs: dict[str, Any]
+    #: the ``objects`` node as plain values (its ``_target_`` and fields)
+    objects: dict[str, Any]
     generator: SceneGeneratorConfig
     overrides: tuple[str, ...]
 
@@ -34,12 +34,10 @@ def datagen_defaults(*overrides: str) -> DatagenDefaults:
     with initialize_config_dir(str(CONF), version_base=None):
         cfg = compose("datagen", overrides=list(overrides))
     objects = dict(to_container(cfg.objects))
-    kind = objects.pop("kind")
     return DatagenDefaults(
         gripper=to_dataclass(GripperSpec, cfg.gripper, "gripper"),
         labelling=to_dataclass(LabellingConfig, cfg.labelling, "labelling"),
-        objects_kind=kind,
-        objects_kwargs=objects,
+        objects=objects,
         generator=generator_config(cfg),
         overrides=tuple(overrides),
     )

@@ -25,7 +25,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from graspnet2.eval.clutter import PROTOCOLS, RoundRecord, load_object_pool, round_path, run_clutter  # noqa: E402  # noqa: E402
-from graspnet2.objects import make_object_set  # noqa: E402
+from graspnet2.objects import RandomUrdfsConfig  # noqa: E402
 from graspnet2.pipelines.grasp_planners import planner_factory  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -92,7 +92,7 @@ def main() -> None:
     parser.add_argument("--planners", nargs="+", default=["highest_point", "network"])
     parser.add_argument("--out", type=Path, default=REPO / "outputs" / "bench" / "clutter.json")
     args = parser.parse_args()
-    pool = load_object_pool(make_object_set("random_urdfs", limit=args.objects))
+    pool = load_object_pool(RandomUrdfsConfig(limit=args.objects).object_set())
     rows = [
         bench_protocol(name, args.rounds, pool, planner)
         for planner in args.planners

@@ -30,9 +30,10 @@ from tqdm import tqdm  # noqa: E402
 
 from graspnet2.objects import (  # noqa: E402
     InvalidMeshError,
+    MeshFolderConfig,
     ObjectMesh,
+    RandomUrdfsConfig,
     fraction_wider_than_opening,
-    make_object_set,
     weld_convex_pieces,
 )
 
@@ -194,7 +195,7 @@ def main() -> None:
         },
         "threads": "one (OMP/BLAS pinned to 1)",
     }
-    urdfs = make_object_set("random_urdfs", limit=args.limit)
+    urdfs = RandomUrdfsConfig(limit=args.limit).object_set()
     gap = urdfs.config.weld_gap_m
     t0 = time.perf_counter()
     objects, rows, rejects = load_all(urdfs, urdfs.names())
@@ -206,7 +207,7 @@ def main() -> None:
     result["random_urdfs"] = summary | {"per_object": rows}
 
     if args.ycb.is_dir():
-        ycb = make_object_set("mesh_folder", root=str(args.ycb))
+        ycb = MeshFolderConfig(root=str(args.ycb)).object_set()
         objects, rows, rejects = load_all(ycb, ycb.names())
         result["ycb"] = summarise(objects, rows, rejects) | {
             "root": str(args.ycb),

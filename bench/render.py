@@ -43,7 +43,7 @@ from graspnet2.geometry.camera import (  # noqa: E402
     sample_camera_pose,
     transform_points,
 )
-from graspnet2.objects import load_valid_objects, make_object_set  # noqa: E402
+from graspnet2.objects import RandomUrdfsConfig, load_valid_objects  # noqa: E402
 from graspnet2.sim import (  # noqa: E402
     DropConfig,
     ObserveConfig,
@@ -63,7 +63,7 @@ _OBJECTS: list = []
 def _load_objects(limit: int) -> None:
     global _OBJECTS
     logging.getLogger("graspnet2").setLevel(logging.ERROR)
-    _OBJECTS, _ = load_valid_objects(make_object_set("random_urdfs", limit=limit))
+    _OBJECTS, _ = load_valid_objects(RandomUrdfsConfig(limit=limit).object_set())
 
 
 def _draw(seed: int, m: int) -> tuple[list[int], np.random.Generator]:

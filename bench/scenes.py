@@ -30,7 +30,8 @@ from _defaults import datagen_defaults  # noqa: E402
 
 from graspnet2.labelling import database_path, plan_object  # noqa: E402
 from graspnet2.labelling.scene_grasps import SceneGraspConfig, label_scene_grasps  # noqa: E402
-from graspnet2.objects import load_valid_objects, make_object_set  # noqa: E402
+from graspnet2.objects import load_valid_objects  # noqa: E402
+from graspnet2.pipelines.object_sets import object_settings  # noqa: E402
 from graspnet2.scenes import SceneGenerator  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -54,15 +55,15 @@ def main() -> None:
     args = parser.parse_args()
     defaults = datagen_defaults(*args.override)
     gripper = defaults.gripper
-    kwargs = {**defaults.objects_kwargs, "limit": args.objects}
-    object_set = make_object_set(defaults.objects_kind, **kwargs)
+    kwargs = {**defaults.objects, "limit": args.objects}
+    object_set = object_settings(kwargs).object_set()
     # databases depend on the labelling, the gripper and the object sizes: one folder per
     # configuration, named by its hash (a changed default must not reuse old databases)
     planned_with = json.dumps(
         {
             "labelling": dataclasses.asdict(defaults.labelling),
             "gripper": gripper.to_dict(),
-            "objects": [defaults.objects_kind, kwargs],
+            "objects": kwargs,
         },
         sort_keys=True,
         default=str,

@@ -29,7 +29,8 @@ import numpy as np  # noqa: E402
 from _defaults import datagen_defaults  # noqa: E402
 
 from graspnet2.labelling import LabellingConfig, close_jaws, plan_object  # noqa: E402
-from graspnet2.objects import load_valid_objects, make_object_set  # noqa: E402
+from graspnet2.objects import MeshFolderConfig, load_valid_objects  # noqa: E402
+from graspnet2.pipelines.object_sets import object_settings  # noqa: E402
 from graspnet2.quality import ferrari_canny, ferrari_canny_per_facet_qp  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -195,15 +196,15 @@ def main() -> None:
     defaults = datagen_defaults(*args.override)
     gripper = defaults.gripper
     config = defaults.labelling
-    urdf_kwargs = {**defaults.objects_kwargs, "limit": args.urdfs + 2}
-    urdf_set = make_object_set(defaults.objects_kind, **urdf_kwargs)
+    urdf_kwargs = {**defaults.objects, "limit": args.urdfs + 2}
+    urdf_set = object_settings(urdf_kwargs).object_set()
     urdfs, rejected = load_valid_objects(urdf_set, urdf_set.names())
     urdfs = urdfs[: args.urdfs]
     print(f"random_urdfs ({len(urdfs)} objects, {len(rejected)} rejected):")
     urdf_rows, _ = bench_objects(urdfs, gripper, config)
     ycb_rows, ycb = [], []
     if (YCB / "meshes").is_dir() and args.ycb > 0:
-        ycb_set = make_object_set("mesh_folder", root=str(YCB))
+        ycb_set = MeshFolderConfig(root=str(YCB)).object_set()
         names = ycb_set.names()
         picks = [names[i] for i in np.linspace(0, len(names) - 1, args.ycb).astype(int)]
         ycb, _ = load_valid_objects(ycb_set, picks)
@@ -218,7 +219,7 @@ def main() -> None:
         "benchmark": "single_object_planning",
         "machine": {"cpu_count": os.cpu_count(), "python": platform.python_version(), "threads": 1},
         "overrides": list(args.override),
-        "objects": {"kind": defaults.objects_kind, **urdf_kwargs},
+        "objects": urdf_kwargs,
         "config": config.to_dict(),
         "gripper": gripper.to_dict(),
         "target_s_per_object": 10.0,

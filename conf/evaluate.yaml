@@ -64,11 +64,11 @@ clutter:
   seeds: null
   # object sets: "known" = what the model trained on, "novel" = the `objects` group above
   known_objects:
-    - kind: random_urdfs
+    - _target_: graspnet2.objects.RandomUrdfsConfig
       start: 0
       limit: 240
       size_fit: {max_opening_m: "${gripper.max_opening_m}", min_fraction: 0.3, max_fraction: 0.9, seed: 0}
-    - {kind: mesh_folder, root: "${oc.env:GRASPNET2_YCB_ROOT,../shared/ycb}"}
+    - {_target_: graspnet2.objects.MeshFolderConfig, root: "${oc.env:GRASPNET2_YCB_ROOT,../shared/ycb}"}
   novel_objects: ${objects}
   # keep only objects the gripper can close on: smallest extent of the oriented bounding box
   # below this fraction of the maximum opening (null: keep all)

@@ -1,7 +1,7 @@
 # Any folder laid out as meshes/NAME.obj (+ optional collision/NAME.obj convex pieces),
 # e.g. a YCB copy: objects=mesh_folder objects.root=/path/to/ycb. Meshes must be metres;
 # set objects.scale=0.001 for millimetre files.
-kind: mesh_folder
+_target_: graspnet2.objects.MeshFolderConfig   # its settings; .object_set() lists and loads
 root: ???
 limit: null
 scale: 1.0

@@ -1,7 +1,7 @@
 # random_urdfs objects never used for training (the release model trained on ids 0-239):
 # the default novel set of clutter removal (evaluate.py). Any folder of meshes works instead:
 # objects=mesh_folder objects.root=/path/to/meshes
-kind: random_urdfs
+_target_: graspnet2.objects.RandomUrdfsConfig
 start: 500
 limit: 200
 ids: null

@@ -83,7 +83,7 @@ def test_rahp_and_clutter_reports_and_resume(dataset: Path, meshes: Path, tmp_pa
         "clutter.protocol=vgn_pile",
         "clutter.rounds=1",
         "clutter.seeds=[0]",
-        f"clutter.known_objects=[{{kind: mesh_folder, root: {meshes}}}]",
+        f"clutter.known_objects=[{{_target_: graspnet2.objects.MeshFolderConfig, root: {meshes}}}]",
         "objects=random_urdfs",
         "objects.limit=8",  # novel piles of 5 drawn from 8 (loading them is part of the cost)
         # the simulated depth camera at 320 x 240 (rendering and cropping scale with pixels)

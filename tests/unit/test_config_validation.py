@@ -306,3 +306,14 @@ def test_the_reference_config_is_composed_once_per_choice_and_read_only(tmp_path
     with initialize_config_dir(config_dir=str(tmp_path), version_base="1.3"):
         assert module.reference_config("train", []).seed == 7  # another folder, its own
     assert module.reference_config("train", []) is None  # outside a Hydra context: no check
+
+
+def test_an_object_set_recorded_with_its_old_kind_reads_as_its_target() -> None:
+    """Datasets and database folders made before objects nodes named their class recorded
+    ``kind: random_urdfs``; they stay resumable (the same settings, now by _target_)."""
+    old = {"seed": 0, "objects": {"kind": "random_urdfs", "weld_gap_m": 5e-5}}
+    assert renamed_record(old) == {
+        "seed": 0,
+        "objects": {"_target_": "graspnet2.objects.RandomUrdfsConfig", "weld_gap_m": 5e-5},
+    }
+    assert old["objects"]["kind"] == "random_urdfs"  # the record read is not changed

@@ -38,3 +38,12 @@ def test_runs_are_collected_into_a_table_and_fig6(tmp_path: Path) -> None:
     assert "| graspnet2 | 30.0 % | 15.0 % | 100 | 50.0 % | 75.0 % | n/a | n/a | 20 |" in table
     png = plot_sampling_curves(runs, tmp_path / "fig6.png")
     assert png.stat().st_size > 10_000
+
+
+def test_a_report_names_its_planner_by_the_class_of_its_target(tmp_path: Path) -> None:
+    target = "graspnet2.baselines.planners.GQCNNPlanner.from_checkpoint"
+    _report(tmp_path / "gq", "?", "gqcnn_n500", 0.1, 0.5, samples=500)
+    report = json.loads((tmp_path / "gq" / "report.json").read_text())
+    report["planner"] = {"_target_": target, "name": "gqcnn_n500", "num_samples": 500}
+    (tmp_path / "gq" / "report.json").write_text(json.dumps(report))
+    assert [r.kind for r in find_runs(tmp_path)] == ["GQCNNPlanner"]

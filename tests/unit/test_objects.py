@@ -22,7 +22,7 @@ from graspnet2.objects import (
     RandomUrdfsObjectSet,
     fraction_wider_than_opening,
     load_valid_objects,
-    make_object_set,
+    object_set_from_record,
     prepare_mesh,
     repair_mesh,
     validate_mesh,
@@ -271,18 +271,24 @@ def test_objects_package_never_imports_pybullet():
 # factory
 
 
-def test_make_object_set():
-    made = make_object_set("random_urdfs", limit=2, ids=[7, 8, 9])
+def test_object_sets_from_their_settings_and_from_records():
+    made = RandomUrdfsConfig(limit=2, ids=(7, 8, 9)).object_set()
     assert isinstance(made, RandomUrdfsObjectSet) and isinstance(made, ObjectSet)
     assert made.names() == ["007", "008"]
-    folder = make_object_set("mesh_folder", root="/some/where", scale=0.001)
+    folder = MeshFolderConfig(root="/some/where", scale=0.001).object_set()
     assert isinstance(folder, MeshFolderObjectSet) and folder.config.scale == 0.001
-    with pytest.raises(ObjectSetError, match="valid kinds: random_urdfs, mesh_folder"):
-        make_object_set("ycb_online")
+    # what a dataset recorded: the settings class and its fields; before _target_, the kind
+    record = {"_target_": "graspnet2.objects.RandomUrdfsConfig", "limit": 2, "ids": [7, 8, 9]}
+    assert object_set_from_record(record).names() == ["007", "008"]
+    assert object_set_from_record({"kind": "random_urdfs", "ids": [7]}).names() == ["007"]
+    with pytest.raises(ObjectSetError, match="not an object-set settings class"):
+        object_set_from_record({"_target_": "os.system"})
+    with pytest.raises(ObjectSetError, match="not an object-set settings class"):
+        object_set_from_record({"kind": "ycb_online"})
     with pytest.raises(ObjectSetError, match="no field.*'limt'.*accepted: limit"):
-        make_object_set("random_urdfs", limt=3)
+        object_set_from_record({"_target_": "graspnet2.objects.RandomUrdfsConfig", "limt": 3})
     with pytest.raises(ObjectSetError, match="root"):
-        make_object_set("mesh_folder")
+        object_set_from_record({"_target_": "graspnet2.objects.MeshFolderConfig"})
 
 
 # ---------------------------------------------------------------------------------------------

@@ -10,9 +10,9 @@ from graspnet2.objects import (
     MeshFolderConfig,
     ObjectMesh,
     ObjectSetError,
+    RandomUrdfsConfig,
     SizeFitConfig,
     fit_to_gripper,
-    make_object_set,
 )
 
 OPENING = 0.06
@@ -59,8 +59,8 @@ def test_bad_size_fit_values_are_named():
 
 
 def test_random_urdfs_rescaled_at_load_and_recorded():
-    plain = make_object_set("random_urdfs", limit=3)
-    fitted = make_object_set("random_urdfs", limit=3, size_fit=FIT)
+    plain = RandomUrdfsConfig(limit=3).object_set()
+    fitted = RandomUrdfsConfig(limit=3, size_fit=FIT).object_set()
     for name in fitted.names():
         a, b = plain.load(name), fitted.load(name)
         target = SizeFitConfig(**FIT).target_min_width_m(name)
@@ -68,7 +68,7 @@ def test_random_urdfs_rescaled_at_load_and_recorded():
         assert b.scale == pytest.approx(target / a.min_width_m, rel=1e-6)
         assert a.scale == 1.0
         # loading again gives the same size (reproducible in another process / stage)
-        assert make_object_set("random_urdfs", ids=[int(name)], size_fit=FIT).load(
+        assert RandomUrdfsConfig(ids=(int(name),), size_fit=FIT).object_set().load(
             name
         ).min_width_m == pytest.approx(b.min_width_m)
 
@@ -77,9 +77,9 @@ def test_mesh_folder_keeps_real_sizes_unless_asked(tmp_path):
     (tmp_path / "meshes").mkdir()
     trimesh.creation.box(extents=(0.03, 0.05, 0.07)).export(tmp_path / "meshes" / "box.obj")
     assert MeshFolderConfig(root=str(tmp_path)).size_fit is None
-    kept = make_object_set("mesh_folder", root=str(tmp_path)).load("box")
+    kept = MeshFolderConfig(root=str(tmp_path)).object_set().load("box")
     assert kept.min_width_m == pytest.approx(0.03) and kept.scale == 1.0
-    fitted = make_object_set("mesh_folder", root=str(tmp_path), size_fit=FIT).load("box")
+    fitted = MeshFolderConfig(root=str(tmp_path), size_fit=FIT).object_set().load("box")
     assert fitted.min_width_m == pytest.approx(SizeFitConfig(**FIT).target_min_width_m("box"))
 
 

@@ -25,7 +25,8 @@ class RunSummary:
 
     Attributes:
         path: its ``report.json``.
-        kind: the planner kind (network, a baseline's kind, ...).
+        kind: the planner kind: the class of its ``_target_`` (``GQCNNPlanner``; reports
+            from before ``_target_`` recorded ``kind``: ``network``, ``gqcnn``, ...).
         name: the planner's name.
         num_samples: candidates sampled per call (None for the network).
         rahp: pooled RAHP (None when the run had no RAHP).
@@ -57,7 +58,7 @@ def load_run(path: str | Path) -> RunSummary:
     samples = planner.get("num_samples")
     return RunSummary(
         path=path,
-        kind=str(planner.get("kind", "?")),
+        kind=_planner_kind(planner),
         name=str(planner.get("name", "?")),
         num_samples=None if samples is None else int(samples),
         rahp=pooled.get("rahp"),
@@ -65,6 +66,13 @@ def load_run(path: str | Path) -> RunSummary:
         seconds_per_view=pooled.get("seconds_per_view"),
         clutter=clutter,
     )
+
+
+def _planner_kind(planner: dict[str, Any]) -> str:
+    if "kind" in planner:
+        return str(planner["kind"])
+    parts = str(planner.get("_target_", "?")).split(".")
+    return parts[-2] if len(parts) > 1 and parts[-1].startswith("from_") else parts[-1]
 
 
 def find_runs(*roots: str | Path) -> list[RunSummary]:

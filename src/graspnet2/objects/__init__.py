@@ -14,26 +14,26 @@ from graspnet2.objects.mesh import (
     wider_than_opening,
 )
 from graspnet2.objects.sets import (
-    OBJECT_SET_KINDS,
     MeshFolderConfig,
     MeshFolderObjectSet,
     ObjectSet,
+    ObjectSetConfig,
     RandomUrdfsConfig,
     RandomUrdfsObjectSet,
     load_valid_objects,
-    make_object_set,
+    object_set_from_record,
 )
 from graspnet2.objects.size_fit import SizeFitConfig, fit_to_gripper
 
 __all__ = [
     "MAX_LONGEST_SIDE_M",
     "MIN_LONGEST_SIDE_M",
-    "OBJECT_SET_KINDS",
     "InvalidMeshError",
     "MeshFolderConfig",
     "MeshFolderObjectSet",
     "ObjectMesh",
     "ObjectSet",
+    "ObjectSetConfig",
     "ObjectSetError",
     "RandomUrdfsConfig",
     "RandomUrdfsObjectSet",
@@ -42,7 +42,7 @@ __all__ = [
     "fit_to_gripper",
     "fraction_wider_than_opening",
     "load_valid_objects",
-    "make_object_set",
+    "object_set_from_record",
     "prepare_mesh",
     "repair_mesh",
     "validate_mesh",

@@ -1,14 +1,15 @@
-"""Object sets: named collections of objects that load lazily (each worker loads its own), and the
-factory the pipelines use to build one from the ``objects`` config group."""
+"""Object sets: named collections of objects that load lazily (each worker loads its own), and
+their settings classes, which the ``objects`` config group names with ``_target_``."""
 
 from __future__ import annotations
 
+import importlib
 import logging
 import os
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, is_dataclass
 from pathlib import Path
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import trimesh
 
@@ -90,6 +91,10 @@ class RandomUrdfsConfig:
         validate_fields(self, ObjectSetError, prefix="random_urdfs ")
         if self.ids is not None:  # a Hydra list arrives as a list: keep an immutable tuple
             object.__setattr__(self, "ids", tuple(int(i) for i in self.ids))
+
+    def object_set(self) -> RandomUrdfsObjectSet:
+        """The object set these settings choose (conf/objects/random_urdfs.yaml)."""
+        return RandomUrdfsObjectSet(self)
 
 
 def default_random_urdfs_root() -> Path:
@@ -240,6 +245,10 @@ class MeshFolderConfig:
         object.__setattr__(self, "size_fit", SizeFitConfig.coerce(self.size_fit))
         validate_fields(self, ObjectSetError, prefix="mesh_folder ")
 
+    def object_set(self) -> MeshFolderObjectSet:
+        """The object set of this folder (conf/objects/mesh_folder.yaml)."""
+        return MeshFolderObjectSet(self)
+
 
 class MeshFolderObjectSet:
     """Objects from a folder of mesh files (e.g. a YCB copy).
@@ -360,39 +369,53 @@ def _window(names: list[str], start: int, limit: int | None) -> list[str]:
 # --------------------------------------------------------------------------------------------
 # factory and batch loading
 
-#: kind -> (config class, object-set class); the ``objects`` config group's ``kind`` field.
-OBJECT_SET_KINDS: dict[str, tuple[type, type]] = {
-    "random_urdfs": (RandomUrdfsConfig, RandomUrdfsObjectSet),
-    "mesh_folder": (MeshFolderConfig, MeshFolderObjectSet),
+
+@runtime_checkable
+class ObjectSetConfig(Protocol):
+    """The settings of an object set: what an ``objects`` node (conf/objects/*.yaml) builds
+    through its ``_target_`` (a frozen dataclass, so it pickles into workers). A new object set
+    is its settings class with this method, the set class, and one YAML file."""
+
+    def object_set(self) -> ObjectSet:
+        """The object set these settings choose."""
+        ...
+
+
+#: Object sets recorded by datasets made before ``objects`` nodes named their class
+#: (``kind: random_urdfs`` in ``_done/settings.json``): read, never written.
+_RECORDED_KINDS: dict[str, str] = {
+    "random_urdfs": "graspnet2.objects.RandomUrdfsConfig",
+    "mesh_folder": "graspnet2.objects.MeshFolderConfig",
 }
 
 
-def make_object_set(kind: str, **kwargs) -> ObjectSet:
-    """Build an object set from plain values (the ``objects`` config group minus ``kind``).
-
-    Args:
-        kind: one of :data:`OBJECT_SET_KINDS` ("random_urdfs", "mesh_folder").
-        **kwargs: fields of that kind's config dataclass.
+def object_set_from_record(record: dict[str, Any]) -> ObjectSet:
+    """The object set of an ``objects`` node as a dataset recorded it (plain values: its
+    ``_target_``, a settings class of :mod:`graspnet2.objects`, and that class's fields).
 
     Raises:
-        ObjectSetError: unknown kind, unknown field, or an invalid value.
+        ObjectSetError: no or a foreign ``_target_``, an unknown field, or an invalid value.
     """
-    if kind not in OBJECT_SET_KINDS:
+    values = dict(record)
+    target = values.pop("_target_", None) or _RECORDED_KINDS.get(str(values.pop("kind", None)))
+    module, _, name = str(target).rpartition(".")
+    cls = getattr(importlib.import_module("graspnet2.objects"), name, None)
+    if module != "graspnet2.objects" or not (
+        isinstance(cls, type) and is_dataclass(cls) and hasattr(cls, "object_set")
+    ):
         raise ObjectSetError(
-            f"unknown object set kind {kind!r}; valid kinds: {', '.join(OBJECT_SET_KINDS)}"
+            f"objects._target_={target!r} is not an object-set settings class of "
+            "graspnet2.objects (RandomUrdfsConfig, MeshFolderConfig)"
         )
-    config_cls, set_cls = OBJECT_SET_KINDS[kind]
-    accepted = [f.name for f in fields(config_cls)]
-    unknown = sorted(set(kwargs) - set(accepted))
+    accepted = [f.name for f in fields(cls)]
+    unknown = sorted(set(values) - set(accepted))
     if unknown:
-        raise ObjectSetError(
-            f"object set kind {kind!r} has no field(s) {unknown}; accepted: {', '.join(accepted)}"
-        )
+        raise ObjectSetError(f"{name} has no field(s) {unknown}; accepted: {', '.join(accepted)}")
     try:
-        config = config_cls(**kwargs)
+        config: Any = cls(**values)
     except TypeError as err:  # a required field is missing
-        raise ObjectSetError(f"object set kind {kind!r}: {err}") from err
-    return set_cls(config)
+        raise ObjectSetError(f"{name}: {err}") from err
+    return config.object_set()
 
 
 def load_valid_objects(

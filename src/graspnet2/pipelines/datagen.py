@@ -25,7 +25,7 @@ from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.labelling.database import SUFFIX as DB_SUFFIX
 from graspnet2.labelling.database import GraspDatabase, database_path
 from graspnet2.labelling.single_object import LabellingConfig, plan_object
-from graspnet2.objects import InvalidMeshError, make_object_set
+from graspnet2.objects import InvalidMeshError, ObjectSetConfig
 from graspnet2.pipelines.config import (
     ConfigError,
     check_resume_settings,
@@ -34,6 +34,7 @@ from graspnet2.pipelines.config import (
     validate_config,
 )
 from graspnet2.pipelines.locks import run_lock
+from graspnet2.pipelines.object_sets import object_settings
 from graspnet2.pipelines.renamed_keys import check_renamed_keys
 from graspnet2.workers import run_jobs, worker_count
 
@@ -45,8 +46,7 @@ class ObjectJob:
     """Everything a worker process needs to plan one object (picklable)."""
 
     name: str
-    objects_kind: str
-    objects_kwargs: dict[str, Any]
+    objects: ObjectSetConfig
     gripper: GripperSpec
     labelling: LabellingConfig
     seed: int
@@ -62,7 +62,7 @@ def plan_one(job: ObjectJob) -> dict[str, Any]:
     """Plan and save one object; never raises (the status says what happened)."""
     t0 = time.perf_counter()
     try:
-        object_set = make_object_set(job.objects_kind, **job.objects_kwargs)
+        object_set = job.objects.object_set()
         obj = object_set.load(job.name)
         db = plan_object(obj, job.gripper, job.labelling, object_rng(job.seed, job.name))
         db.extra["mesh_vertices"] = np.asarray(obj.mesh.vertices, dtype=np.float32)
@@ -112,8 +112,8 @@ def run_objects(cfg: DictConfig) -> dict[str, float]:
     gripper = to_dataclass(GripperSpec, cfg.gripper, "gripper")
     labelling = to_dataclass(LabellingConfig, cfg.labelling, "labelling")
     objects_cfg = dict(to_container(cfg.objects))
-    kind = objects_cfg.pop("kind")
-    object_set = make_object_set(kind, **objects_cfg)
+    objects = object_settings(objects_cfg)
+    object_set = objects.object_set()
     shard_index, shard_count = int(cfg.shard.index), int(cfg.shard.count)
     if not 0 <= shard_index < shard_count:
         raise ConfigError(f"shard.index={shard_index} must be in [0, shard.count={shard_count})")
@@ -132,7 +132,7 @@ def run_objects(cfg: DictConfig) -> dict[str, float]:
         out_dir / SETTINGS_NAME,
         {
             "seed": int(cfg.seed),
-            "objects": {"kind": kind, **selection},
+            "objects": selection,
             "gripper": to_container(cfg.gripper),
             "labelling": to_container(cfg.labelling),
         },
@@ -150,10 +150,7 @@ def run_objects(cfg: DictConfig) -> dict[str, float]:
     skipped = len(names) - len(todo)
     if skipped:
         log.info("resuming: %d of %d objects already planned in %s", skipped, len(names), out_dir)
-    jobs = [
-        ObjectJob(n, kind, objects_cfg, gripper, labelling, int(cfg.seed), str(out_dir))
-        for n in todo
-    ]
+    jobs = [ObjectJob(n, objects, gripper, labelling, int(cfg.seed), str(out_dir)) for n in todo]
     t0 = time.perf_counter()
     workers = worker_count(int(cfg.num_workers), len(jobs))
     log.info("planning %d objects with %d worker(s) -> %s", len(jobs), workers, out_dir)

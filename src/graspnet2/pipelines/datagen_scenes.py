@@ -30,8 +30,10 @@ from graspnet2.geometry.camera import CameraIntrinsics
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.labelling.label_transfer import LabelTransferConfig
 from graspnet2.labelling.scene_grasps import SceneGraspConfig
-from graspnet2.objects import make_object_set
+from graspnet2.objects import ObjectSetConfig
 from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
+from graspnet2.pipelines.object_sets import object_settings
+from graspnet2.pipelines.renamed_keys import renamed_record
 from graspnet2.scenes import CameraPoseConfig, SceneGenerator, SceneGeneratorConfig
 from graspnet2.sim import DropConfig, ObserveConfig
 from graspnet2.workers import run_jobs, worker_count
@@ -45,8 +47,7 @@ class ShardJob:
 
     index: int
     scenes: tuple[int, ...]
-    objects_kind: str
-    objects_kwargs: dict[str, Any]
+    objects: ObjectSetConfig
     objects_dir: str
     dataset_dir: str
     gripper: GripperSpec
@@ -58,9 +59,9 @@ _GENERATORS: dict[tuple, SceneGenerator] = {}
 
 
 def _generator(job: ShardJob) -> SceneGenerator:
-    key = (job.objects_kind, json.dumps(job.objects_kwargs, sort_keys=True), job.objects_dir)
+    key = (repr(job.objects), job.objects_dir)
     if key not in _GENERATORS:  # reuse loaded objects across the shards of one worker
-        object_set = make_object_set(job.objects_kind, **job.objects_kwargs)
+        object_set = job.objects.object_set()
         _GENERATORS[key] = SceneGenerator(object_set, job.objects_dir, job.gripper, job.generator)
     gen = _GENERATORS[key]
     gen.config = job.generator
@@ -237,7 +238,7 @@ def _check_fingerprint(dataset_dir: Path, fingerprint: dict[str, Any], overwrite
     if problem is not None:
         raise ConfigError(problem)
     if path.is_file() and not overwrite:
-        previous = json.loads(path.read_text())
+        previous = renamed_record(json.loads(path.read_text()))  # a dataset from before a rename
         if json.dumps(previous, sort_keys=True, default=str) != text:
             changed = sorted(k for k in fingerprint if previous.get(k) != json.loads(text).get(k))
             raise ConfigError(
@@ -334,19 +335,17 @@ def _shard_jobs(
     todo: list[int],
     layout: _ShardLayout,
     cfg: DictConfig,
-    objects: tuple[str, dict[str, Any]],
+    objects: ObjectSetConfig,
     dataset_dir: Path,
     gripper: GripperSpec,
     gen_cfg: SceneGeneratorConfig,
 ) -> list[ShardJob]:
-    """One worker job per pending shard; ``objects`` is the object set's kind and arguments."""
-    kind, objects_cfg = objects
+    """One worker job per pending shard; ``objects``: the object set's settings."""
     return [
         ShardJob(
             k,
             layout.scenes_of(k),
-            kind,
-            objects_cfg,
+            objects,
             str(cfg.objects_dir),
             str(dataset_dir),
             gripper,
@@ -388,15 +387,14 @@ def run_scenes(cfg: DictConfig) -> dict[str, float]:
     """Generate ``num_scenes`` scenes (this job's shards), returning summary metrics."""
     gripper = to_dataclass(GripperSpec, cfg.gripper, "gripper")
     gen_cfg = generator_config(cfg)
-    objects_cfg = dict(to_container(cfg.objects))
-    kind = objects_cfg.pop("kind")
+    objects = object_settings(cfg.objects)
     layout = _shard_layout(cfg)
     dataset_dir = Path(cfg.dataset_dir)
     dataset_dir.mkdir(parents=True, exist_ok=True)
     _check_fingerprint(dataset_dir, _fingerprint(cfg, gen_cfg), bool(cfg.overwrite))
     _replace_or_refuse_old_shards(dataset_dir, layout, bool(cfg.overwrite))
     todo = _pending_shards(dataset_dir, layout, bool(cfg.overwrite))
-    jobs = _shard_jobs(todo, layout, cfg, (kind, objects_cfg), dataset_dir, gripper, gen_cfg)
+    jobs = _shard_jobs(todo, layout, cfg, objects, dataset_dir, gripper, gen_cfg)
     workers = worker_count(int(cfg.num_workers), len(jobs))
     log.info(
         "generating %d shards (%d scenes) with %d worker(s) -> %s",

@@ -34,7 +34,7 @@ from graspnet2.data.schema import SPLITS
 from graspnet2.eval.grasp_planner import needs_scene_state
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects.mesh import ObjectMesh
-from graspnet2.objects.sets import load_valid_objects, make_object_set
+from graspnet2.objects.sets import ObjectSetConfig, load_valid_objects
 from graspnet2.pipelines import predictor_node  # noqa: F401 (the predictor config group)
 from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass, validate_config
 from graspnet2.pipelines.grasp_planners import (
@@ -43,6 +43,7 @@ from graspnet2.pipelines.grasp_planners import (
     planner_factory,
     planner_name,
 )
+from graspnet2.pipelines.object_sets import object_settings
 from graspnet2.vis.plots import plot_clutter, plot_pr_curves
 from graspnet2.workers import worker_count
 
@@ -65,20 +66,18 @@ def min_extent_m(obj: ObjectMesh) -> float:
 
 
 def load_clutter_objects(
-    specs: list[dict[str, Any]], max_min_extent_m: float | None = None
+    settings: list[ObjectSetConfig], max_min_extent_m: float | None = None
 ) -> list[ObjectMesh]:
-    """The valid objects of every object set in ``specs`` (``objects`` nodes), optionally only
-    those whose smallest bounding-box side is below ``max_min_extent_m`` (the gripper can
-    close on them at all). Picklable with ``functools.partial`` (built in each worker).
+    """The valid objects of every object set in ``settings``, optionally only those whose
+    smallest bounding-box side is below ``max_min_extent_m`` (the gripper can close on them at
+    all). Picklable with ``functools.partial`` (built in each worker).
 
     Raises:
         ConfigError: an object set is empty after validation and the filter.
     """
     pool: list[ObjectMesh] = []
-    for spec in specs:
-        values = dict(spec)
-        kind = values.pop("kind")
-        object_set = make_object_set(kind, **values)
+    for setting in settings:
+        object_set = setting.object_set()
         objects, rejects = load_valid_objects(object_set)
         kept = [
             o for o in objects if max_min_extent_m is None or min_extent_m(o) <= max_min_extent_m
@@ -92,22 +91,25 @@ def load_clutter_objects(
         )
         pool += kept
     if not pool:
-        raise ConfigError(f"no usable clutter object in {specs}")
+        raise ConfigError(f"no usable clutter object in {settings}")
     return pool
 
 
-def _object_specs(node: Any, where: str) -> list[dict[str, Any]]:
+def _object_specs(node: Any, where: str) -> list[tuple[dict[str, Any], ObjectSetConfig]]:
+    """Each ``objects`` node of ``node`` (one or a list) with its settings; a mesh folder that
+    does not exist is skipped with a warning (the YCB copy is optional)."""
     values = to_container(node)
     specs = [values] if isinstance(values, dict) else list(values or [])
     out = []
-    for spec in specs:
-        if not isinstance(spec, dict) or "kind" not in spec:
-            raise ConfigError(f"{where}: each object set needs a kind, got {spec!r}")
-        root = spec.get("root")
-        if spec["kind"] == "mesh_folder" and (root is None or not Path(root).is_dir()):
-            log.warning("%s: skipping mesh folder %s (not found)", where, root)
+    for i, spec in enumerate(specs):
+        key = where if isinstance(values, dict) else f"{where}[{i}]"
+        if not isinstance(spec, dict) or not ("_target_" in spec or "kind" in spec):
+            raise ConfigError(f"{key}: each object set needs a _target_, got {spec!r}")
+        root = spec.get("root", "")
+        if root is None or (root != "" and not Path(str(root)).is_dir()):
+            log.warning("%s: skipping mesh folder %s (not found)", key, root)
             continue
-        out.append(spec)
+        out.append((spec, object_settings(spec, key)))
     return out
 
 
@@ -300,14 +302,15 @@ def run_clutter_sets(
     for set_name in ccfg.sets:
         if set_name not in CLUTTER_SETS:
             raise ConfigError(f"clutter.sets: {set_name!r} is not one of {CLUTTER_SETS}")
-        specs = _object_specs(ccfg.get(f"{set_name}_objects"), f"clutter.{set_name}_objects")
+        found = _object_specs(ccfg.get(f"{set_name}_objects"), f"clutter.{set_name}_objects")
+        specs = [spec for spec, _ in found]
         if not specs:
             log.warning("clutter: no %s object set available; skipped", set_name)
             continue
         log.info("clutter: %s objects, protocol %s, %d workers", set_name, protocol.name, workers)
         summary = run_clutter(
             factory,
-            functools.partial(load_clutter_objects, specs, max_extent),
+            functools.partial(load_clutter_objects, [o for _, o in found], max_extent),
             protocol,
             out / "clutter" / protocol.name / set_name,
             workers=workers,

@@ -98,11 +98,13 @@ def renamed_record(record: dict[str, Any]) -> dict[str, Any]:
         else:
             if last in node and new_last not in node:
                 node[new_last] = node.pop(last)
+    if "objects" in record:  # an object set recorded as ``kind: X``
+        record["objects"] = targets_for_kinds(record["objects"], "objects")
     return record
 
 
 #: Config nodes that named their object with ``kind: X`` (a registry in the code) now name it
-#: with ``_target_`` (and ``_partial_: true`` where it is built later): node -> kind -> target.
+#: with ``_target_`` (and ``_partial_: true`` where it is built later): group -> kind -> target.
 KIND_TARGETS: dict[str, dict[str, str]] = {
     "grasp_planner": {
         "network": "graspnet2.eval.NetworkPlanner.from_checkpoint",
@@ -111,23 +113,47 @@ KIND_TARGETS: dict[str, dict[str, str]] = {
         "pointnetgpd": "graspnet2.baselines.planners.PointNetGPDPlanner.from_checkpoint",
         "label_oracle": "graspnet2.eval.oracle.LabelOraclePlanner.from_settings",
     },
+    "objects": {
+        "random_urdfs": "graspnet2.objects.RandomUrdfsConfig",
+        "mesh_folder": "graspnet2.objects.MeshFolderConfig",
+    },
 }
+#: Groups whose objects are built later (in worker processes): their nodes are partial.
+_PARTIAL_GROUPS = frozenset({"grasp_planner"})
 
 
-def check_kind_node(values: Any, where: str) -> None:
+def check_kind_node(values: Any, where: str, group: str | None = None) -> None:
     """ConfigError for a node that still names its object with ``kind: X`` (a user's config
-    from before ``_target_``), naming the ``_target_`` to write instead."""
+    from before ``_target_``), naming the ``_target_`` to write instead.
+
+    Args:
+        values: the node, as plain values.
+        where: its key in messages (``grasp_planner``, ``clutter.known_objects[1]``).
+        group: its table in :data:`KIND_TARGETS` (default: the head of ``where``).
+    """
     if not isinstance(values, dict) or "kind" not in values or "_target_" in values:
         return
     kind = values["kind"]
-    targets = KIND_TARGETS.get(where.split(".", 1)[0].split("[", 1)[0], {})
+    group = group or where.split(".", 1)[0]
+    targets = KIND_TARGETS.get(group, {})
     target = targets.get(str(kind))
+    partial = " and '_partial_: true'" if group in _PARTIAL_GROUPS else ""
     fix = (
-        f"replace 'kind: {kind}' with '_target_: {target}' and '_partial_: true'"
+        f"replace 'kind: {kind}' with '_target_: {target}'{partial}"
         if target
         else f"known kinds were {sorted(targets)} (their targets: {sorted(targets.values())})"
     )
     raise ConfigError(
         f"{where}: 'kind: {kind}' is no longer read: a config node names the class that builds "
-        f"its object with _target_; {fix} (or choose the group's file, e.g. {where}=NAME)"
+        f"its object with _target_; {fix} (or choose the group's file, e.g. {group}=NAME)"
     )
+
+
+def targets_for_kinds(record: Any, group: str) -> Any:
+    """A recorded ``group`` node (settings on disk from before ``_target_``) with its
+    ``kind: X`` written as the ``_target_`` that replaced it; other values as they are."""
+    if not isinstance(record, dict) or "kind" not in record or "_target_" in record:
+        return record
+    values = dict(record)
+    target = KIND_TARGETS.get(group, {}).get(str(values.pop("kind")))
+    return {"_target_": target, **values} if target else record

@@ -14,7 +14,7 @@ from graspnet2.eval.errors import EvaluationError
 from graspnet2.eval.judges.analytic import CheckScene, GraspCheckConfig, GraspChecker
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.labelling.database import GraspDatabase, database_path
-from graspnet2.objects import ObjectMesh, ObjectSet, make_object_set
+from graspnet2.objects import ObjectMesh, ObjectSet, object_set_from_record
 
 
 class SceneBuilder:
@@ -143,14 +143,13 @@ def labelling_from_dataset(
         return str(starts[0] / p)
 
     objects = dict(settings.get("objects", {}))
-    kind = objects.pop("kind", None)
-    if kind is None:
-        raise EvaluationError(f"{path} has no objects.kind")
+    if "_target_" not in objects and "kind" not in objects:
+        raise EvaluationError(f"{path} has no objects._target_ (the object set's settings)")
     for key in ("root", "data_root"):
         if isinstance(objects.get(key), str):
             objects[key] = resolve(objects[key])
     objects.update(object_overrides)
-    object_set = make_object_set(kind, **objects)
+    object_set = object_set_from_record(objects)
     gripper = GripperSpec.from_dict(settings["gripper"])
     objects_dir = Path(resolve(str(settings.get("objects_dir", ""))))
     planner = None
