@@ -24,8 +24,9 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from graspnet2.eval.clutter import PROTOCOLS, RoundRecord, load_object_pool, round_path, run_clutter  # noqa: E402  # noqa: E402
+from graspnet2.eval.clutter import RoundRecord, load_object_pool, round_path, run_clutter  # noqa: E402
 from graspnet2.objects import RandomUrdfsConfig  # noqa: E402
+from graspnet2.pipelines.evaluate import clutter_protocol  # noqa: E402
 from graspnet2.pipelines.grasp_planners import planner_factory  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -33,9 +34,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 #: planner nodes as in conf/grasp_planner/ (built by graspnet2.pipelines.grasp_planners)
 PLANNERS = {
-    "highest_point": {"kind": "highest_point"},
+    "highest_point": {"_target_": "graspnet2.baselines.highest_point.HighestPointPlanner"},
     "network": {
-        "kind": "network",
+        "_target_": "graspnet2.eval.NetworkPlanner.from_checkpoint",
         "checkpoint": str(REPO / "models" / "graspnet2_cpu.ckpt"),
         "torch_threads": 1,
         "predictor": {
@@ -49,7 +50,7 @@ PLANNERS = {
 
 
 def bench_protocol(name: str, rounds: int, pool, planner: str = "highest_point") -> dict:
-    protocol = PROTOCOLS[name].replace(rounds=rounds, seeds=(0,))
+    protocol = clutter_protocol(name).replace(rounds=rounds, seeds=(0,))
     factory = planner_factory(PLANNERS[planner])
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()

@@ -8,6 +8,8 @@ defaults:
   - gripper: paper
   - grasp_planner: network   # the planner under test (network | pointnetgpd | gqcnn)
   - objects: random_urdfs_novel   # the NOVEL object set of clutter removal (never trained on)
+  # the clutter-removal protocol (conf/clutter/protocol/): paper | vgn_pile | vgn_packed
+  - clutter/protocol: paper
   - _self_
 
 run_name: evaluate
@@ -57,9 +59,8 @@ rahp:
 
 # ---------------------------------------------------------------- simulated clutter removal
 clutter:
-  # protocol preset: paper (6 objects, <= 10 attempts, 20 rounds) | vgn_pile | vgn_packed
-  protocol: paper
-  # override the preset's rounds per seed / seeds (null: the preset's)
+  # protocol: the clutter/protocol group above (clutter/protocol=vgn_pile); one field with
+  # clutter.protocol.KEY=VALUE. Override the protocol's rounds per seed / seeds (null: its own)
   rounds: null
   seeds: null
   # object sets: "known" = what the model trained on, "novel" = the `objects` group above

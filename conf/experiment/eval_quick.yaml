@@ -10,6 +10,8 @@ rahp:
     - ${paths.output_dir}/quickstart/dataset
     - ${paths.output_dir}/ycb/dataset
     - ${paths.output_dir}/urdf/dataset
+defaults:
+  - override /clutter/protocol: paper
+
 clutter:
-  protocol: paper
   rounds: 5

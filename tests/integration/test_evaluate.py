@@ -9,9 +9,9 @@ import pytest
 import trimesh
 from hydra import compose, initialize_config_dir
 
-from graspnet2.pipelines.config import ConfigError
+from graspnet2.pipelines.config import ConfigError, to_container
 from graspnet2.pipelines.datagen import run as datagen
-from graspnet2.pipelines.evaluate import run
+from graspnet2.pipelines.evaluate import clutter_protocol, run
 from graspnet2.pipelines.paths import CONFIG_DIR
 from tests.overrides import SMALL_CAMERA
 
@@ -68,7 +68,24 @@ def test_evaluate_composes_with_every_planner_and_experiment() -> None:
         assert cfg.grasp_planner._target_ and cfg.grasp_planner._partial_
     for exp in sorted(p.stem for p in (CONFIG_DIR / "experiment").glob("eval_*.yaml")):
         cfg = _compose("evaluate", [f"+experiment={exp}"])
-        assert cfg.clutter.protocol
+        assert cfg.clutter.protocol._target_ == "graspnet2.eval.clutter.ClutterProtocol"
+        if exp.startswith("eval_vgn"):
+            assert clutter_protocol(cfg.clutter.protocol).name == exp.removeprefix("eval_")
+
+
+def test_a_protocol_is_a_group_and_an_old_protocol_name_still_reads() -> None:
+    cfg = _compose("evaluate", ["clutter/protocol=vgn_packed", "clutter.protocol.rounds=3"])
+    protocol = clutter_protocol(cfg.clutter.protocol)
+    assert (protocol.name, protocol.scene, protocol.rounds) == ("vgn_packed", "packed", 3)
+    # a config from before the group: the protocol's name reads its file
+    assert clutter_protocol(_compose("evaluate", ["clutter.protocol=vgn_pile"]).clutter.protocol)
+    assert clutter_protocol("vgn_pile") == clutter_protocol(
+        _compose("evaluate", ["clutter/protocol=vgn_pile"]).clutter.protocol
+    )
+    with pytest.raises(ConfigError, match=r"no protocol 'vgn'; the protocols: \['paper', "):
+        clutter_protocol("vgn")
+    with pytest.raises(ConfigError, match=r"clutter.protocol.round: unknown key.*rounds"):
+        clutter_protocol({**to_container(cfg.clutter.protocol), "round": 3})
 
 
 def test_rahp_and_clutter_reports_and_resume(dataset: Path, meshes: Path, tmp_path: Path) -> None:
@@ -80,7 +97,7 @@ def test_rahp_and_clutter_reports_and_resume(dataset: Path, meshes: Path, tmp_pa
         # paper's 10-attempt rule, several rounds per seed and resuming an interrupted round
         # are tested on their own in tests/unit/test_clutter.py. One round per set here: the
         # cost is the simulated grasps (about a second each)
-        "clutter.protocol=vgn_pile",
+        "clutter/protocol=vgn_pile",
         "clutter.rounds=1",
         "clutter.seeds=[0]",
         f"clutter.known_objects=[{{_target_: graspnet2.objects.MeshFolderConfig, root: {meshes}}}]",

@@ -13,7 +13,6 @@ import trimesh
 from graspnet2.baselines.highest_point import HighestPointPlanner
 from graspnet2.eval import EvaluationError, PlannerInput
 from graspnet2.eval.clutter import (
-    PROTOCOLS,
     AttemptRecord,
     ClutterProtocol,
     RoundRecord,
@@ -151,8 +150,15 @@ def test_ycb_packed_world_builds_and_renders():
 
 
 # ------------------------------------------------------------------------------- protocols
+def _preset(name: str) -> ClutterProtocol:
+    """The protocol of conf/clutter/protocol/NAME.yaml."""
+    from graspnet2.pipelines.evaluate import clutter_protocol
+
+    return clutter_protocol(name)
+
+
 def test_presets_follow_the_paper_and_vgn():
-    paper, pile, packed = PROTOCOLS["paper"], PROTOCOLS["vgn_pile"], PROTOCOLS["vgn_packed"]
+    paper, pile, packed = _preset("paper"), _preset("vgn_pile"), _preset("vgn_packed")
     assert (paper.num_objects, paper.max_attempts, paper.rounds, paper.scene) == (6, 10, 20, "pile")
     assert not paper.end_on_no_grasps
     for p, scene in ((pile, "pile"), (packed, "packed")):
@@ -180,14 +186,14 @@ def test_failing_planner_uses_up_max_attempts():
 
 def test_vgn_rules_end_after_two_consecutive_failures():
     planner = Scripted(_air_grasp())
-    protocol = PROTOCOLS["vgn_pile"].replace(num_objects=2, rounds=1, seeds=(0,))
+    protocol = _preset("vgn_pile").replace(num_objects=2, rounds=1, seeds=(0,))
     record = run_round(planner, _pool(), protocol, 0, 0, world_config=WORLD)
     assert record.end_reason == END_CONSECUTIVE_FAILURES
     assert planner.calls == 2 and record.num_attempts == 2
 
 
 def test_no_grasps_ends_a_vgn_round_but_costs_a_paper_attempt():
-    protocol = PROTOCOLS["vgn_packed"].replace(num_objects=1, rounds=1, seeds=(0,))
+    protocol = _preset("vgn_packed").replace(num_objects=1, rounds=1, seeds=(0,))
     vgn = run_round(Scripted(GraspSet.empty()), _pool(), protocol, 0, 0, world_config=WORLD)
     assert vgn.end_reason == END_NO_GRASPS
     assert vgn.num_attempts == 0 and len(vgn.attempts) == 1
@@ -289,7 +295,7 @@ class _Interrupted(BaseException):
 def test_an_interrupted_vgn_run_resumes_without_redoing_finished_rounds(tmp_path):
     """VGN pile rules, 2 seeds x 2 rounds: the run is stopped inside its third round; the same
     call again plays only the rounds without a file, and the summary has all four."""
-    protocol = PROTOCOLS["vgn_pile"].replace(num_objects=1, rounds=2, seeds=(0, 1))
+    protocol = _preset("vgn_pile").replace(num_objects=1, rounds=2, seeds=(0, 1))
     calls: list[int] = []
 
     class Planner(Scripted):

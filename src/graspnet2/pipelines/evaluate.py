@@ -31,12 +31,19 @@ from omegaconf import DictConfig
 from graspnet2.atomic import atomic_write_json, ensure_writable_dir
 from graspnet2.data.manifest import load_manifest
 from graspnet2.data.schema import SPLITS
+from graspnet2.eval.errors import EvaluationError
 from graspnet2.eval.grasp_planner import needs_scene_state
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.objects.mesh import ObjectMesh
 from graspnet2.objects.sets import ObjectSetConfig, load_valid_objects
 from graspnet2.pipelines import predictor_node  # noqa: F401 (the predictor config group)
-from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass, validate_config
+from graspnet2.pipelines.config import (
+    ConfigError,
+    instantiate_node,
+    to_container,
+    to_dataclass,
+    validate_config,
+)
 from graspnet2.pipelines.grasp_planners import (
     build_planner,
     is_label_oracle,
@@ -44,10 +51,12 @@ from graspnet2.pipelines.grasp_planners import (
     planner_name,
 )
 from graspnet2.pipelines.object_sets import object_settings
+from graspnet2.pipelines.paths import CONFIG_DIR
 from graspnet2.vis.plots import plot_clutter, plot_pr_curves
 from graspnet2.workers import worker_count
 
 if TYPE_CHECKING:
+    from graspnet2.eval.clutter import ClutterProtocol
     from graspnet2.eval.judges.scenes import LabellingSetup
     from graspnet2.eval.rahp import RahpConfig, RahpResult
 
@@ -282,11 +291,11 @@ def run_clutter_sets(
     cfg: DictConfig, gripper: GripperSpec, out: Path
 ) -> tuple[dict[str, Any], dict[str, float]]:
     """The clutter protocol on each object set of ``clutter.sets``; writes clutter.json/png."""
-    from graspnet2.eval.clutter import get_protocol, run_clutter
+    from graspnet2.eval.clutter import run_clutter
     from graspnet2.sim.clutter_world import ClutterWorldConfig
 
     ccfg = cfg.clutter
-    protocol = get_protocol(str(ccfg.protocol))
+    protocol = clutter_protocol(ccfg.protocol)
     changes = {k: ccfg.get(k) for k in ("rounds", "seeds") if ccfg.get(k) is not None}
     if "seeds" in changes:
         changes["seeds"] = tuple(int(s) for s in changes["seeds"])
@@ -334,6 +343,33 @@ def _summary_dict(summary: Any) -> dict[str, Any]:
     return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in values.items()}
 
 
+def clutter_protocol(node: Any) -> ClutterProtocol:
+    """The protocol of a ``clutter.protocol`` node (conf/clutter/protocol/*.yaml), or of the
+    name of one of those files (``clutter.protocol: vgn_pile`` in a config from before the
+    ``clutter/protocol`` group reads that file).
+
+    Raises:
+        ConfigError: an unknown protocol name or key, or a value the protocol refuses.
+    """
+    from graspnet2.eval.clutter import ClutterProtocol
+
+    if isinstance(node, str):
+        path = CONFIG_DIR / "clutter" / "protocol" / f"{node}.yaml"
+        if not path.is_file():
+            names = sorted(p.stem for p in path.parent.glob("*.yaml"))
+            raise ConfigError(f"clutter.protocol: no protocol {node!r}; the protocols: {names}")
+        from omegaconf import OmegaConf
+
+        node = OmegaConf.load(path)
+    try:
+        protocol = instantiate_node(node, "clutter.protocol")
+    except EvaluationError as exc:
+        raise ConfigError(f"clutter.protocol: {exc}") from exc
+    if not isinstance(protocol, ClutterProtocol):
+        raise ConfigError(f"clutter.protocol builds a {type(protocol).__name__}, not a protocol")
+    return protocol
+
+
 # ---------------------------------------------------------------------------------- report
 def _finite(value: Any) -> float | None:
     return float(value) if isinstance(value, (int, float)) and math.isfinite(value) else None
@@ -355,6 +391,7 @@ def oracle_references(out: Path, cfg: DictConfig) -> dict[str, dict[str, Any]]:
     if not out.parent.is_dir():
         return refs
     gripper = json.loads(json.dumps(to_container(cfg.gripper), default=str))
+    protocol = clutter_protocol(cfg.clutter.protocol).name
     for other in sorted(out.parent.iterdir()):
         if other == out or not (other / "clutter.json").is_file():
             continue
@@ -367,7 +404,7 @@ def oracle_references(out: Path, cfg: DictConfig) -> dict[str, dict[str, Any]]:
             continue
         if planner.get("gripper") != gripper:
             continue
-        if clutter.get("protocol", {}).get("name") != str(cfg.clutter.protocol):
+        if clutter.get("protocol", {}).get("name") != protocol:
             continue
         refs[str(planner["grasp_planner"].get("name") or other.name)] = clutter
     return refs

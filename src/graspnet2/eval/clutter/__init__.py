@@ -15,22 +15,18 @@ from graspnet2.eval.clutter.loop import (
     scene_state,
 )
 from graspnet2.eval.clutter.protocol import (
-    PROTOCOLS,
     AttemptRecord,
     ClutterProtocol,
     RoundRecord,
-    get_protocol,
 )
 from graspnet2.eval.clutter.summary import ClutterSummary, summarize
 
 __all__ = [
-    "PROTOCOLS",
     "AttemptRecord",
     "ClutterProtocol",
     "ClutterSummary",
     "RoundRecord",
     "draw_objects",
-    "get_protocol",
     "load_object_pool",
     "round_path",
     "run_clutter",

@@ -5,7 +5,7 @@ in the tote (``sim.clutter_world.ClutterWorld``); then, until the tote is empty 
 the round: one depth view -> :class:`PlannerInput` -> :func:`call_planner` -> the best grasp
 (``grasps[0]``) is executed -> the held object is removed.
 
-Protocols (:data:`.protocol.PROTOCOLS`):
+Protocols (conf/clutter/protocol/*.yaml, each a :class:`.protocol.ClutterProtocol`):
 
 * ``paper``: 6 objects, at most 10 attempts per round, 20 rounds. A planner that returns no
   grasp (or raises) spends one failed attempt.
@@ -54,7 +54,6 @@ from graspnet2.eval.clutter.protocol import (
     AttemptRecord,
     ClutterProtocol,
     RoundRecord,
-    get_protocol,
 )
 from graspnet2.eval.clutter.summary import ClutterSummary, summarize
 from graspnet2.eval.errors import EvaluationError
@@ -317,7 +316,7 @@ def _play(job: tuple[int, int]) -> dict[str, Any]:
 def run_clutter(
     planner_factory: Callable[[], GraspPlanner],
     objects: ObjectsSource,
-    protocol: ClutterProtocol | str,
+    protocol: ClutterProtocol,
     out_dir: str | Path,
     *,
     workers: int = 1,
@@ -333,7 +332,7 @@ def run_clutter(
         objects: the object pool, or a zero-argument callable returning it (picklable for
             ``workers`` > 1, e.g. ``partial(load_object_pool, object_set)``), evaluated once
             per worker.
-        protocol: a :class:`ClutterProtocol` or a :data:`.protocol.PROTOCOLS` name.
+        protocol: the rules (conf/clutter/protocol/*.yaml: paper, vgn_pile, vgn_packed).
         out_dir: where ``rounds/*.json`` and ``summary.json`` go; rounds already there are
             skipped.
         workers: processes (0: all cores; 1: in this process).
@@ -348,7 +347,6 @@ def run_clutter(
         EvaluationError: ``out_dir`` holds rounds of a protocol with other rules, or a round
             file is unreadable.
     """
-    protocol = get_protocol(protocol)
     out_dir = Path(out_dir)
     setup = _Setup(
         planner_factory,

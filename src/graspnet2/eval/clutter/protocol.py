@@ -111,44 +111,6 @@ def _check_int(protocol: str, key: str, value: Any, minimum: int) -> None:
         raise EvaluationError(f"protocol {protocol}: {key} must be an integer >= {minimum}")
 
 
-PROTOCOLS: dict[str, ClutterProtocol] = {
-    "paper": ClutterProtocol("paper", 6, "pile", max_attempts=10, rounds=20, seeds=(0,)),
-    "vgn_pile": ClutterProtocol(
-        "vgn_pile",
-        5,
-        "pile",
-        max_consecutive_failures=2,
-        rounds=100,
-        seeds=(0, 1, 2, 3, 4),
-        end_on_no_grasps=True,
-    ),
-    "vgn_packed": ClutterProtocol(
-        "vgn_packed",
-        5,
-        "packed",
-        max_consecutive_failures=2,
-        rounds=100,
-        seeds=(0, 1, 2, 3, 4),
-        end_on_no_grasps=True,
-    ),
-}
-
-
-def get_protocol(protocol: ClutterProtocol | str) -> ClutterProtocol:
-    """A protocol, or the preset of that name.
-
-    Raises:
-        EvaluationError: an unknown preset name.
-    """
-    if isinstance(protocol, ClutterProtocol):
-        return protocol
-    if protocol not in PROTOCOLS:
-        raise EvaluationError(
-            f"unknown clutter protocol {protocol!r}; presets: {', '.join(PROTOCOLS)}"
-        )
-    return PROTOCOLS[protocol]
-
-
 # ------------------------------------------------------------------------------- records
 @dataclass(frozen=True)
 class AttemptRecord:
