@@ -8,6 +8,7 @@ import numpy as np
 
 from graspnet2.quality.errors import GraspQualityError
 from graspnet2.quality.ferrari_canny import ferrari_canny, ferrari_canny_no_torsion
+from graspnet2.validation import checked, validate_fields
 
 SCORE_MODES = ("raw", "no_torsion")
 
@@ -34,28 +35,17 @@ class GraspQualityConfig:
             those slip on a real gripper and must not be labelled graspable.
     """
 
-    mu: float = 0.2
-    num_cone_edges: int = 8
-    soft_finger_radius: float = 0.005
-    score_mode: str = "no_torsion"
+    mu: float = checked(0.2, gt=0)
+    num_cone_edges: int = checked(8, ge=3)
+    soft_finger_radius: float = checked(0.005, ge=0, unit="m")
+    score_mode: str = checked("no_torsion", choices=SCORE_MODES)
     normalize: bool = True
     require_antipodal: bool = True
 
     def __post_init__(self) -> None:
-        if not np.isfinite(self.mu) or self.mu <= 0:
-            raise GraspQualityError(f"mu must be > 0, got {self.mu}")
-        if int(self.num_cone_edges) != self.num_cone_edges or self.num_cone_edges < 3:
-            raise GraspQualityError(
-                f"num_cone_edges must be an integer >= 3, got {self.num_cone_edges}"
-            )
-        if not np.isfinite(self.soft_finger_radius) or self.soft_finger_radius < 0:
-            raise GraspQualityError(
-                f"soft_finger_radius must be >= 0 metres, got {self.soft_finger_radius}"
-            )
-        if self.score_mode not in SCORE_MODES:
-            raise GraspQualityError(
-                f"unknown score_mode {self.score_mode!r}; expected one of {SCORE_MODES}"
-            )
+        # values are stored as given (not coerced): they are part of the label oracle's
+        # database key (eval.oracle.config_key)
+        validate_fields(self, GraspQualityError)
 
 
 @dataclass(frozen=True)
