@@ -28,6 +28,7 @@ from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.labelling.single_object import sweep_samples
 from graspnet2.labelling.sweep import ApproachSweep, SweepConfig, opening_vectors
 from graspnet2.objects import ObjectMesh
+from graspnet2.validation import checked, validate_fields
 
 #: the names of the two sources in study records
 POSITIVES = "label_positives"
@@ -48,18 +49,15 @@ class LabelCandidateConfig:
         sweep: the collision sweep's resolution (the labelling's ``sweep``).
     """
 
-    positives_per_view: int = 10
-    candidates_per_view: int = 10
-    points_per_object: int = 30
-    num_rotations: int = 36
+    positives_per_view: int = checked(10, ge=0)
+    candidates_per_view: int = checked(10, ge=0)
+    points_per_object: int = checked(30, ge=1)
+    num_rotations: int = checked(36, ge=1)
     d_min_m: float = 0.010
     sweep: SweepConfig = SweepConfig()
 
     def __post_init__(self) -> None:
-        if min(self.positives_per_view, self.candidates_per_view) < 0:
-            raise ValueError("positives_per_view and candidates_per_view must be >= 0")
-        if self.points_per_object < 1 or self.num_rotations < 1:
-            raise ValueError("points_per_object and num_rotations must be >= 1")
+        validate_fields(self, ValueError, prefix="LabelCandidateConfig.")
 
     @classmethod
     def from_labelling(cls, labelling: dict, **changes: int) -> LabelCandidateConfig:

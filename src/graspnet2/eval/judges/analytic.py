@@ -52,6 +52,7 @@ from graspnet2.labelling.contacts import ContactConfig, close_jaws
 from graspnet2.labelling.scene_grasps import SceneCollisionChecker, SceneGraspConfig, SceneObject
 from graspnet2.objects import ObjectMesh
 from graspnet2.quality import GraspQualityConfig, reference_quality, score_grasps_lazily
+from graspnet2.validation import checked, spec, validate_fields
 
 log = logging.getLogger(__name__)
 
@@ -92,36 +93,15 @@ class GraspCheckConfig:
             object, so the labels themselves then fall short of precision 1).
     """
 
-    collision: SceneGraspConfig = field(default_factory=SceneGraspConfig)
-    contacts: ContactConfig = field(default_factory=ContactConfig)
-    quality: GraspQualityConfig = field(default_factory=GraspQualityConfig)
-    torque_scale: float | None = None
-    closing_margin_m: float = 0.001
-    closing: str = "per_object"
+    collision: SceneGraspConfig = field(default_factory=SceneGraspConfig, metadata=spec())
+    contacts: ContactConfig = field(default_factory=ContactConfig, metadata=spec())
+    quality: GraspQualityConfig = field(default_factory=GraspQualityConfig, metadata=spec())
+    torque_scale: float | None = checked(None, gt=0, note="1/m; None: the object's own")
+    closing_margin_m: float = checked(0.001, ge=0, lt=0.1, unit="m")
+    closing: str = checked("per_object", choices=CLOSING_MODES)
 
     def __post_init__(self) -> None:
-        for name, cls in (
-            ("collision", SceneGraspConfig),
-            ("contacts", ContactConfig),
-            ("quality", GraspQualityConfig),
-        ):
-            if not isinstance(getattr(self, name), cls):
-                raise EvaluationError(
-                    f"GraspCheckConfig.{name} must be a {cls.__name__}, "
-                    f"got {type(getattr(self, name)).__name__}"
-                )
-        if self.torque_scale is not None and not (
-            np.isfinite(self.torque_scale) and self.torque_scale > 0
-        ):
-            raise EvaluationError(
-                f"torque_scale must be > 0 (1/m) or None, got {self.torque_scale}"
-            )
-        if self.closing not in CLOSING_MODES:
-            raise EvaluationError(f"closing must be one of {CLOSING_MODES}, got {self.closing!r}")
-        if not (np.isfinite(self.closing_margin_m) and 0 <= self.closing_margin_m < 0.1):
-            raise EvaluationError(
-                f"closing_margin_m must be in [0, 0.1) metres, got {self.closing_margin_m}"
-            )
+        validate_fields(self, EvaluationError, prefix="GraspCheckConfig.")
 
     @classmethod
     def from_labelling(

@@ -12,6 +12,7 @@ from graspnet2.data.schema import PointSource, SceneSample
 from graspnet2.eval.errors import EvaluationError
 from graspnet2.eval.judges.analytic import GraspCheck
 from graspnet2.geometry.grasp_set import GraspSet
+from graspnet2.validation import checked, validate_fields
 
 RECORDS_FORMAT = "graspnet2.rahp_records"
 
@@ -61,42 +62,20 @@ class RahpConfig:
         seed: base seed of the planner inputs (each view adds a hash of its key).
     """
 
-    position_tol_m: float = 0.010
-    approach_tol_deg: float = 30.0
-    opening_tol_deg: float = 30.0
+    position_tol_m: float = checked(0.010, gt=0, lt=0.2, unit="m")
+    approach_tol_deg: float = checked(30.0, gt=0, le=180, unit="degrees")
+    opening_tol_deg: float = checked(30.0, gt=0, le=180, unit="degrees")
     same_object: bool = True
-    target_precision: float = 0.99
-    labels: str = "visible"
-    visibility_radius_m: float = 0.001
-    input_points: str = "observed"
-    max_grasps: int | None = None
+    target_precision: float = checked(0.99, gt=0, le=1)
+    labels: str = checked("visible", choices=LABEL_MODES)
+    visibility_radius_m: float = checked(0.001, gt=0, unit="m")
+    input_points: str = checked("observed", choices=INPUT_MODES)
+    max_grasps: int | None = checked(None, ge=1, note="None: all of them")
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.position_tol_m) and 0 < self.position_tol_m < 0.2):
-            raise EvaluationError(
-                f"position_tol_m must be in (0, 0.2) metres, got {self.position_tol_m}"
-            )
-        for name in ("approach_tol_deg", "opening_tol_deg"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and 0 < value <= 180):
-                raise EvaluationError(f"{name} must be in (0, 180] degrees, got {value}")
-        if not 0 < self.target_precision <= 1:
-            raise EvaluationError(
-                f"target_precision must be in (0, 1], got {self.target_precision}"
-            )
-        if self.labels not in LABEL_MODES:
-            raise EvaluationError(f"labels must be one of {LABEL_MODES}, got {self.labels!r}")
-        if self.input_points not in INPUT_MODES:
-            raise EvaluationError(
-                f"input_points must be one of {INPUT_MODES}, got {self.input_points!r}"
-            )
-        if not (np.isfinite(self.visibility_radius_m) and self.visibility_radius_m > 0):
-            raise EvaluationError(
-                f"visibility_radius_m must be > 0 metres, got {self.visibility_radius_m}"
-            )
-        if self.max_grasps is not None and int(self.max_grasps) < 1:
-            raise EvaluationError(f"max_grasps must be >= 1 or None, got {self.max_grasps}")
+        # values are stored as given (not coerced): record_fingerprint goes into the records
+        validate_fields(self, EvaluationError)
 
     def record_fingerprint(self) -> dict[str, Any]:
         """The fields a stored view record depends on (resume refuses other values)."""
