@@ -1,7 +1,9 @@
 # The LightningModule's loss and optimiser (graspnet2.lit.GraspLitModule, docs/training.md).
-# Plain values, no _target_: pipelines/train.py turns `loss` into graspnet2.losses.LossConfig and
-# `optimizer` / `scheduler` into graspnet2.lit.OptimizerConfig / SchedulerConfig (unknown keys
-# are errors); the other keys are GraspLitModule arguments.
+# pipelines/train.py instantiates it with net = the model group's network (and net_config = its
+# values, which a checkpoint rebuilds the network from); `loss`, `optimizer` and `scheduler`
+# become graspnet2.losses.LossConfig and graspnet2.lit.OptimizerConfig / SchedulerConfig (the
+# parameters' types; unknown keys are errors, named with the valid ones).
+_target_: graspnet2.lit.GraspLitModule
 
 loss:
   # "bce": binary cross-entropy from the logits (default: calibrated probabilities, same

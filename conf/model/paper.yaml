@@ -5,6 +5,7 @@
 # nsample is not in the paper: 32 per ball, as in PointNet++ semantic segmentation and
 # Contact-GraspNet's single-scale stages.
 # Read by graspnet2.nn.GraspNetConfig.from_dict; unknown keys are errors.
+_target_: graspnet2.nn.GraspNet.from_spec   # backbone and head below, as plain values
 backbone:
   sa:
     - {npoint: 1024, radius: 0.1, nsample: 32, mlp: [32, 32, 64]}

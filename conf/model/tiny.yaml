@@ -1,5 +1,6 @@
 # A tiny network for tests and smoke runs: 2 SA + 2 FP stages, small widths, few points
 # (inputs need at least 64 points). Same structure as paper.yaml.
+_target_: graspnet2.nn.GraspNet.from_spec   # backbone and head below, as plain values
 backbone:
   sa:
     - {npoint: 64, radius: 0.2, nsample: 8, mlp: [8, 16]}

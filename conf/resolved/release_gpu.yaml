@@ -28,6 +28,7 @@ data:
       window_m: 0.2
       rotation_bins: null
 model:
+  _target_: graspnet2.nn.GraspNet.from_spec
   backbone:
     sa:
     - npoint: 1024
@@ -76,6 +77,7 @@ model:
     hidden: 128
     dropout: 0.5
 lit:
+  _target_: graspnet2.lit.GraspLitModule
   loss:
     category_loss: bce
     normalization: mask

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Literal
 
 import pytest
+import yaml
 from hydra import compose, initialize_config_dir
 
 from graspnet2.pipelines.config import (
@@ -317,3 +318,21 @@ def test_an_object_set_recorded_with_its_old_kind_reads_as_its_target() -> None:
         "objects": {"_target_": "graspnet2.objects.RandomUrdfsConfig", "weld_gap_m": 5e-5},
     }
     assert old["objects"]["kind"] == "random_urdfs"  # the record read is not changed
+
+
+def test_a_model_or_lit_node_without_target_names_the_target_to_add() -> None:
+    """A user's model or lit file from before these nodes named their class."""
+    from graspnet2.pipelines.train import module_from_nodes
+
+    with pytest.raises(
+        ConfigError, match=r"model has no _target_.*add '_target_: graspnet2.nn.GraspNet.from_spec'"
+    ):
+        module_from_nodes({"backbone": {"sa": [], "fp": []}}, {"_target_": "x"})
+    model = {"_target_": "graspnet2.nn.GraspNet.from_spec", "backbone": {}}
+    with pytest.raises(ConfigError, match=r"lit has no _target_.*graspnet2.lit.GraspLitModule'"):
+        module_from_nodes(model, {"category_threshold": 0.5})
+    with pytest.raises(ConfigError, match=r"lit.los: unknown key \(did you mean loss\?\)"):
+        module_from_nodes(
+            yaml.safe_load((CONFIG_DIR / "model" / "tiny.yaml").read_text()),
+            {"_target_": "graspnet2.lit.GraspLitModule", "los": {}},
+        )

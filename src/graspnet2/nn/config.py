@@ -165,12 +165,16 @@ class GraspNetConfig:
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> GraspNetConfig:
-        """Build from ``{backbone: {sa: [...], fp: [...], in_channels?}, head?: {...}}``.
+        """Build from ``{backbone: {sa: [...], fp: [...], in_channels?}, head?: {...}}``. The
+        ``_target_`` of a model node (conf/model/*.yaml: :meth:`GraspNet.from_spec`) names its
+        builder, not a field: it is ignored (a run's config.yaml rebuilds its network).
 
         Raises:
             NetworkConfigError: on an unknown or missing key (naming its path and the valid
                 keys) or an invalid value.
         """
+        if isinstance(values, Mapping) and "_target_" in values:
+            values = {k: v for k, v in values.items() if k != "_target_"}
         top = _mapping("model", values, required={"backbone"}, optional={"head"})
         bb = _mapping(
             "model.backbone", top["backbone"], required={"sa", "fp"}, optional={"in_channels"}

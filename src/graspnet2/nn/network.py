@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from torch import nn
 
@@ -28,6 +30,16 @@ class GraspNet(nn.Module):
         self.config = config
         self.backbone = PointNet2Backbone(config.backbone)
         self.head = GraspHead(self.backbone.out_channels, config.head)
+
+    @classmethod
+    def from_spec(cls, backbone: dict[str, Any], head: dict[str, Any] | None = None) -> GraspNet:
+        """The network of a ``model`` node (conf/model/*.yaml): the backbone's SA/FP stage
+        specs and the head as plain values, checked by :meth:`GraspNetConfig.from_dict` (a bad
+        key or value is named by its path, ``model.backbone.sa[0].radius``)."""
+        values: dict[str, Any] = {"backbone": backbone}
+        if head is not None:
+            values["head"] = head
+        return cls(GraspNetConfig.from_dict(values))
 
     @property
     def neighbourhood_plan(self) -> NeighbourhoodPlan:

@@ -99,18 +99,30 @@ def instantiate_node(node: Any, where: str, given: dict[str, Any] | None = None)
     if not target:
         raise ConfigError(f"{where}: a node that builds an object needs a _target_, got {values}")
     obj = _import_target(str(target), where)
+    typed = typed_arguments(obj, values, where, given)
+    rest = {k: v for k, v in values.items() if k not in typed}
+    made = instantiate(rest, _partial_=True, _convert_="all")
+    made = functools.partial(made.func, *made.args, **made.keywords, **typed)
+    return made if values.get("_partial_") else made()
+
+
+def typed_arguments(
+    target: Any, values: dict[str, Any], where: str, given: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """Check the keyword values of a ``_target_`` node for ``target`` (:func:`check_values`)
+    and return those that become typed objects: ``given`` (the caller's) and the mappings for
+    dataclass-annotated parameters, as those dataclasses (:func:`to_dataclass`). Hydra-free
+    (pipelines/plain.py uses it too)."""
     plain = {k: v for k, v in values.items() if k not in _HYDRA_KEYS}
-    check_values(obj, {k: v for k, v in plain.items() if k not in (given or {})}, where, target)
-    hints = _type_hints(obj)
+    name = str(values.get("_target_") or "") or None
+    check_values(target, {k: v for k, v in plain.items() if k not in (given or {})}, where, name)
+    hints = _type_hints(target)
     typed = dict(given or {})
     for key, value in plain.items():
         cls = _dataclass_of(hints.get(key))
         if key not in typed and cls is not None and isinstance(value, dict):
             typed[key] = to_dataclass(cls, value, f"{where}.{key}")
-    rest = {k: v for k, v in values.items() if k not in typed}
-    made = instantiate(rest, _partial_=True, _convert_="all")
-    made = functools.partial(made.func, *made.args, **made.keywords, **typed)
-    return made if values.get("_partial_") else made()
+    return typed
 
 
 def _dataclass_of(hint: Any) -> type | None:

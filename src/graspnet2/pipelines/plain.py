@@ -17,7 +17,7 @@ from typing import Any
 
 import yaml
 
-from graspnet2.pipelines.config import ConfigError, to_dataclass
+from graspnet2.pipelines.config import ConfigError, to_dataclass, typed_arguments
 
 log = logging.getLogger(__name__)
 
@@ -88,8 +88,7 @@ def instantiate(node: Any, **kwargs: Any) -> Any:
     target = node.pop("_target_")
     partial = node.pop("_partial_", False)
     node.pop("_convert_", None)
-    module, _, name = target.rpartition(".")
-    fn = getattr(importlib.import_module(module), name)
+    fn = _import(target)
     args = {k: instantiate(v) for k, v in node.items()} | kwargs
     if partial:
         import functools
@@ -99,27 +98,52 @@ def instantiate(node: Any, **kwargs: Any) -> Any:
 
 
 def build_module(cfg: dict[str, Any]) -> Any:
-    """The GraspNet and its GraspLitModule from the ``model`` and ``lit`` values."""
-    from graspnet2.lit import GraspLitModule, LossConfig, OptimizerConfig, SchedulerConfig
-    from graspnet2.nn import GraspNet, GraspNetConfig
+    """The network and its LightningModule from the ``model`` and ``lit`` values (both
+    ``_target_`` nodes, as for pipelines.train.build_module)."""
+    model = copy.deepcopy(cfg["model"])
+    lit = dict(copy.deepcopy(cfg["lit"]))
+    check_targets(model, lit, "regenerate a resolved file with the command in its header")
+    net = instantiate(model)
+    target = _import(lit["_target_"])
+    typed = typed_arguments(target, lit, "lit", lit_arguments(target, net, model))
+    return instantiate({k: v for k, v in lit.items() if k not in typed}, **typed)
 
-    if "_target_" in cfg["lit"]:
-        raise ConfigError("lit with a _target_ (candidate baselines) needs train.py")
-    model_cfg = copy.deepcopy(cfg["model"])
-    lit_cfg = dict(copy.deepcopy(cfg["lit"]))
-    loss = to_dataclass(LossConfig, lit_cfg.pop("loss", {}), "lit.loss")
-    optimizer = to_dataclass(OptimizerConfig, lit_cfg.pop("optimizer", {}), "lit.optimizer")
-    scheduler = lit_cfg.pop("scheduler", None)
-    if scheduler is not None:
-        scheduler = to_dataclass(SchedulerConfig, scheduler, "lit.scheduler")
-    return GraspLitModule(
-        net=GraspNet(GraspNetConfig.from_dict(model_cfg)),
-        loss=loss,
-        optimizer=optimizer,
-        scheduler=scheduler,
-        net_config=model_cfg,
-        **lit_cfg,
-    )
+
+#: The builders of the training groups' nodes before they named them (what to write).
+_GROUP_TARGETS = {"model": "graspnet2.nn.GraspNet.from_spec", "lit": "graspnet2.lit.GraspLitModule"}
+
+
+def check_targets(model: Any, lit: Any, fix: str = "") -> None:
+    """ConfigError for a ``model`` or ``lit`` node without ``_target_`` (a config file from
+    before these nodes named their class), naming the ``_target_`` to add."""
+    for node, where in ((model, "model"), (lit, "lit")):
+        if not isinstance(node, dict) or "_target_" not in node:
+            raise ConfigError(
+                f"{where} has no _target_ (a config from before model and lit nodes named their "
+                f"class): add '_target_: {_GROUP_TARGETS[where]}' to it"
+                + (f", or {fix}" if fix else "")
+            )
+
+
+def lit_arguments(target: Any, net: Any, model: dict[str, Any]) -> dict[str, Any]:
+    """What a pipeline gives the ``lit`` node's class: ``net``, and ``net_config`` (the model
+    node's values without ``_target_``: what a checkpoint rebuilds the network from) where
+    ``target`` takes one."""
+    import inspect
+
+    given: dict[str, Any] = {"net": net}
+    if target is not None and "net_config" in inspect.signature(target).parameters:
+        given["net_config"] = {k: v for k, v in model.items() if not k.startswith("_")}
+    return given
+
+
+def _import(target: str) -> Any:
+    module, _, name = target.rpartition(".")
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError):  # a classmethod: Class.method
+        owner, _, cls_name = module.rpartition(".")
+        return getattr(getattr(importlib.import_module(owner), cls_name), name)
 
 
 def _callbacks(cfg: dict[str, Any]) -> list[Any]:

@@ -24,12 +24,13 @@ from graspnet2.data.shard_names import list_shards
 from graspnet2.pipelines.config import (
     ConfigError,
     check_accelerator,
-    check_values,
+    instantiate_node,
     to_container,
     to_dataclass,
     validate_config,
 )
 from graspnet2.pipelines.paths import CONFIG_DIR, LAST_CHECKPOINT, newest_last_checkpoint
+from graspnet2.pipelines.plain import check_targets, lit_arguments
 from graspnet2.workers import stop_on_signals
 
 log = logging.getLogger(__name__)
@@ -153,34 +154,25 @@ def _in_multirun() -> bool:
 
 
 def build_module(cfg: DictConfig):
-    """The network and the LightningModule from the model / lit groups.
+    """The network and the LightningModule from the model / lit groups: both nodes name their
+    class with ``_target_`` (conf/model/*.yaml, conf/lit/*.yaml); the ``lit`` node is built
+    with ``net`` = the ``model`` node's network and, where its class takes one, ``net_config`` =
+    the model node's values (what a checkpoint rebuilds the network from)."""
+    return module_from_nodes(to_container(cfg.model), to_container(cfg.lit))
 
-    A ``lit`` node with a ``_target_`` (e.g. conf/lit/candidates.yaml, the sampling baselines)
-    is instantiated with ``net`` = the instantiated ``model`` node; otherwise the GraspNet
-    and GraspLitModule are built from plain values.
+
+def module_from_nodes(model: dict[str, Any], lit: dict[str, Any]) -> Any:
+    """:func:`build_module` from the plain ``model`` and ``lit`` values (also pipelines/plain.py).
+
+    Raises:
+        ConfigError: a node without ``_target_``, an unknown key or a value of the wrong type.
     """
-    if "_target_" in cfg.lit:
-        return instantiate(cfg.lit, net=instantiate(cfg.model, _convert_="all"), _convert_="all")
-    from graspnet2.lit import GraspLitModule, LossConfig, OptimizerConfig, SchedulerConfig
-    from graspnet2.nn import GraspNet, GraspNetConfig
+    from hydra.utils import get_object
 
-    model_cfg = to_container(cfg.model)
-    net = GraspNet(GraspNetConfig.from_dict(model_cfg))
-    lit_cfg = dict(to_container(cfg.lit))
-    loss = to_dataclass(LossConfig, lit_cfg.pop("loss", {}), "lit.loss")
-    optimizer = to_dataclass(OptimizerConfig, lit_cfg.pop("optimizer", {}), "lit.optimizer")
-    scheduler = lit_cfg.pop("scheduler", None)
-    if scheduler is not None:
-        scheduler = to_dataclass(SchedulerConfig, scheduler, "lit.scheduler")
-    check_values(GraspLitModule, lit_cfg, "lit")
-    return GraspLitModule(
-        net=net,
-        loss=loss,
-        optimizer=optimizer,
-        scheduler=scheduler,
-        net_config=model_cfg,
-        **lit_cfg,
-    )
+    check_targets(model, lit)
+    net = instantiate_node(model, "model")
+    target = get_object(str(lit.get("_target_"))) if lit.get("_target_") else None
+    return instantiate_node(lit, "lit", lit_arguments(target, net, model))
 
 
 def neighbourhood_plan(cfg: DictConfig, module: Any) -> Any:
