@@ -157,7 +157,9 @@ BASELINE_NETS: dict[str, tuple[type[nn.Module], type[Any]]] = {
 
 
 def build_baseline_net(kind: str, config: dict[str, Any] | None = None) -> nn.Module:
-    """A baseline network from its kind ("pointnetgpd" or "gqcnn") and config dict.
+    """A baseline network from its kind ("pointnetgpd" or "gqcnn") and config dict: what a
+    baseline checkpoint records (:func:`graspnet2.baselines.planners.load_baseline`). Config
+    files name the class instead (conf/model/gqcnn.yaml: ``_target_: ...networks.GQCNN``).
 
     Raises:
         NetworkConfigError: unknown kind or config key.
