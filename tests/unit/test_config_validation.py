@@ -336,3 +336,20 @@ def test_a_model_or_lit_node_without_target_names_the_target_to_add() -> None:
             yaml.safe_load((CONFIG_DIR / "model" / "tiny.yaml").read_text()),
             {"_target_": "graspnet2.lit.GraspLitModule", "los": {}},
         )
+
+
+def test_an_objects_node_with_its_old_kind_names_the_target_to_write() -> None:
+    from graspnet2.pipelines.object_sets import object_settings
+
+    with pytest.raises(
+        ConfigError,
+        match=r"objects: 'kind: random_urdfs' is no longer read.*replace 'kind: random_urdfs' "
+        r"with '_target_: graspnet2.objects.RandomUrdfsConfig' \(or",
+    ):
+        object_settings({"kind": "random_urdfs", "limit": 3})
+    with pytest.raises(ConfigError, match=r"clutter.known_objects\[0\]: 'kind: mesh_folder'"):
+        object_settings({"kind": "mesh_folder", "root": "."}, "clutter.known_objects[0]")
+    with pytest.raises(ConfigError, match=r"objects.limt: unknown key \(did you mean limit\?\)"):
+        object_settings({"_target_": "graspnet2.objects.RandomUrdfsConfig", "limt": 3})
+    settings = object_settings({"_target_": "graspnet2.objects.RandomUrdfsConfig", "limit": 3})
+    assert settings.object_set().config.limit == 3
