@@ -141,6 +141,13 @@ def test_rahp_and_clutter_reports_and_resume(dataset: Path, meshes: Path, tmp_pa
     assert [p.stat().st_mtime_ns for p in rounds] == stamps
     assert again["clutter/known/success_rate"] == metrics["clutter/known/success_rate"]
     assert again["rahp"] == metrics["rahp"]
+    # results recorded before planners named their class (kind: highest_point) resume too
+    record = json.loads((out / "planner.json").read_text())
+    node = record["grasp_planner"]
+    assert node.pop("_target_").endswith("HighestPointPlanner") and node.pop("_partial_")
+    record["grasp_planner"] = {"kind": "highest_point", **node}
+    (out / "planner.json").write_text(json.dumps(record))
+    assert run(_evaluate(out, *overrides))["rahp"] == metrics["rahp"]
     # another planner configuration never resumes into those results
     with pytest.raises(ConfigError, match="another planner configuration"):
         run(_evaluate(out, *overrides, "grasp_planner.depth_m=0.02"))

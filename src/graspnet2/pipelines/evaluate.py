@@ -52,6 +52,7 @@ from graspnet2.pipelines.grasp_planners import (
 )
 from graspnet2.pipelines.object_sets import object_settings
 from graspnet2.pipelines.paths import CONFIG_DIR
+from graspnet2.pipelines.renamed_keys import targets_for_kinds
 from graspnet2.vis.plots import plot_clutter, plot_pr_curves
 from graspnet2.workers import worker_count
 
@@ -516,6 +517,10 @@ def _check_planner_fingerprint(out: Path, cfg: DictConfig) -> None:
     path = out / "planner.json"
     if path.is_file():
         previous = json.loads(path.read_text())
+        if isinstance(previous.get("grasp_planner"), dict):  # a run from before _target_
+            previous["grasp_planner"] = targets_for_kinds(
+                previous["grasp_planner"], "grasp_planner"
+            )
         if previous != json.loads(json.dumps(fingerprint, default=str)):
             changed = sorted(
                 k

@@ -156,4 +156,7 @@ def targets_for_kinds(record: Any, group: str) -> Any:
         return record
     values = dict(record)
     target = KIND_TARGETS.get(group, {}).get(str(values.pop("kind")))
-    return {"_target_": target, **values} if target else record
+    if not target:
+        return record
+    partial = {"_partial_": True} if group in _PARTIAL_GROUPS else {}
+    return {"_target_": target, **partial, **values}
