@@ -105,9 +105,10 @@ class Check:
         if low[1] is not None and high[1] is not None:
             left, right = "(" if low[0] == ">" else "[", ")" if high[0] == "<" else "]"
             text = f"in {left}{_number(low[1])}, {_number(high[1])}{right}"
-        elif low[1] is not None or high[1] is not None:
-            op, bound = low if low[1] is not None else high
-            text = f"{op} {_number(bound)}"
+        elif low[1] is not None:
+            text = f"{low[0]} {_number(low[1])}"
+        elif high[1] is not None:
+            text = f"{high[0]} {_number(high[1])}"
         else:
             return ""
         return f"{text} {self.unit}" if self.unit else text

@@ -29,7 +29,11 @@ class ShardError(DataError):
         super().__init__(message)
         self.shard = shard
 
-    def __reduce__(self):  # keep the shard path through pickling (worker processes)
+    def __reduce__(
+        self,
+    ) -> tuple[
+        type[DataError], tuple[str, str]
+    ]:  # keep the shard path through pickling (worker processes)
         return (type(self), (self.args[0], self.shard))
 
 

@@ -285,8 +285,10 @@ class SceneSample:
             return False
         if (self.rotation_mask is None) != (other.rotation_mask is None):
             return False
-        if self.rotation_mask is not None and not _same_array(
-            self.rotation_mask, other.rotation_mask
+        if (
+            self.rotation_mask is not None
+            and other.rotation_mask is not None
+            and not _same_array(self.rotation_mask, other.rotation_mask)
         ):
             return False
         if self.grasps.keys() != other.grasps.keys():

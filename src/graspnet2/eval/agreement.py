@@ -331,7 +331,9 @@ def _sim_check(outcomes: list[Any]) -> GraspCheck:
     return GraspCheck(np.zeros(K, bool), held, ok * 1.0, ok * 1.0, np.zeros(K), outcome)
 
 
-def judge_curves(views: list[dict[str, Any]], targets=(0.99, 0.95, 0.9)) -> dict[str, Any]:
+def judge_curves(
+    views: list[dict[str, Any]], targets: tuple[float, ...] = (0.99, 0.95, 0.9)
+) -> dict[str, Any]:
     """RAHP-style numbers per planner and judge from study views (their top-k grasps only).
 
     Precision pools the recorded grasps whose confidence is above a threshold (positive =

@@ -16,9 +16,11 @@ Conventions (numpy only, metres and degrees where stated):
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from graspnet2.exceptions import Graspnet2Error
 from graspnet2.validation import checked, validate_fields
@@ -57,7 +59,9 @@ class CameraIntrinsics:
         validate_fields(self, CameraError, prefix="camera ", coerce=True)
 
     @classmethod
-    def from_fov(cls, width: int = 640, height: int = 480, fov_y_deg: float = 42.5):
+    def from_fov(
+        cls, width: int = 640, height: int = 480, fov_y_deg: float = 42.5
+    ) -> CameraIntrinsics:
         """Square pixels, centred principal point and the given vertical field of view.
 
         Args:
@@ -218,7 +222,10 @@ def look_at(
 
 
 def camera_pose_on_sphere(
-    target_world: np.ndarray, distance_m: float, elevation_deg: float, azimuth_deg: float
+    target_world: np.ndarray | tuple[float, float, float],
+    distance_m: float,
+    elevation_deg: float,
+    azimuth_deg: float,
 ) -> np.ndarray:
     """Camera looking at ``target_world`` from a point on a sphere around it.
 
@@ -299,7 +306,7 @@ def transform_points(T_a_b: np.ndarray, points_b: np.ndarray) -> np.ndarray:
     return p @ T[:3, :3].T + T[:3, 3]
 
 
-def _vec3(name: str, v) -> np.ndarray:
+def _vec3(name: str, v: ArrayLike) -> np.ndarray:
     a = np.asarray(v, dtype=np.float64).reshape(-1)
     if a.shape != (3,):
         raise CameraError(f"{name} must be a 3-vector, got shape {np.shape(v)}")
@@ -308,7 +315,7 @@ def _vec3(name: str, v) -> np.ndarray:
     return a
 
 
-def _range(name: str, r) -> tuple[float, float]:
+def _range(name: str, r: Iterable[float]) -> tuple[float, float]:
     try:
         lo, hi = (float(x) for x in r)
     except (TypeError, ValueError) as err:

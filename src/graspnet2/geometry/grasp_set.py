@@ -30,7 +30,7 @@ import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 
@@ -179,10 +179,18 @@ class GraspSet:
     @classmethod
     def empty(cls, frame: str = "scene", note: str = "") -> GraspSet:
         """A set with no grasps; ``note`` says why."""
-        arrays: dict[str, np.ndarray] = {"poses": np.zeros((0, 4, 4))}
-        arrays.update({k: np.zeros((0, 3)) for k in _VECTORS})
-        arrays.update({k: np.zeros(0) for k in _SCALARS})
-        return cls(**arrays, frame=frame, note=note)
+        return cls(
+            poses=np.zeros((0, 4, 4)),
+            points=np.zeros((0, 3)),
+            approach=np.zeros((0, 3)),
+            opening=np.zeros((0, 3)),
+            depth=np.zeros(0),
+            width=np.zeros(0),
+            score=np.zeros(0),
+            category_prob=np.zeros(0),
+            frame=frame,
+            note=note,
+        )
 
     @classmethod
     def from_arrays(
@@ -211,7 +219,11 @@ class GraspSet:
     def __len__(self) -> int:
         return int(self.poses.shape[0])
 
-    def __getitem__(self, index: int | slice | np.ndarray) -> Grasp | GraspSet:
+    @overload
+    def __getitem__(self, index: int | np.integer) -> Grasp: ...
+    @overload
+    def __getitem__(self, index: slice | np.ndarray) -> GraspSet: ...
+    def __getitem__(self, index: int | np.integer | slice | np.ndarray) -> Grasp | GraspSet:
         """An int gives one :class:`Grasp`; a slice, index or boolean array a :class:`GraspSet`."""
         if isinstance(index, (int, np.integer)):
             k = int(index)
@@ -243,12 +255,12 @@ class GraspSet:
                 f"no grasps were predicted{why}: check that the cloud shows graspable objects "
                 "standing on the ground plane, or disable collision filtering"
             )
-        return self[int(np.argmax(self.score))]  # type: ignore[return-value]
+        return self[int(np.argmax(self.score))]
 
     def top(self, k: int) -> GraspSet:
         """The ``k`` highest-scoring grasps, by decreasing score."""
         order = np.argsort(-self.score, kind="stable")[: max(int(k), 0)]
-        return self[order]  # type: ignore[return-value]
+        return self[order]
 
     def grasp_batch(self) -> GraspBatch:
         """The (p, n, r, d) of the grasps as a :class:`graspnet2.geometry.GraspBatch`."""

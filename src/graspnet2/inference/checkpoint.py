@@ -34,6 +34,7 @@ import pathlib
 import pickle
 import re
 import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -120,7 +121,8 @@ def load_checkpoint_file(path: str | Path, trusted: bool = False) -> Any:
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist")
     check_checkpoint_format(path)
-    allowed = list(_SAFE_BASE)
+    # classes are callables; the list type is safe_globals' (lists are invariant)
+    allowed: list[Callable[..., Any] | tuple[Callable[..., Any], str]] = list(_SAFE_BASE)
     while True:
         try:
             with torch.serialization.safe_globals(allowed):

@@ -177,7 +177,7 @@ def _read_open3d(path: Path) -> np.ndarray:
         raise InputFileError(
             f"reading {path.suffix} files needs open3d, which fails to import: {exc}"
         ) from exc
-    cloud = o3d.io.read_point_cloud(str(path))
+    cloud = o3d.io.read_point_cloud(path)
     points = np.asarray(cloud.points)
     if len(points) == 0:
         raise InputFileError(f"{path} is unreadable or holds no points")

@@ -387,8 +387,8 @@ def _score(
     h: np.ndarray,
     nu: np.ndarray,
     nv: np.ndarray,
-    c: np.ndarray,
-    s: np.ndarray,
+    c: np.ndarray | np.float32,
+    s: np.ndarray | np.float32,
     group: np.ndarray,
     C: int,
     gripper: GripperSpec,
@@ -400,7 +400,7 @@ def _score(
 
     Pairs (P,) sorted by ``group``: in-plane coordinates (u, v) along (r, y), depth h below p
     along the approach, normal components (nu, nv); c, s (P,) the cosine and sine of each
-    pair's candidate's rotation.
+    pair's candidate's rotation, or scalars for one rotation of all candidates.
     """
     half_w = 0.5 * gripper.max_opening_m
     outer = half_w + gripper.finger_thickness_m
@@ -411,7 +411,9 @@ def _score(
     g = group[strip]
     starts = np.searchsorted(g, np.arange(C))
     present = np.bincount(g, minlength=C) > 0
-    cs, ss = (c[strip], s[strip]) if np.ndim(c) else (c, s)
+    cs, ss = (
+        (c[strip], s[strip]) if isinstance(c, np.ndarray) and isinstance(s, np.ndarray) else (c, s)
+    )
     x = u[strip] * cs + v[strip] * ss
     hs = h[strip]
     ax = np.abs(x)

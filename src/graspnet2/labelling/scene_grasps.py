@@ -331,7 +331,8 @@ def _object_grasps(
     free = np.flatnonzero(~blocked)
     positives = [_free_majors(checker, own_index, db, majors, free)]
     scene_negatives = []
-    for g in np.flatnonzero(blocked):
+    blocked_indices: list[int] = np.flatnonzero(blocked).tolist()
+    for g in blocked_indices:
         s = _choose_supplementary(checker, own_index, db, majors, g, order)
         if s < 0:
             scene_negatives.append((own_index, majors.points[g], majors.approach[g]))

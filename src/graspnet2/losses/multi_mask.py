@@ -335,7 +335,7 @@ def multi_mask_loss(
     }
     weights = config.weights
     total = sum(getattr(weights, name) * terms[name] for name in TERMS)
-    return MultiMaskLoss(total=total, **terms)  # type: ignore[arg-type]
+    return MultiMaskLoss(total=total, **terms)
 
 
 def _rotation_term(prediction: Any, labels: Tensor, rotation_bins: Tensor | None) -> Tensor:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -49,16 +50,16 @@ class GraspNetOutput:
         """(B, N) probability of the "grasp" category, P_category (softmax channel 1)."""
         return torch.softmax(self.category_logits, dim=-1)[..., 1]
 
-    def to(self, *args, **kwargs) -> GraspNetOutput:
+    def to(self, *args: Any, **kwargs: Any) -> GraspNetOutput:
         """The same output with every tensor moved/cast (lets Lightning move predictions)."""
-        return type(self)(
-            **{
-                f.name: None
-                if getattr(self, f.name) is None
-                else getattr(self, f.name).to(*args, **kwargs)
-                for f in dataclasses.fields(self)
-            }
-        )
+        # field name -> tensor or None, as the fields declare (mypy cannot match names to types)
+        moved: dict[str, Any] = {
+            f.name: None
+            if getattr(self, f.name) is None
+            else getattr(self, f.name).to(*args, **kwargs)
+            for f in dataclasses.fields(self)
+        }
+        return type(self)(**moved)
 
     @property
     def num_points(self) -> int:

@@ -286,7 +286,7 @@ class FeaturePropagation(nn.Module):
             return self.mlp.forward_preactivation(
                 self._preprojected(unknown_xyz, skip_features, known_features, idx, weight)
             )
-        if idx is None:
+        if idx is None or weight is None:
             interpolated = known_features.expand(-1, unknown_xyz.shape[1], -1)
         else:
             interpolated = train_ops.three_interpolate(known_features, idx, weight)

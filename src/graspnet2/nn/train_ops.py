@@ -22,7 +22,7 @@ from __future__ import annotations
 import contextlib
 import warnings
 from collections.abc import Iterator
-from typing import Literal
+from typing import Any, Literal
 
 import torch
 import torch.nn.functional as F
@@ -66,8 +66,9 @@ def fast_training() -> bool:
 
 
 class _MaxOverNeighbours(torch.autograd.Function):
+    # ctx is Any as in torch's own signatures: forward sets attributes on it for backward
     @staticmethod
-    def forward(ctx, x: torch.Tensor, group: int) -> torch.Tensor:  # type: ignore[override]
+    def forward(ctx: Any, x: torch.Tensor, group: int) -> torch.Tensor:
         rows, channels = x.shape
         groups = rows // group
         # (1, C, G, K) with channels-last strides is the same memory as x: max_pool2d's
@@ -79,7 +80,7 @@ class _MaxOverNeighbours(torch.autograd.Function):
         return values.view(channels, groups).t()
 
     @staticmethod
-    def backward(ctx, grad: torch.Tensor):  # type: ignore[override]
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor, None]:
         (idx,) = ctx.saved_tensors
         out = grad.new_zeros(ctx.rows, grad.shape[1])
         out.scatter_(0, idx, grad)
@@ -138,12 +139,12 @@ class _Scale(torch.autograd.Function):
     """``x * factor`` for a constant tensor ``factor`` (no gradient), saving only ``factor``."""
 
     @staticmethod
-    def forward(ctx, x: torch.Tensor, factor: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
+    def forward(ctx: Any, x: torch.Tensor, factor: torch.Tensor) -> torch.Tensor:
         ctx.save_for_backward(factor)
         return torch.mul(x, factor)
 
     @staticmethod
-    def backward(ctx, grad: torch.Tensor):  # type: ignore[override]
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor, None]:
         (factor,) = ctx.saved_tensors
         return torch.mul(grad, factor), None
 
@@ -173,12 +174,12 @@ class _SparseRows(torch.autograd.Function):
     """``matrix @ features`` for a constant CSR ``matrix``; the backward is ``matrix.T @ grad``."""
 
     @staticmethod
-    def forward(ctx, features: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
+    def forward(ctx: Any, features: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
         ctx.matrix = matrix
         return matrix @ features
 
     @staticmethod
-    def backward(ctx, grad: torch.Tensor):  # type: ignore[override]
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor, None]:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "sparse CSR support is in beta"
             transposed = ctx.matrix.t().to_sparse_csr()

@@ -30,6 +30,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from pybullet_utils.bullet_client import BulletClient
 from scipy.spatial.transform import Rotation
 
 from graspnet2.geometry.camera import CameraIntrinsics, sample_camera_pose
@@ -171,7 +172,7 @@ class ClutterWorld:
     def __enter__(self) -> ClutterWorld:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def close(self) -> None:
@@ -325,11 +326,11 @@ class ClutterWorld:
         return outcome
 
     @property
-    def client(self):  # noqa: ANN201 (a BulletClient)
+    def client(self) -> BulletClient:
         """The physics client (for tests and debugging)."""
         return self._phys.client
 
 
-def _penetrates(client, a: int, b: int) -> bool:
+def _penetrates(client: BulletClient, a: int, b: int) -> bool:
     """Whether bodies ``a`` and ``b`` overlap (closest-point distance below zero)."""
     return any(p[8] < 0.0 for p in client.getClosestPoints(a, b, distance=0.0))

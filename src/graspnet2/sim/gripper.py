@@ -487,27 +487,33 @@ class SimGripper:
             for b in both
         }
         raised = [b for b, dz in rises.items() if dz >= cfg.min_lift_fraction * cfg.lift_m]
-        common = {
-            "approach_contacts": _ids(attempt.approach.contacts),
-            "approach_fraction": attempt.fraction,
-            "finger_gap_m": self.finger_gap_m(),
-            "steps": attempt.steps,
-            "grasped_body": min(grasped) if grasped else None,
-            **_measured(attempt.measurement),
-        }
-        if raised:
-            held = max(raised, key=lambda b: rises[b])
-            return GraspOutcome(True, SUCCESS, held_body=int(held), **common)
-        reason = NOT_LIFTED if both else SLIPPED if grasped else MISSED
-        return GraspOutcome(False, reason, **common)
+        held = int(max(raised, key=lambda b: rises[b])) if raised else None
+        if held is not None:
+            reason = SUCCESS
+        else:
+            reason = NOT_LIFTED if both else SLIPPED if grasped else MISSED
+        squeeze_n, penetration_m = _measured(attempt.measurement)
+        return GraspOutcome(
+            held is not None,
+            reason,
+            held_body=held,
+            approach_contacts=_ids(attempt.approach.contacts),
+            approach_fraction=attempt.fraction,
+            finger_gap_m=self.finger_gap_m(),
+            steps=attempt.steps,
+            grasped_body=min(grasped) if grasped else None,
+            squeeze_n=squeeze_n,
+            penetration_m=penetration_m,
+        )
 
 
-def _measured(m: _Measurement | None) -> dict[str, float]:
+def _measured(m: _Measurement | None) -> tuple[float, float]:
+    """(squeeze_n, penetration_m) of a measured attempt; NaN, NaN without a measurement."""
     if m is None:
-        return {}
+        return float("nan"), float("nan")
     forces = np.array(m.held_forces).reshape(-1, 2)
     squeeze = float(forces.mean(axis=0).min()) if len(forces) else float("nan")
-    return {"squeeze_n": squeeze, "penetration_m": float(m.deepest_m)}
+    return squeeze, float(m.deepest_m)
 
 
 def _ids(bodies: Collection[int]) -> tuple[int, ...]:

@@ -40,7 +40,7 @@ class DepthNoiseConfig:
     def __post_init__(self) -> None:
         validate_fields(self, SimConfigError, prefix="depth noise ", coerce=True)
 
-    def apply(self, depth_m: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def apply(self, depth_m: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
         """A noisy copy of ``depth_m`` (H, W) float32 metres; pixels at 0 stay 0.
 
         Raises:

@@ -118,7 +118,9 @@ class SceneRenderer:
         depth[segment == NOTHING_ID] = 0.0
         return RenderedImage(depth=depth.astype(np.float32), segment=segment.astype(np.int16))
 
-    def _render(self, T_world_cam: np.ndarray, intrinsics: CameraIntrinsics):
+    def _render(
+        self, T_world_cam: np.ndarray, intrinsics: CameraIntrinsics
+    ) -> tuple[np.ndarray, np.ndarray]:
         raise NotImplementedError
 
     def close(self) -> None:
@@ -127,7 +129,7 @@ class SceneRenderer:
     def __enter__(self) -> SceneRenderer:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 
@@ -224,7 +226,9 @@ class EmbreeRenderer(SceneRenderer):
             rays = self._rays.setdefault(intrinsics, (rays_cam, unit.astype(np.float32)))
         return rays
 
-    def _render(self, T_world_cam: np.ndarray, intrinsics: CameraIntrinsics):
+    def _render(
+        self, T_world_cam: np.ndarray, intrinsics: CameraIntrinsics
+    ) -> tuple[np.ndarray, np.ndarray]:
         rays_cam, unit_cam = self._pixel_rays(intrinsics)
         R, eye = T_world_cam[:3, :3], T_world_cam[:3, 3]
         n = len(rays_cam)
@@ -309,7 +313,9 @@ class PybulletRenderer(SceneRenderer):
             mapping[body] = k
         return mapping
 
-    def _render(self, T_world_cam: np.ndarray, intrinsics: CameraIntrinsics):
+    def _render(
+        self, T_world_cam: np.ndarray, intrinsics: CameraIntrinsics
+    ) -> tuple[np.ndarray, np.ndarray]:
         near, far = self.config.near_m, 2.0 * self.config.max_depth_m
         _, _, _, buffer, seg = self.client.getCameraImage(
             intrinsics.width,

@@ -90,7 +90,7 @@ class _TotePhysics:
     def __enter__(self) -> _TotePhysics:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def close(self) -> None:

@@ -98,7 +98,7 @@ class SceneTrials:
     def __enter__(self) -> SceneTrials:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def close(self) -> None:

@@ -14,10 +14,13 @@ import lightning as L
 import numpy as np
 import rerun as rr
 import torch
+from lightning.pytorch.utilities.types import STEP_OUTPUT
 
+from graspnet2.data.datamodule import SceneBatch
 from graspnet2.geometry.approach import ApproachConfig, CloudIndex, approach_distance
 from graspnet2.geometry.grasp import GraspBatch, orthogonalize_opening
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.nn.heads import GraspNetOutput
 from graspnet2.vis.gripper_lines import grasp_outlines, red_to_green, score_colours
 from graspnet2.vis.recording import rrd_file
 
@@ -56,19 +59,32 @@ class RerunPredictionCallback(L.Callback):
         self.written: list[Path] = []
 
     def on_validation_batch_end(
-        self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0
+        self,
+        trainer: L.Trainer,
+        pl_module: L.LightningModule,
+        outputs: STEP_OUTPUT,
+        batch: SceneBatch,
+        batch_idx: int,
+        dataloader_idx: int = 0,
     ) -> None:
         if batch_idx != 0 or trainer.sanity_checking or trainer.global_rank != 0:
             return
         if trainer.current_epoch % self.every_n_epochs:
             return
+        net = pl_module.net
+        if not isinstance(net, torch.nn.Module):
+            raise TypeError(
+                f"{type(self).__name__} needs a LightningModule whose .net is the network"
+            )
         with torch.no_grad():
-            pred = pl_module.net(batch.points)
+            pred = net(batch.points)
         path = self.out_dir / f"val_epoch{trainer.current_epoch:03d}.rrd"
         self.written.append(write_prediction_rrd(path, batch, pred, self, trainer.current_epoch))
 
 
-def write_prediction_rrd(path: Path, batch, pred, cfg: RerunPredictionCallback, epoch: int) -> Path:
+def write_prediction_rrd(
+    path: Path, batch: SceneBatch, pred: GraspNetOutput, cfg: RerunPredictionCallback, epoch: int
+) -> Path:
     """Write the .rrd of the first ``cfg.num_samples`` samples of a batch."""
     with rrd_file("graspnet2_validation", path) as rec:
         B = min(cfg.num_samples, batch.points.shape[0])

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
+from graspnet2.data.schema import SceneSample
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.vis.gripper_lines import grasp_outlines, score_colours
@@ -35,7 +36,7 @@ SOURCE_NAMES = {
 
 def log_scene_sample(
     rec: rr.RecordingStream,
-    sample,
+    sample: SceneSample,
     gripper: GripperSpec,
     entity: str = "scene",
     max_grasps: int = 200,

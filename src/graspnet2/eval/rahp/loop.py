@@ -117,7 +117,7 @@ def evaluate_view(
     num_returned = len(grasps)
     if config.max_grasps is not None and len(grasps) > config.max_grasps:
         order = np.argsort(-grasps.category_prob, kind="stable")[: int(config.max_grasps)]
-        grasps = grasps[np.sort(order)]  # type: ignore[assignment]
+        grasps = grasps[np.sort(order)]
     t0 = time.perf_counter()
     if grasps.frame not in ("scene", "world"):
         raise EvaluationError(

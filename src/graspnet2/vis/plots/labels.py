@@ -4,16 +4,21 @@ scene clouds coloured by point source (paper Fig. 3)."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from graspnet2.data.schema import SceneSample
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.labelling.database import GraspDatabase
 from graspnet2.vis.gripper_lines import grasp_outlines, score_colours
 from graspnet2.vis.plots.canvas import new_figure, save_figure
 
+if TYPE_CHECKING:  # matplotlib is imported where a figure is drawn
+    from mpl_toolkits.mplot3d.axes3d import Axes3D
 
-def _draw_object(ax, db: GraspDatabase, max_grasps: int) -> None:
+
+def _draw_object(ax: Axes3D, db: GraspDatabase, max_grasps: int) -> None:
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
     gripper = GripperSpec.from_dict(db.meta["gripper"])
@@ -71,7 +76,7 @@ _SOURCE_STYLE = {
 }
 
 
-def display_source(sample) -> np.ndarray:
+def display_source(sample: SceneSample) -> np.ndarray:
     """(N,) point source for display: observed object points that carry a positive label
     (label transfer) get their own class 5."""
     src = np.asarray(sample.point_source).astype(np.int64)
@@ -80,7 +85,7 @@ def display_source(sample) -> np.ndarray:
     return np.where(transferred, 5, src)
 
 
-def plot_scene_samples(samples: list, out_path: str | Path) -> Path:
+def plot_scene_samples(samples: list[SceneSample], out_path: str | Path) -> Path:
     """Top and side views of labelled scene clouds, coloured by point source (paper Fig. 3)."""
     fig = new_figure(figsize=(10, 4.6 * len(samples)), dpi=100)
     axes = fig.subplots(len(samples), 2, squeeze=False)
