@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 
+from graspnet2.eval.grasp_planner import PlannerInput
 from graspnet2.inference import (
     PAPER_CATEGORY_THRESHOLD,
     DepthInputConfig,
@@ -81,6 +82,10 @@ def test_cli_and_evaluation_planner_get_the_api_settings_and_grasps(api, tmp_pat
     node["predictor"]["category_threshold"] = None
     same = build_planner(node).predictor.predict(cloud)
     np.testing.assert_array_equal(same.poses, grasps.poses)
+    # the planner itself is what clutter removal and RAHP call (a __call__ lost to a bad edit
+    # once: nothing else here called it)
+    planned = build_planner(node)(PlannerInput(points_scene=cloud))
+    np.testing.assert_array_equal(planned.poses, grasps.poses)
 
 
 def test_the_paper_preset(api) -> None:

@@ -85,7 +85,7 @@ class TopDownImage:
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.height_m.shape  # type: ignore[return-value]
+        return self.height_m.shape
 
     def pixel_xy(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """(P, 2) scene xy of pixel centres."""

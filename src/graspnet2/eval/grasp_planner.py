@@ -30,13 +30,16 @@ import logging
 import time
 import traceback
 from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from graspnet2.geometry.camera import CameraIntrinsics
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.objects import ObjectMesh
+
+if TYPE_CHECKING:  # for the annotation only: inference (and torch) load when a network plans
+    from graspnet2.inference.predictor import GraspPredictor
 
 log = logging.getLogger(__name__)
 
@@ -171,7 +174,7 @@ class NetworkPlanner:
         name: the name in reports.
     """
 
-    def __init__(self, predictor, name: str = "graspnet2") -> None:  # noqa: ANN001
+    def __init__(self, predictor: GraspPredictor, name: str = "graspnet2") -> None:
         self.predictor = predictor
         self.name = name
 
@@ -203,6 +206,9 @@ class NetworkPlanner:
         )
         return cls(net, name=name)
 
+    def __call__(self, observation: PlannerInput) -> GraspSet:
+        return self.predictor.predict(observation.points_scene)
+
 
 def set_torch_threads(threads: int | None) -> None:
     """``torch.set_num_threads(threads)`` unless ``threads`` is None or 0 (torch's default)."""
@@ -210,6 +216,3 @@ def set_torch_threads(threads: int | None) -> None:
         import torch
 
         torch.set_num_threads(int(threads))
-
-    def __call__(self, observation: PlannerInput) -> GraspSet:
-        return self.predictor.predict(observation.points_scene)

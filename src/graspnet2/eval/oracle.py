@@ -39,7 +39,7 @@ import numpy as np
 
 from graspnet2.atomic import atomic_write_json
 from graspnet2.eval.errors import EvaluationError
-from graspnet2.eval.grasp_planner import PlannerInput
+from graspnet2.eval.grasp_planner import PlannerInput, SceneState
 from graspnet2.exceptions import GraspDatabaseError
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
@@ -300,7 +300,7 @@ class LabelOraclePlanner:
 
     @staticmethod
     def _point_keys(
-        state, pos_object: np.ndarray, points: np.ndarray
+        state: SceneState, pos_object: np.ndarray, points: np.ndarray
     ) -> list[tuple[int, tuple[int, int, int]]]:
         """(object index, grasp point in the object frame in 0.1 mm steps) of each grasp."""
         keys = []
@@ -311,7 +311,7 @@ class LabelOraclePlanner:
             keys.append((state.indices[i], (int(q[0]), int(q[1]), int(q[2]))))
         return keys
 
-    def _remember_failure(self, state) -> None:
+    def _remember_failure(self, state: SceneState) -> None:
         """A new round forgets; the last first-ranked grasp failed if its object is still here."""
         if state.episode is None or state.episode != self._episode:
             self._episode = state.episode

@@ -18,7 +18,8 @@ class InvalidMeshError(Graspnet2Error, ValueError):
         self.name = name
         self.reason = reason
 
-    def __reduce__(self):  # keep (name, reason) through pickling (process-pool workers)
+    # keep (name, reason) through pickling (process-pool workers)
+    def __reduce__(self) -> tuple[type, tuple[str, str]]:
         return (type(self), (self.name, self.reason))
 
 

@@ -153,7 +153,7 @@ def _in_multirun() -> bool:
     return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
 
 
-def build_module(cfg: DictConfig):
+def build_module(cfg: DictConfig) -> Any:
     """The network and the LightningModule from the model / lit groups: both nodes name their
     class with ``_target_`` (conf/model/*.yaml, conf/lit/*.yaml); the ``lit`` node is built
     with ``net`` = the ``model`` node's network and, where its class takes one, ``net_config`` =
