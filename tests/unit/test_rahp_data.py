@@ -66,6 +66,14 @@ def test_no_dataset_and_generation_off_is_a_clear_error(tmp_path) -> None:
         ensure_rahp_dataset(rcfg, tmp_path)
 
 
+def test_generation_on_without_a_folder_is_named_before_any_work(tmp_path, monkeypatch) -> None:
+    rcfg = _rcfg([tmp_path / "missing"], True, tmp_path / "gen")
+    rcfg.generate_if_missing.dataset_dir = None
+    monkeypatch.setattr(subprocess, "run", lambda *a, **k: pytest.fail("generated anyway"))
+    with pytest.raises(ConfigError, match="generate_if_missing.dataset_dir is required"):
+        ensure_rahp_dataset(rcfg, tmp_path)
+
+
 def test_no_dataset_generates_the_small_one_once(tmp_path, monkeypatch) -> None:
     target = tmp_path / "out" / "rahp_quick" / "dataset"
     calls: list[list[str]] = []

@@ -70,9 +70,10 @@ class CandidateLitModule(L.LightningModule):
         if optimizer is None:
             optimizer = OptimizerConfig(name="adam", lr=1e-3, weight_decay=0.0)
         if isinstance(optimizer, dict):
-            optimizer = OptimizerConfig(
-                **{k: tuple(v) if isinstance(v, list) else v for k, v in optimizer.items()}
-            )
+            values: dict[str, Any] = {
+                k: tuple(v) if isinstance(v, list) else v for k, v in optimizer.items()
+            }
+            optimizer = OptimizerConfig(**values)
         if not isinstance(optimizer, OptimizerConfig):
             raise TypeError(f"optimizer must be an OptimizerConfig, got {type(optimizer).__name__}")
         if not 0.0 < float(threshold) < 1.0:
@@ -94,6 +95,7 @@ class CandidateLitModule(L.LightningModule):
                 "threshold": float(threshold),
             }
         )
+        self.pos_weight: Tensor
         self.register_buffer("pos_weight", torch.tensor(float(pos_weight)), persistent=False)
         metrics = MetricCollection(
             {

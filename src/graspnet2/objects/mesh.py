@@ -166,7 +166,7 @@ def check_finite(vertices: np.ndarray, name: str, where: str = "") -> None:
         name: the object's name, for the message.
         where: optional file name added to the message.
     """
-    bad = ~np.isfinite(np.asarray(vertices, dtype=np.float64)).all(axis=1)
+    bad = np.asarray(~np.isfinite(np.asarray(vertices, dtype=np.float64)).all(axis=1))
     if bad.any():
         suffix = f" in {where}" if where else ""
         raise InvalidMeshError(

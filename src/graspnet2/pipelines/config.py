@@ -61,7 +61,7 @@ def to_dataclass(cls: type[T], node: Any, where: str = "") -> T:
     for name, value in values.items():
         hint = hints.get(name)
         key = f"{where}.{name}" if where else name
-        if dataclasses.is_dataclass(hint) and isinstance(value, dict):
+        if isinstance(hint, type) and dataclasses.is_dataclass(hint) and isinstance(value, dict):
             kwargs[name] = to_dataclass(hint, value, key)
             continue
         if hint is not None and not value_matches(value, hint, fields[name].default):
@@ -226,7 +226,8 @@ def check_overrides(
         return
     for override in keys:
         if override.is_add() or override.is_force_add():
-            _check_added_key(cfg, reference, override.key_or_group, override.input_line)
+            line = override.input_line or override.key_or_group
+            _check_added_key(cfg, reference, override.key_or_group, line)
         if not override.is_add():
             _check_value_kind(cfg, reference, override.key_or_group)
 
@@ -298,7 +299,7 @@ def _paths_ending_in(reference: DictConfig, name: str, limit: int = 3) -> list[s
                 continue
             if str(key) == name and path:
                 found.append(child)
-            walk(node._get_node(key), child, depth + 1)  # type: ignore[arg-type]
+            walk(node._get_node(key), child, depth + 1)
 
     walk(reference, "", 0)
     return found

@@ -16,7 +16,7 @@ import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from omegaconf import DictConfig
@@ -194,7 +194,7 @@ def generator_config(cfg: DictConfig) -> SceneGeneratorConfig:
         camera=to_dataclass(CameraPoseConfig, camera.pose, "camera.pose"),
         cameras_per_scene=int(camera.cameras_per_scene),
         label_radius_m=float(scene.label_radius_m),
-        split_fractions=tuple(float(f) for f in scene.split_fractions),
+        split_fractions=_three_fractions(scene.split_fractions),
         transfer=to_dataclass(LabelTransferConfig, scene.transfer, "scene.transfer"),
     )
 
@@ -381,6 +381,12 @@ def _run_summary(
         "positives_per_view_median": stats["positives_per_view"]["median"],
         "fraction_views_without_positive": stats["fraction_views_without_positive"],
     }
+
+
+def _three_fractions(values: Any) -> tuple[float, float, float]:
+    """scene.split_fractions as the (train, val, test) triple SceneGeneratorConfig declares
+    (its own check names a list of another length)."""
+    return cast(tuple[float, float, float], tuple(float(f) for f in values))
 
 
 def run_scenes(cfg: DictConfig) -> dict[str, float]:

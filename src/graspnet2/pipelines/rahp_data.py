@@ -85,6 +85,8 @@ def ensure_rahp_dataset(rcfg: Any, output_dir: str | Path) -> list[Path]:
             "rahp.generate_if_missing.enabled=true to make a small one on the fly, or set "
             "tasks=[clutter]"
         )
+    if not target:  # before any work (generation_commands says the same to its callers)
+        raise ConfigError("rahp.generate_if_missing.dataset_dir is required")
     log.warning(
         "rahp: none of %s holds a dataset: generating a small test set at %s (once)",
         [str(r) for r in roots],
