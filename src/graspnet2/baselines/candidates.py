@@ -12,7 +12,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import lightning as L
 import numpy as np
@@ -26,6 +26,7 @@ from graspnet2.baselines.antipodal import AntipodalConfig, sample_antipodal, top
 from graspnet2.baselines.features import (
     DepthCropConfig,
     PointCloudFeatureConfig,
+    TopDownImage,
     gqcnn_features,
     pointnetgpd_features,
     render_topdown,
@@ -37,9 +38,13 @@ from graspnet2.data.schema import PointSource, SceneSample
 from graspnet2.data.shards import iter_shard
 from graspnet2.geometry.approach import CloudIndex
 from graspnet2.geometry.grasp import GraspBatch
+from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.lit.errors import LitConfigError
 from graspnet2.plain import to_plain
 from graspnet2.validation import checked, spec, validate_fields
+
+if TYPE_CHECKING:  # the annotation only: the judge is built by the caller
+    from graspnet2.eval.judges.analytic import GraspChecker
 
 log = logging.getLogger(__name__)
 
@@ -193,7 +198,13 @@ def _views(root: Path, split: str, limit: int) -> Iterator[SceneSample]:
             return
 
 
-def _label_candidates(sample: SceneSample, config: CandidateDataConfig, index, image, gripper):
+def _label_candidates(
+    sample: SceneSample,
+    config: CandidateDataConfig,
+    index: CloudIndex,
+    image: TopDownImage | None,
+    gripper: GripperSpec,
+) -> Candidates:
     """The view's label grasps as candidates of the kind (see the module docstring)."""
     g = sample.grasps
     if len(g["points"]) == 0:
@@ -206,16 +217,20 @@ def _label_candidates(sample: SceneSample, config: CandidateDataConfig, index, i
         p[:, :2],
         grasp_axis_angle_xy(batch.opening),
         batch.depth,
-        image,
+        cast(TopDownImage, image),  # rendered for every gqcnn view (view_candidates)
         index,
         gripper,
-        config.sampler,
+        cast(AntipodalConfig, config.sampler),
     )
     return cand[valid]
 
 
 def view_candidates(
-    sample: SceneSample, config: CandidateDataConfig, gripper, checker, rng: np.random.Generator
+    sample: SceneSample,
+    config: CandidateDataConfig,
+    gripper: GripperSpec,
+    checker: GraspChecker,
+    rng: np.random.Generator,
 ) -> dict[str, np.ndarray]:
     """Sampled (and label) candidates of one view with their features and check results."""
     pts = observed_cloud(sample)
@@ -223,10 +238,11 @@ def view_candidates(
     image = None
     if config.kind == "pointnetgpd":
         T_cam = np.asarray(sample.meta["T_world_cam"], dtype=np.float64)
-        cands = sample_gpg(pts, gripper, config.sampler, rng, T_cam, index)
+        cands = sample_gpg(pts, gripper, cast(GPGConfig, config.sampler), rng, T_cam, index)
     else:
         image = render_topdown(pts, config.depth_features.topdown)
-        cands, _ = sample_antipodal(pts, gripper, config.sampler, rng, image, index)
+        sampler = cast(AntipodalConfig, config.sampler)
+        cands, _ = sample_antipodal(pts, gripper, sampler, rng, image, index)
     source = np.zeros(len(cands), np.int8)
     if config.include_label_grasps:
         extra = _label_candidates(sample, config, index, image, gripper)
@@ -245,7 +261,7 @@ def view_candidates(
         f = pointnetgpd_features(index, cands.poses(), gripper, config.point_features, rng)
         out["points"] = f.points.astype(np.float16)
     else:
-        f2 = gqcnn_features(image, cands.grasps, config.depth_features)
+        f2 = gqcnn_features(cast(TopDownImage, image), cands.grasps, config.depth_features)
         out["image"] = f2.image.astype(np.float16)
         out["gripper_depth"] = f2.gripper_depth
     return out
@@ -379,7 +395,9 @@ class CandidateDataModule(L.LightningDataModule):
             pos = float(y.sum())
             if 0 < pos < len(y):
                 w = torch.where(y > 0.5, 0.5 / pos, 0.5 / (len(y) - pos)).double()
-                sampler = WeightedRandomSampler(w, len(y), replacement=True, generator=generator)
+                sampler = WeightedRandomSampler(
+                    w.tolist(), len(y), replacement=True, generator=generator
+                )
         return DataLoader(
             ds,
             batch_size=cfg.batch_size,
