@@ -51,6 +51,22 @@ def test_good_grasps_lift_with_the_set_squeeze(shape, width, mass, direction, sp
     assert outcome.penetration_m < 0.001
 
 
+def test_slow_fingers_reach_the_object_before_the_squeeze() -> None:
+    """At 0.01 m/s the Franka Hand's 40 mm travel takes 960 steps: a fixed 300-step cap
+    switched to force control 12 mm short of a 20 mm box, and the ramping 70 N drove the
+    fingers into it (0.4-1.4 mm deep); closing now covers the travel and they stay < 0.2 mm."""
+    from graspnet2.pipelines.paths import CONFIG_DIR
+
+    franka = GripperSpec.from_yaml(CONFIG_DIR / "gripper" / "franka_panda.yaml")
+    obj = CalibrationObject("box", 0.02, 0.005)
+    cfg = config(0.01, franka.max_grip_force_n)
+    rng = np.random.default_rng(0)
+    for _ in range(2):
+        outcome = run_trial(obj, good_grasp(obj, "side", rng, cfg, franka), franka, cfg).outcome
+        assert outcome.success, outcome.reason
+        assert outcome.penetration_m < 0.0002
+
+
 def test_the_squeeze_follows_the_set_force_not_the_speed() -> None:
     obj = CalibrationObject("box", 0.035, 0.05)
     squeezes = []

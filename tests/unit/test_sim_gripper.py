@@ -67,6 +67,15 @@ def test_force_limit_defaults_to_the_spec(world):
     sim.close()
 
 
+def test_closing_may_always_cover_the_full_travel(world):
+    _, gripper = world  # default speed: the 300-step cap already covers the paper's 30 mm
+    assert gripper.close_step_limit() == gripper.config.close_max_steps
+    sim, slow = _world(config=SimGripperConfig(finger_speed_m_s=0.01))
+    cfg = slow.config
+    assert slow.close_step_limit() * cfg.finger_speed_m_s * cfg.timestep_s >= slow.travel_m
+    sim.close()
+
+
 def test_base_frame_is_the_grasp_frame(world):
     """reset(T) puts the grasp frame (fingertip midpoint) at T, whatever pybullet's CoM frame."""
     sim, gripper = world

@@ -371,7 +371,7 @@ class SimGripper:
         returns the steps."""
         self._drive_fingers(self.travel_m)
         still, steps, last = 0, 0, self.finger_positions()
-        for steps in range(1, self.config.close_max_steps + 1):  # noqa: B007
+        for steps in range(1, self.close_step_limit() + 1):  # noqa: B007
             self._step()
             if self._finger_contacts(self.fingers[0]) and self._finger_contacts(self.fingers[1]):
                 break
@@ -387,6 +387,13 @@ class SimGripper:
         for _ in range(self.config.squeeze_steps):
             self._step()
         return steps + self.config.squeeze_steps
+
+    def close_step_limit(self) -> int:
+        """Steps closing may take: ``close_max_steps``, or the full travel at the finger speed
+        plus a quarter where that takes longer (``SimGripperConfig.close_max_steps``)."""
+        cfg = self.config
+        travel_steps = 1.25 * self.travel_m / (cfg.finger_speed_m_s * cfg.timestep_s)
+        return max(cfg.close_max_steps, math.ceil(travel_steps))
 
     def _between_fingers(self, candidates: set[int] | None, pads_only: bool = False) -> set[int]:
         both = self._finger_contacts(self.fingers[0], pads_only) & self._finger_contacts(

@@ -40,7 +40,10 @@ class SimGripperConfig:
             hard enough to sink into it (40 N at 0.1 m/s: 7 mm into a 40 mm box at 240 Hz,
             which then squeezed it out sideways); at 0.04 m/s the gap on a 40 mm box is 39.8 mm.
         close_max_steps: at most this many steps of closing (the fingers stop earlier when they
-            no longer move).
+            no longer move), but never fewer than the full travel takes at
+            ``finger_speed_m_s`` (plus a quarter): a cap that stopped slow fingers short of
+            the object switched to force control in mid-air, and the ramping force then drove
+            them into it (measured: 1.38 mm into a 5 g box at 0.01 m/s, docs/simulation.md).
         hold_steps: steps at the top of the lift before the held object is checked.
         min_lift_fraction: an object counts as held when it touches both fingers and its centre
             of mass rose by at least this fraction of ``lift_m``.
