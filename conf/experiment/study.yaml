@@ -37,6 +37,9 @@ trainer:
   # validation batches, rather than once per corpus epoch (about 25 minutes at 6.6 samples/s)
   val_check_interval: 500
   limit_val_batches: 100
+  # the test of each run's best checkpoint on 400 test views (of 1,125), so that the three runs'
+  # tests take minutes rather than a quarter of an hour each
+  limit_test_batches: 100
   check_val_every_n_epoch: null
 callbacks:
   model_checkpoint:
