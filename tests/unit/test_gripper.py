@@ -57,8 +57,9 @@ def test_bad_specs_raise_clear_errors(override: dict, match: str) -> None:
 
 
 def test_unknown_yaml_key_is_rejected() -> None:
-    with pytest.raises(GripperSpecError, match="unknown gripper keys"):
-        GripperSpec.from_dict({"max_openin_m": 0.06})
+    words = r"gripper: unknown key\(s\) \['max_openin_m'\]; valid keys: .*did you mean max_open"
+    with pytest.raises(GripperSpecError, match=words):
+        GripperSpec.from_plain({"max_openin_m": 0.06})
 
 
 def test_trimesh_and_fcl_models_agree_with_boxes() -> None:

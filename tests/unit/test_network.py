@@ -81,7 +81,7 @@ def randomize_batchnorm(module: torch.nn.Module, seed: int = 0) -> None:
 def test_paper_yaml_equals_the_declared_stack(paper_config: GraspNetConfig) -> None:
     assert paper_config.backbone == PAPER_SPEC
     assert paper_config.head == HeadSpec(hidden=128, dropout=0.5)
-    assert GraspNetConfig.from_dict(paper_config.to_dict()) == paper_config
+    assert GraspNetConfig.from_plain(paper_config.to_dict()) == paper_config
 
 
 def test_tiny_yaml_loads(tiny_config: GraspNetConfig) -> None:
@@ -111,14 +111,17 @@ def _paper_dict(paper_config: GraspNetConfig) -> dict:
         (lambda d: d["backbone"]["sa"][1].update(npoint=2048), "exceeds the previous level"),
         (lambda d: d["backbone"]["sa"][3].update(npoint=None), "group-all stage"),
         (lambda d: d["head"].update(dropout=1.0), r"HeadSpec.dropout must be in \[0, 1\)"),
-        (lambda d: d["backbone"].update(sa={"npoint": 4}), "expected a list of stages"),
+        (
+            lambda d: d["backbone"].update(sa={"npoint": 4}),
+            "model.backbone.sa: expected a list of SAStageSpec mappings",
+        ),
     ],
 )
 def test_bad_config_raises_a_clear_error(paper_config, edit, match) -> None:
     d = _paper_dict(paper_config)
     edit(d)
     with pytest.raises(NetworkConfigError, match=match):
-        GraspNetConfig.from_dict(d)
+        GraspNetConfig.from_plain(d)
 
 
 def test_yaml_error_names_the_file(tmp_path) -> None:

@@ -45,7 +45,7 @@ def test_the_torch_frame_is_the_labels_frame() -> None:
 def test_the_bin_head_outputs_logits_and_a_valid_opening() -> None:
     torch.manual_seed(0)
     config = _bins_config(12)
-    assert GraspNetConfig.from_dict(config.to_dict()) == config  # recorded in checkpoints
+    assert GraspNetConfig.from_plain(config.to_dict()) == config  # recorded in checkpoints
     net = GraspNet(config).eval()
     points = (torch.rand(2, 512, 3) - 0.5) * torch.tensor([1.8, 1.8, 0.5])
     with torch.no_grad():

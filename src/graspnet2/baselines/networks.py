@@ -26,7 +26,7 @@ import torch
 from torch import Tensor, nn
 
 from graspnet2.nn.errors import NetworkConfigError
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import build, checked, validate_fields
 
 
 @dataclass(frozen=True)
@@ -45,10 +45,6 @@ class PointNetClassifierConfig:
         return {
             k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()
         }
-
-    @classmethod
-    def from_dict(cls, values: dict[str, Any]) -> PointNetClassifierConfig:
-        return cls(**values)
 
 
 class PointNetClassifier(nn.Module):
@@ -102,10 +98,6 @@ class GQCNNConfig:
         return {
             k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()
         }
-
-    @classmethod
-    def from_dict(cls, values: dict[str, Any]) -> GQCNNConfig:
-        return cls(**values)
 
 
 class GQCNN(nn.Module):
@@ -169,11 +161,7 @@ def build_baseline_net(kind: str, config: dict[str, Any] | None = None) -> nn.Mo
             f"unknown baseline network {kind!r}; known: {sorted(BASELINE_NETS)}"
         )
     net_cls, cfg_cls = BASELINE_NETS[kind]
-    try:
-        cfg = cfg_cls.from_dict(dict(config or {}))
-    except TypeError as exc:
-        raise NetworkConfigError(f"{kind} config: {exc}") from exc
-    return net_cls(cfg)
+    return net_cls(build(cfg_cls, dict(config or {}), f"{kind} config", NetworkConfigError))
 
 
 def baseline_net_kind(net: nn.Module) -> str:

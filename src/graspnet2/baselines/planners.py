@@ -212,7 +212,7 @@ def cross_entropy_search(
 def _gripper(value: GripperSpec | dict | None) -> GripperSpec:
     if value is None:
         return GripperSpec()
-    return value if isinstance(value, GripperSpec) else GripperSpec.from_dict(dict(value))
+    return value if isinstance(value, GripperSpec) else GripperSpec.from_plain(dict(value))
 
 
 class _SamplingPlanner:

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from graspnet2.exceptions import GripperSpecError
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import build, checked, validate_fields
 
 
 @dataclass(frozen=True)
@@ -92,15 +92,10 @@ class GripperSpec:
 
     # ----------------------------------------------------------------- constructors
     @classmethod
-    def from_dict(cls, values: dict[str, Any]) -> GripperSpec:
-        """Build from a plain mapping (e.g. a YAML file), rejecting unknown keys."""
-        known = set(cls.__dataclass_fields__)
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise GripperSpecError(
-                f"unknown gripper keys {unknown}; valid keys are {sorted(known)}"
-            )
-        return cls(**values)
+    def from_plain(cls, values: dict[str, Any]) -> GripperSpec:
+        """Build from a plain mapping (a YAML file's, a grasp database's record), rejecting
+        unknown keys (:func:`graspnet2.validation.build`)."""
+        return build(cls, values, "gripper", GripperSpecError)
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> GripperSpec:
@@ -108,8 +103,7 @@ class GripperSpec:
         import yaml
 
         data = yaml.safe_load(Path(path).read_text())
-        data.pop("_target_", None)
-        return cls.from_dict(data)
+        return cls.from_plain(data)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -242,7 +242,7 @@ def _gripper_from(values: Any) -> GripperSpec | None:
         return None
     values = {k: v for k, v in values.items() if k != "_target_"}
     try:
-        return GripperSpec.from_dict(values)
+        return GripperSpec.from_plain(values)
     except (TypeError, ValueError) as exc:
         raise CheckpointError(f"the recorded gripper {values} is invalid: {exc}") from exc
 
@@ -340,7 +340,7 @@ def _build_network(path: Path, checkpoint: Any, values: Any, source: str) -> tup
     from graspnet2.nn import GraspNet, GraspNetConfig, NetworkConfigError
 
     try:
-        config = GraspNetConfig.from_dict(values)
+        config = GraspNetConfig.from_plain(values)
     except NetworkConfigError as exc:
         raise CheckpointError(f"the network config from {source} is invalid: {exc}") from exc
 

@@ -226,7 +226,7 @@ class GraspPredictor:
         if gripper is not None and not isinstance(gripper, GripperSpec):
             raise InferenceConfigError(
                 f"gripper must be a GripperSpec, got {type(gripper).__name__} "
-                "(GripperSpec.from_dict / from_yaml build one)"
+                "(GripperSpec.from_plain / from_yaml build one)"
             )
         self.config = config or PredictorConfig()
         self.gripper = gripper or GripperSpec()

@@ -7,22 +7,23 @@ The backbone is declared as data, e.g. conf/model/paper.yaml::
       fp: [{mlp: [256, 256]}, ...]
     head: {hidden: 128, dropout: 0.5}
 
-:meth:`GraspNetConfig.from_dict` takes exactly that structure (plain dicts and lists, e.g. what
-``OmegaConf.to_container`` returns) and raises :class:`NetworkConfigError` naming the path of an
-unknown key or a bad value. Radii are in the network's scaled frame (metres / M, M = 0.33).
+:meth:`GraspNetConfig.from_plain` takes exactly that structure (plain dicts and lists, e.g.
+what ``OmegaConf.to_container`` returns) through the shared :func:`graspnet2.validation.build`,
+and raises :class:`NetworkConfigError` naming the path of an unknown key or a bad value.
+Radii are in the network's scaled frame (metres / M, M = 0.33).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from graspnet2.nn.errors import NetworkConfigError
 from graspnet2.plain import to_plain
-from graspnet2.validation import checked, spec, validate_fields
+from graspnet2.validation import build, checked, spec, validate_fields
 
 
 @dataclass(frozen=True)
@@ -30,17 +31,17 @@ class SAStageSpec:
     """One set abstraction level SA(K, r, [l_1..l_d]) (PointNet++).
 
     Attributes:
+        mlp: widths l_1..l_d of the shared MLP (1x1 conv + BatchNorm + ReLU each).
         npoint: K, the number of centroids (FPS); None groups all points into one region
             (then ``radius`` and ``nsample`` must be None too).
         radius: r, the ball radius in the scaled frame.
         nsample: neighbours per ball (the k nearest within r, see pointnet2_ops.ball_query).
-        mlp: widths l_1..l_d of the shared MLP (1x1 conv + BatchNorm + ReLU each).
     """
 
-    npoint: int | None = field(metadata=spec(ge=1, note="None: one group of all points"))
-    radius: float | None = field(metadata=spec(gt=0, note="None only when npoint is"))
-    nsample: int | None = field(metadata=spec(ge=1, note="None only when npoint is"))
     mlp: tuple[int, ...] = field(metadata=spec(ge=1, nonempty=True))
+    npoint: int | None = checked(None, ge=1, note="None: one group of all points")
+    radius: float | None = checked(None, gt=0, note="None only when npoint is")
+    nsample: int | None = checked(None, ge=1, note="None only when npoint is")
 
     def __post_init__(self) -> None:
         validate_fields(self, NetworkConfigError, prefix="SAStageSpec.", coerce=True)
@@ -164,106 +165,30 @@ class GraspNetConfig:
     head: HeadSpec = HeadSpec()
 
     @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> GraspNetConfig:
-        """Build from ``{backbone: {sa: [...], fp: [...], in_channels?}, head?: {...}}``. The
-        ``_target_`` of a model node (conf/model/*.yaml: :meth:`GraspNet.from_spec`) names its
-        builder, not a field: it is ignored (a run's config.yaml rebuilds its network).
+    def from_plain(cls, values: Mapping[str, Any]) -> GraspNetConfig:
+        """Build from ``{backbone: {sa: [...], fp: [...], in_channels?}, head?: {...}}``, e.g.
+        a model node (its ``_target_``, :meth:`GraspNet.from_spec`, is ignored) or the copy a
+        checkpoint keeps.
 
         Raises:
             NetworkConfigError: on an unknown or missing key (naming its path and the valid
                 keys) or an invalid value.
         """
-        if isinstance(values, Mapping) and "_target_" in values:
-            values = {k: v for k, v in values.items() if k != "_target_"}
-        top = _mapping("model", values, required={"backbone"}, optional={"head"})
-        bb = _mapping(
-            "model.backbone", top["backbone"], required={"sa", "fp"}, optional={"in_channels"}
-        )
-        sa = tuple(
-            _build(
-                f"model.backbone.sa[{i}]",
-                SAStageSpec,
-                _mapping(
-                    f"model.backbone.sa[{i}]",
-                    s,
-                    required={"mlp"},
-                    optional={"npoint", "radius", "nsample"},
-                    defaults={"npoint": None, "radius": None, "nsample": None},
-                ),
-            )
-            for i, s in enumerate(_sequence("model.backbone.sa", bb["sa"]))
-        )
-        fp = tuple(
-            _build(
-                f"model.backbone.fp[{i}]",
-                FPStageSpec,
-                _mapping(f"model.backbone.fp[{i}]", s, required={"mlp"}),
-            )
-            for i, s in enumerate(_sequence("model.backbone.fp", bb["fp"]))
-        )
-        backbone = _build(
-            "model.backbone",
-            BackboneSpec,
-            {"sa": sa, "fp": fp, "in_channels": bb.get("in_channels", 0)},
-        )
-        head = _build(
-            "model.head",
-            HeadSpec,
-            _mapping(
-                "model.head",
-                top.get("head") or {},
-                optional={"hidden", "dropout", "rotation_bins"},
-            ),
-        )
-        return cls(backbone=backbone, head=head)
+        return build(cls, values, "model", NetworkConfigError)
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> GraspNetConfig:
-        """Read a conf/model/*.yaml file (plain YAML, no interpolation) with :meth:`from_dict`."""
+        """Read a conf/model/*.yaml file (plain YAML, no interpolation) with :meth:`from_plain`."""
         import yaml
 
         with open(path) as f:
             values = yaml.safe_load(f)
         try:
-            return cls.from_dict(values)
+            return cls.from_plain(values)
         except NetworkConfigError as exc:
             raise NetworkConfigError(f"{path}: {exc}") from exc
 
     def to_dict(self) -> dict[str, Any]:
-        """The plain-dict form :meth:`from_dict` reads (lists, not tuples)."""
+        """The plain-dict form :meth:`from_plain` reads (lists, not tuples)."""
 
         return to_plain(dataclasses.asdict(self))
-
-
-def _mapping(
-    where: str,
-    values: Any,
-    required: set[str] = frozenset(),  # type: ignore[assignment]
-    optional: set[str] = frozenset(),  # type: ignore[assignment]
-    defaults: Mapping[str, Any] | None = None,
-) -> dict[str, Any]:
-    if not isinstance(values, Mapping):
-        raise NetworkConfigError(f"{where}: expected a mapping, got {values!r}")
-    valid = set(required) | set(optional)
-    unknown = sorted(str(k) for k in set(values) - valid)
-    if unknown:
-        raise NetworkConfigError(f"{where}: unknown key(s) {unknown}; valid keys: {sorted(valid)}")
-    missing = sorted(set(required) - set(values))
-    if missing:
-        raise NetworkConfigError(f"{where}: missing key(s) {missing}")
-    out = dict(defaults or {})
-    out.update(values)
-    return out
-
-
-def _build(where: str, cls: type, kwargs: Mapping[str, Any]) -> Any:
-    try:
-        return cls(**kwargs)
-    except NetworkConfigError as exc:
-        raise NetworkConfigError(f"{where}: {exc}") from exc
-
-
-def _sequence(where: str, values: Any) -> Sequence[Any]:
-    if isinstance(values, (str, bytes, Mapping)) or not isinstance(values, Sequence):
-        raise NetworkConfigError(f"{where}: expected a list of stages, got {values!r}")
-    return values

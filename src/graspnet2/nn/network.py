@@ -34,12 +34,12 @@ class GraspNet(nn.Module):
     @classmethod
     def from_spec(cls, backbone: dict[str, Any], head: dict[str, Any] | None = None) -> GraspNet:
         """The network of a ``model`` node (conf/model/*.yaml): the backbone's SA/FP stage
-        specs and the head as plain values, checked by :meth:`GraspNetConfig.from_dict` (a bad
+        specs and the head as plain values, checked by :meth:`GraspNetConfig.from_plain` (a bad
         key or value is named by its path, ``model.backbone.sa[0].radius``)."""
         values: dict[str, Any] = {"backbone": backbone}
         if head is not None:
             values["head"] = head
-        return cls(GraspNetConfig.from_dict(values))
+        return cls(GraspNetConfig.from_plain(values))
 
     @property
     def neighbourhood_plan(self) -> NeighbourhoodPlan:

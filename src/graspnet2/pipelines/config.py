@@ -10,7 +10,6 @@ deep inside a library.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import inspect
 import typing
 from typing import Any, TypeVar, cast
@@ -21,6 +20,7 @@ from graspnet2.devices import cuda_problem, device_problem
 from graspnet2.exceptions import Graspnet2Error
 from graspnet2.pipelines.reference_config import reference_config
 from graspnet2.typecheck import describe_type, value_matches
+from graspnet2.validation import build, dataclass_in, suggest
 
 T = TypeVar("T")
 
@@ -40,40 +40,13 @@ def to_container(node: Any) -> Any:
 
 
 def to_dataclass(cls: type[T], node: Any, where: str = "") -> T:
-    """Build dataclass ``cls`` from a mapping, recursing into nested dataclass fields.
+    """Build dataclass ``cls`` from a config node (:func:`graspnet2.validation.build`).
 
     Raises:
         ConfigError: on a key the dataclass does not have (listing the valid ones) or a value
             the dataclass rejects.
     """
-    values = to_container(node) or {}
-    if not isinstance(values, dict):
-        raise ConfigError(f"{where or cls.__name__}: expected a mapping, got {values!r}")
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    unknown = sorted(set(values) - set(fields))
-    if unknown:
-        raise ConfigError(
-            f"{where or cls.__name__}: unknown key(s) {unknown}{_suggest(unknown, fields)}; "
-            f"valid keys: {sorted(fields)}"
-        )
-    kwargs: dict[str, Any] = {}
-    for name, value in values.items():
-        hint = hints.get(name)
-        key = f"{where}.{name}" if where else name
-        if isinstance(hint, type) and dataclasses.is_dataclass(hint) and isinstance(value, dict):
-            kwargs[name] = to_dataclass(hint, value, key)
-            continue
-        if hint is not None and not value_matches(value, hint, fields[name].default):
-            raise ConfigError(f"{key}={value!r}: expected {describe_type(hint)}")
-        if isinstance(value, list):
-            kwargs[name] = tuple(value)
-        else:
-            kwargs[name] = value
-    try:
-        return cls(**kwargs)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{where or cls.__name__}: {exc}") from exc
+    return build(cls, to_container(node), where or cls.__name__, ConfigError)
 
 
 def instantiate_node(node: Any, where: str, given: dict[str, Any] | None = None) -> Any:
@@ -119,20 +92,10 @@ def typed_arguments(
     hints = _type_hints(target)
     typed = dict(given or {})
     for key, value in plain.items():
-        cls = _dataclass_of(hints.get(key))
+        cls = dataclass_in(hints.get(key))
         if key not in typed and cls is not None and isinstance(value, dict):
             typed[key] = to_dataclass(cls, value, f"{where}.{key}")
     return typed
-
-
-def _dataclass_of(hint: Any) -> type | None:
-    """The dataclass of annotation ``hint`` (``X`` or ``X | None``), else None."""
-    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
-        return hint
-    args = [a for a in typing.get_args(hint) if a is not type(None)]
-    if len(args) == 1 and isinstance(args[0], type) and dataclasses.is_dataclass(args[0]):
-        return args[0]
-    return None
 
 
 def _import_target(target: str, where: str) -> Any:
@@ -280,7 +243,7 @@ def _check_added_key(cfg: DictConfig, reference: DictConfig, key: str, line: str
             else ""
         )
         raise ConfigError(
-            f"{line}: unknown key {prefix!r}{_suggest([parts[depth]], valid)}{hint}; no config "
+            f"{line}: unknown key {prefix!r}{suggest([parts[depth]], valid)}{hint}; no config "
             f"defines it {where}, so nothing would read it. Valid keys {where}: {valid}"
         )
 
@@ -371,7 +334,7 @@ def check_values(target: Any, values: dict[str, Any], where: str, name: str | No
                 continue
             valid = [k for k, p in params.items() if p.kind is not inspect.Parameter.VAR_POSITIONAL]
             raise ConfigError(
-                f"{full}: unknown key{_suggest([key], valid)}; {name} takes {sorted(valid)}"
+                f"{full}: unknown key{suggest([key], valid)}; {name} takes {sorted(valid)}"
             )
         if isinstance(value, dict) and "_target_" in value:
             continue
@@ -422,11 +385,6 @@ def check_accelerator(trainer: Any) -> None:
         problem = device_problem("mps")
         if problem is not None:
             raise ConfigError(f"trainer.accelerator=mps: {problem}; use trainer=cpu")
-
-
-def _suggest(keys: list[str], valid: Any) -> str:
-    close = [m for k in keys for m in difflib.get_close_matches(k, [str(v) for v in valid], n=1)]
-    return f" (did you mean {', '.join(close)}?)" if close else ""
 
 
 #: Options added after datasets were already made, whose null is the behaviour from before

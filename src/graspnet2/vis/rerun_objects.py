@@ -34,7 +34,7 @@ def log_object_database(
             the major grasp with the most supplementary grasps.
         normal_length_m: length of the drawn negative normals.
     """
-    gripper = GripperSpec.from_dict(db.meta["gripper"])
+    gripper = GripperSpec.from_plain(db.meta["gripper"])
     if "mesh_vertices" in db.extra:
         rec.log(
             f"{entity}/mesh",

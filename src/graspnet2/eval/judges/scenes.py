@@ -150,7 +150,7 @@ def labelling_from_dataset(
             objects[key] = resolve(objects[key])
     objects.update(object_overrides)
     object_set = object_set_from_record(objects)
-    gripper = GripperSpec.from_dict(settings["gripper"])
+    gripper = GripperSpec.from_plain(settings["gripper"])
     objects_dir = Path(resolve(str(settings.get("objects_dir", ""))))
     planner = None
     for name in object_set.names():

@@ -21,7 +21,7 @@ if TYPE_CHECKING:  # matplotlib is imported where a figure is drawn
 def _draw_object(ax: Axes3D, db: GraspDatabase, max_grasps: int) -> None:
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
-    gripper = GripperSpec.from_dict(db.meta["gripper"])
+    gripper = GripperSpec.from_plain(db.meta["gripper"])
     if "mesh_vertices" in db.extra:
         v, f = db.extra["mesh_vertices"], db.extra["mesh_faces"]
         ax.add_collection3d(
