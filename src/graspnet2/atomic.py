@@ -13,7 +13,8 @@ from typing import IO, Any
 
 class OutputWriteError(OSError):
     """An output could not be written (full disk, no permission, a file where a folder is
-    needed); the message names the path and the cause, and no partial file is left."""
+    needed); the message names the path and the cause, and no partial file is left.
+    """
 
 
 @contextlib.contextmanager

@@ -23,7 +23,8 @@ def cuda_problem() -> str | None:
 
 def device_problem(device: Any) -> str | None:
     """Why ``device`` (a string or torch.device) cannot be used here (None: it can); a name
-    torch does not know gives a reason starting "is not a torch device"."""
+    torch does not know gives a reason starting "is not a torch device".
+    """
     import torch
 
     try:

@@ -24,7 +24,8 @@ import numpy as np
 def value_matches(value: Any, hint: Any, default: Any = inspect.Parameter.empty) -> bool:
     """Whether a config value (plain Python: str, int, float, bool, None, list, dict) fits the
     annotation ``hint``. Types a config cannot express (callables, tensors, other classes)
-    always fit; None fits a parameter whose default is None."""
+    always fit; None fits a parameter whose default is None.
+    """
     if value is None and default is None:
         return True
     if hint is Any or hint is inspect.Parameter.empty or isinstance(hint, (str, typing.TypeVar)):

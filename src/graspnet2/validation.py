@@ -129,13 +129,15 @@ class Check:
 
 def spec(**rules: Unpack[Rules]) -> dict[str, Check]:
     """The ``metadata`` of a checked field without a plain default:
-    ``field(default_factory=..., metadata=spec(ge=0))``, ``field(metadata=spec(gt=0))``."""
+    ``field(default_factory=..., metadata=spec(ge=0))``, ``field(metadata=spec(gt=0))``.
+    """
     return {_KEY: Check(**rules)}
 
 
 def checked(default: T, **rules: Unpack[Rules]) -> T:
     """A dataclass field with ``default`` whose value :func:`validate_fields` checks against
-    ``rules`` (:class:`Rules`): ``checked(0.2, gt=0, unit="m")``."""
+    ``rules`` (:class:`Rules`): ``checked(0.2, gt=0, unit="m")``.
+    """
     return typing.cast(T, dataclasses.field(default=default, metadata=spec(**rules)))
 
 
@@ -143,7 +145,8 @@ def checked(default: T, **rules: Unpack[Rules]) -> T:
 class _Kind:
     """What a field's annotation takes: ``int``/``float``/``bool``/``str`` values or
     ``instance``s of ``cls``, a scalar or a tuple (``length`` None for ``tuple[X, ...]``),
-    None or not."""
+    None or not.
+    """
 
     value: str
     optional: bool

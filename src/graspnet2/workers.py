@@ -46,7 +46,8 @@ _PR_SET_PDEATHSIG = 1
 
 def die_with_parent(sig: int = signal.SIGTERM) -> None:
     """Have the kernel send ``sig`` to this process when its parent dies (Linux; elsewhere a
-    no-op)."""
+    no-op).
+    """
     if not sys.platform.startswith("linux"):
         return
     try:
@@ -59,7 +60,8 @@ def die_with_parent(sig: int = signal.SIGTERM) -> None:
 @contextlib.contextmanager
 def stop_on_signals(signals: tuple[int, ...] = STOP_SIGNALS) -> Iterator[None]:
     """Within the block, SIGTERM / SIGHUP raise ``SystemExit(128 + signum)`` (main thread only;
-    elsewhere the block runs unchanged). The previous handlers come back afterwards."""
+    elsewhere the block runs unchanged). The previous handlers come back afterwards.
+    """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -94,7 +96,8 @@ def _init_worker(
 
 def terminate_pool(pool: ProcessPoolExecutor, timeout_s: float = 5.0) -> None:
     """Cancel the pending jobs of ``pool`` and end its worker processes (SIGTERM, then SIGKILL
-    after ``timeout_s``)."""
+    after ``timeout_s``).
+    """
     # the executor keeps no public list of its processes before Python 3.14
     processes = list((getattr(pool, "_processes", None) or {}).values())
     pool.shutdown(wait=False, cancel_futures=True)
@@ -120,6 +123,7 @@ def process_pool(
     Args:
         workers: worker processes.
         initializer: run once in each worker (after the parent-death setup), with ``initargs``.
+        initargs: the positional arguments of ``initializer`` (picklable: workers are spawned).
     """
     pool = ProcessPoolExecutor(
         workers,
@@ -137,6 +141,7 @@ def process_pool(
 
 
 def available_cores() -> int:
+    """The CPU cores this process may run on (its affinity where the OS has one)."""
     if hasattr(os, "sched_getaffinity"):
         return len(os.sched_getaffinity(0))
     return os.cpu_count() or 1

@@ -85,7 +85,7 @@ class AntipodalConfig:
 
     @property
     def cone_cos(self) -> float:
-        """cos of the friction cone's half-angle, atan(mu)."""
+        """The cosine of the friction cone's half-angle, atan(mu)."""
         return math.cos(math.atan(self.friction_coef))
 
 

@@ -1,6 +1,7 @@
 """The baselines' training data: candidates sampled on a scene dataset's views, labelled by the
 analytic grasp check, cached per split and served by a LightningDataModule (see
-:mod:`.training`)."""
+:mod:`.training`).
+"""
 
 from __future__ import annotations
 
@@ -135,6 +136,7 @@ class CandidateDataConfig:
 
     @property
     def roots(self) -> tuple[Path, ...]:
+        """The dataset roots read for candidates: ``root`` first, then ``extra_roots``."""
         return (self.root, *self.extra_roots)
 
     @property
@@ -145,6 +147,7 @@ class CandidateDataConfig:
 
     @property
     def features(self) -> PointCloudFeatureConfig | DepthCropConfig:
+        """The input features of the kind: point clouds for PointNetGPD, depth crops for GQ-CNN."""
         return self.point_features if self.kind == "pointnetgpd" else self.depth_features
 
     def spec(self) -> dict[str, Any]:
@@ -169,6 +172,7 @@ class CandidateDataConfig:
         return hashlib.sha1(json.dumps(data, sort_keys=True).encode()).hexdigest()[:12]
 
     def cache_path(self, split: str) -> Path:
+        """The cache file of ``split``, named by kind, split and :meth:`cache_key`."""
         return self.cache_dir / f"{self.kind}-{split}-{self.cache_key(split)}.npz"
 
 
@@ -269,7 +273,8 @@ def view_candidates(
 
 def build_candidates(config: CandidateDataConfig, split: str) -> dict[str, np.ndarray]:
     """Sample, featurise and label the candidates of ``split`` (uncached: see
-    :func:`load_candidates`)."""
+    :func:`load_candidates`).
+    """
     from graspnet2.eval.judges.scenes import labelling_from_dataset
 
     parts: list[dict[str, np.ndarray]] = []
@@ -362,6 +367,7 @@ class CandidateDataModule(L.LightningDataModule):
         self.gripper: dict[str, Any] | None = None
 
     def prepare_data(self) -> None:
+        """Build and cache the candidates of each split with views (once, before workers read)."""
         for split, views in self.config.max_views.items():
             if split not in self.data and views > 0 and self._has_split(split):
                 load_candidates(self.config, split)
@@ -370,6 +376,7 @@ class CandidateDataModule(L.LightningDataModule):
         return any(load_manifest(r).num_samples(split) > 0 for r in self.config.roots)
 
     def setup(self, stage: str | None = None) -> None:
+        """Load the cached candidates of each split with views not yet loaded, and the gripper."""
         for split, views in self.config.max_views.items():
             if split in self.data or views <= 0 or not self._has_split(split):
                 continue
@@ -410,10 +417,13 @@ class CandidateDataModule(L.LightningDataModule):
         )
 
     def train_dataloader(self) -> DataLoader:
+        """Shuffled train batches, class-balanced by a weighted sampler when ``balance`` says so."""
         return self._loader("train", True)
 
     def val_dataloader(self) -> DataLoader:
+        """Validation batches in their cached order."""
         return self._loader("val", False)
 
     def test_dataloader(self) -> DataLoader:
+        """Test batches in their cached order."""
         return self._loader("test", False)

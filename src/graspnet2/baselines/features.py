@@ -85,6 +85,7 @@ class TopDownImage:
 
     @property
     def shape(self) -> tuple[int, int]:
+        """(H, W) of the height map, in pixels."""
         return self.height_m.shape
 
     def pixel_xy(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
@@ -178,7 +179,8 @@ class PointCloudFeatureConfig:
 @dataclass(frozen=True, eq=False)
 class PointCloudFeatures:
     """Attributes: points (K, P, 3) float32 normalised closing-region points; count (K,) how
-    many distinct cloud points the region held."""
+    many distinct cloud points the region held.
+    """
 
     points: np.ndarray
     count: np.ndarray
@@ -266,7 +268,8 @@ class DepthCropConfig:
 @dataclass(frozen=True, eq=False)
 class DepthCropFeatures:
     """Attributes: image (K, 1, S, S) float32 relative depth crops; gripper_depth (K, 1)
-    float32 scaled fingertip depth below p."""
+    float32 scaled fingertip depth below p.
+    """
 
     image: np.ndarray
     gripper_depth: np.ndarray

@@ -36,6 +36,7 @@ class HighestPointPlanner:
         self.radius_m = radius_m
 
     def __call__(self, observation: PlannerInput) -> GraspSet:
+        """Two top-down grasps at the top of the highest object (see the class docstring)."""
         pts = observation.points_scene
         pts = pts[pts[:, 2] > self.ground_m]
         if len(pts) == 0:

@@ -32,7 +32,8 @@ from graspnet2.validation import build, checked, validate_fields
 @dataclass(frozen=True)
 class PointNetClassifierConfig:
     """Attributes: point_mlp: widths of the shared per-point layers (the last is the global
-    feature); head: hidden widths after the max-pool; dropout: before the last layer."""
+    feature); head: hidden widths after the max-pool; dropout: before the last layer.
+    """
 
     point_mlp: tuple[int, ...] = checked((64, 128, 256), ge=1, nonempty=True)
     head: tuple[int, ...] = checked((128,), ge=1)
@@ -42,6 +43,7 @@ class PointNetClassifierConfig:
         validate_fields(self, NetworkConfigError, prefix="PointNetClassifierConfig.", coerce=True)
 
     def to_dict(self) -> dict[str, Any]:
+        """The plain-dict form for hyperparameters and checkpoints (lists, not tuples)."""
         return {
             k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()
         }
@@ -78,7 +80,8 @@ class PointNetClassifier(nn.Module):
 class GQCNNConfig:
     """Attributes: crop_px: input side S; conv: channels of the four 5x5, 5x5, 3x3, 3x3
     convolutions (max-pool after the 2nd and 4th); fc: image-branch width; pose: gripper-depth
-    branch width; merge: width after concatenation; dropout: before the last layer."""
+    branch width; merge: width after concatenation; dropout: before the last layer.
+    """
 
     crop_px: int = checked(32, ge=8, note="and a multiple of 4")
     conv: tuple[int, int, int, int] = checked((16, 16, 32, 32), ge=1)
@@ -95,6 +98,7 @@ class GQCNNConfig:
             )
 
     def to_dict(self) -> dict[str, Any]:
+        """The plain-dict form for hyperparameters and checkpoints (lists, not tuples)."""
         return {
             k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()
         }

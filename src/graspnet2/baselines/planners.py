@@ -217,7 +217,8 @@ def _gripper(value: GripperSpec | dict | None) -> GripperSpec:
 
 class _SamplingPlanner:
     """What both sampling planners share: the gripper, the sampler with its candidate count,
-    the classifier's input settings, the network batch and the report name."""
+    the classifier's input settings, the network batch and the report name.
+    """
 
     def __init__(
         self,
@@ -275,6 +276,7 @@ class PointNetGPDPlanner(_SamplingPlanner):
         self.classifier = classifier.eval()
 
     def __call__(self, observation: PlannerInput) -> GraspSet:
+        """GPG candidates on the observed cloud, scored by the classifier's probability."""
         rng = np.random.default_rng(observation.seed)
         pts = observation.points_scene
         if len(pts) == 0:
@@ -297,7 +299,8 @@ class PointNetGPDPlanner(_SamplingPlanner):
         torch_threads: int | None = None,
     ) -> PointNetGPDPlanner:
         """The planner of a ``pointnetgpd`` training checkpoint (see :func:`load_baseline`;
-        conf/grasp_planner/pointnetgpd.yaml); ``torch_threads``: this process's torch threads."""
+        conf/grasp_planner/pointnetgpd.yaml); ``torch_threads``: this process's torch threads.
+        """
         set_torch_threads(torch_threads)
         net, spec = load_baseline(checkpoint, "pointnetgpd")
         return cls(
@@ -348,6 +351,7 @@ class GQCNNPlanner(_SamplingPlanner):
         self.cem = cem or CEMConfig()
 
     def __call__(self, observation: PlannerInput) -> GraspSet:
+        """Antipodal candidates on the top-down depth map, refined by CEM on the CNN's score."""
         rng = np.random.default_rng(observation.seed)
         pts = observation.points_scene
         if len(pts) == 0:
@@ -401,7 +405,8 @@ class GQCNNPlanner(_SamplingPlanner):
         torch_threads: int | None = None,
     ) -> GQCNNPlanner:
         """The planner of a ``gqcnn`` training checkpoint (see :func:`load_baseline`;
-        conf/grasp_planner/gqcnn.yaml); ``torch_threads``: this process's torch threads."""
+        conf/grasp_planner/gqcnn.yaml); ``torch_threads``: this process's torch threads.
+        """
         set_torch_threads(torch_threads)
         net, spec = load_baseline(checkpoint, "gqcnn")
         return cls(

@@ -84,6 +84,7 @@ class Candidates:
 
     @classmethod
     def empty(cls) -> Candidates:
+        """No candidates (K = 0)."""
         z = np.zeros((0, 3))
         return cls(GraspBatch(z, z.copy(), z.copy(), np.zeros(0)), np.zeros(0))
 
@@ -110,6 +111,7 @@ class Candidates:
 
     @staticmethod
     def concatenate(parts: list[Candidates]) -> Candidates:
+        """The candidates of ``parts`` in order, one batch (empty parts are skipped)."""
         parts = [c for c in parts if len(c)]
         if not parts:
             return Candidates.empty()
@@ -128,7 +130,8 @@ def _rotate(v: np.ndarray, axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
 
 def closing_region(gripper: GripperSpec) -> tuple[np.ndarray, np.ndarray]:
     """(lo, hi) of the box between the open fingers, grasp frame, metres: |x| <= w/2,
-    |y| <= finger width / 2, z in [-finger_length, 0] (origin at the fingertips)."""
+    |y| <= finger width / 2, z in [-finger_length, 0] (origin at the fingertips).
+    """
     half = np.array([0.5 * gripper.max_opening_m, 0.5 * gripper.finger_width_m, 0.0])
     return np.array([-half[0], -half[1], -gripper.finger_length_m]), np.array(
         [half[0], half[1], 0.0]
@@ -139,7 +142,8 @@ def gripper_corners(
     T_scene_grasp: np.ndarray, gripper: GripperSpec, fingers_only: bool = False
 ) -> np.ndarray:
     """(K, C, 3) corners of the open gripper's boxes (C = 24; 16 for the fingers only) at each
-    pose, scene frame."""
+    pose, scene frame.
+    """
     T = np.asarray(T_scene_grasp, dtype=np.float64).reshape(-1, 4, 4)
     boxes = gripper.boxes()[:2] if fingers_only else gripper.boxes()
     corners = np.concatenate(
@@ -162,7 +166,8 @@ def gripper_in_view(
     unless ``workspace_tolerance_m`` is None, its fingers over the observed workspace (their
     corners' xy at most that far outside the cloud's xy bounds: clouds are cropped to the
     tote, so an object may continue unseen beyond them; off by default because it also drops
-    good grasps on objects at the tote's edge)."""
+    good grasps on objects at the tote's edge).
+    """
     c = gripper_corners(T_scene_grasp, gripper)
     ok = c[..., 2].min(axis=1) > ground_m
     if workspace_tolerance_m is not None:

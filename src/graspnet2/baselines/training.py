@@ -118,6 +118,7 @@ class CandidateLitModule(L.LightningModule):
         )
 
     def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
+        """Weighted binary cross-entropy of a batch, logged per step."""
         logits = self(batch)
         loss = self._loss(logits, batch["label"])
         self.log(
@@ -140,12 +141,15 @@ class CandidateLitModule(L.LightningModule):
         self.log_dict(metrics, on_step=False, on_epoch=True, batch_size=len(logits))
 
     def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
+        """Log the loss and the classification metrics of a validation batch, per epoch."""
         self._eval("val", self.val_metrics, batch)
 
     def test_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
+        """Log the loss and the classification metrics of a test batch, per epoch."""
         self._eval("test", self.test_metrics, batch)
 
     def configure_optimizers(self) -> torch.optim.Optimizer:
+        """The optimiser that ``optimizer_config`` builds over all parameters."""
         return self.optimizer_config.build(self.parameters())
 
     def baseline_spec(self) -> dict[str, Any]:
@@ -161,4 +165,5 @@ class CandidateLitModule(L.LightningModule):
         return spec
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        """Store :meth:`baseline_spec`, so that planners load without the datamodule."""
         checkpoint[CHECKPOINT_KEY] = self.baseline_spec()

@@ -128,6 +128,7 @@ class SceneBatch:
 
     @property
     def batch_size(self) -> int:
+        """B, the number of samples (views) in the batch."""
         return int(self.points.shape[0])
 
     def __len__(self) -> int:
@@ -273,12 +274,14 @@ class SceneDataModule(L.LightningDataModule):
 
     @property
     def manifest(self) -> DatasetManifest:
+        """The merged manifest of all roots, read by :meth:`setup` on first use."""
         if self._manifest is None:
             self.setup()
         assert self._manifest is not None
         return self._manifest
 
     def num_samples(self, split: str) -> int:
+        """The number of samples (views) of ``split`` over all roots."""
         return self.manifest.num_samples(split)
 
     def _trainer_epoch(self) -> int | None:
@@ -359,10 +362,13 @@ class SceneDataModule(L.LightningDataModule):
         return DataLoader(stream, **kwargs)
 
     def train_dataloader(self) -> DataLoader:
+        """The training stream; each pass is told the Trainer's epoch, which seeds its order."""
         return self.dataloader("train")
 
     def val_dataloader(self) -> DataLoader:
+        """The validation stream (see :meth:`dataloader`)."""
         return self.dataloader("val")
 
     def test_dataloader(self) -> DataLoader:
+        """The test stream (see :meth:`dataloader`)."""
         return self.dataloader("test")

@@ -42,12 +42,15 @@ class DatasetManifest:
     shards: dict[str, tuple[ShardInfo, ...]]
 
     def num_samples(self, split: str) -> int:
+        """The number of samples (views) in the shards of ``split`` (0 without shards)."""
         return sum(s.num_samples for s in self.shards.get(split, ()))
 
     def num_scenes(self, split: str) -> int:
+        """The number of distinct scenes in the shards of ``split`` (a scene has several views)."""
         return len({sid for s in self.shards.get(split, ()) for sid in s.scene_ids})
 
     def to_json(self) -> dict[str, Any]:
+        """The ``dataset.json`` form: shard names relative to the root, with per-split totals."""
         return {
             "format": MANIFEST_FORMAT,
             "version": MANIFEST_VERSION,
@@ -69,6 +72,7 @@ class DatasetManifest:
 
     @classmethod
     def from_json(cls, root: str | Path, data: dict[str, Any]) -> DatasetManifest:
+        """The manifest that :meth:`to_json` wrote for ``root`` (DatasetError when malformed)."""
         root = Path(root)
         if data.get("format") != MANIFEST_FORMAT or data.get("version") != MANIFEST_VERSION:
             raise DatasetError(

@@ -256,14 +256,17 @@ class SceneSample:
 
     @property
     def num_points(self) -> int:
+        """N, the number of points in the view's cloud."""
         return int(self.points_world.shape[0])
 
     @property
     def num_grasps(self) -> int:
+        """The number of grasp labels stored with the sample."""
         return int(self.grasps["points"].shape[0])
 
     @property
     def object_names(self) -> list[str]:
+        """The names of the scene's objects, in the order of the segment ids and object poses."""
         return list(self.meta["object_names"])
 
     def __repr__(self) -> str:

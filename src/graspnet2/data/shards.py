@@ -230,7 +230,8 @@ class _ShardReader:
 
     def _members(self, tar: tarfile.TarFile) -> Iterator[tuple[str, bytes]]:
         """(name, data) of the sample members after a valid header, up to the end record
-        (kept in ``trailer``); ``aborted`` is set where reading had to stop."""
+        (kept in ``trailer``); ``aborted`` is set where reading had to stop.
+        """
         first = True
         while True:
             try:

@@ -38,9 +38,13 @@ class NeighbourhoodProvider(Protocol):
     ``pin_memory()``.
     """
 
-    def sample(self, points: np.ndarray) -> Any: ...
+    def sample(self, points: np.ndarray) -> Any:
+        """The per-sample work for ``points`` (P, 3), run in a DataLoader worker."""
+        ...
 
-    def collate(self, items: Sequence[Any]) -> Any: ...
+    def collate(self, items: Sequence[Any]) -> Any:
+        """One batch of what :meth:`sample` returned, in the batch's order."""
+        ...
 
 
 # ------------------------------------------------------------------------------ the stream
@@ -199,7 +203,8 @@ def _shuffle(bufsize: int, rng: random.Random) -> Callable[[Iterator[Any]], Iter
 
 def _buffer_shuffle(data: Iterator[Any], bufsize: int, rng: random.Random) -> Iterator[Any]:
     """A shuffle buffer like webdataset's (fill to ``bufsize``, then emit a random element per
-    new one); used only where webdataset is not installed, so the order differs from it."""
+    new one); used only where webdataset is not installed, so the order differs from it.
+    """
     buf: list[Any] = []
     for sample in data:
         buf.append(sample)

@@ -102,6 +102,7 @@ class ProcessedSample:
 
     @property
     def key(self) -> str:
+        """``{scene_id}_{view_index:02d}``: the key of the sample it came from."""
         return f"{self.scene_id}_{self.view_index:02d}"
 
 

@@ -57,7 +57,8 @@ SIM_PAD_FRICTION = 0.5
 
 def _variant(config: GraspCheckConfig, **changes: Any) -> GraspCheckConfig:
     """``q_FIELD`` changes the quality config, ``c_FIELD`` the collision, ``k_FIELD`` the
-    contact model."""
+    contact model.
+    """
     part = {p: {k[2:]: v for k, v in changes.items() if k.startswith(p)} for p in "qck"}
     return dataclasses.replace(
         config,
@@ -428,7 +429,8 @@ def agreement_metrics(counts: dict[str, int]) -> dict[str, float | None]:
 def agreement_figure(variant: str, studies: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     """One check variant's agreement with execution, pooled over studies (name -> records),
     and per study and per grasp source (planner or label source):
-    docs/figures/agreement_summary.json."""
+    docs/figures/agreement_summary.json.
+    """
     pooled = [r for rs in studies.values() for r in rs]
     missing = sum(variant not in r["check"] for r in pooled)
     if missing:
@@ -533,7 +535,8 @@ def recheck(
 ) -> dict[str, Any]:
     """The view with every check variant (and its label matches) recomputed from the stored
     grasp poses, labels and settled scene (no planning, no simulation): new variants for an
-    existing study."""
+    existing study.
+    """
     rahp_config = rahp_config or RahpConfig()
     scene = CheckScene(tuple(objects), np.asarray(view["T_world_obj"], dtype=np.float64))
     records = view["records"]

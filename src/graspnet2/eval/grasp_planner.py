@@ -122,7 +122,9 @@ class PlannerInput:
 class GraspPlanner(Protocol):
     """``planner(observation) -> GraspSet`` (conventions in the module docstring)."""
 
-    def __call__(self, observation: PlannerInput) -> GraspSet: ...
+    def __call__(self, observation: PlannerInput) -> GraspSet:
+        """The ranked grasps of one observation (scene frame, see the module docstring)."""
+        ...
 
 
 @dataclass(frozen=True, eq=False)
@@ -141,6 +143,7 @@ class PlannerResult:
 
     @property
     def ok(self) -> bool:
+        """Whether the planner returned without raising."""
         return self.error is None
 
 
@@ -207,6 +210,7 @@ class NetworkPlanner:
         return cls(net, name=name)
 
     def __call__(self, observation: PlannerInput) -> GraspSet:
+        """The predictor's grasps on the observed cloud (scene frame)."""
         return self.predictor.predict(observation.points_scene)
 
 

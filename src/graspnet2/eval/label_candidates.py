@@ -77,7 +77,8 @@ def object_candidates(
     rng: np.random.Generator,
 ) -> GraspBatch:
     """One candidate per swept surface point that has a rotation deeper than D_min (object
-    frame): a random such rotation at its deepest collision-free depth."""
+    frame): a random such rotation at its deepest collision-free depth.
+    """
     mesh: trimesh.Trimesh = obj.mesh
     points, faces = trimesh.sample.sample_surface(
         mesh, config.points_per_object, seed=int(rng.integers(2**31))

@@ -63,7 +63,8 @@ def config_key(gripper: GripperSpec, labelling: LabellingConfig, seed: int) -> s
     """12 hex digits naming a database directory: gripper, labelling config and seed.
 
     The labelling config is hashed under its old name ``"planner"``, so existing cache
-    directories keep their keys."""
+    directories keep their keys.
+    """
     text = json.dumps(
         {"gripper": gripper.to_dict(), "planner": labelling.to_dict(), "seed": int(seed)},
         sort_keys=True,
@@ -74,7 +75,8 @@ def config_key(gripper: GripperSpec, labelling: LabellingConfig, seed: int) -> s
 
 def deepest_supplementary_first(db: GraspDatabase) -> GraspDatabase:
     """``db`` with each major's supplementary grasps sorted deepest first (stored: best score
-    first), so Algorithm 1's "first free supplementary" becomes the deepest free one."""
+    first), so Algorithm 1's "first free supplementary" becomes the deepest free one.
+    """
     order = np.concatenate(
         [
             lo + np.argsort(-db.supp_depth[lo:hi], kind="stable")
@@ -169,7 +171,8 @@ class LabelOraclePlanner:
         supplementary_order: str = "score",
     ) -> LabelOraclePlanner:
         """The oracle under the names of conf/grasp_planner/label_oracle.yaml (its
-        ``labelling`` and ``scene_grasps`` nodes); the arguments as the constructor's."""
+        ``labelling`` and ``scene_grasps`` nodes); the arguments as the constructor's.
+        """
         planner = cls(
             gripper,
             labelling,
@@ -251,6 +254,10 @@ class LabelOraclePlanner:
 
     # ------------------------------------------------------------------ planning
     def __call__(self, observation: PlannerInput) -> GraspSet:
+        """The free label grasps of the true scene state, best first.
+
+        With ``skip_failed``, none at a point whose grasp came first last call and failed.
+        """
         state = observation.scene_state
         if state is None:
             raise EvaluationError(

@@ -234,7 +234,8 @@ class CloudIndex:
 
 def _rotate_back(rel: list[np.ndarray], rot: list[list[np.ndarray]]) -> list[np.ndarray]:
     """``R^T rel`` per axis, written out elementwise so that the k-d tree and the dense path
-    compute bit-identical coordinates (rot[i][k] = R[i, k], any broadcastable shapes)."""
+    compute bit-identical coordinates (rot[i][k] = R[i, k], any broadcastable shapes).
+    """
     return [rel[0] * rot[0][k] + rel[1] * rot[1][k] + rel[2] * rot[2][k] for k in range(3)]
 
 

@@ -104,6 +104,7 @@ class GraspBatch:
         opening: np.ndarray,
         depth: np.ndarray | float,
     ) -> GraspBatch:
+        """K validated grasps: n normalised, r orthogonalised against n, d broadcast to (K,)."""
         p = _as_vectors("points", points)
         n = _unit("approach", _as_vectors("approach", approach))
         r = orthogonalize_opening(n, opening)

@@ -358,7 +358,8 @@ class GraspSet:
     @staticmethod
     def _status_of(meta: dict[str, Any]) -> dict[str, Any]:
         """frame, below_threshold and note of a file's metadata (version 1 files lack the
-        last two)."""
+        last two).
+        """
         return {
             "frame": meta.get("frame", "scene"),
             "below_threshold": bool(meta.get("below_threshold", False)),
@@ -394,7 +395,8 @@ class GraspSet:
     # ----------------------------------------------------------------- exports
     def acronym_transforms(self, hand_offset_m: float = FRANKA_HAND_TO_TCP_M) -> np.ndarray:
         """(K, 4, 4) poses of an ACRONYM-style gripper base: ours moved ``hand_offset_m`` back
-        along the approach axis (z). See the module docstring."""
+        along the approach axis (z). See the module docstring.
+        """
         offset = np.eye(4)
         offset[2, 3] = -float(hand_offset_m)
         return self.poses @ offset
@@ -403,7 +405,8 @@ class GraspSet:
         """Write ACRONYM's grasp keys: ``grasps/transforms`` (K, 4, 4), ``grasps/qualities/
         graspnet2/score`` and ``.../category_prob`` (K,), ``grasps/width`` (K,) and
         ``gripper/hand_offset_m``. An ``.h5`` path is written with h5py (when installed) in
-        ACRONYM's group layout; any other path as an ``.npz`` whose keys are those paths."""
+        ACRONYM's group layout; any other path as an ``.npz`` whose keys are those paths.
+        """
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         data = {

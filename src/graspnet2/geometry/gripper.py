@@ -94,7 +94,8 @@ class GripperSpec:
     @classmethod
     def from_plain(cls, values: dict[str, Any]) -> GripperSpec:
         """Build from a plain mapping (a YAML file's, a grasp database's record), rejecting
-        unknown keys (:func:`graspnet2.validation.build`)."""
+        unknown keys (:func:`graspnet2.validation.build`).
+        """
         return build(cls, values, "gripper", GripperSpecError)
 
     @classmethod
@@ -106,6 +107,7 @@ class GripperSpec:
         return cls.from_plain(data)
 
     def to_dict(self) -> dict[str, Any]:
+        """The plain-dict form of the spec (JSON, checkpoints, cache configs)."""
         return asdict(self)
 
     # ----------------------------------------------------------------- geometry
@@ -116,6 +118,7 @@ class GripperSpec:
 
     @property
     def palm_extent_x_m(self) -> float:
+        """The palm's extent along x, metres: ``palm_length_m``, else the open fingers' width."""
         return self.palm_length_m if self.palm_length_m is not None else self.outer_width_m
 
     def boxes(self, opening_m: float | None = None) -> list[Box]:

@@ -30,7 +30,8 @@ def tangent_frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def angles_about(normals: np.ndarray, openings: np.ndarray) -> np.ndarray:
     """(...) angle in [0, pi) of each opening vector about its normal, from e1 (r and -r, one
-    grasp of a symmetric gripper, give the same angle)."""
+    grasp of a symmetric gripper, give the same angle).
+    """
     e1, e2 = tangent_frames(normals)
     r = np.asarray(openings, dtype=np.float64)
     angle = np.arctan2((r * e2).sum(-1), (r * e1).sum(-1))

@@ -88,7 +88,8 @@ _UNSUPPORTED = re.compile(r"GLOBAL ([\w.]+) was not an allowed global")
 
 def _graspnet2_data_class(qualified: str) -> type | None:
     """The graspnet2 dataclass or enum named ``module.Class``, else None (never imported for
-    other packages)."""
+    other packages).
+    """
     module_name, _, name = qualified.rpartition(".")
     if not module_name.startswith("graspnet2."):
         return None
@@ -249,7 +250,8 @@ def _gripper_from(values: Any) -> GripperSpec | None:
 
 def network_state_dict(checkpoint: Any) -> dict[str, torch.Tensor]:
     """The network's parameters from a Lightning checkpoint (``net.`` prefix stripped) or from
-    a bare state dict."""
+    a bare state dict.
+    """
     state = checkpoint.get("state_dict", checkpoint) if isinstance(checkpoint, dict) else None
     if not isinstance(state, dict) or not state:
         raise CheckpointError("the checkpoint holds no state_dict")

@@ -20,19 +20,23 @@ __all__ = [
 
 class CloudError(InferenceError):
     """The input point cloud is unusable: wrong shape or dtype, empty, non-finite, in
-    millimetres, or not in the scene frame (ground plane z = 0 under the workspace)."""
+    millimetres, or not in the scene frame (ground plane z = 0 under the workspace).
+    """
 
 
 class DepthInputError(InferenceError):
     """A depth image cannot be turned into a scene cloud: missing intrinsics, wrong image shape,
-    a float image in millimetres, or no ground plane found."""
+    a float image in millimetres, or no ground plane found.
+    """
 
 
 class CheckpointError(InferenceError):
     """A checkpoint is missing, unreadable, unsafe to load, or does not say how to rebuild the
-    network it holds."""
+    network it holds.
+    """
 
 
 class InputFileError(InferenceError):
     """An input file (cloud, depth image, intrinsics) is missing, unreadable or of an unknown
-    type."""
+    type.
+    """

@@ -86,7 +86,8 @@ def rank_candidates(
     predictions: PointPredictions, rows: np.ndarray, limit: int | None
 ) -> PointPredictions:
     """The usable ``rows`` by decreasing score, one per input point (its best), at most
-    ``limit`` (None: all)."""
+    ``limit`` (None: all).
+    """
     rows = rows[predictions.usable()[rows]]
     rows = rows[np.argsort(-predictions.score[rows], kind="stable")]
     # a cloud smaller than num_points is resampled with repeats: one grasp per input point
@@ -98,7 +99,8 @@ def rank_candidates(
 @dataclass(frozen=True, eq=False)
 class BuiltGrasps:
     """Attributes: grasps (scene frame, by score); rotation_ms: time refining r (0 if off);
-    approach_ms: n, r and eq. 4 (rotation_ms included); selection_ms: the filters, NMS, width."""
+    approach_ms: n, r and eq. 4 (rotation_ms included); selection_ms: the filters, NMS, width.
+    """
 
     grasps: GraspSet
     rotation_ms: float
@@ -184,7 +186,8 @@ def below_ground(
     tolerance_m: float,
 ) -> np.ndarray:
     """(K,) whether the open gripper at each pose has a box corner more than ``tolerance_m``
-    below the ground plane (None: z = 0)."""
+    below the ground plane (None: z = 0).
+    """
     if not len(T_scene_grasp):
         return np.zeros(0, dtype=bool)
     corners = np.concatenate(

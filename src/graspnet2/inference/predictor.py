@@ -84,6 +84,7 @@ class StageTimings:
     num_windows: int = 1
 
     def as_dict(self) -> dict[str, float]:
+        """The timings as a flat dict of floats (counts included), for logs and JSON."""
         return {k: float(v) for k, v in dataclasses.asdict(self).items()}
 
 
@@ -410,7 +411,8 @@ class GraspPredictor:
         self, pts: np.ndarray, workspace: Workspace
     ) -> tuple[PointPredictions, float]:
         """The network's outputs over every window, each point's from the window it is most
-        central in (``inference/workspace.py``); and the milliseconds of the forward passes."""
+        central in (``inference/workspace.py``); and the milliseconds of the forward passes.
+        """
         parts, network_s = [], 0.0
         for k in range(len(workspace.windows)):
             rows = workspace.window_points(pts, k)
@@ -498,7 +500,8 @@ class GraspPredictor:
 
     def _geometry_cloud(self, pts: np.ndarray, workspace: Workspace | None = None) -> np.ndarray:
         """The observed points eq. 4, collisions and width use: those in the windows (all of
-        a whole cloud), a seeded subset of ``geometry_max_points`` per window when more."""
+        a whole cloud), a seeded subset of ``geometry_max_points`` per window when more.
+        """
         if workspace is not None and not workspace.whole_cloud:
             # with a margin: a gripper at a window's edge reaches past it
             margin = _GEOMETRY_MARGIN_M

@@ -167,7 +167,9 @@ def refine_openings(
         opening: (K, 3) unit opening vectors r, orthogonal to n (the network's).
         gripper: the gripper.
         config: the search and the score.
-        d_max_m, reach_above_m, clearance_m: eq. 4's settings (``ApproachConfig``).
+        d_max_m: eq. 4's cap d_max on the approach distance, metres (``ApproachConfig``).
+        reach_above_m: how far before p, against the approach, obstacles count, metres.
+        clearance_m: the gripper stops this far before the first touch, metres.
 
     Returns:
         :class:`RefinedOpenings`; r unchanged where no rotation qualified.

@@ -292,7 +292,8 @@ def find_workspace(points: np.ndarray, window_m: float, config: WorkspaceConfig)
 
 def _clusters(objects_xy: np.ndarray, config: WorkspaceConfig) -> list[np.ndarray]:
     """Indices of each cluster of object points (grid connectivity), largest first; clusters
-    under ``min_object_points`` are dropped unless none is larger."""
+    under ``min_object_points`` are dropped unless none is larger.
+    """
     cell = config.cluster_cell_m
     lo = objects_xy.min(axis=0)
     ij = np.floor((objects_xy - lo) / cell).astype(np.int64)

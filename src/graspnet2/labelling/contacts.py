@@ -52,6 +52,7 @@ class ContactConfig:
 
     @property
     def max_rays_per_pad(self) -> int:
+        """The most contact rays one finger pad casts: its length rows times its width columns."""
         return self.rays_along_width * self.rays_along_length
 
 

@@ -134,7 +134,8 @@ def rotation_rows(
     score: np.ndarray,
 ) -> dict[str, np.ndarray]:
     """The majors' rotation sets as the database stores them, from the planner's (G, N_r)
-    grids: the best rotation, which pass, which were checked, their depth and score."""
+    grids: the best rotation, which pass, which were checked, their depth and score.
+    """
     bits = np.left_shift(np.uint64(1), np.arange(passes.shape[1], dtype=np.uint64))
     return {
         "index": np.asarray(best).astype(np.int64),
@@ -211,7 +212,8 @@ class GraspDatabase:
 
     def rotation_sets(self) -> RotationSets:
         """Every valid rotation of each major (version 2), or, for a version 1 database, the
-        major's own rotation alone."""
+        major's own rotation alone.
+        """
         R, G = self.num_rotations, self.num_major
         if self.major_rotation_mask is not None:
             arrays = [getattr(self, k) for k in _ROTATION_KEYS]
@@ -226,10 +228,12 @@ class GraspDatabase:
 
     @property
     def num_major(self) -> int:
+        """G, the number of major grasps (one per positive sampled point)."""
         return int(self.major_points.shape[0])
 
     @property
     def num_negative(self) -> int:
+        """M, the number of negative grasp points."""
         return int(self.neg_points.shape[0])
 
     def major_grasps(self) -> GraspBatch:

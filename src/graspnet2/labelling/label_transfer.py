@@ -137,6 +137,7 @@ class TransferredLabels:
 
     @classmethod
     def empty(cls, candidates: int = 0, checked: int = 0) -> TransferredLabels:
+        """No transferred labels (K = 0), with the counts of the search that found none."""
         z3 = np.zeros((0, 3))
         return cls(np.zeros(0, np.int64), z3, z3.copy(), np.zeros(0), candidates, checked)
 
@@ -336,7 +337,8 @@ def transfer_rotation_sets(
 ) -> np.ndarray:
     """(K,) uint64 rotation sets of re-anchored grasps that passed (bit 0): each other
     rotation j of the source's set, r' turned about n' by j pi / N_r at the same depth, is
-    kept when it passes :func:`check_reanchored` too."""
+    kept when it passes :func:`check_reanchored` too.
+    """
     masks = np.ones(len(batch), dtype=np.uint64)
     source = np.asarray(grasps.pos_rotation_mask, dtype=np.uint64)
     if not len(batch) or len(source) != grasps.num_pos:
@@ -369,6 +371,11 @@ def check_reanchored(
     """The labels' analytic check of world-frame grasps, each closed on its own object.
 
     Args:
+        batch: the K re-anchored grasps, world frame.
+        object_index: (K,) the object in ``objects`` each grasp is closed on.
+        objects: the scene's objects with their labelling settings.
+        collision: the scene's collision checker (ground and every object, the own one too).
+        gripper: the gripper the labels were made for.
         scored: also compute the score label; False gives the same verdicts with only the
             hulls they need (``force_closure``) and a score of 0.
 

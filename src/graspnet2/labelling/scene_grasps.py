@@ -75,6 +75,10 @@ class SceneObject:
 
 @dataclass
 class SceneGraspTimings:
+    """Where the scene collision checks spent their time: the AABB prefilter, the fcl calls
+    (seconds and count), and how many posed grippers were checked.
+    """
+
     prefilter_s: float = 0.0
     fcl_s: float = 0.0
     fcl_calls: int = 0
@@ -119,6 +123,7 @@ class SceneGrasps:
 
     @property
     def num_pos(self) -> int:
+        """P, the number of positive grasps in the scene."""
         return len(self.pos_object)
 
 
@@ -126,7 +131,8 @@ def swept_gripper_boxes(
     gripper: GripperSpec, clearance_m: float, margin_m: float = 0.0
 ) -> list[Box]:
     """The open gripper with fingers and palm extended ``clearance_m`` back along -z and grown
-    by ``margin_m`` on every side."""
+    by ``margin_m`` on every side.
+    """
     boxes = []
     for box in gripper.boxes():
         extents = box.extents_m + 2.0 * margin_m
@@ -426,7 +432,8 @@ def _free_rotations(
     free: np.ndarray,
 ) -> np.ndarray:
     """(F,) uint64 rotation sets of the free majors in the scene, relative to each major's r:
-    the other valid rotations of its point (grasp database v2) that are collision-free here."""
+    the other valid rotations of its point (grasp database v2) that are collision-free here.
+    """
     sets = db.rotation_sets()
     R = sets.num_rotations
     masks = np.ones(len(free), dtype=np.uint64)  # bit 0: the major, free by construction

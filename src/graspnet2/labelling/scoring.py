@@ -68,9 +68,11 @@ class Scoring:
 
     @property
     def staged(self) -> bool:
+        """Whether to run the staged search: asked for, and equivalent to full scoring here."""
         return self.search == "staged" and stages_quality(self.quality)
 
     def close(self, grasps: GraspBatch, timings: PlanningTimings) -> JawContacts:
+        """The jaws of ``grasps`` closed on the mesh; the time goes to ``timings.contacts``."""
         t0 = time.perf_counter()
         contacts = close_jaws(self.mesh, grasps, self.gripper, self.contacts_config)
         timings.contacts += time.perf_counter() - t0

@@ -118,6 +118,7 @@ class LabellingConfig:
             )
 
     def to_dict(self) -> dict:
+        """The plain-dict form that grasp databases record in ``meta["labelling"]``."""
         return asdict(self)
 
 

@@ -52,7 +52,8 @@ class SweepConfig:
 
 def tangent_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A deterministic right-handed orthonormal pair (e1, e2) with e1 x e2 = n
-    (:func:`graspnet2.geometry.tangent.tangent_frames`, which the rotation bins share)."""
+    (:func:`graspnet2.geometry.tangent.tangent_frames`, which the rotation bins share).
+    """
     return tangent_frames(np.asarray(normal, dtype=np.float64))
 
 

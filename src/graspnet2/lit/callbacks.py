@@ -1,5 +1,6 @@
 """Lightning callbacks: random states that make a resumed training the same as an uninterrupted
-one, and the batch size the throughput monitor counts."""
+one, and the batch size the throughput monitor counts.
+"""
 
 from __future__ import annotations
 
@@ -27,6 +28,7 @@ class RngStateCheckpoint(L.Callback):
     """
 
     def state_dict(self) -> dict[str, Any]:
+        """The global generators' states, as tensors and plain values (weights_only loads them)."""
         kind, keys, pos, has_gauss, cached = np.random.get_state()
         state: dict[str, Any] = {
             "torch": torch.get_rng_state(),
@@ -44,6 +46,7 @@ class RngStateCheckpoint(L.Callback):
         return state
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        """Restore the states :meth:`state_dict` saved (none in checkpoints older than it)."""
         if not state_dict:  # a checkpoint written before this callback existed
             return
         torch.set_rng_state(state_dict["torch"])

@@ -255,10 +255,12 @@ class GraspMetrics(nn.Module):
 
     def compute(self) -> dict[str, Tensor]:
         """The metrics over everything added since the last reset (NaN where no point counted
-        for an angle or the score)."""
+        for an angle or the score).
+        """
         return {name: self._metric(name).compute() for name in self.metrics}
 
     def reset(self) -> None:
+        """Forget everything added, so that :meth:`compute` starts over."""
         for name in self.metrics:
             self._metric(name).reset()
 

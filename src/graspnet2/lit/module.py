@@ -127,14 +127,17 @@ class GraspLitModule(L.LightningModule):
 
     # -------------------------------------------------------------------------------- steps
     def training_step(self, batch: SceneBatch, batch_idx: int) -> Tensor:
+        """The total multi-mask loss of a batch; the loss terms are logged per step."""
         _, loss = self.model_step(batch)
         self._log_loss("train", loss, batch.batch_size, on_step=True, on_epoch=False)
         return loss.total
 
     def validation_step(self, batch: SceneBatch, batch_idx: int) -> None:
+        """Log the validation loss terms and grasp metrics of a batch, as epoch means."""
         self._eval_step("val", self.val_metrics, batch)
 
     def test_step(self, batch: SceneBatch, batch_idx: int) -> None:
+        """Log the test loss terms and grasp metrics of a batch, as epoch means."""
         self._eval_step("test", self.test_metrics, batch)
 
     def predict_step(
@@ -209,5 +212,4 @@ class GraspLitModule(L.LightningModule):
 
 def plain_hparams(hparams: Mapping[str, Any]) -> dict[str, Any]:
     """Hyperparameters with dataclasses as dicts and tuples as lists (for loggers and YAML)."""
-
     return to_plain(dict(hparams))

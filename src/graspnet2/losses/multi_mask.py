@@ -95,6 +95,7 @@ class LossWeights:
         return cls(**{k: values[k] for k in values})
 
     def as_tuple(self) -> tuple[float, float, float, float]:
+        """(score, category, normal, rotation): the weights in the order of the loss terms."""
         return (self.score, self.category, self.normal, self.rotation)
 
 
@@ -374,9 +375,11 @@ class MultiMaskLossFn(nn.Module):
         masks: Tensor,
         rotation_bins: Tensor | None = None,
     ) -> MultiMaskLoss:
+        """The masked loss terms and their weighted total (see :func:`multi_mask_loss`)."""
         return multi_mask_loss(prediction, labels, masks, self.config, rotation_bins)
 
     def extra_repr(self) -> str:
+        """The options shown in the module's repr: category loss, normalisation and weights."""
         c = self.config
         return (
             f"category_loss={c.category_loss!r}, normalization={c.normalization!r}, "

@@ -63,6 +63,7 @@ class SAStageSpec:
 
     @property
     def out_channels(self) -> int:
+        """C_out, the width of the stage's last shared-MLP layer."""
         return self.mlp[-1]
 
 
@@ -77,6 +78,7 @@ class FPStageSpec:
 
     @property
     def out_channels(self) -> int:
+        """C_out, the width of the stage's last shared-MLP layer."""
         return self.mlp[-1]
 
 
@@ -126,6 +128,7 @@ class BackboneSpec:
 
     @property
     def out_channels(self) -> int:
+        """The per-point feature width the heads get: the last FP stage's output."""
         return self.fp[-1].out_channels
 
     def level_channels(self) -> tuple[int, ...]:
@@ -190,5 +193,4 @@ class GraspNetConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """The plain-dict form :meth:`from_plain` reads (lists, not tuples)."""
-
         return to_plain(dataclasses.asdict(self))

@@ -63,6 +63,7 @@ class GraspNetOutput:
 
     @property
     def num_points(self) -> int:
+        """N, the number of points each output has a prediction for."""
         return int(self.score.shape[1])
 
 
@@ -115,7 +116,8 @@ class GraspHead(nn.Module):
 
 def tangent_frames_torch(normals: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """(e1, e2) of (..., 3) unit normals: ``geometry/tangent.py``'s frame, in torch (the helper
-    axis is x, or y where |n_x| >= 0.9), so that bins mean the labels' directions."""
+    axis is x, or y where |n_x| >= 0.9), so that bins mean the labels' directions.
+    """
     use_y = normals[..., 0].abs() >= HELPER_SWITCH
     helper = torch.zeros_like(normals)
     helper[..., 0] = (~use_y).to(normals.dtype)

@@ -100,6 +100,7 @@ class SharedMLP(nn.Module):
         Args:
             x: (..., K, C_in) groups of K rows, or with ``preactivation`` the first layer's
                 pre-activations (..., K, l_1) (see :meth:`forward_preactivation`).
+            preactivation: whether ``x`` is already the first layer's pre-activations.
 
         Returns:
             (..., C_out) = ``self(x).amax(-2)``. In training on the fast path
@@ -227,7 +228,8 @@ class SetAbstraction(nn.Module):
 
     def _preproject(self, num_points: int) -> bool:
         """Whether projecting before grouping is cheaper: fewer points than grouped rows and a
-        first layer no wider than its input."""
+        first layer no wider than its input.
+        """
         spec = self.spec
         assert spec.npoint is not None and spec.nsample is not None
         return num_points <= spec.npoint * spec.nsample and spec.mlp[0] <= self.mlp.in_channels
@@ -296,7 +298,8 @@ class FeaturePropagation(nn.Module):
 
     def _preproject(self) -> bool:
         """Whether to apply the first layer before interpolating: when it is no wider than the
-        known features (then the interpolation moves no more data and the GEMM shrinks)."""
+        known features (then the interpolation moves no more data and the GEMM shrinks).
+        """
         return self.spec.mlp[0] <= self.known_channels
 
     def _preprojected(
@@ -310,7 +313,8 @@ class FeaturePropagation(nn.Module):
         """The first layer's pre-activation, with its known-feature part applied before the
         interpolation: ``W_k interp(f) + W_s s + b = interp(W_k f + b) + W_s s`` because the
         interpolation is linear and its weights sum to 1. The GEMM then runs on the M coarse
-        points instead of the N fine ones."""
+        points instead of the N fine ones.
+        """
         w, bias = self.mlp.layer_affine(0)
         projected = F.linear(known_features, w[:, : self.known_channels], bias)  # (B, M, l_1)
         if idx is None:

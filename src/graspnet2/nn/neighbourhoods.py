@@ -68,10 +68,12 @@ class Neighbourhoods:
         return self._map(lambda t: t.to(device, non_blocking=non_blocking))
 
     def pin_memory(self) -> Neighbourhoods:
+        """A copy in pinned memory (the DataLoader's ``pin_memory`` calls it on batches)."""
         return self._map(lambda t: t.pin_memory())
 
     @property
     def batch_size(self) -> int:
+        """B, the batch size of the index tensors; NetworkError when there are none."""
         for t in (*self.groups, *self.neighbours):
             if t is not None:
                 return int(t.shape[0])

@@ -35,7 +35,8 @@ class GraspNet(nn.Module):
     def from_spec(cls, backbone: dict[str, Any], head: dict[str, Any] | None = None) -> GraspNet:
         """The network of a ``model`` node (conf/model/*.yaml): the backbone's SA/FP stage
         specs and the head as plain values, checked by :meth:`GraspNetConfig.from_plain` (a bad
-        key or value is named by its path, ``model.backbone.sa[0].radius``)."""
+        key or value is named by its path, ``model.backbone.sa[0].radius``).
+        """
         values: dict[str, Any] = {"backbone": backbone}
         if head is not None:
             values["head"] = head

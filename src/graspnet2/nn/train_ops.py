@@ -43,6 +43,7 @@ def set_train_path(path: TrainPath) -> None:
 
 
 def get_train_path() -> TrainPath:
+    """The training path the modules use now (``"fast"`` unless :func:`set_train_path` says)."""
     return _path
 
 
@@ -58,6 +59,7 @@ def use_train_path(path: TrainPath) -> Iterator[None]:
 
 
 def fast_training() -> bool:
+    """Whether the modules train on the fast path (the module docstring lists what it swaps)."""
     return _path == "fast"
 
 
@@ -197,7 +199,9 @@ def three_interpolate(
     coordinates); otherwise the gather version.
 
     Args:
-        features: (B, M, C); idx: (B, N, k) int64 into M; weight: (B, N, k).
+        features: (B, M, C) features of the M known points.
+        idx: (B, N, k) int64 rows into M of each of the N points' k neighbours.
+        weight: (B, N, k) the neighbours' interpolation weights.
 
     Returns:
         (B, N, C).

@@ -303,7 +303,8 @@ def fraction_wider_than_opening(
     objects: Sequence[ObjectMesh], max_opening_m: float, *, measure: str = "obb"
 ) -> float:
     """Fraction of ``objects`` wider than ``max_opening_m`` on every axis (see
-    :func:`wider_than_opening`); NaN for an empty sequence."""
+    :func:`wider_than_opening`); NaN for an empty sequence.
+    """
     if not objects:
         return float("nan")
     return float(np.mean([wider_than_opening(o, max_opening_m, measure=measure) for o in objects]))

@@ -1,5 +1,6 @@
 """Object sets: named collections of objects that load lazily (each worker loads its own), and
-their settings classes, which the ``objects`` config group names with ``_target_``."""
+their settings classes, which the ``objects`` config group names with ``_target_``.
+"""
 
 from __future__ import annotations
 
@@ -40,7 +41,8 @@ log = logging.getLogger(__name__)
 @runtime_checkable
 class ObjectSet(Protocol):
     """What every object set provides. Implementations hold only configuration and file listings,
-    so they pickle cheaply into process-pool workers."""
+    so they pickle cheaply into process-pool workers.
+    """
 
     def names(self) -> list[str]:
         """Object names in a deterministic order."""
@@ -281,6 +283,7 @@ class MeshFolderObjectSet:
         return list(self._listing())
 
     def load(self, name: str) -> ObjectMesh:
+        """The object ``name``: scaled, bodies united if asked, collision pieces, size-fitted."""
         files = self._listing()
         if name not in files:
             raise FileNotFoundError(f"mesh folder {self.root} has no object {name!r}")
@@ -374,7 +377,8 @@ def _window(names: list[str], start: int, limit: int | None) -> list[str]:
 class ObjectSetConfig(Protocol):
     """The settings of an object set: what an ``objects`` node (conf/objects/*.yaml) builds
     through its ``_target_`` (a frozen dataclass, so it pickles into workers). A new object set
-    is its settings class with this method, the set class, and one YAML file."""
+    is its settings class with this method, the set class, and one YAML file.
+    """
 
     def object_set(self) -> ObjectSet:
         """The object set these settings choose."""

@@ -31,7 +31,8 @@ class ConfigError(Graspnet2Error, ValueError):
 
 def to_container(node: Any) -> Any:
     """A resolved plain-Python copy of a config node (dicts, lists, scalars); plain values as
-    they are (omegaconf is imported only for config nodes, so plain dicts need no Hydra)."""
+    they are (omegaconf is imported only for config nodes, so plain dicts need no Hydra).
+    """
     if not type(node).__module__.startswith("omegaconf"):
         return node
     from omegaconf import OmegaConf
@@ -85,7 +86,8 @@ def typed_arguments(
     """Check the keyword values of a ``_target_`` node for ``target`` (:func:`check_values`)
     and return those that become typed objects: ``given`` (the caller's) and the mappings for
     dataclass-annotated parameters, as those dataclasses (:func:`to_dataclass`). Hydra-free
-    (pipelines/plain.py uses it too)."""
+    (pipelines/plain.py uses it too).
+    """
     plain = {k: v for k, v in values.items() if k not in _HYDRA_KEYS}
     name = str(values.get("_target_") or "") or None
     check_values(target, {k: v for k, v in plain.items() if k not in (given or {})}, where, name)
@@ -250,7 +252,8 @@ def _check_added_key(cfg: DictConfig, reference: DictConfig, key: str, line: str
 
 def _paths_ending_in(reference: DictConfig, name: str, limit: int = 3) -> list[str]:
     """Dotted paths of ``reference`` (outside ``hydra``) whose last key is ``name``: where a
-    key given at the wrong level belongs (``device`` -> ``predictor.device``)."""
+    key given at the wrong level belongs (``device`` -> ``predictor.device``).
+    """
     found: list[str] = []
 
     def walk(node: Any, path: str, depth: int) -> None:
@@ -290,7 +293,8 @@ def check_instantiated_nodes(cfg: DictConfig) -> None:
 
 def check_call_node(node: DictConfig, path: str) -> None:
     """Check one ``_target_`` node: the target imports, takes every key, and each value fits
-    the annotation of its parameter."""
+    the annotation of its parameter.
+    """
     target = node.get("_target_")
     obj = _import_target(str(target), path)
     values = {}

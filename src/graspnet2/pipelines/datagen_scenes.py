@@ -69,6 +69,7 @@ def _generator(job: ShardJob) -> SceneGenerator:
 
 
 def marker_path(dataset_dir: str | Path, index: int) -> Path:
+    """The marker a finished shard ``index`` leaves in ``_done/`` (its stats; resumes skip it)."""
     return Path(dataset_dir) / "_done" / f"shard-{index:06d}.json"
 
 
@@ -211,7 +212,8 @@ SAMPLE_FORMAT = 2
 def unverifiable_dataset(dataset_dir: str | Path) -> str | None:
     """Why ``dataset_dir`` holds generated shards whose settings cannot be checked (its
     ``_done/settings.json`` is gone), or None. Resuming into it, or evaluating a fresh
-    dataset in its place, would silently mix or swap data."""
+    dataset in its place, would silently mix or swap data.
+    """
     dataset_dir = Path(dataset_dir)
     if (dataset_dir / "_done" / "settings.json").is_file():
         return None
@@ -231,7 +233,8 @@ def unverifiable_dataset(dataset_dir: str | Path) -> str | None:
 
 def _check_fingerprint(dataset_dir: Path, fingerprint: dict[str, Any], overwrite: bool) -> None:
     """Refuse to resume into a dataset made with other settings (its shards would mix), or
-    into one whose settings cannot be checked."""
+    into one whose settings cannot be checked.
+    """
     path = dataset_dir / "_done" / "settings.json"
     text = json.dumps(fingerprint, sort_keys=True, default=str)
     problem = None if overwrite else unverifiable_dataset(dataset_dir)
@@ -295,7 +298,8 @@ def _fingerprint(cfg: DictConfig, gen_cfg: SceneGeneratorConfig) -> dict[str, An
 
 def _replace_or_refuse_old_shards(dataset_dir: Path, layout: _ShardLayout, overwrite: bool) -> None:
     """With ``overwrite``, remove the shards this job replaces; else refuse shards beyond
-    ``num_scenes``."""
+    ``num_scenes``.
+    """
     beyond = sorted(k for k in _existing_shard_indices(dataset_dir) if k >= layout.num_shards)
     if overwrite:
         # what this run replaces goes first, so no old shard stays beside the new ones (each
@@ -385,7 +389,8 @@ def _run_summary(
 
 def _three_fractions(values: Any) -> tuple[float, float, float]:
     """scene.split_fractions as the (train, val, test) triple SceneGeneratorConfig declares
-    (its own check names a list of another length)."""
+    (its own check names a list of another length).
+    """
     return cast(tuple[float, float, float], tuple(float(f) for f in values))
 
 

@@ -107,7 +107,8 @@ def load_clutter_objects(
 
 def _object_specs(node: Any, where: str) -> list[tuple[dict[str, Any], ObjectSetConfig]]:
     """Each ``objects`` node of ``node`` (one or a list) with its settings; a mesh folder that
-    does not exist is skipped with a warning (the YCB copy is optional)."""
+    does not exist is skipped with a warning (the YCB copy is optional).
+    """
     values = to_container(node)
     specs = [values] if isinstance(values, dict) else list(values or [])
     out = []
@@ -223,7 +224,8 @@ def _evaluate_rahp_dataset(
 
 def _dataset_labelling(entry: Any, root: Path) -> LabellingSetup | None:
     """The labelling a dataset was made with, with the entry's ``objects`` overrides; None
-    (logged) when it cannot be loaded."""
+    (logged) when it cannot be loaded.
+    """
     from graspnet2.eval.judges.scenes import labelling_from_dataset
 
     overrides = dict((entry.get("objects") or {}) if isinstance(entry, dict) else {})
@@ -509,7 +511,8 @@ def _clutter_row(label: str, s: dict[str, Any]) -> str:
 # ------------------------------------------------------------------------------------- run
 def _check_planner_fingerprint(out: Path, cfg: DictConfig) -> None:
     """Refuse to resume into a directory of another planner or gripper (the per-view and
-    per-round records check their own settings, not the planner's)."""
+    per-round records check their own settings, not the planner's).
+    """
     fingerprint = {
         "grasp_planner": to_container(cfg.grasp_planner),
         "gripper": to_container(cfg.gripper),

@@ -74,6 +74,7 @@ ORACLE_TARGET = "graspnet2.eval.oracle.LabelOraclePlanner.from_settings"
 
 def is_label_oracle(node: Any) -> bool:
     """Whether a ``grasp_planner`` node (or one recorded in a run's planner.json) is the label
-    oracle's."""
+    oracle's.
+    """
     values = to_container(node) or {}
     return values.get("_target_") == ORACLE_TARGET or values.get("kind") == "label_oracle"

@@ -3,7 +3,8 @@
 (:class:`graspnet2.objects.RandomUrdfsConfig`, :class:`graspnet2.objects.MeshFolderConfig`); the
 settings are frozen dataclasses, so they travel to worker processes, where
 ``settings.object_set()`` lists and loads the objects. A new object set is its settings class
-(with ``object_set()``), the set class, and one YAML file."""
+(with ``object_set()``), the set class, and one YAML file.
+"""
 
 from __future__ import annotations
 

@@ -21,7 +21,8 @@ def newest_last_checkpoint(runs_dir: str | Path) -> Path | None:
 def training_run_dir(runs_dir: str, ckpt_path: str | None, stamp: str) -> str:
     """The folder of a training run: ``runs_dir/stamp``, or with ``ckpt_path=last`` the folder
     of the run it resumes, so that its checkpoints, top-k history, metrics and log continue in
-    one place (``${training_run_dir:...}`` in conf/train.yaml's hydra.run.dir)."""
+    one place (``${training_run_dir:...}`` in conf/train.yaml's hydra.run.dir).
+    """
     if ckpt_path == "last":
         last = newest_last_checkpoint(runs_dir)
         if last is not None:
@@ -31,7 +32,8 @@ def training_run_dir(runs_dir: str, ckpt_path: str | None, stamp: str) -> str:
 
 def hydra_output_subdir(ckpt_path: str | None, stamp: str) -> str:
     """``.hydra`` of a new run; ``.hydra/resumed-<stamp>`` for each ``ckpt_path=last`` resume,
-    so that the first run's composed config and overrides are kept beside the resumes'."""
+    so that the first run's composed config and overrides are kept beside the resumes'.
+    """
     return f".hydra/resumed-{stamp}" if ckpt_path == "last" else ".hydra"
 
 

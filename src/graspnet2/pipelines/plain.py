@@ -77,7 +77,8 @@ def _check_resolved(node: Any, where: str) -> None:
 
 def instantiate(node: Any, **kwargs: Any) -> Any:
     """Hydra's ``instantiate`` for plain resolved values: ``_target_`` nodes (and ``_partial_``)
-    become objects, recursively; anything else is returned as it is."""
+    become objects, recursively; anything else is returned as it is.
+    """
     if isinstance(node, list):
         return [instantiate(v) for v in node]
     if not isinstance(node, dict):
@@ -99,7 +100,8 @@ def instantiate(node: Any, **kwargs: Any) -> Any:
 
 def build_module(cfg: dict[str, Any]) -> Any:
     """The network and its LightningModule from the ``model`` and ``lit`` values (both
-    ``_target_`` nodes, as for pipelines.train.build_module)."""
+    ``_target_`` nodes, as for pipelines.train.build_module).
+    """
     model = copy.deepcopy(cfg["model"])
     lit = dict(copy.deepcopy(cfg["lit"]))
     check_targets(model, lit, "regenerate a resolved file with the command in its header")
@@ -115,7 +117,8 @@ _GROUP_TARGETS = {"model": "graspnet2.nn.GraspNet.from_spec", "lit": "graspnet2.
 
 def check_targets(model: Any, lit: Any, fix: str = "") -> None:
     """ConfigError for a ``model`` or ``lit`` node without ``_target_`` (a config file from
-    before these nodes named their class), naming the ``_target_`` to add."""
+    before these nodes named their class), naming the ``_target_`` to add.
+    """
     for node, where in ((model, "model"), (lit, "lit")):
         if not isinstance(node, dict) or "_target_" not in node:
             raise ConfigError(
@@ -128,7 +131,8 @@ def check_targets(model: Any, lit: Any, fix: str = "") -> None:
 def lit_arguments(target: Any, net: Any, model: dict[str, Any]) -> dict[str, Any]:
     """What a pipeline gives the ``lit`` node's class: ``net``, and ``net_config`` (the model
     node's values without ``_target_``: what a checkpoint rebuilds the network from) where
-    ``target`` takes one."""
+    ``target`` takes one.
+    """
     import inspect
 
     given: dict[str, Any] = {"net": net}

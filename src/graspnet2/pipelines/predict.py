@@ -116,7 +116,8 @@ def write_prediction_rrd(
     intrinsics: CameraIntrinsics | None = None,
 ) -> Path:
     """An .rrd of the cloud, the top ``max_grasps`` grasps (red to green by score, the best one
-    blue and thicker) and the camera when known."""
+    blue and thicker) and the camera when known.
+    """
     from graspnet2.vis.recording import rrd_file
 
     with rrd_file("graspnet2_predict", path) as rec:

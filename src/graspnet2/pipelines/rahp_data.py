@@ -149,7 +149,8 @@ def apply_check_overrides(config: Any, overrides: Any) -> Any:
 
 def records_name(name: str, overrides: Any) -> str:
     """The per-view records file stem of a dataset: the dataset's name, plus a short hash of
-    the ``rahp.check`` overrides when there are any (records of different checks never mix)."""
+    the ``rahp.check`` overrides when there are any (records of different checks never mix).
+    """
     import hashlib
     import json
 

@@ -21,7 +21,8 @@ log = logging.getLogger(__name__)
 
 def reference_config(config_name: str | None, overrides: list[str]) -> DictConfig | None:
     """The config ``config_name`` composed with ``overrides`` (group choices) in the current
-    Hydra context, or None outside one (then the caller skips its check)."""
+    Hydra context, or None outside one (then the caller skips its check).
+    """
     if config_name is None:
         return None
     from hydra.core.global_hydra import GlobalHydra

@@ -1,5 +1,6 @@
 """Config groups and keys that were renamed: the old names fail with a pointer to the new ones,
-and settings recorded on disk under an old name are read under the new one."""
+and settings recorded on disk under an old name are read under the new one.
+"""
 
 from __future__ import annotations
 
@@ -36,7 +37,8 @@ def _renamed(old: str, where: str, fix: str) -> ConfigError:
 
 def _rename_path(path: str) -> tuple[str, str | None]:
     """``path`` (``a.b.c`` or a group path ``a/b``) with its renamed head written under the new
-    name, and the old name it had (None: nothing renamed)."""
+    name, and the old name it had (None: nothing renamed).
+    """
     parts = re.split(r"[./]", path)
     for old, new in RENAMED_KEYS.items():
         head = old.split(".")
@@ -49,7 +51,8 @@ def _rename_path(path: str) -> tuple[str, str | None]:
 def check_renamed_overrides(overrides: list[str]) -> None:
     """ConfigError for a command-line override of a renamed group or key (``planner=paper``,
     ``planner.num_points=60``, ``+planner=...``, ``grasp_planner.label_planner.d_min_m=0.02``,
-    ``labelling@grasp_planner.label_planner=paper``), naming the override to write instead."""
+    ``labelling@grasp_planner.label_planner=paper``), naming the override to write instead.
+    """
     for override in overrides:
         body = override.lstrip("+~")
         prefix = override[: len(override) - len(body)]
@@ -74,7 +77,8 @@ def _node(cfg: Any, path: list[str]) -> Any:
 
 def check_renamed_keys(cfg: Any) -> None:
     """ConfigError for a renamed group's or key's old name in a composed config (a user's config
-    file or experiment that still sets ``planner:``)."""
+    file or experiment that still sets ``planner:``).
+    """
     for old, new in RENAMED_KEYS.items():
         *parent, last = old.split(".")
         node = _node(cfg, parent)
@@ -84,7 +88,8 @@ def check_renamed_keys(cfg: Any) -> None:
 
 def renamed_record(record: dict[str, Any]) -> dict[str, Any]:
     """``record`` (settings read back from disk) with renamed keys under their new names; the
-    record read is not changed."""
+    record read is not changed.
+    """
     record = dict(record)
     for old, new in RENAMED_KEYS.items():
         *parent, last = old.split(".")
@@ -151,7 +156,8 @@ def check_kind_node(values: Any, where: str, group: str | None = None) -> None:
 
 def targets_for_kinds(record: Any, group: str) -> Any:
     """A recorded ``group`` node (settings on disk from before ``_target_``) with its
-    ``kind: X`` written as the ``_target_`` that replaced it; other values as they are."""
+    ``kind: X`` written as the ``_target_`` that replaced it; other values as they are.
+    """
     if not isinstance(record, dict) or "kind" not in record or "_target_" in record:
         return record
     values = dict(record)

@@ -157,7 +157,8 @@ def build_module(cfg: DictConfig) -> Any:
     """The network and the LightningModule from the model / lit groups: both nodes name their
     class with ``_target_`` (conf/model/*.yaml, conf/lit/*.yaml); the ``lit`` node is built
     with ``net`` = the ``model`` node's network and, where its class takes one, ``net_config`` =
-    the model node's values (what a checkpoint rebuilds the network from)."""
+    the model node's values (what a checkpoint rebuilds the network from).
+    """
     return module_from_nodes(to_container(cfg.model), to_container(cfg.lit))
 
 
@@ -177,7 +178,8 @@ def module_from_nodes(model: dict[str, Any], lit: dict[str, Any]) -> Any:
 
 def neighbourhood_plan(cfg: DictConfig, module: Any) -> Any:
     """The network's neighbourhood plan when ``precompute_neighbourhoods`` (else None): the
-    DataLoader workers then compute FPS / ball query / 3-NN of every sample (docs/training.md)."""
+    DataLoader workers then compute FPS / ball query / 3-NN of every sample (docs/training.md).
+    """
     if not cfg.get("precompute_neighbourhoods", False):
         return None
     return getattr(getattr(module, "net", None), "neighbourhood_plan", None)

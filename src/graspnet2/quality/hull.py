@@ -93,7 +93,7 @@ def hull_epsilon(wrenches: np.ndarray, fast: bool = True) -> float:
 
 
 def _min_norm_in_simplex(vertices: np.ndarray) -> float:
-    """min ||V^T lam|| over lam >= 0, sum lam = 1 (closest point of conv(vertices) to 0).
+    """The minimum of ||V^T lam|| over lam >= 0, sum lam = 1 (conv(vertices)'s distance to 0).
 
     Solved exactly as an NNLS: minimising ||V^T lam||^2 + m^2 (sum lam - 1)^2 over lam >= 0
     gives s * lam* with s = m^2 / (m^2 + d^2), so renormalising by sum(lam) recovers lam*.

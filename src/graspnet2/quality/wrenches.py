@@ -147,7 +147,8 @@ def cone_edges(
 
     Args:
         n_in: (K, C, 3) unit inward normals.
-        t1, t2: (K, C, 3) unit tangents.
+        t1: (K, C, 3) unit tangents (:func:`tangent_frames`).
+        t2: (K, C, 3) the second unit tangents, n x t1.
         mu: Coulomb friction coefficient.
         num_cone_edges: E, number of edges.
 

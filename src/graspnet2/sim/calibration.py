@@ -65,6 +65,7 @@ class CalibrationObject:
 
     @property
     def height_m(self) -> float:
+        """The object's height, metres: a sphere's diameter, else the box / cylinder height."""
         return self.width_m if self.shape == "sphere" else _HEIGHT_M
 
     def mesh(self) -> trimesh.Trimesh:
@@ -103,9 +104,11 @@ class CalibrationTrial:
 
     @property
     def expected_success(self) -> bool:
+        """Whether the grasp should hold the object: only the ``"good"`` kind should."""
         return self.grasp.kind == "good"
 
     def as_dict(self) -> dict:
+        """One flat row of the suite's report: the object, the grasp and its outcome."""
         o = self.outcome
         return {
             "shape": self.obj.shape,
@@ -147,7 +150,7 @@ class CalibrationConfig:
 
 
 def _grasp_pose(origin: np.ndarray, direction: str) -> np.ndarray:
-    """x = the jaws' axis (world x), z = the approach: down (top) or along -y (side)."""
+    """Grasp pose: x = the jaws' axis (world x), z = the approach, down (top) or -y (side)."""
     T = np.eye(4)
     if direction == "top":
         T[:3, :3] = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])

@@ -14,7 +14,8 @@ from pybullet_utils.bullet_client import BulletClient
 @contextlib.contextmanager
 def _stdout_silenced() -> Iterator[None]:
     """Send file descriptor 1 to /dev/null: PyBullet's C code prints ``argv[0]=`` on every
-    connect, thousands of lines in a data-generation run, straight past Python's sys.stdout."""
+    connect, thousands of lines in a data-generation run, straight past Python's sys.stdout.
+    """
     try:
         fd = sys.stdout.fileno()
     except (AttributeError, OSError, ValueError):  # pytest capture, notebooks: nothing to hide

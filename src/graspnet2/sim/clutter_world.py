@@ -176,6 +176,7 @@ class ClutterWorld:
         self.close()
 
     def close(self) -> None:
+        """Disconnect the physics client and delete its temporary files; the world is done."""
         self._phys.close()
 
     # ----------------------------------------------------------------- building
@@ -242,6 +243,7 @@ class ClutterWorld:
 
     @property
     def num_remaining(self) -> int:
+        """The number of placed objects not yet removed or lost."""
         return len(self._index)
 
     @property
@@ -250,6 +252,7 @@ class ClutterWorld:
         return self._phys.steps + self.gripper_steps
 
     def lost_during(self, during: str) -> list[LostObject]:
+        """The objects lost ``during`` ``"setup"`` or ``"attempt"``, in the order they were lost."""
         return [o for o in self.lost if o.during == during]
 
     def body(self, index: int) -> int:

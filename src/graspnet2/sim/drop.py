@@ -97,7 +97,7 @@ class DropConfig:
             )
 
     def sample_object_count(self, rng: np.random.Generator) -> int:
-        """m uniform in [min_objects, max_objects] (paper: m in {1, ..., 8})."""
+        """The object count m, uniform in [min_objects, max_objects] (paper: m in {1, ..., 8})."""
         return int(rng.integers(self.min_objects, self.max_objects + 1))
 
 

@@ -242,7 +242,8 @@ class SimGripper:
 
     def _finger_contacts(self, finger: int, pads_only: bool = False) -> set[int]:
         """Bodies touching a finger; ``pads_only``: on its inner pad (the contact normal
-        within 60 deg of the closing axis), not its tip or back."""
+        within 60 deg of the closing axis), not its tip or back.
+        """
         tol = self.config.contact_tolerance_m
         points = self.client.getContactPoints(bodyA=self.body, linkIndexA=finger)
         axis = self.T_world_grasp()[:3, 0] if pads_only else None
@@ -330,7 +331,8 @@ class SimGripper:
         """From position to force control: each finger presses with the set force (the gear
         keeps them symmetric), so the squeeze no longer depends on how the
         position motor's velocity target meets the contact's stiffness (measured: 2.2 N at
-        0.01 m/s and 22.6 N at 0.1 m/s whatever the set force)."""
+        0.01 m/s and 22.6 N at 0.1 m/s whatever the set force).
+        """
         self.client.setJointMotorControl2(  # its motor off: the joint forces alone act
             self.body, self.fingers[0], pybullet.VELOCITY_CONTROL, force=0.0
         )
@@ -368,7 +370,8 @@ class SimGripper:
     def _close(self) -> int:
         """Close the fingers at ``finger_speed_m_s`` until both touch something (or they stop,
         or ``close_max_steps``), then squeeze with the set force for ``squeeze_steps``;
-        returns the steps."""
+        returns the steps.
+        """
         self._drive_fingers(self.travel_m)
         still, steps, last = 0, 0, self.finger_positions()
         for steps in range(1, self.close_step_limit() + 1):  # noqa: B007
@@ -390,7 +393,8 @@ class SimGripper:
 
     def close_step_limit(self) -> int:
         """Steps closing may take: ``close_max_steps``, or the full travel at the finger speed
-        plus a quarter where that takes longer (``SimGripperConfig.close_max_steps``)."""
+        plus a quarter where that takes longer (``SimGripperConfig.close_max_steps``).
+        """
         cfg = self.config
         travel_steps = 1.25 * self.travel_m / (cfg.finger_speed_m_s * cfg.timestep_s)
         return max(cfg.close_max_steps, math.ceil(travel_steps))

@@ -133,6 +133,7 @@ class GraspOutcome:
     penetration_m: float = float("nan")
 
     def to_dict(self) -> dict:
+        """The JSON form of the outcome (contact tuples as lists)."""
         return {
             "success": self.success,
             "reason": self.reason,

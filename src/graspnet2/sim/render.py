@@ -156,7 +156,8 @@ def render_depth(
     config: RenderConfig | None = None,
 ) -> RenderedImage:
     """One-shot :func:`make_renderer` + :meth:`SceneRenderer.render` (build a renderer to reuse it
-    across several cameras of the same scene)."""
+    across several cameras of the same scene).
+    """
     with make_renderer(scene, config) as renderer:
         return renderer.render(T_world_cam, intrinsics)
 
@@ -335,6 +336,7 @@ class PybulletRenderer(SceneRenderer):
         return depth, segment
 
     def close(self) -> None:
+        """Unload the EGL plugin, disconnect and delete the temporary files (idempotent)."""
         client = getattr(self, "client", None)
         if client is None:
             return
@@ -355,7 +357,8 @@ def opengl_view_matrix(T_world_cam: np.ndarray) -> list[float]:
 
 def opengl_projection_matrix(intrinsics: CameraIntrinsics, near: float, far: float) -> list[float]:
     """pybullet/OpenGL projection matrix (16 floats, column-major) matching the pinhole
-    intrinsics exactly (pixel centres at integer coordinates, image row 0 at the top)."""
+    intrinsics exactly (pixel centres at integer coordinates, image row 0 at the top).
+    """
     w, h = float(intrinsics.width), float(intrinsics.height)
     P = np.zeros((4, 4))
     P[0, 0] = 2.0 * intrinsics.fx / w

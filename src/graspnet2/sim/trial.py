@@ -102,6 +102,7 @@ class SceneTrials:
         self.close()
 
     def close(self) -> None:
+        """Disconnect the physics client and delete its temporary files; no trial runs after."""
         self._phys.close()
 
     def execute(self, T_world_grasp: np.ndarray) -> GraspOutcome:

@@ -54,7 +54,8 @@ def red_to_green(values: np.ndarray, lo: float = 0.0, hi: float = 1.0) -> np.nda
 
 def score_colours(scores: np.ndarray) -> np.ndarray:
     """Red (0) to green (the 95th percentile of ``scores``): the score labels of real grasps
-    use only part of [0, 1] (docs/quality.md), so a fixed 0..1 scale would paint them all red."""
+    use only part of [0, 1] (docs/quality.md), so a fixed 0..1 scale would paint them all red.
+    """
     scores = np.asarray(scores, dtype=np.float64)
     hi = float(np.percentile(scores, 95)) if scores.size else 1.0
     return red_to_green(scores, 0.0, max(hi, 1e-9))

@@ -16,6 +16,7 @@ log = logging.getLogger("graspnet2.vis")
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Write the .rrd of the grasp databases (the module docstring); returns the exit status."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--db-dir", type=Path, required=True, help="folder of *.grasps.npz")
     parser.add_argument("--out", type=Path, required=True, help="output .rrd path")

@@ -67,6 +67,7 @@ class RerunPredictionCallback(L.Callback):
         batch_idx: int,
         dataloader_idx: int = 0,
     ) -> None:
+        """Write the first validation batch's predictions as an .rrd every ``every_n_epochs``."""
         if batch_idx != 0 or trainer.sanity_checking or trainer.global_rank != 0:
             return
         if trainer.current_epoch % self.every_n_epochs:

@@ -145,7 +145,8 @@ def run_round(
 @dataclass(frozen=True)
 class _Episode:
     """What stays fixed in a round: the planner (its name, whether it is an oracle), the
-    rules and which round of which seed it is."""
+    rules and which round of which seed it is.
+    """
 
     planner: GraspPlanner
     name: str
@@ -230,7 +231,8 @@ def _planner_error(result: PlannerResult) -> str | None:
 
 def scene_state(world: ClutterWorld, episode: tuple[int, ...] | None = None) -> SceneState:
     """The PRIVILEGED true state of ``world`` (remaining objects, current poses) for oracles;
-    ``episode`` names the round (``(seed, round)``)."""
+    ``episode`` names the round (``(seed, round)``).
+    """
     remaining = world.remaining
     return SceneState(
         objects=tuple(world.objects[k] for k in remaining),
@@ -396,7 +398,8 @@ def _play_rounds(
     setup: _Setup, todo: list[_Job], n: int, progress: bool, done: dict[_Job, RoundRecord]
 ) -> None:
     """Play the rounds ``todo`` under a progress bar, in this process (``n`` <= 1) or in ``n``
-    worker processes, adding their records to ``done``."""
+    worker processes, adding their records to ``done``.
+    """
     bar = tqdm(
         total=len(todo),
         desc=f"clutter {setup.protocol.name}",

@@ -94,6 +94,7 @@ class ClutterProtocol:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
+        """The plain-dict form that round records store (``seeds`` as a list)."""
         d = dataclasses.asdict(self)
         d["seeds"] = list(self.seeds)
         return d
@@ -147,6 +148,7 @@ class AttemptRecord:
 
     @property
     def executed(self) -> bool:
+        """Whether a grasp was executed (False when the planner gave none or failed)."""
         return self.T_world_grasp is not None
 
 
@@ -186,18 +188,22 @@ class RoundRecord:
 
     @property
     def num_attempts(self) -> int:
+        """The attempts that count towards the success rate."""
         return sum(a.counted for a in self.attempts)
 
     @property
     def successes(self) -> int:
+        """The successful attempts among the counted ones."""
         return sum(a.success for a in self.attempts if a.counted)
 
     def to_dict(self) -> dict[str, Any]:
+        """The round's JSON form, tagged with the round record format and version."""
         d = dataclasses.asdict(self)
         return {"format": ROUND_FORMAT, "version": ROUND_VERSION, **d}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RoundRecord:
+        """The record :meth:`to_dict` wrote (unknown keys ignored, another format an error)."""
         if data.get("format") != ROUND_FORMAT:
             raise EvaluationError(f"not a clutter round record (format {data.get('format')!r})")
         fields_ = {f.name for f in dataclasses.fields(cls)}
@@ -207,6 +213,7 @@ class RoundRecord:
 
     @classmethod
     def load(cls, path: str | Path) -> RoundRecord:
+        """The record of a round's JSON file (EvaluationError when unreadable or malformed)."""
         try:
             return cls.from_dict(json.loads(Path(path).read_text()))
         except (OSError, ValueError, KeyError, TypeError) as exc:

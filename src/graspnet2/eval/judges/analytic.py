@@ -164,6 +164,7 @@ class GraspCheck:
 
     @classmethod
     def empty(cls) -> GraspCheck:
+        """The check of no grasps (K = 0)."""
         return cls(
             np.zeros(0, bool),
             np.zeros(0, np.int64),
@@ -199,6 +200,7 @@ class CheckScene:
 
     @property
     def names(self) -> list[str]:
+        """The object names, in the order of ``objects`` and ``T_world_obj``."""
         return [o.name for o in self.objects]
 
 
@@ -276,7 +278,8 @@ class GraspChecker:
 
     def check(self, grasps: GraspSet | GraspBatch | np.ndarray) -> GraspCheck:
         """Check grasps given as a :class:`GraspSet`, a :class:`GraspBatch` or (K, 4, 4) poses
-        ``T_world_grasp`` (origin at the fingertips, x = opening, z = approach, metres)."""
+        ``T_world_grasp`` (origin at the fingertips, x = opening, z = approach, metres).
+        """
         T = _poses(grasps)
         points = grasps.points if isinstance(grasps, GraspSet | GraspBatch) else None
         K = len(T)
@@ -428,7 +431,8 @@ def _poses(grasps: GraspSet | GraspBatch | np.ndarray) -> np.ndarray:
 def _batch(T_obj_grasp: np.ndarray) -> GraspBatch:
     """Grasps whose :meth:`GraspBatch.poses` are ``T_obj_grasp`` (depth 0: p at the tips).
 
-    The y axis is rebuilt as z x x, as every pose of this package has it."""
+    The y axis is rebuilt as z x x, as every pose of this package has it.
+    """
     z = T_obj_grasp[:, :3, 2]
     return GraspBatch(
         T_obj_grasp[:, :3, 3].copy(), -z, T_obj_grasp[:, :3, 0].copy(), np.zeros(len(z))

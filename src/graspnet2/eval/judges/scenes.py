@@ -98,6 +98,7 @@ class LabellingSetup:
     labelling: dict[str, Any] = field(default_factory=dict)
 
     def builder(self) -> SceneBuilder:
+        """A scene builder with the dataset's object set, gripper and labelling settings."""
         return SceneBuilder(self.object_set, self.gripper, self.config)
 
 

@@ -43,7 +43,8 @@ _REASONS = {
 
 def outcomes_as_check(outcomes: Sequence[GraspOutcome]) -> GraspCheck:
     """Simulated outcomes as a :class:`GraspCheck` (positive = lifted; ``object_index`` = the
-    held object, -1 when none; ``q_c`` and ``score`` 1 for a lift, else 0)."""
+    held object, -1 when none; ``q_c`` and ``score`` 1 for a lift, else 0).
+    """
     ok = np.array([o.success for o in outcomes], bool)
     held = np.array(
         [-1 if o.held_object is None else int(o.held_object) for o in outcomes], np.int64
@@ -68,7 +69,8 @@ class SimulatedScene:
 
     def check(self, grasps: Any) -> GraspCheck:
         """Execute every grasp of ``grasps`` (a :class:`GraspSet` or (K, 4, 4) poses) from the
-        settled scene."""
+        settled scene.
+        """
         poses = np.asarray(getattr(grasps, "poses", grasps), dtype=np.float64).reshape(-1, 4, 4)
         return outcomes_as_check([self.trials.execute(T) for T in poses])
 
@@ -102,6 +104,7 @@ class SimulatedCheck:
         return self._last[1]
 
     def close(self) -> None:
+        """Close the cached simulated scene (its physics connection); the next check reopens."""
         if self._last is not None:
             self._last[1].trials.close()
             self._last = None

@@ -165,7 +165,8 @@ def _pm(value: float | None, se: float | None) -> str:
 def levels_table(rows: list[LevelRow]) -> str:
     """Markdown: planner, judge, pooled R@99 / R@95 / R@90 and AP, the view-averaged readings
     (per-view threshold: R@99 with its standard error, R@95 / R@90, the views reaching 99 %,
-    AP; one threshold: R@99), positives / grasps, labels, views."""
+    AP; one threshold: R@99), positives / grasps, labels, views.
+    """
     lines = [
         "| planner | judge | R@99 % (RAHP) | R@95 % | R@90 % | AP | best precision with a "
         "label found | per-view t: R@99 % ± s.e. | per-view t: R@95 / R@90 % | views with a "

@@ -110,7 +110,8 @@ def evaluate_view(
     """Run the planner on one view, check its grasps and match them to the view's labels.
 
     ``judge`` (default: ``builder``, the analytic check) gives the view's checker by
-    ``judge.checker(sample)``; e.g. :class:`graspnet2.eval.judges.simulated.SimulatedCheck`."""
+    ``judge.checker(sample)``; e.g. :class:`graspnet2.eval.judges.simulated.SimulatedCheck`.
+    """
     observation = planner_input(sample, config)
     result = call_planner(planner, observation)
     grasps = result.grasps
@@ -343,7 +344,8 @@ def _header(config: RahpConfig, name: str) -> dict[str, Any]:
 
 def _drop_partial_last_line(path: Path) -> None:
     """Cut a last line that a killed run left without its newline: the next record appended
-    would be glued to it and lost too (that view, or the header, is written again)."""
+    would be glued to it and lost too (that view, or the header, is written again).
+    """
     if not path.is_file():
         return
     data = path.read_bytes()
@@ -389,7 +391,8 @@ def iter_split(
     dataset_dir: str | Path, split: str = "test", max_views: int | None = None
 ) -> Iterator[SceneSample]:
     """The samples of one split of a dataset directory, shard by shard (views of a scene are
-    consecutive), at most ``max_views``."""
+    consecutive), at most ``max_views``.
+    """
     from graspnet2.data.manifest import load_manifest
     from graspnet2.data.shards import iter_shard
 

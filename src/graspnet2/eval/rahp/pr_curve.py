@@ -1,5 +1,6 @@
 """Precision-recall curves of grasp predictions against the scene's labels (their figure:
-:func:`graspnet2.vis.plots.plot_pr_curves`)."""
+:func:`graspnet2.vis.plots.plot_pr_curves`).
+"""
 
 from __future__ import annotations
 

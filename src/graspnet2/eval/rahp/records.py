@@ -56,13 +56,16 @@ class ViewRecord:
 
     @property
     def key(self) -> tuple[str, int]:
+        """(scene_id, view_index): the sample the record is of."""
         return self.scene_id, self.view_index
 
     @property
     def positive(self) -> np.ndarray:
+        """(P,) whether each checked prediction was judged positive."""
         return self.outcome == Outcome.POSITIVE
 
     def to_json(self) -> dict[str, Any]:
+        """The JSON form (arrays as lists, a -inf label confidence as None)."""
         return {
             "scene_id": self.scene_id,
             "view_index": self.view_index,
@@ -80,6 +83,7 @@ class ViewRecord:
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> ViewRecord:
+        """The record that :meth:`to_json` wrote (None label confidences back to -inf)."""
         try:
             return cls(
                 scene_id=str(data["scene_id"]),
@@ -146,22 +150,27 @@ class RahpResult:
     # ------------------------------------------------------------------ summaries
     @property
     def num_views(self) -> int:
+        """The number of evaluated views."""
         return len(self.records)
 
     @property
     def num_scenes(self) -> int:
+        """The number of distinct scenes among the views."""
         return len({r.scene_id for r in self.records})
 
     @property
     def num_labels(self) -> int:
+        """The number of label grasps over all views (the denominator of recall)."""
         return int(sum(len(r.label_confidence) for r in self.records))
 
     @property
     def num_predictions(self) -> int:
+        """The number of checked predictions over all views."""
         return int(sum(len(r.confidence) for r in self.records))
 
     @property
     def num_positive(self) -> int:
+        """The number of predictions judged positive over all views."""
         return int(sum(int(r.positive.sum()) for r in self.records))
 
     @property
@@ -176,7 +185,8 @@ class RahpResult:
 
     def view_metrics(self, targets: tuple[float, ...] | None = None) -> dict[str, float]:
         """The view-averaged readings (:func:`graspnet2.eval.rahp.views.view_metrics`) at
-        ``targets`` (default: the config's target precision); None is NaN."""
+        ``targets`` (default: the config's target precision); None is NaN.
+        """
         targets = targets or (self.config.target_precision,)
         return {
             k: np.nan if v is None else float(v)
@@ -184,6 +194,7 @@ class RahpResult:
         }
 
     def outcome_counts(self) -> dict[str, int]:
+        """How many predictions of all views ended in each :class:`Outcome` (lower-case names)."""
         out = np.concatenate([r.outcome for r in self.records]) if self.records else np.zeros(0)
         return {o.name.lower(): int(np.sum(out == o)) for o in Outcome}
 
@@ -206,7 +217,8 @@ class RahpResult:
 
     def to_json(self, curve_points: int | None = 500, views: bool = True) -> dict[str, Any]:
         """A JSON-able summary: metrics, config, the curve (decimated to ``curve_points``
-        thresholds, None: all) and per-view summaries."""
+        thresholds, None: all) and per-view summaries.
+        """
         c = self.curve
         idx = np.arange(len(c.thresholds))
         if curve_points is not None and len(idx) > curve_points:

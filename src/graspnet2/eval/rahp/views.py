@@ -52,6 +52,7 @@ class ViewPredictions:
 
     @classmethod
     def of(cls, confidence: Any, positive: Any, label_confidence: Any) -> ViewPredictions:
+        """The predictions of one view from array-likes (None label confidences become -inf)."""
         conf = np.asarray(confidence, dtype=np.float64).reshape(-1)
         pos = np.asarray(positive, dtype=bool).reshape(-1)
         lab = np.asarray(
@@ -65,7 +66,8 @@ class ViewPredictions:
     def top_k(self, k: int) -> ViewPredictions:
         """Only the ``k`` most confident predictions (ties with the k-th are kept too, as a
         threshold at its confidence keeps them); a label stays found when its best positive
-        match is among them (every other match of it is less confident)."""
+        match is among them (every other match of it is less confident).
+        """
         if k < 1:
             raise EvaluationError(f"k must be >= 1, got {k}")
         if len(self.confidence) <= k:
@@ -82,7 +84,8 @@ def _labelled(views: Iterable[ViewPredictions]) -> list[ViewPredictions]:
 
 def view_recalls(views: Sequence[ViewPredictions], target: float) -> np.ndarray:
     """(V,) each view's recall at ``target`` precision under its own threshold (0 where it
-    never reaches it), for the V views with labels."""
+    never reaches it), for the V views with labels.
+    """
     return np.array(
         [
             pr_curve(v.confidence, v.positive, v.label_confidence).recall_at_precision(target)[0]
@@ -94,14 +97,16 @@ def view_recalls(views: Sequence[ViewPredictions], target: float) -> np.ndarray:
 
 def per_view_recall(views: Sequence[ViewPredictions], target: float) -> float:
     """Mean over the views with labels of each view's recall at ``target`` precision under its
-    own threshold (0 for a view that never reaches it); NaN without such views."""
+    own threshold (0 for a view that never reaches it); NaN without such views.
+    """
     recalls = view_recalls(views, target)
     return float(np.mean(recalls)) if len(recalls) else float("nan")
 
 
 def per_view_standard_error(views: Sequence[ViewPredictions], target: float) -> float:
     """The standard error of :func:`per_view_recall` over the views (sample std / sqrt(V));
-    NaN with fewer than two views with labels."""
+    NaN with fewer than two views with labels.
+    """
     recalls = view_recalls(views, target)
     if len(recalls) < 2:
         return float("nan")
@@ -125,7 +130,8 @@ def per_view_average_precision(views: Sequence[ViewPredictions]) -> float:
 
 def per_view_reaching(views: Sequence[ViewPredictions], target: float) -> int:
     """How many views with labels find a label at ``target`` precision under their own
-    threshold."""
+    threshold.
+    """
     return int(np.sum(view_recalls(views, target) > 0))
 
 
@@ -134,7 +140,8 @@ def global_threshold_recall(
 ) -> tuple[float, float | None]:
     """(mean view recall, threshold): the largest recall averaged over the views with labels
     at one threshold whose pooled precision reaches ``target`` (the lowest such threshold on
-    ties); (0, None) when none does, NaN without labelled views."""
+    ties); (0, None) when none does, NaN without labelled views.
+    """
     labelled = _labelled(views)
     if not labelled:
         return float("nan"), None
@@ -164,7 +171,8 @@ def view_metrics(
     (per-view threshold), ``view_recall_se_at_pNN`` (its standard error over views),
     ``views_reaching_pNN`` (views with a label found under it),
     ``mean_recall_at_pNN`` and ``mean_threshold_at_pNN`` (one threshold),
-    ``view_average_precision`` and ``labelled_views``. NaN is None."""
+    ``view_average_precision`` and ``labelled_views``. NaN is None.
+    """
     out: dict[str, float | int | None] = {
         "labelled_views": len(_labelled(views)),
         "view_average_precision": _none_if_nan(per_view_average_precision(views)),
@@ -188,7 +196,8 @@ def top_k_curve(
 ) -> dict[str, list]:
     """Recall at ``target`` precision with each view's ``k`` most confident predictions, for
     each k: ``per_view`` (per-view threshold, averaged), ``mean`` (one threshold, averaged)
-    and ``pooled`` (the pooled RAHP of those predictions). NaN is None."""
+    and ``pooled`` (the pooled RAHP of those predictions). NaN is None.
+    """
     out: dict[str, list] = {"k": [], "per_view": [], "mean": [], "pooled": []}
     for k in ks:
         kept = [v.top_k(int(k)) for v in views]

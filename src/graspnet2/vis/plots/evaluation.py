@@ -1,6 +1,7 @@
 """Figures of evaluation results: precision-recall curves (RAHP), clutter-removal bars and RAHP /
 time against sampled candidates (Fig. 6; recall at high precision per planner and judge is
-:mod:`.levels`). The results are eval/'s records, handed over by the pipelines and scripts."""
+:mod:`.levels`). The results are eval/'s records, handed over by the pipelines and scripts.
+"""
 
 from __future__ import annotations
 
@@ -63,7 +64,8 @@ def plot_pr_curves(
 def plot_sampling_curves(runs: Sequence[Any], path: str | Path) -> Path:
     """Paper Fig. 6: (a) RAHP and (b) time per view against the number of sampled candidates,
     one line per sampling planner; planners without sampling (the network) are flat lines.
-    ``runs``: ``eval.comparison.RunSummary`` records."""
+    ``runs``: ``eval.comparison.RunSummary`` records.
+    """
     fig = new_figure(figsize=(10.0, 4.0), dpi=120)
     ax_r, ax_t = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
     sampled = sorted({r.num_samples for r in runs if r.num_samples is not None})
@@ -97,7 +99,8 @@ def plot_sampling_curves(runs: Sequence[Any], path: str | Path) -> Path:
 def plot_clutter(summaries: Mapping[str, Any], protocol: str, path: str | Path) -> Path:
     """Bars of success and completion rate per object set, with the spread over seeds.
     ``summaries``: set name -> the plain ``eval.clutter.summary`` summary (rates, their
-    spread over seeds ``*_std``, rounds)."""
+    spread over seeds ``*_std``, rounds).
+    """
     fig = new_figure(figsize=(5.5, 3.8), dpi=120)
     ax = fig.add_subplot(1, 1, 1)
     names = list(summaries)

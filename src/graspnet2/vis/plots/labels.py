@@ -1,5 +1,6 @@
 """Figures of the labels datagen makes: objects with their grasps (paper Fig. 2) and labelled
-scene clouds coloured by point source (paper Fig. 3)."""
+scene clouds coloured by point source (paper Fig. 3).
+"""
 
 from __future__ import annotations
 
@@ -78,7 +79,8 @@ _SOURCE_STYLE = {
 
 def display_source(sample: SceneSample) -> np.ndarray:
     """(N,) point source for display: observed object points that carry a positive label
-    (label transfer) get their own class 5."""
+    (label transfer) get their own class 5.
+    """
     src = np.asarray(sample.point_source).astype(np.int64)
     labels, masks = np.asarray(sample.labels), np.asarray(sample.masks)
     transferred = (src == 1) & (masks[:, 2] > 0) & (labels[:, 6] > 0.5)

@@ -1,6 +1,7 @@
 """Recall at high precision per planner and judge (the Fig. 6 (a) analogue): the pooled sweep's
 recall at 99 / 95 / 90 % precision and AP, beside the readings averaged over views
-(``eval.rahp.views``), and recall at 99 % against the grasps kept per view."""
+(``eval.rahp.views``), and recall at 99 % against the grasps kept per view.
+"""
 
 from __future__ import annotations
 

@@ -23,7 +23,8 @@ MAX_DRAWN_POINTS = 30000
 
 def prediction_title(grasps: GraspSet, drawn: int) -> str:
     """The figure title: how many grasps, the best score, and whether they are below the
-    category threshold or why there are none (the set's ``note``)."""
+    category threshold or why there are none (the set's ``note``).
+    """
     if not len(grasps):
         return "no grasps: " + _wrapped(grasps.note or "none predicted")
     title = (
