@@ -15,7 +15,11 @@ data:
     batch_size: 8
     num_workers: 8
     shuffle_buffer: 100
+lit:
+  scheduler:
+    t_max: null   # the cosine spans the whole run: the Trainer's estimated optimiser steps
 trainer:
   max_epochs: 100
+  max_steps: -1
   max_time: null
   log_every_n_steps: 50

@@ -17,6 +17,10 @@ loss:
   eps: 1.0e-6
   # weight of positive points in the category term (paper: 1); raise it when positives are rare
   category_pos_weight: 1.0
+  # the rotation term of a bin head (model=bins): "bce", each of the K bins a yes/no label, or
+  # "valid_mass", -log of the softmax probability of the valid bins together (what picking
+  # the best bin at inference needs); the regression head (model=paper) ignores it
+  rotation_bins_loss: bce
   # eq. 9 sums the four terms with weight 1
   weights:
     score: 1.0

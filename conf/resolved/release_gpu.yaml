@@ -26,7 +26,7 @@ data:
       center: true
       keep_labelled: true
       window_m: 0.2
-      rotation_bins: null
+      rotation_bins: 12
 model:
   _target_: graspnet2.nn.GraspNet.from_spec
   backbone:
@@ -76,6 +76,7 @@ model:
   head:
     hidden: 128
     dropout: 0.5
+    rotation_bins: 12
 lit:
   _target_: graspnet2.lit.GraspLitModule
   loss:
@@ -84,6 +85,7 @@ lit:
     mask_floor: 1.0
     eps: 1.0e-06
     category_pos_weight: 1.0
+    rotation_bins_loss: bce
     weights:
       score: 1.0
       category: 1.0
@@ -98,7 +100,11 @@ lit:
     - 0.9
     - 0.999
     nesterov: false
-  scheduler: null
+  scheduler:
+    name: cosine
+    interval: step
+    t_max: null
+    min_lr: 1.0e-05
   category_threshold: 0.5
 trainer:
   _target_: lightning.Trainer
@@ -107,12 +113,14 @@ trainer:
   max_epochs: 100
   max_steps: -1
   log_every_n_steps: 50
-  check_val_every_n_epoch: 1
+  check_val_every_n_epoch: null
   gradient_clip_val: null
   deterministic: false
   default_root_dir: outputs/release_gpu/run
   precision: 32-true
   max_time: null
+  val_check_interval: 1000
+  limit_val_batches: 100
 callbacks:
   model_checkpoint:
     _target_: lightning.pytorch.callbacks.ModelCheckpoint
@@ -120,7 +128,7 @@ callbacks:
     filename: epoch{epoch:03d}-step{step:06d}
     monitor: val/top5_precision
     mode: max
-    save_top_k: 2
+    save_top_k: 1
     save_last: false
     auto_insert_metric_name: false
   last_checkpoint:
@@ -129,9 +137,10 @@ callbacks:
     filename: last
     monitor: null
     save_top_k: 1
-    every_n_epochs: 1
+    every_n_epochs: null
     save_on_train_epoch_end: true
     enable_version_counter: false
+    every_n_train_steps: 500
   rng_state:
     _target_: graspnet2.lit.callbacks.RngStateCheckpoint
   rerun_predictions:

@@ -14,7 +14,7 @@ import torch
 from graspnet2.data.rotation_bins import bin_masks, bin_of
 from graspnet2.geometry.tangent import angles_about, tangent_frames
 from graspnet2.losses import LossConfig
-from graspnet2.losses.errors import LossInputError
+from graspnet2.losses.errors import LossConfigError, LossInputError
 from graspnet2.losses.multi_mask import multi_mask_loss, rotation_bins_term
 from graspnet2.nn import GraspNet, GraspNetConfig
 from graspnet2.nn.heads import bin_centre_openings, tangent_frames_torch
@@ -114,6 +114,30 @@ def test_the_loss_is_multi_label_over_the_valid_bins() -> None:
     assert tuple(per_point.shape) == (1, 64)
     with pytest.raises(LossInputError, match="preprocess.rotation_bins"):
         multi_mask_loss(right, labels, masks, only)
+
+
+def test_the_valid_mass_loss_wants_any_valid_bin_on_top() -> None:
+    """``rotation_bins_loss="valid_mass"``: -log of the softmax mass on the valid bins. One
+    valid bin far ahead is enough (either of two), a wrong bin on top costs, unlabelled points
+    give 0 (not NaN) whatever their logits, and gradients stay finite."""
+    rng = np.random.default_rng(1)
+    labels, masks, bins = _labels(64, rng)
+    bits = torch.arange(12)
+    targets = ((bins[..., None] >> bits) & 1).float()
+    first_valid = torch.nn.functional.one_hot(targets.argmax(-1), 12).float()
+    only = LossConfig(weights=(0.0, 0.0, 0.0, 1.0), rotation_bins_loss="valid_mass")
+    one_ahead = _Output(64, 20 * first_valid)  # one of the two valid bins on top, alone
+    wrong = _Output(64, 20 * (1 - targets))  # every invalid bin ahead
+    good = multi_mask_loss(one_ahead, labels, masks, only, bins)
+    bad = multi_mask_loss(wrong, labels, masks, only, bins)
+    assert float(good.rotation) < 1e-6 < 10.0 < float(bad.rotation)
+    logits = torch.randn(1, 64, 12, requires_grad=True)
+    loss = multi_mask_loss(_Output(64, logits), labels, masks, only, bins)
+    loss.total.backward()
+    assert torch.isfinite(loss.total) and torch.isfinite(logits.grad).all()
+    assert torch.all(logits.grad[0, 32:] == 0)  # the unlabelled half does not count
+    with pytest.raises(LossConfigError, match="rotation_bins_loss"):
+        LossConfig(rotation_bins_loss="softmax")
 
 
 def test_a_bin_head_trains_through_the_lightning_module() -> None:

@@ -45,6 +45,10 @@ CATEGORY_LOSSES = ("squared_ll", "bce")
 cross-entropy from the logits (docs/training.md compares them)."""
 
 NORMALIZATIONS = ("points", "mask")
+#: The rotation term of a bin head: ``"bce"``, each bin a yes/no label (multi-label BCE), or
+#: ``"valid_mass"``, -log of the softmax mass on the valid bins (the likelihood that the bin
+#: inference picks is a valid one).
+ROTATION_BIN_LOSSES = ("bce", "valid_mass")
 
 TERMS = ("score", "category", "normal", "rotation")
 
@@ -120,6 +124,11 @@ class LossConfig:
             predict "no grasp" everywhere; a weight near the negative/positive ratio balances it.
             A weight w multiplies the odds that BCE converges to by w, so ``category_prob`` is
             then no longer calibrated (docs/training.md).
+        rotation_bins_loss: the rotation term of a bin head (:data:`ROTATION_BIN_LOSSES`):
+            ``"bce"`` (default) scores every bin on its own, so with 1-2 valid bins of 12 a
+            short run first learns "no bin" everywhere; ``"valid_mass"`` maximises the softmax
+            probability of the valid bins together, which is what picking the best bin needs
+            (a point with several valid bins is satisfied by any of them).
 
     Raises:
         LossConfigError: for an unknown option or a value out of range.
@@ -131,6 +140,7 @@ class LossConfig:
     mask_floor: float = checked(1.0, gt=0)
     eps: float = checked(1e-6, gt=0, lt=0.5)
     category_pos_weight: float = checked(1.0, gt=0)
+    rotation_bins_loss: str = checked("bce", choices=ROTATION_BIN_LOSSES)
 
     def __post_init__(self) -> None:
         validate_fields(self, LossConfigError, coerce=True)
@@ -282,6 +292,26 @@ def rotation_bins_term(logits: Tensor, bin_masks: Tensor) -> Tensor:
     return F.binary_cross_entropy_with_logits(logits, targets, reduction="none").mean(-1)
 
 
+def rotation_bins_valid_mass_term(logits: Tensor, bin_masks: Tensor) -> Tensor:
+    """The rotation term of a bin head as -log of the softmax probability of the valid bins
+    together (``LossConfig.rotation_bins_loss="valid_mass"``).
+
+    Args:
+        logits: (B, N, K) bin logits.
+        bin_masks: (B, N) int64 K-bit masks of the valid bins (0 where unlabelled).
+
+    Returns:
+        (B, N) values >= 0; 0 where no bin is valid (those points are masked out).
+    """
+    k = logits.shape[-1]
+    bits = torch.arange(k, device=bin_masks.device)
+    valid = ((bin_masks[..., None] >> bits) & 1).bool()
+    log_p = F.log_softmax(logits, dim=-1).masked_fill(~valid, float("-inf"))
+    mass = torch.logsumexp(log_p, dim=-1)
+    # a point without a valid bin has mass log 0 = -inf: 0 there, never inf * 0 = NaN
+    return torch.where(valid.any(-1), -mass, torch.zeros_like(mass))
+
+
 # ------------------------------------------------------------------------------ the total
 def multi_mask_loss(
     prediction: GraspPrediction,
@@ -322,7 +352,7 @@ def multi_mask_loss(
             pos_weight=config.category_pos_weight,
         ),
         "normal": normal_term(prediction.normal.float(), labels[..., LABEL_NORMAL]),
-        "rotation": _rotation_term(prediction, labels, rotation_bins),
+        "rotation": _rotation_term(prediction, labels, rotation_bins, config.rotation_bins_loss),
     }
     mask_of = {
         "score": masks[..., MASK_SCORE],
@@ -339,7 +369,9 @@ def multi_mask_loss(
     return MultiMaskLoss(total=total, **terms)
 
 
-def _rotation_term(prediction: Any, labels: Tensor, rotation_bins: Tensor | None) -> Tensor:
+def _rotation_term(
+    prediction: Any, labels: Tensor, rotation_bins: Tensor | None, bins_loss: str
+) -> Tensor:
     logits = getattr(prediction, "rotation_bin_logits", None)
     if logits is None:
         return rotation_term(
@@ -354,6 +386,8 @@ def _rotation_term(prediction: Any, labels: Tensor, rotation_bins: Tensor | None
         raise LossInputError(
             f"rotation_bins must be {tuple(labels.shape[:2])}, got {tuple(rotation_bins.shape)}"
         )
+    if bins_loss == "valid_mass":
+        return rotation_bins_valid_mass_term(logits.float(), rotation_bins)
     return rotation_bins_term(logits.float(), rotation_bins)
 
 
