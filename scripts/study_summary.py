@@ -57,9 +57,12 @@ def run_summary(run: Path, output_dir: Path) -> dict:
         "val_rotation_valid": _floats(rows, "val/rotation_valid"),
         "test": test,
     }
-    clutter = output_dir / "study_clutter" / str(run).replace("/", "_") / "clutter.json"
-    if clutter.is_file():
-        novel = json.loads(clutter.read_text())["sets"]["novel"]
+    # budget_study.sh names each clutter folder by the run's path with "/" as "_"
+    found = sorted(
+        (output_dir / "study_clutter").glob(f"*{run.parent.name}_{run.name}/clutter.json")
+    )
+    if found:
+        novel = json.loads(found[-1].read_text())["sets"]["novel"]
         summary["clutter_novel"] = {
             k: novel[k] for k in ("rounds", "attempts", "success_rate", "completion_rate")
         }
