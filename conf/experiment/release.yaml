@@ -43,7 +43,7 @@ lit:
     t_max: 62500
     min_lr: 1.0e-5
 trainer:
-  max_epochs: -1
+  max_epochs: 1000   # never reached: max_steps ends the run (2,430 steps per corpus epoch)
   max_steps: 62500
   # no time limit: a session stops it and the next resumes from last.ckpt
   max_time: null

@@ -18,6 +18,11 @@ data:
 lit:
   scheduler:
     t_max: null   # the cosine spans the whole run: the Trainer's estimated optimiser steps
+callbacks:
+  last_checkpoint:
+    # at the end of every epoch, as by default (the CPU run's every 500 steps would skip short runs)
+    every_n_epochs: 1
+    every_n_train_steps: null
 trainer:
   max_epochs: 100
   max_steps: -1

@@ -137,10 +137,10 @@ callbacks:
     filename: last
     monitor: null
     save_top_k: 1
-    every_n_epochs: null
+    every_n_epochs: 1
     save_on_train_epoch_end: true
     enable_version_counter: false
-    every_n_train_steps: 500
+    every_n_train_steps: null
   rng_state:
     _target_: graspnet2.lit.callbacks.RngStateCheckpoint
   rerun_predictions:
