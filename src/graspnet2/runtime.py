@@ -15,10 +15,9 @@ import ctypes
 import ctypes.util
 import logging
 import platform
-from dataclasses import dataclass
 
 from graspnet2.exceptions import Graspnet2Error
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 log = logging.getLogger(__name__)
 
@@ -67,7 +66,7 @@ def retain_freed_memory(enabled: bool = True) -> bool:
     return bool(ok)
 
 
-@dataclass(frozen=True)
+@frozen_config(RuntimeConfigError, coerce=True)
 class RuntimeConfig:
     """Settings of a training process (conf/train.yaml ``runtime``).
 
@@ -80,9 +79,6 @@ class RuntimeConfig:
     torch_threads: int | None = checked(None, ge=1, note="None: torch's default")
     retain_freed_memory: bool = True
     train_path: str = checked("fast", choices=("fast", "reference"))
-
-    def __post_init__(self) -> None:
-        validate_fields(self, RuntimeConfigError, coerce=True)
 
 
 def apply_runtime(config: RuntimeConfig) -> None:

@@ -70,11 +70,20 @@ def value_matches(value: Any, hint: Any, default: Any = inspect.Parameter.empty)
     return True  # a list or mapping the target may convert itself
 
 
-_TYPE_WORDS = {"float": "a number", "int": "an integer", "bool": "true or false", "str": "a string"}
+_TYPE_WORDS = {
+    "float": "a number",
+    "int": "an integer",
+    "bool": "true or false",
+    "str": "a string",
+    "list": "a list",
+    "dict": "a mapping",
+}
 
 
 def describe_type(hint: Any) -> str:
-    """``int``, ``int | None``, ``one of ['a', 'b']``: an annotation in a user's words."""
+    """``an integer``, ``an integer or null``, ``one of ['a', 'b']``: an annotation in a user's
+    words.
+    """
     origin = typing.get_origin(hint)
     if origin is typing.Literal:
         return f"one of {list(typing.get_args(hint))}"
@@ -83,12 +92,7 @@ def describe_type(hint: Any) -> str:
     if hint is type(None):
         return "null"
     if isinstance(hint, type) and not typing.get_args(hint):
-        return {
-            "float": "a number",
-            "int": "an integer",
-            "bool": "true or false",
-            "str": "a string",
-        }.get(hint.__name__, hint.__name__)
+        return _TYPE_WORDS.get(hint.__name__, hint.__name__)
     return str(hint).replace("typing.", "")
 
 
@@ -103,7 +107,7 @@ def check_field_types(obj: Any, error: type[Exception], where: str | None = None
         where: the name in the message (default: the class name).
     """
     cls = type(obj)
-    hints = field_hints(cls)
+    hints = type_hints(cls)
     name = where or cls.__name__
     for f in dataclasses.fields(obj):
         hint = hints.get(f.name)
@@ -119,14 +123,21 @@ def check_field_types(obj: Any, error: type[Exception], where: str | None = None
             )
 
 
-_HINTS: dict[type, dict[str, Any]] = {}
+_HINTS: dict[Any, dict[str, Any]] = {}
 
 
-def field_hints(cls: type) -> dict[str, Any]:
-    """The resolved annotations of ``cls``'s fields, cached ({} when they cannot be resolved)."""
-    if cls not in _HINTS:
-        try:
-            _HINTS[cls] = typing.get_type_hints(cls)
-        except Exception:  # noqa: BLE001 (unresolvable forward references: nothing to check)
-            _HINTS[cls] = {}
-    return _HINTS[cls]
+def type_hints(target: Any) -> dict[str, Any]:
+    """The resolved annotations of a dataclass's fields, a class's ``__init__`` parameters or
+    a function's, cached ({} when they cannot be resolved).
+    """
+    if target not in _HINTS:
+        init = target.__init__ if isinstance(target, type) else target
+        found: dict[str, Any] = {}
+        for candidate in ((target,) if dataclasses.is_dataclass(target) else ()) + (init,):
+            try:
+                found = typing.get_type_hints(candidate)
+                break
+            except Exception:  # noqa: BLE001 (unresolvable forward references: nothing to check)
+                continue
+        _HINTS[target] = found
+    return _HINTS[target]

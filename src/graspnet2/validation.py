@@ -1,16 +1,15 @@
 """Declared field checks of the frozen config dataclasses: ranges, integers, choices, pairs.
 
 A config class declares what each field admits beside its default, and checks only what
-crosses fields in code::
+crosses fields in code (its ``__post_init__`` runs after the declared checks)::
 
-    @dataclass(frozen=True)
+    @frozen_config(SimConfigError)
     class RenderConfig:
         backend: str = checked("embree", choices=RENDER_BACKENDS)
         near_m: float = checked(0.02, gt=0)
         max_depth_m: float = checked(3.0, gt=0)
 
         def __post_init__(self) -> None:
-            validate_fields(self, SimConfigError)
             if self.near_m >= self.max_depth_m:  # a check across fields stays code
                 raise SimConfigError(...)
 
@@ -38,22 +37,25 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+import os
 import types
 import typing
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, TypedDict, TypeVar, Unpack
+from pathlib import Path
+from typing import Any, TypeVar
 
 import numpy as np
 
-from graspnet2.typecheck import check_field_types, describe_type, field_hints, value_matches
+from graspnet2.typecheck import check_field_types, describe_type, type_hints, value_matches
 
 T = TypeVar("T")
 
 _KEY = "graspnet2.check"
 
 
-class Rules(TypedDict, total=False):
+@dataclass(frozen=True)
+class Check:
     """What a field admits beside its annotation; the keywords of :func:`checked`/:func:`spec`.
 
     Attributes:
@@ -70,24 +72,6 @@ class Rules(TypedDict, total=False):
         message: replaces the message; formatted with ``prefix``, ``name``, ``value`` and
             ``options`` (the choices, comma-separated).
     """
-
-    gt: float
-    ge: float
-    lt: float
-    le: float
-    choices: tuple[Any, ...]
-    finite: bool
-    ordered: bool
-    nonempty: bool
-    unit: str
-    implausible_above: float
-    note: str
-    message: str
-
-
-@dataclass(frozen=True)
-class Check:
-    """The :class:`Rules` of one field."""
 
     gt: float | None = None
     ge: float | None = None
@@ -127,16 +111,16 @@ class Check:
         )
 
 
-def spec(**rules: Unpack[Rules]) -> dict[str, Check]:
+def spec(**rules: Any) -> dict[str, Check]:
     """The ``metadata`` of a checked field without a plain default:
     ``field(default_factory=..., metadata=spec(ge=0))``, ``field(metadata=spec(gt=0))``.
     """
     return {_KEY: Check(**rules)}
 
 
-def checked(default: T, **rules: Unpack[Rules]) -> T:
+def checked(default: T, **rules: Any) -> T:
     """A dataclass field with ``default`` whose value :func:`validate_fields` checks against
-    ``rules`` (:class:`Rules`): ``checked(0.2, gt=0, unit="m")``.
+    ``rules`` (:class:`Check`): ``checked(0.2, gt=0, unit="m")``.
     """
     return typing.cast(T, dataclasses.field(default=default, metadata=spec(**rules)))
 
@@ -186,6 +170,52 @@ class _Invalid(Exception):
         super().__init__(what)
         self.what = what
         self.message = message
+
+
+@typing.dataclass_transform(frozen_default=True, field_specifiers=(dataclasses.field,))
+def frozen_config(
+    error: type[Exception], *, prefix: str = "", types: bool = False, coerce: bool = False
+) -> Callable[[type[T]], type[T]]:
+    """A frozen dataclass that checks its declared fields on construction.
+
+    Replaces ``@dataclass(frozen=True)`` plus a ``__post_init__`` calling
+    :func:`validate_fields`: the class's own ``__post_init__``, if any, then holds only what
+    crosses fields, and runs after the declared checks. A string for a ``Path`` field (or
+    each of a ``tuple[Path, ...]``) becomes a ``Path`` first and, with ``coerce``, a mapping
+    given for a nested dataclass field that dataclass (:func:`build`). ``prefix`` may name fields:
+    ``"gripper '{self.name}': "``. The other arguments are :func:`validate_fields`'.
+    """
+
+    def wrap(cls: type[T]) -> type[T]:
+        own = cls.__dict__.get("__post_init__")
+
+        def __post_init__(self: Any) -> None:
+            where = prefix.format(self=self)
+            _coerce(self, error, where, nested=coerce)
+            validate_fields(self, error, prefix=where, types=types, coerce=coerce)
+            if own is not None:
+                own(self)
+
+        cls.__post_init__ = __post_init__  # type: ignore[attr-defined]
+        return dataclass(frozen=True)(cls)
+
+    return wrap
+
+
+def _coerce(obj: Any, error: type[Exception], where: str, nested: bool) -> None:
+    """Paths given as strings become ``Path``s; with ``nested``, mappings become dataclasses."""
+    for name, hint in type_hints(type(obj)).items():
+        value = getattr(obj, name, None)
+        if hint in (Path, Path | None) and isinstance(value, str | os.PathLike):
+            object.__setattr__(obj, name, Path(value))
+        elif hint == tuple[Path, ...] and isinstance(value, Sequence | os.PathLike):
+            if isinstance(value, str | os.PathLike):
+                raise error(
+                    f"{where}{name} must be a list of directories, got the single path {value!r}"
+                )
+            object.__setattr__(obj, name, tuple(Path(v) for v in value))
+        elif nested and (cls := dataclass_in(hint)) is not None and isinstance(value, Mapping):
+            object.__setattr__(obj, name, build(cls, value, f"{where}{name}", error))
 
 
 def validate_fields(
@@ -324,7 +354,7 @@ def build(cls: type[T], values: Any, where: str, error: type[Exception] = ValueE
     missing = [n for n, f in fields.items() if n not in given and _required(f)]
     if missing:
         raise error(f"{where}: missing key(s) {missing}")
-    hints = field_hints(cls)
+    hints = type_hints(cls)
     kwargs = {
         name: _field_value(hints.get(name), value, fields[name].default, f"{where}.{name}", error)
         for name, value in given.items()
@@ -387,7 +417,7 @@ _DECLARED: dict[type, list[tuple[str, Check, _Kind]]] = {}
 def _declared(cls: type) -> list[tuple[str, Check, _Kind]]:
     """(name, check, kind) of the checked fields of ``cls``, in declaration order (cached)."""
     if cls not in _DECLARED:
-        hints = field_hints(cls)
+        hints = type_hints(cls)
         _DECLARED[cls] = [
             (f.name, f.metadata[_KEY], _kind(hints.get(f.name, Any)))
             for f in dataclasses.fields(cls)

@@ -29,11 +29,11 @@ from graspnet2.geometry.approach import (
 )
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.validation import checked, spec, validate_fields
+from graspnet2.validation import checked, frozen_config, spec
 
 
 # -------------------------------------------------------------------------------- antipodal
-@dataclass(frozen=True)
+@frozen_config(BaselineError, prefix="AntipodalConfig.", coerce=True)
 class AntipodalConfig:
     """The antipodal top-down sampler (see the module docstring); metres and radians.
 
@@ -75,13 +75,6 @@ class AntipodalConfig:
     workspace_tolerance_m: float | None = None
     topdown: TopDownConfig = field(default_factory=TopDownConfig, metadata=spec())
     approach: ApproachConfig = field(default_factory=lambda: BASELINE_APPROACH, metadata=spec())
-
-    def __post_init__(self) -> None:
-        if isinstance(self.topdown, dict):
-            object.__setattr__(self, "topdown", TopDownConfig(**self.topdown))
-        if isinstance(self.approach, dict):
-            object.__setattr__(self, "approach", ApproachConfig(**self.approach))
-        validate_fields(self, BaselineError, prefix="AntipodalConfig.", coerce=True)
 
     @property
     def cone_cos(self) -> float:

@@ -11,7 +11,7 @@ import json
 import logging
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
@@ -42,7 +42,7 @@ from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.lit.errors import LitConfigError
 from graspnet2.plain import to_plain
-from graspnet2.validation import checked, spec, validate_fields
+from graspnet2.validation import checked, frozen_config, spec
 
 if TYPE_CHECKING:  # the annotation only: the judge is built by the caller
     from graspnet2.eval.judges.analytic import GraspChecker
@@ -64,7 +64,7 @@ CACHE_FORMAT = 1
 
 
 # ---------------------------------------------------------------------------- config
-@dataclass(frozen=True)
+@frozen_config(LitConfigError, coerce=True)
 class CandidateDataConfig:
     """Labelled candidates of one baseline (conf/data/candidates.yaml).
 
@@ -109,13 +109,6 @@ class CandidateDataConfig:
     base_dir: Path | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "root", Path(self.root))
-        if isinstance(self.extra_roots, (str, Path)):
-            raise LitConfigError("extra_roots must be a list of directories")
-        object.__setattr__(self, "extra_roots", tuple(Path(r) for r in self.extra_roots))
-        object.__setattr__(self, "cache_dir", Path(self.cache_dir))
-        if self.base_dir is not None:
-            object.__setattr__(self, "base_dir", Path(self.base_dir))
         views = {"train": 0, "val": 0, "test": 0}
         unknown = set(self.max_views) - set(views)
         if unknown:
@@ -124,15 +117,6 @@ class CandidateDataConfig:
         if any(v < 0 for v in views.values()):
             raise LitConfigError(f"max_views must be >= 0, got {views}")
         object.__setattr__(self, "max_views", views)
-        for name, cls in (
-            ("gpg", GPGConfig),
-            ("antipodal", AntipodalConfig),
-            ("point_features", PointCloudFeatureConfig),
-            ("depth_features", DepthCropConfig),
-        ):
-            if isinstance(getattr(self, name), dict):
-                object.__setattr__(self, name, cls(**getattr(self, name)))
-        validate_fields(self, LitConfigError, coerce=True)
 
     @property
     def roots(self) -> tuple[Path, ...]:

@@ -35,11 +35,11 @@ from graspnet2.baselines.errors import BaselineError
 from graspnet2.geometry.approach import CloudIndex
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.validation import checked, spec, validate_fields
+from graspnet2.validation import checked, frozen_config, spec
 
 
 # ---------------------------------------------------------------------------- depth map
-@dataclass(frozen=True)
+@frozen_config(BaselineError, prefix="TopDownConfig.")
 class TopDownConfig:
     """The virtual top-down camera (orthographic, scene frame, metres).
 
@@ -57,9 +57,6 @@ class TopDownConfig:
     margin_m: float = checked(0.06, ge=0, le=0.5, unit="m")
     ground_z_m: float = checked(0.0)
     max_pixels: int = checked(1024, ge=8)
-
-    def __post_init__(self) -> None:
-        validate_fields(self, BaselineError, prefix="TopDownConfig.")
 
 
 @dataclass(frozen=True, eq=False)
@@ -160,7 +157,7 @@ def render_topdown(points_scene: np.ndarray, config: TopDownConfig) -> TopDownIm
 
 
 # --------------------------------------------------------------------------- PointNetGPD
-@dataclass(frozen=True)
+@frozen_config(BaselineError, prefix="PointCloudFeatureConfig.", coerce=True)
 class PointCloudFeatureConfig:
     """PointNetGPD's input (module docstring).
 
@@ -171,9 +168,6 @@ class PointCloudFeatureConfig:
 
     num_points: int = checked(512, ge=1)
     cell_m: float = checked(0.02, gt=0, unit="m")
-
-    def __post_init__(self) -> None:
-        validate_fields(self, BaselineError, prefix="PointCloudFeatureConfig.", coerce=True)
 
 
 @dataclass(frozen=True, eq=False)
@@ -243,7 +237,7 @@ def pointnetgpd_features(
 
 
 # -------------------------------------------------------------------------------- GQ-CNN
-@dataclass(frozen=True)
+@frozen_config(BaselineError, prefix="DepthCropConfig.", coerce=True)
 class DepthCropConfig:
     """GQ-CNN's input (module docstring).
 
@@ -258,11 +252,6 @@ class DepthCropConfig:
     crop_m: float = checked(0.096, gt=0, le=0.5, unit="m")
     depth_scale_m: float = checked(0.05, gt=0, le=0.5, unit="m")
     topdown: TopDownConfig = field(default_factory=TopDownConfig, metadata=spec())
-
-    def __post_init__(self) -> None:
-        if isinstance(self.topdown, dict):
-            object.__setattr__(self, "topdown", TopDownConfig(**self.topdown))
-        validate_fields(self, BaselineError, prefix="DepthCropConfig.", coerce=True)
 
 
 @dataclass(frozen=True, eq=False)

@@ -29,7 +29,7 @@ from graspnet2.geometry.approach import (
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.geometry.normals import oriented_normals
-from graspnet2.validation import checked, spec, validate_fields
+from graspnet2.validation import checked, frozen_config, spec
 
 log = logging.getLogger(__name__)
 
@@ -90,7 +90,7 @@ def local_frames(
 
 
 # -------------------------------------------------------------------------------------- GPG
-@dataclass(frozen=True)
+@frozen_config(BaselineError, prefix="GPGConfig.", coerce=True)
 class GPGConfig:
     """The GPG-style sampler (see the module docstring); metres and radians.
 
@@ -138,11 +138,6 @@ class GPGConfig:
     ground_clearance_m: float = checked(0.002, ge=0)
     workspace_tolerance_m: float | None = None
     approach: ApproachConfig = field(default_factory=lambda: BASELINE_APPROACH, metadata=spec())
-
-    def __post_init__(self) -> None:
-        if isinstance(self.approach, dict):
-            object.__setattr__(self, "approach", ApproachConfig(**self.approach))
-        validate_fields(self, BaselineError, prefix="GPGConfig.", coerce=True)
 
 
 def _viewpoint(T_scene_cam: np.ndarray | None) -> np.ndarray:

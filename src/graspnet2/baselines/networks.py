@@ -19,17 +19,16 @@ with ``to_dict`` / ``from_dict`` so that a checkpoint rebuilds them.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
 from typing import Any
 
 import torch
 from torch import Tensor, nn
 
 from graspnet2.nn.errors import NetworkConfigError
-from graspnet2.validation import build, checked, validate_fields
+from graspnet2.validation import build, checked, frozen_config
 
 
-@dataclass(frozen=True)
+@frozen_config(NetworkConfigError, prefix="PointNetClassifierConfig.", coerce=True)
 class PointNetClassifierConfig:
     """Attributes: point_mlp: widths of the shared per-point layers (the last is the global
     feature); head: hidden widths after the max-pool; dropout: before the last layer.
@@ -38,9 +37,6 @@ class PointNetClassifierConfig:
     point_mlp: tuple[int, ...] = checked((64, 128, 256), ge=1, nonempty=True)
     head: tuple[int, ...] = checked((128,), ge=1)
     dropout: float = checked(0.3, ge=0, lt=1)
-
-    def __post_init__(self) -> None:
-        validate_fields(self, NetworkConfigError, prefix="PointNetClassifierConfig.", coerce=True)
 
     def to_dict(self) -> dict[str, Any]:
         """The plain-dict form for hyperparameters and checkpoints (lists, not tuples)."""
@@ -76,7 +72,7 @@ class PointNetClassifier(nn.Module):
         return self.head(feat).squeeze(-1)
 
 
-@dataclass(frozen=True)
+@frozen_config(NetworkConfigError, prefix="GQCNNConfig.", coerce=True)
 class GQCNNConfig:
     """Attributes: crop_px: input side S; conv: channels of the four 5x5, 5x5, 3x3, 3x3
     convolutions (max-pool after the 2nd and 4th); fc: image-branch width; pose: gripper-depth
@@ -91,7 +87,6 @@ class GQCNNConfig:
     dropout: float = checked(0.3, ge=0, lt=1)
 
     def __post_init__(self) -> None:
-        validate_fields(self, NetworkConfigError, prefix="GQCNNConfig.", coerce=True)
         if self.crop_px % 4:  # two max-pools halve it twice
             raise NetworkConfigError(
                 f"crop_px must be a multiple of 4 and >= 8, got {self.crop_px}"

@@ -47,7 +47,7 @@ from graspnet2.eval.grasp_planner import PlannerInput, set_torch_threads
 from graspnet2.geometry.approach import CloudIndex
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 log = logging.getLogger(__name__)
 
@@ -130,7 +130,7 @@ def fit_gmm(
     return GaussianMixture(mix, means, stds)
 
 
-@dataclass(frozen=True)
+@frozen_config(BaselineError, prefix="CEMConfig.", coerce=True)
 class CEMConfig:
     """The cross-entropy refinement of :class:`GQCNNPlanner` (paper VI.A, Dex-Net 2.0).
 
@@ -151,9 +151,6 @@ class CEMConfig:
         (0.002, 0.002, 0.05, 0.05, 0.002), gt=0
     )
     return_all: bool = False
-
-    def __post_init__(self) -> None:
-        validate_fields(self, BaselineError, prefix="CEMConfig.", coerce=True)
 
 
 def cem_refit(

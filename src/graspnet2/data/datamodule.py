@@ -45,12 +45,12 @@ from graspnet2.data.manifest import DatasetManifest, load_manifest, merge_manife
 from graspnet2.data.schema import SPLITS
 from graspnet2.data.stream import NeighbourhoodProvider, SceneStream, _EpochDataLoader
 from graspnet2.data.transforms import PreprocessConfig, ProcessedSample
-from graspnet2.validation import checked, spec, validate_fields
+from graspnet2.validation import checked, frozen_config, spec
 
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
+@frozen_config(DataConfigError, types=True)
 class SceneDataConfig:
     """Configuration of :class:`SceneDataModule` (conf/data/scenes.yaml).
 
@@ -78,16 +78,6 @@ class SceneDataConfig:
     seed: int = checked(0, ge=0)
     on_error: str = checked("raise", choices=("raise", "warn"))
     pin_memory: bool = True
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "root", Path(self.root))
-        if isinstance(self.extra_roots, (str, Path)):
-            raise DataConfigError(
-                "extra_roots must be a list of directories, got the single path "
-                f"{self.extra_roots!r}"
-            )
-        object.__setattr__(self, "extra_roots", tuple(Path(r) for r in self.extra_roots))
-        validate_fields(self, DataConfigError, types=True)
 
 
 # ---------------------------------------------------------------------------------- the batch

@@ -25,10 +25,10 @@ import numpy as np
 from graspnet2.data.errors import DataConfigError, SampleError
 from graspnet2.data.rotation_bins import MAX_BINS, bin_masks
 from graspnet2.data.schema import LABEL_NORMAL, LABEL_ROTATION, MASK_ROTATION, SceneSample
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 
-@dataclass(frozen=True)
+@frozen_config(DataConfigError, types=True)
 class PreprocessConfig:
     """Preprocessing of paper V.
 
@@ -61,9 +61,6 @@ class PreprocessConfig:
     keep_labelled: bool = True
     window_m: float = checked(0.2, gt=0, unit="m")
     rotation_bins: int | None = checked(None, ge=1, le=MAX_BINS)
-
-    def __post_init__(self) -> None:
-        validate_fields(self, DataConfigError, types=True)
 
 
 @dataclass(frozen=True, eq=False)

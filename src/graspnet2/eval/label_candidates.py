@@ -16,8 +16,6 @@ Both read the true scene (object meshes and poses), like the label oracle.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import trimesh
 
@@ -28,7 +26,7 @@ from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.labelling.single_object import sweep_samples
 from graspnet2.labelling.sweep import ApproachSweep, SweepConfig, opening_vectors
 from graspnet2.objects import ObjectMesh
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 #: the names of the two sources in study records
 POSITIVES = "label_positives"
@@ -36,7 +34,7 @@ CANDIDATES = "label_candidates"
 _FIELDS = ("points", "approach", "opening", "depth")
 
 
-@dataclass(frozen=True)
+@frozen_config(ValueError, prefix="LabelCandidateConfig.")
 class LabelCandidateConfig:
     """How many label grasps a view contributes.
 
@@ -55,9 +53,6 @@ class LabelCandidateConfig:
     num_rotations: int = checked(36, ge=1)
     d_min_m: float = 0.010
     sweep: SweepConfig = SweepConfig()
-
-    def __post_init__(self) -> None:
-        validate_fields(self, ValueError, prefix="LabelCandidateConfig.")
 
     @classmethod
     def from_labelling(cls, labelling: dict, **changes: int) -> LabelCandidateConfig:

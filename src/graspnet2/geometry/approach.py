@@ -34,7 +34,6 @@ lies in the region), so d < 0 still flags the grasp as blocked; an isolated over
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -43,7 +42,7 @@ from scipy.spatial import cKDTree
 from graspnet2.exceptions import InferenceConfigError, InferenceError
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 #: Slack of the box tests, metres: absorbs float rounding of points lying on a box face.
 BOX_TOLERANCE_M = 1e-9
@@ -55,7 +54,7 @@ TIP_MARGIN_M = 0.002
 MAX_BALLS = 64
 
 
-@dataclass(frozen=True)
+@frozen_config(InferenceConfigError, prefix="ApproachConfig.", types=True, coerce=True)
 class ApproachConfig:
     """Eq. 4 and the geometric tests against the cloud (metres).
 
@@ -75,11 +74,6 @@ class ApproachConfig:
     clearance_m: float = checked(0.0, ge=0, unit="m")
     margin_m: float = checked(0.0, ge=0, unit="m")
     cell_m: float = checked(0.020, gt=0, unit="m")
-
-    def __post_init__(self) -> None:
-        validate_fields(
-            self, InferenceConfigError, prefix="ApproachConfig.", types=True, coerce=True
-        )
 
 
 class BoxHits(NamedTuple):

@@ -17,13 +17,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from graspnet2.exceptions import Graspnet2Error
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 _EPS = 1e-9
 
@@ -35,7 +34,7 @@ class CameraError(Graspnet2Error, ValueError):
     """Camera intrinsics, poses or images are malformed (non-positive, non-finite, wrong shape)."""
 
 
-@dataclass(frozen=True)
+@frozen_config(CameraError, prefix="camera ", coerce=True)
 class CameraIntrinsics:
     """Pinhole intrinsics of an undistorted camera (pixels).
 
@@ -54,9 +53,6 @@ class CameraIntrinsics:
     fy: float = checked(DEFAULT_FOCAL_PX, gt=0, unit="px")
     cx: float = checked(319.5)
     cy: float = checked(239.5)
-
-    def __post_init__(self) -> None:
-        validate_fields(self, CameraError, prefix="camera ", coerce=True)
 
     @classmethod
     def from_fov(

@@ -111,20 +111,16 @@ class GraspSet:
         if poses.ndim != 3 or poses.shape[1:] != (4, 4):
             raise GraspSetError(f"poses must have shape (K, 4, 4), got {poses.shape}")
         K = poses.shape[0]
-        object.__setattr__(self, "poses", poses)
-        for name in _VECTORS:
+        shapes = (
+            {"poses": (K, 4, 4)} | dict.fromkeys(_VECTORS, (K, 3)) | dict.fromkeys(_SCALARS, (K,))
+        )
+        for name, shape in shapes.items():
             v = np.asarray(getattr(self, name), dtype=np.float64)
-            if v.shape != (K, 3):
-                raise GraspSetError(f"{name} must have shape ({K}, 3), got {v.shape}")
-            object.__setattr__(self, name, v)
-        for name in _SCALARS:
-            v = np.asarray(getattr(self, name), dtype=np.float64)
-            if v.shape != (K,):
-                raise GraspSetError(f"{name} must have shape ({K},), got {v.shape}")
-            object.__setattr__(self, name, v)
-        for name in _FIELDS:
-            if not np.all(np.isfinite(getattr(self, name))):
+            if v.shape != shape:
+                raise GraspSetError(f"{name} must have shape {shape}, got {v.shape}")
+            if not np.all(np.isfinite(v)):
                 raise GraspSetError(f"{name} contains NaN or infinite values")
+            object.__setattr__(self, name, v)
         if not isinstance(self.frame, str) or not self.frame:
             raise GraspSetError(f"frame must be a non-empty string, got {self.frame!r}")
         validate_fields(self, GraspSetError, coerce=True)

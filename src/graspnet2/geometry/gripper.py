@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from graspnet2.exceptions import GripperSpecError
-from graspnet2.validation import build, checked, validate_fields
+from graspnet2.validation import build, checked, frozen_config
 
 
 @dataclass(frozen=True)
@@ -55,7 +55,7 @@ def _translation(xyz: tuple[float, float, float]) -> np.ndarray:
     return T
 
 
-@dataclass(frozen=True)
+@frozen_config(GripperSpecError, prefix="gripper '{self.name}': ")
 class GripperSpec:
     """A parallel-jaw gripper made of two box fingers and a box palm (metres).
 
@@ -83,7 +83,6 @@ class GripperSpec:
     max_grip_force_n: float = checked(40.0, gt=0)
 
     def __post_init__(self) -> None:
-        validate_fields(self, GripperSpecError, prefix=f"gripper '{self.name}': ")
         if self.palm_length_m is not None and self.palm_length_m < self.outer_width_m:
             raise GripperSpecError(
                 f"gripper '{self.name}': palm_length_m={self.palm_length_m} is shorter than "

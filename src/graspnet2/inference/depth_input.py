@@ -30,12 +30,12 @@ import numpy as np
 
 from graspnet2.geometry.camera import CameraIntrinsics, deproject
 from graspnet2.inference.errors import DepthInputError, InferenceConfigError
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 ORIGINS = ("above_plane", "optical_axis", "centroid")
 
 
-@dataclass(frozen=True)
+@frozen_config(InferenceConfigError, prefix="DepthInputConfig.", types=True)
 class DepthInputConfig:
     """Turning a depth image into a scene cloud (metres).
 
@@ -80,7 +80,6 @@ class DepthInputConfig:
     below_plane_m: float = checked(0.005, ge=0)
 
     def __post_init__(self) -> None:
-        validate_fields(self, InferenceConfigError, prefix="DepthInputConfig.", types=True)
         if self.min_depth_m >= self.max_depth_m:
             raise InferenceConfigError("DepthInputConfig.min_depth_m must be < max_depth_m")
         if not self.object_min_height_m < self.object_max_height_m:

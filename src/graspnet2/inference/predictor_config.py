@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import field
 from typing import Any
 
 from graspnet2.data.transforms import PreprocessConfig
@@ -13,13 +13,13 @@ from graspnet2.geometry.approach import (
 from graspnet2.inference.errors import InferenceConfigError
 from graspnet2.inference.rotation import RotationRefineConfig
 from graspnet2.inference.workspace import WorkspaceConfig
-from graspnet2.validation import checked, spec, validate_fields
+from graspnet2.validation import checked, frozen_config, spec
 
 #: The category threshold of the paper's evaluation (VI.A), where precision reached 99 %.
 PAPER_CATEGORY_THRESHOLD = 0.573
 
 
-@dataclass(frozen=True)
+@frozen_config(InferenceConfigError, prefix="PredictorConfig.", types=True)
 class PredictorConfig:
     """How :class:`.predictor.GraspPredictor` turns network outputs into grasps (metres, degrees).
 
@@ -118,9 +118,6 @@ class PredictorConfig:
     rotation: RotationRefineConfig = field(default_factory=RotationRefineConfig, metadata=spec())
     workspace: WorkspaceConfig = field(default_factory=WorkspaceConfig, metadata=spec())
     below_threshold_fallback: bool = True
-
-    def __post_init__(self) -> None:
-        validate_fields(self, InferenceConfigError, prefix="PredictorConfig.", types=True)
 
     @classmethod
     def paper(cls, **changes: Any) -> PredictorConfig:

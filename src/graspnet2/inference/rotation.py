@@ -40,10 +40,10 @@ from graspnet2.geometry.approach import TIP_MARGIN_M
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.geometry.normals import pca_normals
 from graspnet2.inference.errors import InferenceConfigError
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 
-@dataclass(frozen=True)
+@frozen_config(InferenceConfigError, prefix="RotationRefineConfig.", types=True)
 class RotationRefineConfig:
     """The local search of r about n (metres, degrees).
 
@@ -74,9 +74,6 @@ class RotationRefineConfig:
     prior_weight: float = checked(0.2, ge=0)
     min_gain: float = checked(0.0, ge=0)
     fine_search: bool = True
-
-    def __post_init__(self) -> None:
-        validate_fields(self, InferenceConfigError, prefix="RotationRefineConfig.", types=True)
 
     def angles_rad(self) -> np.ndarray:
         """The tried rotations, radians, 0 first: 0, +-step, +-2 step, ... within the window."""

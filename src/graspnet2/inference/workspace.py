@@ -34,7 +34,7 @@ import numpy as np
 from scipy import ndimage
 
 from graspnet2.inference.errors import CloudError, InferenceConfigError
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 #: At most this many ground candidates fit the plane (an even stride of them).
 _PLANE_SAMPLE = 40_000
@@ -51,7 +51,7 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
+@frozen_config(InferenceConfigError, prefix="workspace.", types=True)
 class WorkspaceConfig:
     """How a scene cloud is split into network windows (metres, degrees; module docstring).
 
@@ -93,7 +93,6 @@ class WorkspaceConfig:
     max_windows: int = checked(64, ge=1)
 
     def __post_init__(self) -> None:
-        validate_fields(self, InferenceConfigError, prefix="workspace.", types=True)
         if self.object_min_height_m >= self.object_max_height_m:
             raise InferenceConfigError(
                 "workspace: object_min_height_m must be below object_max_height_m"

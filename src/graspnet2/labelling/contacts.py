@@ -21,12 +21,12 @@ import trimesh
 
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 _CHUNK_GRASPS = 4096  # bounds the ray arrays' memory
 
 
-@dataclass(frozen=True)
+@frozen_config(ValueError, prefix="ContactConfig.")
 class ContactConfig:
     """How finger pads are sampled.
 
@@ -46,9 +46,6 @@ class ContactConfig:
     rays_along_width: int = checked(3, ge=1)
     pad_contacts: bool = False
     pad_tolerance_m: float = 0.0005
-
-    def __post_init__(self) -> None:
-        validate_fields(self, ValueError, prefix="ContactConfig.")
 
     @property
     def max_rays_per_pad(self) -> int:

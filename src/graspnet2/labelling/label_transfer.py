@@ -33,10 +33,10 @@ from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.labelling.contacts import ContactConfig, close_jaws
 from graspnet2.labelling.scene_grasps import SceneCollisionChecker, SceneGrasps
 from graspnet2.quality import GraspQualityConfig, force_closure, score_grasps_lazily
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 
-@dataclass(frozen=True)
+@frozen_config(ValueError)
 class LabelTransferConfig:
     """How planned positives are transferred to observed points.
 
@@ -64,7 +64,6 @@ class LabelTransferConfig:
     surface_samples: int = checked(20000, ge=100)
 
     def __post_init__(self) -> None:
-        validate_fields(self, ValueError)
         if not self.min_radius_m <= self.max_radius_m:
             raise ValueError(
                 "need 0 < min_radius_m <= max_radius_m <= 0.02 m, got "

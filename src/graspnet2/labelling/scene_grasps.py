@@ -33,10 +33,10 @@ from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import Box, GripperSpec
 from graspnet2.labelling.database import GraspDatabase, rotated_openings
 from graspnet2.labelling.gripper_models import mesh_collision_object
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 
-@dataclass(frozen=True)
+@frozen_config(ValueError)
 class SceneGraspConfig:
     """Collision checking of object grasps in a scene.
 
@@ -58,9 +58,6 @@ class SceneGraspConfig:
     use_prefilter: bool = True
     margin_m: float = checked(0.0, ge=0, lt=0.05, unit="m")
     supplementary_order: str = checked("score", choices=("score", "deepest"))
-
-    def __post_init__(self) -> None:
-        validate_fields(self, ValueError)
 
 
 @dataclass(frozen=True)

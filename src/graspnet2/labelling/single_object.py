@@ -33,7 +33,7 @@ from graspnet2.labelling.scoring import (
 )
 from graspnet2.labelling.sweep import ApproachSweep, SweepConfig, opening_vectors
 from graspnet2.quality import GraspQualityConfig, reference_quality
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 if TYPE_CHECKING:  # only a type: planning works on any object exposing the ObjectMesh fields
     from graspnet2.objects import ObjectMesh
@@ -43,7 +43,7 @@ log = logging.getLogger(__name__)
 NegativeRule = Literal["no_force_closure", "no_valid_rotation"]
 
 
-@dataclass(frozen=True)
+@frozen_config(ValueError)
 class LabellingConfig:
     """Constants of single-object planning, with the paper's defaults (IV.A).
 
@@ -107,7 +107,6 @@ class LabellingConfig:
     quality: GraspQualityConfig = field(default_factory=GraspQualityConfig)
 
     def __post_init__(self) -> None:
-        validate_fields(self, ValueError)
         if self.num_rotations > 64:  # labelling/database.py stores them as uint64 bitmasks
             raise ValueError(f"num_rotations must be <= 64, got {self.num_rotations}")
         floor = self.supplementary_min_depth_m

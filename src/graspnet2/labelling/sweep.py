@@ -17,16 +17,14 @@ rotations of a point cost well under a millisecond.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.geometry.tangent import tangent_frames
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 
-@dataclass(frozen=True)
+@frozen_config(ValueError, prefix="SweepConfig.")
 class SweepConfig:
     """Resolution of the sweep.
 
@@ -45,9 +43,6 @@ class SweepConfig:
     sample_spacing_m: float = checked(0.0015, gt=0)
     max_samples: int = 200_000
     clearance_m: float = checked(0.0005, ge=0)
-
-    def __post_init__(self) -> None:
-        validate_fields(self, ValueError, prefix="SweepConfig.")
 
 
 def tangent_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -7,12 +7,11 @@ the weight decay printed as "2^-5" is read as 2e-5 (docs/training.md gives the m
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass
 
 import torch
 
 from graspnet2.lit.errors import LitConfigError
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 OPTIMIZERS = ("sgd", "adam", "adamw")
 SCHEDULERS = ("none", "cosine", "step")
@@ -23,7 +22,7 @@ PAPER_WEIGHT_DECAY = 2e-5
 ~100x its loss and measurably hurt the score and category terms (docs/training.md)."""
 
 
-@dataclass(frozen=True)
+@frozen_config(LitConfigError, prefix="optimizer ", coerce=True)
 class OptimizerConfig:
     """The optimiser (conf/lit/default.yaml).
 
@@ -48,7 +47,6 @@ class OptimizerConfig:
     nesterov: bool = checked(False)
 
     def __post_init__(self) -> None:
-        validate_fields(self, LitConfigError, prefix="optimizer ", coerce=True)
         if self.nesterov and (self.name != "sgd" or self.momentum == 0.0):
             raise LitConfigError("nesterov needs name='sgd' and momentum > 0")
 
@@ -66,7 +64,7 @@ class OptimizerConfig:
         return cls(params, lr=self.lr, betas=self.betas, weight_decay=self.weight_decay)
 
 
-@dataclass(frozen=True)
+@frozen_config(LitConfigError, prefix="scheduler ", coerce=True)
 class SchedulerConfig:
     """An optional learning-rate schedule (the paper uses none: a fixed learning rate).
 
@@ -90,9 +88,6 @@ class SchedulerConfig:
     min_lr: float = checked(0.0, ge=0)
     step_size: int = checked(30, ge=1)
     gamma: float = checked(0.1, gt=0, le=1)
-
-    def __post_init__(self) -> None:
-        validate_fields(self, LitConfigError, prefix="scheduler ", coerce=True)
 
     def build(
         self, optimizer: torch.optim.Optimizer, run_length: int | None = None

@@ -17,7 +17,7 @@ Normalisation (``LossConfig.normalization``):
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any, Protocol, runtime_checkable
 
@@ -38,7 +38,7 @@ from graspnet2.data.schema import (
     MASK_SCORE,
 )
 from graspnet2.losses.errors import LossConfigError, LossInputError
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 CATEGORY_LOSSES = ("squared_ll", "bce")
 """``"squared_ll"``: eq. 6 as printed, the squared log-likelihood; ``"bce"``: binary
@@ -56,7 +56,7 @@ _UNIT_EPS = 1e-8  # floor of a vector norm before dividing by it
 
 
 # ------------------------------------------------------------------------------ configuration
-@dataclass(frozen=True)
+@frozen_config(LossConfigError, prefix="weights.", coerce=True)
 class LossWeights:
     """Weights of the four terms in the total (eq. 9 uses 1 for each).
 
@@ -68,9 +68,6 @@ class LossWeights:
     category: float = checked(1.0, ge=0)
     normal: float = checked(1.0, ge=0)
     rotation: float = checked(1.0, ge=0)
-
-    def __post_init__(self) -> None:
-        validate_fields(self, LossConfigError, prefix="weights.", coerce=True)
 
     @classmethod
     def from_sequence(cls, values: Sequence[float]) -> LossWeights:
@@ -86,24 +83,12 @@ class LossWeights:
             )
         return cls(*values)
 
-    @classmethod
-    def from_mapping(cls, values: Mapping[str, float]) -> LossWeights:
-        """Weights from a mapping with some of the keys score, category, normal, rotation.
-
-        Raises:
-            LossConfigError: for another key.
-        """
-        unknown = sorted(set(values) - set(TERMS))
-        if unknown:
-            raise LossConfigError(f"unknown loss weight(s) {unknown}; the terms are {TERMS}")
-        return cls(**{k: values[k] for k in values})
-
     def as_tuple(self) -> tuple[float, float, float, float]:
         """(score, category, normal, rotation): the weights in the order of the loss terms."""
         return (self.score, self.category, self.normal, self.rotation)
 
 
-@dataclass(frozen=True)
+@frozen_config(LossConfigError, coerce=True)
 class LossConfig:
     """How the multi-mask loss is computed (conf/lit/default.yaml, docs/training.md).
 
@@ -143,11 +128,8 @@ class LossConfig:
     rotation_bins_loss: str = checked("bce", choices=ROTATION_BIN_LOSSES)
 
     def __post_init__(self) -> None:
-        validate_fields(self, LossConfigError, coerce=True)
-        weights = self.weights
-        if isinstance(weights, Mapping):
-            weights = LossWeights.from_mapping(weights)
-        elif isinstance(weights, Sequence) and not isinstance(weights, str):
+        weights = self.weights  # a mapping is built by frozen_config already
+        if isinstance(weights, Sequence) and not isinstance(weights, str):
             weights = LossWeights.from_sequence(weights)
         elif not isinstance(weights, LossWeights):
             raise LossConfigError(

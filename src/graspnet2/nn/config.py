@@ -23,10 +23,10 @@ from typing import Any
 
 from graspnet2.nn.errors import NetworkConfigError
 from graspnet2.plain import to_plain
-from graspnet2.validation import build, checked, spec, validate_fields
+from graspnet2.validation import build, checked, frozen_config, spec
 
 
-@dataclass(frozen=True)
+@frozen_config(NetworkConfigError, prefix="SAStageSpec.", coerce=True)
 class SAStageSpec:
     """One set abstraction level SA(K, r, [l_1..l_d]) (PointNet++).
 
@@ -44,7 +44,6 @@ class SAStageSpec:
     nsample: int | None = checked(None, ge=1, note="None only when npoint is")
 
     def __post_init__(self) -> None:
-        validate_fields(self, NetworkConfigError, prefix="SAStageSpec.", coerce=True)
         if self.npoint is None and (self.radius is not None or self.nsample is not None):
             raise NetworkConfigError(
                 "SAStageSpec: a group-all stage (npoint null) takes radius and nsample null, "
@@ -67,14 +66,11 @@ class SAStageSpec:
         return self.mlp[-1]
 
 
-@dataclass(frozen=True)
+@frozen_config(NetworkConfigError, prefix="FPStageSpec.", coerce=True)
 class FPStageSpec:
     """One feature propagation level FP(l_1..l_d): 3-NN interpolation, skip concat, shared MLP."""
 
     mlp: tuple[int, ...] = field(metadata=spec(ge=1, nonempty=True))
-
-    def __post_init__(self) -> None:
-        validate_fields(self, NetworkConfigError, prefix="FPStageSpec.", coerce=True)
 
     @property
     def out_channels(self) -> int:
@@ -82,7 +78,7 @@ class FPStageSpec:
         return self.mlp[-1]
 
 
-@dataclass(frozen=True)
+@frozen_config(NetworkConfigError, prefix="BackboneSpec.")
 class BackboneSpec:
     """A PointNet++ segmentation backbone: SA levels down, then as many FP levels back up.
 
@@ -100,7 +96,6 @@ class BackboneSpec:
     in_channels: int = checked(0, ge=0)
 
     def __post_init__(self) -> None:
-        validate_fields(self, NetworkConfigError, prefix="BackboneSpec.")
         object.__setattr__(self, "sa", tuple(self.sa))
         object.__setattr__(self, "fp", tuple(self.fp))
         if not self.sa:
@@ -110,13 +105,12 @@ class BackboneSpec:
                 f"BackboneSpec: {len(self.sa)} SA stages need as many FP stages to return "
                 f"per-point features, got {len(self.fp)}"
             )
-        for s in self.sa + self.fp:
-            if not isinstance(s, (SAStageSpec, FPStageSpec)):
-                raise NetworkConfigError(f"BackboneSpec: stages must be stage specs, got {s!r}")
-        if any(not isinstance(s, SAStageSpec) for s in self.sa) or any(
-            not isinstance(s, FPStageSpec) for s in self.fp
-        ):
-            raise NetworkConfigError("BackboneSpec: sa holds SAStageSpec, fp holds FPStageSpec")
+        wrong: list[Any] = [s for s in self.sa if not isinstance(s, SAStageSpec)]
+        wrong += [s for s in self.fp if not isinstance(s, FPStageSpec)]
+        if wrong:
+            raise NetworkConfigError(
+                f"BackboneSpec: sa holds SAStageSpecs, fp FPStageSpecs: {wrong}"
+            )
         previous: int | None = None  # points of the previous level (a group-all level has 1)
         for i, stage in enumerate(self.sa):
             if stage.npoint is not None and previous is not None and stage.npoint > previous:
@@ -140,7 +134,7 @@ class BackboneSpec:
         return self.sa[0].npoint or 1
 
 
-@dataclass(frozen=True)
+@frozen_config(NetworkConfigError, prefix="HeadSpec.", coerce=True)
 class HeadSpec:
     """The two 1-D convolutions after the backbone (paper V).
 
@@ -155,9 +149,6 @@ class HeadSpec:
     hidden: int = checked(128, ge=1)
     dropout: float = checked(0.5, ge=0, lt=1)
     rotation_bins: int | None = checked(None, ge=2, le=63)
-
-    def __post_init__(self) -> None:
-        validate_fields(self, NetworkConfigError, prefix="HeadSpec.", coerce=True)
 
 
 @dataclass(frozen=True)

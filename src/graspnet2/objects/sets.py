@@ -8,7 +8,7 @@ import importlib
 import logging
 import os
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, fields, is_dataclass
+from dataclasses import fields, is_dataclass
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
@@ -33,7 +33,7 @@ from graspnet2.objects.mesh import (
     weld_convex_pieces,
 )
 from graspnet2.objects.size_fit import SizeFitConfig, fit_to_gripper
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +62,7 @@ class ObjectSet(Protocol):
 # pybullet_data random_urdfs
 
 
-@dataclass(frozen=True)
+@frozen_config(ObjectSetError, prefix="random_urdfs ")
 class RandomUrdfsConfig:
     """Which of pybullet_data's 1000 random_urdfs objects to use.
 
@@ -90,7 +90,6 @@ class RandomUrdfsConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "size_fit", SizeFitConfig.coerce(self.size_fit))
-        validate_fields(self, ObjectSetError, prefix="random_urdfs ")
         if self.ids is not None:  # a Hydra list arrives as a list: keep an immutable tuple
             object.__setattr__(self, "ids", tuple(int(i) for i in self.ids))
 
@@ -218,7 +217,7 @@ def _placed_pieces(refs: Sequence[MeshRef], name: str) -> list[trimesh.Trimesh]:
 # a folder of meshes (YCB or your own)
 
 
-@dataclass(frozen=True)
+@frozen_config(ObjectSetError, prefix="mesh_folder ")
 class MeshFolderConfig:
     """A folder of meshes laid out as ``meshes/NAME.obj`` (+ optional ``collision/NAME.obj``).
 
@@ -245,7 +244,6 @@ class MeshFolderConfig:
                 "objects.root=/path/to/folder (holding meshes/NAME.obj)"
             )
         object.__setattr__(self, "size_fit", SizeFitConfig.coerce(self.size_fit))
-        validate_fields(self, ObjectSetError, prefix="mesh_folder ")
 
     def object_set(self) -> MeshFolderObjectSet:
         """The object set of this folder (conf/objects/mesh_folder.yaml)."""

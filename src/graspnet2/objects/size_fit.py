@@ -14,17 +14,17 @@ from __future__ import annotations
 
 import zlib
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import field, replace
 from typing import Any
 
 import numpy as np
 
 from graspnet2.objects.errors import ObjectSetError
 from graspnet2.objects.mesh import ObjectMesh
-from graspnet2.validation import checked, spec, validate_fields
+from graspnet2.validation import checked, frozen_config, spec
 
 
-@dataclass(frozen=True)
+@frozen_config(ObjectSetError, prefix="size_fit.")
 class SizeFitConfig:
     """Per-object rescaling to a smallest width inside a fraction range of the opening.
 
@@ -44,7 +44,6 @@ class SizeFitConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        validate_fields(self, ObjectSetError, prefix="size_fit.")
         if not self.min_fraction <= self.max_fraction:
             raise ObjectSetError(
                 "size_fit needs 0 < min_fraction <= max_fraction <= 1.5 (fractions of the "

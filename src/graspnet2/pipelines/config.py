@@ -9,17 +9,15 @@ deep inside a library.
 
 from __future__ import annotations
 
-import dataclasses
 import inspect
-import typing
-from typing import Any, TypeVar, cast
+from typing import Any, TypeVar
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from graspnet2.devices import cuda_problem, device_problem
 from graspnet2.exceptions import Graspnet2Error
 from graspnet2.pipelines.reference_config import reference_config
-from graspnet2.typecheck import describe_type, value_matches
+from graspnet2.typecheck import describe_type, type_hints, value_matches
 from graspnet2.validation import build, dataclass_in, suggest
 
 T = TypeVar("T")
@@ -91,7 +89,7 @@ def typed_arguments(
     plain = {k: v for k, v in values.items() if k not in _HYDRA_KEYS}
     name = str(values.get("_target_") or "") or None
     check_values(target, {k: v for k, v in plain.items() if k not in (given or {})}, where, name)
-    hints = _type_hints(target)
+    hints = type_hints(target)
     typed = dict(given or {})
     for key, value in plain.items():
         cls = dataclass_in(hints.get(key))
@@ -199,27 +197,17 @@ def check_overrides(
 
 def _check_value_kind(cfg: DictConfig, reference: DictConfig, key: str) -> None:
     try:
-        default = OmegaConf.select(reference, key, default=_MISSING)
-        value = OmegaConf.select(cfg, key, default=_MISSING)
+        default = to_container(OmegaConf.select(reference, key, default=None))
+        value = to_container(OmegaConf.select(cfg, key, default=None))
     except Exception:  # noqa: BLE001 (an interpolation only the app resolves)
         return
-    if default is _MISSING or value is _MISSING or default is None or value is None:
-        return  # a new key (checked above) or a null: nothing says what it takes
-    if OmegaConf.is_config(default) or OmegaConf.is_config(value):
-        kinds = (OmegaConf.is_list(default), OmegaConf.is_dict(default))
-        if kinds != (OmegaConf.is_list(value), OmegaConf.is_dict(value)):
-            what = "a list" if kinds[0] else "a mapping" if kinds[1] else "a single value"
-            raise ConfigError(f"{key}={_show(value)}: expected {what} (default: {_show(default)})")
+    # a new key (checked above) or a null says nothing of what it takes; names and paths take
+    # numbers too (run_name=2024)
+    if default is None or value is None or isinstance(default, str):
         return
-    if isinstance(default, str):
-        return  # names and paths: numbers are fine (run_name=2024)
-    hint = type(default)
-    if not value_matches(value, hint):
-        raise ConfigError(f"{key}={value!r}: expected {describe_type(hint)} (default: {default!r})")
-
-
-def _show(value: Any) -> str:
-    return repr(OmegaConf.to_container(value) if OmegaConf.is_config(value) else value)
+    if not value_matches(value, type(default)):
+        hint = describe_type(type(default))
+        raise ConfigError(f"{key}={value!r}: expected {hint} (default: {default!r})")
 
 
 def _check_added_key(cfg: DictConfig, reference: DictConfig, key: str, line: str) -> None:
@@ -295,20 +283,15 @@ def check_call_node(node: DictConfig, path: str) -> None:
     """Check one ``_target_`` node: the target imports, takes every key, and each value fits
     the annotation of its parameter.
     """
-    target = node.get("_target_")
-    obj = _import_target(str(target), path)
     values = {}
     for key in node:
-        if key in _HYDRA_KEYS:
+        try:  # an interpolation only the app can resolve is left out
+            values[str(key)] = to_container(node[key])
+        except Exception:  # noqa: BLE001
             continue
-        try:
-            value = node[key]
-            if OmegaConf.is_config(value):
-                value = OmegaConf.to_container(value, resolve=True)
-        except Exception:  # noqa: BLE001 (an interpolation only the app can resolve)
-            continue
-        values[str(key)] = value
-    check_values(obj, values, path, str(target))
+    target = str(values.pop("_target_"))
+    plain = {k: v for k, v in values.items() if k not in _HYDRA_KEYS}
+    check_values(_import_target(target, path), plain, path, target)
 
 
 def check_values(target: Any, values: dict[str, Any], where: str, name: str | None = None) -> None:
@@ -325,7 +308,7 @@ def check_values(target: Any, values: dict[str, Any], where: str, name: str | No
         return
     params = signature.parameters
     takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
-    hints = _type_hints(target)
+    hints = type_hints(target)
     name = name or f"{getattr(target, '__module__', '')}.{getattr(target, '__qualname__', target)}"
     for key, value in values.items():
         full = f"{where}.{key}" if where else key
@@ -345,16 +328,6 @@ def check_values(target: Any, values: dict[str, Any], where: str, name: str | No
         hint = hints.get(key)
         if hint is not None and not value_matches(value, hint, param.default):
             raise ConfigError(f"{full}={value!r}: expected {describe_type(hint)} ({name})")
-
-
-def _type_hints(target: Any) -> dict[str, Any]:
-    func = cast(Any, target).__init__ if isinstance(target, type) else target
-    for candidate in ((target,) if dataclasses.is_dataclass(target) else ()) + (func,):
-        try:
-            return typing.get_type_hints(candidate)
-        except Exception:  # noqa: BLE001 (unresolvable forward references: nothing to check)
-            continue
-    return {}
 
 
 def check_device(device: Any, where: str) -> None:

@@ -8,12 +8,14 @@ import numpy as np
 
 from graspnet2.quality.errors import GraspQualityError
 from graspnet2.quality.ferrari_canny import ferrari_canny, ferrari_canny_no_torsion
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 SCORE_MODES = ("raw", "no_torsion")
 
 
-@dataclass(frozen=True)
+# values are stored as given (not coerced): they are part of the label oracle's database key
+# (eval.oracle.config_key)
+@frozen_config(GraspQualityError)
 class GraspQualityConfig:
     """How grasps are scored.
 
@@ -41,11 +43,6 @@ class GraspQualityConfig:
     score_mode: str = checked("no_torsion", choices=SCORE_MODES)
     normalize: bool = True
     require_antipodal: bool = True
-
-    def __post_init__(self) -> None:
-        # values are stored as given (not coerced): they are part of the label oracle's
-        # database key (eval.oracle.config_key)
-        validate_fields(self, GraspQualityError)
 
 
 @dataclass(frozen=True)

@@ -49,7 +49,7 @@ from graspnet2.sim import (
     make_renderer,
     observe,
 )
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 log = logging.getLogger(__name__)
 
@@ -64,7 +64,7 @@ class CameraPoseConfig:
     azimuth_range_deg: tuple[float, float] = (0.0, 360.0)
 
 
-@dataclass(frozen=True)
+@frozen_config(ValueError)
 class SceneGeneratorConfig:
     """Everything that shapes a scene sample.
 
@@ -96,7 +96,6 @@ class SceneGeneratorConfig:
     )
 
     def __post_init__(self) -> None:
-        validate_fields(self, ValueError)
         if not np.isclose(sum(self.split_fractions), 1):
             raise ValueError(f"split_fractions must sum to 1, got {self.split_fractions}")
 

@@ -36,7 +36,7 @@ from graspnet2.sim.drop import DropConfig
 from graspnet2.sim.errors import SimConfigError
 from graspnet2.sim.gripper import GraspOutcome, SimGripper, SimGripperConfig
 from graspnet2.sim.tote_physics import _TotePhysics
-from graspnet2.validation import spec, validate_fields
+from graspnet2.validation import frozen_config, spec
 
 SHAPES = ("box", "cylinder", "sphere")
 KINDS = ("good", "bad_friction_cone", "bad_beside", "bad_heavy")
@@ -46,7 +46,7 @@ _BOX_LENGTH_M = 0.05
 _HEIGHT_M = 0.08
 
 
-@dataclass(frozen=True)
+@frozen_config(SimConfigError)
 class CalibrationObject:
     """One test object standing on the ground (metres, kilograms).
 
@@ -59,9 +59,6 @@ class CalibrationObject:
     shape: str = field(metadata=spec(choices=SHAPES))
     width_m: float = field(metadata=spec(gt=0))
     mass_kg: float = field(metadata=spec(gt=0))
-
-    def __post_init__(self) -> None:
-        validate_fields(self, SimConfigError)
 
     @property
     def height_m(self) -> float:

@@ -42,7 +42,7 @@ from graspnet2.sim.gripper import GraspOutcome, SimGripper, SimGripperConfig
 from graspnet2.sim.observe import Observation, ObserveConfig, observe
 from graspnet2.sim.render import make_renderer
 from graspnet2.sim.tote_physics import _release_pose, _TotePhysics
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 log = logging.getLogger(__name__)
 
@@ -54,7 +54,7 @@ _REMOVAL_ROUNDS = 4
 _PACKED_LIFT_M = 0.002
 
 
-@dataclass(frozen=True)
+@frozen_config(SimConfigError, coerce=True)
 class ClutterWorldConfig:
     """How a clutter world is built, observed and grasped in (metres, degrees, seconds).
 
@@ -91,7 +91,6 @@ class ClutterWorldConfig:
     gripper: SimGripperConfig = field(default_factory=SimGripperConfig)
 
     def __post_init__(self) -> None:
-        validate_fields(self, SimConfigError, coerce=True)
         if abs(self.observe.tote_size_m - self.drop.tote_size_m) > 1e-9:
             raise SimConfigError(
                 f"observe.tote_size_m {self.observe.tote_size_m} differs from drop.tote_size_m "

@@ -22,7 +22,7 @@ import trimesh
 from graspnet2.objects import ObjectMesh
 from graspnet2.sim.errors import SimConfigError
 from graspnet2.sim.tote_physics import _release_pose, _TotePhysics
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 log = logging.getLogger(__name__)
 
@@ -30,7 +30,7 @@ log = logging.getLogger(__name__)
 _REMOVAL_ROUNDS = 4
 
 
-@dataclass(frozen=True)
+@frozen_config(SimConfigError, coerce=True)
 class DropConfig:
     """How a scene is dropped into the tote and when it counts as settled (SI units).
 
@@ -90,7 +90,6 @@ class DropConfig:
     min_com_z_m: float = checked(-0.01)
 
     def __post_init__(self) -> None:
-        validate_fields(self, SimConfigError, coerce=True)
         if self.min_objects > self.max_objects:
             raise SimConfigError(
                 f"need 1 <= min_objects <= max_objects, got {self.min_objects}, {self.max_objects}"

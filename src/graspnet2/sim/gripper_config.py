@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from graspnet2.sim.errors import SimConfigError
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 #: Outcome reasons of :meth:`SimGripper.execute_grasp`.
 SUCCESS = "success"
@@ -24,7 +24,7 @@ NOT_LIFTED = "object not lifted"
 NOTHING_HELD = MISSED
 
 
-@dataclass(frozen=True)
+@frozen_config(SimConfigError, prefix="gripper ", coerce=True)
 class SimGripperConfig:
     """How the simulated gripper executes a grasp (metres, seconds, newtons).
 
@@ -90,9 +90,6 @@ class SimGripperConfig:
     substeps: int = checked(8, ge=1)
     pad_contact_stiffness_n_m: float | None = checked(3.0e5, gt=0)
     pad_contact_damping_n_s_m: float = checked(300.0, ge=0)
-
-    def __post_init__(self) -> None:
-        validate_fields(self, SimConfigError, prefix="gripper ", coerce=True)
 
 
 @dataclass(frozen=True)

@@ -13,10 +13,10 @@ import numpy as np
 from graspnet2.geometry.camera import CameraIntrinsics, deproject, transform_points
 from graspnet2.sim.errors import SimConfigError
 from graspnet2.sim.render import RenderConfig, SceneMeshes, SceneRenderer, make_renderer
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 
-@dataclass(frozen=True)
+@frozen_config(SimConfigError, prefix="depth noise ", coerce=True)
 class DepthNoiseConfig:
     """An optional depth-sensor noise model (off by default: exact geometry).
 
@@ -36,9 +36,6 @@ class DepthNoiseConfig:
     sigma_m: float = checked(0.0002, ge=0)
     sigma_per_m2: float = checked(0.0015, ge=0)
     dropout_fraction: float = checked(0.0, ge=0, lt=1)
-
-    def __post_init__(self) -> None:
-        validate_fields(self, SimConfigError, prefix="depth noise ", coerce=True)
 
     def apply(self, depth_m: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
         """A noisy copy of ``depth_m`` (H, W) float32 metres; pixels at 0 stay 0.
@@ -60,7 +57,7 @@ class DepthNoiseConfig:
         return out
 
 
-@dataclass(frozen=True)
+@frozen_config(SimConfigError, coerce=True)
 class ObserveConfig:
     """How a camera view becomes the training point cloud.
 
@@ -77,9 +74,6 @@ class ObserveConfig:
     min_z_m: float = checked(-0.01)
     render: RenderConfig = field(default_factory=RenderConfig)
     noise: DepthNoiseConfig = field(default_factory=DepthNoiseConfig)
-
-    def __post_init__(self) -> None:
-        validate_fields(self, SimConfigError, coerce=True)
 
 
 @dataclass(frozen=True, eq=False)

@@ -36,7 +36,7 @@ from graspnet2.geometry.camera import CameraError, CameraIntrinsics, pixel_rays_
 from graspnet2.sim._obj import write_obj
 from graspnet2.sim.client import direct_client
 from graspnet2.sim.errors import RenderError, SimConfigError
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 log = logging.getLogger(__name__)
 
@@ -50,7 +50,7 @@ NOTHING_ID = -2
 SceneMeshes = Sequence[tuple[trimesh.Trimesh, np.ndarray]]
 
 
-@dataclass(frozen=True)
+@frozen_config(SimConfigError, coerce=True)
 class RenderConfig:
     """Which renderer draws the depth images and its range limits.
 
@@ -73,7 +73,6 @@ class RenderConfig:
     ground_half_size_m: float = checked(5.0, gt=0)
 
     def __post_init__(self) -> None:
-        validate_fields(self, SimConfigError, coerce=True)
         if self.near_m >= self.max_depth_m:
             raise SimConfigError(
                 f"near_m ({self.near_m}) must be smaller than max_depth_m ({self.max_depth_m})"

@@ -17,7 +17,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import field
 
 import numpy as np
 
@@ -26,10 +26,10 @@ from graspnet2.objects import ObjectMesh
 from graspnet2.sim.drop import DropConfig, _TotePhysics
 from graspnet2.sim.errors import SimConfigError
 from graspnet2.sim.gripper import GraspOutcome, SimGripper, SimGripperConfig
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 
-@dataclass(frozen=True)
+@frozen_config(SimConfigError)
 class TrialConfig:
     """How a fixed scene is simulated (metres, seconds, newtons).
 
@@ -46,7 +46,6 @@ class TrialConfig:
     settle_max_steps: int = checked(480, ge=0)
 
     def __post_init__(self) -> None:
-        validate_fields(self, SimConfigError)
         if self.gripper.timestep_s != self.drop.timestep_s:
             object.__setattr__(
                 self, "gripper", dataclasses.replace(self.gripper, timestep_s=self.drop.timestep_s)

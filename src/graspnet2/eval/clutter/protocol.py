@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from graspnet2.eval.errors import EvaluationError
 from graspnet2.sim.clutter_world import SCENE_KINDS
+from graspnet2.validation import checked, frozen_config, spec
 
 ROUND_FORMAT = "graspnet2.clutter_round"
 
@@ -38,7 +39,7 @@ END_NO_GRASPS = "no grasps found"
 
 
 # ------------------------------------------------------------------------------- protocols
-@dataclass(frozen=True)
+@frozen_config(EvaluationError, prefix="protocol {self.name}: ", coerce=True)
 class ClutterProtocol:
     """The rules of a clutter-removal benchmark.
 
@@ -57,37 +58,24 @@ class ClutterProtocol:
     """
 
     name: str
-    num_objects: int
-    scene: str = "pile"
-    max_attempts: int | None = None
-    max_consecutive_failures: int | None = None
-    rounds: int = 1
-    seeds: tuple[int, ...] = (0,)
+    num_objects: int = field(metadata=spec(ge=1))
+    scene: str = checked("pile", choices=SCENE_KINDS)
+    max_attempts: int | None = checked(None, ge=1)
+    max_consecutive_failures: int | None = checked(None, ge=1)
+    rounds: int = checked(1, ge=0)
+    seeds: tuple[int, ...] = checked((0,), nonempty=True)
     end_on_no_grasps: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
             raise EvaluationError(f"a clutter protocol needs a name, got {self.name!r}")
-        if self.scene not in SCENE_KINDS:
-            raise EvaluationError(
-                f"protocol {self.name}: scene must be one of {SCENE_KINDS}, got {self.scene!r}"
-            )
-        _check_int(self.name, "num_objects", self.num_objects, 1)
-        _check_int(self.name, "rounds", self.rounds, 0)
-        for key in ("max_attempts", "max_consecutive_failures"):
-            if getattr(self, key) is not None:
-                _check_int(self.name, key, getattr(self, key), 1)
         if self.max_attempts is None and self.max_consecutive_failures is None:
             raise EvaluationError(
                 f"protocol {self.name}: set max_attempts or max_consecutive_failures, or a "
                 "planner that always fails would never end its round"
             )
-        seeds = tuple(int(s) for s in self.seeds)
-        if not seeds or len(set(seeds)) != len(seeds):
-            raise EvaluationError(f"protocol {self.name}: seeds must be distinct, got {seeds}")
-        object.__setattr__(self, "seeds", seeds)
-        object.__setattr__(self, "num_objects", int(self.num_objects))
-        object.__setattr__(self, "rounds", int(self.rounds))
+        if len(set(self.seeds)) != len(self.seeds):
+            raise EvaluationError(f"protocol {self.name}: seeds must be distinct, got {self.seeds}")
 
     def replace(self, **changes: Any) -> ClutterProtocol:
         """A copy with some fields changed (e.g. fewer rounds for a quick run)."""
@@ -105,11 +93,6 @@ class ClutterProtocol:
         d.pop("rounds")
         d.pop("seeds")
         return d
-
-
-def _check_int(protocol: str, key: str, value: Any, minimum: int) -> None:
-    if isinstance(value, bool) or not float(value).is_integer() or int(value) < minimum:
-        raise EvaluationError(f"protocol {protocol}: {key} must be an integer >= {minimum}")
 
 
 # ------------------------------------------------------------------------------- records

@@ -52,7 +52,7 @@ from graspnet2.labelling.contacts import ContactConfig, close_jaws
 from graspnet2.labelling.scene_grasps import SceneCollisionChecker, SceneGraspConfig, SceneObject
 from graspnet2.objects import ObjectMesh
 from graspnet2.quality import GraspQualityConfig, reference_quality, score_grasps_lazily
-from graspnet2.validation import checked, spec, validate_fields
+from graspnet2.validation import checked, frozen_config, spec
 
 log = logging.getLogger(__name__)
 
@@ -71,7 +71,7 @@ class Outcome(IntEnum):
     NO_FORCE_CLOSURE = 4  # one object, but Q_c = 0
 
 
-@dataclass(frozen=True)
+@frozen_config(EvaluationError, prefix="GraspCheckConfig.")
 class GraspCheckConfig:
     """How predicted grasps are checked; the defaults are the labelling defaults.
 
@@ -99,9 +99,6 @@ class GraspCheckConfig:
     torque_scale: float | None = checked(None, gt=0, note="1/m; None: the object's own")
     closing_margin_m: float = checked(0.001, ge=0, lt=0.1, unit="m")
     closing: str = checked("per_object", choices=CLOSING_MODES)
-
-    def __post_init__(self) -> None:
-        validate_fields(self, EvaluationError, prefix="GraspCheckConfig.")
 
     @classmethod
     def from_labelling(

@@ -12,7 +12,7 @@ from graspnet2.data.schema import PointSource, SceneSample
 from graspnet2.eval.errors import EvaluationError
 from graspnet2.eval.judges.analytic import GraspCheck
 from graspnet2.geometry.grasp_set import GraspSet
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config
 
 RECORDS_FORMAT = "graspnet2.rahp_records"
 
@@ -43,7 +43,8 @@ _RECORD_KEYS = (
 )
 
 
-@dataclass(frozen=True)
+# values are stored as given (not coerced): record_fingerprint goes into the records
+@frozen_config(EvaluationError)
 class RahpConfig:
     """Matching, counting and the sweep (decisions in the module docstring).
 
@@ -72,10 +73,6 @@ class RahpConfig:
     input_points: str = checked("observed", choices=INPUT_MODES)
     max_grasps: int | None = checked(None, ge=1, note="None: all of them")
     seed: int = 0
-
-    def __post_init__(self) -> None:
-        # values are stored as given (not coerced): record_fingerprint goes into the records
-        validate_fields(self, EvaluationError)
 
     def record_fingerprint(self) -> dict[str, Any]:
         """The fields a stored view record depends on (resume refuses other values)."""
