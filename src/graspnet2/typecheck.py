@@ -130,8 +130,10 @@ def type_hints(target: Any) -> dict[str, Any]:
     """The resolved annotations of a dataclass's fields, a class's ``__init__`` parameters or
     a function's, cached ({} when they cannot be resolved).
     """
+    if not isinstance(target, collections.abc.Hashable):
+        return {}
     if target not in _HINTS:
-        init = target.__init__ if isinstance(target, type) else target
+        init = typing.cast(Any, target).__init__ if isinstance(target, type) else target
         found: dict[str, Any] = {}
         for candidate in ((target,) if dataclasses.is_dataclass(target) else ()) + (init,):
             try:

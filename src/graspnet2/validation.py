@@ -16,8 +16,9 @@ crosses fields in code (its ``__post_init__`` runs after the declared checks)::
 The field's annotation says what kind of value it takes (``int`` an integer, ``float`` a
 number, ``bool`` true or false, ``X | None`` also None, ``tuple[float, float]`` two numbers,
 ``tuple[int, ...]`` a list, a class an instance of it: a nested config given as a mapping is
-refused); the declaration adds bounds, choices and a unit. Every failure raises the class's own
-error naming the field, what it must be and the value given,
+refused, unless ``frozen_config(coerce=True)`` built it); the declaration adds bounds, choices
+and a unit. Every failure raises the class's own error naming the field, what it must be and
+the value given,
 ``<prefix><name> must be <what>, got <value>``::
 
     tote_size_m must be > 0, got -0.1
@@ -187,7 +188,8 @@ def frozen_config(
     """
 
     def wrap(cls: type[T]) -> type[T]:
-        own = cls.__dict__.get("__post_init__")
+        # the class's own cross-field checks, else those it inherits (not the parent's wrapper)
+        own = cls.__dict__.get("__post_init__", getattr(cls, "_cross_field_checks", None))
 
         def __post_init__(self: Any) -> None:
             where = prefix.format(self=self)
@@ -197,6 +199,7 @@ def frozen_config(
                 own(self)
 
         cls.__post_init__ = __post_init__  # type: ignore[attr-defined]
+        cls._cross_field_checks = own  # type: ignore[attr-defined]
         return dataclass(frozen=True)(cls)
 
     return wrap

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from graspnet2.validation import checked, spec, validate_fields
+from graspnet2.validation import checked, frozen_config, spec, validate_fields
 
 
 class Bad(ValueError):
@@ -103,3 +105,52 @@ def test_a_nested_config_must_be_an_instance_and_integers_name_their_range() -> 
         Bad, match=r"limit must be an integer in \[1, 64\] or None \(None: no limit\), got 2.5"
     ):
         _Nested(limit=2.5)  # type: ignore[arg-type]
+
+
+# ---------------------------------------------------------------------------- frozen_config
+@frozen_config(Bad, prefix="pair {self.name}: ", coerce=True)
+class _Pair:
+    name: str = "p"
+    low: float = checked(0.0, ge=0)
+    high: float = checked(1.0, ge=0)
+    root: Path = Path(".")
+    roots: tuple[Path, ...] = ()
+    inner: _Probe = field(default_factory=_Probe, metadata=spec())
+
+    def __post_init__(self) -> None:
+        if self.low > self.high:  # the cross-field check runs after the declared ones
+            raise Bad(f"pair {self.name}: low must not exceed high")
+
+
+@frozen_config(Bad, prefix="child: ")
+class _Child(_Pair):
+    extra: int = checked(1, ge=0)
+
+
+def test_frozen_config_checks_fields_then_the_class_own_checks() -> None:
+    with pytest.raises(Bad, match=r"^pair q: low must be >= 0, got -1$"):
+        _Pair(name="q", low=-1)
+    with pytest.raises(Bad, match="low must not exceed high"):
+        _Pair(low=2.0, high=1.0)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        _Pair().low = 3.0  # type: ignore[misc]
+
+
+def test_frozen_config_coerces_paths_and_builds_nested_mappings() -> None:
+    pair = _Pair(root="data", roots=["a", "b"], inner={"count": 5})  # type: ignore[arg-type]
+    assert pair.root == Path("data") and pair.roots == (Path("a"), Path("b"))
+    assert isinstance(pair.inner, _Probe) and pair.inner.count == 5
+    with pytest.raises(Bad, match="roots must be a list of directories, got the single path"):
+        _Pair(roots="a")  # type: ignore[arg-type]
+    with pytest.raises(Bad, match=r"^pair p: inner: probe count must be >= 1, got 0$"):
+        _Pair(inner={"count": 0})  # type: ignore[arg-type]
+    with pytest.raises(Bad, match=r"unknown key\(s\) \['cuont'\].*did you mean count"):
+        _Pair(inner={"cuont": 1})  # type: ignore[arg-type]
+
+
+def test_a_decorated_subclass_keeps_its_parent_checks() -> None:
+    with pytest.raises(Bad, match="low must not exceed high"):
+        _Child(low=2.0, high=1.0)
+    with pytest.raises(Bad, match=r"^child: extra must be >= 0, got -1$"):
+        _Child(extra=-1)
+    assert _Child(root="x").root == Path("x")

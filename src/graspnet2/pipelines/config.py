@@ -202,8 +202,12 @@ def _check_value_kind(cfg: DictConfig, reference: DictConfig, key: str) -> None:
     except Exception:  # noqa: BLE001 (an interpolation only the app resolves)
         return
     # a new key (checked above) or a null says nothing of what it takes; names and paths take
-    # numbers too (run_name=2024)
-    if default is None or value is None or isinstance(default, str):
+    # numbers too (run_name=2024), not lists
+    if (
+        default is None
+        or value is None
+        or (isinstance(default, str) and not isinstance(value, list | dict))
+    ):
         return
     if not value_matches(value, type(default)):
         hint = describe_type(type(default))
@@ -289,7 +293,7 @@ def check_call_node(node: DictConfig, path: str) -> None:
             values[str(key)] = to_container(node[key])
         except Exception:  # noqa: BLE001
             continue
-    target = str(values.pop("_target_"))
+    target = str(values.pop("_target_", None))
     plain = {k: v for k, v in values.items() if k not in _HYDRA_KEYS}
     check_values(_import_target(target, path), plain, path, target)
 
