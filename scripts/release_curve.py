@@ -1,0 +1,89 @@
+"""The release training's curves over all its sessions: one JSON and one figure.
+
+The release model trains over several sessions (``conf/experiment/release.yaml``), each
+resuming the last one's ``last.ckpt`` in a new run folder. This joins their metrics.csv files
+by global step (a later session's row replaces an earlier one's at the same step) and plots the
+validation grasp metrics against samples seen (step x batch size), with the training loss.
+
+    python scripts/release_curve.py [--runs 'outputs/release/runs/*'] \
+        [--json docs/figures/release_curve.json] [--png docs/figures/release_curve.png]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import glob
+import json
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+VAL_KEYS = ("val/top5_precision", "val/rotation_valid", "val/normal_angle_deg")
+
+
+def joined_rows(runs: list[Path]) -> tuple[dict[str, dict[int, float]], int]:
+    """``{metric: {step: value}}`` over the runs in time order, and the batch size."""
+    series: dict[str, dict[int, float]] = {k: {} for k in (*VAL_KEYS, "train/loss")}
+    batch = 0
+    for run in sorted(runs):
+        metrics = next(run.glob("csv/*/metrics.csv"), None)
+        if metrics is None:
+            continue
+        cfg = yaml.safe_load((run / "config.yaml").read_text())
+        batch = int(cfg["data"]["config"]["batch_size"])
+        for row in csv.DictReader(metrics.open()):
+            for key, values in series.items():
+                if row.get(key):
+                    values[int(row["step"])] = float(row[key])
+    return series, batch
+
+
+def main() -> None:
+    """Write the joined curves as JSON and plot them."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", default="outputs/release/runs/*")
+    parser.add_argument("--json", type=Path, default=Path("docs/figures/release_curve.json"))
+    parser.add_argument("--png", type=Path, default=Path("docs/figures/release_curve.png"))
+    args = parser.parse_args()
+    runs = [Path(p) for p in glob.glob(args.runs) if Path(p, "config.yaml").is_file()]
+    series, batch = joined_rows(runs)
+    if not batch:
+        raise SystemExit(f"no run with metrics under {args.runs}")
+    curves = {
+        key: [((step + 1) * batch, value) for step, value in sorted(values.items())]
+        for key, values in series.items()
+    }
+    last = max((s for c in curves.values() for s, _ in c), default=0)
+    summary = {"batch_size": batch, "samples_seen": last, "runs": sorted(map(str, runs))}
+    args.json.write_text(json.dumps({**summary, "curves": curves}, indent=1) + "\n")
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (grasp, loss) = plt.subplots(1, 2, figsize=(11, 4))
+    for key in ("val/top5_precision", "val/rotation_valid"):
+        if curves[key]:
+            x, y = zip(*curves[key], strict=True)
+            grasp.plot(x, y, marker="o", label=key)
+    grasp.set(xlabel="samples seen", ylabel="share", ylim=(0, 1), title="validation (100 views)")
+    grasp.axhline(0.9, ls=":", c="grey", label="top-5 target 0.9")
+    grasp.axhline(0.8, ls="--", c="grey", label="rotation target 0.8")
+    grasp.legend(fontsize=8)
+    if curves["train/loss"]:
+        x, y = (np.asarray(v) for v in zip(*curves["train/loss"], strict=True))
+        window = max(1, len(y) // 50)  # a running mean: single batches of 4 are noisy
+        smooth = np.convolve(y, np.ones(window) / window, mode="valid")
+        loss.plot(x[window - 1 :], smooth)
+    loss.set(xlabel="samples seen", ylabel="train/loss (running mean)", title="training loss")
+    fig.suptitle(f"release training: {last:,} samples seen")
+    fig.tight_layout()
+    fig.savefig(args.png, dpi=110)
+    print(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    main()
