@@ -61,8 +61,6 @@ def value_matches(value: Any, hint: Any, default: Any = inspect.Parameter.empty)
         return isinstance(value, base) or value in {m.value for m in base} | set(base.__members__)
     if dataclasses.is_dataclass(base):
         return isinstance(value, (dict, base))
-    if base in (int, float, bool):
-        return value_matches(value, base)
     if isinstance(value, (bool, int, float, str)):
         # a config scalar is never an instance of another class (Accelerator, Profiler, ...);
         # numbers.Number and the like still take numbers

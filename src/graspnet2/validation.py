@@ -28,6 +28,11 @@ the value given,
     min_objects must be an integer >= 1, got 1.5
     drop_height_range_m must be a finite (min, max) pair with 0 <= min <= max, got (0.3, 0.1)
 
+Why not pydantic dataclasses (probed with pydantic 2.14): its lax mode takes ``"2"`` and
+``True`` for an ``int``, its strict mode refuses a list for a tuple, a mapping for a nested
+dataclass and numpy integers, so today's rules would need custom types per field plus a
+translator of its errors into these messages: no shorter than this module.
+
 :func:`build` is the one converter from plain values (a YAML file's, a checkpoint's, a Hydra
 node's) to these dataclasses: keys by name, nested dataclasses by their path
 (``model.backbone.sa[1]: unknown key(s) ['radius_m']``), the rest by the class itself.
