@@ -1,4 +1,4 @@
-"""Declared field checks of the frozen config dataclasses: ranges, integers, choices, pairs.
+"""Declared field checks of the frozen dataclasses: ranges, integers, choices, pairs, shapes.
 
 A config class declares what each field admits beside its default, and checks only what
 crosses fields in code (its ``__post_init__`` runs after the declared checks)::
@@ -6,12 +6,11 @@ crosses fields in code (its ``__post_init__`` runs after the declared checks)::
     @frozen_config(SimConfigError)
     class RenderConfig:
         backend: str = checked("embree", choices=RENDER_BACKENDS)
-        near_m: float = checked(0.02, gt=0)
         max_depth_m: float = checked(3.0, gt=0)
+        near_m: float = checked(0.02, gt=0, lt="max_depth_m")  # a bound naming a field
 
         def __post_init__(self) -> None:
-            if self.near_m >= self.max_depth_m:  # a check across fields stays code
-                raise SimConfigError(...)
+            ...  # what no declaration says stays code
 
 The field's annotation says what kind of value it takes (``int`` an integer, ``float`` a
 number, ``bool`` true or false, ``X | None`` also None, ``tuple[float, float]`` two numbers,
@@ -27,6 +26,8 @@ the value given,
     max_candidates must be >= 1 or None, got 0
     min_objects must be an integer >= 1, got 1.5
     drop_height_range_m must be a finite (min, max) pair with 0 <= min <= max, got (0.3, 0.1)
+    near_m must be > 0 and < max_depth_m (3), got 5.0
+    points must have shape (K, 3) with K = 5 (poses), got (4, 3)
 
 Why not pydantic dataclasses (probed with pydantic 2.14): its lax mode takes ``"2"`` and
 ``True`` for an ``int``, its strict mode refuses a list for a tuple, a mapping for a nested
@@ -43,6 +44,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+import operator
 import os
 import types
 import typing
@@ -65,56 +67,80 @@ class Check:
     """What a field admits beside its annotation; the keywords of :func:`checked`/:func:`spec`.
 
     Attributes:
-        gt, ge, lt, le: bounds of a number (of each number of a tuple field).
+        gt, ge, lt, le: bounds of a number (of each number of a tuple field); a bound may name
+            another field (``lt="max_depth_m"``: a check across two fields, declared).
         choices: the values a field may take (``one of [...]``).
         finite: refuse NaN and infinities (numbers; default True).
         ordered: a ``tuple[float, float]`` field is a (min, max) pair: min <= max.
-        nonempty: a ``tuple[X, ...]`` field needs at least one value.
+        nonempty: a ``tuple[X, ...]`` field needs at least one value, a ``str`` field a character.
+        distinct: the values of a ``tuple[X, ...]`` field differ.
+        multiple_of: an integer field is a multiple of this.
         unit: written after the bounds (``must be >= 0 m``).
         implausible_above: a length in metres above this is a units mistake: the message
             says so (``... m is implausibly large: lengths are metres ...``).
         note: why, or what None means, in brackets after the rule
             (``max_majors must be >= 1 or None (None: plan all N), got 0``).
+        shape: an ``np.ndarray`` field's shape (stored as float64), or a tuple field's length:
+            numbers, or names bound by the first field that uses them (``("K", 4, 4)`` then
+            ``("K", 3)``: K grasps in both).
         message: replaces the message; formatted with ``prefix``, ``name``, ``value`` and
             ``options`` (the choices, comma-separated).
     """
 
-    gt: float | None = None
-    ge: float | None = None
-    lt: float | None = None
-    le: float | None = None
+    gt: float | str | None = None
+    ge: float | str | None = None
+    lt: float | str | None = None
+    le: float | str | None = None
     choices: tuple[Any, ...] | None = None
     finite: bool = True
     ordered: bool = False
     nonempty: bool = False
+    distinct: bool = False
+    multiple_of: int | None = None
     unit: str = ""
     implausible_above: float | None = None
     note: str = ""
     message: str | None = None
+    shape: tuple[int | str, ...] | None = None
+    shown: tuple[tuple[str, str], ...] = ()  # named bounds as written: ("lt", "max_depth_m (3)")
+
+    def on(self, obj: Any) -> Check:
+        """This check with the bounds that name fields of ``obj`` set to their values (dropped
+        while a value is not a number: its own check names it).
+        """
+        named = {k: b for k, _ in _OPS if isinstance(b := getattr(self, k), str)}
+        if not named:
+            return self
+        values: dict[str, Any] = {k: getattr(obj, b, None) for k, b in named.items()}
+        values = {k: v if _is_number(v) else None for k, v in values.items()}
+        shown = tuple((k, f"{named[k]} ({_number(v)})") for k, v in values.items() if v is not None)
+        return dataclasses.replace(self, **values, shown=shown)
 
     def bounds(self) -> str:
-        """``> 0``, ``>= 1``, ``in (0, 1]``, or '' without bounds (the unit appended)."""
-        low = (">", self.gt) if self.gt is not None else (">=", self.ge)
-        high = ("<", self.lt) if self.lt is not None else ("<=", self.le)
-        if low[1] is not None and high[1] is not None:
-            left, right = "(" if low[0] == ">" else "[", ")" if high[0] == "<" else "]"
-            text = f"in {left}{_number(low[1])}, {_number(high[1])}{right}"
-        elif low[1] is not None:
-            text = f"{low[0]} {_number(low[1])}"
-        elif high[1] is not None:
-            text = f"{high[0]} {_number(high[1])}"
+        """``> 0``, ``>= 1``, ``in (0, 1]``, ``> 0 and < max_depth_m (3)``, or '' without bounds
+        (the unit appended).
+        """
+        shown = dict(self.shown)
+        terms = [
+            (op, shown.get(k) or _number(b))
+            for k, op in _OPS
+            if (b := getattr(self, k)) is not None
+        ]
+        if len(terms) == 2 and not shown and terms[0][0][0] == ">":
+            (low_op, low), (high_op, high) = terms
+            left, right = "(" if low_op == ">" else "[", ")" if high_op == "<" else "]"
+            text = f"in {left}{low}, {high}{right}"
         else:
-            return ""
-        return f"{text} {self.unit}" if self.unit else text
+            text = " and ".join(f"{op} {b}" for op, b in terms)
+        return f"{text} {self.unit}" if text and self.unit else text
 
     def admits(self, x: float) -> bool:
-        """Whether the number ``x`` lies within the bounds."""
-        return not (
-            (self.gt is not None and not x > self.gt)
-            or (self.ge is not None and not x >= self.ge)
-            or (self.lt is not None and not x < self.lt)
-            or (self.le is not None and not x <= self.le)
-        )
+        """Whether the number ``x`` lies within the bounds (:meth:`on` set the named ones)."""
+        return all(_COMPARE[op](x, b) for k, op in _OPS if (b := getattr(self, k)) is not None)
+
+
+_OPS = (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<="))
+_COMPARE = {">": operator.gt, ">=": operator.ge, "<": operator.lt, "<=": operator.le}
 
 
 def spec(**rules: Any) -> dict[str, Check]:
@@ -149,24 +175,29 @@ class _Kind:
         bounds = check.bounds()
         if check.choices is not None:
             return f"one of {list(check.choices)}"
-        if self.value == "bool":
-            return "true or false"
-        if self.value == "str":
-            return "a string"
-        if self.cls is not None:
-            name = self.cls.__name__
-            return f"{'an' if name[0] in 'AEIOU' else 'a'} {name}"
-        noun = {"int": "integer", "float": "number"}.get(self.value, "number")
         if self.sequence and check.ordered:
             low, high = _pair_bounds(check)
             return f"a finite (min, max) pair with {low}min <= max{high}"
         if self.sequence:
+            noun = f"{self.cls.__name__} object" if self.cls else _NOUNS.get(self.value, "number")
             empty = "non-empty " if check.nonempty else ""
+            noun = f"distinct {noun}" if check.distinct else noun
             count = f"{self.length} {noun}s" if self.length else f"a {empty}list of {noun}s"
             return f"{count} {bounds}".rstrip()
+        if self.value == "bool":
+            return "true or false"
+        if self.value == "str":
+            return "a non-empty string" if check.nonempty else "a string"
+        if self.cls is not None:
+            name = self.cls.__name__
+            return f"{'an' if name[0] in 'AEIOU' else 'a'} {name}"
         if self.value == "int":
-            return f"an integer {bounds}".rstrip()
+            multiple = f" and a multiple of {check.multiple_of}" if check.multiple_of else ""
+            return f"an integer {bounds}".rstrip() + multiple
         return bounds or "finite"
+
+
+_NOUNS = {"int": "integer", "float": "number", "bool": "true/false value", "str": "string"}
 
 
 class _Invalid(Exception):
@@ -180,7 +211,12 @@ class _Invalid(Exception):
 
 @typing.dataclass_transform(frozen_default=True, field_specifiers=(dataclasses.field,))
 def frozen_config(
-    error: type[Exception], *, prefix: str = "", types: bool = False, coerce: bool = False
+    error: type[Exception],
+    *,
+    prefix: str = "",
+    types: bool = False,
+    coerce: bool = False,
+    eq: bool = True,
 ) -> Callable[[type[T]], type[T]]:
     """A frozen dataclass that checks its declared fields on construction.
 
@@ -189,7 +225,8 @@ def frozen_config(
     crosses fields, and runs after the declared checks. A string for a ``Path`` field (or
     each of a ``tuple[Path, ...]``) becomes a ``Path`` first and, with ``coerce``, a mapping
     given for a nested dataclass field that dataclass (:func:`build`). ``prefix`` may name fields:
-    ``"gripper '{self.name}': "``. The other arguments are :func:`validate_fields`'.
+    ``"gripper '{self.name}': "``; ``eq=False`` for value objects holding arrays. The other
+    arguments are :func:`validate_fields`'.
     """
 
     def wrap(cls: type[T]) -> type[T]:
@@ -205,7 +242,7 @@ def frozen_config(
 
         cls.__post_init__ = __post_init__  # type: ignore[attr-defined]
         cls._cross_field_checks = own  # type: ignore[attr-defined]
-        return dataclass(frozen=True)(cls)
+        return dataclass(frozen=True, eq=eq)(cls)
 
     return wrap
 
@@ -245,12 +282,18 @@ def validate_fields(
     """
     if types:
         check_field_types(obj, error)
+    dims: dict[str, tuple[int, str]] = {}  # named dimensions: their size, the field that set it
     for name, check, kind in _declared(type(obj)):
         value = getattr(obj, name)
         if value is None and kind.optional:
             continue
+        check = check.on(obj)
         try:
-            stored = _checked(value, check, kind)
+            stored = (
+                _checked_shape(value, check, kind, dims, name)
+                if check.shape
+                else _checked(value, check, kind)
+            )
         except _Invalid as bad:
             raise error(_message(bad, prefix, name, value, check, kind)) from None
         if coerce and stored is not value:
@@ -258,12 +301,12 @@ def validate_fields(
 
 
 def _message(bad: _Invalid, prefix: str, name: str, value: Any, check: Check, kind: _Kind) -> str:
-    shown = type(value).__name__ if kind.cls is not None else _show(value)
+    shown = type(value).__name__ if kind.cls and not kind.sequence else _show(value)
     if check.message is not None:
         options = ", ".join(str(c) for c in check.choices or ())
         return check.message.format(prefix=prefix, name=name, value=shown, options=options)
     if bad.message is not None:
-        return f"{prefix}{name}={shown}{bad.message}"
+        return f"{prefix}{name}{bad.message}"
     none = " or None" if kind.optional else ""
     note = f" ({check.note})" if check.note else ""
     return f"{prefix}{name} must be {bad.what}{none}{note}, got {shown}"
@@ -274,17 +317,18 @@ _TYPES: dict[str, type | tuple[type, ...]] = {"bool": (bool, np.bool_), "str": s
 
 def _checked(value: Any, check: Check, kind: _Kind) -> Any:
     """``value`` as stored (coerced to the annotation's type); :class:`_Invalid` if refused."""
+    if kind.sequence:
+        return _checked_sequence(value, check, kind)
     if check.choices is not None or kind.cls is not None or kind.value in _TYPES:
         admitted = (
             value in check.choices
             if check.choices is not None
             else isinstance(value, kind.cls or _TYPES[kind.value])
         )
+        admitted = admitted and not (check.nonempty and isinstance(value, str) and not value)
         if not admitted:
             raise _Invalid(kind.words(check))
         return bool(value) if kind.value == "bool" else value
-    if kind.sequence:
-        return _checked_sequence(value, check, kind)
     return _checked_number(value, check, kind)
 
 
@@ -293,7 +337,7 @@ def _checked_number(value: Any, check: Check, kind: _Kind) -> Any:
     if not isinstance(value, numbers.Real) or isinstance(value, bool | np.bool_):
         raise _Invalid(words if kind.value == "int" else f"a number {check.bounds()}".rstrip())
     if kind.value == "int":
-        if not float(value).is_integer():
+        if not float(value).is_integer() or (check.multiple_of and value % check.multiple_of):
             raise _Invalid(words)
         number: float = int(value) if isinstance(value, numbers.Integral) else int(float(value))
     else:
@@ -304,7 +348,8 @@ def _checked_number(value: Any, check: Check, kind: _Kind) -> Any:
         raise _Invalid(check.bounds())
     if check.implausible_above is not None and number > check.implausible_above:
         raise _Invalid(
-            message=" m is implausibly large: lengths are metres (did you give millimetres?)"
+            message=f"={_show(value)} m is implausibly large: lengths are metres (did you give "
+            "millimetres?)"
         )
     return number
 
@@ -315,13 +360,44 @@ def _checked_sequence(value: Any, check: Check, kind: _Kind) -> tuple[Any, ...]:
         raise _Invalid(words)
     if (kind.length is not None and len(value) != kind.length) or (check.nonempty and not value):
         raise _Invalid(words)
-    element = _Kind(kind.value, optional=False)
+    element = _Kind(kind.value, optional=False, cls=kind.cls)
     try:
-        out = tuple(_checked_number(v, check, element) for v in value)
+        out = tuple(_checked(v, check, element) for v in value)
     except _Invalid:
         raise _Invalid(words) from None
-    if check.ordered and not out[0] <= out[1]:
+    if (check.ordered and not out[0] <= out[1]) or (check.distinct and len(set(out)) < len(out)):
         raise _Invalid(words)
+    return out
+
+
+def _checked_shape(
+    value: Any, check: Check, kind: _Kind, dims: dict[str, tuple[int, str]], name: str
+) -> Any:
+    """``value`` of the declared shape (an array as float64, a tuple field: its length);
+    binds its named dimensions in ``dims`` (to their size and the field ``name``).
+    """
+    assert check.shape is not None
+    if kind.sequence:
+        out: Any = _checked_sequence(value, check, kind)
+        got: tuple[int, ...] = (len(out),)
+    else:
+        try:
+            out = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise _Invalid(message=f" must be an array of numbers of shape {check.shape}") from None
+        got = out.shape
+    want = [dims[d][0] if d in dims else d for d in check.shape]
+    if len(got) != len(want) or any(
+        w != g for w, g in zip(want, got, strict=False) if isinstance(w, int)
+    ):
+        bound = ", ".join(f"{d} = {dims[d][0]} ({dims[d][1]})" for d in check.shape if d in dims)
+        shape = f"({', '.join(map(str, check.shape))}{',' * (len(want) == 1)})"
+        raise _Invalid(message=f" must have shape {shape}{bound and ' with '}{bound}, got {got}")
+    if not kind.sequence and check.finite and not np.all(np.isfinite(out)):
+        raise _Invalid(message=" contains NaN or infinite values")
+    for d, n in zip(check.shape, got, strict=True):
+        if isinstance(d, str):
+            dims.setdefault(d, (n, name))  # the first field to use a name sets it
     return out
 
 
@@ -426,11 +502,14 @@ def _declared(cls: type) -> list[tuple[str, Check, _Kind]]:
     """(name, check, kind) of the checked fields of ``cls``, in declaration order (cached)."""
     if cls not in _DECLARED:
         hints = type_hints(cls)
-        _DECLARED[cls] = [
+        declared = [
             (f.name, f.metadata[_KEY], _kind(hints.get(f.name, Any)))
             for f in dataclasses.fields(cls)
             if _KEY in f.metadata
         ]
+        # a bound naming a field is checked after that field's own checks: a bad max_objects
+        # is named as such, not as the bound of min_objects
+        _DECLARED[cls] = sorted(declared, key=lambda d: d[1].on(None) is not d[1])
     return _DECLARED[cls]
 
 
@@ -444,17 +523,28 @@ def _kind(hint: Any) -> _Kind:
     if typing.get_origin(hint) is tuple:
         items = typing.get_args(hint)
         length = None if len(items) == 2 and items[1] is Ellipsis else len(items)
-        element = _kind(items[0]).value if items else "float"
-        return _Kind(element, optional, sequence=True, length=length)
+        element = _kind(items[0]) if items else _Kind("float", False)
+        return _Kind(element.value, optional, sequence=True, length=length, cls=element.cls)
     names = {int: "int", float: "float", bool: "bool", str: "str"}
     if isinstance(hint, type) and hint not in names:
         return _Kind("instance", optional, cls=hint)
     return _Kind(names.get(hint, "float"), optional)
 
 
-def _number(x: float) -> str:
-    """A bound as written: ``0``, ``0.5``, ``1e-05``, ``1.5708`` (pi / 2)."""
+def _number(x: float | str) -> str:
+    """A bound as written: ``0``, ``0.5``, ``1e-05``, ``1.5708`` (pi / 2); a field name as is."""
+    if isinstance(x, str):
+        return x
     return str(int(x)) if float(x).is_integer() and abs(x) < 1e15 else f"{float(x):.6g}"
+
+
+def _is_number(value: Any) -> bool:
+    """A finite real number, not a bool."""
+    return (
+        isinstance(value, numbers.Real)
+        and not isinstance(value, bool | np.bool_)
+        and math.isfinite(value)
+    )
 
 
 def _show(value: Any) -> str:

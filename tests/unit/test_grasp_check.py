@@ -326,7 +326,10 @@ def test_config_validation() -> None:
         GraspCheckConfig(collision={"approach_clearance_m": 0.1})  # type: ignore[arg-type]
     with pytest.raises(EvaluationError, match="labelling config"):
         GraspCheckConfig.from_labelling({"quality": {}})
-    with pytest.raises(EvaluationError, match="poses"):
+    # one pose per object: the objects set M
+    with pytest.raises(
+        EvaluationError, match=r"T_world_obj must have shape \(M, 4, 4\) with M = 1 "
+    ):
         CheckScene((_box("a"),), np.zeros((2, 4, 4)))
 
 

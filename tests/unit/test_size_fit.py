@@ -52,10 +52,14 @@ def test_bad_size_fit_values_are_named():
         SizeFitConfig(max_opening_m=60.0)  # millimetres
     with pytest.raises(ObjectSetError, match="min_fraction"):
         SizeFitConfig(max_opening_m=OPENING, min_fraction=0.9, max_fraction=0.3)
-    with pytest.raises(ObjectSetError, match="no field"):
-        SizeFitConfig.coerce({"max_opening_m": OPENING, "minfraction": 0.2})
-    with pytest.raises(ObjectSetError, match="needs max_opening_m"):
-        SizeFitConfig.coerce({"min_fraction": 0.2})
+    # a mapping (a Hydra node) is built by the object set's config, naming the bad key
+    bad_key = r"size_fit: unknown key\(s\) \[.minfraction.\].*did you mean min_fraction"
+    with pytest.raises(ObjectSetError, match=bad_key):
+        RandomUrdfsConfig(size_fit={"max_opening_m": OPENING, "minfraction": 0.2})
+    with pytest.raises(ObjectSetError, match=r"missing key\(s\) \['max_opening_m'\]"):
+        RandomUrdfsConfig(size_fit={"min_fraction": 0.2})
+    with pytest.raises(ObjectSetError, match="size_fit must be a SizeFitConfig or None, got int"):
+        RandomUrdfsConfig(size_fit=3)
 
 
 def test_random_urdfs_rescaled_at_load_and_recorded():

@@ -154,3 +154,76 @@ def test_a_decorated_subclass_keeps_its_parent_checks() -> None:
     with pytest.raises(Bad, match=r"^child: extra must be >= 0, got -1$"):
         _Child(extra=-1)
     assert _Child(root="x").root == Path("x")
+
+
+@frozen_config(Bad, coerce=True)
+class _Range:
+    low_m: float = checked(0.1, ge=0, lt="high_m", unit="m")  # a bound naming a field
+    high_m: float = checked(0.5, gt=0, unit="m")
+
+
+def test_a_bound_may_name_another_field() -> None:
+    assert _Range(low_m=0.2, high_m=0.3).low_m == 0.2
+    with pytest.raises(Bad, match=r"^low_m must be >= 0 and < high_m \(0.3\) m, got 0.4$"):
+        _Range(low_m=0.4, high_m=0.3)
+    # a bad high_m is named as such, not as the bound of low_m (declared first)
+    with pytest.raises(Bad, match=r"^high_m must be > 0 m, got -1.0$"):
+        _Range(low_m=0.4, high_m=-1.0)
+    with pytest.raises(Bad, match=r"^high_m must be a number > 0 m, got 'x'$"):
+        _Range(high_m="x")  # type: ignore[arg-type]
+
+
+@frozen_config(Bad, prefix="set: ", coerce=True, eq=False)
+class _Arrays:
+    poses: np.ndarray = field(metadata=spec(shape=("K", 4, 4)))
+    points: np.ndarray = field(metadata=spec(shape=("K", 3)))
+    names: tuple[str, ...] = field(default=(), metadata=spec(distinct=True))
+    pose: np.ndarray | None = field(default=None, metadata=spec(shape=(4, 4), finite=False))
+
+
+def test_array_shapes_bind_named_dimensions_across_fields() -> None:
+    made = _Arrays(poses=[np.eye(4)] * 2, points=np.zeros((2, 3), np.float32))  # type: ignore[arg-type]
+    assert made.poses.shape == (2, 4, 4) and made.points.dtype == np.float64
+    assert made.pose is None and _Arrays(np.zeros((0, 4, 4)), np.zeros((0, 3))).points.shape == (
+        0,
+        3,
+    )
+    with pytest.raises(
+        Bad, match=r"^set: points must have shape \(K, 3\) with K = 2 \(poses\), got \(3, 3\)$"
+    ):
+        _Arrays(poses=np.zeros((2, 4, 4)), points=np.zeros((3, 3)))
+    with pytest.raises(Bad, match=r"^set: poses must have shape \(K, 4, 4\), got \(4, 4\)$"):
+        _Arrays(poses=np.eye(4), points=np.zeros((1, 3)))
+    with pytest.raises(Bad, match=r"^set: points contains NaN or infinite values$"):
+        _Arrays(poses=np.zeros((1, 4, 4)), points=np.full((1, 3), np.nan))
+    with pytest.raises(Bad, match=r"points must be an array of numbers"):
+        _Arrays(poses=np.zeros((1, 4, 4)), points=[["a", "b", "c"]])  # type: ignore[arg-type]
+    nan_pose = np.full((4, 4), np.nan)  # finite=False admits it
+    assert np.isnan(_Arrays(np.zeros((0, 4, 4)), np.zeros((0, 3)), pose=nan_pose).pose).all()  # type: ignore[union-attr]
+    with pytest.raises(Bad, match=r"names must be a list of distinct strings, got \('a', 'a'\)"):
+        _Arrays(np.zeros((0, 4, 4)), np.zeros((0, 3)), names=("a", "a"))
+
+
+@frozen_config(Bad, coerce=True)
+class _Stages:
+    stages: tuple[_Range, ...] = field(metadata=spec(nonempty=True, shape=("L",)))
+    widths: tuple[int, ...] = field(metadata=spec(shape=("L",)))
+    name: str = checked("net", nonempty=True)
+    crop_px: int = checked(32, ge=8, multiple_of=4)
+
+
+def test_sequences_of_instances_lengths_names_and_multiples() -> None:
+    made = _Stages(stages=[_Range()], widths=[8])  # type: ignore[arg-type]
+    assert made.stages == (_Range(),) and made.widths == (8,)
+    with pytest.raises(Bad, match=r"^stages must be a non-empty list of _Range objects, got \[\]$"):
+        _Stages(stages=[], widths=())  # type: ignore[arg-type]
+    with pytest.raises(Bad, match=r"stages must be a non-empty list of _Range objects, got \(\{"):
+        _Stages(stages=({"low_m": 0.1},), widths=(8,))  # type: ignore[arg-type]  # build() makes mappings
+    with pytest.raises(
+        Bad, match=r"^widths must have shape \(L,\) with L = 1 \(stages\), got \(2,\)$"
+    ):
+        _Stages(stages=(_Range(),), widths=(8, 16))
+    with pytest.raises(Bad, match=r"^name must be a non-empty string, got ''$"):
+        _Stages(stages=(_Range(),), widths=(8,), name="")
+    with pytest.raises(Bad, match=r"^crop_px must be an integer >= 8 and a multiple of 4, got 30$"):
+        _Stages(stages=(_Range(),), widths=(8,), crop_px=30)

@@ -64,6 +64,15 @@ CACHE_FORMAT = 1
 
 
 # ---------------------------------------------------------------------------- config
+@frozen_config(LitConfigError, prefix="max_views.")
+class SplitViews:
+    """Views used per split, spread evenly over the split's views (0: skip the split)."""
+
+    train: int = checked(300, ge=0)
+    val: int = checked(60, ge=0)
+    test: int = checked(60, ge=0)
+
+
 @frozen_config(LitConfigError, coerce=True)
 class CandidateDataConfig:
     """Labelled candidates of one baseline (conf/data/candidates.yaml).
@@ -73,8 +82,8 @@ class CandidateDataConfig:
         extra_roots: more dataset directories (each labelled with its own settings).
         kind: ``"pointnetgpd"`` or ``"gqcnn"``.
         cache_dir: where the per-split ``.npz`` caches go.
-        max_views: views used per split {"train": ..., "val": ..., "test": ...}, spread evenly
-            over the split's views (0: skip the split).
+        max_views: views used per split (a mapping ``{train: 300, val: 60, test: 60}``; a
+            split left out keeps its default).
         candidates_per_view: sampled candidates per view (the sampler's num_samples).
         include_label_grasps: add each view's label grasps (re-checked) as candidates.
         gpg: the PointNetGPD sampler.
@@ -93,7 +102,7 @@ class CandidateDataConfig:
     extra_roots: tuple[Path, ...] = ()
     kind: str = checked("pointnetgpd", choices=KINDS)
     cache_dir: Path = Path("outputs/baselines/cache")
-    max_views: dict[str, int] = field(default_factory=lambda: {"train": 300, "val": 60, "test": 60})
+    max_views: SplitViews = field(default_factory=SplitViews, metadata=spec())
     candidates_per_view: int = checked(64, ge=1)
     include_label_grasps: bool = True
     gpg: GPGConfig = field(default_factory=GPGConfig, metadata=spec())
@@ -107,16 +116,6 @@ class CandidateDataConfig:
     balance: str = checked("sampler", choices=("sampler", "none"))
     seed: int = checked(0, ge=0)
     base_dir: Path | None = None
-
-    def __post_init__(self) -> None:
-        views = {"train": 0, "val": 0, "test": 0}
-        unknown = set(self.max_views) - set(views)
-        if unknown:
-            raise LitConfigError(f"max_views has unknown splits {sorted(unknown)}")
-        views.update({k: int(v) for k, v in dict(self.max_views).items()})
-        if any(v < 0 for v in views.values()):
-            raise LitConfigError(f"max_views must be >= 0, got {views}")
-        object.__setattr__(self, "max_views", views)
 
     @property
     def roots(self) -> tuple[Path, ...]:
@@ -146,7 +145,7 @@ class CandidateDataConfig:
             "split": split,
             "roots": [str(r.resolve()) for r in self.roots],
             "kind": self.kind,
-            "views": self.max_views[split],
+            "views": getattr(self.max_views, split),
             "per_view": self.candidates_per_view,
             "labels": self.include_label_grasps,
             "sampler": to_plain(self.sampler),
@@ -273,7 +272,7 @@ def build_candidates(config: CandidateDataConfig, split: str) -> dict[str, np.nd
             raise LitConfigError(f"{root} was labelled for another gripper than {config.root}")
         builder = setup.builder()
         split_id = ("train", "val", "test").index(split)
-        for sample in _views(root, split, config.max_views[split]):
+        for sample in _views(root, split, getattr(config.max_views, split)):
             rng = np.random.default_rng([config.seed, r, split_id, views])
             part = view_candidates(sample, config, setup.gripper, builder.checker(sample), rng)
             if part:
@@ -352,7 +351,7 @@ class CandidateDataModule(L.LightningDataModule):
 
     def prepare_data(self) -> None:
         """Build and cache the candidates of each split with views (once, before workers read)."""
-        for split, views in self.config.max_views.items():
+        for split, views in dataclasses.asdict(self.config.max_views).items():
             if split not in self.data and views > 0 and self._has_split(split):
                 load_candidates(self.config, split)
 
@@ -361,7 +360,7 @@ class CandidateDataModule(L.LightningDataModule):
 
     def setup(self, stage: str | None = None) -> None:
         """Load the cached candidates of each split with views not yet loaded, and the gripper."""
-        for split, views in self.config.max_views.items():
+        for split, views in dataclasses.asdict(self.config.max_views).items():
             if split in self.data or views <= 0 or not self._has_split(split):
                 continue
             arrays = load_candidates(self.config, split)

@@ -79,18 +79,12 @@ class GQCNNConfig:
     branch width; merge: width after concatenation; dropout: before the last layer.
     """
 
-    crop_px: int = checked(32, ge=8, note="and a multiple of 4")
+    crop_px: int = checked(32, ge=8, multiple_of=4, note="two max-pools halve it twice")
     conv: tuple[int, int, int, int] = checked((16, 16, 32, 32), ge=1)
     fc: int = checked(128, ge=1)
     pose: int = checked(16, ge=1)
     merge: int = checked(64, ge=1)
     dropout: float = checked(0.3, ge=0, lt=1)
-
-    def __post_init__(self) -> None:
-        if self.crop_px % 4:  # two max-pools halve it twice
-            raise NetworkConfigError(
-                f"crop_px must be a multiple of 4 and >= 8, got {self.crop_px}"
-            )
 
     def to_dict(self) -> dict[str, Any]:
         """The plain-dict form for hyperparameters and checkpoints (lists, not tuples)."""

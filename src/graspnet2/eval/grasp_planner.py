@@ -29,7 +29,7 @@ from __future__ import annotations
 import logging
 import time
 import traceback
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -37,6 +37,7 @@ import numpy as np
 from graspnet2.geometry.camera import CameraIntrinsics
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.objects import ObjectMesh
+from graspnet2.validation import checked, frozen_config, spec
 
 if TYPE_CHECKING:  # for the annotation only: inference (and torch) load when a network plans
     from graspnet2.inference.predictor import GraspPredictor
@@ -44,7 +45,7 @@ if TYPE_CHECKING:  # for the annotation only: inference (and torch) load when a 
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True, eq=False)
+@frozen_config(ValueError, coerce=True, eq=False)
 class SceneState:
     """PRIVILEGED ground truth of a simulated scene, for oracle planners only.
 
@@ -57,21 +58,15 @@ class SceneState:
             knows when a new scene starts; None when unknown.
     """
 
-    objects: tuple[ObjectMesh, ...]
-    T_scene_obj: np.ndarray
-    indices: tuple[int, ...] = ()
+    objects: tuple[ObjectMesh, ...] = field(metadata=spec(shape=("K",)))
+    T_scene_obj: np.ndarray = field(metadata=spec(shape=("K", 4, 4)))
+    indices: tuple[int, ...] = checked((), ge=0)
     episode: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
-        objects = tuple(self.objects)
-        T = np.asarray(self.T_scene_obj, dtype=np.float64).reshape(-1, 4, 4)
-        if len(T) != len(objects):
-            raise ValueError(f"{len(objects)} objects but {len(T)} poses")
-        indices = tuple(int(i) for i in self.indices) or tuple(range(len(objects)))
-        if len(indices) != len(objects):
-            raise ValueError(f"{len(objects)} objects but {len(indices)} indices")
-        object.__setattr__(self, "objects", objects)
-        object.__setattr__(self, "T_scene_obj", T)
+        indices = self.indices or tuple(range(len(self.objects)))  # none: as listed
+        if len(indices) != len(self.objects):
+            raise ValueError(f"{len(self.objects)} objects but {len(indices)} indices")
         object.__setattr__(self, "indices", indices)
 
     def __len__(self) -> int:
@@ -83,7 +78,7 @@ def needs_scene_state(planner: object) -> bool:
     return getattr(planner, "needs_scene_state", False) is True
 
 
-@dataclass(frozen=True, eq=False)
+@frozen_config(ValueError, coerce=True, eq=False)
 class PlannerInput:
     """What a planner observes (one camera view of a scene).
 
@@ -97,23 +92,15 @@ class PlannerInput:
             ``needs_scene_state = True`` (oracles) by loops that simulate; None otherwise.
     """
 
-    points_scene: np.ndarray
+    # NaNs are the planners' to handle (a depth cloud may carry them)
+    points_scene: np.ndarray = field(metadata=spec(shape=("N", 3), finite=False))
     depth_m: np.ndarray | None = None
     intrinsics: CameraIntrinsics | None = None
-    T_scene_cam: np.ndarray | None = None
+    T_scene_cam: np.ndarray | None = field(default=None, metadata=spec(shape=(4, 4)))
     seed: int = 0
     scene_state: SceneState | None = None
 
     def __post_init__(self) -> None:
-        pts = np.asarray(self.points_scene, dtype=np.float64)
-        if pts.ndim != 2 or pts.shape[1] != 3:
-            raise ValueError(f"points_scene must have shape (N, 3), got {pts.shape}")
-        object.__setattr__(self, "points_scene", pts)
-        if self.T_scene_cam is not None:
-            T = np.asarray(self.T_scene_cam, dtype=np.float64)
-            if T.shape != (4, 4):
-                raise ValueError(f"T_scene_cam must have shape (4, 4), got {T.shape}")
-            object.__setattr__(self, "T_scene_cam", T)
         if self.depth_m is not None and self.intrinsics is None:
             raise ValueError("a depth image needs its intrinsics")
 

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, overload
 
@@ -37,7 +37,7 @@ import numpy as np
 from graspnet2.atomic import atomic_open, atomic_write_json
 from graspnet2.exceptions import GraspSetError
 from graspnet2.geometry.grasp import GraspBatch
-from graspnet2.validation import checked, validate_fields
+from graspnet2.validation import checked, frozen_config, spec
 
 GRASP_SET_FORMAT = "graspnet2.grasp_set"
 GRASP_SET_VERSION = 1
@@ -80,7 +80,7 @@ class Grasp:
     frame: str = "scene"
 
 
-@dataclass(frozen=True, eq=False)
+@frozen_config(GraspSetError, coerce=True, eq=False)
 class GraspSet:
     """K grasps in one frame, normally sorted by decreasing score (:meth:`create` sorts).
 
@@ -94,36 +94,17 @@ class GraspSet:
         note: why the set is empty or below threshold, in words ("" when neither).
     """
 
-    poses: np.ndarray
-    points: np.ndarray
-    approach: np.ndarray
-    opening: np.ndarray
-    depth: np.ndarray
-    width: np.ndarray
-    score: np.ndarray
-    category_prob: np.ndarray
-    frame: str = "scene"
+    poses: np.ndarray = field(metadata=spec(shape=("K", 4, 4)))  # K grasps in every array
+    points: np.ndarray = field(metadata=spec(shape=("K", 3)))
+    approach: np.ndarray = field(metadata=spec(shape=("K", 3)))
+    opening: np.ndarray = field(metadata=spec(shape=("K", 3)))
+    depth: np.ndarray = field(metadata=spec(shape=("K",)))
+    width: np.ndarray = field(metadata=spec(shape=("K",)))
+    score: np.ndarray = field(metadata=spec(shape=("K",)))
+    category_prob: np.ndarray = field(metadata=spec(shape=("K",)))
+    frame: str = checked("scene", nonempty=True)
     below_threshold: bool = checked(False)
     note: str = checked("")
-
-    def __post_init__(self) -> None:
-        poses = np.asarray(self.poses, dtype=np.float64)
-        if poses.ndim != 3 or poses.shape[1:] != (4, 4):
-            raise GraspSetError(f"poses must have shape (K, 4, 4), got {poses.shape}")
-        K = poses.shape[0]
-        shapes = (
-            {"poses": (K, 4, 4)} | dict.fromkeys(_VECTORS, (K, 3)) | dict.fromkeys(_SCALARS, (K,))
-        )
-        for name, shape in shapes.items():
-            v = np.asarray(getattr(self, name), dtype=np.float64)
-            if v.shape != shape:
-                raise GraspSetError(f"{name} must have shape {shape}, got {v.shape}")
-            if not np.all(np.isfinite(v)):
-                raise GraspSetError(f"{name} contains NaN or infinite values")
-            object.__setattr__(self, name, v)
-        if not isinstance(self.frame, str) or not self.frame:
-            raise GraspSetError(f"frame must be a non-empty string, got {self.frame!r}")
-        validate_fields(self, GraspSetError, coerce=True)
 
     # ----------------------------------------------------------------- constructors
     @classmethod

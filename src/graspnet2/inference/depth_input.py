@@ -62,7 +62,7 @@ class DepthInputConfig:
     """
 
     depth_scale_m: float = checked(0.001, gt=0)
-    min_depth_m: float = checked(0.05, ge=0)
+    min_depth_m: float = checked(0.05, ge=0, lt="max_depth_m")
     max_depth_m: float = checked(3.0, gt=0)
     max_float_depth_m: float = checked(20.0, gt=0)
     voxel_size_m: float = checked(0.005, ge=0)
@@ -73,19 +73,11 @@ class DepthInputConfig:
     min_plane_fraction: float = checked(0.05, ge=0, le=1)
     min_plane_points: int = checked(100, ge=3)
     origin: str = checked("above_plane", choices=ORIGINS)
-    object_min_height_m: float = checked(0.01, ge=0)
-    object_max_height_m: float = 0.5
+    object_min_height_m: float = checked(0.01, ge=0, lt="object_max_height_m")
+    object_max_height_m: float = checked(0.5, gt=0)
     min_object_points: int = 30
     crop_half_extent_m: float | None = checked(0.2, gt=0, finite=False)
     below_plane_m: float = checked(0.005, ge=0)
-
-    def __post_init__(self) -> None:
-        if self.min_depth_m >= self.max_depth_m:
-            raise InferenceConfigError("DepthInputConfig.min_depth_m must be < max_depth_m")
-        if not self.object_min_height_m < self.object_max_height_m:
-            raise InferenceConfigError(
-                "DepthInputConfig: need 0 <= object_min_height_m < object_max_height_m"
-            )
 
 
 @dataclass(frozen=True, eq=False)

@@ -84,19 +84,13 @@ class WorkspaceConfig:
     plane_distance_m: float = checked(0.005, gt=0, unit="m")
     min_ground_points: int = checked(100, ge=1)
     max_ground_tilt_deg: float = checked(20.0, ge=0, lt=90)
-    object_min_height_m: float = checked(0.01, ge=0, unit="m")
+    object_min_height_m: float = checked(0.01, ge=0, lt="object_max_height_m", unit="m")
     object_max_height_m: float = checked(0.5, gt=0, unit="m")
     min_object_points: int = checked(5, ge=1)
     cluster_cell_m: float = checked(0.005, gt=0, unit="m")
     cluster_gap_m: float = checked(0.03, gt=0, unit="m")
     overlap: float = checked(0.5, ge=0, lt=1)
     max_windows: int = checked(64, ge=1)
-
-    def __post_init__(self) -> None:
-        if self.object_min_height_m >= self.object_max_height_m:
-            raise InferenceConfigError(
-                "workspace: object_min_height_m must be below object_max_height_m"
-            )
 
 
 @dataclass(frozen=True)

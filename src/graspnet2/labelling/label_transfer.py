@@ -56,19 +56,12 @@ class LabelTransferConfig:
 
     enabled: bool = True
     radius_factor: float = checked(0.5, gt=0)
-    min_radius_m: float = checked(0.0015, gt=0, unit="m")
+    min_radius_m: float = checked(0.0015, gt=0, le="max_radius_m", unit="m")
     max_radius_m: float = checked(0.004, gt=0, le=0.02, unit="m")
     max_normal_angle_deg: float = checked(20.0, gt=0, le=90)
     check: bool = True
     max_checks_per_view: int | None = checked(1000, ge=1)
     surface_samples: int = checked(20000, ge=100)
-
-    def __post_init__(self) -> None:
-        if not self.min_radius_m <= self.max_radius_m:
-            raise ValueError(
-                "need 0 < min_radius_m <= max_radius_m <= 0.02 m, got "
-                f"{self.min_radius_m}, {self.max_radius_m}"
-            )
 
 
 @dataclass(frozen=True, eq=False)

@@ -87,10 +87,13 @@ class LabellingConfig:
     """
 
     num_points: int = checked(300, ge=1)
-    num_rotations: int = checked(36, ge=1)
+    # labelling/database.py stores a point's valid rotations as a uint64 bitmask
+    num_rotations: int = checked(36, ge=1, le=64)
     d_min_m: float = checked(0.020, gt=0, lt=0.5, unit="m")
     supplementary_step_m: float = checked(0.001, gt=0)
-    supplementary_min_depth_m: float | None = None
+    supplementary_min_depth_m: float | None = checked(
+        None, ge="d_min_m", lt=0.5, unit="m", note="None: D_min"
+    )
     max_supplementary: int | None = checked(
         None, ge=2, note="D_min and the deepest step; None: every step"
     )
@@ -105,16 +108,6 @@ class LabellingConfig:
     sweep: SweepConfig = field(default_factory=SweepConfig)
     contacts: ContactConfig = field(default_factory=ContactConfig)
     quality: GraspQualityConfig = field(default_factory=GraspQualityConfig)
-
-    def __post_init__(self) -> None:
-        if self.num_rotations > 64:  # labelling/database.py stores them as uint64 bitmasks
-            raise ValueError(f"num_rotations must be <= 64, got {self.num_rotations}")
-        floor = self.supplementary_min_depth_m
-        if floor is not None and not self.d_min_m <= floor < 0.5:
-            raise ValueError(
-                f"supplementary_min_depth_m={floor} must be in [d_min_m={self.d_min_m}, 0.5) "
-                "metres or null (D_min)"
-            )
 
     def to_dict(self) -> dict:
         """The plain-dict form that grasp databases record in ``meta["labelling"]``."""

@@ -78,7 +78,7 @@ class FPStageSpec:
         return self.mlp[-1]
 
 
-@frozen_config(NetworkConfigError, prefix="BackboneSpec.")
+@frozen_config(NetworkConfigError, prefix="BackboneSpec.", coerce=True)
 class BackboneSpec:
     """A PointNet++ segmentation backbone: SA levels down, then as many FP levels back up.
 
@@ -91,25 +91,15 @@ class BackboneSpec:
         in_channels: per-point input features besides xyz (0: coordinates only, the paper).
     """
 
-    sa: tuple[SAStageSpec, ...]
-    fp: tuple[FPStageSpec, ...]
+    sa: tuple[SAStageSpec, ...] = field(metadata=spec(nonempty=True))
+    fp: tuple[FPStageSpec, ...] = field(metadata=spec())
     in_channels: int = checked(0, ge=0)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "sa", tuple(self.sa))
-        object.__setattr__(self, "fp", tuple(self.fp))
-        if not self.sa:
-            raise NetworkConfigError("BackboneSpec.sa: needs at least one SA stage")
         if len(self.fp) != len(self.sa):
             raise NetworkConfigError(
                 f"BackboneSpec: {len(self.sa)} SA stages need as many FP stages to return "
                 f"per-point features, got {len(self.fp)}"
-            )
-        wrong: list[Any] = [s for s in self.sa if not isinstance(s, SAStageSpec)]
-        wrong += [s for s in self.fp if not isinstance(s, FPStageSpec)]
-        if wrong:
-            raise NetworkConfigError(
-                f"BackboneSpec: sa holds SAStageSpecs, fp FPStageSpecs: {wrong}"
             )
         previous: int | None = None  # points of the previous level (a group-all level has 1)
         for i, stage in enumerate(self.sa):

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import field
 from functools import cached_property
 from pathlib import Path
 
@@ -17,6 +17,7 @@ import trimesh
 from scipy.spatial import QhullError
 
 from graspnet2.objects.errors import InvalidMeshError
+from graspnet2.validation import frozen_config, spec
 
 log = logging.getLogger(__name__)
 
@@ -31,7 +32,7 @@ _MIN_VOLUME_M3 = 1e-12
 _OCTAHEDRON = np.vstack([np.eye(3), -np.eye(3)])
 
 
-@dataclass(frozen=True, eq=False)
+@frozen_config(InvalidMeshError, coerce=True, eq=False)
 class ObjectMesh:
     """One object ready for grasp planning and simulation (metres, object frame = file frame).
 
@@ -51,13 +52,11 @@ class ObjectMesh:
 
     name: str
     mesh: trimesh.Trimesh
-    collision_pieces: tuple[trimesh.Trimesh, ...] = ()
+    collision_pieces: tuple[trimesh.Trimesh, ...] = field(default=(), metadata=spec())
     source: Path = Path()
     scale: float = 1.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "collision_pieces", tuple(self.collision_pieces))
-        object.__setattr__(self, "source", Path(self.source))
         validate_mesh(self.mesh, self.name)
 
     @cached_property

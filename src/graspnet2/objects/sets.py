@@ -8,7 +8,7 @@ import importlib
 import logging
 import os
 from collections.abc import Iterable, Sequence
-from dataclasses import fields, is_dataclass
+from dataclasses import field, fields, is_dataclass
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
@@ -33,7 +33,7 @@ from graspnet2.objects.mesh import (
     weld_convex_pieces,
 )
 from graspnet2.objects.size_fit import SizeFitConfig, fit_to_gripper
-from graspnet2.validation import checked, frozen_config
+from graspnet2.validation import checked, frozen_config, spec
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +62,7 @@ class ObjectSet(Protocol):
 # pybullet_data random_urdfs
 
 
-@frozen_config(ObjectSetError, prefix="random_urdfs ")
+@frozen_config(ObjectSetError, prefix="random_urdfs ", coerce=True)
 class RandomUrdfsConfig:
     """Which of pybullet_data's 1000 random_urdfs objects to use.
 
@@ -86,12 +86,7 @@ class RandomUrdfsConfig:
     weld_gap_m: float = checked(
         5e-5, ge=0, le=1e-3, unit="m", note="larger gaps change the shape, not just close seams"
     )
-    size_fit: SizeFitConfig | None = None
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "size_fit", SizeFitConfig.coerce(self.size_fit))
-        if self.ids is not None:  # a Hydra list arrives as a list: keep an immutable tuple
-            object.__setattr__(self, "ids", tuple(int(i) for i in self.ids))
+    size_fit: SizeFitConfig | None = field(default=None, metadata=spec())
 
     def object_set(self) -> RandomUrdfsObjectSet:
         """The object set these settings choose (conf/objects/random_urdfs.yaml)."""
@@ -217,7 +212,7 @@ def _placed_pieces(refs: Sequence[MeshRef], name: str) -> list[trimesh.Trimesh]:
 # a folder of meshes (YCB or your own)
 
 
-@frozen_config(ObjectSetError, prefix="mesh_folder ")
+@frozen_config(ObjectSetError, prefix="mesh_folder ", coerce=True)
 class MeshFolderConfig:
     """A folder of meshes laid out as ``meshes/NAME.obj`` (+ optional ``collision/NAME.obj``).
 
@@ -235,7 +230,7 @@ class MeshFolderConfig:
     limit: int | None = checked(None, ge=0)
     scale: float = checked(1.0, gt=0)
     union_bodies: bool = True
-    size_fit: SizeFitConfig | None = None
+    size_fit: SizeFitConfig | None = field(default=None, metadata=spec())
 
     def __post_init__(self) -> None:
         if not isinstance(self.root, (str, os.PathLike)) or str(self.root) in ("", "???"):
@@ -243,7 +238,6 @@ class MeshFolderConfig:
                 "objects.root is not set: objects=mesh_folder needs the folder of meshes, "
                 "objects.root=/path/to/folder (holding meshes/NAME.obj)"
             )
-        object.__setattr__(self, "size_fit", SizeFitConfig.coerce(self.size_fit))
 
     def object_set(self) -> MeshFolderObjectSet:
         """The object set of this folder (conf/objects/mesh_folder.yaml)."""

@@ -13,9 +13,7 @@ process, run and stage (planning, scenes, evaluation), whatever the order of loa
 from __future__ import annotations
 
 import zlib
-from collections.abc import Mapping
 from dataclasses import field, replace
-from typing import Any
 
 import numpy as np
 
@@ -39,39 +37,9 @@ class SizeFitConfig:
     max_opening_m: float = field(
         metadata=spec(ge=0.005, le=0.5, unit="m", note="the gripper's opening, in metres")
     )
-    min_fraction: float = checked(0.3, gt=0)
+    min_fraction: float = checked(0.3, gt=0, le="max_fraction")
     max_fraction: float = checked(0.9, gt=0, le=1.5)
     seed: int = 0
-
-    def __post_init__(self) -> None:
-        if not self.min_fraction <= self.max_fraction:
-            raise ObjectSetError(
-                "size_fit needs 0 < min_fraction <= max_fraction <= 1.5 (fractions of the "
-                f"opening), got min_fraction={self.min_fraction}, max_fraction={self.max_fraction}"
-            )
-
-    @classmethod
-    def coerce(cls, value: SizeFitConfig | Mapping[str, Any] | None) -> SizeFitConfig | None:
-        """A config from a mapping (Hydra nodes arrive as dicts), or None to keep sizes.
-
-        Raises:
-            ObjectSetError: unknown fields or invalid values.
-        """
-        if value is None or isinstance(value, SizeFitConfig):
-            return value
-        if not isinstance(value, Mapping):
-            raise ObjectSetError(
-                f"size_fit must be a mapping or null, got {type(value).__name__}: {value!r}"
-            )
-        accepted = {"max_opening_m", "min_fraction", "max_fraction", "seed"}
-        unknown = sorted(set(value) - accepted)
-        if unknown:
-            raise ObjectSetError(
-                f"size_fit has no field(s) {unknown}; accepted: {', '.join(sorted(accepted))}"
-            )
-        if "max_opening_m" not in value:
-            raise ObjectSetError("size_fit needs max_opening_m (the gripper's opening, metres)")
-        return cls(**dict(value))
 
     def target_min_width_m(self, name: str) -> float:
         """The smallest width object ``name`` is scaled to, metres (deterministic)."""

@@ -14,7 +14,7 @@ from typing import Any, TypeVar
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from graspnet2.devices import cuda_problem, device_problem
+from graspnet2.devices import device_problem
 from graspnet2.exceptions import Graspnet2Error
 from graspnet2.pipelines.reference_config import reference_config
 from graspnet2.typecheck import describe_type, type_hints, value_matches
@@ -29,12 +29,10 @@ class ConfigError(Graspnet2Error, ValueError):
 
 def to_container(node: Any) -> Any:
     """A resolved plain-Python copy of a config node (dicts, lists, scalars); plain values as
-    they are (omegaconf is imported only for config nodes, so plain dicts need no Hydra).
+    they are.
     """
     if not type(node).__module__.startswith("omegaconf"):
         return node
-    from omegaconf import OmegaConf
-
     return OmegaConf.to_container(node, resolve=True)
 
 
@@ -355,17 +353,14 @@ def check_accelerator(trainer: Any) -> None:
         ConfigError: naming ``trainer.accelerator`` and the group to choose instead.
     """
     accelerator = str(trainer.get("accelerator", "auto")).lower() if trainer else "auto"
-    if accelerator in ("gpu", "cuda"):
-        problem = cuda_problem()
-        if problem is not None:
-            raise ConfigError(
-                f"trainer.accelerator={accelerator} (trainer=gpu): {problem}; use trainer=cpu "
-                "(or trainer=ddp for several CPU processes)"
-            )
-    elif accelerator == "mps":
-        problem = device_problem("mps")
-        if problem is not None:
-            raise ConfigError(f"trainer.accelerator=mps: {problem}; use trainer=cpu")
+    device = {"gpu": "cuda", "cuda": "cuda", "mps": "mps"}.get(accelerator)
+    problem = device_problem(device) if device else None
+    if problem is not None:
+        group = " (trainer=gpu)" if device == "cuda" else ""
+        ddp = " (or trainer=ddp for several CPU processes)" if device == "cuda" else ""
+        raise ConfigError(
+            f"trainer.accelerator={accelerator}{group}: {problem}; use trainer=cpu{ddp}"
+        )
 
 
 #: Options added after datasets were already made, whose null is the behaviour from before

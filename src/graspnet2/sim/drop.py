@@ -66,7 +66,7 @@ class DropConfig:
             ground and is removed, metres.
     """
 
-    min_objects: int = checked(1, ge=1)
+    min_objects: int = checked(1, ge=1, le="max_objects")
     max_objects: int = checked(8, ge=1)
     tote_size_m: float = checked(0.2, gt=0)
     wall_height_m: float = checked(0.16, gt=0)
@@ -88,12 +88,6 @@ class DropConfig:
     settle_check_every: int = checked(10, ge=1)
     footprint_tolerance_m: float = checked(0.01, ge=0)
     min_com_z_m: float = checked(-0.01)
-
-    def __post_init__(self) -> None:
-        if self.min_objects > self.max_objects:
-            raise SimConfigError(
-                f"need 1 <= min_objects <= max_objects, got {self.min_objects}, {self.max_objects}"
-            )
 
     def sample_object_count(self, rng: np.random.Generator) -> int:
         """The object count m, uniform in [min_objects, max_objects] (paper: m in {1, ..., 8})."""

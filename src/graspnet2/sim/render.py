@@ -69,14 +69,8 @@ class RenderConfig:
         message="unknown render backend {value}; choose one of {options}",
     )
     max_depth_m: float = checked(3.0, gt=0)
-    near_m: float = checked(0.02, gt=0)
+    near_m: float = checked(0.02, gt=0, lt="max_depth_m")
     ground_half_size_m: float = checked(5.0, gt=0)
-
-    def __post_init__(self) -> None:
-        if self.near_m >= self.max_depth_m:
-            raise SimConfigError(
-                f"near_m ({self.near_m}) must be smaller than max_depth_m ({self.max_depth_m})"
-            )
 
 
 @dataclass(frozen=True, eq=False)

@@ -57,25 +57,21 @@ class ClutterProtocol:
             spending a failed attempt (paper).
     """
 
-    name: str
+    name: str = field(metadata=spec(nonempty=True))
     num_objects: int = field(metadata=spec(ge=1))
     scene: str = checked("pile", choices=SCENE_KINDS)
     max_attempts: int | None = checked(None, ge=1)
     max_consecutive_failures: int | None = checked(None, ge=1)
     rounds: int = checked(1, ge=0)
-    seeds: tuple[int, ...] = checked((0,), nonempty=True)
+    seeds: tuple[int, ...] = checked((0,), nonempty=True, distinct=True)
     end_on_no_grasps: bool = False
 
     def __post_init__(self) -> None:
-        if not isinstance(self.name, str) or not self.name:
-            raise EvaluationError(f"a clutter protocol needs a name, got {self.name!r}")
         if self.max_attempts is None and self.max_consecutive_failures is None:
             raise EvaluationError(
                 f"protocol {self.name}: set max_attempts or max_consecutive_failures, or a "
                 "planner that always fails would never end its round"
             )
-        if len(set(self.seeds)) != len(self.seeds):
-            raise EvaluationError(f"protocol {self.name}: seeds must be distinct, got {self.seeds}")
 
     def replace(self, **changes: Any) -> ClutterProtocol:
         """A copy with some fields changed (e.g. fewer rounds for a quick run)."""

@@ -172,7 +172,7 @@ class GraspCheck:
         )
 
 
-@dataclass(frozen=True, eq=False)
+@frozen_config(EvaluationError, prefix="scene {self.scene_id}: ", coerce=True, eq=False)
 class CheckScene:
     """Objects in their scene poses (world frame: z up, ground z = 0, metres).
 
@@ -182,18 +182,9 @@ class CheckScene:
         scene_id: a name for logs.
     """
 
-    objects: tuple[ObjectMesh, ...]
-    T_world_obj: np.ndarray
+    objects: tuple[ObjectMesh, ...] = field(metadata=spec(shape=("M",)))
+    T_world_obj: np.ndarray = field(metadata=spec(shape=("M", 4, 4)))
     scene_id: str = "scene"
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "objects", tuple(self.objects))
-        T = np.asarray(self.T_world_obj, dtype=np.float64).reshape(-1, 4, 4)
-        if len(T) != len(self.objects):
-            raise EvaluationError(
-                f"scene {self.scene_id}: {len(self.objects)} objects but {len(T)} poses"
-            )
-        object.__setattr__(self, "T_world_obj", T)
 
     @property
     def names(self) -> list[str]:
