@@ -30,14 +30,8 @@ from hydra import compose, initialize_config_dir
 from graspnet2.atomic import atomic_write_json
 from graspnet2.data.manifest import load_manifest
 from graspnet2.data.shards import iter_shard
-from graspnet2.eval.agreement import (
-    CHECK_VARIANTS,
-    agreement_figure,
-    recheck,
-    study_view,
-    summarise,
-    summary_markdown,
-)
+from graspnet2.eval.agreement import CHECK_VARIANTS, recheck, study_view
+from graspnet2.eval.agreement_summary import agreement_figure, summarise, summary_markdown
 from graspnet2.eval.judges.scenes import labelling_from_dataset
 from graspnet2.eval.label_candidates import LabelCandidateConfig, label_sources
 from graspnet2.pipelines import predictor_node  # noqa: F401 (registers the predictor group)

@@ -1,9 +1,10 @@
 """Count the lines of config validation code at git revisions (issue 29, item 2).
 
 What counts: every ``__post_init__`` (the checks of the frozen dataclasses), the hand-written
-parsers ``from_dict``/``from_plain``, and the whole of the shared checking modules
+parsers ``from_dict``/``from_plain``, the whole of the shared checking modules
 (``validation.py``, ``typecheck.py``, ``pipelines/config.py``; a module missing at a
-revision counts 0). Two measures: raw lines, and code lines (without docstrings, comments and
+revision counts 0) and the mapping-to-dataclass converter in ``plain.py`` (``build`` and its
+helpers). Two measures: raw lines, and code lines (without docstrings, comments and
 blank lines), since the shared modules carry long docstrings.
 
     python scripts/validation_lines.py b1ffa73 HEAD          # a table; WT: the working tree
@@ -25,6 +26,8 @@ SHARED = (
     "src/graspnet2/typecheck.py",
     "src/graspnet2/pipelines/config.py",
 )
+#: functions counted in a module that also holds other code
+SHARED_FUNCTIONS = {"src/graspnet2/plain.py": {"build", "_field_value", "_required", "suggest"}}
 _RUN: dict = {"capture_output": True, "text": True, "check": True}
 METHODS = {"__post_init__": "post_init", "from_dict": "parsers", "from_plain": "parsers"}
 
@@ -63,18 +66,22 @@ def _code_lines(source: str) -> set[int]:
 
 def count(rev: str) -> dict[str, dict[str, int]]:
     """``{"raw": {...}, "code": {...}}``: lines per part at ``rev``, and their total."""
-    raw = dict.fromkeys(["post_init", "parsers", *SHARED], 0)
+    raw = dict.fromkeys(["post_init", "parsers", *SHARED, *SHARED_FUNCTIONS], 0)
     code = dict(raw)
     for name, source in _files(rev).items():
         lines = _code_lines(source)
         if name in SHARED:
             raw[name], code[name] = len(source.splitlines()), len(lines)
             continue
+        shared = SHARED_FUNCTIONS.get(name, set())
         for node in ast.walk(ast.parse(source)):
-            if isinstance(node, ast.FunctionDef) and node.name in METHODS:
+            if not isinstance(node, ast.FunctionDef):
+                continue
+            part = name if node.name in shared else METHODS.get(node.name)
+            if part is not None:
                 span = range(node.lineno, (node.end_lineno or node.lineno) + 1)
-                raw[METHODS[node.name]] += len(span)
-                code[METHODS[node.name]] += len(lines.intersection(span))
+                raw[part] += len(span)
+                code[part] += len(lines.intersection(span))
     return {
         kind: {**parts, "total": sum(parts.values())}
         for kind, parts in (("raw", raw), ("code", code))

@@ -141,3 +141,19 @@ def type_hints(target: Any) -> dict[str, Any]:
                 continue
         _HINTS[target] = found
     return _HINTS[target]
+
+
+def dataclass_in(hint: Any) -> type | None:
+    """The dataclass of annotation ``hint`` (``X`` or ``X | None``), else None."""
+    args = [a for a in typing.get_args(hint) if a is not type(None)] or [hint]
+    if typing.get_origin(hint) not in (None, typing.Union, types.UnionType) or len(args) != 1:
+        return None
+    return args[0] if isinstance(args[0], type) and dataclasses.is_dataclass(args[0]) else None
+
+
+def dataclass_items(hint: Any) -> type | None:
+    """X of ``tuple[X, ...]`` when X is a dataclass, else None."""
+    args = typing.get_args(hint)
+    if typing.get_origin(hint) is tuple and len(args) == 2 and args[1] is Ellipsis:
+        return dataclass_in(args[0])
+    return None

@@ -34,9 +34,7 @@ Why not pydantic dataclasses (probed with pydantic 2.14): its lax mode takes ``"
 dataclass and numpy integers, so today's rules would need custom types per field plus a
 translator of its errors into these messages: no shorter than this module.
 
-:func:`build` is the one converter from plain values (a YAML file's, a checkpoint's, a Hydra
-node's) to these dataclasses: keys by name, nested dataclasses by their path
-(``model.backbone.sa[1]: unknown key(s) ['radius_m']``), the rest by the class itself.
+A mapping becomes one of these dataclasses through :func:`graspnet2.plain.build`.
 """
 
 from __future__ import annotations
@@ -55,7 +53,8 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from graspnet2.typecheck import check_field_types, describe_type, type_hints, value_matches
+from graspnet2.plain import build
+from graspnet2.typecheck import check_field_types, dataclass_in, type_hints
 
 T = TypeVar("T")
 
@@ -224,9 +223,9 @@ def frozen_config(
     :func:`validate_fields`: the class's own ``__post_init__``, if any, then holds only what
     crosses fields, and runs after the declared checks. A string for a ``Path`` field (or
     each of a ``tuple[Path, ...]``) becomes a ``Path`` first and, with ``coerce``, a mapping
-    given for a nested dataclass field that dataclass (:func:`build`). ``prefix`` may name fields:
-    ``"gripper '{self.name}': "``; ``eq=False`` for value objects holding arrays. The other
-    arguments are :func:`validate_fields`'.
+    given for a nested dataclass field that dataclass (:func:`graspnet2.plain.build`).
+    ``prefix`` may name fields: ``"gripper '{self.name}': "``; ``eq=False`` for value objects
+    holding arrays. The other arguments are :func:`validate_fields`'.
     """
 
     def wrap(cls: type[T]) -> type[T]:
@@ -407,92 +406,6 @@ def _pair_bounds(check: Check) -> tuple[str, str]:
     low = next((f"{_number(b)} {op} " for op, b in lows if b is not None), "")
     high = next((f" {op} {_number(b)}" for op, b in highs if b is not None), "")
     return low, high
-
-
-def build(cls: type[T], values: Any, where: str, error: type[Exception] = ValueError) -> T:
-    """Dataclass ``cls`` from a plain mapping, its nested dataclasses from theirs.
-
-    A key ``cls`` lacks is named with the valid keys and a close match, a missing required key
-    by name, a value that does not fit its field's annotation with the kind it takes. A mapping
-    given for a dataclass field (``X`` or ``X | None``), or each item of a ``tuple[X, ...]``
-    field, is built in turn under its path (``model.backbone.sa[1]``); other lists become
-    tuples; ``_target_`` (the builder a Hydra node names) is ignored. The class's own checks
-    then run: their ``TypeError`` or ``ValueError`` comes back as ``error`` prefixed with
-    ``where``.
-
-    Raises:
-        error: naming the path of the key or value.
-    """
-    if values is None:
-        values = {}
-    if not isinstance(values, Mapping):
-        raise error(f"{where}: expected a mapping, got {values!r}")
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}  # type: ignore[arg-type]
-    given = {str(k): v for k, v in values.items() if k != "_target_"}
-    unknown = sorted(set(given) - set(fields))
-    if unknown:
-        raise error(
-            f"{where}: unknown key(s) {unknown}; valid keys: {sorted(fields)}"
-            f"{suggest(unknown, fields)}"
-        )
-    missing = [n for n, f in fields.items() if n not in given and _required(f)]
-    if missing:
-        raise error(f"{where}: missing key(s) {missing}")
-    hints = type_hints(cls)
-    kwargs = {
-        name: _field_value(hints.get(name), value, fields[name].default, f"{where}.{name}", error)
-        for name, value in given.items()
-    }
-    try:
-        return cls(**kwargs)
-    except (TypeError, ValueError) as exc:
-        raise error(f"{where}: {exc}") from exc
-
-
-def _required(f: dataclasses.Field) -> bool:
-    return f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
-
-
-def _field_value(hint: Any, value: Any, default: Any, key: str, error: type[Exception]) -> Any:
-    """A field's value for :func:`build`: nested dataclasses built, lists as tuples."""
-    nested = dataclass_in(hint)
-    if nested is not None and isinstance(value, Mapping):
-        return build(nested, value, key, error)
-    items = _dataclass_items(hint)
-    if items is not None:
-        if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Sequence):
-            raise error(f"{key}: expected a list of {items.__name__} mappings, got {value!r}")
-        return tuple(
-            build(items, v, f"{key}[{i}]", error) if isinstance(v, Mapping) else v
-            for i, v in enumerate(value)
-        )
-    if hint is not None and not value_matches(value, hint, default):
-        raise error(f"{key}={value!r}: expected {describe_type(hint)}")
-    return tuple(value) if isinstance(value, list) else value
-
-
-def dataclass_in(hint: Any) -> type | None:
-    """The dataclass of annotation ``hint`` (``X`` or ``X | None``), else None."""
-    args = [a for a in typing.get_args(hint) if a is not type(None)] or [hint]
-    if typing.get_origin(hint) not in (None, typing.Union, types.UnionType) or len(args) != 1:
-        return None
-    return args[0] if isinstance(args[0], type) and dataclasses.is_dataclass(args[0]) else None
-
-
-def _dataclass_items(hint: Any) -> type | None:
-    """X of ``tuple[X, ...]`` when X is a dataclass, else None."""
-    args = typing.get_args(hint)
-    if typing.get_origin(hint) is tuple and len(args) == 2 and args[1] is Ellipsis:
-        return dataclass_in(args[0])
-    return None
-
-
-def suggest(keys: list[str], valid: Any) -> str:
-    """`` (did you mean x?)`` for the keys with a close valid match, else ``""``."""
-    import difflib
-
-    close = [m for k in keys for m in difflib.get_close_matches(k, [str(v) for v in valid], n=1)]
-    return f" (did you mean {', '.join(close)}?)" if close else ""
 
 
 _DECLARED: dict[type, list[tuple[str, Check, _Kind]]] = {}

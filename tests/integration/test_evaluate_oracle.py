@@ -97,7 +97,8 @@ def test_evaluate_label_oracle_clutter(tmp_path: Path) -> None:
 
 def test_other_planners_reports_show_the_oracle_as_ceiling(tmp_path: Path) -> None:
     from graspnet2.atomic import atomic_write_json
-    from graspnet2.pipelines.evaluate import markdown_report, oracle_references
+    from graspnet2.pipelines.evaluate import oracle_references
+    from graspnet2.pipelines.evaluate_report import markdown_report
 
     cfg = _compose(["grasp_planner=highest_point", f"paths.output_dir={tmp_path}"])
     out = Path(cfg.out)

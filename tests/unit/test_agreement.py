@@ -10,14 +10,8 @@ import pytest
 import trimesh
 
 from graspnet2.data.synthetic import random_scene_sample
-from graspnet2.eval.agreement import (
-    agreement_metrics,
-    confusion,
-    judge_curves,
-    recheck,
-    study_view,
-    summarise,
-)
+from graspnet2.eval.agreement import judge_curves, recheck, study_view
+from graspnet2.eval.agreement_summary import agreement_metrics, confusion, summarise
 from graspnet2.eval.judges.analytic import GraspCheckConfig
 from graspnet2.eval.rahp import LEVELS, levels_table, rows_from_agreement
 from graspnet2.geometry.grasp_set import GraspSet
@@ -255,7 +249,7 @@ def test_simulated_failures_keep_their_reason() -> None:
 
 
 def test_agreement_figure_pools_studies_and_names_each_source() -> None:
-    from graspnet2.eval.agreement import agreement_figure
+    from graspnet2.eval.agreement_summary import agreement_figure
 
     def rec(planner, check, lifted):
         return {"planner": planner, "check": {"c": check}, "sim": {"success": lifted}}

@@ -1,4 +1,5 @@
-"""No function in src/ is longer than 60 lines (issue 29: named stages, not long functions).
+"""No function in src/ is longer than 60 lines (issue 29: named stages, not long functions),
+and no module longer than 500 (docs/architecture.md: a module holds one job).
 
 Ruff's statement and complexity limits (PLR0915, C901 in pyproject.toml) catch most long
 functions; lines are what a reader scrolls, so this test counts them: from the ``def`` line
@@ -12,6 +13,7 @@ import ast
 from pathlib import Path
 
 MAX_LINES = 60
+MAX_MODULE_LINES = 500
 SRC = Path(__file__).resolve().parents[2] / "src"
 
 
@@ -48,4 +50,15 @@ def test_no_function_in_src_is_longer_than_60_lines():
     ]
     assert not long, (
         f"functions over {MAX_LINES} lines (split them into named stages):\n" + "\n".join(long)
+    )
+
+
+def test_no_module_in_src_is_longer_than_500_lines():
+    long = [
+        f"{path.relative_to(SRC)} ({n} lines)"
+        for path in sorted(SRC.rglob("*.py"))
+        if (n := len(path.read_text().splitlines())) > MAX_MODULE_LINES
+    ]
+    assert not long, f"modules over {MAX_MODULE_LINES} lines (split them by job):\n" + "\n".join(
+        long
     )

@@ -10,7 +10,7 @@ from hydra import compose, initialize_config_dir
 
 from graspnet2.eval.agreement import CHECK_VARIANTS
 from graspnet2.eval.judges.analytic import GraspCheckConfig
-from graspnet2.labelling.single_object import LabellingConfig
+from graspnet2.labelling.config import LabellingConfig
 from graspnet2.pipelines.config import to_dataclass
 from graspnet2.pipelines.paths import CONFIG_DIR
 

@@ -8,6 +8,7 @@ import pytest
 import trimesh
 
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.labelling.config import LabellingConfig
 from graspnet2.labelling.label_transfer import (
     LabelTransferConfig,
     transfer_labels,
@@ -20,7 +21,7 @@ from graspnet2.labelling.scene_grasps import (
     SceneObject,
     label_scene_grasps,
 )
-from graspnet2.labelling.single_object import LabellingConfig, plan_object
+from graspnet2.labelling.single_object import plan_object
 from graspnet2.objects import ObjectMesh
 
 EXTENTS = (0.03, 0.05, 0.07)

@@ -10,12 +10,8 @@ import trimesh
 
 from graspnet2.geometry import GripperSpec
 from graspnet2.labelling import LabellingConfig, plan_object
+from graspnet2.labelling.config import rotation_stride, supplementary_cap, supplementary_steps
 from graspnet2.labelling.label_transfer import LabelTransferConfig, transfer_object
-from graspnet2.labelling.single_object import (
-    rotation_stride,
-    supplementary_cap,
-    supplementary_steps,
-)
 from graspnet2.labelling.sweep import opening_vectors, rotation_angles
 from graspnet2.objects import ObjectMesh
 

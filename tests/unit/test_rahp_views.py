@@ -200,7 +200,7 @@ def test_evaluate_reports_carry_the_view_average(tmp_path) -> None:
     path.write_text(json.dumps({"planner": {"name": "p"}, "rahp": {"set": summary}}))
     (row,) = rows_from_reports([path])
     assert row.view_recall[0.99] == pytest.approx(0.5) and row.recall[0.99] == 0.0
-    from graspnet2.pipelines.evaluate import markdown_report
+    from graspnet2.pipelines.evaluate_report import markdown_report
 
     text = markdown_report("p", {"set": {"judge": "sim", **summary}}, None)
     assert "per-view RAHP (oracle t)" in text and "| 50.0 % | 0.0 % |" in text

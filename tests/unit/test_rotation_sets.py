@@ -11,12 +11,13 @@ import pytest
 import trimesh
 
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.labelling.config import LabellingConfig
 from graspnet2.labelling.database import (
     GraspDatabase,
     rotated_openings,
     rotation_index_of,
 )
-from graspnet2.labelling.single_object import LabellingConfig, plan_object
+from graspnet2.labelling.single_object import plan_object
 from graspnet2.labelling.sweep import opening_vectors, rotation_angles
 from graspnet2.objects import ObjectMesh
 
@@ -93,5 +94,6 @@ def test_version_2_files_round_trip_and_version_1_files_still_read(planned, tmp_
 
 
 def test_more_than_64_rotations_are_refused() -> None:
-    with pytest.raises(ValueError, match="<= 64"):
+    bitmask = r"num_rotations must be in \[1, 64\] \(a point's valid rotations are a uint64"
+    with pytest.raises(ValueError, match=bitmask):
         LabellingConfig(num_rotations=72)

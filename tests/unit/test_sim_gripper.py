@@ -158,16 +158,16 @@ def test_cached_palm_quaternion_is_scipy_s_exactly() -> None:
     at every step, bit for bit, and a caller cannot corrupt the cache."""
     from scipy.spatial.transform import Rotation
 
-    from graspnet2.sim.gripper import _position_quat
+    from graspnet2.sim.gripper_parts import position_quat
 
     rng = np.random.default_rng(0)
     for R in Rotation.random(5, random_state=1).as_matrix():
         T = np.eye(4)
         T[:3, :3], T[:3, 3] = R, rng.normal(size=3)
         for _ in range(3):  # first call converts, the others read the cache
-            position, quat = _position_quat(T)
+            position, quat = position_quat(T)
             assert quat == Rotation.from_matrix(R).as_quat().tolist()
             assert position == T[:3, 3].tolist()
             quat[0] = 99.0
         T[:3, 3] += 0.01  # a motion: same orientation, new position
-        assert _position_quat(T)[0] == T[:3, 3].tolist()
+        assert position_quat(T)[0] == T[:3, 3].tolist()

@@ -11,8 +11,8 @@ import trimesh
 from graspnet2.exceptions import GraspDatabaseError
 from graspnet2.geometry import GripperSpec
 from graspnet2.labelling import GraspDatabase, LabellingConfig, database_path, plan_object
+from graspnet2.labelling.config import supplementary_steps
 from graspnet2.labelling.contacts import close_jaws
-from graspnet2.labelling.single_object import supplementary_steps
 from graspnet2.objects import ObjectMesh
 from graspnet2.quality import GraspQualityConfig, score_grasps
 

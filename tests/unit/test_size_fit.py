@@ -89,7 +89,8 @@ def test_mesh_folder_keeps_real_sizes_unless_asked(tmp_path):
 
 def test_planned_database_records_the_scale(tmp_path):
     from graspnet2.geometry.gripper import GripperSpec
-    from graspnet2.labelling.single_object import LabellingConfig, plan_object
+    from graspnet2.labelling.config import LabellingConfig
+    from graspnet2.labelling.single_object import plan_object
 
     obj = fit_to_gripper(_box("b"), SizeFitConfig(**FIT))
     cfg = LabellingConfig(num_points=20, num_rotations=4)

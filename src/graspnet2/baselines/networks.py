@@ -25,7 +25,8 @@ import torch
 from torch import Tensor, nn
 
 from graspnet2.nn.errors import NetworkConfigError
-from graspnet2.validation import build, checked, frozen_config
+from graspnet2.plain import build
+from graspnet2.validation import checked, frozen_config
 
 
 @frozen_config(NetworkConfigError, prefix="PointNetClassifierConfig.", coerce=True)

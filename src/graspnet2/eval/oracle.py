@@ -43,9 +43,10 @@ from graspnet2.eval.grasp_planner import PlannerInput, SceneState
 from graspnet2.exceptions import GraspDatabaseError
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.labelling.config import LabellingConfig
 from graspnet2.labelling.database import GraspDatabase, database_path
 from graspnet2.labelling.scene_grasps import SceneGraspConfig, SceneObject, label_scene_grasps
-from graspnet2.labelling.single_object import LabellingConfig, plan_object
+from graspnet2.labelling.single_object import plan_object
 from graspnet2.objects import ObjectMesh
 
 log = logging.getLogger(__name__)

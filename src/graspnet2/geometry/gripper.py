@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 
 from graspnet2.exceptions import GripperSpecError
-from graspnet2.validation import build, checked, frozen_config
+from graspnet2.plain import build
+from graspnet2.validation import checked, frozen_config
 
 
 @dataclass(frozen=True)
@@ -93,7 +94,7 @@ class GripperSpec:
     @classmethod
     def from_plain(cls, values: dict[str, Any]) -> GripperSpec:
         """Build from a plain mapping (a YAML file's, a grasp database's record), rejecting
-        unknown keys (:func:`graspnet2.validation.build`).
+        unknown keys (:func:`graspnet2.plain.build`).
         """
         return build(cls, values, "gripper", GripperSpecError)
 

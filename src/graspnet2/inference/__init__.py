@@ -10,6 +10,7 @@ from graspnet2.geometry.approach import (
     opening_width,
 )
 from graspnet2.geometry.grasp_set import FRANKA_HAND_TO_TCP_M, Grasp, GraspSet
+from graspnet2.inference.cloud_checks import check_scene_cloud
 from graspnet2.inference.depth_input import DepthInputConfig, SceneCloud, cloud_from_depth
 from graspnet2.inference.errors import (
     CheckpointError,
@@ -20,7 +21,7 @@ from graspnet2.inference.errors import (
     InferenceError,
     InputFileError,
 )
-from graspnet2.inference.predictor import GraspPredictor, StageTimings, check_scene_cloud
+from graspnet2.inference.predictor import GraspPredictor, StageTimings
 from graspnet2.inference.predictor_config import (
     PAPER_CATEGORY_THRESHOLD,
     PREDICTOR_PRESETS,

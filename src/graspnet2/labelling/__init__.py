@@ -8,9 +8,10 @@ policies that evaluation scores are GRASP planners: :mod:`graspnet2.eval.grasp_p
 ``grasp_planner`` group (conf/grasp_planner/).
 """
 
+from graspnet2.labelling.config import LabellingConfig
 from graspnet2.labelling.contacts import ContactConfig, JawContacts, close_jaws
 from graspnet2.labelling.database import GraspDatabase, database_path
-from graspnet2.labelling.single_object import LabellingConfig, plan_object
+from graspnet2.labelling.single_object import plan_object
 from graspnet2.labelling.sweep import ApproachSweep, SweepConfig
 
 __all__ = [

@@ -12,16 +12,31 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import asdict, dataclass, field, replace
-from typing import TYPE_CHECKING, Literal
+from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 import trimesh
 
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import GripperSpec
-from graspnet2.labelling.contacts import ContactConfig
+from graspnet2.labelling.config import (
+    LabellingConfig,
+    NegativeRule,
+    rotation_stride,
+    supplementary_cap,
+    supplementary_steps,
+)
 from graspnet2.labelling.database import GraspDatabase, rotation_rows
+from graspnet2.labelling.planned import (
+    ChunkMajors,
+    Majors,
+    QualityReference,
+    Supplementary,
+    database_meta,
+    grasp_database,
+    plan_counts,
+)
 from graspnet2.labelling.scoring import (
     PlanningTimings,
     QualitySearch,
@@ -32,182 +47,17 @@ from graspnet2.labelling.scoring import (
     score_supplementary,
 )
 from graspnet2.labelling.sweep import ApproachSweep, SweepConfig, opening_vectors
-from graspnet2.quality import GraspQualityConfig, reference_quality
-from graspnet2.validation import checked, frozen_config
+from graspnet2.quality import reference_quality
 
 if TYPE_CHECKING:  # only a type: planning works on any object exposing the ObjectMesh fields
     from graspnet2.objects import ObjectMesh
 
 log = logging.getLogger(__name__)
 
-NegativeRule = Literal["no_force_closure", "no_valid_rotation"]
-
-
-@frozen_config(ValueError)
-class LabellingConfig:
-    """Constants of single-object planning, with the paper's defaults (IV.A).
-
-    Attributes:
-        num_points: N surface points sampled per object (300).
-        num_rotations: N_r rotations of r about n, over half a turn (36: 5 degree steps).
-        d_min_m: D_min, the shallowest acceptable approach distance (20 mm).
-        supplementary_step_m: depth step of supplementary grasps (1 mm).
-        supplementary_min_depth_m: the shallowest fall-back depth; None: D_min (the paper).
-            Majors still go down to D_min (a low object lying flat has no deeper grasp),
-            but a fall-back that shallow mostly slides out of the fingers when executed.
-        max_supplementary: at most this many fall-back depths per major, spread evenly over
-            the steps from the fall-back floor (D_min by default) to the deepest one below the
-            major (both kept); None: every
-            step (the paper). Fall-backs are most of a small object's planning time: every
-            depth is a jaw closing and two hulls.
-        max_supplementary_per_object: at most this many fall-back candidates per object: the
-            per-major bound above drops to the largest one (at least 2) whose candidates fit;
-            None: no per-object bound (the paper). An object that fits the gripper in every
-            rotation has hundreds of majors, and each of them needs fewer fall-backs: a
-            neighbouring point's major is another way in.
-        max_majors: plan the sampled points in their (i.i.d., so uniformly spread) sample
-            order until this many majors are found; the remaining points are not planned
-            (neither positive nor negative: ``meta["counts"]["points_planned"]``). The
-            database is then exactly the full one restricted to the planned points. None:
-            plan all N (the paper). It bounds the work on small objects, where nearly every
-            point and rotation is a grasp.
-        max_candidates: when the sweep leaves more valid (point, rotation) pairs than this,
-            every point keeps only every s-th rotation (s = ceil(valid / max_candidates): 10
-            degree steps at s = 2), so every point is still planned; None: all N_r (the
-            paper). On an object that fits every rotation the 36 neighbouring rotations of a
-            point are near-duplicates, and closing and scoring them is most of its time.
-        density_kg_m3: object density for the mass (0.5 g/cm^3).
-        torque_scale: Ferrari-Canny torque scale; None uses 1 / (largest distance from the
-            centre of mass to a mesh vertex), so torques are unit-free and comparable to
-            forces.
-        negative_rule: "no_force_closure" (default): a point is negative when no rotation
-            is valid or none has Q_c > 0, so a positive label always means a force-closure
-            grasp; "no_valid_rotation": the paper's literal rule (only an empty g^r makes a
-            negative point; majors with Q_c = 0 are kept).
-    """
-
-    num_points: int = checked(300, ge=1)
-    # labelling/database.py stores a point's valid rotations as a uint64 bitmask
-    num_rotations: int = checked(36, ge=1, le=64)
-    d_min_m: float = checked(0.020, gt=0, lt=0.5, unit="m")
-    supplementary_step_m: float = checked(0.001, gt=0)
-    supplementary_min_depth_m: float | None = checked(
-        None, ge="d_min_m", lt=0.5, unit="m", note="None: D_min"
-    )
-    max_supplementary: int | None = checked(
-        None, ge=2, note="D_min and the deepest step; None: every step"
-    )
-    max_supplementary_per_object: int | None = checked(None, ge=2, note="None: no bound")
-    max_majors: int | None = checked(None, ge=1, note="None: plan all N")
-    max_candidates: int | None = checked(None, ge=1, note="None: every rotation")
-    density_kg_m3: float = 500.0
-    torque_scale: float | None = None
-    negative_rule: NegativeRule = checked(
-        "no_force_closure", choices=("no_force_closure", "no_valid_rotation")
-    )
-    sweep: SweepConfig = field(default_factory=SweepConfig)
-    contacts: ContactConfig = field(default_factory=ContactConfig)
-    quality: GraspQualityConfig = field(default_factory=GraspQualityConfig)
-
-    def to_dict(self) -> dict:
-        """The plain-dict form that grasp databases record in ``meta["labelling"]``."""
-        return asdict(self)
-
-
-def supplementary_steps(
-    steps: np.ndarray, max_per_major: int | None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Which depth steps of each major become fall-back candidates.
-
-    Args:
-        steps: (G,) number of depth steps below each major (step k is floor + k * step, the
-            floor being D_min or ``supplementary_min_depth_m``).
-        max_per_major: at most this many per major, spread evenly with the first and last
-            kept (``round(linspace(0, n - 1, max))``: distinct, as n - 1 >= max - 1); None:
-            all.
-
-    Returns:
-        owner (S,) the major of each candidate and local (S,) its step index, grouped by owner.
-    """
-    kept = steps if max_per_major is None else np.minimum(steps, max_per_major)
-    owner = np.repeat(np.arange(len(steps)), kept)
-    j = np.arange(len(owner)) - np.repeat(np.cumsum(kept) - kept, kept)  # rank within owner
-    n = steps[owner]
-    m = kept[owner]
-    spread = np.floor(j * (n - 1) / np.maximum(m - 1, 1) + 0.5).astype(int)
-    local = np.where(n > m, spread, j)
-    return owner, local.astype(int)
-
-
-def supplementary_cap(
-    steps: np.ndarray, max_per_major: int | None, max_per_object: int | None
-) -> int | None:
-    """The per-major fall-back bound that keeps an object within ``max_per_object``.
-
-    Args:
-        steps: (G,) depth steps below each major.
-        max_per_major: ``LabellingConfig.max_supplementary`` (None: every step).
-        max_per_object: ``LabellingConfig.max_supplementary_per_object`` (None: no bound).
-
-    Returns:
-        ``max_per_major`` when its candidates fit (or there is no per-object bound), else the
-        largest k >= 2 with ``sum(min(steps, k)) <= max_per_object`` (2 when none fits).
-    """
-    steps = np.asarray(steps)
-    if max_per_object is None or not len(steps):
-        return max_per_major
-    top = int(steps.max()) if max_per_major is None else max_per_major
-    if int(np.minimum(steps, top).sum()) <= max_per_object:
-        return max_per_major
-    ks = np.arange(2, max(top, 2) + 1)
-    totals = np.minimum(steps[None, :], ks[:, None]).sum(axis=1)  # nondecreasing in k
-    fits = ks[totals <= max_per_object]
-    return int(fits[-1]) if len(fits) else 2
-
-
-def rotation_stride(valid: int, max_candidates: int | None) -> int:
-    """Every how many rotations a point keeps so that ``valid`` candidates fit (1: all)."""
-    if max_candidates is None or valid <= max_candidates:
-        return 1
-    return -(-valid // max_candidates)
-
-
 # Chunk of points planned at a time when a major budget may stop the loop: small enough that
 # the sweep of unplanned points is mostly skipped, large enough to keep the vector work.
 _BUDGET_CHUNK_POINTS = 50
 _FIELDS = ("points", "approach", "opening", "depth")
-
-
-@dataclass(frozen=True)
-class _ChunkMajors:
-    """The majors of the sampled points ``start .. start + len(is_major)``."""
-
-    start: int
-    is_major: np.ndarray  # (n,) per point of the chunk
-    major_idx: np.ndarray  # (M,) sample indices (global) of the majors, ascending
-    major: GraspBatch
-    major_res: dict[str, np.ndarray]  # score_rotations' arrays at the majors' rows
-    valid_rotations: int
-    valid_per_point: np.ndarray  # (n,) rotations deeper than D_min
-    rotations: dict[str, np.ndarray]  # the majors' rotation sets (database.RotationSets)
-
-    @property
-    def end(self) -> int:
-        return self.start + len(self.is_major)
-
-    def head(self, n: int) -> _ChunkMajors:
-        """The first ``n`` points of the chunk only."""
-        keep = self.major_idx < self.start + n
-        return _ChunkMajors(
-            self.start,
-            self.is_major[:n],
-            self.major_idx[keep],
-            self.major[np.flatnonzero(keep)],
-            {k: v[keep] for k, v in self.major_res.items()},
-            int(self.valid_per_point[:n].sum()),
-            self.valid_per_point[:n],
-            {k: v[keep] for k, v in self.rotations.items()},
-        )
 
 
 def _write_scores(
@@ -290,7 +140,7 @@ def _plan_chunk(
     scoring: Scoring,
     config: LabellingConfig,
     timings: PlanningTimings,
-) -> _ChunkMajors:
+) -> ChunkMajors:
     """Close and score the valid rotations of some swept points and pick each one's major."""
     n, R = len(points), config.num_rotations
 
@@ -313,7 +163,7 @@ def _plan_chunk(
         score_grid, qc_grid, is_major, pi, ri, candidates, result, scoring, timings
     )
     passes = _passing_rotations(score_grid, qc_grid, rotation_valid, config.negative_rule)
-    return _ChunkMajors(
+    return ChunkMajors(
         start=start,
         is_major=is_major,
         major_idx=start + local,
@@ -336,43 +186,9 @@ def sweep_samples(
     return np.concatenate([np.asarray(samples), np.asarray(mesh.vertices)], axis=0)
 
 
-@dataclass(frozen=True)
-class _QualityReference:
-    """The object's Ferrari-Canny settings: centre of mass, torque scale and normalisation."""
-
-    center: np.ndarray  # (3,) centre of mass, metres
-    torque_scale: float
-    ref_width: float  # width of the reference pinch, metres
-    q_ref: float
-
-
-@dataclass(frozen=True)
-class _Majors:
-    """The major grasps of every planned point, merged over the chunks."""
-
-    planned: int  # points planned (all N unless a major budget stopped the loop)
-    is_major: np.ndarray  # (planned,)
-    major_idx: np.ndarray  # (M,) sample indices of the majors
-    grasps: GraspBatch
-    result: dict[str, np.ndarray]  # score_rotations' arrays at the majors
-    rotations: dict[str, np.ndarray]  # the majors' rotation sets (database.RotationSets)
-    valid_rotations: int
-
-
-@dataclass(frozen=True)
-class _Supplementary:
-    """The fall-back candidates of the majors and which of them the database keeps."""
-
-    per_major: int | None  # the per-major bound used (supplementary_cap)
-    grasps: GraspBatch  # every candidate
-    result: dict[str, np.ndarray]  # score_supplementary's arrays per candidate
-    order: np.ndarray  # (S,) the kept candidates, by owner, then descending score (and Q_c)
-    offsets: np.ndarray  # (M + 1,) each major's range in ``order``
-
-
 def _quality_reference(
     obj: ObjectMesh, gripper: GripperSpec, config: LabellingConfig
-) -> _QualityReference:
+) -> QualityReference:
     """The Ferrari-Canny centre, torque scale and reference quality of the object."""
     center = np.asarray(obj.center_of_mass, dtype=np.float64)
     torque_scale = (
@@ -384,7 +200,7 @@ def _quality_reference(
     # object's own width makes half the grasps clip at 1 and erases their ranking.
     ref_width = float(gripper.max_opening_m)
     q_ref = reference_quality(center, torque_scale, ref_width, config.quality)
-    return _QualityReference(center, torque_scale, ref_width, q_ref)
+    return QualityReference(center, torque_scale, ref_width, q_ref)
 
 
 def _sample_points(
@@ -435,13 +251,13 @@ def _plan_points(
     scoring: Scoring,
     config: LabellingConfig,
     timings: PlanningTimings,
-) -> list[_ChunkMajors]:
+) -> list[ChunkMajors]:
     """Plan the swept points chunk by chunk, up to the point that reaches the major budget."""
     N = config.num_points
     # Points are independent: planned in chunks, the database is the same as in one go; with
     # a major budget the loop stops inside the chunk that reaches it.
     chunk = N if config.max_majors is None else min(N, _BUDGET_CHUNK_POINTS)
-    chunks: list[_ChunkMajors] = []
+    chunks: list[ChunkMajors] = []
     found = 0
     for lo in range(0, N, chunk):
         at = slice(lo, lo + chunk)
@@ -465,10 +281,10 @@ def _plan_points(
     return chunks
 
 
-def _merge_chunks(chunks: list[_ChunkMajors]) -> _Majors:
+def _merge_chunks(chunks: list[ChunkMajors]) -> Majors:
     """The majors of all planned chunks, in sample order."""
     is_major = np.concatenate([c.is_major for c in chunks])
-    return _Majors(
+    return Majors(
         planned=chunks[-1].end,
         is_major=is_major,
         major_idx=np.flatnonzero(is_major),
@@ -485,7 +301,7 @@ def _merge_chunks(chunks: list[_ChunkMajors]) -> _Majors:
 
 def _plan_supplementary(
     major: GraspBatch, scoring: Scoring, config: LabellingConfig, timings: PlanningTimings
-) -> _Supplementary:
+) -> Supplementary:
     """Close and score each major's fall-backs and keep those with force closure."""
     # --- supplementary grasps every step from D_min (or the fall-back floor) up to (excluding)
     # the major depth
@@ -509,94 +325,7 @@ def _plan_supplementary(
     order = order[keep[order]]
     supp_owner = owner[order]
     offsets = np.concatenate([[0], np.cumsum(np.bincount(supp_owner, minlength=len(major)))])
-    return _Supplementary(per_major, supp, supp_result, order, offsets)
-
-
-def _plan_counts(
-    config: LabellingConfig, majors: _Majors, supp: _Supplementary, stride: int, negative: int
-) -> dict:
-    """The database's ``meta["counts"]``: how much of each kind was planned."""
-    masks = majors.rotations["mask"]
-    return {
-        "points": config.num_points,
-        "points_planned": int(majors.planned),
-        "rotations": config.num_rotations,
-        "valid_rotations": majors.valid_rotations,
-        "supplementary_per_major": supp.per_major,
-        "rotation_stride": stride,
-        "major": int(len(majors.grasps)),
-        "supplementary": int(len(supp.order)),
-        "negative": int(negative),
-        "median_valid_rotations_per_major": float(
-            np.median([int(m).bit_count() for m in masks.tolist()]) if len(masks) else 0.0
-        ),
-    }
-
-
-def _database_meta(
-    obj: ObjectMesh,
-    gripper: GripperSpec,
-    config: LabellingConfig,
-    reference: _QualityReference,
-    counts: dict,
-    timings: PlanningTimings,
-) -> dict:
-    """The database's ``meta``: the object, planner settings, counts and timings."""
-    q_ref = reference.q_ref
-    return {
-        "object_source": str(obj.source),
-        # the load-time rescaling to fit the gripper (1.0: the set's own size) and the result
-        "object_scale": float(obj.scale),
-        "min_width_m": float(obj.min_width_m),
-        "center_of_mass": reference.center.tolist(),
-        "mass_kg": float(obj.mass_kg(config.density_kg_m3)),
-        "volume_m3": float(obj.volume_m3),
-        "torque_scale": float(reference.torque_scale),
-        "q_ref": None if q_ref is None else float(q_ref),
-        "q_ref_width_m": reference.ref_width,
-        "gripper": gripper.to_dict(),
-        "labelling": config.to_dict(),
-        "counts": counts,
-        "timings_s": asdict(timings),
-    }
-
-
-def _grasp_database(
-    name: str,
-    meta: dict,
-    majors: _Majors,
-    supp: _Supplementary,
-    neg_points: np.ndarray,
-    neg_normals: np.ndarray,
-) -> GraspDatabase:
-    """Assemble the GraspDatabase from the planned majors, fall-backs and negatives."""
-    major, major_res, order, rotations = majors.grasps, majors.result, supp.order, majors.rotations
-    return GraspDatabase(
-        object_name=name,
-        meta=meta,
-        major_points=major.points,
-        major_approach=major.approach,
-        major_opening=major.opening,
-        major_depth=major.depth,
-        major_width=major_res["width"],
-        major_q_fc=major_res["q_fc"],
-        major_q_c=major_res["q_c"],
-        major_score=major_res["score"],
-        major_sample_index=majors.major_idx.astype(np.int64),
-        supp_offsets=supp.offsets.astype(np.int64),
-        supp_depth=supp.grasps.depth[order],
-        supp_width=supp.result["width"][order],
-        supp_q_fc=supp.result["q_fc"][order],
-        supp_q_c=supp.result["q_c"][order],
-        supp_score=supp.result["score"][order],
-        neg_points=neg_points,
-        neg_normals=neg_normals,
-        major_rotation_index=rotations["index"],
-        major_rotation_mask=rotations["mask"],
-        major_rotation_tested=rotations["tested"],
-        major_rotation_depth=rotations["depth"],
-        major_rotation_score=rotations["score"],
-    )
+    return Supplementary(per_major, supp, supp_result, order, offsets)
 
 
 def plan_object(
@@ -655,7 +384,7 @@ def plan_object(
     q_fc = fill_soft(scoring, majors.grasps, majors.result["q_fc"], timings)
     majors = replace(majors, result={**majors.result, "q_fc": q_fc})
     timings.total = time.perf_counter() - t_start
-    counts = _plan_counts(config, majors, supp, stride, len(negative))
-    meta = _database_meta(obj, gripper, config, reference, counts, timings)
+    counts = plan_counts(config, majors, supp, stride, len(negative))
+    meta = database_meta(obj, gripper, config, reference, counts, timings)
     log.debug("%s: %s", obj.name, meta["counts"])
-    return _grasp_database(obj.name, meta, majors, supp, points[negative], normals[negative])
+    return grasp_database(obj.name, meta, majors, supp, points[negative], normals[negative])

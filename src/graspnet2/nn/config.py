@@ -8,7 +8,7 @@ The backbone is declared as data, e.g. conf/model/paper.yaml::
     head: {hidden: 128, dropout: 0.5}
 
 :meth:`GraspNetConfig.from_plain` takes exactly that structure (plain dicts and lists, e.g.
-what ``OmegaConf.to_container`` returns) through the shared :func:`graspnet2.validation.build`,
+what ``OmegaConf.to_container`` returns) through the shared :func:`graspnet2.plain.build`,
 and raises :class:`NetworkConfigError` naming the path of an unknown key or a bad value.
 Radii are in the network's scaled frame (metres / M, M = 0.33).
 """
@@ -22,8 +22,8 @@ from pathlib import Path
 from typing import Any
 
 from graspnet2.nn.errors import NetworkConfigError
-from graspnet2.plain import to_plain
-from graspnet2.validation import build, checked, frozen_config, spec
+from graspnet2.plain import build, to_plain
+from graspnet2.validation import checked, frozen_config, spec
 
 
 @frozen_config(NetworkConfigError, prefix="SAStageSpec.", coerce=True)

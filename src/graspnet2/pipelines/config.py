@@ -17,8 +17,8 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from graspnet2.devices import device_problem
 from graspnet2.exceptions import Graspnet2Error
 from graspnet2.pipelines.reference_config import reference_config
-from graspnet2.typecheck import describe_type, type_hints, value_matches
-from graspnet2.validation import build, dataclass_in, suggest
+from graspnet2.plain import build, suggest
+from graspnet2.typecheck import dataclass_in, describe_type, type_hints, value_matches
 
 T = TypeVar("T")
 
@@ -37,7 +37,7 @@ def to_container(node: Any) -> Any:
 
 
 def to_dataclass(cls: type[T], node: Any, where: str = "") -> T:
-    """Build dataclass ``cls`` from a config node (:func:`graspnet2.validation.build`).
+    """Build dataclass ``cls`` from a config node (:func:`graspnet2.plain.build`).
 
     Raises:
         ConfigError: on a key the dataclass does not have (listing the valid ones) or a value

@@ -22,9 +22,10 @@ from omegaconf import DictConfig
 from graspnet2.atomic import atomic_write_json, ensure_writable_dir
 from graspnet2.exceptions import GraspDatabaseError
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.labelling.config import LabellingConfig
 from graspnet2.labelling.database import SUFFIX as DB_SUFFIX
 from graspnet2.labelling.database import GraspDatabase, database_path
-from graspnet2.labelling.single_object import LabellingConfig, plan_object
+from graspnet2.labelling.single_object import plan_object
 from graspnet2.objects import InvalidMeshError, ObjectSetConfig
 from graspnet2.pipelines.config import (
     ConfigError,

@@ -44,6 +44,7 @@ from graspnet2.pipelines.config import (
     to_dataclass,
     validate_config,
 )
+from graspnet2.pipelines.evaluate_report import finite_or_none, markdown_report
 from graspnet2.pipelines.grasp_planners import (
     build_planner,
     is_label_oracle,
@@ -261,10 +262,10 @@ def _rahp_report(results: dict[str, RahpResult], judge: str) -> dict[str, Any]:
     for name, res in results.items():
         for target in EXTRA_PRECISION_TARGETS:
             recall, _, _ = res.curve.recall_at_precision(target)
-            report[name]["metrics"][f"recall_at_p{round(100 * target)}"] = _finite(recall)
+            report[name]["metrics"][f"recall_at_p{round(100 * target)}"] = finite_or_none(recall)
         # and averaged over views (eval.rahp.views: a per-view oracle threshold; one threshold)
         views = res.view_metrics(EXTRA_PRECISION_TARGETS)
-        report[name]["metrics"].update({k: _finite(v) for k, v in views.items()})
+        report[name]["metrics"].update({k: finite_or_none(v) for k, v in views.items()})
     if "all" in report:  # scene ids restart in every dataset: count them per dataset
         report["all"]["metrics"]["num_scenes"] = float(
             sum(res.num_scenes for n, res in results.items() if n != "all")
@@ -281,7 +282,7 @@ def _write_calibration(
         {
             "category_threshold": main.threshold,
             "target_precision": config.target_precision,
-            "rahp": _finite(main.rahp),
+            "rahp": finite_or_none(main.rahp),
             "views": main.num_views,
             "datasets": [n for n in results if n != "all"],
         },
@@ -373,16 +374,6 @@ def clutter_protocol(node: Any) -> ClutterProtocol:
     return protocol
 
 
-# ---------------------------------------------------------------------------------- report
-def _finite(value: Any) -> float | None:
-    return float(value) if isinstance(value, (int, float)) and math.isfinite(value) else None
-
-
-def _pct(value: Any) -> str:
-    v = _finite(value)
-    return "n/a" if v is None else f"{100 * v:.1f} %"
-
-
 def oracle_references(out: Path, cfg: DictConfig) -> dict[str, dict[str, Any]]:
     """Clutter reports of label-oracle runs next to ``out`` (same run, protocol and gripper).
 
@@ -411,101 +402,6 @@ def oracle_references(out: Path, cfg: DictConfig) -> dict[str, dict[str, Any]]:
             continue
         refs[str(planner["grasp_planner"].get("name") or other.name)] = clutter
     return refs
-
-
-def markdown_report(
-    name: str,
-    rahp: dict[str, Any] | None,
-    clutter: dict[str, Any] | None,
-    references: dict[str, dict[str, Any]] | None = None,
-) -> str:
-    """``report.md``: a RAHP table and a Table-I-like clutter table.
-
-    ``references`` (:func:`oracle_references`) adds the label oracle's rows as the ceiling; an
-    empty dict adds a line saying how to get them; None (the oracle's own report) neither.
-    """
-    lines = [f"# Evaluation of {name}", ""]
-    if rahp:
-        lines += _rahp_section(rahp)
-    if clutter:
-        lines += _clutter_section(clutter, references)
-    return "\n".join(lines)
-
-
-def _rahp_section(rahp: dict[str, Any]) -> list[str]:
-    """The report's RAHP table (one row per test set) and how to read it."""
-    lines = [
-        "## Recall at high precision (paper VI.A)",
-        "",
-        f"Judge: {next(iter(rahp.values())).get('judge', 'analytic')}.",
-        "",
-        "| test set | views | scenes | RAHP | threshold | R@95 % | R@90 % | R@50 % | AP | "
-        "per-view RAHP (oracle t) | view-mean RAHP (one t) | s / view |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    lines += [_rahp_row(set_name, res) for set_name, res in rahp.items()]
-    lines += [
-        "",
-        "Per-view RAHP: each view's own threshold (an oracle no robot has), recall averaged "
-        "over the views with labels; view-mean RAHP: the pooled threshold, recall averaged "
-        "over views (docs/evaluation.md).",
-    ]
-    lines.append("")
-    return lines
-
-
-def _rahp_row(set_name: str, res: dict[str, Any]) -> str:
-    """One test set's row of the RAHP table."""
-    m = res["metrics"]
-    thr = "never reached" if res["threshold"] is None else f"{res['threshold']:.3f}"
-    at = round(100 * float(res.get("target_precision") or 0.99))
-    return (
-        f"| {set_name} | {int(m['num_views'] or 0)} | {int(m['num_scenes'] or 0)} | "
-        f"{_pct(m['rahp'])} | {thr} | {_pct(m.get('recall_at_p95'))} | "
-        f"{_pct(m.get('recall_at_p90'))} | "
-        f"{_pct(m.get('recall_at_p50'))} | {_pct(m['average_precision'])} | "
-        f"{_pct(m.get(f'view_recall_at_p{at}'))} | "
-        f"{_pct(m.get(f'mean_recall_at_p{at}'))} | "
-        f"{(m['seconds_per_view'] or float('nan')):.3f} |"
-    )
-
-
-def _clutter_section(
-    clutter: dict[str, Any], references: dict[str, dict[str, Any]] | None
-) -> list[str]:
-    """The report's clutter table: this planner's sets, then the label oracle's rows."""
-    p = clutter["protocol"]
-    lines = [
-        f"## Clutter removal, protocol {p['name']} (paper VI.B, Table I)",
-        "",
-        "| objects | rounds | attempts | SR | CR | SR std over seeds | CR std | planner s |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    lines += [_clutter_row(set_name, s) for set_name, s in clutter["sets"].items()]
-    for ref_name, ref in (references or {}).items():
-        for set_name, s in ref["sets"].items():
-            if set_name in clutter["sets"]:
-                label = f"{set_name}: {ref_name} (label oracle, privileged ceiling)"
-                lines.append(_clutter_row(label, s))
-    if references is not None and not references and clutter["sets"]:
-        lines += [
-            "",
-            "The ceiling of learning from the labels: `python evaluate.py "
-            "grasp_planner=label_oracle tasks=[clutter]` with the same run_name adds the "
-            "label oracle's rows here.",
-        ]
-    lines.append("")
-    return lines
-
-
-def _clutter_row(label: str, s: dict[str, Any]) -> str:
-    """One row of the clutter table: an object set's rates, first column ``label``."""
-    return (
-        f"| {label} | {s['rounds']} | {s['attempts']} | {_pct(s['success_rate'])} | "
-        f"{_pct(s['completion_rate'])} | {_pct(s['success_rate_std'])} | "
-        f"{_pct(s['completion_rate_std'])} | "
-        f"{(s['planner_seconds_mean'] or float('nan')):.3f} |"
-    )
 
 
 # ------------------------------------------------------------------------------------- run
@@ -586,7 +482,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
         out / "report.json",
         {
             "planner": to_container(cfg.grasp_planner),
-            "metrics": {k: _finite(v) for k, v in metrics.items()},
+            "metrics": {k: finite_or_none(v) for k, v in metrics.items()},
             "rahp": rahp_report,
             "clutter": clutter_report,
             "label_oracle": references or None,

@@ -24,10 +24,7 @@ from __future__ import annotations
 
 import logging
 import math
-import tempfile
 from collections.abc import Collection
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import pybullet
@@ -45,6 +42,16 @@ from graspnet2.sim.gripper_config import (
     SUCCESS,
     GraspOutcome,
     SimGripperConfig,
+)
+from graspnet2.sim.gripper_parts import (
+    Attempt,
+    Measurement,
+    Motion,
+    body_ids,
+    load_gripper_body,
+    measured,
+    pose_matrix,
+    position_quat,
 )
 
 __all__ = [
@@ -71,36 +78,6 @@ _GEAR_FORCE_FACTOR = 3.0
 _PARK_POSITION_M = (2.0, 2.0, 1.0)
 
 
-@dataclass
-class _Motion:
-    steps: int = 0
-    contacts: set[int] = field(default_factory=set)
-
-
-@dataclass
-class _Measurement:
-    """What ``execute_grasp(measure=True)`` samples at every step of closing, lift and hold."""
-
-    objects: set[int] | None = None
-    deepest_m: float = 0.0
-    held_forces: list[tuple[float, float]] = field(default_factory=list)
-    holding: bool = False
-    body: int | None = None
-
-
-@dataclass(frozen=True)
-class _Attempt:
-    """A grasp up to the end of the hold: what judging its lift needs."""
-
-    candidates: set[int] | None
-    grasped: set[int]
-    z_before: dict[int, float]
-    approach: _Motion
-    fraction: float
-    steps: int
-    measurement: _Measurement | None
-
-
 class SimGripper:
     """The floating gripper in an existing pybullet world.
 
@@ -124,18 +101,18 @@ class SimGripper:
             else spec.max_grip_force_n
         )
         self.travel_m = 0.5 * spec.max_opening_m
-        park = _pose_matrix(np.array(_PARK_POSITION_M), np.eye(3))
-        self.body = _load_gripper_body(client, spec, park)
+        park = pose_matrix(np.array(_PARK_POSITION_M), np.eye(3))
+        self.body = load_gripper_body(client, spec, park)
         self.fingers = self._finger_joints()
         self._set_finger_dynamics()
         self._squeeze_n: float | None = None
         self._ramp = 0.0
         self._substeps = 1
-        self._measurement: _Measurement | None = None
+        self._measurement: Measurement | None = None
         self.gear = self._create_gear()
         # pybullet poses a base by its inertial frame: keep the grasp -> inertial offset.
         info = client.getDynamicsInfo(self.body, -1)
-        self.T_grasp_com = _pose_matrix(np.array(info[3]), Rotation.from_quat(info[4]).as_matrix())
+        self.T_grasp_com = pose_matrix(np.array(info[3]), Rotation.from_quat(info[4]).as_matrix())
         self.T_com_grasp = np.linalg.inv(self.T_grasp_com)
         self.constraint = client.createConstraint(
             self.body, -1, -1, -1, pybullet.JOINT_FIXED, [0, 0, 0], [0, 0, 0], [0, 0, 0]
@@ -196,7 +173,7 @@ class SimGripper:
     def T_world_grasp(self) -> np.ndarray:
         """(4, 4) current pose of the grasp frame (the gripper's base link frame)."""
         position, quat = self.client.getBasePositionAndOrientation(self.body)
-        T_world_com = _pose_matrix(np.array(position), Rotation.from_quat(quat).as_matrix())
+        T_world_com = pose_matrix(np.array(position), Rotation.from_quat(quat).as_matrix())
         return T_world_com @ self.T_com_grasp
 
     def finger_positions(self) -> np.ndarray:
@@ -211,7 +188,7 @@ class SimGripper:
         """Teleport the open gripper to ``T_world_grasp`` (no physics step), holding it there."""
         c = self.client
         T_world_com = np.asarray(T_world_grasp, dtype=np.float64) @ self.T_grasp_com
-        position, quat = _position_quat(T_world_com)
+        position, quat = position_quat(T_world_com)
         c.resetBasePositionAndOrientation(self.body, position, quat)
         c.resetBaseVelocity(self.body, [0, 0, 0], [0, 0, 0])
         for j in self.fingers:
@@ -221,7 +198,7 @@ class SimGripper:
 
     def park(self) -> None:
         """Move the gripper out of the way (between grasps)."""
-        self.reset(_pose_matrix(np.array(_PARK_POSITION_M), np.eye(3)))
+        self.reset(pose_matrix(np.array(_PARK_POSITION_M), np.eye(3)))
 
     def touching(self, tolerance_m: float | None = None) -> set[int]:
         """Bodies closer than ``tolerance_m`` to any part of the gripper (ground included).
@@ -263,7 +240,7 @@ class SimGripper:
     # ----------------------------------------------------------------- motion
     def _hold(self, T_world_grasp: np.ndarray) -> None:
         T_world_com = np.asarray(T_world_grasp, dtype=np.float64) @ self.T_grasp_com
-        position, quat = _position_quat(T_world_com)
+        position, quat = position_quat(T_world_com)
         self.client.changeConstraint(
             self.constraint,
             jointChildPivot=position,
@@ -311,7 +288,7 @@ class SimGripper:
         if self._measurement is not None:
             self._sample(self._measurement)
 
-    def _sample(self, m: _Measurement) -> None:
+    def _sample(self, m: Measurement) -> None:
         points = self.client.getContactPoints(bodyA=self.body)
         fingers = set(self.fingers)
         objects = m.objects
@@ -343,13 +320,13 @@ class SimGripper:
 
     def _move_linear(
         self, T_start: np.ndarray, T_goal: np.ndarray, speed: float, stop_on_contact: bool
-    ) -> tuple[_Motion, float]:
+    ) -> tuple[Motion, float]:
         """Drive the palm along the straight line from T_start to T_goal (same orientation).
 
         Returns:
             The motion's steps and contacts, and the fraction of the path commanded.
         """
-        motion = _Motion()
+        motion = Motion()
         distance = float(np.linalg.norm(T_goal[:3, 3] - T_start[:3, 3]))
         n = max(1, math.ceil(distance / (speed * self.config.timestep_s)))
         T = T_start.copy()
@@ -432,7 +409,7 @@ class SimGripper:
         self.reset(T_pre)
         blocked = self.touching()
         if blocked:
-            return GraspOutcome(False, COLLISION_AT_PREGRASP, pregrasp_contacts=_ids(blocked))
+            return GraspOutcome(False, COLLISION_AT_PREGRASP, pregrasp_contacts=body_ids(blocked))
         candidates = None if object_bodies is None else set(object_bodies)
         z_before = self._body_heights()
 
@@ -442,16 +419,16 @@ class SimGripper:
             return GraspOutcome(
                 False,
                 COLLISION_DURING_APPROACH,
-                approach_contacts=_ids(approach.contacts),
+                approach_contacts=body_ids(approach.contacts),
                 approach_fraction=fraction,
                 finger_gap_m=self.finger_gap_m(),
                 steps=steps,
             )
-        measurement = self._measurement = _Measurement(candidates) if measure else None
+        measurement = self._measurement = Measurement(candidates) if measure else None
         grasped, closed_steps = self._close_lift_and_hold(candidates, measurement)
         steps += closed_steps
         return self._judge_lift(
-            _Attempt(candidates, grasped, z_before, approach, fraction, steps, measurement)
+            Attempt(candidates, grasped, z_before, approach, fraction, steps, measurement)
         )
 
     def _body_heights(self) -> dict[int, float]:
@@ -461,7 +438,7 @@ class SimGripper:
         return {b: c.getBasePositionAndOrientation(b)[0][2] for b in bodies if b != self.body}
 
     def _close_lift_and_hold(
-        self, candidates: set[int] | None, measurement: _Measurement | None
+        self, candidates: set[int] | None, measurement: Measurement | None
     ) -> tuple[set[int], int]:
         """(bodies between the pads once closed, steps) of closing, lifting and holding."""
         cfg, c = self.config, self.client
@@ -488,7 +465,7 @@ class SimGripper:
             self._substeps = 1
         return grasped, steps
 
-    def _judge_lift(self, attempt: _Attempt) -> GraspOutcome:
+    def _judge_lift(self, attempt: Attempt) -> GraspOutcome:
         """The outcome after the hold: held if an object between the fingers rose with them."""
         cfg, c = self.config, self.client
         grasped = attempt.grasped
@@ -503,12 +480,12 @@ class SimGripper:
             reason = SUCCESS
         else:
             reason = NOT_LIFTED if both else SLIPPED if grasped else MISSED
-        squeeze_n, penetration_m = _measured(attempt.measurement)
+        squeeze_n, penetration_m = measured(attempt.measurement)
         return GraspOutcome(
             held is not None,
             reason,
             held_body=held,
-            approach_contacts=_ids(attempt.approach.contacts),
+            approach_contacts=body_ids(attempt.approach.contacts),
             approach_fraction=attempt.fraction,
             finger_gap_m=self.finger_gap_m(),
             steps=attempt.steps,
@@ -516,50 +493,3 @@ class SimGripper:
             squeeze_n=squeeze_n,
             penetration_m=penetration_m,
         )
-
-
-def _measured(m: _Measurement | None) -> tuple[float, float]:
-    """(squeeze_n, penetration_m) of a measured attempt; NaN, NaN without a measurement."""
-    if m is None:
-        return float("nan"), float("nan")
-    forces = np.array(m.held_forces).reshape(-1, 2)
-    squeeze = float(forces.mean(axis=0).min()) if len(forces) else float("nan")
-    return squeeze, float(m.deepest_m)
-
-
-def _ids(bodies: Collection[int]) -> tuple[int, ...]:
-    return tuple(sorted(int(b) for b in bodies))
-
-
-def _load_gripper_body(client: BulletClient, spec: GripperSpec, park: np.ndarray) -> int:
-    """Load the gripper's URDF into the world at the ``park`` pose; its body id."""
-    with tempfile.TemporaryDirectory(prefix="graspnet2_gripper_") as tmp:
-        path = Path(tmp) / "gripper.urdf"
-        path.write_text(spec.to_urdf())
-        return client.loadURDF(
-            str(path),
-            basePosition=park[:3, 3].tolist(),
-            flags=pybullet.URDF_USE_INERTIA_FROM_FILE,
-        )
-
-
-def _pose_matrix(position: np.ndarray, R: np.ndarray) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, position
-    return T
-
-
-#: rotation matrix bytes -> quaternion: the palm keeps its orientation through a motion, and
-#: scipy's conversion of the same matrix at every physics step was 15 % of a grasp's wall time
-_QUATERNIONS: dict[bytes, list[float]] = {}
-
-
-def _position_quat(T: np.ndarray) -> tuple[list[float], list[float]]:
-    R = np.ascontiguousarray(T[:3, :3], dtype=np.float64)
-    key = R.tobytes()
-    quat = _QUATERNIONS.get(key)
-    if quat is None:  # the same matrix gives the same quaternion: the cache changes no result
-        if len(_QUATERNIONS) >= 256:
-            _QUATERNIONS.clear()
-        quat = _QUATERNIONS[key] = Rotation.from_matrix(R).as_quat().tolist()
-    return T[:3, 3].tolist(), list(quat)

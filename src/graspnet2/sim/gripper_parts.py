@@ -1,0 +1,99 @@
+"""The pieces :class:`graspnet2.sim.gripper.SimGripper` is built from: its pybullet body, the pose
+conversions of its motion, and the records of one grasp attempt (metres, newtons).
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Collection
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pybullet
+from pybullet_utils.bullet_client import BulletClient
+from scipy.spatial.transform import Rotation
+
+from graspnet2.geometry.gripper import GripperSpec
+
+
+@dataclass
+class Motion:
+    """A palm motion so far: the physics steps taken and the bodies touched."""
+
+    steps: int = 0
+    contacts: set[int] = field(default_factory=set)
+
+
+@dataclass
+class Measurement:
+    """What ``execute_grasp(measure=True)`` samples at every step of closing, lift and hold."""
+
+    objects: set[int] | None = None
+    deepest_m: float = 0.0
+    held_forces: list[tuple[float, float]] = field(default_factory=list)
+    holding: bool = False
+    body: int | None = None
+
+
+@dataclass(frozen=True)
+class Attempt:
+    """A grasp up to the end of the hold: what judging its lift needs."""
+
+    candidates: set[int] | None
+    grasped: set[int]
+    z_before: dict[int, float]
+    approach: Motion
+    fraction: float
+    steps: int
+    measurement: Measurement | None
+
+
+def measured(m: Measurement | None) -> tuple[float, float]:
+    """(squeeze_n, penetration_m) of a measured attempt; NaN, NaN without a measurement."""
+    if m is None:
+        return float("nan"), float("nan")
+    forces = np.array(m.held_forces).reshape(-1, 2)
+    squeeze = float(forces.mean(axis=0).min()) if len(forces) else float("nan")
+    return squeeze, float(m.deepest_m)
+
+
+def body_ids(bodies: Collection[int]) -> tuple[int, ...]:
+    """Body ids as a sorted tuple of ints (for records and messages)."""
+    return tuple(sorted(int(b) for b in bodies))
+
+
+def load_gripper_body(client: BulletClient, spec: GripperSpec, park: np.ndarray) -> int:
+    """Load the gripper's URDF into the world at the ``park`` pose; its body id."""
+    with tempfile.TemporaryDirectory(prefix="graspnet2_gripper_") as tmp:
+        path = Path(tmp) / "gripper.urdf"
+        path.write_text(spec.to_urdf())
+        return client.loadURDF(
+            str(path),
+            basePosition=park[:3, 3].tolist(),
+            flags=pybullet.URDF_USE_INERTIA_FROM_FILE,
+        )
+
+
+def pose_matrix(position: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """The (4, 4) pose of rotation ``R`` at ``position``."""
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, position
+    return T
+
+
+#: rotation matrix bytes -> quaternion: the palm keeps its orientation through a motion, and
+#: scipy's conversion of the same matrix at every physics step was 15 % of a grasp's wall time
+_QUATERNIONS: dict[bytes, list[float]] = {}
+
+
+def position_quat(T: np.ndarray) -> tuple[list[float], list[float]]:
+    """A (4, 4) pose as pybullet's (position, quaternion xyzw) lists."""
+    R = np.ascontiguousarray(T[:3, :3], dtype=np.float64)
+    key = R.tobytes()
+    quat = _QUATERNIONS.get(key)
+    if quat is None:  # the same matrix gives the same quaternion: the cache changes no result
+        if len(_QUATERNIONS) >= 256:
+            _QUATERNIONS.clear()
+        quat = _QUATERNIONS[key] = Rotation.from_matrix(R).as_quat().tolist()
+    return T[:3, 3].tolist(), list(quat)
