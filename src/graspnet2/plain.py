@@ -99,7 +99,10 @@ def build(cls: type[T], values: Any, where: str, error: type[Exception] = ValueE
     try:
         return cls(**kwargs)
     except (TypeError, ValueError) as exc:
-        raise error(f"{where}: {exc}") from exc
+        said, tail = str(exc), where.rsplit(".", 1)[-1]
+        if said.startswith(f"{tail}."):  # the class names the field as its path does: once
+            raise error(f"{where}{said[len(tail) :]}") from exc
+        raise error(f"{where}: {said}") from exc
 
 
 def _required(f: dataclasses.Field) -> bool:

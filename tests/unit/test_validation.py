@@ -227,3 +227,21 @@ def test_sequences_of_instances_lengths_names_and_multiples() -> None:
         _Stages(stages=(_Range(),), widths=(8,), name="")
     with pytest.raises(Bad, match=r"^crop_px must be an integer >= 8 and a multiple of 4, got 30$"):
         _Stages(stages=(_Range(),), widths=(8,), crop_px=30)
+
+
+@frozen_config(Bad, prefix="inner.", coerce=True)
+class _Inner:
+    weight: float = checked(1.0, ge=0)
+
+
+@frozen_config(Bad, coerce=True)
+class _Outer:
+    inner: _Inner = field(default_factory=_Inner, metadata=spec())
+
+
+def test_a_nested_value_is_named_by_its_path_once() -> None:
+    from graspnet2.plain import build
+
+    # the class's own prefix is the path's last key: the message names the path, not both
+    with pytest.raises(Bad, match=r"^lit.loss.inner.weight must be >= 0, got -1.0$"):
+        build(_Outer, {"inner": {"weight": -1.0}}, "lit.loss", Bad)
