@@ -107,13 +107,17 @@ class Check:
         """This check with the bounds that name fields of ``obj`` set to their values (dropped
         while a value is not a number: its own check names it).
         """
-        named = {k: b for k, _ in _OPS if isinstance(b := getattr(self, k), str)}
+        named = self.named_bounds()
         if not named:
             return self
         values: dict[str, Any] = {k: getattr(obj, b, None) for k, b in named.items()}
         values = {k: v if _is_number(v) else None for k, v in values.items()}
         shown = tuple((k, f"{named[k]} ({_number(v)})") for k, v in values.items() if v is not None)
         return dataclasses.replace(self, **values, shown=shown)
+
+    def named_bounds(self) -> dict[str, str]:
+        """The bounds that name another field: ``{"lt": "max_depth_m"}``."""
+        return {k: b for k, _ in _OPS if isinstance(b := getattr(self, k), str)}
 
     def bounds(self) -> str:
         """``> 0``, ``>= 1``, ``in (0, 1]``, ``> 0 and < max_depth_m (3)``, or '' without bounds
@@ -422,7 +426,7 @@ def _declared(cls: type) -> list[tuple[str, Check, _Kind]]:
         ]
         # a bound naming a field is checked after that field's own checks: a bad max_objects
         # is named as such, not as the bound of min_objects
-        _DECLARED[cls] = sorted(declared, key=lambda d: d[1].on(None) is not d[1])
+        _DECLARED[cls] = sorted(declared, key=lambda d: bool(d[1].named_bounds()))
     return _DECLARED[cls]
 
 
