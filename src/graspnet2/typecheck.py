@@ -44,8 +44,6 @@ def value_matches(value: Any, hint: Any, default: Any = inspect.Parameter.empty)
         return isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
     if hint is float:
         return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
-    if hint is str:
-        return isinstance(value, str)
     base = origin or hint
     if not isinstance(base, type):
         return True
@@ -94,7 +92,7 @@ def describe_type(hint: Any) -> str:
     return str(hint).replace("typing.", "")
 
 
-def check_field_types(obj: Any, error: type[Exception], where: str | None = None) -> None:
+def check_field_types(obj: Any, error: type[Exception]) -> None:
     """Raise ``error`` naming the first field of the dataclass ``obj`` whose value does not
     fit its annotation (the field's default None admits None; nested dataclasses are checked
     by their own ``__post_init__``).
@@ -102,21 +100,14 @@ def check_field_types(obj: Any, error: type[Exception], where: str | None = None
     Args:
         obj: a dataclass instance (call it from ``__post_init__``).
         error: the exception class to raise (the module's config error).
-        where: the name in the message (default: the class name).
     """
-    cls = type(obj)
-    hints = type_hints(cls)
-    name = where or cls.__name__
+    hints = type_hints(type(obj))
     for f in dataclasses.fields(obj):
-        hint = hints.get(f.name)
-        if hint is None:
-            continue
-        value = getattr(obj, f.name)
-        if dataclasses.is_dataclass(value) and not isinstance(value, type):
-            continue
-        if not value_matches(value, hint, f.default):
+        hint, value = hints.get(f.name), getattr(obj, f.name)
+        nested = dataclasses.is_dataclass(value) and not isinstance(value, type)
+        if hint is not None and not nested and not value_matches(value, hint, f.default):
             raise error(
-                f"{name}.{f.name}={value!r}: expected {describe_type(hint)}, "
+                f"{type(obj).__name__}.{f.name}={value!r}: expected {describe_type(hint)}, "
                 f"got {type(value).__name__}"
             )
 

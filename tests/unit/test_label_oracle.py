@@ -48,7 +48,8 @@ def oracle(tmp_path_factory) -> LabelOraclePlanner:
     return LabelOraclePlanner(GRIPPER, CONFIG, cache_dir=tmp_path_factory.mktemp("dbs"))
 
 
-def _observe(objects, poses, indices=()) -> PlannerInput:
+def _observe(objects, poses, indices=None) -> PlannerInput:
+    indices = tuple(range(len(objects))) if indices is None else indices
     return PlannerInput(NO_POINTS, scene_state=SceneState(tuple(objects), poses, indices))
 
 

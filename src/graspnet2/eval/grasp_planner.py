@@ -37,7 +37,7 @@ import numpy as np
 from graspnet2.geometry.camera import CameraIntrinsics
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.objects import ObjectMesh
-from graspnet2.validation import checked, frozen_config, spec
+from graspnet2.validation import frozen_config, spec
 
 if TYPE_CHECKING:  # for the annotation only: inference (and torch) load when a network plans
     from graspnet2.inference.predictor import GraspPredictor
@@ -60,14 +60,8 @@ class SceneState:
 
     objects: tuple[ObjectMesh, ...] = field(metadata=spec(shape=("K",)))
     T_scene_obj: np.ndarray = field(metadata=spec(shape=("K", 4, 4)))
-    indices: tuple[int, ...] = checked((), ge=0)
+    indices: tuple[int, ...] = field(metadata=spec(shape=("K",), ge=0))
     episode: tuple[int, ...] | None = None
-
-    def __post_init__(self) -> None:
-        indices = self.indices or tuple(range(len(self.objects)))  # none: as listed
-        if len(indices) != len(self.objects):
-            raise ValueError(f"{len(self.objects)} objects but {len(indices)} indices")
-        object.__setattr__(self, "indices", indices)
 
     def __len__(self) -> int:
         return len(self.objects)

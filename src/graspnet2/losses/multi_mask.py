@@ -130,12 +130,11 @@ class LossConfig:
     def __post_init__(self) -> None:
         weights = self.weights  # a mapping is built by frozen_config already
         if isinstance(weights, Sequence) and not isinstance(weights, str):
-            weights = LossWeights.from_sequence(weights)
+            object.__setattr__(self, "weights", LossWeights.from_sequence(weights))
         elif not isinstance(weights, LossWeights):
             raise LossConfigError(
                 f"weights must be LossWeights, 4 numbers or a mapping, got {weights!r}"
             )
-        object.__setattr__(self, "weights", weights)
 
 
 # ---------------------------------------------------------------------------------- results

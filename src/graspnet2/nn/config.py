@@ -44,15 +44,11 @@ class SAStageSpec:
     nsample: int | None = checked(None, ge=1, note="None only when npoint is")
 
     def __post_init__(self) -> None:
-        if self.npoint is None and (self.radius is not None or self.nsample is not None):
+        if {self.radius is None, self.nsample is None} != {self.npoint is None}:
             raise NetworkConfigError(
-                "SAStageSpec: a group-all stage (npoint null) takes radius and nsample null, "
-                f"got radius={self.radius}, nsample={self.nsample}"
-            )
-        if self.npoint is not None and (self.radius is None or self.nsample is None):
-            raise NetworkConfigError(
-                f"SAStageSpec: a stage of npoint={self.npoint} centroids needs a radius and "
-                f"an nsample, got radius={self.radius}, nsample={self.nsample}"
+                "SAStageSpec: a group-all stage (npoint null) takes radius and nsample null, a "
+                f"stage of centroids needs both; got npoint={self.npoint}, radius={self.radius}, "
+                f"nsample={self.nsample}"
             )
 
     @property

@@ -10,6 +10,7 @@ deep inside a library.
 from __future__ import annotations
 
 import inspect
+from collections.abc import Iterator
 from typing import Any, TypeVar
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
@@ -176,8 +177,7 @@ def check_overrides(
         if o.package is None
         and not is_group(o)
         and not o.is_delete()
-        and o.key_or_group != "hydra"
-        and not o.key_or_group.startswith("hydra.")
+        and o.key_or_group.split(".")[0] != "hydra"
     ]
     if not keys:
         return
@@ -244,21 +244,20 @@ def _paths_ending_in(reference: DictConfig, name: str, limit: int = 3) -> list[s
     """Dotted paths of ``reference`` (outside ``hydra``) whose last key is ``name``: where a
     key given at the wrong level belongs (``device`` -> ``predictor.device``).
     """
-    found: list[str] = []
+    return [p for p, _ in _nodes(reference) if "." in p and p.rsplit(".", 1)[1] == name][:limit]
 
-    def walk(node: Any, path: str, depth: int) -> None:
-        if not isinstance(node, DictConfig) or depth > 4 or len(found) >= limit:
-            return
-        for key in node:
-            child = f"{path}.{key!s}" if path else str(key)
-            if child == "hydra":
-                continue
-            if str(key) == name and path:
-                found.append(child)
-            walk(node._get_node(key), child, depth + 1)
 
-    walk(reference, "", 0)
-    return found
+def _nodes(node: Any, path: str = "") -> Iterator[tuple[str, Any]]:
+    """Every ``(dotted path, node)`` of a config (``hydra`` left out), parents first."""
+    yield path, node
+    if isinstance(node, ListConfig):
+        for i in range(len(node)):
+            yield from _nodes(node._get_node(i), f"{path}[{i}]")
+    elif isinstance(node, DictConfig):
+        for key in map(str, node):
+            child = f"{path}.{key}" if path else key
+            if child != "hydra":
+                yield from _nodes(node._get_node(key), child)
 
 
 _MISSING = object()
@@ -266,19 +265,9 @@ _MISSING = object()
 
 def check_instantiated_nodes(cfg: DictConfig) -> None:
     """Check every ``_target_`` node of ``cfg`` (except ``hydra``) against its class."""
-
-    def walk(node: Any, path: str) -> None:
-        if isinstance(node, DictConfig):
-            if "_target_" in node:
-                check_call_node(node, path)
-            for key in node:
-                if path or key != "hydra":
-                    walk(node._get_node(key), f"{path}.{key}" if path else str(key))  # type: ignore[str-bytes-safe]
-        elif isinstance(node, ListConfig):
-            for i in range(len(node)):
-                walk(node._get_node(i), f"{path}[{i}]")
-
-    walk(cfg, "")
+    for path, node in _nodes(cfg):
+        if isinstance(node, DictConfig) and "_target_" in node:
+            check_call_node(node, path)
 
 
 def check_call_node(node: DictConfig, path: str) -> None:
@@ -291,9 +280,7 @@ def check_call_node(node: DictConfig, path: str) -> None:
             values[str(key)] = to_container(node[key])
         except Exception:  # noqa: BLE001
             continue
-    target = str(values.pop("_target_", None))
-    plain = {k: v for k, v in values.items() if k not in _HYDRA_KEYS}
-    check_values(_import_target(target, path), plain, path, target)
+    typed_arguments(_import_target(str(values.get("_target_")), path), values, path)
 
 
 def check_values(target: Any, values: dict[str, Any], where: str, name: str | None = None) -> None:
@@ -315,10 +302,7 @@ def check_values(target: Any, values: dict[str, Any], where: str, name: str | No
     for key, value in values.items():
         full = f"{where}.{key}" if where else key
         param = params.get(key)
-        if param is None or param.kind in (
-            inspect.Parameter.VAR_POSITIONAL,
-            inspect.Parameter.VAR_KEYWORD,
-        ):
+        if param is None or param.kind in _VARIADIC:
             if takes_any:
                 continue
             valid = [k for k, p in params.items() if p.kind is not inspect.Parameter.VAR_POSITIONAL]
@@ -330,6 +314,9 @@ def check_values(target: Any, values: dict[str, Any], where: str, name: str | No
         hint = hints.get(key)
         if hint is not None and not value_matches(value, hint, param.default):
             raise ConfigError(f"{full}={value!r}: expected {describe_type(hint)} ({name})")
+
+
+_VARIADIC = (inspect.Parameter.VAR_POSITIONAL, inspect.Parameter.VAR_KEYWORD)
 
 
 def check_device(device: Any, where: str) -> None:
@@ -416,12 +403,9 @@ def check_resume_settings(path: Any, fingerprint: dict[str, Any], overwrite: boo
             previous = renamed_record(previous)
         # an option added later at null (its "off" value) made the same outputs as a record from
         # before the option existed
-        if isinstance(previous, dict) and _without_nulls(previous) != _without_nulls(current):
-            changed = sorted(
-                k
-                for k in set(current) | set(previous)
-                if _without_nulls(previous.get(k)) != _without_nulls(current.get(k))
-            )
+        was, now = _without_nulls(previous), _without_nulls(current)
+        if isinstance(was, dict) and was != now:
+            changed = sorted(k for k in set(was) | set(now) if was.get(k) != now.get(k))
             raise ConfigError(
                 f"{path.parent} was made with other settings (changed: {changed}); resuming "
                 "needs the same ones: choose another output folder / run_name, or overwrite=true"

@@ -70,7 +70,7 @@ class ClutterWorldConfig:
         camera_azimuth_range_deg: (min, max) azimuth; give min = max for a fixed camera.
         intrinsics: the depth camera (640 x 480, RealSense-like).
         observe: crop, renderer and the optional depth noise model.
-        gripper: grasp execution settings (its ``timestep_s`` is replaced by ``drop``'s).
+        gripper: grasp execution settings (run at ``drop``'s ``timestep_s``).
     """
 
     scene: str = checked(
@@ -95,10 +95,6 @@ class ClutterWorldConfig:
             raise SimConfigError(
                 f"observe.tote_size_m {self.observe.tote_size_m} differs from drop.tote_size_m "
                 f"{self.drop.tote_size_m}: the crop must be the tote"
-            )
-        if self.gripper.timestep_s != self.drop.timestep_s:
-            object.__setattr__(
-                self, "gripper", dataclasses.replace(self.gripper, timestep_s=self.drop.timestep_s)
             )
 
 
@@ -153,7 +149,8 @@ class ClutterWorld:
             else:
                 self._build_packed()
             self._settle_and_remove_outside("setup", config.drop.settle_max_steps)
-            self.gripper = SimGripper(self._phys.client, gripper, config.gripper)
+            step = dataclasses.replace(config.gripper, timestep_s=config.drop.timestep_s)
+            self.gripper = SimGripper(self._phys.client, gripper, step)
         except BaseException:
             self._phys.close()
             raise

@@ -36,7 +36,7 @@ class TrialConfig:
     Attributes:
         drop: physics of the objects (density, friction, timestep, solver); the same defaults
             as data generation and clutter removal.
-        gripper: the simulated gripper's execution (its ``timestep_s`` follows ``drop``'s).
+        gripper: the simulated gripper's execution (run at ``drop``'s ``timestep_s``).
         settle_max_steps: physics steps of the one settling after loading (the recorded poses
             were settled with the tote walls, which are not here).
     """
@@ -44,12 +44,6 @@ class TrialConfig:
     drop: DropConfig = field(default_factory=DropConfig)
     gripper: SimGripperConfig = field(default_factory=SimGripperConfig)
     settle_max_steps: int = checked(480, ge=0)
-
-    def __post_init__(self) -> None:
-        if self.gripper.timestep_s != self.drop.timestep_s:
-            object.__setattr__(
-                self, "gripper", dataclasses.replace(self.gripper, timestep_s=self.drop.timestep_s)
-            )
 
 
 class SceneTrials:
@@ -82,7 +76,8 @@ class SceneTrials:
             for obj, pose in zip(self.objects, T, strict=True):
                 self._phys.add(obj, pose)
             self.settled = self._phys.settle(self.config.settle_max_steps)
-            self.gripper = SimGripper(self._phys.client, gripper, self.config.gripper)
+            step = dataclasses.replace(self.config.gripper, timestep_s=self.config.drop.timestep_s)
+            self.gripper = SimGripper(self._phys.client, gripper, step)
             self.T_world_obj = np.stack([self._phys.T_world_obj(i) for i in range(len(T))])
             self.displacement_m = np.linalg.norm(self.T_world_obj[:, :3, 3] - T[:, :3, 3], axis=1)
             self.masses_kg = np.array(
