@@ -133,7 +133,9 @@ def test_rahp_and_clutter_reports_and_resume(dataset: Path, meshes: Path, tmp_pa
         assert metrics[f"clutter/{s}/success_rate"] == pytest.approx(
             summary["successes"] / summary["attempts"]
         )
+        assert sum(summary["attempt_reasons"].values()) == summary["attempts"]
     assert "| known | 1 |" in (out / "report.md").read_text()
+    assert "- known: attempts " in (out / "report.md").read_text()
     # the same command again resumes: nothing is re-run, the same numbers come back
     rounds = sorted((out / "clutter").rglob("round*.json"))
     stamps = [p.stat().st_mtime_ns for p in rounds]

@@ -269,8 +269,34 @@ def test_summary_arithmetic():
     assert s.success_rate_mean == pytest.approx(0.75)
     assert s.success_rate_std == pytest.approx(np.std([0.5, 1.0], ddof=1))
     assert s.planner_seconds_mean == pytest.approx((6 * 0.1 + 5 * 0.3) / 11)
+    assert s.attempt_reasons == {"success": 8, "x": 3} and s.stopped_short == 0
     empty = summarize([_record(0, 3, [])])
     assert np.isnan(empty.success_rate) and empty.to_dict()["success_rate"] is None
+
+
+def test_summary_counts_outcomes_and_short_approaches():
+    """Where a planner loses its grasps: each counted attempt's outcome, and those whose
+    fingers met something before their planned depth (an uncounted attempt is neither)."""
+
+    def attempt(reason: str, fraction: float | None, counted: bool = True) -> AttemptRecord:
+        ok = reason == "success"
+        return AttemptRecord(0.1, 1, counted, ok, reason, approach_fraction=fraction)
+
+    record = dataclasses.replace(
+        _record(0, 4, []),
+        attempts=[
+            attempt("success", 1.0),
+            attempt("success", 0.6),  # short, yet held
+            attempt("missed", 0.45),
+            attempt("missed", 1.0),
+            attempt("no grasps", None),
+            attempt("missed", 0.3, counted=False),
+        ],
+    )
+    s = summarize([record])
+    assert s.attempt_reasons == {"success": 2, "missed": 2, "no grasps": 1}
+    assert s.stopped_short == 2
+    assert s.to_dict()["attempt_reasons"]["missed"] == 2
 
 
 @pytest.mark.slow

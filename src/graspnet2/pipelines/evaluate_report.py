@@ -93,6 +93,7 @@ def _clutter_section(
             if set_name in clutter["sets"]:
                 label = f"{set_name}: {ref_name} (label oracle, privileged ceiling)"
                 lines.append(_clutter_row(label, s))
+    lines += _outcome_lines(clutter["sets"])
     if references is not None and not references and clutter["sets"]:
         lines += [
             "",
@@ -102,6 +103,22 @@ def _clutter_section(
         ]
     lines.append("")
     return lines
+
+
+def _outcome_lines(sets: dict[str, dict[str, Any]]) -> list[str]:
+    """Below the table, where each set's attempts went (summaries from before these counts
+    have none to show).
+    """
+    lines = []
+    for set_name, s in sets.items():
+        reasons = s.get("attempt_reasons")
+        if reasons:
+            told = ", ".join(f"{n} {reason}" for reason, n in sorted(reasons.items()))
+            lines.append(
+                f"- {set_name}: attempts {told}; {s.get('stopped_short', 0)} stopped short of "
+                f"their planned depth; {s.get('fell_out', 0)} objects fell out of the tote"
+            )
+    return ["", *lines] if lines else []
 
 
 def _clutter_row(label: str, s: dict[str, Any]) -> str:

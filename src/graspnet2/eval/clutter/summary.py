@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -14,6 +15,9 @@ from graspnet2.eval.clutter.protocol import (
     RoundRecord,
 )
 from graspnet2.plain import to_plain
+
+#: An approach that travelled less than this share of its planned distance stopped short.
+FULL_APPROACH = 0.99
 
 
 # ------------------------------------------------------------------------------- summary
@@ -51,6 +55,11 @@ class ClutterSummary:
         completion_rate_mean / completion_rate_std: over seeds.
         planner_seconds_mean / planner_seconds_median: over all planner calls.
         end_reasons: how many rounds ended for each reason.
+        attempt_reasons: how many counted attempts had each outcome (``success``, ``missed``,
+            ``slipped during the lift``, ``no grasps``, ...): where a planner loses its grasps.
+        stopped_short: counted attempts whose fingers touched something before the planned
+            depth (``approach_fraction`` below :data:`FULL_APPROACH`), successful or not: the
+            single view hid what they met.
     """
 
     protocol: str
@@ -72,6 +81,8 @@ class ClutterSummary:
     planner_seconds_mean: float = float("nan")
     planner_seconds_median: float = float("nan")
     end_reasons: dict[str, int] = field(default_factory=dict)
+    attempt_reasons: dict[str, int] = field(default_factory=dict)
+    stopped_short: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (NaN becomes None)."""
@@ -119,6 +130,7 @@ def summarize(records: Sequence[RoundRecord]) -> ClutterSummary:
     objects = sum(r.objects for r in records)
     removed = sum(r.removed for r in records)
     round_cr = [_rate(r.removed, r.objects) for r in records]
+    counted = [a for r in records for a in r.attempts if a.counted]
     return ClutterSummary(
         protocol=",".join(sorted({r.protocol.get("name", "?") for r in records})),
         planner=",".join(sorted({r.planner for r in records})),
@@ -139,4 +151,8 @@ def summarize(records: Sequence[RoundRecord]) -> ClutterSummary:
         planner_seconds_mean=float(np.mean(times)) if times else float("nan"),
         planner_seconds_median=float(np.median(times)) if times else float("nan"),
         end_reasons=ends,
+        attempt_reasons=dict(Counter(a.reason for a in counted)),
+        stopped_short=sum(
+            a.approach_fraction is not None and a.approach_fraction < FULL_APPROACH for a in counted
+        ),
     )
