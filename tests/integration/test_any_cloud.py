@@ -10,6 +10,7 @@ cropped answer has grasps (on the same objects).
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -34,9 +35,10 @@ SAME_PLACE_M = 0.02
 
 @pytest.fixture(scope="module")
 def predictor() -> GraspPredictor:
-    ckpt = REPO / "models" / "graspnet2_cpu.ckpt"
+    # GRASPNET2_CHECKPOINT checks a candidate model (a training run's last.ckpt) before it ships
+    ckpt = Path(os.environ.get("GRASPNET2_CHECKPOINT") or REPO / "models" / "graspnet2_cpu.ckpt")
     if not ckpt.is_file():
-        pytest.skip("no shipped checkpoint")
+        pytest.skip(f"no checkpoint at {ckpt}")
     return GraspPredictor.from_checkpoint(ckpt)
 
 
