@@ -290,11 +290,19 @@ def test_summary_counts_outcomes_and_short_approaches():
             attempt("missed", 0.45),
             attempt("missed", 1.0),
             attempt("no grasps", None),
+            attempt("collision at pre-grasp", 0.0),  # blocked before it moved: not short
+            attempt("planner error: ValueError: bad cloud", None),
             attempt("missed", 0.3, counted=False),
         ],
     )
     s = summarize([record])
-    assert s.attempt_reasons == {"success": 2, "missed": 2, "no grasps": 1}
+    assert s.attempt_reasons == {
+        "success": 2,
+        "missed": 2,
+        "no grasps": 1,
+        "collision at pre-grasp": 1,
+        "planner error": 1,
+    }
     assert s.stopped_short == 2
     assert s.to_dict()["attempt_reasons"]["missed"] == 2
 

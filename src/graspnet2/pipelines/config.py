@@ -92,7 +92,8 @@ def typed_arguments(
     typed = dict(given or {})
     for key, value in plain.items():
         cls = dataclass_in(hints.get(key))
-        if key not in typed and cls is not None and isinstance(value, dict):
+        own = isinstance(value, dict) and "_target_" in value  # Hydra's to build, its own check
+        if key not in typed and cls is not None and isinstance(value, dict) and not own:
             typed[key] = to_dataclass(cls, value, f"{where}.{key}")
     return typed
 
@@ -244,7 +245,9 @@ def _paths_ending_in(reference: DictConfig, name: str, limit: int = 3) -> list[s
     """Dotted paths of ``reference`` (outside ``hydra``) whose last key is ``name``: where a
     key given at the wrong level belongs (``device`` -> ``predictor.device``).
     """
-    return [p for p, _ in _nodes(reference) if "." in p and p.rsplit(".", 1)[1] == name][:limit]
+    # a path an override can write: mappings only (an override has no [i]), 2 to 5 keys deep
+    paths = [p for p, _ in _nodes(reference) if "[" not in p and p.count(".") in range(1, 5)]
+    return [p for p in paths if p.rsplit(".", 1)[1] == name][:limit]
 
 
 def _nodes(node: Any, path: str = "") -> Iterator[tuple[str, Any]]:

@@ -15,6 +15,7 @@ from graspnet2.eval.clutter.protocol import (
     RoundRecord,
 )
 from graspnet2.plain import to_plain
+from graspnet2.sim.gripper_config import COLLISION_AT_PREGRASP
 
 #: An approach that travelled less than this share of its planned distance stopped short.
 FULL_APPROACH = 0.99
@@ -59,7 +60,8 @@ class ClutterSummary:
             ``slipped during the lift``, ``no grasps``, ...): where a planner loses its grasps.
         stopped_short: counted attempts whose fingers touched something before the planned
             depth (``approach_fraction`` below :data:`FULL_APPROACH`), successful or not: the
-            single view hid what they met.
+            single view hid what they met (a collision at the pre-grasp pose, before the
+            approach, is not one: it has its own reason).
     """
 
     protocol: str
@@ -151,8 +153,12 @@ def summarize(records: Sequence[RoundRecord]) -> ClutterSummary:
         planner_seconds_mean=float(np.mean(times)) if times else float("nan"),
         planner_seconds_median=float(np.median(times)) if times else float("nan"),
         end_reasons=ends,
-        attempt_reasons=dict(Counter(a.reason for a in counted)),
+        # every planner error under one key (their messages differ)
+        attempt_reasons=dict(Counter(a.reason.split(":")[0] for a in counted)),
         stopped_short=sum(
-            a.approach_fraction is not None and a.approach_fraction < FULL_APPROACH for a in counted
+            a.approach_fraction is not None
+            and a.approach_fraction < FULL_APPROACH
+            and a.reason != COLLISION_AT_PREGRASP  # blocked before it moved: its own reason
+            for a in counted
         ),
     )
