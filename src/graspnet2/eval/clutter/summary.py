@@ -11,9 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from graspnet2.eval.clutter.protocol import (
-    RoundRecord,
-)
+from graspnet2.eval.clutter.protocol import PLANNER_ERROR, RoundRecord
 from graspnet2.plain import to_plain
 from graspnet2.sim.gripper_config import COLLISION_AT_PREGRASP
 
@@ -154,7 +152,11 @@ def summarize(records: Sequence[RoundRecord]) -> ClutterSummary:
         planner_seconds_median=float(np.median(times)) if times else float("nan"),
         end_reasons=ends,
         # every planner error under one key (their messages differ)
-        attempt_reasons=dict(Counter(a.reason.split(":")[0] for a in counted)),
+        attempt_reasons=dict(
+            Counter(
+                PLANNER_ERROR if a.reason.startswith(PLANNER_ERROR) else a.reason for a in counted
+            )
+        ),
         stopped_short=sum(
             a.approach_fraction is not None
             and a.approach_fraction < FULL_APPROACH
