@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from graspnet2.eval.clutter.protocol import PLANNER_ERROR, RoundRecord
+from graspnet2.eval.clutter.protocol import PLANNER_ERROR, AttemptRecord, RoundRecord
 from graspnet2.plain import to_plain
 from graspnet2.sim.gripper_config import COLLISION_AT_PREGRASP
 
@@ -99,49 +99,65 @@ class ClutterSummary:
         }
 
 
+def _totals(records: Sequence[RoundRecord]) -> dict[str, Any]:
+    """Counts and pooled rates of ``records`` (one seed's rounds, or all of them)."""
+    att = sum(r.num_attempts for r in records)
+    suc = sum(r.successes for r in records)
+    obj = sum(r.objects for r in records)
+    rem = sum(r.removed for r in records)
+    return {
+        "rounds": len(records),
+        "attempts": att,
+        "successes": suc,
+        "objects": obj,
+        "removed": rem,
+        "success_rate": _rate(suc, att),
+        "completion_rate": _rate(rem, obj),
+    }
+
+
+def _attempt_counts(counted: Sequence[AttemptRecord]) -> tuple[dict[str, int], int]:
+    """How counted attempts ended (every planner error under one key: their messages differ),
+    and how many stopped short of full depth (blocked at the pre-grasp pose is its own reason).
+    """
+    reasons = Counter(
+        PLANNER_ERROR if a.reason.startswith(PLANNER_ERROR) else a.reason for a in counted
+    )
+    short = sum(
+        a.approach_fraction is not None
+        and a.approach_fraction < FULL_APPROACH
+        and a.reason != COLLISION_AT_PREGRASP
+        for a in counted
+    )
+    return dict(reasons), short
+
+
 def summarize(records: Sequence[RoundRecord]) -> ClutterSummary:
     """Success and completion rates of ``records`` (module docstring), per seed and pooled."""
     by_seed: dict[int, list[RoundRecord]] = {}
     for r in records:
         by_seed.setdefault(r.seed, []).append(r)
-    per_seed = {}
-    for seed, rs in sorted(by_seed.items()):
-        att = sum(r.num_attempts for r in rs)
-        suc = sum(r.successes for r in rs)
-        obj = sum(r.objects for r in rs)
-        rem = sum(r.removed for r in rs)
-        per_seed[seed] = {
-            "rounds": len(rs),
-            "attempts": att,
-            "successes": suc,
-            "objects": obj,
-            "removed": rem,
-            "success_rate": _rate(suc, att),
-            "completion_rate": _rate(rem, obj),
-        }
+    per_seed = {seed: _totals(rs) for seed, rs in sorted(by_seed.items())}
     sr_mean, sr_std = _mean_std([s["success_rate"] for s in per_seed.values()])
     cr_mean, cr_std = _mean_std([s["completion_rate"] for s in per_seed.values()])
     times = [a.planner_seconds for r in records for a in r.attempts]
     ends: dict[str, int] = {}
     for r in records:
         ends[r.end_reason] = ends.get(r.end_reason, 0) + 1
-    attempts = sum(r.num_attempts for r in records)
-    successes = sum(r.successes for r in records)
-    objects = sum(r.objects for r in records)
-    removed = sum(r.removed for r in records)
+    pooled = _totals(records)
     round_cr = [_rate(r.removed, r.objects) for r in records]
-    counted = [a for r in records for a in r.attempts if a.counted]
+    reasons, short = _attempt_counts([a for r in records for a in r.attempts if a.counted])
     return ClutterSummary(
         protocol=",".join(sorted({r.protocol.get("name", "?") for r in records})),
         planner=",".join(sorted({r.planner for r in records})),
         rounds=len(records),
-        attempts=attempts,
-        successes=successes,
-        objects=objects,
-        removed=removed,
+        attempts=pooled["attempts"],
+        successes=pooled["successes"],
+        objects=pooled["objects"],
+        removed=pooled["removed"],
         fell_out=sum(len(r.fell_out) for r in records),
-        success_rate=_rate(successes, attempts),
-        completion_rate=_rate(removed, objects),
+        success_rate=pooled["success_rate"],
+        completion_rate=pooled["completion_rate"],
         completion_rate_round_mean=_mean_std(round_cr)[0],
         per_seed=per_seed,
         success_rate_mean=sr_mean,
@@ -151,16 +167,6 @@ def summarize(records: Sequence[RoundRecord]) -> ClutterSummary:
         planner_seconds_mean=float(np.mean(times)) if times else float("nan"),
         planner_seconds_median=float(np.median(times)) if times else float("nan"),
         end_reasons=ends,
-        # every planner error under one key (their messages differ)
-        attempt_reasons=dict(
-            Counter(
-                PLANNER_ERROR if a.reason.startswith(PLANNER_ERROR) else a.reason for a in counted
-            )
-        ),
-        stopped_short=sum(
-            a.approach_fraction is not None
-            and a.approach_fraction < FULL_APPROACH
-            and a.reason != COLLISION_AT_PREGRASP  # blocked before it moved: its own reason
-            for a in counted
-        ),
+        attempt_reasons=reasons,
+        stopped_short=short,
     )
