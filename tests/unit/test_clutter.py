@@ -28,6 +28,7 @@ from graspnet2.eval.clutter.protocol import (
     END_NO_GRASPS,
     NO_GRASPS,
 )
+from graspnet2.eval.clutter.summary import _stopped_by
 from graspnet2.geometry import GripperSpec
 from graspnet2.geometry.camera import CameraIntrinsics
 from graspnet2.geometry.grasp_set import GraspSet
@@ -136,6 +137,30 @@ def test_held_object_is_removed_by_execute_grasp():
         assert outcome.success, outcome
         assert outcome.held_object == 0
         assert world.remaining == []
+
+
+def test_execute_grasp_names_what_stopped_the_approach():
+    """A finger landing on the box's top is stopped by object 0; tips aimed below the ground
+    far from it, by the ground (-1); a clear approach touches nothing."""
+    box = [ObjectMesh("box", trimesh.creation.box(extents=(0.04, 0.04, 0.04)))]
+    config = dataclasses.replace(WORLD, scene="packed")
+    with ClutterWorld(box, GripperSpec(), config, np.random.default_rng(0)) as world:
+        T_world_obj = world.T_world_obj(0)
+        T = np.eye(4)
+        T[:3, :3] = T_world_obj[:3, :3] @ np.diag([1.0, -1.0, -1.0])
+        away = T_world_obj[:3, 3] - 0.07 * np.sign(T_world_obj[:2, 3] @ [1, 1]) * np.array(
+            [1.0, 1.0, 0.0]
+        )  # towards the tote centre, clear of the box
+        T[:3, 3] = [away[0], away[1], -0.01]
+        ground = world.execute_grasp(T)
+        assert ground.approach_fraction < 1.0 and ground.approach_objects == (-1,), ground
+        # the -x finger (centred max_opening / 2 + thickness / 2 = 34 mm from the grasp
+        # centre) straight above the box centre, the tips aimed 2 cm below its top
+        T[:3, 3] = world.T_world_obj(0)[:3, 3] + 0.034 * T[:3, 0]
+        top = world.execute_grasp(T)
+        assert top.approach_fraction < 1.0 and top.approach_objects == (0,), top
+        T[:3, 3] = [away[0], away[1], 0.05]  # mid-air: nothing on the way
+        assert world.execute_grasp(T).approach_objects == ()
 
 
 @pytest.mark.skipif(not (YCB / "meshes").is_dir(), reason="no YCB copy at /work/shared/ycb")
@@ -278,16 +303,20 @@ def test_summary_counts_outcomes_and_short_approaches():
     """Where a planner loses its grasps: each counted attempt's outcome, and those whose
     fingers met something before their planned depth (an uncounted attempt is neither)."""
 
-    def attempt(reason: str, fraction: float | None, counted: bool = True) -> AttemptRecord:
+    def attempt(
+        reason: str, fraction: float | None, counted: bool = True, touched: list[int] | None = None
+    ) -> AttemptRecord:
         ok = reason == "success"
-        return AttemptRecord(0.1, 1, counted, ok, reason, approach_fraction=fraction)
+        return AttemptRecord(
+            0.1, 1, counted, ok, reason, approach_fraction=fraction, approach_touched=touched
+        )
 
     record = dataclasses.replace(
         _record(0, 4, []),
         attempts=[
-            attempt("success", 1.0),
-            attempt("success", 0.6),  # short, yet held
-            attempt("missed", 0.45),
+            attempt("success", 1.0, touched=[]),
+            attempt("success", 0.6, touched=[2]),  # short, yet held
+            attempt("missed", 0.45),  # a record from before approach_touched
             attempt("missed", 1.0),
             attempt("no grasps", None),
             attempt("collision at pre-grasp", 0.0),  # blocked before it moved: not short
@@ -304,7 +333,14 @@ def test_summary_counts_outcomes_and_short_approaches():
         "planner error": 1,
     }
     assert s.stopped_short == 2
+    assert s.stopped_short_by == {"object": 1, "unrecorded": 1}
     assert s.to_dict()["attempt_reasons"]["missed"] == 2
+    assert _stopped_by(attempt("missed", 0.4, touched=[-1])) == "ground"
+    assert _stopped_by(attempt("missed", 0.4, touched=[-1, 3])) == "ground and object"
+    from graspnet2.pipelines.evaluate_report import markdown_report
+
+    report = markdown_report("p", None, {"protocol": {"name": "t"}, "sets": {"novel": s.to_dict()}})
+    assert "2 stopped short of their planned depth (1 on an object, 1 not recorded)" in report
 
 
 @pytest.mark.slow

@@ -105,6 +105,15 @@ def _clutter_section(
     return lines
 
 
+#: How report.md words ClutterSummary.stopped_short_by's keys.
+_STOPPED_BY = {
+    "object": "on an object",
+    "ground": "on the ground",
+    "ground and object": "on the ground and an object",
+    "unrecorded": "not recorded",
+}
+
+
 def _outcome_lines(sets: dict[str, dict[str, Any]]) -> list[str]:
     """Below the table, where each set's attempts went (summaries from before these counts
     have none to show).
@@ -114,9 +123,12 @@ def _outcome_lines(sets: dict[str, dict[str, Any]]) -> list[str]:
         reasons = s.get("attempt_reasons")
         if reasons:
             told = ", ".join(f"{n} {reason}" for reason, n in sorted(reasons.items()))
+            by = s.get("stopped_short_by") or {}
+            on = ", ".join(f"{n} {_STOPPED_BY.get(w, w)}" for w, n in sorted(by.items()))
+            on = f" ({on})" if on else ""
             lines.append(
                 f"- {set_name}: attempts {told}; {s.get('stopped_short', 0)} stopped short of "
-                f"their planned depth; {s.get('fell_out', 0)} objects fell out of the tote"
+                f"their planned depth{on}; {s.get('fell_out', 0)} objects fell out of the tote"
             )
     return ["", *lines] if lines else []
 

@@ -311,11 +311,15 @@ class ClutterWorld:
             T_world_grasp: (4, 4) grasp pose in the world (= scene) frame, metres.
 
         Returns:
-            The gripper's outcome with ``held_object`` set to the index of the held object.
+            The gripper's outcome with ``held_object`` set to the index of the held object and
+            ``approach_objects`` to what the approach touched.
         """
         bodies = {self.body(k): k for k in self.remaining}
         outcome = self.gripper.execute_grasp(T_world_grasp, object_bodies=set(bodies))
         self.gripper_steps += outcome.steps
+        # what stopped an approach short, in the caller's terms (-1: the ground, no object)
+        touched = tuple(sorted({bodies.get(b, -1) for b in outcome.approach_contacts}))
+        outcome = dataclasses.replace(outcome, approach_objects=touched)
         if outcome.success and outcome.held_body is not None:
             held = bodies[outcome.held_body]
             outcome = dataclasses.replace(outcome, held_object=held)

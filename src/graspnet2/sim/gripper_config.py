@@ -105,6 +105,9 @@ class GraspOutcome:
             world that knows the mapping, e.g. ``ClutterWorld``; None otherwise).
         pregrasp_contacts: body ids touching the gripper at the pre-grasp pose.
         approach_contacts: body ids the gripper touched during the approach (it stopped there).
+        approach_objects: the same contacts as indices in the caller's object list, -1 for a
+            body that is no object (the ground); filled in by the world that knows the mapping
+            (``ClutterWorld``), empty otherwise.
         approach_fraction: how much of the approach was travelled, in [0, 1].
         finger_gap_m: distance between the inner finger faces at the end of the lift.
         steps: physics steps simulated.
@@ -122,6 +125,7 @@ class GraspOutcome:
     held_object: int | None = None
     pregrasp_contacts: tuple[int, ...] = ()
     approach_contacts: tuple[int, ...] = ()
+    approach_objects: tuple[int, ...] = ()
     approach_fraction: float = 0.0
     finger_gap_m: float = float("nan")
     steps: int = 0
@@ -138,6 +142,7 @@ class GraspOutcome:
             "held_object": self.held_object,
             "pregrasp_contacts": list(self.pregrasp_contacts),
             "approach_contacts": list(self.approach_contacts),
+            "approach_objects": list(self.approach_objects),
             "approach_fraction": self.approach_fraction,
             "finger_gap_m": self.finger_gap_m,
             "steps": self.steps,

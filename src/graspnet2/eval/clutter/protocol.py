@@ -111,6 +111,9 @@ class AttemptRecord:
             stopped it (1.0: all of it; None when nothing was executed).
         finger_gap_m: distance between the fingers after the lift (None when nothing was
             executed).
+        approach_touched: what the approach touched (the contacts that stopped it): object
+            indices of the round, -1 for the ground; empty when it went the whole way, None when
+            nothing was executed or the record is older than this field.
     """
 
     planner_seconds: float
@@ -124,6 +127,7 @@ class AttemptRecord:
     execute_seconds: float = 0.0
     approach_fraction: float | None = None
     finger_gap_m: float | None = None
+    approach_touched: list[int] | None = None
 
     @property
     def executed(self) -> bool:

@@ -17,6 +17,8 @@ from graspnet2.sim.gripper_config import COLLISION_AT_PREGRASP
 
 #: An approach that travelled less than this share of its planned distance stopped short.
 FULL_APPROACH = 0.99
+#: ``AttemptRecord.approach_touched``'s index of the ground.
+GROUND = -1
 
 
 # ------------------------------------------------------------------------------- summary
@@ -60,6 +62,9 @@ class ClutterSummary:
             depth (``approach_fraction`` below :data:`FULL_APPROACH`), successful or not: the
             single view hid what they met (a collision at the pre-grasp pose, before the
             approach, is not one: it has its own reason).
+        stopped_short_by: those attempts by what their approach touched: ``"object"``,
+            ``"ground"``, ``"ground and object"``, or ``"unrecorded"`` (records from before
+            ``AttemptRecord.approach_touched``).
     """
 
     protocol: str
@@ -83,6 +88,7 @@ class ClutterSummary:
     end_reasons: dict[str, int] = field(default_factory=dict)
     attempt_reasons: dict[str, int] = field(default_factory=dict)
     stopped_short: int = 0
+    stopped_short_by: dict[str, int] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (NaN becomes None)."""
@@ -116,20 +122,36 @@ def _totals(records: Sequence[RoundRecord]) -> dict[str, Any]:
     }
 
 
-def _attempt_counts(counted: Sequence[AttemptRecord]) -> tuple[dict[str, int], int]:
+def _short(a: AttemptRecord) -> bool:
+    """Whether ``a`` touched something before its planned depth (blocked at the pre-grasp
+    pose, before it moved, is its own reason).
+    """
+    return (
+        a.approach_fraction is not None
+        and a.approach_fraction < FULL_APPROACH
+        and a.reason != COLLISION_AT_PREGRASP
+    )
+
+
+def _stopped_by(a: AttemptRecord) -> str:
+    """What stopped a short approach: the ground, an object, both, or unrecorded."""
+    touched = set(a.approach_touched or ())
+    if not touched:
+        return "unrecorded"
+    if touched == {GROUND}:
+        return "ground"
+    return "ground and object" if GROUND in touched else "object"
+
+
+def _attempt_counts(counted: Sequence[AttemptRecord]) -> tuple[dict[str, int], dict[str, int]]:
     """How counted attempts ended (every planner error under one key: their messages differ),
-    and how many stopped short of full depth (blocked at the pre-grasp pose is its own reason).
+    and what stopped those that stopped short of full depth.
     """
     reasons = Counter(
         PLANNER_ERROR if a.reason.startswith(PLANNER_ERROR) else a.reason for a in counted
     )
-    short = sum(
-        a.approach_fraction is not None
-        and a.approach_fraction < FULL_APPROACH
-        and a.reason != COLLISION_AT_PREGRASP
-        for a in counted
-    )
-    return dict(reasons), short
+    short = Counter(_stopped_by(a) for a in counted if _short(a))
+    return dict(reasons), dict(short)
 
 
 def summarize(records: Sequence[RoundRecord]) -> ClutterSummary:
@@ -168,5 +190,6 @@ def summarize(records: Sequence[RoundRecord]) -> ClutterSummary:
         planner_seconds_median=float(np.median(times)) if times else float("nan"),
         end_reasons=ends,
         attempt_reasons=reasons,
-        stopped_short=short,
+        stopped_short=sum(short.values()),
+        stopped_short_by=short,
     )
