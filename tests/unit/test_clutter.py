@@ -206,6 +206,9 @@ def test_failing_planner_uses_up_max_attempts():
     assert record.end_reason == END_MAX_ATTEMPTS
     assert planner.calls == 3 and record.num_attempts == 3 and record.successes == 0
     assert all(a.reason == "missed" and a.executed for a in record.attempts)
+    # in the air: the whole approach, nothing touched, the planned depth recorded
+    assert all(a.approach_fraction == 1.0 and a.approach_touched == [] for a in record.attempts)
+    assert all(a.depth_m == pytest.approx(0.02) for a in record.attempts)
     assert record.removed == 0 and record.objects == 2
 
 

@@ -258,6 +258,7 @@ def _execute(world: ClutterWorld, grasps: GraspSet, planner_seconds: float) -> A
         execute_seconds=time.perf_counter() - t0,
         approach_fraction=float(outcome.approach_fraction),
         finger_gap_m=float(outcome.finger_gap_m),
+        depth_m=float(grasps.depth[0]),
         approach_touched=list(outcome.approach_objects),
     )
 

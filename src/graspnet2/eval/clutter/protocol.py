@@ -111,6 +111,8 @@ class AttemptRecord:
             stopped it (1.0: all of it; None when nothing was executed).
         finger_gap_m: distance between the fingers after the lift (None when nothing was
             executed).
+        depth_m: the executed grasp's approach depth d past its grasp point (eq. 4), metres
+            (None when nothing was executed or the record is older than this field).
         approach_touched: what the approach touched (the contacts that stopped it): object
             indices of the round, -1 for the ground; empty when it went the whole way, None when
             nothing was executed or the record is older than this field.
@@ -127,6 +129,7 @@ class AttemptRecord:
     execute_seconds: float = 0.0
     approach_fraction: float | None = None
     finger_gap_m: float | None = None
+    depth_m: float | None = None
     approach_touched: list[int] | None = None
 
     @property
