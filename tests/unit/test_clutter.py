@@ -159,8 +159,13 @@ def test_execute_grasp_names_what_stopped_the_approach():
         T[:3, 3] = world.T_world_obj(0)[:3, 3] + 0.034 * T[:3, 0]
         top = world.execute_grasp(T)
         assert top.approach_fraction < 1.0 and top.approach_objects == (0,), top
+        # a finger met the top face, 2 cm above where the tips were sent
+        assert top.approach_touch_part == "finger"
+        assert top.approach_touch_above_tips_m == pytest.approx(0.02, abs=0.003)
+        assert ground.approach_touch_above_tips_m == pytest.approx(0.01, abs=0.003)
         T[:3, 3] = [away[0], away[1], 0.05]  # mid-air: nothing on the way
-        assert world.execute_grasp(T).approach_objects == ()
+        air = world.execute_grasp(T)
+        assert air.approach_objects == () and air.approach_touch_part is None
 
 
 @pytest.mark.skipif(not (YCB / "meshes").is_dir(), reason="no YCB copy at /work/shared/ycb")
@@ -209,6 +214,7 @@ def test_failing_planner_uses_up_max_attempts():
     # in the air: the whole approach, nothing touched, the planned depth recorded
     assert all(a.approach_fraction == 1.0 and a.approach_touched == [] for a in record.attempts)
     assert all(a.depth_m == pytest.approx(0.02) for a in record.attempts)
+    assert all(a.touch_part is None and a.touch_above_tips_m is None for a in record.attempts)
     assert record.removed == 0 and record.objects == 2
 
 

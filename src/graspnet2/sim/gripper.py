@@ -339,10 +339,27 @@ class SimGripper:
                 touching = self._contacts()
                 if touching:
                     motion.contacts |= touching
+                    self._locate_touch(motion, T_goal)
                     # stop where it is: no more pushing into what it touched
                     self._hold(self.T_world_grasp())
                     return motion, k / n
         return motion, 1.0
+
+    def _locate_touch(self, motion: Motion, T_goal: np.ndarray) -> None:
+        """Record on ``motion`` the contact nearest the goal's fingertips: its gripper part and
+        height above them (the goal frame's z is the approach, the tips at z = 0).
+        """
+        tol = self.config.contact_tolerance_m
+        points = [p for p in self.client.getContactPoints(bodyA=self.body) if p[8] <= tol]
+        if not points:
+            return
+        T_goal_world = np.linalg.inv(T_goal)
+        heights = [
+            -(T_goal_world[:3, :3] @ np.asarray(p[6]) + T_goal_world[:3, 3])[2] for p in points
+        ]
+        k = int(np.argmin(heights))
+        motion.touch_part = "finger" if points[k][3] in self.fingers else "palm"
+        motion.touch_above_tips_m = float(heights[k])
 
     def _close(self) -> int:
         """Close the fingers at ``finger_speed_m_s`` until both touch something (or they stop,
@@ -420,6 +437,8 @@ class SimGripper:
                 False,
                 COLLISION_DURING_APPROACH,
                 approach_contacts=body_ids(approach.contacts),
+                approach_touch_part=approach.touch_part,
+                approach_touch_above_tips_m=approach.touch_above_tips_m,
                 approach_fraction=fraction,
                 finger_gap_m=self.finger_gap_m(),
                 steps=steps,
@@ -486,6 +505,8 @@ class SimGripper:
             reason,
             held_body=held,
             approach_contacts=body_ids(attempt.approach.contacts),
+            approach_touch_part=attempt.approach.touch_part,
+            approach_touch_above_tips_m=attempt.approach.touch_above_tips_m,
             approach_fraction=attempt.fraction,
             finger_gap_m=self.finger_gap_m(),
             steps=attempt.steps,

@@ -108,6 +108,11 @@ class GraspOutcome:
         approach_objects: the same contacts as indices in the caller's object list, -1 for a
             body that is no object (the ground); filled in by the world that knows the mapping
             (``ClutterWorld``), empty otherwise.
+        approach_touch_part: the gripper part, ``"finger"`` or ``"palm"``, of the approach
+            contact nearest the planned fingertips (None: the approach touched nothing).
+        approach_touch_above_tips_m: that contact's height above the planned fingertips
+            along the approach, metres (about d where a finger met the surface at the grasp
+            point's level; NaN: nothing touched).
         approach_fraction: how much of the approach was travelled, in [0, 1].
         finger_gap_m: distance between the inner finger faces at the end of the lift.
         steps: physics steps simulated.
@@ -126,6 +131,8 @@ class GraspOutcome:
     pregrasp_contacts: tuple[int, ...] = ()
     approach_contacts: tuple[int, ...] = ()
     approach_objects: tuple[int, ...] = ()
+    approach_touch_part: str | None = None
+    approach_touch_above_tips_m: float = float("nan")
     approach_fraction: float = 0.0
     finger_gap_m: float = float("nan")
     steps: int = 0
@@ -143,6 +150,8 @@ class GraspOutcome:
             "pregrasp_contacts": list(self.pregrasp_contacts),
             "approach_contacts": list(self.approach_contacts),
             "approach_objects": list(self.approach_objects),
+            "approach_touch_part": self.approach_touch_part,
+            "approach_touch_above_tips_m": self.approach_touch_above_tips_m,
             "approach_fraction": self.approach_fraction,
             "finger_gap_m": self.finger_gap_m,
             "steps": self.steps,

@@ -19,10 +19,15 @@ from graspnet2.geometry.gripper import GripperSpec
 
 @dataclass
 class Motion:
-    """A palm motion so far: the physics steps taken and the bodies touched."""
+    """A palm motion so far: the physics steps taken and the bodies touched; for a motion
+    that a contact stopped, where: the gripper part (``"palm"`` or ``"finger"``) of the contact
+    nearest the goal's fingertips, and its height above them along the approach, metres.
+    """
 
     steps: int = 0
     contacts: set[int] = field(default_factory=set)
+    touch_part: str | None = None
+    touch_above_tips_m: float = float("nan")
 
 
 @dataclass

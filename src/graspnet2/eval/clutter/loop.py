@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import pickle
 import time
 from collections.abc import Callable, Sequence
@@ -260,6 +261,12 @@ def _execute(world: ClutterWorld, grasps: GraspSet, planner_seconds: float) -> A
         finger_gap_m=float(outcome.finger_gap_m),
         depth_m=float(grasps.depth[0]),
         approach_touched=list(outcome.approach_objects),
+        touch_part=outcome.approach_touch_part,
+        touch_above_tips_m=(
+            None
+            if math.isnan(outcome.approach_touch_above_tips_m)
+            else float(outcome.approach_touch_above_tips_m)
+        ),
     )
 
 

@@ -116,6 +116,9 @@ class AttemptRecord:
         approach_touched: what the approach touched (the contacts that stopped it): object
             indices of the round, -1 for the ground; empty when it went the whole way, None when
             nothing was executed or the record is older than this field.
+        touch_part / touch_above_tips_m: the gripper part (``"finger"``, ``"palm"``) of the
+            approach contact nearest the planned fingertips and its height above them, metres
+            (None: nothing touched, nothing executed, or an older record).
     """
 
     planner_seconds: float
@@ -131,6 +134,8 @@ class AttemptRecord:
     finger_gap_m: float | None = None
     depth_m: float | None = None
     approach_touched: list[int] | None = None
+    touch_part: str | None = None
+    touch_above_tips_m: float | None = None
 
     @property
     def executed(self) -> bool:
