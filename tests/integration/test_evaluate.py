@@ -134,7 +134,8 @@ def test_rahp_and_clutter_reports_and_resume(dataset: Path, meshes: Path, tmp_pa
             summary["successes"] / summary["attempts"]
         )
         assert sum(summary["attempt_reasons"].values()) == summary["attempts"]
-        assert sum(summary["stopped_short_by"].values()) == summary["stopped_short"]
+        # the new records say what stopped every short approach
+        assert "unrecorded" not in summary["stopped_short_by"]
     assert "| known | 1 |" in (out / "report.md").read_text()
     assert "- known: attempts " in (out / "report.md").read_text()
     # the same command again resumes: nothing is re-run, the same numbers come back

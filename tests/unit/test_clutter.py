@@ -168,6 +168,45 @@ def test_execute_grasp_names_what_stopped_the_approach():
         assert air.approach_objects == () and air.approach_touch_part is None
 
 
+def test_palm_meeting_a_tall_object_is_told_apart():
+    """Fingers straddle a 3 cm box 10 cm tall, the tips sent to its middle: the palm (45 mm
+    above the tips) lands on its top first, 5 cm above where the tips were sent."""
+    tall = [ObjectMesh("tall", trimesh.creation.box(extents=(0.03, 0.03, 0.10)))]
+    config = dataclasses.replace(WORLD, scene="packed")
+    with ClutterWorld(tall, GripperSpec(), config, np.random.default_rng(0)) as world:
+        T_world_obj = world.T_world_obj(0)
+        T = np.eye(4)
+        T[:3, :3] = T_world_obj[:3, :3] @ np.diag([1.0, -1.0, -1.0])
+        T[:3, 3] = T_world_obj[:3, 3]
+        outcome = world.execute_grasp(T)
+    assert outcome.approach_objects == (0,) and outcome.approach_touch_part == "palm", outcome
+    assert outcome.approach_touch_above_tips_m == pytest.approx(0.05, abs=0.004)
+
+
+class FingerOnTop(Scripted):
+    """One top-down grasp whose -x finger lands on the highest object point, tips 2 cm below."""
+
+    def __init__(self) -> None:
+        super().__init__(None)
+
+    def __call__(self, observation: PlannerInput) -> GraspSet:
+        self.calls += 1
+        top = observation.points_scene[np.argmax(observation.points_scene[:, 2])]
+        return GraspSet.create(
+            points=[top + [0.034, 0.0, 0.0]], approach=[[0, 0, 1]], opening=[[1, 0, 0]],
+            depth=0.02, width=0.06, score=[1.0],
+        )  # fmt: skip
+
+
+def test_round_records_say_what_stopped_the_approach():
+    record = run_round(FingerOnTop(), _pool(), _protocol(max_attempts=1), 0, 0, world_config=WORLD)
+    a = record.attempts[0]
+    assert a.approach_fraction is not None and a.approach_fraction < 1.0
+    assert a.approach_touched and all(0 <= k < 2 for k in a.approach_touched), a
+    assert a.touch_part == "finger" and a.depth_m == pytest.approx(0.02)
+    assert a.touch_above_tips_m is not None and 0.005 < a.touch_above_tips_m < 0.03
+
+
 @pytest.mark.skipif(not (YCB / "meshes").is_dir(), reason="no YCB copy at /work/shared/ycb")
 def test_ycb_packed_world_builds_and_renders():
     object_set = MeshFolderObjectSet(MeshFolderConfig(root=str(YCB)))

@@ -350,7 +350,11 @@ class SimGripper:
         height above them (the goal frame's z is the approach, the tips at z = 0).
         """
         tol = self.config.contact_tolerance_m
-        points = [p for p in self.client.getContactPoints(bodyA=self.body) if p[8] <= tol]
+        points = [
+            p
+            for p in self.client.getContactPoints(bodyA=self.body)
+            if p[8] <= tol and p[2] != self.body
+        ]
         if not points:
             return
         T_goal_world = np.linalg.inv(T_goal)

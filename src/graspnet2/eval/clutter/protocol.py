@@ -114,7 +114,8 @@ class AttemptRecord:
         depth_m: the executed grasp's approach depth d past its grasp point (eq. 4), metres
             (None when nothing was executed or the record is older than this field).
         approach_touched: what the approach touched (the contacts that stopped it): object
-            indices of the round, -1 for the ground; empty when it went the whole way, None when
+            indices of the round, -1 for the ground; empty when it went the whole way or was
+            blocked at the pre-grasp pose (``reason``), None when
             nothing was executed or the record is older than this field.
         touch_part / touch_above_tips_m: the gripper part (``"finger"``, ``"palm"``) of the
             approach contact nearest the planned fingertips and its height above them, metres
