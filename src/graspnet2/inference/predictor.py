@@ -42,6 +42,7 @@ from graspnet2.geometry.camera import CameraIntrinsics
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.inference.cloud_checks import check_scene_cloud
+from graspnet2.inference.crop_edges import extend_crop_edges
 from graspnet2.inference.errors import InferenceConfigError, InferenceError
 from graspnet2.inference.postprocess import PointPredictions, build_grasps, rank_candidates
 from graspnet2.inference.predictor_config import PredictorConfig
@@ -404,8 +405,10 @@ class GraspPredictor:
 
     def _geometry_cloud(self, pts: np.ndarray, workspace: Workspace | None = None) -> np.ndarray:
         """The observed points eq. 4, collisions and width use: those in the windows (all of
-        a whole cloud), a seeded subset of ``geometry_max_points`` per window when more.
+        a whole cloud), a seeded subset of ``geometry_max_points`` per window when more, with
+        the surfaces at the cloud's crop edges continued past them (``crop_edges``).
         """
+        lo_xy, hi_xy = pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)
         if workspace is not None and not workspace.whole_cloud:
             # with a margin: a gripper at a window's edge reaches past it
             margin = _GEOMETRY_MARGIN_M
@@ -416,10 +419,12 @@ class GraspPredictor:
         limit = self.config.geometry_max_points
         if workspace is not None and limit is not None:
             limit *= len(workspace.windows)
-        if limit is None or len(pts) <= limit:
-            return pts
-        rng = np.random.default_rng([self.config.seed, 1])
-        return pts[np.sort(rng.choice(len(pts), size=limit, replace=False))]
+        if limit is not None and len(pts) > limit:
+            rng = np.random.default_rng([self.config.seed, 1])
+            pts = pts[np.sort(rng.choice(len(pts), size=limit, replace=False))]
+        if self.config.crop_edges.enabled:
+            pts = extend_crop_edges(pts, lo_xy, hi_xy, self.config.crop_edges)
+        return pts
 
 
 def _differs(a: PreprocessConfig, b: PreprocessConfig) -> bool:

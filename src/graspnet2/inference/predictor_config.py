@@ -10,6 +10,7 @@ from graspnet2.data.transforms import PreprocessConfig
 from graspnet2.geometry.approach import (
     ApproachConfig,
 )
+from graspnet2.inference.crop_edges import CropEdgeConfig
 from graspnet2.inference.errors import InferenceConfigError
 from graspnet2.inference.rotation import RotationRefineConfig
 from graspnet2.inference.workspace import WorkspaceConfig
@@ -73,6 +74,9 @@ class PredictorConfig:
         rotation: that local search (window, step, score weights).
         workspace: how a cloud is read as ground, objects and network windows of the training
             size (``inference/workspace.py``); a cloud that fits one window is fed whole.
+        crop_edges: continue the surfaces cut by the cloud's crop edges past them for eq. 4,
+            the collisions and the width (``inference/crop_edges.py``), so that no finger is
+            sent down into the unseen part of an object the crop cut.
         below_threshold_fallback: when no grasp passes ``category_threshold`` but objects
             stand on the ground, return the best grasps below it (ranked by score, at most
             ``max_candidates`` points standing on objects), marked ``below_threshold`` on the
@@ -117,6 +121,7 @@ class PredictorConfig:
     refine_rotation: bool = False
     rotation: RotationRefineConfig = field(default_factory=RotationRefineConfig, metadata=spec())
     workspace: WorkspaceConfig = field(default_factory=WorkspaceConfig, metadata=spec())
+    crop_edges: CropEdgeConfig = field(default_factory=CropEdgeConfig, metadata=spec())
     below_threshold_fallback: bool = True
 
     @classmethod

@@ -21,8 +21,6 @@ import numpy as np
 from omegaconf import DictConfig
 
 from graspnet2.atomic import OutputWriteError, atomic_open, atomic_write_json, ensure_writable_dir
-from graspnet2.data.transforms import PreprocessConfig
-from graspnet2.geometry.approach import ApproachConfig
 from graspnet2.geometry.camera import CameraIntrinsics
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
@@ -35,8 +33,6 @@ from graspnet2.inference.io import (
     load_intrinsics,
 )
 from graspnet2.inference.predictor import GraspPredictor
-from graspnet2.inference.rotation import RotationRefineConfig
-from graspnet2.inference.workspace import WorkspaceConfig
 from graspnet2.pipelines import predictor_node  # noqa: F401 (registers the predictor group)
 from graspnet2.pipelines.config import (
     ConfigError,
@@ -47,6 +43,7 @@ from graspnet2.pipelines.config import (
     validate_config,
 )
 from graspnet2.plain import to_plain
+from graspnet2.typecheck import dataclass_in, type_hints
 
 if TYPE_CHECKING:
     import rerun as rr
@@ -68,29 +65,14 @@ def predictor_overrides(node: Any, where: str = "predictor") -> dict[str, Any]:
     values = dict(to_container(node) or {})
     if values.get("category_threshold") is None:  # null: the checkpoint's, else 0.5
         values.pop("category_threshold", None)
-    check_values(
-        PredictorConfig,
-        {
-            k: v
-            for k, v in values.items()
-            if k not in ("approach", "preprocess", "rotation", "workspace", "preset")
-        },
-        where,
-    )
-    if "approach" in values:
-        values["approach"] = to_dataclass(ApproachConfig, values["approach"], f"{where}.approach")
-    if "rotation" in values:
-        values["rotation"] = to_dataclass(
-            RotationRefineConfig, values["rotation"], f"{where}.rotation"
-        )
-    if "workspace" in values:
-        values["workspace"] = to_dataclass(
-            WorkspaceConfig, values["workspace"], f"{where}.workspace"
-        )
-    if "preprocess" in values:
-        values["preprocess"] = to_dataclass(
-            PreprocessConfig, values["preprocess"], f"{where}.preprocess"
-        )
+    # the nested settings (approach, rotation, workspace, crop_edges, preprocess): their classes
+    hints = type_hints(PredictorConfig)
+    nested = {k: cls for k, hint in hints.items() if (cls := dataclass_in(hint)) is not None}
+    flat = {k: v for k, v in values.items() if k not in nested and k != "preset"}
+    check_values(PredictorConfig, flat, where)
+    for name, cls in nested.items():
+        if name in values:
+            values[name] = to_dataclass(cls, values[name], f"{where}.{name}")
     if values.get("device") is not None:
         check_device(values["device"], f"{where}.device")
     return values

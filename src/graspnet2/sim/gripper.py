@@ -25,6 +25,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Collection
+from typing import Any
 
 import numpy as np
 import pybullet
@@ -47,8 +48,10 @@ from graspnet2.sim.gripper_parts import (
     Attempt,
     Measurement,
     Motion,
+    body_heights,
     body_ids,
     load_gripper_body,
+    locate_touch,
     measured,
     pose_matrix,
     position_quat,
@@ -232,10 +235,11 @@ class SimGripper:
             and (axis is None or abs(float(np.dot(p[7], axis))) >= _PAD_NORMAL_COS)
         }
 
-    def _contacts(self) -> set[int]:
+    def _contacts(self) -> list[Any]:
+        """The gripper's contact points with other bodies (pybullet rows), within tolerance."""
         tol = self.config.contact_tolerance_m
         points = self.client.getContactPoints(bodyA=self.body)
-        return {p[2] for p in points if p[8] <= tol and p[2] != self.body}
+        return [p for p in points if p[8] <= tol and p[2] != self.body]
 
     # ----------------------------------------------------------------- motion
     def _hold(self, T_world_grasp: np.ndarray) -> None:
@@ -338,32 +342,12 @@ class SimGripper:
             if stop_on_contact:
                 touching = self._contacts()
                 if touching:
-                    motion.contacts |= touching
-                    self._locate_touch(motion, T_goal)
+                    motion.contacts |= {p[2] for p in touching}
+                    locate_touch(motion, T_goal, touching, self.fingers)
                     # stop where it is: no more pushing into what it touched
                     self._hold(self.T_world_grasp())
                     return motion, k / n
         return motion, 1.0
-
-    def _locate_touch(self, motion: Motion, T_goal: np.ndarray) -> None:
-        """Record on ``motion`` the contact nearest the goal's fingertips: its gripper part and
-        height above them (the goal frame's z is the approach, the tips at z = 0).
-        """
-        tol = self.config.contact_tolerance_m
-        points = [
-            p
-            for p in self.client.getContactPoints(bodyA=self.body)
-            if p[8] <= tol and p[2] != self.body
-        ]
-        if not points:
-            return
-        T_goal_world = np.linalg.inv(T_goal)
-        heights = [
-            -(T_goal_world[:3, :3] @ np.asarray(p[6]) + T_goal_world[:3, 3])[2] for p in points
-        ]
-        k = int(np.argmin(heights))
-        motion.touch_part = "finger" if points[k][3] in self.fingers else "palm"
-        motion.touch_above_tips_m = float(heights[k])
 
     def _close(self) -> int:
         """Close the fingers at ``finger_speed_m_s`` until both touch something (or they stop,
@@ -432,7 +416,7 @@ class SimGripper:
         if blocked:
             return GraspOutcome(False, COLLISION_AT_PREGRASP, pregrasp_contacts=body_ids(blocked))
         candidates = None if object_bodies is None else set(object_bodies)
-        z_before = self._body_heights()
+        z_before = body_heights(self.client, self.body)
 
         approach, fraction = self._move_linear(T_pre, T_grasp, cfg.approach_speed_m_s, True)
         steps = approach.steps
@@ -453,12 +437,6 @@ class SimGripper:
         return self._judge_lift(
             Attempt(candidates, grasped, z_before, approach, fraction, steps, measurement)
         )
-
-    def _body_heights(self) -> dict[int, float]:
-        """{body: height of its base, metres} of every body in the world but the gripper."""
-        c = self.client
-        bodies = [c.getBodyUniqueId(k) for k in range(c.getNumBodies())]
-        return {b: c.getBasePositionAndOrientation(b)[0][2] for b in bodies if b != self.body}
 
     def _close_lift_and_hold(
         self, candidates: set[int] | None, measurement: Measurement | None

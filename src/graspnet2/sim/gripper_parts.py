@@ -5,9 +5,10 @@ conversions of its motion, and the records of one grasp attempt (metres, newtons
 from __future__ import annotations
 
 import tempfile
-from collections.abc import Collection
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pybullet
@@ -52,6 +53,39 @@ class Attempt:
     fraction: float
     steps: int
     measurement: Measurement | None
+
+
+def body_heights(client: BulletClient, gripper_body: int) -> dict[int, float]:
+    """{body: height of its base, metres} of every body in the world but the gripper."""
+    bodies = [client.getBodyUniqueId(k) for k in range(client.getNumBodies())]
+    return {b: client.getBasePositionAndOrientation(b)[0][2] for b in bodies if b != gripper_body}
+
+
+def locate_touch(
+    motion: Motion,
+    T_goal: np.ndarray,
+    points: Sequence[Any],
+    fingers: Collection[int],
+) -> None:
+    """Record on ``motion`` the contact nearest the goal's fingertips: its gripper part and
+    height above them (the goal frame's z is the approach, the tips at z = 0).
+
+    Args:
+        motion: the stopped motion.
+        T_goal: (4, 4) where the grasp frame was headed.
+        points: the gripper's pybullet contact rows that count (linkIndexA is its part).
+        fingers: the finger link indices (any other link is the palm).
+    """
+    touching = list(points)
+    if not touching:
+        return
+    T_goal_world = np.linalg.inv(T_goal)
+    heights = [
+        -(T_goal_world[:3, :3] @ np.asarray(p[6]) + T_goal_world[:3, 3])[2] for p in touching
+    ]
+    k = int(np.argmin(heights))
+    motion.touch_part = "finger" if touching[k][3] in fingers else "palm"
+    motion.touch_above_tips_m = float(heights[k])
 
 
 def measured(m: Measurement | None) -> tuple[float, float]:
