@@ -4,6 +4,9 @@ The release model trains over several sessions (``conf/experiment/release.yaml``
 resuming the last one's ``last.ckpt`` in a new run folder. This joins their metrics.csv files
 by global step (a later session's row replaces an earlier one's at the same step) and plots the
 validation grasp metrics against samples seen (step x batch size), with the training loss.
+It also ranks the runs' saved checkpoints (``epochNNN-stepNNNNNN.ckpt``, the top-k of each
+session) by the validation top-5 precision logged just before each was saved: the release
+checkpoint is chosen by that grasp metric, never by the loss (``best_checkpoints`` in the JSON).
 
     python scripts/release_curve.py [--runs 'outputs/release/runs/*'] \
         [--json docs/figures/release_curve.json] [--png docs/figures/release_curve.png]
@@ -16,6 +19,7 @@ import csv
 import glob
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -40,6 +44,20 @@ def joined_rows(runs: list[Path]) -> tuple[dict[str, dict[int, float]], int]:
     return series, batch
 
 
+def ranked_checkpoints(runs: list[Path], top5: dict[int, float]) -> list[dict[str, Any]]:
+    """The runs' ``epoch*-step*.ckpt`` files, best val/top5_precision first: a file saved at
+    step S carries the validation logged at global step S - 1.
+    """
+    found: list[tuple[float, int, str]] = []
+    for run in runs:
+        for path in run.glob("checkpoints/epoch*-step*.ckpt"):
+            step = int(path.stem.split("step")[-1])
+            if step - 1 in top5:
+                found.append((top5[step - 1], step, str(path)))
+    found.sort(reverse=True)
+    return [{"path": path, "step": step, "top5": value} for value, step, path in found]
+
+
 def main() -> None:
     """Write the joined curves as JSON and plot them."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -56,7 +74,9 @@ def main() -> None:
         for key, values in series.items()
     }
     last = max((s for c in curves.values() for s, _ in c), default=0)
+    best = ranked_checkpoints(runs, series["val/top5_precision"])
     summary = {"batch_size": batch, "samples_seen": last, "runs": sorted(map(str, runs))}
+    summary["best_checkpoints"] = best[:5]
     args.json.write_text(json.dumps({**summary, "curves": curves}, indent=1) + "\n")
 
     import matplotlib
