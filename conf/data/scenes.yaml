@@ -43,3 +43,6 @@ config:
     # rotation-bin targets for a head that classifies bins: follows model.head.rotation_bins
     # (conf/model/bins.yaml; null for the paper's regressed r, and outside training)
     rotation_bins: ${oc.select:model.head.rotation_bins,null}
+    # training only: a random quarter turn about the vertical axis and mirror per sample, the
+    # labels turned with it (data/augment.py: 8 views per stored view); the paper has none
+    augment_turns: false

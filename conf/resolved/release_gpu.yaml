@@ -27,6 +27,7 @@ data:
       keep_labelled: true
       window_m: 0.2
       rotation_bins: 12
+      augment_turns: false
 model:
   _target_: graspnet2.nn.GraspNet.from_spec
   backbone:

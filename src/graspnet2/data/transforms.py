@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from graspnet2.data.augment import turn_sample
 from graspnet2.data.errors import DataConfigError, SampleError
 from graspnet2.data.rotation_bins import MAX_BINS, bin_masks
 from graspnet2.data.schema import LABEL_NORMAL, LABEL_ROTATION, MASK_ROTATION, SceneSample
@@ -52,6 +53,10 @@ class PreprocessConfig:
         rotation_bins: K: also give each point its rotation-bin targets, every bin of pi / K
             about n that holds a valid rotation of its set (``data/rotation_bins.py``), for a
             rotation head that classifies bins; None (the paper's regressed r) gives none.
+        augment_turns: training only: turn each sample by a random multiple of 90 deg about
+            the scene's vertical axis and mirror it with probability 1/2, its labels with it
+            (``data/augment.py``): 8 views for each stored one. Off by default (the paper has
+            none); it changes the random stream of the resampling when on.
     """
 
     num_points: int = checked(8192, ge=1)
@@ -61,6 +66,7 @@ class PreprocessConfig:
     keep_labelled: bool = True
     window_m: float = checked(0.2, gt=0, unit="m")
     rotation_bins: int | None = checked(None, ge=1, le=MAX_BINS)
+    augment_turns: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -230,7 +236,7 @@ def preprocess(
         config: preprocessing values.
         rng: source of the resampling and the jitter; seed it per sample for reproducibility
             (:func:`sample_rng`).
-        train: add the jitter.
+        train: add the jitter (and the turns of ``augment_turns``).
 
     Returns:
         ProcessedSample with ``config.num_points`` aligned rows.
@@ -238,6 +244,8 @@ def preprocess(
     Raises:
         SampleError: for an empty cloud or non-finite points.
     """
+    if train and config.augment_turns:
+        sample = turn_sample(sample, int(rng.integers(4)), bool(rng.integers(2)))
     normalized, centroid, scale = normalize_cloud(
         sample.points_world, scale_m=config.scale_m, center=config.center
     )
