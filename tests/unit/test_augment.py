@@ -3,16 +3,14 @@ the rotation sets name the same physical openings afterwards."""
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
 from graspnet2.data.augment import mirrored_sets, turn_matrix, turn_sample
-from graspnet2.data.rotation_bins import bin_masks
+from graspnet2.data.rotation_bins import bin_masks, bin_of
 from graspnet2.data.schema import LABEL_NORMAL, LABEL_ROTATION, MASK_ROTATION, SceneSample
 from graspnet2.data.transforms import PreprocessConfig, preprocess
-from graspnet2.geometry.tangent import tangent_frames
+from graspnet2.geometry.tangent import angles_about, tangent_frames
 
 N_R = 36
 
@@ -35,6 +33,9 @@ def _sample(rng: np.random.Generator, n: int = 64) -> SceneSample:
               "intrinsics": {"width": 4, "height": 4, "fx": 1, "fy": 1, "cx": 2, "cy": 2},
               "num_rotations": N_R},
         rotation_mask=sets,
+        grasps={"object_index": [0, 0], "points": points[:2], "approach": normals[:2],
+                "opening": openings[:2], "depth": [0.01, 0.02], "width": [0.03, 0.03],
+                "q_c": [0.5, 0.5], "score": [0.5, 0.5]},
     )  # fmt: skip
 
 
@@ -79,19 +80,32 @@ def test_four_turns_and_two_mirrors_are_the_identity() -> None:
     assert mirrored_sets(np.array([1 | 2 | 8], np.uint64), N_R)[0] == 1 | (1 << 35) | (1 << 33)
 
 
-def test_the_bins_of_a_turned_view_are_the_bins_of_its_turned_openings() -> None:
-    """The training targets: bin masks computed after the turn match those of the turned
-    label r alone with a single-bit set (r itself), a cross-check of the frame maths."""
+@pytest.mark.parametrize("turns, mirror", [(1, False), (1, True), (2, True)])
+def test_the_bin_targets_of_a_turned_view_hold_its_turned_openings(turns, mirror) -> None:
+    """The training targets: bin masks computed after the turn (with the mirrored sets) are
+    the bins of the stored view's valid openings, turned."""
     s = _sample(np.random.default_rng(3))
-    alone = dataclasses.replace(s, rotation_mask=np.ones(len(s.labels), np.uint64))
-    t = turn_sample(alone, 1, True)
+    t = turn_sample(s, turns, mirror)
     valid = t.masks[:, MASK_ROTATION] > 0
     got = bin_masks(t.labels[:, LABEL_NORMAL], t.labels[:, LABEL_ROTATION], t.rotation_mask,
                     valid, N_R, 12)  # fmt: skip
-    R = turn_matrix(1, True)
-    want = bin_masks(s.labels[:, LABEL_NORMAL] @ R.T, s.labels[:, LABEL_ROTATION] @ R.T, None,
-                     valid, N_R, 12)  # fmt: skip
-    np.testing.assert_array_equal(got, want)
+    R = turn_matrix(turns, mirror)
+    normals = t.labels[:, LABEL_NORMAL].astype(np.float64)
+    for i, dirs in enumerate(_valid_openings(s)):
+        turned = dirs @ R.T
+        n = np.repeat(normals[i][None], len(turned), axis=0)
+        want = np.bitwise_or.reduce(np.left_shift(1, bin_of(angles_about(n, turned), 12)))
+        assert got[i] == want, i
+
+
+def test_the_grasp_records_turn_too() -> None:
+    s = _sample(np.random.default_rng(4))
+    t = turn_sample(s, 3, True)
+    R = turn_matrix(3, True)
+    assert len(s.grasps["points"]) == 2
+    for key in ("points", "approach", "opening"):
+        np.testing.assert_allclose(t.grasps[key], s.grasps[key] @ R.T, atol=1e-6)
+    np.testing.assert_array_equal(t.grasps["depth"], s.grasps["depth"])
 
 
 def test_preprocess_turns_training_samples_only() -> None:

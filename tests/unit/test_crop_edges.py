@@ -12,17 +12,23 @@ from graspnet2.geometry.approach import ApproachConfig, CloudIndex, approach_dis
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.inference import GraspPredictor, InferenceConfigError
 from graspnet2.inference.crop_edges import CropEdgeConfig, extend_crop_edges
+from graspnet2.inference.workspace import find_workspace
+from graspnet2.pipelines.config import ConfigError
+from graspnet2.pipelines.predict import predictor_overrides
 from tests.unit.test_inference import StandInNet, grid, small_config
 
 ON = CropEdgeConfig(enabled=True)
 
 
 def cut_scene() -> np.ndarray:
-    """A tote-like crop |x|, |y| <= 0.1 m: the ground and a box top 3 cm high cut by x = 0.1."""
+    """A tote-like crop |x|, |y| <= 0.1 m: the ground, a box top 3 cm high cut by x = 0.1 and a
+    2 cm wide one inside the crop."""
     ground = grid((-0.1, 0.1), (-0.1, 0.1), 0.0, 0.004)
-    ground = ground[~((ground[:, 0] >= 0.06) & (np.abs(ground[:, 1]) <= 0.02))]
+    cut = (ground[:, 0] >= 0.06) & (np.abs(ground[:, 1]) <= 0.02)
+    inner = (np.abs(ground[:, 0] + 0.04) <= 0.01) & (np.abs(ground[:, 1]) <= 0.02)
     top = grid((0.06, 0.1), (-0.02, 0.02), 0.03, 0.002)
-    return np.concatenate([ground, top])
+    inner_top = grid((-0.05, -0.03), (-0.02, 0.02), 0.03, 0.002)
+    return np.concatenate([ground[~cut & ~inner], top, inner_top])
 
 
 def _bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -78,7 +84,31 @@ def test_the_predictor_sends_no_finger_past_the_crop_with_it() -> None:
     on = dataclasses.replace(config, crop_edges=ON)
     cut = GraspPredictor(StandInNet(opening=(1.0, 0.0, 0.0)), on).predict(pts)
     assert len(plain) and (finger_x(plain) > 0.1).any()
-    assert not len(cut) or (finger_x(cut) <= 0.1).all()
+    assert len(cut) and (finger_x(cut) <= 0.1).all()  # grasps left, none past the edge
+
+
+def test_windows_of_a_wide_cloud_make_no_edges_of_their_own() -> None:
+    """Workspace windows crop the geometry cloud internally: only the whole cloud's bounds are
+    crop edges, so every copy lies outside them."""
+    # two objects in one corner: the windows' union ends well inside the cloud's bounds
+    tops = [grid((x - 0.02, x + 0.02), (-0.22, -0.18), 0.03, 0.002) for x in (-0.2, 0.0)]
+    wide = np.concatenate([grid((-0.3, 0.3), (-0.3, 0.3), 0.0, 0.004), *tops])
+    config = dataclasses.replace(small_config(), crop_edges=ON)
+    predictor = GraspPredictor(StandInNet(), config)
+    workspace = find_workspace(wide, 0.1, config.workspace)
+    assert len(workspace.windows) > 1 and not workspace.whole_cloud
+    geometry = predictor._geometry_cloud(wide, workspace)
+    inside = np.all(np.abs(geometry[:, :2]) <= 0.3 + 1e-9, axis=1)
+    plain = GraspPredictor(StandInNet(), small_config())._geometry_cloud(wide, workspace)
+    assert inside.sum() == len(plain)  # the copies are all past the cloud's own bounds
+    assert len(geometry) == len(plain) or (~inside).any()
+
+
+def test_the_predictor_node_builds_and_checks_the_crop_edge_settings() -> None:
+    values = predictor_overrides({"crop_edges": {"enabled": True, "reach_m": 0.04}})
+    assert values["crop_edges"] == CropEdgeConfig(enabled=True, reach_m=0.04)
+    with pytest.raises(ConfigError, match=r"predictor\.crop_edges.*did you mean enabled"):
+        predictor_overrides({"crop_edges": {"enabld": True}})
 
 
 def test_crop_edge_settings_are_checked() -> None:

@@ -10,7 +10,10 @@ of the cloud outward, every ``step_m`` up to ``reach_m``: the surfaces at the ed
 and the objects it cuts) continue past it as they were at the edge, so eq. 4, the collision
 test and the width meet them. Only axis-aligned edges of the scene frame are found (a box crop
 of the scene frame; a depth image's frustum border is not one), and an edge counts only where
-at least ``min_edge_points`` points lie on it (a cloud's ragged natural border has few).
+at least ``min_edge_points`` points lie on it (a cloud's ragged natural border has few),
+counted among the points given (the predictor's geometry subset, ``geometry_max_points``, so a
+thinly covered edge of a huge cloud may not count). The corners beyond two edges at once are
+not filled: a finger there sees only the copies of either edge.
 """
 
 from __future__ import annotations

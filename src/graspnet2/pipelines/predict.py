@@ -68,6 +68,8 @@ def predictor_overrides(node: Any, where: str = "predictor") -> dict[str, Any]:
     # the nested settings (approach, rotation, workspace, crop_edges, preprocess): their classes
     hints = type_hints(PredictorConfig)
     nested = {k: cls for k, hint in hints.items() if (cls := dataclass_in(hint)) is not None}
+    if not nested:  # unresolvable hints would leave the nested settings as plain mappings
+        raise ConfigError(f"{where}: PredictorConfig's nested settings could not be resolved")
     flat = {k: v for k, v in values.items() if k not in nested and k != "preset"}
     check_values(PredictorConfig, flat, where)
     for name, cls in nested.items():
