@@ -124,16 +124,25 @@ def test_packed_world_stands_objects_upright_apart():
                 assert all(p[8] > -1e-3 for p in points)
 
 
+def _box_world(extents: tuple[float, float, float]) -> ClutterWorld:
+    """A packed world of one standing box."""
+    box = [ObjectMesh("box", trimesh.creation.box(extents=extents))]
+    config = dataclasses.replace(WORLD, scene="packed")
+    return ClutterWorld(box, GripperSpec(), config, np.random.default_rng(0))
+
+
+def _top_down(T_world_obj: np.ndarray) -> np.ndarray:
+    """A top-down grasp frame at an upright object's centre, opening along one of its faces."""
+    T = np.eye(4)
+    T[:3, :3] = T_world_obj[:3, :3] @ np.diag([1.0, -1.0, -1.0])
+    T[:3, 3] = T_world_obj[:3, 3]
+    return T
+
+
 def test_held_object_is_removed_by_execute_grasp():
     """A single box grasped at its top centre: success, removed, the world is empty."""
-    box = [ObjectMesh("box", trimesh.creation.box(extents=(0.04, 0.04, 0.04)))]
-    config = dataclasses.replace(WORLD, scene="packed")
-    with ClutterWorld(box, GripperSpec(), config, np.random.default_rng(0)) as world:
-        T_world_obj = world.T_world_obj(0)
-        T = np.eye(4)
-        T[:3, :3] = T_world_obj[:3, :3] @ np.diag([1.0, -1.0, -1.0])  # opening along a face
-        T[:3, 3] = T_world_obj[:3, 3] + (0.0, 0.0, 0.0)  # centre: tips 2 cm below the top
-        outcome = world.execute_grasp(T)
+    with _box_world((0.04, 0.04, 0.04)) as world:
+        outcome = world.execute_grasp(_top_down(world.T_world_obj(0)))  # tips 2 cm below the top
         assert outcome.success, outcome
         assert outcome.held_object == 0
         assert world.remaining == []
@@ -142,12 +151,9 @@ def test_held_object_is_removed_by_execute_grasp():
 def test_execute_grasp_names_what_stopped_the_approach():
     """A finger landing on the box's top is stopped by object 0; tips aimed below the ground
     far from it, by the ground (-1); a clear approach touches nothing."""
-    box = [ObjectMesh("box", trimesh.creation.box(extents=(0.04, 0.04, 0.04)))]
-    config = dataclasses.replace(WORLD, scene="packed")
-    with ClutterWorld(box, GripperSpec(), config, np.random.default_rng(0)) as world:
+    with _box_world((0.04, 0.04, 0.04)) as world:
         T_world_obj = world.T_world_obj(0)
-        T = np.eye(4)
-        T[:3, :3] = T_world_obj[:3, :3] @ np.diag([1.0, -1.0, -1.0])
+        T = _top_down(T_world_obj)
         away = T_world_obj[:3, 3] - 0.07 * np.sign(T_world_obj[:2, 3] @ [1, 1]) * np.array(
             [1.0, 1.0, 0.0]
         )  # towards the tote centre, clear of the box
@@ -171,14 +177,8 @@ def test_execute_grasp_names_what_stopped_the_approach():
 def test_palm_meeting_a_tall_object_is_told_apart():
     """Fingers straddle a 3 cm box 10 cm tall, the tips sent to its middle: the palm (45 mm
     above the tips) lands on its top first, 5 cm above where the tips were sent."""
-    tall = [ObjectMesh("tall", trimesh.creation.box(extents=(0.03, 0.03, 0.10)))]
-    config = dataclasses.replace(WORLD, scene="packed")
-    with ClutterWorld(tall, GripperSpec(), config, np.random.default_rng(0)) as world:
-        T_world_obj = world.T_world_obj(0)
-        T = np.eye(4)
-        T[:3, :3] = T_world_obj[:3, :3] @ np.diag([1.0, -1.0, -1.0])
-        T[:3, 3] = T_world_obj[:3, 3]
-        outcome = world.execute_grasp(T)
+    with _box_world((0.03, 0.03, 0.10)) as world:
+        outcome = world.execute_grasp(_top_down(world.T_world_obj(0)))
     assert outcome.approach_objects == (0,) and outcome.approach_touch_part == "palm", outcome
     assert outcome.approach_touch_above_tips_m == pytest.approx(0.05, abs=0.004)
 
