@@ -408,7 +408,9 @@ class GraspPredictor:
         a whole cloud), a seeded subset of ``geometry_max_points`` per window when more, with
         the surfaces at the cloud's crop edges continued past them (``crop_edges``).
         """
-        lo_xy, hi_xy = pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)
+        edges = self.config.crop_edges
+        # the whole cloud's bounds are its crop edges (windows and the subset have their own)
+        bounds = (pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)) if edges.enabled else None
         if workspace is not None and not workspace.whole_cloud:
             # with a margin: a gripper at a window's edge reaches past it
             margin = _GEOMETRY_MARGIN_M
@@ -422,8 +424,8 @@ class GraspPredictor:
         if limit is not None and len(pts) > limit:
             rng = np.random.default_rng([self.config.seed, 1])
             pts = pts[np.sort(rng.choice(len(pts), size=limit, replace=False))]
-        if self.config.crop_edges.enabled:
-            pts = extend_crop_edges(pts, lo_xy, hi_xy, self.config.crop_edges)
+        if bounds is not None:
+            pts = extend_crop_edges(pts, *bounds, edges)
         return pts
 
 
