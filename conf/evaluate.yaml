@@ -40,6 +40,10 @@ rahp:
     overrides: [objects.start=500, objects.limit=6, labelling.num_points=300, num_scenes=3, "scene.split_fractions=[0.0,0.0,1.0]", num_workers=1, rrd_objects=0, rrd_samples=0]
   # at most this many views per dataset (null: all), taken in shard order
   max_views: null
+  # the network's category threshold while RAHP sweeps it (its grasps down to this confidence
+  # are judged, so the curve is whole); clutter removal executes with the checkpoint's own
+  # calibrated threshold. null: the planner's threshold here too
+  sweep_threshold: 0.05
   # graspnet2.eval.rahp.matching.RahpConfig
   config: {}
   # overrides of the analytic check (graspnet2.eval.judges.analytic.GraspCheckConfig sections

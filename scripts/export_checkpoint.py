@@ -33,6 +33,12 @@ def main() -> None:
         help="calibration.json of an evaluate.py run: its category_threshold (RAHP at 99 %% "
         "precision) becomes the release's default threshold",
     )
+    parser.add_argument(
+        "--precision",
+        type=float,
+        help="with --calibration: the threshold at this pooled precision instead of RAHP's "
+        "target (one of calibration.json's thresholds_at_precision, e.g. 0.9)",
+    )
     parser.add_argument("--category-threshold", type=float, help="set the default threshold")
     args = parser.parse_args()
     try:
@@ -48,6 +54,26 @@ def _read_json(path: Path | None, what: str) -> dict | None:
         return json.loads(path.read_text())
     except (OSError, ValueError) as exc:
         raise ValueError(f"{what} {path} is not readable JSON: {exc}") from exc
+
+
+def _calibrated_threshold(calibration: dict | None, precision: float | None) -> float | None:
+    """calibration.json's threshold at RAHP's target, or at ``precision`` (None: not reached)."""
+    if not calibration:
+        if precision is not None:
+            raise ValueError("--precision needs --calibration")
+        return None
+    if precision is None:
+        value = calibration.get("category_threshold")
+    else:
+        table = calibration.get("thresholds_at_precision") or {}
+        match = [v for k, v in table.items() if abs(float(k) - precision) < 1e-9]
+        if not match:
+            raise ValueError(
+                f"--precision {precision}: calibration.json has thresholds at "
+                f"{sorted(table)} only (an evaluate.py run of before thresholds_at_precision?)"
+            )
+        value = match[0]
+    return None if value is None else float(value)
 
 
 def export(args: argparse.Namespace) -> None:
@@ -75,8 +101,9 @@ def export(args: argparse.Namespace) -> None:
         else hp["loss"],
     }
     calibration = _read_json(args.calibration, "--calibration")
-    if calibration and calibration.get("category_threshold") is not None:
-        plain["category_threshold"] = float(calibration["category_threshold"])
+    calibrated = _calibrated_threshold(calibration, args.precision)
+    if calibrated is not None:
+        plain["category_threshold"] = calibrated
     elif calibration:
         print(
             f"{args.calibration}: the target precision was never reached; keeping threshold "

@@ -15,9 +15,6 @@ checkpoint: ${paths.root_dir}/models/graspnet2_cpu.ckpt
 trust_checkpoint: false
 # torch intra-op threads per planner (one per worker process: rounds run in parallel)
 torch_threads: 1
-# The only departure from the defaults: clutter removal executes the best-scored grasp above
-# the category threshold, and RAHP sweeps the threshold itself, so evaluation lowers it from
-# the checkpoint's (0.5) to see the whole precision-recall curve (the shipped model's clutter
-# numbers in the README were measured with it).
-predictor:
-  category_threshold: 0.05
+# No departure from them: clutter removal executes with the checkpoint's calibrated threshold
+# (scripts/export_checkpoint.py --calibration), as the API and predict.py do; RAHP lowers it
+# only while it sweeps (rahp.sweep_threshold in conf/evaluate.yaml).

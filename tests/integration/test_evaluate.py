@@ -126,6 +126,13 @@ def test_rahp_and_clutter_reports_and_resume(dataset: Path, meshes: Path, tmp_pa
     assert report["rahp"]["quickstart"]["top_k"]["k"][0] == 1
     assert "per-view RAHP (oracle t)" in (out / "report.md").read_text()
     assert 0.0 <= metrics["rahp"] <= 1.0
+    # calibration.json: the threshold at every precision target, a stricter one never lower
+    cal = json.loads((out / "calibration.json").read_text())
+    table = cal["thresholds_at_precision"]
+    assert set(table) == {"0.99", "0.95", "0.9", "0.5"}
+    assert table["0.99"] == cal["category_threshold"]
+    reached = [table[k] for k in ("0.5", "0.9", "0.95", "0.99") if table[k] is not None]
+    assert reached == sorted(reached)
     for s in ("known", "novel"):
         summary = report["clutter"]["sets"][s]
         assert summary["rounds"] == 1 and summary["attempts"] >= 1

@@ -313,6 +313,22 @@ def test_a_checkpoint_written_by_train_py(cloud_file, tmp_path) -> None:
     done = run_app(export, ckpt, release)
     assert done.returncode == 0, done.stderr[-2000:]
     torch.load(release, weights_only=True)
+    # the calibrated threshold: RAHP's target, else the one of --precision
+    calibration = tmp_path / "calibration.json"
+    calibration.write_text(json.dumps({
+        "category_threshold": None, "target_precision": 0.99,
+        "thresholds_at_precision": {"0.99": None, "0.95": 0.81, "0.9": 0.62, "0.5": 0.07},
+    }))  # fmt: skip
+    for extra, want in (([], None), (["--precision", "0.9"], 0.62)):
+        done = run_app(export, ckpt, release, "--calibration", calibration, *extra)
+        assert done.returncode == 0, done.stderr[-2000:]
+        hp = torch.load(release, weights_only=True)["hyper_parameters"]
+        if want is None:  # 99 % never reached: the training's threshold stays, and it says so
+            assert "never reached" in done.stdout and hp["category_threshold"] == 0.5
+        else:
+            assert hp["category_threshold"] == want
+    bad = run_app(export, ckpt, release, "--calibration", calibration, "--precision", "0.8")
+    assert bad.returncode != 0 and "thresholds at" in bad.stderr
     junk = tmp_path / "run" / "checkpoints" / "junk.ckpt"
     junk.write_text("not a checkpoint")
     bad = run_app(export, junk, release)

@@ -73,15 +73,19 @@ def test_cli_and_evaluation_planner_get_the_api_settings_and_grasps(api, tmp_pat
     assert len(cli) == len(grasps)
     np.testing.assert_array_equal(cli.poses, grasps.poses)
     np.testing.assert_array_equal(cli.score, grasps.score)
-    # the evaluation planner: the same settings but the (documented) lowered threshold ...
+    # the evaluation planner: the same settings, the checkpoint's threshold included ...
     cfg = compose_config("evaluate")
     planner = build_planner(cfg.grasp_planner)
-    assert planner.predictor.config == dataclasses.replace(api.config, category_threshold=0.05)
-    # ... and with the threshold left to the checkpoint, the same grasps
+    assert planner.predictor.config == api.config
+    np.testing.assert_array_equal(planner.predictor.predict(cloud).poses, grasps.poses)
+    # ... but while RAHP sweeps the threshold, its floor (rahp.sweep_threshold)
+    from graspnet2.pipelines.evaluate import rahp_planner_node
+
+    swept = build_planner(rahp_planner_node(cfg)).predictor.config
+    assert swept == dataclasses.replace(api.config, category_threshold=0.05)
+    kept = compose_config("evaluate", "rahp.sweep_threshold=null")
+    assert build_planner(rahp_planner_node(kept)).predictor.config == api.config
     node = to_container(cfg.grasp_planner)
-    node["predictor"]["category_threshold"] = None
-    same = build_planner(node).predictor.predict(cloud)
-    np.testing.assert_array_equal(same.poses, grasps.poses)
     # the planner itself is what clutter removal and RAHP call (a __call__ lost to a bad edit
     # once: nothing else here called it)
     planned = build_planner(node)(PlannerInput(points_scene=cloud))

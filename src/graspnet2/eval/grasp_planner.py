@@ -153,8 +153,8 @@ class NetworkPlanner:
 
     Args:
         predictor: a :class:`graspnet2.inference.GraspPredictor`. For RAHP give it a low
-            ``category_threshold`` (e.g. 0.05) so the sweep sees the whole precision-recall
-            curve; for execution its calibrated threshold.
+            ``category_threshold`` (evaluate.py's ``rahp.sweep_threshold``) so the sweep sees
+            the whole precision-recall curve; for execution its calibrated threshold.
         name: the name in reports.
     """
 
