@@ -5,10 +5,17 @@ Each wide cloud is the example YCB pile (``examples/ycb_scene_cloud.npy``, cropp
 0.2 m tote) with more ground around it at the example's own spacing; its answer is compared
 with the answer for the cropped cloud: at least half as many grasps, the best ones where the
 cropped answer has grasps (on the same objects).
+
+A cloud whose points are the pile's own (more ground around it) gives the network the same
+subset (``stable_resample_indices``) and so the same answer. A moved or re-rendered pile is a
+new draw of the subset, and the network's answer varies from draw to draw (the release model's
+best grasps by up to 60 mm, by which of its many good grasps rank first): there the reference
+is every grasp the cropped pile gets under ``SEEDS`` draws (``PredictorConfig.seed``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -31,6 +38,11 @@ SPACING_M = 0.0012
 #: The best wide-cloud grasps lie this close to a grasp of the cropped answer (the objects of
 #: the pile are 50-200 mm; NMS keeps grasps 10 mm apart).
 SAME_PLACE_M = 0.02
+#: ... and on the same objects (50-200 mm), for a view from elsewhere: a tilted camera does not
+#: see what the pile's own view sees, so grasps that a hidden neighbour blocked become free.
+SAME_OBJECT_M = 0.05
+#: The draws of the network's subset whose grasps make the reference of a moved pile.
+SEEDS = tuple(range(8))
 
 
 @pytest.fixture(scope="module")
@@ -54,6 +66,17 @@ def cropped(predictor, pile) -> GraspSet:
     return grasps
 
 
+@pytest.fixture(scope="module")
+def any_draw(predictor, pile) -> list[GraspSet]:
+    """The cropped pile's answer under each of ``SEEDS`` draws of the network's subset."""
+    answers = []
+    for seed in SEEDS:
+        config = dataclasses.replace(predictor.config, seed=seed)
+        answers.append(GraspPredictor(predictor.net, config, predictor.gripper).predict(pile))
+    assert all(len(a) >= 5 and not a.below_threshold for a in answers)
+    return answers
+
+
 def ground_ring(half_m: float, *centres_xy, inner_m: float = 0.1) -> np.ndarray:
     """Ground points (z = 0) of the square |x|, |y| < half_m outside the totes (0.2 m squares)
     around ``centres_xy`` (default: the origin)."""
@@ -65,11 +88,16 @@ def ground_ring(half_m: float, *centres_xy, inner_m: float = 0.1) -> np.ndarray:
     return np.stack([X[outside], Y[outside], np.zeros(int(outside.sum()))], axis=1)
 
 
-def assert_same_answer(wide: GraspSet, cropped: GraspSet, shift=(0.0, 0.0, 0.0), best: int = 5):
+def assert_same_answer(
+    wide: GraspSet, *cropped: GraspSet, shift=(0.0, 0.0, 0.0), best: int = 5, within_m=SAME_PLACE_M
+):
+    """``wide``'s best grasps lie where one of the ``cropped`` answers has a grasp."""
     assert not wide.below_threshold, wide.note
-    assert len(wide) >= len(cropped) / 2, (len(wide), len(cropped))
-    distance, _ = cKDTree(cropped.points).query(wide.points[:best] - np.asarray(shift))
-    assert np.all(distance < SAME_PLACE_M), distance
+    fewest = min(len(c) for c in cropped)
+    assert len(wide) >= fewest / 2, (len(wide), fewest)
+    reference = np.concatenate([c.points for c in cropped])
+    distance, _ = cKDTree(reference).query(wide.points[:best] - np.asarray(shift))
+    assert np.all(distance < within_m), distance
 
 
 @pytest.mark.parametrize("half_m", [0.2, 0.4, 0.5])
@@ -80,24 +108,27 @@ def test_wider_ground_gives_the_cropped_answer(predictor, pile, cropped, half_m)
     assert_same_answer(wide, cropped)
 
 
-def test_an_off_centre_pile_in_a_table_cloud(predictor, pile, cropped) -> None:
+def test_an_off_centre_pile_in_a_table_cloud(predictor, pile, any_draw) -> None:
     shift = np.array([0.27, -0.18, 0.0])
     cloud = np.concatenate([pile + shift, ground_ring(0.5, shift[:2])])
     grasps, timings = predictor.predict_timed(cloud)
     assert timings.num_windows == 1
-    assert_same_answer(grasps, cropped, shift)
+    assert_same_answer(grasps, *any_draw, shift=shift)
 
 
-def test_two_piles_get_a_window_each(predictor, pile, cropped) -> None:
+def test_two_piles_get_a_window_each(predictor, pile, any_draw) -> None:
     shift = np.array([0.05, 0.45, 0.0])  # a second copy of the pile, 0.45 m away
     cloud = np.concatenate([pile, pile + shift, ground_ring(0.6, (0, 0), shift[:2])])
     grasps, timings = predictor.predict_timed(cloud)
     assert timings.num_windows == 2
     near = grasps.points[:, 1] < 0.25
-    assert near.sum() >= len(cropped) / 2 and (~near).sum() >= len(cropped) / 2
+    fewest = min(len(a) for a in any_draw)
+    assert near.sum() >= fewest / 2 and (~near).sum() >= fewest / 2, (near.sum(), fewest)
+    assert_same_answer(grasps[near], *any_draw)
+    assert_same_answer(grasps[~near], *any_draw, shift=shift)
 
 
-def test_the_same_cloud_seen_by_a_camera(predictor, pile, cropped) -> None:
+def test_the_same_cloud_seen_by_a_camera(predictor, pile, any_draw) -> None:
     """The +-0.4 m cloud rendered into a tilted depth camera, through predict_depth."""
     cloud = np.concatenate([pile, ground_ring(0.4)])
     T_world_cam = look_at(np.array([0.12, -0.35, 0.55]), np.array([0.0, 0.0, 0.02]))
@@ -105,7 +136,10 @@ def test_the_same_cloud_seen_by_a_camera(predictor, pile, cropped) -> None:
     depth = z_buffer(transform_points(np.linalg.inv(T_world_cam), cloud), intrinsics)
     grasps, scene = predictor.predict_depth(depth, intrinsics)
     in_world = grasps.transformed(T_world_cam @ scene.T_cam_scene, "world")
-    assert_same_answer(in_world, cropped)
+    # in the right frame: every grasp point is a rendered point (half a pixel, 1 mm, off)
+    distance, _ = cKDTree(cloud).query(in_world.points)
+    assert np.all(distance < 0.003), distance.max()
+    assert_same_answer(in_world, *any_draw, within_m=SAME_OBJECT_M)
 
 
 def z_buffer(points_cam: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:

@@ -552,7 +552,12 @@ def test_keep_labelled_applies_to_training_only() -> None:
     import numpy as np
 
     from graspnet2.data.synthetic import random_scene_sample
-    from graspnet2.data.transforms import PreprocessConfig, preprocess, supervision_tiers
+    from graspnet2.data.transforms import (
+        PreprocessConfig,
+        preprocess,
+        stable_resample_indices,
+        supervision_tiers,
+    )
 
     sample = random_scene_sample(np.random.default_rng(0), num_points=4000)
     cfg = PreprocessConfig(num_points=512)
@@ -561,15 +566,11 @@ def test_keep_labelled_applies_to_training_only() -> None:
     assert 0 < pos < 512
     train = preprocess(sample, cfg, np.random.default_rng(1), train=True)
     assert int(np.sum(supervision_tiers(train.labels, train.masks) == 2)) == pos
-    # validation / test: uniform, as the paper (and the predictor) resample
+    # validation / test: uniform, as the paper resamples, and the predictor's subset by position
     val = preprocess(sample, cfg, np.random.default_rng(1), train=False)
-    uniform = preprocess(
-        sample,
-        PreprocessConfig(num_points=512, keep_labelled=False),
-        np.random.default_rng(1),
-        True,
-    )
-    assert np.array_equal(val.index, uniform.index)
+    uniform = stable_resample_indices(sample.points_world, 512, np.random.default_rng(1))
+    assert np.array_equal(val.index, uniform)
+    assert int(np.sum(supervision_tiers(val.labels, val.masks) == 2)) < pos
 
 
 # ======================================================================= neighbourhoods

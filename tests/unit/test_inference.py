@@ -100,7 +100,8 @@ def small_config(**kw) -> PredictorConfig:
     """512 network points and no filtering (every above-threshold point becomes a grasp), so
     that the tests see the pipeline stage by stage; the filters are tested one by one."""
     unfiltered = {"min_depth_m": None, "collision_check": False, "nms": False}
-    return PredictorConfig(preprocess=PreprocessConfig(num_points=512), **{**unfiltered, **kw})
+    small = {"preprocess": PreprocessConfig(num_points=512)}
+    return PredictorConfig(**{**small, **unfiltered, **kw})
 
 
 # --------------------------------------------------------------------------- eq. 4
@@ -239,7 +240,14 @@ def test_outputs_are_orthonormal_sorted_and_thresholded(scene_cloud) -> None:
     grasps = predictor.predict(scene_cloud)
     points_net = net.seen[-1][0].numpy()
     prob = 1.0 / (1.0 + np.exp(-4.0 * points_net[:, 1].astype(np.float64)))
-    assert len(grasps) == int((prob > 0.6).sum()) > 0
+    # every point above the threshold becomes a grasp, but where no ground point lies beyond
+    # the cloud's border to stop the fingers (postprocess.below_ground): those are dropped
+    above = scene_cloud[predictor.prepare(scene_cloud).index[prob > 0.6]]
+    assert len(grasps) > 0.9 * len(above) > 0
+    made = set(map(tuple, grasps.points))
+    dropped = np.array([p for p in map(tuple, above) if p not in made]).reshape(-1, 3)
+    border = np.abs(dropped[:, :2]).max(axis=1) > np.abs(scene_cloud[:, :2]).max() - 0.02
+    assert len(made) == len(grasps) and np.all(border & (dropped[:, 2] < 1e-9))
     assert np.all(grasps.category_prob > 0.6)
     np.testing.assert_allclose(np.sum(grasps.approach * grasps.opening, axis=1), 0, atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(grasps.opening, axis=1), 1, atol=1e-12)
@@ -289,6 +297,8 @@ def test_predictor_collision_filter_drops_grasps_with_points_in_the_gripper() ->
     net = StandInNet(opening=(1.0, 0.0, 0.0))
     approach = ApproachConfig(reach_above_m=0.0)
     kwargs = dict(category_threshold=0.0, approach=approach, geometry_max_points=None)
+    # enough network points that some stand on the 8 x 18 mm patch under the finger
+    kwargs.update(preprocess=PreprocessConfig(num_points=4096), max_candidates=None)
     free = GraspPredictor(net, small_config(**kwargs)).predict(cloud)
     checked = GraspPredictor(net, small_config(collision_check=True, **kwargs)).predict(cloud)
     near = np.all(np.abs(free.points - [0.0, 0.0, 0.03]) < [0.004, 0.009, 1e-9], axis=1)

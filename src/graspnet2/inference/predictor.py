@@ -5,10 +5,11 @@ the workspace, as ``cloud_from_depth`` produces):
 
 1. validation: shape and dtype, emptiness, NaN/inf, millimetres, a cloud that is not in the
    scene frame (:func:`check_scene_cloud`);
-2. the training preprocessing without jitter (``graspnet2.data.transforms``): centre at the
-   mean of all N points, divide by M = 0.33, resample to 8192 points with
-   ``resample_indices`` (a random subset, or every point plus random repeats), seeded by
-   ``PredictorConfig.seed`` so a cloud always gives the same grasps;
+2. the evaluation preprocessing (``graspnet2.data.transforms``): centre at the mean of all N
+   points, divide by M = 0.33, resample to 8192 points with ``stable_resample_indices`` (a
+   subset chosen by a priority hashed from each point's position, so points added or removed
+   elsewhere leave the rest of the subset as it was; every point plus repeats for a smaller
+   cloud), seeded by ``PredictorConfig.seed`` so a cloud always gives the same grasps;
 3. the network, in ``torch.inference_mode``;
 4. selection: points whose category probability exceeds the threshold, by decreasing score
    (one per input point when the resampling repeated points; at most ``max_candidates``),
@@ -35,7 +36,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from graspnet2.data.transforms import PreprocessConfig, resample_indices
+from graspnet2.data.transforms import PreprocessConfig, stable_resample_indices
 from graspnet2.devices import device_problem
 from graspnet2.geometry.approach import CloudIndex
 from graspnet2.geometry.camera import CameraIntrinsics
@@ -215,7 +216,7 @@ class GraspPredictor:
 
     # ----------------------------------------------------------------- stages
     def prepare(self, points_scene: np.ndarray) -> PreparedCloud:
-        """The training preprocessing without jitter (centre, scale, resample), seeded.
+        """The evaluation preprocessing (centre, scale, a subset chosen by position), seeded.
 
         Bit-identical to ``data.transforms.preprocess(..., train=False)`` with
         ``np.random.default_rng(seed)`` (tests/unit/test_inference.py checks it), but only the
@@ -224,7 +225,8 @@ class GraspPredictor:
         pre = self.config.preprocess
         pts = np.asarray(points_scene, dtype=np.float64)
         centroid = pts.mean(axis=0) if pre.center else np.zeros(3)
-        index = resample_indices(len(pts), pre.num_points, np.random.default_rng(self.config.seed))
+        rng = np.random.default_rng(self.config.seed)
+        index = stable_resample_indices(pts, pre.num_points, rng)
         points_net = ((pts[index] - centroid) / pre.scale_m).astype(np.float32)
         return PreparedCloud(points_net, index, centroid, float(pre.scale_m))
 
