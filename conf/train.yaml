@@ -17,6 +17,9 @@ seed: 0
 # checkpoints/last.ckpt (written at the end of every epoch); a checkpoint path starts a new run
 # folder from that checkpoint
 ckpt_path: null
+# fine-tune: a checkpoint (train.py's or a release export) whose network weights start this
+# run, with a new optimiser, schedule and step count (exclusive with ckpt_path)
+init_weights: null
 # run the test split after fitting (when test shards exist)
 test: true
 # the metric a sweep optimises, returned by run(cfg) (maximise: the checkpoints' grasp metric)

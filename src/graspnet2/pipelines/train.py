@@ -21,6 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from graspnet2.atomic import atomic_write_text
 from graspnet2.data.shard_names import list_shards
+from graspnet2.exceptions import Graspnet2Error
 from graspnet2.pipelines.config import (
     ConfigError,
     check_accelerator,
@@ -185,6 +186,32 @@ def neighbourhood_plan(cfg: DictConfig, module: Any) -> Any:
     return getattr(getattr(module, "net", None), "neighbourhood_plan", None)
 
 
+def load_initial_weights(module: Any, path: str | Path) -> None:
+    """Start ``module``'s network from the weights of ``path`` (``init_weights``): a train.py
+    checkpoint or a release export. Fine-tuning: the optimiser, schedule and step start afresh,
+    where ``ckpt_path`` resumes every state of a run.
+
+    Raises:
+        ConfigError: an unreadable file, or one whose network is not this run's (the keys or
+            shapes that differ are named).
+    """
+    from graspnet2.inference.checkpoint import load_checkpoint_file
+
+    try:
+        state = load_checkpoint_file(path)["state_dict"]
+    except (Graspnet2Error, KeyError, TypeError) as exc:
+        raise ConfigError(f"init_weights={path}: not a graspnet2 checkpoint ({exc})") from exc
+    net = {k.removeprefix("net."): v for k, v in state.items() if k.startswith("net.")}
+    try:
+        module.net.load_state_dict(net)
+    except RuntimeError as exc:
+        raise ConfigError(
+            f"init_weights={path}: its network is not this run's model ({exc}); "
+            "give the model group it was trained with"
+        ) from exc
+    log.info("init_weights: the network starts from %s (%d tensors)", path, len(net))
+
+
 def apply_runtime_config(cfg: DictConfig) -> None:
     """Threads, allocator and training path of this process (``cfg.runtime``)."""
     from graspnet2.runtime import RuntimeConfig, apply_runtime
@@ -213,6 +240,10 @@ def run(cfg: DictConfig) -> dict[str, float]:
         log.info("ckpt_path=last: continuing %s from %s", resumed, ckpt_path)
     ensure_dataset(cfg)
     module = build_module(cfg)
+    if cfg.get("init_weights"):
+        if ckpt_path is not None:
+            raise ConfigError("init_weights starts a new run from weights; ckpt_path resumes one")
+        load_initial_weights(module, cfg.init_weights)
     # a partial, then the plan: instantiate() would turn the plan into a config node
     plan = neighbourhood_plan(cfg, module)
     # only the scene datamodule takes a plan; the baselines' candidate classifiers have none
