@@ -173,6 +173,7 @@ gripper:
 run_name: release_gpu
 seed: 0
 ckpt_path: null
+init_weights: null
 test: true
 optimized_metric: val/top5_precision
 precompute_neighbourhoods: true
