@@ -87,6 +87,26 @@ def test_the_predictor_sends_no_finger_past_the_crop_with_it() -> None:
     assert len(cut) and (finger_x(cut) <= 0.1).all()  # grasps left, none past the edge
 
 
+def test_when_the_edges_block_every_grasp_the_cloud_as_given_is_planned_again() -> None:
+    """Only an object cut by the crop: the continued edge blocks every grasp on it (the 40 mm
+    box is narrower than the opening, so one finger always lands past x = 0.1). The fall-back
+    plans on the cloud as given rather than answer nothing; switched off, nothing comes."""
+    ground = grid((-0.1, 0.1), (-0.1, 0.1), 0.0, 0.004)
+    under = (ground[:, 0] >= 0.06) & (np.abs(ground[:, 1]) <= 0.02)
+    pts = np.concatenate([ground[~under], grid((0.06, 0.1), (-0.02, 0.02), 0.03, 0.002)])
+    config = small_config(min_depth_m=0.01, collision_check=True, category_threshold=0.3)
+    net = StandInNet(opening=(1.0, 0.0, 0.0))
+    blocked = dataclasses.replace(
+        config, crop_edges=dataclasses.replace(ON, fallback_uncropped=False)
+    )
+    nothing = GraspPredictor(net, blocked).predict(pts)
+    assert not len(nothing)
+    again = GraspPredictor(net, dataclasses.replace(config, crop_edges=ON)).predict(pts)
+    assert len(again) and "fallback_uncropped" in again.note
+    plain = GraspPredictor(net, config).predict(pts)
+    np.testing.assert_allclose(again.poses, plain.poses)  # what the plain cloud gives
+
+
 def test_windows_of_a_wide_cloud_make_no_edges_of_their_own() -> None:
     """Workspace windows crop the geometry cloud internally: only the whole cloud's bounds are
     crop edges, so every copy lies outside them."""

@@ -35,6 +35,10 @@ class CropEdgeConfig:
             (38 mm for the 60 mm gripper) with some margin.
         step_m: spacing of the copies, about the cloud's point spacing.
         min_edge_points: an edge with fewer points on it is no crop.
+        fallback_uncropped: when the continued surfaces leave no grasp at all (above the
+            threshold or below it), plan again on the cloud as given: a grasp that may send
+            a finger past the crop beats an empty answer, which ends a clutter round's
+            attempt with nothing tried.
     """
 
     enabled: bool = False
@@ -42,6 +46,7 @@ class CropEdgeConfig:
     reach_m: float = checked(0.05, gt=0, unit="m")
     step_m: float = checked(0.003, gt=0, unit="m")
     min_edge_points: int = checked(50, ge=1)
+    fallback_uncropped: bool = True
 
 
 def extend_crop_edges(

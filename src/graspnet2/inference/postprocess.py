@@ -65,6 +65,17 @@ class PointPredictions:
     def __len__(self) -> int:
         return len(self.index)
 
+    def ranking_key(self, rank_by: str) -> np.ndarray:
+        """(K,) what grasps are ordered by, best first: ``"score"`` (the paper's predicted
+        quality), ``"category_prob"`` or ``"product"`` (their product: a grasp both likely
+        to be one and of high quality).
+        """
+        if rank_by == "score":
+            return self.score
+        if rank_by == "category_prob":
+            return self.category_prob
+        return self.score * self.category_prob
+
     def usable(self) -> np.ndarray:
         """(K,) bool: finite outputs whose n is not degenerate and r not parallel to it."""
         finite = (
@@ -83,13 +94,13 @@ _FIELDS = ("index", "score", "category_prob", "normal", "rotation")
 
 
 def rank_candidates(
-    predictions: PointPredictions, rows: np.ndarray, limit: int | None
+    predictions: PointPredictions, rows: np.ndarray, limit: int | None, rank_by: str = "score"
 ) -> PointPredictions:
-    """The usable ``rows`` by decreasing score, one per input point (its best), at most
-    ``limit`` (None: all).
+    """The usable ``rows`` by decreasing ``ranking_key(rank_by)``, one per input point (its
+    best), at most ``limit`` (None: all).
     """
     rows = rows[predictions.usable()[rows]]
-    rows = rows[np.argsort(-predictions.score[rows], kind="stable")]
+    rows = rows[np.argsort(-predictions.ranking_key(rank_by)[rows], kind="stable")]
     # a cloud smaller than num_points is resampled with repeats: one grasp per input point
     _, first = np.unique(predictions.index[rows], return_index=True)
     rows = rows[np.sort(first)][:limit]
@@ -160,7 +171,8 @@ def build_grasps(
     d = approach_distance(index, p, n, r, gripper, config.approach)
     t1 = time.perf_counter()
     T = grasp_frames(p, n, r, d)
-    keep = _filtered(index, T, p, n, r, d, candidates.score, gripper, config)
+    key = candidates.ranking_key(config.rank_by)
+    keep = _filtered(index, T, p, n, r, d, key, gripper, config)
     # a cloud without ground points under the object cannot stop the fingers at the ground
     keep = keep[~below_ground(T[keep], gripper, ground, config.ground_tolerance_m)]
     width = opening_width(index, T[keep], gripper, config.approach.cell_m)
@@ -212,11 +224,13 @@ def _filtered(
     n: np.ndarray,
     r: np.ndarray,
     d: np.ndarray,
-    score: np.ndarray,
+    key: np.ndarray,
     gripper: GripperSpec,
     config: PredictorConfig,
 ) -> np.ndarray:
-    """Rows that pass the depth and collision filters and NMS, by score, at most max_grasps."""
+    """Rows that pass the depth and collision filters and NMS (the best ``key`` of each group
+    of duplicates kept), in ``key`` order, at most max_grasps.
+    """
     keep = np.arange(len(p))
     if config.min_depth_m is not None:
         keep = keep[d >= config.min_depth_m]
@@ -225,9 +239,45 @@ def _filtered(
         keep = keep[~hit]
     if config.nms and len(keep):
         kept = non_maximum_suppression(
-            p[keep], n[keep], r[keep], score[keep], config.nms_distance_m, config.nms_angle_deg
+            p[keep], n[keep], r[keep], key[keep], config.nms_distance_m, config.nms_angle_deg
         )
-        keep = keep[np.sort(kept)]  # back in score order
+        keep = keep[np.sort(kept)]  # back in key order
     if config.max_grasps is not None:
         keep = keep[: config.max_grasps]
     return keep
+
+
+@dataclass(frozen=True, eq=False)
+class CandidatePlan:
+    """The grasps of one pass over the candidates against one geometry cloud.
+
+    Attributes:
+        grasps: the grasps (maybe empty, maybe below the threshold).
+        note: why they are empty or below the threshold ("" otherwise).
+        tried: candidate points that went through eq. 4.
+        selection_ms: time in the depth and collision filters, NMS and the width.
+        rotation_ms: time refining r.
+    """
+
+    grasps: GraspSet
+    note: str
+    tried: int
+    selection_ms: float
+    rotation_ms: float
+
+    def after(self, first: CandidatePlan) -> CandidatePlan:
+        """This plan as the fall-back of ``first``, which found nothing: counts and times
+        summed, the note saying both.
+        """
+        found = f"{len(self.grasps)} grasps" if len(self.grasps) else "none either"
+        note = (
+            f"{first.note}; planned again without the continued crop edges "
+            f"(crop_edges.fallback_uncropped): {self.note or found}"
+        )
+        return CandidatePlan(
+            self.grasps,
+            note,
+            first.tried + self.tried,
+            first.selection_ms + self.selection_ms,
+            first.rotation_ms + self.rotation_ms,
+        )

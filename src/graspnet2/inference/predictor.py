@@ -45,7 +45,12 @@ from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.inference.cloud_checks import check_scene_cloud
 from graspnet2.inference.crop_edges import extend_crop_edges
 from graspnet2.inference.errors import InferenceConfigError, InferenceError
-from graspnet2.inference.postprocess import PointPredictions, build_grasps, rank_candidates
+from graspnet2.inference.postprocess import (
+    CandidatePlan,
+    PointPredictions,
+    build_grasps,
+    rank_candidates,
+)
 from graspnet2.inference.predictor_config import PredictorConfig
 from graspnet2.inference.workspace import Window, Workspace, find_workspace
 
@@ -286,16 +291,18 @@ class GraspPredictor:
             total = 1e3 * (time.perf_counter() - t0)
             return GraspSet.empty(note=note), StageTimings(total, 0, 0, 0, total, 0, 0)
         predictions, network_ms = self._window_predictions(pts, workspace)
-        index = CloudIndex(self._geometry_cloud(pts, workspace), cfg.geometry_method)
+        edges = cfg.crop_edges
+        index = self._geometry_index(pts, workspace, extend_edges=edges.enabled)
         t2 = time.perf_counter()
-        above = np.flatnonzero(predictions.category_prob > cfg.category_threshold)
-        candidates = rank_candidates(predictions, above, cfg.max_candidates)
-        built = build_grasps(candidates, pts, index, self.gripper, cfg, workspace.plane)
-        grasps, note = built.grasps, ""
-        tried = len(candidates)
-        selection_ms = built.selection_ms
-        if not len(grasps):
-            grasps, note, tried = self._below_threshold(pts, workspace, predictions, index, tried)
+        plan = self._plan(pts, workspace, predictions, index)
+        if not len(plan.grasps) and edges.enabled and edges.fallback_uncropped:
+            # the continued edges blocked every grasp (an object cut by the crop, nothing
+            # else reachable): the cloud as given may still hold one
+            again = self._plan(
+                pts, workspace, predictions, self._geometry_index(pts, workspace, False)
+            )
+            plan = again.after(plan)
+        grasps, note = plan.grasps, plan.note
         t3 = time.perf_counter()
         if len(grasps) and grasps.below_threshold:
             log.warning("%s", note)
@@ -304,12 +311,12 @@ class GraspPredictor:
         timings = StageTimings(
             preprocess_ms=1e3 * (t2 - t0) - network_ms,
             network_ms=network_ms,
-            approach_ms=1e3 * (t3 - t2) - selection_ms,
-            selection_ms=selection_ms,
+            approach_ms=1e3 * (t3 - t2) - plan.selection_ms,
+            selection_ms=plan.selection_ms,
             total_ms=1e3 * (t3 - t0),
-            num_candidates=int(tried),
+            num_candidates=int(plan.tried),
             num_grasps=len(grasps),
-            rotation_ms=built.rotation_ms,
+            rotation_ms=plan.rotation_ms,
             num_windows=len(workspace.windows),
         )
         return grasps.with_status(grasps.below_threshold, note), timings
@@ -342,6 +349,30 @@ class GraspPredictor:
             )
         return PointPredictions.concatenate(parts), 1e3 * network_s
 
+    def _geometry_index(
+        self, pts: np.ndarray, workspace: Workspace, extend_edges: bool
+    ) -> CloudIndex:
+        """The index eq. 4, collisions and the width query (:meth:`_geometry_cloud`)."""
+        cloud = self._geometry_cloud(pts, workspace, extend_edges=extend_edges)
+        return CloudIndex(cloud, self.config.geometry_method)
+
+    def _plan(
+        self,
+        pts: np.ndarray,
+        workspace: Workspace,
+        predictions: PointPredictions,
+        index: CloudIndex,
+    ) -> CandidatePlan:
+        """Grasps above the threshold against ``index``, else the best below it."""
+        cfg = self.config
+        above = np.flatnonzero(predictions.category_prob > cfg.category_threshold)
+        candidates = rank_candidates(predictions, above, cfg.max_candidates, cfg.rank_by)
+        built = build_grasps(candidates, pts, index, self.gripper, cfg, workspace.plane)
+        grasps, note, tried = built.grasps, "", len(candidates)
+        if not len(grasps):
+            grasps, note, tried = self._below_threshold(pts, workspace, predictions, index, tried)
+        return CandidatePlan(grasps, note, tried, built.selection_ms, built.rotation_ms)
+
     def _below_threshold(
         self,
         pts: np.ndarray,
@@ -366,7 +397,7 @@ class GraspPredictor:
             & (height >= cfg.workspace.object_min_height_m)
         )
         on_object = on_object[np.argsort(-predictions.category_prob[on_object], kind="stable")]
-        candidates = rank_candidates(predictions, on_object, cfg.max_candidates)
+        candidates = rank_candidates(predictions, on_object, cfg.max_candidates, cfg.rank_by)
         grasps = build_grasps(candidates, pts, index, self.gripper, cfg, workspace.plane).grasps
         if len(grasps):
             note = (
@@ -405,14 +436,18 @@ class GraspPredictor:
         configured = self.config.workspace.window_m
         return float(configured if configured is not None else self.config.preprocess.window_m)
 
-    def _geometry_cloud(self, pts: np.ndarray, workspace: Workspace | None = None) -> np.ndarray:
+    def _geometry_cloud(
+        self, pts: np.ndarray, workspace: Workspace | None = None, extend_edges: bool | None = None
+    ) -> np.ndarray:
         """The observed points eq. 4, collisions and width use: those in the windows (all of
         a whole cloud), a seeded subset of ``geometry_max_points`` per window when more, with
-        the surfaces at the cloud's crop edges continued past them (``crop_edges``).
+        the surfaces at the cloud's crop edges continued past them (``extend_edges``, by
+        default ``crop_edges.enabled``).
         """
         edges = self.config.crop_edges
+        extend = edges.enabled if extend_edges is None else extend_edges
         # the whole cloud's bounds are its crop edges (windows and the subset have their own)
-        bounds = (pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)) if edges.enabled else None
+        bounds = (pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)) if extend else None
         if workspace is not None and not workspace.whole_cloud:
             # with a margin: a gripper at a window's edge reaches past it
             margin = _GEOMETRY_MARGIN_M

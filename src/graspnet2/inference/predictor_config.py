@@ -45,6 +45,9 @@ class PredictorConfig:
         nms_distance_m: duplicates have grasp points closer than this.
         nms_angle_deg: and approach vectors, and opening vectors up to sign, closer than this.
         max_grasps: return at most this many grasps (None: all).
+        rank_by: what orders the grasps, best first (and which of a group of duplicates NMS
+            keeps): ``"score"`` (the predicted quality, as the paper ranks), ``"category_prob"``
+            or ``"product"`` (score x category_prob).
         seed: seeds the resampling and the geometry subset.
         device: torch device of the network.
         min_points: a cloud of fewer points is refused: too few to be a scene (a ground and
@@ -104,6 +107,7 @@ class PredictorConfig:
     nms_distance_m: float = checked(0.01, ge=0, unit="m")
     nms_angle_deg: float = checked(30.0, ge=0, le=180)
     max_grasps: int | None = checked(None, ge=1)
+    rank_by: str = checked("score", choices=("score", "category_prob", "product"))
     seed: int = 0
     device: str = "cpu"
     min_points: int = checked(32, ge=1)
