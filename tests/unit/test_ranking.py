@@ -44,3 +44,15 @@ def test_nms_keeps_the_best_of_duplicates_by_the_chosen_key() -> None:
 def test_an_unknown_ranking_is_refused() -> None:
     with pytest.raises(InferenceConfigError, match="rank_by"):
         PredictorConfig(rank_by="height")
+
+
+def test_a_height_weight_puts_the_top_of_the_pile_first() -> None:
+    # the stand-in's best score lies on the ground at the cloud's +x edge; the box top is 3 cm up
+    cloud = box_scene(0.03)
+    flat = GraspPredictor(StandInNet(), small_config(category_threshold=0.3)).predict(cloud)
+    assert flat.points[0, 2] == pytest.approx(0.0, abs=1e-9)
+    config = small_config(category_threshold=0.3, rank_height_weight_per_m=100.0)
+    top = GraspPredictor(StandInNet(), config).predict(cloud)
+    assert top.points[0, 2] == pytest.approx(0.03, abs=1e-9)
+    key = top.score + 100.0 * top.points[:, 2]  # the ground plane is z = 0 here
+    assert np.all(np.diff(key) <= 1e-9)

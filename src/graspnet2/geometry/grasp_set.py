@@ -353,7 +353,8 @@ class GraspSet:
             "num_grasps": len(self),
             "conventions": (
                 "metres; pose = T_frame_grasp with origin at the fingertips p - d n, x = r "
-                "(opening), z = -n (approach); sorted by decreasing score"
+                "(opening), z = -n (approach); best first (by decreasing score unless the "
+                "predictor ranked by another key: PredictorConfig.rank_by)"
             ),
         }
 

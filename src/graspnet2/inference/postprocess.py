@@ -65,16 +65,23 @@ class PointPredictions:
     def __len__(self) -> int:
         return len(self.index)
 
-    def ranking_key(self, rank_by: str) -> np.ndarray:
+    def ranking_key(
+        self, rank_by: str, height_m: np.ndarray | None = None, height_weight_per_m: float = 0.0
+    ) -> np.ndarray:
         """(K,) what grasps are ordered by, best first: ``"score"`` (the paper's predicted
         quality), ``"category_prob"`` or ``"product"`` (their product: a grasp both likely
-        to be one and of high quality).
+        to be one and of high quality), plus ``height_weight_per_m`` times each point's
+        ``height_m`` above the ground (the top of a pile first) when given.
         """
         if rank_by == "score":
-            return self.score
-        if rank_by == "category_prob":
-            return self.category_prob
-        return self.score * self.category_prob
+            key = self.score
+        elif rank_by == "category_prob":
+            key = self.category_prob
+        else:
+            key = self.score * self.category_prob
+        if height_weight_per_m and height_m is not None:
+            key = key + height_weight_per_m * height_m
+        return key
 
     def usable(self) -> np.ndarray:
         """(K,) bool: finite outputs whose n is not degenerate and r not parallel to it."""
@@ -94,13 +101,19 @@ _FIELDS = ("index", "score", "category_prob", "normal", "rotation")
 
 
 def rank_candidates(
-    predictions: PointPredictions, rows: np.ndarray, limit: int | None, rank_by: str = "score"
+    predictions: PointPredictions,
+    rows: np.ndarray,
+    limit: int | None,
+    rank_by: str = "score",
+    height_m: np.ndarray | None = None,
+    height_weight_per_m: float = 0.0,
 ) -> PointPredictions:
-    """The usable ``rows`` by decreasing ``ranking_key(rank_by)``, one per input point (its
-    best), at most ``limit`` (None: all).
+    """The usable ``rows`` by decreasing :meth:`PointPredictions.ranking_key` (``height_m``:
+    (K,) of every prediction), one per input point (its best), at most ``limit`` (None: all).
     """
     rows = rows[predictions.usable()[rows]]
-    rows = rows[np.argsort(-predictions.ranking_key(rank_by)[rows], kind="stable")]
+    key = predictions.ranking_key(rank_by, height_m, height_weight_per_m)
+    rows = rows[np.argsort(-key[rows], kind="stable")]
     # a cloud smaller than num_points is resampled with repeats: one grasp per input point
     _, first = np.unique(predictions.index[rows], return_index=True)
     rows = rows[np.sort(first)][:limit]
@@ -171,7 +184,8 @@ def build_grasps(
     d = approach_distance(index, p, n, r, gripper, config.approach)
     t1 = time.perf_counter()
     T = grasp_frames(p, n, r, d)
-    key = candidates.ranking_key(config.rank_by)
+    height = (p[:, 2] if ground is None else ground.height(p)) if len(p) else np.zeros(0)
+    key = candidates.ranking_key(config.rank_by, height, config.rank_height_weight_per_m)
     keep = _filtered(index, T, p, n, r, d, key, gripper, config)
     # a cloud without ground points under the object cannot stop the fingers at the ground
     keep = keep[~below_ground(T[keep], gripper, ground, config.ground_tolerance_m)]

@@ -268,7 +268,7 @@ class GraspPredictor:
             points_scene: (N, 3) float metres, scene frame (z up, ground z = 0), N >= 1.
 
         Returns:
-            The grasps in the scene frame, sorted by decreasing score (maybe empty).
+            The grasps in the scene frame, best first by ``rank_by`` (maybe empty).
 
         Raises:
             CloudError: for an unusable cloud (see :func:`check_scene_cloud`).
@@ -366,7 +366,15 @@ class GraspPredictor:
         """Grasps above the threshold against ``index``, else the best below it."""
         cfg = self.config
         above = np.flatnonzero(predictions.category_prob > cfg.category_threshold)
-        candidates = rank_candidates(predictions, above, cfg.max_candidates, cfg.rank_by)
+        height = workspace.plane.height(pts[predictions.index])
+        candidates = rank_candidates(
+            predictions,
+            above,
+            cfg.max_candidates,
+            cfg.rank_by,
+            height,
+            cfg.rank_height_weight_per_m,
+        )
         built = build_grasps(candidates, pts, index, self.gripper, cfg, workspace.plane)
         grasps, note, tried = built.grasps, "", len(candidates)
         if not len(grasps):
@@ -397,7 +405,14 @@ class GraspPredictor:
             & (height >= cfg.workspace.object_min_height_m)
         )
         on_object = on_object[np.argsort(-predictions.category_prob[on_object], kind="stable")]
-        candidates = rank_candidates(predictions, on_object, cfg.max_candidates, cfg.rank_by)
+        candidates = rank_candidates(
+            predictions,
+            on_object,
+            cfg.max_candidates,
+            cfg.rank_by,
+            height,
+            cfg.rank_height_weight_per_m,
+        )
         grasps = build_grasps(candidates, pts, index, self.gripper, cfg, workspace.plane).grasps
         if len(grasps):
             note = (

@@ -48,6 +48,8 @@ class PredictorConfig:
         rank_by: what orders the grasps, best first (and which of a group of duplicates NMS
             keeps): ``"score"`` (the predicted quality, as the paper ranks), ``"category_prob"``
             or ``"product"`` (score x category_prob).
+        rank_height_weight_per_m: added to that key per metre of the grasp point's height
+            above the ground: the top of a pile first (0: the key alone).
         seed: seeds the resampling and the geometry subset.
         device: torch device of the network.
         min_points: a cloud of fewer points is refused: too few to be a scene (a ground and
@@ -108,6 +110,7 @@ class PredictorConfig:
     nms_angle_deg: float = checked(30.0, ge=0, le=180)
     max_grasps: int | None = checked(None, ge=1)
     rank_by: str = checked("score", choices=("score", "category_prob", "product"))
+    rank_height_weight_per_m: float = checked(0.0, ge=0)
     seed: int = 0
     device: str = "cpu"
     min_points: int = checked(32, ge=1)
