@@ -4,7 +4,7 @@
 
 1. deproject the valid pixels (``geometry.camera.deproject``; 0, NaN and out-of-range depths
    are skipped);
-2. find the ground plane with RANSAC (open3d ``segment_plane``, 5 mm threshold, seeded) on a
+2. find the ground plane with RANSAC (``inference/ransac.py``, 5 mm threshold, seeded) on a
    voxel-downsampled copy, then refit it by least squares to every full-resolution point within
    the threshold;
 3. build the scene frame (``T_scene_cam``): z = the plane normal, pointing to the camera's side;
@@ -30,6 +30,7 @@ import numpy as np
 
 from graspnet2.geometry.camera import CameraIntrinsics, deproject
 from graspnet2.inference.errors import DepthInputError, InferenceConfigError
+from graspnet2.inference.ransac import ransac_plane
 from graspnet2.validation import checked, frozen_config
 
 ORIGINS = ("above_plane", "optical_axis", "centroid")
@@ -49,7 +50,7 @@ class DepthInputConfig:
         plane_distance_m: RANSAC inlier distance (paper: the ground plane; 5 mm).
         ransac_n: points per RANSAC hypothesis.
         num_iterations: RANSAC iterations.
-        seed: seed of open3d's RANSAC sampler.
+        seed: seed of the RANSAC sampler (``inference/ransac.py``: the same plane every run).
         min_plane_fraction: the plane must hold at least this fraction of the downsampled points.
         min_plane_points: and at least this many of them.
         origin: ``"above_plane"``, ``"optical_axis"`` or ``"centroid"`` (module docstring).
@@ -202,15 +203,18 @@ def ground_plane(points_cam: np.ndarray, config: DepthInputConfig) -> tuple[np.n
             f"no ground plane found: only {count} points after {config.voxel_size_m} m voxel "
             "downsampling; is the depth image empty or its range limits too tight?"
         )
-    o3d.utility.random.seed(int(config.seed))
-    model, inliers = cloud.segment_plane(
-        distance_threshold=config.plane_distance_m,
-        ransac_n=config.ransac_n,
-        num_iterations=config.num_iterations,
+    # open3d's segment_plane is not deterministic despite its seed (inference/ransac.py)
+    downsampled = np.asarray(cloud.points)
+    model, num_inliers = ransac_plane(
+        downsampled,
+        config.plane_distance_m,
+        config.ransac_n,
+        config.num_iterations,
+        np.random.default_rng(int(config.seed)),
     )
-    if len(inliers) < needed:
+    if num_inliers < needed:
         raise DepthInputError(
-            f"no ground plane found: the best plane holds {len(inliers)} of {count} downsampled "
+            f"no ground plane found: the best plane holds {num_inliers} of {count} downsampled "
             f"points (need {needed}); the camera must see the surface the objects stand on"
         )
     scale = float(np.linalg.norm(model[:3]))
