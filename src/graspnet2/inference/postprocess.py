@@ -28,6 +28,7 @@ from graspnet2.inference.normals import refine_normals
 from graspnet2.inference.predictor_config import PredictorConfig
 from graspnet2.inference.rotation import RefineCloud, refine_openings
 from graspnet2.inference.selection import non_maximum_suppression
+from graspnet2.inference.support import unseen_below
 from graspnet2.inference.workspace import GroundPlane
 
 
@@ -186,9 +187,9 @@ def build_grasps(
     T = grasp_frames(p, n, r, d)
     height = (p[:, 2] if ground is None else ground.height(p)) if len(p) else np.zeros(0)
     key = candidates.ranking_key(config.rank_by, height, config.rank_height_weight_per_m)
-    keep = _filtered(index, T, p, n, r, d, key, gripper, config)
-    # a cloud without ground points under the object cannot stop the fingers at the ground
-    keep = keep[~below_ground(T[keep], gripper, ground, config.ground_tolerance_m)]
+    keep = _kept_on_ground(
+        _filtered(index, T, p, n, r, d, key, gripper, config), T, index, gripper, config, ground
+    )
     width = opening_width(index, T[keep], gripper, config.approach.cell_m)
     grasps = GraspSet(
         poses=T[keep],
@@ -203,6 +204,25 @@ def build_grasps(
     )
     t2 = time.perf_counter()
     return BuiltGrasps(grasps, rotation_ms, 1e3 * (t1 - t0), 1e3 * (t2 - t1))
+
+
+def _kept_on_ground(
+    keep: np.ndarray,
+    T: np.ndarray,
+    index: CloudIndex,
+    gripper: GripperSpec,
+    config: PredictorConfig,
+    ground: GroundPlane | None,
+) -> np.ndarray:
+    """``keep`` without the grasps reaching below the ground, those with a fingertip over
+    unseen space last when ``demote_unseen_below``.
+    """
+    # a cloud without ground points under the object cannot stop the fingers at the ground
+    keep = keep[~below_ground(T[keep], gripper, ground, config.ground_tolerance_m)]
+    if config.demote_unseen_below and len(keep):
+        unseen = unseen_below(index.points, T[keep], gripper, ground, config.unseen_below_radius_m)
+        keep = np.concatenate([keep[~unseen], keep[unseen]])  # a stable partition
+    return keep
 
 
 def below_ground(

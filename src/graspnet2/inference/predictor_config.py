@@ -50,6 +50,10 @@ class PredictorConfig:
             or ``"product"`` (score x category_prob).
         rank_height_weight_per_m: added to that key per metre of the grasp point's height
             above the ground: the top of a pile first (0: the key alone).
+        demote_unseen_below: grasps with a fingertip over space the camera never saw (no
+            cloud point below it within ``unseen_below_radius_m``: ``inference/support.py``)
+            come after all the others, in their own order.
+        unseen_below_radius_m: that radius in the ground plane.
         seed: seeds the resampling and the geometry subset.
         device: torch device of the network.
         min_points: a cloud of fewer points is refused: too few to be a scene (a ground and
@@ -111,6 +115,8 @@ class PredictorConfig:
     max_grasps: int | None = checked(None, ge=1)
     rank_by: str = checked("score", choices=("score", "category_prob", "product"))
     rank_height_weight_per_m: float = checked(0.0, ge=0)
+    demote_unseen_below: bool = False
+    unseen_below_radius_m: float = checked(0.01, gt=0, unit="m")
     seed: int = 0
     device: str = "cpu"
     min_points: int = checked(32, ge=1)
