@@ -66,24 +66,6 @@ class PointPredictions:
     def __len__(self) -> int:
         return len(self.index)
 
-    def ranking_key(
-        self, rank_by: str, height_m: np.ndarray | None = None, height_weight_per_m: float = 0.0
-    ) -> np.ndarray:
-        """(K,) what grasps are ordered by, best first: ``"score"`` (the paper's predicted
-        quality), ``"category_prob"`` or ``"product"`` (their product: a grasp both likely
-        to be one and of high quality), plus ``height_weight_per_m`` times each point's
-        ``height_m`` above the ground (the top of a pile first) when given.
-        """
-        if rank_by == "score":
-            key = self.score
-        elif rank_by == "category_prob":
-            key = self.category_prob
-        else:
-            key = self.score * self.category_prob
-        if height_weight_per_m and height_m is not None:
-            key = key + height_weight_per_m * height_m
-        return key
-
     def usable(self) -> np.ndarray:
         """(K,) bool: finite outputs whose n is not degenerate and r not parallel to it."""
         finite = (
@@ -101,23 +83,46 @@ class PointPredictions:
 _FIELDS = ("index", "score", "category_prob", "normal", "rotation")
 
 
+def ranking_key(
+    predictions: PointPredictions,
+    config: PredictorConfig,
+    points_scene: np.ndarray,
+    ground: GroundPlane | None,
+) -> np.ndarray:
+    """(K,) what grasps are ordered by, best first (``config.rank_by``): ``"score"`` (the
+    paper's predicted quality), ``"category_prob"`` or ``"product"`` (a grasp both likely to
+    be one and of high quality), plus ``rank_height_weight_per_m`` times the grasp point's
+    height above ``ground`` (None: z = 0; the top of a pile first).
+    """
+    if config.rank_by == "score":
+        key = predictions.score
+    elif config.rank_by == "category_prob":
+        key = predictions.category_prob
+    else:
+        key = predictions.score * predictions.category_prob
+    if config.rank_height_weight_per_m and len(predictions):
+        p = points_scene[predictions.index]
+        height = p[:, 2] if ground is None else ground.height(p)
+        key = key + config.rank_height_weight_per_m * height
+    return key
+
+
 def rank_candidates(
     predictions: PointPredictions,
     rows: np.ndarray,
-    limit: int | None,
-    rank_by: str = "score",
-    height_m: np.ndarray | None = None,
-    height_weight_per_m: float = 0.0,
+    config: PredictorConfig,
+    points_scene: np.ndarray,
+    ground: GroundPlane | None = None,
 ) -> PointPredictions:
-    """The usable ``rows`` by decreasing :meth:`PointPredictions.ranking_key` (``height_m``:
-    (K,) of every prediction), one per input point (its best), at most ``limit`` (None: all).
+    """The usable ``rows`` by decreasing :func:`ranking_key`, one per input point (its best),
+    at most ``config.max_candidates`` (None: all).
     """
     rows = rows[predictions.usable()[rows]]
-    key = predictions.ranking_key(rank_by, height_m, height_weight_per_m)
+    key = ranking_key(predictions, config, points_scene, ground)
     rows = rows[np.argsort(-key[rows], kind="stable")]
     # a cloud smaller than num_points is resampled with repeats: one grasp per input point
     _, first = np.unique(predictions.index[rows], return_index=True)
-    rows = rows[np.sort(first)][:limit]
+    rows = rows[np.sort(first)][: config.max_candidates]
     return predictions.rows(rows)
 
 
@@ -185,8 +190,7 @@ def build_grasps(
     d = approach_distance(index, p, n, r, gripper, config.approach)
     t1 = time.perf_counter()
     T = grasp_frames(p, n, r, d)
-    height = (p[:, 2] if ground is None else ground.height(p)) if len(p) else np.zeros(0)
-    key = candidates.ranking_key(config.rank_by, height, config.rank_height_weight_per_m)
+    key = ranking_key(candidates, config, points_scene, ground)
     keep = _kept_on_ground(
         _filtered(index, T, p, n, r, d, key, gripper, config), T, index, gripper, config, ground
     )

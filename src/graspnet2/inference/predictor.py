@@ -366,15 +366,7 @@ class GraspPredictor:
         """Grasps above the threshold against ``index``, else the best below it."""
         cfg = self.config
         above = np.flatnonzero(predictions.category_prob > cfg.category_threshold)
-        height = workspace.plane.height(pts[predictions.index])
-        candidates = rank_candidates(
-            predictions,
-            above,
-            cfg.max_candidates,
-            cfg.rank_by,
-            height,
-            cfg.rank_height_weight_per_m,
-        )
+        candidates = rank_candidates(predictions, above, cfg, pts, workspace.plane)
         built = build_grasps(candidates, pts, index, self.gripper, cfg, workspace.plane)
         grasps, note, tried = built.grasps, "", len(candidates)
         if not len(grasps):
@@ -405,14 +397,7 @@ class GraspPredictor:
             & (height >= cfg.workspace.object_min_height_m)
         )
         on_object = on_object[np.argsort(-predictions.category_prob[on_object], kind="stable")]
-        candidates = rank_candidates(
-            predictions,
-            on_object,
-            cfg.max_candidates,
-            cfg.rank_by,
-            height,
-            cfg.rank_height_weight_per_m,
-        )
+        candidates = rank_candidates(predictions, on_object, cfg, pts, workspace.plane)
         grasps = build_grasps(candidates, pts, index, self.gripper, cfg, workspace.plane).grasps
         if len(grasps):
             note = (
