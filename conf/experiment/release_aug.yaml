@@ -6,8 +6,9 @@
 # shows the network new views of the same scenes, the tote crop's symmetries (quarter turns
 # about the vertical and mirrors, data/augment.py: 8 views per view, labels and rotation sets
 # turned with the scene), under a new cosine cycle from 3e-4:
-#   python train.py +experiment=release_aug init_weights=models/release_final.ckpt
-# and resumable like the release (ckpt_path=models/release_last.ckpt, without init_weights).
+#   python train.py +experiment=release_aug init_weights=models/graspnet2_cpu.ckpt
+# and resumable like the release: ckpt_path=models/release_aug_last.ckpt (the committed copy of
+# this stage's last.ckpt), without init_weights.
 defaults:
   - release
   - _self_
