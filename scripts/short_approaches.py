@@ -18,16 +18,16 @@ from pathlib import Path
 import numpy as np
 
 from graspnet2.eval.clutter.protocol import AttemptRecord, RoundRecord
-from graspnet2.eval.clutter.summary import _short, _stopped_by
+from graspnet2.eval.clutter.summary import is_short_approach, stopped_by
 from graspnet2.sim.gripper_config import COLLISION_AT_PREGRASP
 
 
 def _group(a: AttemptRecord) -> str:
     """ "full approach", or "short: <what> by <part>" for an attempt that stopped short (the
     summary's rule: a collision at the pre-grasp pose is no short approach)."""
-    if not _short(a):
+    if not is_short_approach(a):
         return "full approach" if a.reason != COLLISION_AT_PREGRASP else a.reason
-    what = _stopped_by(a)
+    what = stopped_by(a)
     if what == "object" and a.held_object is not None and a.approach_touched == [a.held_object]:
         what = "the object it then held"
     return f"short: {what} by {a.touch_part or '?'}"

@@ -28,7 +28,7 @@ from graspnet2.eval.clutter.protocol import (
     END_NO_GRASPS,
     NO_GRASPS,
 )
-from graspnet2.eval.clutter.summary import _stopped_by
+from graspnet2.eval.clutter.summary import stopped_by
 from graspnet2.geometry import GripperSpec
 from graspnet2.geometry.camera import CameraIntrinsics
 from graspnet2.geometry.grasp_set import GraspSet
@@ -383,8 +383,8 @@ def test_summary_counts_outcomes_and_short_approaches():
     assert s.stopped_short == 2
     assert s.stopped_short_by == {"object": 1, "unrecorded": 1}
     assert s.to_dict()["attempt_reasons"]["missed"] == 2
-    assert _stopped_by(attempt("missed", 0.4, touched=[-1])) == "ground"
-    assert _stopped_by(attempt("missed", 0.4, touched=[-1, 3])) == "ground and object"
+    assert stopped_by(attempt("missed", 0.4, touched=[-1])) == "ground"
+    assert stopped_by(attempt("missed", 0.4, touched=[-1, 3])) == "ground and object"
     from graspnet2.pipelines.evaluate_report import markdown_report
 
     report = markdown_report("p", None, {"protocol": {"name": "t"}, "sets": {"novel": s.to_dict()}})

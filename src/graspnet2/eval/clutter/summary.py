@@ -122,7 +122,7 @@ def _totals(records: Sequence[RoundRecord]) -> dict[str, Any]:
     }
 
 
-def _short(a: AttemptRecord) -> bool:
+def is_short_approach(a: AttemptRecord) -> bool:
     """Whether ``a`` touched something before its planned depth (blocked at the pre-grasp
     pose, before it moved, is its own reason).
     """
@@ -133,7 +133,7 @@ def _short(a: AttemptRecord) -> bool:
     )
 
 
-def _stopped_by(a: AttemptRecord) -> str:
+def stopped_by(a: AttemptRecord) -> str:
     """What stopped a short approach: the ground, an object, both, or unrecorded."""
     touched = set(a.approach_touched or ())
     if not touched:
@@ -150,7 +150,7 @@ def _attempt_counts(counted: Sequence[AttemptRecord]) -> tuple[dict[str, int], d
     reasons = Counter(
         PLANNER_ERROR if a.reason.startswith(PLANNER_ERROR) else a.reason for a in counted
     )
-    short = Counter(_stopped_by(a) for a in counted if _short(a))
+    short = Counter(stopped_by(a) for a in counted if is_short_approach(a))
     return dict(reasons), dict(short)
 
 
