@@ -28,3 +28,7 @@ transfer:
   check: true
   max_checks_per_view: 1000   # bounds labelling time (~1.2 ms per check, mostly Ferrari-Canny)
   surface_samples: 20000
+  # a supplementary fall-back (most of a pile's positives) keeps every rotation of its major's
+  # set that passes the analytic check at the fall-back's depth, not its own rotation alone:
+  # the rotation-bin targets then hold every valid rotation (docs/model_card.md)
+  fallback_rotations: true

@@ -157,6 +157,38 @@ def test_scenes_are_deterministic(planned, generated, tmp_path: Path) -> None:
         assert np.array_equal(x.point_source, y.point_source)
 
 
+def test_fall_back_rotation_sets_only_add_rotations(planned, generated, tmp_path: Path) -> None:
+    """The first shard's scenes again with scene.transfer.fallback_rotations=false: the same
+    points, labels and masks; every rotation set of the default run holds the off run's
+    (bit 0, the labelled r, always), and the default holds more rotations in all."""
+    out, root = planned
+    off = _cfg(
+        out,
+        root,
+        "stage=scenes",
+        "num_scenes=2",
+        "scenes_per_shard=2",
+        "rrd_samples=0",
+        "scene.transfer.fallback_rotations=false",
+        f"dataset_dir={tmp_path / 'off'}",
+    )
+    run(off)
+    first = {"s00000000", "s00000001"}
+    on = [s for p in list_shards(generated[0]) for s in iter_shard(p) if s.scene_id in first]
+    without = [s for p in list_shards(tmp_path / "off") for s in iter_shard(p)]
+    on, without = sorted(on, key=lambda s: s.key), sorted(without, key=lambda s: s.key)
+    assert len(on) == len(without) > 0
+    bits_on = bits_off = 0
+    for x, y in zip(on, without, strict=True):
+        assert np.array_equal(x.points_world, y.points_world)
+        assert np.array_equal(x.labels, y.labels) and np.array_equal(x.masks, y.masks)
+        a, b = x.rotation_mask.astype(np.uint64), y.rotation_mask.astype(np.uint64)
+        assert np.all((a & b) == b)  # a superset, point by point
+        bits_on += sum(int(v).bit_count() for v in a)
+        bits_off += sum(int(v).bit_count() for v in b)
+    assert bits_on > bits_off
+
+
 def test_datamodule_streams_generated_scenes(generated, tmp_path: Path) -> None:
     dataset = _copy(generated[0], tmp_path / "ds")
     splits = {p.name.split("-")[0] for p in list_shards(dataset)}

@@ -194,3 +194,39 @@ def test_transferred_rotation_sets_hold_only_rotations_that_pass_re_anchored(sce
         assert np.array_equal(bit, ok), j
         kept_other += int(bit.sum())
     assert kept_other > 0
+
+
+def test_fall_back_rotation_sets_keep_exactly_the_candidates_that_pass_at_their_depth(scene):
+    """Mark every other scene positive a fall-back with every rotation as a candidate: each
+    keeps bit 0 and exactly the rotations that pass the labels' check at its own depth; the
+    others (majors) keep their sets untouched."""
+    import dataclasses
+
+    from graspnet2.geometry.grasp import GraspBatch
+    from graspnet2.labelling.label_transfer import check_fallback_rotation_sets, check_reanchored
+
+    gripper, _, checker, grasps, _, tobj, _ = scene
+    fallback = np.arange(grasps.num_pos) % 2 == 0
+    marked = dataclasses.replace(
+        grasps,
+        pos_supplementary=fallback,
+        pos_rotation_mask=np.ones(grasps.num_pos, np.uint64),
+        pos_rotation_candidates=np.full(grasps.num_pos, np.uint64(2**12 - 1)),
+        num_rotations=12,
+    )
+    out = check_fallback_rotation_sets(marked, [tobj], checker, gripper)
+    assert np.all(out.pos_rotation_mask[~fallback] == 1)  # the majors: unchanged
+    assert np.all(out.pos_rotation_mask & np.uint64(1))
+    pos, kept_other = grasps.pos_grasps, 0
+    for j in range(1, 12):
+        angle = np.pi * j / 12
+        turned = np.cos(angle) * pos.opening + np.sin(angle) * np.cross(pos.approach, pos.opening)
+        batch = GraspBatch(pos.points, pos.approach, turned, pos.depth)
+        ok, _ = check_reanchored(batch, grasps.pos_object, [tobj], checker, gripper)
+        bit = ((out.pos_rotation_mask >> np.uint64(j)) & np.uint64(1)).astype(bool)
+        assert np.array_equal(bit[fallback], ok[fallback]), j
+        kept_other += int(bit[fallback].sum())
+    assert kept_other > 0
+    # without candidates (a SceneGrasps from before them) nothing changes
+    bare = dataclasses.replace(marked, pos_rotation_candidates=np.zeros(0, np.uint64))
+    assert check_fallback_rotation_sets(bare, [tobj], checker, gripper) is bare

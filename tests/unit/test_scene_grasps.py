@@ -227,3 +227,37 @@ def test_rotation_sets_are_carried_through_the_scene_check(cylinder, box) -> Non
             assert kept == (not checker.collides(pose, 0)[0])
             removed += not kept
     assert removed > 0  # the neighbour blocks some rotations of kept grasps
+
+
+def test_relative_set_turns_the_bits_to_the_grasps_own_rotation() -> None:
+    from graspnet2.labelling.scene_grasps import relative_set
+
+    # absolute rotations 3, 4 and 11 of 12, seen from rotation 4: offsets -1 (= 11), 0 and 7
+    assert relative_set((1 << 3) | (1 << 4) | (1 << 11), 4, 12) == (1 << 11) | 1 | (1 << 7)
+    assert relative_set(0b101, 0, 12) == 0b101  # from rotation 0 nothing moves
+    assert relative_set(1 << 40, 0, 36) == 0  # bits past N_r are not rotations
+
+
+def test_fall_backs_carry_their_majors_valid_rotations_as_candidates(cylinder, low_box) -> None:
+    """Beside the low neighbour, each of the cylinder's rescued (supplementary) positive's candidates are its
+    major's valid rotations relative to the major's own (bit 0 set), its checked set still bit
+    0 alone; a free major's candidates are its checked set (nothing left to check)."""
+    from graspnet2.labelling.scene_grasps import relative_set
+
+    obj, db = cylinder
+    scene, _ = _beside_a_low_neighbour(obj, db, low_box)
+    out = label_scene_grasps(scene, GripperSpec(), SceneGraspConfig())
+    sets = db.rotation_sets()
+    majors = db.major_grasps().transformed(scene[0].T_world_obj)
+    fallbacks = np.flatnonzero(out.pos_supplementary & (out.pos_object == 0))
+    assert len(fallbacks) and len(out.pos_rotation_candidates) == out.num_pos
+    wider = 0
+    for p in fallbacks:
+        g = int(np.argmin(np.linalg.norm(majors.points - out.pos_grasps.points[p], axis=1)))
+        expected = relative_set(int(sets.mask[g]), int(sets.index[g]), 12) | 1
+        assert int(out.pos_rotation_candidates[p]) == expected
+        assert int(out.pos_rotation_mask[p]) == 1
+        wider += expected.bit_count() > 1
+    assert wider > 0  # some majors had other valid rotations to pass on
+    free = ~out.pos_supplementary
+    assert np.array_equal(out.pos_rotation_candidates[free], out.pos_rotation_mask[free])

@@ -22,6 +22,7 @@ unlabelled (not negative: a failed transfer says nothing about q itself).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -52,6 +53,14 @@ class LabelTransferConfig:
         max_checks_per_view: at most this many candidates are checked per view (a random
             subset when there are more; bounds the labelling time); None checks all.
         surface_samples: surface samples per object used to look up normals at observed points.
+        fallback_rotations: give each supplementary fall-back positive the rotations of its
+            major's set that pass the analytic check at the fall-back's own depth
+            (:func:`check_fallback_rotation_sets`; off: the fall-back's rotation alone). The
+            fall-backs are most of a pile's positives (63 % in 50 training scenes of the
+            release corpus), and
+            the transferred labels inherit their sets: off, 71 % of the labelled points
+            held one valid rotation and a prediction one 15-degree bin away from it counted
+            as wrong (docs/model_card.md, "Where the top-5 precision is lost").
     """
 
     enabled: bool = True
@@ -62,6 +71,7 @@ class LabelTransferConfig:
     check: bool = True
     max_checks_per_view: int | None = checked(1000, ge=1)
     surface_samples: int = checked(20000, ge=100)
+    fallback_rotations: bool = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -350,6 +360,32 @@ def transfer_rotation_sets(
     )
     np.bitwise_or.at(masks, rows[ok], np.left_shift(np.uint64(1), js[ok].astype(np.uint64)))
     return masks
+
+
+def check_fallback_rotation_sets(
+    grasps: SceneGrasps,
+    objects: list[TransferObject],
+    collision: SceneCollisionChecker,
+    gripper: GripperSpec,
+) -> SceneGrasps:
+    """``grasps`` with each fall-back's rotation set checked: every candidate rotation
+    (``pos_rotation_candidates``, the major's valid rotations) turned about n at the
+    fall-back's depth is kept when it passes :func:`check_reanchored`, the check the
+    transferred labels' sets pass (:func:`transfer_rotation_sets`). Majors are unchanged.
+    """
+    candidates = np.asarray(grasps.pos_rotation_candidates, dtype=np.uint64)
+    if len(candidates) != grasps.num_pos or not grasps.num_pos:
+        return grasps
+    todo = np.flatnonzero(np.asarray(grasps.pos_supplementary, bool) & (candidates > 1))
+    if not len(todo):
+        return grasps
+    as_sources = dataclasses.replace(grasps, pos_rotation_mask=candidates)
+    sets = transfer_rotation_sets(
+        grasps.pos_grasps[todo], as_sources, todo, objects, collision, gripper
+    )
+    masks = np.asarray(grasps.pos_rotation_mask, dtype=np.uint64).copy()
+    masks[todo] |= sets
+    return dataclasses.replace(grasps, pos_rotation_mask=masks)
 
 
 def check_reanchored(

@@ -95,7 +95,12 @@ class SceneGrasps:
             own opening vector: bit j set when r turned about n by j pi / N_r passes the
             single-object check (grasp database v2) and, at its own depth, this scene's
             collision check; bit 0 is the grasp itself. A supplementary fall-back keeps bit 0
-            alone (its depth was planned for the major's rotation only).
+            alone here (its depth was planned for the major's rotation only); its candidates
+            below are checked at its own depth by the label transfer's analytic check
+            (``labelling.label_transfer.check_fallback_rotation_sets``).
+        pos_rotation_candidates: (P,) uint64, same encoding: the rotations still to check
+            at the grasp's depth. For a fall-back, the major's valid rotations (grasp
+            database v2); for a major, its set above (nothing left to check).
         num_rotations: N_r of those masks.
         scene_neg_object, scene_neg_points, scene_neg_normals: p~_neg (blocked majors).
         neg_object, neg_points, neg_normals: the carried single-object negatives p_neg.
@@ -117,6 +122,7 @@ class SceneGrasps:
     timings: SceneGraspTimings = field(default_factory=SceneGraspTimings)
     pos_rotation_mask: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint64))
     num_rotations: int = 36
+    pos_rotation_candidates: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint64))
 
     @property
     def num_pos(self) -> int:
@@ -247,6 +253,7 @@ class _Positives:
     score: np.ndarray  # (K,)
     supplementary: np.ndarray  # (K,) bool
     rotation_mask: np.ndarray  # (K,) uint64
+    rotation_candidates: np.ndarray  # (K,) uint64 (SceneGrasps.pos_rotation_candidates)
 
 
 @dataclass(frozen=True)
@@ -266,6 +273,7 @@ def _free_majors(
     free: np.ndarray,
 ) -> _Positives:
     """The collision-free majors of an object, with their rotation sets in the scene."""
+    masks = _free_rotations(checker, own_index, db, majors, free)
     return _Positives(
         object_index=np.full(len(free), own_index),
         points=majors.points[free],
@@ -276,7 +284,8 @@ def _free_majors(
         q_c=db.major_q_c[free],
         score=db.major_score[free],
         supplementary=np.zeros(len(free), dtype=bool),
-        rotation_mask=_free_rotations(checker, own_index, db, majors, free),
+        rotation_mask=masks,
+        rotation_candidates=masks,
     )
 
 
@@ -309,7 +318,10 @@ def _choose_supplementary(
 
 
 def _fallback(own_index: int, db: GraspDatabase, majors: GraspBatch, g: int, s: int) -> _Positives:
-    """The blocked major ``g`` replaced by its supplementary grasp ``s`` (bit 0 alone)."""
+    """The blocked major ``g`` replaced by its supplementary grasp ``s`` (bit 0 alone; the
+    major's other valid rotations as the candidates to check at the fall-back's depth).
+    """
+    sets = db.rotation_sets()
     return _Positives(
         object_index=np.array([own_index]),
         points=majors.points[g : g + 1],
@@ -321,7 +333,20 @@ def _fallback(own_index: int, db: GraspDatabase, majors: GraspBatch, g: int, s: 
         score=db.supp_score[s : s + 1],
         supplementary=np.ones(1, dtype=bool),
         rotation_mask=np.ones(1, dtype=np.uint64),
+        rotation_candidates=np.array(
+            [relative_set(int(sets.mask[g]), int(sets.index[g]), sets.num_rotations) | 1],
+            dtype=np.uint64,
+        ),
     )
+
+
+def relative_set(mask: int, index: int, num_rotations: int) -> int:
+    """A set of absolute sweep rotations (bit k: theta_k) relative to rotation ``index``
+    (bit j: index + j, mod N_r): the encoding of ``SceneGrasps.pos_rotation_mask``.
+    """
+    full = (1 << num_rotations) - 1
+    mask &= full
+    return ((mask >> index) | (mask << (num_rotations - index))) & full
 
 
 def _object_grasps(
@@ -395,6 +420,7 @@ def _scene_grasps(
         timings=timings,
         pos_rotation_mask=pos("rotation_mask", dtype=np.uint64),
         num_rotations=num_rotations,
+        pos_rotation_candidates=pos("rotation_candidates", dtype=np.uint64),
     )
 
 

@@ -27,6 +27,7 @@ from graspnet2.labelling.label_transfer import (
     LabelTransferConfig,
     TransferObject,
     TransferredLabels,
+    check_fallback_rotation_sets,
     transfer_labels,
     transfer_object,
 )
@@ -252,15 +253,20 @@ class SceneGenerator:
         checker = SceneCollisionChecker(scene_objects, self.gripper, cfg.grasps)
         grasps = label_scene_grasps(scene_objects, self.gripper, cfg.grasps, checker)
         timings["collision"] = time.perf_counter() - t0
+        transfer_objects = (
+            [self._transfer_object(o) for o in scene_objects] if cfg.transfer.enabled else []
+        )
+        if transfer_objects and cfg.transfer.check and cfg.transfer.fallback_rotations:
+            t0 = time.perf_counter()
+            grasps = check_fallback_rotation_sets(grasps, transfer_objects, checker, self.gripper)
+            timings["fallback_rotations"] = time.perf_counter() - t0
         shared = _SharedByViews(
             scene_id=scene_id,
             split=split,
             seed=int(seed),
             grasps=grasps,
             checker=checker,
-            transfer_objects=(
-                [self._transfer_object(o) for o in scene_objects] if cfg.transfer.enabled else []
-            ),
+            transfer_objects=transfer_objects,
             world_grasps=_world_grasps(grasps),
             base_meta=_base_meta(chosen, objects, dropped, kept, scene_index),
         )
