@@ -7,7 +7,11 @@
 # about the vertical and mirrors, data/augment.py: 8 views per view, labels and rotation sets
 # turned with the scene), under a new cosine cycle from 3e-4:
 #   python train.py +experiment=release_aug init_weights=models/graspnet2_cpu.ckpt
-# and resumable like the release: ckpt_path=models/release_aug_last.ckpt (the committed copy of
+# Its first 3,000 steps on the corpus of 99fabd0 stayed flat (docs/model_card.md, "Where the
+# top-5 precision is lost"): the rotation targets held one valid rotation at 74 % of the
+# points. Run it on the corpus regenerated with fall-back rotation sets (593f910), which
+# replaces the old one at data.config.root / extra_roots.
+# Resumable like the release: ckpt_path=models/release_aug_last.ckpt (the committed copy of
 # this stage's last.ckpt), without init_weights.
 defaults:
   - release
