@@ -132,25 +132,24 @@ def test_scenes_write_split_shards_and_resume(planned, generated) -> None:
     assert {p.name: p.stat().st_mtime_ns for p in list_shards(dataset)} == before
 
 
+def _first_shard_again(planned, generated, dataset: Path, *overrides: str) -> tuple[list, list]:
+    """The six-scene run's first two scenes, and the same two generated again into
+    ``dataset`` (without the .rrd, with ``overrides``), both sorted by key."""
+    out, root = planned
+    scenes = ("stage=scenes", "num_scenes=2", "scenes_per_shard=2", "rrd_samples=0")
+    run(_cfg(out, root, *scenes, *overrides, f"dataset_dir={dataset}"))
+    first = {"s00000000", "s00000001"}
+    before = [s for p in list_shards(generated[0]) for s in iter_shard(p) if s.scene_id in first]
+    again = [s for p in list_shards(dataset) for s in iter_shard(p)]
+    before, again = sorted(before, key=lambda s: s.key), sorted(again, key=lambda s: s.key)
+    assert len(before) == len(again) > 0
+    return before, again
+
+
 def test_scenes_are_deterministic(planned, generated, tmp_path: Path) -> None:
     """Another run of the first shard's two scenes, into another folder, without the .rrd,
     gives the samples of the six-scene run bit for bit (a scene depends on (seed, index))."""
-    out, root = planned
-    again = _cfg(
-        out,
-        root,
-        "stage=scenes",
-        "num_scenes=2",
-        "scenes_per_shard=2",
-        "rrd_samples=0",
-        f"dataset_dir={tmp_path / 'b'}",
-    )
-    run(again)
-    first = {"s00000000", "s00000001"}
-    sa = [s for p in list_shards(generated[0]) for s in iter_shard(p) if s.scene_id in first]
-    sb = [s for p in list_shards(tmp_path / "b") for s in iter_shard(p)]
-    sa, sb = sorted(sa, key=lambda s: s.key), sorted(sb, key=lambda s: s.key)
-    assert len(sa) == len(sb) > 0
+    sa, sb = _first_shard_again(planned, generated, tmp_path / "b")
     for x, y in zip(sa, sb, strict=True):
         assert x.key == y.key
         assert np.allclose(x.points_world, y.points_world, atol=1e-6)
@@ -161,23 +160,9 @@ def test_fall_back_rotation_sets_only_add_rotations(planned, generated, tmp_path
     """The first shard's scenes again with scene.transfer.fallback_rotations=false: the same
     points, labels and masks; every rotation set of the default run holds the off run's
     (bit 0, the labelled r, always), and the default holds more rotations in all."""
-    out, root = planned
-    off = _cfg(
-        out,
-        root,
-        "stage=scenes",
-        "num_scenes=2",
-        "scenes_per_shard=2",
-        "rrd_samples=0",
-        "scene.transfer.fallback_rotations=false",
-        f"dataset_dir={tmp_path / 'off'}",
+    on, without = _first_shard_again(
+        planned, generated, tmp_path / "off", "scene.transfer.fallback_rotations=false"
     )
-    run(off)
-    first = {"s00000000", "s00000001"}
-    on = [s for p in list_shards(generated[0]) for s in iter_shard(p) if s.scene_id in first]
-    without = [s for p in list_shards(tmp_path / "off") for s in iter_shard(p)]
-    on, without = sorted(on, key=lambda s: s.key), sorted(without, key=lambda s: s.key)
-    assert len(on) == len(without) > 0
     bits_on = bits_off = 0
     for x, y in zip(on, without, strict=True):
         assert np.array_equal(x.points_world, y.points_world)
