@@ -11,7 +11,8 @@ its edge) and by how many of the point's bins are valid:
         --json docs/figures/top5_breakdown.json
 
 The data and model are those of ``--experiment`` (default release: the corpus under
-``paths.output_dir``, the YCB set left out with ``--no-extra-roots``).
+``paths.output_dir``, the YCB set left out with ``--no-extra-roots``; ``--override KEY=VALUE``
+of train.py, e.g. ``data.config.root=DIR`` for another dataset).
 """
 
 from __future__ import annotations
@@ -141,6 +142,7 @@ def load(args: argparse.Namespace) -> tuple[Any, Any]:
     overrides = [f"+experiment={args.experiment}", "data.config.num_workers=0"]
     overrides += [f"paths.output_dir={args.output_dir.resolve()}"]
     overrides += ["data.config.extra_roots=[]"] if args.no_extra_roots else []
+    overrides += args.override
     conf = Path(__file__).resolve().parents[1] / "conf"
     with initialize_config_dir(config_dir=str(conf), version_base=None):
         cfg = compose("train", overrides=overrides)
@@ -163,6 +165,7 @@ def main() -> None:
     parser.add_argument("--experiment", default="release")
     parser.add_argument("--output-dir", type=Path, default=Path("outputs"))
     parser.add_argument("--no-extra-roots", action="store_true")
+    parser.add_argument("--override", action="append", default=[], help="train.py override")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     module, loader = load(args)
