@@ -239,9 +239,10 @@ def test_relative_set_turns_the_bits_to_the_grasps_own_rotation() -> None:
 
 
 def test_fall_backs_carry_their_majors_valid_rotations_as_candidates(cylinder, low_box) -> None:
-    """Beside the low neighbour, each of the cylinder's rescued (supplementary) positive's candidates are its
-    major's valid rotations relative to the major's own (bit 0 set), its checked set still bit
-    0 alone; a free major's candidates are its checked set (nothing left to check)."""
+    """Beside the low neighbour, each of the cylinder's rescued (supplementary) positives has
+    its major's valid rotations as candidates, relative to the major's own (bit 0 set), its
+    checked set still bit 0 alone; a free major's candidates are its checked set (nothing left
+    to check)."""
     from graspnet2.labelling.scene_grasps import relative_set
 
     obj, db = cylinder
