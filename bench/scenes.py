@@ -108,6 +108,7 @@ def main() -> None:
                 f"(drop {result.timings_s['drop']:.2f}, "
                 f"collision {result.timings_s['collision']:.3f}"
                 f" vs plain {row.get('collision_plain_s', float('nan')):.3f}, "
+                f"fall-back rotation sets {result.timings_s.get('fallback_rotations', 0.0):.2f}, "
                 f"render {result.timings_s['render']:.2f},"
                 f" labelling {result.timings_s['labelling']:.2f}"
                 f" of which transfer {result.timings_s.get('transfer', 0.0):.2f}),"

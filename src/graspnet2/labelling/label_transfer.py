@@ -57,10 +57,10 @@ class LabelTransferConfig:
             major's set that pass the analytic check at the fall-back's own depth
             (:func:`check_fallback_rotation_sets`; off: the fall-back's rotation alone). The
             fall-backs are most of a pile's positives (63 % in 50 training scenes of the
-            release corpus), and
-            the transferred labels inherit their sets: off, 71 % of the labelled points
-            held one valid rotation and a prediction one 15-degree bin away from it counted
-            as wrong (docs/model_card.md, "Where the top-5 precision is lost").
+            release corpus), and the transferred labels inherit their sets: off, 71 % of the
+            labelled points held one valid rotation, and a prediction one 15-degree bin away
+            from it counted as wrong (docs/model_card.md, "Where the top-5 precision is
+            lost"). Generation costs about 1.5x as much with it.
     """
 
     enabled: bool = True
