@@ -31,7 +31,7 @@ from numpy.typing import DTypeLike
 
 from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.gripper import Box, GripperSpec
-from graspnet2.labelling.database import GraspDatabase, rotated_openings
+from graspnet2.labelling.database import GraspDatabase, RotationSets, rotated_openings
 from graspnet2.labelling.gripper_models import mesh_collision_object
 from graspnet2.validation import checked, frozen_config
 
@@ -317,11 +317,13 @@ def _choose_supplementary(
     return lo + int(free_supp[0]) if len(free_supp) else -1
 
 
-def _fallback(own_index: int, db: GraspDatabase, majors: GraspBatch, g: int, s: int) -> _Positives:
+def _fallback(
+    own_index: int, db: GraspDatabase, sets: RotationSets, majors: GraspBatch, g: int, s: int
+) -> _Positives:
     """The blocked major ``g`` replaced by its supplementary grasp ``s`` (bit 0 alone; the
-    major's other valid rotations as the candidates to check at the fall-back's depth).
+    major's other valid rotations in ``sets``, the database's, as the candidates to check at
+    the fall-back's depth).
     """
-    sets = db.rotation_sets()
     return _Positives(
         object_index=np.array([own_index]),
         points=majors.points[g : g + 1],
@@ -360,12 +362,13 @@ def _object_grasps(
     positives = [_free_majors(checker, own_index, db, majors, free)]
     scene_negatives = []
     blocked_indices: list[int] = np.flatnonzero(blocked).tolist()
+    sets = db.rotation_sets()  # once per object, not once per fall-back
     for g in blocked_indices:
         s = _choose_supplementary(checker, own_index, db, majors, g, order)
         if s < 0:
             scene_negatives.append((own_index, majors.points[g], majors.approach[g]))
             continue
-        positives.append(_fallback(own_index, db, majors, g, s))
+        positives.append(_fallback(own_index, db, sets, majors, g, s))
     return _ObjectGrasps(positives, scene_negatives)
 
 
