@@ -23,6 +23,8 @@ from graspnet2.pipelines.config import ConfigError
 from graspnet2.pipelines.datagen import run
 from graspnet2.pipelines.paths import CONFIG_DIR
 
+#: the refusal names the top-level key, then the leaf key and both values
+OTHER_NUM_POINTS = r"other settings \(changed: \['labelling'\]; labelling.num_points: 40 -> 30\)"
 FAST = ["labelling.num_points=40", "labelling.num_rotations=8", "rrd_objects=2", "num_workers=1"]
 
 
@@ -107,7 +109,7 @@ def test_databases_from_before_the_labelling_rename_resume(
     assert GraspDatabase.load(out / "box.grasps.npz").meta["labelling"]["num_points"] == 40
     assert json.loads((out / "_settings.json").read_text())["labelling"] == settings["planner"]
     # and other settings are still refused against the old record
-    with pytest.raises(ConfigError, match=r"other settings \(changed: \['labelling'\]\)"):
+    with pytest.raises(ConfigError, match=OTHER_NUM_POINTS):
         run(_cfg(tmp_path, "objects=mesh_folder", f"objects.root={mesh_folder}",
                  "labelling.num_points=30"))  # fmt: skip
 
@@ -129,7 +131,7 @@ def test_resume_with_other_settings_is_refused_and_overwrite_replaces(
     _copy_planned(planned, tmp_path)
     out = tmp_path / "quickstart" / "objects"
     # other labelling settings would leave databases of both settings side by side
-    with pytest.raises(ConfigError, match=r"other settings \(changed: \['labelling'\]\)"):
+    with pytest.raises(ConfigError, match=OTHER_NUM_POINTS):
         run(_cfg(tmp_path, *base, "labelling.num_points=30"))
     # a larger or smaller selection is not another setting
     assert run(_cfg(tmp_path, *base, "objects.limit=1"))["skipped_already_done"] == 1

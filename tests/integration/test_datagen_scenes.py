@@ -260,6 +260,9 @@ def test_lowering_num_scenes_without_overwrite_is_refused(
     # a partial last shard: its marker holds more scenes than the lowered count gives it
     with pytest.raises(ConfigError, match="holds 2 scenes in shard 2.*overwrite=true"):
         run(_cfg(out, root, *base, "num_scenes=5"))
+    # other settings: refused, naming the leaf key and both values, not only 'generator'
+    with pytest.raises(ConfigError, match=r"generator.cameras_per_scene: 2 -> 1\b.*overwrite"):
+        run(_cfg(out, root, *base, "num_scenes=6", "camera.cameras_per_scene=1"))
 
 
 def test_overwrite_removes_the_shards_it_replaces(planned, generated, tmp_path: Path) -> None:

@@ -18,6 +18,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from graspnet2.devices import device_problem
 from graspnet2.exceptions import Graspnet2Error
 from graspnet2.pipelines.reference_config import reference_config
+from graspnet2.pipelines.settings_diff import describe_changes
 from graspnet2.plain import build, suggest
 from graspnet2.typecheck import dataclass_in, describe_type, type_hints, value_matches
 
@@ -410,7 +411,8 @@ def check_resume_settings(path: Any, fingerprint: dict[str, Any], overwrite: boo
         if isinstance(was, dict) and was != now:
             changed = sorted(k for k in set(was) | set(now) if was.get(k) != now.get(k))
             raise ConfigError(
-                f"{path.parent} was made with other settings (changed: {changed}); resuming "
-                "needs the same ones: choose another output folder / run_name, or overwrite=true"
+                f"{path.parent} was made with other settings (changed: {changed}; "
+                f"{describe_changes(was, now)}); resuming needs the same ones: choose another "
+                "output folder / run_name, or overwrite=true"
             )
     atomic_write_json(path, current, indent=1, sort_keys=True)

@@ -39,6 +39,7 @@ from graspnet2.pipelines.datagen_report import (
 )
 from graspnet2.pipelines.object_sets import object_settings
 from graspnet2.pipelines.renamed_keys import renamed_record
+from graspnet2.pipelines.settings_diff import describe_changes
 from graspnet2.scenes import CameraPoseConfig, SceneGenerator, SceneGeneratorConfig
 from graspnet2.sim import DropConfig, ObserveConfig
 from graspnet2.workers import run_jobs, worker_count
@@ -248,10 +249,12 @@ def _check_fingerprint(dataset_dir: Path, fingerprint: dict[str, Any], overwrite
     if path.is_file() and not overwrite:
         previous = renamed_record(json.loads(path.read_text()))  # a dataset from before a rename
         if json.dumps(previous, sort_keys=True, default=str) != text:
-            changed = sorted(k for k in fingerprint if previous.get(k) != json.loads(text).get(k))
+            current = json.loads(text)
+            changed = sorted(k for k in fingerprint if previous.get(k) != current.get(k))
             raise ConfigError(
-                f"{dataset_dir} was generated with other settings (changed: {changed}); resume "
-                "needs the same ones: choose another dataset_dir / run_name, or overwrite=true"
+                f"{dataset_dir} was generated with other settings (changed: {changed}; "
+                f"{describe_changes(previous, current)}); resume needs the same ones: choose "
+                "another dataset_dir / run_name, or overwrite=true"
             )
     atomic_write_json(path, fingerprint, sort_keys=True, default=str)
 
