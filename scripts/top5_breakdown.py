@@ -10,6 +10,9 @@ its edge) and by how many of the point's bins are valid:
     python scripts/top5_breakdown.py models/graspnet2_cpu.ckpt --split val --batches 25 \\
         --json docs/figures/top5_breakdown.json
 
+``--rank-by score`` or ``confidence`` picks the 5 points as ``PredictorConfig.rank_by``
+orders the planner's grasps (default: P_category, the checkpoint metric's order).
+
 The data and model are those of ``--experiment`` (default release: the corpus under
 ``paths.output_dir``, the YCB set left out with ``--no-extra-roots``; ``--override KEY=VALUE``
 of train.py, e.g. ``data.config.root=DIR`` for another dataset).
@@ -42,7 +45,11 @@ from graspnet2.lit.metrics import (
     rotation_angle_deg,
     rotation_validity,
 )
-from graspnet2.nn.heads import tangent_frames_torch
+from graspnet2.nn.heads import rotation_confidence, tangent_frames_torch
+
+#: the orders of PredictorConfig.rank_by that this script can judge ("product" needs no new
+#: study: it is score x category_prob)
+RANKINGS = ("category_prob", "score", "confidence")
 
 #: edges (degrees) of the distance-to-a-valid-bin histogram of rotation misses
 MISS_EDGES_DEG = (0.0, 5.0, 10.0, 15.0, 30.0, 90.01)
@@ -69,12 +76,23 @@ def opening_angles(rotation: torch.Tensor, label_normal: torch.Tensor) -> torch.
     return torch.remainder(angle, math.pi)
 
 
-def batch_counts(out: Any, batch: Any) -> dict[str, Any]:
+def ranking(out: Any, rank_by: str) -> torch.Tensor:
+    """(B, N) what orders the points, as ``PredictorConfig.rank_by`` orders grasps: P_category
+    (the checkpoint metric's order), the score, or P_category x the rotation confidence."""
+    prob = torch.softmax(out.category_logits.float(), dim=-1)[..., 1]
+    if rank_by == "score":
+        return out.score.float()
+    if rank_by == "confidence":
+        return prob * rotation_confidence(out)
+    return prob
+
+
+def batch_counts(out: Any, batch: Any, rank_by: str = "category_prob") -> dict[str, Any]:
     """The top-5 shares' numerators and the rotation points' details of one batch."""
     labels, masks, bits, k = batch.labels, batch.masks, batch.rotation_bins, batch.num_rotation_bins
-    prob = torch.softmax(out.category_logits.float(), dim=-1)[..., 1]
+    key = ranking(out, rank_by)
     supervised = masks[..., MASK_CATEGORY] > 0.5
-    top = torch.where(supervised, prob, torch.full_like(prob, -1.0)).topk(TOP_K, dim=-1).indices
+    top = torch.where(supervised, key, torch.full_like(key, -1.0)).topk(TOP_K, dim=-1).indices
     rotation = out.rotation_projected.float()
     positive = labels[..., LABEL_CATEGORY] > 0.5
     approach = (
@@ -167,6 +185,9 @@ def main() -> None:
     parser.add_argument("--no-extra-roots", action="store_true")
     parser.add_argument("--override", action="append", default=[], help="train.py override")
     parser.add_argument("--json", type=Path)
+    parser.add_argument(
+        "--rank-by", default="category_prob", choices=RANKINGS, help="what picks the 5 points"
+    )
     args = parser.parse_args()
     module, loader = load(args)
     parts = []
@@ -174,8 +195,9 @@ def main() -> None:
         for i, batch in enumerate(loader):
             if i >= args.batches:
                 break
-            parts.append(batch_counts(module.predict_step(batch, i), batch))
+            parts.append(batch_counts(module.predict_step(batch, i), batch, args.rank_by))
     report = {"checkpoint": str(args.checkpoint), "split": args.split, "batches": len(parts)}
+    report["rank_by"] = args.rank_by
     report |= summarise(parts)
     text = json.dumps(report, indent=1)
     print(text)

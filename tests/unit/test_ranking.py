@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
+import torch
 
 from graspnet2.inference import GraspPredictor, InferenceConfigError
+from graspnet2.inference.postprocess import PointPredictions, rank_candidates, ranking_key
 from graspnet2.inference.predictor_config import PredictorConfig
 from tests.unit.test_inference import StandInNet, box_scene, small_config
 
 
-@pytest.mark.parametrize("rank_by", ["score", "category_prob", "product"])
+@pytest.mark.parametrize("rank_by", ["score", "category_prob", "product"])  # and confidence below
 def test_grasps_come_in_decreasing_order_of_the_chosen_key(rank_by) -> None:
     # the stand-in's score rises with x and its category confidence with y: the orders differ
     config = small_config(category_threshold=0.3, rank_by=rank_by)
@@ -56,3 +60,58 @@ def test_a_height_weight_puts_the_top_of_the_pile_first() -> None:
     assert top.points[0, 2] == pytest.approx(0.03, abs=1e-9)
     key = top.score + 100.0 * top.points[:, 2]  # the ground plane is z = 0 here
     assert np.all(np.diff(key) <= 1e-9)
+
+
+class _BinStandIn(StandInNet):
+    """The stand-in with a rotation-bin head: bin 0's logit falls with the scaled y, so the
+    rotation confidence orders points against the category confidence (which rises with y).
+    """
+
+    def forward(self, points):
+        out = super().forward(points)
+        logits = torch.full((*points.shape[:2], 12), -6.0)
+        logits[..., 0] = -8.0 * points[..., 1]
+        return dataclasses.replace(out, rotation_bin_logits=logits)
+
+
+def test_the_confidence_ranking_multiplies_category_and_rotation_confidence() -> None:
+    rows = 4
+    predictions = PointPredictions(
+        index=np.arange(rows),
+        score=np.full(rows, 0.5),
+        category_prob=np.array([0.9, 0.8, 0.7, 0.6]),
+        normal=np.tile([0.0, 0.0, 1.0], (rows, 1)),
+        rotation=np.tile([1.0, 0.0, 0.0], (rows, 1)),
+        rotation_confidence=np.array([0.1, 0.5, 1.0, 0.9]),
+    )
+    config = PredictorConfig(rank_by="confidence")
+    key = ranking_key(predictions, config, np.zeros((rows, 3)), None)
+    assert key == pytest.approx([0.09, 0.4, 0.7, 0.54])
+    ranked = rank_candidates(predictions, np.arange(rows), config, np.zeros((rows, 3)))
+    assert ranked.index.tolist() == [2, 3, 1, 0]
+
+
+def test_the_confidence_ranking_reads_the_bin_head_and_equals_category_for_a_regressed_r():
+    cloud = box_scene(0.03)
+    regressed = GraspPredictor(
+        StandInNet(), small_config(category_threshold=0.3, rank_by="confidence")
+    )
+    grasps = regressed.predict(cloud)  # no bins: a confidence of 1, the category order
+    assert len(grasps) > 10 and np.all(np.diff(grasps.category_prob) <= 1e-12)
+    binned = GraspPredictor(
+        _BinStandIn(), small_config(category_threshold=0.3, rank_by="confidence")
+    )
+    reordered = binned.predict(cloud)
+    assert len(reordered) == len(grasps)
+    assert not np.all(np.diff(reordered.category_prob) <= 1e-12)  # the bins reordered them
+
+
+def test_rotation_confidence_is_the_chosen_bins_sigmoid() -> None:
+    from graspnet2.nn.heads import rotation_confidence
+
+    out = StandInNet()(torch.zeros(1, 3, 3))
+    assert torch.equal(rotation_confidence(out), torch.ones(1, 3))  # regressed r: no estimate
+    logits = torch.tensor([[[0.0, 2.0, -1.0], [-3.0, -4.0, -5.0], [1.0, 1.0, 1.0]]])
+    binned = dataclasses.replace(out, rotation_bin_logits=logits)
+    expected = torch.sigmoid(torch.tensor([[2.0, -3.0, 1.0]]))
+    assert torch.allclose(rotation_confidence(binned), expected)

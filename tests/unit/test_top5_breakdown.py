@@ -61,3 +61,21 @@ def test_summary_shares_count_every_point_once(breakdown) -> None:
     assert s["misses_by_distance_to_a_valid_bin_deg"]["30-90.01"] == 0.5
     assert s["valid_by_number_of_valid_bins"][1] == {"points": 6, "valid": 2 / 3}
     assert s["to_label_r_within_deg"][15.0] == 0.5
+
+
+def test_the_points_are_ranked_as_the_planner_ranks_grasps(breakdown) -> None:
+    from types import SimpleNamespace
+
+    logit = torch.tensor([[2.0, 0.0, -2.0]])
+    bins = torch.full((1, 3, 12), -9.0)
+    bins[0, :, 4] = torch.tensor([-3.0, 0.0, 3.0])
+    out = SimpleNamespace(
+        category_logits=torch.stack([torch.zeros_like(logit), logit], dim=-1),
+        score=torch.tensor([[0.1, 0.9, 0.5]]),
+        rotation_bin_logits=bins,
+    )
+    prob = torch.sigmoid(logit)  # the softmax of (0, logit)
+    assert torch.allclose(breakdown.ranking(out, "category_prob"), prob)
+    assert torch.equal(breakdown.ranking(out, "score"), out.score)
+    expected = prob * torch.sigmoid(torch.tensor([[-3.0, 0.0, 3.0]]))
+    assert torch.allclose(breakdown.ranking(out, "confidence"), expected)

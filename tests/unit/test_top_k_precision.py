@@ -79,3 +79,22 @@ def test_the_throughput_monitor_counts_samples_of_every_batch_kind():
     assert batch_size_of({"label": torch.zeros(7), "crop": torch.zeros(7, 2)}) == 7  # baselines
     assert batch_size_of(torch.zeros(3, 5)) == 3
     assert SampleThroughput().batch_size_fn is batch_size_of
+
+
+def test_the_planner_rankings_are_logged_beside_the_checkpoint_metric():
+    labels, masks, bins, e1, _ = _cloud()  # judged points 0-11, of them 0-3 right grasps
+    prob = torch.full((1, 20), 0.1)
+    prob[0, [0, 1, 2, 3, 4, 5]] = torch.tensor([0.9, 0.8, 0.7, 0.6, 0.5, 0.95])
+    out = _Output(prob, labels[..., 0:3].clone(), e1[None].clone())
+    out.score = torch.linspace(0.0, 1.0, 20)[None]  # by score: judged points 11-7, negatives
+    logits = torch.full((1, 20, 12), -10.0)
+    logits[0, :, 0] = 6.0
+    logits[0, [0, 5], 0] = -6.0  # the bins doubt points 0 and 5
+    out.rotation_bin_logits = logits
+    metrics = GraspMetrics()
+    metrics.update(out, labels, masks, bins, 12)
+    result = metrics.compute()
+    assert float(result["top5_precision"]) == pytest.approx(4 / 5)  # 5, 0-3
+    assert float(result["top5_precision_by_score"]) == pytest.approx(0.0)  # 11-7
+    # P x confidence: 1, 2, 3, 4 and a negative at 0.1 x ~1 ahead of 0 and 5 (~0.002)
+    assert float(result["top5_precision_by_confidence"]) == pytest.approx(3 / 5)

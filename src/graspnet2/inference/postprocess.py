@@ -43,6 +43,8 @@ class PointPredictions:
         category_prob: (K,) P_category.
         normal: (K, 3) predicted n (not yet unit).
         rotation: (K, 3) predicted r (``rotation_projected``).
+        rotation_confidence: (K,) the network's probability that r is valid
+            (``graspnet2.nn.heads.rotation_confidence``; 1 for a regressed r).
     """
 
     index: np.ndarray
@@ -50,13 +52,14 @@ class PointPredictions:
     category_prob: np.ndarray
     normal: np.ndarray
     rotation: np.ndarray
+    rotation_confidence: np.ndarray
 
     @classmethod
     def concatenate(cls, parts: list[PointPredictions]) -> PointPredictions:
         """Rows of several windows, in order."""
         if not parts:
             empty = (np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
-            return cls(*empty, np.zeros((0, 3)), np.zeros((0, 3)))
+            return cls(*empty, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
         return cls(*(np.concatenate([getattr(p, k) for p in parts]) for k in _FIELDS))
 
     def rows(self, rows: np.ndarray) -> PointPredictions:
@@ -71,6 +74,7 @@ class PointPredictions:
         finite = (
             np.isfinite(self.score)
             & np.isfinite(self.category_prob)
+            & np.isfinite(self.rotation_confidence)
             & np.all(np.isfinite(self.normal), axis=1)
             & np.all(np.isfinite(self.rotation), axis=1)
         )
@@ -80,7 +84,7 @@ class PointPredictions:
         return finite & (n_norm > 0.5) & (np.where(finite, cross, 0.0) > 1e-3)
 
 
-_FIELDS = ("index", "score", "category_prob", "normal", "rotation")
+_FIELDS = ("index", "score", "category_prob", "normal", "rotation", "rotation_confidence")
 
 
 def ranking_key(
@@ -90,14 +94,18 @@ def ranking_key(
     ground: GroundPlane | None,
 ) -> np.ndarray:
     """(K,) what grasps are ordered by, best first (``config.rank_by``): ``"score"`` (the
-    paper's predicted quality), ``"category_prob"`` or ``"product"`` (a grasp both likely to
-    be one and of high quality), plus ``rank_height_weight_per_m`` times the grasp point's
-    height above ``ground`` (None: z = 0; the top of a pile first).
+    paper's predicted quality), ``"category_prob"``, ``"product"`` (a grasp both likely to
+    be one and of high quality) or ``"confidence"`` (category_prob x rotation_confidence: a
+    grasp likely to be one with an opening vector likely to be valid), plus
+    ``rank_height_weight_per_m`` times the grasp point's height above ``ground`` (None: z = 0;
+    the top of a pile first).
     """
     if config.rank_by == "score":
         key = predictions.score
     elif config.rank_by == "category_prob":
         key = predictions.category_prob
+    elif config.rank_by == "confidence":
+        key = predictions.category_prob * predictions.rotation_confidence
     else:
         key = predictions.score * predictions.category_prob
     if config.rank_height_weight_per_m and len(predictions):

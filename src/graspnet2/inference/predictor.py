@@ -53,6 +53,7 @@ from graspnet2.inference.postprocess import (
 )
 from graspnet2.inference.predictor_config import PredictorConfig
 from graspnet2.inference.workspace import Window, Workspace, find_workspace
+from graspnet2.nn.heads import rotation_confidence
 
 log = logging.getLogger(__name__)
 
@@ -247,6 +248,7 @@ class GraspPredictor:
                     "category_prob": out.category_prob,
                     "normal": out.normal,
                     "rotation": out.rotation_projected,
+                    "rotation_confidence": rotation_confidence(out),
                 }
             except AttributeError as exc:
                 raise InferenceError(
@@ -254,7 +256,13 @@ class GraspPredictor:
                 ) from exc
             result = {k: v[0].detach().to("cpu", torch.float64).numpy() for k, v in arrays.items()}
         P = len(points_net)
-        for key, shape in (("score", (P,)), ("category_prob", (P,)), ("normal", (P, 3))):
+        shapes = {
+            "score": (P,),
+            "category_prob": (P,),
+            "normal": (P, 3),
+            "rotation_confidence": (P,),
+        }
+        for key, shape in shapes.items():
             if result[key].shape != shape:
                 raise InferenceError(
                     f"network output {key} has shape {result[key].shape}, expected {shape}"
@@ -345,6 +353,7 @@ class GraspPredictor:
                     out["category_prob"][owned],
                     out["normal"][owned],
                     out["rotation"][owned],
+                    out["rotation_confidence"][owned],
                 )
             )
         return PointPredictions.concatenate(parts), 1e3 * network_s

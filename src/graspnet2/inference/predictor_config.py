@@ -19,6 +19,9 @@ from graspnet2.validation import checked, frozen_config, spec
 #: The category threshold of the paper's evaluation (VI.A), where precision reached 99 %.
 PAPER_CATEGORY_THRESHOLD = 0.573
 
+#: What ``PredictorConfig.rank_by`` may order grasps by (``inference/postprocess.ranking_key``).
+RANKINGS = ("score", "category_prob", "product", "confidence")
+
 
 @frozen_config(InferenceConfigError, prefix="PredictorConfig.", types=True)
 class PredictorConfig:
@@ -46,8 +49,9 @@ class PredictorConfig:
         nms_angle_deg: and approach vectors, and opening vectors up to sign, closer than this.
         max_grasps: return at most this many grasps (None: all).
         rank_by: what orders the grasps, best first (and which of a group of duplicates NMS
-            keeps): ``"score"`` (the predicted quality, as the paper ranks), ``"category_prob"``
-            or ``"product"`` (score x category_prob).
+            keeps): ``"score"`` (the predicted quality, as the paper ranks), ``"category_prob"``,
+            ``"product"`` (score x category_prob) or ``"confidence"`` (category_prob x the
+            rotation bins' probability that r is valid; = category_prob for a regressed r).
         rank_height_weight_per_m: added to that key per metre of the grasp point's height
             above the ground: the top of a pile first (0: the key alone).
         demote_unseen_below: grasps with a fingertip over space the camera never saw (no
@@ -113,7 +117,7 @@ class PredictorConfig:
     nms_distance_m: float = checked(0.01, ge=0, unit="m")
     nms_angle_deg: float = checked(30.0, ge=0, le=180)
     max_grasps: int | None = checked(None, ge=1)
-    rank_by: str = checked("score", choices=("score", "category_prob", "product"))
+    rank_by: str = checked("score", choices=RANKINGS)
     rank_height_weight_per_m: float = checked(0.0, ge=0)
     demote_unseen_below: bool = False
     unseen_below_radius_m: float = checked(0.01, gt=0, unit="m")

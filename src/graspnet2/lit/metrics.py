@@ -37,7 +37,7 @@ from graspnet2.data.schema import (
     MASK_ROTATION,
     MASK_SCORE,
 )
-from graspnet2.nn.heads import tangent_frames_torch
+from graspnet2.nn.heads import rotation_confidence, tangent_frames_torch
 
 _IGNORE = -1  # category target of points without m_category
 _DEG = 180.0 / math.pi
@@ -105,6 +105,16 @@ def top_k_precision(
     opening vector in a valid rotation bin (batches with bin targets) or, without bins, within
     30 degrees of the label's (r ~ -r).
 
+    Args:
+        prob: (B, N) what ranks the points, in [0, 1]: P_category for the checkpoint metric;
+            the score or P_category x rotation confidence to judge the planner's rankings.
+        output: the network output (``normal``, ``rotation_projected``).
+        labels: (B, N, 8) schema labels.
+        masks: (B, N, 4) schema masks.
+        rotation_bins: (B, N) K-bit masks of the valid bins; None judges r by its angle.
+        num_rotation_bins: K.
+        k: points per cloud.
+
     Returns:
         precision (B,) in [0, 1], and counted (B,) bool: clouds with any labelled point.
     """
@@ -166,6 +176,8 @@ class GraspMetrics(nn.Module):
         "score_mae",
         "category_ece",
         "top5_precision",
+        "top5_precision_by_score",
+        "top5_precision_by_confidence",
         *(
             f"category_{kind}_{_threshold_suffix(t)}"
             for t in REPORT_THRESHOLDS
@@ -190,6 +202,10 @@ class GraspMetrics(nn.Module):
                 # of each cloud's 5 most confident labelled points, the share that are right
                 # grasps (top_k_precision): the checkpoint-choosing metric (conf/callbacks)
                 "top5_precision": MeanMetric(),
+                # the same 5 points ranked as PredictorConfig.rank_by="score" and "confidence"
+                # rank grasps: which ranking the planner should use (docs/model_card.md)
+                "top5_precision_by_score": MeanMetric(),
+                "top5_precision_by_confidence": MeanMetric(),
                 # |mean P - share of positives| per bin, weighted by the bin's share of points
                 "category_ece": BinaryCalibrationError(
                     n_bins=ECE_BINS, norm="l1", ignore_index=_IGNORE
@@ -248,10 +264,16 @@ class GraspMetrics(nn.Module):
         self._metric("score_mae").update(
             (output.score.float() - labels[..., LABEL_SCORE]).abs(), masks[..., MASK_SCORE]
         )
-        precision, counted = top_k_precision(
-            prob, output, labels, masks, rotation_bins, num_rotation_bins, k=TOP_K
-        )
-        self._metric("top5_precision").update(precision, counted.to(precision.dtype))
+        rankings = {
+            "top5_precision": prob,
+            "top5_precision_by_score": output.score.float(),
+            "top5_precision_by_confidence": prob * rotation_confidence(output),
+        }
+        for name, key in rankings.items():
+            precision, counted = top_k_precision(
+                key, output, labels, masks, rotation_bins, num_rotation_bins, k=TOP_K
+            )
+            self._metric(name).update(precision, counted.to(precision.dtype))
 
     def compute(self) -> dict[str, Tensor]:
         """The metrics over everything added since the last reset (NaN where no point counted

@@ -67,6 +67,19 @@ class GraspNetOutput:
         return int(self.score.shape[1])
 
 
+def rotation_confidence(output: Any) -> torch.Tensor:
+    """(B, N) the network's probability that its opening vector is a valid one: the sigmoid of
+    the chosen (most likely) bin's logit, since the bins are trained as yes/no labels
+    (``LossConfig.rotation_bins_loss="bce"``); ones for a regressed r, which gives no estimate.
+
+    Takes any output with ``score`` and maybe ``rotation_bin_logits`` (stand-in networks too).
+    """
+    logits = getattr(output, "rotation_bin_logits", None)
+    if logits is None:
+        return torch.ones_like(output.score)
+    return torch.sigmoid(logits.float().amax(dim=-1))
+
+
 def project_orthogonal(vectors: torch.Tensor, normals: torch.Tensor) -> torch.Tensor:
     """Unit projections of ``vectors`` onto the planes orthogonal to unit ``normals`` (..., 3)."""
     projected = vectors - (vectors * normals).sum(-1, keepdim=True) * normals
