@@ -35,6 +35,7 @@ from graspnet2.objects import ObjectMesh
 from graspnet2.sim.drop import DropConfig
 from graspnet2.sim.errors import SimConfigError
 from graspnet2.sim.gripper import GraspOutcome, SimGripper, SimGripperConfig
+from graspnet2.sim.gripper_config import at_world_timestep
 from graspnet2.sim.tote_physics import _TotePhysics
 from graspnet2.validation import frozen_config, spec
 
@@ -277,7 +278,7 @@ def run_trial(
         body = phys.bodies[0]
         phys.settle(120)
         gripper_config = dataclasses.replace(
-            config.gripper, finger_force_n=grasp.force_n, timestep_s=config.drop.timestep_s
+            at_world_timestep(config.gripper, config.drop.timestep_s), finger_force_n=grasp.force_n
         )
         gripper = SimGripper(phys.client, spec, gripper_config)
         outcome = gripper.execute_grasp(grasp.T_world_grasp, {body}, measure=True)

@@ -39,6 +39,7 @@ from graspnet2.objects import ObjectMesh
 from graspnet2.sim.drop import DropConfig
 from graspnet2.sim.errors import SimConfigError
 from graspnet2.sim.gripper import GraspOutcome, SimGripper, SimGripperConfig
+from graspnet2.sim.gripper_config import at_world_timestep
 from graspnet2.sim.observe import Observation, ObserveConfig, observe
 from graspnet2.sim.render import make_renderer
 from graspnet2.sim.tote_physics import _release_pose, _TotePhysics
@@ -91,6 +92,7 @@ class ClutterWorldConfig:
     gripper: SimGripperConfig = field(default_factory=SimGripperConfig)
 
     def __post_init__(self) -> None:
+        at_world_timestep(self.gripper, self.drop.timestep_s)  # a step it would not run at
         if abs(self.observe.tote_size_m - self.drop.tote_size_m) > 1e-9:
             raise SimConfigError(
                 f"observe.tote_size_m {self.observe.tote_size_m} differs from drop.tote_size_m "
@@ -149,7 +151,7 @@ class ClutterWorld:
             else:
                 self._build_packed()
             self._settle_and_remove_outside("setup", config.drop.settle_max_steps)
-            step = dataclasses.replace(config.gripper, timestep_s=config.drop.timestep_s)
+            step = at_world_timestep(config.gripper, config.drop.timestep_s)
             self.gripper = SimGripper(self._phys.client, gripper, step)
         except BaseException:
             self._phys.close()

@@ -5,6 +5,8 @@ All lengths are metres, times seconds, forces newtons.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
 
 from graspnet2.sim.errors import SimConfigError
@@ -22,6 +24,9 @@ SLIPPED = "slipped during the lift"
 NOT_LIFTED = "object not lifted"
 #: The former name of :data:`MISSED` (before the outcome told a miss from a slip).
 NOTHING_HELD = MISSED
+
+#: The gripper's default physics step (the default ``DropConfig.timestep_s`` too), seconds.
+DEFAULT_TIMESTEP_S = 1.0 / 240.0
 
 
 @frozen_config(SimConfigError, prefix="gripper ", coerce=True)
@@ -84,7 +89,7 @@ class SimGripperConfig:
     abort_on_approach_contact: bool = False
     constraint_max_force_n: float = checked(300.0, gt=0)
     finger_lateral_friction: float = checked(1.0, ge=0)
-    timestep_s: float = checked(1.0 / 240.0, gt=0, le=0.05, unit="s")
+    timestep_s: float = checked(DEFAULT_TIMESTEP_S, gt=0, le=0.05, unit="s")
     squeeze_steps: int = checked(60, ge=0)
     squeeze_ramp_steps: int = checked(30, ge=1)
     substeps: int = checked(8, ge=1)
@@ -159,3 +164,23 @@ class GraspOutcome:
             "squeeze_n": self.squeeze_n,
             "penetration_m": self.penetration_m,
         }
+
+
+def at_world_timestep(
+    gripper: SimGripperConfig, world_timestep_s: float, where: str = ""
+) -> SimGripperConfig:
+    """``gripper`` at the physics step of the world it runs in (``drop.timestep_s``).
+
+    A world steps its physics at one rate, so the gripper's own ``timestep_s`` is replaced by
+    the world's. A value set to neither its default nor the world's would be dropped without a
+    word (a user who meant to change the physics step changed nothing), so it is a
+    SimConfigError naming the key to set instead. ``where`` prefixes the keys (``"world."``).
+    """
+    own = gripper.timestep_s
+    if not any(math.isclose(own, t, rel_tol=1e-9) for t in (DEFAULT_TIMESTEP_S, world_timestep_s)):
+        raise SimConfigError(
+            f"{where}gripper.timestep_s={own:g} s is not used: the gripper runs at the world's "
+            f"physics step, {where}drop.timestep_s={world_timestep_s:g} s; set that instead "
+            f"(or leave gripper.timestep_s at its default {DEFAULT_TIMESTEP_S:g})"
+        )
+    return dataclasses.replace(gripper, timestep_s=world_timestep_s)

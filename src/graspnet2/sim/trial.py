@@ -26,6 +26,7 @@ from graspnet2.objects import ObjectMesh
 from graspnet2.sim.drop import DropConfig, _TotePhysics
 from graspnet2.sim.errors import SimConfigError
 from graspnet2.sim.gripper import GraspOutcome, SimGripper, SimGripperConfig
+from graspnet2.sim.gripper_config import at_world_timestep
 from graspnet2.validation import checked, frozen_config
 
 
@@ -44,6 +45,9 @@ class TrialConfig:
     drop: DropConfig = field(default_factory=DropConfig)
     gripper: SimGripperConfig = field(default_factory=SimGripperConfig)
     settle_max_steps: int = checked(480, ge=0)
+
+    def __post_init__(self) -> None:
+        at_world_timestep(self.gripper, self.drop.timestep_s)  # a step it would not run at
 
 
 class SceneTrials:
@@ -76,7 +80,7 @@ class SceneTrials:
             for obj, pose in zip(self.objects, T, strict=True):
                 self._phys.add(obj, pose)
             self.settled = self._phys.settle(self.config.settle_max_steps)
-            step = dataclasses.replace(self.config.gripper, timestep_s=self.config.drop.timestep_s)
+            step = at_world_timestep(self.config.gripper, self.config.drop.timestep_s)
             self.gripper = SimGripper(self._phys.client, gripper, step)
             self.T_world_obj = np.stack([self._phys.T_world_obj(i) for i in range(len(T))])
             self.displacement_m = np.linalg.norm(self.T_world_obj[:, :3, 3] - T[:, :3, 3], axis=1)
