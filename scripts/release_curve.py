@@ -24,7 +24,13 @@ from typing import Any
 import numpy as np
 import yaml
 
-VAL_KEYS = ("val/top5_precision", "val/rotation_valid", "val/normal_angle_deg")
+VAL_KEYS = (
+    "val/top5_precision",
+    "val/rotation_valid",
+    "val/normal_angle_deg",
+    # the 5 points ranked as rank_by=confidence ranks grasps (logged from aee7460 on)
+    "val/top5_precision_by_confidence",
+)
 
 
 def joined_rows(runs: list[Path]) -> tuple[dict[str, dict[int, float]], int]:
@@ -64,6 +70,8 @@ def main() -> None:
     parser.add_argument("--runs", default="outputs/release/runs/*")
     parser.add_argument("--json", type=Path, default=Path("docs/figures/release_curve.json"))
     parser.add_argument("--png", type=Path, default=Path("docs/figures/release_curve.png"))
+    parser.add_argument("--title", default="release training")
+    parser.add_argument("--views", default="100 batches of 4 views", help="the validation set")
     args = parser.parse_args()
     runs = [Path(p) for p in glob.glob(args.runs) if Path(p, "config.yaml").is_file()]
     series, batch = joined_rows(runs)
@@ -85,11 +93,12 @@ def main() -> None:
     import matplotlib.pyplot as plt
 
     fig, (grasp, loss) = plt.subplots(1, 2, figsize=(11, 4))
-    for key in ("val/top5_precision", "val/rotation_valid"):
+    for key in ("val/top5_precision", "val/top5_precision_by_confidence", "val/rotation_valid"):
         if curves[key]:
             x, y = zip(*curves[key], strict=True)
             grasp.plot(x, y, marker="o", label=key)
-    grasp.set(xlabel="samples seen", ylabel="share", ylim=(0, 1), title="validation (100 views)")
+    title = f"validation ({args.views})"
+    grasp.set(xlabel="samples seen", ylabel="share", ylim=(0, 1), title=title)
     grasp.axhline(0.9, ls=":", c="grey", label="top-5 target 0.9")
     grasp.axhline(0.8, ls="--", c="grey", label="rotation target 0.8")
     grasp.legend(fontsize=8)
@@ -99,7 +108,7 @@ def main() -> None:
         smooth = np.convolve(y, np.ones(window) / window, mode="valid")
         loss.plot(x[window - 1 :], smooth)
     loss.set(xlabel="samples seen", ylabel="train/loss (running mean)", title="training loss")
-    fig.suptitle(f"release training: {last:,} samples seen")
+    fig.suptitle(f"{args.title}: {last:,} samples seen")
     fig.tight_layout()
     fig.savefig(args.png, dpi=110)
     print(json.dumps(summary))

@@ -1,0 +1,43 @@
+"""scripts/release_curve.py: sessions joined by global step, checkpoints ranked by top-5."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "release_curve.py"
+
+
+@pytest.fixture(scope="module")
+def curve():
+    spec = importlib.util.spec_from_file_location("release_curve", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _run(root: Path, name: str, rows: list[str], ckpts: tuple[str, ...] = ()) -> Path:
+    run = root / name
+    (run / "csv" / "v0").mkdir(parents=True)
+    (run / "checkpoints").mkdir()
+    (run / "config.yaml").write_text("data:\n  config:\n    batch_size: 4\n")
+    header = "step,train/loss,val/top5_precision,val/top5_precision_by_confidence"
+    (run / "csv" / "v0" / "metrics.csv").write_text("\n".join([header, *rows]) + "\n")
+    for c in ckpts:
+        (run / "checkpoints" / c).write_bytes(b"")
+    return run
+
+
+def test_a_later_session_replaces_the_rows_of_its_steps(curve, tmp_path) -> None:
+    first = _run(tmp_path, "a", ["49,0.9,,", "999,,0.5,0.6"], ("epoch000-step001000.ckpt",))
+    # the next session resumed from step 500: its rows from there on are the ones that count
+    second = _run(tmp_path, "b", ["999,,0.7,", "1999,,0.4,0.8"], ("epoch001-step002000.ckpt",))
+    series, batch = curve.joined_rows([first, second])
+    assert batch == 4
+    assert series["val/top5_precision"] == {999: 0.7, 1999: 0.4}
+    assert series["val/top5_precision_by_confidence"] == {999: 0.6, 1999: 0.8}  # kept where empty
+    assert series["train/loss"] == {49: 0.9}
+    ranked = curve.ranked_checkpoints([first, second], series["val/top5_precision"])
+    assert [r["step"] for r in ranked] == [1000, 2000]  # by the top-5 logged before each save
