@@ -11,6 +11,7 @@ handlers and level (Hydra's job logging adds its own), and Hydra's global state.
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import io
 import logging
 import os
@@ -18,6 +19,7 @@ import runpy
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from types import ModuleType
 
 
 @dataclass(frozen=True)
@@ -58,3 +60,17 @@ def run_app(script: str | Path, *args: str) -> AppResult:
         root.setLevel(level)
         GlobalHydra.instance().clear()
     return AppResult(code, out.getvalue(), err.getvalue())
+
+
+def load_script(script: str | Path) -> ModuleType:
+    """A script under scripts/ (or any path) imported as a module, to test its functions
+    without running its ``main``: ``load_script("top5_breakdown")``."""
+    path = Path(script)
+    if not path.suffix:
+        path = Path(__file__).resolve().parents[1] / "scripts" / f"{path}.py"
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    if spec is None or spec.loader is None:
+        raise ImportError(f"cannot import {path}")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

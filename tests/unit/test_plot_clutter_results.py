@@ -2,23 +2,19 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
 
-from tests.apps import run_app
+from tests.apps import load_script, run_app
 
 REPO = Path(__file__).resolve().parents[2]
 SCRIPT = REPO / "scripts" / "plot_clutter_results.py"
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("plot_clutter_results", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(SCRIPT)
 
 
 def test_wilson_interval_matches_the_textbook_value_and_stays_in_the_unit_range() -> None:
