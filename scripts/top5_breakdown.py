@@ -11,7 +11,8 @@ its edge) and by how many of the point's bins are valid:
         --json docs/figures/top5_breakdown.json
 
 ``--rank-by score`` or ``confidence`` picks the 5 points as ``PredictorConfig.rank_by``
-orders the planner's grasps (default: P_category, the checkpoint metric's order).
+orders the planner's grasps (default: P_category, the checkpoint metric's order);
+``top5_precision_by`` in the report gives the precision under each of the three.
 
 The data and model are those of ``--experiment`` (default release: the corpus under
 ``paths.output_dir``, the YCB set left out with ``--no-extra-roots``; ``--override KEY=VALUE``
@@ -190,15 +191,19 @@ def main() -> None:
     )
     args = parser.parse_args()
     module, loader = load(args)
-    parts = []
+    parts: dict[str, list[dict[str, Any]]] = {rank: [] for rank in RANKINGS}
     with torch.no_grad():
         for i, batch in enumerate(loader):
             if i >= args.batches:
                 break
-            parts.append(batch_counts(module.predict_step(batch, i), batch, args.rank_by))
-    report = {"checkpoint": str(args.checkpoint), "split": args.split, "batches": len(parts)}
+            out = module.predict_step(batch, i)  # one forward pass serves every ranking
+            for rank, counts in parts.items():
+                counts.append(batch_counts(out, batch, rank))
+    chosen = parts[args.rank_by]
+    report = {"checkpoint": str(args.checkpoint), "split": args.split, "batches": len(chosen)}
     report["rank_by"] = args.rank_by
-    report |= summarise(parts)
+    report |= summarise(chosen)
+    report["top5_precision_by"] = {r: summarise(p)["top5_precision"] for r, p in parts.items()}
     text = json.dumps(report, indent=1)
     print(text)
     if args.json:
