@@ -108,7 +108,13 @@ def batch_counts(out: Any, batch: Any, rank_by: str = "category_prob") -> dict[s
 
     rot = counted & (masks[..., MASK_ROTATION] > 0)
     angles = opening_angles(rotation, labels[..., LABEL_NORMAL])
+    # the head's bin read in the LABEL normal's frame (where its training target is): apart
+    # from rotation_valid, this leaves out the drift a wrong predicted normal gives the frame
+    # that inference places the bin centre in
+    head_bin = out.rotation_bin_logits.argmax(-1) if out.rotation_bin_logits is not None else None
+    head_valid = valid if head_bin is None else ((bits >> head_bin) & 1) > 0
     return {
+        "head_bin_valid": head_valid[rot].numpy(),
         "top": int(chosen.sum()),
         "positive": int(at(positive).sum()),
         "approach": int(at(positive & approach).sum()),
@@ -137,6 +143,9 @@ def summarise(parts: list[dict[str, Any]]) -> dict[str, Any]:
         "top5_precision": sum(p["right"] for p in parts) / top,
         "rotation_points": int(valid.size),
         "rotation_valid": float(valid.mean()),
+        "rotation_valid_in_label_frame": float(
+            np.concatenate([p["head_bin_valid"] for p in parts]).mean()
+        ),
         "misses_by_distance_to_a_valid_bin_deg": {
             f"{a:g}-{b:g}": float(((misses >= a) & (misses < b)).mean())
             for a, b in itertools.pairwise(edges)

@@ -45,6 +45,7 @@ def test_summary_shares_count_every_point_once(breakdown) -> None:
     part = {
         "top": 10, "positive": 9, "approach": 8, "right": 5,
         "valid": np.array([True, False, False, True]),
+        "head_bin_valid": np.array([True, True, False, True]),
         "miss_deg": np.array([0.0, 7.5, 40.0, 0.0]),
         "to_label_deg": np.array([3.0, 20.0, 50.0, 10.0]),
         "valid_bins": np.array([1, 1, 2, 1]),
@@ -52,6 +53,7 @@ def test_summary_shares_count_every_point_once(breakdown) -> None:
     s = breakdown.summarise([part, part])
     assert s["top5_points"] == 20 and s["top5_precision"] == 0.5 and s["top5_positive"] == 0.9
     assert s["rotation_valid"] == 0.5
+    assert s["rotation_valid_in_label_frame"] == 0.75
     assert s["misses_by_distance_to_a_valid_bin_deg"]["5-10"] == 0.5
     assert s["misses_by_distance_to_a_valid_bin_deg"]["30-90.01"] == 0.5
     assert s["valid_by_number_of_valid_bins"][1] == {"points": 6, "valid": 2 / 3}
