@@ -43,10 +43,11 @@ from graspnet2.lit.metrics import (
     TOP_K,
     TOP_K_MAX_NORMAL_DEG,
     normal_angle_deg,
+    point_rankings,
     rotation_angle_deg,
     rotation_validity,
 )
-from graspnet2.nn.heads import rotation_confidence, tangent_frames_torch
+from graspnet2.nn.heads import tangent_frames_torch
 
 #: the orders of PredictorConfig.rank_by that this script can judge ("product" needs no new
 #: study: it is score x category_prob)
@@ -80,12 +81,7 @@ def opening_angles(rotation: torch.Tensor, label_normal: torch.Tensor) -> torch.
 def ranking(out: Any, rank_by: str) -> torch.Tensor:
     """(B, N) what orders the points, as ``PredictorConfig.rank_by`` orders grasps: P_category
     (the checkpoint metric's order), the score, or P_category x the rotation confidence."""
-    prob = torch.softmax(out.category_logits.float(), dim=-1)[..., 1]
-    if rank_by == "score":
-        return out.score.float()
-    if rank_by == "confidence":
-        return prob * rotation_confidence(out)
-    return prob
+    return point_rankings(out)[rank_by]
 
 
 def batch_counts(out: Any, batch: Any, rank_by: str = "category_prob") -> dict[str, Any]:

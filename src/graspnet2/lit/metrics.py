@@ -88,6 +88,19 @@ def rotation_validity(
     return valid, rotation_bins != 0
 
 
+def point_rankings(output: Any) -> dict[str, Tensor]:
+    """(B, N) keys that order a cloud's points as ``PredictorConfig.rank_by`` orders grasps:
+    ``category_prob`` (the checkpoint metric's order), ``score``, and ``confidence``
+    (P_category x ``nn.heads.rotation_confidence``).
+    """
+    prob = torch.softmax(output.category_logits.float(), dim=-1)[..., 1]
+    return {
+        "category_prob": prob,
+        "score": output.score.float(),
+        "confidence": prob * rotation_confidence(output),
+    }
+
+
 def top_k_precision(
     prob: Tensor,
     output: Any,
@@ -238,7 +251,8 @@ class GraspMetrics(nn.Module):
                 (``SceneBatch.rotation_bins``), for ``rotation_valid``; None skips it.
             num_rotation_bins: K.
         """
-        prob = torch.softmax(output.category_logits.float(), dim=-1)[..., 1]
+        keys = point_rankings(output)
+        prob = keys["category_prob"]
         supervised = masks[..., MASK_CATEGORY] > 0.5
         target = torch.where(
             supervised,
@@ -265,9 +279,9 @@ class GraspMetrics(nn.Module):
             (output.score.float() - labels[..., LABEL_SCORE]).abs(), masks[..., MASK_SCORE]
         )
         rankings = {
-            "top5_precision": prob,
-            "top5_precision_by_score": output.score.float(),
-            "top5_precision_by_confidence": prob * rotation_confidence(output),
+            "top5_precision": keys["category_prob"],
+            "top5_precision_by_score": keys["score"],
+            "top5_precision_by_confidence": keys["confidence"],
         }
         for name, key in rankings.items():
             precision, counted = top_k_precision(
