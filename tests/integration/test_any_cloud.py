@@ -162,7 +162,7 @@ def test_ground_only_is_empty_and_says_why(predictor) -> None:
 
 def test_no_grasp_above_threshold_gives_the_best_below_it(pile) -> None:
     strict = GraspPredictor.from_checkpoint(
-        REPO / "models" / "graspnet2_cpu.ckpt", category_threshold=0.999
+        REPO / "models" / "graspnet2_cpu.ckpt", category_threshold=0.999, rank_by="score"
     )
     grasps = strict.predict(np.concatenate([pile, ground_ring(0.4)]))
     assert len(grasps) > 0 and grasps.below_threshold

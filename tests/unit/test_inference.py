@@ -98,8 +98,9 @@ class StandInNet(nn.Module):
 
 def small_config(**kw) -> PredictorConfig:
     """512 network points and no filtering (every above-threshold point becomes a grasp), so
-    that the tests see the pipeline stage by stage; the filters are tested one by one."""
-    unfiltered = {"min_depth_m": None, "collision_check": False, "nms": False}
+    that the tests see the pipeline stage by stage; the filters are tested one by one. Ranked
+    by score, the key a grasp set carries (the default's confidence it does not)."""
+    unfiltered = {"min_depth_m": None, "collision_check": False, "nms": False, "rank_by": "score"}
     small = {"preprocess": PreprocessConfig(num_points=512)}
     return PredictorConfig(**{**small, **unfiltered, **kw})
 

@@ -50,12 +50,19 @@ def test_an_unknown_ranking_is_refused() -> None:
         PredictorConfig(rank_by="height")
 
 
+def test_the_default_ranks_by_confidence_and_the_paper_preset_by_score() -> None:
+    # the clutter rounds chose it (docs/model_card.md); the paper executes the best Q_c (VI.B)
+    assert PredictorConfig().rank_by == "confidence"
+    assert PredictorConfig.paper().rank_by == "score"
+
+
 def test_a_height_weight_puts_the_top_of_the_pile_first() -> None:
     # the stand-in's best score lies on the ground at the cloud's +x edge; the box top is 3 cm up
     cloud = box_scene(0.03)
-    flat = GraspPredictor(StandInNet(), small_config(category_threshold=0.3)).predict(cloud)
+    by_score = small_config(category_threshold=0.3, rank_by="score")
+    flat = GraspPredictor(StandInNet(), by_score).predict(cloud)
     assert flat.points[0, 2] == pytest.approx(0.0, abs=1e-9)
-    config = small_config(category_threshold=0.3, rank_height_weight_per_m=100.0)
+    config = small_config(category_threshold=0.3, rank_by="score", rank_height_weight_per_m=100.0)
     top = GraspPredictor(StandInNet(), config).predict(cloud)
     assert top.points[0, 2] == pytest.approx(0.03, abs=1e-9)
     key = top.score + 100.0 * top.points[:, 2]  # the ground plane is z = 0 here

@@ -121,7 +121,8 @@ def test_bad_workspace_settings_are_named(field, value) -> None:
 
 # ----------------------------------------------------------------------------- the predictor
 def small(**kw) -> PredictorConfig:
-    unfiltered = {"min_depth_m": None, "collision_check": False, "nms": False}
+    # ranked by score, which the grasp set carries, so that its order can be checked
+    unfiltered = {"min_depth_m": None, "collision_check": False, "nms": False, "rank_by": "score"}
     return PredictorConfig(preprocess=PreprocessConfig(num_points=512), **{**unfiltered, **kw})
 
 

@@ -353,8 +353,9 @@ class GraspSet:
             "num_grasps": len(self),
             "conventions": (
                 "metres; pose = T_frame_grasp with origin at the fingertips p - d n, x = r "
-                "(opening), z = -n (approach); best first (by decreasing score unless the "
-                "predictor ranked by another key: PredictorConfig.rank_by)"
+                "(opening), z = -n (approach); best first by the predictor's "
+                "PredictorConfig.rank_by (by default category_prob x the rotation confidence, "
+                "which this set does not hold)"
             ),
         }
 

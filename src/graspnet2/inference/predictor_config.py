@@ -117,7 +117,10 @@ class PredictorConfig:
     nms_distance_m: float = checked(0.01, ge=0, unit="m")
     nms_angle_deg: float = checked(30.0, ge=0, le=180)
     max_grasps: int | None = checked(None, ge=1)
-    rank_by: str = checked("score", choices=RANKINGS)
+    # P_category x the chosen bin's probability: over 60 rounds per set it beat "score" with
+    # the shipped model (novel success 85.0 against 81.8 %), and on the 1,125 test views its 5
+    # best grasps are right 0.741 of the time against 0.660 (docs/model_card.md)
+    rank_by: str = checked("confidence", choices=RANKINGS)
     rank_height_weight_per_m: float = checked(0.0, ge=0)
     demote_unseen_below: bool = False
     unseen_below_radius_m: float = checked(0.01, gt=0, unit="m")
@@ -144,7 +147,8 @@ class PredictorConfig:
     @classmethod
     def paper(cls, **changes: Any) -> PredictorConfig:
         """The paper's post-processing (V, VI.A): the regressed n and r, eq. 4 as written
-        (no clearance), no depth, collision or duplicate filtering, P_category > 0.573.
+        (no clearance), no depth, collision or duplicate filtering, P_category > 0.573, ranked
+        by score.
 
         Args:
             **changes: fields to replace (e.g. ``preprocess``).
@@ -153,6 +157,7 @@ class PredictorConfig:
             "category_threshold": PAPER_CATEGORY_THRESHOLD,
             "approach": ApproachConfig(),
             "min_depth_m": None,
+            "rank_by": "score",  # "grasp with maximum Q_c is executed" (VI.B)
             "collision_check": False,
             "nms": False,
             "refine_normals": False,
