@@ -22,6 +22,7 @@ from graspnet2.eval.rahp import (
 )
 from graspnet2.eval.rahp.views import (
     ViewPredictions,
+    first_k_precision,
     global_threshold_recall,
     per_view_average_precision,
     per_view_reaching,
@@ -44,6 +45,21 @@ def _views() -> list[ViewPredictions]:
         ViewPredictions.of([0.3, 0.2], [True, False], [0.3]),  # B
         ViewPredictions.of([0.99], [False], [NO]),  # C
     ]
+
+
+def test_top5_precision_reads_the_planners_order_not_the_confidence() -> None:
+    # the planner ranked a less confident grasp first: its first 2 are judged as it ranked them
+    ranked = ViewPredictions.of([0.2, 0.9, 0.8], [True, False, True], [0.2])
+    assert first_k_precision([ranked], 1) == 1.0
+    assert first_k_precision([ranked], 2) == pytest.approx(0.5)
+    assert ranked.top_k(1).positive.tolist() == [False]  # by confidence: the other one
+    # averaged over views with a grasp (A 1/2, B 1/2, C 0); a view without grasps is left out
+    views = [*_views(), ViewPredictions.of([], [], [0.5])]
+    assert first_k_precision(views, 5) == pytest.approx((0.5 + 0.5 + 0.0) / 3)
+    assert view_metrics(views)["top5_precision"] == pytest.approx(1 / 3)
+    assert first_k_precision([ViewPredictions.of([], [], [])]) is None
+    with pytest.raises(EvaluationError, match="k must be"):
+        first_k_precision(views, 0)
 
 
 def test_pooled_zero_but_the_per_view_thresholds_find_labels() -> None:
@@ -204,3 +220,15 @@ def test_evaluate_reports_carry_the_view_average(tmp_path) -> None:
 
     text = markdown_report("p", {"set": {"judge": "sim", **summary}}, None)
     assert "per-view RAHP (oracle t)" in text and "| 50.0 % | 0.0 % |" in text
+
+
+def test_the_evaluation_report_shows_the_top5_precision() -> None:
+    from graspnet2.pipelines.evaluate_report import markdown_report
+
+    metrics = {"num_views": 3, "num_scenes": 1, "rahp": 0.0, "average_precision": 0.5}
+    metrics |= {"seconds_per_view": 0.1, **view_metrics(_views())}
+    rahp = {"all": {"metrics": metrics, "threshold": None, "target_precision": 0.99}}
+    report = markdown_report("p", rahp, None)
+    header, row = [line for line in report.splitlines() if line.startswith("| ")][:2]
+    column = header.split(" | ").index("top-5 precision")
+    assert row.split(" | ")[column] == "33.3 %"  # A 1/2, B 1/2, C 0

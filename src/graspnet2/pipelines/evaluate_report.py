@@ -46,15 +46,16 @@ def _rahp_section(rahp: dict[str, Any]) -> list[str]:
         f"Judge: {next(iter(rahp.values())).get('judge', 'analytic')}.",
         "",
         "| test set | views | scenes | RAHP | threshold | R@95 % | R@90 % | R@50 % | AP | "
-        "per-view RAHP (oracle t) | view-mean RAHP (one t) | s / view |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "per-view RAHP (oracle t) | view-mean RAHP (one t) | top-5 precision | s / view |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     lines += [_rahp_row(set_name, res) for set_name, res in rahp.items()]
     lines += [
         "",
         "Per-view RAHP: each view's own threshold (an oracle no robot has), recall averaged "
         "over the views with labels; view-mean RAHP: the pooled threshold, recall averaged "
-        "over views (docs/evaluation.md).",
+        "over views (docs/evaluation.md); top-5 precision: the share of each view's first 5 "
+        "grasps, in the planner's order, that the judge passes, averaged over views.",
     ]
     lines.append("")
     return lines
@@ -71,7 +72,7 @@ def _rahp_row(set_name: str, res: dict[str, Any]) -> str:
         f"{_pct(m.get('recall_at_p90'))} | "
         f"{_pct(m.get('recall_at_p50'))} | {_pct(m['average_precision'])} | "
         f"{_pct(m.get(f'view_recall_at_p{at}'))} | "
-        f"{_pct(m.get(f'mean_recall_at_p{at}'))} | "
+        f"{_pct(m.get(f'mean_recall_at_p{at}'))} | {_pct(m.get('top5_precision'))} | "
         f"{(m['seconds_per_view'] or float('nan')):.3f} |"
     )
 

@@ -40,7 +40,8 @@ class ViewPredictions:
     """One view's judged predictions and its labels.
 
     Attributes:
-        confidence: (P,) confidences of the judged predictions.
+        confidence: (P,) confidences of the judged predictions, in the order the planner
+            returned them (its ranking, best first; :meth:`top_k` reorders by confidence).
         positive: (P,) the judge's verdicts.
         label_confidence: (L,) per visible label, the best confidence of a positive prediction
             that finds it (-inf: never found).
@@ -164,6 +165,17 @@ def global_threshold_recall(
     return float(mean[k]), float(t[k])
 
 
+def first_k_precision(views: Sequence[ViewPredictions], k: int = 5) -> float | None:
+    """The share of each view's first ``k`` grasps, in the planner's own order, that the judge
+    passes, averaged over the views with a grasp: the precision of the grasps a robot would
+    execute, however the planner ranks them (not by confidence). None: no view has a grasp.
+    """
+    if k < 1:
+        raise EvaluationError(f"k must be >= 1, got {k}")
+    shares = [float(np.mean(v.positive[:k])) for v in views if len(v.positive)]
+    return float(np.mean(shares)) if shares else None
+
+
 def view_metrics(
     views: Sequence[ViewPredictions], targets: Iterable[float] = (0.99, 0.95, 0.9)
 ) -> dict[str, float | int | None]:
@@ -171,11 +183,13 @@ def view_metrics(
     (per-view threshold), ``view_recall_se_at_pNN`` (its standard error over views),
     ``views_reaching_pNN`` (views with a label found under it),
     ``mean_recall_at_pNN`` and ``mean_threshold_at_pNN`` (one threshold),
-    ``view_average_precision`` and ``labelled_views``. NaN is None.
+    ``view_average_precision``, ``labelled_views`` and ``top5_precision``
+    (:func:`first_k_precision`). NaN is None.
     """
     out: dict[str, float | int | None] = {
         "labelled_views": len(_labelled(views)),
         "view_average_precision": _none_if_nan(per_view_average_precision(views)),
+        "top5_precision": first_k_precision(views, 5),
     }
     for target in targets:
         key = round(100 * target)
