@@ -30,7 +30,12 @@ from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.labelling.label_transfer import LabelTransferConfig
 from graspnet2.labelling.scene_grasps import SceneGraspConfig
 from graspnet2.objects import ObjectSetConfig
-from graspnet2.pipelines.config import ConfigError, to_container, to_dataclass
+from graspnet2.pipelines.config import (
+    ConfigError,
+    check_resume_settings,
+    to_container,
+    to_dataclass,
+)
 from graspnet2.pipelines.datagen_report import (
     _store_summary,
     _write_rrd,
@@ -38,8 +43,6 @@ from graspnet2.pipelines.datagen_report import (
     format_summary,
 )
 from graspnet2.pipelines.object_sets import object_settings
-from graspnet2.pipelines.renamed_keys import renamed_record
-from graspnet2.pipelines.settings_diff import describe_changes
 from graspnet2.scenes import CameraPoseConfig, SceneGenerator, SceneGeneratorConfig
 from graspnet2.sim import DropConfig, ObserveConfig
 from graspnet2.workers import run_jobs, worker_count
@@ -238,25 +241,13 @@ def unverifiable_dataset(dataset_dir: str | Path) -> str | None:
 
 
 def _check_fingerprint(dataset_dir: Path, fingerprint: dict[str, Any], overwrite: bool) -> None:
-    """Refuse to resume into a dataset made with other settings (its shards would mix), or
-    into one whose settings cannot be checked.
+    """Refuse to resume into a dataset whose settings cannot be checked, or (as every resumable
+    output: ``pipelines.config.check_resume_settings``) into one made with other settings.
     """
-    path = dataset_dir / "_done" / "settings.json"
-    text = json.dumps(fingerprint, sort_keys=True, default=str)
     problem = None if overwrite else unverifiable_dataset(dataset_dir)
     if problem is not None:
         raise ConfigError(problem)
-    if path.is_file() and not overwrite:
-        previous = renamed_record(json.loads(path.read_text()))  # a dataset from before a rename
-        if json.dumps(previous, sort_keys=True, default=str) != text:
-            current = json.loads(text)
-            changed = sorted(k for k in fingerprint if previous.get(k) != current.get(k))
-            raise ConfigError(
-                f"{dataset_dir} was generated with other settings (changed: {changed}; "
-                f"{describe_changes(previous, current)}); resume needs the same ones: choose "
-                "another dataset_dir / run_name, or overwrite=true"
-            )
-    atomic_write_json(path, fingerprint, sort_keys=True, default=str)
+    check_resume_settings(dataset_dir / "_done" / "settings.json", fingerprint, overwrite)
 
 
 @dataclass(frozen=True)
