@@ -223,6 +223,20 @@ def test_a_dataset_without_its_settings_is_not_extended(planned, generated, tmp_
     assert again["shards_done"] == 3 and (dataset / "_done" / "settings.json").is_file()
 
 
+def test_a_dataset_with_damaged_settings_is_not_extended(planned, generated, tmp_path) -> None:
+    """A truncated settings.json checks nothing: refused by name, never rewritten in place."""
+    from graspnet2.pipelines.config import ConfigError
+
+    out, root = planned
+    dataset = _copy(generated[0], tmp_path / "d")
+    settings = dataset / "_done" / "settings.json"
+    settings.write_text(settings.read_text()[:20])
+    base = ["stage=scenes", "rrd_samples=0", f"dataset_dir={dataset}", "num_scenes=6"]
+    with pytest.raises(ConfigError, match=r"settings.json is damaged .*overwrite=true"):
+        run(_cfg(out, root, *base, "scenes_per_shard=2"))
+    assert len(settings.read_text()) == 20  # left as it was, for the user to mend
+
+
 def _scene_ids(dataset: Path) -> list[str]:
     return sorted(
         sid

@@ -220,11 +220,20 @@ SAMPLE_FORMAT = 2
 
 def unverifiable_dataset(dataset_dir: str | Path) -> str | None:
     """Why ``dataset_dir`` holds generated shards whose settings cannot be checked (its
-    ``_done/settings.json`` is gone), or None. Resuming into it, or evaluating a fresh
-    dataset in its place, would silently mix or swap data.
+    ``_done/settings.json`` is gone or damaged), or None. Resuming into it, or evaluating a
+    fresh dataset in its place, would silently mix or swap data.
     """
     dataset_dir = Path(dataset_dir)
-    if (dataset_dir / "_done" / "settings.json").is_file():
+    settings = dataset_dir / "_done" / "settings.json"
+    if settings.is_file():
+        try:
+            json.loads(settings.read_text())
+        except (OSError, ValueError) as exc:
+            return (
+                f"{settings} is damaged ({exc}), so the settings the dataset was made with "
+                "cannot be checked: put it back from a backup or from a dataset made by the "
+                "same command, or regenerate with overwrite=true"
+            )
         return None
     shards = sorted(dataset_dir.glob("*.tar")) + sorted((dataset_dir / "_done").glob("shard-*"))
     manifest = dataset_dir / "dataset.json"
