@@ -102,3 +102,20 @@ def test_validation_rrd_draws_predicted_grasps_at_eq4_depth(tmp_path: Path) -> N
         [binary, "rrd", "print", str(path)], check=True, capture_output=True, text=True
     ).stdout
     assert "predicted_grasps" in listing and "/cloud" in listing
+
+
+def test_the_prediction_png_marks_the_first_grasp_not_the_highest_score(tmp_path: Path) -> None:
+    from graspnet2.geometry.grasp_set import GraspSet
+    from graspnet2.vis.plots.prediction import prediction_title
+
+    # ranked by confidence, the predictor may put a lower score first: the figure follows it
+    ranked = GraspSet.create(
+        points=[[0.0, 0.0, 0.02], [0.03, 0.0, 0.02]],
+        approach=[[0.0, 0.0, 1.0]] * 2,
+        opening=[[1.0, 0.0, 0.0]] * 2,
+        depth=0.01,
+        width=0.05,
+        score=[0.9, 0.4],
+    )[np.array([1, 0])]
+    title = prediction_title(ranked, drawn=2)
+    assert "the first (blue) of score 0.400" in title and "0.900" not in title

@@ -127,19 +127,21 @@ def _log_cloud(rec: rr.RecordingStream, points_scene: np.ndarray) -> None:
 def _log_top_grasps(
     rec: rr.RecordingStream, grasps: GraspSet, gripper: GripperSpec, max_grasps: int
 ) -> None:
-    """The top ``max_grasps`` grasps coloured by score, their points and the best grasp."""
+    """The first ``max_grasps`` grasps coloured by score, their points and the first grasp: the
+    set's own order (the predictor's ``rank_by``), the one a robot executes first.
+    """
     import rerun as rr
 
     from graspnet2.vis.gripper_lines import grasp_outlines, score_colours
 
-    top = grasps.top(max_grasps)
+    top = grasps[: max(int(max_grasps), 0)]
     if not len(top):
         return
     strips = grasp_outlines(top.poses, gripper, top.width)
     colours = np.repeat(score_colours(top.score), 2, axis=0)
     labels = [f"{s:.2f}" for s in np.repeat(top.score, 2)]
     rec.log("scene/grasps", rr.LineStrips3D(strips, colors=colours, radii=0.0004, labels=labels))
-    best = grasps.best()
+    best = grasps[0]
     rec.log(
         "scene/best_grasp",
         rr.LineStrips3D(

@@ -2,9 +2,9 @@
 
 ``predict.py`` writes it next to ``predict.rrd`` (``predict.png``) because a user would rather
 look than read. Two orthographic views of the scene frame (top: x-y, side: x-z; z up), the
-cloud grey and lighter with height, the ``max_grasps`` best grasps as gripper outlines
-(fingers and palm at their measured width, and the approach stem) coloured red to green by
-score, the best one blue and thicker.
+cloud grey and lighter with height, the set's first ``max_grasps`` grasps (its order is the
+predictor's ``rank_by``) as gripper outlines (fingers and palm at their measured width, and the
+approach stem) coloured red to green by score, the first one blue and thicker.
 """
 
 from __future__ import annotations
@@ -22,14 +22,15 @@ MAX_DRAWN_POINTS = 30000
 
 
 def prediction_title(grasps: GraspSet, drawn: int) -> str:
-    """The figure title: how many grasps, the best score, and whether they are below the
+    """The figure title: how many grasps, the score of the first (the one a robot executes
+    first: the set is in the predictor's ``rank_by`` order), and whether they are below the
     category threshold or why there are none (the set's ``note``).
     """
     if not len(grasps):
         return "no grasps: " + _wrapped(grasps.note or "none predicted")
     title = (
-        f"{len(grasps)} grasps, best score {grasps.best().score:.3f} (blue); "
-        f"the {drawn} best drawn, red to green by score"
+        f"{len(grasps)} grasps, the first (blue) of score {grasps[0].score:.3f}; "
+        f"the {drawn} first drawn, red to green by score"
     )
     if grasps.below_threshold:
         title += "\nBELOW THE CATEGORY THRESHOLD: the network doubts every one of them"
@@ -67,7 +68,7 @@ def write_prediction_png(
 
     pts = np.asarray(points_scene, dtype=np.float64)
     pts = pts[:: max(1, len(pts) // MAX_DRAWN_POINTS)]
-    top = grasps.top(max_grasps) if len(grasps) else grasps
+    top = grasps[: max(int(max_grasps), 0)]  # the set's order: the predictor's rank_by
     strips = grasp_outlines(top.poses, gripper, top.width) if len(top) else []
     colours = score_colours(top.score) / 255.0 if len(top) else np.zeros((0, 3))
 
