@@ -22,8 +22,9 @@ ckpt_path: null
 init_weights: null
 # run the test split after fitting (when test shards exist)
 test: true
-# the metric a sweep optimises, returned by run(cfg) (maximise: the checkpoints' grasp metric)
-optimized_metric: val/top5_precision
+# the metric a sweep optimises, returned by run(cfg) (maximise: the checkpoints' grasp metric,
+# the 5 best points as the planner ranks them)
+optimized_metric: val/top5_precision_by_confidence
 
 # Compute the network's neighbourhood indices (FPS, ball query, 3-NN: they depend only on the
 # points) in the DataLoader workers and pass them with each batch; the network's output is the

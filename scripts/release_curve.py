@@ -50,9 +50,21 @@ def joined_rows(runs: list[Path]) -> tuple[dict[str, dict[int, float]], int]:
     return series, batch
 
 
+def monitored_metric(runs: list[Path]) -> str:
+    """The metric the newest run chose its checkpoints by (``callbacks.model_checkpoint.
+    monitor`` in its config.yaml; val/top5_precision, the older default, where it is absent).
+    """
+    for run in sorted(runs, reverse=True):
+        cfg = yaml.safe_load((run / "config.yaml").read_text()) or {}
+        monitor = ((cfg.get("callbacks") or {}).get("model_checkpoint") or {}).get("monitor")
+        if monitor:
+            return str(monitor)
+    return "val/top5_precision"
+
+
 def ranked_checkpoints(runs: list[Path], top5: dict[int, float]) -> list[dict[str, Any]]:
-    """The runs' ``epoch*-step*.ckpt`` files, best val/top5_precision first: a file saved at
-    step S carries the validation logged at global step S - 1.
+    """The runs' ``epoch*-step*.ckpt`` files, best ``top5`` (the monitored top-5 series) first:
+    a file saved at step S carries the validation logged at global step S - 1.
     """
     found: list[tuple[float, int, str]] = []
     for run in runs:
@@ -82,8 +94,10 @@ def main() -> None:
         for key, values in series.items()
     }
     last = max((s for c in curves.values() for s, _ in c), default=0)
-    best = ranked_checkpoints(runs, series["val/top5_precision"])
+    monitor = monitored_metric(runs)
+    best = ranked_checkpoints(runs, series.get(monitor) or series["val/top5_precision"])
     summary = {"batch_size": batch, "samples_seen": last, "runs": sorted(map(str, runs))}
+    summary["checkpoints_ranked_by"] = monitor
     summary["best_checkpoints"] = best[:5]
     args.json.write_text(json.dumps({**summary, "curves": curves}, indent=1) + "\n")
 

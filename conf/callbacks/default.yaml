@@ -2,13 +2,15 @@
 # second) holds the top-k bookkeeping of the epoch it ends.
 model_checkpoint:
   # the best `save_top_k` checkpoints by a grasp metric, not the loss (trainer.test uses the
-  # best one): the precision of each validation cloud's 5 most confident labelled points
-  # (graspnet2.lit.metrics.top_k_precision). A lower loss is not a better grasper: the loss
-  # weighs every labelled point, a planner executes a view's few best.
+  # best one): the precision of each validation cloud's 5 best labelled points as the planner
+  # ranks them (rank_by=confidence, its default: P_category x the chosen rotation bin's
+  # probability; = P_category for a regressed r; graspnet2.lit.metrics.top_k_precision). A
+  # lower loss is not a better grasper: the loss weighs every labelled point, a planner
+  # executes a view's few best.
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
   dirpath: ${run_dir}/checkpoints
   filename: "epoch{epoch:03d}-step{step:06d}"
-  monitor: val/top5_precision
+  monitor: val/top5_precision_by_confidence
   mode: max
   save_top_k: 2
   # last.ckpt comes from last_checkpoint below: ModelCheckpoint's save_last writes only when a

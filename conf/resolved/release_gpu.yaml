@@ -127,7 +127,7 @@ callbacks:
     _target_: lightning.pytorch.callbacks.ModelCheckpoint
     dirpath: outputs/release_gpu/run/checkpoints
     filename: epoch{epoch:03d}-step{step:06d}
-    monitor: val/top5_precision
+    monitor: val/top5_precision_by_confidence
     mode: max
     save_top_k: 1
     save_last: false
@@ -175,7 +175,7 @@ seed: 0
 ckpt_path: null
 init_weights: null
 test: true
-optimized_metric: val/top5_precision
+optimized_metric: val/top5_precision_by_confidence
 precompute_neighbourhoods: true
 runtime:
   torch_threads: null

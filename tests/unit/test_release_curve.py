@@ -37,3 +37,15 @@ def test_a_later_session_replaces_the_rows_of_its_steps(curve, tmp_path) -> None
     assert series["train/loss"] == {49: 0.9}
     ranked = curve.ranked_checkpoints([first, second], series["val/top5_precision"])
     assert [r["step"] for r in ranked] == [1000, 2000]  # by the top-5 logged before each save
+
+
+def test_checkpoints_are_ranked_by_the_metric_the_run_monitored(curve, tmp_path) -> None:
+    old = _run(tmp_path, "a", ["999,,0.5,0.6"])
+    assert curve.monitored_metric([old]) == "val/top5_precision"  # a run of before the key
+    new = _run(tmp_path, "b", ["1999,,0.4,0.8"])
+    monitor = "val/top5_precision_by_confidence"
+    (new / "config.yaml").write_text(
+        "data:\n  config:\n    batch_size: 4\n"
+        f"callbacks:\n  model_checkpoint:\n    monitor: {monitor}\n"
+    )
+    assert curve.monitored_metric([old, new]) == monitor  # the newest run's
