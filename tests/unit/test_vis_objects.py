@@ -119,3 +119,19 @@ def test_the_prediction_png_marks_the_first_grasp_not_the_highest_score(tmp_path
     )[np.array([1, 0])]
     title = prediction_title(ranked, drawn=2)
     assert "the first (blue) of score 0.400" in title and "0.900" not in title
+
+
+def test_first_keeps_the_sets_order_where_top_resorts_by_score() -> None:
+    from graspnet2.geometry.grasp_set import GraspSet
+
+    ranked = GraspSet.create(
+        points=[[0.0, 0.0, 0.02], [0.03, 0.0, 0.02], [0.06, 0.0, 0.02]],
+        approach=[[0.0, 0.0, 1.0]] * 3,
+        opening=[[1.0, 0.0, 0.0]] * 3,
+        depth=0.01,
+        width=0.05,
+        score=[0.9, 0.5, 0.4],
+    )[np.array([2, 0, 1])]
+    assert ranked.first(2).score.tolist() == [0.4, 0.9]
+    assert ranked.top(2).score.tolist() == [0.9, 0.5]
+    assert len(ranked.first(0)) == 0

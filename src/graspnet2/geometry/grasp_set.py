@@ -234,6 +234,12 @@ class GraspSet:
             )
         return self[int(np.argmax(self.score))]
 
+    def first(self, k: int) -> GraspSet:
+        """The first ``k`` grasps in the set's own order (a predictor's ``rank_by``: the ones a
+        robot would execute first), unlike :meth:`top`, which re-sorts by score.
+        """
+        return self[: max(int(k), 0)]
+
     def top(self, k: int) -> GraspSet:
         """The ``k`` highest-scoring grasps, by decreasing score."""
         order = np.argsort(-self.score, kind="stable")[: max(int(k), 0)]

@@ -134,7 +134,7 @@ def _log_top_grasps(
 
     from graspnet2.vis.gripper_lines import grasp_outlines, score_colours
 
-    top = grasps[: max(int(max_grasps), 0)]
+    top = grasps.first(max_grasps)
     if not len(top):
         return
     strips = grasp_outlines(top.poses, gripper, top.width)

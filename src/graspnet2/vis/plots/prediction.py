@@ -68,7 +68,7 @@ def write_prediction_png(
 
     pts = np.asarray(points_scene, dtype=np.float64)
     pts = pts[:: max(1, len(pts) // MAX_DRAWN_POINTS)]
-    top = grasps[: max(int(max_grasps), 0)]  # the set's order: the predictor's rank_by
+    top = grasps.first(max_grasps)
     strips = grasp_outlines(top.poses, gripper, top.width) if len(top) else []
     colours = score_colours(top.score) / 255.0 if len(top) else np.zeros((0, 3))
 
