@@ -122,3 +122,44 @@ def test_rotation_confidence_is_the_chosen_bins_sigmoid() -> None:
     binned = dataclasses.replace(out, rotation_bin_logits=logits)
     expected = torch.sigmoid(torch.tensor([[2.0, -3.0, 1.0]]))
     assert torch.allclose(rotation_confidence(binned), expected)
+
+
+def test_the_returned_set_holds_the_key_it_is_ordered_by(tmp_path) -> None:
+    from graspnet2.geometry.grasp_set import GraspSet
+
+    cloud = box_scene(0.03)
+    grasps = GraspPredictor(
+        _BinStandIn(), small_config(category_threshold=0.3, rank_by="confidence")
+    ).predict(cloud)
+    assert grasps.rank_key is not None and len(grasps.rank_key) == len(grasps) > 10
+    assert np.all(np.diff(grasps.rank_key) <= 1e-12)  # best first by the key it holds
+    assert np.all(grasps.rank_key <= grasps.category_prob + 1e-12)  # P_category x a confidence
+    assert not np.allclose(grasps.rank_key, grasps.category_prob)  # the bins lowered some
+    assert grasps[2].rank_key == grasps.rank_key[2]
+    assert np.array_equal(grasps.first(3).rank_key, grasps.rank_key[:3])
+    for suffix in (".npz", ".json"):
+        back = GraspSet.load(grasps.save(tmp_path / f"g{suffix}"))
+        assert np.array_equal(back.rank_key, grasps.rank_key)
+    by_score = GraspPredictor(
+        _BinStandIn(), small_config(category_threshold=0.3, rank_by="score")
+    ).predict(cloud)
+    assert np.array_equal(by_score.rank_key, by_score.score)
+
+
+def test_a_set_without_a_key_stays_without_one(tmp_path) -> None:
+    from graspnet2.exceptions import GraspSetError
+    from graspnet2.geometry.grasp_set import GraspSet
+
+    made = GraspSet.create(
+        points=np.zeros((2, 3)),
+        approach=np.tile([0.0, 0.0, 1.0], (2, 1)),
+        opening=np.tile([1.0, 0.0, 0.0], (2, 1)),
+        depth=0.02,
+        width=0.05,
+        score=np.array([0.2, 0.7]),
+    )
+    assert made.rank_key is None and made[0].rank_key is None and made[:1].rank_key is None
+    for suffix in (".npz", ".json"):  # files without the key (as written before it) load too
+        assert GraspSet.load(made.save(tmp_path / f"g{suffix}")).rank_key is None
+    with pytest.raises(GraspSetError, match="rank_key"):
+        dataclasses.replace(made, rank_key=np.zeros(3))  # one per grasp

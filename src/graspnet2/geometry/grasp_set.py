@@ -8,6 +8,9 @@ Conventions (metres, unit vectors; see ``geometry/grasp.py``):
   ``opening`` r (orthogonal to n; r and -r are the same grasp), ``depth`` d (eq. 4).
 * ``width``: finger separation the grasp needs (the maximum opening unless measured).
 * ``score`` (predicted quality, P_score) and ``category_prob`` (P_category), in [0, 1].
+* ``rank_key``: what a predictor ordered the set by, best first (``PredictorConfig.rank_by``:
+  by default P_category x the rotation confidence), or None for a set that
+  :meth:`GraspSet.create` sorted by score.
 
 Files: ``.npz`` (exact round trip) and ``.json`` (one record per grasp; floats are written with
 Python's shortest round-tripping repr, so float64 values survive too). Exports for other tools:
@@ -67,6 +70,7 @@ class Grasp:
         score: predicted quality.
         category_prob: predicted probability of the "grasp" category.
         frame: name of the frame of pose and vectors.
+        rank_key: the key its set was ordered by (None: the set has none).
     """
 
     pose: np.ndarray
@@ -78,6 +82,7 @@ class Grasp:
     score: float
     category_prob: float
     frame: str = "scene"
+    rank_key: float | None = None
 
 
 @frozen_config(GraspSetError, coerce=True, eq=False)
@@ -89,6 +94,10 @@ class GraspSet:
     describe how the set came about:
 
     Attributes:
+        rank_key: (K,) what the set is ordered by, best first: the predictor's
+            ``PredictorConfig.rank_by`` key plus its height term (grasps demoted for an unseen
+            fingertip keep their key and come last); None where no predictor ordered the set
+            (:meth:`create` sorts by score).
         below_threshold: no grasp passed the predictor's category threshold, so these are the
             best ones below it (ranked as usual): use them knowing the network doubts them.
         note: why the set is empty or below threshold, in words ("" when neither).
@@ -102,6 +111,7 @@ class GraspSet:
     width: np.ndarray = field(metadata=spec(shape=("K",)))
     score: np.ndarray = field(metadata=spec(shape=("K",)))
     category_prob: np.ndarray = field(metadata=spec(shape=("K",)))
+    rank_key: np.ndarray | None = field(default=None, metadata=spec(shape=("K",)))
     frame: str = checked("scene", nonempty=True)
     below_threshold: bool = checked(False)
     note: str = checked("")
@@ -181,8 +191,10 @@ class GraspSet:
         missing = [k for k in _FIELDS if k not in arrays]
         if missing:
             raise GraspSetError(f"grasp arrays lack {missing}")
+        key = arrays.get("rank_key")  # absent from files written before it
         return cls(
             **{k: np.asarray(arrays[k]) for k in _FIELDS},
+            rank_key=None if key is None else np.asarray(key),
             frame=frame,
             below_threshold=below_threshold,
             note=note,
@@ -216,9 +228,13 @@ class GraspSet:
                 score=float(self.score[k]),
                 category_prob=float(self.category_prob[k]),
                 frame=self.frame,
+                rank_key=None if self.rank_key is None else float(self.rank_key[k]),
             )
         idx = np.arange(len(self))[index]
-        return dataclasses.replace(self, **{k: getattr(self, k)[idx] for k in _FIELDS})
+        key = None if self.rank_key is None else self.rank_key[idx]
+        return dataclasses.replace(
+            self, **{k: getattr(self, k)[idx] for k in _FIELDS}, rank_key=key
+        )
 
     def best(self) -> Grasp:
         """The grasp with the largest predicted score (the one the paper executes).
@@ -276,7 +292,7 @@ class GraspSet:
         if path.suffix == ".npz":
             meta = json.dumps(self._meta())
             with atomic_open(path, "wb") as f:
-                np.savez(f, meta=np.array(meta), **{k: getattr(self, k) for k in _FIELDS})
+                np.savez(f, meta=np.array(meta), **self._arrays())
         elif path.suffix == ".json":
             atomic_write_json(path, self.to_json_dict(), indent=1)
         else:
@@ -307,6 +323,13 @@ class GraspSet:
             raise GraspSetError(f"cannot read grasps from {path}: {exc}") from exc
         raise GraspSetError(f"unknown grasp file type {path.suffix!r}: expected .npz or .json")
 
+    def _arrays(self) -> dict[str, np.ndarray]:
+        """Every per-grasp array by its field name (``rank_key`` where the set has one)."""
+        arrays = {k: getattr(self, k) for k in _FIELDS}
+        if self.rank_key is not None:
+            arrays["rank_key"] = self.rank_key
+        return arrays
+
     def to_json_dict(self) -> dict[str, Any]:
         """The JSON form: metadata and one record per grasp."""
         records = [
@@ -319,6 +342,7 @@ class GraspSet:
                 "width": float(self.width[k]),
                 "score": float(self.score[k]),
                 "category_prob": float(self.category_prob[k]),
+                **({} if self.rank_key is None else {"rank_key": float(self.rank_key[k])}),
             }
             for k in range(len(self))
         ]
@@ -336,6 +360,8 @@ class GraspSet:
             return cls.empty(status["frame"], status["note"])
         singular = {"poses": "pose", "points": "point"}
         arrays = {k: np.array([rec[singular.get(k, k)] for rec in records]) for k in _FIELDS}
+        if all("rank_key" in rec for rec in records):
+            arrays["rank_key"] = np.array([rec["rank_key"] for rec in records])
         return cls.from_arrays(arrays, **status)
 
     @staticmethod
@@ -360,8 +386,8 @@ class GraspSet:
             "conventions": (
                 "metres; pose = T_frame_grasp with origin at the fingertips p - d n, x = r "
                 "(opening), z = -n (approach); best first by the predictor's "
-                "PredictorConfig.rank_by (by default category_prob x the rotation confidence, "
-                "which this set does not hold)"
+                "PredictorConfig.rank_by (by default category_prob x the rotation confidence), "
+                "whose value each grasp holds as rank_key when a predictor made the set"
             ),
         }
 

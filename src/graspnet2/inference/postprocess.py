@@ -212,6 +212,7 @@ def build_grasps(
         width=width,
         score=candidates.score[keep],
         category_prob=candidates.category_prob[keep],
+        rank_key=key[keep],
         frame="scene",
     )
     t2 = time.perf_counter()
