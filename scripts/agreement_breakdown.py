@@ -10,7 +10,8 @@ It reads the ``records.jsonl`` of ``scripts/agreement_study.py`` study directori
 
 * ``by_rank``: the share of the k-th grasps that lifted and that the check passed;
 * ``by_mass_kg``: the same by the mass of the object the grasp point lies on (bins of
-  :data:`MASS_EDGES_KG`; ``no_object`` where the point is on no object);
+  :data:`MASS_EDGES_KG`; ``no_object`` where the check names no object: it found a collision
+  first);
 * ``by_check``: per check outcome (positive, collision, no_force_closure, ...), how many
   grasps and how many lifted;
 * ``sim_failures``: the simulator's reasons of the grasps that failed;
