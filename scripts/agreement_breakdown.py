@@ -27,6 +27,8 @@ from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Any
 
+from graspnet2.atomic import atomic_write_json
+
 #: upper edges (kg) of the mass bins; the last bin is open
 MASS_EDGES_KG = (0.05, 0.1, 0.2, 0.3)
 
@@ -109,10 +111,9 @@ def main() -> None:
         "planner": args.planner,
         **breakdown(load_records(args.folders, args.planner), args.check),
     }
-    text = json.dumps(result, indent=1)
     if args.json is not None:
-        args.json.write_text(text + "\n")
-    print(text)
+        atomic_write_json(args.json, result, indent=1)
+    print(json.dumps(result, indent=1))
 
 
 if __name__ == "__main__":

@@ -28,6 +28,8 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import linprog
 
+from graspnet2.atomic import atomic_write_json
+
 GRAVITY_M_S2 = 9.81
 #: the load factor's upper bound in the LP (a grasp that holds this many times its weight)
 MAX_FACTOR = 100.0
@@ -194,10 +196,9 @@ def main() -> None:
             for t in args.thresholds
         },
     }
-    text = json.dumps(result, indent=1)
     if args.json is not None:
-        args.json.write_text(text + "\n")
-    print(text)
+        atomic_write_json(args.json, result, indent=1)
+    print(json.dumps(result, indent=1))
 
 
 if __name__ == "__main__":
