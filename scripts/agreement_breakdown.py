@@ -16,7 +16,8 @@ It reads the ``records.jsonl`` of ``scripts/agreement_study.py`` study directori
   grasps and how many lifted;
 * ``sim_failures``: the simulator's reasons of the grasps that failed;
 * ``lift_rate`` and ``check_rate`` over all of them, and ``per_view_lift_rate`` (each view's
-  share, averaged over views: the top-k precision under execution).
+  share, averaged over the views with grasps: the top-k precision under execution). Give
+  ``--planner`` for a study of several planners, and each study directory once.
 """
 
 from __future__ import annotations

@@ -11,8 +11,8 @@ object is *fast* when it exceeds ``--speed-m-s`` (default 0.5 m/s: five times th
 fastest motion). For every object lost during an attempt (its centre of mass left the
 footprint) the result names the first phase it was fast in, or ``slow``; ``fast`` counts the
 objects other than the held one that were fast in some phase, once per attempt. ``--contact-erp``
-sets Bullet's contact error reduction (``setPhysicsEngineParameter(contactERP=...)``, default
-0.2: the share of a penetration the solver removes per step, with the velocity that gives)
+sets Bullet's contact error reduction (``setPhysicsEngineParameter(contactERP=...)``; PyBullet's
+is 0.08: the share of a penetration the solver removes per step, with the velocity that gives)
 from closing to the end of the hold, the phases where the fingers press objects together.
 
 It watches the simulator by wrapping ``SimGripper`` methods for the run (a diagnostic, not an
@@ -33,8 +33,11 @@ import numpy as np
 
 from graspnet2.atomic import atomic_write_json
 
-#: Bullet's default contact error reduction (btContactSolverInfo::m_erp2)
-BULLET_CONTACT_ERP = 0.2
+#: PyBullet's contact error reduction (btContactSolverInfo::m_erp2), which its physics server
+#: sets to 0.08 when it makes a world (bare Bullet's default is 0.2). getPhysicsEngineParameters
+#: does not report it, so it cannot be read back: a box started 10 mm into the ground rebounds
+#: in one step exactly as fast with contactERP=0.08 as with the default, 4x slower than at 0.2.
+PYBULLET_CONTACT_ERP = 0.08
 #: the README's known set
 KNOWN_OBJECTS = (
     "clutter.known_objects=[{_target_: graspnet2.objects.RandomUrdfsConfig, start: 0, limit: 64,"
@@ -99,7 +102,7 @@ def watched(watch: SpeedWatch, contact_erp: float | None) -> Iterator[None]:
         try:
             return saved["_close_lift_and_hold"](self, candidates, measurement)
         finally:
-            self.client.setPhysicsEngineParameter(contactERP=BULLET_CONTACT_ERP)
+            self.client.setPhysicsEngineParameter(contactERP=PYBULLET_CONTACT_ERP)
 
     replaced = {
         "_step": step,

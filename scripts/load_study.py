@@ -24,6 +24,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.optimize import linprog
@@ -101,25 +102,26 @@ def load_factor(
     return float(res.x[nv]) if res.success else 0.0
 
 
-def agreement(rows: list[tuple[bool, bool]]) -> dict[str, float]:
-    """Precision, recall and Cohen's kappa of (predicted, lifted) pairs."""
-    n = len(rows)
-    tp = sum(p and s for p, s in rows)
-    fp = sum(p and not s for p, s in rows)
-    fn = sum(s and not p for p, s in rows)
-    tn = n - tp - fp - fn
-    observed = (tp + tn) / n
-    chance = ((tp + fp) * (tp + fn) + (fn + tn) * (fp + tn)) / n / n
-    return {
-        "passed": tp + fp,
-        "precision": tp / max(1, tp + fp),
-        "recall": tp / max(1, tp + fn),
-        "kappa": (observed - chance) / (1 - chance) if chance < 1 else 0.0,
+def agreement(rows: list[tuple[bool, bool]]) -> dict[str, Any]:
+    """Precision, recall and Cohen's kappa of (predicted, lifted) pairs
+    (``eval.agreement_summary.agreement_metrics``), with how many were predicted positive."""
+    from graspnet2.eval.agreement_summary import agreement_metrics
+
+    counts = {
+        "check+sim+": sum(p and s for p, s in rows),
+        "check+sim-": sum(p and not s for p, s in rows),
+        "check-sim+": sum(s and not p for p, s in rows),
+        "check-sim-": sum(not p and not s for p, s in rows),
     }
+    return {"passed": counts["check+sim+"] + counts["check+sim-"], **agreement_metrics(counts)}
 
 
-def _grasp_factor(record: dict, sample, builder, setup, args) -> float | None:
-    """The load factor of one agreement record's grasp (None: the check named no object)."""
+def _grasp_factor(
+    record: dict, sample: Any, T_world_obj: np.ndarray, builder: Any, setup: Any, args: Any
+) -> float | None:
+    """The load factor of one agreement record's grasp (None: the check named no object), its
+    object at the settled pose the check and the simulator used (``T_world_obj``, (M, 4, 4)).
+    """
     from graspnet2.geometry.grasp import GraspBatch
     from graspnet2.labelling.contacts import close_jaws
 
@@ -127,8 +129,8 @@ def _grasp_factor(record: dict, sample, builder, setup, args) -> float | None:
     if k is None or k < 0:
         return None
     obj = builder.load(sample.object_names[k])
-    T_world_obj = np.asarray(sample.meta["T_world_obj"][k], np.float64)
-    T = np.linalg.inv(T_world_obj) @ np.asarray(record["T_world_grasp"], np.float64)
+    T_obj = np.asarray(T_world_obj[k], np.float64)
+    T = np.linalg.inv(T_obj) @ np.asarray(record["T_world_grasp"], np.float64)
     n = -T[:3, 2]
     batch = GraspBatch.create(
         (T[:3, 3] + record["depth_m"] * n)[None], n[None], T[:3, 0][None], record["depth_m"]
@@ -141,7 +143,7 @@ def _grasp_factor(record: dict, sample, builder, setup, args) -> float | None:
         contacts.normals[0],
         obj.center_of_mass,
         record["object_mass_kg"],
-        T_world_obj[:3, :3].T @ np.array([0.0, 0.0, -1.0]),
+        T_obj[:3, :3].T @ np.array([0.0, 0.0, -1.0]),
         setup.gripper.max_grip_force_n,
         args.mu,
         args.cone_edges,
@@ -155,6 +157,7 @@ def main() -> None:
     parser.add_argument("--dataset", type=Path, required=True, help="the studies' dataset")
     parser.add_argument("--split", default="test")
     parser.add_argument("--check", default="labels", help="the check variant to extend")
+    parser.add_argument("--planner", default=None, help="only this planner's grasps")
     parser.add_argument("--mu", type=float, default=0.8)
     parser.add_argument("--cone-edges", type=int, default=8)
     parser.add_argument("--torsion-arm-m", type=float, default=0.008)
@@ -170,23 +173,32 @@ def main() -> None:
     for study in args.studies:
         for line in (study / "records.jsonl").read_text().splitlines()[1:]:
             view = json.loads(line)
-            views[(view["scene_id"], view["view_index"])] = view["records"]
+            records = [
+                r for r in view["records"] if args.planner is None or r["planner"] == args.planner
+            ]
+            views[(view["scene_id"], view["view_index"])] = (records, view["T_world_obj"])
     setup = labelling_from_dataset(args.dataset)
     builder = setup.builder()
     grasps = []  # (lifted, check positive, load factor)
     for sample in spread_views(args.dataset, args.split, None):
-        for record in views.pop((sample.scene_id, int(sample.view_index)), []):
-            factor = _grasp_factor(record, sample, builder, setup, args)
+        records, settled = views.pop((sample.scene_id, int(sample.view_index)), ([], None))
+        for record in records:
+            factor = _grasp_factor(record, sample, settled, builder, setup, args)
             positive = record["check"][args.check] == "positive"
             grasps.append((record["sim"]["success"], positive, factor))
         if not views:
             break
+    if views:
+        raise SystemExit(
+            f"{len(views)} studied views are not in {args.dataset}'s {args.split} split"
+        )
     result = {
         "settings": {
             "studies": [str(s) for s in args.studies],
             "dataset": str(args.dataset),
             **{
-                k: getattr(args, k) for k in ("split", "check", "mu", "cone_edges", "torsion_arm_m")
+                k: getattr(args, k)
+                for k in ("split", "check", "planner", "mu", "cone_edges", "torsion_arm_m")
             },
         },
         "grasps": len(grasps),

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import graspnet2.sim.clutter_world as clutter_world
 import graspnet2.sim.gripper as gripper_module
 from tests.apps import load_script
 
 
 def test_every_lost_object_is_attributed_and_the_gripper_is_restored() -> None:
     script = load_script("clutter_flings")
-    step = gripper_module.SimGripper._step
+    names = ("_step", "_close", "_move_linear", "_close_lift_and_hold")
+    methods = {n: getattr(gripper_module.SimGripper, n) for n in names}
+    execute = clutter_world.ClutterWorld.execute_grasp
     # a cheap planner over two rounds of the README's novel set: every object lost during an
     # attempt is counted once, in the first phase it was fast in or as "slow"
     result = script.replay("novel", 0, [0, 1], ["grasp_planner=highest_point"])
@@ -17,7 +20,11 @@ def test_every_lost_object_is_attributed_and_the_gripper_is_restored() -> None:
     assert set(result["lost_by_first_fast_phase"]) <= {"approach", "close", "lift", "hold", "slow"}
     lost_fast = result["lost"] - result["lost_by_first_fast_phase"].get("slow", 0)
     assert lost_fast <= result["fast"]  # a lost object that was fast is a fast object too
-    assert gripper_module.SimGripper._step is step  # the wrappers are gone after the replay
+    # highest-point grasps on rounds 0-1 lose objects, some of them fast (the watch sampled)
+    assert result["lost"] > 0 and result["fast"] > 0
+    # the wrappers are gone after the replay
+    assert all(getattr(gripper_module.SimGripper, n) is m for n, m in methods.items())
+    assert clutter_world.ClutterWorld.execute_grasp is execute
 
 
 def test_a_speed_watch_keeps_each_phases_peak() -> None:

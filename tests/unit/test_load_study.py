@@ -40,7 +40,10 @@ def test_a_centre_of_mass_beside_the_contact_line_needs_torsion() -> None:
 
 def test_agreement_counts() -> None:
     script = load_script("load_study")
-    rows = [(True, True), (True, False), (False, True), (False, False)]
+    # (predicted, lifted): 3 true positives, 1 false positive, 2 false negatives, 4 true negatives
+    rows = [(True, True)] * 3 + [(True, False)] + [(False, True)] * 2 + [(False, False)] * 4
     result = script.agreement(rows)
-    assert result["passed"] == 2 and result["precision"] == 0.5 and result["recall"] == 0.5
-    assert result["kappa"] == pytest.approx(0.0)
+    assert result["passed"] == 4 and result["n"] == 10
+    assert result["precision"] == 3 / 4 and result["recall"] == 3 / 5
+    chance = (4 * 5 + 6 * 5) / 100
+    assert result["kappa"] == pytest.approx((0.7 - chance) / (1 - chance))

@@ -94,7 +94,8 @@ class GraspSet:
     describe how the set came about:
 
     Attributes:
-        rank_key: (K,) what the set is ordered by, best first: the predictor's
+        rank_key: (K,) the key the predictor ordered the set by, best first (a set re-sorted
+            by :meth:`top` keeps each grasp's key, in score order): the predictor's
             ``PredictorConfig.rank_by`` key plus its height term (grasps demoted for an unseen
             fingertip keep their key and come last); None where no predictor ordered the set
             (:meth:`create` sorts by score).
