@@ -4,7 +4,7 @@
         --planners network pointnetgpd gqcnn highest_point --top-k 10 --max-views 30
 
 For each test view (spread evenly over the split), each planner (a conf/grasp_planner name,
-built as evaluate.py builds it) plans on the observed cloud; its ``--top-k`` most confident
+built as evaluate.py builds it) plans on the observed cloud; its first ``--top-k``
 grasps are checked analytically (RAHP's check and the variants of
 ``graspnet2.eval.agreement.CHECK_VARIANTS``) and executed in the clutter simulator from the
 same settled scene (``graspnet2.sim.trial``). One JSON line per view goes to
@@ -159,6 +159,9 @@ def main() -> None:
         "planners": args.planners,
         "planner_overrides": args.planner_override,
         "top_k": args.top_k,
+        # which grasps are studied: the planner's first top_k (studies made before 2026-12-25
+        # took the top_k of highest category_prob and lack this key, so they do not resume)
+        "order": "planner",
         "variants": list(CHECK_VARIANTS),
     }
     if any(args.label_sources):  # absent otherwise: studies made before it still resume
@@ -170,10 +173,11 @@ def main() -> None:
             path.write_bytes(data[: data.rfind(b"\n") + 1])
         lines = path.read_text().splitlines()
         stored = json.loads(lines[0])
-        # a recheck recomputes every variant: records of another variant list are its input
+        # a recheck recomputes every variant: records of another variant list (or of the
+        # earlier grasp order) are its input
         same = (
-            {k: v for k, v in stored.items() if k != "variants"}
-            == {k: v for k, v in header.items() if k != "variants"}
+            {k: v for k, v in stored.items() if k not in ("variants", "order")}
+            == {k: v for k, v in header.items() if k not in ("variants", "order")}
             if args.recheck
             else stored == header
         )

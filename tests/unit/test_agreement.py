@@ -267,3 +267,16 @@ def test_agreement_figure_pools_studies_and_names_each_source() -> None:
     assert fig["sources"]["label_candidates"]["precision"] == 0.0
     with pytest.raises(ValueError, match="recheck"):
         agreement_figure("other", studies)
+
+
+def test_a_study_takes_the_planners_first_grasps_in_its_own_order() -> None:
+    from graspnet2.eval.agreement import top_grasps
+
+    class Ranked:  # a planner's set: ordered by its own key, not by category_prob
+        category_prob = np.array([0.2, 0.9, 0.5, 0.7])
+
+        def __len__(self) -> int:
+            return 4
+
+    assert top_grasps(Ranked(), 2).tolist() == [0, 1]
+    assert top_grasps(Ranked(), None).tolist() == [0, 1, 2, 3]

@@ -132,8 +132,12 @@ CHECK_VARIANTS |= {
 
 
 def top_grasps(grasps: Any, k: int | None) -> np.ndarray:
-    """Indices of the ``k`` most confident grasps (ties: planner order), best first."""
-    order = np.argsort(-np.asarray(grasps.category_prob), kind="stable")
+    """Indices of the planner's first ``k`` grasps, in its own order (what a robot executes
+    first: the network's ``rank_by``, a baseline's score). Studies before 2026-12-25 took the
+    ``k`` of highest ``category_prob`` instead, which for the network (ranked by P_category x
+    its rotation confidence) is another set.
+    """
+    order = np.arange(len(grasps))
     return order if k is None else order[: int(k)]
 
 
