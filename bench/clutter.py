@@ -4,7 +4,9 @@ Writes outputs/bench/clutter.json: simulated grasp attempts per minute per core 
 rendering, planning, execution and settling all included), and the median time of a planner
 call, an execution and a round, for the paper protocol (6-object piles) and VGN's packed
 protocol (5 objects), with the sampling-free ``HighestPointPlanner`` (the simulator's own cost)
-and the shipped network (``--planners highest_point network``) measured in the same run.
+and the shipped network (``--planners highest_point network``) measured in the same run; the
+two-stage ``cascade`` (conf/grasp_planner/cascade.yaml: the network's first 32 grasps re-ranked
+by a grasp classifier) is a third (``--planners network cascade``: its extra cost per call).
 
     python bench/clutter.py [--rounds 3] [--objects 20] [--planners highest_point network]
 """
@@ -32,6 +34,14 @@ from graspnet2.pipelines.grasp_planners import planner_factory  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 
 
+#: the network's predictor settings in the planners below (its calibrated threshold)
+NETWORK_PREDICTOR = {
+    "category_threshold": 0.05,
+    "collision_check": True,
+    "nms": True,
+    "min_depth_m": 0.01,
+}
+
 #: planner nodes as in conf/grasp_planner/ (built by graspnet2.pipelines.grasp_planners)
 PLANNERS = {
     "highest_point": {"_target_": "graspnet2.baselines.highest_point.HighestPointPlanner"},
@@ -39,12 +49,15 @@ PLANNERS = {
         "_target_": "graspnet2.eval.NetworkPlanner.from_checkpoint",
         "checkpoint": str(REPO / "models" / "graspnet2_cpu.ckpt"),
         "torch_threads": 1,
-        "predictor": {
-            "category_threshold": 0.05,
-            "collision_check": True,
-            "nms": True,
-            "min_depth_m": 0.01,
-        },
+        "predictor": NETWORK_PREDICTOR,
+    },
+    "cascade": {
+        "_target_": "graspnet2.baselines.cascade.CascadePlanner.from_checkpoints",
+        "checkpoint": str(REPO / "models" / "graspnet2_cpu.ckpt"),
+        "classifier_checkpoint": str(REPO / "models" / "baselines" / "cascade_classifier.ckpt"),
+        "top_k": 32,
+        "torch_threads": 1,
+        "predictor": NETWORK_PREDICTOR,
     },
 }
 
@@ -90,7 +103,9 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--objects", type=int, default=20)
-    parser.add_argument("--planners", nargs="+", default=["highest_point", "network"])
+    parser.add_argument(
+        "--planners", nargs="+", default=["highest_point", "network"], choices=sorted(PLANNERS)
+    )
     parser.add_argument("--out", type=Path, default=REPO / "outputs" / "bench" / "clutter.json")
     args = parser.parse_args()
     pool = load_object_pool(RandomUrdfsConfig(limit=args.objects).object_set())

@@ -16,6 +16,10 @@ config:
   max_views: {train: 300, val: 60, test: 60}
   candidates_per_view: 64
   include_label_grasps: true
+  # a train.py network checkpoint: each view's candidates are then its first proposals_top_k
+  # grasps instead of the sampler's (+experiment=cascade_classifier); null: the sampler's
+  proposals: null
+  proposals_top_k: 32
   batch_size: 64
   num_workers: 0
   # "sampler": class-balanced batches (positives are a few per cent); "none"

@@ -52,6 +52,7 @@ from graspnet2.geometry.grasp import GraspBatch
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
 from graspnet2.geometry.normals import oriented_normals
+from graspnet2.lit.errors import LitConfigError
 from tests.conftest import random_rotation
 from tests.import_probe import packages_loaded_by, probe_group
 
@@ -455,3 +456,48 @@ def test_every_baseline_kind_has_a_network_and_a_planner_config() -> None:
     for kind in BASELINE_KINDS:
         node = OmegaConf.load(CONFIG_DIR / "grasp_planner" / f"{kind}.yaml")
         assert node._target_.endswith("Planner.from_checkpoint") and node._partial_
+
+
+class _Proposer:
+    """A stand-in network planner: 10 grasps above the sample's first points, best first."""
+
+    def __init__(self) -> None:
+        self.calls: list[np.ndarray] = []
+
+    def __call__(self, observation: PlannerInput) -> GraspSet:
+        self.calls.append(observation.points_scene)
+        p = observation.points_scene[:10] + np.array([0.0, 0.0, 0.02])
+        n = np.tile([0.0, 0.0, 1.0], (10, 1))
+        r = np.tile([1.0, 0.0, 0.0], (10, 1))
+        return GraspSet.create(p, n, r, 0.01, 0.05, score=np.linspace(1.0, 0.1, 10))
+
+
+def test_view_candidates_can_be_the_networks_first_proposals(tmp_path) -> None:
+    from graspnet2.data.synthetic import random_scene_sample
+
+    sample = random_scene_sample(np.random.default_rng(0), num_points=3000)
+    cfg = CandidateDataConfig(root=tmp_path, proposals_top_k=4, include_label_grasps=False)
+    proposer = _Proposer()
+    out = view_candidates(
+        sample, cfg, GRIPPER, StandInChecker(), np.random.default_rng(0), proposer
+    )
+    # the proposer saw the observed cloud, and its first 4 grasps are the candidates
+    assert len(proposer.calls) == 1 and len(proposer.calls[0]) <= len(sample.points_world)
+    assert len(out["label"]) == 4 and out["points"].shape[0] == 4
+    assert (out["source"] == 0).all()
+    first = proposer(PlannerInput(proposer.calls[0])).first(4)
+    expected = StandInChecker().check(first.grasp_batch())
+    np.testing.assert_array_equal(out["label"], expected.positive.astype(np.float32))
+    np.testing.assert_allclose(out["rank_key"], first.score, rtol=1e-6)  # the network's key
+
+
+def test_proposal_candidates_are_cached_apart_and_pointnetgpd_only(tmp_path) -> None:
+    ckpt = tmp_path / "net.ckpt"
+    ckpt.write_bytes(b"weights a")
+    base = CandidateDataConfig(root=tmp_path)
+    with_net = dataclasses.replace(base, proposals=ckpt).cache_key("train")
+    assert with_net != base.cache_key("train")
+    ckpt.write_bytes(b"weights b")  # other weights under the same name: other candidates
+    assert dataclasses.replace(base, proposals=ckpt).cache_key("train") != with_net
+    with pytest.raises(LitConfigError, match="proposals"):
+        CandidateDataConfig(root=tmp_path, kind="gqcnn", proposals=ckpt)

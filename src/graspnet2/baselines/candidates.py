@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, Dataset, WeightedRandomSampler
+from tqdm import tqdm
 
 from graspnet2.atomic import atomic_open
 from graspnet2.baselines import BASELINE_KINDS
@@ -44,7 +45,8 @@ from graspnet2.lit.errors import LitConfigError
 from graspnet2.plain import to_plain
 from graspnet2.validation import checked, frozen_config, spec
 
-if TYPE_CHECKING:  # the annotation only: the judge is built by the caller
+if TYPE_CHECKING:  # the annotations only: the judge and the proposer are built by the caller
+    from graspnet2.eval.grasp_planner import NetworkPlanner
     from graspnet2.eval.judges.analytic import GraspChecker
 
 log = logging.getLogger(__name__)
@@ -86,6 +88,11 @@ class CandidateDataConfig:
             split left out keeps its default).
         candidates_per_view: sampled candidates per view (the sampler's num_samples).
         include_label_grasps: add each view's label grasps (re-checked) as candidates.
+        proposals: a train.py network checkpoint: a view's candidates are then the network's
+            first ``proposals_top_k`` grasps (its shipped predictor settings) instead of the
+            sampler's, so that a classifier learns to judge what the network proposes
+            (``grasp_planner=cascade``; PointNetGPD only). None: the sampler's.
+        proposals_top_k: the network's grasps kept per view.
         gpg: the PointNetGPD sampler.
         antipodal: the GQ-CNN sampler.
         point_features: PointNetGPD's input.
@@ -105,6 +112,8 @@ class CandidateDataConfig:
     max_views: SplitViews = field(default_factory=SplitViews, metadata=spec())
     candidates_per_view: int = checked(64, ge=1)
     include_label_grasps: bool = True
+    proposals: Path | None = None
+    proposals_top_k: int = checked(32, ge=1)
     gpg: GPGConfig = field(default_factory=GPGConfig, metadata=spec())
     antipodal: AntipodalConfig = field(default_factory=AntipodalConfig, metadata=spec())
     point_features: PointCloudFeatureConfig = field(
@@ -116,6 +125,12 @@ class CandidateDataConfig:
     balance: str = checked("sampler", choices=("sampler", "none"))
     seed: int = checked(0, ge=0)
     base_dir: Path | None = None
+
+    def __post_init__(self) -> None:
+        if self.proposals is not None and self.kind != "pointnetgpd":
+            raise LitConfigError(
+                f"proposals: only the pointnetgpd kind reads network proposals, not {self.kind!r}"
+            )
 
     @property
     def roots(self) -> tuple[Path, ...]:
@@ -152,11 +167,22 @@ class CandidateDataConfig:
             "features": to_plain(self.features),
             "seed": self.seed,
         }
+        if self.proposals is not None:  # keys of older caches stay as they were
+            data["proposals"] = [_file_digest(self.proposals), self.proposals_top_k]
         return hashlib.sha1(json.dumps(data, sort_keys=True).encode()).hexdigest()[:12]
 
     def cache_path(self, split: str) -> Path:
         """The cache file of ``split``, named by kind, split and :meth:`cache_key`."""
         return self.cache_dir / f"{self.kind}-{split}-{self.cache_key(split)}.npz"
+
+
+def _file_digest(path: Path) -> str:
+    """A hash of a checkpoint's bytes: other weights under the same name make other candidates."""
+    digest = hashlib.sha1()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()[:12]
 
 
 # ------------------------------------------------------------------------- candidates
@@ -212,18 +238,42 @@ def _label_candidates(
     return cand[valid]
 
 
+def _proposals(
+    sample: SceneSample, proposer: NetworkPlanner, top_k: int
+) -> tuple[Candidates, np.ndarray]:
+    """The network's first ``top_k`` grasps on the view (as RAHP's planner input gives it) and
+    the key it ordered them by (its score where the set has none).
+    """
+    from graspnet2.eval.rahp.loop import planner_input
+    from graspnet2.eval.rahp.matching import RahpConfig
+
+    g = proposer(planner_input(sample, RahpConfig())).first(top_k)
+    key = g.score if g.rank_key is None else g.rank_key
+    if len(g) == 0:
+        return Candidates.empty(), np.zeros(0)
+    batch = GraspBatch.create(g.points, g.approach, g.opening, g.depth)
+    return Candidates(batch, g.width), key
+
+
 def view_candidates(
     sample: SceneSample,
     config: CandidateDataConfig,
     gripper: GripperSpec,
     checker: GraspChecker,
     rng: np.random.Generator,
+    proposer: NetworkPlanner | None = None,
 ) -> dict[str, np.ndarray]:
-    """Sampled (and label) candidates of one view with their features and check results."""
+    """Sampled (or, with ``proposer``, the network's) and label candidates of one view, with
+    their features and check results (proposals also with ``rank_key``, the network's key,
+    -1 for label grasps: what the cascade multiplies).
+    """
     pts = observed_cloud(sample)
     index = CloudIndex(pts)
     image = None
-    if config.kind == "pointnetgpd":
+    key = None
+    if proposer is not None:
+        cands, key = _proposals(sample, proposer, config.proposals_top_k)
+    elif config.kind == "pointnetgpd":
         T_cam = np.asarray(sample.meta["T_world_cam"], dtype=np.float64)
         cands = sample_gpg(pts, gripper, cast(GPGConfig, config.sampler), rng, T_cam, index)
     else:
@@ -244,6 +294,10 @@ def view_candidates(
         "outcome": check.outcome.astype(np.int8),
         "source": source,
     }
+    if key is not None:
+        out["rank_key"] = np.concatenate([key, np.full(len(cands) - len(key), -1.0)]).astype(
+            np.float32
+        )
     if config.kind == "pointnetgpd":
         f = pointnetgpd_features(index, cands.poses(), gripper, config.point_features, rng)
         out["points"] = f.points.astype(np.float16)
@@ -264,6 +318,11 @@ def build_candidates(config: CandidateDataConfig, split: str) -> dict[str, np.nd
     t0 = time.perf_counter()
     views = 0
     gripper = None
+    proposer = None
+    if config.proposals is not None:
+        from graspnet2.eval.grasp_planner import NetworkPlanner
+
+        proposer = NetworkPlanner.from_checkpoint(str(config.proposals))
     for r, root in enumerate(config.roots):
         setup = labelling_from_dataset(root, config.base_dir)
         if gripper is None:
@@ -272,9 +331,12 @@ def build_candidates(config: CandidateDataConfig, split: str) -> dict[str, np.nd
             raise LitConfigError(f"{root} was labelled for another gripper than {config.root}")
         builder = setup.builder()
         split_id = ("train", "val", "test").index(split)
-        for sample in _views(root, split, getattr(config.max_views, split)):
+        limit = getattr(config.max_views, split)
+        bar = tqdm(_views(root, split, limit), total=limit, desc=f"{split} candidates", unit="view")
+        for sample in bar:
             rng = np.random.default_rng([config.seed, r, split_id, views])
-            part = view_candidates(sample, config, setup.gripper, builder.checker(sample), rng)
+            checker = builder.checker(sample)
+            part = view_candidates(sample, config, setup.gripper, checker, rng, proposer)
             if part:
                 part["view"] = np.full(len(part["label"]), views, np.int32)
                 parts.append(part)

@@ -20,7 +20,7 @@ from torch import nn
 
 from graspnet2.baselines.errors import BaselineError
 from graspnet2.baselines.features import PointCloudFeatureConfig, pointnetgpd_features
-from graspnet2.baselines.planners import _gripper, _predict, load_baseline
+from graspnet2.baselines.planners import classifier_probabilities, gripper_spec, load_baseline
 from graspnet2.eval.grasp_planner import NetworkPlanner, PlannerInput, set_torch_threads
 from graspnet2.geometry.approach import CloudIndex
 from graspnet2.geometry.grasp_set import GraspSet
@@ -76,7 +76,7 @@ class CascadePlanner:
         rng = np.random.default_rng(observation.seed)
         index = CloudIndex(observation.points_scene)
         feats = pointnetgpd_features(index, head.poses, self.gripper, self.features, rng)
-        prob = _predict(self.classifier, [feats.points], self.batch_size)
+        prob = classifier_probabilities(self.classifier, [feats.points], self.batch_size)
         own = head.score if head.rank_key is None else head.rank_key
         key = np.power(prob, self.classifier_weight) * np.maximum(own, 0.0)
         order = np.argsort(-key, kind="stable")
@@ -107,7 +107,7 @@ class CascadePlanner:
         return cls(
             network,
             net,
-            gripper=_gripper(spec.get("gripper")),
+            gripper=gripper_spec(spec.get("gripper")),
             features=PointCloudFeatureConfig(**spec.get("features", {})),
             top_k=top_k,
             classifier_weight=classifier_weight,

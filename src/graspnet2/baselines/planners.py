@@ -56,7 +56,9 @@ CHECKPOINT_KEY = "baseline"
 
 
 # ------------------------------------------------------------------------------- scoring
-def _predict(net: nn.Module, inputs: list[np.ndarray], batch_size: int) -> np.ndarray:
+def classifier_probabilities(
+    net: nn.Module, inputs: list[np.ndarray], batch_size: int
+) -> np.ndarray:
     """Sigmoid of the logits of ``net(*inputs)`` in batches, no gradients, (K,) float64."""
     K = len(inputs[0])
     out = np.zeros(K)
@@ -206,7 +208,8 @@ def cross_entropy_search(
 
 
 # ------------------------------------------------------------------------------ planners
-def _gripper(value: GripperSpec | dict | None) -> GripperSpec:
+def gripper_spec(value: GripperSpec | dict | None) -> GripperSpec:
+    """The gripper of a checkpoint's spec (its plain dict), a given spec, or the default."""
     if value is None:
         return GripperSpec()
     return value if isinstance(value, GripperSpec) else GripperSpec.from_plain(dict(value))
@@ -226,7 +229,7 @@ class _SamplingPlanner:
         batch_size: int,
         name: str,
     ) -> None:
-        self.gripper = _gripper(gripper)
+        self.gripper = gripper_spec(gripper)
         if num_samples is not None:
             sampler = dataclasses.replace(sampler, num_samples=int(num_samples))
         self.sampler = sampler
@@ -283,7 +286,7 @@ class PointNetGPDPlanner(_SamplingPlanner):
         if len(cands) == 0:
             return GraspSet.empty()
         feats = pointnetgpd_features(index, cands.poses(), self.gripper, self.features, rng)
-        prob = _predict(self.classifier, [feats.points], self.batch_size)
+        prob = classifier_probabilities(self.classifier, [feats.points], self.batch_size)
         return cands.to_grasp_set(prob)
 
     @classmethod
@@ -302,7 +305,7 @@ class PointNetGPDPlanner(_SamplingPlanner):
         net, spec = load_baseline(checkpoint, "pointnetgpd")
         return cls(
             net,
-            gripper=_gripper(spec.get("gripper")),
+            gripper=gripper_spec(spec.get("gripper")),
             sampler=GPGConfig(**spec.get("sampler", {})),
             features=PointCloudFeatureConfig(**spec.get("features", {})),
             num_samples=num_samples,
@@ -370,7 +373,9 @@ class GQCNNPlanner(_SamplingPlanner):
             )
             c = c[valid]
             feats = gqcnn_features(image, c.grasps, self.features)
-            p = _predict(self.cnn, [feats.image, feats.gripper_depth], self.batch_size)
+            p = classifier_probabilities(
+                self.cnn, [feats.image, feats.gripper_depth], self.batch_size
+            )
             found.append(c)
             probs.append(p)
             return x[valid], p
@@ -408,7 +413,7 @@ class GQCNNPlanner(_SamplingPlanner):
         net, spec = load_baseline(checkpoint, "gqcnn")
         return cls(
             net,
-            gripper=_gripper(spec.get("gripper")),
+            gripper=gripper_spec(spec.get("gripper")),
             sampler=AntipodalConfig(**spec.get("sampler", {})),
             features=DepthCropConfig(**spec.get("features", {})),
             num_samples=num_samples,
