@@ -25,7 +25,7 @@ import numpy as np
 
 from graspnet2.baselines.planners import classifier_probabilities, load_baseline
 
-WEIGHTS = (0.0, 0.5, 1.0, 2.0, 4.0)
+WEIGHTS = (0.0, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)
 
 
 def first_k(view: np.ndarray, key: np.ndarray, positive: np.ndarray, k: int) -> float:

@@ -21,6 +21,9 @@ data:
     # the label grasps (all positive, at label rotations) are not what the network proposes
     include_label_grasps: false
     max_views: {train: 2000, val: 200, test: 400}
+    # the box reaches 2 cm past the closing region: most of the network's rejected grasps
+    # collide with a finger or the palm, outside it (PointCloudFeatureConfig.context_m)
+    point_features: {num_points: 512, context_m: 0.02}
 test: false
 trainer:
   max_epochs: 30

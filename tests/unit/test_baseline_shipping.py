@@ -159,3 +159,21 @@ def test_train_pipeline_fits_a_baseline(tmp_path, monkeypatch) -> None:
     last = tmp_path / "run" / "checkpoints" / "last.ckpt"
     export_baseline(last, tmp_path / "slim.ckpt")
     assert isinstance(planner_from_checkpoint(tmp_path / "slim.ckpt"), PointNetGPDPlanner)
+
+
+def test_the_shipped_cascade_reads_its_own_classifier_with_the_grown_region(
+    tmp_path, monkeypatch
+) -> None:
+    from graspnet2.baselines.cascade import CascadePlanner
+
+    monkeypatch.chdir(tmp_path)
+    cfg = _compose("evaluate", ["grasp_planner=cascade"])
+    path = Path(cfg.grasp_planner.classifier_checkpoint)
+    assert path == ROOT_DIR / "models" / "baselines" / "cascade_classifier.ckpt"
+    assert path.is_file() and path.stat().st_size <= MAX_SHIPPED_BYTES
+    planner = build_planner(cfg.grasp_planner)
+    assert isinstance(planner, CascadePlanner)
+    # trained on the network's proposals with the region grown by 2 cm: the planner must read
+    # its grasps' points the same way
+    assert planner.features.context_m == pytest.approx(0.02)
+    assert planner.top_k == 32 and planner.classifier_weight == 16.0

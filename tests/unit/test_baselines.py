@@ -31,6 +31,7 @@ from graspnet2.baselines.candidates import (
     load_candidates,
     view_candidates,
 )
+from graspnet2.baselines.errors import BaselineError
 from graspnet2.baselines.gpg import local_frames
 from graspnet2.baselines.networks import GQCNN, GQCNNConfig, PointNetClassifier, build_baseline_net
 from graspnet2.baselines.planners import (
@@ -501,3 +502,20 @@ def test_proposal_candidates_are_cached_apart_and_pointnetgpd_only(tmp_path) -> 
     assert dataclasses.replace(base, proposals=ckpt).cache_key("train") != with_net
     with pytest.raises(LitConfigError, match="proposals"):
         CandidateDataConfig(root=tmp_path, kind="gqcnn", proposals=ckpt)
+
+
+def test_pointnetgpd_features_with_context_see_past_the_fingers(cloud, rng) -> None:
+    # fingertips 6 cm above the 4 cm box: its closing region (4.5 cm up from the tips) holds
+    # nothing, the box grown by 2 cm reaches the box top; the grown box's points are
+    # normalised to it (within [-1, 1])
+    index = CloudIndex(cloud)
+    T = np.eye(4)
+    T[:3, 3] = [0.0, 0.0, 0.1]
+    bare = pointnetgpd_features(index, T[None], GRIPPER, PointCloudFeatureConfig(), rng)
+    grown = pointnetgpd_features(
+        index, T[None], GRIPPER, PointCloudFeatureConfig(context_m=0.02), rng
+    )
+    assert bare.count[0] == 0 and grown.count[0] > 0
+    assert np.abs(grown.points).max() <= 1.0 + 1e-6
+    with pytest.raises(BaselineError, match="context_m"):
+        PointCloudFeatureConfig(context_m=-0.01)

@@ -164,10 +164,15 @@ class PointCloudFeatureConfig:
     Attributes:
         num_points: points per candidate after resampling.
         cell_m: ball-grid cell of the closing-region query (speed only).
+        context_m: how far the box reaches past the closing region on every side, metres (0:
+            PointNetGPD's closing region). The analytic check rejects two thirds of the
+            network's first grasps for collisions of the fingers or the palm, which lie outside
+            the closing region: a few centimetres let a classifier see what they would hit.
     """
 
     num_points: int = checked(512, ge=1)
     cell_m: float = checked(0.02, gt=0, unit="m")
+    context_m: float = checked(0.0, ge=0, le=0.1, unit="m")
 
 
 @dataclass(frozen=True, eq=False)
@@ -194,7 +199,8 @@ def pointnetgpd_features(
     config: PointCloudFeatureConfig,
     rng: np.random.Generator,
 ) -> PointCloudFeatures:
-    """Closing-region points of each grasp, grasp frame, normalised and resampled.
+    """Closing-region points of each grasp (grown by ``config.context_m``), grasp frame,
+    normalised to the box and resampled.
 
     Args:
         index: the observed cloud.
@@ -208,8 +214,8 @@ def pointnetgpd_features(
     """
     T = np.asarray(T_scene_grasp, dtype=np.float64).reshape(-1, 4, 4)
     K, P = len(T), config.num_points
-    half = closing_half_extents(gripper)
-    centre = np.array([0.0, 0.0, -half[2]])
+    half = closing_half_extents(gripper) + config.context_m
+    centre = np.array([0.0, 0.0, -closing_half_extents(gripper)[2]])
     out = np.zeros((K, P, 3), dtype=np.float32)
     if K == 0:
         return PointCloudFeatures(out, np.zeros(0, np.int64))
