@@ -25,6 +25,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+from _machine import machine_info  # noqa: E402  (bench/_machine.py)
 
 from graspnet2.eval.clutter import RoundRecord, load_object_pool, round_path, run_clutter  # noqa: E402
 from graspnet2.objects import RandomUrdfsConfig  # noqa: E402
@@ -108,6 +109,7 @@ def main() -> None:
     )
     parser.add_argument("--out", type=Path, default=REPO / "outputs" / "bench" / "clutter.json")
     args = parser.parse_args()
+    load_before = os.getloadavg()
     pool = load_object_pool(RandomUrdfsConfig(limit=args.objects).object_set())
     rows = [
         bench_protocol(name, args.rounds, pool, planner)
@@ -120,6 +122,7 @@ def main() -> None:
         "camera": "640 x 480, embree",
         "cores": 1,
         "runs": {f"{row['planner']}/{row['protocol']}": row for row in rows},
+        "machine": machine_info(load_before),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1))
