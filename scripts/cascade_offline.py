@@ -3,16 +3,16 @@ cached candidate split of ``+experiment=cascade_classifier`` (the network's firs
 view, each with the analytic check's verdict, its closing-region points and the network's key):
 
     python scripts/cascade_offline.py outputs/baselines/cache/pointnetgpd-test-<key>.npz \
-        --classifier shipped=models/baselines/pointnetgpd.ckpt \
         --classifier proposals=models/baselines/cascade_classifier.ckpt \
         --out docs/figures/cascade_offline_test.json
 
 Per view, the first 5 in each order pass the check (the precision a robot would meet): the
 network's own order, ``P_classifier ** w x key`` for each classifier and weight (the cascade,
 ``grasp_planner=cascade``), and the oracle order (the check's positives first: the ceiling of
-any re-ranking of these 32). The classifier reads the cached points (float16, drawn with the
-build's generator), so its figures approximate the cascade planner's; RAHP on the same
-split (``evaluate.py tasks=[rahp] grasp_planner=cascade``) gives the planner's own.
+any re-ranking of these 32). A classifier must have been trained on the cache's features (its
+box, ``context_m``): one that was not is refused. The classifier reads the cached points
+(float16, drawn with the build's generator), so its figures approximate the cascade planner's;
+RAHP on the same split (``evaluate.py tasks=[rahp] grasp_planner=cascade``) gives the planner's own.
 """
 
 from __future__ import annotations
@@ -36,6 +36,23 @@ def first_k(view: np.ndarray, key: np.ndarray, positive: np.ndarray, k: int) -> 
         top = idx[np.argsort(-key[idx], kind="stable")[:k]]
         shares.append(float(positive[top].mean()))
     return float(np.mean(shares))
+
+
+def _check_features(cached: dict | None, trained: dict, path: str) -> None:
+    """Refuse a classifier trained on other features than the cache holds (unset fields are
+    their defaults: a checkpoint from before ``context_m`` read the closing region alone).
+    """
+    if cached is None:
+        print(f"warning: the cache does not record its features; {path} is not checked")
+        return
+    keys = set(cached) | set(trained)
+    default = {"context_m": 0.0}
+    differ = {k for k in keys if cached.get(k, default.get(k)) != trained.get(k, default.get(k))}
+    if differ:
+        raise SystemExit(
+            f"{path} was trained on other features than the cache's: "
+            + ", ".join(f"{k} {trained.get(k)} (cache {cached.get(k)})" for k in sorted(differ))
+        )
 
 
 def main() -> None:
@@ -68,9 +85,11 @@ def main() -> None:
         "cascade": {},
     }
     points = arrays["points"][keep].astype(np.float32)
+    cached = json.loads(str(arrays["features"])) if "features" in arrays else None
     for item in args.classifier:
         name, _, path = item.partition("=")
-        net, _ = load_baseline(path, "pointnetgpd")
+        net, spec = load_baseline(path, "pointnetgpd")
+        _check_features(cached, dict(spec.get("features") or {}), path)
         prob = classifier_probabilities(net, [points], 512)
         result["cascade"][name] = {
             "checkpoint": path,

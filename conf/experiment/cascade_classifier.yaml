@@ -6,7 +6,7 @@
 #   python train.py +experiment=cascade_classifier
 #   python scripts/export_baseline.py outputs/cascade_classifier/runs/<time> models/baselines/cascade_classifier.ckpt
 # The candidates of each split are cached (outputs/baselines/cache); build the splits in
-# parallel first with `python scripts/build_candidates.py +experiment=cascade_classifier --split train`
+# parallel first with `python scripts/build_candidates.py +experiment=cascade_classifier +build_split=train`
 # (and val, test) where there are cores to spare.
 defaults:
   - baseline_pointnetgpd

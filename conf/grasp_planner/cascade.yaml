@@ -7,8 +7,7 @@
 # models/baselines/cascade_classifier.ckpt); classifier_checkpoint=models/baselines/pointnetgpd.ckpt
 # is the PointNetGPD-style baseline's, trained on GPG samples (its first 5: 0.77 under the check
 # on 400 test views, against 0.75 for the network alone). The weight, 16 (nearly the classifier
-# alone), was chosen on the validation views (docs/model_card.md, "A classifier for the
-# network's own grasps").
+# alone), ties with 8 on the validation views (docs/baselines.md, "Cascade").
 defaults:
   - /predictor@predictor: default
   - _self_

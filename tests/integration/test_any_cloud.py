@@ -200,3 +200,32 @@ def test_the_repository_copy_matches_the_shared_captures(name) -> None:
     assert np.max(np.abs(copy - metres)) <= 0.0005 + 1e-6  # float32 metres
     ours = json.loads((CAPTURES / f"{name}_K.json").read_text())
     assert ours == json.loads((SHARED_CAPTURES / f"{name}_K.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def cascade():
+    from graspnet2.baselines.cascade import CascadePlanner
+
+    classifier = REPO / "models" / "baselines" / "cascade_classifier.ckpt"
+    if not classifier.is_file():
+        pytest.skip(f"no cascade classifier at {classifier}")
+    return CascadePlanner.from_checkpoints(
+        str(REPO / "models" / "graspnet2_cpu.ckpt"), str(classifier), classifier_weight=16.0
+    )
+
+
+@pytest.mark.parametrize("name", CAPTURE_NAMES)
+def test_the_two_stage_planner_keeps_a_real_capture_s_grasps_on_its_object(
+    predictor, cascade, name
+) -> None:
+    from graspnet2.eval.grasp_planner import PlannerInput
+
+    depth = load_depth(CAPTURES / f"{name}_depth.png")
+    _, scene = predictor.predict_depth(depth, load_intrinsics(CAPTURES / f"{name}_K.json"))
+    grasps = cascade(PlannerInput(scene.points_scene, seed=0))
+    assert 1 <= len(grasps) <= cascade.top_k, grasps.note
+    points = scene.points_scene
+    standing = points[(points[:, 2] > 0.01) & (points[:, 2] < 0.5)]
+    distance, _ = cKDTree(standing).query(grasps.points)
+    assert np.all(grasps.points[:, 2] > 0.01) and np.all(distance < 0.005)
+    assert np.all(np.diff(grasps.rank_key) <= 0)  # best first by the classifier's key

@@ -58,7 +58,8 @@ def test_experiment_composes_and_instantiates(experiment: str, tmp_path: Path) -
         cfg.trainer.accelerator = "cpu"  # GPU experiments (release_gpu) instantiate on a CPU too
     trainer = instantiate(cfg.trainer, logger=False, enable_checkpointing=False, callbacks=[])
     num_params = sum(p.numel() for p in module.net.parameters())
-    if experiment.startswith("baseline_"):  # the baselines' candidate classifiers (CPU-small)
+    # the baselines' candidate classifiers and the cascade's (CPU-small)
+    if experiment.startswith("baseline_") or experiment == "cascade_classifier":
         assert type(module).__name__ == "CandidateLitModule" and num_params > 10_000
     else:
         assert datamodule.config.preprocess.num_points == 8192

@@ -29,6 +29,7 @@ from graspnet2.baselines.candidates import (
     CandidateDataModule,
     CandidateDataset,
     load_candidates,
+    observed_cloud,
     view_candidates,
 )
 from graspnet2.baselines.errors import BaselineError
@@ -483,7 +484,8 @@ def test_view_candidates_can_be_the_networks_first_proposals(tmp_path) -> None:
         sample, cfg, GRIPPER, StandInChecker(), np.random.default_rng(0), proposer
     )
     # the proposer saw the observed cloud, and its first 4 grasps are the candidates
-    assert len(proposer.calls) == 1 and len(proposer.calls[0]) <= len(sample.points_world)
+    assert len(proposer.calls) == 1
+    np.testing.assert_array_equal(proposer.calls[0], observed_cloud(sample))
     assert len(out["label"]) == 4 and out["points"].shape[0] == 4
     assert (out["source"] == 0).all()
     first = proposer(PlannerInput(proposer.calls[0])).first(4)

@@ -66,3 +66,21 @@ def test_a_cache_without_the_networks_key_is_refused(tmp_path, monkeypatch) -> N
     monkeypatch.setattr(sys, "argv", ["cascade_offline.py", str(cache)])
     with pytest.raises(SystemExit, match="rank_key"):
         script.main()
+
+
+def test_a_classifier_trained_on_other_features_is_refused(tmp_path, monkeypatch) -> None:
+    script = load_script("cascade_offline")
+    cache = tmp_path / "grown.npz"
+    _cache(cache)
+    with np.load(cache) as data:
+        arrays = dict(data)
+    arrays["features"] = np.array(json.dumps({"num_points": 8, "context_m": 0.02}))
+    np.savez(cache, **arrays)
+    # a classifier of the closing region alone (its spec from before context_m: the default 0)
+    spec = {"features": {"num_points": 8}}
+    monkeypatch.setattr(script, "load_baseline", lambda path, kind: (_PrefersHigh(), spec))
+    monkeypatch.setattr(sys, "argv", ["cascade_offline.py", str(cache), "--classifier", "c=x"])
+    with pytest.raises(SystemExit, match="context_m"):
+        script.main()
+    spec["features"]["context_m"] = 0.02  # the same features: read
+    script.main()

@@ -167,7 +167,7 @@ class CandidateDataConfig:
             "features": to_plain(self.features),
             "seed": self.seed,
         }
-        if self.proposals is not None:  # keys of older caches stay as they were
+        if self.proposals is not None:  # sampled candidates' keys do not hold the entry
             data["proposals"] = [_file_digest(self.proposals), self.proposals_top_k]
         return hashlib.sha1(json.dumps(data, sort_keys=True).encode()).hexdigest()[:12]
 
@@ -178,6 +178,8 @@ class CandidateDataConfig:
 
 def _file_digest(path: Path) -> str:
     """A hash of a checkpoint's bytes: other weights under the same name make other candidates."""
+    if not Path(path).is_file():
+        raise LitConfigError(f"proposals: no network checkpoint at {path}")
     digest = hashlib.sha1()
     with open(path, "rb") as handle:
         for block in iter(lambda: handle.read(1 << 20), b""):
@@ -348,6 +350,8 @@ def build_candidates(config: CandidateDataConfig, split: str) -> dict[str, np.nd
     arrays = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     assert gripper is not None  # set by the first root (parts is not empty)
     arrays["gripper"] = np.array(json.dumps(gripper.to_dict()))
+    # what a classifier must read to be judged on these candidates (scripts/cascade_offline.py)
+    arrays["features"] = np.array(json.dumps(to_plain(config.features)))
     log.info(
         "%s %s: %d candidates from %d views, %.1f %% positive, %.0f s",
         config.kind,
