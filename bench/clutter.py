@@ -57,6 +57,7 @@ PLANNERS = {
         "checkpoint": str(REPO / "models" / "graspnet2_cpu.ckpt"),
         "classifier_checkpoint": str(REPO / "models" / "baselines" / "cascade_classifier.ckpt"),
         "top_k": 32,
+        "classifier_weight": 16.0,  # conf/grasp_planner/cascade.yaml's
         "torch_threads": 1,
         "predictor": NETWORK_PREDICTOR,
     },

@@ -137,6 +137,7 @@ def test_the_returned_set_holds_the_key_it_is_ordered_by(tmp_path) -> None:
     assert not np.allclose(grasps.rank_key, grasps.category_prob)  # the bins lowered some
     assert grasps[2].rank_key == grasps.rank_key[2]
     assert np.array_equal(grasps.first(3).rank_key, grasps.rank_key[:3])
+    assert np.array_equal(grasps.ordering_key(), grasps.rank_key)
     for suffix in (".npz", ".json"):
         back = GraspSet.load(grasps.save(tmp_path / f"g{suffix}"))
         assert np.array_equal(back.rank_key, grasps.rank_key)
@@ -159,6 +160,7 @@ def test_a_set_without_a_key_stays_without_one(tmp_path) -> None:
         score=np.array([0.2, 0.7]),
     )
     assert made.rank_key is None and made[0].rank_key is None and made[:1].rank_key is None
+    assert np.array_equal(made.ordering_key(), made.score)  # no key: ordered by the score
     for suffix in (".npz", ".json"):  # files without the key (as written before it) load too
         assert GraspSet.load(made.save(tmp_path / f"g{suffix}")).rank_key is None
     with pytest.raises(GraspSetError, match="rank_key"):

@@ -250,11 +250,9 @@ def _proposals(
     from graspnet2.eval.rahp.matching import RahpConfig
 
     g = proposer(planner_input(sample, RahpConfig())).first(top_k)
-    key = g.score if g.rank_key is None else g.rank_key
     if len(g) == 0:
         return Candidates.empty(), np.zeros(0)
-    batch = GraspBatch.create(g.points, g.approach, g.opening, g.depth)
-    return Candidates(batch, g.width), key
+    return Candidates(g.grasp_batch(), g.width), g.ordering_key()
 
 
 def view_candidates(

@@ -1,12 +1,14 @@
 """The network's grasps re-ranked by a local grasp classifier: a two-stage planner.
 
-The end-to-end network proposes grasps in one pass over the cloud; the PointNetGPD-style
-classifier (``baselines/planners.py``) judges one grasp at a time from the points between its
-fingers, a view the per-point heads never take. Executed in the simulator, a quarter of the
+The end-to-end network proposes grasps in one pass over the cloud; a PointNet classifier of the
+PointNetGPD kind (``baselines/networks.py``) judges one grasp at a time from the points in and
+around its closing region, a view the per-point heads never take. The shipped one was trained
+on the network's own proposals (``+experiment=cascade_classifier``); its checkpoint carries the
+region it reads (``PointCloudFeatureConfig.context_m``). Executed in the simulator, a quarter of the
 network's first 5 grasps are ones the labels' check rejects (docs/model_card.md, "What its
 first 5 grasps do in the simulator"): this planner asks the classifier about the network's
 first ``top_k`` and orders them by ``P_classifier ** classifier_weight x`` the network's own
-key (``GraspSet.rank_key``; its score where the set has none). The grasps after the first
+key (``GraspSet.ordering_key``: its rank_key, else its score). The grasps after the first
 ``top_k`` are dropped: a robot executes the first, RAHP's sweep sees ``top_k`` per view.
 """
 
@@ -77,7 +79,7 @@ class CascadePlanner:
         index = CloudIndex(observation.points_scene)
         feats = pointnetgpd_features(index, head.poses, self.gripper, self.features, rng)
         prob = classifier_probabilities(self.classifier, [feats.points], self.batch_size)
-        own = head.score if head.rank_key is None else head.rank_key
+        own = head.ordering_key()
         key = np.power(prob, self.classifier_weight) * np.maximum(own, 0.0)
         order = np.argsort(-key, kind="stable")
         return dataclasses.replace(head[order], rank_key=key[order])

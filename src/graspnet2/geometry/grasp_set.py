@@ -262,6 +262,12 @@ class GraspSet:
         order = np.argsort(-self.score, kind="stable")[: max(int(k), 0)]
         return self[order]
 
+    def ordering_key(self) -> np.ndarray:
+        """(K,) what the set is ordered by: ``rank_key`` where a predictor set it, else the
+        score (what a re-ranking stage combines with its own judgement).
+        """
+        return self.score if self.rank_key is None else self.rank_key
+
     def grasp_batch(self) -> GraspBatch:
         """The (p, n, r, d) of the grasps as a :class:`graspnet2.geometry.GraspBatch`."""
         return GraspBatch(self.points, self.approach, self.opening, self.depth)
