@@ -7,6 +7,7 @@ protocol (5 objects), with the sampling-free ``HighestPointPlanner`` (the simula
 and the shipped network (``--planners highest_point network``) measured in the same run; the
 two-stage ``cascade`` (conf/grasp_planner/cascade.yaml: the network's first 32 grasps re-ranked
 by a grasp classifier) is a third (``--planners network cascade``: its extra cost per call).
+Each planner is its conf/grasp_planner/ node as evaluate.py composes it.
 
     python bench/clutter.py [--rounds 3] [--objects 20] [--planners highest_point network]
 """
@@ -35,38 +36,31 @@ from graspnet2.pipelines.grasp_planners import planner_factory  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 
 
-#: the network's predictor settings in the planners below (its calibrated threshold)
-NETWORK_PREDICTOR = {
-    "category_threshold": 0.05,
-    "collision_check": True,
-    "nms": True,
-    "min_depth_m": 0.01,
-}
+#: the planners measured here: conf/grasp_planner/ options, composed as evaluate.py composes them
+PLANNER_CHOICES = ("highest_point", "network", "cascade", "pointnetgpd", "gqcnn")
 
-#: planner nodes as in conf/grasp_planner/ (built by graspnet2.pipelines.grasp_planners)
-PLANNERS = {
-    "highest_point": {"_target_": "graspnet2.baselines.highest_point.HighestPointPlanner"},
-    "network": {
-        "_target_": "graspnet2.eval.NetworkPlanner.from_checkpoint",
-        "checkpoint": str(REPO / "models" / "graspnet2_cpu.ckpt"),
-        "torch_threads": 1,
-        "predictor": NETWORK_PREDICTOR,
-    },
-    "cascade": {
-        "_target_": "graspnet2.baselines.cascade.CascadePlanner.from_checkpoints",
-        "checkpoint": str(REPO / "models" / "graspnet2_cpu.ckpt"),
-        "classifier_checkpoint": str(REPO / "models" / "baselines" / "cascade_classifier.ckpt"),
-        "top_k": 32,
-        "classifier_weight": 16.0,  # conf/grasp_planner/cascade.yaml's
-        "torch_threads": 1,
-        "predictor": NETWORK_PREDICTOR,
-    },
-}
+
+def planner_node(name: str) -> dict:
+    """conf/grasp_planner/NAME.yaml as ``python evaluate.py grasp_planner=NAME`` composes it
+    (its predictor settings and the checkpoint's calibrated threshold), on one torch thread.
+    """
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from graspnet2.pipelines import predictor_node  # noqa: F401 (registers the predictor group)
+    from graspnet2.pipelines.paths import CONFIG_DIR
+
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("evaluate", [f"grasp_planner={name}"])
+    node = OmegaConf.to_container(cfg.grasp_planner, resolve=True)
+    if "torch_threads" in node:
+        node["torch_threads"] = 1
+    return node
 
 
 def bench_protocol(name: str, rounds: int, pool, planner: str = "highest_point") -> dict:
     protocol = clutter_protocol(name).replace(rounds=rounds, seeds=(0,))
-    factory = planner_factory(PLANNERS[planner])
+    factory = planner_factory(planner_node(planner))
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
         summary = run_clutter(factory, pool, protocol, out, workers=1, progress=False)
@@ -106,7 +100,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--objects", type=int, default=20)
     parser.add_argument(
-        "--planners", nargs="+", default=["highest_point", "network"], choices=sorted(PLANNERS)
+        "--planners", nargs="+", default=["highest_point", "network"], choices=PLANNER_CHOICES
     )
     parser.add_argument("--out", type=Path, default=REPO / "outputs" / "bench" / "clutter.json")
     args = parser.parse_args()

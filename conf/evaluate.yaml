@@ -6,7 +6,9 @@
 defaults:
   - paths: default
   - gripper: paper
-  - grasp_planner: network   # the planner under test (network | pointnetgpd | gqcnn)
+  # the planner under test: cascade (the network re-ranked by its classifier stage, the
+  # release planner) | network (the end-to-end network alone) | pointnetgpd | gqcnn | ...
+  - grasp_planner: cascade
   - objects: random_urdfs_novel   # the NOVEL object set of clutter removal (never trained on)
   # the clutter-removal protocol (conf/clutter/protocol/): paper | vgn_pile | vgn_packed
   - clutter/protocol: paper

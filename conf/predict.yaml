@@ -8,6 +8,7 @@ defaults:
   - paths: default
   - gripper: null
   - predictor: default   # PredictorConfig's own defaults (see below)
+  - rerank: cascade      # the classifier stage (see below); rerank=none: the network's order
   - _self_
 
 # a Lightning checkpoint; its network config comes from hyper_parameters['net_config'] or a
@@ -58,12 +59,17 @@ depth:
 # predictor.refine_rotation=true (the opening-vector refinement); `python predict.py --cfg job`
 # prints them all.
 
+# `rerank`: the classifier stage of grasp_planner=cascade (conf/rerank/cascade.yaml,
+# graspnet2.baselines.cascade.GraspReranker), what evaluate.py measures best: the predictor's
+# first rerank.top_k (32) grasps, re-ordered by the classifier, are the ones written;
+# `rerank=none` writes all the network's grasps in its own order (predictor.rank_by).
+
 # torch intra-op threads for the network (null: torch's default). On a small shared machine
 # one thread is often faster than two (docs/inference.md, bench/inference.py)
 torch_threads: null
 
 # outputs: grasps.npz, grasps.json, exports, scene.json, predict.rrd (the cloud and the top
-# `rrd_max_grasps` grasps coloured red to green by score)
+# `rrd_max_grasps` grasps coloured red to green by the key they are ranked by)
 out: ${hydra:runtime.output_dir}
 rrd_max_grasps: 50
 # predict.png: top and side views of the cloud with the `png_max_grasps` best grasps drawn

@@ -24,7 +24,8 @@ log = logging.getLogger(__name__)
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="train")
 def main(cfg: DictConfig) -> None:
-    from graspnet2.baselines.candidates import CandidateDataModule, load_candidates
+    from graspnet2.baselines.candidate_data import CandidateDataModule
+    from graspnet2.baselines.candidates import load_candidates
     from graspnet2.pipelines.train import apply_runtime_config
 
     split = cfg.get("build_split")
@@ -35,8 +36,8 @@ def main(cfg: DictConfig) -> None:
         raise SystemExit(f"data is a {type(datamodule).__name__}, not a baseline's candidates")
     apply_runtime_config(cfg)
     arrays = load_candidates(datamodule.config, split)
-    path = datamodule.config.cache_path(split)
-    log.info("%s: %d candidates at %s", split, len(arrays["label"]), path)
+    paths = [str(p) for p in datamodule.config.cache_paths(split)]
+    log.info("%s: %d candidates in %s", split, len(arrays["label"]), paths)
 
 
 if __name__ == "__main__":

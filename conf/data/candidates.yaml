@@ -1,8 +1,9 @@
-# Labelled grasp candidates of a sampling baseline (graspnet2.baselines.candidates.CandidateDataModule):
+# Labelled grasp candidates of a sampling baseline (graspnet2.baselines.candidate_data.CandidateDataModule):
 # sampled on the observed clouds of a scene dataset with the baseline's sampler, plus the views'
 # label grasps, labelled by eval/judges/analytic.py (positive = collision-free and Q_c > 0), cached
-# per split as an .npz named by a hash of these settings (re-runs skip the labelling).
-_target_: graspnet2.baselines.candidates.CandidateDataModule
+# per split and root as an .npz named by a hash of these settings (re-runs skip the labelling;
+# a root added to extra_roots reuses the caches of the others).
+_target_: graspnet2.baselines.candidate_data.CandidateDataModule
 _convert_: all
 config:
   _target_: graspnet2.baselines.candidates.CandidateDataConfig

@@ -204,13 +204,14 @@ def test_the_repository_copy_matches_the_shared_captures(name) -> None:
 
 @pytest.fixture(scope="module")
 def cascade():
-    from graspnet2.baselines.cascade import CascadePlanner
+    from graspnet2.baselines.cascade import CascadePlanner, RerankConfig
 
     classifier = REPO / "models" / "baselines" / "cascade_classifier.ckpt"
     if not classifier.is_file():
         pytest.skip(f"no cascade classifier at {classifier}")
     return CascadePlanner.from_checkpoints(
-        str(REPO / "models" / "graspnet2_cpu.ckpt"), str(classifier), classifier_weight=16.0
+        str(REPO / "models" / "graspnet2_cpu.ckpt"),
+        RerankConfig(classifier_checkpoint=classifier, classifier_weight=16.0),
     )
 
 
@@ -223,7 +224,7 @@ def test_the_two_stage_planner_keeps_a_real_capture_s_grasps_on_its_object(
     depth = load_depth(CAPTURES / f"{name}_depth.png")
     _, scene = predictor.predict_depth(depth, load_intrinsics(CAPTURES / f"{name}_K.json"))
     grasps = cascade(PlannerInput(scene.points_scene, seed=0))
-    assert 1 <= len(grasps) <= cascade.top_k, grasps.note
+    assert 1 <= len(grasps) <= cascade.reranker.top_k, grasps.note
     points = scene.points_scene
     standing = points[(points[:, 2] > 0.01) & (points[:, 2] < 0.5)]
     distance, _ = cKDTree(standing).query(grasps.points)

@@ -18,7 +18,7 @@ from graspnet2.inference import (
     InputFileError,
 )
 from graspnet2.pipelines.config import ConfigError
-from graspnet2.pipelines.paths import CONFIG_DIR
+from graspnet2.pipelines.paths import CONFIG_DIR, ROOT_DIR
 from graspnet2.pipelines.predict import run
 from tests.apps import run_app
 
@@ -31,6 +31,7 @@ FAST = [
     "predictor.max_candidates=200",
     "rrd_max_grasps=10",
     "png_max_grasps=0",
+    "rerank=none",  # the network's grasps as they come (the classifier stage: its own tests)
 ]
 
 
@@ -124,6 +125,39 @@ def test_cloud_input_writes_every_output(checkpoint, cloud_file, tmp_path) -> No
     assert {"preprocess_ms", "network_ms", "approach_ms", "selection_ms", "total_ms"} <= set(
         metrics
     )
+
+
+def test_the_default_classifier_stage_reorders_the_first_grasps(
+    checkpoint, cloud_file, tmp_path
+) -> None:
+    from graspnet2.baselines.cascade import GraspReranker, RerankConfig
+
+    shipped = ROOT_DIR / "models" / "baselines" / "cascade_classifier.ckpt"
+    if not shipped.is_file():
+        pytest.skip(f"no cascade classifier at {shipped}")
+    base = [f"checkpoint={checkpoint}", f"input={cloud_file}", *FAST[:-1]]
+    plain = GraspSet.load(_predict(tmp_path / "plain", *base, "rerank=none") / "grasps.npz")
+    out = _predict(tmp_path / "staged", *base, "rerank.top_k=4")
+    staged = GraspSet.load(out / "grasps.npz")
+    # the network's first 4 grasps, ordered by the key the stage gives them
+    assert len(plain) > 4 and len(staged) == 4
+    expected = GraspReranker.from_config(RerankConfig(classifier_checkpoint=shipped, top_k=4))(
+        plain, np.load(cloud_file)
+    )
+    np.testing.assert_array_equal(staged.poses, expected.poses)
+    np.testing.assert_allclose(staged.rank_key, expected.rank_key)
+    assert np.all(np.diff(staged.rank_key) <= 0)
+    scene = json.loads((out / "scene.json").read_text())
+    assert sorted(map(tuple, staged.points)) == sorted(map(tuple, plain.first(4).points))
+    assert scene["rerank"]["top_k"] == 4 and scene["metrics"]["rerank_ms"] > 0
+    # a classifier file that is not there is named by its key
+    with pytest.raises(ConfigError, match="rerank.classifier_checkpoint"):
+        _predict(tmp_path / "bad", *base, f"rerank.classifier_checkpoint={tmp_path}/none.ckpt")
+
+
+def _predict(out: Path, *overrides: str) -> Path:
+    run(config(*overrides, f"out={out}"))
+    return out
 
 
 def test_depth_input_with_an_intrinsics_file(checkpoint, depth_files, tmp_path) -> None:

@@ -62,34 +62,57 @@ def test_the_api_defaults_are_the_class_defaults(api) -> None:
     assert api.config.min_depth_m == 0.01
 
 
+def _default_reranker():
+    """The classifier stage predict.py and grasp_planner=cascade apply by default."""
+    from graspnet2.baselines.cascade import GraspReranker, RerankConfig
+    from graspnet2.pipelines.config import to_dataclass
+
+    node = compose_config("predict").rerank
+    return GraspReranker.from_config(to_dataclass(RerankConfig, node, "rerank"))
+
+
 def test_cli_and_evaluation_planner_get_the_api_settings_and_grasps(api, tmp_path) -> None:
     cloud = np.load(CLOUD)
     grasps = api.predict(cloud)
     assert len(grasps) > 0
-    # predict.py with no predictor overrides
+    # predict.py with no predictor overrides: the API's grasps, re-ranked by the default stage
+    reranked = _default_reranker()(grasps, cloud, seed=api.config.seed)
+    assert 0 < len(reranked) <= 32
     out = tmp_path / "cli"
     run(compose_config("predict", f"checkpoint={CHECKPOINT}", f"input={CLOUD}", f"out={out}"))
     cli = GraspSet.load(out / "grasps.npz")
-    assert len(cli) == len(grasps)
-    np.testing.assert_array_equal(cli.poses, grasps.poses)
-    np.testing.assert_array_equal(cli.score, grasps.score)
-    # the evaluation planner: the same settings, the checkpoint's threshold included ...
+    np.testing.assert_array_equal(cli.poses, reranked.poses)
+    np.testing.assert_array_equal(cli.score, reranked.score)
+    # rerank=none: the API's grasps themselves, all of them, in its order
+    out = tmp_path / "cli_none"
+    run(
+        compose_config(
+            "predict", f"checkpoint={CHECKPOINT}", f"input={CLOUD}", f"out={out}", "rerank=none"
+        )
+    )
+    plain = GraspSet.load(out / "grasps.npz")
+    assert len(plain) == len(grasps)
+    np.testing.assert_array_equal(plain.poses, grasps.poses)
+    # the evaluation planner (the cascade by default): the same settings, the checkpoint's
+    # threshold included, and the same grasps ...
     cfg = compose_config("evaluate")
     planner = build_planner(cfg.grasp_planner)
-    assert planner.predictor.config == api.config
-    np.testing.assert_array_equal(planner.predictor.predict(cloud).poses, grasps.poses)
+    assert planner.network.predictor.config == api.config
+    np.testing.assert_array_equal(planner.network.predictor.predict(cloud).poses, grasps.poses)
     # ... but while RAHP sweeps the threshold, its floor (rahp.sweep_threshold)
     from graspnet2.pipelines.evaluate import rahp_planner_node
 
-    swept = build_planner(rahp_planner_node(cfg)).predictor.config
+    swept = build_planner(rahp_planner_node(cfg)).network.predictor.config
     assert swept == dataclasses.replace(api.config, category_threshold=0.05)
     kept = compose_config("evaluate", "rahp.sweep_threshold=null")
-    assert build_planner(rahp_planner_node(kept)).predictor.config == api.config
+    assert build_planner(rahp_planner_node(kept)).network.predictor.config == api.config
     node = to_container(cfg.grasp_planner)
     # the planner itself is what clutter removal and RAHP call (a __call__ lost to a bad edit
     # once: nothing else here called it)
     planned = build_planner(node)(PlannerInput(points_scene=cloud))
-    np.testing.assert_array_equal(planned.poses, grasps.poses)
+    np.testing.assert_array_equal(planned.poses, reranked.poses)
+    network = build_planner(compose_config("evaluate", "grasp_planner=network").grasp_planner)
+    np.testing.assert_array_equal(network(PlannerInput(points_scene=cloud)).poses, grasps.poses)
 
 
 def test_the_paper_preset(api) -> None:

@@ -10,12 +10,10 @@ import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 
-from graspnet2.baselines.candidates import (
-    CandidateDataConfig,
-    CandidateDataModule,
-    CandidateDataset,
-)
+from graspnet2.baselines.candidate_data import CandidateDataModule, CandidateDataset
+from graspnet2.baselines.candidates import CandidateDataConfig
 from graspnet2.baselines.errors import BaselineError
 from graspnet2.baselines.export import MAX_SHIPPED_BYTES, export_baseline
 from graspnet2.baselines.networks import PointNetClassifier
@@ -125,7 +123,7 @@ def test_shipped_checkpoints_are_the_defaults_from_any_directory(
 def test_train_pipeline_fits_a_baseline(tmp_path, monkeypatch) -> None:
     """train.py +experiment=baseline_pointnetgpd runs end to end (the scene datamodule's
     neighbourhood plan must not be passed to the candidate datamodule)."""
-    import graspnet2.baselines.candidates as lb
+    import graspnet2.baselines.candidate_data as lb
     import graspnet2.pipelines.train as train_pipeline
     from graspnet2.pipelines.train import run
 
@@ -168,12 +166,17 @@ def test_the_shipped_cascade_reads_its_own_classifier_with_the_grown_region(
 
     monkeypatch.chdir(tmp_path)
     cfg = _compose("evaluate", ["grasp_planner=cascade"])
-    path = Path(cfg.grasp_planner.classifier_checkpoint)
+    path = Path(cfg.grasp_planner.rerank.classifier_checkpoint)
     assert path == ROOT_DIR / "models" / "baselines" / "cascade_classifier.ckpt"
     assert path.is_file() and path.stat().st_size <= MAX_SHIPPED_BYTES
     planner = build_planner(cfg.grasp_planner)
     assert isinstance(planner, CascadePlanner)
     # trained on the network's proposals with the region grown by 2 cm: the planner must read
     # its grasps' points the same way
-    assert planner.features.context_m == pytest.approx(0.02)
-    assert planner.top_k == 32 and planner.classifier_weight == 16.0
+    stage = planner.reranker
+    assert stage.features.context_m == pytest.approx(0.02)
+    assert stage.top_k == 32 and stage.classifier_weight == 16.0
+    # predict.py applies the same stage by default (one group, conf/rerank/cascade.yaml)
+    assert OmegaConf.to_container(_compose("predict", []).rerank, resolve=True) == (
+        OmegaConf.to_container(cfg.grasp_planner.rerank, resolve=True)
+    )

@@ -24,10 +24,10 @@ from graspnet2.baselines import (
     sample_gpg,
 )
 from graspnet2.baselines.antipodal import antipodal_pairs
+from graspnet2.baselines.candidate_data import CandidateDataModule, CandidateDataset
 from graspnet2.baselines.candidates import (
     CandidateDataConfig,
-    CandidateDataModule,
-    CandidateDataset,
+    concatenate_candidates,
     load_candidates,
     observed_cloud,
     view_candidates,
@@ -363,21 +363,54 @@ def test_candidate_cache_is_built_once(tmp_path, monkeypatch) -> None:
 
     calls = []
 
-    def fake_build(config, split):
-        calls.append(split)
+    def fake_build(config, split, root_index=0):
+        calls.append((split, root_index))
         return {
             "label": np.array([0.0, 1.0], np.float32),
             "points": np.zeros((2, 4, 3), np.float16),
+            "view": np.array([0, 1], np.int32),
+            "num_views": np.array(3),
         }
 
     monkeypatch.setattr(lb, "build_candidates", fake_build)
-    cfg = CandidateDataConfig(root=tmp_path, cache_dir=tmp_path / "cache")
+    monkeypatch.setattr(lb, "load_manifest", lambda root: _Manifest())
+    cfg = CandidateDataConfig(root=tmp_path / "a", cache_dir=tmp_path / "cache")
     a = load_candidates(cfg, "train")
     b = load_candidates(cfg, "train")
-    assert calls == ["train"] and cfg.cache_path("train").is_file()
+    assert calls == [("train", 0)] and cfg.cache_path("train").is_file()
     np.testing.assert_array_equal(a["label"], b["label"])
     other = dataclasses.replace(cfg, candidates_per_view=8)
     assert other.cache_path("train") != cfg.cache_path("train")
+    # a root added later is cached on its own: the first root's cache is read, not rebuilt
+    more = dataclasses.replace(cfg, extra_roots=(tmp_path / "b",))
+    assert more.cache_path("train", 0) == cfg.cache_path("train")
+    both = load_candidates(more, "train")
+    assert calls == [("train", 0), ("train", 1)]
+    assert more.cache_paths("train")[1].is_file()
+    np.testing.assert_array_equal(both["view"], [0, 1, 3, 4])  # the second root's views follow
+    assert int(both["num_views"]) == 6 and len(both["points"]) == 4
+
+
+class _Manifest:
+    """A dataset manifest with views in every split (load_candidates skips empty splits)."""
+
+    def num_samples(self, split: str) -> int:
+        return 1
+
+
+def test_concatenated_candidates_must_share_gripper_and_features() -> None:
+    part = {
+        "label": np.zeros(2, np.float32),
+        "view": np.zeros(2, np.int32),
+        "gripper": np.array('{"width": 0.08}'),
+        "features": np.array('{"num_points": 512}'),
+    }
+    other = {**part, "gripper": np.array('{"width": 0.1}')}
+    with pytest.raises(LitConfigError, match="gripper"):
+        concatenate_candidates([part, other])
+    joined = concatenate_candidates([part, part])
+    assert len(joined["label"]) == 4 and str(joined["gripper"]) == '{"width": 0.08}'
+    np.testing.assert_array_equal(joined["view"], [0, 0, 1, 1])
 
 
 def _separable(rng: np.random.Generator, n: int = 256, p: int = 32) -> dict[str, np.ndarray]:

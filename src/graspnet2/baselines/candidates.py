@@ -1,5 +1,5 @@
 """The baselines' training data: candidates sampled on a scene dataset's views, labelled by the
-analytic grasp check, cached per split and served by a LightningDataModule (see
+analytic grasp check, cached per split and root, and served by :mod:`.candidate_data` (see
 :mod:`.training`).
 """
 
@@ -15,11 +15,7 @@ from dataclasses import field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
-import lightning as L
 import numpy as np
-import torch
-from torch import Tensor
-from torch.utils.data import DataLoader, Dataset, WeightedRandomSampler
 from tqdm import tqdm
 
 from graspnet2.atomic import atomic_open
@@ -153,12 +149,18 @@ class CandidateDataConfig:
         base = self.gpg if self.kind == "pointnetgpd" else self.antipodal
         return {"sampler": to_plain(base), "features": to_plain(self.features)}
 
-    def cache_key(self, split: str) -> str:
-        """A hash of everything that changes the candidates of ``split``."""
+    def cache_key(self, split: str, root_index: int = 0) -> str:
+        """A hash of everything that changes the candidates of ``split`` on one root.
+
+        Each root is cached on its own, so that adding a root (``extra_roots``) reuses the
+        caches of the others. The root's place enters the key past the first root only: it
+        seeds the view's random stream, and the first root's key is the one the single-root
+        caches had.
+        """
         data = {
             "format": CACHE_FORMAT,
             "split": split,
-            "roots": [str(r.resolve()) for r in self.roots],
+            "roots": [str(self.roots[root_index].resolve())],
             "kind": self.kind,
             "views": getattr(self.max_views, split),
             "per_view": self.candidates_per_view,
@@ -167,13 +169,19 @@ class CandidateDataConfig:
             "features": to_plain(self.features),
             "seed": self.seed,
         }
+        if root_index > 0:
+            data["root_index"] = root_index
         if self.proposals is not None:  # sampled candidates' keys do not hold the entry
             data["proposals"] = [_file_digest(self.proposals), self.proposals_top_k]
         return hashlib.sha1(json.dumps(data, sort_keys=True).encode()).hexdigest()[:12]
 
-    def cache_path(self, split: str) -> Path:
-        """The cache file of ``split``, named by kind, split and :meth:`cache_key`."""
-        return self.cache_dir / f"{self.kind}-{split}-{self.cache_key(split)}.npz"
+    def cache_path(self, split: str, root_index: int = 0) -> Path:
+        """The cache file of ``split`` on one root, named by kind, split and :meth:`cache_key`."""
+        return self.cache_dir / f"{self.kind}-{split}-{self.cache_key(split, root_index)}.npz"
+
+    def cache_paths(self, split: str) -> list[Path]:
+        """The cache files of ``split``, one per root in :attr:`roots` order."""
+        return [self.cache_path(split, i) for i in range(len(self.roots))]
 
 
 def _file_digest(path: Path) -> str:
@@ -308,52 +316,49 @@ def view_candidates(
     return out
 
 
-def build_candidates(config: CandidateDataConfig, split: str) -> dict[str, np.ndarray]:
-    """Sample, featurise and label the candidates of ``split`` (uncached: see
+def build_candidates(
+    config: CandidateDataConfig, split: str, root_index: int = 0
+) -> dict[str, np.ndarray]:
+    """Sample, featurise and label the candidates of ``split`` on one root (uncached: see
     :func:`load_candidates`).
     """
     from graspnet2.eval.judges.scenes import labelling_from_dataset
 
+    root = config.roots[root_index]
     parts: list[dict[str, np.ndarray]] = []
     t0 = time.perf_counter()
-    views = 0
-    gripper = None
     proposer = None
     if config.proposals is not None:
         from graspnet2.eval.grasp_planner import NetworkPlanner
 
         proposer = NetworkPlanner.from_checkpoint(str(config.proposals))
-    for r, root in enumerate(config.roots):
-        setup = labelling_from_dataset(root, config.base_dir)
-        if gripper is None:
-            gripper = setup.gripper
-        elif setup.gripper != gripper:
-            raise LitConfigError(f"{root} was labelled for another gripper than {config.root}")
-        builder = setup.builder()
-        split_id = ("train", "val", "test").index(split)
-        limit = getattr(config.max_views, split)
-        bar = tqdm(_views(root, split, limit), total=limit, desc=f"{split} candidates", unit="view")
-        for sample in bar:
-            rng = np.random.default_rng([config.seed, r, split_id, views])
-            checker = builder.checker(sample)
-            part = view_candidates(sample, config, setup.gripper, checker, rng, proposer)
-            if part:
-                part["view"] = np.full(len(part["label"]), views, np.int32)
-                parts.append(part)
-            views += 1
-    if not parts:
-        raise LitConfigError(
-            f"no candidates in split {split!r} of {[str(r) for r in config.roots]}"
+    setup = labelling_from_dataset(root, config.base_dir)
+    builder = setup.builder()
+    split_id = ("train", "val", "test").index(split)
+    limit = getattr(config.max_views, split)
+    total = min(limit, load_manifest(root).num_samples(split))
+    bar = tqdm(_views(root, split, limit), total=total, desc=f"{split} candidates", unit="view")
+    views = 0
+    for views, sample in enumerate(bar, start=1):
+        rng = np.random.default_rng([config.seed, root_index, split_id, views - 1])
+        part = view_candidates(
+            sample, config, setup.gripper, builder.checker(sample), rng, proposer
         )
+        if part:
+            part["view"] = np.full(len(part["label"]), views - 1, np.int32)
+            parts.append(part)
+    if not parts:
+        raise LitConfigError(f"no candidates in split {split!r} of {root}")
     arrays = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    assert gripper is not None  # set by the first root (parts is not empty)
-    arrays["gripper"] = np.array(json.dumps(gripper.to_dict()))
+    arrays["gripper"] = np.array(json.dumps(setup.gripper.to_dict()))
     # what a classifier must read to be judged on these candidates (scripts/cascade_offline.py)
     arrays["features"] = np.array(json.dumps(to_plain(config.features)))
+    arrays["num_views"] = np.array(views, np.int64)
     log.info(
-        "%s %s: %d candidates from %d views, %.1f %% positive, %.0f s",
+        "%s %s of %s: %d candidates from %d views, %.1f %% positive, %.0f s",
         config.kind,
         split,
+        root,
         len(arrays["label"]),
         views,
         100 * arrays["label"].mean(),
@@ -362,115 +367,56 @@ def build_candidates(config: CandidateDataConfig, split: str) -> dict[str, np.nd
     return arrays
 
 
-def load_candidates(config: CandidateDataConfig, split: str) -> dict[str, np.ndarray]:
-    """The candidates of ``split`` from the cache, built and cached (atomically) when absent."""
-    path = config.cache_path(split)
+def load_root_candidates(
+    config: CandidateDataConfig, split: str, root_index: int = 0
+) -> dict[str, np.ndarray]:
+    """The candidates of ``split`` on one root from its cache, built and cached (atomically)
+    when absent.
+    """
+    path = config.cache_path(split, root_index)
     if path.is_file():
         with np.load(path, allow_pickle=False) as data:
             return dict(data)
-    arrays = build_candidates(config, split)
+    arrays = build_candidates(config, split, root_index)
     with atomic_open(path, "wb") as handle:
         np.savez(handle, **arrays)
     log.info("cached %s", path)
     return arrays
 
 
-class CandidateDataset(Dataset):
-    """Candidates as dicts of tensors: the kind's input keys and ``label`` (float 0/1)."""
+def concatenate_candidates(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """Candidates of several roots as one set: per-candidate arrays concatenated, view ids
+    numbered on across roots, and the one gripper and feature settings they must share.
+    """
+    if len(parts) == 1:
+        return parts[0]
+    for name in ("gripper", "features"):
+        values = {str(p[name]) for p in parts if name in p}
+        if len(values) > 1:
+            raise LitConfigError(f"the roots' candidates have different {name}: {sorted(values)}")
+    out: dict[str, np.ndarray] = {}
+    offset = 0
+    views = []
+    for p in parts:
+        count = int(p["num_views"]) if "num_views" in p else int(p["view"].max(initial=-1)) + 1
+        views.append(p["view"] + offset)
+        offset += count
+    per_candidate = [k for k, v in parts[0].items() if v.ndim > 0 and k != "view"]
+    for k in per_candidate:
+        out[k] = np.concatenate([p[k] for p in parts])
+    out["view"] = np.concatenate(views).astype(np.int32)
+    out["num_views"] = np.array(offset, np.int64)
+    for k in ("gripper", "features"):
+        if k in parts[0]:
+            out[k] = parts[0][k]
+    return out
 
-    def __init__(self, arrays: dict[str, np.ndarray], kind: str) -> None:
-        self.kind = kind
-        self.keys = INPUT_KEYS[kind]
-        self.inputs = {
-            k: torch.from_numpy(np.asarray(arrays[k], dtype=np.float32)) for k in self.keys
-        }
-        self.label = torch.from_numpy(np.asarray(arrays["label"], dtype=np.float32))
 
-    def __len__(self) -> int:
-        return int(self.label.shape[0])
-
-    def __getitem__(self, i: int) -> dict[str, Tensor]:
-        return {**{k: v[i] for k, v in self.inputs.items()}, "label": self.label[i]}
-
-    def __getitems__(self, idx: list[int]) -> dict[str, Tensor]:
-        # a whole batch at once: the default collate's per-item stacking is the slow part
-        t = torch.as_tensor(idx)
-        return {**{k: v[t] for k, v in self.inputs.items()}, "label": self.label[t]}
-
-
-def _identity(batch: Any) -> Any:
-    return batch
-
-
-class CandidateDataModule(L.LightningDataModule):
-    """Train / val / test candidates of one baseline (see the module docstring)."""
-
-    def __init__(self, config: CandidateDataConfig) -> None:
-        super().__init__()
-        if not isinstance(config, CandidateDataConfig):
-            raise TypeError(f"config must be a CandidateDataConfig, got {type(config).__name__}")
-        self.config = config
-        self.data: dict[str, CandidateDataset] = {}
-        self.gripper: dict[str, Any] | None = None
-
-    def prepare_data(self) -> None:
-        """Build and cache the candidates of each split with views (once, before workers read)."""
-        for split, views in dataclasses.asdict(self.config.max_views).items():
-            if split not in self.data and views > 0 and self._has_split(split):
-                load_candidates(self.config, split)
-
-    def _has_split(self, split: str) -> bool:
-        return any(load_manifest(r).num_samples(split) > 0 for r in self.config.roots)
-
-    def setup(self, stage: str | None = None) -> None:
-        """Load the cached candidates of each split with views not yet loaded, and the gripper."""
-        for split, views in dataclasses.asdict(self.config.max_views).items():
-            if split in self.data or views <= 0 or not self._has_split(split):
-                continue
-            arrays = load_candidates(self.config, split)
-            self.gripper = json.loads(str(arrays["gripper"]))
-            self.data[split] = CandidateDataset(arrays, self.config.kind)
-
-    def spec(self) -> dict[str, Any]:
-        """What a planner needs besides the network (stored in checkpoints)."""
-        return {**self.config.spec(), "gripper": self.gripper}
-
-    def _loader(self, split: str, train: bool) -> DataLoader:
-        if split not in self.data:
-            self.setup()
-        if split not in self.data:
-            raise LitConfigError(f"no {split} candidates (max_views.{split} = 0 or no such split)")
-        ds = self.data[split]
-        cfg = self.config
-        generator = torch.Generator().manual_seed(cfg.seed)
-        sampler = None
-        if train and cfg.balance == "sampler":
-            y = ds.label
-            pos = float(y.sum())
-            if 0 < pos < len(y):
-                w = torch.where(y > 0.5, 0.5 / pos, 0.5 / (len(y) - pos)).double()
-                sampler = WeightedRandomSampler(
-                    w.tolist(), len(y), replacement=True, generator=generator
-                )
-        return DataLoader(
-            ds,
-            batch_size=cfg.batch_size,
-            shuffle=train and sampler is None,
-            sampler=sampler,
-            num_workers=cfg.num_workers,
-            collate_fn=_identity,
-            generator=generator if sampler is None and train else None,
-            drop_last=train and len(ds) > cfg.batch_size,
-        )
-
-    def train_dataloader(self) -> DataLoader:
-        """Shuffled train batches, class-balanced by a weighted sampler when ``balance`` says so."""
-        return self._loader("train", True)
-
-    def val_dataloader(self) -> DataLoader:
-        """Validation batches in their cached order."""
-        return self._loader("val", False)
-
-    def test_dataloader(self) -> DataLoader:
-        """Test batches in their cached order."""
-        return self._loader("test", False)
+def load_candidates(config: CandidateDataConfig, split: str) -> dict[str, np.ndarray]:
+    """The candidates of ``split`` on every root that has the split (see
+    :func:`load_root_candidates`).
+    """
+    roots = [i for i, r in enumerate(config.roots) if load_manifest(r).num_samples(split) > 0]
+    if not roots:
+        raise LitConfigError(f"no {split} views in {[str(r) for r in config.roots]}")
+    return concatenate_candidates([load_root_candidates(config, split, i) for i in roots])

@@ -15,6 +15,7 @@ key (``GraspSet.ordering_key``: its rank_key, else its score). The grasps after 
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -27,56 +28,94 @@ from graspnet2.eval.grasp_planner import NetworkPlanner, PlannerInput, set_torch
 from graspnet2.geometry.approach import CloudIndex
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.validation import checked, frozen_config
 
 
-class CascadePlanner:
-    """Network proposals, classifier verdicts (module docstring).
+@frozen_config(BaselineError, coerce=True)
+class RerankConfig:
+    """The classifier stage's settings (conf/rerank/cascade.yaml, shared by
+    ``grasp_planner=cascade`` and ``predict.py``).
+
+    Attributes:
+        classifier_checkpoint: a ``pointnetgpd`` classifier checkpoint (train.py
+            ``+experiment=cascade_classifier``, then scripts/export_baseline.py).
+        top_k: how many of the set's first grasps are judged and returned.
+        classifier_weight: the exponent of the classifier's probability in the new key (0:
+            the set's own order).
+        batch_size: grasps per classifier call.
+    """
+
+    classifier_checkpoint: Path
+    top_k: int = checked(32, ge=1)
+    # 16, nearly the classifier alone, ties with 8 on validation views (docs/baselines.md)
+    classifier_weight: float = checked(16.0, ge=0)
+    batch_size: int = checked(512, ge=1)
+
+
+class GraspReranker:
+    """The classifier stage alone: re-orders a grasp set's first ``top_k`` grasps.
+
+    Their new key is ``P_classifier ** classifier_weight x`` their own (module docstring). The
+    cascade planner applies it to the network's grasps, and ``predict.py`` to the API's
+    (``rerank`` in conf/predict.yaml)::
+
+        grasps = GraspPredictor.from_checkpoint(network_ckpt).predict(points_scene)
+        reranker = GraspReranker.from_config(RerankConfig(classifier_checkpoint=ckpt))
+        grasps = reranker(grasps, points_scene)
 
     Args:
-        network: the end-to-end planner whose grasps are re-ranked.
         classifier: ``net(points (B, P, 3)) -> logits (B,)``, a PointNetGPD-style classifier.
         gripper: the gripper the classifier was trained for (its features are the points
-            inside this gripper's closing region).
+            inside and around this gripper's closing region).
         features: the classifier's input settings, as in its training.
-        top_k: how many of the network's first grasps are judged and returned.
+        top_k: how many of the set's first grasps are judged and returned.
         classifier_weight: the exponent of the classifier's probability in the new key (0:
-            the network's order).
+            the set's own order).
         batch_size: grasps per classifier call.
-        name: the name in reports.
     """
 
     def __init__(
         self,
-        network: NetworkPlanner,
         classifier: nn.Module,
         gripper: GripperSpec | None = None,
         features: PointCloudFeatureConfig | None = None,
         top_k: int = 32,
-        classifier_weight: float = 1.0,
+        classifier_weight: float = 16.0,
         batch_size: int = 512,
-        name: str = "graspnet2_cascade",
     ) -> None:
         if top_k < 1 or classifier_weight < 0:
             raise BaselineError(
-                f"CascadePlanner: top_k must be >= 1 and classifier_weight >= 0, got {top_k} "
+                f"GraspReranker: top_k must be >= 1 and classifier_weight >= 0, got {top_k} "
                 f"and {classifier_weight}"
             )
-        self.network = network
         self.classifier = classifier.eval()
         self.gripper = gripper or GripperSpec()
         self.features = features or PointCloudFeatureConfig()
         self.top_k = int(top_k)
         self.classifier_weight = float(classifier_weight)
         self.batch_size = int(batch_size)
-        self.name = name
 
-    def __call__(self, observation: PlannerInput) -> GraspSet:
-        """The network's first ``top_k`` grasps, best first by the combined key."""
-        head = self.network(observation).first(self.top_k)
+    def __call__(
+        self,
+        grasps: GraspSet,
+        points_scene: np.ndarray,
+        seed: int = 0,
+        index: CloudIndex | None = None,
+    ) -> GraspSet:
+        """The first ``top_k`` of ``grasps`` (in their order), best first by the combined key
+        (their new ``rank_key``).
+
+        Args:
+            grasps: grasps in the scene frame, in their planner's order.
+            points_scene: (N, 3) the cloud they were planned on, metres, scene frame.
+            seed: seeds the classifier's point subsampling.
+            index: a :class:`CloudIndex` of ``points_scene`` when the caller has one.
+        """
+        head = grasps.first(self.top_k)
         if len(head) == 0:
             return head
-        rng = np.random.default_rng(observation.seed)
-        index = CloudIndex(observation.points_scene)
+        rng = np.random.default_rng(seed)
+        index = index if index is not None else CloudIndex(np.asarray(points_scene, np.float64))
         feats = pointnetgpd_features(index, head.poses, self.gripper, self.features, rng)
         prob = classifier_probabilities(self.classifier, [feats.points], self.batch_size)
         own = head.ordering_key()
@@ -85,34 +124,58 @@ class CascadePlanner:
         return dataclasses.replace(head[order], rank_key=key[order])
 
     @classmethod
+    def from_config(cls, config: RerankConfig) -> GraspReranker:
+        """The reranker of ``config``'s classifier checkpoint, with the gripper and features it
+        was trained with (``models/baselines/cascade_classifier.ckpt``).
+        """
+        net, spec = load_baseline(config.classifier_checkpoint, "pointnetgpd")
+        return cls(
+            net,
+            gripper=gripper_spec(spec.get("gripper")),
+            features=PointCloudFeatureConfig(**spec.get("features", {})),
+            top_k=config.top_k,
+            classifier_weight=config.classifier_weight,
+            batch_size=config.batch_size,
+        )
+
+
+class CascadePlanner:
+    """Network proposals, classifier verdicts (module docstring).
+
+    Args:
+        network: the end-to-end planner whose grasps are re-ranked.
+        reranker: the classifier stage.
+        name: the name in reports.
+    """
+
+    def __init__(
+        self, network: NetworkPlanner, reranker: GraspReranker, name: str = "graspnet2_cascade"
+    ) -> None:
+        self.network = network
+        self.reranker = reranker
+        self.name = name
+
+    def __call__(self, observation: PlannerInput) -> GraspSet:
+        """The network's first ``top_k`` grasps, best first by the combined key."""
+        grasps = self.network(observation)
+        return self.reranker(grasps, observation.points_scene, observation.seed)
+
+    @classmethod
     def from_checkpoints(
         cls,
         checkpoint: str,
-        classifier_checkpoint: str,
+        rerank: RerankConfig,
         trust_checkpoint: bool = False,
         predictor: dict[str, Any] | None = None,
-        top_k: int = 32,
-        classifier_weight: float = 1.0,
-        batch_size: int = 512,
         name: str = "graspnet2_cascade",
         torch_threads: int | None = None,
     ) -> CascadePlanner:
         """The planner of a train.py network checkpoint (``checkpoint``, ``trust_checkpoint``
-        and ``predictor`` as :meth:`NetworkPlanner.from_checkpoint` takes them) and a
-        ``pointnetgpd`` classifier checkpoint (conf/grasp_planner/cascade.yaml).
+        and ``predictor`` as :meth:`NetworkPlanner.from_checkpoint` takes them) and the
+        classifier stage of ``rerank`` (conf/grasp_planner/cascade.yaml).
         """
         set_torch_threads(torch_threads)
         network = NetworkPlanner.from_checkpoint(
             checkpoint, trust_checkpoint=trust_checkpoint, predictor=predictor
         )
-        net, spec = load_baseline(classifier_checkpoint, "pointnetgpd")
-        return cls(
-            network,
-            net,
-            gripper=gripper_spec(spec.get("gripper")),
-            features=PointCloudFeatureConfig(**spec.get("features", {})),
-            top_k=top_k,
-            classifier_weight=classifier_weight,
-            batch_size=batch_size,
-            name=name,
-        )
+        return cls(network, GraspReranker.from_config(rerank), name=name)

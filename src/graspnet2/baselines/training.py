@@ -34,7 +34,8 @@ from torchmetrics.classification import (
     BinaryRecall,
 )
 
-from graspnet2.baselines.candidates import INPUT_KEYS, CandidateDataModule
+from graspnet2.baselines.candidate_data import CandidateDataModule
+from graspnet2.baselines.candidates import INPUT_KEYS
 from graspnet2.baselines.networks import baseline_net_kind
 from graspnet2.baselines.planners import CHECKPOINT_KEY
 from graspnet2.lit.config import OptimizerConfig

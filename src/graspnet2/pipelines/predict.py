@@ -4,7 +4,7 @@ Inputs: a scene-frame cloud (.npy / .npz / .ply / .pcd / .xyz) or a depth image 
 .npy) with camera intrinsics (paper VI.B pre-processing, ``inference/depth_input.py``).
 Outputs in ``cfg.out``: ``grasps.npz`` and ``grasps.json`` (scene frame, sorted by score), the
 ACRONYM and GraspNet-1Billion exports, ``scene.json`` (input, camera pose, timings) and
-``predict.rrd`` (the cloud and the top grasps coloured red to green by score) and
+``predict.rrd`` (the cloud and the top grasps coloured red to green by their rank) and
 ``predict.png`` (top and side views with the best grasps drawn). Returns the number
 of grasps, the best score and the stage timings.
 """
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -47,6 +48,8 @@ from graspnet2.typecheck import dataclass_in, type_hints
 
 if TYPE_CHECKING:
     import rerun as rr
+
+    from graspnet2.baselines.cascade import GraspReranker
 
 log = logging.getLogger(__name__)
 
@@ -99,8 +102,8 @@ def write_prediction_rrd(
     T_scene_cam: np.ndarray | None = None,
     intrinsics: CameraIntrinsics | None = None,
 ) -> Path:
-    """An .rrd of the cloud, the top ``max_grasps`` grasps (red to green by score, the best one
-    blue and thicker) and the camera when known.
+    """An .rrd of the cloud, the top ``max_grasps`` grasps (red to green by their rank key, the
+    best one blue and thicker) and the camera when known.
     """
     from graspnet2.vis.recording import rrd_file
 
@@ -127,18 +130,20 @@ def _log_cloud(rec: rr.RecordingStream, points_scene: np.ndarray) -> None:
 def _log_top_grasps(
     rec: rr.RecordingStream, grasps: GraspSet, gripper: GripperSpec, max_grasps: int
 ) -> None:
-    """The first ``max_grasps`` grasps coloured by score, their points and the first grasp: the
-    set's own order (the predictor's ``rank_by``), the one a robot executes first.
+    """The first ``max_grasps`` grasps coloured by the key the set is ordered by (its rank_key,
+    else its score) and labelled with their score, their points and the first grasp: the set's
+    own order (the predictor's ``rank_by``, or the classifier stage's), the one a robot executes
+    first.
     """
     import rerun as rr
 
-    from graspnet2.vis.gripper_lines import grasp_outlines, score_colours
+    from graspnet2.vis.gripper_lines import grasp_outlines, ranked_colours
 
     top = grasps.first(max_grasps)
     if not len(top):
         return
     strips = grasp_outlines(top.poses, gripper, top.width)
-    colours = np.repeat(score_colours(top.score), 2, axis=0)
+    colours = np.repeat(ranked_colours(top), 2, axis=0)
     labels = [f"{s:.2f}" for s in np.repeat(top.score, 2)]
     rec.log("scene/grasps", rr.LineStrips3D(strips, colors=colours, radii=0.0004, labels=labels))
     best = grasps[0]
@@ -215,7 +220,15 @@ def run(cfg: DictConfig) -> dict[str, float]:
     scene.update(scene_input.record)
     points = scene_input.points
     grasps, timings = predictor.predict_timed(points)
+    reranker = _build_reranker(cfg)
+    rerank_ms = 0.0
+    if reranker is not None:
+        t0 = time.perf_counter()
+        grasps = reranker(grasps, points, seed=int(predictor.config.seed))
+        rerank_ms = 1000.0 * (time.perf_counter() - t0)
+    scene["rerank"] = None if reranker is None else to_plain(to_container(cfg.rerank))
     metrics = _write_outputs_naming_failures(cfg, out, scene_input, grasps, timings, predictor)
+    metrics["rerank_ms"] = rerank_ms
     scene.update(
         num_points=len(points),
         metrics=metrics,
@@ -249,6 +262,23 @@ def _build_predictor(cfg: DictConfig) -> GraspPredictor:
         trusted=bool(cfg.get("trust_checkpoint", False)),
         **predictor_overrides(cfg.get("predictor")),
     )
+
+
+def _build_reranker(cfg: DictConfig) -> GraspReranker | None:
+    """The classifier stage of ``cfg.rerank`` (conf/rerank/), or None where it names no
+    classifier checkpoint (``rerank=none``).
+    """
+    from graspnet2.baselines.cascade import GraspReranker, RerankConfig
+    from graspnet2.baselines.errors import BaselineError
+
+    node = to_container(cfg.get("rerank")) or {}
+    if node.get("classifier_checkpoint") is None:
+        return None
+    config = to_dataclass(RerankConfig, node, "rerank")
+    try:
+        return GraspReranker.from_config(config)
+    except BaselineError as exc:  # a missing or foreign classifier file, named as the key
+        raise ConfigError(f"rerank.classifier_checkpoint: {exc}") from exc
 
 
 def _depth_input(cfg: DictConfig, out: Path) -> _SceneInput:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
 
 
@@ -59,3 +60,11 @@ def score_colours(scores: np.ndarray) -> np.ndarray:
     scores = np.asarray(scores, dtype=np.float64)
     hi = float(np.percentile(scores, 95)) if scores.size else 1.0
     return red_to_green(scores, 0.0, max(hi, 1e-9))
+
+
+def ranked_colours(grasps: GraspSet) -> np.ndarray:
+    """(K, 3) uint8 colours of a grasp set by the key it is ordered by (its rank_key, else its
+    score: ``GraspSet.ordering_key``), so that the first grasp drawn is the greenest; a set
+    ranked by confidence or re-ranked by a classifier, coloured by score, would not show that.
+    """
+    return score_colours(grasps.ordering_key())

@@ -4,7 +4,10 @@
 look than read. Two orthographic views of the scene frame (top: x-y, side: x-z; z up), the
 cloud grey and lighter with height, the set's first ``max_grasps`` grasps (its order is the
 predictor's ``rank_by``) as gripper outlines (fingers and palm at their measured width, and the
-approach stem) coloured red to green by score, the first one blue and thicker.
+approach stem) coloured red to green by the key the set is ordered by (``GraspSet.ordering_key``:
+its rank_key, else its score; a set ranked by confidence, or re-ranked by the classifier stage,
+coloured by score would show a first grasp less green than later ones), the first one blue and
+thicker.
 """
 
 from __future__ import annotations
@@ -28,9 +31,10 @@ def prediction_title(grasps: GraspSet, drawn: int) -> str:
     """
     if not len(grasps):
         return "no grasps: " + _wrapped(grasps.note or "none predicted")
+    keyed = grasps.rank_key is not None
     title = (
         f"{len(grasps)} grasps, the first (blue) of score {grasps[0].score:.3f}; "
-        f"the {drawn} first drawn, red to green by score"
+        f"the {drawn} first drawn, red to green by {'rank key' if keyed else 'score'}"
     )
     if grasps.below_threshold:
         title += "\nBELOW THE CATEGORY THRESHOLD: the network doubts every one of them"
@@ -64,13 +68,13 @@ def write_prediction_png(
     Returns:
         The path written.
     """
-    from graspnet2.vis.gripper_lines import grasp_outlines, score_colours
+    from graspnet2.vis.gripper_lines import grasp_outlines, ranked_colours
 
     pts = np.asarray(points_scene, dtype=np.float64)
     pts = pts[:: max(1, len(pts) // MAX_DRAWN_POINTS)]
     top = grasps.first(max_grasps)
     strips = grasp_outlines(top.poses, gripper, top.width) if len(top) else []
-    colours = score_colours(top.score) / 255.0 if len(top) else np.zeros((0, 3))
+    colours = ranked_colours(top) / 255.0 if len(top) else np.zeros((0, 3))
 
     fig = new_figure(figsize=(11, 5.2), dpi=110)
     views = (("top (x-y)", 0, 1), ("side (x-z)", 0, 2))
