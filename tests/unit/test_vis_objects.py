@@ -104,32 +104,11 @@ def test_validation_rrd_draws_predicted_grasps_at_eq4_depth(tmp_path: Path) -> N
     assert "predicted_grasps" in listing and "/cloud" in listing
 
 
-def test_the_prediction_png_marks_the_first_grasp_not_the_highest_score(tmp_path: Path) -> None:
+def _two_grasps():
+    """Two top-down grasps of scores 0.9 and 0.4, sorted by score."""
     from graspnet2.geometry.grasp_set import GraspSet
-    from graspnet2.vis.plots.prediction import prediction_title
 
-    # ranked by confidence, the predictor may put a lower score first: the figure follows it
-    ranked = GraspSet.create(
-        points=[[0.0, 0.0, 0.02], [0.03, 0.0, 0.02]],
-        approach=[[0.0, 0.0, 1.0]] * 2,
-        opening=[[1.0, 0.0, 0.0]] * 2,
-        depth=0.01,
-        width=0.05,
-        score=[0.9, 0.4],
-    )[np.array([1, 0])]
-    title = prediction_title(ranked, drawn=2)
-    assert "the first (blue) of score 0.400" in title and "0.900" not in title
-
-
-def test_the_prediction_colours_follow_the_sets_key_not_its_score() -> None:
-    import dataclasses
-
-    from graspnet2.geometry.grasp_set import GraspSet
-    from graspnet2.vis.gripper_lines import ranked_colours
-    from graspnet2.vis.plots.prediction import prediction_title
-
-    # re-ranked (a classifier, or confidence): the first grasp has the lower score
-    plain = GraspSet.create(
+    return GraspSet.create(
         points=[[0.0, 0.0, 0.02], [0.03, 0.0, 0.02]],
         approach=[[0.0, 0.0, 1.0]] * 2,
         opening=[[1.0, 0.0, 0.0]] * 2,
@@ -137,12 +116,30 @@ def test_the_prediction_colours_follow_the_sets_key_not_its_score() -> None:
         width=0.05,
         score=[0.9, 0.4],
     )
-    ranked = dataclasses.replace(plain[np.array([1, 0])], rank_key=np.array([0.8, 0.1]))
+
+
+def test_the_prediction_png_marks_the_first_grasp_not_the_highest_score(tmp_path: Path) -> None:
+    from graspnet2.vis.plots.prediction import prediction_title
+
+    # ranked by confidence, the predictor may put a lower score first: the figure follows it
+    ranked = _two_grasps()[np.array([1, 0])]
+    title = prediction_title(ranked, drawn=2)
+    assert "the first (blue) of score 0.400" in title and "0.900" not in title
+
+
+def test_the_prediction_colours_follow_the_sets_key_not_its_score() -> None:
+    import dataclasses
+
+    from graspnet2.vis.gripper_lines import ranked_colours
+    from graspnet2.vis.plots.prediction import prediction_title
+
+    # re-ranked (a classifier, or confidence): the first grasp has the lower score
+    ranked = dataclasses.replace(_two_grasps()[np.array([1, 0])], rank_key=np.array([0.8, 0.1]))
     assert ranked.score[0] < ranked.score[1]
     colours = ranked_colours(ranked).astype(int)
     assert colours[0, 1] > colours[1, 1] and colours[0, 0] < colours[1, 0]  # greener, less red
     assert "red to green by rank key" in prediction_title(ranked, drawn=2)
-    assert "red to green by score" in prediction_title(plain, drawn=1)
+    assert "red to green by score" in prediction_title(_two_grasps(), drawn=2)
 
 
 def test_first_keeps_the_sets_order_where_top_resorts_by_score() -> None:
