@@ -36,8 +36,13 @@ from graspnet2.pipelines.grasp_planners import planner_factory  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 
 
-#: the planners measured here: conf/grasp_planner/ options, composed as evaluate.py composes them
-PLANNER_CHOICES = ("highest_point", "network", "cascade", "pointnetgpd", "gqcnn")
+#: the planners that can be measured: the conf/grasp_planner/ options (composed as evaluate.py
+#: composes them), but the label oracle, which plans from privileged state at seconds a call
+PLANNER_CHOICES = tuple(
+    sorted(
+        p.stem for p in (REPO / "conf" / "grasp_planner").glob("*.yaml") if p.stem != "label_oracle"
+    )
+)
 
 
 def planner_node(name: str) -> dict:

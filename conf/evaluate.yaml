@@ -1,5 +1,5 @@
 # Evaluation (evaluate.py -> graspnet2.pipelines.evaluate.run), docs/evaluation.md:
-#   python evaluate.py                                 # RAHP + clutter removal, the shipped model
+#   python evaluate.py                                 # RAHP + clutter removal, the release planner
 #   python evaluate.py +experiment=eval_vgn_pile       # VGN/GIGA protocol
 #   python evaluate.py tasks=[clutter] objects=mesh_folder objects.root=/my/meshes   # novel set
 # Defaults: config groups first, then this file's own values (_self_); +experiment=eval_* last.

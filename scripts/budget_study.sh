@@ -24,5 +24,5 @@ for run in $(ls -d "$OUT"/study/multiruns/*/* | sort); do
   [ -n "$best" ] || { echo "[study] $run: no checkpoint"; continue; }
   name=$(echo "$run" | tr '/' '_')
   "$PY" evaluate.py +experiment=eval_paper tasks=[clutter] clutter.rounds=10 clutter.sets=[novel] \
-    num_workers=2 grasp_planner.checkpoint="$best" run_name=study_clutter out="$OUT/study_clutter/$name" paths.output_dir="$OUT"
+    num_workers=2 grasp_planner=network grasp_planner.checkpoint="$best" run_name=study_clutter out="$OUT/study_clutter/$name" paths.output_dir="$OUT"
 done

@@ -1,7 +1,8 @@
-# The end-to-end network (graspnet2.eval.NetworkPlanner around GraspPredictor, docs/inference.md)
-# `predictor`: PredictorConfig's own defaults (group `predictor`, pipelines/predictor_node.py),
-# the same as GraspPredictor.from_checkpoint(path) and predict.py: what evaluation measures is
-# what the API gives. `predictor@grasp_planner.predictor=paper` evaluates the paper's
+# The end-to-end network alone (graspnet2.eval.NetworkPlanner around GraspPredictor,
+# docs/inference.md); the release planner, evaluate.py's default, is grasp_planner=cascade: this
+# network plus its classifier stage. `predictor`: PredictorConfig's own defaults (group
+# `predictor`, pipelines/predictor_node.py), the same as GraspPredictor.from_checkpoint(path)
+# and `predict.py rerank=none`: what this planner measures is what the API gives. `predictor@grasp_planner.predictor=paper` evaluates the paper's
 # post-processing; grasp_planner.predictor.FIELD=VALUE changes one field.
 defaults:
   - /predictor@predictor: default

@@ -9,4 +9,3 @@
 classifier_checkpoint: ${paths.root_dir}/models/baselines/cascade_classifier.ckpt
 top_k: 32
 classifier_weight: 16.0
-batch_size: 512

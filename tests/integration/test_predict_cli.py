@@ -150,9 +150,13 @@ def test_the_default_classifier_stage_reorders_the_first_grasps(
     scene = json.loads((out / "scene.json").read_text())
     assert sorted(map(tuple, staged.points)) == sorted(map(tuple, plain.first(4).points))
     assert scene["rerank"]["top_k"] == 4 and scene["metrics"]["rerank_ms"] > 0
-    # a classifier file that is not there is named by its key
+    # a classifier file that is not there is named by its key, before the network runs
     with pytest.raises(ConfigError, match="rerank.classifier_checkpoint"):
         _predict(tmp_path / "bad", *base, f"rerank.classifier_checkpoint={tmp_path}/none.ckpt")
+    # a classifier trained for another gripper than the predictor's is refused, with the fix
+    with pytest.raises(ConfigError, match="trained for the gripper.*rerank=none"):
+        _predict(tmp_path / "franka", *base, "gripper=franka_panda")
+    assert not (tmp_path / "bad" / "grasps.npz").exists()
 
 
 def _predict(out: Path, *overrides: str) -> Path:

@@ -78,6 +78,10 @@ def test_cli_and_evaluation_planner_get_the_api_settings_and_grasps(api, tmp_pat
     # predict.py with no predictor overrides: the API's grasps, re-ranked by the default stage
     reranked = _default_reranker()(grasps, cloud, seed=api.config.seed)
     assert 0 < len(reranked) <= 32
+    # the stage's point subsampling follows the seed it is given (predict.py passes the
+    # predictor's, the cascade planner the observation's)
+    other = _default_reranker()(grasps, cloud, seed=7)
+    assert not np.allclose(other.rank_key, reranked.rank_key)
     out = tmp_path / "cli"
     run(compose_config("predict", f"checkpoint={CHECKPOINT}", f"input={CLOUD}", f"out={out}"))
     cli = GraspSet.load(out / "grasps.npz")

@@ -381,9 +381,11 @@ def test_candidate_cache_is_built_once(tmp_path, monkeypatch) -> None:
     np.testing.assert_array_equal(a["label"], b["label"])
     other = dataclasses.replace(cfg, candidates_per_view=8)
     assert other.cache_path("train") != cfg.cache_path("train")
-    # a root added later is cached on its own: the first root's cache is read, not rebuilt
+    # a root added later is cached on its own: the first root's cache is read, not rebuilt,
+    # under the key a single-root config had before caches were per root (format 1)
     more = dataclasses.replace(cfg, extra_roots=(tmp_path / "b",))
     assert more.cache_path("train", 0) == cfg.cache_path("train")
+    assert cfg.cache_key("train") == _single_root_key_before(cfg, "train")
     both = load_candidates(more, "train")
     assert calls == [("train", 0), ("train", 1)]
     assert more.cache_paths("train")[1].is_file()
@@ -391,11 +393,67 @@ def test_candidate_cache_is_built_once(tmp_path, monkeypatch) -> None:
     assert int(both["num_views"]) == 6 and len(both["points"]) == 4
 
 
+def _single_root_key_before(config: CandidateDataConfig, split: str) -> str:
+    """The cache key as it was computed before the caches were per root (one root)."""
+    import hashlib
+    import json
+
+    from graspnet2.baselines.candidates import CACHE_FORMAT
+    from graspnet2.plain import to_plain
+
+    data = {
+        "format": CACHE_FORMAT,
+        "split": split,
+        "roots": [str(config.root.resolve())],
+        "kind": config.kind,
+        "views": getattr(config.max_views, split),
+        "per_view": config.candidates_per_view,
+        "labels": config.include_label_grasps,
+        "sampler": to_plain(config.sampler),
+        "features": to_plain(config.features),
+        "seed": config.seed,
+    }
+    return hashlib.sha1(json.dumps(data, sort_keys=True).encode()).hexdigest()[:12]
+
+
 class _Manifest:
     """A dataset manifest with views in every split (load_candidates skips empty splits)."""
 
     def num_samples(self, split: str) -> int:
         return 1
+
+
+def test_a_root_without_the_split_is_skipped_and_keeps_the_others_keys(
+    tmp_path, monkeypatch
+) -> None:
+    import graspnet2.baselines.candidates as lb
+
+    built = []
+
+    def fake_build(config, split, root_index=0):
+        built.append(root_index)
+        return {"label": np.ones(1, np.float32), "view": np.zeros(1, np.int32)}
+
+    class _NoVal:
+        def __init__(self, root):
+            self.root = root
+
+        def num_samples(self, split: str) -> int:  # root "a" has no validation views
+            return 0 if (split == "val" and self.root.name == "a") else 1
+
+    monkeypatch.setattr(lb, "build_candidates", fake_build)
+    monkeypatch.setattr(lb, "load_manifest", _NoVal)
+    cfg = CandidateDataConfig(
+        root=tmp_path / "a", extra_roots=(tmp_path / "b",), cache_dir=tmp_path / "cache"
+    )
+    load_candidates(cfg, "val")
+    assert built == [1]  # root b, still as the second root (its key and random stream)
+    assert cfg.cache_paths("val")[1].is_file() and not cfg.cache_paths("val")[0].exists()
+    monkeypatch.setattr(
+        lb, "load_manifest", lambda root: type("M", (), {"num_samples": lambda s, x: 0})()
+    )
+    with pytest.raises(LitConfigError, match="no test views"):
+        load_candidates(cfg, "test")
 
 
 def test_concatenated_candidates_must_share_gripper_and_features() -> None:

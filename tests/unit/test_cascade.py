@@ -68,3 +68,19 @@ def test_a_zero_weight_keeps_the_networks_order_and_bad_settings_are_refused() -
     assert np.allclose(same.rank_key, first.rank_key)
     with pytest.raises(BaselineError, match="top_k"):
         GraspReranker(_Classifier(), top_k=0)
+
+
+def test_a_classifier_for_another_gripper_or_a_bad_cloud_is_refused() -> None:
+    from graspnet2.geometry.gripper import GripperSpec
+
+    network = _network()
+    wide = GripperSpec(name="wide", max_opening_m=0.085)
+    with pytest.raises(BaselineError, match="trained for the gripper"):
+        CascadePlanner(network, GraspReranker(_Classifier(), gripper=wide))
+    stage = GraspReranker(_Classifier(), gripper=network.predictor.gripper, top_k=4)
+    grasps = network(_observation())
+    with pytest.raises(BaselineError, match=r"finite \(N, 3\) cloud"):
+        stage(grasps, np.zeros((10, 2)))
+    with pytest.raises(BaselineError, match=r"finite \(N, 3\) cloud"):
+        stage(grasps, np.full((10, 3), np.nan))
+    assert len(stage(grasps, _observation().points_scene)) == 4

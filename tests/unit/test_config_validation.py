@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -189,6 +190,29 @@ def test_settings_recorded_under_the_old_name_read_under_the_new_one() -> None:
         "grasp_planner": {"kind": "label_oracle", "labelling": {"num_points": 60}}
     }
     assert "label_planner" in nested["grasp_planner"]  # not changed either
+
+
+def test_a_cascade_run_recorded_before_the_classifier_stage_stays_resumable(tmp_path) -> None:
+    """The cascade's classifier settings moved into ``grasp_planner.rerank``: a run recorded
+    with them at the top of its node is read under the new keys (so it resumes), and the old
+    keys on a command line point to the new ones."""
+    from omegaconf import OmegaConf
+
+    from graspnet2.pipelines.config import check_resume_settings
+
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose(config_name="evaluate", overrides=["grasp_planner=cascade"])
+    node = OmegaConf.to_container(cfg.grasp_planner, resolve=True)
+    stage = node["rerank"]
+    old_node = {k: v for k, v in node.items() if k != "rerank"} | stage  # the old layout
+    record = tmp_path / "planner.json"
+    record.write_text(json.dumps({"grasp_planner": old_node}))
+    check_resume_settings(record, {"grasp_planner": node}, overwrite=False)  # no ConfigError
+    read = renamed_record({"grasp_planner": old_node})
+    assert read["grasp_planner"]["rerank"] == stage and "top_k" not in read["grasp_planner"]
+    assert "top_k" in old_node  # the record read is not changed
+    with pytest.raises(ConfigError, match="write grasp_planner.rerank.classifier_weight=8"):
+        check_renamed_overrides(["grasp_planner.classifier_weight=8"])
 
 
 def _instantiated(overrides: list[str]) -> None:

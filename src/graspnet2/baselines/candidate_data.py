@@ -14,8 +14,12 @@ import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, Dataset, WeightedRandomSampler
 
-from graspnet2.baselines.candidates import INPUT_KEYS, CandidateDataConfig, load_candidates
-from graspnet2.data.manifest import load_manifest
+from graspnet2.baselines.candidates import (
+    INPUT_KEYS,
+    CandidateDataConfig,
+    load_candidates,
+    roots_with_split,
+)
 from graspnet2.lit.errors import LitConfigError
 
 
@@ -64,7 +68,7 @@ class CandidateDataModule(L.LightningDataModule):
                 load_candidates(self.config, split)
 
     def _has_split(self, split: str) -> bool:
-        return any(load_manifest(r).num_samples(split) > 0 for r in self.config.roots)
+        return bool(roots_with_split(self.config, split))
 
     def setup(self, stage: str | None = None) -> None:
         """Load the cached candidates of each split with views not yet loaded, and the gripper."""

@@ -157,6 +157,8 @@ class CandidateDataConfig:
         seeds the view's random stream, and the first root's key is the one the single-root
         caches had.
         """
+        if not 0 <= root_index < len(self.roots):
+            raise LitConfigError(f"root_index {root_index}: there are {len(self.roots)} roots")
         data = {
             "format": CACHE_FORMAT,
             "split": split,
@@ -394,6 +396,9 @@ def concatenate_candidates(parts: list[dict[str, np.ndarray]]) -> dict[str, np.n
         values = {str(p[name]) for p in parts if name in p}
         if len(values) > 1:
             raise LitConfigError(f"the roots' candidates have different {name}: {sorted(values)}")
+    keys = [sorted(k for k in p if k != "num_views") for p in parts]
+    if any(k != keys[0] for k in keys):
+        raise LitConfigError(f"the roots' candidates hold different arrays: {keys}")
     out: dict[str, np.ndarray] = {}
     offset = 0
     views = []
@@ -412,11 +417,16 @@ def concatenate_candidates(parts: list[dict[str, np.ndarray]]) -> dict[str, np.n
     return out
 
 
+def roots_with_split(config: CandidateDataConfig, split: str) -> list[int]:
+    """The indices (in :attr:`CandidateDataConfig.roots`) of the roots with views in ``split``."""
+    return [i for i, r in enumerate(config.roots) if load_manifest(r).num_samples(split) > 0]
+
+
 def load_candidates(config: CandidateDataConfig, split: str) -> dict[str, np.ndarray]:
     """The candidates of ``split`` on every root that has the split (see
     :func:`load_root_candidates`).
     """
-    roots = [i for i, r in enumerate(config.roots) if load_manifest(r).num_samples(split) > 0]
+    roots = roots_with_split(config, split)
     if not roots:
         raise LitConfigError(f"no {split} views in {[str(r) for r in config.roots]}")
     return concatenate_candidates([load_root_candidates(config, split, i) for i in roots])

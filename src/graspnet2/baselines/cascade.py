@@ -100,7 +100,6 @@ class GraspReranker:
         grasps: GraspSet,
         points_scene: np.ndarray,
         seed: int = 0,
-        index: CloudIndex | None = None,
     ) -> GraspSet:
         """The first ``top_k`` of ``grasps`` (in their order), best first by the combined key
         (their new ``rank_key``).
@@ -109,13 +108,26 @@ class GraspReranker:
             grasps: grasps in the scene frame, in their planner's order.
             points_scene: (N, 3) the cloud they were planned on, metres, scene frame.
             seed: seeds the classifier's point subsampling.
-            index: a :class:`CloudIndex` of ``points_scene`` when the caller has one.
+
+        Raises:
+            BaselineError: ``points_scene`` is not an (N, 3) cloud or the grasps are not in
+                the scene frame.
         """
+        points = np.asarray(points_scene, dtype=np.float64)
+        if points.ndim != 2 or points.shape[1] != 3 or not np.isfinite(points).all():
+            raise BaselineError(
+                f"GraspReranker: points_scene must be a finite (N, 3) cloud, got shape "
+                f"{points.shape}"
+            )
+        if grasps.frame != "scene":
+            raise BaselineError(
+                f"GraspReranker: grasps must be in the scene frame, not {grasps.frame!r}"
+            )
         head = grasps.first(self.top_k)
         if len(head) == 0:
             return head
         rng = np.random.default_rng(seed)
-        index = index if index is not None else CloudIndex(np.asarray(points_scene, np.float64))
+        index = CloudIndex(points)
         feats = pointnetgpd_features(index, head.poses, self.gripper, self.features, rng)
         prob = classifier_probabilities(self.classifier, [feats.points], self.batch_size)
         own = head.ordering_key()
@@ -151,6 +163,12 @@ class CascadePlanner:
     def __init__(
         self, network: NetworkPlanner, reranker: GraspReranker, name: str = "graspnet2_cascade"
     ) -> None:
+        planned_for = network.predictor.gripper
+        if planned_for != reranker.gripper:  # it would read the points between other fingers
+            raise BaselineError(
+                f"CascadePlanner: the classifier was trained for the gripper "
+                f"{reranker.gripper.to_dict()}, the network plans for {planned_for.to_dict()}"
+            )
         self.network = network
         self.reranker = reranker
         self.name = name

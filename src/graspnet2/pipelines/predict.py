@@ -2,7 +2,8 @@
 
 Inputs: a scene-frame cloud (.npy / .npz / .ply / .pcd / .xyz) or a depth image (.png / .tif /
 .npy) with camera intrinsics (paper VI.B pre-processing, ``inference/depth_input.py``).
-Outputs in ``cfg.out``: ``grasps.npz`` and ``grasps.json`` (scene frame, sorted by score), the
+Outputs in ``cfg.out``: ``grasps.npz`` and ``grasps.json`` (scene frame, best first: the
+classifier stage's order, ``rerank``, or the predictor's ``rank_by`` with ``rerank=none``), the
 ACRONYM and GraspNet-1Billion exports, ``scene.json`` (input, camera pose, timings) and
 ``predict.rrd`` (the cloud and the top grasps coloured red to green by their rank) and
 ``predict.png`` (top and side views with the best grasps drawn). Returns the number
@@ -209,6 +210,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
     out = ensure_writable_dir(Path(cfg.out), "out")
     kind = input_kind(cfg.input, cfg.get("input_type", "auto"))
     predictor = _build_predictor(cfg)
+    reranker = _build_reranker(cfg, predictor.gripper)  # before any work: a bad file is named
     scene: dict[str, Any] = {
         "input": str(cfg.input),
         "input_type": kind,
@@ -220,7 +222,6 @@ def run(cfg: DictConfig) -> dict[str, float]:
     scene.update(scene_input.record)
     points = scene_input.points
     grasps, timings = predictor.predict_timed(points)
-    reranker = _build_reranker(cfg)
     rerank_ms = 0.0
     if reranker is not None:
         t0 = time.perf_counter()
@@ -264,9 +265,14 @@ def _build_predictor(cfg: DictConfig) -> GraspPredictor:
     )
 
 
-def _build_reranker(cfg: DictConfig) -> GraspReranker | None:
+def _build_reranker(cfg: DictConfig, gripper: GripperSpec) -> GraspReranker | None:
     """The classifier stage of ``cfg.rerank`` (conf/rerank/), or None where it names no
     classifier checkpoint (``rerank=none``).
+
+    Raises:
+        ConfigError: a missing or foreign classifier file, bad settings, or a classifier
+            trained for another gripper than the predictor's (it would judge the grasps by
+            the points between other fingers).
     """
     from graspnet2.baselines.cascade import GraspReranker, RerankConfig
     from graspnet2.baselines.errors import BaselineError
@@ -276,9 +282,17 @@ def _build_reranker(cfg: DictConfig) -> GraspReranker | None:
         return None
     config = to_dataclass(RerankConfig, node, "rerank")
     try:
-        return GraspReranker.from_config(config)
+        reranker = GraspReranker.from_config(config)
     except BaselineError as exc:  # a missing or foreign classifier file, named as the key
         raise ConfigError(f"rerank.classifier_checkpoint: {exc}") from exc
+    if reranker.gripper != gripper:
+        raise ConfigError(
+            f"rerank.classifier_checkpoint {config.classifier_checkpoint} was trained for the "
+            f"gripper {reranker.gripper.to_dict()}, the predictor plans for "
+            f"{gripper.to_dict()}: train a classifier for it (+experiment=cascade_classifier) "
+            "or predict without the stage (rerank=none)"
+        )
+    return reranker
 
 
 def _depth_input(cfg: DictConfig, out: Path) -> _SceneInput:

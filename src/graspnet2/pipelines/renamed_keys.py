@@ -18,12 +18,21 @@ from graspnet2.pipelines.config import ConfigError
 RENAMED_KEYS = {
     "planner": "labelling",
     "grasp_planner.label_planner": "grasp_planner.labelling",
+    # the cascade's classifier settings moved into its classifier stage (conf/rerank/)
+    "grasp_planner.classifier_checkpoint": "grasp_planner.rerank.classifier_checkpoint",
+    "grasp_planner.classifier_weight": "grasp_planner.rerank.classifier_weight",
 }
+#: The cascade's ``top_k`` moved with them; a name other planners may use, so it is moved only
+#: in a recorded cascade node (an override of it is an unknown key that lists ``rerank``).
+_CASCADE_TARGET = "graspnet2.baselines.cascade.CascadePlanner.from_checkpoints"
+_CASCADE_STAGE = "the cascade's classifier stage, the 'rerank' group that predict.py applies too"
 _WHY_RENAMED = {
     "planner": "label generation; the evaluated grasp policies are the 'grasp_planner' group",
     "grasp_planner.label_planner": (
         "the label oracle's label-generation settings, the 'labelling' group placed there"
     ),
+    "grasp_planner.classifier_checkpoint": _CASCADE_STAGE,
+    "grasp_planner.classifier_weight": _CASCADE_STAGE,
 }
 
 
@@ -93,19 +102,37 @@ def renamed_record(record: dict[str, Any]) -> dict[str, Any]:
     record = dict(record)
     for old, new in RENAMED_KEYS.items():
         *parent, last = old.split(".")
-        *_, new_last = new.split(".")
-        node = record
-        for key in parent:  # copy the path down to the renamed key, never the record read
-            if not isinstance(node.get(key), dict):
-                break
-            node[key] = dict(node[key])
-            node = node[key]
-        else:
-            if last in node and new_last not in node:
-                node[new_last] = node.pop(last)
+        node = _copied_path(record, parent, create=False)
+        if node is None or last not in node:
+            continue
+        value = node.pop(last)  # before the new path is copied: it may run through this node
+        *new_parent, new_last = new.split(".")
+        target = _copied_path(record, new_parent, create=True)
+        if target is not None:
+            target.setdefault(new_last, value)
+    planner = record.get("grasp_planner")
+    if isinstance(planner, dict) and planner.get("_target_") == _CASCADE_TARGET:
+        stage = planner.get("rerank")
+        if "top_k" in planner and isinstance(stage, dict):
+            stage.setdefault("top_k", planner.pop("top_k"))
     if "objects" in record:  # an object set recorded as ``kind: X``
         record["objects"] = targets_for_kinds(record["objects"], "objects")
     return record
+
+
+def _copied_path(record: dict[str, Any], path: list[str], create: bool) -> dict[str, Any] | None:
+    """The node of ``record`` at ``path``, each dict on the way copied (never the record read)
+    and, with ``create``, made where absent; None where the path holds no dict.
+    """
+    node = record
+    for key in path:
+        if key not in node and create:
+            node[key] = {}
+        if not isinstance(node.get(key), dict):
+            return None
+        node[key] = dict(node[key])
+        node = node[key]
+    return node
 
 
 #: Config nodes that named their object with ``kind: X`` (a registry in the code) now name it
