@@ -24,7 +24,6 @@ train.py). Minutes on two cores: the forward passes dominate.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
 from pathlib import Path
@@ -33,7 +32,7 @@ from typing import Any
 import numpy as np
 import torch
 from scipy.spatial import cKDTree
-from top5_breakdown import load  # scripts/top5_breakdown.py
+from top5_breakdown import load, print_report  # scripts/top5_breakdown.py
 from torch import nn
 
 from graspnet2.data.manifest import load_manifest
@@ -241,10 +240,7 @@ def main() -> None:
     root = args.output_dir / "urdf" / "dataset"
     report["neighbour_labels"] = neighbour_labels(root, "test", args.label_views, k)
     report["seconds"] = time.perf_counter() - t0
-    text = json.dumps(report, indent=1)
-    print(text)
-    if args.json:
-        args.json.write_text(text)
+    print_report(report, args.json)
 
 
 if __name__ == "__main__":

@@ -209,10 +209,15 @@ def main() -> None:
     report["rank_by"] = args.rank_by
     report |= summarise(chosen)
     report["top5_precision_by"] = {r: summarise(p)["top5_precision"] for r, p in parts.items()}
+    print_report(report, args.json)
+
+
+def print_report(report: dict[str, Any], path: Path | None) -> None:
+    """Print a study's report as JSON and write it to ``path`` when given."""
     text = json.dumps(report, indent=1)
     print(text)
-    if args.json:
-        args.json.write_text(text)
+    if path:
+        path.write_text(text)
 
 
 if __name__ == "__main__":
