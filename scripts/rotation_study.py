@@ -32,7 +32,6 @@ from typing import Any
 import numpy as np
 import torch
 from scipy.spatial import cKDTree
-from top5_breakdown import load, print_report  # scripts/top5_breakdown.py
 from torch import nn
 
 from graspnet2.data.manifest import load_manifest
@@ -41,6 +40,22 @@ from graspnet2.data.schema import LABEL_NORMAL, LABEL_ROTATION, MASK_ROTATION
 from graspnet2.data.shards import iter_shard
 from graspnet2.geometry.tangent import tangent_frames
 from graspnet2.nn.heads import bin_centre_openings, tangent_frames_torch
+
+
+def _sibling(name: str):
+    """A script beside this one, imported by its path (not through sys.path)."""
+    import importlib.util
+
+    path = Path(__file__).with_name(f"{name}.py")
+    spec = importlib.util.spec_from_file_location(f"graspnet2_scripts_{name}", path)
+    assert spec is not None and spec.loader is not None, path
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+_breakdown = _sibling("top5_breakdown")  # its experiment loader and report writer
+load, print_report = _breakdown.load, _breakdown.print_report
 
 SMOOTHING = (0.25, 0.5, 1.0)
 RADII_M = (0.002, 0.004, 0.008)

@@ -72,14 +72,5 @@ def load_script(script: str | Path) -> ModuleType:
     if spec is None or spec.loader is None:
         raise ImportError(f"cannot import {path}")
     module = importlib.util.module_from_spec(spec)
-    # as `python scripts/NAME.py` runs it: its folder first on the path, for its siblings
-    folder = str(path.parent)
-    added = folder not in sys.path
-    if added:
-        sys.path.insert(0, folder)
-    try:
-        spec.loader.exec_module(module)
-    finally:
-        if added:
-            sys.path.remove(folder)
+    spec.loader.exec_module(module)
     return module
