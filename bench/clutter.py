@@ -7,9 +7,11 @@ protocol (5 objects), with the sampling-free ``HighestPointPlanner`` (the simula
 and the shipped network (``--planners highest_point network``) measured in the same run; the
 two-stage ``cascade`` (conf/grasp_planner/cascade.yaml: the network's first 32 grasps re-ranked
 by a grasp classifier) is a third (``--planners network cascade``: its extra cost per call).
-Each planner is its conf/grasp_planner/ node as evaluate.py composes it.
+Each planner is its conf/grasp_planner/ node as evaluate.py composes it; ``NAME:OVERRIDE,...``
+composes it with evaluate.py overrides, to time a setting against the default in one run:
 
     python bench/clutter.py [--rounds 3] [--objects 20] [--planners highest_point network]
+    python bench/clutter.py --planners cascade cascade:grasp_planner.predictor.symmetry_passes=4
 """
 
 from __future__ import annotations
@@ -45,9 +47,10 @@ PLANNER_CHOICES = tuple(
 )
 
 
-def planner_node(name: str) -> dict:
+def planner_node(name: str, overrides: tuple[str, ...] = ()) -> dict:
     """conf/grasp_planner/NAME.yaml as ``python evaluate.py grasp_planner=NAME`` composes it
-    (its predictor settings and the checkpoint's calibrated threshold), on one torch thread.
+    (its predictor settings and the checkpoint's calibrated threshold) with ``overrides`` of
+    evaluate.py, on one torch thread.
     """
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
@@ -56,7 +59,7 @@ def planner_node(name: str) -> dict:
     from graspnet2.pipelines.paths import CONFIG_DIR
 
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose("evaluate", [f"grasp_planner={name}"])
+        cfg = compose("evaluate", [f"grasp_planner={name}", *overrides])
     node = OmegaConf.to_container(cfg.grasp_planner, resolve=True)
     if "torch_threads" in node:
         node["torch_threads"] = 1
@@ -65,7 +68,8 @@ def planner_node(name: str) -> dict:
 
 def bench_protocol(name: str, rounds: int, pool, planner: str = "highest_point") -> dict:
     protocol = clutter_protocol(name).replace(rounds=rounds, seeds=(0,))
-    factory = planner_factory(planner_node(planner))
+    kind, overrides = parse_planner(planner)
+    factory = planner_factory(planner_node(kind, overrides))
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
         summary = run_clutter(factory, pool, protocol, out, workers=1, progress=False)
@@ -100,12 +104,33 @@ def bench_protocol(name: str, rounds: int, pool, planner: str = "highest_point")
     }
 
 
+def parse_planner(text: str) -> tuple[str, tuple[str, ...]]:
+    """``NAME`` or ``NAME:OVERRIDE,OVERRIDE`` -> (the conf/grasp_planner name, the overrides).
+
+    Raises:
+        argparse.ArgumentTypeError: an unknown planner name.
+    """
+    name, _, rest = text.partition(":")
+    if name not in PLANNER_CHOICES:
+        raise argparse.ArgumentTypeError(f"unknown planner {name!r}; valid: {PLANNER_CHOICES}")
+    return name, tuple(o for o in rest.split(",") if o)
+
+
+def _planner_arg(text: str) -> str:
+    parse_planner(text)
+    return text
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--objects", type=int, default=20)
     parser.add_argument(
-        "--planners", nargs="+", default=["highest_point", "network"], choices=PLANNER_CHOICES
+        "--planners",
+        nargs="+",
+        default=["highest_point", "network"],
+        type=_planner_arg,
+        help=f"NAME or NAME:OVERRIDE,... with NAME one of {PLANNER_CHOICES}",
     )
     parser.add_argument("--out", type=Path, default=REPO / "outputs" / "bench" / "clutter.json")
     args = parser.parse_args()

@@ -45,6 +45,8 @@ class PointPredictions:
         rotation: (K, 3) predicted r (``rotation_projected``).
         rotation_confidence: (K,) the network's probability that r is valid
             (``graspnet2.nn.heads.rotation_confidence``; 1 for a regressed r).
+        alternative: (K,) int, which of the point's bins r is, by probability: 0 the head's
+            own, 1 the next most probable, ... (``inference/alternatives.py``); None: all 0.
     """
 
     index: np.ndarray
@@ -53,13 +55,18 @@ class PointPredictions:
     normal: np.ndarray
     rotation: np.ndarray
     rotation_confidence: np.ndarray
+    alternative: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.alternative is None:
+            object.__setattr__(self, "alternative", np.zeros(len(self.index), dtype=np.int64))
 
     @classmethod
     def concatenate(cls, parts: list[PointPredictions]) -> PointPredictions:
         """Rows of several windows, in order."""
         if not parts:
             empty = (np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
-            return cls(*empty, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
+            return cls(*empty, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), None)
         return cls(*(np.concatenate([getattr(p, k) for p in parts]) for k in _FIELDS))
 
     def rows(self, rows: np.ndarray) -> PointPredictions:
@@ -84,7 +91,15 @@ class PointPredictions:
         return finite & (n_norm > 0.5) & (np.where(finite, cross, 0.0) > 1e-3)
 
 
-_FIELDS = ("index", "score", "category_prob", "normal", "rotation", "rotation_confidence")
+_FIELDS = (
+    "index",
+    "score",
+    "category_prob",
+    "normal",
+    "rotation",
+    "rotation_confidence",
+    "alternative",
+)
 
 
 def ranking_key(
@@ -123,14 +138,27 @@ def rank_candidates(
     ground: GroundPlane | None = None,
 ) -> PointPredictions:
     """The usable ``rows`` by decreasing :func:`ranking_key`, one per input point (its best),
-    at most ``config.max_candidates`` (None: all).
+    at most ``config.max_candidates`` (None: all); each followed by its point's alternative
+    bins (``alternative`` > 0, most probable first) among ``rows``.
     """
     rows = rows[predictions.usable()[rows]]
+    alternative = predictions.alternative
+    assert alternative is not None  # set by __post_init__
+    extra = rows[alternative[rows] > 0]
+    rows = rows[alternative[rows] == 0]
     key = ranking_key(predictions, config, points_scene, ground)
     rows = rows[np.argsort(-key[rows], kind="stable")]
     # a cloud smaller than num_points is resampled with repeats: one grasp per input point
     _, first = np.unique(predictions.index[rows], return_index=True)
     rows = rows[np.sort(first)][: config.max_candidates]
+    if len(extra) and len(rows):
+        # the alternatives of the chosen rows, grouped after them: (point rank, bin rank)
+        rank = np.full(int(predictions.index.max()) + 1, -1, dtype=np.int64)
+        rank[predictions.index[rows]] = np.arange(len(rows))
+        extra = extra[rank[predictions.index[extra]] >= 0]
+        both = np.concatenate([rows, extra])
+        order = np.lexsort((alternative[both], rank[predictions.index[both]]))
+        rows = both[order]
     return predictions.rows(rows)
 
 
@@ -195,13 +223,15 @@ def build_grasps(
             clearance_m=config.approach.clearance_m,
         ).opening
         rotation_ms = 1e3 * (time.perf_counter() - t_rot)
-    d = approach_distance(index, p, n, r, gripper, config.approach)
+    owner = candidates.index
+    d, T, passed = _staged_geometry(index, p, n, r, owner, candidates.alternative, gripper, config)
     t1 = time.perf_counter()
-    T = grasp_frames(p, n, r, d)
     key = ranking_key(candidates, config, points_scene, ground)
-    keep = _kept_on_ground(
-        _filtered(index, T, p, n, r, d, key, gripper, config), T, index, gripper, config, ground
+    alternatives = candidates.alternative is not None and bool(np.any(candidates.alternative))
+    selected = _selected(
+        np.flatnonzero(passed), p, n, r, key, config, owner if alternatives else None
     )
+    keep = _kept_on_ground(selected, T, index, gripper, config, ground)
     width = opening_width(index, T[keep], gripper, config.approach.cell_m)
     grasps = GraspSet(
         poses=T[keep],
@@ -264,26 +294,70 @@ def below_ground(
     return height.min(axis=1) < -tolerance_m
 
 
-def _filtered(
+def _staged_geometry(
     index: CloudIndex,
-    T: np.ndarray,
     p: np.ndarray,
     n: np.ndarray,
     r: np.ndarray,
-    d: np.ndarray,
-    key: np.ndarray,
+    owner: np.ndarray,
+    alternative: np.ndarray | None,
     gripper: GripperSpec,
     config: PredictorConfig,
-) -> np.ndarray:
-    """Rows that pass the depth and collision filters and NMS (the best ``key`` of each group
-    of duplicates kept), in ``key`` order, at most max_grasps.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eq. 4, the grasp frames and the depth and collision filters, one bin rank at a time:
+    the head's bins (rank 0) first, then rank j only at points (``owner``) where no earlier
+    rank passed, so that alternatives cost only where the head's bin fails.
+
+    Returns:
+        d (K,), T (K, 4, 4) (identity, d = 0 where never tried), passed (K,) bool.
     """
-    keep = np.arange(len(p))
+    K = len(p)
+    d, T, passed = np.zeros(K), np.tile(np.eye(4), (K, 1, 1)), np.zeros(K, dtype=bool)
+    ranks = np.zeros(K, dtype=np.int64) if alternative is None else alternative
+    done = np.zeros(int(owner.max()) + 1 if K else 0, dtype=bool)
+    for j in np.unique(ranks):
+        rows = np.flatnonzero((ranks == j) & ~done[owner])
+        if not len(rows):
+            continue
+        d[rows] = approach_distance(index, p[rows], n[rows], r[rows], gripper, config.approach)
+        T[rows] = grasp_frames(p[rows], n[rows], r[rows], d[rows])
+        ok = rows[_depth_and_collision(index, T[rows], d[rows], gripper, config)]
+        passed[ok] = True
+        done[owner[ok]] = True
+    return d, T, passed
+
+
+def _depth_and_collision(
+    index: CloudIndex, T: np.ndarray, d: np.ndarray, gripper: GripperSpec, config: PredictorConfig
+) -> np.ndarray:
+    """(K,) bool: the fingers descend ``min_depth_m`` and the open gripper misses the cloud."""
+    ok = np.ones(len(d), dtype=bool)
     if config.min_depth_m is not None:
-        keep = keep[d >= config.min_depth_m]
-    if config.collision_check and len(keep):
-        hit = collides(index, T[keep], gripper, config.collision_margin_m, config.approach.cell_m)
-        keep = keep[~hit]
+        ok &= d >= config.min_depth_m
+    if config.collision_check and ok.any():
+        rows = np.flatnonzero(ok)
+        hit = collides(index, T[rows], gripper, config.collision_margin_m, config.approach.cell_m)
+        ok[rows[hit]] = False
+    return ok
+
+
+def _selected(
+    keep: np.ndarray,
+    p: np.ndarray,
+    n: np.ndarray,
+    r: np.ndarray,
+    key: np.ndarray,
+    config: PredictorConfig,
+    owner: np.ndarray | None = None,
+) -> np.ndarray:
+    """Of the rows ``keep`` that passed the depth and collision filters (ascending, in key
+    order when ``owner`` is None), those NMS keeps (the best ``key`` of each group of
+    duplicates), in ``key`` order, at most max_grasps. With ``owner`` (each row's input point,
+    rows grouped by point with its bins most probable first) a point keeps only its first
+    row (:func:`first_per_point`).
+    """
+    if owner is not None and len(keep):
+        keep = first_per_point(keep, owner, key)
     if config.nms and len(keep):
         kept = non_maximum_suppression(
             p[keep], n[keep], r[keep], key[keep], config.nms_distance_m, config.nms_angle_deg
@@ -292,6 +366,20 @@ def _filtered(
     if config.max_grasps is not None:
         keep = keep[: config.max_grasps]
     return keep
+
+
+def first_per_point(keep: np.ndarray, owner: np.ndarray, key: np.ndarray) -> np.ndarray:
+    """Of the surviving rows ``keep`` (ascending; each point's bins most probable first), the
+    first of each point, in decreasing ``key`` order (stable).
+
+    Args:
+        keep: (M,) ascending row indices.
+        owner: (K,) the input point of every row.
+        key: (K,) the ranking key of every row.
+    """
+    _, first = np.unique(owner[keep], return_index=True)
+    keep = keep[np.sort(first)]
+    return keep[np.argsort(-key[keep], kind="stable")]
 
 
 @dataclass(frozen=True, eq=False)

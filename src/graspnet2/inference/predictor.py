@@ -42,6 +42,7 @@ from graspnet2.geometry.approach import CloudIndex
 from graspnet2.geometry.camera import CameraIntrinsics
 from graspnet2.geometry.grasp_set import GraspSet
 from graspnet2.geometry.gripper import GripperSpec
+from graspnet2.inference.alternatives import bin_alternatives, with_alternatives
 from graspnet2.inference.cloud_checks import check_scene_cloud
 from graspnet2.inference.crop_edges import extend_crop_edges
 from graspnet2.inference.errors import InferenceConfigError, InferenceError
@@ -52,6 +53,7 @@ from graspnet2.inference.postprocess import (
     rank_candidates,
 )
 from graspnet2.inference.predictor_config import PredictorConfig
+from graspnet2.inference.symmetries import symmetric_output
 from graspnet2.inference.workspace import Window, Workspace, find_workspace
 from graspnet2.nn.heads import rotation_confidence
 
@@ -241,7 +243,7 @@ class GraspPredictor:
         x = torch.from_numpy(np.ascontiguousarray(points_net, dtype=np.float32))
         x = x.unsqueeze(0).to(self.device)
         with torch.inference_mode():
-            out = self.net(x)
+            out = symmetric_output(self.net, x, self.config.symmetry_passes)
             try:
                 arrays = {
                     "score": out.score,
@@ -250,6 +252,9 @@ class GraspPredictor:
                     "rotation": out.rotation_projected,
                     "rotation_confidence": rotation_confidence(out),
                 }
+                alternatives = bin_alternatives(out, self.config.rotation_alternatives)
+                if alternatives is not None and self.config.rotation_alternatives > 1:
+                    arrays["alt_rotation"], arrays["alt_confidence"] = alternatives
             except AttributeError as exc:
                 raise InferenceError(
                     f"the network returned {type(out).__name__}, not a GraspNetOutput: {exc}"
@@ -346,16 +351,19 @@ class GraspPredictor:
             network_s += time.perf_counter() - t
             index = rows[prepared.index]
             owned = workspace.owner(pts[index]) == k
-            parts.append(
-                PointPredictions(
-                    index[owned],
-                    out["score"][owned],
-                    out["category_prob"][owned],
-                    out["normal"][owned],
-                    out["rotation"][owned],
-                    out["rotation_confidence"][owned],
-                )
+            part = PointPredictions(
+                index[owned],
+                out["score"][owned],
+                out["category_prob"][owned],
+                out["normal"][owned],
+                out["rotation"][owned],
+                out["rotation_confidence"][owned],
             )
+            if "alt_rotation" in out:
+                part = with_alternatives(
+                    part, out["alt_rotation"][owned], out["alt_confidence"][owned]
+                )
+            parts.append(part)
         return PointPredictions.concatenate(parts), 1e3 * network_s
 
     def _geometry_index(

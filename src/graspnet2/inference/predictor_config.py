@@ -52,6 +52,13 @@ class PredictorConfig:
             keeps): ``"score"`` (the predicted quality, as the paper ranks), ``"category_prob"``,
             ``"product"`` (score x category_prob) or ``"confidence"`` (category_prob x the
             rotation bins' probability that r is valid; = category_prob for a regressed r).
+        symmetry_passes: the network runs on this many turned or mirrored copies of each
+            window (``inference/symmetries.py``: identity, half turn, quarter turns, then the
+            same mirrored) and its outputs, mapped back, are averaged (1: one pass).
+        rotation_alternatives: each point's this many most probable rotation bins are built
+            into grasps, most probable first, and the point keeps the first that passes the
+            depth and collision filters (``inference/alternatives.py``; 1: the head's bin
+            alone; no effect on a regressed r).
         rank_height_weight_per_m: added to that key per metre of the grasp point's height
             above the ground: the top of a pile first (0: the key alone).
         demote_unseen_below: grasps with a fingertip over space the camera never saw (no
@@ -121,6 +128,8 @@ class PredictorConfig:
     # the shipped model (novel success 85.0 against 81.8 %), and on the 1,125 test views its 5
     # best grasps are right 0.741 of the time against 0.660 (docs/model_card.md)
     rank_by: str = checked("confidence", choices=RANKINGS)
+    symmetry_passes: int = checked(1, ge=1, le=8)
+    rotation_alternatives: int = checked(1, ge=1, le=12)
     rank_height_weight_per_m: float = checked(0.0, ge=0)
     demote_unseen_below: bool = False
     unseen_below_radius_m: float = checked(0.01, gt=0, unit="m")
