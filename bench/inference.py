@@ -12,7 +12,10 @@ p10 / p90 of the total) over ``--runs`` calls of ``GraspPredictor.predict_timed`
 for two pipelines measured in the same run on the same clouds:
 
 * ``fast``: the defaults (graspnet2.nn fast CPU ops, the k-d tree box queries of
-  geometry/approach.py);
+  geometry/approach.py) with one network pass (``symmetry_passes=1``, as every pipeline here
+  but the next);
+* ``default_four_passes``: the defaults as shipped, the network averaged over the tote's four
+  turns (``symmetry_passes=4``, inference/symmetries.py), to show that cost;
 * ``fast_no_rotation_refinement``: the defaults without the opening-vector refinement
   (``refine_rotation=False``), to show its cost;
 * ``fast_geometry8192`` (inputs above 8192 points): the same with eq. 4, the collision test and
@@ -217,7 +220,9 @@ def main() -> None:
         weights = f"random (torch seed {args.seed}); latency does not depend on the weights"
     net.eval()
 
-    selection = dict(collision_check=True, nms=True)
+    # one network pass in every pipeline below but "default_four_passes": the 100 ms target and
+    # the history are of one pass; the default averages the four turns (symmetry_passes=4)
+    selection = dict(collision_check=True, nms=True, symmetry_passes=1)
     results: dict[str, dict] = {}
     for size in args.sizes:
         if size > len(full):
@@ -241,6 +246,11 @@ def main() -> None:
             PredictorConfig(category_threshold=threshold, refine_rotation=False, **selection),
         )
         pipelines[f"fast_no_rotation_refinement_threads{first}"] = (unrefined, "auto", first)
+        four = GraspPredictor(
+            net,
+            PredictorConfig(category_threshold=threshold, **{**selection, "symmetry_passes": 4}),
+        )
+        pipelines[f"default_four_passes_threads{first}"] = (four, "auto", first)
         if size > 8192:  # eq. 4 etc. on as many points as the network sees
             coarse = GraspPredictor(
                 net,

@@ -12,7 +12,9 @@ defaults:
 
 _target_: graspnet2.baselines.cascade.CascadePlanner.from_checkpoints
 _partial_: true   # built in each evaluation worker
-name: graspnet2_cascade_k${.rerank.top_k}_w${.rerank.classifier_weight}
+# oc.select: a stage without these (rerank@grasp_planner.rerank=none) is refused with a
+# message by the planner, not by this name
+name: graspnet2_cascade_k${oc.select:.rerank.top_k,none}_w${oc.select:.rerank.classifier_weight,none}
 checkpoint: ${paths.root_dir}/models/graspnet2_cpu.ckpt
 trust_checkpoint: false
 torch_threads: 1

@@ -180,3 +180,18 @@ def test_the_shipped_cascade_reads_its_own_classifier_with_the_grown_region(
     assert OmegaConf.to_container(_compose("predict", []).rerank, resolve=True) == (
         OmegaConf.to_container(cfg.grasp_planner.rerank, resolve=True)
     )
+
+
+def test_a_cascade_without_its_classifier_stage_says_which_planner_to_use(
+    tmp_path, monkeypatch
+) -> None:
+    from graspnet2.pipelines.config import ConfigError
+
+    monkeypatch.chdir(tmp_path)
+    cfg = _compose("evaluate", ["grasp_planner=cascade", "rerank@grasp_planner.rerank=none"])
+    # the name no longer needs the stage's keys to resolve
+    assert OmegaConf.to_container(cfg.grasp_planner, resolve=True)["name"] == (
+        "graspnet2_cascade_knone_wnone"
+    )
+    with pytest.raises(ConfigError, match="for the network alone use grasp_planner=network"):
+        build_planner(cfg.grasp_planner)

@@ -7,7 +7,7 @@ import pytest
 import torch
 from torch import nn
 
-from graspnet2.baselines.cascade import CascadePlanner, GraspReranker
+from graspnet2.baselines.cascade import CascadePlanner, GraspReranker, RerankConfig
 from graspnet2.baselines.errors import BaselineError
 from graspnet2.eval.grasp_planner import NetworkPlanner, PlannerInput
 from graspnet2.inference import GraspPredictor
@@ -42,7 +42,7 @@ def test_the_first_grasps_come_by_classifier_times_the_networks_key() -> None:
     network = _network()
     proposed = network(_observation())
     assert len(proposed) > 12
-    cascade = CascadePlanner(network, GraspReranker(_Classifier(), top_k=12))
+    cascade = CascadePlanner(network, GraspReranker(_Classifier(), config=RerankConfig(top_k=12)))
     grasps = cascade(_observation())
     assert len(grasps) == 12
     assert np.all(np.diff(grasps.rank_key) <= 1e-12)  # best first by the key it holds
@@ -60,14 +60,18 @@ def test_the_first_grasps_come_by_classifier_times_the_networks_key() -> None:
 
 def test_a_zero_weight_keeps_the_networks_order_and_bad_settings_are_refused() -> None:
     network = _network()
-    same = CascadePlanner(network, GraspReranker(_Classifier(), top_k=8, classifier_weight=0.0))(
-        _observation()
-    )
+    same = CascadePlanner(
+        network, GraspReranker(_Classifier(), config=RerankConfig(top_k=8, classifier_weight=0.0))
+    )(_observation())
     first = network(_observation()).first(8)
     assert np.array_equal(same.points, first.points)
     assert np.allclose(same.rank_key, first.rank_key)
     with pytest.raises(BaselineError, match="top_k"):
-        GraspReranker(_Classifier(), top_k=0)
+        GraspReranker(_Classifier(), config=RerankConfig(top_k=0))
+    with pytest.raises(BaselineError, match="classifier_weight"):
+        RerankConfig(classifier_weight=-1.0)
+    with pytest.raises(BaselineError, match="classifier_checkpoint is missing"):
+        GraspReranker.from_config(RerankConfig())
 
 
 def test_a_classifier_for_another_gripper_or_a_bad_cloud_is_refused() -> None:
@@ -77,7 +81,9 @@ def test_a_classifier_for_another_gripper_or_a_bad_cloud_is_refused() -> None:
     wide = GripperSpec(name="wide", max_opening_m=0.085)
     with pytest.raises(BaselineError, match="trained for the gripper"):
         CascadePlanner(network, GraspReranker(_Classifier(), gripper=wide))
-    stage = GraspReranker(_Classifier(), gripper=network.predictor.gripper, top_k=4)
+    stage = GraspReranker(
+        _Classifier(), gripper=network.predictor.gripper, config=RerankConfig(top_k=4)
+    )
     grasps = network(_observation())
     with pytest.raises(BaselineError, match=r"finite \(N, 3\) cloud"):
         stage(grasps, np.zeros((10, 2)))

@@ -97,11 +97,12 @@ class StandInNet(nn.Module):
 
 
 def small_config(**kw) -> PredictorConfig:
-    """512 network points and no filtering (every above-threshold point becomes a grasp), so
-    that the tests see the pipeline stage by stage; the filters are tested one by one. Ranked
-    by score, the key a grasp set carries (the default's confidence it does not)."""
+    """512 network points, one network pass and no filtering (every above-threshold point
+    becomes a grasp), so that the tests see the pipeline stage by stage; the filters and the
+    symmetry passes are tested one by one. Ranked by score, the key a grasp set carries (the
+    default's confidence it does not)."""
     unfiltered = {"min_depth_m": None, "collision_check": False, "nms": False, "rank_by": "score"}
-    small = {"preprocess": PreprocessConfig(num_points=512)}
+    small = {"preprocess": PreprocessConfig(num_points=512), "symmetry_passes": 1}
     return PredictorConfig(**{**small, **unfiltered, **kw})
 
 

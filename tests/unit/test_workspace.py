@@ -121,8 +121,15 @@ def test_bad_workspace_settings_are_named(field, value) -> None:
 
 # ----------------------------------------------------------------------------- the predictor
 def small(**kw) -> PredictorConfig:
-    # ranked by score, which the grasp set carries, so that its order can be checked
-    unfiltered = {"min_depth_m": None, "collision_check": False, "nms": False, "rank_by": "score"}
+    # ranked by score, which the grasp set carries, so that its order can be checked; one
+    # network pass per window, so that the stand-in sees each window once
+    unfiltered = {
+        "min_depth_m": None,
+        "collision_check": False,
+        "nms": False,
+        "rank_by": "score",
+        "symmetry_passes": 1,
+    }
     return PredictorConfig(preprocess=PreprocessConfig(num_points=512), **{**unfiltered, **kw})
 
 

@@ -38,14 +38,15 @@ class RerankConfig:
 
     Attributes:
         classifier_checkpoint: a ``pointnetgpd`` classifier checkpoint (train.py
-            ``+experiment=cascade_classifier``, then scripts/export_baseline.py).
+            ``+experiment=cascade_classifier``, then scripts/export_baseline.py); None where
+            the classifier is given as a module (``GraspReranker(net, config=...)``).
         top_k: how many of the set's first grasps are judged and returned.
         classifier_weight: the exponent of the classifier's probability in the new key (0:
             the set's own order).
         batch_size: grasps per classifier call.
     """
 
-    classifier_checkpoint: Path
+    classifier_checkpoint: Path | None = None
     top_k: int = checked(32, ge=1)
     # 16, nearly the classifier alone, ties with 8 on validation views (docs/baselines.md)
     classifier_weight: float = checked(16.0, ge=0)
@@ -68,10 +69,8 @@ class GraspReranker:
         gripper: the gripper the classifier was trained for (its features are the points
             inside and around this gripper's closing region).
         features: the classifier's input settings, as in its training.
-        top_k: how many of the set's first grasps are judged and returned.
-        classifier_weight: the exponent of the classifier's probability in the new key (0:
-            the set's own order).
-        batch_size: grasps per classifier call.
+        config: ``top_k``, ``classifier_weight`` and ``batch_size`` (its checkpoint path is
+            not read here: :meth:`from_config` loads it).
     """
 
     def __init__(
@@ -79,21 +78,22 @@ class GraspReranker:
         classifier: nn.Module,
         gripper: GripperSpec | None = None,
         features: PointCloudFeatureConfig | None = None,
-        top_k: int = 32,
-        classifier_weight: float = 16.0,
-        batch_size: int = 512,
+        config: RerankConfig | None = None,
     ) -> None:
-        if top_k < 1 or classifier_weight < 0:
-            raise BaselineError(
-                f"GraspReranker: top_k must be >= 1 and classifier_weight >= 0, got {top_k} "
-                f"and {classifier_weight}"
-            )
         self.classifier = classifier.eval()
         self.gripper = gripper or GripperSpec()
         self.features = features or PointCloudFeatureConfig()
-        self.top_k = int(top_k)
-        self.classifier_weight = float(classifier_weight)
-        self.batch_size = int(batch_size)
+        self.config = config or RerankConfig()
+
+    @property
+    def top_k(self) -> int:
+        """How many of the set's first grasps are judged and returned."""
+        return self.config.top_k
+
+    @property
+    def classifier_weight(self) -> float:
+        """The exponent of the classifier's probability in the new key."""
+        return self.config.classifier_weight
 
     def __call__(
         self,
@@ -129,7 +129,7 @@ class GraspReranker:
         rng = np.random.default_rng(seed)
         index = CloudIndex(points)
         feats = pointnetgpd_features(index, head.poses, self.gripper, self.features, rng)
-        prob = classifier_probabilities(self.classifier, [feats.points], self.batch_size)
+        prob = classifier_probabilities(self.classifier, [feats.points], self.config.batch_size)
         own = head.ordering_key()
         key = np.power(prob, self.classifier_weight) * np.maximum(own, 0.0)
         order = np.argsort(-key, kind="stable")
@@ -140,14 +140,17 @@ class GraspReranker:
         """The reranker of ``config``'s classifier checkpoint, with the gripper and features it
         was trained with (``models/baselines/cascade_classifier.ckpt``).
         """
+        if config.classifier_checkpoint is None:
+            raise BaselineError(
+                "RerankConfig.classifier_checkpoint is missing: the classifier stage needs a "
+                "checkpoint (conf/rerank/cascade.yaml names the shipped one)"
+            )
         net, spec = load_baseline(config.classifier_checkpoint, "pointnetgpd")
         return cls(
             net,
             gripper=gripper_spec(spec.get("gripper")),
             features=PointCloudFeatureConfig(**spec.get("features", {})),
-            top_k=config.top_k,
-            classifier_weight=config.classifier_weight,
-            batch_size=config.batch_size,
+            config=config,
         )
 
 
@@ -192,6 +195,13 @@ class CascadePlanner:
         and ``predictor`` as :meth:`NetworkPlanner.from_checkpoint` takes them) and the
         classifier stage of ``rerank`` (conf/grasp_planner/cascade.yaml).
         """
+        if isinstance(rerank, dict):  # a plain node (instantiate_node converts typed ones)
+            rerank = RerankConfig(**rerank)
+        if rerank.classifier_checkpoint is None:
+            raise BaselineError(
+                "grasp_planner=cascade needs a classifier stage (rerank.classifier_checkpoint, "
+                "conf/rerank/cascade.yaml); for the network alone use grasp_planner=network"
+            )
         set_torch_threads(torch_threads)
         network = NetworkPlanner.from_checkpoint(
             checkpoint, trust_checkpoint=trust_checkpoint, predictor=predictor

@@ -128,7 +128,10 @@ class PredictorConfig:
     # the shipped model (novel success 85.0 against 81.8 %), and on the 1,125 test views its 5
     # best grasps are right 0.741 of the time against 0.660 (docs/model_card.md)
     rank_by: str = checked("confidence", choices=RANKINGS)
-    symmetry_passes: int = checked(1, ge=1, le=8)
+    # four turns: on the 1,125 test views rotation validity 0.775 -> 0.794 and the cascade's
+    # first 5 under the check 0.854 -> 0.866; clutter level (docs/model_card.md, "Symmetry
+    # averaging"); about 0.05 s more per window and pass on one core
+    symmetry_passes: int = checked(4, ge=1, le=8)
     rotation_alternatives: int = checked(1, ge=1, le=12)
     rank_height_weight_per_m: float = checked(0.0, ge=0)
     demote_unseen_below: bool = False
@@ -171,6 +174,7 @@ class PredictorConfig:
             "nms": False,
             "refine_normals": False,
             "refine_rotation": False,
+            "symmetry_passes": 1,  # one forward pass
         }
         return cls(**{**values, **changes})
 
