@@ -142,6 +142,34 @@ def test_the_prediction_colours_follow_the_sets_key_not_its_score() -> None:
     assert "red to green by score" in prediction_title(_two_grasps(), drawn=2)
 
 
+def test_the_png_and_rrd_writers_colour_the_grasps_by_ranked_colours(
+    tmp_path: Path, monkeypatch
+) -> None:
+    # the writers must not colour by score of their own: each asks ranked_colours for the
+    # colours of the set it draws, in the set's order
+    import dataclasses
+
+    from graspnet2.geometry.gripper import GripperSpec
+    from graspnet2.pipelines.predict import write_prediction_rrd
+    from graspnet2.vis import gripper_lines
+    from graspnet2.vis.plots.prediction import write_prediction_png
+
+    asked: list[np.ndarray] = []
+    real = gripper_lines.ranked_colours
+
+    def spy(grasps):
+        asked.append(grasps.ordering_key().copy())
+        return real(grasps)
+
+    monkeypatch.setattr(gripper_lines, "ranked_colours", spy)
+    ranked = dataclasses.replace(_two_grasps()[np.array([1, 0])], rank_key=np.array([0.8, 0.1]))
+    cloud = np.random.default_rng(0).uniform(-0.05, 0.05, (200, 3))
+    write_prediction_png(tmp_path / "p.png", cloud, ranked, GripperSpec())
+    write_prediction_rrd(tmp_path / "p.rrd", cloud, ranked, GripperSpec(), max_grasps=10)
+    assert (tmp_path / "p.png").is_file() and (tmp_path / "p.rrd").is_file()
+    assert len(asked) == 2 and all(np.array_equal(k, [0.8, 0.1]) for k in asked)
+
+
 def test_first_keeps_the_sets_order_where_top_resorts_by_score() -> None:
     from graspnet2.geometry.grasp_set import GraspSet
 
