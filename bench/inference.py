@@ -14,8 +14,9 @@ for two pipelines measured in the same run on the same clouds:
 * ``fast``: the defaults (graspnet2.nn fast CPU ops, the k-d tree box queries of
   geometry/approach.py) with one network pass (``symmetry_passes=1``, as every pipeline here
   but the next);
-* ``default_four_passes``: the defaults as shipped, the network averaged over the tote's four
-  turns (``symmetry_passes=4``, inference/symmetries.py), to show that cost;
+* ``default_2_passes``: the defaults as shipped, the network averaged with its answer for the
+  half-turned cloud (``symmetry_passes=2``, inference/symmetries.py), and ``four_4_passes``
+  over the tote's four turns, to show that cost;
 * ``fast_no_rotation_refinement``: the defaults without the opening-vector refinement
   (``refine_rotation=False``), to show its cost;
 * ``fast_geometry8192`` (inputs above 8192 points): the same with eq. 4, the collision test and
@@ -220,8 +221,8 @@ def main() -> None:
         weights = f"random (torch seed {args.seed}); latency does not depend on the weights"
     net.eval()
 
-    # one network pass in every pipeline below but "default_four_passes": the 100 ms target and
-    # the history are of one pass; the default averages the four turns (symmetry_passes=4)
+    # one network pass in every pipeline below but "default_*" and "four_*": the 100 ms target
+    # and the history are of one pass; the default averages the half turn (symmetry_passes=2)
     selection = dict(collision_check=True, nms=True, symmetry_passes=1)
     results: dict[str, dict] = {}
     for size in args.sizes:
@@ -246,11 +247,14 @@ def main() -> None:
             PredictorConfig(category_threshold=threshold, refine_rotation=False, **selection),
         )
         pipelines[f"fast_no_rotation_refinement_threads{first}"] = (unrefined, "auto", first)
-        four = GraspPredictor(
-            net,
-            PredictorConfig(category_threshold=threshold, **{**selection, "symmetry_passes": 4}),
-        )
-        pipelines[f"default_four_passes_threads{first}"] = (four, "auto", first)
+        for passes, label in ((PredictorConfig().symmetry_passes, "default"), (4, "four")):
+            averaged = GraspPredictor(
+                net,
+                PredictorConfig(
+                    category_threshold=threshold, **{**selection, "symmetry_passes": passes}
+                ),
+            )
+            pipelines[f"{label}_{passes}_passes_threads{first}"] = (averaged, "auto", first)
         if size > 8192:  # eq. 4 etc. on as many points as the network sees
             coarse = GraspPredictor(
                 net,

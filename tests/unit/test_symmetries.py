@@ -114,8 +114,8 @@ def test_the_predictor_with_passes_gives_the_grasps_of_an_equivariant_network() 
     assert np.allclose(grasps[4].category_prob, grasps[1].category_prob, atol=1e-5)
 
 
-def test_the_default_averages_four_turns_the_paper_one_pass_and_a_bad_count_is_refused() -> None:
-    assert PredictorConfig().symmetry_passes == 4
+def test_the_default_averages_the_half_turn_the_paper_one_pass_and_bad_counts_are_refused():
+    assert PredictorConfig().symmetry_passes == 2
     assert PredictorConfig.paper().symmetry_passes == 1
     for bad in (0, 9):
         with pytest.raises(InferenceConfigError, match="symmetry_passes"):

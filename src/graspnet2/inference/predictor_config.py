@@ -128,10 +128,11 @@ class PredictorConfig:
     # the shipped model (novel success 85.0 against 81.8 %), and on the 1,125 test views its 5
     # best grasps are right 0.741 of the time against 0.660 (docs/model_card.md)
     rank_by: str = checked("confidence", choices=RANKINGS)
-    # four turns: on the 1,125 test views rotation validity 0.775 -> 0.794 and the cascade's
-    # first 5 under the check 0.854 -> 0.866; clutter level (docs/model_card.md, "Symmetry
-    # averaging"); about 0.05 s more per window and pass on one core
-    symmetry_passes: int = checked(4, ge=1, le=8)
+    # the half turn: on the 1,125 test views rotation validity 0.775 -> 0.782 and the release
+    # planner's first 5 under the check 0.854 -> 0.864, clutter level (docs/model_card.md,
+    # "Symmetry averaging"). Four (0.794 / 0.866) cost two more passes a window, which takes
+    # a two-window 0.4 m cloud past the 0.5 s call budget on one core
+    symmetry_passes: int = checked(2, ge=1, le=8)
     rotation_alternatives: int = checked(1, ge=1, le=12)
     rank_height_weight_per_m: float = checked(0.0, ge=0)
     demote_unseen_below: bool = False
