@@ -320,9 +320,13 @@ def test_preprocessing_is_the_training_preprocessing_without_jitter(num_input) -
     np.testing.assert_array_equal(mine.index, theirs.index)
     np.testing.assert_array_equal(mine.centroid_m, theirs.centroid_world)
     assert mine.scale_m == theirs.scale == 0.33
-    # and exactly that is what the network receives
+    # and exactly that is what the network receives, then (the default's second symmetry
+    # pass) the same cloud turned by a half turn about the vertical
     predictor.predict(sample.points_world.astype(np.float64))
-    np.testing.assert_array_equal(predictor.net.seen[-1][0].numpy(), theirs.points)
+    assert len(predictor.net.seen) == PredictorConfig().symmetry_passes == 2
+    np.testing.assert_array_equal(predictor.net.seen[0][0].numpy(), theirs.points)
+    turned = theirs.points * np.array([-1.0, -1.0, 1.0], dtype=np.float32)
+    np.testing.assert_allclose(predictor.net.seen[1][0].numpy(), turned, atol=1e-7)
 
 
 def test_timings_and_determinism(scene_cloud) -> None:

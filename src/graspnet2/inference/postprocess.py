@@ -223,14 +223,12 @@ def build_grasps(
             clearance_m=config.approach.clearance_m,
         ).opening
         rotation_ms = 1e3 * (time.perf_counter() - t_rot)
-    owner = candidates.index
-    d, T, passed = _staged_geometry(index, p, n, r, owner, candidates.alternative, gripper, config)
+    ranks = candidates.alternative
+    d, T, passed = _staged_geometry(index, p, n, r, candidates.index, ranks, gripper, config)
     t1 = time.perf_counter()
     key = ranking_key(candidates, config, points_scene, ground)
-    alternatives = candidates.alternative is not None and bool(np.any(candidates.alternative))
-    selected = _selected(
-        np.flatnonzero(passed), p, n, r, key, config, owner if alternatives else None
-    )
+    owner = candidates.index if ranks is not None and np.any(ranks) else None  # alternatives
+    selected = _selected(np.flatnonzero(passed), p, n, r, key, config, owner)
     keep = _kept_on_ground(selected, T, index, gripper, config, ground)
     width = opening_width(index, T[keep], gripper, config.approach.cell_m)
     grasps = GraspSet(
