@@ -107,6 +107,8 @@ def bench_protocol(name: str, rounds: int, pool, planner: str = "highest_point")
 def parse_planner(text: str) -> tuple[str, tuple[str, ...]]:
     """``NAME`` or ``NAME:OVERRIDE,OVERRIDE`` -> (the conf/grasp_planner name, the overrides).
 
+    The overrides are split at every comma, so an override's value cannot hold one (no lists).
+
     Raises:
         argparse.ArgumentTypeError: an unknown planner name.
     """

@@ -230,7 +230,7 @@ def main() -> None:
             log.warning("the scene cloud has only %d points: skipping %d", len(full), size)
             continue
         points = full[np.sort(rng.choice(len(full), size=size, replace=False))]
-        probe = GraspPredictor(net, PredictorConfig())
+        probe = GraspPredictor(net, PredictorConfig(symmetry_passes=1))  # as the pipelines
         prob = probe.run_network(probe.prepare(points).points_net)["category_prob"]
         threshold = float(np.quantile(prob, 1.0 - args.grasp_fraction))
         threshold = min(max(threshold, 0.0), 0.999999)

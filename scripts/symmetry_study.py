@@ -1,8 +1,8 @@
 """Rotation validity and top-5 precision of a checkpoint with test-time symmetry averaging.
 
 ``PredictorConfig.symmetry_passes = k`` runs the network on the first k of
-``inference.symmetries.SYMMETRIES`` (identity, mirror, half turn, mirrored half turn, then the
-quarter turns) and averages the outputs mapped back. This script reads, at the labelled points
+``inference.symmetries.SYMMETRIES`` (identity, half turn, the two quarter turns, then the same
+four mirrored) and averages the outputs mapped back. This script reads, at the labelled points
 of the experiment's split, what each k gives, as ``scripts/top5_breakdown.py`` reads one pass:
 rotation validity (the share of labelled points whose opening falls in a valid bin) and the
 precision of each view's 5 points ranked by P_category x rotation confidence:

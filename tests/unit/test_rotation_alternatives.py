@@ -131,3 +131,23 @@ def test_the_default_is_the_heads_bin_alone_and_a_bad_count_is_refused() -> None
     for bad in (0, 13):
         with pytest.raises(InferenceConfigError, match="rotation_alternatives"):
             PredictorConfig(rotation_alternatives=bad)
+
+
+def test_a_bin_reaching_below_the_ground_makes_way_for_the_next() -> None:
+    from graspnet2.geometry.approach import CloudIndex
+    from graspnet2.geometry.gripper import GripperSpec
+    from graspnet2.inference.postprocess import _staged_geometry
+
+    # a side grasp 2 cm above the ground: opening vertically puts a finger 18 mm below it,
+    # opening horizontally does not; nothing else is near (the cloud lies 1 m away)
+    cloud = CloudIndex(np.array([[1.0, 1.0, 0.0], [1.1, 1.0, 0.0], [1.0, 1.1, 0.0]]))
+    p = np.array([[0.0, 0.0, 0.02]] * 2)
+    n = np.array([[1.0, 0.0, 0.0]] * 2)
+    r = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
+    owner = np.array([5, 5])
+    config = PredictorConfig()
+    staged = _staged_geometry(cloud, p, n, r, owner, np.array([0, 1]), GripperSpec(), config)
+    assert staged.passed.tolist() == [False, True]
+    # with the head's bin alone the stage does not look at the ground (it runs after NMS)
+    alone = _staged_geometry(cloud, p[:1], n[:1], r[:1], owner[:1], None, GripperSpec(), config)
+    assert alone.passed.tolist() == [True]

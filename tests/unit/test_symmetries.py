@@ -78,6 +78,46 @@ def test_an_equivariant_network_is_unchanged_by_the_averaging() -> None:
         assert torch.allclose(mean.rotation_projected, one.rotation_projected, atol=1e-5)
 
 
+class _TiltedRule(nn.Module):
+    """An equivariant stand-in with tilted normals: n = normalize(p + 0.3 z) turns and mirrors
+    with the cloud (some points have |n_x| >= 0.9, where the tangent frame's helper axis
+    switches), and the bins prefer the radial direction projected on each point's plane."""
+
+    def forward(self, points: torch.Tensor) -> GraspNetOutput:
+        B, N, _ = points.shape
+        normal = torch.nn.functional.normalize(points + torch.tensor([0.0, 0.0, 0.3]), dim=-1)
+        bins = torch.arange(BINS).expand(B, N, BINS)
+        openings = bin_centre_openings(normal[..., None, :].expand(B, N, BINS, 3), bins, BINS)
+        radial = _radial(points)
+        radial = torch.nn.functional.normalize(
+            radial - (radial * normal).sum(-1, keepdim=True) * normal, dim=-1
+        )
+        logits = 6.0 * (openings * radial[..., None, :]).sum(-1).abs() - 3.0
+        rotation = bin_centre_openings(normal, logits.argmax(-1), BINS)
+        return GraspNetOutput(
+            score=torch.sigmoid(points[..., 2]),
+            category_logits=torch.stack([torch.zeros(B, N), points[..., 2]], -1),
+            normal=normal,
+            rotation=rotation,
+            rotation_projected=rotation,
+            rotation_bin_logits=logits,
+        )
+
+
+def test_tilted_normals_come_back_by_the_transform_and_the_bins_into_one_frame() -> None:
+    # a transposed mapping (A.T for A) passes with upright normals, not with these
+    points = _cloud(1) * torch.tensor([1.0, 1.0, 0.2])
+    net = _TiltedRule()
+    one = net(points)
+    assert (one.normal[..., 0].abs() >= 0.9).any()  # the helper-axis switch is exercised
+    for passes in (2, 4, 8):
+        mean = symmetric_output(net, points, passes)
+        assert torch.allclose(mean.normal, one.normal, atol=1e-5)
+        probs, expected = (torch.sigmoid(o.rotation_bin_logits) for o in (mean, one))
+        # linear interpolation between the passes' bin grids: a few hundredths
+        assert (probs - expected).abs().max() < 0.05
+
+
 def test_a_preference_of_the_input_frame_is_averaged_over_the_turns() -> None:
     # a network that always prefers its own input's x axis: a half turn or a mirror keeps that
     # line, a quarter turn makes it y, so with the quarter turns x and y become equally likely

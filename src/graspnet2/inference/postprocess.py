@@ -156,6 +156,9 @@ def rank_candidates(
         rank = np.full(int(predictions.index.max()) + 1, -1, dtype=np.int64)
         rank[predictions.index[rows]] = np.arange(len(rows))
         extra = extra[rank[predictions.index[extra]] >= 0]
+        # a point resampled with repeats has its bins once per repeat: keep one of each
+        pairs = np.stack([predictions.index[extra], alternative[extra]], axis=1)
+        extra = extra[np.sort(np.unique(pairs, axis=0, return_index=True)[1])]
         both = np.concatenate([rows, extra])
         order = np.lexsort((alternative[both], rank[predictions.index[both]]))
         rows = both[order]
@@ -207,25 +210,13 @@ def build_grasps(
         ok = np.linalg.norm(np.cross(n_fit, r), axis=1) > 1e-3
         n = np.where(ok[:, None], n_fit, n)
         r = orthogonalize_opening(n, r)
-    rotation_ms = 0.0
-    if config.refine_rotation and len(p):
-        t_rot = time.perf_counter()
-        refine_cloud = RefineCloud(index.points, config.rotation, config.seed, index.tree)
-        r = refine_openings(
-            refine_cloud,
-            p,
-            n,
-            r,
-            gripper,
-            config.rotation,
-            d_max_m=config.approach.d_max_m,
-            reach_above_m=config.approach.reach_above_m,
-            clearance_m=config.approach.clearance_m,
-        ).opening
-        rotation_ms = 1e3 * (time.perf_counter() - t_rot)
+    r, rotation_ms = _refined_openings(index, p, n, r, gripper, config)
     ranks = candidates.alternative
-    d, T, passed = _staged_geometry(index, p, n, r, candidates.index, ranks, gripper, config)
-    t1 = time.perf_counter()
+    staged = _staged_geometry(index, p, n, r, candidates.index, ranks, gripper, config, ground)
+    d, T, passed = staged.depth, staged.frames, staged.passed
+    t_geometry = time.perf_counter()
+    # eq. 4 counts as the approach, the filters as the selection, as before the staging
+    t1 = t_geometry - staged.filter_s
     key = ranking_key(candidates, config, points_scene, ground)
     owner = candidates.index if ranks is not None and np.any(ranks) else None  # alternatives
     selected = _selected(np.flatnonzero(passed), p, n, r, key, config, owner)
@@ -245,6 +236,33 @@ def build_grasps(
     )
     t2 = time.perf_counter()
     return BuiltGrasps(grasps, rotation_ms, 1e3 * (t1 - t0), 1e3 * (t2 - t1))
+
+
+def _refined_openings(
+    index: CloudIndex,
+    p: np.ndarray,
+    n: np.ndarray,
+    r: np.ndarray,
+    gripper: GripperSpec,
+    config: PredictorConfig,
+) -> tuple[np.ndarray, float]:
+    """The opening vectors after the optional refinement (``refine_rotation``), and its ms."""
+    if not (config.refine_rotation and len(p)):
+        return r, 0.0
+    t_rot = time.perf_counter()
+    refine_cloud = RefineCloud(index.points, config.rotation, config.seed, index.tree)
+    r = refine_openings(
+        refine_cloud,
+        p,
+        n,
+        r,
+        gripper,
+        config.rotation,
+        d_max_m=config.approach.d_max_m,
+        reach_above_m=config.approach.reach_above_m,
+        clearance_m=config.approach.clearance_m,
+    ).opening
+    return r, 1e3 * (time.perf_counter() - t_rot)
 
 
 def _kept_on_ground(
@@ -292,6 +310,19 @@ def below_ground(
     return height.min(axis=1) < -tolerance_m
 
 
+@dataclass(frozen=True, eq=False)
+class StagedGeometry:
+    """Eq. 4 and the filters of :func:`_staged_geometry`: depth (K,), frames (K, 4, 4) (identity
+    and d = 0 where never tried), passed (K,) bool, and filter_s, the seconds spent in the
+    depth, collision and ground filters (the rest is eq. 4 and the frames).
+    """
+
+    depth: np.ndarray
+    frames: np.ndarray
+    passed: np.ndarray
+    filter_s: float
+
+
 def _staged_geometry(
     index: CloudIndex,
     p: np.ndarray,
@@ -301,28 +332,34 @@ def _staged_geometry(
     alternative: np.ndarray | None,
     gripper: GripperSpec,
     config: PredictorConfig,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    ground: GroundPlane | None = None,
+) -> StagedGeometry:
     """Eq. 4, the grasp frames and the depth and collision filters, one bin rank at a time:
     the head's bins (rank 0) first, then rank j only at points (``owner``) where no earlier
-    rank passed, so that alternatives cost only where the head's bin fails.
-
-    Returns:
-        d (K,), T (K, 4, 4) (identity, d = 0 where never tried), passed (K,) bool.
+    rank passed, so that alternatives cost only where the head's bin fails. With alternatives
+    the ground filter is a stage filter too, so that a bin reaching below the ground makes way
+    for the next (with the head's bin alone it runs after NMS, as it always did).
     """
     K = len(p)
     d, T, passed = np.zeros(K), np.tile(np.eye(4), (K, 1, 1)), np.zeros(K, dtype=bool)
     ranks = np.zeros(K, dtype=np.int64) if alternative is None else alternative
+    staged_ground = bool(np.any(ranks))
     done = np.zeros(int(owner.max()) + 1 if K else 0, dtype=bool)
+    filter_s = 0.0
     for j in np.unique(ranks):
         rows = np.flatnonzero((ranks == j) & ~done[owner])
         if not len(rows):
             continue
         d[rows] = approach_distance(index, p[rows], n[rows], r[rows], gripper, config.approach)
         T[rows] = grasp_frames(p[rows], n[rows], r[rows], d[rows])
-        ok = rows[_depth_and_collision(index, T[rows], d[rows], gripper, config)]
-        passed[ok] = True
-        done[owner[ok]] = True
-    return d, T, passed
+        t = time.perf_counter()
+        ok = _depth_and_collision(index, T[rows], d[rows], gripper, config)
+        if staged_ground and ok.any():
+            ok[ok] = ~below_ground(T[rows[ok]], gripper, ground, config.ground_tolerance_m)
+        filter_s += time.perf_counter() - t
+        passed[rows[ok]] = True
+        done[owner[rows[ok]]] = True
+    return StagedGeometry(d, T, passed, filter_s)
 
 
 def _depth_and_collision(
@@ -387,7 +424,7 @@ class CandidatePlan:
     Attributes:
         grasps: the grasps (maybe empty, maybe below the threshold).
         note: why they are empty or below the threshold ("" otherwise).
-        tried: candidate points that went through eq. 4.
+        tried: candidate rows that went through eq. 4 (points x the bins built for them).
         selection_ms: time in the depth and collision filters, NMS and the width.
         rotation_ms: time refining r.
     """

@@ -28,7 +28,12 @@ import math
 import torch
 import torch.nn.functional as F
 
-from graspnet2.nn.heads import GraspNetOutput, bin_centre_openings, tangent_frames_torch
+from graspnet2.nn.heads import (
+    GraspNetOutput,
+    bin_centre_openings,
+    project_orthogonal,
+    tangent_frames_torch,
+)
 
 
 def _turn(quarters: int, mirror: bool) -> torch.Tensor:
@@ -67,7 +72,8 @@ def symmetric_output(
     Returns:
         A GraspNetOutput: mean score, P_category (as two logits), mean normal, the averaged
         bin probabilities as logits in the mean normal's frame and the opening vector of the
-        most probable bin. A regressed r keeps the first pass's opening vector.
+        most probable bin. A regressed r keeps the first pass's opening vector, projected
+        orthogonal to the mean normal.
     """
     if passes == 1:
         return net(points) if neighbourhoods is None else net(points, neighbourhoods=neighbourhoods)
@@ -75,7 +81,7 @@ def symmetric_output(
     hoods = neighbourhoods
     plan = getattr(net, "neighbourhood_plan", None)
     if hoods is None and plan is not None:
-        hoods = plan.batch(points)
+        hoods = plan.batch(points).to(points.device)  # the plan computes on the CPU
     outs = []
     for A in transforms:
         turned = points @ A.T
@@ -95,7 +101,8 @@ def merged_output(outs: list[GraspNetOutput], transforms: list[torch.Tensor]) ->
         dim=-1,
     )
     logits = None
-    rotation = first.rotation_projected.float()
+    # a regressed r: the first pass's, projected onto the plane of the mean normal
+    rotation = project_orthogonal(first.rotation_projected.float(), normal)
     if first.rotation_bin_logits is not None:
         probs = torch.stack(
             [_resampled(o, A, normal) for o, A in zip(outs, transforms, strict=True)]
@@ -124,7 +131,7 @@ def _resampled(out: GraspNetOutput, A: torch.Tensor, normal: torch.Tensor) -> to
     e1_pass, e2_pass = tangent_frames_torch(out.normal.float())
     u1, u2 = e1_pass @ A, e2_pass @ A  # the pass's frame, mapped back to the input frame
     e1, e2 = tangent_frames_torch(normal)
-    centres = (torch.arange(k, dtype=p.dtype) + 0.5) * (math.pi / k)
+    centres = (torch.arange(k, dtype=p.dtype, device=p.device) + 0.5) * (math.pi / k)
     # the reference bin centres as directions (B, N, K, 3)
     d = torch.cos(centres)[:, None] * e1[..., None, :]
     d = d + torch.sin(centres)[:, None] * e2[..., None, :]
