@@ -5,9 +5,9 @@ takes the most probable one. Its misses are mostly one bin off, at points with a
 bin (docs/model_card.md, "Rotation validity"), and a grasp whose fingers land on the object or
 its neighbour is then dropped by the collision filter, so the point gives no grasp at all. With
 ``PredictorConfig.rotation_alternatives = A``, each point's A most probable bins are built into
-grasps, most probable first, and the point keeps the first that passes the depth and collision
-filters (``postprocess.first_per_point``): the observed cloud chooses among the bins the head
-finds likely. A = 1 is the head's bin alone.
+grasps, most probable first, and the point keeps the first that passes the depth, collision
+and ground filters (``postprocess._staged_geometry``, ``first_per_point``): the observed cloud
+chooses among the bins the head finds likely. A = 1 is the head's bin alone.
 """
 
 from __future__ import annotations

@@ -57,7 +57,7 @@ class PredictorConfig:
             same mirrored) and its outputs, mapped back, are averaged (1: one pass).
         rotation_alternatives: each point's this many most probable rotation bins are built
             into grasps, most probable first, and the point keeps the first that passes the
-            depth and collision filters (``inference/alternatives.py``; 1: the head's bin
+            depth, collision and ground filters (``inference/alternatives.py``; 1: the head's bin
             alone; no effect on a regressed r).
         rank_height_weight_per_m: added to that key per metre of the grasp point's height
             above the ground: the top of a pile first (0: the key alone).
