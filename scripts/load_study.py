@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +29,7 @@ import numpy as np
 from scipy.optimize import linprog
 
 from graspnet2.atomic import atomic_write_json
+from graspnet2.siblings import load_sibling
 
 GRAVITY_M_S2 = 9.81
 #: the load factor's upper bound in the LP (a grasp that holds this many times its weight)
@@ -164,9 +164,7 @@ def main() -> None:
     parser.add_argument("--thresholds", type=float, nargs="+", default=[0.5, 1, 2, 4, 8])
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
-    sys.path.insert(0, str(Path(__file__).parent))
-    from agreement_study import spread_views
-
+    spread_views = load_sibling(__file__, "agreement_study").spread_views
     from graspnet2.eval.judges.scenes import labelling_from_dataset
 
     views = {}

@@ -40,21 +40,9 @@ from graspnet2.data.schema import LABEL_NORMAL, LABEL_ROTATION, MASK_ROTATION
 from graspnet2.data.shards import iter_shard
 from graspnet2.geometry.tangent import tangent_frames
 from graspnet2.nn.heads import bin_centre_openings, tangent_frames_torch
+from graspnet2.siblings import load_sibling
 
-
-def _sibling(name: str):
-    """A script beside this one, imported by its path (not through sys.path)."""
-    import importlib.util
-
-    path = Path(__file__).with_name(f"{name}.py")
-    spec = importlib.util.spec_from_file_location(f"graspnet2_scripts_{name}", path)
-    assert spec is not None and spec.loader is not None, path
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-_breakdown = _sibling("top5_breakdown")  # its experiment loader and report writer
+_breakdown = load_sibling(__file__, "top5_breakdown")  # its experiment loader and report writer
 load, print_report = _breakdown.load, _breakdown.print_report
 
 SMOOTHING = (0.25, 0.5, 1.0)

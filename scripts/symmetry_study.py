@@ -16,7 +16,6 @@ One forward pass per transform and batch (the neighbourhoods are shared); minute
 from __future__ import annotations
 
 import argparse
-import importlib.util
 from pathlib import Path
 from typing import Any
 
@@ -25,19 +24,9 @@ import torch
 from graspnet2.data.schema import MASK_ROTATION
 from graspnet2.inference.symmetries import SYMMETRIES, merged_output
 from graspnet2.lit.metrics import rotation_validity
+from graspnet2.siblings import load_sibling
 
-
-def _sibling(name: str) -> Any:
-    """A script beside this one, imported by its path (not through sys.path)."""
-    path = Path(__file__).with_name(f"{name}.py")
-    spec = importlib.util.spec_from_file_location(f"graspnet2_scripts_{name}", path)
-    assert spec is not None and spec.loader is not None, path
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-_breakdown = _sibling("top5_breakdown")  # its experiment loader, counts and report writer
+_breakdown = load_sibling(__file__, "top5_breakdown")  # its experiment loader, counts, report
 
 PASSES = (1, 2, 4, 8)
 RANK_BY = "confidence"
