@@ -252,9 +252,10 @@ class GraspPredictor:
                     "rotation": out.rotation_projected,
                     "rotation_confidence": rotation_confidence(out),
                 }
-                alternatives = bin_alternatives(out, self.config.rotation_alternatives)
-                if alternatives is not None and self.config.rotation_alternatives > 1:
-                    arrays["alt_rotation"], arrays["alt_confidence"] = alternatives
+                if self.config.rotation_alternatives > 1:  # off by default: no top-k per call
+                    alternatives = bin_alternatives(out, self.config.rotation_alternatives)
+                    if alternatives is not None:
+                        arrays["alt_rotation"], arrays["alt_confidence"] = alternatives
             except AttributeError as exc:
                 raise InferenceError(
                     f"the network returned {type(out).__name__}, not a GraspNetOutput: {exc}"
