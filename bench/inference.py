@@ -15,7 +15,7 @@ for two pipelines measured in the same run on the same clouds:
   geometry/approach.py) with one network pass (``symmetry_passes=1``, as every pipeline here
   but the next);
 * ``default_2_passes``: the defaults as shipped, the network averaged with its answer for the
-  half-turned cloud (``symmetry_passes=2``, inference/symmetries.py), and ``four_4_passes``
+  half-turned cloud (``symmetry_passes=2``, nn/symmetries.py), and ``four_4_passes``
   over the tote's four turns, to show that cost;
 * ``fast_no_rotation_refinement``: the defaults without the opening-vector refinement
   (``refine_rotation=False``), to show its cost;

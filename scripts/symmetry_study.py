@@ -1,7 +1,7 @@
 """Rotation validity and top-5 precision of a checkpoint with test-time symmetry averaging.
 
 ``PredictorConfig.symmetry_passes = k`` runs the network on the first k of
-``inference.symmetries.SYMMETRIES`` (identity, half turn, the two quarter turns, then the same
+``nn.symmetries.SYMMETRIES`` (identity, half turn, the two quarter turns, then the same
 four mirrored) and averages the outputs mapped back. This script reads, at the labelled points
 of the experiment's split, what each k gives, as ``scripts/top5_breakdown.py`` reads one pass:
 rotation validity (the share of labelled points whose opening falls in a valid bin) and the
@@ -22,7 +22,7 @@ from typing import Any
 import torch
 
 from graspnet2.data.schema import MASK_ROTATION
-from graspnet2.inference.symmetries import SYMMETRIES, merged_output
+from graspnet2.nn.symmetries import SYMMETRIES, merged_output
 from graspnet2.lit.metrics import rotation_validity
 from graspnet2.siblings import load_sibling
 

@@ -51,3 +51,12 @@ scheduler: null
 
 # category probability above which a point counts as a grasp point in the metrics
 category_threshold: 0.5
+
+# self-distillation of the symmetry-averaged answer (graspnet2.lit.DistillConfig,
+# docs/model_card.md): a frozen teacher's answer averaged over `passes` turned copies of each
+# batch becomes a soft target of the rotation bins, weighted by `weight` (0: off)
+distill:
+  weight: 0.0
+  teacher_checkpoint: null
+  passes: 4
+  min_teacher_prob: 0.05

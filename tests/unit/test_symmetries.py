@@ -1,5 +1,5 @@
 """PredictorConfig.symmetry_passes: the network averaged over turned and mirrored clouds
-(inference/symmetries.py)."""
+(nn/symmetries.py)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from torch import nn
 
 from graspnet2.inference import GraspPredictor, InferenceConfigError
 from graspnet2.inference.predictor_config import PredictorConfig
-from graspnet2.inference.symmetries import SYMMETRIES, symmetric_output
+from graspnet2.nn.symmetries import SYMMETRIES, symmetric_output
 from graspnet2.nn.heads import GraspNetOutput, bin_centre_openings
 from tests.unit.test_inference import box_scene, small_config
 

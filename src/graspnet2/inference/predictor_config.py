@@ -53,7 +53,7 @@ class PredictorConfig:
             ``"product"`` (score x category_prob) or ``"confidence"`` (category_prob x the
             rotation bins' probability that r is valid; = category_prob for a regressed r).
         symmetry_passes: the network runs on this many turned or mirrored copies of each
-            window (``inference/symmetries.py``: identity, half turn, quarter turns, then the
+            window (``nn/symmetries.py``: identity, half turn, quarter turns, then the
             same mirrored) and its outputs, mapped back, are averaged (1: one pass).
         rotation_alternatives: each point's this many most probable rotation bins are built
             into grasps, most probable first, and the point keeps the first that passes the

@@ -10,6 +10,7 @@ from graspnet2.lit.config import (
     OPTIMIZERS,
     PAPER_WEIGHT_DECAY,
     SCHEDULERS,
+    DistillConfig,
     OptimizerConfig,
     SchedulerConfig,
 )
@@ -22,6 +23,7 @@ __all__ = [
     "OPTIMIZERS",
     "PAPER_WEIGHT_DECAY",
     "SCHEDULERS",
+    "DistillConfig",
     "GraspLitModule",
     "GraspMetrics",
     "LossConfig",

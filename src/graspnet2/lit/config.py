@@ -115,3 +115,39 @@ class SchedulerConfig:
         return torch.optim.lr_scheduler.CosineAnnealingLR(
             optimizer, T_max=int(t_max), eta_min=self.min_lr
         )
+
+
+@frozen_config(LitConfigError, prefix="distill ", coerce=True)
+class DistillConfig:
+    """Self-distillation of the symmetry-averaged answer (docs/model_card.md, "Distilling the
+    symmetry average").
+
+    The network's answer averaged over turned copies of its input (``nn/symmetries.py``) has
+    more valid rotations than one pass. With ``weight > 0`` a frozen copy of the network, with
+    the weights of ``teacher_checkpoint`` and in eval mode, gives that average for every
+    training batch, and its bin probabilities (read in the student's tangent frame) become a
+    second, soft target of the rotation bins: ``weight`` x the mean binary cross-entropy over
+    the points with a rotation label or an averaged P_category above ``min_teacher_prob``.
+    The teacher never trains, so resuming a run gets the same targets.
+
+    Attributes:
+        weight: the term's weight in the total (0: off).
+        teacher_checkpoint: a train.py checkpoint or release export of this run's network
+            (required with ``weight > 0``; usually the run's ``init_weights``).
+        passes: the teacher's symmetry passes (2 to 8, ``nn/symmetries.SYMMETRIES``).
+        min_teacher_prob: points the teacher deems grasp points also get the target.
+
+    Raises:
+        LitConfigError: for a value out of range, or a weight without a teacher.
+    """
+
+    weight: float = checked(0.0, ge=0)
+    teacher_checkpoint: str | None = None
+    passes: int = checked(4, ge=2, le=8)
+    min_teacher_prob: float = checked(0.05, gt=0, lt=1)
+
+    def __post_init__(self) -> None:
+        if self.weight > 0 and not self.teacher_checkpoint:
+            raise LitConfigError(
+                "distill.weight > 0 needs distill.teacher_checkpoint (e.g. the run's init_weights)"
+            )

@@ -16,7 +16,8 @@ import lightning as L
 import torch
 from torch import Tensor, nn
 
-from graspnet2.lit.config import OptimizerConfig, SchedulerConfig
+from graspnet2.lit.config import DistillConfig, OptimizerConfig, SchedulerConfig
+from graspnet2.lit.distill import distill_term, freeze
 from graspnet2.lit.errors import LitConfigError
 from graspnet2.lit.metrics import GraspMetrics
 from graspnet2.losses import LossConfig, LossWeights, MultiMaskLoss, MultiMaskLossFn
@@ -30,7 +31,9 @@ log = logging.getLogger(__name__)
 
 # The configs are saved as hyperparameters in checkpoints; let torch.load(weights_only=True),
 # which load_from_checkpoint uses by default, rebuild them.
-torch.serialization.add_safe_globals([LossConfig, LossWeights, OptimizerConfig, SchedulerConfig])
+torch.serialization.add_safe_globals(
+    [LossConfig, LossWeights, OptimizerConfig, SchedulerConfig, DistillConfig]
+)
 
 
 class GraspLitModule(L.LightningModule):
@@ -50,6 +53,9 @@ class GraspLitModule(L.LightningModule):
             paper).
         category_threshold: category probability in (0, 1) above which the metrics count a
             point as a grasp point.
+        distill: the self-distillation term (default off, :class:`DistillConfig`); with a
+            weight, :meth:`attach_teacher` must give it its teacher before training
+            (train.py does, from ``teacher_checkpoint``).
 
     Raises:
         LitConfigError: for a threshold outside (0, 1).
@@ -63,6 +69,7 @@ class GraspLitModule(L.LightningModule):
         scheduler: SchedulerConfig | None = None,
         category_threshold: float = 0.5,
         net_config: dict | None = None,
+        distill: DistillConfig | None = None,
     ) -> None:
         super().__init__()
         loss = loss if loss is not None else LossConfig()
@@ -71,6 +78,7 @@ class GraspLitModule(L.LightningModule):
             ("loss", loss, LossConfig),
             ("optimizer", optimizer, OptimizerConfig),
             ("scheduler", scheduler, (SchedulerConfig, type(None))),
+            ("distill", distill, (DistillConfig, type(None))),
         ):
             if not isinstance(value, cls):
                 raise TypeError(f"{name} must be a {cls}, got {type(value).__name__}")
@@ -89,6 +97,7 @@ class GraspLitModule(L.LightningModule):
                 # plain dict of the network's structure (conf/model/*.yaml), so a checkpoint
                 # alone rebuilds its network (graspnet2.inference.GraspPredictor.from_checkpoint)
                 "net_config": net_config,
+                "distill": distill,
             },
             logger=False,
         )
@@ -97,6 +106,13 @@ class GraspLitModule(L.LightningModule):
         self.loss_fn = MultiMaskLossFn(loss)
         self.val_metrics = GraspMetrics(threshold=category_threshold)
         self.test_metrics = GraspMetrics(threshold=category_threshold)
+        self._teacher: list[nn.Module] = []  # a list: not a submodule (state dict, optimiser)
+
+    def attach_teacher(self, teacher: nn.Module) -> None:
+        """The frozen network whose symmetry-averaged answer the distillation term targets
+        (:class:`DistillConfig`); kept out of the state dict, the optimiser and ``train()``.
+        """
+        self._teacher[:] = [freeze(teacher)]
 
     def setup(self, stage: str) -> None:
         """Send the hyperparameters to the Trainer's loggers once, as plain values."""
@@ -128,9 +144,21 @@ class GraspLitModule(L.LightningModule):
     # -------------------------------------------------------------------------------- steps
     def training_step(self, batch: SceneBatch, batch_idx: int) -> Tensor:
         """The total multi-mask loss of a batch; the loss terms are logged per step."""
-        _, loss = self.model_step(batch)
+        output, loss = self.model_step(batch)
         self._log_loss("train", loss, batch.batch_size, on_step=True, on_epoch=False)
-        return loss.total
+        distill: DistillConfig | None = self.hparams.get("distill")
+        if distill is None or distill.weight == 0:
+            return loss.total
+        if not self._teacher:
+            raise LitConfigError(
+                "distill.weight > 0 but no teacher is attached: call attach_teacher(net) "
+                "(train.py loads distill.teacher_checkpoint)"
+            )
+        teacher = self._teacher[0].to(self.device)
+        hood = getattr(batch, "neighbourhoods", None)
+        term = distill_term(output, teacher, batch.points, batch.masks, distill, hood)
+        self.log("train/loss_distill", term.detach(), on_step=True, batch_size=batch.batch_size)
+        return loss.total + distill.weight * term
 
     def validation_step(self, batch: SceneBatch, batch_idx: int) -> None:
         """Log the validation loss terms and grasp metrics of a batch, as epoch means."""

@@ -195,21 +195,55 @@ def load_initial_weights(module: Any, path: str | Path) -> None:
         ConfigError: an unreadable file, or one whose network is not this run's (the keys or
             shapes that differ are named).
     """
+    count = load_net_weights(module.net, path, "init_weights")
+    log.info("init_weights: the network starts from %s (%d tensors)", path, count)
+
+
+def load_net_weights(net: Any, path: str | Path, key: str) -> int:
+    """Load the network weights of checkpoint ``path`` into ``net``; the tensor count.
+
+    Raises:
+        ConfigError: naming ``key`` (the config key that gave ``path``) for an unreadable
+            file, or one whose network is not ``net``'s.
+    """
     from graspnet2.inference.checkpoint import load_checkpoint_file
 
     try:
         state = load_checkpoint_file(path)["state_dict"]
     except (Graspnet2Error, KeyError, TypeError) as exc:
-        raise ConfigError(f"init_weights={path}: not a graspnet2 checkpoint ({exc})") from exc
-    net = {k.removeprefix("net."): v for k, v in state.items() if k.startswith("net.")}
+        raise ConfigError(f"{key}={path}: not a graspnet2 checkpoint ({exc})") from exc
+    weights = {k.removeprefix("net."): v for k, v in state.items() if k.startswith("net.")}
     try:
-        module.net.load_state_dict(net)
+        net.load_state_dict(weights)
     except RuntimeError as exc:
         raise ConfigError(
-            f"init_weights={path}: its network is not this run's model ({exc}); "
+            f"{key}={path}: its network is not this run's model ({exc}); "
             "give the model group it was trained with"
         ) from exc
-    log.info("init_weights: the network starts from %s (%d tensors)", path, len(net))
+    return len(weights)
+
+
+def attach_distill_teacher(module: Any) -> None:
+    """With ``lit.distill.weight > 0``: a copy of the module's network with the weights of
+    ``distill.teacher_checkpoint``, frozen, as the distillation teacher (the same on a fresh
+    start and on a resume, whatever ``ckpt_path`` restores into the student).
+    """
+    import copy
+
+    distill = getattr(module, "hparams", {}).get("distill")
+    if distill is None or distill.weight == 0:
+        return
+    teacher = copy.deepcopy(module.net)
+    key = "lit.distill.teacher_checkpoint"
+    count = load_net_weights(teacher, distill.teacher_checkpoint, key)
+    module.attach_teacher(teacher)
+    log.info(
+        "distill: teacher %s (%d tensors), %d passes, weight %g",
+        distill.teacher_checkpoint,
+        count,
+        distill.passes,
+        distill.weight,
+    )
 
 
 def apply_runtime_config(cfg: DictConfig) -> None:
@@ -244,6 +278,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
         if ckpt_path is not None:
             raise ConfigError("init_weights starts a new run from weights; ckpt_path resumes one")
         load_initial_weights(module, cfg.init_weights)
+    attach_distill_teacher(module)
     # a partial, then the plan: instantiate() would turn the plan into a config node
     plan = neighbourhood_plan(cfg, module)
     # only the scene datamodule takes a plan; the baselines' candidate classifiers have none

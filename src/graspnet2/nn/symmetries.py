@@ -105,7 +105,7 @@ def merged_output(outs: list[GraspNetOutput], transforms: list[torch.Tensor]) ->
     rotation = project_orthogonal(first.rotation_projected.float(), normal)
     if first.rotation_bin_logits is not None:
         probs = torch.stack(
-            [_resampled(o, A, normal) for o, A in zip(outs, transforms, strict=True)]
+            [resampled_bins(o, A, normal) for o, A in zip(outs, transforms, strict=True)]
         ).mean(0)
         logits = torch.logit(probs.clamp(_EPS, 1 - _EPS))
         rotation = bin_centre_openings(normal, probs.argmax(-1), probs.shape[-1])
@@ -120,7 +120,7 @@ def merged_output(outs: list[GraspNetOutput], transforms: list[torch.Tensor]) ->
     )
 
 
-def _resampled(out: GraspNetOutput, A: torch.Tensor, normal: torch.Tensor) -> torch.Tensor:
+def resampled_bins(out: GraspNetOutput, A: torch.Tensor, normal: torch.Tensor) -> torch.Tensor:
     """(B, N, K) one pass's bin probabilities read at the bin centres of ``normal``'s tangent
     frame (input frame), by linear interpolation on the half-turn circle.
     """
