@@ -49,18 +49,11 @@ PLANNER_CHOICES = tuple(
 
 def planner_node(name: str, overrides: tuple[str, ...] = ()) -> dict:
     """conf/grasp_planner/NAME.yaml as ``python evaluate.py grasp_planner=NAME`` composes it
-    (its predictor settings and the checkpoint's calibrated threshold) with ``overrides`` of
-    evaluate.py, on one torch thread.
+    with ``overrides`` of evaluate.py, on one torch thread.
     """
-    from hydra import compose, initialize_config_dir
-    from omegaconf import OmegaConf
+    from graspnet2.pipelines.grasp_planners import composed_planner_node
 
-    from graspnet2.pipelines import predictor_node  # noqa: F401 (registers the predictor group)
-    from graspnet2.pipelines.paths import CONFIG_DIR
-
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose("evaluate", [f"grasp_planner={name}", *overrides])
-    node = OmegaConf.to_container(cfg.grasp_planner, resolve=True)
+    node = composed_planner_node(name, overrides)
     if "torch_threads" in node:
         node["torch_threads"] = 1
     return node

@@ -25,7 +25,6 @@ import zlib
 from pathlib import Path
 
 import numpy as np
-from hydra import compose, initialize_config_dir
 
 from graspnet2.atomic import atomic_write_json
 from graspnet2.data.manifest import load_manifest
@@ -34,9 +33,7 @@ from graspnet2.eval.agreement import CHECK_VARIANTS, recheck, study_view
 from graspnet2.eval.agreement_summary import agreement_figure, summarise, summary_markdown
 from graspnet2.eval.judges.scenes import labelling_from_dataset
 from graspnet2.eval.label_candidates import LabelCandidateConfig, label_sources
-from graspnet2.pipelines import predictor_node  # noqa: F401 (registers the predictor group)
-from graspnet2.pipelines.grasp_planners import build_planner
-from graspnet2.pipelines.paths import CONFIG_DIR
+from graspnet2.pipelines.grasp_planners import build_planner, composed_planner_node
 from graspnet2.sim.trial import SceneTrials, TrialConfig
 
 log = logging.getLogger("agreement_study")
@@ -49,11 +46,8 @@ def build_planners(names: list[str], overrides: list[str], output_dir: str) -> d
         extra = [
             f"grasp_planner.{o.split('.', 1)[1]}" for o in overrides if o.startswith(name + ".")
         ]
-        with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-            cfg = compose(
-                "evaluate", [f"grasp_planner={name}", f"paths.output_dir={output_dir}", *extra]
-            )
-        planners[name] = build_planner(cfg.grasp_planner)
+        node = composed_planner_node(name, [f"paths.output_dir={output_dir}", *extra])
+        planners[name] = build_planner(node)
     return planners
 
 

@@ -154,3 +154,13 @@ def test_predict_writes_a_png_of_top_and_side_views(tmp_path) -> None:
     assert png.is_file() and (out / "predict.rrd").is_file()
     with Image.open(png) as image:
         assert image.format == "PNG" and image.width > 2 * image.height * 0.9
+
+
+def test_scripts_compose_the_planner_as_evaluate_py_does() -> None:
+    # bench/clutter.py and scripts/agreement_study.py build their planners from this node
+    from graspnet2.pipelines.grasp_planners import composed_planner_node
+
+    node = composed_planner_node("cascade")
+    assert node == to_container(compose_config("evaluate").grasp_planner)
+    turned = composed_planner_node("network", ["grasp_planner.predictor.symmetry_passes=4"])
+    assert build_planner(turned).predictor.config.symmetry_passes == 4

@@ -78,3 +78,21 @@ def is_label_oracle(node: Any) -> bool:
     """
     values = to_container(node) or {}
     return values.get("_target_") == ORACLE_TARGET or values.get("kind") == "label_oracle"
+
+
+def composed_planner_node(name: str, overrides: tuple[str, ...] | list[str] = ()) -> dict:
+    """conf/grasp_planner/NAME.yaml as ``python evaluate.py grasp_planner=NAME OVERRIDES...``
+    composes it (its predictor settings and the checkpoint's calibrated threshold), resolved
+    to a plain dict: the one way scripts and benchmarks get a planner outside evaluate.py.
+
+    Raises:
+        hydra's errors for an unknown planner or override.
+    """
+    from hydra import compose, initialize_config_dir
+
+    from graspnet2.pipelines import predictor_node  # noqa: F401 (registers the predictor group)
+    from graspnet2.pipelines.paths import CONFIG_DIR
+
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("evaluate", [f"grasp_planner={name}", *overrides])
+    return dict(to_container(cfg.grasp_planner))
