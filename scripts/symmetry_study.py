@@ -22,8 +22,8 @@ from typing import Any
 import torch
 
 from graspnet2.data.schema import MASK_ROTATION
-from graspnet2.nn.symmetries import SYMMETRIES, merged_output
 from graspnet2.lit.metrics import rotation_validity
+from graspnet2.nn.symmetries import SYMMETRIES, merged_output
 from graspnet2.siblings import load_sibling
 
 _breakdown = load_sibling(__file__, "top5_breakdown")  # its experiment loader, counts, report

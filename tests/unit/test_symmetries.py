@@ -10,8 +10,8 @@ from torch import nn
 
 from graspnet2.inference import GraspPredictor, InferenceConfigError
 from graspnet2.inference.predictor_config import PredictorConfig
-from graspnet2.nn.symmetries import SYMMETRIES, symmetric_output
 from graspnet2.nn.heads import GraspNetOutput, bin_centre_openings
+from graspnet2.nn.symmetries import SYMMETRIES, symmetric_output
 from tests.unit.test_inference import box_scene, small_config
 
 BINS = 12

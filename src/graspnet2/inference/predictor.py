@@ -53,9 +53,9 @@ from graspnet2.inference.postprocess import (
     rank_candidates,
 )
 from graspnet2.inference.predictor_config import PredictorConfig
-from graspnet2.nn.symmetries import symmetric_output
 from graspnet2.inference.workspace import Window, Workspace, find_workspace
 from graspnet2.nn.heads import rotation_confidence
+from graspnet2.nn.symmetries import symmetric_output
 
 log = logging.getLogger(__name__)
 
