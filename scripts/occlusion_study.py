@@ -21,6 +21,7 @@ import logging
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from graspnet2.atomic import atomic_write_json
 from graspnet2.eval.grasp_planner import call_planner
@@ -44,7 +45,8 @@ def study(args: argparse.Namespace) -> dict[str, np.ndarray]:
     builder = labelling_from_dataset(args.dataset).builder()
     rows: dict[str, list] = {k: [] for k in ("view", "rank", "outcome", "behind", "box")}
     config = RahpConfig()
-    for v, sample in enumerate(_agreement.spread_views(args.dataset, args.split, args.max_views)):
+    views = _agreement.spread_views(args.dataset, args.split, args.max_views)
+    for v, sample in enumerate(tqdm(views, total=args.max_views, desc="views", unit="view")):
         observation = planner_input(sample, config)
         grasps = call_planner(planner, observation).grasps
         if not len(grasps):
@@ -62,7 +64,7 @@ def study(args: argparse.Namespace) -> dict[str, np.ndarray]:
         rows["outcome"].append(check.outcome)
         rows["behind"].append(behind.max(axis=1))
         rows["box"].append(behind)
-        log.info("view %d: %d grasps, %d positive", v, K, int(check.positive.sum()))
+        log.debug("view %d: %d grasps, %d positive", v, K, int(check.positive.sum()))
     return {k: np.concatenate(v) for k, v in rows.items()}
 
 
