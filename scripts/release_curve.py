@@ -38,16 +38,26 @@ def joined_rows(runs: list[Path]) -> tuple[dict[str, dict[int, float]], int]:
     series: dict[str, dict[int, float]] = {k: {} for k in (*VAL_KEYS, "train/loss")}
     batch = 0
     for run in sorted(runs):
-        metrics = next(run.glob("csv/*/metrics.csv"), None)
-        if metrics is None:
+        found = list(run.glob("csv/*/metrics.csv"))
+        if not found:
             continue
         cfg = yaml.safe_load((run / "config.yaml").read_text())
         batch = int(cfg["data"]["config"]["batch_size"])
-        for row in csv.DictReader(metrics.open()):
-            for key, values in series.items():
-                if row.get(key):
-                    values[int(row["step"])] = float(row[key])
+        # a run resumed in its own folder (ckpt_path=last) logs each segment to the next
+        # csv/version_N: all of them, in order, so that a later segment's row wins
+        for metrics in sorted(found, key=_version):
+            for row in csv.DictReader(metrics.open()):
+                for key, values in series.items():
+                    if row.get(key):
+                        values[int(row["step"])] = float(row[key])
     return series, batch
+
+
+def _version(metrics: Path) -> tuple[int, str]:
+    """Sort key of ``csv/version_N/metrics.csv``: N as a number (version_10 after version_9)."""
+    name = metrics.parent.name
+    digits = name.removeprefix("version_")
+    return (int(digits) if digits.isdigit() else -1, name)
 
 
 def monitored_metric(runs: list[Path]) -> str:

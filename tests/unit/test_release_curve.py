@@ -14,13 +14,16 @@ def curve():
     return load_script("release_curve")
 
 
-def _run(root: Path, name: str, rows: list[str], ckpts: tuple[str, ...] = ()) -> Path:
+def _run(
+    root: Path, name: str, rows: list[str], ckpts: tuple[str, ...] = (), version: int = 0
+) -> Path:
     run = root / name
-    (run / "csv" / "v0").mkdir(parents=True)
-    (run / "checkpoints").mkdir()
+    (run / "csv" / f"version_{version}").mkdir(parents=True)
+    (run / "checkpoints").mkdir(exist_ok=True)
     (run / "config.yaml").write_text("data:\n  config:\n    batch_size: 4\n")
     header = "step,train/loss,val/top5_precision,val/top5_precision_by_confidence"
-    (run / "csv" / "v0" / "metrics.csv").write_text("\n".join([header, *rows]) + "\n")
+    metrics = run / "csv" / f"version_{version}" / "metrics.csv"
+    metrics.write_text("\n".join([header, *rows]) + "\n")
     for c in ckpts:
         (run / "checkpoints" / c).write_bytes(b"")
     return run
@@ -49,3 +52,17 @@ def test_checkpoints_are_ranked_by_the_metric_the_run_monitored(curve, tmp_path)
         f"callbacks:\n  model_checkpoint:\n    monitor: {monitor}\n"
     )
     assert curve.monitored_metric([old, new]) == monitor  # the newest run's
+
+
+def test_a_run_resumed_in_its_own_folder_joins_every_csv_version(curve, tmp_path) -> None:
+    # ckpt_path=last continues in the run's folder and logs to the next csv/version_N
+    run = _run(tmp_path, "a", ["999,,0.5,0.6", "1999,,0.55,"])
+    for v in range(1, 11):  # version_10 must come after version_9, not after version_1
+        # versions 2 and 10 trained step 1999 again: the newest one, 10, is the one that counts
+        again = {2: ["1999,,0.9,"], 10: ["1999,,0.95,"]}.get(v, [])
+        _run(tmp_path, "a", [*again, f"{1999 + v * 1000},,{v / 100},"], version=v)
+    series, _ = curve.joined_rows([run])
+    assert series["val/top5_precision"][999] == 0.5
+    assert series["val/top5_precision"][1999] == 0.95
+    assert series["val/top5_precision"][11999] == 0.1  # version_10's own row
+    assert len(series["val/top5_precision"]) == 12
