@@ -93,6 +93,10 @@ def report(data: dict[str, np.ndarray], k: int = 5) -> dict:
                 float(positive[unseen].mean()) if unseen.any() else None,
                 float(positive[~unseen].mean()) if (~unseen).any() else None,
             ]
+            out[f"{part}_collision_rate_unseen_seen_{d}"] = [
+                float((outcome[unseen] == 1).mean()) if unseen.any() else None,
+                float((outcome[~unseen] == 1).mean()) if (~unseen).any() else None,
+            ]
             out[f"{part}_share_unseen_{d}"] = {
                 name: float(unseen[outcome == code].mean()) if (outcome == code).any() else None
                 for name, code in (("positive", 0), ("collision", 1), ("no_fc", 4))

@@ -25,6 +25,6 @@ lit:
     teacher_checkpoint: ${paths.root_dir}/models/graspnet2_cpu.ckpt
     passes: 4
 trainer:
-  max_steps: 4000   # 16k samples; the teacher's four passes cost about one training step more
+  max_steps: 4000   # 16k samples; the teacher's four passes cost about half a training step
   val_check_interval: 500
   limit_val_batches: 50

@@ -107,6 +107,11 @@ lit:
     t_max: null
     min_lr: 1.0e-05
   category_threshold: 0.5
+  distill:
+    weight: 0.0
+    teacher_checkpoint: null
+    passes: 4
+    min_teacher_prob: 0.05
 trainer:
   _target_: lightning.Trainer
   accelerator: gpu

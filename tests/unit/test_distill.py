@@ -15,11 +15,13 @@ from graspnet2.data.transforms import PreprocessConfig, preprocess, sample_rng
 from graspnet2.lit import DistillConfig, GraspLitModule, LitConfigError, OptimizerConfig
 from graspnet2.lit.distill import distill_term, freeze
 from graspnet2.nn import GraspNet
+from graspnet2.nn.symmetries import symmetric_output
 from graspnet2.pipelines.config import ConfigError
 from graspnet2.pipelines.paths import CONFIG_DIR
-from graspnet2.pipelines.train import attach_distill_teacher, build_module
+from graspnet2.pipelines.train import build_module
+from graspnet2.pipelines.weights import attach_distill_teacher
 from tests.unit.test_rotation_head import _bins_config
-from tests.unit.test_symmetries import _cloud, _OpeningRule, _radial
+from tests.unit.test_symmetries import _cloud, _input_x, _OpeningRule, _radial
 
 CONFIG = DistillConfig(weight=1.0, teacher_checkpoint="teacher.ckpt", passes=4)
 
@@ -62,6 +64,40 @@ def test_an_equivariant_teacher_pulls_nowhere_when_the_student_says_the_same() -
     assert distill_term(other, teacher, points, masks, CONFIG) > 0.1
 
 
+def test_the_target_is_the_teachers_average_over_the_turns() -> None:
+    # a teacher that prefers its input's x axis: one pass says x, the four turns' average
+    # says x and y alike (test_symmetries), and that average is what the student is pulled to
+    teacher, points = _OpeningRule(_input_x), _cloud()
+    one = teacher(points)
+    along_x, along_y = 5, 0  # the bins 7.5 deg off +x and off -y (frame e1 = -y, e2 = +x)
+    p = torch.sigmoid(one.rotation_bin_logits)
+    assert torch.all(p[..., along_x] > p[..., along_y] + 0.5)
+    masks = torch.ones(1, points.shape[1], 4)
+    # (the term is a mean over 64 points x 12 bins: a gradient element is (p - target) / 768)
+    # the student that says the teacher's single pass is pulled away from it ...
+    logits = one.rotation_bin_logits.clone().requires_grad_(True)
+    distill_term(
+        dataclasses.replace(one, rotation_bin_logits=logits), teacher, points, masks, CONFIG
+    ).backward()
+    assert logits.grad is not None and logits.grad.abs().max() > 1e-4
+    # ... towards the hand-made average of the four turned answers, where it is at rest
+    mean = symmetric_output(teacher, points, 4)
+    target = torch.sigmoid(mean.rotation_bin_logits)
+    assert torch.allclose(target[..., along_x], target[..., along_y], atol=1e-5)
+    at_rest = torch.logit(target).clone().requires_grad_(True)
+    distill_term(
+        dataclasses.replace(one, rotation_bin_logits=at_rest), teacher, points, masks, CONFIG
+    ).backward()
+    assert at_rest.grad is not None and at_rest.grad.abs().max() < 1e-7
+    # with two passes (identity and half turn, both keep the x line) the target is x again
+    two = dataclasses.replace(CONFIG, passes=2)
+    logits.grad = None
+    distill_term(
+        dataclasses.replace(one, rotation_bin_logits=logits), teacher, points, masks, two
+    ).backward()
+    assert logits.grad.abs().max() < 1e-7
+
+
 def test_only_labelled_or_confident_points_count() -> None:
     teacher, points = _OpeningRule(_radial), _cloud()
     out = teacher(points)
@@ -80,12 +116,13 @@ def test_the_module_adds_the_weighted_term_and_the_teacher_stays_frozen() -> Non
     student, teacher = GraspNet(_bins_config(12)), GraspNet(_bins_config(12))
     config = dataclasses.replace(CONFIG, weight=2.0)
     module = GraspLitModule(student, optimizer=OptimizerConfig(name="adam"), distill=config)
-    module.train()
     with pytest.raises(LitConfigError, match="no teacher is attached"):
-        module.training_step(batch, 0)
+        module.train().training_step(batch, 0)
     module.attach_teacher(teacher)
+    module.train()  # as Lightning does at fit start and after each validation
+    assert not teacher.training
     assert not any(k.startswith("_teacher") for k in module.state_dict())
-    assert all(p is not q for p in module.parameters() for q in teacher.parameters())
+    assert {id(p) for p in module.parameters()}.isdisjoint(id(q) for q in teacher.parameters())
     before = {k: v.clone() for k, v in teacher.state_dict().items()}
     total = module.training_step(batch, 0)
     output, loss = module.model_step(batch)
@@ -99,7 +136,7 @@ def test_the_module_adds_the_weighted_term_and_the_teacher_stays_frozen() -> Non
 
 
 def test_train_py_attaches_the_teacher_from_its_checkpoint(tmp_path) -> None:
-    overrides = ["model=tiny"]
+    overrides = ["model=tiny", "+model.head.rotation_bins=12"]
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         torch.manual_seed(1)
         saved = build_module(compose("train", overrides))
@@ -126,3 +163,14 @@ def test_train_py_attaches_the_teacher_from_its_checkpoint(tmp_path) -> None:
     )
     with pytest.raises(ConfigError, match="lit.distill.teacher_checkpoint=nope"):
         attach_distill_teacher(broken)
+
+
+def test_a_regression_head_is_refused_before_training(tmp_path) -> None:
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose(
+            "train",
+            ["model=tiny", "lit.distill.weight=1.0", f"lit.distill.teacher_checkpoint={tmp_path}"],
+        )
+        module = build_module(cfg)
+    with pytest.raises(ConfigError, match="model=bins"):
+        attach_distill_teacher(module)

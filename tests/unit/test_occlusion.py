@@ -40,6 +40,23 @@ def test_the_depth_image_keeps_the_nearest_point_per_pixel() -> None:
     assert np.isinf(depth[0, 0])  # no point there: nothing is known
 
 
+def test_a_deprojected_depth_image_comes_back_pixel_for_pixel() -> None:
+    # the pixel convention of camera.deproject / project: a half-pixel shift would move
+    # points into their neighbours' pixels and break the equality
+    from graspnet2.geometry.camera import deproject
+
+    intr = CameraIntrinsics(width=64, height=48, fx=60.0, fy=55.0, cx=31.5, cy=23.5)
+    depth = np.random.default_rng(0).uniform(0.5, 1.5, size=(48, 64))
+    depth[5, 7] = np.nan  # no measurement there
+    points_cam, _ = deproject(depth, intr)
+    T_scene_cam = look_at(np.array([0.3, -0.2, 0.9]), np.zeros(3))
+    points_scene = points_cam @ T_scene_cam[:3, :3].T + T_scene_cam[:3, 3]
+    again = observed_depth_image(points_scene, T_scene_cam, intr)
+    assert np.isinf(again[5, 7])
+    depth[5, 7] = np.inf
+    np.testing.assert_allclose(again, depth, rtol=0, atol=1e-12)
+
+
 def test_a_finger_behind_the_seen_top_reaches_into_unseen_space() -> None:
     gripper = GripperSpec()
     # a 10 cm square block's top at z = 0.1, the ground at 0
@@ -90,3 +107,4 @@ def test_the_study_moves_the_unseen_grasps_last_per_view() -> None:
     assert np.isclose(out["any_box_demoted_0.02"], 1.0)  # the 1 cm reach counts as seen
     assert out["any_box_share_unseen_0.0"]["collision"] == 1.0
     assert out["any_box_positive_rate_unseen_seen_0.0"] == [0.5, 0.75]
+    assert out["any_box_collision_rate_unseen_seen_0.0"] == [0.5, 0.0]

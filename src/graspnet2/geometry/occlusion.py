@@ -8,6 +8,10 @@ the camera's depth image from the observed cloud (the nearest point per pixel), 
 :func:`behind_surface_m` samples each box of the open gripper on a grid and returns, per box,
 how far its deepest sample lies behind the surface seen at its pixel (negative: every sample
 in front, i.e. in space the camera saw to be free).
+
+The depth image is only as complete as the cloud: a pixel none of its points falls in (off
+the cloud, or a point the caller cropped away, e.g. outside the tote) holds +inf, so a sample
+there counts as seen free. With a cropped cloud the unseen share is a lower bound.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ def observed_depth_image(
     points_scene: np.ndarray, T_scene_cam: np.ndarray, intrinsics: CameraIntrinsics
 ) -> np.ndarray:
     """(H, W) float64 depth (metres along the optical axis) of the nearest observed point in
-    each pixel; +inf where no point falls (off the cloud: nothing is known to be there).
+    each pixel; +inf where no point falls (no point of the cloud there: read as free).
     """
     pts_cam = transform_points(np.linalg.inv(np.asarray(T_scene_cam, float)), points_scene)
     uv = project(pts_cam, intrinsics)

@@ -128,7 +128,10 @@ class DistillConfig:
     training batch, and its bin probabilities (read in the student's tangent frame) become a
     second, soft target of the rotation bins: ``weight`` x the mean binary cross-entropy over
     the points with a rotation label or an averaged P_category above ``min_teacher_prob``.
-    The teacher never trains, so resuming a run gets the same targets.
+    The teacher never trains, so resuming a run gets the same targets. The targets are read in
+    the tangent frame of the student's predicted normal, the frame its bins are decoded in at
+    inference (the labels' bins are about the label normal: where the two normals differ, the
+    two targets are about slightly different frames).
 
     Attributes:
         weight: the term's weight in the total (0: off).

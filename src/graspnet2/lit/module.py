@@ -82,6 +82,9 @@ class GraspLitModule(L.LightningModule):
         ):
             if not isinstance(value, cls):
                 raise TypeError(f"{name} must be a {cls}, got {type(value).__name__}")
+        if distill is not None and distill.weight == 0:
+            # off: saved as None, so that a checkpoint names no class an older install lacks
+            distill = None
         if not 0.0 < float(category_threshold) < 1.0:
             raise LitConfigError(f"category_threshold must lie in (0, 1), got {category_threshold}")
         # The resolved configs, not the arguments, so that a checkpoint keeps its settings when
@@ -143,7 +146,10 @@ class GraspLitModule(L.LightningModule):
 
     # -------------------------------------------------------------------------------- steps
     def training_step(self, batch: SceneBatch, batch_idx: int) -> Tensor:
-        """The total multi-mask loss of a batch; the loss terms are logged per step."""
+        """The total multi-mask loss of a batch, plus ``lit.distill``'s weighted term when it is
+        on; the terms are logged per step (``train/loss`` is the multi-mask total, without the
+        distillation, ``train/loss_distill`` the unweighted distillation term).
+        """
         output, loss = self.model_step(batch)
         self._log_loss("train", loss, batch.batch_size, on_step=True, on_epoch=False)
         distill: DistillConfig | None = self.hparams.get("distill")

@@ -83,7 +83,7 @@ def is_label_oracle(node: Any) -> bool:
 def composed_planner_node(name: str, overrides: tuple[str, ...] | list[str] = ()) -> dict:
     """conf/grasp_planner/NAME.yaml as ``python evaluate.py grasp_planner=NAME OVERRIDES...``
     composes it (its predictor settings and the checkpoint's calibrated threshold), resolved
-    to a plain dict: the one way scripts and benchmarks get a planner outside evaluate.py.
+    to a plain dict: how bench/clutter.py and scripts/agreement_study.py get their planners.
 
     Raises:
         hydra's errors for an unknown planner or override.

@@ -171,6 +171,7 @@ def run_resolved(cfg: dict[str, Any]) -> dict[str, float]:
     import lightning as L
 
     from graspnet2.data.shard_names import list_shards
+    from graspnet2.pipelines.weights import attach_distill_teacher
     from graspnet2.runtime import RuntimeConfig, apply_runtime
 
     L.seed_everything(int(cfg.get("seed", 0)), workers=True)
@@ -179,6 +180,7 @@ def run_resolved(cfg: dict[str, Any]) -> dict[str, float]:
     if not (root.is_dir() and list_shards(root)):
         raise ConfigError(f"no scene shards in {root}: set data.config.root=DIR")
     module = build_module(cfg)
+    attach_distill_teacher(module)  # as train.py does: the teacher of lit.distill, if any
     plan = module.net.neighbourhood_plan if cfg.get("precompute_neighbourhoods") else None
     datamodule = instantiate(cfg["data"], neighbourhoods=plan)
     loggers = [instantiate(c) for c in (cfg.get("logger") or {}).values() if c]

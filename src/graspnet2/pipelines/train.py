@@ -21,7 +21,6 @@ from omegaconf import DictConfig, OmegaConf
 
 from graspnet2.atomic import atomic_write_text
 from graspnet2.data.shard_names import list_shards
-from graspnet2.exceptions import Graspnet2Error
 from graspnet2.pipelines.config import (
     ConfigError,
     check_accelerator,
@@ -32,6 +31,7 @@ from graspnet2.pipelines.config import (
 )
 from graspnet2.pipelines.paths import CONFIG_DIR, LAST_CHECKPOINT, newest_last_checkpoint
 from graspnet2.pipelines.plain import check_targets, lit_arguments
+from graspnet2.pipelines.weights import attach_distill_teacher, load_net_weights
 from graspnet2.workers import stop_on_signals
 
 log = logging.getLogger(__name__)
@@ -197,53 +197,6 @@ def load_initial_weights(module: Any, path: str | Path) -> None:
     """
     count = load_net_weights(module.net, path, "init_weights")
     log.info("init_weights: the network starts from %s (%d tensors)", path, count)
-
-
-def load_net_weights(net: Any, path: str | Path, key: str) -> int:
-    """Load the network weights of checkpoint ``path`` into ``net``; the tensor count.
-
-    Raises:
-        ConfigError: naming ``key`` (the config key that gave ``path``) for an unreadable
-            file, or one whose network is not ``net``'s.
-    """
-    from graspnet2.inference.checkpoint import load_checkpoint_file
-
-    try:
-        state = load_checkpoint_file(path)["state_dict"]
-    except (Graspnet2Error, KeyError, TypeError) as exc:
-        raise ConfigError(f"{key}={path}: not a graspnet2 checkpoint ({exc})") from exc
-    weights = {k.removeprefix("net."): v for k, v in state.items() if k.startswith("net.")}
-    try:
-        net.load_state_dict(weights)
-    except RuntimeError as exc:
-        raise ConfigError(
-            f"{key}={path}: its network is not this run's model ({exc}); "
-            "give the model group it was trained with"
-        ) from exc
-    return len(weights)
-
-
-def attach_distill_teacher(module: Any) -> None:
-    """With ``lit.distill.weight > 0``: a copy of the module's network with the weights of
-    ``distill.teacher_checkpoint``, frozen, as the distillation teacher (the same on a fresh
-    start and on a resume, whatever ``ckpt_path`` restores into the student).
-    """
-    import copy
-
-    distill = getattr(module, "hparams", {}).get("distill")
-    if distill is None or distill.weight == 0:
-        return
-    teacher = copy.deepcopy(module.net)
-    key = "lit.distill.teacher_checkpoint"
-    count = load_net_weights(teacher, distill.teacher_checkpoint, key)
-    module.attach_teacher(teacher)
-    log.info(
-        "distill: teacher %s (%d tensors), %d passes, weight %g",
-        distill.teacher_checkpoint,
-        count,
-        distill.passes,
-        distill.weight,
-    )
 
 
 def apply_runtime_config(cfg: DictConfig) -> None:
