@@ -66,3 +66,19 @@ def test_a_run_resumed_in_its_own_folder_joins_every_csv_version(curve, tmp_path
     assert series["val/top5_precision"][1999] == 0.95
     assert series["val/top5_precision"][11999] == 0.1  # version_10's own row
     assert len(series["val/top5_precision"]) == 12
+
+
+def test_compare_curves_puts_each_training_against_its_samples(tmp_path) -> None:
+    compare = load_script("compare_curves")
+    _run(tmp_path / "a", "r1", ["999,,0.5,0.6", "1999,0.4,0.55,0.7"])
+    _run(tmp_path / "a", "r1", ["2999,,0.6,0.75"], version=1)  # resumed in its folder
+    _run(tmp_path / "b", "r1", ["999,,0.2,0.3"])
+    a = compare.training_curves(str(tmp_path / "a" / "*"))
+    b = compare.training_curves(str(tmp_path / "b" / "*"))
+    assert a["samples_seen"] == 12000 and b["samples_seen"] == 4000  # (step + 1) x batch 4
+    assert a["curves"]["val/top5_precision"] == [[4000, 0.5], [8000, 0.55], [12000, 0.6]]
+    assert "train/loss" not in a["curves"]  # validation series only
+    compare.plot({"a": a, "b": b}, tmp_path / "pair.png")
+    assert (tmp_path / "pair.png").stat().st_size > 0
+    with pytest.raises(SystemExit, match="no run"):
+        compare.training_curves(str(tmp_path / "none" / "*"))
