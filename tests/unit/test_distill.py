@@ -4,14 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from graspnet2.data.datamodule import collate_scenes
-from graspnet2.data.synthetic import random_scene_sample
-from graspnet2.data.transforms import PreprocessConfig, preprocess, sample_rng
 from graspnet2.lit import DistillConfig, GraspLitModule, LitConfigError, OptimizerConfig
 from graspnet2.lit.distill import distill_term, freeze
 from graspnet2.nn import GraspNet
@@ -20,25 +16,10 @@ from graspnet2.pipelines.config import ConfigError
 from graspnet2.pipelines.paths import CONFIG_DIR
 from graspnet2.pipelines.train import build_module
 from graspnet2.pipelines.weights import attach_distill_teacher
-from tests.unit.test_rotation_head import _bins_config
+from tests.unit.test_rotation_head import _bins_config, bin_batch
 from tests.unit.test_symmetries import _cloud, _input_x, _OpeningRule, _radial
 
 CONFIG = DistillConfig(weight=1.0, teacher_checkpoint="teacher.ckpt", passes=4)
-
-
-def _batch(n: int = 2):
-    rng = np.random.default_rng(0)
-    config = PreprocessConfig(num_points=256, rotation_bins=12)
-    samples = [
-        preprocess(
-            random_scene_sample(rng, scene_id=f"s{i:08d}", num_points=256),
-            config,
-            sample_rng(0, f"s{i:08d}_00"),
-            train=False,
-        )
-        for i in range(n)
-    ]
-    return collate_scenes(samples)
 
 
 def test_the_settings_are_checked() -> None:
@@ -112,7 +93,7 @@ def test_only_labelled_or_confident_points_count() -> None:
 
 def test_the_module_adds_the_weighted_term_and_the_teacher_stays_frozen() -> None:
     torch.manual_seed(0)
-    batch = _batch()
+    batch = bin_batch(2)
     student, teacher = GraspNet(_bins_config(12)), GraspNet(_bins_config(12))
     config = dataclasses.replace(CONFIG, weight=2.0)
     module = GraspLitModule(student, optimizer=OptimizerConfig(name="adam"), distill=config)

@@ -140,13 +140,12 @@ def test_the_valid_mass_loss_wants_any_valid_bin_on_top() -> None:
         LossConfig(rotation_bins_loss="softmax")
 
 
-def test_a_bin_head_trains_through_the_lightning_module() -> None:
+def bin_batch(n: int):
+    """A collated batch of ``n`` synthetic 256-point views with 12-bin rotation targets."""
     from graspnet2.data.datamodule import collate_scenes
     from graspnet2.data.synthetic import random_scene_sample
     from graspnet2.data.transforms import PreprocessConfig, preprocess, sample_rng
-    from graspnet2.lit import GraspLitModule, OptimizerConfig
 
-    torch.manual_seed(0)
     rng = np.random.default_rng(0)
     config = PreprocessConfig(num_points=256, rotation_bins=12)
     samples = [
@@ -156,9 +155,16 @@ def test_a_bin_head_trains_through_the_lightning_module() -> None:
             sample_rng(0, f"s{i:08d}_00"),
             train=False,
         )
-        for i in range(2)
+        for i in range(n)
     ]
-    batch = collate_scenes(samples)
+    return collate_scenes(samples)
+
+
+def test_a_bin_head_trains_through_the_lightning_module() -> None:
+    from graspnet2.lit import GraspLitModule, OptimizerConfig
+
+    torch.manual_seed(0)
+    batch = bin_batch(2)
     assert batch.rotation_bins is not None and int((batch.rotation_bins != 0).sum()) > 0
     module = GraspLitModule(
         GraspNet(_bins_config(12)), optimizer=OptimizerConfig(name="adam", lr=3e-3)
