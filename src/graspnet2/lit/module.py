@@ -152,8 +152,8 @@ class GraspLitModule(L.LightningModule):
         """
         output, loss = self.model_step(batch)
         self._log_loss("train", loss, batch.batch_size, on_step=True, on_epoch=False)
-        distill: DistillConfig | None = self.hparams.get("distill")
-        if distill is None or distill.weight == 0:
+        distill: DistillConfig | None = self.hparams.get("distill")  # None when off
+        if distill is None:
             return loss.total
         if not self._teacher:
             raise LitConfigError(
